@@ -1,0 +1,98 @@
+"""Reading and writing frozen parameter dataclasses as mappings and TOML.
+
+Every configuration record of the package (robot parameters, controller settings,
+scenarios) is a frozen dataclass of plain numbers, strings, booleans and tuples.
+This module turns such a record into a TOML table and back, and turns unknown or
+mistyped keys into a :class:`~twip.exceptions.ConfigError` that lists the valid keys.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, TypeVar
+
+from twip.exceptions import ConfigError
+
+T = TypeVar("T")
+
+
+def record_to_dict(record: Any) -> dict[str, Any]:
+    """Return the fields of a dataclass record as a TOML-friendly dict.
+
+    Tuples become lists and nested dataclasses become nested dicts; ``None`` values
+    are left out (TOML has no null).
+    """
+    out: dict[str, Any] = {}
+    for field in dataclasses.fields(record):
+        value = getattr(record, field.name)
+        if value is None:
+            continue
+        out[field.name] = _to_plain(value)
+    return out
+
+
+def _to_plain(value: Any) -> Any:
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return record_to_dict(value)
+    if isinstance(value, (tuple, list)):
+        return [_to_plain(v) for v in value]
+    if isinstance(value, float) and math.isinf(value):
+        return value  # TOML supports inf
+    return value
+
+
+def record_from_dict(cls: type[T], mapping: Mapping[str, Any], *, where: str = "") -> T:
+    """Build the dataclass ``cls`` from ``mapping``, rejecting unknown keys.
+
+    Lists are converted to tuples where the field's default is a tuple. Validation of
+    values is left to the dataclass itself (its ``__post_init__``).
+
+    Args:
+        cls: A dataclass type.
+        mapping: Keys are field names.
+        where: Name of the table, for error messages (e.g. ``"[robot]"``).
+
+    Raises:
+        ConfigError: If a key is not a field of ``cls``.
+    """
+    if not isinstance(mapping, Mapping):
+        raise ConfigError(f"{where or cls.__name__}: expected a table of keys, got {mapping!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(mapping) - set(fields))
+    if unknown:
+        raise ConfigError(
+            f"{where or cls.__name__}: unknown key(s) {', '.join(unknown)}; "
+            f"valid keys are: {', '.join(fields)}"
+        )
+    kwargs: dict[str, Any] = {}
+    for key, value in mapping.items():
+        if isinstance(value, list):
+            value = tuple(tuple(v) if isinstance(v, list) else v for v in value)
+        kwargs[key] = value
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:  # e.g. a required field missing
+        raise ConfigError(f"{where or cls.__name__}: {exc}") from exc
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """Read a TOML file, turning I/O and syntax errors into :class:`ConfigError`."""
+    path = Path(path)
+    try:
+        with path.open("rb") as handle:
+            return tomllib.load(handle)
+    except FileNotFoundError as exc:
+        raise ConfigError(f"config file {str(path)!r} does not exist") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {str(path)!r} is not valid TOML: {exc}") from exc
+
+
+def write_toml(path: str | Path, document: Mapping[str, Any]) -> None:
+    """Write a mapping of tables to a TOML file."""
+    import tomli_w
+
+    Path(path).write_text(tomli_w.dumps(dict(document)))

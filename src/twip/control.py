@@ -1,0 +1,57 @@
+"""The controller protocol: how any controller meets any plant in the closed loop."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from twip.references import ReferenceGenerator
+from twip.simulation import Observation
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass
+class StepInfo:
+    """What a controller reports about its last step.
+
+    Attributes:
+        status: Solver status in words (``"solved"``, ``"infeasible"``, ...); ``"n/a"``
+            for controllers without an optimization.
+        success: Whether the step's optimization succeeded (True without one).
+        fallback: Whether the torques came from the fallback policy.
+        build_time_us: Time to build or update the problem in [µs].
+        solve_time_us: Time in the solver in [µs].
+    """
+
+    status: str = "n/a"
+    success: bool = True
+    fallback: bool = False
+    build_time_us: float = 0.0
+    solve_time_us: float = 0.0
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A feedback law that maps an observation and a reference to motor torques."""
+
+    #: Short name, e.g. ``"dmd-mpc"`` or ``"lqr"``.
+    name: str
+    #: Period at which :meth:`control` is called, in [s].
+    control_period: float
+
+    def reset(self) -> None:
+        """Forget all internal state (warm starts, previous plans, counters)."""
+        ...
+
+    def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
+        """Return motor torques ``[τ_r, τ_l]`` in [N·m] on the body."""
+        ...
+
+    @property
+    def info(self) -> StepInfo:
+        """Report of the last call to :meth:`control`."""
+        ...

@@ -1,0 +1,246 @@
+r"""A discrete LQR baseline on the full-order model linearized at upright.
+
+The full-order model of :mod:`twip.model` is linearized at the upright equilibrium
+(:meth:`twip.model.TWIPModel.linearize`, which includes the motors' viscous friction),
+rewritten in the reduced coordinates
+
+.. math::
+    z = [s, \psi, \phi, \dot s, \dot\psi, \dot\phi], \qquad
+    s = \tfrac{R}{2}(\theta_r + \theta_l), \quad \psi = \tfrac{R}{W}(\theta_r - \theta_l),
+
+discretized with a zero-order hold over the control period (the exponential of the
+augmented matrix, as eq. (10)), and regulated by the infinite-horizon discrete LQR
+
+.. math::
+    \tau = -K (z - z^{ref}), \qquad
+    K = (R + B_d^\top P B_d)^{-1} B_d^\top P A_d,
+
+with :math:`P` the solution of the discrete algebraic Riccati equation. The torques are
+then saturated at :math:`\pm\tau_{max}`.
+
+**Reference.** Only the first row (now) of the reference generator is used:
+:math:`s^{ref} = s_b^{ref}`, :math:`\psi^{ref}`, :math:`\dot s^{ref} = \dot s_b^{ref}`,
+:math:`\dot\psi^{ref}`, and :math:`\phi^{ref} = \dot\phi^{ref} = 0`.
+The body reference :math:`s_b^{ref}` is compared with the *wheel* position
+:math:`s = \frac{R}{2}(\theta_r + \theta_l)` (the axle midpoint's travel), not with
+the body CoM position :math:`s_b = s + L\sin\phi` of eq. (4c). The two agree whenever
+the body is upright, which is where the LQR drives it; in steady motion against the
+motor friction the body leans by about 1° and the wheels then run
+:math:`L\sin\phi \approx 1` cm behind the body reference. Using the wheel position keeps
+the LQR a regulator of the linear model's own coordinates; the pitch is regulated to
+zero separately by its own weight.
+
+The position and yaw errors are clipped (``max_position_error``, ``max_yaw_error``) so
+that a robot pushed far from its reference returns at a bounded speed instead of
+saturating the motors.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import NDArray
+
+from twip.config_io import record_from_dict, record_to_dict
+from twip.control import StepInfo
+from twip.exceptions import ConfigError, ParameterError
+from twip.model import DQ_SLICE, Q_SLICE, TWIPModel
+from twip.params import RobotParams
+from twip.references import Body, ReferenceGenerator
+from twip.simulation import Observation
+
+FloatArray = NDArray[np.float64]
+
+#: Indices of the reduced LQR state z = [s, ψ, φ, ṡ, ψ̇, φ̇].
+S, PSI, PHI, DS, DPSI, DPHI = range(6)
+
+
+@dataclass(frozen=True)
+class LQRConfig:
+    """Weights and limits of the LQR baseline.
+
+    The weights are the diagonals of Q (on z = [s, ψ, φ, ṡ, ψ̇, φ̇]) and R (on τ).
+
+    Attributes:
+        control_period: Sampling period of the discrete LQR in [s] (100 Hz default).
+        position_weight: Weight on s − s^ref in [1/m²].
+        yaw_weight: Weight on ψ − ψ^ref in [1/rad²].
+        pitch_weight: Weight on φ in [1/rad²].
+        velocity_weight: Weight on ṡ − ṡ^ref in [s²/m²].
+        yaw_rate_weight: Weight on ψ̇ − ψ̇^ref in [s²/rad²].
+        pitch_rate_weight: Weight on φ̇ in [s²/rad²].
+        torque_weight: Weight on each torque in [1/(N·m)²].
+        max_position_error: Clip of |s − s^ref| in [m].
+        max_yaw_error: Clip of |ψ − ψ^ref| in [rad].
+    """
+
+    control_period: float = 0.01
+    position_weight: float = 10.0
+    yaw_weight: float = 10.0
+    pitch_weight: float = 100.0
+    velocity_weight: float = 10.0
+    yaw_rate_weight: float = 1.0
+    pitch_rate_weight: float = 1.0
+    torque_weight: float = 1.0
+    max_position_error: float = 0.3
+    max_yaw_error: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name, value in record_to_dict(self).items():
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ParameterError(f"lqr.{name}", value, "a real number")
+            if not math.isfinite(value) or value < 0.0:
+                raise ParameterError(f"lqr.{name}", value, "a finite number >= 0")
+            object.__setattr__(self, name, float(value))
+        for name in ("control_period", "torque_weight", "max_position_error", "max_yaw_error"):
+            if getattr(self, name) <= 0.0:
+                raise ParameterError(f"lqr.{name}", getattr(self, name), "a number > 0")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the settings as a plain dict."""
+        return record_to_dict(self)
+
+    @classmethod
+    def from_dict(cls, settings: dict[str, Any]) -> LQRConfig:
+        """Build the settings from a dict; missing keys take the defaults.
+
+        Raises:
+            ConfigError: On an unknown key, or on ``solver`` (the LQR solves no QP).
+        """
+        if settings.get("solver") is not None:
+            raise ConfigError(
+                f"solver = {settings['solver']!r}: the lqr controller solves no QP; "
+                "--solver applies to the dmd-mpc controller"
+            )
+        settings = {k: v for k, v in settings.items() if k != "solver"}
+        return record_from_dict(cls, settings, where="[lqr]")
+
+
+def discretize_zoh(
+    A: FloatArray, B: FloatArray, period: float
+) -> tuple[FloatArray, FloatArray]:
+    r"""Return the zero-order-hold discretization (A_d, B_d) of ẋ = A x + B u, eq. (10).
+
+    .. math::
+        \exp\left(\begin{bmatrix} A & B \\ 0 & 0 \end{bmatrix}\Delta t\right)
+        = \begin{bmatrix} A_d & B_d \\ 0 & I \end{bmatrix}
+
+    Args:
+        A: (n, n) state matrix in [1/s].
+        B: (n, m) input matrix.
+        period: Sampling period Δt in [s].
+    """
+    n, m = B.shape
+    augmented = np.zeros((n + m, n + m))
+    augmented[:n, :n] = A
+    augmented[:n, n:] = B
+    exponential = scipy.linalg.expm(augmented * period)
+    return exponential[:n, :n], exponential[:n, n:]
+
+
+def reduced_coordinates_map(model: TWIPModel) -> FloatArray:
+    """Return the (6, 6) map from ``[q, dq]`` to z = [s, ψ, φ, ṡ, ψ̇, φ̇].
+
+    The model's speed map turns ``[φ, θ_r, θ_l]`` into ``[s, ψ, φ]`` (up to the
+    initial values) and their rates alike.
+    """
+    T = np.asarray(model.speed_map)
+    out = np.zeros((6, 6))
+    out[:3, :3] = T
+    out[3:, 3:] = T
+    return out
+
+
+class LQRController:
+    """Discrete LQR on the upright linearization, tracking the reference's first row.
+
+    Implements :class:`twip.control.Controller` (name ``"lqr"``).
+
+    Args:
+        params: Robot parameters (the model to linearize and the torque limit).
+        config: Weights and limits; the defaults if None.
+
+    Attributes:
+        gain: The (2, 6) feedback gain K on z − z^ref, in [N·m] per unit of z.
+        last_pitch_reference: Pitch reference of the last step in [rad] (always 0).
+    """
+
+    name: str = "lqr"
+
+    def __init__(self, params: RobotParams | None = None, config: LQRConfig | None = None) -> None:
+        self.params = params if params is not None else RobotParams()
+        self.config = config if config is not None else LQRConfig()
+        self.control_period = self.config.control_period
+        self.model = TWIPModel(self.params)
+        A, B = self.model.linearize()
+        Z = reduced_coordinates_map(self.model)
+        Zinv = np.linalg.inv(Z)
+        self.A = Z @ A @ Zinv  # continuous-time, reduced coordinates
+        self.B = Z @ B
+        self.A_d, self.B_d = discretize_zoh(self.A, self.B, self.control_period)
+        c = self.config
+        self.Q = np.diag(
+            [
+                c.position_weight,
+                c.yaw_weight,
+                c.pitch_weight,
+                c.velocity_weight,
+                c.yaw_rate_weight,
+                c.pitch_rate_weight,
+            ]
+        )
+        self.R = c.torque_weight * np.eye(2)
+        P = scipy.linalg.solve_discrete_are(self.A_d, self.B_d, self.Q, self.R)
+        BtP = self.B_d.T @ P
+        self.gain: FloatArray = np.linalg.solve(self.R + BtP @ self.B_d, BtP @ self.A_d)
+        self._z_map = Z
+        self._limits = np.array([c.max_position_error, c.max_yaw_error])
+        self._info = StepInfo()
+        self.last_pitch_reference = 0.0
+
+    @property
+    def info(self) -> StepInfo:
+        """Report of the last step (no optimization: status ``"n/a"``, always success)."""
+        return self._info
+
+    def reset(self) -> None:
+        """Forget the last step's report (the LQR has no other internal state)."""
+        self._info = StepInfo()
+        self.last_pitch_reference = 0.0
+
+    def reduced_state(self, observation: Observation) -> FloatArray:
+        """Return z = [s, ψ, φ, ṡ, ψ̇, φ̇] of an observation (ψ is the plant's absolute yaw)."""
+        state = observation.state
+        z = self._z_map @ np.concatenate([state[Q_SLICE], state[DQ_SLICE]])
+        z[PSI] = observation.psi
+        return z
+
+    def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
+        """Return saturated torques ``[τ_r, τ_l]`` in [N·m] on the body.
+
+        Args:
+            observation: Current plant observation.
+            reference: Body reference; only its row at ``observation.time`` is used.
+        """
+        start = time.perf_counter()
+        z = self.reduced_state(observation)
+        row = reference.body_reference(np.array([observation.time]), observation.state)[0]
+        z_ref = np.zeros(6)
+        z_ref[S] = row[Body.S]
+        z_ref[PSI] = row[Body.PSI]
+        z_ref[PHI] = row[Body.PHI]
+        z_ref[DS] = row[Body.DS]
+        z_ref[DPSI] = row[Body.DPSI]
+        error = z - z_ref
+        error[[S, PSI]] = np.clip(error[[S, PSI]], -self._limits, self._limits)
+        limit = self.params.max_torque
+        tau = np.clip(-self.gain @ error, -limit, limit)
+        self.last_pitch_reference = float(z_ref[PHI])
+        elapsed_us = 1e6 * (time.perf_counter() - start)
+        self._info = StepInfo(status="n/a", success=True, solve_time_us=elapsed_us)
+        return tau

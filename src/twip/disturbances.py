@@ -1,0 +1,97 @@
+"""External pushes on the robot body."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from twip.exceptions import ParameterError
+
+
+@dataclass(frozen=True)
+class Push:
+    """A constant force applied to a point of the body over a time window.
+
+    A short impulse-like push (120 N for 0.1 s) and a long constant one (25 N for 4 s)
+    are the same object.
+
+    Attributes:
+        force: ``(forward, left, up)`` force in [N] in the heading frame (it turns with
+            the robot's yaw, not with its pitch).
+        point: Application point in [m] in body coordinates relative to the axle
+            midpoint: ``(forward, left, along the body's long axis)``. The top of a
+            body of axle-to-CoM distance L is ``(0, 0, 2L)``.
+        start: Start time in [s].
+        duration: Duration in [s], > 0.
+    """
+
+    force: tuple[float, float, float]
+    point: tuple[float, float, float]
+    start: float
+    duration: float
+
+    def __post_init__(self) -> None:
+        for name in ("force", "point"):
+            value = getattr(self, name)
+            try:
+                vector = tuple(float(v) for v in value)
+            except (TypeError, ValueError):
+                raise ParameterError(f"Push.{name}", value, "a sequence of 3 numbers") from None
+            if len(vector) != 3 or not all(math.isfinite(v) for v in vector):
+                raise ParameterError(f"Push.{name}", value, "3 finite numbers")
+            object.__setattr__(self, name, vector)
+        for name in ("start", "duration"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ParameterError(f"Push.{name}", value, "a finite number of seconds")
+            object.__setattr__(self, name, float(value))
+        if self.duration <= 0.0:
+            raise ParameterError("Push.duration", self.duration, "a duration > 0 s")
+
+    @property
+    def end(self) -> float:
+        """End time in [s] (the push acts on ``[start, end)``)."""
+        return self.start + self.duration
+
+    def is_active(self, t: float) -> bool:
+        """Return whether the push acts at time ``t`` in [s]."""
+        return self.start <= t < self.end
+
+    def as_row(self) -> NDArray[np.float64]:
+        """Return ``[force, point]`` as a (6,) array, the row format of the model."""
+        return np.array(self.force + self.point)
+
+
+def push_rows(pushes: Iterable[Push], t: float) -> NDArray[np.float64]:
+    """Return the (k, 6) ``[force, point]`` rows of the pushes active at ``t`` in [s]."""
+    rows = [p.as_row() for p in pushes if p.is_active(t)]
+    return np.array(rows) if rows else np.empty((0, 6))
+
+
+def breakpoints(pushes: Sequence[Push], t0: float, t1: float) -> list[float]:
+    """Return the sorted times in ``[t0, t1]`` where the push force may jump.
+
+    Always holds ``t0`` and ``t1``; integrating between consecutive breakpoints keeps
+    every push's start and end on an integration boundary.
+    """
+    tol = 1e-12 * max(1.0, abs(t1))
+    inner = {
+        edge
+        for p in pushes
+        for edge in (p.start, p.end)
+        if t0 + tol < edge < t1 - tol
+    }
+    return [t0, *sorted(inner), t1]
+
+
+def total_force(pushes: Iterable[Push], t: float) -> NDArray[np.float64]:
+    """Return the summed force (3,) in [N] of the pushes active at ``t`` in [s]."""
+    out = np.zeros(3)
+    for p in pushes:
+        if p.is_active(t):
+            out += p.force
+    return out

@@ -1,0 +1,44 @@
+"""Exceptions raised by twip.
+
+Every error the package raises on purpose is a :class:`TwipError`. The subclasses
+also derive from the builtin exception that fits, so ``except ValueError`` keeps
+working for callers who do not know about twip.
+"""
+
+from __future__ import annotations
+
+
+class TwipError(Exception):
+    """Base class of every error raised by twip."""
+
+
+class ParameterError(TwipError, ValueError):
+    """A physical parameter or configuration value is invalid.
+
+    Attributes:
+        field: Name of the offending field.
+        value: The value that was given.
+        expected: What the field accepts, in words.
+    """
+
+    def __init__(self, field: str, value: object, expected: str) -> None:
+        self.field = field
+        self.value = value
+        self.expected = expected
+        super().__init__(f"{field} = {value!r} is invalid: expected {expected}")
+
+
+class ConfigError(TwipError, ValueError):
+    """A configuration file or mapping cannot be read or has unknown keys."""
+
+
+class ShapeError(TwipError, ValueError):
+    """An array argument has the wrong shape or holds NaN/inf."""
+
+
+class SolverError(TwipError, RuntimeError):
+    """A QP solver failed, or is not installed (the message names the extra)."""
+
+
+class ScenarioError(TwipError, ValueError):
+    """An unknown scenario, or a scenario definition that cannot be used."""

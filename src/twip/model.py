@@ -1,0 +1,477 @@
+r"""Full-order nonlinear dynamics of the two-wheeled inverted pendulum, eq. (2).
+
+Derivation (Kane's method, checked against an independent sympy derivation in the
+tests). Generalized coordinates are :math:`q = [\phi, \theta_r, \theta_l]`; the
+rolling constraints give the forward speed of the axle midpoint and the yaw rate
+
+.. math::
+    v = \tfrac{R}{2}(\dot\theta_r + \dot\theta_l), \qquad
+    \omega = \dot\psi = \tfrac{R}{W}(\dot\theta_r - \dot\theta_l), \qquad
+    \dot x = v\cos\psi, \quad \dot y = v\sin\psi .
+
+With the generalized speeds :math:`u = [v, \omega, \dot\phi]` (a constant linear map
+:math:`u = T\dot q`), :math:`s = \sin\phi`, :math:`c = \cos\phi`, the equations are
+
+.. math::
+    m_v \dot v + m_b L c \ddot\phi - m_b L s (\dot\phi^2 + \omega^2) &= F_v \\
+    I_\omega(\phi)\dot\omega + 2(I_{xx} - I_{zz} + m_b L^2) s c \dot\phi\omega
+        + m_b L s v \omega &= F_\omega \\
+    m_b L c \dot v + (I_{yy} + m_b L^2)\ddot\phi
+        + (I_{zz} - I_{xx} - m_b L^2) s c \omega^2 - m_b g L s &= F_\phi
+
+with :math:`m_v = m_b + 2 m_w + 2 I_w/R^2` and
+:math:`I_\omega = I_{xx}s^2 + I_{zz}c^2 + m_b L^2 s^2 + m_w W^2/2 + I_w W^2/(2R^2) + 2 I_{wd}`.
+The terms :math:`-m_b L s\omega^2` and :math:`m_b L s v\omega` come from the
+nonholonomic constraint and are lost if the constraints are substituted into the
+Lagrangian. The generalized forces of the motor torques :math:`\tau_j` (on the body;
+the wheel receives :math:`-\tau_j`) and of the viscous friction
+:math:`b(\dot\theta_j - \dot\phi)` (same path as the torque) are
+
+.. math::
+    F_v = -\frac{\bar\tau_r + \bar\tau_l}{R}, \quad
+    F_\omega = -\frac{W}{2R}(\bar\tau_r - \bar\tau_l), \quad
+    F_\phi = \bar\tau_r + \bar\tau_l, \qquad
+    \bar\tau_j = \tau_j + b(\dot\theta_j - \dot\phi),
+
+plus the push terms of :meth:`TWIPModel.generalized_push_force`. In :math:`q`
+coordinates, :math:`M(q) = T^\top M_u T`, :math:`C = T^\top c_u`, and
+:math:`B = [[1, 1], [-1, 0], [0, -1]]`.
+
+Frames: the *heading frame* has axes forward, left, up and turns with ψ; the *body
+frame* is the heading frame pitched by φ about the left axis (φ > 0 leans the CoM
+forward), with axes forward, left and along the body's long axis.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from twip.exceptions import ShapeError
+from twip.params import RobotParams
+
+FloatArray = NDArray[np.float64]
+
+
+class State(IntEnum):
+    """Indices of the full plant state ``[x, y, ψ, φ, θ_r, θ_l, φ̇, θ̇_r, θ̇_l]``.
+
+    x, y: axle-midpoint position on the ground in [m]; ψ: yaw in [rad]; φ: pitch in
+    [rad]; θ_j: wheel angles in [rad] (relative to the vertical); then their rates.
+    """
+
+    X = 0
+    Y = 1
+    PSI = 2
+    PHI = 3
+    THETA_R = 4
+    THETA_L = 5
+    DPHI = 6
+    DTHETA_R = 7
+    DTHETA_L = 8
+
+
+#: Length of the full plant state.
+STATE_SIZE: int = len(State)
+#: Slice of the generalized coordinates q = [φ, θ_r, θ_l] in the full state.
+Q_SLICE = slice(State.PHI, State.THETA_L + 1)
+#: Slice of the generalized velocities dq in the full state.
+DQ_SLICE = slice(State.DPHI, State.DTHETA_L + 1)
+
+#: Torque input matrix B of eq. (2): τ_j acts + on the pitch and − on wheel j.
+INPUT_MATRIX: FloatArray = np.array([[1.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
+INPUT_MATRIX.flags.writeable = False
+
+
+@dataclass(frozen=True)
+class GroundForces:
+    """Ground reaction forces on the wheels, from the full model.
+
+    Attributes:
+        tangential: ``[f_r, f_l]`` forward tangential force on each wheel in [N].
+        normal: ``[n_r, n_l]`` normal force on each wheel in [N]; negative means the
+            wheel would lift off.
+        lateral: Total sideways (leftward) ground force on both wheels in [N]; the
+            rolling model fixes only the sum, not its split between the wheels.
+    """
+
+    tangential: FloatArray
+    normal: FloatArray
+    lateral: float
+
+    def friction_ratio(self) -> FloatArray:
+        r"""Return :math:`|f_j| / n_j` for each wheel (inf where :math:`n_j \le 0`)."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.abs(self.tangential) / self.normal
+        return np.where(self.normal > 0.0, ratio, np.inf)
+
+
+def _vector(value: ArrayLike, size: int, name: str) -> FloatArray:
+    array = np.asarray(value, dtype=np.float64)
+    if array.shape != (size,):
+        raise ShapeError(f"{name} of shape {array.shape} does not match expected shape ({size},)")
+    if not np.all(np.isfinite(array)):
+        raise ShapeError(f"{name} = {array} holds NaN or inf; expected finite values")
+    return array
+
+
+_NO_PUSH: FloatArray = np.empty((0, 6))
+
+
+def push_array(force: ArrayLike | None, point: ArrayLike | None, com_height: float) -> FloatArray:
+    """Return pushes as a validated (k, 6) array of ``[force, point]`` rows.
+
+    Args:
+        force: Force in [N], heading frame, (3,) or (k, 3); None for no push (k = 0).
+        point: Application point in [m], body coordinates, same shape; None for the
+            body CoM ``(0, 0, com_height)``.
+        com_height: Axle-to-CoM distance L in [m].
+    """
+    if force is None:
+        if point is not None:
+            raise ShapeError("a push point was given without a force")
+        return np.empty((0, 6))
+    f = np.atleast_2d(np.asarray(force, dtype=np.float64))
+    if point is None:
+        p = np.tile([0.0, 0.0, com_height], (f.shape[0], 1))
+    else:
+        p = np.atleast_2d(np.asarray(point, dtype=np.float64))
+    if f.ndim != 2 or f.shape[1] != 3 or p.shape != f.shape:
+        raise ShapeError(
+            f"push force of shape {np.shape(force)} and point of shape {np.shape(point)}: "
+            "expected (3,) each, or (k, 3) each for k simultaneous pushes"
+        )
+    if not (np.all(np.isfinite(f)) and np.all(np.isfinite(p))):
+        raise ShapeError("push force or point holds NaN or inf; expected finite values")
+    return np.hstack([f, p])
+
+
+class TWIPModel:
+    """Full-order nonlinear model of the robot: eq. (2) with yaw and pushes.
+
+    Args:
+        params: Robot parameters.
+
+    All methods take the generalized coordinates ``q = [φ, θ_r, θ_l]`` in [rad], their
+    rates ``dq`` in [rad/s], motor torques ``tau = [τ_r, τ_l]`` in [N·m] (on the body),
+    and optionally a push: ``force`` in [N] in the heading frame (forward, left, up)
+    applied at ``point`` in [m] in body coordinates relative to the axle midpoint
+    (forward, left, along the long axis; the top of the body is ``(0, 0, 2L)``). The
+    default point is the body CoM ``(0, 0, L)``. Several simultaneous pushes are
+    given as (k, 3) arrays.
+    """
+
+    def __init__(self, params: RobotParams | None = None) -> None:
+        self.params = params if params is not None else RobotParams()
+        p = self.params
+        self._R = p.wheel_radius
+        self._W = p.wheel_distance
+        self._L = p.axle_to_com
+        self._mb = p.body_mass
+        self._b = p.motor_viscous_friction
+        self._mv = p.body_mass + 2.0 * p.wheel_mass + 2.0 * p.wheel_inertia / p.wheel_radius**2
+        self._mbL = p.body_mass * p.axle_to_com
+        self._J = p.body_inertia_yy + p.body_mass * p.axle_to_com**2
+        self._mbgL = p.body_mass * p.gravity * p.axle_to_com
+        # I_ω(φ) = yaw0 + yaw_s2 · sin²φ
+        self._yaw0 = (
+            p.body_inertia_zz
+            + p.wheel_mass * p.wheel_distance**2 / 2.0
+            + p.wheel_inertia * p.wheel_distance**2 / (2.0 * p.wheel_radius**2)
+            + 2.0 * p.wheel_diametral_inertia
+        )
+        self._kxz = p.body_inertia_xx - p.body_inertia_zz + p.body_mass * p.axle_to_com**2
+        # map u = [v, ω, φ̇] = T q̇
+        R, W = self._R, self._W
+        self.speed_map: FloatArray = np.array(
+            [[0.0, R / 2.0, R / 2.0], [0.0, R / W, -R / W], [1.0, 0.0, 0.0]]
+        )
+        self.speed_map.flags.writeable = False
+
+    # --- kinematics -----------------------------------------------------------------
+    def forward_speed(self, dq: ArrayLike) -> float:
+        """Forward speed v of the axle midpoint in [m/s] from ``dq`` in [rad/s]."""
+        dq = np.asarray(dq, dtype=np.float64)
+        return 0.5 * self._R * float(dq[1] + dq[2])
+
+    def yaw_rate(self, dq: ArrayLike) -> float:
+        """Yaw rate ψ̇ in [rad/s] from ``dq`` in [rad/s]."""
+        dq = np.asarray(dq, dtype=np.float64)
+        return self._R / self._W * float(dq[1] - dq[2])
+
+    # --- eq. (2) terms ------------------------------------------------------------------
+    def _mass_matrix_u(self, phi: float) -> FloatArray:
+        s, c = math.sin(phi), math.cos(phi)
+        a = self._mbL * c
+        return np.array(
+            [
+                [self._mv, 0.0, a],
+                [0.0, self._yaw0 + self._kxz * s * s, 0.0],
+                [a, 0.0, self._J],
+            ]
+        )
+
+    def mass_matrix(self, phi: float) -> FloatArray:
+        """Return the (3, 3) inertia matrix M(q) of eq. (2); it depends only on φ in [rad]."""
+        T = self.speed_map
+        return T.T @ self._mass_matrix_u(float(phi)) @ T
+
+    def coriolis(self, q: ArrayLike, dq: ArrayLike) -> FloatArray:
+        """Return C(q, q̇) of eq. (2), Coriolis and centrifugal terms, in [N·m]."""
+        q = _vector(q, 3, "q")
+        dq = _vector(dq, 3, "dq")
+        return self.speed_map.T @ self._coriolis_u(q[0], dq)
+
+    def _coriolis_u(self, phi: float, dq: FloatArray) -> FloatArray:
+        s, c = math.sin(phi), math.cos(phi)
+        v, w, dphi = self.speed_map @ dq
+        return np.array(
+            [
+                -self._mbL * s * (dphi * dphi + w * w),
+                2.0 * self._kxz * s * c * dphi * w + self._mbL * s * v * w,
+                -self._kxz * s * c * w * w,
+            ]
+        )
+
+    def gravity(self, q: ArrayLike) -> FloatArray:
+        """Return G(q) of eq. (2) in [N·m]."""
+        q = _vector(q, 3, "q")
+        return np.array([-self._mbgL * math.sin(q[0]), 0.0, 0.0])
+
+    def friction(self, dq: ArrayLike) -> FloatArray:
+        """Return F(q̇) of eq. (2): the motors' viscous friction, in [N·m]."""
+        dq = _vector(dq, 3, "dq")
+        rel = dq[1:] - dq[0]
+        return -INPUT_MATRIX @ (self._b * rel)
+
+    def generalized_push_force(self, phi: float, force: ArrayLike, point: ArrayLike) -> FloatArray:
+        """Return the generalized force (3,) on q of a push, in [N·m].
+
+        Args:
+            phi: Pitch in [rad].
+            force: Force in [N], heading frame (forward, left, up), shape (3,) or (k, 3).
+            point: Application point in [m], body coordinates relative to the axle
+                midpoint, same shape as ``force``.
+        """
+        pushes = push_array(force, point, self._L)
+        return self.speed_map.T @ self._push_u(float(phi), pushes)
+
+    def _push_u(self, phi: float, pushes: FloatArray) -> FloatArray:
+        s, c = math.sin(phi), math.cos(phi)
+        out = np.zeros(3)
+        for fx, fy, fz, px, py, pz in pushes:
+            forward = c * px + s * pz  # point's forward offset in the heading frame
+            up = c * pz - s * px  # point's height above the axle
+            out[0] += fx
+            out[1] += forward * fy - py * fx
+            out[2] += up * fx - forward * fz
+        return out
+
+    # --- dynamics ---------------------------------------------------------------------
+    def _accel_u(self, phi: float, dphi: float, dth_r: float, dth_l: float,
+                 tau_r: float, tau_l: float, push_u: FloatArray | None) -> tuple[float, float, float]:
+        """Return (v̇, ω̇, φ̈) with plain float arithmetic (the simulator's hot path)."""
+        R, W = self._R, self._W
+        s, c = math.sin(phi), math.cos(phi)
+        v = 0.5 * R * (dth_r + dth_l)
+        w = R / W * (dth_r - dth_l)
+        tr = tau_r + self._b * (dth_r - dphi)
+        tl = tau_l + self._b * (dth_l - dphi)
+        fv = -(tr + tl) / R + self._mbL * s * (dphi * dphi + w * w)
+        fw = -W / (2.0 * R) * (tr - tl) - 2.0 * self._kxz * s * c * dphi * w - self._mbL * s * v * w
+        fp = tr + tl + self._kxz * s * c * w * w + self._mbgL * s
+        if push_u is not None:
+            fv += push_u[0]
+            fw += push_u[1]
+            fp += push_u[2]
+        a = self._mbL * c
+        det = self._mv * self._J - a * a
+        dv = (self._J * fv - a * fp) / det
+        ddphi = (self._mv * fp - a * fv) / det
+        dw = fw / (self._yaw0 + self._kxz * s * s)
+        return dv, dw, ddphi
+
+    def accelerations(
+        self,
+        q: ArrayLike,
+        dq: ArrayLike,
+        tau: ArrayLike,
+        force: ArrayLike | None = None,
+        point: ArrayLike | None = None,
+    ) -> FloatArray:
+        """Return q̈ = [φ̈, θ̈_r, θ̈_l] in [rad/s²] solving eq. (2).
+
+        Args:
+            q: ``[φ, θ_r, θ_l]`` in [rad].
+            dq: Their rates in [rad/s].
+            tau: Motor torques ``[τ_r, τ_l]`` on the body in [N·m].
+            force: Optional push force in [N] (heading frame), (3,) or (k, 3).
+            point: Its application point in [m] (body coordinates), default the CoM.
+        """
+        q = _vector(q, 3, "q")
+        dq = _vector(dq, 3, "dq")
+        tau = _vector(tau, 2, "tau")
+        pushes = push_array(force, point, self._L)
+        push_u = self._push_u(q[0], pushes) if len(pushes) else None
+        dv, dw, ddphi = self._accel_u(q[0], dq[0], dq[1], dq[2], tau[0], tau[1], push_u)
+        return self._qdd_from_u(dv, dw, ddphi)
+
+    def _qdd_from_u(self, dv: float, dw: float, ddphi: float) -> FloatArray:
+        half = 0.5 * self._W * dw
+        return np.array([ddphi, (dv + half) / self._R, (dv - half) / self._R])
+
+    def state_derivative(
+        self,
+        t: float,
+        state: FloatArray,
+        tau: FloatArray,
+        pushes: FloatArray = _NO_PUSH,
+    ) -> FloatArray:
+        """Return the time derivative of the full state, for ``solve_ivp``.
+
+        No validation is done here: this is the simulator's hot path.
+
+        Args:
+            t: Time in [s] (unused: the caller holds the inputs constant).
+            state: Full state (9,) ordered as :class:`State`.
+            tau: Motor torques (2,) in [N·m].
+            pushes: Active pushes as a (k, 6) array of rows ``[force, point]`` (see
+                :func:`push_array`); force in [N], heading frame; point in [m], body
+                coordinates.
+        """
+        del t
+        psi, phi = state[2], state[3]
+        dphi, dth_r, dth_l = state[6], state[7], state[8]
+        R = self._R
+        v = 0.5 * R * (dth_r + dth_l)
+        push_u = self._push_u(phi, pushes) if len(pushes) else None
+        dv, dw, ddphi = self._accel_u(phi, dphi, dth_r, dth_l, tau[0], tau[1], push_u)
+        half = 0.5 * self._W * dw
+        return np.array(
+            [
+                v * math.cos(psi),
+                v * math.sin(psi),
+                R / self._W * (dth_r - dth_l),
+                dphi,
+                dth_r,
+                dth_l,
+                ddphi,
+                (dv + half) / R,
+                (dv - half) / R,
+            ]
+        )
+
+    # --- energy and ground forces ---------------------------------------------------------
+    def energy(self, q: ArrayLike, dq: ArrayLike) -> float:
+        """Return kinetic plus potential energy in [J] (zero potential at the axle height)."""
+        q = _vector(q, 3, "q")
+        dq = _vector(dq, 3, "dq")
+        u = self.speed_map @ dq
+        kinetic = 0.5 * float(u @ self._mass_matrix_u(q[0]) @ u)
+        return kinetic + self._mbgL * math.cos(q[0])
+
+    def power(self, q: ArrayLike, dq: ArrayLike, tau: ArrayLike,
+              force: ArrayLike | None = None, point: ArrayLike | None = None) -> float:
+        """Return the power in [W] of the motors, the friction and the push: dE/dt."""
+        q = _vector(q, 3, "q")
+        dq = _vector(dq, 3, "dq")
+        tau = _vector(tau, 2, "tau")
+        pushes = push_array(force, point, self._L)
+        generalized = INPUT_MATRIX @ tau - self.friction(dq)
+        if len(pushes):
+            generalized = generalized + self.speed_map.T @ self._push_u(q[0], pushes)
+        return float(dq @ generalized)
+
+    def ground_forces(
+        self,
+        q: ArrayLike,
+        dq: ArrayLike,
+        tau: ArrayLike,
+        force: ArrayLike | None = None,
+        point: ArrayLike | None = None,
+    ) -> GroundForces:
+        r"""Return the ground reaction forces on the wheels, in [N].
+
+        The tangential force follows from each wheel's spin equation (14c),
+        :math:`f_j = -(I_w\ddot\theta_j + \bar\tau_j)/R`; the total normal force from
+        the vertical momentum of the robot; the split of the normal force from the
+        balance of moments about the forward axis through the axle midpoint (the
+        centripetal load transfer, the body's roll inertia and the wheels' gyroscopic
+        moment). Arguments as in :meth:`accelerations`.
+        """
+        q = _vector(q, 3, "q")
+        dq = _vector(dq, 3, "dq")
+        tau = _vector(tau, 2, "tau")
+        pushes = push_array(force, point, self._L)
+        p = self.params
+        R, W, L, mb = self._R, self._W, self._L, self._mb
+        phi, dphi = q[0], dq[0]
+        s, c = math.sin(phi), math.cos(phi)
+        push_u = self._push_u(phi, pushes) if len(pushes) else None
+        dv, dw, ddphi = self._accel_u(phi, dphi, dq[1], dq[2], tau[0], tau[1], push_u)
+        qdd = self._qdd_from_u(dv, dw, ddphi)
+        v, w, _ = self.speed_map @ dq
+        tau_bar = tau + self._b * (dq[1:] - dphi)
+        tangential = -(p.wheel_inertia * qdd[1:] + tau_bar) / R
+        # body CoM acceleration in the heading frame
+        a_y = L * s * dw + 2.0 * L * c * dphi * w + v * w
+        a_z = -L * (s * ddphi + c * dphi * dphi)
+        # body rotational inertia torque (I α + ω × I ω), body-frame x and z components
+        ixx, iyy, izz = p.body_inertia_xx, p.body_inertia_yy, p.body_inertia_zz
+        t_x = ixx * (-c * dphi * w - s * dw) + (izz - iyy) * c * dphi * w
+        t_z = izz * (-s * dphi * w + c * dw) + (ixx - iyy) * s * dphi * w
+        roll_rate_of_momentum = c * t_x + s * t_z
+        fx_tot = fy_tot = fz_tot = moment_x = 0.0
+        for fx, fy, fz, px, py, pz in pushes:
+            up = c * pz - s * px
+            fy_tot += fy
+            fz_tot += fz
+            fx_tot += fx
+            moment_x += py * fz - up * fy
+        lateral = mb * a_y + 2.0 * p.wheel_mass * v * w - fy_tot
+        total_normal = p.total_mass * p.gravity + mb * a_z - fz_tot
+        difference = (2.0 / W) * (
+            R * lateral
+            + moment_x
+            - roll_rate_of_momentum
+            + mb * L * c * a_y
+            + p.wheel_inertia * w * (dq[1] + dq[2])
+        )
+        normal = np.array([0.5 * (total_normal + difference), 0.5 * (total_normal - difference)])
+        return GroundForces(tangential=tangential, normal=normal, lateral=float(lateral))
+
+    # --- linearization ------------------------------------------------------------------
+    def linearize(
+        self,
+        q: ArrayLike = (0.0, 0.0, 0.0),
+        dq: ArrayLike = (0.0, 0.0, 0.0),
+        tau: ArrayLike = (0.0, 0.0),
+        step: float = 1e-6,
+    ) -> tuple[FloatArray, FloatArray]:
+        """Return (A, B) of the linearization of ``[q, dq]`` dynamics by central differences.
+
+        The state is ``[φ, θ_r, θ_l, φ̇, θ̇_r, θ̇_l]``; A is (6, 6) and B is (6, 2).
+        """
+        q = _vector(q, 3, "q")
+        dq = _vector(dq, 3, "dq")
+        tau = _vector(tau, 2, "tau")
+        x0 = np.concatenate([q, dq])
+
+        def f(x: FloatArray, u: FloatArray) -> FloatArray:
+            return np.concatenate([x[3:], self.accelerations(x[:3], x[3:], u)])
+
+        A = np.zeros((6, 6))
+        B = np.zeros((6, 2))
+        for i in range(6):
+            e = np.zeros(6)
+            e[i] = step
+            A[:, i] = (f(x0 + e, tau) - f(x0 - e, tau)) / (2 * step)
+        for i in range(2):
+            e = np.zeros(2)
+            e[i] = step
+            B[:, i] = (f(x0, tau + e) - f(x0, tau - e)) / (2 * step)
+        return A, B

@@ -1,0 +1,161 @@
+"""Settings of the Dynamic Model Decomposition MPC, with the paper's defaults."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from twip.config_io import record_from_dict, record_to_dict
+from twip.exceptions import ParameterError
+
+#: TOML table that holds the controller settings in a configuration file.
+CONTROLLER_TABLE: str = "controller"
+
+FORMULATIONS: tuple[str, ...] = ("condensed", "sparse")
+LINEARIZATIONS: tuple[str, ...] = ("olqp", "jacobian")
+KINEMATICS_FORMS: tuple[str, ...] = ("velocity", "position")
+POSITION_REFERENCES: tuple[str, ...] = ("absolute", "relative")
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    r"""Settings of :class:`twip.mpc.DMDMPC`.
+
+    Attributes:
+        horizon: Number of horizon states N = 1 + T/Δt (k = 1..N; k = 1 is the
+            measurement). Inputs and ground forces exist for k = 1..N−1. Paper: 6.
+        sampling_period: Δt of the prediction model in [s]. Paper: 0.1.
+        control_period: Period of the control loop in [s]. Paper: 0.01 (100 Hz).
+        state_weights: Diagonal of Q in (18) for ``[s_b, z_b, ψ, φ, ṡ_b, ż_b, ψ̇, φ̇]``
+            in SI units (1/m², 1/rad², ...). The frozen pitch makes the gravity torque
+            constant over the horizon, so the pitch weight must dominate.
+        torque_weight: Diagonal of R in (18) in [1/(N·m)²].
+        load_split_weight: Weight on :math:`(v_r - v_l)^2` in [1/N²]. The model has no
+            roll, so the split of the vertical load between the wheels is not
+            determined; this tiny weight makes the problem strictly convex.
+        pitch_gain_p: k_p of the pitch reference (19) in [rad/m].
+        pitch_gain_d: k_d of (19) in [rad·s/m].
+        pitch_reference: Replace the reference's pitch column by (19). Without it the
+            robot neither brakes after a push nor holds a constant push.
+        pitch_reference_limit: Clip the pitch reference (19) to ±this lean in [rad];
+            ``None`` for no clipping. ``"friction"`` is not a number: use
+            :meth:`friction_limited` to set it to atan(μ_s).
+        position_reference: ``"absolute"``: s_b^ref is the integral of the commanded
+            velocity since the start (integral action, the robot returns to where it
+            was pushed from); ``"relative"``: only the commanded increments over the
+            horizon, from the measured s_b (no position memory).
+        linearization: ``"olqp"`` (the paper, ref. [16]) or ``"jacobian"`` for the
+            kinematics (22g–j).
+        linearization_radius: Half-width of the OLQP region of interest in [rad].
+        linearization_samples: Number of samples of the OLQP region.
+        couple_body_wheels: Impose (22i–j), which ties s_b to the wheels.
+        kinematics_form: Impose the kinematics (22) in their ``"velocity"`` form
+            (22b, d, f, h, j) or ``"position"`` form (22a, c, e, g, i), for k = 2..N.
+            Both forms at once, or the velocity form at k = 1, make the QP infeasible
+            whenever φ̇ ≠ 0 with OLQP gains: the measurement does not satisfy the
+            linearized rate relation.
+        friction_cone: Impose (23b).
+        motor_speed_limit: Impose (23d) for k = 2..N (at k = 1 it would constrain only
+            the measurement and can make the QP infeasible at once).
+        solver: Name of the QP solver (see :data:`twip.solvers.SOLVERS`). Dense solvers
+            (``daqp``, ``quadprog``) take the condensed form, sparse ones (``osqp``,
+            ``piqp``, ``clarabel``) the sparse form.
+        formulation: ``"condensed"`` (states and equalities eliminated, 3(N−1)
+            variables) or ``"sparse"`` (every variable of (17), the paper's form);
+            ``None`` (the default) takes the one the solver solves.
+        strict: Raise :class:`~twip.exceptions.SolverError` when a QP fails instead of
+            falling back.
+    """
+
+    horizon: int = 6
+    sampling_period: float = 0.1
+    control_period: float = 0.01
+    state_weights: tuple[float, ...] = (10.0, 0.0, 100.0, 1.0e4, 10.0, 0.0, 10.0, 3.0)
+    torque_weight: float = 0.1
+    load_split_weight: float = 1.0e-4
+    pitch_gain_p: float = 0.3
+    pitch_gain_d: float = 0.3
+    pitch_reference: bool = True
+    pitch_reference_limit: float | None = None
+    position_reference: str = "relative"
+    linearization: str = "olqp"
+    linearization_radius: float = 0.2
+    linearization_samples: int = 41
+    couple_body_wheels: bool = True
+    kinematics_form: str = "velocity"
+    friction_cone: bool = True
+    motor_speed_limit: bool = True
+    solver: str = "daqp"
+    formulation: str | None = None
+    strict: bool = False
+
+    def __post_init__(self) -> None:
+        def number(name: str, positive: bool = True) -> None:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ParameterError(name, value, "a real number")
+            if not math.isfinite(value) or (value <= 0 if positive else value < 0):
+                raise ParameterError(name, value, "a finite number " + ("> 0" if positive else ">= 0"))
+            object.__setattr__(self, name, float(value))
+
+        if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or self.horizon < 2:
+            raise ParameterError("horizon", self.horizon, "an integer N >= 2 (states k = 1..N)")
+        if (isinstance(self.linearization_samples, bool)
+                or not isinstance(self.linearization_samples, int)
+                or self.linearization_samples < 2):
+            raise ParameterError("linearization_samples", self.linearization_samples,
+                                 "an integer >= 2")
+        for name in ("sampling_period", "control_period", "linearization_radius"):
+            number(name)
+        for name in ("torque_weight", "load_split_weight"):
+            number(name)
+        for name in ("pitch_gain_p", "pitch_gain_d"):
+            number(name, positive=False)
+        if self.pitch_reference_limit is not None:
+            number("pitch_reference_limit")
+        try:
+            weights = tuple(float(w) for w in self.state_weights)
+        except (TypeError, ValueError):
+            raise ParameterError("state_weights", self.state_weights, "8 numbers >= 0") from None
+        if len(weights) != 8 or not all(math.isfinite(w) and w >= 0 for w in weights):
+            raise ParameterError(
+                "state_weights", self.state_weights,
+                "8 finite numbers >= 0 for [s_b, z_b, psi, phi, ds_b, dz_b, dpsi, dphi]",
+            )
+        object.__setattr__(self, "state_weights", weights)
+        if self.formulation is not None and self.formulation not in FORMULATIONS:
+            raise ParameterError("formulation", self.formulation,
+                                 f"one of {', '.join(FORMULATIONS)}, or unset")
+        for name, choices in (
+            ("linearization", LINEARIZATIONS),
+            ("kinematics_form", KINEMATICS_FORMS),
+            ("position_reference", POSITION_REFERENCES),
+        ):
+            if getattr(self, name) not in choices:
+                raise ParameterError(name, getattr(self, name), f"one of {', '.join(choices)}")
+        for name in ("pitch_reference", "couple_body_wheels", "friction_cone",
+                     "motor_speed_limit", "strict"):
+            if not isinstance(getattr(self, name), bool):
+                raise ParameterError(name, getattr(self, name), "true or false")
+        if not isinstance(self.solver, str):
+            raise ParameterError("solver", self.solver, "a solver name")
+        if self.sampling_period < self.control_period:
+            raise ParameterError(
+                "sampling_period", self.sampling_period,
+                f"at least the control period ({self.control_period} s)",
+            )
+
+    def replace(self, **changes: Any) -> MPCConfig:
+        """Return a copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the settings as a TOML-friendly dict (``None`` left out)."""
+        return record_to_dict(self)
+
+    @classmethod
+    def from_dict(cls, mapping: dict[str, Any]) -> MPCConfig:
+        """Build settings from a dict; missing keys take the defaults."""
+        return record_from_dict(cls, mapping, where=f"[{CONTROLLER_TABLE}]")

@@ -1,0 +1,283 @@
+r"""The paper's controller: Dynamic Model Decomposition MPC, one QP (24) per tick.
+
+Each tick: the pitch φ_c is measured and frozen over the horizon; the body model (8)
+is discretized exactly at φ_c (only the acceleration rows of :math:`B_b` change); the
+OLQP gains a*, b* of (22g–j) are computed at φ_c; the body reference's pitch column
+is replaced by (19); the QP (condensed or sparse, built once) is updated in place
+and solved; the first planned torques :math:`\tau^*[1]` are applied.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from twip.control import StepInfo
+from twip.decomposition import StackedModel, measured_state, stack_state
+from twip.exceptions import ConfigError, ShapeError, SolverError
+from twip.linearization import PitchLinearization
+from twip.mpc.condensed import CondensedQP
+from twip.mpc.config import MPCConfig
+from twip.mpc.horizon import TickData
+from twip.mpc.sparse import SparseQP
+from twip.params import RobotParams
+from twip.references import Body, ReferenceGenerator, check_body_reference
+from twip.simulation import Observation
+from twip.solvers import QPResult, build_solver, solver_formulation
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass
+class MPCStep:
+    """The record of the last tick of :class:`DMDMPC`.
+
+    Attributes:
+        torque: Applied torques ``[τ_r, τ_l]`` in [N·m].
+        status: Solver status in words.
+        success: Whether the QP was solved.
+        fallback: Whether the torque came from the fallback policy.
+        build_time_us: Time to update the QP in [µs] (tick data, matrices, vectors).
+        solve_time_us: Time in the solver in [µs].
+        iterations: Solver iterations (-1 if unknown).
+        pitch_reference: The pitch reference (19) for k = 1..N in [rad].
+        inputs: Planned stacked inputs (N−1, 10) ``[h_r, h_l, v_r, v_l, τ_r, τ_l, f_r,
+            f_l, n_r, n_l]`` in [N] and [N·m] (NaN after a failure).
+        states: Predicted stacked states (N, 20) ``[x_b, x_r, x_l]`` (NaN after a failure).
+    """
+
+    torque: FloatArray = field(default_factory=lambda: np.zeros(2))
+    status: str = "not run"
+    success: bool = False
+    fallback: bool = False
+    build_time_us: float = 0.0
+    solve_time_us: float = 0.0
+    iterations: int = -1
+    pitch_reference: FloatArray = field(default_factory=lambda: np.zeros(0))
+    inputs: FloatArray = field(default_factory=lambda: np.zeros((0, 10)))
+    states: FloatArray = field(default_factory=lambda: np.zeros((0, 20)))
+
+    @property
+    def body_states(self) -> FloatArray:
+        """Predicted body trajectory (N, 8) ``[s_b, z_b, ψ, φ, ṡ_b, ż_b, ψ̇, φ̇]``."""
+        return self.states[:, :8]
+
+    @property
+    def ground_forces(self) -> FloatArray:
+        """Planned ground forces (N−1, 4) ``[f_r, f_l, n_r, n_l]`` in [N]."""
+        return self.inputs[:, 6:10]
+
+
+class DMDMPC:
+    """Model predictive control by Dynamic Model Decomposition (Shen & Hong, Sec. III).
+
+    Args:
+        params: Robot parameters (the controller's model; limits and μ_s).
+        config: MPC settings; defaults are the paper's Section IV.
+
+    Example:
+        >>> ctrl = DMDMPC()
+        >>> x_ref = command_reference_horizon(0.0, 0.0, ctrl.config.horizon, 0.1)
+        >>> tau = ctrl.step([0.05, 0.0, 0.0], [0.0, 0.0, 0.0], x_ref)
+    """
+
+    name = "dmd-mpc"
+
+    def __init__(self, params: RobotParams | None = None, config: MPCConfig | None = None) -> None:
+        self.params = params if params is not None else RobotParams()
+        self.config = config if config is not None else MPCConfig()
+        cfg = self.config
+        solver_kind = solver_formulation(cfg.solver)
+        formulation = cfg.formulation or solver_kind
+        if formulation != solver_kind:
+            raise ConfigError(
+                f"solver {cfg.solver!r} solves the {solver_kind} formulation, but formulation "
+                f"= {formulation!r}; choose a {formulation} solver or unset formulation"
+            )
+        self.formulation = formulation
+        self.control_period = cfg.control_period
+        self.model = StackedModel(self.params, cfg.sampling_period, cfg.couple_body_wheels)
+        self.linearization = PitchLinearization(
+            self.params.axle_to_com, cfg.linearization, cfg.linearization_radius,
+            cfg.linearization_samples,
+        )
+        self.solver = build_solver(cfg.solver)
+        self._elapsed = cfg.sampling_period * np.arange(cfg.horizon)
+        self.qp: CondensedQP | SparseQP
+        if formulation == "condensed":
+            self.qp = CondensedQP(self.model, self.params, cfg)
+        else:
+            self.qp = SparseQP(self.model, self.params, cfg)
+            self.qp.update(self._tick(np.zeros(3), np.zeros(3), self._rest_reference(), None))
+            qp = self.qp
+            self.solver.setup(qp.P, qp.q, qp.A, qp.l, qp.u, qp.equality)
+        self.reset()
+
+    # --- bookkeeping ----------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the previous plan and the counters."""
+        self.last = MPCStep()
+        self.failure_count = 0
+        self.step_count = 0
+        self._plan: FloatArray | None = None  # planned torques (N-1, 2)
+        self._plan_index = 0
+
+    @property
+    def info(self) -> StepInfo:
+        """The last tick's report, in the controller-protocol form."""
+        last = self.last
+        return StepInfo(status=last.status, success=last.success, fallback=last.fallback,
+                        build_time_us=last.build_time_us, solve_time_us=last.solve_time_us)
+
+    @property
+    def last_pitch_reference(self) -> float:
+        """The pitch reference (19) at k = 1 of the last tick, in [rad]."""
+        ref = self.last.pitch_reference
+        return float(ref[0]) if len(ref) else math.nan
+
+    def _rest_reference(self) -> FloatArray:
+        ref = np.zeros((self.config.horizon, 8))
+        ref[:, Body.Z] = self.params.axle_to_com
+        return ref
+
+    # --- one tick ------------------------------------------------------------------------
+    def _tick(self, q: FloatArray, dq: FloatArray, x_ref: FloatArray, yaw: float | None
+              ) -> TickData:
+        cfg = self.config
+        measured = measured_state(self.params, q, dq, yaw)
+        body = measured.body
+        reference = x_ref.copy()
+        if cfg.position_reference == "relative":
+            reference[:, Body.S] += body[Body.S] - reference[0, Body.S]
+        if cfg.pitch_reference:  # eq. (19)
+            pitch = cfg.pitch_gain_p * (
+                reference[:, Body.S] - body[Body.S] - body[Body.DS] * self._elapsed
+            ) + cfg.pitch_gain_d * (reference[:, Body.DS] - body[Body.DS])
+            if cfg.pitch_reference_limit is not None:
+                np.clip(pitch, -cfg.pitch_reference_limit, cfg.pitch_reference_limit, out=pitch)
+            reference[:, Body.PHI] = pitch
+        phi_c = float(q[0])
+        gain_z, gain_s = self.linearization.gains(phi_c)
+        return TickData(
+            phi_c=phi_c,
+            gain_z=gain_z,
+            gain_s=gain_s,
+            state=stack_state(measured),
+            reference=reference,
+            acceleration=self.model.acceleration_matrix(phi_c),
+            kinematics=self.model.kinematics(gain_z, gain_s),
+        )
+
+    def step(self, q: ArrayLike, dq: ArrayLike, x_ref: ArrayLike, yaw: float | None = None
+             ) -> FloatArray:
+        """Solve one QP (24) and return the torques ``[τ_r, τ_l]`` in [N·m] to apply now.
+
+        Args:
+            q: ``[φ, θ_r, θ_l]`` in [rad].
+            dq: Their rates in [rad/s].
+            x_ref: Body reference (N, 8) ``[s_b, z_b, ψ, φ, ṡ_b, ż_b, ψ̇, φ̇]`` for
+                k = 1..N (k = 1 is now); its φ column is replaced by (19) unless
+                ``config.pitch_reference`` is off.
+            yaw: Measured yaw ψ in [rad]; default R/W (θ_r − θ_l) (4a).
+
+        Raises:
+            ShapeError: On wrong shapes or NaN/inf inputs.
+            SolverError: In strict mode, when the QP fails.
+        """
+        start = time.perf_counter()
+        q = _finite_vector(q, 3, "q = [phi, theta_r, theta_l]")
+        dq = _finite_vector(dq, 3, "dq = [dphi, dtheta_r, dtheta_l]")
+        x_ref = check_body_reference(x_ref, self.config.horizon)
+        if yaw is not None and not math.isfinite(yaw):
+            raise ShapeError(f"yaw = {yaw!r} is not finite")
+        tick = self._tick(q, dq, x_ref, yaw)
+        qp = self.qp
+        qp.update(tick)
+        if isinstance(qp, SparseQP):
+            self.solver.update(qp.q, qp.A.data, qp.l, qp.u)
+        built = time.perf_counter()
+        if isinstance(qp, CondensedQP):
+            result = self.solver.solve(qp.H, qp.g, qp.C, qp.cl, qp.cu, qp.lb, qp.ub)
+        else:
+            result = self.solver.solve()
+        solved = time.perf_counter()
+        torque = self._accept(result, tick)
+        self.last.build_time_us = (built - start) * 1e6
+        self.last.solve_time_us = (solved - built) * 1e6
+        self.step_count += 1
+        return torque
+
+    def _accept(self, result: QPResult, tick: TickData) -> FloatArray:
+        qp = self.qp
+        steps = self.config.horizon - 1
+        record = MPCStep(status=result.status, success=result.success,
+                         iterations=result.iterations,
+                         pitch_reference=tick.reference[:, Body.PHI].copy())
+        if result.success:
+            if isinstance(qp, CondensedQP):
+                inputs = qp.inputs(result.x)
+                states = _roll_out(self.model, tick, inputs)
+            else:
+                inputs = qp.inputs(result.x)
+                states = qp.states(result.x)
+            plan = inputs[:, 4:6].copy()
+            self._plan, self._plan_index = plan, 0
+            torque = plan[0].copy()
+            record.inputs, record.states = inputs, states
+        else:
+            self.failure_count += 1
+            if self.config.strict:
+                raise SolverError(
+                    f"QP failed with status {result.status!r} at phi_c = {tick.phi_c:.4f} rad "
+                    f"({self.config.solver}, {self.formulation})"
+                )
+            warnings.warn(f"DMD-MPC: QP failed ({result.status}); using the fallback torque",
+                          RuntimeWarning, stacklevel=3)
+            torque = self._fallback()
+            record.fallback = True
+            record.inputs = np.full((steps, 10), np.nan)
+            record.states = np.full((steps + 1, 20), np.nan)
+        limit = self.params.max_torque
+        np.clip(torque, -limit, limit, out=torque)
+        record.torque = torque
+        self.last = record
+        return torque.copy()
+
+    def _fallback(self) -> FloatArray:
+        """Return the previous plan shifted by the time since it was made, or zero."""
+        if self._plan is None:
+            return np.zeros(2)
+        self._plan_index += 1
+        ticks_per_step = self.config.sampling_period / self.config.control_period
+        index = min(int(self._plan_index / ticks_per_step), len(self._plan) - 1)
+        return self._plan[index].copy()
+
+    def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
+        """Controller protocol: sample the reference over the horizon and :meth:`step`."""
+        times = observation.time + self._elapsed
+        x_ref = reference.body_reference(times, observation.state)
+        return self.step(observation.q, observation.dq, x_ref, yaw=observation.psi)
+
+
+def _finite_vector(value: ArrayLike, size: int, name: str) -> FloatArray:
+    array = np.asarray(value, dtype=np.float64)
+    if array.shape != (size,):
+        raise ShapeError(f"{name} of shape {array.shape} does not match expected shape ({size},)")
+    if not np.all(np.isfinite(array)):
+        raise ShapeError(f"{name} = {array} holds NaN or inf")
+    return array
+
+
+def _roll_out(model: StackedModel, tick: TickData, inputs: FloatArray) -> FloatArray:
+    """Predicted stacked states (N, 20) from the measurement under ``inputs`` (9), (16)."""
+    B = model.input_matrix(tick.phi_c)
+    states = np.empty((len(inputs) + 1, len(tick.state)))
+    states[0] = tick.state
+    for k, u in enumerate(inputs):
+        states[k + 1] = model.A_d @ states[k] + B @ u + model.G_d
+    return states

@@ -1,0 +1,142 @@
+"""Physical parameters of a two-wheeled inverted pendulum robot.
+
+The defaults are Table I and Section IV of Shen & Hong, with two additions the paper
+does not give: the wheels' diametral inertia and the motors' viscous friction.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from twip.config_io import read_toml, record_from_dict, record_to_dict, write_toml
+from twip.exceptions import ParameterError
+
+#: TOML table that holds the robot parameters in a configuration file.
+ROBOT_TABLE: str = "robot"
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """Parameters of the robot, in SI units, validated when constructed.
+
+    Attributes:
+        body_mass: Body (pendulum) mass m_b in [kg].
+        wheel_mass: Mass m_w of each wheel in [kg].
+        body_inertia_xx: Body principal moment of inertia about its CoM, roll axis
+            (forward when upright), in [kg·m²].
+        body_inertia_yy: Body principal moment about the pitch axis (parallel to the
+            axle) in [kg·m²].
+        body_inertia_zz: Body principal moment about the body's long axis in [kg·m²].
+        wheel_inertia: Wheel moment of inertia I_w about the axle in [kg·m²].
+        wheel_diametral_inertia: Wheel moment of inertia about a diameter in [kg·m²].
+            Not in the paper; the default is the thin-disk value I_w/2. (m_w R²/4 =
+            0.00625 would break the rigid-body inequality I_w ≤ 2·I_diametral.)
+        wheel_distance: Distance W between the two wheels' contact points in [m].
+        axle_to_com: Distance L from the axle to the body CoM in [m].
+        wheel_radius: Wheel radius R in [m].
+        gravity: Gravitational acceleration g in [m/s²].
+        motor_viscous_friction: Viscous friction b of each motor in [N·m·s/rad],
+            acting on the motor's relative speed θ̇_j − φ̇: −b(θ̇_j − φ̇) on the wheel and
+            +b(θ̇_j − φ̇) on the body. The controller's model does not know it, so in
+            steady motion the body must lean into the motion for the model's gravity
+            torque to supply the friction torque (the paper's remark on Fig. 4): a
+            lean of about asin(2·b·v/(R·m_b·g·L)), 1.1° at 1.35 m/s with 0.05.
+        friction_coefficient: Static friction coefficient μ_s between wheel and ground.
+        max_torque: Motor torque limit τ_max in [N·m] (τ_min = −τ_max).
+        max_motor_speed: Motor speed limit ω_max in [rad/s] (ω_min = −ω_max).
+    """
+
+    body_mass: float = 15.0
+    wheel_mass: float = 2.5
+    body_inertia_xx: float = 1.56
+    body_inertia_yy: float = 1.26
+    body_inertia_zz: float = 0.33
+    wheel_inertia: float = 0.013
+    wheel_diametral_inertia: float = 0.0065
+    wheel_distance: float = 0.5
+    axle_to_com: float = 0.5
+    wheel_radius: float = 0.1
+    gravity: float = 9.81
+    motor_viscous_friction: float = 0.05
+    friction_coefficient: float = 0.8
+    max_torque: float = 12.0
+    max_motor_speed: float = 35.0
+
+    def __post_init__(self) -> None:
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ParameterError(field.name, value, "a real number")
+            if not math.isfinite(value):
+                raise ParameterError(field.name, value, "a finite number")
+            object.__setattr__(self, field.name, float(value))
+        nonnegative = {"motor_viscous_friction", "gravity"}
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            if field.name in nonnegative:
+                if value < 0.0:
+                    raise ParameterError(field.name, value, "a number >= 0")
+            elif value <= 0.0:
+                raise ParameterError(field.name, value, "a number > 0")
+        ixx, iyy, izz = self.body_inertia_xx, self.body_inertia_yy, self.body_inertia_zz
+        for name, big, a, b in (
+            ("body_inertia_xx", ixx, iyy, izz),
+            ("body_inertia_yy", iyy, izz, ixx),
+            ("body_inertia_zz", izz, ixx, iyy),
+        ):
+            if big > a + b:
+                raise ParameterError(
+                    name,
+                    big,
+                    f"at most the sum of the other two principal moments ({a + b:g} kg·m²); "
+                    "no rigid body has these inertias",
+                )
+        if self.wheel_inertia > 2.0 * self.wheel_diametral_inertia:
+            raise ParameterError(
+                "wheel_inertia",
+                self.wheel_inertia,
+                f"at most 2 × wheel_diametral_inertia = {2.0 * self.wheel_diametral_inertia:g}"
+                " kg·m² (a rigid axisymmetric wheel has I_axle <= 2·I_diametral)",
+            )
+
+    # --- derived quantities -------------------------------------------------------
+    @property
+    def total_mass(self) -> float:
+        """Mass of the whole robot, body and two wheels, in [kg]."""
+        return self.body_mass + 2.0 * self.wheel_mass
+
+    def replace(self, **changes: Any) -> RobotParams:
+        """Return a copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    # --- files -------------------------------------------------------------------
+    def to_dict(self) -> dict[str, float]:
+        """Return the parameters as a plain dict of floats."""
+        return record_to_dict(self)
+
+    @classmethod
+    def from_dict(cls, mapping: dict[str, Any]) -> RobotParams:
+        """Build parameters from a dict; missing keys take the defaults.
+
+        Raises:
+            ConfigError: On an unknown key.
+            ParameterError: On an invalid value.
+        """
+        return record_from_dict(cls, mapping, where=f"[{ROBOT_TABLE}]")
+
+    def to_toml(self, path: str | Path) -> None:
+        """Write the parameters to ``path`` as a TOML file with a ``[robot]`` table."""
+        write_toml(path, {ROBOT_TABLE: self.to_dict()})
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> RobotParams:
+        """Read parameters from the ``[robot]`` table of a TOML file.
+
+        A file without a ``[robot]`` table is read as a flat list of parameters.
+        """
+        document = read_toml(path)
+        return cls.from_dict(document.get(ROBOT_TABLE, document))

@@ -1,0 +1,585 @@
+"""The paper's experiments (Section IV) as data, by name, and how to run one.
+
+A :class:`Scenario` is a frozen record: duration, initial pitch, pushes, reference,
+robot-parameter overrides, controller name and settings, and the seed of its random
+pushes. :data:`SCENARIOS` holds the built-in ones by name; every scenario can be saved
+to and loaded from TOML (a ``[scenario]`` table), and a run's ``config.toml`` (the
+scenario plus the full ``[robot]`` table, see :func:`build_run_config`) reproduces it
+exactly. Where the paper leaves a choice open, the definition's ``description`` says
+what was chosen.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from twip.closed_loop import RunLog, run_closed_loop
+from twip.config_io import read_toml, record_from_dict, record_to_dict, write_toml
+from twip.control import Controller
+from twip.controllers import CONTROLLERS, DEFAULT_CONTROLLER, build_controller
+from twip.disturbances import Push
+from twip.exceptions import ConfigError, ParameterError, ScenarioError
+from twip.params import ROBOT_TABLE, RobotParams
+from twip.paths import ArcPath, PurePursuitReference, build_yaw_rate_reference
+from twip.references import CommandReference, Profile, ReferenceGenerator
+from twip.simulation import Plant, TWIPPlant, make_state
+
+#: TOML table that holds a scenario.
+SCENARIO_TABLE: str = "scenario"
+#: Push directions: the sign of the forward force, or a seeded random sign.
+PUSH_DIRECTIONS: tuple[str, ...] = ("forward", "backward", "random")
+#: Kinds of reference a scenario can ask for.
+REFERENCE_KINDS: tuple[str, ...] = ("command", "path", "path-feedback")
+
+
+def _check_number(name: str, value: object, *, minimum: float | None = None,
+                  strict: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ParameterError(name, value, "a finite number")
+    value = float(value)
+    if minimum is not None and (value <= minimum if strict else value < minimum):
+        raise ParameterError(name, value, f"a number {'>' if strict else '>='} {minimum:g}")
+    return value
+
+
+@dataclass(frozen=True)
+class PushSpec:
+    """A train of equal pushes at the given start times, as data.
+
+    Attributes:
+        times: Start time of each push in [s].
+        force: Force magnitude in [N], horizontal, along the heading.
+        duration: Duration of each push in [s].
+        direction: ``"forward"``, ``"backward"``, or ``"random"`` (each push forward
+            or backward with probability 1/2, drawn from the scenario's seed).
+        height: Application point along the body's long axis in [m]; None for the
+            top of the body, 2L.
+        lateral_offset: Each push's point is offset sideways by a uniform random
+            amount within ± this, in [m] (0: on the centre line).
+    """
+
+    times: tuple[float, ...]
+    force: float
+    duration: float
+    direction: str = "forward"
+    height: float | None = None
+    lateral_offset: float = 0.0
+
+    def __post_init__(self) -> None:
+        times = tuple(_check_number("pushes.times", t, minimum=0.0) for t in self.times)
+        object.__setattr__(self, "times", times)
+        object.__setattr__(self, "force", _check_number("pushes.force", self.force, minimum=0.0))
+        object.__setattr__(
+            self, "duration", _check_number("pushes.duration", self.duration, minimum=0.0, strict=True)
+        )
+        if self.direction not in PUSH_DIRECTIONS:
+            raise ParameterError("pushes.direction", self.direction, f"one of {PUSH_DIRECTIONS}")
+        if self.height is not None:
+            object.__setattr__(self, "height", _check_number("pushes.height", self.height))
+        object.__setattr__(
+            self,
+            "lateral_offset",
+            _check_number("pushes.lateral_offset", self.lateral_offset, minimum=0.0),
+        )
+
+    def build(self, params: RobotParams, rng: np.random.Generator) -> list[Push]:
+        """Return the pushes, drawing random directions and offsets from ``rng``."""
+        height = 2.0 * params.axle_to_com if self.height is None else self.height
+        out = []
+        for start in self.times:
+            sign = {"forward": 1.0, "backward": -1.0}.get(self.direction)
+            if sign is None:
+                sign = 1.0 if rng.random() < 0.5 else -1.0
+            offset = rng.uniform(-self.lateral_offset, self.lateral_offset) if self.lateral_offset else 0.0
+            out.append(
+                Push(
+                    force=(sign * self.force, 0.0, 0.0),
+                    point=(0.0, float(offset), height),
+                    start=start,
+                    duration=self.duration,
+                )
+            )
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the spec as a TOML-ready dict."""
+        return record_to_dict(self)
+
+    @classmethod
+    def from_dict(cls, mapping: Mapping[str, Any]) -> PushSpec:
+        """Build a spec from a dict (``times``, ``force`` and ``duration`` required)."""
+        return record_from_dict(cls, mapping, where="[[scenario.pushes]]")
+
+
+def _profile_to_dict(profile: Profile) -> dict[str, list[float]]:
+    return {"times": list(profile.times), "values": list(profile.values)}
+
+
+def _profile_from_dict(mapping: Any, where: str) -> Profile:
+    if isinstance(mapping, Profile):
+        return mapping
+    if isinstance(mapping, (int, float)) and not isinstance(mapping, bool):
+        return Profile.constant(float(mapping))
+    return record_from_dict(Profile, mapping, where=where)
+
+
+@dataclass(frozen=True)
+class ReferenceSpec:
+    """What the robot is asked to do.
+
+    Attributes:
+        kind: ``"command"``: forward-velocity and yaw-rate profiles;
+            ``"path"``: the paper's open-loop conversion of ``path`` into a yaw-rate
+            reference at constant speed (no position feedback);
+            ``"path-feedback"``: pure pursuit on the measured position.
+        forward_velocity: Forward-velocity command in [m/s] (kind ``"command"``).
+        yaw_rate: Yaw-rate command in [rad/s] (kind ``"command"``).
+        path: The path (path kinds).
+        speed: Forward speed along the path in [m/s] (path kinds).
+        start_time: Time the robot sets off along the path in [s] (path kinds).
+        lookahead: Pure-pursuit lookahead in [m] (kind ``"path-feedback"``).
+    """
+
+    kind: str = "command"
+    forward_velocity: Profile = Profile()
+    yaw_rate: Profile = Profile()
+    path: ArcPath = ArcPath()
+    speed: float = 0.5
+    start_time: float = 1.0
+    lookahead: float = 0.4
+
+    def __post_init__(self) -> None:
+        if self.kind not in REFERENCE_KINDS:
+            raise ParameterError("reference.kind", self.kind, f"one of {REFERENCE_KINDS}")
+        for name in ("speed", "start_time", "lookahead"):
+            object.__setattr__(self, name, _check_number(f"reference.{name}", getattr(self, name)))
+
+    @property
+    def uses_path(self) -> bool:
+        """Whether the reference follows :attr:`path`."""
+        return self.kind != "command"
+
+    def build(self, params: RobotParams) -> ReferenceGenerator:
+        """Return the reference generator for a robot of ``params``."""
+        height = params.axle_to_com
+        if self.kind == "command":
+            return CommandReference(self.forward_velocity, self.yaw_rate, com_height=height)
+        if self.kind == "path":
+            return build_yaw_rate_reference(self.path, self.speed, self.start_time, height)
+        return PurePursuitReference(self.path, self.speed, self.start_time, self.lookahead, height)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the fields that matter for :attr:`kind` as a TOML-ready dict."""
+        if self.kind == "command":
+            return {
+                "kind": self.kind,
+                "forward_velocity": _profile_to_dict(self.forward_velocity),
+                "yaw_rate": _profile_to_dict(self.yaw_rate),
+            }
+        out: dict[str, Any] = {
+            "kind": self.kind,
+            "speed": self.speed,
+            "start_time": self.start_time,
+            "path": self.path.to_dict(),
+        }
+        if self.kind == "path-feedback":
+            out["lookahead"] = self.lookahead
+        return out
+
+    @classmethod
+    def from_dict(cls, mapping: Mapping[str, Any]) -> ReferenceSpec:
+        """Build a spec from a dict; missing keys take the defaults."""
+        if not isinstance(mapping, Mapping):
+            raise ConfigError(f"[scenario.reference]: expected a table, got {mapping!r}")
+        values = dict(mapping)
+        for key in ("forward_velocity", "yaw_rate"):
+            if key in values:
+                values[key] = _profile_from_dict(values[key], f"[scenario.reference.{key}]")
+        if "path" in values and not isinstance(values["path"], ArcPath):
+            values["path"] = ArcPath.from_dict(values["path"])
+        return record_from_dict(cls, values, where="[scenario.reference]")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One experiment: everything needed to run it again.
+
+    Attributes:
+        name: Short name (the registry key), e.g. ``"station-keeping"``.
+        description: What the scenario shows and the choices made where the paper
+            is silent.
+        duration: Simulated duration in [s].
+        initial_pitch: Pitch the robot is released at, at rest, in [rad].
+        pushes: Push trains (see :class:`PushSpec`).
+        reference: What the robot is asked to do.
+        robot: Overrides of :class:`~twip.params.RobotParams` fields (SI units).
+        controller: Controller name, a key of :data:`twip.controllers.CONTROLLERS`.
+        controller_settings: Settings per controller name (the one for
+            :attr:`controller` is used; a missing one means the defaults).
+        seed: Seed of the random pushes.
+    """
+
+    name: str
+    description: str
+    duration: float
+    initial_pitch: float = 0.0
+    pushes: tuple[PushSpec, ...] = ()
+    reference: ReferenceSpec = ReferenceSpec()
+    robot: Mapping[str, float] = field(default_factory=dict, hash=False)
+    controller: str = DEFAULT_CONTROLLER
+    controller_settings: Mapping[str, Mapping[str, Any]] = field(
+        default_factory=dict, hash=False
+    )
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ParameterError("scenario.name", self.name, "a non-empty string")
+        object.__setattr__(
+            self, "duration", _check_number("scenario.duration", self.duration, minimum=0.0, strict=True)
+        )
+        object.__setattr__(
+            self, "initial_pitch", _check_number("scenario.initial_pitch", self.initial_pitch)
+        )
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ParameterError("scenario.seed", self.seed, "an integer >= 0")
+        object.__setattr__(self, "pushes", tuple(self.pushes))
+        object.__setattr__(self, "robot", dict(self.robot))
+        object.__setattr__(
+            self,
+            "controller_settings",
+            {str(k): dict(v) for k, v in dict(self.controller_settings).items()},
+        )
+
+    # --- building the run ----------------------------------------------------------------
+    def build_params(self) -> RobotParams:
+        """Return the robot parameters: the defaults with :attr:`robot` applied."""
+        return RobotParams.from_dict(dict(self.robot))
+
+    def build_pushes(self, params: RobotParams | None = None) -> tuple[Push, ...]:
+        """Return the pushes, random parts drawn from :attr:`seed`, sorted by start."""
+        params = params if params is not None else self.build_params()
+        rng = np.random.default_rng(self.seed)
+        pushes = [push for spec in self.pushes for push in spec.build(params, rng)]
+        return tuple(sorted(pushes, key=lambda p: p.start))
+
+    def build_reference(self, params: RobotParams | None = None) -> ReferenceGenerator:
+        """Return the reference generator."""
+        return self.reference.build(params if params is not None else self.build_params())
+
+    def build_path(self) -> ArcPath | None:
+        """Return the path the robot follows, or None."""
+        return self.reference.path if self.reference.uses_path else None
+
+    def settings(self) -> dict[str, Any]:
+        """Return the settings of :attr:`controller` (empty: the defaults)."""
+        return dict(self.controller_settings.get(self.controller, {}))
+
+    def build_controller(self, params: RobotParams | None = None) -> Controller:
+        """Return a new controller :attr:`controller` with :meth:`settings`."""
+        params = params if params is not None else self.build_params()
+        return build_controller(self.controller, params, self.settings())
+
+    def initial_state(self) -> NDArray[np.float64]:
+        """Return the full initial state (9,): at rest, pitched by :attr:`initial_pitch`."""
+        return make_state(self.initial_pitch)
+
+    def replace(self, **changes: Any) -> Scenario:
+        """Return a copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def with_overrides(
+        self,
+        *,
+        controller: str | None = None,
+        seed: int | None = None,
+        duration: float | None = None,
+        solver: str | None = None,
+    ) -> Scenario:
+        """Return a copy with command-line overrides applied.
+
+        ``solver`` is written into the settings of the (possibly new) controller as
+        ``settings["solver"]``.
+
+        Raises:
+            ConfigError: If ``controller`` is not registered.
+        """
+        changes: dict[str, Any] = {}
+        if controller is not None:
+            if controller not in CONTROLLERS:
+                raise ConfigError(
+                    f"unknown controller {controller!r}; valid choices are: "
+                    f"{', '.join(sorted(CONTROLLERS))}"
+                )
+            changes["controller"] = controller
+        if seed is not None:
+            changes["seed"] = seed
+        if duration is not None:
+            changes["duration"] = duration
+        scenario = self.replace(**changes) if changes else self
+        if solver is not None:
+            settings = {k: dict(v) for k, v in scenario.controller_settings.items()}
+            settings.setdefault(scenario.controller, {})["solver"] = solver
+            scenario = scenario.replace(controller_settings=settings)
+        return scenario
+
+    # --- files -----------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """Return the scenario as a TOML-ready dict (the ``[scenario]`` table)."""
+        out: dict[str, Any] = {
+            "name": self.name,
+            "description": self.description,
+            "duration": self.duration,
+            "initial_pitch": self.initial_pitch,
+            "seed": self.seed,
+            "controller": self.controller,
+            "reference": self.reference.to_dict(),
+        }
+        if self.pushes:
+            out["pushes"] = [spec.to_dict() for spec in self.pushes]
+        if self.robot:
+            out["robot"] = dict(self.robot)
+        if self.controller_settings:
+            out["controller_settings"] = {k: dict(v) for k, v in self.controller_settings.items()}
+        return out
+
+    @classmethod
+    def from_dict(cls, mapping: Mapping[str, Any]) -> Scenario:
+        """Build a scenario from a ``[scenario]`` table.
+
+        Raises:
+            ConfigError: On unknown or missing keys.
+            ParameterError: On invalid values.
+        """
+        if not isinstance(mapping, Mapping):
+            raise ConfigError(f"[{SCENARIO_TABLE}]: expected a table, got {mapping!r}")
+        values = dict(mapping)
+        if "pushes" in values:
+            pushes = values["pushes"]
+            if not isinstance(pushes, list):
+                raise ConfigError("[scenario] pushes: expected an array of tables [[scenario.pushes]]")
+            values["pushes"] = tuple(PushSpec.from_dict(p) for p in pushes)
+        if "reference" in values:
+            values["reference"] = ReferenceSpec.from_dict(values["reference"])
+        for key in ("robot", "controller_settings"):
+            if key in values and not isinstance(values[key], Mapping):
+                raise ConfigError(f"[scenario.{key}]: expected a table, got {values[key]!r}")
+        return record_from_dict(cls, values, where=f"[{SCENARIO_TABLE}]")
+
+    def to_toml(self, path: str | Path) -> None:
+        """Write the scenario to ``path`` as a ``[scenario]`` table."""
+        write_toml(path, {SCENARIO_TABLE: self.to_dict()})
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> Scenario:
+        """Read a scenario from a TOML file's ``[scenario]`` table.
+
+        A ``[robot]`` table, as in a run's ``config.toml``, replaces the scenario's
+        robot overrides (it holds every parameter of the run).
+
+        Raises:
+            ConfigError: If the file cannot be read or has no ``[scenario]`` table.
+        """
+        document = read_toml(path)
+        if SCENARIO_TABLE not in document:
+            raise ConfigError(
+                f"config file {str(path)!r} has no [{SCENARIO_TABLE}] table; "
+                f"tables found: {', '.join(document) or 'none'}"
+            )
+        scenario = cls.from_dict(document[SCENARIO_TABLE])
+        if ROBOT_TABLE in document:
+            robot = document[ROBOT_TABLE]
+            RobotParams.from_dict(robot)  # validate now, with the [robot] table's name
+            scenario = scenario.replace(robot=dict(robot))
+        return scenario
+
+
+# --- the built-in scenarios ----------------------------------------------------------------
+_STATION_KEEPING = Scenario(
+    name="station-keeping",
+    description=(
+        "Fig. 2/3: balance in place after release at phi = 0.1 rad; 120 N pushes for "
+        "100 ms at the top of the body (0, y, 2L) every 2 s from t = 2 s to t = 12 s "
+        "inclusive (6 pushes; 'until t = 12 s' read as including 12 s), each forward or "
+        "backward at random and offset sideways uniformly within +-0.03 m (a yaw "
+        "disturbance), seeded; then a constant 25 N forward push at the top of the body "
+        "from 14 s to 18 s; 20 s in all."
+    ),
+    duration=20.0,
+    initial_pitch=0.1,
+    pushes=(
+        PushSpec(
+            times=(2.0, 4.0, 6.0, 8.0, 10.0, 12.0),
+            force=120.0,
+            duration=0.1,
+            direction="random",
+            lateral_offset=0.03,
+        ),
+        PushSpec(times=(14.0,), force=25.0, duration=4.0, direction="forward"),
+    ),
+)
+
+_VELOCITY_TRACKING = Scenario(
+    name="velocity-tracking",
+    description=(
+        "Fig. 4: forward-velocity steps of 0.45 m/s at 1, 3 and 5 s up to 1.35 m/s, held "
+        "until 8 s and ramped to zero by 9 s; from 11 s a constant -0.5 m/s to the end "
+        "with a triangular yaw-rate reference from 0 at 11 s to a peak of 0.5 rad/s at "
+        "15 s and back to 0 at 19 s (the amplitude is not in the paper); motor viscous "
+        "friction 0.05 N m s/rad in the plant; 20 s."
+    ),
+    duration=20.0,
+    reference=ReferenceSpec(
+        kind="command",
+        forward_velocity=Profile(
+            (0.0, 1.0, 1.0, 3.0, 3.0, 5.0, 5.0, 8.0, 9.0, 11.0, 11.0),
+            (0.0, 0.0, 0.45, 0.45, 0.9, 0.9, 1.35, 1.35, 0.0, 0.0, -0.5),
+        ),
+        yaw_rate=Profile((0.0, 11.0, 15.0, 19.0), (0.0, 0.0, 0.5, 0.0)),
+    ),
+)
+
+_PATH_DESCRIPTION = (
+    "four quarter circles of radius 1.43 m, left, right, right, left, from the origin "
+    "heading +x (an S-like bump 5.72 m long and 2.86 m high; the paper's Fig. 5 shape "
+    "is not in the text), driven at 0.5 m/s from t = 1 s (8.98 m, 18 s), then stop; 21 s."
+)
+
+_PATH_FOLLOWING = Scenario(
+    name="path-following",
+    description=(
+        "Fig. 5/6: the path converted open loop into a yaw-rate reference of +-v/r "
+        "per arc, no position feedback (like the paper): " + _PATH_DESCRIPTION
+    ),
+    duration=21.0,
+    reference=ReferenceSpec(kind="path", path=ArcPath(), speed=0.5, start_time=1.0),
+)
+
+_PATH_FOLLOWING_FEEDBACK = Scenario(
+    name="path-following-feedback",
+    description=(
+        "Fig. 5/6 with position feedback (not in the paper): pure pursuit on the "
+        "measured x, y with a 0.4 m lookahead sets the yaw-rate reference: " + _PATH_DESCRIPTION
+    ),
+    duration=21.0,
+    reference=ReferenceSpec(
+        kind="path-feedback", path=ArcPath(), speed=0.5, start_time=1.0, lookahead=0.4
+    ),
+)
+
+#: The built-in scenarios by name.
+SCENARIOS: dict[str, Scenario] = {
+    s.name: s
+    for s in (_STATION_KEEPING, _VELOCITY_TRACKING, _PATH_FOLLOWING, _PATH_FOLLOWING_FEEDBACK)
+}
+
+
+def register_scenario(scenario: Scenario, *, overwrite: bool = False) -> None:
+    """Add ``scenario`` to :data:`SCENARIOS` under its name.
+
+    Raises:
+        ScenarioError: If the name is taken and ``overwrite`` is False.
+    """
+    if scenario.name in SCENARIOS and not overwrite:
+        raise ScenarioError(f"a scenario named {scenario.name!r} is already registered")
+    SCENARIOS[scenario.name] = scenario
+
+
+def get_scenario(name: str) -> Scenario:
+    """Return the registered scenario ``name``.
+
+    Raises:
+        ScenarioError: If there is none (the message lists the valid names).
+    """
+    try:
+        return SCENARIOS[name]
+    except KeyError:
+        raise ScenarioError(
+            f"unknown scenario {name!r}; valid choices are: {', '.join(SCENARIOS)}"
+        ) from None
+
+
+# --- running ---------------------------------------------------------------------------------
+@dataclass
+class ScenarioRun:
+    """A finished run of a scenario and what it was built from.
+
+    Attributes:
+        scenario: The scenario as run (overrides applied).
+        params: Robot parameters of the plant and the controller.
+        pushes: The pushes, random parts drawn.
+        path: The path, or None.
+        controller: The controller after the run.
+        log: The closed-loop log.
+    """
+
+    scenario: Scenario
+    params: RobotParams
+    pushes: tuple[Push, ...]
+    path: ArcPath | None
+    controller: Controller
+    log: RunLog
+
+
+def run_scenario(
+    scenario: Scenario,
+    *,
+    plant: Plant | None = None,
+    controller: Controller | None = None,
+    progress: Callable[[float, float], None] | None = None,
+) -> ScenarioRun:
+    """Build and run a scenario in the closed loop.
+
+    Args:
+        scenario: The scenario.
+        plant: The plant; a :class:`~twip.simulation.TWIPPlant` with the scenario's
+            robot parameters if None.
+        controller: The controller; built from the scenario if None.
+        progress: Called after every tick with ``(time, duration)`` in [s].
+    """
+    params = scenario.build_params()
+    plant = plant if plant is not None else TWIPPlant(params)
+    controller = controller if controller is not None else scenario.build_controller(params)
+    pushes = scenario.build_pushes(params)
+    path = scenario.build_path()
+    log = run_closed_loop(
+        plant,
+        controller,
+        scenario.build_reference(params),
+        scenario.duration,
+        pushes=pushes,
+        initial_state=scenario.initial_state(),
+        progress=progress,
+        path=path,
+    )
+    return ScenarioRun(scenario, params, pushes, path, controller, log)
+
+
+def resolved_settings(controller: Controller, fallback: Mapping[str, Any]) -> dict[str, Any]:
+    """Return the controller's full settings (its ``config`` record), else ``fallback``."""
+    config = getattr(controller, "config", None)
+    if config is not None and dataclasses.is_dataclass(config) and not isinstance(config, type):
+        return record_to_dict(config)
+    return dict(fallback)
+
+
+def build_run_config(run: ScenarioRun) -> dict[str, Any]:
+    """Return the document of a run's ``config.toml``: ``[scenario]`` and ``[robot]``.
+
+    The active controller's settings are its full resolved settings, and ``[robot]``
+    holds every parameter, so that ``twip run --config config.toml`` repeats the run
+    exactly even if defaults change.
+    """
+    scenario = run.scenario
+    settings = {k: dict(v) for k, v in scenario.controller_settings.items()}
+    settings[scenario.controller] = resolved_settings(run.controller, scenario.settings())
+    scenario = scenario.replace(controller_settings=settings)
+    return {SCENARIO_TABLE: scenario.to_dict(), ROBOT_TABLE: run.params.to_dict()}

@@ -1,0 +1,233 @@
+"""Plants: what the controller acts on, behind one small protocol.
+
+A :class:`Plant` is reset to a state, stepped over a control period with torques held
+constant (zero-order hold) and a list of pushes, and observed. :class:`TWIPPlant` is
+the built-in plant: the full-order model of :mod:`twip.model` integrated by
+``scipy.integrate.solve_ivp`` (RK45 by default, like the paper's ode45), with every
+push start and end on an integration boundary so that a 100 ms push lasts exactly
+100 ms. Other plants (MuJoCo, a real robot) implement the same protocol.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.integrate import solve_ivp
+
+from twip.disturbances import Push, breakpoints, push_rows
+from twip.exceptions import ParameterError, ShapeError, TwipError
+from twip.model import DQ_SLICE, Q_SLICE, STATE_SIZE, GroundForces, State, TWIPModel
+from twip.params import RobotParams
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What a plant reports after a step, in the paper's conventions.
+
+    Attributes:
+        time: Plant time in [s].
+        state: Full state (9,) ordered as :class:`twip.model.State`: x, y in [m],
+            ψ, φ, θ_r, θ_l in [rad], then φ̇, θ̇_r, θ̇_l in [rad/s].
+        ground: Ground reaction forces at the end of the step, or None if unknown.
+        slip: Slip speed of each wheel's contact ``[right, left]`` in [m/s]
+            (zero on the ideal rolling model).
+        applied_torque: Torques the plant actually applied (after saturation) in [N·m].
+    """
+
+    time: float
+    state: FloatArray
+    ground: GroundForces | None = None
+    slip: FloatArray = field(default_factory=lambda: np.zeros(2))
+    applied_torque: FloatArray = field(default_factory=lambda: np.zeros(2))
+
+    @property
+    def q(self) -> FloatArray:
+        """Generalized coordinates ``[φ, θ_r, θ_l]`` in [rad]."""
+        return self.state[Q_SLICE]
+
+    @property
+    def dq(self) -> FloatArray:
+        """Generalized velocities in [rad/s]."""
+        return self.state[DQ_SLICE]
+
+    @property
+    def phi(self) -> float:
+        """Pitch in [rad]; positive leans forward."""
+        return float(self.state[State.PHI])
+
+    @property
+    def psi(self) -> float:
+        """Yaw in [rad]; positive counter-clockwise seen from above."""
+        return float(self.state[State.PSI])
+
+    @property
+    def position(self) -> FloatArray:
+        """Axle-midpoint position ``[x, y]`` in [m]."""
+        return self.state[[State.X, State.Y]]
+
+
+@runtime_checkable
+class Plant(Protocol):
+    """The protocol every plant implements (built-in model, MuJoCo, a real robot)."""
+
+    params: RobotParams
+
+    @property
+    def time(self) -> float:
+        """Current plant time in [s]."""
+        ...
+
+    def reset(self, state: ArrayLike, time: float = 0.0) -> Observation:
+        """Put the plant in ``state`` (9,) at ``time`` in [s] and observe it."""
+        ...
+
+    def step(self, tau: ArrayLike, duration: float, pushes: Sequence[Push] = ()) -> Observation:
+        """Apply torques ``tau`` in [N·m] for ``duration`` in [s] under ``pushes``."""
+        ...
+
+    def observe(self) -> Observation:
+        """Return the current observation without advancing time."""
+        ...
+
+
+def make_state(
+    phi: float = 0.0,
+    *,
+    x: float = 0.0,
+    y: float = 0.0,
+    psi: float = 0.0,
+    theta: tuple[float, float] = (0.0, 0.0),
+    dphi: float = 0.0,
+    dtheta: tuple[float, float] = (0.0, 0.0),
+) -> FloatArray:
+    """Return a full state (9,): pitch ``phi`` in [rad], positions in [m], rates in [rad/s]."""
+    state = np.zeros(STATE_SIZE)
+    state[State.X], state[State.Y], state[State.PSI] = x, y, psi
+    state[State.PHI] = phi
+    state[State.THETA_R], state[State.THETA_L] = theta
+    state[State.DPHI] = dphi
+    state[State.DTHETA_R], state[State.DTHETA_L] = dtheta
+    return state
+
+
+def check_state(state: ArrayLike) -> FloatArray:
+    """Return ``state`` as a finite (9,) float array or raise :class:`ShapeError`."""
+    array = np.array(state, dtype=np.float64)
+    if array.shape != (STATE_SIZE,):
+        raise ShapeError(
+            f"plant state of shape {array.shape} does not match the state size ({STATE_SIZE},): "
+            "[x, y, psi, phi, theta_r, theta_l, dphi, dtheta_r, dtheta_l]"
+        )
+    if not np.all(np.isfinite(array)):
+        raise ShapeError(f"plant state {array} holds NaN or inf")
+    return array
+
+
+class IntegrationError(TwipError, RuntimeError):
+    """The plant's ODE integration failed."""
+
+
+class TWIPPlant:
+    """The built-in plant: the full-order model integrated with ``solve_ivp``.
+
+    Args:
+        params: Robot parameters.
+        method: ``solve_ivp`` method, ``"RK45"`` (the paper's ode45) by default.
+        rtol: Relative tolerance of the integrator.
+        atol: Absolute tolerance of the integrator.
+        saturate: Clip torques to ``±params.max_torque`` as a real motor would.
+    """
+
+    def __init__(
+        self,
+        params: RobotParams | None = None,
+        *,
+        method: str = "RK45",
+        rtol: float = 1e-7,
+        atol: float = 1e-9,
+        saturate: bool = True,
+    ) -> None:
+        self.params = params if params is not None else RobotParams()
+        self.model = TWIPModel(self.params)
+        if not (rtol > 0 and atol > 0):
+            raise ParameterError("rtol/atol", (rtol, atol), "positive tolerances")
+        self.method = method
+        self.rtol = rtol
+        self.atol = atol
+        self.saturate = saturate
+        self._state = np.zeros(STATE_SIZE)
+        self._time = 0.0
+        self._ground: GroundForces | None = None
+        self._applied = np.zeros(2)
+        self.reset(self._state)
+
+    @property
+    def time(self) -> float:
+        """Current plant time in [s]."""
+        return self._time
+
+    def reset(self, state: ArrayLike, time: float = 0.0) -> Observation:
+        """Put the plant in ``state`` (9,) at ``time`` in [s]."""
+        self._state = check_state(state)
+        self._time = float(time)
+        self._applied = np.zeros(2)
+        self._ground = self.model.ground_forces(
+            self._state[Q_SLICE], self._state[DQ_SLICE], self._applied
+        )
+        return self.observe()
+
+    def observe(self) -> Observation:
+        """Return the current observation."""
+        return Observation(
+            time=self._time,
+            state=self._state.copy(),
+            ground=self._ground,
+            applied_torque=self._applied.copy(),
+        )
+
+    def step(self, tau: ArrayLike, duration: float, pushes: Sequence[Push] = ()) -> Observation:
+        """Integrate over ``duration`` in [s] with torques ``tau`` in [N·m] held constant.
+
+        Raises:
+            ShapeError: If ``tau`` is not two finite numbers.
+            IntegrationError: If the integrator fails.
+        """
+        tau = np.array(tau, dtype=np.float64)
+        if tau.shape != (2,) or not np.all(np.isfinite(tau)):
+            raise ShapeError(f"torques {tau!r}: expected 2 finite numbers [tau_r, tau_l] in N·m")
+        if not duration > 0:
+            raise ParameterError("duration", duration, "a step duration > 0 s")
+        if self.saturate:
+            limit = self.params.max_torque
+            tau = np.clip(tau, -limit, limit)
+        t0, t1 = self._time, self._time + duration
+        state = self._state
+        edges = breakpoints(pushes, t0, t1)
+        rows = push_rows(pushes, t0)
+        for a, b in zip(edges[:-1], edges[1:], strict=True):
+            rows = push_rows(pushes, 0.5 * (a + b))
+            result = solve_ivp(
+                self.model.state_derivative,
+                (a, b),
+                state,
+                method=self.method,
+                rtol=self.rtol,
+                atol=self.atol,
+                args=(tau, rows),
+            )
+            if not result.success:
+                raise IntegrationError(f"integration failed on [{a}, {b}] s: {result.message}")
+            state = result.y[:, -1]
+        self._state = state
+        self._time = t1
+        self._applied = tau
+        force = rows[:, :3] if len(rows) else None
+        point = rows[:, 3:] if len(rows) else None
+        self._ground = self.model.ground_forces(state[Q_SLICE], state[DQ_SLICE], tau, force, point)
+        return self.observe()
