@@ -219,19 +219,20 @@ def measured_state(params: RobotParams, q: FloatArray, dq: FloatArray, yaw: floa
         yaw: Measured yaw ψ in [rad]; by default ψ = R/W (θ_r − θ_l) of (4a).
     """
     R, W, L = params.wheel_radius, params.wheel_distance, params.axle_to_com
-    phi, th_r, th_l = q
-    dphi, dth_r, dth_l = dq
+    phi, th_r, th_l = float(q[0]), float(q[1]), float(q[2])
+    dphi, dth_r, dth_l = float(dq[0]), float(dq[1]), float(dq[2])
     s, c = math.sin(phi), math.cos(phi)
-    body = np.empty(BODY_STATE_SIZE)
-    body[Body.S] = 0.5 * R * (th_r + th_l) + L * s
-    body[Body.Z] = L * c
-    body[Body.PSI] = R / W * (th_r - th_l) if yaw is None else yaw
-    body[Body.PHI] = phi
-    body[Body.DS] = 0.5 * R * (dth_r + dth_l) + L * c * dphi
-    body[Body.DZ] = -L * s * dphi
-    body[Body.DPSI] = R / W * (dth_r - dth_l)
-    body[Body.DPHI] = dphi
-    right = np.array([R * th_r, 0.0, th_r, R * dth_r, 0.0, dth_r])
+    body = np.array([
+        0.5 * R * (th_r + th_l) + L * s,  # (4c)
+        L * c,  # (4b)
+        R / W * (th_r - th_l) if yaw is None else yaw,  # (4a)
+        phi,
+        0.5 * R * (dth_r + dth_l) + L * c * dphi,
+        -L * s * dphi,
+        R / W * (dth_r - dth_l),
+        dphi,
+    ])
+    right = np.array([R * th_r, 0.0, th_r, R * dth_r, 0.0, dth_r])  # (12)
     left = np.array([R * th_l, 0.0, th_l, R * dth_l, 0.0, dth_l])
     return MeasuredState(body=body, right=right, left=left)
 
@@ -334,14 +335,24 @@ class StackedModel:
         self._acc = np.zeros((COORDINATE_COUNT, STACKED_INPUT_SIZE))
         for rows, inputs in ((slice(4, 7), RIGHT_INPUTS), (slice(7, 10), LEFT_INPUTS)):
             self._acc[rows, list(inputs)] = self.wheel.acceleration_matrix
+        self._acc[:4, :BODY_INPUT_SIZE] = self.body.acceleration_matrix(0.0)
         self.gravity = np.zeros(COORDINATE_COUNT)
         self.gravity[[Coordinate.Z_B, Coordinate.Z_R, Coordinate.Z_L]] = -params.gravity
         self.relation_count = len(KINEMATIC_RELATIONS) - (0 if couple_body_wheels else 1)
+        self._kinematics = self._kinematic_coefficients()
 
     def acceleration_matrix(self, phi_c: float) -> FloatArray:
         """Return the (10, 10) map from the stacked input to the coordinates' accelerations."""
         acc = self._acc.copy()
-        acc[:4, :BODY_INPUT_SIZE] = self.body.acceleration_matrix(phi_c)
+        p = self.params
+        L, iyy = p.axle_to_com, p.body_inertia_yy
+        s, c = math.sin(phi_c), math.cos(phi_c)
+        yaw = 0.5 * p.wheel_distance / yaw_inertia(p, phi_c)
+        # the constant entries (1/m_b, 1/I_yy) are in the template
+        acc[Coordinate.PSI, StackedInput.H_R] = yaw
+        acc[Coordinate.PSI, StackedInput.H_L] = -yaw
+        acc[Coordinate.PHI, StackedInput.H_R] = acc[Coordinate.PHI, StackedInput.H_L] = -L * c / iyy
+        acc[Coordinate.PHI, StackedInput.V_R] = acc[Coordinate.PHI, StackedInput.V_L] = L * s / iyy
         return acc
 
     def input_matrix(self, phi_c: float) -> FloatArray:
@@ -352,6 +363,18 @@ class StackedModel:
         B[POSITION_INDEX] = 0.5 * dt * dt * acc
         B[VELOCITY_INDEX] = dt * acc
         return B
+
+    def _kinematic_coefficients(self) -> FloatArray:
+        R, W = self.params.wheel_radius, self.params.wheel_distance
+        K = np.zeros((len(KINEMATIC_RELATIONS), COORDINATE_COUNT))
+        K[0, Coordinate.Z_R] = 1.0
+        K[1, Coordinate.Z_L] = 1.0
+        K[2, [Coordinate.S_R, Coordinate.THETA_R]] = [1.0, -R]
+        K[3, [Coordinate.S_L, Coordinate.THETA_L]] = [1.0, -R]
+        K[4, [Coordinate.PSI, Coordinate.THETA_R, Coordinate.THETA_L]] = [1.0, -R / W, R / W]
+        K[5, Coordinate.Z_B] = 1.0
+        K[6, [Coordinate.S_B, Coordinate.THETA_R, Coordinate.THETA_L]] = [1.0, -R / 2, -R / 2]
+        return K[: self.relation_count].copy()
 
     def kinematics(self, gain_z: float, gain_s: float) -> FloatArray:
         """Return the (m, 10) coefficients of the kinematic relations (22) on the coordinates.
@@ -365,18 +388,11 @@ class StackedModel:
             gain_z: OLQP gain a* of (22g) in [m/rad].
             gain_s: OLQP gain b* of (22i) in [m/rad].
         """
-        R, W = self.params.wheel_radius, self.params.wheel_distance
-        K = np.zeros((len(KINEMATIC_RELATIONS), COORDINATE_COUNT))
-        K[0, Coordinate.Z_R] = 1.0
-        K[1, Coordinate.Z_L] = 1.0
-        K[2, [Coordinate.S_R, Coordinate.THETA_R]] = [1.0, -R]
-        K[3, [Coordinate.S_L, Coordinate.THETA_L]] = [1.0, -R]
-        K[4, [Coordinate.PSI, Coordinate.THETA_R, Coordinate.THETA_L]] = [1.0, -R / W, R / W]
-        K[5, [Coordinate.Z_B, Coordinate.PHI]] = [1.0, -gain_z]
-        K[6, [Coordinate.S_B, Coordinate.THETA_R, Coordinate.THETA_L, Coordinate.PHI]] = [
-            1.0, -R / 2, -R / 2, -gain_s,
-        ]
-        return K[: self.relation_count]
+        K = self._kinematics.copy()
+        K[5, Coordinate.PHI] = -gain_z
+        if self.couple_body_wheels:
+            K[6, Coordinate.PHI] = -gain_s
+        return K
 
 
 def stack_state(measured: MeasuredState) -> FloatArray:

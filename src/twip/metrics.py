@@ -78,10 +78,10 @@ def recovery_times(
     speed: float = RECOVERY_SPEED,
     hold: float = RECOVERY_HOLD,
 ) -> list[float | None]:
-    """Return the recovery time after the end of each push, in [s].
+    r"""Return the recovery time after the end of each push, in [s].
 
     The robot has recovered at the first tick after the push's end from which
-    :math:`|\\phi| <` ``pitch`` and :math:`|v| <` ``speed`` hold for ``hold`` seconds. The
+    :math:`|\phi| <` ``pitch`` and :math:`|v| <` ``speed`` hold for ``hold`` seconds. The
     search stops at the start of the next push; a hold cut short by the next push or
     by the end of the log counts if the conditions held until then.
 
@@ -140,7 +140,7 @@ def steady_velocity_mask(
 
 
 def compute_metrics(log: RunLog, pushes: Sequence[Push] = ()) -> dict[str, Any]:
-    """Return the run's summary statistics as a JSON-ready dict.
+    r"""Return the run's summary statistics as a JSON-ready dict.
 
     Keys (units in the names' docs): ``fell``, ``fall_time`` [s], ``fall_reason``,
     ``simulated_time`` [s], ``max_abs_pitch`` [rad], ``recovery_times`` [s] (one per
@@ -149,7 +149,7 @@ def compute_metrics(log: RunLog, pushes: Sequence[Push] = ()) -> dict[str, Any]:
     change of the velocity reference), ``rms_yaw_rate_error`` [rad/s],
     ``rms_yaw_error`` [rad], ``rms_path_error`` [m] and ``max_path_error`` [m]
     (distance to the path; None without a path), ``max_abs_torque`` [N·m],
-    ``max_motor_speed`` [rad/s] (:math:`|\\dot\\theta_j - \\dot\\phi|`),
+    ``max_motor_speed`` [rad/s] (:math:`|\dot\theta_j - \dot\phi|`),
     ``max_friction_ratio`` (:math:`|f_j|/n_j`), ``qp_failures`` (ticks whose
     optimization failed), ``fallback_ticks``, ``step_time_median_us`` and
     ``step_time_p99_us`` [µs] (build + solve), ``wall_time`` [s] and
@@ -258,7 +258,12 @@ def build_summary(
         "controller": log.controller,
         "metrics": compute_metrics(log, pushes),
         "pushes": [
-            {"start": p.start, "duration": p.duration, "force": list(p.force), "point": list(p.point)}
+            {
+                "start": p.start,
+                "duration": p.duration,
+                "force": list(p.force),
+                "point": list(p.point),
+            }
             for p in pushes
         ],
         "metadata": run_metadata(config, seed),

@@ -78,7 +78,9 @@ class PushSpec:
         object.__setattr__(self, "times", times)
         object.__setattr__(self, "force", _check_number("pushes.force", self.force, minimum=0.0))
         object.__setattr__(
-            self, "duration", _check_number("pushes.duration", self.duration, minimum=0.0, strict=True)
+            self,
+            "duration",
+            _check_number("pushes.duration", self.duration, minimum=0.0, strict=True),
         )
         if self.direction not in PUSH_DIRECTIONS:
             raise ParameterError("pushes.direction", self.direction, f"one of {PUSH_DIRECTIONS}")
@@ -98,7 +100,9 @@ class PushSpec:
             sign = {"forward": 1.0, "backward": -1.0}.get(self.direction)
             if sign is None:
                 sign = 1.0 if rng.random() < 0.5 else -1.0
-            offset = rng.uniform(-self.lateral_offset, self.lateral_offset) if self.lateral_offset else 0.0
+            offset = 0.0
+            if self.lateral_offset:
+                offset = rng.uniform(-self.lateral_offset, self.lateral_offset)
             out.append(
                 Push(
                     force=(sign * self.force, 0.0, 0.0),
@@ -149,9 +153,9 @@ class ReferenceSpec:
     """
 
     kind: str = "command"
-    forward_velocity: Profile = Profile()
-    yaw_rate: Profile = Profile()
-    path: ArcPath = ArcPath()
+    forward_velocity: Profile = field(default_factory=Profile)
+    yaw_rate: Profile = field(default_factory=Profile)
+    path: ArcPath = field(default_factory=ArcPath)
     speed: float = 0.5
     start_time: float = 1.0
     lookahead: float = 0.4
@@ -232,7 +236,7 @@ class Scenario:
     duration: float
     initial_pitch: float = 0.0
     pushes: tuple[PushSpec, ...] = ()
-    reference: ReferenceSpec = ReferenceSpec()
+    reference: ReferenceSpec = field(default_factory=ReferenceSpec)
     robot: Mapping[str, float] = field(default_factory=dict, hash=False)
     controller: str = DEFAULT_CONTROLLER
     controller_settings: Mapping[str, Mapping[str, Any]] = field(
@@ -244,7 +248,9 @@ class Scenario:
         if not isinstance(self.name, str) or not self.name:
             raise ParameterError("scenario.name", self.name, "a non-empty string")
         object.__setattr__(
-            self, "duration", _check_number("scenario.duration", self.duration, minimum=0.0, strict=True)
+            self,
+            "duration",
+            _check_number("scenario.duration", self.duration, minimum=0.0, strict=True),
         )
         object.__setattr__(
             self, "initial_pitch", _check_number("scenario.initial_pitch", self.initial_pitch)
@@ -365,7 +371,9 @@ class Scenario:
         if "pushes" in values:
             pushes = values["pushes"]
             if not isinstance(pushes, list):
-                raise ConfigError("[scenario] pushes: expected an array of tables [[scenario.pushes]]")
+                raise ConfigError(
+                    "[scenario] pushes: expected an array of tables [[scenario.pushes]]"
+                )
             values["pushes"] = tuple(PushSpec.from_dict(p) for p in pushes)
         if "reference" in values:
             values["reference"] = ReferenceSpec.from_dict(values["reference"])

@@ -129,6 +129,10 @@ def check_state(state: ArrayLike) -> FloatArray:
     return array
 
 
+#: Integration methods of ``solve_ivp`` the plant accepts.
+METHODS: tuple[str, ...] = ("RK45", "DOP853", "RK23", "Radau", "BDF", "LSODA")
+
+
 class IntegrationError(TwipError, RuntimeError):
     """The plant's ODE integration failed."""
 
@@ -149,14 +153,16 @@ class TWIPPlant:
         params: RobotParams | None = None,
         *,
         method: str = "RK45",
-        rtol: float = 1e-7,
-        atol: float = 1e-9,
+        rtol: float = 1e-6,
+        atol: float = 1e-8,
         saturate: bool = True,
     ) -> None:
         self.params = params if params is not None else RobotParams()
         self.model = TWIPModel(self.params)
         if not (rtol > 0 and atol > 0):
             raise ParameterError("rtol/atol", (rtol, atol), "positive tolerances")
+        if method not in METHODS:
+            raise ParameterError("method", method, f"one of {', '.join(METHODS)}")
         self.method = method
         self.rtol = rtol
         self.atol = atol
@@ -176,6 +182,7 @@ class TWIPPlant:
         """Put the plant in ``state`` (9,) at ``time`` in [s]."""
         self._state = check_state(state)
         self._time = float(time)
+        self._step_size: float | None = None
         self._applied = np.zeros(2)
         self._ground = self.model.ground_forces(
             self._state[Q_SLICE], self._state[DQ_SLICE], self._applied
@@ -209,9 +216,10 @@ class TWIPPlant:
         t0, t1 = self._time, self._time + duration
         state = self._state
         edges = breakpoints(pushes, t0, t1)
-        rows = push_rows(pushes, t0)
         for a, b in zip(edges[:-1], edges[1:], strict=True):
             rows = push_rows(pushes, 0.5 * (a + b))
+            # start from the last accepted step size: saves solve_ivp's initial-step search
+            first = min(self._step_size, b - a) if self._step_size else None
             result = solve_ivp(
                 self.model.state_derivative,
                 (a, b),
@@ -220,13 +228,18 @@ class TWIPPlant:
                 rtol=self.rtol,
                 atol=self.atol,
                 args=(tau, rows),
+                first_step=first,
             )
             if not result.success:
                 raise IntegrationError(f"integration failed on [{a}, {b}] s: {result.message}")
             state = result.y[:, -1]
+            if len(result.t) > 2:
+                self._step_size = float(np.max(np.diff(result.t)))
         self._state = state
         self._time = t1
         self._applied = tau
+        # ground forces at the end of the step, under the pushes acting from then on
+        rows = push_rows(pushes, t1)
         force = rows[:, :3] if len(rows) else None
         point = rows[:, 3:] if len(rows) else None
         self._ground = self.model.ground_forces(state[Q_SLICE], state[DQ_SLICE], tau, force, point)

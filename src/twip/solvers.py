@@ -56,10 +56,17 @@ class DenseSolver(Protocol):
 
     name: str
 
-    def solve(self, H: FloatArray, g: FloatArray, C: FloatArray, cl: FloatArray,
-              cu: FloatArray, lb: FloatArray, ub: FloatArray,
-              warm_start: FloatArray | None = None) -> QPResult:
-        """Solve the condensed QP (see module docstring)."""
+    def solve(self, H: FloatArray, g: FloatArray, C: FloatArray, lower: FloatArray,
+              upper: FloatArray) -> QPResult:
+        """Solve the condensed QP (see module docstring).
+
+        Args:
+            H: (n, n) positive-definite Hessian.
+            g: (n,) linear term.
+            C: (m, n) constraint matrix.
+            lower: (n + m,) lower bounds: first on x, then on C x (-inf for none).
+            upper: (n + m,) upper bounds, same layout (inf for none).
+        """
         ...
 
 
@@ -103,17 +110,20 @@ class DaqpSolver:
     def __init__(self, primal_tol: float = 1e-9) -> None:
         self._daqp = _require("daqp", "solvers")
         self.primal_tol = primal_tol
-        self._lambda: FloatArray | None = None
+        self._upper = self._lower = np.zeros(0)
+        self._sense = np.zeros(0, dtype=np.int32)
 
-    def solve(self, H: FloatArray, g: FloatArray, C: FloatArray, cl: FloatArray,
-              cu: FloatArray, lb: FloatArray, ub: FloatArray,
-              warm_start: FloatArray | None = None) -> QPResult:
-        """Solve with the simple bounds passed as DAQP's leading bound rows."""
-        upper = np.concatenate([np.minimum(ub, BIG), np.minimum(cu, BIG)])
-        lower = np.concatenate([np.maximum(lb, -BIG), np.maximum(cl, -BIG)])
-        sense = np.zeros(len(upper), dtype=np.int32)
+    def solve(self, H: FloatArray, g: FloatArray, C: FloatArray, lower: FloatArray,
+              upper: FloatArray) -> QPResult:
+        """Solve; DAQP takes the simple bounds as its leading bound rows, as laid out."""
+        if self._upper.shape != upper.shape:
+            self._upper = np.empty_like(upper)
+            self._lower = np.empty_like(lower)
+            self._sense = np.zeros(len(upper), dtype=np.int32)
+        np.clip(upper, -BIG, BIG, out=self._upper)
+        np.clip(lower, -BIG, BIG, out=self._lower)
         x, _, exitflag, info = self._daqp.solve(
-            H, g, np.ascontiguousarray(C), upper, lower, sense, primal_tol=self.primal_tol
+            H, g, C, self._upper, self._lower, self._sense, primal_tol=self.primal_tol
         )
         success = exitflag in (1, 2)  # 1 optimal, 2 soft-optimal
         status = {1: "solved", 2: "solved (soft)", -1: "infeasible", -2: "cycling",
@@ -135,18 +145,15 @@ class QuadprogSolver:
     def __init__(self) -> None:
         self._quadprog = _require("quadprog", "solvers")
 
-    def solve(self, H: FloatArray, g: FloatArray, C: FloatArray, cl: FloatArray,
-              cu: FloatArray, lb: FloatArray, ub: FloatArray,
-              warm_start: FloatArray | None = None) -> QPResult:
+    def solve(self, H: FloatArray, g: FloatArray, C: FloatArray, lower: FloatArray,
+              upper: FloatArray) -> QPResult:
         """Solve by rewriting every finite bound as a row of ``G x >= b``."""
         n = len(g)
-        eye = np.eye(n)
-        blocks, rhs = [], []
-        for matrix, low, high in ((eye, lb, ub), (C, cl, cu)):
-            low_rows = np.isfinite(low) & (low > -BIG)
-            high_rows = np.isfinite(high) & (high < BIG)
-            blocks += [matrix[low_rows], -matrix[high_rows]]
-            rhs += [low[low_rows], -high[high_rows]]
+        rows = np.vstack([np.eye(n), C])
+        low = np.isfinite(lower) & (lower > -BIG)
+        high = np.isfinite(upper) & (upper < BIG)
+        blocks = [rows[low], -rows[high]]
+        rhs = [lower[low], -upper[high]]
         G = np.vstack(blocks)
         b = np.concatenate(rhs)
         try:

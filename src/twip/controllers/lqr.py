@@ -80,14 +80,14 @@ class LQRConfig:
     """
 
     control_period: float = 0.01
-    position_weight: float = 10.0
+    position_weight: float = 300.0
     yaw_weight: float = 10.0
     pitch_weight: float = 100.0
-    velocity_weight: float = 10.0
+    velocity_weight: float = 30.0
     yaw_rate_weight: float = 1.0
     pitch_rate_weight: float = 1.0
     torque_weight: float = 1.0
-    max_position_error: float = 0.3
+    max_position_error: float = 2.0
     max_yaw_error: float = 0.5
 
     def __post_init__(self) -> None:

@@ -19,6 +19,8 @@ matrices with 3×3 blocks, so a tick costs a handful of small matrix products.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -45,9 +47,12 @@ class CondensedQP:
         model: The stacked body-and-wheels model.
         params: Robot parameters (limits, friction).
         config: MPC settings.
+        compiled: Run the per-tick update compiled by numba (False: plain numpy, the
+            same source; used to check the compiled one).
     """
 
-    def __init__(self, model: StackedModel, params: RobotParams, config: MPCConfig) -> None:
+    def __init__(self, model: StackedModel, params: RobotParams, config: MPCConfig,
+                 compiled: bool = True) -> None:
         self.model = model
         self.config = config
         steps = config.horizon - 1
@@ -67,6 +72,10 @@ class CondensedQP:
         self.F_free = np.array(free).T * np.array([1.0, 1.0, 0.5] + [0.5] * (len(free) - 3))
         self.F_rest = np.array(rest).T
         self.free_count = self.F_free.shape[1]
+        self.F_all = np.hstack([self.F_free, self.F_rest])
+        # columns of K·Z that form the right-hand sides: E F_free, −K g, −K ṗ_1/Δt
+        self._rhs_columns = np.r_[np.arange(self.free_count), STACKED_INPUT_SIZE,
+                                  STACKED_INPUT_SIZE + 1]
         if self.F_rest.shape[1] != model.relation_count:
             raise ParameterError("couple_body_wheels", model.couple_body_wheels,
                                  "a kinematic set that fixes all but the free inputs")
@@ -80,8 +89,15 @@ class CondensedQP:
         self.gamma = mismatch_schedule(config.kinematics_form, steps)
         w = np.asarray(config.state_weights)
         self.q_pos, self.q_vel = w[:4], w[4:]
-        self.SpTSp = self.S_p.T @ self.S_p
-        self.SvTSv = self.S_v.T @ self.S_v
+        # H = 2 (S_pᵀS_p ⊗ H_p + S_vᵀS_v ⊗ H_v) + H_input is linear in the entries of the
+        # small blocks H_p, H_v (nf × nf): precompute that linear map once.
+        nf = self.free_count
+        basis = np.eye(nf * nf).reshape(nf * nf, nf, nf)
+        SpTSp, SvTSv = self.S_p.T @ self.S_p, self.S_v.T @ self.S_v
+        self._hessian_map = 2.0 * np.stack(
+            [np.kron(SpTSp, b).ravel() for b in basis] + [np.kron(SvTSv, b).ravel() for b in basis],
+            axis=1,
+        )
         # constant part of the Hessian: torques and load split
         diag = np.zeros(self.free_count)
         diag[:2] = 2.0 * config.torque_weight
@@ -92,8 +108,8 @@ class CondensedQP:
         lb = np.full(self.free_count, -np.inf)
         ub = np.full(self.free_count, np.inf)
         lb[:2], ub[:2] = -tmax, tmax
-        self.lb = np.tile(lb, steps)
-        self.ub = np.tile(ub, steps)
+        simple_lb = np.tile(lb, steps)
+        simple_ub = np.tile(ub, steps)
         # friction cone (23b) rows on the stacked input
         mu = params.friction_coefficient
         G = np.zeros((4, STACKED_INPUT_SIZE))
@@ -109,69 +125,51 @@ class CondensedQP:
         self.M_motor = Mm
         self.max_motor_speed = params.max_motor_speed
         self.dt = dt
+        # the constraint matrix is linear in the per-step blocks G N (4 × nf) and
+        # M_motor a_N (2 × nf): block-diagonal friction rows, lower-triangular speed rows
+        maps = []
+        if config.friction_cone:
+            maps.append((4, np.eye(steps)))
+        if config.motor_speed_limit:
+            maps.append((2, self.S_v))
+        row_count = sum(r * steps for r, _ in maps)
+        self._constraint_map = np.zeros((row_count * self.size, sum(r * nf for r, _ in maps)))
+        row0 = col0 = 0
+        for rows, pattern in maps:
+            for index in range(rows * nf):
+                block = np.zeros(rows * nf)
+                block[index] = 1.0
+                full = np.zeros((row_count, self.size))
+                full[row0 : row0 + rows * steps] = np.kron(pattern, block.reshape(rows, nf))
+                self._constraint_map[:, col0 + index] = full.ravel()
+            row0 += rows * steps
+            col0 += rows * nf
+        self.C = np.zeros((row_count, self.size))
+        # all bounds in one array each, simple bounds first: lb ≤ ξ ≤ ub, cl ≤ Cξ ≤ cu
+        self.lower = np.concatenate([simple_lb, np.full(row_count, -np.inf)])
+        self.upper = np.concatenate([simple_ub, np.full(row_count, np.inf)])
+        self.lb, self.cl = self.lower[: self.size], self.lower[self.size :]
+        self.ub, self.cu = self.upper[: self.size], self.upper[self.size :]
         # filled by update()
         self.H = np.zeros((self.size, self.size))
         self.g = np.zeros(self.size)
-        self.C = np.zeros((0, self.size))
-        self.cl = np.zeros(0)
-        self.cu = np.zeros(0)
         self.N = np.zeros((STACKED_INPUT_SIZE, self.free_count))
         self.u_bar = np.zeros((steps, STACKED_INPUT_SIZE))
+        self._kernel = condense_compiled if compiled else condense
 
     def update(self, tick: TickData) -> None:
         """Rebuild H, g and the constraints for this tick's φ_c, measurement and reference."""
-        acc, K = tick.acceleration, tick.kinematics
-        steps, nf, dt = self.steps, self.free_count, self.dt
-        x1 = tick.state
-        model = self.model
-        velocities = x1[VELOCITY_INDEX]
-        E = K @ acc
-        rhs = np.empty((K.shape[0], nf + 2))
-        rhs[:, :nf] = E @ self.F_free
-        rhs[:, nf] = -K @ model.gravity
-        rhs[:, nf + 1] = -(K @ velocities) / dt
-        X = np.linalg.solve(E @ self.F_rest, rhs)
-        N = self.F_free - self.F_rest @ X[:, :nf]
-        u_g = self.F_rest @ X[:, nf]
-        u_v = self.F_rest @ X[:, nf + 1]
-        self.N = N
-        self.u_bar = u_g[None, :] + self.gamma[:, None] * u_v[None, :]
-        a_N = acc @ N  # (10, nf)
-        a_bar = self.u_bar @ acc.T + model.gravity[None, :]  # (steps, 10)
-
-        # body cost, eq. (18), k = 2..N
-        M_b = a_N[:4]
-        ref = tick.reference[1:]
-        p1, v1 = x1[0:4], x1[4:8]
-        Cp = p1[None, :] + self.elapsed[:, None] * v1[None, :] + self.S_p @ a_bar[:, :4] - ref[:, :4]
-        Cv = v1[None, :] + self.S_v @ a_bar[:, :4] - ref[:, 4:]
-        Hp = M_b.T @ (self.q_pos[:, None] * M_b)
-        Hv = M_b.T @ (self.q_vel[:, None] * M_b)
-        self.H = 2.0 * (np.kron(self.SpTSp, Hp) + np.kron(self.SvTSv, Hv)) + self.H_input
-        grad = (self.S_p.T @ (Cp * self.q_pos) + self.S_v.T @ (Cv * self.q_vel)) @ M_b
-        self.g = 2.0 * grad.reshape(-1)
-
-        rows, lows, highs = [], [], []
-        if self.config.friction_cone:
-            GN = self.G_friction @ N  # (4, nf)
-            rows.append(np.kron(np.eye(steps), GN))
-            highs.append((-(self.u_bar @ self.G_friction.T)).reshape(-1))
-            lows.append(np.full(4 * steps, -np.inf))
-        if self.config.motor_speed_limit:
-            MA = self.M_motor @ a_N  # (2, nf)
-            w1 = self.M_motor @ velocities
-            offset = w1[None, :] + self.S_v @ (a_bar @ self.M_motor.T)  # (steps, 2)
-            rows.append(np.kron(self.S_v, MA))
-            wmax = self.max_motor_speed
-            highs.append((wmax - offset).reshape(-1))
-            lows.append((-wmax - offset).reshape(-1))
-        if rows:
-            self.C = np.vstack(rows)
-            self.cl = np.concatenate(lows)
-            self.cu = np.concatenate(highs)
-        else:
-            self.C = np.zeros((0, self.size))
-            self.cl = self.cu = np.zeros(0)
+        status = self._kernel(
+            tick.acceleration, tick.kinematics, tick.state, tick.reference,
+            self.F_free, self.F_rest, self.F_all, self.model.gravity, VELOCITY_INDEX,
+            self.gamma, self.elapsed, self.S_p, self.S_v, self.q_pos, self.q_vel,
+            self._hessian_map, self.H_input, self.G_friction, self.M_motor,
+            self._constraint_map, self.config.friction_cone, self.config.motor_speed_limit,
+            self.max_motor_speed, self.dt,
+            self.H, self.g, self.C, self.cl, self.cu, self.N, self.u_bar,
+        )
+        if status != 0:
+            raise ParameterError("phi_c", tick.phi_c, "a pitch where the kinematics can be solved")
 
     def inputs(self, xi: FloatArray) -> FloatArray:
         """Return the stacked inputs (N−1, 10) of a solution ξ."""
@@ -186,3 +184,106 @@ class CondensedQP:
         blocks = xi.reshape(self.steps, self.free_count)
         return np.vstack([blocks[1:], blocks[-1:]]).reshape(-1)
 
+
+
+def condense(acc, K, x1, reference, F_free, F_rest, F_all, gravity, velocity_index, gamma,
+             elapsed, S_p, S_v, q_pos, q_vel, hessian_map, H_input, G_friction, M_motor,
+             constraint_map, friction_cone, motor_speed_limit, max_motor_speed, dt,
+             H, g, C, cl, cu, N, u_bar):  # noqa: ANN001, ANN201, D417
+    """Fill H, g, C, cl, cu, N and ū of the condensed QP in place; return 0 on success.
+
+    Written in the subset of numpy that numba compiles, so that the same source runs
+    compiled (the default) or as plain numpy (the reference; ``TWIP_NO_NUMBA=1``).
+    """
+    nf = F_free.shape[1]
+    nu = F_all.shape[0]
+    steps = gamma.shape[0]
+    size = steps * nf
+    velocities = x1[velocity_index]
+    # E u_k = e_k (kinematics at k+1): E = K·acc; solve for the remaining inputs
+    Z = np.empty((acc.shape[0], nu + 2))
+    Z[:, :nu] = acc @ F_all
+    Z[:, nu] = -gravity
+    Z[:, nu + 1] = velocities * (-1.0 / dt)
+    KZ = K @ Z
+    E_rest = np.ascontiguousarray(KZ[:, nf:nu])
+    rhs = np.empty((K.shape[0], nf + 2))
+    rhs[:, :nf] = KZ[:, :nf]
+    rhs[:, nf:] = KZ[:, nu:]
+    if abs(np.linalg.det(E_rest)) < 1e-300:
+        return 1
+    X = np.linalg.solve(E_rest, rhs)
+    Y = F_rest @ X  # (10, nf + 2)
+    NN = np.empty_like(Y)
+    NN[:, :nf] = F_free - Y[:, :nf]
+    NN[:, nf:] = Y[:, nf:]
+    N[:, :] = NN[:, :nf]
+    for k in range(steps):
+        u_bar[k, :] = Y[:, nf] + gamma[k] * Y[:, nf + 1]
+    AN = acc @ NN
+    a_N = np.ascontiguousarray(AN[:, :nf])
+    a_bar = np.empty((steps, acc.shape[0]))
+    for k in range(steps):
+        a_bar[k, :] = AN[:, nf] + gravity + gamma[k] * AN[:, nf + 1]
+    # body cost, eq. (18), k = 2..N
+    M_b = np.ascontiguousarray(a_N[:4])
+    a_body = np.ascontiguousarray(a_bar[:, :4])
+    Cp = S_p @ a_body - reference[1:, :4]
+    Cv = S_v @ a_body - reference[1:, 4:]
+    for k in range(steps):
+        Cp[k, :] += x1[0:4] + elapsed[k] * x1[4:8]
+        Cv[k, :] += x1[4:8]
+    Wp = np.empty_like(M_b)
+    Wv = np.empty_like(M_b)
+    for r in range(4):
+        Wp[r, :] = q_pos[r] * M_b[r, :]
+        Wv[r, :] = q_vel[r] * M_b[r, :]
+    blocks_H = np.empty(2 * nf * nf)
+    blocks_H[: nf * nf] = (M_b.T @ Wp).ravel()
+    blocks_H[nf * nf :] = (M_b.T @ Wv).ravel()
+    H[:, :] = (hessian_map @ blocks_H).reshape(size, size) + H_input
+    grad = S_p.T @ (Cp * q_pos) + S_v.T @ (Cv * q_vel)
+    g[:] = 2.0 * (grad @ M_b).ravel()
+    # constraints: friction cone (23b) and motor speed (23d)
+    count = 0
+    if friction_cone:
+        count += G_friction.shape[0] * nf
+    if motor_speed_limit:
+        count += M_motor.shape[0] * nf
+    if count == 0:
+        return 0
+    blocks_C = np.empty(count)
+    rows_f = 0
+    offset_c = 0
+    if friction_cone:
+        GN = G_friction @ N
+        blocks_C[: GN.size] = GN.ravel()
+        offset_c = GN.size
+        rows_f = G_friction.shape[0] * steps
+        cu[:rows_f] = -(u_bar @ G_friction.T).ravel()
+    if motor_speed_limit:
+        MA = M_motor @ a_N
+        blocks_C[offset_c:] = MA.ravel()
+        w1 = M_motor @ velocities
+        offset = S_v @ (a_bar @ M_motor.T)
+        for k in range(steps):
+            offset[k, :] += w1
+        flat = offset.ravel()
+        cu[rows_f:] = max_motor_speed - flat
+        cl[rows_f:] = -max_motor_speed - flat
+    C[:, :] = (constraint_map @ blocks_C).reshape(C.shape[0], C.shape[1])
+    return 0
+
+
+def _compile(function):  # noqa: ANN001, ANN202
+    """Return ``function`` compiled by numba, or unchanged without numba or with TWIP_NO_NUMBA."""
+    if os.environ.get("TWIP_NO_NUMBA"):
+        return function
+    try:
+        import numba
+    except ImportError:  # pragma: no cover - numba is a dependency
+        return function
+    return numba.njit(cache=True)(function)
+
+
+condense_compiled = _compile(condense)

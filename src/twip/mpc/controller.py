@@ -202,7 +202,7 @@ class DMDMPC:
             self.solver.update(qp.q, qp.A.data, qp.l, qp.u)
         built = time.perf_counter()
         if isinstance(qp, CondensedQP):
-            result = self.solver.solve(qp.H, qp.g, qp.C, qp.cl, qp.cu, qp.lb, qp.ub)
+            result = self.solver.solve(qp.H, qp.g, qp.C, qp.lower, qp.upper)
         else:
             result = self.solver.solve()
         solved = time.perf_counter()

@@ -1,0 +1,292 @@
+"""The ``twip`` command line: list the scenarios, run one, write its outputs.
+
+.. code-block:: text
+
+    twip list
+    twip run [SCENARIO] [--out DIR] [--config FILE] [--solver NAME] [--controller NAME]
+             [--seed N] [--duration S] [--no-plots] [--animate]
+
+``twip run`` writes into DIR (default ``runs/<scenario>-<timestamp>/``): ``log.csv``
+(one row per control tick), ``summary.json`` (metrics and metadata), ``config.toml``
+(``twip run --config DIR/config.toml`` repeats the run exactly), the figures as PNG,
+and ``animation.gif`` with ``--animate``. Errors in the arguments or the configuration
+print the usage line and one error line and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import textwrap
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, TextIO
+
+from twip.config_io import write_toml
+from twip.controllers import CONTROLLERS
+from twip.exceptions import ConfigError, TwipError
+from twip.metrics import build_summary
+from twip.scenarios import (
+    SCENARIOS,
+    Scenario,
+    ScenarioRun,
+    build_run_config,
+    get_scenario,
+    run_scenario,
+)
+
+#: QP solvers ``--solver`` accepts when ``twip.solvers`` (SOLVERS) cannot be imported.
+QP_SOLVERS: tuple[str, ...] = ("daqp", "osqp", "piqp", "clarabel", "quadprog")
+
+
+def solver_names() -> tuple[str, ...]:
+    """Return the solver names the MPC accepts: those of ``twip.solvers.SOLVERS``."""
+    try:
+        from twip.solvers import SOLVERS
+    except ImportError:
+        return QP_SOLVERS
+    return tuple(SOLVERS) or QP_SOLVERS
+
+
+class ProgressBar:
+    """A minimal progress bar on a terminal, redrawn at most every percent.
+
+    It draws nothing when the stream is not a terminal (a log file, a pipe).
+
+    Args:
+        label: Text before the bar.
+        stream: Where to draw (stderr by default).
+        width: Number of characters of the bar.
+    """
+
+    def __init__(self, label: str, stream: TextIO | None = None, width: int = 30) -> None:
+        self.label = label
+        self.stream = stream if stream is not None else sys.stderr
+        self.width = width
+        self._last = -1
+        self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())
+
+    def __call__(self, elapsed: float, total: float) -> None:
+        """Redraw for ``elapsed`` of ``total`` simulated seconds."""
+        if not self.enabled:
+            return
+        fraction = min(1.0, max(0.0, elapsed / total)) if total > 0 else 1.0
+        percent = int(100 * fraction)
+        if percent == self._last:
+            return
+        self._last = percent
+        filled = round(self.width * fraction)
+        bar = "#" * filled + "-" * (self.width - filled)
+        self.stream.write(f"\r{self.label} [{bar}] {percent:3d}%  t = {elapsed:5.1f}/{total:.1f} s")
+        self.stream.flush()
+
+    def close(self) -> None:
+        """End the bar's line."""
+        if self._last >= 0:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the argument parser of ``twip``."""
+    return build_parsers()[0]
+
+
+def build_parsers() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParser]]:
+    """Return the parser of ``twip`` and its sub-command parsers by name."""
+    parser = argparse.ArgumentParser(
+        prog="twip",
+        description="Simulate the two-wheeled inverted pendulum experiments of Shen & Hong.",
+    )
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND")
+    commands.required = True
+    listing = commands.add_parser("list", help="list the scenarios, one line each")
+    run = commands.add_parser(
+        "run",
+        help="run a scenario and write its log, summary, config and figures",
+        description="Run a scenario in closed loop and write its outputs.",
+    )
+    run.add_argument(
+        "scenario", nargs="?", metavar="SCENARIO",
+        help=f"scenario name ({', '.join(SCENARIOS)}); omit with --config",
+    )
+    run.add_argument("--out", metavar="DIR", type=Path,
+                     help="output directory (default runs/<scenario>-<timestamp>/)")
+    run.add_argument("--config", metavar="FILE", type=Path,
+                     help="scenario TOML file, e.g. a previous run's config.toml")
+    run.add_argument("--solver", metavar="NAME", help="QP solver of the MPC (settings['solver'])")
+    run.add_argument("--controller", metavar="NAME",
+                     help=f"controller ({', '.join(sorted(CONTROLLERS))})")
+    run.add_argument("--seed", metavar="N", type=int, help="seed of the random pushes")
+    run.add_argument("--duration", metavar="S", type=float, help="simulated duration in s")
+    run.add_argument("--no-plots", action="store_true", help="write no figures")
+    run.add_argument("--animate", action="store_true", help="also write animation.gif")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    return parser, {"list": listing, "run": run}
+
+
+def command_list(out: TextIO) -> int:
+    """Print the scenarios, one line each."""
+    width = max(len(name) for name in SCENARIOS)
+    for name, scenario in SCENARIOS.items():
+        text = textwrap.shorten(scenario.description, width=96 - width, placeholder=" …")
+        out.write(f"{name:<{width}}  {scenario.duration:4.0f} s  {text}\n")
+    return 0
+
+
+def resolve_scenario(args: argparse.Namespace) -> Scenario:
+    """Return the scenario named or loaded by ``args``, with the overrides applied.
+
+    Raises:
+        TwipError: On an unknown scenario, controller or solver, or a bad config file.
+    """
+    if args.config is not None and args.scenario is not None:
+        raise ConfigError(
+            f"give either SCENARIO ({args.scenario!r}) or --config ({str(args.config)!r}), not both"
+        )
+    if args.config is not None:
+        scenario = Scenario.from_toml(args.config)
+    elif args.scenario is not None:
+        scenario = get_scenario(args.scenario)
+    else:
+        raise ConfigError(
+            f"give a SCENARIO ({', '.join(SCENARIOS)}) or --config FILE"
+        )
+    if args.solver is not None and args.solver not in solver_names():
+        raise ConfigError(
+            f"unknown solver {args.solver!r}; valid choices are: {', '.join(solver_names())}"
+        )
+    if args.duration is not None and not args.duration > 0:
+        raise ConfigError(f"--duration {args.duration}: expected a duration > 0 s")
+    if args.seed is not None and args.seed < 0:
+        raise ConfigError(f"--seed {args.seed}: expected an integer >= 0")
+    return scenario.with_overrides(
+        controller=args.controller, seed=args.seed, duration=args.duration, solver=args.solver
+    )
+
+
+def _default_out(scenario: Scenario) -> Path:
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    return Path("runs") / f"{scenario.name}-{stamp}"
+
+
+def _yaw_panel(scenario: Scenario) -> str:
+    """Yaw rate (Fig. 4) when the scenario commands a varying yaw rate, else yaw angle."""
+    reference = scenario.reference
+    if reference.kind == "command" and any(v != 0.0 for v in reference.yaw_rate.values):
+        return "rate"
+    return "angle"
+
+
+def write_outputs(run: ScenarioRun, out_dir: Path, *, plots: bool, animate: bool,
+                  err: TextIO) -> dict[str, Any]:
+    """Write log.csv, summary.json, config.toml and the figures; return the summary."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    config = build_run_config(run)
+    write_toml(out_dir / "config.toml", config)
+    run.log.write_csv(out_dir / "log.csv")
+    summary = build_summary(
+        run.log, run.pushes, config, run.scenario.seed, scenario=run.scenario.name
+    )
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if plots or animate:
+        try:
+            from twip.plots import save_figures
+
+            save_figures(
+                run.log,
+                out_dir,
+                pushes=run.pushes,
+                path=run.path,
+                params=run.params,
+                yaw=_yaw_panel(run.scenario),
+                title=f"{run.scenario.name} ({run.log.controller})",
+                animate=animate,
+            )
+        except ImportError as exc:
+            err.write(f"twip: figures skipped: {exc}\n")
+    return summary
+
+
+def _fmt(value: Any, unit: str = "", digits: int = 3) -> str:
+    if value is None:
+        return "—"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.{digits}g} {unit}".rstrip()
+    return f"{value} {unit}".rstrip()
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """Return the end-of-run table of the main metrics."""
+    m = summary["metrics"]
+    recoveries = m["recovery_times"]
+    recovery_text = (
+        ", ".join("—" if r is None else f"{r:.2f}" for r in recoveries) + " s"
+        if recoveries
+        else "—"
+    )
+    rows = [
+        ("fell", _fmt(m["fell"]) + (f" at t = {m['fall_time']:.2f} s" if m["fell"] else "")),
+        ("max |pitch|", _fmt(m["max_abs_pitch"], "rad")),
+        ("recovery after each push", recovery_text),
+        ("RMS velocity error", _fmt(m["rms_velocity_error"], "m/s")),
+        ("  outside step transients", _fmt(m["rms_velocity_error_steady"], "m/s")),
+        ("RMS yaw-rate error", _fmt(m["rms_yaw_rate_error"], "rad/s")),
+        ("RMS yaw error", _fmt(m["rms_yaw_error"], "rad")),
+        ("RMS / max path error",
+         f"{_fmt(m['rms_path_error'], 'm')} / {_fmt(m['max_path_error'], 'm')}"),
+        ("max |torque|", _fmt(m["max_abs_torque"], "N·m")),
+        ("max motor speed", _fmt(m["max_motor_speed"], "rad/s")),
+        ("max friction ratio |f|/n", _fmt(m["max_friction_ratio"])),
+        ("QP failures / fallback ticks", f"{m['qp_failures']} / {m['fallback_ticks']}"),
+        ("step time median / p99", f"{_fmt(m['step_time_median_us'], 'µs')} / "
+                                   f"{_fmt(m['step_time_p99_us'], 'µs')}"),
+        ("wall time", f"{_fmt(m['wall_time'], 's')} ({_fmt(m['real_time_factor'])}× real time)"),
+    ]
+    width = max(len(name) for name, _ in rows)
+    header = (
+        f"{summary['scenario']} with {summary['controller']}: "
+        f"{m['simulated_time']:.2f} s simulated"
+    )
+    return "\n".join([header, *(f"  {name:<{width}}  {value}" for name, value in rows)])
+
+
+def command_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
+    """Run a scenario and write its outputs."""
+    scenario = resolve_scenario(args)
+    controller = scenario.build_controller()  # unknown settings fail before the run
+    bar = None if args.quiet else ProgressBar(f"{scenario.name} ({controller.name})", err)
+    try:
+        run = run_scenario(scenario, controller=controller, progress=bar)
+    finally:
+        if bar is not None:
+            bar.close()
+    out_dir = args.out if args.out is not None else _default_out(scenario)
+    summary = write_outputs(run, out_dir, plots=not args.no_plots, animate=args.animate, err=err)
+    out.write(format_summary(summary) + "\n")
+    out.write(f"outputs in {out_dir}\n")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``twip`` with ``argv`` (``sys.argv[1:]`` if None) and return the exit status."""
+    parser, commands = build_parsers()
+    try:
+        args = parser.parse_args(argv)
+        if args.command == "list":
+            return command_list(sys.stdout)
+        try:
+            return command_run(args, sys.stdout, sys.stderr)
+        except TwipError as exc:
+            commands["run"].error(str(exc))
+    except SystemExit as exc:
+        return exc.code if isinstance(exc.code, int) else 1
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

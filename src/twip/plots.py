@@ -1,0 +1,377 @@
+"""Figures of a run, laid out like the paper's: the only module that imports matplotlib.
+
+- :func:`plot_time_series`: Fig. 2/4/6, stacked panels sharing the time axis: pitch
+  (reference vs actual), yaw angle or yaw rate (reference vs actual), forward velocity
+  (reference vs actual) and the commanded torques, the push windows shaded on every
+  panel (the darker the shade, the larger the force; the magnitude is written above).
+- :func:`plot_path`: Fig. 5, the reference and actual paths in the x–y plane with equal
+  axes, and the robot's top-view outline (wheels, axle, heading arrow) at a few instants.
+- :func:`save_animation`: a GIF with a side view (pitch) and a top view (x–y, heading),
+  subsampled to at most :data:`MAX_FRAMES` frames so that it renders quickly.
+
+matplotlib (with pillow for the GIF) is the optional extra ``twip[plots]``; the Agg
+backend is selected, so everything runs headless.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from twip.closed_loop import RunLog
+from twip.disturbances import Push
+from twip.params import RobotParams
+from twip.paths import ArcPath
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+#: Most frames of an animation.
+MAX_FRAMES: int = 100
+#: Colours of the reference and the actual traces, and of the pushes.
+REFERENCE_STYLE: dict[str, Any] = {"color": "0.15", "linestyle": "--", "linewidth": 1.2}
+ACTUAL_COLOR: str = "tab:blue"
+PUSH_COLOR: str = "tab:red"
+
+
+def _pyplot() -> Any:
+    """Import pyplot on the Agg backend, or raise an ImportError naming the extra."""
+    try:
+        import matplotlib
+    except ImportError as exc:
+        raise ImportError(
+            'twip.plots needs matplotlib: pip install "twip[plots]"'
+        ) from exc
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _shade_pushes(axes: Sequence[Axes], pushes: Sequence[Push], label_axis: Axes) -> None:
+    """Shade each push window on every axis; alpha grows with the force magnitude."""
+    if not pushes:
+        return
+    magnitudes = [float(np.linalg.norm(p.force)) for p in pushes]
+    largest = max(magnitudes) or 1.0
+    for push, magnitude in zip(pushes, magnitudes, strict=True):
+        alpha = 0.12 + 0.33 * magnitude / largest
+        for ax in axes:
+            ax.axvspan(push.start, push.end, color=PUSH_COLOR, alpha=alpha, linewidth=0)
+        sign = "+" if push.force[0] >= 0.0 else "−"
+        label_axis.annotate(
+            f"{sign}{magnitude:.0f} N",
+            xy=(0.5 * (push.start + push.end), 1.0),
+            xycoords=("data", "axes fraction"),
+            xytext=(0, 2),
+            textcoords="offset points",
+            ha="center",
+            va="bottom",
+            fontsize=7,
+            color=PUSH_COLOR,
+        )
+
+
+def _push_legend_handle() -> Any:
+    from matplotlib.patches import Patch
+
+    return Patch(color=PUSH_COLOR, alpha=0.4, label="push (darker = larger |F|; + forward)")
+
+
+def _reference_and_actual(ax: Axes, t: np.ndarray, reference: np.ndarray | None,
+                          actual: np.ndarray, ylabel: str, names: tuple[str, str]) -> None:
+    if reference is not None and np.any(np.isfinite(reference)):
+        ax.plot(t, reference, label=names[0], **REFERENCE_STYLE)
+    ax.plot(t, actual, color=ACTUAL_COLOR, linewidth=1.4, label=names[1])
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+
+
+def plot_time_series(
+    log: RunLog,
+    pushes: Sequence[Push] = (),
+    *,
+    yaw: str = "angle",
+    max_torque: float | None = None,
+    title: str | None = None,
+) -> Figure:
+    """Return the paper's Fig. 2/4/6 layout for a run.
+
+    Args:
+        log: The run's log.
+        pushes: Pushes to shade.
+        yaw: ``"angle"`` (Fig. 2, 6) or ``"rate"`` (Fig. 4) for the second panel.
+        max_torque: Torque limit in [N·m] drawn as dotted lines, or None.
+        title: Figure title.
+    """
+    plt = _pyplot()
+    if yaw not in ("angle", "rate"):
+        raise ValueError(f"yaw = {yaw!r}: expected 'angle' or 'rate'")
+    t = log["t"]
+    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8.0, 8.5), constrained_layout=True)
+    ax_pitch, ax_yaw, ax_v, ax_tau = axes
+    _reference_and_actual(
+        ax_pitch, t, log["phi_ref"], log["phi"], "pitch φ [rad]", ("reference φ_ref", "actual φ")
+    )
+    if yaw == "angle":
+        _reference_and_actual(
+            ax_yaw, t, log["psi_ref"], log["psi"], "yaw ψ [rad]", ("reference ψ_ref", "actual ψ")
+        )
+        heading = log["path_heading"]
+        if np.any(np.isfinite(heading)):
+            ax_yaw.plot(t, heading, color="tab:green", linestyle=":", linewidth=1.2,
+                        label="path heading at closest point")
+    else:
+        _reference_and_actual(
+            ax_yaw, t, log["dpsi_ref"], log["dpsi"], "yaw rate ψ̇ [rad/s]",
+            ("reference ψ̇_ref", "actual ψ̇"),
+        )
+    _reference_and_actual(
+        ax_v, t, log["v_ref"], log["v"], "forward velocity [m/s]", ("reference v_ref", "actual v")
+    )
+    ax_tau.plot(t, log["tau_r"], color="tab:orange", linewidth=1.1, label="τ_r (right)")
+    ax_tau.plot(t, log["tau_l"], color="tab:purple", linewidth=1.1, label="τ_l (left)", alpha=0.8)
+    if max_torque is not None:
+        for bound in (max_torque, -max_torque):
+            ax_tau.axhline(bound, color="0.4", linestyle=":", linewidth=1.0)
+        ax_tau.text(t[0] if len(t) else 0.0, max_torque, " ±τ_max", va="bottom", fontsize=7,
+                    color="0.3")
+    ax_tau.set_ylabel("torque [N·m]")
+    ax_tau.set_xlabel("time t [s]")
+    ax_tau.grid(True, alpha=0.3)
+    _shade_pushes(axes, pushes, ax_pitch)
+    if log.fell and log.fall_time is not None:
+        for ax in axes:
+            ax.axvline(log.fall_time, color="k", linewidth=1.5)
+        ax_pitch.text(log.fall_time, 0.0, " fell", color="k", fontsize=8)
+    for ax in axes:
+        handles, labels = ax.get_legend_handles_labels()
+        if ax is ax_pitch and pushes:
+            handles.append(_push_legend_handle())
+            labels.append(handles[-1].get_label())
+        ax.legend(handles, labels, loc="upper right", fontsize=7, framealpha=0.85)
+    if len(t):
+        ax_tau.set_xlim(t[0], max(t[-1], log.duration))
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def _robot_outline(ax: Axes, x: float, y: float, psi: float, params: RobotParams,
+                   color: str = "k", alpha: float = 1.0) -> list[Any]:
+    """Draw the top view of the robot: two wheels, the axle and a heading arrow."""
+    from matplotlib.patches import FancyArrow, Polygon
+
+    forward = np.array([math.cos(psi), math.sin(psi)])
+    left = np.array([-math.sin(psi), math.cos(psi)])
+    centre = np.array([x, y])
+    half_w = 0.5 * params.wheel_distance
+    R, thickness = params.wheel_radius, 0.04
+    artists: list[Any] = []
+    for side in (1.0, -1.0):
+        c = centre + side * half_w * left
+        corners = [
+            c + R * forward + 0.5 * thickness * left,
+            c - R * forward + 0.5 * thickness * left,
+            c - R * forward - 0.5 * thickness * left,
+            c + R * forward - 0.5 * thickness * left,
+        ]
+        artists.append(ax.add_patch(Polygon(corners, closed=True, color=color, alpha=alpha)))
+    a, b = centre + half_w * left, centre - half_w * left
+    artists.extend(ax.plot([a[0], b[0]], [a[1], b[1]], color=color, alpha=alpha, linewidth=1.5))
+    length = 0.3
+    artists.append(
+        ax.add_patch(
+            FancyArrow(x, y, length * forward[0], length * forward[1], width=0.015,
+                       head_width=0.08, head_length=0.08, length_includes_head=True,
+                       color=color, alpha=alpha)
+        )
+    )
+    return artists
+
+
+def plot_path(
+    log: RunLog,
+    path: ArcPath | None,
+    params: RobotParams | None = None,
+    *,
+    snapshots: int = 6,
+    title: str | None = None,
+) -> Figure:
+    """Return the paper's Fig. 5 layout: reference and actual paths with robot outlines.
+
+    Args:
+        log: The run's log.
+        path: The reference path, or None to draw the actual path alone.
+        params: Robot dimensions for the outlines (the defaults if None).
+        snapshots: Number of instants at which the robot's outline is drawn.
+        title: Figure title.
+    """
+    plt = _pyplot()
+    params = params if params is not None else RobotParams()
+    fig, ax = plt.subplots(figsize=(8.0, 5.5), constrained_layout=True)
+    if path is not None:
+        points = path.polyline()
+        ax.plot(points[:, 0], points[:, 1], label="reference path", **REFERENCE_STYLE)
+        for junction in path.junctions:
+            jx, jy, _ = path.pose(junction)
+            ax.plot(float(jx), float(jy), marker="o", color="0.3", markersize=3)
+    ax.plot(log["x"], log["y"], color=ACTUAL_COLOR, linewidth=1.6,
+            label="actual path (axle midpoint)")
+    t = log["t"]
+    if len(t) and snapshots > 0:
+        for i in np.linspace(0, len(t) - 1, snapshots).round().astype(int):
+            _robot_outline(ax, log["x"][i], log["y"][i], log["psi"][i], params, color="0.2",
+                           alpha=0.75)
+            ax.annotate(f"t = {t[i]:.1f} s", (log["x"][i], log["y"][i]), xytext=(6, -12),
+                        textcoords="offset points", fontsize=7, color="0.2")
+    ax.plot([], [], color="0.2", linewidth=3, label="robot outline (wheels, axle, heading)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    if title:
+        ax.set_title(title)
+    return fig
+
+
+def save_animation(
+    log: RunLog,
+    out: str | Path,
+    params: RobotParams | None = None,
+    path: ArcPath | None = None,
+    *,
+    max_frames: int = MAX_FRAMES,
+    dpi: int = 72,
+) -> Path:
+    """Write a GIF of the run: side view (pitch) and top view (x–y, heading).
+
+    The playback runs at real time with at most ``max_frames`` frames.
+
+    Args:
+        log: The run's log.
+        out: Output file (``.gif``).
+        params: Robot dimensions (the defaults if None).
+        path: Reference path drawn in the top view, or None.
+        max_frames: Most frames.
+        dpi: Resolution of the frames in dots per inch.
+
+    Returns:
+        The path of the written file.
+    """
+    plt = _pyplot()
+    from matplotlib.animation import FuncAnimation, PillowWriter
+    from matplotlib.patches import Circle
+
+    params = params if params is not None else RobotParams()
+    out = Path(out)
+    t = log["t"]
+    if len(t) == 0:
+        raise ValueError("cannot animate an empty log")
+    step = max(1, math.ceil(len(t) / max_frames))
+    frames = np.arange(0, len(t), step)
+    fps = max(1.0, 1.0 / (step * log.control_period))
+    R, L = params.wheel_radius, params.axle_to_com
+    travel = R / 2.0 * (log["theta_r"] + log["theta_l"])
+    fig, (ax_side, ax_top) = plt.subplots(1, 2, figsize=(9.0, 4.2), dpi=dpi)
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.13, top=0.9, wspace=0.25)
+
+    half_width = 1.2
+    ax_side.set_xlim(-half_width, half_width)
+    ax_side.set_ylim(-0.05, 2.0 * L + R + 0.3)
+    ax_side.set_aspect("equal", adjustable="box")
+    ax_side.axhline(0.0, color="0.3", linewidth=1.0)
+    ax_side.set_xlabel("distance travelled s [m]")
+    ax_side.set_ylabel("height [m]")
+    ax_side.set_title("side view")
+    wheel = ax_side.add_patch(Circle((0.0, R), R, fill=False, color="k", linewidth=1.5))
+    (body,) = ax_side.plot([], [], color=ACTUAL_COLOR, linewidth=4, solid_capstyle="round")
+    (com,) = ax_side.plot([], [], "o", color="tab:orange", markersize=6)
+    clock = ax_side.text(0.02, 0.95, "", transform=ax_side.transAxes, fontsize=9, va="top")
+
+    if path is not None:
+        points = path.polyline()
+        ax_top.plot(points[:, 0], points[:, 1], label="reference path", **REFERENCE_STYLE)
+    x, y = log["x"], log["y"]
+    margin = 0.6
+    xs = np.concatenate([x, points[:, 0]]) if path is not None else x
+    ys = np.concatenate([y, points[:, 1]]) if path is not None else y
+    x_lo, x_hi = float(np.nanmin(xs)) - margin, float(np.nanmax(xs)) + margin
+    y_lo, y_hi = float(np.nanmin(ys)) - margin, float(np.nanmax(ys)) + margin
+    # equal axes: widen the shorter side so that the box keeps the data centred
+    span = max(x_hi - x_lo, y_hi - y_lo)
+    x_mid, y_mid = 0.5 * (x_lo + x_hi), 0.5 * (y_lo + y_hi)
+    ax_top.set_xlim(x_mid - 0.5 * span, x_mid + 0.5 * span)
+    ax_top.set_ylim(y_mid - 0.5 * span, y_mid + 0.5 * span)
+    ax_top.set_aspect("equal", adjustable="box")
+    ax_top.set_xlabel("x [m]")
+    ax_top.set_ylabel("y [m]")
+    ax_top.set_title("top view")
+    ax_top.grid(True, alpha=0.3)
+    (trace,) = ax_top.plot([], [], color=ACTUAL_COLOR, linewidth=1.2)
+    outline: list[Any] = []
+
+    def update(i: int) -> list[Any]:
+        s, phi = travel[i], log["phi"][i]
+        wheel.center = (s, R)
+        top = (s + 2.0 * L * math.sin(phi), R + 2.0 * L * math.cos(phi))
+        body.set_data([s, top[0]], [R, top[1]])
+        com.set_data([s + L * math.sin(phi)], [R + L * math.cos(phi)])
+        ax_side.set_xlim(s - half_width, s + half_width)
+        push = log["push_fx"][i]
+        clock.set_text(f"t = {t[i]:5.2f} s   φ = {phi:+.3f} rad"
+                       + (f"   push {push:+.0f} N" if push else ""))
+        trace.set_data(x[: i + 1], y[: i + 1])
+        while outline:
+            outline.pop().remove()
+        outline.extend(_robot_outline(ax_top, x[i], y[i], log["psi"][i], params))
+        return [wheel, body, com, clock, trace, *outline]
+
+    animation = FuncAnimation(fig, update, frames=frames, blit=False)
+    animation.save(out, writer=PillowWriter(fps=fps))
+    plt.close(fig)
+    return out
+
+
+def save_figures(
+    log: RunLog,
+    out_dir: str | Path,
+    *,
+    pushes: Sequence[Push] = (),
+    path: ArcPath | None = None,
+    params: RobotParams | None = None,
+    yaw: str = "angle",
+    title: str | None = None,
+    animate: bool = False,
+) -> list[Path]:
+    """Write the run's figures as PNG (and the GIF if ``animate``) into ``out_dir``.
+
+    Returns:
+        The paths written: ``time_series.png``, ``path.png`` (when there is a path or
+        the robot turned), and ``animation.gif`` with ``animate``.
+    """
+    plt = _pyplot()
+    params = params if params is not None else RobotParams()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    fig = plot_time_series(log, pushes, yaw=yaw, max_torque=params.max_torque, title=title)
+    target = out_dir / "time_series.png"
+    fig.savefig(target, dpi=120)
+    plt.close(fig)
+    written.append(target)
+    if path is not None or float(np.nanmax(np.abs(log["psi"]), initial=0.0)) > 0.2:
+        fig = plot_path(log, path, params, title=title)
+        target = out_dir / "path.png"
+        fig.savefig(target, dpi=120)
+        plt.close(fig)
+        written.append(target)
+    if animate:
+        written.append(save_animation(log, out_dir / "animation.gif", params, path))
+    return written
