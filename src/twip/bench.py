@@ -107,7 +107,7 @@ def record_closed_loop(duration: float = 10.0, params: RobotParams | None = None
     pushes = [Push((120.0 * (-1) ** i, 0.0, 0.0), (0.0, 0.02, top), 2.0 * (i + 1), 0.1)
               for i in range(int(duration // 2))]
     obs = plant.reset(make_state(0.1))
-    ticks = int(round(duration / controller.control_period))
+    ticks = round(duration / controller.control_period)
     elapsed = controller.config.sampling_period * np.arange(controller.config.horizon)
     q, dq, yaw, refs = [], [], [], []
     for _ in range(ticks):
@@ -144,7 +144,7 @@ def time_replay(step: Callable[[int], tuple[FloatArray, float, float, bool]],
         "total_median_us": float(np.median(total)),
         "total_p99_us": float(np.percentile(total, 99)),
         "failures": int(failures),
-        "samples": int(len(total)),
+        "samples": len(total),
         "torques": np.array(torques),
     }
 
@@ -213,7 +213,8 @@ def bench_step_time(recording: RecordedLoop | None = None, repeats: int = 3,
 
             result = time_replay(step_extra, len(recording), 1)
             torques = result.pop("torques")
-            entries.append({"controller": name, "formulation": getattr(controller, "formulation", "-"),
+            entries.append({"controller": name,
+                            "formulation": getattr(controller, "formulation", "-"),
                             "solver": getattr(controller, "solver_name", "-"), **result,
                             "max_torque_error": float(np.max(np.abs(torques - exact))),
                             "default": False})

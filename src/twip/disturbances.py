@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
@@ -46,7 +47,8 @@ class Push:
             object.__setattr__(self, name, vector)
         for name in ("start", "duration"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            if (isinstance(value, bool) or not isinstance(value, numbers.Real)
+                    or not math.isfinite(value)):
                 raise ParameterError(f"Push.{name}", value, "a finite number of seconds")
             object.__setattr__(self, name, float(value))
         if self.duration <= 0.0:

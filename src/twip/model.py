@@ -111,7 +111,10 @@ class GroundForces:
 
 
 def _vector(value: ArrayLike, size: int, name: str) -> FloatArray:
-    array = np.asarray(value, dtype=np.float64)
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ShapeError(f"{name} = {value!r} is not an array of numbers") from None
     if array.shape != (size,):
         raise ShapeError(f"{name} of shape {array.shape} does not match expected shape ({size},)")
     if not np.all(np.isfinite(array)):
@@ -272,8 +275,8 @@ class TWIPModel:
         return out
 
     # --- dynamics ---------------------------------------------------------------------
-    def _accel_u(self, phi: float, dphi: float, dth_r: float, dth_l: float,
-                 tau_r: float, tau_l: float, push_u: FloatArray | None) -> tuple[float, float, float]:
+    def _accel_u(self, phi: float, dphi: float, dth_r: float, dth_l: float, tau_r: float,
+                 tau_l: float, push_u: FloatArray | None) -> tuple[float, float, float]:
         """Return (v̇, ω̇, φ̈) with plain float arithmetic (the simulator's hot path)."""
         R, W = self._R, self._W
         s, c = math.sin(phi), math.cos(phi)

@@ -32,7 +32,7 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 #: Most frames of an animation.
-MAX_FRAMES: int = 100
+MAX_FRAMES: int = 80
 #: Colours of the reference and the actual traces, and of the pushes.
 REFERENCE_STYLE: dict[str, Any] = {"color": "0.15", "linestyle": "--", "linewidth": 1.2}
 ACTUAL_COLOR: str = "tab:blue"
@@ -266,8 +266,9 @@ def save_animation(
         The path of the written file.
     """
     plt = _pyplot()
-    from matplotlib.animation import FuncAnimation, PillowWriter
+    from matplotlib.animation import PillowWriter
     from matplotlib.patches import Circle
+    from matplotlib.ticker import MaxNLocator
 
     params = params if params is not None else RobotParams()
     out = Path(out)
@@ -286,8 +287,11 @@ def save_animation(
     ax_side.set_xlim(-half_width, half_width)
     ax_side.set_ylim(-0.05, 2.0 * L + R + 0.3)
     ax_side.set_aspect("equal", adjustable="box")
-    ax_side.axhline(0.0, color="0.3", linewidth=1.0)
-    ax_side.set_xlabel("distance travelled s [m]")
+    (ground,) = ax_side.plot([], [], color="0.3", linewidth=1.0)
+    (marks,) = ax_side.plot([], [], "|", color="0.3", markersize=8)  # 1 m marks
+    ax_side.set_xticks([])
+    ax_side.yaxis.set_major_locator(MaxNLocator(3))
+    ax_side.set_xlabel("along the heading [m] (view follows the robot)")
     ax_side.set_ylabel("height [m]")
     ax_side.set_title("side view")
     wheel = ax_side.add_patch(Circle((0.0, R), R, fill=False, color="k", linewidth=1.5))
@@ -314,6 +318,8 @@ def save_animation(
     ax_top.set_ylabel("y [m]")
     ax_top.set_title("top view")
     ax_top.grid(True, alpha=0.3)
+    ax_top.xaxis.set_major_locator(MaxNLocator(4))
+    ax_top.yaxis.set_major_locator(MaxNLocator(4))
     (trace,) = ax_top.plot([], [], color=ACTUAL_COLOR, linewidth=1.2)
     outline: list[Any] = []
 
@@ -323,19 +329,26 @@ def save_animation(
         top = (s + 2.0 * L * math.sin(phi), R + 2.0 * L * math.cos(phi))
         body.set_data([s, top[0]], [R, top[1]])
         com.set_data([s + L * math.sin(phi)], [R + L * math.cos(phi)])
+        ground.set_data([s - 2 * half_width, s + 2 * half_width], [0.0, 0.0])
+        marks.set_data(np.floor(s) + np.arange(-2.0, 3.0), np.zeros(5))
         ax_side.set_xlim(s - half_width, s + half_width)
         push = log["push_fx"][i]
-        clock.set_text(f"t = {t[i]:5.2f} s   φ = {phi:+.3f} rad"
+        clock.set_text(f"t = {t[i]:5.2f} s   s = {s:+.2f} m   φ = {phi:+.3f} rad"
                        + (f"   push {push:+.0f} N" if push else ""))
         trace.set_data(x[: i + 1], y[: i + 1])
         while outline:
             outline.pop().remove()
         outline.extend(_robot_outline(ax_top, x[i], y[i], log["psi"][i], params))
-        return [wheel, body, com, clock, trace, *outline]
+        return [wheel, body, com, clock, trace, ground, marks, *outline]
 
-    animation = FuncAnimation(fig, update, frames=frames, blit=False)
-    animation.save(out, writer=PillowWriter(fps=fps))
-    plt.close(fig)
+    writer = PillowWriter(fps=fps)
+    try:
+        with writer.saving(fig, str(out), dpi=dpi):
+            for i in frames:
+                update(int(i))
+                writer.grab_frame()  # one draw per frame
+    finally:
+        plt.close(fig)
     return out
 
 

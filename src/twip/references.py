@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import IntEnum
+from itertools import pairwise
 from typing import Protocol
 
 import numpy as np
@@ -59,12 +60,15 @@ class Profile:
             t = tuple(float(v) for v in self.times)
             y = tuple(float(v) for v in self.values)
         except (TypeError, ValueError):
-            raise ParameterError("Profile", (self.times, self.values), "sequences of numbers") from None
+            raise ParameterError(
+                "Profile", (self.times, self.values), "sequences of numbers"
+            ) from None
         if len(t) == 0 or len(t) != len(y):
             raise ParameterError(
-                "Profile.times", self.times, f"as many knot times as values ({len(y)}), at least one"
+                "Profile.times", self.times,
+                f"as many knot times as values ({len(y)}), at least one",
             )
-        if any(b < a for a, b in zip(t[:-1], t[1:], strict=True)):
+        if any(b < a for a, b in pairwise(t)):
             raise ParameterError("Profile.times", self.times, "non-decreasing knot times")
         if not all(math.isfinite(v) for v in t + y):
             raise ParameterError("Profile", (self.times, self.values), "finite numbers")

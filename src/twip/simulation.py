@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from itertools import pairwise
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -118,7 +119,10 @@ def make_state(
 
 def check_state(state: ArrayLike) -> FloatArray:
     """Return ``state`` as a finite (9,) float array or raise :class:`ShapeError`."""
-    array = np.array(state, dtype=np.float64)
+    try:
+        array = np.array(state, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ShapeError(f"plant state {state!r} is not an array of numbers") from None
     if array.shape != (STATE_SIZE,):
         raise ShapeError(
             f"plant state of shape {array.shape} does not match the state size ({STATE_SIZE},): "
@@ -205,7 +209,10 @@ class TWIPPlant:
             ShapeError: If ``tau`` is not two finite numbers.
             IntegrationError: If the integrator fails.
         """
-        tau = np.array(tau, dtype=np.float64)
+        try:
+            tau = np.array(tau, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ShapeError(f"torques {tau!r}: expected 2 numbers [tau_r, tau_l] in N·m") from None
         if tau.shape != (2,) or not np.all(np.isfinite(tau)):
             raise ShapeError(f"torques {tau!r}: expected 2 finite numbers [tau_r, tau_l] in N·m")
         if not duration > 0:
@@ -216,7 +223,7 @@ class TWIPPlant:
         t0, t1 = self._time, self._time + duration
         state = self._state
         edges = breakpoints(pushes, t0, t1)
-        for a, b in zip(edges[:-1], edges[1:], strict=True):
+        for a, b in pairwise(edges):
             rows = push_rows(pushes, 0.5 * (a + b))
             # start from the last accepted step size: saves solve_ivp's initial-step search
             first = min(self._step_size, b - a) if self._step_size else None

@@ -1,15 +1,15 @@
-"""QP solvers behind two small interfaces, chosen by name.
+r"""QP solvers behind two small interfaces, chosen by name.
 
 A *dense* solver takes the condensed QP
 
 .. math::
-    \\min_x \\tfrac12 x^\\top H x + g^\\top x \\quad \\text{s.t.} \\quad
-    lb \\le x \\le ub, \\; c_l \\le C x \\le c_u,
+    \min_x \tfrac12 x^\top H x + g^\top x \quad \text{s.t.} \quad
+    lb \le x \le ub, \; c_l \le C x \le c_u,
 
 a *sparse* solver the paper's form with every variable of (17), in the OSQP layout
 
 .. math::
-    \\min_z \\tfrac12 z^\\top P z + q^\\top z \\quad \\text{s.t.} \\quad l \\le A z \\le u
+    \min_z \tfrac12 z^\top P z + q^\top z \quad \text{s.t.} \quad l \le A z \le u
 
 (rows with ``l == u`` are equalities), set up once and then updated in place each tick.
 Every solver is an optional import: asking for a missing one raises

@@ -189,7 +189,7 @@ class CondensedQP:
 def condense(acc, K, x1, reference, F_free, F_rest, F_all, gravity, velocity_index, gamma,
              elapsed, S_p, S_v, q_pos, q_vel, hessian_map, H_input, G_friction, M_motor,
              constraint_map, friction_cone, motor_speed_limit, max_motor_speed, dt,
-             H, g, C, cl, cu, N, u_bar):  # noqa: ANN001, ANN201, D417
+             H, g, C, cl, cu, N, u_bar):
     """Fill H, g, C, cl, cu, N and ū of the condensed QP in place; return 0 on success.
 
     Written in the subset of numpy that numba compiles, so that the same source runs
@@ -275,7 +275,7 @@ def condense(acc, K, x1, reference, F_free, F_rest, F_all, gravity, velocity_ind
     return 0
 
 
-def _compile(function):  # noqa: ANN001, ANN202
+def _compile(function):
     """Return ``function`` compiled by numba, or unchanged without numba or with TWIP_NO_NUMBA."""
     if os.environ.get("TWIP_NO_NUMBA"):
         return function

@@ -97,7 +97,8 @@ class MPCConfig:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ParameterError(name, value, "a real number")
             if not math.isfinite(value) or (value <= 0 if positive else value < 0):
-                raise ParameterError(name, value, "a finite number " + ("> 0" if positive else ">= 0"))
+                bound = "> 0" if positive else ">= 0"
+                raise ParameterError(name, value, f"a finite number {bound}")
             object.__setattr__(self, name, float(value))
 
         if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or self.horizon < 2:
