@@ -6,6 +6,8 @@ Decomposition Applied to Two-Wheeled Inverted Pendulum Mobile Robot*: a full-ord
 MPC that uses the wheel reaction forces as inputs.
 """
 
+from twip.closed_loop import RunLog, run_closed_loop
+from twip.controllers import CONTROLLERS, LQRController, build_controller
 from twip.disturbances import Push
 from twip.exceptions import (
     ConfigError,
@@ -17,19 +19,27 @@ from twip.exceptions import (
 )
 from twip.model import INPUT_MATRIX, GroundForces, State, TWIPModel
 from twip.params import RobotParams
+from twip.paths import ArcPath
+from twip.scenarios import SCENARIOS, Scenario, get_scenario, run_scenario
 from twip.simulation import Observation, Plant, TWIPPlant, make_state
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "CONTROLLERS",
     "INPUT_MATRIX",
+    "SCENARIOS",
+    "ArcPath",
     "ConfigError",
     "GroundForces",
+    "LQRController",
     "Observation",
     "ParameterError",
     "Plant",
     "Push",
     "RobotParams",
+    "RunLog",
+    "Scenario",
     "ScenarioError",
     "ShapeError",
     "SolverError",
@@ -38,5 +48,9 @@ __all__ = [
     "TWIPPlant",
     "TwipError",
     "__version__",
+    "build_controller",
+    "get_scenario",
     "make_state",
+    "run_closed_loop",
+    "run_scenario",
 ]

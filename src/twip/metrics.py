@@ -144,7 +144,8 @@ def compute_metrics(log: RunLog, pushes: Sequence[Push] = ()) -> dict[str, Any]:
 
     Keys (units in the names' docs): ``fell``, ``fall_time`` [s], ``fall_reason``,
     ``simulated_time`` [s], ``max_abs_pitch`` [rad], ``recovery_times`` [s] (one per
-    push, None if never), ``max_recovery_time`` [s], ``rms_velocity_error`` [m/s],
+    push that started within the log, in start order; None if never),
+    ``max_recovery_time`` [s], ``rms_velocity_error`` [m/s],
     ``rms_velocity_error_steady`` [m/s] (outside 0.5 s before to 1 s after each
     change of the velocity reference), ``rms_yaw_rate_error`` [rad/s],
     ``rms_yaw_error`` [rad], ``rms_path_error`` [m] and ``max_path_error`` [m]
@@ -166,6 +167,8 @@ def compute_metrics(log: RunLog, pushes: Sequence[Push] = ()) -> dict[str, Any]:
         ratio = np.where(normal > 0.0, np.abs(tangential) / normal, np.nan)
     step_time = (log["build_time_us"] + log["solve_time_us"])[controlled]
     step_time = step_time[np.isfinite(step_time)]
+    t_end = float(log["t"][-1]) if len(log) else 0.0
+    pushes = [p for p in pushes if p.start <= t_end]
     recoveries = recovery_times(log, pushes)
     finite_recoveries = [r for r in recoveries if r is not None]
     steady = steady_velocity_mask(log)

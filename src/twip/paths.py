@@ -208,9 +208,10 @@ class ArcPath:
         s_grid = self._grid_s  # type: ignore[attr-defined]
         points = self._grid_xy  # type: ignore[attr-defined]
         if window is not None:
-            lo, hi = np.searchsorted(s_grid, window[0]), np.searchsorted(s_grid, window[1])
-            lo = int(np.clip(lo - 1, 0, len(s_grid) - 2))
-            hi = int(np.clip(hi + 1, lo + 2, len(s_grid)))
+            first = int(np.searchsorted(s_grid, window[0]))
+            last = int(np.searchsorted(s_grid, window[1]))
+            lo = min(max(first - 1, 0), len(s_grid) - 2)
+            hi = min(max(last + 1, lo + 2), len(s_grid))
             s_grid, points = s_grid[lo:hi], points[lo:hi]
         a, b = points[:-1], points[1:]
         ab = b - a

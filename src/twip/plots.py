@@ -33,6 +33,8 @@ if TYPE_CHECKING:
 
 #: Most frames of an animation.
 MAX_FRAMES: int = 80
+#: Highest frame rate of an animation in [frames/s] (playback is at real time).
+MAX_FPS: float = 10.0
 #: Colours of the reference and the actual traces, and of the pushes.
 REFERENCE_STYLE: dict[str, Any] = {"color": "0.15", "linestyle": "--", "linewidth": 1.2}
 ACTUAL_COLOR: str = "tab:blue"
@@ -116,11 +118,13 @@ def plot_time_series(
     fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8.0, 8.5), constrained_layout=True)
     ax_pitch, ax_yaw, ax_v, ax_tau = axes
     _reference_and_actual(
-        ax_pitch, t, log["phi_ref"], log["phi"], "pitch φ [rad]", ("reference φ_ref", "actual φ")
+        ax_pitch, t, log["phi_ref"], log["phi"], r"pitch $\phi$ [rad]",
+        (r"reference $\phi_{ref}$", r"actual $\phi$"),
     )
     if yaw == "angle":
         _reference_and_actual(
-            ax_yaw, t, log["psi_ref"], log["psi"], "yaw ψ [rad]", ("reference ψ_ref", "actual ψ")
+            ax_yaw, t, log["psi_ref"], log["psi"], r"yaw $\psi$ [rad]",
+            (r"reference $\psi_{ref}$", r"actual $\psi$"),
         )
         heading = log["path_heading"]
         if np.any(np.isfinite(heading)):
@@ -128,20 +132,22 @@ def plot_time_series(
                         label="path heading at closest point")
     else:
         _reference_and_actual(
-            ax_yaw, t, log["dpsi_ref"], log["dpsi"], "yaw rate ψ̇ [rad/s]",
-            ("reference ψ̇_ref", "actual ψ̇"),
+            ax_yaw, t, log["dpsi_ref"], log["dpsi"], r"yaw rate $\dot\psi$ [rad/s]",
+            (r"reference $\dot\psi_{ref}$", r"actual $\dot\psi$"),
         )
     _reference_and_actual(
-        ax_v, t, log["v_ref"], log["v"], "forward velocity [m/s]", ("reference v_ref", "actual v")
+        ax_v, t, log["v_ref"], log["v"], r"forward velocity $v$ [m/s]",
+        (r"reference $v_{ref}$", r"actual $v$ (axle midpoint)"),
     )
-    ax_tau.plot(t, log["tau_r"], color="tab:orange", linewidth=1.1, label="τ_r (right)")
-    ax_tau.plot(t, log["tau_l"], color="tab:purple", linewidth=1.1, label="τ_l (left)", alpha=0.8)
+    ax_tau.plot(t, log["tau_r"], color="tab:orange", linewidth=1.1, label=r"$\tau_r$ (right)")
+    ax_tau.plot(t, log["tau_l"], color="tab:purple", linewidth=1.1, label=r"$\tau_l$ (left)",
+                alpha=0.8)
     if max_torque is not None:
         for bound in (max_torque, -max_torque):
             ax_tau.axhline(bound, color="0.4", linestyle=":", linewidth=1.0)
-        ax_tau.text(t[0] if len(t) else 0.0, max_torque, " ±τ_max", va="bottom", fontsize=7,
-                    color="0.3")
-    ax_tau.set_ylabel("torque [N·m]")
+        ax_tau.text(0.005, max_torque, r" $\pm\tau_{max}$", va="top", fontsize=7, color="0.3",
+                    transform=ax_tau.get_yaxis_transform())
+    ax_tau.set_ylabel(r"commanded torque $\tau$ [N·m]")
     ax_tau.set_xlabel("time t [s]")
     ax_tau.grid(True, alpha=0.3)
     _shade_pushes(axes, pushes, ax_pitch)
@@ -252,7 +258,8 @@ def save_animation(
 ) -> Path:
     """Write a GIF of the run: side view (pitch) and top view (x–y, heading).
 
-    The playback runs at real time with at most ``max_frames`` frames.
+    The playback runs at real time with at most ``max_frames`` frames and at most
+    :data:`MAX_FPS` frames per second.
 
     Args:
         log: The run's log.
@@ -275,7 +282,7 @@ def save_animation(
     t = log["t"]
     if len(t) == 0:
         raise ValueError("cannot animate an empty log")
-    step = max(1, math.ceil(len(t) / max_frames))
+    step = max(1, math.ceil(len(t) / max_frames), round(1.0 / (MAX_FPS * log.control_period)))
     frames = np.arange(0, len(t), step)
     fps = max(1.0, 1.0 / (step * log.control_period))
     R, L = params.wheel_radius, params.axle_to_com
@@ -291,7 +298,7 @@ def save_animation(
     (marks,) = ax_side.plot([], [], "|", color="0.3", markersize=8)  # 1 m marks
     ax_side.set_xticks([])
     ax_side.yaxis.set_major_locator(MaxNLocator(3))
-    ax_side.set_xlabel("along the heading [m] (view follows the robot)")
+    ax_side.set_xlabel("along the heading (view follows the robot; marks every 1 m)")
     ax_side.set_ylabel("height [m]")
     ax_side.set_title("side view")
     wheel = ax_side.add_patch(Circle((0.0, R), R, fill=False, color="k", linewidth=1.5))
@@ -333,7 +340,7 @@ def save_animation(
         marks.set_data(np.floor(s) + np.arange(-2.0, 3.0), np.zeros(5))
         ax_side.set_xlim(s - half_width, s + half_width)
         push = log["push_fx"][i]
-        clock.set_text(f"t = {t[i]:5.2f} s   s = {s:+.2f} m   φ = {phi:+.3f} rad"
+        clock.set_text(f"t = {t[i]:5.2f} s   s = {s:+.2f} m   pitch = {phi:+.3f} rad"
                        + (f"   push {push:+.0f} N" if push else ""))
         trace.set_data(x[: i + 1], y[: i + 1])
         while outline:
@@ -341,7 +348,7 @@ def save_animation(
         outline.extend(_robot_outline(ax_top, x[i], y[i], log["psi"][i], params))
         return [wheel, body, com, clock, trace, ground, marks, *outline]
 
-    writer = PillowWriter(fps=fps)
+    writer = PillowWriter(fps=fps)  # type: ignore[arg-type]  # a float fps is fine: 1000/fps ms
     try:
         with writer.saving(fig, str(out), dpi=dpi):
             for i in frames:

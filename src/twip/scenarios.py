@@ -523,7 +523,7 @@ class ScenarioRun:
     Attributes:
         scenario: The scenario as run (overrides applied).
         params: Robot parameters of the plant and the controller.
-        pushes: The pushes, random parts drawn.
+        pushes: The pushes that start within the duration, random parts drawn.
         path: The path, or None.
         controller: The controller after the run.
         log: The closed-loop log.
@@ -556,7 +556,7 @@ def run_scenario(
     params = scenario.build_params()
     plant = plant if plant is not None else TWIPPlant(params)
     controller = controller if controller is not None else scenario.build_controller(params)
-    pushes = scenario.build_pushes(params)
+    pushes = tuple(p for p in scenario.build_pushes(params) if p.start < scenario.duration)
     path = scenario.build_path()
     log = run_closed_loop(
         plant,

@@ -1,0 +1,677 @@
+r"""The conventional whole-body linear MPC that the paper argues against (Sec. I, III-B).
+
+Instead of decomposing the robot, each tick linearizes the full-order model (2) of
+:mod:`twip.model` at the *current* state :math:`x_0` and the previously applied torques
+:math:`u_0`, on the reduced state
+
+.. math::
+    x = [\phi, \theta_r, \theta_l, \dot\phi, \dot\theta_r, \dot\theta_l], \qquad
+    \dot x \approx A x + B u + c, \quad c = f(x_0, u_0) - A x_0 - B u_0,
+
+with the motor torques :math:`u = \tau = [\tau_r, \tau_l]` as inputs and the Jacobians
+computed analytically (:class:`FullOrderLinearization`; the motors' viscous friction of
+the model is included). One augmented matrix exponential gives the zero-order-hold
+discretization at the same :math:`\Delta t` as the DMD-MPC,
+
+.. math::
+    \exp\left(\begin{bmatrix} A & B & c \\ 0 & 0 & 0 \end{bmatrix}\Delta t\right)
+    = \begin{bmatrix} A_d & B_d & c_d \\ 0 & I & 0 \\ 0 & 0 & 1 \end{bmatrix}.
+
+The cost is (18) on the body state (3), obtained from :math:`x` by the exact kinematics
+(4) linearized at :math:`x_0` (:func:`compute_body_output`; exact at k = 1), with the
+same weights, torque weight and pitch reference (19) as :class:`twip.mpc.DMDMPC`. The
+constraints are the torque limits (23c) for k = 1..N−1 and the motor-speed limits
+(23d) for k = 2..N; there is no friction cone: the ground forces are not variables of
+this model. The states are eliminated (condensed form), leaving the 2(N−1) torques as
+the QP's variables:
+
+.. math::
+    X = \Phi x_0 + \Gamma U + \Lambda c_d, \qquad
+    \min_U \tfrac12 U^\top H U + g^\top U \quad\text{s.t.}\quad
+    |U| \le \tau_{max}, \;\; |M X| \le \omega_{max} .
+
+The arrays of the QP are allocated once and overwritten each tick; the model and its
+Jacobians, however, change with the state, which is the cost the paper's
+decomposition avoids.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+from enum import IntEnum
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import expm
+
+from twip.config_io import record_from_dict, record_to_dict
+from twip.control import StepInfo
+from twip.decomposition import measured_state
+from twip.exceptions import ParameterError, ShapeError, SolverError
+from twip.mpc.config import POSITION_REFERENCES
+from twip.params import RobotParams
+from twip.references import BODY_STATE_SIZE, Body, ReferenceGenerator, check_body_reference
+from twip.simulation import Observation
+from twip.solvers import SOLVERS, QPResult, build_solver
+
+FloatArray = NDArray[np.float64]
+
+#: TOML table that holds the whole-body MPC settings in a configuration file.
+WHOLEBODY_TABLE: str = "wholebody-mpc"
+
+
+class Reduced(IntEnum):
+    """Indices of the reduced state ``[q, dq]`` of :meth:`twip.model.TWIPModel.linearize`."""
+
+    PHI = 0  #: pitch φ [rad]
+    THETA_R = 1  #: right wheel angle θ_r [rad]
+    THETA_L = 2  #: left wheel angle θ_l [rad]
+    DPHI = 3  #: φ̇ [rad/s]
+    DTHETA_R = 4  #: θ̇_r [rad/s]
+    DTHETA_L = 5  #: θ̇_l [rad/s]
+
+
+#: Length of the reduced state.
+REDUCED_SIZE: int = len(Reduced)
+#: Number of inputs, the motor torques ``[τ_r, τ_l]``.
+INPUT_SIZE: int = 2
+
+
+def _dense_solver_names() -> tuple[str, ...]:
+    return tuple(name for name, (kind, _) in SOLVERS.items() if kind == "dense")
+
+
+@dataclass(frozen=True)
+class WholeBodyMPCConfig:
+    r"""Settings of :class:`WholeBodyMPC`; the defaults are those of the DMD-MPC.
+
+    Attributes:
+        horizon: Number of horizon states N (k = 1..N; k = 1 is the measurement).
+        sampling_period: Δt of the prediction model in [s].
+        control_period: Period of the control loop in [s].
+        state_weights: Diagonal of Q in (18) for the body state
+            ``[s_b, z_b, ψ, φ, ṡ_b, ż_b, ψ̇, φ̇]`` in SI units (1/m², 1/rad², ...),
+            the same as :attr:`twip.mpc.MPCConfig.state_weights`.
+        torque_weight: Diagonal of R in (18) in [1/(N·m)²].
+        pitch_gain_p: k_p of the pitch reference (19) in [rad/m].
+        pitch_gain_d: k_d of (19) in [rad·s/m].
+        pitch_reference: Replace the reference's pitch column by (19).
+        pitch_reference_limit: Clip the pitch reference (19) to ±this lean in [rad];
+            ``None`` for no clipping.
+        position_reference: ``"absolute"`` or ``"relative"``, as in
+            :class:`twip.mpc.MPCConfig`.
+        motor_speed_limit: Impose (23d) for k = 2..N.
+        solver: Dense QP solver (``"daqp"`` or ``"quadprog"``).
+        strict: Raise :class:`~twip.exceptions.SolverError` when a QP fails instead of
+            falling back.
+    """
+
+    horizon: int = 6
+    sampling_period: float = 0.1
+    control_period: float = 0.01
+    state_weights: tuple[float, ...] = (10.0, 0.0, 100.0, 1.0e4, 10.0, 0.0, 10.0, 3.0)
+    torque_weight: float = 0.1
+    pitch_gain_p: float = 0.3
+    pitch_gain_d: float = 0.3
+    pitch_reference: bool = True
+    pitch_reference_limit: float | None = None
+    position_reference: str = "relative"
+    motor_speed_limit: bool = True
+    solver: str = "daqp"
+    strict: bool = False
+
+    def __post_init__(self) -> None:
+        def number(name: str, positive: bool = True) -> None:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ParameterError(name, value, "a real number")
+            if not math.isfinite(value) or (value <= 0 if positive else value < 0):
+                raise ParameterError(name, value, "a finite number " + ("> 0" if positive else ">= 0"))
+            object.__setattr__(self, name, float(value))
+
+        if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or self.horizon < 2:
+            raise ParameterError("horizon", self.horizon, "an integer N >= 2 (states k = 1..N)")
+        for name in ("sampling_period", "control_period", "torque_weight"):
+            number(name)
+        for name in ("pitch_gain_p", "pitch_gain_d"):
+            number(name, positive=False)
+        if self.pitch_reference_limit is not None:
+            number("pitch_reference_limit")
+        try:
+            weights = tuple(float(w) for w in self.state_weights)
+        except (TypeError, ValueError):
+            raise ParameterError("state_weights", self.state_weights, "8 numbers >= 0") from None
+        if len(weights) != BODY_STATE_SIZE or not all(math.isfinite(w) and w >= 0 for w in weights):
+            raise ParameterError(
+                "state_weights", self.state_weights,
+                "8 finite numbers >= 0 for [s_b, z_b, psi, phi, ds_b, dz_b, dpsi, dphi]",
+            )
+        object.__setattr__(self, "state_weights", weights)
+        if self.position_reference not in POSITION_REFERENCES:
+            raise ParameterError("position_reference", self.position_reference,
+                                 f"one of {', '.join(POSITION_REFERENCES)}")
+        for name in ("pitch_reference", "motor_speed_limit", "strict"):
+            if not isinstance(getattr(self, name), bool):
+                raise ParameterError(name, getattr(self, name), "true or false")
+        dense = _dense_solver_names()
+        if self.solver not in dense:
+            raise ParameterError("solver", self.solver,
+                                 f"a dense QP solver for the condensed QP: {', '.join(dense)}")
+        if self.sampling_period < self.control_period:
+            raise ParameterError(
+                "sampling_period", self.sampling_period,
+                f"at least the control period ({self.control_period} s)",
+            )
+
+    def replace(self, **changes: Any) -> WholeBodyMPCConfig:
+        """Return a copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the settings as a TOML-friendly dict (``None`` left out)."""
+        return record_to_dict(self)
+
+    @classmethod
+    def from_dict(cls, mapping: dict[str, Any]) -> WholeBodyMPCConfig:
+        """Build settings from a dict; missing keys take the defaults.
+
+        Raises:
+            ConfigError: On an unknown key.
+            ParameterError: On an invalid value.
+        """
+        return record_from_dict(cls, mapping, where=f"[{WHOLEBODY_TABLE}]")
+
+
+class FullOrderLinearization:
+    r"""Analytic Jacobians of the full-order dynamics (2) of :class:`twip.model.TWIPModel`.
+
+    The model is written in the generalized speeds :math:`[v, \omega, \dot\phi]`
+    (see :mod:`twip.model`): with :math:`\bar\tau_j = \tau_j + b(\dot\theta_j -
+    \dot\phi)`, the generalized forces
+
+    .. math::
+        F_v &= -\frac{\bar\tau_r + \bar\tau_l}{R} + m_b L s(\dot\phi^2 + \omega^2) \\
+        F_\omega &= -\frac{W}{2R}(\bar\tau_r - \bar\tau_l)
+            - 2 k_{xz} s c \dot\phi\omega - m_b L s v\omega \\
+        F_\phi &= \bar\tau_r + \bar\tau_l + k_{xz} s c \omega^2 + m_b g L s
+
+    give :math:`[\dot v, \ddot\phi] = M_2(\phi)^{-1}[F_v, F_\phi]` with
+    :math:`M_2 = [[m_v, m_b L c], [m_b L c, J]]` and
+    :math:`\dot\omega = F_\omega / I_\omega(\phi)`; the Jacobians follow by the
+    chain rule, :math:`\partial M_2^{-1}/\partial\phi = -M_2^{-1} M_2' M_2^{-1}`.
+
+    Args:
+        params: Robot parameters.
+    """
+
+    def __init__(self, params: RobotParams) -> None:
+        p = params
+        self.params = p
+        self._R, self._W, self._b = p.wheel_radius, p.wheel_distance, p.motor_viscous_friction
+        self._mbL = p.body_mass * p.axle_to_com
+        self._mbgL = p.body_mass * p.gravity * p.axle_to_com
+        self._mv = p.body_mass + 2.0 * p.wheel_mass + 2.0 * p.wheel_inertia / p.wheel_radius**2
+        self._J = p.body_inertia_yy + p.body_mass * p.axle_to_com**2
+        self._yaw0 = (
+            p.body_inertia_zz
+            + p.wheel_mass * p.wheel_distance**2 / 2.0
+            + p.wheel_inertia * p.wheel_distance**2 / (2.0 * p.wheel_radius**2)
+            + 2.0 * p.wheel_diametral_inertia
+        )
+        self._kxz = p.body_inertia_xx - p.body_inertia_zz + p.body_mass * p.axle_to_com**2
+
+    def compute(self, x: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        r"""Return (A, B, f) of :math:`\dot x = f(x, u)` at ``(x, u)``.
+
+        Args:
+            x: Reduced state (6,) ordered as :class:`Reduced`, in [rad] and [rad/s].
+            u: Torques ``[τ_r, τ_l]`` (2,) in [N·m].
+
+        Returns:
+            A (6, 6) in [1/s] and [1/s²], B (6, 2) in [rad/(s²·N·m)], and f(x, u) (6,).
+        """
+        A = np.zeros((REDUCED_SIZE, REDUCED_SIZE))
+        B = np.zeros((REDUCED_SIZE, INPUT_SIZE))
+        f = np.zeros(REDUCED_SIZE)
+        self.compute_into(x, u, A, B, f)
+        return A, B, f
+
+    def compute_into(self, x: FloatArray, u: FloatArray, A: FloatArray, B: FloatArray,
+                     f: FloatArray) -> None:
+        """Write A, B and f of :meth:`compute` into the given arrays (plain float arithmetic).
+
+        Only the entries that can be nonzero are written; pass zeroed arrays once and
+        reuse them.
+        """
+        R, W, b = self._R, self._W, self._b
+        mbL, kxz, mbgL = self._mbL, self._kxz, self._mbgL
+        phi, dphi = float(x[Reduced.PHI]), float(x[Reduced.DPHI])
+        dth_r, dth_l = float(x[Reduced.DTHETA_R]), float(x[Reduced.DTHETA_L])
+        s, c = math.sin(phi), math.cos(phi)
+        rho, half, k2 = R / W, 0.5 * R, 0.5 * W / R
+        v = half * (dth_r + dth_l)
+        w = rho * (dth_r - dth_l)
+        tr = float(u[0]) + b * (dth_r - dphi)
+        tl = float(u[1]) + b * (dth_l - dphi)
+        sc, c2s2 = s * c, c * c - s * s
+        F_v = -(tr + tl) / R + mbL * s * (dphi * dphi + w * w)
+        F_w = -k2 * (tr - tl) - 2.0 * kxz * sc * dphi * w - mbL * s * v * w
+        F_p = tr + tl + kxz * sc * w * w + mbgL * s
+        # ∂[F_v, F_ω, F_φ] / ∂[φ, φ̇, θ̇_r, θ̇_l, τ_r, τ_l]
+        D_v = (mbL * c * (dphi * dphi + w * w), 2.0 * b / R + 2.0 * mbL * s * dphi,
+               -b / R + 2.0 * mbL * s * w * rho, -b / R - 2.0 * mbL * s * w * rho,
+               -1.0 / R, -1.0 / R)
+        D_w = (-2.0 * kxz * c2s2 * dphi * w - mbL * c * v * w, -2.0 * kxz * sc * w,
+               -k2 * b - 2.0 * kxz * sc * dphi * rho - mbL * s * (half * w + v * rho),
+               k2 * b + 2.0 * kxz * sc * dphi * rho - mbL * s * (half * w - v * rho),
+               -k2, k2)
+        D_p = (kxz * c2s2 * w * w + mbgL * c, -2.0 * b,
+               b + 2.0 * kxz * sc * w * rho, b - 2.0 * kxz * sc * w * rho, 1.0, 1.0)
+        # [v̇, φ̈] = M_2⁻¹ [F_v, F_φ], M_2 = [[m_v, a], [a, J]], a = m_b L c
+        a = mbL * c
+        det = self._mv * self._J - a * a
+        i11, i12, i22 = self._J / det, -a / det, self._mv / det
+        dv = i11 * F_v + i12 * F_p
+        ddphi = i12 * F_v + i22 * F_p
+        yaw_inertia = self._yaw0 + kxz * s * s
+        dw = F_w / yaw_inertia
+        # the pitch dependence of M_2 (a' = −m_b L s) and of I_ω (2 k_xz s c)
+        da = -mbL * s
+        extra_v = -(i11 * da * ddphi + i12 * da * dv)
+        extra_p = -(i12 * da * ddphi + i22 * da * dv)
+        extra_w = -dw * 2.0 * kxz * sc / yaw_inertia
+        columns = (Reduced.PHI, Reduced.DPHI, Reduced.DTHETA_R, Reduced.DTHETA_L)
+        for z in range(6):
+            jv = i11 * D_v[z] + i12 * D_p[z]
+            jp = i12 * D_v[z] + i22 * D_p[z]
+            jw = D_w[z] / yaw_inertia
+            if z == 0:
+                jv, jp, jw = jv + extra_v, jp + extra_p, jw + extra_w
+            rows = (jp, (jv + 0.5 * W * jw) / R, (jv - 0.5 * W * jw) / R)
+            if z < 4:
+                col = columns[z]
+                A[3, col], A[4, col], A[5, col] = rows
+            else:
+                B[3, z - 4], B[4, z - 4], B[5, z - 4] = rows
+        A[0, 3] = A[1, 4] = A[2, 5] = 1.0
+        f[0], f[1], f[2] = dphi, dth_r, dth_l
+        f[3], f[4], f[5] = ddphi, (dv + 0.5 * W * dw) / R, (dv - 0.5 * W * dw) / R
+
+
+def discretize_affine(A: FloatArray, B: FloatArray, c: FloatArray, dt: float
+                      ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    r"""Return the zero-order-hold (A_d, B_d, c_d) of ẋ = A x + B u + c by one augmented expm.
+
+    .. math::
+        \exp\left(\begin{bmatrix} A & B & c \\ 0 & 0 & 0 \end{bmatrix}\Delta t\right)
+        = \begin{bmatrix} A_d & B_d & c_d \\ 0 & I & 0 \\ 0 & 0 & 1 \end{bmatrix}
+
+    Args:
+        A: (n, n) state matrix in [1/s].
+        B: (n, m) input matrix.
+        c: (n,) affine term.
+        dt: Sampling period Δt in [s].
+    """
+    n, m = B.shape
+    block = np.zeros((n + m + 1, n + m + 1))
+    block[:n, :n] = A
+    block[:n, n : n + m] = B
+    block[:n, -1] = c
+    exponential = expm(block * dt)
+    return exponential[:n, :n], exponential[:n, n : n + m], exponential[:n, -1]
+
+
+def compute_body_output(params: RobotParams, x0: FloatArray, yaw: float | None = None
+                        ) -> tuple[FloatArray, FloatArray]:
+    r"""Return (C, d): the body state (3) as :math:`x_b \approx C x + d`, exact at ``x0``.
+
+    The kinematics (4) linearized at :math:`(\phi_0, \dot\phi_0)`:
+
+    .. math::
+        s_b &= \tfrac R2(\theta_r + \theta_l) + L\sin\phi, &
+        \dot s_b &= \tfrac R2(\dot\theta_r + \dot\theta_l) + L\cos\phi\,\dot\phi, \\
+        z_b &= L\cos\phi, & \dot z_b &= -L\sin\phi\,\dot\phi, \\
+        \psi &= \tfrac RW(\theta_r - \theta_l) + \psi_0 - \tfrac RW(\theta_{r0} - \theta_{l0}),
+        & \dot\psi &= \tfrac RW(\dot\theta_r - \dot\theta_l).
+
+    Args:
+        params: Robot parameters.
+        x0: Reduced state (6,) of the linearization, ordered as :class:`Reduced`.
+        yaw: Measured yaw ψ_0 in [rad]; default R/W (θ_r − θ_l) (4a).
+
+    Returns:
+        C (8, 6) and d (8,), rows ordered as :class:`twip.references.Body`.
+    """
+    C = np.zeros((BODY_STATE_SIZE, REDUCED_SIZE))
+    d = np.zeros(BODY_STATE_SIZE)
+    update_body_output(C, d, params, x0, yaw)
+    return C, d
+
+
+def update_body_output(C: FloatArray, d: FloatArray, params: RobotParams, x0: FloatArray,
+                       yaw: float | None = None) -> None:
+    """Write the (C, d) of :func:`compute_body_output` into zero-initialized (8, 6) and (8,)."""
+    R, W, L = params.wheel_radius, params.wheel_distance, params.axle_to_com
+    phi, dphi = float(x0[Reduced.PHI]), float(x0[Reduced.DPHI])
+    s, c = math.sin(phi), math.cos(phi)
+    rho, half = R / W, 0.5 * R
+    # constant rows: (4a) and its rate, the wheel part of (4c), the pitch itself
+    C[Body.S, Reduced.THETA_R] = C[Body.S, Reduced.THETA_L] = half
+    C[Body.DS, Reduced.DTHETA_R] = C[Body.DS, Reduced.DTHETA_L] = half
+    C[Body.PSI, Reduced.THETA_R] = C[Body.DPSI, Reduced.DTHETA_R] = rho
+    C[Body.PSI, Reduced.THETA_L] = C[Body.DPSI, Reduced.DTHETA_L] = -rho
+    C[Body.PHI, Reduced.PHI] = C[Body.DPHI, Reduced.DPHI] = 1.0
+    # the pitch terms of (4b), (4c) and their rates, linearized at (φ_0, φ̇_0)
+    C[Body.S, Reduced.PHI] = L * c
+    d[Body.S] = L * s - L * c * phi
+    C[Body.Z, Reduced.PHI] = -L * s
+    d[Body.Z] = L * c + L * s * phi
+    C[Body.DS, Reduced.PHI] = -L * s * dphi
+    C[Body.DS, Reduced.DPHI] = L * c
+    d[Body.DS] = L * s * dphi * phi
+    C[Body.DZ, Reduced.PHI] = -L * c * dphi
+    C[Body.DZ, Reduced.DPHI] = -L * s
+    d[Body.DZ] = L * c * dphi * phi
+    d[Body.PSI] = 0.0 if yaw is None else (
+        yaw - rho * float(x0[Reduced.THETA_R] - x0[Reduced.THETA_L]))
+
+
+@dataclass
+class WholeBodyStep:
+    """The record of the last tick of :class:`WholeBodyMPC`.
+
+    Attributes:
+        torque: Applied torques ``[τ_r, τ_l]`` in [N·m].
+        status: Solver status in words.
+        success: Whether the QP was solved.
+        fallback: Whether the torque came from the fallback policy.
+        build_time_us: Time to linearize, discretize and condense in [µs].
+        solve_time_us: Time in the solver in [µs].
+        iterations: Solver iterations (-1 if unknown).
+        pitch_reference: The pitch reference (19) for k = 1..N in [rad].
+        inputs: Planned torques (N−1, 2) in [N·m] (NaN after a failure).
+        states: Predicted reduced states (N, 6) ordered as :class:`Reduced` (NaN
+            after a failure).
+        body_states: Predicted body states (N, 8) ``[s_b, z_b, ψ, φ, ṡ_b, ż_b, ψ̇, φ̇]``
+            through the linearized kinematics (NaN after a failure).
+    """
+
+    torque: FloatArray = field(default_factory=lambda: np.zeros(2))
+    status: str = "not run"
+    success: bool = False
+    fallback: bool = False
+    build_time_us: float = 0.0
+    solve_time_us: float = 0.0
+    iterations: int = -1
+    pitch_reference: FloatArray = field(default_factory=lambda: np.zeros(0))
+    inputs: FloatArray = field(default_factory=lambda: np.zeros((0, INPUT_SIZE)))
+    states: FloatArray = field(default_factory=lambda: np.zeros((0, REDUCED_SIZE)))
+    body_states: FloatArray = field(default_factory=lambda: np.zeros((0, BODY_STATE_SIZE)))
+
+
+class WholeBodyMPC:
+    """Whole-body linear MPC: the full-order model linearized at the current state each tick.
+
+    Implements :class:`twip.control.Controller` (name ``"wholebody-mpc"``) with the
+    same ``step``/``info``/``last`` interface as :class:`twip.mpc.DMDMPC`.
+
+    Args:
+        params: Robot parameters (the controller's model and limits).
+        config: Settings; the defaults are the DMD-MPC's (N = 6, Δt = 0.1 s).
+
+    Example:
+        >>> ctrl = WholeBodyMPC()
+        >>> x_ref = command_reference_horizon(0.0, 0.0, ctrl.config.horizon, 0.1)
+        >>> tau = ctrl.step([0.05, 0.0, 0.0], [0.0, 0.0, 0.0], x_ref)
+    """
+
+    name = "wholebody-mpc"
+    formulation = "condensed"
+
+    def __init__(self, params: RobotParams | None = None,
+                 config: WholeBodyMPCConfig | None = None) -> None:
+        self.params = params if params is not None else RobotParams()
+        self.config = config if config is not None else WholeBodyMPCConfig()
+        cfg = self.config
+        self.solver_name = cfg.solver
+        self.control_period = cfg.control_period
+        self.linearization = FullOrderLinearization(self.params)
+        self.solver = build_solver(cfg.solver)
+        steps = cfg.horizon - 1
+        self.steps = steps
+        self._elapsed = cfg.sampling_period * np.arange(cfg.horizon)
+        self._weights = np.asarray(cfg.state_weights)
+        n, nx = INPUT_SIZE * steps, REDUCED_SIZE
+        # motor speeds θ̇_j − φ̇ (23d)
+        self.M_motor = np.zeros((2, nx))
+        self.M_motor[0, [Reduced.DTHETA_R, Reduced.DPHI]] = [1.0, -1.0]
+        self.M_motor[1, [Reduced.DTHETA_L, Reduced.DPHI]] = [1.0, -1.0]
+        rows = 2 * steps if cfg.motor_speed_limit else 0
+        # QP arrays, allocated once: ½ Uᵀ H U + gᵀ U, lower ≤ [U, C U] ≤ upper
+        self.H = np.zeros((n, n))
+        self.H_input = 2.0 * cfg.torque_weight * np.eye(n)
+        self.g = np.zeros(n)
+        self.C = np.zeros((rows, n))
+        tmax = self.params.max_torque
+        self.lower = np.concatenate([np.full(n, -tmax), np.full(rows, -np.inf)])
+        self.upper = np.concatenate([np.full(n, tmax), np.full(rows, np.inf)])
+        # condensed prediction X_k = X_free,k + Γ_k U for k = 2..N (rows by step)
+        self.Gamma = np.zeros((steps, nx, n))
+        self.X_free = np.zeros((steps, nx))
+        self._Gamma_rows = self.Gamma.reshape(steps * nx, n)  # a view
+        self._powers_B = np.zeros((nx, n))  # [A_d^{N-2} B_d, ..., A_d B_d, B_d]
+        # the augmented block of the discretization and the output map, written per tick
+        self._block = np.zeros((nx + INPUT_SIZE + 1, nx + INPUT_SIZE + 1))
+        self._block_A = self._block[:nx, :nx]
+        self._block_B = self._block[:nx, nx : nx + INPUT_SIZE]
+        self._f0 = np.zeros(nx)
+        self._Cy = np.zeros((BODY_STATE_SIZE, nx))
+        self._dy = np.zeros(BODY_STATE_SIZE)
+        self.reset()
+
+    # --- bookkeeping ----------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the previous plan, the linearization torque and the counters."""
+        self.last = WholeBodyStep()
+        self.failure_count = 0
+        self.step_count = 0
+        self._plan: FloatArray | None = None
+        self._plan_index = 0
+        self._previous_torque = np.zeros(INPUT_SIZE)
+
+    @property
+    def info(self) -> StepInfo:
+        """The last tick's report, in the controller-protocol form."""
+        last = self.last
+        return StepInfo(status=last.status, success=last.success, fallback=last.fallback,
+                        build_time_us=last.build_time_us, solve_time_us=last.solve_time_us)
+
+    @property
+    def last_pitch_reference(self) -> float:
+        """The pitch reference (19) at k = 1 of the last tick, in [rad]."""
+        ref = self.last.pitch_reference
+        return float(ref[0]) if len(ref) else math.nan
+
+    # --- one tick ------------------------------------------------------------------------
+    def compute_reference(self, q: FloatArray, dq: FloatArray, x_ref: FloatArray,
+                          yaw: float | None) -> FloatArray:
+        """Return the body reference (N, 8) of a tick, its φ column replaced by (19).
+
+        Args:
+            q: ``[φ, θ_r, θ_l]`` in [rad].
+            dq: Their rates in [rad/s].
+            x_ref: Body reference (N, 8) for k = 1..N.
+            yaw: Measured yaw ψ in [rad], or None.
+        """
+        cfg = self.config
+        body = measured_state(self.params, q, dq, yaw).body
+        reference = x_ref.copy()
+        if cfg.position_reference == "relative":
+            reference[:, Body.S] += body[Body.S] - reference[0, Body.S]
+        if cfg.pitch_reference:  # eq. (19)
+            pitch = cfg.pitch_gain_p * (
+                reference[:, Body.S] - body[Body.S] - body[Body.DS] * self._elapsed
+            ) + cfg.pitch_gain_d * (reference[:, Body.DS] - body[Body.DS])
+            if cfg.pitch_reference_limit is not None:
+                np.clip(pitch, -cfg.pitch_reference_limit, cfg.pitch_reference_limit, out=pitch)
+            reference[:, Body.PHI] = pitch
+        return reference
+
+    def update_qp(self, x0: FloatArray, reference: FloatArray, yaw: float | None) -> None:
+        """Linearize at ``x0`` and the previous torques, discretize and condense in place.
+
+        Args:
+            x0: Measured reduced state (6,) ordered as :class:`Reduced`.
+            reference: Body reference (N, 8) with its pitch column from (19).
+            yaw: Measured yaw ψ in [rad], or None for (4a).
+        """
+        cfg, steps, nx = self.config, self.steps, REDUCED_SIZE
+        u0 = self._previous_torque
+        # continuous model into the augmented block [[A, B, c], [0, 0, 0]], then (10)
+        block, A, B = self._block, self._block_A, self._block_B
+        self.linearization.compute_into(x0, u0, A, B, self._f0)
+        block[:nx, -1] = self._f0 - A @ x0 - B @ u0
+        exponential = expm(block * cfg.sampling_period)
+        A_d = exponential[:nx, :nx]
+        B_d = exponential[:nx, nx:-1]
+        c_d = exponential[:nx, -1]
+        Cy, dy = self._Cy, self._dy
+        update_body_output(Cy, dy, self.params, x0, yaw)
+        # powers A_d^j B_d, stored so that the last 2(k+1) columns give step k's Γ_k
+        powers, free = self._powers_B, x0
+        column = powers.shape[1]
+        for j in range(steps):
+            powers[:, column - INPUT_SIZE : column] = B_d
+            column -= INPUT_SIZE
+            B_d = A_d @ B_d
+            free = A_d @ free + c_d
+            self.X_free[j] = free
+        for k in range(steps):  # X_{k+2} depends on U_1..U_{k+1}
+            width = INPUT_SIZE * (k + 1)
+            self.Gamma[k, :, :width] = powers[:, -width:]
+        # cost (18) on the body states k = 2..N through x_b = Cy x + dy
+        weights = self._weights
+        weighted = Cy.T @ (weights[:, None] * Cy)  # Cyᵀ Q Cy (6, 6)
+        residual = (self.X_free @ Cy.T + dy - reference[1:]) * weights
+        Gamma = self._Gamma_rows
+        np.matmul(Gamma.T, (weighted @ self.Gamma).reshape(Gamma.shape), out=self.H)
+        self.H *= 2.0
+        self.H += self.H_input
+        np.matmul(Gamma.T, (residual @ Cy).reshape(-1), out=self.g)
+        self.g *= 2.0
+        if cfg.motor_speed_limit:  # (23d) for k = 2..N
+            n = self.g.shape[0]
+            self.C[:] = (self.M_motor @ self.Gamma).reshape(self.C.shape)
+            offset = (self.X_free @ self.M_motor.T).reshape(-1)
+            wmax = self.params.max_motor_speed
+            np.subtract(-wmax, offset, out=self.lower[n:])
+            np.subtract(wmax, offset, out=self.upper[n:])
+
+    def step(self, q: ArrayLike, dq: ArrayLike, x_ref: ArrayLike, yaw: float | None = None
+             ) -> FloatArray:
+        """Solve one whole-body QP and return the torques ``[τ_r, τ_l]`` in [N·m] to apply now.
+
+        Args:
+            q: ``[φ, θ_r, θ_l]`` in [rad].
+            dq: Their rates in [rad/s].
+            x_ref: Body reference (N, 8) ``[s_b, z_b, ψ, φ, ṡ_b, ż_b, ψ̇, φ̇]`` for
+                k = 1..N (k = 1 is now); its φ column is replaced by (19) unless
+                ``config.pitch_reference`` is off.
+            yaw: Measured yaw ψ in [rad]; default R/W (θ_r − θ_l) (4a).
+
+        Raises:
+            ShapeError: On wrong shapes or NaN/inf inputs.
+            SolverError: In strict mode, when the QP fails.
+        """
+        start = time.perf_counter()
+        q = _finite_vector(q, 3, "q = [phi, theta_r, theta_l]")
+        dq = _finite_vector(dq, 3, "dq = [dphi, dtheta_r, dtheta_l]")
+        x_ref = check_body_reference(x_ref, self.config.horizon)
+        if yaw is not None and not math.isfinite(yaw):
+            raise ShapeError(f"yaw = {yaw!r} is not finite")
+        x0 = np.concatenate([q, dq])
+        reference = self.compute_reference(q, dq, x_ref, yaw)
+        self.update_qp(x0, reference, yaw)
+        built = time.perf_counter()
+        result = self.solver.solve(self.H, self.g, self.C, self.lower, self.upper)
+        solved = time.perf_counter()
+        torque = self._accept(result, x0, reference)
+        self.last.build_time_us = (built - start) * 1e6
+        self.last.solve_time_us = (solved - built) * 1e6
+        self.step_count += 1
+        return torque
+
+    def _accept(self, result: QPResult, x0: FloatArray, reference: FloatArray) -> FloatArray:
+        steps = self.steps
+        record = WholeBodyStep(status=result.status, success=result.success,
+                               iterations=result.iterations,
+                               pitch_reference=reference[:, Body.PHI].copy())
+        if result.success:
+            plan = result.x.reshape(steps, INPUT_SIZE).copy()
+            self._plan, self._plan_index = plan, 0
+            torque = plan[0].copy()
+            states = np.empty((steps + 1, REDUCED_SIZE))
+            states[0] = x0
+            states[1:] = self.X_free + self.Gamma @ result.x
+            Cy, dy = self._Cy, self._dy
+            record.inputs, record.states = plan, states
+            record.body_states = states @ Cy.T + dy
+        else:
+            self.failure_count += 1
+            if self.config.strict:
+                raise SolverError(
+                    f"whole-body QP failed with status {result.status!r} at phi = "
+                    f"{x0[Reduced.PHI]:.4f} rad ({self.config.solver}, condensed)"
+                )
+            warnings.warn(f"whole-body MPC: QP failed ({result.status}); using the fallback "
+                          "torque", RuntimeWarning, stacklevel=3)
+            torque = self._fallback()
+            record.fallback = True
+            record.inputs = np.full((steps, INPUT_SIZE), np.nan)
+            record.states = np.full((steps + 1, REDUCED_SIZE), np.nan)
+            record.body_states = np.full((steps + 1, BODY_STATE_SIZE), np.nan)
+        limit = self.params.max_torque
+        np.clip(torque, -limit, limit, out=torque)
+        record.torque = torque
+        self.last = record
+        self._previous_torque = torque.copy()
+        return torque.copy()
+
+    def _fallback(self) -> FloatArray:
+        """Return the previous plan shifted by the time since it was made, or zero."""
+        if self._plan is None:
+            return np.zeros(INPUT_SIZE)
+        self._plan_index += 1
+        ticks_per_step = self.config.sampling_period / self.config.control_period
+        index = min(int(self._plan_index / ticks_per_step), len(self._plan) - 1)
+        return self._plan[index].copy()
+
+    def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
+        """Controller protocol: sample the reference over the horizon and :meth:`step`."""
+        times = observation.time + self._elapsed
+        x_ref = reference.body_reference(times, observation.state)
+        return self.step(observation.q, observation.dq, x_ref, yaw=observation.psi)
+
+
+def build_wholebody_mpc(params: RobotParams, settings: dict[str, Any]) -> WholeBodyMPC:
+    """Controller-registry factory: a :class:`WholeBodyMPC` from a settings dict.
+
+    Raises:
+        ConfigError: On an unknown key.
+        ParameterError: On an invalid value.
+    """
+    return WholeBodyMPC(params, WholeBodyMPCConfig.from_dict(settings))
+
+
+def _finite_vector(value: ArrayLike, size: int, name: str) -> FloatArray:
+    array = np.asarray(value, dtype=np.float64)
+    if array.shape != (size,):
+        raise ShapeError(f"{name} of shape {array.shape} does not match expected shape ({size},)")
+    if not np.all(np.isfinite(array)):
+        raise ShapeError(f"{name} = {array} holds NaN or inf")
+    return array

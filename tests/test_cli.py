@@ -1,0 +1,146 @@
+"""Tests of the twip command line."""
+
+import json
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from twip.cli import main
+from twip.closed_loop import RunLog
+
+
+def run_cli(capsys, *argv):
+    code = main(list(argv))
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def test_list_prints_one_line_per_scenario(capsys):
+    """The list command prints the four scenarios, one line each."""
+    code, out, _ = run_cli(capsys, "list")
+    assert code == 0
+    lines = out.strip().splitlines()
+    assert [line.split()[0] for line in lines] == [
+        "station-keeping", "velocity-tracking", "path-following", "path-following-feedback"
+    ]
+
+
+def test_run_writes_outputs(capsys, tmp_path):
+    """The run command writes log.csv, summary.json, config.toml and prints the summary table."""
+    out_dir = tmp_path / "run"
+    code, out, err = run_cli(capsys, "run", "station-keeping", "--controller", "lqr",
+                             "--duration", "2.5", "--out", str(out_dir), "--no-plots")
+    assert code == 0, err
+    assert {p.name for p in out_dir.iterdir()} == {"log.csv", "summary.json", "config.toml"}
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert summary["scenario"] == "station-keeping"
+    assert summary["metrics"]["fell"] is False
+    assert len(summary["metrics"]["recovery_times"]) == 1  # one push before 2.5 s
+    assert summary["metadata"]["seed"] == 0
+    assert summary["metadata"]["config"]["scenario"]["controller"] == "lqr"
+    assert "max |pitch|" in out and "outputs in" in out
+    assert len(RunLog.read_csv(out_dir / "log.csv")) == 250
+
+
+def test_config_reproduces_the_run(capsys, tmp_path):
+    """Running with --config DIR/config.toml repeats a run exactly."""
+    first, second = tmp_path / "a", tmp_path / "b"
+    assert run_cli(capsys, "run", "station-keeping", "--controller", "lqr", "--seed", "4",
+                   "--duration", "2.2", "--out", str(first), "--no-plots")[0] == 0
+    code, _, err = run_cli(capsys, "run", "--config", str(first / "config.toml"),
+                           "--out", str(second), "--no-plots")
+    assert code == 0, err
+    a, b = RunLog.read_csv(first / "log.csv"), RunLog.read_csv(second / "log.csv")
+    for name in ("phi", "x", "tau_r", "push_fx"):
+        np.testing.assert_array_equal(a[name], b[name])
+    assert json.loads((second / "summary.json").read_text())["metadata"]["seed"] == 4
+
+
+def test_run_with_plots_and_animation(capsys, tmp_path):
+    """Figures and the GIF are written headless."""
+    pytest.importorskip("matplotlib")
+    out_dir = tmp_path / "run"
+    code, _, err = run_cli(capsys, "run", "path-following", "--controller", "lqr",
+                           "--duration", "1.5", "--out", str(out_dir), "--animate")
+    assert code == 0, err
+    for name in ("time_series.png", "path.png", "animation.gif"):
+        assert (out_dir / name).stat().st_size > 1000, name
+
+
+def test_default_output_directory(capsys, tmp_path, monkeypatch):
+    """Without --out the outputs go to runs/<scenario>-<timestamp>/."""
+    monkeypatch.chdir(tmp_path)
+    code, _, _ = run_cli(capsys, "run", "velocity-tracking", "--controller", "lqr",
+                         "--duration", "0.3", "--no-plots")
+    assert code == 0
+    (directory,) = (tmp_path / "runs").iterdir()
+    assert directory.name.startswith("velocity-tracking-")
+    assert (directory / "summary.json").exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["run", "dance"], "unknown scenario 'dance'; valid choices are: station-keeping"),
+        (["run", "station-keeping", "--controller", "pid"],
+         "unknown controller .pid.; valid choices are: .*dmd-mpc.*lqr"),
+        (["run", "station-keeping", "--solver", "gurobi"],
+         "unknown solver 'gurobi'; valid choices are: .*osqp"),
+        (["run", "station-keeping", "--controller", "lqr", "--solver", "osqp"],
+         "lqr controller solves no QP"),
+        (["run"], "give a SCENARIO"),
+        (["run", "station-keeping", "--duration", "-1"], "duration"),
+        (["run", "--config", "missing.toml"], "does not exist"),
+        (["frobnicate"], "invalid choice"),
+    ],
+)
+def test_errors_exit_2_with_one_line(capsys, tmp_path, monkeypatch, argv, message):
+    """Each bad argument prints the usage line and one error line, exit status 2."""
+    monkeypatch.chdir(tmp_path)
+    code, _, err = run_cli(capsys, *argv)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert lines[0].startswith("usage: twip")
+    assert "Traceback" not in err
+    assert re.search(message, lines[-1]), lines[-1]
+    assert lines[-1].startswith("twip")
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        ("[scenario\n", "not valid TOML"),
+        ("[robot]\nbody_mass = 3.0\n", "no \\[scenario\\] table"),
+        ('[scenario]\nname = "x"\ndescription = ""\nduration = 1.0\nspeed = 1\n', "unknown key"),
+        ('[scenario]\nname = "x"\ndescription = ""\nduration = 1.0\n[robot]\nmass = 1.0\n',
+         "unknown key"),
+    ],
+)
+def test_bad_config_file_exits_2(capsys, tmp_path, content, message):
+    """A bad config file gives exit status 2 and says what is wrong."""
+    path = tmp_path / "config.toml"
+    path.write_text(content)
+    code, _, err = run_cli(capsys, "run", "--config", str(path), "--controller", "lqr")
+    assert code == 2
+    assert "Traceback" not in err
+    assert re.search(message, err.strip().splitlines()[-1])
+
+
+def test_scenario_and_config_together_is_an_error(capsys, tmp_path):
+    """Giving both SCENARIO and --config is refused."""
+    path = tmp_path / "config.toml"
+    path.write_text('[scenario]\nname = "x"\ndescription = ""\nduration = 1.0\n')
+    code, _, err = run_cli(capsys, "run", "station-keeping", "--config", str(path))
+    assert code == 2
+    assert "not both" in err
+
+
+def test_python_m_twip():
+    """The module entry point (python -m twip) runs the same command line."""
+    result = subprocess.run([sys.executable, "-m", "twip", "list"], capture_output=True,
+                            text=True, check=False, timeout=60)
+    assert result.returncode == 0
+    assert "station-keeping" in result.stdout
