@@ -301,9 +301,11 @@ def build_yaw_rate_reference(
 class PurePursuitReference:
     r"""Feedback path following: pure pursuit on the measured position.
 
-    Implements :class:`twip.references.ReferenceGenerator`. The forward velocity (and
-    its integral, the position reference) is the same schedule as the open-loop
-    conversion. The yaw rate steers toward the point ``lookahead`` metres of arc length
+    Implements :class:`twip.references.ReferenceGenerator`. Until ``start_time`` the
+    robot stands still; then the forward velocity follows the measured progress along
+    the path: ``speed``, reduced near the end to ``stop_gain`` times the arc length
+    left, so that the robot stops at the path's end wherever it is at that time. The
+    yaw rate steers toward the point ``lookahead`` metres of arc length
     ahead of the robot's closest point on the path:
 
     .. math::
@@ -321,6 +323,7 @@ class PurePursuitReference:
         start_time: Time the robot sets off in [s].
         lookahead: Lookahead arc length in [m].
         com_height: Body CoM height reference in [m].
+        stop_gain: Speed per metre of arc length left near the end, in [1/s].
     """
 
     def __init__(
@@ -330,8 +333,11 @@ class PurePursuitReference:
         start_time: float = 1.0,
         lookahead: float = 0.4,
         com_height: float = 0.5,
+        stop_gain: float = 1.0,
     ) -> None:
         _check_speed(speed, start_time)
+        if not (math.isfinite(stop_gain) and stop_gain > 0.0):
+            raise ParameterError("stop_gain", stop_gain, "a gain > 0 1/s")
         if not (math.isfinite(lookahead) and lookahead > 0.0):
             raise ParameterError("lookahead", lookahead, "a lookahead distance > 0 m")
         self.path = path
@@ -340,6 +346,7 @@ class PurePursuitReference:
         self.lookahead = float(lookahead)
         self.com_height = float(com_height)
         self.velocity = build_speed_profile(path, speed, start_time)
+        self.stop_gain = float(stop_gain)
         self._progress = 0.0
 
     def reset(self) -> None:
@@ -350,17 +357,24 @@ class PurePursuitReference:
         """Return the (len(times), 8) body reference at ``times`` in [s] for ``state`` (9,)."""
         times = np.asarray(times, dtype=np.float64)
         out = np.zeros((len(times), len(Body)))
-        velocity = self.velocity(times)
-        out[:, Body.S] = self.velocity.integral(times)
         out[:, Body.Z] = self.com_height
-        out[:, Body.DS] = velocity
         x, y, psi = state[State.X], state[State.Y], state[State.PSI]
         if times[0] < self.start_time:
+            velocity = self.velocity(times)
+            out[:, Body.S] = self.velocity.integral(times)
+            out[:, Body.DS] = velocity
             out[:, Body.PSI] = self.path.heading
             return out
         window = (self._progress - 0.2, self._progress + 2.0 * self.lookahead + 0.5)
         s, _, _, _ = self.path.closest_point(x, y, window)
         self._progress = max(self._progress, s)
+        # the speed follows the measured progress, not the clock: cruise at `speed`, then
+        # slow down in proportion to the arc length left, to stop at the path's end
+        remaining = self.path.length - self._progress - self.speed * (times - times[0])
+        velocity = np.minimum(self.speed, self.stop_gain * np.maximum(remaining, 0.0))
+        out[:, Body.DS] = velocity
+        steps = 0.5 * (velocity[1:] + velocity[:-1]) * np.diff(times)
+        out[:, Body.S] = self._progress + np.concatenate([[0.0], np.cumsum(steps)])
         lx, ly, _ = self.path.pose(self._progress + self.lookahead)
         dx, dy = float(lx) - x, float(ly) - y
         distance = math.hypot(dx, dy)

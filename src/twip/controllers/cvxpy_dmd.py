@@ -40,8 +40,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from twip.config_io import record_from_dict
 from twip.exceptions import ParameterError, ShapeError, SolverError
-from twip.mpc.config import MPCConfig
+from twip.mpc.config import CONTROLLER_TABLE, MPCConfig
 from twip.mpc.controller import DMDMPC, MPCStep
 from twip.params import RobotParams
 from twip.references import check_body_reference
@@ -96,6 +97,11 @@ class CvxpyMPCConfig(MPCConfig):
     def replace(self, **changes: Any) -> CvxpyMPCConfig:
         """Return a copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_dict(cls, mapping: dict[str, Any]) -> CvxpyMPCConfig:
+        """Build settings from a dict; missing keys take the defaults."""
+        return record_from_dict(cls, mapping, where=f"[{CONTROLLER_TABLE}]")
 
     def solver_options(self) -> dict[str, Any]:
         """Return the keyword arguments of ``problem.solve`` for :attr:`solver`."""
@@ -254,8 +260,7 @@ def build_cvxpy_dmd_mpc(params: RobotParams, settings: dict[str, Any]) -> CvxpyD
         ParameterError: On an invalid value.
         SolverError: If cvxpy is not installed.
     """
-    config = CvxpyMPCConfig.from_dict(settings)
-    return CvxpyDMDMPC(params, config)  # type: ignore[arg-type]
+    return CvxpyDMDMPC(params, CvxpyMPCConfig.from_dict(settings))
 
 
 def _finite_vector(value: ArrayLike, size: int, name: str) -> FloatArray:
