@@ -52,14 +52,15 @@ def one_active_halfspace(H: np.ndarray, g: np.ndarray, c: np.ndarray, b: float) 
 
 
 def dense_solve(name: str, H, g, C=None, cl=None, cu=None, lb=None, ub=None) -> QPResult:
-    """Solve with the dense solver ``name``; missing bounds are infinite."""
+    """Solve lb ≤ x ≤ ub, cl ≤ Cx ≤ cu with the dense solver ``name``; missing bounds are inf."""
     n = len(g)
     C = np.zeros((0, n)) if C is None else np.atleast_2d(C)
     cl = np.full(len(C), -INF) if cl is None else np.asarray(cl, dtype=float)
     cu = np.full(len(C), INF) if cu is None else np.asarray(cu, dtype=float)
     lb = np.full(n, -INF) if lb is None else np.asarray(lb, dtype=float)
     ub = np.full(n, INF) if ub is None else np.asarray(ub, dtype=float)
-    return build_solver(name).solve(H, g, C, cl, cu, lb, ub)
+    # the dense layout: simple bounds first, then the rows of C
+    return build_solver(name).solve(H, g, C, np.concatenate([lb, cl]), np.concatenate([ub, cu]))
 
 
 def assert_solved(result: QPResult, expected: np.ndarray, name: str) -> None:
@@ -207,7 +208,7 @@ def test_sparse_update_changes_q_values_of_A_and_bounds(name: str) -> None:
     A = problem["A"].copy()
     A_new = sp.csc_matrix(np.array([[1.0, -2.0, 0.0], [0.0, 0.0, 1.0], [1.0, 1.0, 3.0]]))
     assert np.array_equal(A.indices, A_new.indices) and np.array_equal(A.indptr, A_new.indptr)
-    g_new = np.array([-1.0, 0.5, 4.0])
+    g_new = np.array([1.0, -0.5, -4.0])
     l_new = np.array([0.5, -5.0, -INF])
     u_new = np.array([0.5, 5.0, -1.0])
     solver.update(g_new, A_new.data, l_new, u_new)
@@ -248,19 +249,38 @@ def test_sparse_infeasible_is_a_result(name: str) -> None:
 
 @pytest.mark.parametrize("name", SPARSE_SOLVERS)
 def test_sparse_solver_recovers_after_an_infeasible_problem(name: str) -> None:
-    """An infeasible update followed by a feasible one solves the feasible one."""
+    """An infeasible update followed by the feasible data again solves the feasible problem."""
     problem = sparse_problem()
+    good = {key: problem[key].copy() for key in ("q", "l", "u")}
+    good_A = problem["A"].data.copy()
     H, g = general_H_g()
     expected = equality_and_halfspace(H, g, np.array([1.0, -1.0, 0.0]), 1.0, np.ones(3), -2.0)
     solver = build_solver(name)
     solver.setup(**problem)
     # the third row becomes x₁ − x₂ + 0·x₃ <= −2 against x₁ − x₂ = 1: infeasible (the explicit
     # zero keeps the sparsity pattern, as the MPC's φ_c-dependent entries do at φ_c = 0)
-    A_bad = problem["A"].copy()
-    A_bad.data[:] = sp.csc_matrix(np.array([[1.0, -1.0, 0.0], [0.0, 0.0, 1.0],
-                                            [1.0, -1.0, 1.0]])).data
-    A_bad.data[-1] = 0.0  # the x₃ entry of the last row (CSC: last column, last row)
-    solver.update(problem["q"], A_bad.data, problem["l"], problem["u"])
+    bad_A = sp.csc_matrix(np.array([[1.0, -1.0, 0.0], [0.0, 0.0, 1.0], [1.0, -1.0, 1.0]])).data
+    bad_A[-1] = 0.0  # the x₃ entry of the last row (CSC: last column, last row)
+    solver.update(good["q"], bad_A, good["l"], good["u"])
     assert solver.solve().success is False
-    solver.update(problem["q"], problem["A"].data, problem["l"], problem["u"])
+    solver.update(good["q"], good_A, good["l"], good["u"])
     assert_solved(solver.solve(), expected, name)
+
+
+@pytest.mark.parametrize("name", SPARSE_SOLVERS)
+def test_sparse_solver_leaves_the_callers_arrays_alone(name: str) -> None:
+    """setup, update and solve do not modify the caller's P, q, A, l, u."""
+    problem = sparse_problem()
+    snapshot = {key: (value.copy() if not sp.issparse(value) else value.toarray())
+                for key, value in problem.items()}
+    A_before = problem["A"].data
+    solver = build_solver(name)
+    solver.setup(**problem)
+    solver.solve()
+    new_A = problem["A"].data * 2.0
+    solver.update(problem["q"] + 1.0, new_A, problem["l"] - 1.0, problem["u"] + 1.0)
+    solver.solve()
+    assert problem["A"].data is A_before
+    for key, value in problem.items():
+        current = value.toarray() if sp.issparse(value) else value
+        np.testing.assert_array_equal(current, snapshot[key])

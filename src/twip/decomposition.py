@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import expm
 
+from twip._jit import jit
 from twip.params import RobotParams
 from twip.references import BODY_STATE_SIZE, Body
 
@@ -130,6 +131,12 @@ class BodyModel:
         self.gamma = input_integral(self.A, sampling_period)
         self.A_d = expm(self.A * sampling_period)
         self.G_d = self.gamma @ self.G
+        # constant entries of (6); fill_acceleration adds the φ_c-dependent ones
+        m, iyy = params.body_mass, params.body_inertia_yy
+        self._template = np.zeros((4, BODY_INPUT_SIZE))
+        self._template[Body.S, [BodyInput.H_R, BodyInput.H_L]] = 1.0 / m
+        self._template[Body.Z, [BodyInput.V_R, BodyInput.V_L]] = 1.0 / m
+        self._template[Body.PHI, [BodyInput.TAU_R, BodyInput.TAU_L]] = 1.0 / iyy
 
     def acceleration_matrix(self, phi_c: float) -> FloatArray:
         r"""Return the (4, 6) map from u_b to ``[s̈_b, z̈_b, ψ̈, φ̈]`` of (6) at φ_c.
@@ -140,17 +147,9 @@ class BodyModel:
             I_{yy}\ddot\phi = \mathcal V L\sin\phi_c - \mathcal H L\cos\phi_c + \mathcal T
         """
         p = self.params
-        m, L, iyy = p.body_mass, p.axle_to_com, p.body_inertia_yy
-        s, c = math.sin(phi_c), math.cos(phi_c)
-        yaw = 0.5 * p.wheel_distance / yaw_inertia(p, phi_c)
-        return np.array(
-            [
-                [1 / m, 1 / m, 0, 0, 0, 0],
-                [0, 0, 1 / m, 1 / m, 0, 0],
-                [yaw, -yaw, 0, 0, 0, 0],
-                [-L * c / iyy, -L * c / iyy, L * s / iyy, L * s / iyy, 1 / iyy, 1 / iyy],
-            ]
-        )
+        return fill_acceleration(np.empty_like(self._template), self._template, float(phi_c),
+                                 p.axle_to_com, p.body_inertia_yy, 0.5 * p.wheel_distance,
+                                 p.body_inertia_xx, p.body_inertia_zz)
 
     def continuous(self, phi_c: float) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Return (A_b, B_b(φ_c), G_b) of eq. (8)."""
@@ -218,22 +217,13 @@ def measured_state(params: RobotParams, q: FloatArray, dq: FloatArray, yaw: floa
         dq: Their rates in [rad/s].
         yaw: Measured yaw ψ in [rad]; by default ψ = R/W (θ_r − θ_l) of (4a).
     """
-    R, W, L = params.wheel_radius, params.wheel_distance, params.axle_to_com
-    phi, th_r, th_l = float(q[0]), float(q[1]), float(q[2])
-    dphi, dth_r, dth_l = float(dq[0]), float(dq[1]), float(dq[2])
-    s, c = math.sin(phi), math.cos(phi)
-    body = np.array([
-        0.5 * R * (th_r + th_l) + L * s,  # (4c)
-        L * c,  # (4b)
-        R / W * (th_r - th_l) if yaw is None else yaw,  # (4a)
-        phi,
-        0.5 * R * (dth_r + dth_l) + L * c * dphi,
-        -L * s * dphi,
-        R / W * (dth_r - dth_l),
-        dphi,
-    ])
-    right = np.array([R * th_r, 0.0, th_r, R * dth_r, 0.0, dth_r])  # (12)
-    left = np.array([R * th_l, 0.0, th_l, R * dth_l, 0.0, dth_l])
+    out = np.empty(STACKED_STATE_SIZE)
+    fill_measured_state(out, np.asarray(q, dtype=np.float64), np.asarray(dq, dtype=np.float64),
+                        0.0 if yaw is None else float(yaw), yaw is not None,
+                        params.wheel_radius, params.wheel_distance, params.axle_to_com)
+    body = out[:BODY_STATE_SIZE].copy()
+    right = out[RIGHT_OFFSET:LEFT_OFFSET].copy()
+    left = out[LEFT_OFFSET:].copy()
     return MeasuredState(body=body, right=right, left=left)
 
 
@@ -341,19 +331,23 @@ class StackedModel:
         self.relation_count = len(KINEMATIC_RELATIONS) - (0 if couple_body_wheels else 1)
         self._kinematics = self._kinematic_coefficients()
 
-    def acceleration_matrix(self, phi_c: float) -> FloatArray:
+    @property
+    def acceleration_template(self) -> FloatArray:
+        """The constant entries of :meth:`acceleration_matrix` (its value at φ_c = 0)."""
+        return self._acc
+
+    @property
+    def kinematics_template(self) -> FloatArray:
+        """The gain-independent entries of :meth:`kinematics` (zero gains)."""
+        return self._kinematics
+
+    def acceleration_matrix(self, phi_c: float, out: FloatArray | None = None) -> FloatArray:
         """Return the (10, 10) map from the stacked input to the coordinates' accelerations."""
-        acc = self._acc.copy()
         p = self.params
-        L, iyy = p.axle_to_com, p.body_inertia_yy
-        s, c = math.sin(phi_c), math.cos(phi_c)
-        yaw = 0.5 * p.wheel_distance / yaw_inertia(p, phi_c)
-        # the constant entries (1/m_b, 1/I_yy) are in the template
-        acc[Coordinate.PSI, StackedInput.H_R] = yaw
-        acc[Coordinate.PSI, StackedInput.H_L] = -yaw
-        acc[Coordinate.PHI, StackedInput.H_R] = acc[Coordinate.PHI, StackedInput.H_L] = -L * c / iyy
-        acc[Coordinate.PHI, StackedInput.V_R] = acc[Coordinate.PHI, StackedInput.V_L] = L * s / iyy
-        return acc
+        out = np.empty_like(self._acc) if out is None else out
+        return fill_acceleration(out, self._acc, float(phi_c), p.axle_to_com,
+                                 p.body_inertia_yy, 0.5 * p.wheel_distance,
+                                 p.body_inertia_xx, p.body_inertia_zz)
 
     def input_matrix(self, phi_c: float) -> FloatArray:
         """Return the discrete (20, 10) input matrix B_d(φ_c) of the stacked model."""
@@ -388,13 +382,64 @@ class StackedModel:
             gain_z: OLQP gain a* of (22g) in [m/rad].
             gain_s: OLQP gain b* of (22i) in [m/rad].
         """
-        K = self._kinematics.copy()
-        K[5, Coordinate.PHI] = -gain_z
-        if self.couple_body_wheels:
-            K[6, Coordinate.PHI] = -gain_s
-        return K
+        return fill_kinematics(np.empty_like(self._kinematics), self._kinematics,
+                               float(gain_z), float(gain_s))
 
 
 def stack_state(measured: MeasuredState) -> FloatArray:
     """Return the stacked state (20,) ``[x_b, x_r, x_l]`` of a measurement."""
     return np.concatenate([measured.body, measured.right, measured.left])
+
+
+# --- kernels (numba-compatible; compiled by twip._jit) -----------------------------------
+
+
+@jit
+def fill_measured_state(out, q, dq, yaw, use_yaw, R, W, L):  # noqa: ANN001, ANN201
+    """Write the stacked state [x_b, x_r, x_l] (20) of a measurement into ``out``.
+
+    Eqs. (4a–c) for the body (ψ from the wheels unless ``use_yaw``), (12) for the wheels.
+    """
+    phi, th_r, th_l = q[0], q[1], q[2]
+    dphi, dth_r, dth_l = dq[0], dq[1], dq[2]
+    s, c = np.sin(phi), np.cos(phi)
+    out[0] = 0.5 * R * (th_r + th_l) + L * s  # (4c)
+    out[1] = L * c  # (4b)
+    out[2] = yaw if use_yaw else R / W * (th_r - th_l)  # (4a)
+    out[3] = phi
+    out[4] = 0.5 * R * (dth_r + dth_l) + L * c * dphi
+    out[5] = -L * s * dphi
+    out[6] = R / W * (dth_r - dth_l)
+    out[7] = dphi
+    for offset, th, dth in ((8, th_r, dth_r), (14, th_l, dth_l)):  # (12)
+        out[offset] = R * th
+        out[offset + 1] = 0.0
+        out[offset + 2] = th
+        out[offset + 3] = R * dth
+        out[offset + 4] = 0.0
+        out[offset + 5] = dth
+    return out
+
+
+@jit
+def fill_acceleration(out, template, phi_c, L, iyy, half_W, ixx, izz):  # noqa: ANN001, ANN201
+    """Write the stacked acceleration map at φ_c into ``out``: the template's constant
+    entries (1/m_b, 1/I_yy, the wheels) plus the φ_c-dependent ones of (6c), (6d), (7)."""
+    out[:, :] = template
+    s, c = np.sin(phi_c), np.cos(phi_c)
+    yaw = half_W / (ixx * s * s + izz * c * c)
+    out[2, 0] = yaw
+    out[2, 1] = -yaw
+    out[3, 0] = out[3, 1] = -L * c / iyy
+    out[3, 2] = out[3, 3] = L * s / iyy
+    return out
+
+
+@jit
+def fill_kinematics(out, template, gain_z, gain_s):  # noqa: ANN001, ANN201
+    """Write the kinematic relations (22) with the OLQP gains into ``out``."""
+    out[:, :] = template
+    out[5, 3] = -gain_z
+    if out.shape[0] > 6:
+        out[6, 3] = -gain_s
+    return out

@@ -120,8 +120,8 @@ class DaqpSolver:
             self._upper = np.empty_like(upper)
             self._lower = np.empty_like(lower)
             self._sense = np.zeros(len(upper), dtype=np.int32)
-        np.clip(upper, -BIG, BIG, out=self._upper)
-        np.clip(lower, -BIG, BIG, out=self._lower)
+        np.minimum(upper, BIG, out=self._upper)  # DAQP takes no inf
+        np.maximum(lower, -BIG, out=self._lower)
         x, _, exitflag, info = self._daqp.solve(
             H, g, C, self._upper, self._lower, self._sense, primal_tol=self.primal_tol
         )
@@ -157,7 +157,10 @@ class QuadprogSolver:
         G = np.vstack(blocks)
         b = np.concatenate(rhs)
         try:
-            x, *_ = self._quadprog.solve_qp(H, -g, G.T.copy(), b, 0)
+            if len(b):
+                x, *_ = self._quadprog.solve_qp(H, -g, G.T.copy(), b, 0)
+            else:
+                x, *_ = self._quadprog.solve_qp(H, -g)
         except ValueError as exc:
             return QPResult(x=np.full(n, np.nan), success=False, status=str(exc))
         return QPResult(x=x, success=True, status="solved")
@@ -183,7 +186,9 @@ class OsqpSolver:
               u: FloatArray, equality: NDArray[np.bool_]) -> None:
         """Build the OSQP workspace (P's upper triangle)."""
         self._problem = self._osqp.OSQP()
-        self._problem.setup(sp.triu(P, format="csc"), q, A, l, u, **self.settings)
+        # OSQP keeps (and later rebinds) the matrices it is given: hand it copies
+        self._problem.setup(sp.triu(P, format="csc"), q.copy(), A.copy(), l.copy(), u.copy(),
+                            **self.settings)
         self._n = P.shape[0]
 
     def update(self, q: FloatArray, A_data: FloatArray, l: FloatArray, u: FloatArray) -> None:

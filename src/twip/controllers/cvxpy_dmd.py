@@ -41,9 +41,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from twip.config_io import record_from_dict
-from twip.exceptions import ParameterError, ShapeError, SolverError
+from twip.exceptions import ConfigError, ParameterError, ShapeError, SolverError
 from twip.mpc.config import CONTROLLER_TABLE, MPCConfig
 from twip.mpc.controller import DMDMPC, MPCStep
+from twip.mpc.sparse import SparseQP
 from twip.params import RobotParams
 from twip.references import check_body_reference
 from twip.solvers import QPResult
@@ -73,8 +74,9 @@ class CvxpyMPCConfig(MPCConfig):
             default: an interior-point method, accurate without polishing),
             ``"osqp"`` (cvxpy's own default for QPs) or ``"piqp"``.
         tolerance: Tolerance handed to that solver: Clarabel's gap and feasibility
-            tolerances, OSQP's and PIQP's absolute and relative ones (OSQP also
-            polishes). Tight by default so that the torques agree with DMDMPC's.
+            tolerances, OSQP's and PIQP's absolute and relative ones (cvxpy has OSQP
+            polish its solution). Tight by default so that the torques agree with
+            DMDMPC's.
     """
 
     solver: str = "clarabel"
@@ -110,7 +112,7 @@ class CvxpyMPCConfig(MPCConfig):
         if self.solver == "clarabel":
             options.update(tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol)
         elif self.solver == "osqp":
-            options.update(eps_abs=tol, eps_rel=tol, polish=True, max_iter=100000)
+            options.update(eps_abs=tol, eps_rel=tol, max_iter=100000)  # cvxpy polishes
         else:
             options.update(eps_abs=tol, eps_rel=tol)
         return options
@@ -162,9 +164,16 @@ class CvxpyDMDMPC(DMDMPC):
         self._cp = _import_cvxpy()
         config = config if config is not None else CvxpyMPCConfig()
         if not isinstance(config, CvxpyMPCConfig):
-            raise ParameterError("config", type(config).__name__,
-                                 "a CvxpyMPCConfig (CvxpyMPCConfig.from_dict(mpc_config.to_dict()))")
+            raise ParameterError(
+                "config", type(config).__name__,
+                "a CvxpyMPCConfig (CvxpyMPCConfig.from_dict(mpc_config.to_dict()), with a "
+                "solver cvxpy dispatches to)",
+            )
         super().__init__(params, config)
+        if not isinstance(self.qp, SparseQP):  # the base picks the form from the solver kind
+            raise ConfigError(f"expected the sparse QP for solver {config.solver!r}, got "
+                              f"{type(self.qp).__name__}")
+        self.sparse: SparseQP = self.qp
         self.config: CvxpyMPCConfig = config
         self.solver_name = f"cvxpy-{config.solver}"
         self._options = config.solver_options()
@@ -177,7 +186,7 @@ class CvxpyDMDMPC(DMDMPC):
 
     def build_problem(self) -> tuple[Any, Any]:
         """Return a new ``(problem, z)`` in cvxpy from the sparse QP's current matrices."""
-        cp, qp = self._cp, self.qp
+        cp, qp = self._cp, self.sparse
         A, l, u = qp.A, qp.l, qp.u
         equality = qp.equality
         upper = ~equality & np.isfinite(u)
@@ -214,7 +223,7 @@ class CvxpyDMDMPC(DMDMPC):
         if yaw is not None and not math.isfinite(yaw):
             raise ShapeError(f"yaw = {yaw!r} is not finite")
         tick = self._tick(q, dq, x_ref, yaw)
-        self.qp.update(tick)
+        self.sparse.update(tick)
         prepared = time.perf_counter()
         problem, z = self.build_problem()
         constructed = time.perf_counter()
@@ -228,7 +237,7 @@ class CvxpyDMDMPC(DMDMPC):
         stats = problem.solver_stats
         iterations = getattr(stats, "num_iters", None) if stats is not None else None
         result = QPResult(
-            x=np.asarray(z.value) if success else np.full(self.qp.size, np.nan),
+            x=np.asarray(z.value) if success else np.full(self.sparse.size, np.nan),
             success=success, status=status,
             iterations=int(iterations) if iterations is not None else -1,
         )

@@ -131,7 +131,8 @@ class WholeBodyMPCConfig:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ParameterError(name, value, "a real number")
             if not math.isfinite(value) or (value <= 0 if positive else value < 0):
-                raise ParameterError(name, value, "a finite number " + ("> 0" if positive else ">= 0"))
+                bound = "> 0" if positive else ">= 0"
+                raise ParameterError(name, value, f"a finite number {bound}")
             object.__setattr__(self, name, float(value))
 
         if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or self.horizon < 2:
@@ -653,7 +654,7 @@ class WholeBodyMPC:
 
     def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
         """Controller protocol: sample the reference over the horizon and :meth:`step`."""
-        times = observation.time + self._elapsed
+        times = np.add(observation.time, self._elapsed, dtype=np.float64)
         x_ref = reference.body_reference(times, observation.state)
         return self.step(observation.q, observation.dq, x_ref, yaw=observation.psi)
 

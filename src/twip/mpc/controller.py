@@ -18,12 +18,17 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from twip.control import StepInfo
-from twip.decomposition import StackedModel, measured_state, stack_state
+from twip.decomposition import (
+    COORDINATE_COUNT,
+    STACKED_INPUT_SIZE,
+    STACKED_STATE_SIZE,
+    StackedModel,
+)
 from twip.exceptions import ConfigError, ShapeError, SolverError
 from twip.linearization import PitchLinearization
 from twip.mpc.condensed import CondensedQP
 from twip.mpc.config import MPCConfig
-from twip.mpc.horizon import TickData
+from twip.mpc.horizon import TickData, fill_tick
 from twip.mpc.sparse import SparseQP
 from twip.params import RobotParams
 from twip.references import Body, ReferenceGenerator, check_body_reference
@@ -108,6 +113,21 @@ class DMDMPC:
         )
         self.solver = build_solver(cfg.solver)
         self._elapsed = cfg.sampling_period * np.arange(cfg.horizon)
+        p = self.params
+        self._geometry = np.array([p.wheel_radius, p.wheel_distance, p.axle_to_com,
+                                   p.body_inertia_yy, p.body_inertia_xx, p.body_inertia_zz,
+                                   self.linearization.kappa])
+        limit = cfg.pitch_reference_limit
+        self._pitch_settings = np.array([
+            float(cfg.position_reference == "relative"), float(cfg.pitch_reference),
+            cfg.pitch_gain_p, cfg.pitch_gain_d, np.inf if limit is None else limit,
+        ])
+        self._buffers = {
+            "state": np.zeros(STACKED_STATE_SIZE),
+            "reference": np.zeros((cfg.horizon, 8)),
+            "acceleration": np.zeros((COORDINATE_COUNT, STACKED_INPUT_SIZE)),
+            "kinematics": np.zeros((self.model.relation_count, COORDINATE_COUNT)),
+        }
         self.qp: CondensedQP | SparseQP
         if formulation == "condensed":
             self.qp = CondensedQP(self.model, self.params, cfg)
@@ -148,30 +168,16 @@ class DMDMPC:
     # --- one tick ------------------------------------------------------------------------
     def _tick(self, q: FloatArray, dq: FloatArray, x_ref: FloatArray, yaw: float | None
               ) -> TickData:
-        cfg = self.config
-        measured = measured_state(self.params, q, dq, yaw)
-        body = measured.body
-        reference = x_ref.copy()
-        if cfg.position_reference == "relative":
-            reference[:, Body.S] += body[Body.S] - reference[0, Body.S]
-        if cfg.pitch_reference:  # eq. (19)
-            pitch = cfg.pitch_gain_p * (
-                reference[:, Body.S] - body[Body.S] - body[Body.DS] * self._elapsed
-            ) + cfg.pitch_gain_d * (reference[:, Body.DS] - body[Body.DS])
-            if cfg.pitch_reference_limit is not None:
-                np.clip(pitch, -cfg.pitch_reference_limit, cfg.pitch_reference_limit, out=pitch)
-            reference[:, Body.PHI] = pitch
-        phi_c = float(q[0])
-        gain_z, gain_s = self.linearization.gains(phi_c)
-        return TickData(
-            phi_c=phi_c,
-            gain_z=gain_z,
-            gain_s=gain_s,
-            state=stack_state(measured),
-            reference=reference,
-            acceleration=self.model.acceleration_matrix(phi_c),
-            kinematics=self.model.kinematics(gain_z, gain_s),
+        b = self._buffers
+        phi_c, gain_z, gain_s = fill_tick(
+            q, dq, 0.0 if yaw is None else yaw, yaw is not None, x_ref, self._geometry,
+            self._pitch_settings, self._elapsed, self.model.acceleration_template,
+            self.model.kinematics_template, b["state"], b["reference"], b["acceleration"],
+            b["kinematics"],
         )
+        return TickData(phi_c=phi_c, gain_z=gain_z, gain_s=gain_s, state=b["state"],
+                        reference=b["reference"], acceleration=b["acceleration"],
+                        kinematics=b["kinematics"])
 
     def step(self, q: ArrayLike, dq: ArrayLike, x_ref: ArrayLike, yaw: float | None = None
              ) -> FloatArray:
@@ -190,11 +196,18 @@ class DMDMPC:
             SolverError: In strict mode, when the QP fails.
         """
         start = time.perf_counter()
-        q = _finite_vector(q, 3, "q = [phi, theta_r, theta_l]")
-        dq = _finite_vector(dq, 3, "dq = [dphi, dtheta_r, dtheta_l]")
-        x_ref = check_body_reference(x_ref, self.config.horizon)
-        if yaw is not None and not math.isfinite(yaw):
-            raise ShapeError(f"yaw = {yaw!r} is not finite")
+        q = _vector(q, 3, "q = [phi, theta_r, theta_l]")
+        dq = _vector(dq, 3, "dq = [dphi, dtheta_r, dtheta_l]")
+        if not (isinstance(x_ref, np.ndarray) and x_ref.dtype == np.float64
+                and x_ref.shape == (self.config.horizon, 8)):
+            x_ref = check_body_reference(x_ref, self.config.horizon)
+        if yaw is not None:
+            yaw = float(yaw)
+        # one sum catches any NaN or inf in the inputs (the fast path of validation)
+        if not math.isfinite(q.sum() + dq.sum() + x_ref.sum() + (yaw or 0.0)):
+            for value, name in ((q, "q"), (dq, "dq"), (x_ref, "x_ref"), (yaw, "yaw")):
+                if value is not None and not np.all(np.isfinite(value)):
+                    raise ShapeError(f"{name} holds NaN or inf: {value!r}")
         tick = self._tick(q, dq, x_ref, yaw)
         qp = self.qp
         qp.update(tick)
@@ -264,12 +277,13 @@ class DMDMPC:
         return self.step(observation.q, observation.dq, x_ref, yaw=observation.psi)
 
 
-def _finite_vector(value: ArrayLike, size: int, name: str) -> FloatArray:
-    array = np.asarray(value, dtype=np.float64)
+def _vector(value: ArrayLike, size: int, name: str) -> FloatArray:
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ShapeError(f"{name} = {value!r} is not an array of numbers") from None
     if array.shape != (size,):
         raise ShapeError(f"{name} of shape {array.shape} does not match expected shape ({size},)")
-    if not np.all(np.isfinite(array)):
-        raise ShapeError(f"{name} = {array} holds NaN or inf")
     return array
 
 

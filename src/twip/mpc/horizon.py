@@ -7,6 +7,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from twip._jit import jit
+from twip.decomposition import fill_acceleration, fill_kinematics, fill_measured_state
+
 FloatArray = NDArray[np.float64]
 
 
@@ -45,3 +48,38 @@ def mismatch_schedule(form: str, steps: int) -> FloatArray:
         gamma[0] = 1.0
         return gamma
     return 2.0 * (-1.0) ** np.arange(steps)
+
+
+@jit
+def fill_tick(q, dq, yaw, use_yaw, x_ref, geometry, pitch, elapsed, acc_template,  # noqa: ANN001, ANN201
+              kinematics_template, state, reference, acc, kinematics):
+    """Prepare one tick in place; return (φ_c, a*, b*).
+
+    Writes the measured stacked state (4), (12), the body reference with the relative
+    position shift and the pitch reference (19), the acceleration map at φ_c and the
+    kinematic relations (22) with the OLQP gains.
+
+    Args:
+        geometry: ``[R, W, L, I_yy, I_xx, I_zz, κ]`` (κ the OLQP shrink factor).
+        pitch: ``[relative position (0/1), use (19) (0/1), k_p, k_d, lean limit]``.
+    """
+    R, W, L = geometry[0], geometry[1], geometry[2]
+    fill_measured_state(state, q, dq, yaw, use_yaw, R, W, L)
+    reference[:, :] = x_ref
+    if pitch[0] > 0.5:  # relative position reference: only the commanded increments
+        shift = state[0] - x_ref[0, 0]
+        for k in range(reference.shape[0]):
+            reference[k, 0] += shift
+    if pitch[1] > 0.5:  # eq. (19)
+        limit = pitch[4]
+        for k in range(reference.shape[0]):
+            value = pitch[2] * (reference[k, 0] - state[0] - state[4] * elapsed[k]) + pitch[3] * (
+                reference[k, 4] - state[4]
+            )
+            reference[k, 3] = min(max(value, -limit), limit)
+    phi_c = q[0]
+    gain_z = -L * np.sin(phi_c) * geometry[6]  # OLQP gains of (22g), (22i)
+    gain_s = L * np.cos(phi_c) * geometry[6]
+    fill_acceleration(acc, acc_template, phi_c, L, geometry[3], 0.5 * W, geometry[4], geometry[5])
+    fill_kinematics(kinematics, kinematics_template, gain_z, gain_s)
+    return phi_c, gain_z, gain_s

@@ -86,12 +86,18 @@ FloatArray = NDArray[np.float64]
 
 #: Integrators accepted by :class:`MujocoPlant` (MuJoCo's names).
 INTEGRATORS: tuple[str, ...] = ("RK4", "Euler", "implicit", "implicitfast")
-#: Default contact ``solref`` (time constant in [s], damping ratio): stiff and critically
-#: damped. MuJoCo requires a time constant of at least two timesteps.
-DEFAULT_SOLREF: tuple[float, float] = (0.002, 1.0)
-#: Default contact ``solimp`` (d_min, d_max, width in [m], midpoint, power): an
-#: impedance close to 1 so that the constraint is nearly hard.
-DEFAULT_SOLIMP: tuple[float, float, float, float, float] = (0.99, 0.999, 0.001, 0.5, 2.0)
+#: Shortest contact time constant in [s] of the default ``solref``: 1 ms (MuJoCo's default
+#: is 20 ms), or two timesteps if longer (MuJoCo's own stability floor).
+MIN_TIME_CONSTANT: float = 0.001
+#: Default contact ``solimp`` (d_min, d_max, width in [m], midpoint, power): MuJoCo's
+#: default impedance. Closer to 1 is *not* better here: the soft contact's rest
+#: penetration, ∝ (1 − d)/d × load, must dominate its offset by the velocity-product
+#: terms MuJoCo leaves out of the constraint (∝ W/2·φ̇ψ̇ for a wheel of a falling,
+#: turning robot), or the less loaded wheel chatters off the floor.
+DEFAULT_SOLIMP: tuple[float, float, float, float, float] = (0.9, 0.95, 0.001, 0.5, 2.0)
+#: Default iterations of MuJoCo's no-slip solver, which makes static friction hard: the
+#: soft friction would otherwise creep at ~1e-4 m/s under the wheels' tangential forces.
+DEFAULT_NOSLIP_ITERATIONS: int = 10
 #: Names of the MJCF elements, for users of :attr:`MujocoPlant.model`.
 BODY_NAME: str = "body"
 WHEEL_NAMES: tuple[str, str] = ("right_wheel", "left_wheel")
@@ -113,13 +119,23 @@ def _fmt(*values: float) -> str:
     return " ".join(repr(float(v)) for v in values)
 
 
+def default_solref(timestep: float) -> tuple[float, float]:
+    """Return the default contact ``solref`` for ``timestep`` in [s].
+
+    A critically damped contact with the time constant :data:`MIN_TIME_CONSTANT`, or two
+    timesteps if that is longer (MuJoCo softens any shorter one to that).
+    """
+    return (max(MIN_TIME_CONSTANT, 2.0 * timestep), 1.0)
+
+
 def build_mjcf(
     params: RobotParams,
     *,
     timestep: float = 0.0005,
     integrator: str = "RK4",
-    solref: Sequence[float] = DEFAULT_SOLREF,
+    solref: Sequence[float] | None = None,
     solimp: Sequence[float] = DEFAULT_SOLIMP,
+    noslip_iterations: int = DEFAULT_NOSLIP_ITERATIONS,
     saturate: bool = True,
 ) -> str:
     """Return the MJCF (MuJoCo XML) text of the robot on a flat floor.
@@ -130,10 +146,14 @@ def build_mjcf(
         params: Robot parameters.
         timestep: Integration timestep in [s].
         integrator: One of :data:`INTEGRATORS`.
-        solref: Contact ``solref``: time constant in [s] and damping ratio.
+        solref: Contact ``solref``: time constant in [s] and damping ratio; None for
+            :func:`default_solref`.
         solimp: Contact ``solimp``: d_min, d_max, width in [m], midpoint, power.
+        noslip_iterations: Iterations of MuJoCo's no-slip solver (0 disables it).
         saturate: Give the motors a control range of ``±params.max_torque``.
     """
+    if solref is None:
+        solref = default_solref(timestep)
     p = params
     R, W, L = p.wheel_radius, p.wheel_distance, p.axle_to_com
     mu = p.friction_coefficient
@@ -170,10 +190,11 @@ def build_mjcf(
     camera_height = 0.45 * L + 2.8 * math.tan(math.radians(15.0))
     return f"""<mujoco model="twip">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{timestep!r}" integrator="{integrator}" gravity="{_fmt(0.0, 0.0, -p.gravity)}"/>
+  <option timestep="{timestep!r}" integrator="{integrator}" gravity="{_fmt(0.0, 0.0, -p.gravity)}"
+          noslip_iterations="{int(noslip_iterations)}"/>
   <visual>
     <global offwidth="1920" offheight="1088"/>
-    <quality shadowsize="4096"/>
+    <quality shadowsize="2048"/>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5" specular="0.1 0.1 0.1"/>
   </visual>
   <asset>
@@ -181,7 +202,7 @@ def build_mjcf(
              rgb1="0.82 0.84 0.86" rgb2="0.62 0.65 0.68"/>
     <texture name="sky" type="skybox" builtin="gradient" width="512" height="512"
              rgb1="0.55 0.70 0.90" rgb2="0.95 0.97 1.0"/>
-    <material name="floor" texture="grid" texrepeat="1 1" texuniform="true" reflectance="0.05"/>
+    <material name="floor" texture="grid" texrepeat="1 1" texuniform="true"/>
     <material name="body" rgba="0.20 0.40 0.75 1"/>
     <material name="front" rgba="0.90 0.25 0.20 1"/>
     <material name="tire" rgba="0.12 0.12 0.12 1"/>
@@ -230,9 +251,13 @@ class MujocoPlant:
         timestep: Largest integration substep in [s]; a step of the plant is cut into
             equal substeps no longer than this, with push edges on substep boundaries.
         integrator: MuJoCo integrator, one of :data:`INTEGRATORS`; RK4 by default.
-        solref: Contact ``solref`` (time constant in [s], damping ratio). The time
-            constant must be at least ``2 * timestep`` (MuJoCo clamps it otherwise).
+        solref: Contact ``solref`` (time constant in [s], damping ratio); None for
+            :func:`default_solref` (1 ms at the default timestep). A time constant
+            must be at least ``2 * timestep`` (MuJoCo would soften it silently).
         solimp: Contact ``solimp`` (d_min, d_max, width in [m], midpoint, power).
+        noslip_iterations: Iterations of MuJoCo's no-slip solver, which removes the
+            creep of the soft friction (the wheels still slide once the friction cone
+            is exceeded); 0 disables it.
         saturate: Clip torques to ``±params.max_torque`` as a real motor would.
 
     Attributes:
@@ -251,8 +276,9 @@ class MujocoPlant:
         *,
         timestep: float = 0.0005,
         integrator: str = "RK4",
-        solref: Sequence[float] = DEFAULT_SOLREF,
+        solref: Sequence[float] | None = None,
         solimp: Sequence[float] = DEFAULT_SOLIMP,
+        noslip_iterations: int = DEFAULT_NOSLIP_ITERATIONS,
         saturate: bool = True,
     ) -> None:
         self.params = params if params is not None else RobotParams()
@@ -260,7 +286,11 @@ class MujocoPlant:
             raise ParameterError("timestep", timestep, "a substep > 0 s (0.0005 s recommended)")
         if integrator not in INTEGRATORS:
             raise ParameterError("integrator", integrator, f"one of {', '.join(INTEGRATORS)}")
-        solref = tuple(float(v) for v in solref)
+        if isinstance(noslip_iterations, bool) or not isinstance(noslip_iterations, int) or (
+            noslip_iterations < 0
+        ):
+            raise ParameterError("noslip_iterations", noslip_iterations, "an integer >= 0")
+        solref = tuple(float(v) for v in (default_solref(timestep) if solref is None else solref))
         solimp = tuple(float(v) for v in solimp)
         if len(solref) != 2 or not all(math.isfinite(v) for v in solref):
             raise ParameterError("solref", solref, "2 finite numbers (time constant [s], ratio)")
@@ -282,8 +312,11 @@ class MujocoPlant:
             integrator=integrator,
             solref=solref,
             solimp=solimp,
+            noslip_iterations=noslip_iterations,
             saturate=saturate,
         )
+        self.solref = solref
+        self.solimp = solimp
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         m = self.model
@@ -724,11 +757,13 @@ __all__ = [
     "BODY_NAME",
     "CAMERA_NAME",
     "DEFAULT_SOLIMP",
-    "DEFAULT_SOLREF",
+    "DEFAULT_NOSLIP_ITERATIONS",
     "INTEGRATORS",
     "MujocoPlant",
     "RenderError",
     "VideoRecorder",
+    "MIN_TIME_CONSTANT",
     "build_mjcf",
+    "default_solref",
     "save_video",
 ]
