@@ -395,7 +395,7 @@ def stack_state(measured: MeasuredState) -> FloatArray:
 
 
 @jit
-def fill_measured_state(out, q, dq, yaw, use_yaw, R, W, L):  # noqa: ANN001, ANN201
+def fill_measured_state(out, q, dq, yaw, use_yaw, R, W, L):
     """Write the stacked state [x_b, x_r, x_l] (20) of a measurement into ``out``.
 
     Eqs. (4a–c) for the body (ψ from the wheels unless ``use_yaw``), (12) for the wheels.
@@ -422,9 +422,12 @@ def fill_measured_state(out, q, dq, yaw, use_yaw, R, W, L):  # noqa: ANN001, ANN
 
 
 @jit
-def fill_acceleration(out, template, phi_c, L, iyy, half_W, ixx, izz):  # noqa: ANN001, ANN201
-    """Write the stacked acceleration map at φ_c into ``out``: the template's constant
-    entries (1/m_b, 1/I_yy, the wheels) plus the φ_c-dependent ones of (6c), (6d), (7)."""
+def fill_acceleration(out, template, phi_c, L, iyy, half_W, ixx, izz):
+    """Write the stacked acceleration map at φ_c into ``out``.
+
+    The template holds the constant entries (1/m_b, 1/I_yy, the wheels); this adds the
+    φ_c-dependent ones of (6c), (6d) and (7).
+    """
     out[:, :] = template
     s, c = np.sin(phi_c), np.cos(phi_c)
     yaw = half_W / (ixx * s * s + izz * c * c)
@@ -436,7 +439,7 @@ def fill_acceleration(out, template, phi_c, L, iyy, half_W, ixx, izz):  # noqa: 
 
 
 @jit
-def fill_kinematics(out, template, gain_z, gain_s):  # noqa: ANN001, ANN201
+def fill_kinematics(out, template, gain_z, gain_s):
     """Write the kinematic relations (22) with the OLQP gains into ``out``."""
     out[:, :] = template
     out[5, 3] = -gain_z

@@ -19,11 +19,10 @@ matrices with 3×3 blocks, so a tick costs a handful of small matrix products.
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 from numpy.typing import NDArray
 
+from twip._jit import jit
 from twip.decomposition import (
     COORDINATE_COUNT,
     STACKED_INPUT_SIZE,
@@ -192,8 +191,8 @@ def condense(acc, K, x1, reference, F_free, F_rest, F_all, gravity, velocity_ind
              H, g, C, cl, cu, N, u_bar):
     """Fill H, g, C, cl, cu, N and ū of the condensed QP in place; return 0 on success.
 
-    Written in the subset of numpy that numba compiles, so that the same source runs
-    compiled (the default) or as plain numpy (the reference; ``TWIP_NO_NUMBA=1``).
+    Written in the subset of numpy that numba compiles (see :mod:`twip._jit`): the
+    same source runs compiled (:data:`condense_compiled`, the default) or as plain numpy.
     """
     nf = F_free.shape[1]
     nu = F_all.shape[0]
@@ -275,15 +274,5 @@ def condense(acc, K, x1, reference, F_free, F_rest, F_all, gravity, velocity_ind
     return 0
 
 
-def _compile(function):
-    """Return ``function`` compiled by numba, or unchanged without numba or with TWIP_NO_NUMBA."""
-    if os.environ.get("TWIP_NO_NUMBA"):
-        return function
-    try:
-        import numba
-    except ImportError:  # pragma: no cover - numba is a dependency
-        return function
-    return numba.njit(cache=True)(function)
-
-
-condense_compiled = _compile(condense)
+#: The compiled kernel (the same source as :func:`condense`).
+condense_compiled = jit(condense)

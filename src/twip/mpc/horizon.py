@@ -51,7 +51,7 @@ def mismatch_schedule(form: str, steps: int) -> FloatArray:
 
 
 @jit
-def fill_tick(q, dq, yaw, use_yaw, x_ref, geometry, pitch, elapsed, acc_template,  # noqa: ANN001, ANN201
+def fill_tick(q, dq, yaw, use_yaw, x_ref, geometry, pitch, elapsed, acc_template,
               kinematics_template, state, reference, acc, kinematics):
     """Prepare one tick in place; return (φ_c, a*, b*).
 
@@ -60,8 +60,20 @@ def fill_tick(q, dq, yaw, use_yaw, x_ref, geometry, pitch, elapsed, acc_template
     kinematic relations (22) with the OLQP gains.
 
     Args:
+        q: ``[φ, θ_r, θ_l]`` in [rad].
+        dq: Their rates in [rad/s].
+        yaw: Measured yaw in [rad], used if ``use_yaw``.
+        use_yaw: Take ``yaw`` rather than R/W (θ_r − θ_l).
+        x_ref: Body reference (N, 8) as given.
         geometry: ``[R, W, L, I_yy, I_xx, I_zz, κ]`` (κ the OLQP shrink factor).
         pitch: ``[relative position (0/1), use (19) (0/1), k_p, k_d, lean limit]``.
+        elapsed: (N,) times (k − 1)Δt in [s].
+        acc_template: Constant entries of the acceleration map.
+        kinematics_template: Gain-independent entries of the kinematic relations.
+        state: Output (20,) stacked state.
+        reference: Output (N, 8) reference.
+        acc: Output (10, 10) acceleration map.
+        kinematics: Output (m, 10) kinematic relations.
     """
     R, W, L = geometry[0], geometry[1], geometry[2]
     fill_measured_state(state, q, dq, yaw, use_yaw, R, W, L)

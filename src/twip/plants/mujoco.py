@@ -105,6 +105,7 @@ HINGE_NAMES: tuple[str, str] = ("right_hinge", "left_hinge")
 CONTACT_GEOM_NAMES: tuple[str, str] = ("right_contact", "left_contact")
 FLOOR_NAME: str = "floor"
 CAMERA_NAME: str = "track"
+SIDE_CAMERA_NAME: str = "side"
 #: Visual wheel thickness in [m] (the contact is a sphere and does not depend on it).
 WHEEL_THICKNESS: float = 0.04
 
@@ -126,6 +127,28 @@ def default_solref(timestep: float) -> tuple[float, float]:
     timesteps if that is longer (MuJoCo softens any shorter one to that).
     """
     return (max(MIN_TIME_CONSTANT, 2.0 * timestep), 1.0)
+
+
+def _camera(name: str, azimuth: float, elevation: float, distance: float, height: float) -> str:
+    """Return a camera that follows the robot's CoM without turning with it.
+
+    Args:
+        name: Camera name.
+        azimuth: Angle in [deg] from the robot's right side (−y) towards its front (+x).
+        elevation: Angle in [deg] above the horizontal.
+        distance: Distance in [m] to the point looked at.
+        height: Height in [m] above the axle of the point looked at.
+    """
+    az, el = math.radians(azimuth), math.radians(elevation)
+    back = np.array([math.cos(el) * math.sin(az), -math.cos(el) * math.cos(az), math.sin(el)])
+    position = np.array([0.0, 0.0, height]) + distance * back
+    right = np.cross(_UP, back)
+    right /= np.linalg.norm(right)
+    up = np.cross(back, right)
+    return (
+        f'<camera name="{name}" mode="trackcom" pos="{_fmt(*position)}" '
+        f'xyaxes="{_fmt(*right, *up)}"/>'
+    )
 
 
 def build_mjcf(
@@ -187,7 +210,6 @@ def build_mjcf(
     ctrl = f'ctrlrange="{_fmt(-p.max_torque, p.max_torque)}" ctrllimited="true"' if saturate else (
         'ctrllimited="false"'
     )
-    camera_height = 0.45 * L + 2.8 * math.tan(math.radians(15.0))
     return f"""<mujoco model="twip">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{timestep!r}" integrator="{integrator}" gravity="{_fmt(0.0, 0.0, -p.gravity)}"
@@ -202,7 +224,7 @@ def build_mjcf(
              rgb1="0.82 0.84 0.86" rgb2="0.62 0.65 0.68"/>
     <texture name="sky" type="skybox" builtin="gradient" width="512" height="512"
              rgb1="0.55 0.70 0.90" rgb2="0.95 0.97 1.0"/>
-    <material name="floor" texture="grid" texrepeat="1 1" texuniform="true"/>
+    <material name="floor" texture="grid" texrepeat="2 2" texuniform="true"/>
     <material name="body" rgba="0.20 0.40 0.75 1"/>
     <material name="front" rgba="0.90 0.25 0.20 1"/>
     <material name="tire" rgba="0.12 0.12 0.12 1"/>
@@ -216,11 +238,12 @@ def build_mjcf(
       <freejoint name="root"/>
       <inertial pos="{_fmt(0.0, 0.0, L)}" mass="{p.body_mass!r}"
                 diaginertia="{_fmt(p.body_inertia_xx, p.body_inertia_yy, p.body_inertia_zz)}"/>
-      <camera name="{CAMERA_NAME}" mode="trackcom" pos="{_fmt(0.0, -2.8, camera_height)}"
-              xyaxes="{_fmt(1.0, 0.0, 0.0, 0.0, math.sin(math.radians(15.0)),
-                            math.cos(math.radians(15.0)))}"/>
-      <light name="sun" mode="trackcom" pos="{_fmt(0.6, -0.8, 4.0)}" dir="{_fmt(-0.15, 0.2, -1.0)}"
-             directional="true" castshadow="true" diffuse="0.6 0.6 0.6"/>
+      {_camera(CAMERA_NAME, 35.0, 15.0, 2.5, 0.45 * L)}
+      {_camera(SIDE_CAMERA_NAME, 0.0, 10.0, 2.5, 0.45 * L)}
+      <light name="fill" mode="trackcom" directional="true" pos="0 0 5" dir="0.2 0.3 -1"
+             diffuse="0.45 0.45 0.45" castshadow="false"/>
+      <light name="sun" mode="trackcom" pos="0.8 -0.8 5" dir="-0.16 0.16 -1" cutoff="60"
+             exponent="0" castshadow="true" diffuse="0.35 0.35 0.35"/>
       <geom name="body_box" type="box" size="{_fmt(*body_half)}" pos="{_fmt(0.0, 0.0, L)}"
             material="body" contype="1" conaffinity="1" mass="0"/>
       <geom type="box" size="{_fmt(0.01, 0.6 * body_half[1], 0.08 * L)}"
