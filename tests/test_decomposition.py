@@ -375,7 +375,7 @@ def test_stacked_discrete_model_matches_expm(phi_c: float) -> None:
     """StackedModel's A_d, B_d(φ_c), G_d are the ZOH (10)/(16) of body and wheels stacked."""
     model = StackedModel(PARAMS, DT)
     A, B, G = stacked_continuous(PARAMS, phi_c)
-    A_d, B_d, G_d = zoh_discretize(A, B, G, DT)  # checked against quadrature above
+    _, B_d, G_d = zoh_discretize(A, B, G, DT)  # checked against quadrature above
     np.testing.assert_allclose(model.A_d, expm(A * DT), rtol=1e-14, atol=1e-15)
     np.testing.assert_allclose(model.input_matrix(phi_c), B_d, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(model.G_d, G_d, rtol=1e-12, atol=1e-15)
@@ -438,7 +438,7 @@ def test_kinematic_relations_hold_on_a_measured_state(method: str, seed: int) ->
     if method == "jacobian":
         assert np.max(np.abs(rate_mismatch)) < 1e-13
     elif abs(dq[0]) > 0.1:
-        # the OLQP mismatch is real: κ ≈ 0.9934 for ±0.2 rad
+        # the OLQP mismatch is real: κ ≈ 0.99581 for ±0.2 rad, 41 samples
         assert np.max(np.abs(rate_mismatch)) > 1e-4 * abs(dq[0])
 
 

@@ -111,6 +111,19 @@ def test_dense_lower_bounded_row_with_a_general_hessian(name: str) -> None:
 
 
 @pytest.mark.parametrize("name", DENSE_SOLVERS)
+def test_dense_memory_layout_does_not_matter(name: str) -> None:
+    """Fortran-ordered and strided H and C give the same solution as C-ordered ones."""
+    H, g = general_H_g()
+    C = np.array([[1.0, -2.0, 0.5], [0.0, 0.0, 1.0]])
+    cl, cu = [4.0, -100.0], [INF, 0.5]
+    expected = dense_solve(name, H, g, C=C, cl=cl, cu=cu).x
+    for H_layout, C_layout in ((np.asfortranarray(H), np.asfortranarray(C)),
+                               (H, np.repeat(C, 2, axis=0)[::2])):
+        result = dense_solve(name, H_layout, g, C=C_layout, cl=cl, cu=cu)
+        assert_solved(result, expected, name)
+
+
+@pytest.mark.parametrize("name", DENSE_SOLVERS)
 def test_dense_equality_row(name: str) -> None:
     """A row with cl = cu is an equality: projecting a onto x₁ − x₂ = 1."""
     H, g = projection_H_g()

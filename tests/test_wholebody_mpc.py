@@ -6,6 +6,7 @@ import warnings
 
 import numpy as np
 import pytest
+import scipy.linalg
 
 from twip.closed_loop import run_closed_loop
 from twip.control import Controller
@@ -17,6 +18,7 @@ from twip.controllers.wholebody_mpc import (
     build_wholebody_mpc,
     compute_body_output,
     discretize_affine,
+    matrix_exponential,
 )
 from twip.decomposition import measured_state
 from twip.disturbances import Push
@@ -243,3 +245,27 @@ def test_strict_mode_raises_on_an_infeasible_qp():
     ctrl = WholeBodyMPC(PARAMS, WholeBodyMPCConfig(strict=True))
     with pytest.raises(SolverError, match="whole-body QP failed with status 'infeasible'"):
         ctrl.step(np.zeros(3), [0.0, RUNAWAY_WHEEL_SPEED, RUNAWAY_WHEEL_SPEED], REST)
+
+
+def test_matrix_exponential_matches_scipy():
+    """The Taylor scaling-and-squaring exponential equals scipy's expm on augmented blocks."""
+    lin = FullOrderLinearization(PARAMS)
+    for x, tau in random_points(6, seed=2):
+        A, B, f = lin.compute(x, tau)
+        block = np.zeros((9, 9))
+        block[:6, :6], block[:6, 6:8], block[:6, 8] = A, B, f - A @ x - B @ tau
+        expected = scipy.linalg.expm(0.1 * block)
+        np.testing.assert_allclose(matrix_exponential(0.1 * block), expected,
+                                   atol=1e-12 * np.max(np.abs(expected)))
+
+
+def test_compiled_update_equals_plain_numpy():
+    """The numba-compiled per-tick update gives the same QP as the same source in numpy."""
+    compiled, plain = WholeBodyMPC(PARAMS), WholeBodyMPC(PARAMS, compiled=False)
+    reference = command_reference_horizon(0.4, 0.2, 6, 0.1, com_height=L)
+    for x, _ in random_points(3, seed=3):
+        compiled.step(x[:3], x[3:], reference, 0.2)
+        plain.step(x[:3], x[3:], reference, 0.2)
+        for name in ("H", "g", "C", "lower", "upper", "X_free", "Gamma"):
+            np.testing.assert_allclose(getattr(compiled, name), getattr(plain, name),
+                                       rtol=1e-12, atol=1e-9, err_msg=name)

@@ -220,8 +220,10 @@ class CvxpyDMDMPC(DMDMPC):
         q = _finite_vector(q, 3, "q = [phi, theta_r, theta_l]")
         dq = _finite_vector(dq, 3, "dq = [dphi, dtheta_r, dtheta_l]")
         x_ref = check_body_reference(x_ref, self.config.horizon)
-        if yaw is not None and not math.isfinite(yaw):
-            raise ShapeError(f"yaw = {yaw!r} is not finite")
+        if yaw is not None:
+            if not math.isfinite(yaw):
+                raise ShapeError(f"yaw = {yaw!r} is not finite")
+            yaw = float(yaw)
         tick = self._tick(q, dq, x_ref, yaw)
         self.sparse.update(tick)
         prepared = time.perf_counter()

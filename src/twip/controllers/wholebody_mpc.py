@@ -26,13 +26,21 @@ this model. The states are eliminated (condensed form), leaving the 2(N−1) tor
 the QP's variables:
 
 .. math::
-    X = \Phi x_0 + \Gamma U + \Lambda c_d, \qquad
+    X = X_{free} + \Gamma U, \qquad
     \min_U \tfrac12 U^\top H U + g^\top U \quad\text{s.t.}\quad
-    |U| \le \tau_{max}, \;\; |M X| \le \omega_{max} .
+    |U| \le \tau_{max}, \;\; |M X| \le \omega_{max},
 
-The arrays of the QP are allocated once and overwritten each tick; the model and its
-Jacobians, however, change with the state, which is the cost the paper's
-decomposition avoids.
+with :math:`X_{free}` the response to :math:`x_0` and :math:`c_d` and :math:`\Gamma` the
+block lower-triangular matrix of :math:`A_d^j B_d`. The QP's arrays are allocated once
+and overwritten each tick, but every number in them changes: the Jacobians, the
+matrix exponential and the condensation are recomputed from the state, where the
+decomposed model of the paper only rescales a few entries of its :math:`B_d(\phi_c)`.
+The per-tick update (:func:`condense`: Jacobians, exponential, condensation) is one
+kernel compiled by numba like the DMD-MPC's (:mod:`twip._jit`; ``TWIP_NO_NUMBA=1`` runs
+the same source in numpy). *Build* time is everything from the call to the solver
+(validation, reference (19), the update); *solve* time is the solver call.
+A failed QP falls back to the previous plan, shifted by the time since it was made
+(zero torque before any plan), with a warning; ``strict=True`` raises instead.
 """
 
 from __future__ import annotations
@@ -47,11 +55,10 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import expm
 
+from twip._jit import jit
 from twip.config_io import record_from_dict, record_to_dict
 from twip.control import StepInfo
-from twip.decomposition import measured_state
 from twip.exceptions import ParameterError, ShapeError, SolverError
 from twip.mpc.config import POSITION_REFERENCES
 from twip.params import RobotParams
@@ -211,20 +218,8 @@ class FullOrderLinearization:
     """
 
     def __init__(self, params: RobotParams) -> None:
-        p = params
-        self.params = p
-        self._R, self._W, self._b = p.wheel_radius, p.wheel_distance, p.motor_viscous_friction
-        self._mbL = p.body_mass * p.axle_to_com
-        self._mbgL = p.body_mass * p.gravity * p.axle_to_com
-        self._mv = p.body_mass + 2.0 * p.wheel_mass + 2.0 * p.wheel_inertia / p.wheel_radius**2
-        self._J = p.body_inertia_yy + p.body_mass * p.axle_to_com**2
-        self._yaw0 = (
-            p.body_inertia_zz
-            + p.wheel_mass * p.wheel_distance**2 / 2.0
-            + p.wheel_inertia * p.wheel_distance**2 / (2.0 * p.wheel_radius**2)
-            + 2.0 * p.wheel_diametral_inertia
-        )
-        self._kxz = p.body_inertia_xx - p.body_inertia_zz + p.body_mass * p.axle_to_com**2
+        self.params = params
+        self.constants = model_constants(params)
 
     def compute(self, x: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         r"""Return (A, B, f) of :math:`\dot x = f(x, u)` at ``(x, u)``.
@@ -239,69 +234,152 @@ class FullOrderLinearization:
         A = np.zeros((REDUCED_SIZE, REDUCED_SIZE))
         B = np.zeros((REDUCED_SIZE, INPUT_SIZE))
         f = np.zeros(REDUCED_SIZE)
-        self.compute_into(x, u, A, B, f)
+        fill_linearization(A, B, f, np.asarray(x, dtype=np.float64),
+                           np.asarray(u, dtype=np.float64), self.constants)
         return A, B, f
 
-    def compute_into(self, x: FloatArray, u: FloatArray, A: FloatArray, B: FloatArray,
-                     f: FloatArray) -> None:
-        """Write A, B and f of :meth:`compute` into the given arrays (plain float arithmetic).
 
-        Only the entries that can be nonzero are written; pass zeroed arrays once and
-        reuse them.
-        """
-        R, W, b = self._R, self._W, self._b
-        mbL, kxz, mbgL = self._mbL, self._kxz, self._mbgL
-        phi, dphi = float(x[Reduced.PHI]), float(x[Reduced.DPHI])
-        dth_r, dth_l = float(x[Reduced.DTHETA_R]), float(x[Reduced.DTHETA_L])
-        s, c = math.sin(phi), math.cos(phi)
-        rho, half, k2 = R / W, 0.5 * R, 0.5 * W / R
-        v = half * (dth_r + dth_l)
-        w = rho * (dth_r - dth_l)
-        tr = float(u[0]) + b * (dth_r - dphi)
-        tl = float(u[1]) + b * (dth_l - dphi)
-        sc, c2s2 = s * c, c * c - s * s
-        F_v = -(tr + tl) / R + mbL * s * (dphi * dphi + w * w)
-        F_w = -k2 * (tr - tl) - 2.0 * kxz * sc * dphi * w - mbL * s * v * w
-        F_p = tr + tl + kxz * sc * w * w + mbgL * s
-        # ∂[F_v, F_ω, F_φ] / ∂[φ, φ̇, θ̇_r, θ̇_l, τ_r, τ_l]
-        D_v = (mbL * c * (dphi * dphi + w * w), 2.0 * b / R + 2.0 * mbL * s * dphi,
-               -b / R + 2.0 * mbL * s * w * rho, -b / R - 2.0 * mbL * s * w * rho,
-               -1.0 / R, -1.0 / R)
-        D_w = (-2.0 * kxz * c2s2 * dphi * w - mbL * c * v * w, -2.0 * kxz * sc * w,
-               -k2 * b - 2.0 * kxz * sc * dphi * rho - mbL * s * (half * w + v * rho),
-               k2 * b + 2.0 * kxz * sc * dphi * rho - mbL * s * (half * w - v * rho),
-               -k2, k2)
-        D_p = (kxz * c2s2 * w * w + mbgL * c, -2.0 * b,
-               b + 2.0 * kxz * sc * w * rho, b - 2.0 * kxz * sc * w * rho, 1.0, 1.0)
-        # [v̇, φ̈] = M_2⁻¹ [F_v, F_φ], M_2 = [[m_v, a], [a, J]], a = m_b L c
-        a = mbL * c
-        det = self._mv * self._J - a * a
-        i11, i12, i22 = self._J / det, -a / det, self._mv / det
-        dv = i11 * F_v + i12 * F_p
-        ddphi = i12 * F_v + i22 * F_p
-        yaw_inertia = self._yaw0 + kxz * s * s
-        dw = F_w / yaw_inertia
-        # the pitch dependence of M_2 (a' = −m_b L s) and of I_ω (2 k_xz s c)
-        da = -mbL * s
-        extra_v = -(i11 * da * ddphi + i12 * da * dv)
-        extra_p = -(i12 * da * ddphi + i22 * da * dv)
-        extra_w = -dw * 2.0 * kxz * sc / yaw_inertia
-        columns = (Reduced.PHI, Reduced.DPHI, Reduced.DTHETA_R, Reduced.DTHETA_L)
-        for z in range(6):
-            jv = i11 * D_v[z] + i12 * D_p[z]
-            jp = i12 * D_v[z] + i22 * D_p[z]
-            jw = D_w[z] / yaw_inertia
-            if z == 0:
-                jv, jp, jw = jv + extra_v, jp + extra_p, jw + extra_w
-            rows = (jp, (jv + 0.5 * W * jw) / R, (jv - 0.5 * W * jw) / R)
-            if z < 4:
-                col = columns[z]
-                A[3, col], A[4, col], A[5, col] = rows
-            else:
-                B[3, z - 4], B[4, z - 4], B[5, z - 4] = rows
-        A[0, 3] = A[1, 4] = A[2, 5] = 1.0
-        f[0], f[1], f[2] = dphi, dth_r, dth_l
-        f[3], f[4], f[5] = ddphi, (dv + 0.5 * W * dw) / R, (dv - 0.5 * W * dw) / R
+def model_constants(params: RobotParams) -> FloatArray:
+    """Return the constants of the full-order model that the kernels take, as an array.
+
+    ``[R, W, b, m_b L, m_b g L, m_v, J, I_ω0, k_xz]``: wheel radius in [m], wheel
+    distance in [m], motor viscous friction in [N·m·s/rad], then the mass and inertia
+    terms of :mod:`twip.model` in [kg·m], [N·m], [kg] and [kg·m²].
+    """
+    p = params
+    yaw0 = (p.body_inertia_zz + p.wheel_mass * p.wheel_distance**2 / 2.0
+            + p.wheel_inertia * p.wheel_distance**2 / (2.0 * p.wheel_radius**2)
+            + 2.0 * p.wheel_diametral_inertia)
+    return np.array([
+        p.wheel_radius,
+        p.wheel_distance,
+        p.motor_viscous_friction,
+        p.body_mass * p.axle_to_com,
+        p.body_mass * p.gravity * p.axle_to_com,
+        p.body_mass + 2.0 * p.wheel_mass + 2.0 * p.wheel_inertia / p.wheel_radius**2,
+        p.body_inertia_yy + p.body_mass * p.axle_to_com**2,
+        yaw0,
+        p.body_inertia_xx - p.body_inertia_zz + p.body_mass * p.axle_to_com**2,
+    ])
+
+
+# --- kernels (numba-compatible; compiled by twip._jit) -----------------------------------
+
+
+@jit
+def fill_linearization(A, B, f, x, u, constants):
+    """Write A (6, 6), B (6, 2) and f (6,) of :class:`FullOrderLinearization` at (x, u)."""
+    R, W, b = constants[0], constants[1], constants[2]
+    mbL, mbgL, mv, J = constants[3], constants[4], constants[5], constants[6]
+    yaw0, kxz = constants[7], constants[8]
+    phi, dphi, dth_r, dth_l = x[0], x[3], x[4], x[5]
+    s, c = np.sin(phi), np.cos(phi)
+    rho, half, k2 = R / W, 0.5 * R, 0.5 * W / R
+    v = half * (dth_r + dth_l)
+    w = rho * (dth_r - dth_l)
+    tr = u[0] + b * (dth_r - dphi)
+    tl = u[1] + b * (dth_l - dphi)
+    sc, c2s2 = s * c, c * c - s * s
+    F_v = -(tr + tl) / R + mbL * s * (dphi * dphi + w * w)
+    F_w = -k2 * (tr - tl) - 2.0 * kxz * sc * dphi * w - mbL * s * v * w
+    F_p = tr + tl + kxz * sc * w * w + mbgL * s
+    # ∂[F_v, F_ω, F_φ] / ∂[φ, φ̇, θ̇_r, θ̇_l, τ_r, τ_l]
+    D = np.empty((3, 6))
+    D[0, 0] = mbL * c * (dphi * dphi + w * w)
+    D[0, 1] = 2.0 * b / R + 2.0 * mbL * s * dphi
+    D[0, 2] = -b / R + 2.0 * mbL * s * w * rho
+    D[0, 3] = -b / R - 2.0 * mbL * s * w * rho
+    D[0, 4] = D[0, 5] = -1.0 / R
+    D[1, 0] = -2.0 * kxz * c2s2 * dphi * w - mbL * c * v * w
+    D[1, 1] = -2.0 * kxz * sc * w
+    D[1, 2] = -k2 * b - 2.0 * kxz * sc * dphi * rho - mbL * s * (half * w + v * rho)
+    D[1, 3] = k2 * b + 2.0 * kxz * sc * dphi * rho - mbL * s * (half * w - v * rho)
+    D[1, 4], D[1, 5] = -k2, k2
+    D[2, 0] = kxz * c2s2 * w * w + mbgL * c
+    D[2, 1] = -2.0 * b
+    D[2, 2] = b + 2.0 * kxz * sc * w * rho
+    D[2, 3] = b - 2.0 * kxz * sc * w * rho
+    D[2, 4] = D[2, 5] = 1.0
+    # [v̇, φ̈] = M_2⁻¹ [F_v, F_φ], M_2 = [[m_v, a], [a, J]], a = m_b L c
+    a = mbL * c
+    det = mv * J - a * a
+    i11, i12, i22 = J / det, -a / det, mv / det
+    dv = i11 * F_v + i12 * F_p
+    ddphi = i12 * F_v + i22 * F_p
+    yaw_inertia = yaw0 + kxz * s * s
+    dw = F_w / yaw_inertia
+    # the pitch dependence of M_2 (a' = −m_b L s) and of I_ω (2 k_xz s c)
+    da = -mbL * s
+    for z in range(6):  # z: φ, φ̇, θ̇_r, θ̇_l (columns 0, 3, 4, 5 of A), τ_r, τ_l (of B)
+        jv = i11 * D[0, z] + i12 * D[2, z]
+        jp = i12 * D[0, z] + i22 * D[2, z]
+        jw = D[1, z] / yaw_inertia
+        if z == 0:
+            jv -= i11 * da * ddphi + i12 * da * dv
+            jp -= i12 * da * ddphi + i22 * da * dv
+            jw -= dw * 2.0 * kxz * sc / yaw_inertia
+        if z < 4:
+            col = 0 if z == 0 else z + 2
+            A[3, col] = jp
+            A[4, col] = (jv + 0.5 * W * jw) / R
+            A[5, col] = (jv - 0.5 * W * jw) / R
+        else:
+            B[3, z - 4] = jp
+            B[4, z - 4] = (jv + 0.5 * W * jw) / R
+            B[5, z - 4] = (jv - 0.5 * W * jw) / R
+    A[0, 3] = A[1, 4] = A[2, 5] = 1.0
+    f[0], f[1], f[2] = dphi, dth_r, dth_l
+    f[3] = ddphi
+    f[4] = (dv + 0.5 * W * dw) / R
+    f[5] = (dv - 0.5 * W * dw) / R
+
+
+#: Scaling target of :func:`matrix_exponential`: ‖M / 2^s‖₁ ≤ this.
+EXPM_SCALED_NORM: float = 0.25
+#: Taylor order of :func:`matrix_exponential`: truncation error ≤ 0.25¹¹/11! ≈ 6e-15.
+EXPM_ORDER: int = 10
+
+
+@jit
+def fill_exponential(E, M):
+    r"""Write :math:`e^M` of a small square matrix into ``E`` (see :func:`matrix_exponential`)."""
+    n = M.shape[0]
+    norm = 0.0
+    for j in range(n):
+        column = 0.0
+        for i in range(n):
+            column += abs(M[i, j])
+        norm = max(norm, column)
+    squarings = 0
+    if norm > EXPM_SCALED_NORM:
+        squarings = math.ceil(math.log2(norm / EXPM_SCALED_NORM))
+    X = M / 2.0**squarings
+    identity = np.eye(n)
+    E[:, :] = identity
+    for k in range(EXPM_ORDER, 0, -1):  # Horner: I + X/1 (I + X/2 (I + ...))
+        E[:, :] = identity + (X @ E) / k
+    for _ in range(squarings):
+        E[:, :] = E @ E
+
+
+def matrix_exponential(M: FloatArray) -> FloatArray:
+    r"""Return :math:`e^M` of a small square matrix by scaling and squaring a Taylor series.
+
+    .. math::
+        e^M = \left(\sum_{k=0}^{10} \frac{(M/2^s)^k}{k!}\right)^{2^s}, \qquad
+        \|M/2^s\|_1 \le 0.25 .
+
+    Only matrix products. (SciPy's ``expm`` calls ``scipy.linalg.solve``, which in
+    SciPy 1.17 with its threaded OpenBLAS can stall for milliseconds on a machine whose
+    cores are all busy; this runs every control tick.)
+
+    Args:
+        M: (n, n) matrix.
+    """
+    M = np.ascontiguousarray(M, dtype=np.float64)
+    E = np.empty_like(M)
+    fill_exponential(E, M)
+    return E
 
 
 def discretize_affine(A: FloatArray, B: FloatArray, c: FloatArray, dt: float
@@ -323,8 +401,35 @@ def discretize_affine(A: FloatArray, B: FloatArray, c: FloatArray, dt: float
     block[:n, :n] = A
     block[:n, n : n + m] = B
     block[:n, -1] = c
-    exponential = expm(block * dt)
+    exponential = matrix_exponential(block * dt)
     return exponential[:n, :n], exponential[:n, n : n + m], exponential[:n, -1]
+
+
+@jit
+def fill_body_output(C, d, x0, yaw, use_yaw, R, W, L):
+    """Write (C, d) of :func:`compute_body_output` into (8, 6) and (8,) arrays."""
+    phi, dphi = x0[0], x0[3]
+    s, c = np.sin(phi), np.cos(phi)
+    rho, half = R / W, 0.5 * R
+    C[:, :] = 0.0
+    # rows by Body [s_b, z_b, ψ, φ, ṡ_b, ż_b, ψ̇, φ̇], columns by Reduced [φ, θ_r, θ_l, rates]
+    C[0, 1] = C[0, 2] = C[4, 4] = C[4, 5] = half  # the wheels' part of (4c)
+    C[2, 1] = C[6, 4] = rho  # (4a)
+    C[2, 2] = C[6, 5] = -rho
+    C[3, 0] = C[7, 3] = 1.0
+    # the pitch terms of (4b), (4c) and their rates, linearized at (φ_0, φ̇_0)
+    C[0, 0] = L * c
+    d[0] = L * s - L * c * phi
+    C[1, 0] = -L * s
+    d[1] = L * c + L * s * phi
+    C[4, 0] = -L * s * dphi
+    C[4, 3] = L * c
+    d[4] = L * s * dphi * phi
+    C[5, 0] = -L * c * dphi
+    C[5, 3] = -L * s
+    d[5] = L * c * dphi * phi
+    d[2] = yaw - rho * (x0[1] - x0[2]) if use_yaw else 0.0
+    d[3] = d[6] = d[7] = 0.0
 
 
 def compute_body_output(params: RobotParams, x0: FloatArray, yaw: float | None = None
@@ -350,36 +455,61 @@ def compute_body_output(params: RobotParams, x0: FloatArray, yaw: float | None =
     """
     C = np.zeros((BODY_STATE_SIZE, REDUCED_SIZE))
     d = np.zeros(BODY_STATE_SIZE)
-    update_body_output(C, d, params, x0, yaw)
+    fill_body_output(C, d, np.asarray(x0, dtype=np.float64), 0.0 if yaw is None else yaw,
+                     yaw is not None, params.wheel_radius, params.wheel_distance,
+                     params.axle_to_com)
     return C, d
 
 
-def update_body_output(C: FloatArray, d: FloatArray, params: RobotParams, x0: FloatArray,
-                       yaw: float | None = None) -> None:
-    """Write the (C, d) of :func:`compute_body_output` into zero-initialized (8, 6) and (8,)."""
-    R, W, L = params.wheel_radius, params.wheel_distance, params.axle_to_com
-    phi, dphi = float(x0[Reduced.PHI]), float(x0[Reduced.DPHI])
-    s, c = math.sin(phi), math.cos(phi)
-    rho, half = R / W, 0.5 * R
-    # constant rows: (4a) and its rate, the wheel part of (4c), the pitch itself
-    C[Body.S, Reduced.THETA_R] = C[Body.S, Reduced.THETA_L] = half
-    C[Body.DS, Reduced.DTHETA_R] = C[Body.DS, Reduced.DTHETA_L] = half
-    C[Body.PSI, Reduced.THETA_R] = C[Body.DPSI, Reduced.DTHETA_R] = rho
-    C[Body.PSI, Reduced.THETA_L] = C[Body.DPSI, Reduced.DTHETA_L] = -rho
-    C[Body.PHI, Reduced.PHI] = C[Body.DPHI, Reduced.DPHI] = 1.0
-    # the pitch terms of (4b), (4c) and their rates, linearized at (φ_0, φ̇_0)
-    C[Body.S, Reduced.PHI] = L * c
-    d[Body.S] = L * s - L * c * phi
-    C[Body.Z, Reduced.PHI] = -L * s
-    d[Body.Z] = L * c + L * s * phi
-    C[Body.DS, Reduced.PHI] = -L * s * dphi
-    C[Body.DS, Reduced.DPHI] = L * c
-    d[Body.DS] = L * s * dphi * phi
-    C[Body.DZ, Reduced.PHI] = -L * c * dphi
-    C[Body.DZ, Reduced.DPHI] = -L * s
-    d[Body.DZ] = L * c * dphi * phi
-    d[Body.PSI] = 0.0 if yaw is None else (
-        yaw - rho * float(x0[Reduced.THETA_R] - x0[Reduced.THETA_L]))
+def condense(x0, u0, reference, yaw, use_yaw, constants, L, dt, weights, H_input, M_motor,
+             motor_speed_limit, max_motor_speed, A, B, f, block, E, Cy, dy, powers, Gamma,
+             X_free, H, g, C, lower, upper):
+    """Linearize at (x0, u0), discretize, and fill H, g, C and the bounds of the QP in place.
+
+    Written in the subset of numpy that numba compiles (see :mod:`twip._jit`): the
+    same source runs compiled (:data:`condense_compiled`, the default) or as plain numpy.
+    """
+    nx, nu = A.shape[0], B.shape[1]
+    steps, n = X_free.shape[0], H.shape[0]
+    # the continuous model into the augmented block [[A, B, c], [0, 0, 0]] Δt, then (10)
+    fill_linearization(A, B, f, x0, u0, constants)
+    block[:nx, :nx] = A * dt
+    block[:nx, nx : nx + nu] = B * dt
+    block[:nx, nx + nu] = (f - A @ x0 - B @ u0) * dt
+    fill_exponential(E, block)
+    A_d = np.ascontiguousarray(E[:nx, :nx])
+    B_d = np.ascontiguousarray(E[:nx, nx : nx + nu])
+    c_d = np.ascontiguousarray(E[:nx, nx + nu])
+    fill_body_output(Cy, dy, x0, yaw, use_yaw, constants[0], constants[1], L)
+    # powers A_d^j B_d, stored so that the last 2(k+1) columns give step k's Γ_k
+    free = x0.copy()
+    for j in range(steps):
+        column = n - nu * (j + 1)
+        powers[:, column : column + nu] = B_d
+        B_d = A_d @ B_d
+        free = A_d @ free + c_d
+        X_free[j, :] = free
+    for k in range(steps):  # X_{k+2} depends on U_1..U_{k+1}
+        width = nu * (k + 1)
+        Gamma[k, :, :width] = powers[:, n - width :]
+    # cost (18) on the body states k = 2..N through x_b = Cy x + dy
+    weighted = Cy.T @ (weights.reshape((weights.shape[0], 1)) * Cy)  # Cyᵀ Q Cy
+    H[:, :] = H_input
+    g[:] = 0.0
+    for k in range(steps):
+        G = Gamma[k]
+        residual = (Cy @ X_free[k] + dy - reference[k + 1]) * weights
+        H += 2.0 * (G.T @ (weighted @ G))
+        g += 2.0 * (G.T @ (Cy.T @ residual))
+        if motor_speed_limit:  # (23d) for k = 2..N
+            C[2 * k : 2 * k + 2, :] = M_motor @ G
+            offset = M_motor @ X_free[k]
+            lower[n + 2 * k : n + 2 * k + 2] = -max_motor_speed - offset
+            upper[n + 2 * k : n + 2 * k + 2] = max_motor_speed - offset
+
+
+#: The compiled kernel (the same source as :func:`condense`).
+condense_compiled = jit(condense)
 
 
 @dataclass
@@ -424,6 +554,8 @@ class WholeBodyMPC:
     Args:
         params: Robot parameters (the controller's model and limits).
         config: Settings; the defaults are the DMD-MPC's (N = 6, Δt = 0.1 s).
+        compiled: Run the per-tick update compiled by numba (False: plain numpy, the
+            same source; used to check the compiled one).
 
     Example:
         >>> ctrl = WholeBodyMPC()
@@ -435,7 +567,7 @@ class WholeBodyMPC:
     formulation = "condensed"
 
     def __init__(self, params: RobotParams | None = None,
-                 config: WholeBodyMPCConfig | None = None) -> None:
+                 config: WholeBodyMPCConfig | None = None, compiled: bool = True) -> None:
         self.params = params if params is not None else RobotParams()
         self.config = config if config is not None else WholeBodyMPCConfig()
         cfg = self.config
@@ -464,15 +596,16 @@ class WholeBodyMPC:
         # condensed prediction X_k = X_free,k + Γ_k U for k = 2..N (rows by step)
         self.Gamma = np.zeros((steps, nx, n))
         self.X_free = np.zeros((steps, nx))
-        self._Gamma_rows = self.Gamma.reshape(steps * nx, n)  # a view
-        self._powers_B = np.zeros((nx, n))  # [A_d^{N-2} B_d, ..., A_d B_d, B_d]
-        # the augmented block of the discretization and the output map, written per tick
-        self._block = np.zeros((nx + INPUT_SIZE + 1, nx + INPUT_SIZE + 1))
-        self._block_A = self._block[:nx, :nx]
-        self._block_B = self._block[:nx, nx : nx + INPUT_SIZE]
-        self._f0 = np.zeros(nx)
+        # the output map x_b = Cy x + dy and the kernel's work arrays, written per tick
         self._Cy = np.zeros((BODY_STATE_SIZE, nx))
         self._dy = np.zeros(BODY_STATE_SIZE)
+        size = nx + INPUT_SIZE + 1
+        self._work = {
+            "A": np.zeros((nx, nx)), "B": np.zeros((nx, INPUT_SIZE)), "f": np.zeros(nx),
+            "block": np.zeros((size, size)), "E": np.zeros((size, size)),
+            "powers": np.zeros((nx, n)),  # [A_d^{N-2} B_d, ..., A_d B_d, B_d]
+        }
+        self._kernel = condense_compiled if compiled else condense
         self.reset()
 
     # --- bookkeeping ----------------------------------------------------------------
@@ -509,15 +642,18 @@ class WholeBodyMPC:
             x_ref: Body reference (N, 8) for k = 1..N.
             yaw: Measured yaw ψ in [rad], or None.
         """
-        cfg = self.config
-        body = measured_state(self.params, q, dq, yaw).body
+        cfg, p = self.config, self.params
+        phi, dphi = float(q[0]), float(dq[0])
+        half, L = 0.5 * p.wheel_radius, p.axle_to_com
+        s_b = half * float(q[1] + q[2]) + L * math.sin(phi)  # (4c)
+        ds_b = half * float(dq[1] + dq[2]) + L * math.cos(phi) * dphi
         reference = x_ref.copy()
         if cfg.position_reference == "relative":
-            reference[:, Body.S] += body[Body.S] - reference[0, Body.S]
+            reference[:, Body.S] += s_b - reference[0, Body.S]
         if cfg.pitch_reference:  # eq. (19)
             pitch = cfg.pitch_gain_p * (
-                reference[:, Body.S] - body[Body.S] - body[Body.DS] * self._elapsed
-            ) + cfg.pitch_gain_d * (reference[:, Body.DS] - body[Body.DS])
+                reference[:, Body.S] - s_b - ds_b * self._elapsed
+            ) + cfg.pitch_gain_d * (reference[:, Body.DS] - ds_b)
             if cfg.pitch_reference_limit is not None:
                 np.clip(pitch, -cfg.pitch_reference_limit, cfg.pitch_reference_limit, out=pitch)
             reference[:, Body.PHI] = pitch
@@ -531,47 +667,15 @@ class WholeBodyMPC:
             reference: Body reference (N, 8) with its pitch column from (19).
             yaw: Measured yaw ψ in [rad], or None for (4a).
         """
-        cfg, steps, nx = self.config, self.steps, REDUCED_SIZE
-        u0 = self._previous_torque
-        # continuous model into the augmented block [[A, B, c], [0, 0, 0]], then (10)
-        block, A, B = self._block, self._block_A, self._block_B
-        self.linearization.compute_into(x0, u0, A, B, self._f0)
-        block[:nx, -1] = self._f0 - A @ x0 - B @ u0
-        exponential = expm(block * cfg.sampling_period)
-        A_d = exponential[:nx, :nx]
-        B_d = exponential[:nx, nx:-1]
-        c_d = exponential[:nx, -1]
-        Cy, dy = self._Cy, self._dy
-        update_body_output(Cy, dy, self.params, x0, yaw)
-        # powers A_d^j B_d, stored so that the last 2(k+1) columns give step k's Γ_k
-        powers, free = self._powers_B, x0
-        column = powers.shape[1]
-        for j in range(steps):
-            powers[:, column - INPUT_SIZE : column] = B_d
-            column -= INPUT_SIZE
-            B_d = A_d @ B_d
-            free = A_d @ free + c_d
-            self.X_free[j] = free
-        for k in range(steps):  # X_{k+2} depends on U_1..U_{k+1}
-            width = INPUT_SIZE * (k + 1)
-            self.Gamma[k, :, :width] = powers[:, -width:]
-        # cost (18) on the body states k = 2..N through x_b = Cy x + dy
-        weights = self._weights
-        weighted = Cy.T @ (weights[:, None] * Cy)  # Cyᵀ Q Cy (6, 6)
-        residual = (self.X_free @ Cy.T + dy - reference[1:]) * weights
-        Gamma = self._Gamma_rows
-        np.matmul(Gamma.T, (weighted @ self.Gamma).reshape(Gamma.shape), out=self.H)
-        self.H *= 2.0
-        self.H += self.H_input
-        np.matmul(Gamma.T, (residual @ Cy).reshape(-1), out=self.g)
-        self.g *= 2.0
-        if cfg.motor_speed_limit:  # (23d) for k = 2..N
-            n = self.g.shape[0]
-            self.C[:] = (self.M_motor @ self.Gamma).reshape(self.C.shape)
-            offset = (self.X_free @ self.M_motor.T).reshape(-1)
-            wmax = self.params.max_motor_speed
-            np.subtract(-wmax, offset, out=self.lower[n:])
-            np.subtract(wmax, offset, out=self.upper[n:])
+        cfg, w = self.config, self._work
+        self._kernel(
+            x0, self._previous_torque, reference, 0.0 if yaw is None else yaw, yaw is not None,
+            self.linearization.constants, self.params.axle_to_com, cfg.sampling_period,
+            self._weights, self.H_input, self.M_motor, cfg.motor_speed_limit,
+            self.params.max_motor_speed, w["A"], w["B"], w["f"], w["block"], w["E"],
+            self._Cy, self._dy, w["powers"], self.Gamma, self.X_free, self.H, self.g, self.C,
+            self.lower, self.upper,
+        )
 
     def step(self, q: ArrayLike, dq: ArrayLike, x_ref: ArrayLike, yaw: float | None = None
              ) -> FloatArray:
@@ -593,8 +697,10 @@ class WholeBodyMPC:
         q = _finite_vector(q, 3, "q = [phi, theta_r, theta_l]")
         dq = _finite_vector(dq, 3, "dq = [dphi, dtheta_r, dtheta_l]")
         x_ref = check_body_reference(x_ref, self.config.horizon)
-        if yaw is not None and not math.isfinite(yaw):
-            raise ShapeError(f"yaw = {yaw!r} is not finite")
+        if yaw is not None:
+            if not math.isfinite(yaw):
+                raise ShapeError(f"yaw = {yaw!r} is not finite")
+            yaw = float(yaw)
         x0 = np.concatenate([q, dq])
         reference = self.compute_reference(q, dq, x_ref, yaw)
         self.update_qp(x0, reference, yaw)

@@ -40,8 +40,9 @@ class MPCConfig:
         pitch_reference: Replace the reference's pitch column by (19). Without it the
             robot neither brakes after a push nor holds a constant push.
         pitch_reference_limit: Clip the pitch reference (19) to ±this lean in [rad];
-            ``None`` for no clipping. ``"friction"`` is not a number: use
-            :meth:`friction_limited` to set it to atan(μ_s).
+            ``"friction"`` for atan(μ_s), the steepest lean whose braking the friction
+            can hold; ``None`` for no clipping. After pushes above about 150 N, (19)
+            asks for a braking lean beyond what the friction allows.
         position_reference: ``"absolute"``: s_b^ref is the integral of the commanded
             velocity since the start (integral action, the robot returns to where it
             was pushed from); ``"relative"``: only the commanded increments over the
@@ -78,7 +79,7 @@ class MPCConfig:
     pitch_gain_p: float = 0.3
     pitch_gain_d: float = 0.3
     pitch_reference: bool = True
-    pitch_reference_limit: float | None = None
+    pitch_reference_limit: float | str | None = None
     position_reference: str = "relative"
     linearization: str = "olqp"
     linearization_radius: float = 0.2
@@ -114,8 +115,13 @@ class MPCConfig:
             number(name)
         for name in ("pitch_gain_p", "pitch_gain_d"):
             number(name, positive=False)
-        if self.pitch_reference_limit is not None:
-            number("pitch_reference_limit")
+        limit = self.pitch_reference_limit
+        if limit is not None and limit != "friction":
+            if isinstance(limit, bool) or not isinstance(limit, (int, float)) or not (
+                    math.isfinite(limit) and limit > 0):
+                raise ParameterError("pitch_reference_limit", limit,
+                                     "a lean > 0 in rad, \"friction\" for atan(mu_s), or unset")
+            object.__setattr__(self, "pitch_reference_limit", float(limit))
         try:
             weights = tuple(float(w) for w in self.state_weights)
         except (TypeError, ValueError):

@@ -118,6 +118,8 @@ class DMDMPC:
                                    p.body_inertia_yy, p.body_inertia_xx, p.body_inertia_zz,
                                    self.linearization.kappa])
         limit = cfg.pitch_reference_limit
+        if limit == "friction":
+            limit = math.atan(p.friction_coefficient)
         self._pitch_settings = np.array([
             float(cfg.position_reference == "relative"), float(cfg.pitch_reference),
             cfg.pitch_gain_p, cfg.pitch_gain_d, np.inf if limit is None else limit,

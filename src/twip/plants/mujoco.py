@@ -24,8 +24,13 @@ Model (all in the paper's conventions, Section II):
   cylinder is drawn). A sphere–plane contact is a single point straight below the
   wheel centre, so the rolling radius is R and the robot turns on the spot freely
   (no torsional friction), as the paper's point contacts; a cylinder's line contact
-  would drag when the robot yaws. Sliding friction :math:`\mu_s`, a stiff contact
-  (``solref``, ``solimp``) so that the wheel sinks ~0.3 µm under its load.
+  would drag when the robot yaws. Sliding friction :math:`\mu_s` on a pyramidal cone.
+  A stiff contact: time constant 1 ms (``solref``; MuJoCo's default is 20 ms) with
+  MuJoCo's default impedance (``solimp`` d = 0.9), so that a wheel sinks 0.7 µm at
+  rest; MuJoCo's no-slip solver makes static friction hard (no creep). The plant
+  converges to the rolling model as the time constant goes to zero: the open-loop
+  difference from :class:`~twip.simulation.TWIPPlant` is proportional to it (see
+  ``benchmarks/compare_plants_openloop.py``).
 * **Integration**: RK4 at 0.5 ms by default (MuJoCo's default Euler is first order).
   Torques are held constant over a step (zero-order hold) and every push start and
   end falls on a substep boundary: each interval between two such times is cut into
@@ -41,14 +46,16 @@ Rendering: :meth:`MujocoPlant.record` attaches a :class:`VideoRecorder` that ren
 frames offscreen at a chosen rate while the plant steps; :func:`save_video` writes them
 as MP4 (imageio with imageio-ffmpeg) or GIF (Pillow). Offscreen rendering needs an
 OpenGL backend: without a display, this module selects EGL (``MUJOCO_GL=egl``) unless
-``MUJOCO_GL`` is already set. On Debian, EGL needs ``libegl1 libegl-mesa0
-libgl1-mesa-dri``.
+``MUJOCO_GL`` is already set. MuJoCo reads the variable when it is first imported, so
+a program that imports ``mujoco`` itself before this module must set it. On Debian,
+EGL needs ``libegl1 libegl-mesa0 libgl1-mesa-dri``.
 
 This is the only module of twip that imports MuJoCo.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import sys
@@ -72,8 +79,7 @@ try:
     import mujoco
 except ImportError as exc:  # pragma: no cover - exercised only without the extra
     raise ImportError(
-        "twip.plants.mujoco needs MuJoCo, which is not installed: "
-        'pip install "twip[mujoco]"'
+        'twip.plants.mujoco needs MuJoCo, which is not installed: pip install "twip[mujoco]"'
     ) from exc
 
 from twip.disturbances import Push, breakpoints, push_rows
@@ -183,6 +189,8 @@ def build_mjcf(
     contact = f'friction="{_fmt(mu, 0.0, 0.0)}" solref="{_fmt(*solref)}" solimp="{_fmt(*solimp)}"'
     half_thick = WHEEL_THICKNESS / 2.0
     body_half = (0.07, max(0.5 * W - WHEEL_THICKNESS - 0.01, 0.02), L)
+    # axle along the wheel's y axis: I_wd about the two diameters, I_w about the axle
+    wheel_inertia = _fmt(p.wheel_diametral_inertia, p.wheel_inertia, p.wheel_diametral_inertia)
     wheels = []
     for name, hinge, geom, side in zip(
         WHEEL_NAMES, HINGE_NAMES, CONTACT_GEOM_NAMES, (-1.0, 1.0), strict=True
@@ -192,9 +200,7 @@ def build_mjcf(
             f"""
       <body name="{name}" pos="{_fmt(0.0, side * W / 2.0, 0.0)}">
         <joint name="{hinge}" type="hinge" axis="0 1 0" damping="{p.motor_viscous_friction!r}"/>
-        <inertial pos="0 0 0" mass="{p.wheel_mass!r}"
-                  diaginertia="{_fmt(p.wheel_diametral_inertia, p.wheel_inertia,
-                                     p.wheel_diametral_inertia)}"/>
+        <inertial pos="0 0 0" mass="{p.wheel_mass!r}" diaginertia="{wheel_inertia}"/>
         <geom name="{geom}" type="sphere" size="{R!r}" {contact}
               contype="1" conaffinity="1" group="3" rgba="0.9 0.5 0.1 0.3"/>
         <geom type="cylinder" size="{_fmt(R, half_thick)}" zaxis="0 1 0" material="tire"
@@ -207,8 +213,10 @@ def build_mjcf(
               material="hub" contype="0" conaffinity="0" mass="0"/>
       </body>"""
         )
-    ctrl = f'ctrlrange="{_fmt(-p.max_torque, p.max_torque)}" ctrllimited="true"' if saturate else (
-        'ctrllimited="false"'
+    ctrl = (
+        f'ctrlrange="{_fmt(-p.max_torque, p.max_torque)}" ctrllimited="true"'
+        if saturate
+        else 'ctrllimited="false"'
     )
     return f"""<mujoco model="twip">
   <compiler angle="radian" autolimits="true"/>
@@ -305,12 +313,16 @@ class MujocoPlant:
         saturate: bool = True,
     ) -> None:
         self.params = params if params is not None else RobotParams()
-        if not (isinstance(timestep, (int, float)) and math.isfinite(timestep) and timestep > 0):
+        if isinstance(timestep, bool) or not (
+            isinstance(timestep, (int, float)) and math.isfinite(timestep) and timestep > 0
+        ):
             raise ParameterError("timestep", timestep, "a substep > 0 s (0.0005 s recommended)")
         if integrator not in INTEGRATORS:
             raise ParameterError("integrator", integrator, f"one of {', '.join(INTEGRATORS)}")
-        if isinstance(noslip_iterations, bool) or not isinstance(noslip_iterations, int) or (
-            noslip_iterations < 0
+        if (
+            isinstance(noslip_iterations, bool)
+            or not isinstance(noslip_iterations, int)
+            or (noslip_iterations < 0)
         ):
             raise ParameterError("noslip_iterations", noslip_iterations, "an integer >= 0")
         solref = tuple(float(v) for v in (default_solref(timestep) if solref is None else solref))
@@ -402,19 +414,19 @@ class MujocoPlant:
             ParameterError: If ``duration`` is not positive.
             IntegrationError: If MuJoCo's integration diverged.
         """
-        tau = np.array(tau, dtype=np.float64)
-        if tau.shape != (2,) or not np.all(np.isfinite(tau)):
-            raise ShapeError(f"torques {tau!r}: expected 2 finite numbers [tau_r, tau_l] in N·m")
+        torque = np.array(tau, dtype=np.float64)
+        if torque.shape != (2,) or not np.all(np.isfinite(torque)):
+            raise ShapeError(f"torques {torque!r}: expected 2 finite numbers [tau_r, tau_l] in N·m")
         if not duration > 0:
             raise ParameterError("duration", duration, "a step duration > 0 s")
         if self.saturate:
-            tau = np.clip(tau, -self.params.max_torque, self.params.max_torque)
+            torque = np.clip(torque, -self.params.max_torque, self.params.max_torque)
         m, d = self.model, self.data
-        d.ctrl[:] = tau
-        warnings_before = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
+        d.ctrl[:] = torque
+        warnings_before = self._instability_warnings()
         t0, t1 = self._time, self._time + float(duration)
         edges = breakpoints(pushes, t0, t1)
-        for a, b in zip(edges[:-1], edges[1:], strict=True):
+        for a, b in itertools.pairwise(edges):
             rows = push_rows(pushes, 0.5 * (a + b))
             count = max(1, math.ceil((b - a) / self.timestep - 1e-9))
             m.opt.timestep = (b - a) / count
@@ -428,14 +440,17 @@ class MujocoPlant:
                     if self.recorder is not None:
                         self.recorder.update(a + (k + 1) * (b - a) / count)
         m.opt.timestep = self.timestep
-        if int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number) > warnings_before:
+        # on bad accelerations MuJoCo warns and resets the data (which also rewinds d.time)
+        warned = self._instability_warnings() > warnings_before
+        if warned or abs(d.time - t1) > 1e-6 or not np.all(np.isfinite(d.qvel)):
             raise IntegrationError(
-                f"MuJoCo's integration diverged on [{t0}, {t1}] s (bad accelerations; MuJoCo "
-                "reset the data): lower the timestep or soften the contact (solref)"
+                f"MuJoCo's integration diverged on [{t0}, {t1}] s (bad positions, velocities or "
+                "accelerations; MuJoCo reset the data): lower the timestep or soften the "
+                "contact (solref)"
             )
         self._time = t1
         d.time = t1
-        self._applied = tau
+        self._applied = torque
         # observe under the pushes that act from t1 on, as TWIPPlant does
         self._apply_pushes(push_rows(pushes, t1))
         warmstart = d.qacc_warmstart.copy()
@@ -456,35 +471,55 @@ class MujocoPlant:
 
     # --- rendering --------------------------------------------------------------------------
     def record(
-        self, fps: float = 30.0, width: int = 640, height: int = 480, camera: str = CAMERA_NAME
+        self,
+        fps: float = 30.0,
+        width: int = 640,
+        height: int = 480,
+        camera: str = CAMERA_NAME,
+        shadows: bool = True,
     ) -> VideoRecorder:
         """Attach and return a :class:`VideoRecorder` that renders while the plant steps.
 
         Args:
             fps: Frames per second of simulated time, in [Hz].
-            width: Image width in pixels (at most 1920).
-            height: Image height in pixels (at most 1088).
-            camera: Name of an MJCF camera; ``"track"`` follows the robot from its right.
+            width: Image width in pixels (16 to 1920).
+            height: Image height in pixels (16 to 1088).
+            camera: Name of an MJCF camera. Both follow the robot's CoM but keep their
+                world direction (they do not turn with ψ): ``"track"`` looks from the
+                front right of a robot heading along +x, ``"side"`` from its right (−y).
+            shadows: Render shadows (about twice the time with software OpenGL).
 
         Raises:
             RenderError: If no OpenGL backend is available.
         """
         self.stop_recording()
-        self.recorder = VideoRecorder(self, fps=fps, width=width, height=height, camera=camera)
+        self.recorder = VideoRecorder(
+            self, fps=fps, width=width, height=height, camera=camera, shadows=shadows
+        )
         return self.recorder
 
     def stop_recording(self) -> VideoRecorder | None:
-        """Detach the recorder (keeping its frames) and return it, or None."""
+        """Detach the recorder, free its OpenGL context and return it (with its frames)."""
         recorder, self.recorder = self.recorder, None
+        if recorder is not None:
+            recorder.close()
         return recorder
 
-    def render(self, width: int = 640, height: int = 480, camera: str = CAMERA_NAME) -> FloatArray:
+    def render(
+        self,
+        width: int = 640,
+        height: int = 480,
+        camera: str = CAMERA_NAME,
+        shadows: bool = True,
+    ) -> NDArray[np.uint8]:
         """Return one image (height, width, 3) of ``uint8`` of the current state.
+
+        Arguments as in :meth:`record`.
 
         Raises:
             RenderError: If no OpenGL backend is available.
         """
-        renderer = _make_renderer(self.model, width, height)
+        renderer = _make_renderer(self.model, width, height, camera, shadows)
         try:
             renderer.update_scene(self.data, camera=camera)
             return renderer.render().copy()
@@ -492,6 +527,18 @@ class MujocoPlant:
             renderer.close()
 
     # --- internals -------------------------------------------------------------------------
+    def _instability_warnings(self) -> int:
+        """Return how many times MuJoCo found bad positions, velocities or accelerations."""
+        warning = self.data.warning
+        return sum(
+            int(warning[kind].number)
+            for kind in (
+                mujoco.mjtWarning.mjWARN_BADQPOS,
+                mujoco.mjtWarning.mjWARN_BADQVEL,
+                mujoco.mjtWarning.mjWARN_BADQACC,
+            )
+        )
+
     def _set_state(self, state: FloatArray, sink: float) -> None:
         """Write ``state`` into ``data.qpos``/``qvel`` (without mj_forward)."""
         p, d = self.params, self.data
@@ -527,7 +574,7 @@ class MujocoPlant:
     def _find_static_sink(self) -> float:
         """Return the wheels' sink in [m] at which the upright robot at rest is in balance."""
         m, d = self.model, self.data
-        low, high = 0.0, 0.01 * self.params.wheel_radius
+        low, high = 0.0, 0.2 * self.params.wheel_radius
         for _ in range(60):
             mid = 0.5 * (low + high)
             self._set_state(np.zeros(STATE_SIZE), mid)
@@ -636,28 +683,37 @@ class MujocoPlant:
 # --- rendering -------------------------------------------------------------------------------
 
 
-def _make_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
+def _make_renderer(
+    model: mujoco.MjModel, width: int, height: int, camera: str, shadows: bool
+) -> mujoco.Renderer:
     """Return a ``mujoco.Renderer`` or raise :class:`RenderError` naming the fix."""
     for name, value, limit in (("width", width, 1920), ("height", height, 1088)):
         if isinstance(value, bool) or not isinstance(value, int) or not 16 <= value <= limit:
             raise ParameterError(name, value, f"an image {name} of 16 to {limit} pixels")
+    if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
+        raise ParameterError(
+            "camera", camera, f"a camera of the model: {CAMERA_NAME!r} or {SIDE_CAMERA_NAME!r}"
+        )
     try:
-        return mujoco.Renderer(model, height=height, width=width)
+        renderer = mujoco.Renderer(model, height=height, width=width)
     except Exception as exc:  # MuJoCo raises FatalError, ImportError, RuntimeError, ...
-        backend = os.environ.get("MUJOCO_GL", "glfw (default)")
+        backend = os.environ.get("MUJOCO_GL", "unset, i.e. glfw")
         raise RenderError(
-            f"offscreen rendering is unavailable with MUJOCO_GL={backend}: {exc}. "
-            "Headless Linux needs EGL (Debian: apt-get install libegl1 libegl-mesa0 "
-            "libgl1-mesa-dri) with MUJOCO_GL=egl, or OSMesa (libosmesa6) with "
-            "MUJOCO_GL=osmesa"
+            f"offscreen rendering is unavailable with MUJOCO_GL={backend}: {exc}. Without a "
+            "display, set MUJOCO_GL=egl before mujoco is first imported, with EGL installed "
+            "(Debian: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri), or "
+            "MUJOCO_GL=osmesa with libosmesa6"
         ) from exc
+    renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = bool(shadows)
+    return renderer
 
 
 class VideoRecorder:
     """Offscreen frames of a :class:`MujocoPlant`, taken at a fixed rate while it steps.
 
-    Frames are taken at the first substep boundary at or after each multiple of
-    ``1/fps`` of simulated time from the start (a frame is taken at the start).
+    A frame is taken when the recorder starts (and after each reset of the plant), then
+    at the first substep boundary at or after each multiple of ``1/fps`` of simulated
+    time; a step longer than the frame period yields one frame, not a burst.
 
     Args:
         plant: The plant to film; usually made with :meth:`MujocoPlant.record`.
@@ -665,6 +721,7 @@ class VideoRecorder:
         width: Image width in pixels.
         height: Image height in pixels.
         camera: Name of an MJCF camera of the plant's model.
+        shadows: Render shadows.
 
     Attributes:
         frames: The images taken, each (height, width, 3) of ``uint8``.
@@ -681,36 +738,48 @@ class VideoRecorder:
         width: int = 640,
         height: int = 480,
         camera: str = CAMERA_NAME,
+        shadows: bool = True,
     ) -> None:
-        if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
+        if isinstance(fps, bool) or not (
+            isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0
+        ):
             raise ParameterError("fps", fps, "a frame rate > 0 Hz")
-        if mujoco.mj_name2id(plant.model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
-            raise ParameterError("camera", camera, f"a camera of the model (e.g. {CAMERA_NAME!r})")
         self.plant = plant
         self.fps = float(fps)
         self.camera = camera
         self.frames: list[NDArray[np.uint8]] = []
         self.times: list[float] = []
-        self._renderer = _make_renderer(plant.model, width, height)
+        self._renderer: mujoco.Renderer | None = _make_renderer(
+            plant.model, width, height, camera, shadows
+        )
         self._start = plant.time
         self._count = 0
         self.update(plant.time)
 
     def restart(self, time: float) -> None:
-        """Take the next frame at ``time`` in [s] (after a reset), keeping the frames."""
+        """Start the frame clock again at ``time`` in [s] (after a reset), keeping the frames."""
+        if self.times and self.times[-1] == time:
+            # the plant was reset at the time of the last frame: show the new state instead
+            self.frames.pop()
+            self.times.pop()
         self._start = time
         self._count = 0
         self.update(time)
 
     def update(self, time: float) -> None:
-        """Take a frame if ``time`` in [s] reached the next frame time."""
+        """Take a frame if the plant's ``time`` in [s] reached the next frame time."""
         if time + 1e-9 >= self._start + self._count / self.fps:
             self.capture(time)
-            # skip frame times already passed (a step longer than the frame period)
             self._count = math.floor((time + 1e-9 - self._start) * self.fps) + 1
 
     def capture(self, time: float | None = None) -> NDArray[np.uint8]:
-        """Render the plant now, store the frame and return it."""
+        """Render the plant now, store the frame (at ``time`` in [s]) and return it.
+
+        Raises:
+            RenderError: If the recorder was closed.
+        """
+        if self._renderer is None:
+            raise RenderError("the recorder is closed: start a new one with plant.record()")
         self._renderer.update_scene(self.plant.data, camera=self.camera)
         frame = self._renderer.render().copy()
         self.frames.append(frame)
@@ -718,12 +787,14 @@ class VideoRecorder:
         return frame
 
     def save(self, path: str | Path) -> Path:
-        """Write the frames to ``path`` (``.mp4`` or ``.gif``) and return it; see :func:`save_video`."""
+        """Write the frames to ``path`` (``.mp4`` or ``.gif``); see :func:`save_video`."""
         return save_video(path, self.frames, self.fps)
 
     def close(self) -> None:
-        """Free the OpenGL context (the frames are kept)."""
-        self._renderer.close()
+        """Free the OpenGL context; the frames are kept and can still be saved."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
 
 
 def save_video(path: str | Path, frames: Sequence[NDArray[np.uint8]], fps: float) -> Path:
@@ -754,7 +825,11 @@ def save_video(path: str | Path, frames: Sequence[NDArray[np.uint8]], fps: float
             ) from exc
         try:
             writer = imageio.get_writer(
-                path, fps=fps, codec="libx264", quality=8, macro_block_size=1,
+                path,
+                fps=fps,
+                codec="libx264",
+                quality=8,
+                macro_block_size=1,
                 pixelformat="yuv420p",
             )
         except Exception as exc:  # imageio raises ValueError/RuntimeError without ffmpeg
@@ -763,7 +838,9 @@ def save_video(path: str | Path, frames: Sequence[NDArray[np.uint8]], fps: float
             ) from exc
         with writer:
             for frame in frames:
-                writer.append_data(np.asarray(frame))
+                image = np.asarray(frame)
+                # H.264 in yuv420p needs even sizes: drop a last odd row or column
+                writer.append_data(image[: image.shape[0] // 2 * 2, : image.shape[1] // 2 * 2])
         return path
     try:
         from PIL import Image
@@ -779,13 +856,14 @@ def save_video(path: str | Path, frames: Sequence[NDArray[np.uint8]], fps: float
 __all__ = [
     "BODY_NAME",
     "CAMERA_NAME",
-    "DEFAULT_SOLIMP",
     "DEFAULT_NOSLIP_ITERATIONS",
+    "DEFAULT_SOLIMP",
     "INTEGRATORS",
+    "MIN_TIME_CONSTANT",
+    "SIDE_CAMERA_NAME",
     "MujocoPlant",
     "RenderError",
     "VideoRecorder",
-    "MIN_TIME_CONSTANT",
     "build_mjcf",
     "default_solref",
     "save_video",
