@@ -274,7 +274,6 @@ _OSQP_POSITION = ("BUG: OsqpSolver's defaults (eps 1e-7, max_iter 20000) do not 
 #: diagnosis (in every case the condensed optimum is feasible for the sparse QP and no
 #: worse: see test_condensed_optimum_solves_the_sparse_qp).
 KNOWN_DISAGREEMENTS: dict[tuple[str, str], str] = {
-    **{(switch, "piqp"): _PIQP_GAP for switch in SWITCHES},
     ("uncoupled", "clarabel"): _CLARABEL_GAP,
     ("jacobian", "clarabel"): _CLARABEL_GAP,
     ("position", "osqp"): _OSQP_POSITION,
@@ -432,20 +431,7 @@ def test_limit_cases_leave_limits_inactive_without_the_constraints() -> None:
     assert broken == {"friction", "motor"}
 
 
-def record_params():
-    """Yield the solvers; PIQP hands out a view of its result buffer."""
-    for solver in solvers.SOLVERS:
-        marks = []
-        if solver == "piqp":
-            marks = [pytest.mark.xfail(
-                strict=True,
-                reason="BUG: PiqpSolver.solve returns np.asarray(result.x), a view of PIQP's "
-                "own buffer, so MPCStep.states/inputs of a tick change at the next solve "
-                "(copy it)")]
-        yield pytest.param(solver, marks=marks)
-
-
-@pytest.mark.parametrize("solver", record_params())
+@pytest.mark.parametrize("solver", list(solvers.SOLVERS))
 def test_a_ticks_record_is_not_changed_by_later_ticks(solver: str) -> None:
     """The MPCStep of a tick keeps its plan, torque and pitch reference after later ticks."""
     ctrl = DMDMPC(PARAMS, config_for(solver))
@@ -615,15 +601,7 @@ def fallback_params():
     """Yield (sampling period, control period); 0.07/0.01 hits a float off-by-one."""
     yield pytest.param(0.1, 0.01, id="0.1/0.01")
     yield pytest.param(0.2, 0.05, id="0.2/0.05")
-    yield pytest.param(
-        0.07, 0.01, id="0.07/0.01",
-        marks=pytest.mark.xfail(
-            strict=True,
-            reason="BUG: DMDMPC._fallback computes int(plan_index / (Δt / T)) with "
-            "Δt/T = 0.07/0.01 = 7.000000000000001, so the 7th, 14th, ... failed tick "
-            "still uses the previous step of the plan (use round(Δt / T))",
-        ),
-    )
+    yield pytest.param(0.07, 0.01, id="0.07/0.01")
 
 
 @pytest.mark.parametrize(("sampling_period", "control_period"), fallback_params())
@@ -701,7 +679,7 @@ BAD_CONFIG_FIELDS = [
     ("load_split_weight", 0.0), ("load_split_weight", math.inf),
     ("pitch_gain_p", -0.1), ("pitch_gain_d", -0.1), ("pitch_gain_d", math.nan),
     ("pitch_reference", 1), ("pitch_reference_limit", 0.0), ("pitch_reference_limit", -0.2),
-    ("pitch_reference_limit", "friction"),
+    ("pitch_reference_limit", "grip"),
     ("position_reference", "global"), ("linearization", "taylor"),
     ("linearization_radius", 0.0), ("linearization_samples", 1), ("linearization_samples", 4.0),
     ("couple_body_wheels", "yes"), ("kinematics_form", "both"), ("friction_cone", 1),
@@ -809,11 +787,13 @@ def test_pitch_reference_limit_clips_eq_19() -> None:
     assert clipped_any and unclipped_any
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: MPCConfig's docstring (pitch_reference_limit) "
-                   "points to a friction_limited method that does not exist")
-def test_documented_friction_limited_constructor_exists() -> None:
-    """The method the pitch_reference_limit docstring names exists and sets atan(μ_s)."""
-    assert hasattr(MPCConfig, "friction_limited")
+def test_friction_pitch_limit_is_atan_mu() -> None:
+    """pitch_reference_limit = "friction" clips the pitch reference (19) at atan(μ_s)."""
+    ctrl = DMDMPC(PARAMS, config_for("daqp", pitch_reference_limit="friction"))
+    x_ref = command_reference_horizon(5.0, 0.0, ctrl.config.horizon, 0.1)
+    ctrl.step([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], x_ref)
+    assert np.max(np.abs(ctrl.last.pitch_reference)) == pytest.approx(
+        math.atan(PARAMS.friction_coefficient), abs=1e-12)
 
 
 def test_pitch_reference_off_keeps_the_given_pitch_column() -> None:

@@ -209,9 +209,11 @@ class PiqpSolver:
 
     name = "piqp"
 
-    def __init__(self, eps_abs: float = 1e-9, eps_rel: float = 1e-10) -> None:
+    def __init__(self, eps_abs: float = 1e-12, eps_rel: float = 1e-12,
+                 eps_duality_gap: float = 1e-12) -> None:
         self._piqp = _require("piqp", "solvers")
         self.eps_abs, self.eps_rel = eps_abs, eps_rel
+        self.eps_duality_gap = eps_duality_gap
         self._solver: Any = None
 
     def setup(self, P: sp.csc_matrix, q: FloatArray, A: sp.csc_matrix, l: FloatArray,
@@ -223,6 +225,9 @@ class PiqpSolver:
         self._solver = self._piqp.SparseSolver()
         self._solver.settings.eps_abs = self.eps_abs
         self._solver.settings.eps_rel = self.eps_rel
+        # the cost is ~1e4: the default duality-gap tolerances stop too early
+        self._solver.settings.eps_duality_gap_abs = self.eps_duality_gap
+        self._solver.settings.eps_duality_gap_rel = self.eps_duality_gap
         self._solver.settings.verbose = False
         self._P = sp.triu(P, format="csc")
         self._solver.setup(self._P, q, *self._split(l, u))
@@ -243,7 +248,7 @@ class PiqpSolver:
         """Solve."""
         status = self._solver.solve()
         success = status == self._piqp.PIQP_SOLVED
-        x = np.asarray(self._solver.result.x)
+        x = np.array(self._solver.result.x)  # a copy: PIQP reuses its buffer
         return QPResult(x=x if success else np.full(len(x), np.nan), success=success,
                         status=str(status).split(".")[-1].lower(),
                         iterations=int(self._solver.result.info.iter))

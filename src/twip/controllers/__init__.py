@@ -44,10 +44,24 @@ def _build_dmd_mpc(params: RobotParams, settings: dict[str, Any]) -> Controller:
     return DMDMPC(params, MPCConfig.from_dict(settings))
 
 
+def _build_wholebody_mpc(params: RobotParams, settings: dict[str, Any]) -> Controller:
+    from twip.controllers.wholebody_mpc import build_wholebody_mpc
+
+    return build_wholebody_mpc(params, settings)
+
+
+def _build_dmd_mpc_cvxpy(params: RobotParams, settings: dict[str, Any]) -> Controller:
+    from twip.controllers.cvxpy_dmd import build_cvxpy_dmd_mpc
+
+    return build_cvxpy_dmd_mpc(params, settings)
+
+
 #: Registered controllers by name.
 CONTROLLERS: dict[str, ControllerFactory] = {
     "dmd-mpc": _build_dmd_mpc,
+    "dmd-mpc-cvxpy": _build_dmd_mpc_cvxpy,
     "lqr": _build_lqr,
+    "wholebody-mpc": _build_wholebody_mpc,
 }
 
 

@@ -268,8 +268,8 @@ class DMDMPC:
         if self._plan is None:
             return np.zeros(2)
         self._plan_index += 1
-        ticks_per_step = self.config.sampling_period / self.config.control_period
-        index = min(int(self._plan_index / ticks_per_step), len(self._plan) - 1)
+        ticks_per_step = max(round(self.config.sampling_period / self.config.control_period), 1)
+        index = min(self._plan_index // ticks_per_step, len(self._plan) - 1)
         return self._plan[index].copy()
 
     def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
