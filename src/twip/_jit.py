@@ -12,6 +12,8 @@ import os
 from collections.abc import Callable
 from typing import Any, TypeVar
 
+import numpy as np
+
 F = TypeVar("F", bound=Callable[..., Any])
 
 #: Whether kernels are compiled in this process.
@@ -27,3 +29,87 @@ def jit(function: F) -> F:
     except ImportError:  # pragma: no cover - numba is a dependency
         return function
     return numba.njit(cache=True)(function)  # type: ignore[no-any-return]
+
+
+def _matmul_loops(A, B):  # noqa: ANN001, ANN202
+    """Matrix product by plain loops: compiled, far cheaper than a BLAS call on tiny arrays."""
+    n, k = A.shape
+    m = B.shape[1]
+    out = np.zeros((n, m))
+    for i in range(n):
+        for p in range(k):
+            a = A[i, p]
+            if a != 0.0:
+                for j in range(m):
+                    out[i, j] += a * B[p, j]
+    return out
+
+
+def _matvec_loops(A, x):  # noqa: ANN001, ANN202
+    """Matrix-vector product by plain loops (see :func:`_matmul_loops`)."""
+    n, k = A.shape
+    out = np.zeros(n)
+    for i in range(n):
+        total = 0.0
+        for p in range(k):
+            total += A[i, p] * x[p]
+        out[i] = total
+    return out
+
+
+#: Small dense products inside kernels: loops when compiled, numpy otherwise.
+matmul: Callable[..., Any] = jit(_matmul_loops) if ENABLED else np.dot
+matvec: Callable[..., Any] = jit(_matvec_loops) if ENABLED else np.dot
+
+
+def _solve_loops(A, B):  # noqa: ANN001, ANN202
+    """Solve A X = B by Gaussian elimination with partial pivoting (A small and square).
+
+    Returns a NaN-filled X when A is singular to working precision.
+    """
+    n = A.shape[0]
+    m = B.shape[1]
+    M = A.copy()
+    X = B.copy()
+    scale = 0.0
+    for i in range(n):
+        for j in range(n):
+            scale = max(scale, abs(M[i, j]))
+    for col in range(n):
+        pivot = col
+        for row in range(col + 1, n):
+            if abs(M[row, col]) > abs(M[pivot, col]):
+                pivot = row
+        if abs(M[pivot, col]) <= 1e-14 * scale:
+            X[:, :] = np.nan
+            return X
+        if pivot != col:
+            for j in range(n):
+                M[col, j], M[pivot, j] = M[pivot, j], M[col, j]
+            for j in range(m):
+                X[col, j], X[pivot, j] = X[pivot, j], X[col, j]
+        for row in range(col + 1, n):
+            factor = M[row, col] / M[col, col]
+            if factor != 0.0:
+                for j in range(col, n):
+                    M[row, j] -= factor * M[col, j]
+                for j in range(m):
+                    X[row, j] -= factor * X[col, j]
+    for col in range(n - 1, -1, -1):
+        for j in range(m):
+            total = X[col, j]
+            for k in range(col + 1, n):
+                total -= M[col, k] * X[k, j]
+            X[col, j] = total / M[col, col]
+    return X
+
+
+def _solve_numpy(A, B):  # noqa: ANN001, ANN202
+    try:
+        return np.linalg.solve(A, B)
+    except np.linalg.LinAlgError:
+        return np.full(B.shape, np.nan)
+
+
+#: Small dense linear solves inside kernels (NaN result when singular).
+solve: Callable[..., Any] = jit(_solve_loops) if ENABLED else _solve_numpy

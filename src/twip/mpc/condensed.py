@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from twip._jit import jit
+from twip._jit import jit, matmul, matvec, solve
 from twip.decomposition import (
     COORDINATE_COUNT,
     STACKED_INPUT_SIZE,
@@ -88,15 +88,8 @@ class CondensedQP:
         self.gamma = mismatch_schedule(config.kinematics_form, steps)
         w = np.asarray(config.state_weights)
         self.q_pos, self.q_vel = w[:4], w[4:]
-        # H = 2 (S_pᵀS_p ⊗ H_p + S_vᵀS_v ⊗ H_v) + H_input is linear in the entries of the
-        # small blocks H_p, H_v (nf × nf): precompute that linear map once.
-        nf = self.free_count
-        basis = np.eye(nf * nf).reshape(nf * nf, nf, nf)
-        SpTSp, SvTSv = self.S_p.T @ self.S_p, self.S_v.T @ self.S_v
-        self._hessian_map = 2.0 * np.stack(
-            [np.kron(SpTSp, b).ravel() for b in basis] + [np.kron(SvTSv, b).ravel() for b in basis],
-            axis=1,
-        )
+        self.SpTSp = self.S_p.T @ self.S_p
+        self.SvTSv = self.S_v.T @ self.S_v
         # constant part of the Hessian: torques and load split
         diag = np.zeros(self.free_count)
         diag[:2] = 2.0 * config.torque_weight
@@ -124,25 +117,8 @@ class CondensedQP:
         self.M_motor = Mm
         self.max_motor_speed = params.max_motor_speed
         self.dt = dt
-        # the constraint matrix is linear in the per-step blocks G N (4 × nf) and
-        # M_motor a_N (2 × nf): block-diagonal friction rows, lower-triangular speed rows
-        maps = []
-        if config.friction_cone:
-            maps.append((4, np.eye(steps)))
-        if config.motor_speed_limit:
-            maps.append((2, self.S_v))
-        row_count = sum(r * steps for r, _ in maps)
-        self._constraint_map = np.zeros((row_count * self.size, sum(r * nf for r, _ in maps)))
-        row0 = col0 = 0
-        for rows, pattern in maps:
-            for index in range(rows * nf):
-                block = np.zeros(rows * nf)
-                block[index] = 1.0
-                full = np.zeros((row_count, self.size))
-                full[row0 : row0 + rows * steps] = np.kron(pattern, block.reshape(rows, nf))
-                self._constraint_map[:, col0 + index] = full.ravel()
-            row0 += rows * steps
-            col0 += rows * nf
+        row_count = steps * ((4 if config.friction_cone else 0)
+                             + (2 if config.motor_speed_limit else 0))
         self.C = np.zeros((row_count, self.size))
         # all bounds in one array each, simple bounds first: lb ≤ ξ ≤ ub, cl ≤ Cξ ≤ cu
         self.lower = np.concatenate([simple_lb, np.full(row_count, -np.inf)])
@@ -162,8 +138,8 @@ class CondensedQP:
             tick.acceleration, tick.kinematics, tick.state, tick.reference,
             self.F_free, self.F_rest, self.F_all, self.model.gravity, VELOCITY_INDEX,
             self.gamma, self.elapsed, self.S_p, self.S_v, self.q_pos, self.q_vel,
-            self._hessian_map, self.H_input, self.G_friction, self.M_motor,
-            self._constraint_map, self.config.friction_cone, self.config.motor_speed_limit,
+            self.SpTSp, self.SvTSv, self.H_input, self.G_friction, self.M_motor,
+            self.config.friction_cone, self.config.motor_speed_limit,
             self.max_motor_speed, self.dt,
             self.H, self.g, self.C, self.cl, self.cu, self.N, self.u_bar,
         )
@@ -186,8 +162,8 @@ class CondensedQP:
 
 
 def condense(acc, K, x1, reference, F_free, F_rest, F_all, gravity, velocity_index, gamma,
-             elapsed, S_p, S_v, q_pos, q_vel, hessian_map, H_input, G_friction, M_motor,
-             constraint_map, friction_cone, motor_speed_limit, max_motor_speed, dt,
+             elapsed, S_p, S_v, q_pos, q_vel, SpTSp, SvTSv, H_input, G_friction, M_motor,
+             friction_cone, motor_speed_limit, max_motor_speed, dt,
              H, g, C, cl, cu, N, u_bar):
     """Fill H, g, C, cl, cu, N and ū of the condensed QP in place; return 0 on success.
 
@@ -201,25 +177,25 @@ def condense(acc, K, x1, reference, F_free, F_rest, F_all, gravity, velocity_ind
     velocities = x1[velocity_index]
     # E u_k = e_k (kinematics at k+1): E = K·acc; solve for the remaining inputs
     Z = np.empty((acc.shape[0], nu + 2))
-    Z[:, :nu] = acc @ F_all
+    Z[:, :nu] = matmul(acc, F_all)
     Z[:, nu] = -gravity
     Z[:, nu + 1] = velocities * (-1.0 / dt)
-    KZ = K @ Z
+    KZ = matmul(K, Z)
     E_rest = np.ascontiguousarray(KZ[:, nf:nu])
     rhs = np.empty((K.shape[0], nf + 2))
     rhs[:, :nf] = KZ[:, :nf]
     rhs[:, nf:] = KZ[:, nu:]
-    if abs(np.linalg.det(E_rest)) < 1e-300:
+    X = solve(E_rest, rhs)
+    if not np.isfinite(X[0, 0]):
         return 1
-    X = np.linalg.solve(E_rest, rhs)
-    Y = F_rest @ X  # (10, nf + 2)
+    Y = matmul(F_rest, X)  # (10, nf + 2)
     NN = np.empty_like(Y)
     NN[:, :nf] = F_free - Y[:, :nf]
     NN[:, nf:] = Y[:, nf:]
     N[:, :] = NN[:, :nf]
     for k in range(steps):
         u_bar[k, :] = Y[:, nf] + gamma[k] * Y[:, nf + 1]
-    AN = acc @ NN
+    AN = matmul(acc, NN)
     a_N = np.ascontiguousarray(AN[:, :nf])
     a_bar = np.empty((steps, acc.shape[0]))
     for k in range(steps):
@@ -227,8 +203,8 @@ def condense(acc, K, x1, reference, F_free, F_rest, F_all, gravity, velocity_ind
     # body cost, eq. (18), k = 2..N
     M_b = np.ascontiguousarray(a_N[:4])
     a_body = np.ascontiguousarray(a_bar[:, :4])
-    Cp = S_p @ a_body - reference[1:, :4]
-    Cv = S_v @ a_body - reference[1:, 4:]
+    Cp = matmul(S_p, a_body) - reference[1:, :4]
+    Cv = matmul(S_v, a_body) - reference[1:, 4:]
     for k in range(steps):
         Cp[k, :] += x1[0:4] + elapsed[k] * x1[4:8]
         Cv[k, :] += x1[4:8]
@@ -237,40 +213,41 @@ def condense(acc, K, x1, reference, F_free, F_rest, F_all, gravity, velocity_ind
     for r in range(4):
         Wp[r, :] = q_pos[r] * M_b[r, :]
         Wv[r, :] = q_vel[r] * M_b[r, :]
-    blocks_H = np.empty(2 * nf * nf)
-    blocks_H[: nf * nf] = (M_b.T @ Wp).ravel()
-    blocks_H[nf * nf :] = (M_b.T @ Wv).ravel()
-    H[:, :] = (hessian_map @ blocks_H).reshape(size, size) + H_input
-    grad = S_p.T @ (Cp * q_pos) + S_v.T @ (Cv * q_vel)
-    g[:] = 2.0 * (grad @ M_b).ravel()
+    Hp = matmul(M_b.T, Wp)
+    Hv = matmul(M_b.T, Wv)
+    # H = 2 (S_pᵀS_p ⊗ H_p + S_vᵀS_v ⊗ H_v) + H_input, filled block by block
+    for i in range(steps):
+        for j in range(steps):
+            for a in range(nf):
+                for b in range(nf):
+                    H[i * nf + a, j * nf + b] = 2.0 * (
+                        SpTSp[i, j] * Hp[a, b] + SvTSv[i, j] * Hv[a, b]
+                    ) + H_input[i * nf + a, j * nf + b]
+    grad = matmul(S_p.T, Cp * q_pos) + matmul(S_v.T, Cv * q_vel)
+    g[:] = 2.0 * matmul(grad, M_b).ravel()
     # constraints: friction cone (23b) and motor speed (23d)
-    count = 0
-    if friction_cone:
-        count += G_friction.shape[0] * nf
-    if motor_speed_limit:
-        count += M_motor.shape[0] * nf
-    if count == 0:
-        return 0
-    blocks_C = np.empty(count)
+    # the rows of C: block-diagonal friction rows, lower block-triangular speed rows
     rows_f = 0
-    offset_c = 0
     if friction_cone:
-        GN = G_friction @ N
-        blocks_C[: GN.size] = GN.ravel()
-        offset_c = GN.size
-        rows_f = G_friction.shape[0] * steps
-        cu[:rows_f] = -(u_bar @ G_friction.T).ravel()
+        GN = matmul(G_friction, N)
+        nr = G_friction.shape[0]
+        for k in range(steps):
+            C[k * nr : (k + 1) * nr, k * nf : (k + 1) * nf] = GN
+        rows_f = nr * steps
+        cu[:rows_f] = -matmul(u_bar, G_friction.T).ravel()
     if motor_speed_limit:
-        MA = M_motor @ a_N
-        blocks_C[offset_c:] = MA.ravel()
-        w1 = M_motor @ velocities
-        offset = S_v @ (a_bar @ M_motor.T)
+        MA = matmul(M_motor, a_N)
+        nr = M_motor.shape[0]
+        for j in range(steps):
+            for i in range(j + 1):
+                C[rows_f + j * nr : rows_f + (j + 1) * nr, i * nf : (i + 1) * nf] = S_v[j, i] * MA
+        w1 = matvec(M_motor, velocities)
+        offset = matmul(S_v, matmul(a_bar, M_motor.T))
         for k in range(steps):
             offset[k, :] += w1
         flat = offset.ravel()
         cu[rows_f:] = max_motor_speed - flat
         cl[rows_f:] = -max_motor_speed - flat
-    C[:, :] = (constraint_map @ blocks_C).reshape(C.shape[0], C.shape[1])
     return 0
 
 

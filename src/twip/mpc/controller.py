@@ -53,7 +53,9 @@ class MPCStep:
         pitch_reference: The pitch reference (19) for k = 1..N in [rad].
         inputs: Planned stacked inputs (N−1, 10) ``[h_r, h_l, v_r, v_l, τ_r, τ_l, f_r,
             f_l, n_r, n_l]`` in [N] and [N·m] (NaN after a failure).
-        states: Predicted stacked states (N, 20) ``[x_b, x_r, x_l]`` (NaN after a failure).
+        states: Predicted stacked states (N, 20) ``[x_b, x_r, x_l]`` (NaN after a
+            failure). For the condensed form they are rolled out by (9), (16) when
+            first read, not in the control loop.
     """
 
     torque: FloatArray = field(default_factory=lambda: np.zeros(2))
@@ -65,7 +67,17 @@ class MPCStep:
     iterations: int = -1
     pitch_reference: FloatArray = field(default_factory=lambda: np.zeros(0))
     inputs: FloatArray = field(default_factory=lambda: np.zeros((0, 10)))
-    states: FloatArray = field(default_factory=lambda: np.zeros((0, 20)))
+    predicted: FloatArray | None = None
+    rollout: tuple[StackedModel, float, FloatArray] | None = field(default=None, repr=False)
+
+    @property
+    def states(self) -> FloatArray:
+        """Predicted stacked states (N, 20) ``[x_b, x_r, x_l]``."""
+        if self.predicted is None:
+            if self.rollout is None:
+                return np.zeros((0, 20))
+            self.predicted = _roll_out(*self.rollout, self.inputs)
+        return self.predicted
 
     @property
     def body_states(self) -> FloatArray:
@@ -234,16 +246,15 @@ class DMDMPC:
                          iterations=result.iterations,
                          pitch_reference=tick.reference[:, Body.PHI].copy())
         if result.success:
+            inputs = qp.inputs(result.x)
+            record.inputs = inputs
             if isinstance(qp, CondensedQP):
-                inputs = qp.inputs(result.x)
-                states = _roll_out(self.model, tick, inputs)
+                record.rollout = (self.model, tick.phi_c, tick.state.copy())
             else:
-                inputs = qp.inputs(result.x)
-                states = qp.states(result.x)
+                record.predicted = qp.states(result.x)
             plan = inputs[:, 4:6].copy()
             self._plan, self._plan_index = plan, 0
             torque = plan[0].copy()
-            record.inputs, record.states = inputs, states
         else:
             self.failure_count += 1
             if self.config.strict:
@@ -256,7 +267,7 @@ class DMDMPC:
             torque = self._fallback()
             record.fallback = True
             record.inputs = np.full((steps, 10), np.nan)
-            record.states = np.full((steps + 1, 20), np.nan)
+            record.predicted = np.full((steps + 1, 20), np.nan)
         limit = self.params.max_torque
         np.clip(torque, -limit, limit, out=torque)
         record.torque = torque
@@ -289,11 +300,12 @@ def _vector(value: ArrayLike, size: int, name: str) -> FloatArray:
     return array
 
 
-def _roll_out(model: StackedModel, tick: TickData, inputs: FloatArray) -> FloatArray:
+def _roll_out(model: StackedModel, phi_c: float, initial: FloatArray, inputs: FloatArray
+              ) -> FloatArray:
     """Predicted stacked states (N, 20) from the measurement under ``inputs`` (9), (16)."""
-    B = model.input_matrix(tick.phi_c)
-    states = np.empty((len(inputs) + 1, len(tick.state)))
-    states[0] = tick.state
+    B = model.input_matrix(phi_c)
+    states = np.empty((len(inputs) + 1, len(initial)))
+    states[0] = initial
     for k, u in enumerate(inputs):
         states[k + 1] = model.A_d @ states[k] + B @ u + model.G_d
     return states
