@@ -217,12 +217,11 @@ class DMDMPC:
             x_ref = check_body_reference(x_ref, self.config.horizon)
         if yaw is not None:
             yaw = float(yaw)
-        # one sum catches any NaN or inf in the inputs (the fast path of validation)
-        if not math.isfinite(q.sum() + dq.sum() + x_ref.sum() + (yaw or 0.0)):
+        tick = self._tick(q, dq, x_ref, yaw)
+        if tick.phi_c != tick.phi_c:  # NaN: fill_tick found a NaN or inf in the inputs
             for value, name in ((q, "q"), (dq, "dq"), (x_ref, "x_ref"), (yaw, "yaw")):
                 if value is not None and not np.all(np.isfinite(value)):
                     raise ShapeError(f"{name} holds NaN or inf: {value!r}")
-        tick = self._tick(q, dq, x_ref, yaw)
         qp = self.qp
         qp.update(tick)
         if isinstance(qp, SparseQP):

@@ -53,7 +53,7 @@ def mismatch_schedule(form: str, steps: int) -> FloatArray:
 @jit
 def fill_tick(q, dq, yaw, use_yaw, x_ref, geometry, pitch, elapsed, acc_template,
               kinematics_template, state, reference, acc, kinematics):
-    """Prepare one tick in place; return (φ_c, a*, b*).
+    """Prepare one tick in place; return (φ_c, a*, b*), or NaNs if an input is not finite.
 
     Writes the measured stacked state (4), (12), the body reference with the relative
     position shift and the pitch reference (19), the acceleration map at φ_c and the
@@ -76,6 +76,14 @@ def fill_tick(q, dq, yaw, use_yaw, x_ref, geometry, pitch, elapsed, acc_template
         kinematics: Output (m, 10) kinematic relations.
     """
     R, W, L = geometry[0], geometry[1], geometry[2]
+    total = yaw
+    for i in range(3):
+        total += q[i] + dq[i]
+    for k in range(x_ref.shape[0]):
+        for j in range(x_ref.shape[1]):
+            total += x_ref[k, j]
+    if not np.isfinite(total):  # NaN or inf anywhere in the inputs
+        return np.nan, np.nan, np.nan
     fill_measured_state(state, q, dq, yaw, use_yaw, R, W, L)
     reference[:, :] = x_ref
     if pitch[0] > 0.5:  # relative position reference: only the commanded increments
