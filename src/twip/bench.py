@@ -27,7 +27,8 @@ from twip.disturbances import Push
 from twip.mpc import DMDMPC, MPCConfig
 from twip.params import RobotParams
 from twip.references import CommandReference
-from twip.simulation import TWIPPlant, make_state
+from twip.model import DQ_SLICE, Q_SLICE, State
+from twip.simulation import Observation, TWIPPlant, make_state
 
 FloatArray = NDArray[np.float64]
 
@@ -75,16 +76,35 @@ class RecordedLoop:
     """A closed-loop state sequence replayed through controllers.
 
     Attributes:
-        q: (T, 3) generalized coordinates in [rad].
-        dq: (T, 3) rates in [rad/s].
-        yaw: (T,) yaw in [rad].
-        x_ref: (T, N, 8) body references.
+        time: (T,) tick times in [s].
+        states: (T, 9) full plant states.
+        x_ref: (T, N, 8) body references of the recording controller's horizon.
+        reference: The reference generator of the recording, for other controllers.
     """
 
-    q: FloatArray
-    dq: FloatArray
-    yaw: FloatArray
+    time: FloatArray
+    states: FloatArray
     x_ref: FloatArray
+    reference: CommandReference
+
+    @property
+    def q(self) -> FloatArray:
+        """(T, 3) generalized coordinates in [rad]."""
+        return self.states[:, Q_SLICE]
+
+    @property
+    def dq(self) -> FloatArray:
+        """(T, 3) rates in [rad/s]."""
+        return self.states[:, DQ_SLICE]
+
+    @property
+    def yaw(self) -> FloatArray:
+        """(T,) yaw in [rad]."""
+        return self.states[:, State.PSI]
+
+    def observation(self, i: int) -> Observation:
+        """The plant observation of tick ``i``."""
+        return Observation(time=float(self.time[i]), state=self.states[i].copy())
 
     def __len__(self) -> int:
         return len(self.q)
@@ -109,23 +129,27 @@ def record_closed_loop(duration: float = 10.0, params: RobotParams | None = None
     obs = plant.reset(make_state(0.1))
     ticks = round(duration / controller.control_period)
     elapsed = controller.config.sampling_period * np.arange(controller.config.horizon)
-    q, dq, yaw, refs = [], [], [], []
+    times, states, refs = [], [], []
     for _ in range(ticks):
         x_ref = reference.body_reference(obs.time + elapsed, obs.state)
-        q.append(obs.q)
-        dq.append(obs.dq)
-        yaw.append(obs.psi)
+        times.append(obs.time)
+        states.append(obs.state)
         refs.append(x_ref)
         tau = controller.step(obs.q, obs.dq, x_ref, yaw=obs.psi)
         obs = plant.step(tau, controller.control_period, pushes)
-    return RecordedLoop(np.array(q), np.array(dq), np.array(yaw), np.array(refs))
+    return RecordedLoop(np.array(times), np.array(states), np.array(refs), reference)
 
 
 def time_replay(step: Callable[[int], tuple[FloatArray, float, float, bool]],
                 count: int, repeats: int) -> dict[str, Any]:
-    """Replay ``count`` ticks ``repeats`` times; ``step(i)`` returns (τ, build µs, solve µs, ok)."""
+    """Replay ``count`` ticks ``repeats`` times after one untimed replay.
+
+    ``step(i)`` returns (τ, build µs, solve µs, ok).
+    """
     build, solve, torques = [], [], []
     failures = 0
+    for i in range(count):  # warm-up replay, not timed: caches, branch predictors, pages
+        step(i)
     for repeat in range(repeats):
         for i in range(count):
             tau, b, s, ok = step(i)
@@ -161,7 +185,8 @@ DMD_CONFIGURATIONS: tuple[tuple[str, str], ...] = (
 
 def bench_step_time(recording: RecordedLoop | None = None, repeats: int = 3,
                     configurations: Sequence[tuple[str, str]] = DMD_CONFIGURATIONS,
-                    extra: Sequence[tuple[str, Callable[[], Any]]] = ()) -> dict[str, Any]:
+                    extra: Sequence[tuple[str, Callable[[], Any], bool]] = ()
+                    ) -> dict[str, Any]:
     """Time every DMD-MPC formulation and solver on the same recorded closed loop.
 
     The reference torques come from a high-accuracy solve (Clarabel, gap and
@@ -171,8 +196,9 @@ def bench_step_time(recording: RecordedLoop | None = None, repeats: int = 3,
         recording: The state sequence; by default :func:`record_closed_loop` (10 s).
         repeats: Replays per configuration (all timed; torques from the first).
         configurations: (formulation, solver) pairs of the DMD-MPC.
-        extra: Further (name, factory) controllers with a ``step(q, dq, x_ref, yaw)``
-            method, such as baselines.
+        extra: Further (name, factory, same_qp) controllers run through the controller
+            protocol, such as baselines; ``same_qp`` marks those that solve the same QP
+            (24), whose torques are compared with the high-accuracy solve.
     """
     recording = recording or record_closed_loop()
     default = MPCConfig()
@@ -203,21 +229,26 @@ def bench_step_time(recording: RecordedLoop | None = None, repeats: int = 3,
                 "default": solver == default.solver and formulation == (
                     default.formulation or "condensed"),
             })
-        for name, factory in extra:
+        for name, factory, same_qp in extra:
             controller = factory()
 
             def step_extra(i: int, c: Any = controller) -> tuple[FloatArray, float, float, bool]:
-                tau = c.step(recording.q[i], recording.dq[i], recording.x_ref[i], recording.yaw[i])
+                tau = c.control(recording.observation(i), recording.reference)
                 info = c.info
                 return tau, info.build_time_us, info.solve_time_us, info.success
 
-            result = time_replay(step_extra, len(recording), 1)
+            step_extra(0)
+            controller.reset()
+            result = time_replay(step_extra, len(recording), 1 if same_qp else repeats)
             torques = result.pop("torques")
-            entries.append({"controller": name,
-                            "formulation": getattr(controller, "formulation", "-"),
-                            "solver": getattr(controller, "solver_name", "-"), **result,
-                            "max_torque_error": float(np.max(np.abs(torques - exact))),
-                            "default": False})
+            entries.append({
+                "controller": name,
+                "formulation": getattr(controller, "formulation", "-"),
+                "solver": getattr(controller, "solver_name", "-"), **result,
+                # the torque error only means something for the same QP (24)
+                "max_torque_error": float(np.max(np.abs(torques - exact))) if same_qp else None,
+                "default": False,
+            })
     return {"benchmark": "step-time", "machine": machine_description(),
             "ticks": len(recording), "repeats": repeats, "entries": entries}
 
@@ -231,10 +262,11 @@ def markdown_table(report: dict[str, Any]) -> str:
     ]
     for e in report["entries"]:
         name = e["solver"] + (" (default)" if e.get("default") else "")
+        error = "—" if e["max_torque_error"] is None else f"{e['max_torque_error']:.2e}"
         lines.append(
             f"| {e['controller']} | {e['formulation']} | {name} | {e['build_median_us']:.1f} "
             f"| {e['solve_median_us']:.1f} | {e['total_median_us']:.1f} | {e['total_p99_us']:.1f} "
-            f"| {e['failures']} | {e['max_torque_error']:.2e} |"
+            f"| {e['failures']} | {error} |"
         )
     m = report["machine"]
     lines.append("")
@@ -254,11 +286,110 @@ def write_report(report: dict[str, Any], out: str | Path, stem: str,
     return folder
 
 
-def main_step_time(out: str | Path = "runs/bench", repeats: int = 3) -> dict[str, Any]:
+def baseline_controllers(params: RobotParams | None = None
+                         ) -> list[tuple[str, Callable[[], Any], bool]]:
+    """The baselines of the step-time benchmark: (name, factory, solves the same QP)."""
+    from twip.controllers import build_controller
+
+    params = params or RobotParams()
+    out: list[tuple[str, Callable[[], Any], bool]] = [
+        ("lqr", lambda: build_controller("lqr", params), False),
+        ("wholebody-mpc", lambda: build_controller("wholebody-mpc", params), False),
+    ]
+    try:
+        import cvxpy  # noqa: F401
+    except ImportError:
+        pass
+    else:
+        out.append(("dmd-mpc-cvxpy", lambda: build_controller("dmd-mpc-cvxpy", params), True))
+    return out
+
+
+def speedup_over_cvxpy(report: dict[str, Any]) -> float | None:
+    """Return the cvxpy baseline's median step time over the default's, same run."""
+    default = next((e for e in report["entries"] if e["default"]), None)
+    cvxpy = next((e for e in report["entries"] if e["controller"] == "dmd-mpc-cvxpy"), None)
+    if default is None or cvxpy is None:
+        return None
+    return cvxpy["total_median_us"] / default["total_median_us"]
+
+
+def main_step_time(out: str | Path = "runs/bench", repeats: int = 3,
+                   duration: float = 10.0) -> dict[str, Any]:
     """Run the step-time benchmark, print its table and write JSON and markdown."""
     start = time.perf_counter()
-    report = bench_step_time(repeats=repeats)
+    report = bench_step_time(record_closed_loop(duration), repeats=repeats,
+                             extra=baseline_controllers())
+    report["speedup_over_cvxpy"] = speedup_over_cvxpy(report)
     report["wall_time_s"] = time.perf_counter() - start
     write_report(report, out, "step-time", markdown_table)
     print(markdown_table(report))
+    return report
+
+
+def bench_realtime(scenarios: Sequence[str] | None = None, controller: str | None = None
+                   ) -> dict[str, Any]:
+    """Wall time and real-time factor of each scenario on the built-in plant."""
+    from twip.scenarios import SCENARIOS, run_scenario
+
+    names = list(scenarios or SCENARIOS)
+    entries = []
+    with single_thread_blas(), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for name in names:
+            scenario = SCENARIOS[name]
+            if controller is not None:
+                scenario = scenario.replace(controller=controller)
+            scenario.build_controller().reset()  # compile kernels outside the timing
+            start = time.perf_counter()
+            run = run_scenario(scenario)
+            wall = time.perf_counter() - start
+            step = run.log["build_time_us"] + run.log["solve_time_us"]
+            entries.append({
+                "scenario": name,
+                "controller": run.controller.name,
+                "simulated_s": float(run.log.simulated_time),
+                "wall_time_s": wall,
+                "real_time_factor": float(run.log.simulated_time) / wall,
+                "step_median_us": float(np.median(step)),
+                "fell": bool(run.log.fell),
+            })
+    return {"benchmark": "realtime", "machine": machine_description(), "entries": entries}
+
+
+def realtime_table(report: dict[str, Any]) -> str:
+    """Return the realtime report as a markdown table."""
+    lines = ["| scenario | controller | simulated [s] | wall [s] | real-time factor "
+             "| controller step median [µs] |", "|---|---|---:|---:|---:|---:|"]
+    for e in report["entries"]:
+        lines.append(f"| {e['scenario']} | {e['controller']} | {e['simulated_s']:.1f} "
+                     f"| {e['wall_time_s']:.2f} | {e['real_time_factor']:.1f} "
+                     f"| {e['step_median_us']:.0f} |")
+    m = report["machine"]
+    lines += ["", f"Machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}."]
+    return "\n".join(lines)
+
+
+def main_realtime(out: str | Path = "runs/bench") -> dict[str, Any]:
+    """Run the realtime benchmark, print its table and write JSON and markdown."""
+    report = bench_realtime()
+    write_report(report, out, "realtime", realtime_table)
+    print(realtime_table(report))
+    return report
+
+
+def main_push_envelope(out: str | Path = "runs/bench", *, plot: bool = True) -> dict[str, Any]:
+    """Run the push-envelope sweep, print its table, write JSON, markdown and the plot."""
+    from twip.envelope import markdown_table as envelope_table
+    from twip.envelope import push_envelope
+
+    with single_thread_blas():
+        report = push_envelope()
+    report["machine"] = machine_description()
+    folder = write_report(report, out, "push-envelope", envelope_table)
+    if plot:
+        from twip.plots import plot_push_envelope
+
+        plot_push_envelope(report, folder / "push-envelope.png")
+    print(envelope_table(report))
     return report

@@ -124,7 +124,30 @@ def build_parsers() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argumen
     run.add_argument("--no-plots", action="store_true", help="write no figures")
     run.add_argument("--animate", action="store_true", help="also write animation.gif")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
-    return parser, {"list": listing, "run": run}
+    bench = commands.add_parser(
+        "bench", help="benchmarks: step time, push envelope, real-time factor",
+        description="Run a benchmark; results are printed and saved as JSON and markdown.",
+    )
+    bench.add_argument("benchmark", choices=BENCHMARKS, metavar="BENCHMARK",
+                       help=f"one of {', '.join(BENCHMARKS)}")
+    bench.add_argument("--out", metavar="DIR", type=Path, default=Path("runs/bench"),
+                       help="output directory (default runs/bench)")
+    return parser, {"list": listing, "run": run, "bench": bench}
+
+
+#: The benchmarks of ``twip bench``.
+BENCHMARKS: tuple[str, ...] = ("step-time", "push-envelope", "realtime")
+
+
+def command_bench(args: argparse.Namespace) -> int:
+    """Run a benchmark and write its report."""
+    from twip import bench
+
+    runners = {"step-time": bench.main_step_time, "push-envelope": bench.main_push_envelope,
+               "realtime": bench.main_realtime}
+    runners[args.benchmark](args.out)
+    print(f"outputs in {args.out}")
+    return 0
 
 
 def command_list(out: TextIO) -> int:
@@ -280,9 +303,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "list":
             return command_list(sys.stdout)
         try:
+            if args.command == "bench":
+                return command_bench(args)
             return command_run(args, sys.stdout, sys.stderr)
         except TwipError as exc:
-            commands["run"].error(str(exc))
+            commands[args.command].error(str(exc))
     except SystemExit as exc:
         return exc.code if isinstance(exc.code, int) else 1
     return 0

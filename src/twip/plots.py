@@ -395,3 +395,48 @@ def save_figures(
     if animate:
         written.append(save_animation(log, out_dir / "animation.gif", params, path))
     return written
+
+
+def plot_push_envelope(report: dict[str, Any], path: str | Path | None = None) -> Figure:
+    """Plot the push-envelope sweep: recovery time against push magnitude.
+
+    One panel per push direction, one line per controller; a fall ends the line (a
+    cross at the first push that was not survived), a hollow marker flags a survived
+    push whose plant friction ratio exceeded μ_s.
+
+    Args:
+        report: The report of :func:`twip.envelope.push_envelope`.
+        path: Where to save the PNG, or None.
+    """
+    plt = _pyplot()
+    directions = report["directions"]
+    fig, axes = plt.subplots(1, len(directions), figsize=(4.2 * len(directions), 3.8),
+                             sharey=True, squeeze=False)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, direction in zip(axes[0], directions, strict=True):
+        for index, case in enumerate(report["cases"]):
+            trials = sorted((t for t in report["trials"]
+                             if t["case"] == case and t["direction"] == direction),
+                            key=lambda t: t["magnitude"])
+            color = colors[index % len(colors)]
+            survived = [t for t in trials if t["survived"]]
+            ax.plot([t["magnitude"] for t in survived], [t["recovery_time"] for t in survived],
+                    "-o", color=color, markersize=4, label=case)
+            slipping = [t for t in survived if t["friction_violation"]]
+            ax.plot([t["magnitude"] for t in slipping], [t["recovery_time"] for t in slipping],
+                    "o", markersize=8, markerfacecolor="none", color=color)
+            failed = [t for t in trials if not t["survived"]]
+            if failed:
+                ax.plot([failed[0]["magnitude"]], [0.0], "x", color=color, markersize=9,
+                        markeredgewidth=2)
+        ax.set_title(f"{direction} push at the top of the body")
+        ax.set_xlabel("push magnitude for 100 ms [N]")
+        ax.grid(True, alpha=0.3)
+    axes[0][0].set_ylabel("recovery time after the push [s]")
+    axes[0][0].legend(fontsize=8, loc="upper left")
+    fig.text(0.5, 0.005, "× first push not survived   ○ survived, but the plant's |f|/n "
+             "exceeded μ_s (a real contact would slip)", ha="center", fontsize=8)
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    if path is not None:
+        fig.savefig(path, dpi=110)
+    return fig
