@@ -31,7 +31,7 @@ def jit(function: F) -> F:
     return numba.njit(cache=True)(function)  # type: ignore[no-any-return]
 
 
-def _matmul_loops(A, B):  # noqa: ANN001, ANN202
+def _matmul_loops(A, B):
     """Matrix product by plain loops: compiled, far cheaper than a BLAS call on tiny arrays."""
     n, k = A.shape
     m = B.shape[1]
@@ -45,7 +45,7 @@ def _matmul_loops(A, B):  # noqa: ANN001, ANN202
     return out
 
 
-def _matvec_loops(A, x):  # noqa: ANN001, ANN202
+def _matvec_loops(A, x):
     """Matrix-vector product by plain loops (see :func:`_matmul_loops`)."""
     n, k = A.shape
     out = np.zeros(n)
@@ -62,7 +62,7 @@ matmul: Callable[..., Any] = jit(_matmul_loops) if ENABLED else np.dot
 matvec: Callable[..., Any] = jit(_matvec_loops) if ENABLED else np.dot
 
 
-def _solve_loops(A, B):  # noqa: ANN001, ANN202
+def _solve_loops(A, B):
     """Solve A X = B by Gaussian elimination with partial pivoting (A small and square).
 
     Returns a NaN-filled X when A is singular to working precision.
@@ -104,7 +104,7 @@ def _solve_loops(A, B):  # noqa: ANN001, ANN202
     return X
 
 
-def _solve_numpy(A, B):  # noqa: ANN001, ANN202
+def _solve_numpy(A, B):
     try:
         return np.linalg.solve(A, B)
     except np.linalg.LinAlgError:

@@ -24,10 +24,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from twip.disturbances import Push
+from twip.model import DQ_SLICE, Q_SLICE, State
 from twip.mpc import DMDMPC, MPCConfig
 from twip.params import RobotParams
 from twip.references import CommandReference
-from twip.model import DQ_SLICE, Q_SLICE, State
 from twip.simulation import Observation, TWIPPlant, make_state
 
 FloatArray = NDArray[np.float64]

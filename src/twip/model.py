@@ -53,6 +53,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from twip.exceptions import ShapeError
 from twip.params import RobotParams
+from twip.validation import as_vector
 
 FloatArray = NDArray[np.float64]
 
@@ -108,18 +109,6 @@ class GroundForces:
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.abs(self.tangential) / self.normal
         return np.where(self.normal > 0.0, ratio, np.inf)
-
-
-def _vector(value: ArrayLike, size: int, name: str) -> FloatArray:
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ShapeError(f"{name} = {value!r} is not an array of numbers") from None
-    if array.shape != (size,):
-        raise ShapeError(f"{name} of shape {array.shape} does not match expected shape ({size},)")
-    if not np.all(np.isfinite(array)):
-        raise ShapeError(f"{name} = {array} holds NaN or inf; expected finite values")
-    return array
 
 
 _NO_PUSH: FloatArray = np.empty((0, 6))
@@ -225,8 +214,8 @@ class TWIPModel:
 
     def coriolis(self, q: ArrayLike, dq: ArrayLike) -> FloatArray:
         """Return C(q, q̇) of eq. (2), Coriolis and centrifugal terms, in [N·m]."""
-        q = _vector(q, 3, "q")
-        dq = _vector(dq, 3, "dq")
+        q = as_vector(q, 3, "q")
+        dq = as_vector(dq, 3, "dq")
         return self.speed_map.T @ self._coriolis_u(q[0], dq)
 
     def _coriolis_u(self, phi: float, dq: FloatArray) -> FloatArray:
@@ -242,12 +231,12 @@ class TWIPModel:
 
     def gravity(self, q: ArrayLike) -> FloatArray:
         """Return G(q) of eq. (2) in [N·m]."""
-        q = _vector(q, 3, "q")
+        q = as_vector(q, 3, "q")
         return np.array([-self._mbgL * math.sin(q[0]), 0.0, 0.0])
 
     def friction(self, dq: ArrayLike) -> FloatArray:
         """Return F(q̇) of eq. (2): the motors' viscous friction, in [N·m]."""
-        dq = _vector(dq, 3, "dq")
+        dq = as_vector(dq, 3, "dq")
         rel = dq[1:] - dq[0]
         return -INPUT_MATRIX @ (self._b * rel)
 
@@ -315,9 +304,9 @@ class TWIPModel:
             force: Optional push force in [N] (heading frame), (3,) or (k, 3).
             point: Its application point in [m] (body coordinates), default the CoM.
         """
-        q = _vector(q, 3, "q")
-        dq = _vector(dq, 3, "dq")
-        tau = _vector(tau, 2, "tau")
+        q = as_vector(q, 3, "q")
+        dq = as_vector(dq, 3, "dq")
+        tau = as_vector(tau, 2, "tau")
         pushes = push_array(force, point, self._L)
         push_u = self._push_u(q[0], pushes) if len(pushes) else None
         dv, dw, ddphi = self._accel_u(q[0], dq[0], dq[1], dq[2], tau[0], tau[1], push_u)
@@ -371,8 +360,8 @@ class TWIPModel:
     # --- energy and ground forces ---------------------------------------------------------
     def energy(self, q: ArrayLike, dq: ArrayLike) -> float:
         """Return kinetic plus potential energy in [J] (zero potential at the axle height)."""
-        q = _vector(q, 3, "q")
-        dq = _vector(dq, 3, "dq")
+        q = as_vector(q, 3, "q")
+        dq = as_vector(dq, 3, "dq")
         u = self.speed_map @ dq
         kinetic = 0.5 * float(u @ self._mass_matrix_u(q[0]) @ u)
         return kinetic + self._mbgL * math.cos(q[0])
@@ -380,9 +369,9 @@ class TWIPModel:
     def power(self, q: ArrayLike, dq: ArrayLike, tau: ArrayLike,
               force: ArrayLike | None = None, point: ArrayLike | None = None) -> float:
         """Return the power in [W] of the motors, the friction and the push: dE/dt."""
-        q = _vector(q, 3, "q")
-        dq = _vector(dq, 3, "dq")
-        tau = _vector(tau, 2, "tau")
+        q = as_vector(q, 3, "q")
+        dq = as_vector(dq, 3, "dq")
+        tau = as_vector(tau, 2, "tau")
         pushes = push_array(force, point, self._L)
         generalized = INPUT_MATRIX @ tau - self.friction(dq)
         if len(pushes):
@@ -406,9 +395,9 @@ class TWIPModel:
         centripetal load transfer, the body's roll inertia and the wheels' gyroscopic
         moment). Arguments as in :meth:`accelerations`.
         """
-        q = _vector(q, 3, "q")
-        dq = _vector(dq, 3, "dq")
-        tau = _vector(tau, 2, "tau")
+        q = as_vector(q, 3, "q")
+        dq = as_vector(dq, 3, "dq")
+        tau = as_vector(tau, 2, "tau")
         pushes = push_array(force, point, self._L)
         p = self.params
         R, W, L, mb = self._R, self._W, self._L, self._mb
@@ -459,9 +448,9 @@ class TWIPModel:
 
         The state is ``[φ, θ_r, θ_l, φ̇, θ̇_r, θ̇_l]``; A is (6, 6) and B is (6, 2).
         """
-        q = _vector(q, 3, "q")
-        dq = _vector(dq, 3, "dq")
-        tau = _vector(tau, 2, "tau")
+        q = as_vector(q, 3, "q")
+        dq = as_vector(dq, 3, "dq")
+        tau = as_vector(tau, 2, "tau")
         x0 = np.concatenate([q, dq])
 
         def f(x: FloatArray, u: FloatArray) -> FloatArray:

@@ -41,13 +41,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from twip.config_io import record_from_dict
-from twip.exceptions import ConfigError, ParameterError, ShapeError, SolverError
+from twip.exceptions import ConfigError, ParameterError, SolverError
 from twip.mpc.config import CONTROLLER_TABLE, MPCConfig
 from twip.mpc.controller import DMDMPC, MPCStep
 from twip.mpc.sparse import SparseQP
 from twip.params import RobotParams
-from twip.references import check_body_reference
 from twip.solvers import QPResult
+from twip.validation import controller_inputs
 
 FloatArray = NDArray[np.float64]
 
@@ -217,13 +217,7 @@ class CvxpyDMDMPC(DMDMPC):
             SolverError: In strict mode, when the QP fails.
         """
         start = time.perf_counter()
-        q = _finite_vector(q, 3, "q = [phi, theta_r, theta_l]")
-        dq = _finite_vector(dq, 3, "dq = [dphi, dtheta_r, dtheta_l]")
-        x_ref = check_body_reference(x_ref, self.config.horizon)
-        if yaw is not None:
-            if not math.isfinite(yaw):
-                raise ShapeError(f"yaw = {yaw!r} is not finite")
-            yaw = float(yaw)
+        q, dq, x_ref, yaw = controller_inputs(q, dq, x_ref, yaw, self.config.horizon)
         tick = self._tick(q, dq, x_ref, yaw)
         self.sparse.update(tick)
         prepared = time.perf_counter()
@@ -274,10 +268,3 @@ def build_cvxpy_dmd_mpc(params: RobotParams, settings: dict[str, Any]) -> CvxpyD
     return CvxpyDMDMPC(params, CvxpyMPCConfig.from_dict(settings))
 
 
-def _finite_vector(value: ArrayLike, size: int, name: str) -> FloatArray:
-    array = np.asarray(value, dtype=np.float64)
-    if array.shape != (size,):
-        raise ShapeError(f"{name} of shape {array.shape} does not match expected shape ({size},)")
-    if not np.all(np.isfinite(array)):
-        raise ShapeError(f"{name} = {array} holds NaN or inf")
-    return array

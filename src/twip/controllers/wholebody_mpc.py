@@ -59,12 +59,13 @@ from numpy.typing import ArrayLike, NDArray
 from twip._jit import jit
 from twip.config_io import record_from_dict, record_to_dict
 from twip.control import StepInfo
-from twip.exceptions import ParameterError, ShapeError, SolverError
+from twip.exceptions import ParameterError, SolverError
 from twip.mpc.config import POSITION_REFERENCES
 from twip.params import RobotParams
-from twip.references import BODY_STATE_SIZE, Body, ReferenceGenerator, check_body_reference
+from twip.references import BODY_STATE_SIZE, Body, ReferenceGenerator
 from twip.simulation import Observation
 from twip.solvers import SOLVERS, QPResult, build_solver
+from twip.validation import controller_inputs
 
 FloatArray = NDArray[np.float64]
 
@@ -694,13 +695,7 @@ class WholeBodyMPC:
             SolverError: In strict mode, when the QP fails.
         """
         start = time.perf_counter()
-        q = _finite_vector(q, 3, "q = [phi, theta_r, theta_l]")
-        dq = _finite_vector(dq, 3, "dq = [dphi, dtheta_r, dtheta_l]")
-        x_ref = check_body_reference(x_ref, self.config.horizon)
-        if yaw is not None:
-            if not math.isfinite(yaw):
-                raise ShapeError(f"yaw = {yaw!r} is not finite")
-            yaw = float(yaw)
+        q, dq, x_ref, yaw = controller_inputs(q, dq, x_ref, yaw, self.config.horizon)
         x0 = np.concatenate([q, dq])
         reference = self.compute_reference(q, dq, x_ref, yaw)
         self.update_qp(x0, reference, yaw)
@@ -775,10 +770,3 @@ def build_wholebody_mpc(params: RobotParams, settings: dict[str, Any]) -> WholeB
     return WholeBodyMPC(params, WholeBodyMPCConfig.from_dict(settings))
 
 
-def _finite_vector(value: ArrayLike, size: int, name: str) -> FloatArray:
-    array = np.asarray(value, dtype=np.float64)
-    if array.shape != (size,):
-        raise ShapeError(f"{name} of shape {array.shape} does not match expected shape ({size},)")
-    if not np.all(np.isfinite(array)):
-        raise ShapeError(f"{name} = {array} holds NaN or inf")
-    return array

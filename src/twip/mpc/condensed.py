@@ -173,7 +173,6 @@ def condense(acc, K, x1, reference, F_free, F_rest, F_all, gravity, velocity_ind
     nf = F_free.shape[1]
     nu = F_all.shape[0]
     steps = gamma.shape[0]
-    size = steps * nf
     velocities = x1[velocity_index]
     # E u_k = e_k (kinematics at k+1): E = K·acc; solve for the remaining inputs
     Z = np.empty((acc.shape[0], nu + 2))

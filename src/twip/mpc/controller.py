@@ -34,6 +34,7 @@ from twip.params import RobotParams
 from twip.references import Body, ReferenceGenerator, check_body_reference
 from twip.simulation import Observation
 from twip.solvers import QPResult, build_solver, solver_formulation
+from twip.validation import as_vector
 
 FloatArray = NDArray[np.float64]
 
@@ -210,8 +211,9 @@ class DMDMPC:
             SolverError: In strict mode, when the QP fails.
         """
         start = time.perf_counter()
-        q = _vector(q, 3, "q = [phi, theta_r, theta_l]")
-        dq = _vector(dq, 3, "dq = [dphi, dtheta_r, dtheta_l]")
+        # shapes here; NaN and inf are caught by the compiled tick preparation
+        q = as_vector(q, 3, "q = [phi, theta_r, theta_l]", finite=False)
+        dq = as_vector(dq, 3, "dq = [dphi, dtheta_r, dtheta_l]", finite=False)
         if not (isinstance(x_ref, np.ndarray) and x_ref.dtype == np.float64
                 and x_ref.shape == (self.config.horizon, 8)):
             x_ref = check_body_reference(x_ref, self.config.horizon)
@@ -287,16 +289,6 @@ class DMDMPC:
         times = observation.time + self._elapsed
         x_ref = reference.body_reference(times, observation.state)
         return self.step(observation.q, observation.dq, x_ref, yaw=observation.psi)
-
-
-def _vector(value: ArrayLike, size: int, name: str) -> FloatArray:
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ShapeError(f"{name} = {value!r} is not an array of numbers") from None
-    if array.shape != (size,):
-        raise ShapeError(f"{name} of shape {array.shape} does not match expected shape ({size},)")
-    return array
 
 
 def _roll_out(model: StackedModel, phi_c: float, initial: FloatArray, inputs: FloatArray
