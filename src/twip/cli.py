@@ -4,13 +4,21 @@
 
     twip list
     twip run [SCENARIO] [--out DIR] [--config FILE] [--solver NAME] [--controller NAME]
-             [--seed N] [--duration S] [--no-plots] [--animate]
+             [--plant NAME] [--seed N] [--duration S] [--no-plots] [--animate]
+             [--video PATH [--video-fps HZ] [--video-size WxH]]
+    twip compare-plants [SCENARIO] [--out DIR] [--config FILE] [--controller NAME]
+             [--solver NAME] [--seed N] [--duration S] [--no-plots]
+    twip bench BENCHMARK [--out DIR]
 
 ``twip run`` writes into DIR (default ``runs/<scenario>-<timestamp>/``): ``log.csv``
 (one row per control tick), ``summary.json`` (metrics and metadata), ``config.toml``
-(``twip run --config DIR/config.toml`` repeats the run exactly), the figures as PNG,
-and ``animation.gif`` with ``--animate``. Errors in the arguments or the configuration
-print the usage line and one error line and exit with status 2.
+(``twip run --config DIR/config.toml`` repeats the run exactly, on the same plant),
+the figures as PNG, and ``animation.gif`` with ``--animate``. ``--plant mujoco`` runs
+on the MuJoCo plant (:mod:`twip.plants.mujoco`), and ``--video PATH`` (MuJoCo only)
+renders the run offscreen into an MP4 or GIF. ``twip compare-plants`` runs the same
+controller on the built-in and the MuJoCo plants and writes an overlay figure and
+the largest differences (see :mod:`twip.compare`). Errors in the arguments or the
+configuration print the usage line and one error line and exit with status 2.
 """
 
 from __future__ import annotations
@@ -28,6 +36,7 @@ from twip.config_io import write_toml
 from twip.controllers import CONTROLLERS
 from twip.exceptions import ConfigError, TwipError
 from twip.metrics import build_summary
+from twip.plants import PLANTS
 from twip.scenarios import (
     SCENARIOS,
     Scenario,
@@ -39,6 +48,12 @@ from twip.scenarios import (
 
 #: QP solvers ``--solver`` accepts when ``twip.solvers`` (SOLVERS) cannot be imported.
 QP_SOLVERS: tuple[str, ...] = ("daqp", "osqp", "piqp", "clarabel", "quadprog")
+#: Default frame rate of ``--video`` in [frames/s] of simulated time.
+VIDEO_FPS: float = 25.0
+#: Default frame size of ``--video``: width, height in pixels.
+VIDEO_SIZE: tuple[int, int] = (480, 360)
+#: Video file suffixes ``--video`` writes.
+VIDEO_SUFFIXES: tuple[str, ...] = (".mp4", ".gif")
 
 
 def solver_names() -> tuple[str, ...]:
@@ -119,11 +134,42 @@ def build_parsers() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argumen
     run.add_argument("--solver", metavar="NAME", help="QP solver of the MPC (settings['solver'])")
     run.add_argument("--controller", metavar="NAME",
                      help=f"controller ({', '.join(sorted(CONTROLLERS))})")
+    run.add_argument("--plant", metavar="NAME",
+                     help=f"plant ({', '.join(sorted(PLANTS))}; default: the scenario's, builtin)")
     run.add_argument("--seed", metavar="N", type=int, help="seed of the random pushes")
     run.add_argument("--duration", metavar="S", type=float, help="simulated duration in s")
     run.add_argument("--no-plots", action="store_true", help="write no figures")
     run.add_argument("--animate", action="store_true", help="also write animation.gif")
+    run.add_argument("--video", metavar="PATH", type=Path,
+                     help="render the run offscreen into PATH (.mp4 or .gif); needs --plant mujoco")
+    run.add_argument("--video-fps", metavar="HZ", type=float, default=VIDEO_FPS,
+                     help=f"video frames per simulated second (default {VIDEO_FPS:g})")
+    run.add_argument("--video-size", metavar="WxH", default="{}x{}".format(*VIDEO_SIZE),
+                     help="video frame size in pixels (default {}x{})".format(*VIDEO_SIZE))
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    compare = commands.add_parser(
+        "compare-plants",
+        help="run a scenario on the built-in and the MuJoCo plants and compare them",
+        description="Run the same controller on the built-in and the MuJoCo plants; write "
+                    "an overlay figure and the largest differences in pitch, speed and yaw.",
+    )
+    compare.add_argument(
+        "scenario", nargs="?", metavar="SCENARIO",
+        help=f"scenario name ({', '.join(SCENARIOS)}); omit with --config",
+    )
+    compare.add_argument("--out", metavar="DIR", type=Path,
+                         help="output directory (default runs/compare-<scenario>-<timestamp>/)")
+    compare.add_argument("--config", metavar="FILE", type=Path,
+                         help="scenario TOML file, e.g. a previous run's config.toml")
+    compare.add_argument("--controller", metavar="NAME",
+                         help=f"controller ({', '.join(sorted(CONTROLLERS))}; default dmd-mpc)")
+    compare.add_argument("--solver", metavar="NAME",
+                         help="QP solver of the MPC (settings['solver'])")
+    compare.add_argument("--seed", metavar="N", type=int, help="seed of the random pushes")
+    compare.add_argument("--duration", metavar="S", type=float,
+                         help="simulated duration in s")
+    compare.add_argument("--no-plots", action="store_true", help="write no figure")
+    compare.add_argument("--quiet", action="store_true", help="no progress bar")
     bench = commands.add_parser(
         "bench", help="benchmarks: step time, push envelope, real-time factor",
         description="Run a benchmark; results are printed and saved as JSON and markdown.",
@@ -132,7 +178,7 @@ def build_parsers() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argumen
                        help=f"one of {', '.join(BENCHMARKS)}")
     bench.add_argument("--out", metavar="DIR", type=Path, default=Path("runs/bench"),
                        help="output directory (default runs/bench)")
-    return parser, {"list": listing, "run": run, "bench": bench}
+    return parser, {"list": listing, "run": run, "compare-plants": compare, "bench": bench}
 
 
 #: The benchmarks of ``twip bench``.
@@ -186,21 +232,47 @@ def resolve_scenario(args: argparse.Namespace) -> Scenario:
     if args.seed is not None and args.seed < 0:
         raise ConfigError(f"--seed {args.seed}: expected an integer >= 0")
     return scenario.with_overrides(
-        controller=args.controller, seed=args.seed, duration=args.duration, solver=args.solver
+        controller=args.controller, seed=args.seed, duration=args.duration, solver=args.solver,
+        plant=getattr(args, "plant", None),
     )
 
 
-def _default_out(scenario: Scenario) -> Path:
+def _default_out(scenario: Scenario, prefix: str = "") -> Path:
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    return Path("runs") / f"{scenario.name}-{stamp}"
+    return Path("runs") / f"{prefix}{scenario.name}-{stamp}"
 
 
-def _yaw_panel(scenario: Scenario) -> str:
-    """Yaw rate (Fig. 4) when the scenario commands a varying yaw rate, else yaw angle."""
-    reference = scenario.reference
-    if reference.kind == "command" and any(v != 0.0 for v in reference.yaw_rate.values):
-        return "rate"
-    return "angle"
+def resolve_video(args: argparse.Namespace, scenario: Scenario) -> tuple[Path, float, int, int]:
+    """Return the ``--video`` path, frame rate in [Hz], width and height in pixels.
+
+    Raises:
+        ConfigError: If the plant is not MuJoCo, the suffix is not .mp4 or .gif, the
+            frame rate is not positive, or the size is not ``WxH``.
+    """
+    path = args.video
+    if scenario.plant != "mujoco":
+        raise ConfigError(
+            f"--video {str(path)!r} needs the MuJoCo plant, but the plant is "
+            f"{scenario.plant!r}: add --plant mujoco"
+        )
+    if path.suffix.lower() not in VIDEO_SUFFIXES:
+        raise ConfigError(
+            f"--video {str(path)!r}: expected a file name ending in {' or '.join(VIDEO_SUFFIXES)}"
+        )
+    fps = args.video_fps
+    if not (isinstance(fps, float) and 0.0 < fps <= 1000.0):
+        raise ConfigError(f"--video-fps {fps}: expected a frame rate in (0, 1000] Hz")
+    try:
+        width, height = (int(part) for part in args.video_size.lower().split("x"))
+    except ValueError:
+        raise ConfigError(
+            f"--video-size {args.video_size!r}: expected WIDTHxHEIGHT in pixels, e.g. 480x360"
+        ) from None
+    if not (16 <= width <= 1920 and 16 <= height <= 1088):
+        raise ConfigError(
+            f"--video-size {args.video_size!r}: expected 16..1920 x 16..1088 pixels"
+        )
+    return path, float(fps), width, height
 
 
 def write_outputs(run: ScenarioRun, out_dir: Path, *, plots: bool, animate: bool,
@@ -211,12 +283,13 @@ def write_outputs(run: ScenarioRun, out_dir: Path, *, plots: bool, animate: bool
     write_toml(out_dir / "config.toml", config)
     run.log.write_csv(out_dir / "log.csv")
     summary = build_summary(
-        run.log, run.pushes, config, run.scenario.seed, scenario=run.scenario.name
+        run.log, run.pushes, config, run.scenario.seed, scenario=run.scenario.name,
+        plant=run.scenario.plant,
     )
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if plots or animate:
         try:
-            from twip.plots import save_figures
+            from twip.plots import save_figures, yaw_panel
 
             save_figures(
                 run.log,
@@ -224,8 +297,8 @@ def write_outputs(run: ScenarioRun, out_dir: Path, *, plots: bool, animate: bool
                 pushes=run.pushes,
                 path=run.path,
                 params=run.params,
-                yaw=_yaw_panel(run.scenario),
-                title=f"{run.scenario.name} ({run.log.controller})",
+                yaw=yaw_panel(run.scenario),
+                title=f"{run.scenario.name} ({run.log.controller}, {run.scenario.plant} plant)",
                 animate=animate,
             )
         except ImportError as exc:
@@ -265,6 +338,7 @@ def format_summary(summary: dict[str, Any]) -> str:
         ("max |torque|", _fmt(m["max_abs_torque"], "N·m")),
         ("max motor speed", _fmt(m["max_motor_speed"], "rad/s")),
         ("max friction ratio |f|/n", _fmt(m["max_friction_ratio"])),
+        ("max wheel slip speed", _fmt(m.get("max_slip_speed"), "m/s")),
         ("QP failures / fallback ticks", f"{m['qp_failures']} / {m['fallback_ticks']}"),
         ("step time median / p99", f"{_fmt(m['step_time_median_us'], 'µs')} / "
                                    f"{_fmt(m['step_time_p99_us'], 'µs')}"),
@@ -272,25 +346,72 @@ def format_summary(summary: dict[str, Any]) -> str:
     ]
     width = max(len(name) for name, _ in rows)
     header = (
-        f"{summary['scenario']} with {summary['controller']}: "
-        f"{m['simulated_time']:.2f} s simulated"
+        f"{summary['scenario']} with {summary['controller']} on the "
+        f"{summary.get('plant', 'builtin')} plant: {m['simulated_time']:.2f} s simulated"
     )
     return "\n".join([header, *(f"  {name:<{width}}  {value}" for name, value in rows)])
 
 
-def command_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
-    """Run a scenario and write its outputs."""
-    scenario = resolve_scenario(args)
-    controller = scenario.build_controller()  # unknown settings fail before the run
-    bar = None if args.quiet else ProgressBar(f"{scenario.name} ({controller.name})", err)
+def build_scenario_plant(scenario: Scenario) -> Any:
+    """Return the scenario's plant; a missing optional package becomes a ConfigError."""
     try:
-        run = run_scenario(scenario, controller=controller, progress=bar)
+        return scenario.build_plant()
+    except ImportError as exc:
+        raise ConfigError(f"plant {scenario.plant!r} is unavailable: {exc}") from exc
+
+
+def command_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
+    """Run a scenario and write its outputs (and the video with ``--video``)."""
+    scenario = resolve_scenario(args)
+    video = resolve_video(args, scenario) if args.video is not None else None
+    controller = scenario.build_controller()  # unknown settings fail before the run
+    plant = build_scenario_plant(scenario)
+    recorder = None
+    if video is not None:
+        _, fps, width, height = video
+        recorder = plant.record(fps=fps, width=width, height=height)  # RenderError: exit 2
+    label = f"{scenario.name} ({controller.name}, {scenario.plant})"
+    bar = None if args.quiet else ProgressBar(label, err)
+    try:
+        run = run_scenario(scenario, plant=plant, controller=controller, progress=bar)
     finally:
         if bar is not None:
             bar.close()
+        if recorder is not None:
+            plant.stop_recording()
     out_dir = args.out if args.out is not None else _default_out(scenario)
     summary = write_outputs(run, out_dir, plots=not args.no_plots, animate=args.animate, err=err)
     out.write(format_summary(summary) + "\n")
+    if recorder is not None and video is not None:
+        try:
+            written = recorder.save(video[0])
+        except ImportError as exc:
+            err.write(f"twip: video not written: {exc}\n")
+            return 1
+        out.write(f"video: {written} ({len(recorder.frames)} frames at {recorder.fps:g} fps)\n")
+    out.write(f"outputs in {out_dir}\n")
+    return 0
+
+
+def command_compare(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
+    """Run a scenario on both plants, print and write the largest differences."""
+    from twip.compare import PLANT_PAIR, compare_plants, format_differences, write_comparison
+
+    scenario = resolve_scenario(args)
+    scenario.build_controller()  # unknown settings fail before the runs
+    plants = {}
+    for name in PLANT_PAIR:
+        plants[name] = build_scenario_plant(scenario.replace(plant=name))
+
+    def progress(name: str) -> ProgressBar | None:
+        return None if args.quiet else ProgressBar(f"{scenario.name} on {name}", err)
+
+    comparison = compare_plants(scenario, plants=plants, progress=progress)
+    out_dir = args.out if args.out is not None else _default_out(scenario, "compare-")
+    written = write_comparison(comparison, out_dir, plots=not args.no_plots, err=err)
+    out.write(format_differences(comparison) + "\n")
+    for path in written:
+        out.write(f"wrote {path}\n")
     out.write(f"outputs in {out_dir}\n")
     return 0
 
@@ -305,6 +426,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             if args.command == "bench":
                 return command_bench(args)
+            if args.command == "compare-plants":
+                return command_compare(args, sys.stdout, sys.stderr)
             return command_run(args, sys.stdout, sys.stderr)
         except TwipError as exc:
             commands[args.command].error(str(exc))

@@ -4,8 +4,10 @@ For each controller and each push direction, the robot stands balanced, is pushe
 once for 100 ms at the top of its body with a magnitude swept from 40 N to 300 N, and
 is watched for a few seconds. A trial *survives* when the robot does not fall and
 recovers (|φ| < 0.05 rad and |v| < 0.15 m/s for 0.5 s) before the trial ends. The
-plant's friction ratio |f|/n is recorded: the built-in plant never slips, so a ratio
-above μ_s marks a push that a real contact could not hold.
+sweep runs on a plant by name (:mod:`twip.plants`): the built-in rolling model by
+default, or MuJoCo. The plant's friction ratio |f|/n and the wheels' largest slip speed
+are recorded: the built-in plant never slips, so there a ratio above μ_s marks a push
+that a real contact could not hold; on MuJoCo the contact slips instead.
 """
 
 from __future__ import annotations
@@ -21,13 +23,15 @@ from typing import Any
 
 import numpy as np
 
-from twip.closed_loop import run_closed_loop
 from twip.controllers import build_controller
 from twip.disturbances import Push
+from twip.exceptions import ConfigError
 from twip.metrics import recovery_times
 from twip.params import RobotParams
+from twip.plants import DEFAULT_PLANT, PLANTS, build_plant
 from twip.references import CommandReference
-from twip.simulation import TWIPPlant, make_state
+from twip.scenarios import run_plant_loop
+from twip.simulation import make_state
 
 #: Push directions of the sweep: name → (sign of the forward force, lateral offset [m]).
 DIRECTIONS: dict[str, tuple[float, float]] = {
@@ -79,6 +83,9 @@ class Trial:
         max_pitch: Largest |φ| in [rad].
         max_friction_ratio: Largest |f_j|/n_j in the plant.
         friction_violation: Whether the ratio exceeded μ_s.
+        max_slip_speed: Largest slip speed of a wheel's contact in [m/s] (0 on the
+            built-in plant).
+        plant: Name of the plant.
     """
 
     case: str
@@ -90,11 +97,14 @@ class Trial:
     max_pitch: float
     max_friction_ratio: float
     friction_violation: bool
+    max_slip_speed: float = 0.0
+    plant: str = DEFAULT_PLANT
 
 
 def run_trial(case: EnvelopeCase, direction: str, magnitude: float,
               params: RobotParams | None = None, *, settle: float = 0.5,
-              watch: float = 4.0) -> Trial:
+              watch: float = 4.0, plant: str = DEFAULT_PLANT,
+              plant_settings: dict[str, Any] | None = None) -> Trial:
     """Push the balanced robot once and report the outcome.
 
     Args:
@@ -104,16 +114,23 @@ def run_trial(case: EnvelopeCase, direction: str, magnitude: float,
         params: Robot parameters of the plant and the controller.
         settle: Time before the push in [s].
         watch: Time after the push's end in [s].
+        plant: Plant name, a key of :data:`twip.plants.PLANTS`.
+        plant_settings: Keyword arguments of the plant's constructor.
+
+    Raises:
+        ConfigError: If ``plant`` is not registered.
+        ImportError: If the plant needs a missing optional package (MuJoCo).
     """
     params = params or RobotParams()
     sign, offset = DIRECTIONS[direction]
     push = Push((sign * magnitude, 0.0, 0.0), (0.0, offset, 2.0 * params.axle_to_com),
                 settle, 0.1)
     controller = build_controller(case.controller, params, dict(case.settings))
+    simulated = build_plant(plant, params, plant_settings)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        log = run_closed_loop(
-            TWIPPlant(params), controller, CommandReference(com_height=params.axle_to_com),
+        log = run_plant_loop(
+            simulated, controller, CommandReference(com_height=params.axle_to_com),
             settle + 0.1 + watch, pushes=(push,), initial_state=make_state(0.0),
         )
     fell = bool(log.fell)
@@ -128,17 +145,21 @@ def run_trial(case: EnvelopeCase, direction: str, magnitude: float,
         survived=(not fell) and recovery is not None, fell=fell, recovery_time=recovery,
         max_pitch=float(np.max(np.abs(log["phi"]))), max_friction_ratio=max_ratio,
         friction_violation=max_ratio > params.friction_coefficient,
+        max_slip_speed=float(np.nanmax(log.slip)) if log.slip.size else 0.0,
+        plant=plant,
     )
 
 
-def _run(arguments: tuple[EnvelopeCase, str, float]) -> Trial:
-    return run_trial(*arguments)
+def _run(arguments: tuple[EnvelopeCase, str, float, str]) -> Trial:
+    case, direction, magnitude, plant = arguments
+    return run_trial(case, direction, magnitude, plant=plant)
 
 
 def push_envelope(cases: Sequence[EnvelopeCase] = DEFAULT_CASES,
                   magnitudes: Sequence[float] = MAGNITUDES,
                   directions: Sequence[str] = tuple(DIRECTIONS),
-                  workers: int | None = None) -> dict[str, Any]:
+                  workers: int | None = None,
+                  plant: str = DEFAULT_PLANT) -> dict[str, Any]:
     """Run the sweep and return the report (trials and the largest push survived).
 
     Args:
@@ -146,8 +167,16 @@ def push_envelope(cases: Sequence[EnvelopeCase] = DEFAULT_CASES,
         magnitudes: Push magnitudes in [N].
         directions: Push directions (keys of :data:`DIRECTIONS`).
         workers: Processes to use (default: the machine's cores).
+        plant: Plant name, a key of :data:`twip.plants.PLANTS`.
+
+    Raises:
+        ConfigError: If ``plant`` is not registered.
     """
-    jobs = [(case, d, m) for case in cases for d in directions for m in magnitudes]
+    if plant not in PLANTS:
+        raise ConfigError(
+            f"unknown plant {plant!r}; valid choices are: {', '.join(sorted(PLANTS))}"
+        )
+    jobs = [(case, d, m, plant) for case in cases for d in directions for m in magnitudes]
     start = time.perf_counter()
     workers = workers or os.cpu_count() or 1
     if workers > 1:
@@ -163,6 +192,7 @@ def push_envelope(cases: Sequence[EnvelopeCase] = DEFAULT_CASES,
                 [t for t in trials if t.case == case.label and t.direction == d])
     return {
         "benchmark": "push-envelope",
+        "plant": plant,
         "magnitudes": list(magnitudes),
         "directions": list(directions),
         "cases": [case.label for case in cases],

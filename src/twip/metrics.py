@@ -2,7 +2,7 @@
 
 :func:`compute_metrics` reduces a :class:`~twip.closed_loop.RunLog` to numbers: the
 fall, the largest pitch, the recovery after each push, the RMS tracking errors, the
-actuator and friction margins, the QP failures and the timing.
+actuator and friction margins, the wheels' slip, the QP failures and the timing.
 :func:`run_metadata` records what is needed to trust and reproduce it: the
 configuration, the seed, the package version, the git commit and the solver versions.
 All values are plain Python (float, int, bool, str, None, lists, dicts), ready for JSON.
@@ -37,6 +37,9 @@ RECOVERY_HOLD: float = 0.5
 TRANSIENT_BEFORE: float = 0.5
 #: ... to this long after [s].
 TRANSIENT_AFTER: float = 1.0
+#: Log columns of the wheels' slip speeds in [m/s] (present in a
+#: :class:`twip.scenarios.PlantLog`).
+SLIP_COLUMNS: tuple[str, str] = ("slip_r", "slip_l")
 #: Packages whose versions are recorded (the QP solvers and the numerics).
 RECORDED_PACKAGES: tuple[str, ...] = (
     "daqp",
@@ -46,6 +49,7 @@ RECORDED_PACKAGES: tuple[str, ...] = (
     "quadprog",
     "numpy",
     "scipy",
+    "mujoco",
 )
 
 
@@ -151,7 +155,9 @@ def compute_metrics(log: RunLog, pushes: Sequence[Push] = ()) -> dict[str, Any]:
     ``rms_yaw_error`` [rad], ``rms_path_error`` [m] and ``max_path_error`` [m]
     (distance to the path; None without a path), ``max_abs_torque`` [N·m],
     ``max_motor_speed`` [rad/s] (:math:`|\dot\theta_j - \dot\phi|`),
-    ``max_friction_ratio`` (:math:`|f_j|/n_j`), ``qp_failures`` (ticks whose
+    ``max_friction_ratio`` (:math:`|f_j|/n_j`), ``max_slip_speed`` [m/s] (largest
+    slip speed of a wheel's contact; 0 on the rolling model, None if the log has no
+    slip columns), ``qp_failures`` (ticks whose
     optimization failed), ``fallback_ticks``, ``step_time_median_us`` and
     ``step_time_p99_us`` [µs] (build + solve), ``wall_time`` [s] and
     ``real_time_factor`` (simulated over wall time; > 1 is faster than real time).
@@ -174,6 +180,8 @@ def compute_metrics(log: RunLog, pushes: Sequence[Push] = ()) -> dict[str, Any]:
     steady = steady_velocity_mask(log)
     path_error = log["path_error"]
     simulated = log.simulated_time
+    has_slip = all(name in log.columns for name in SLIP_COLUMNS)
+    slip = np.concatenate([log[name] for name in SLIP_COLUMNS]) if has_slip else None
     return {
         "fell": bool(log.fell),
         "fall_time": log.fall_time,
@@ -191,6 +199,7 @@ def compute_metrics(log: RunLog, pushes: Sequence[Push] = ()) -> dict[str, Any]:
         "max_abs_torque": _max_abs(np.concatenate([log["tau_r"], log["tau_l"]])),
         "max_motor_speed": _max_abs(motor),
         "max_friction_ratio": _max_abs(ratio),
+        "max_slip_speed": _max_abs(slip) if has_slip else None,
         "qp_failures": int(np.sum(log["qp_success"][controlled] == 0.0)),
         "fallback_ticks": int(np.sum(log["fallback"][controlled] == 1.0)),
         "step_time_median_us": _float(np.median(step_time)) if step_time.size else None,
@@ -228,18 +237,26 @@ def package_versions(names: Sequence[str] = RECORDED_PACKAGES) -> dict[str, str]
     return out
 
 
-def run_metadata(config: Mapping[str, Any], seed: int) -> dict[str, Any]:
-    """Return the metadata of a run: configuration, seed and software versions.
+def run_metadata(
+    config: Mapping[str, Any], seed: int, *, plant: str | None = None
+) -> dict[str, Any]:
+    """Return the metadata of a run: configuration, seed, plant and software versions.
 
     Args:
         config: The full run configuration (what ``config.toml`` holds).
         seed: The random seed of the run.
+        plant: Name of the plant; None to read it from ``config["scenario"]["plant"]``
+            (``"builtin"`` if absent).
     """
     from twip import __version__
 
+    if plant is None:
+        scenario = config.get("scenario", {})
+        plant = scenario.get("plant", "builtin") if isinstance(scenario, Mapping) else "builtin"
     return {
         "config": dict(config),
         "seed": int(seed),
+        "plant": plant,
         "twip_version": __version__,
         "git_commit": git_commit(),
         "python_version": platform.python_version(),
@@ -254,11 +271,18 @@ def build_summary(
     seed: int,
     *,
     scenario: str = "",
+    plant: str | None = None,
 ) -> dict[str, Any]:
-    """Return the content of ``summary.json``: metrics, pushes and metadata."""
+    """Return the content of ``summary.json``: metrics, pushes and metadata.
+
+    ``plant`` is the plant's name (see :func:`run_metadata`); it is written at the top
+    level and in the metadata.
+    """
+    metadata = run_metadata(config, seed, plant=plant)
     return {
         "scenario": scenario,
         "controller": log.controller,
+        "plant": metadata["plant"],
         "metrics": compute_metrics(log, pushes),
         "pushes": [
             {
@@ -269,5 +293,5 @@ def build_summary(
             }
             for p in pushes
         ],
-        "metadata": run_metadata(config, seed),
+        "metadata": metadata,
     }

@@ -51,6 +51,7 @@ from enum import IntEnum
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from twip._jit import jit
 from twip.exceptions import ShapeError
 from twip.params import RobotParams
 from twip.validation import as_vector
@@ -177,6 +178,10 @@ class TWIPModel:
             + 2.0 * p.wheel_diametral_inertia
         )
         self._kxz = p.body_inertia_xx - p.body_inertia_zz + p.body_mass * p.axle_to_com**2
+        self._constants = np.array([
+            self._R, self._W, self._b, self._mbL, self._mbgL, self._kxz, self._mv, self._J,
+            self._yaw0,
+        ])
         # map u = [v, ω, φ̇] = T q̇
         R, W = self._R, self._W
         self.speed_map: FloatArray = np.array(
@@ -253,39 +258,14 @@ class TWIPModel:
         return self.speed_map.T @ self._push_u(float(phi), pushes)
 
     def _push_u(self, phi: float, pushes: FloatArray) -> FloatArray:
-        s, c = math.sin(phi), math.cos(phi)
-        out = np.zeros(3)
-        for fx, fy, fz, px, py, pz in pushes:
-            forward = c * px + s * pz  # point's forward offset in the heading frame
-            up = c * pz - s * px  # point's height above the axle
-            out[0] += fx
-            out[1] += forward * fy - py * fx
-            out[2] += up * fx - forward * fz
-        return out
+        return push_on_speeds(float(phi), pushes)
 
-    # --- dynamics ---------------------------------------------------------------------
     def _accel_u(self, phi: float, dphi: float, dth_r: float, dth_l: float, tau_r: float,
                  tau_l: float, push_u: FloatArray | None) -> tuple[float, float, float]:
-        """Return (v̇, ω̇, φ̈) with plain float arithmetic (the simulator's hot path)."""
-        R, W = self._R, self._W
-        s, c = math.sin(phi), math.cos(phi)
-        v = 0.5 * R * (dth_r + dth_l)
-        w = R / W * (dth_r - dth_l)
-        tr = tau_r + self._b * (dth_r - dphi)
-        tl = tau_l + self._b * (dth_l - dphi)
-        fv = -(tr + tl) / R + self._mbL * s * (dphi * dphi + w * w)
-        fw = -W / (2.0 * R) * (tr - tl) - 2.0 * self._kxz * s * c * dphi * w - self._mbL * s * v * w
-        fp = tr + tl + self._kxz * s * c * w * w + self._mbgL * s
-        if push_u is not None:
-            fv += push_u[0]
-            fw += push_u[1]
-            fp += push_u[2]
-        a = self._mbL * c
-        det = self._mv * self._J - a * a
-        dv = (self._J * fv - a * fp) / det
-        ddphi = (self._mv * fp - a * fv) / det
-        dw = fw / (self._yaw0 + self._kxz * s * s)
-        return dv, dw, ddphi
+        """Return (v̇, ω̇, φ̈) (see :func:`speed_accelerations`)."""
+        p = _ZERO3 if push_u is None else push_u
+        return speed_accelerations(self._constants, phi, dphi, dth_r, dth_l, tau_r, tau_l,
+                                   p[0], p[1], p[2])
 
     def accelerations(
         self,
@@ -336,26 +316,7 @@ class TWIPModel:
                 coordinates.
         """
         del t
-        psi, phi = state[2], state[3]
-        dphi, dth_r, dth_l = state[6], state[7], state[8]
-        R = self._R
-        v = 0.5 * R * (dth_r + dth_l)
-        push_u = self._push_u(phi, pushes) if len(pushes) else None
-        dv, dw, ddphi = self._accel_u(phi, dphi, dth_r, dth_l, tau[0], tau[1], push_u)
-        half = 0.5 * self._W * dw
-        return np.array(
-            [
-                v * math.cos(psi),
-                v * math.sin(psi),
-                R / self._W * (dth_r - dth_l),
-                dphi,
-                dth_r,
-                dth_l,
-                ddphi,
-                (dv + half) / R,
-                (dv - half) / R,
-            ]
-        )
+        return state_rate(self._constants, state, tau, pushes)
 
     # --- energy and ground forces ---------------------------------------------------------
     def energy(self, q: ArrayLike, dq: ArrayLike) -> float:
@@ -467,3 +428,72 @@ class TWIPModel:
             e[i] = step
             B[:, i] = (f(x0, tau + e) - f(x0, tau - e)) / (2 * step)
         return A, B
+
+
+# --- kernels of the simulator's hot path (compiled by twip._jit) ----------------------------
+
+_ZERO3 = np.zeros(3)
+
+
+@jit
+def push_on_speeds(phi, pushes):
+    """Generalized force (3,) on ``[v, ψ̇, φ̇]`` of pushes given as (k, 6) rows [force, point]."""
+    s, c = np.sin(phi), np.cos(phi)
+    out = np.zeros(3)
+    for i in range(pushes.shape[0]):
+        fx, fy, fz = pushes[i, 0], pushes[i, 1], pushes[i, 2]
+        px, py, pz = pushes[i, 3], pushes[i, 4], pushes[i, 5]
+        forward = c * px + s * pz  # the point's forward offset in the heading frame
+        up = c * pz - s * px  # the point's height above the axle
+        out[0] += fx
+        out[1] += forward * fy - py * fx
+        out[2] += up * fx - forward * fz
+    return out
+
+
+@jit
+def speed_accelerations(k, phi, dphi, dth_r, dth_l, tau_r, tau_l, push_v, push_w, push_p):
+    """Return (v̇, ψ̈, φ̈) of the equations in the module docstring.
+
+    ``k`` holds ``[R, W, b, m_b L, m_b g L, I_xx − I_zz + m_b L², m_v, I_yy + m_b L²,
+    I_ω(0)]``; the push terms are its generalized forces on ``[v, ψ̇, φ̇]``.
+    """
+    R, W, b, mbL, mbgL, kxz, mv, J, yaw0 = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8]
+    s, c = np.sin(phi), np.cos(phi)
+    v = 0.5 * R * (dth_r + dth_l)
+    w = R / W * (dth_r - dth_l)
+    tr = tau_r + b * (dth_r - dphi)
+    tl = tau_l + b * (dth_l - dphi)
+    fv = -(tr + tl) / R + mbL * s * (dphi * dphi + w * w) + push_v
+    fw = -W / (2.0 * R) * (tr - tl) - 2.0 * kxz * s * c * dphi * w - mbL * s * v * w + push_w
+    fp = tr + tl + kxz * s * c * w * w + mbgL * s + push_p
+    a = mbL * c
+    det = mv * J - a * a
+    dv = (J * fv - a * fp) / det
+    ddphi = (mv * fp - a * fv) / det
+    dw = fw / (yaw0 + kxz * s * s)
+    return dv, dw, ddphi
+
+
+@jit
+def state_rate(k, state, tau, pushes):
+    """Time derivative (9,) of the full state (see :meth:`TWIPModel.state_derivative`)."""
+    R, W = k[0], k[1]
+    psi, phi = state[2], state[3]
+    dphi, dth_r, dth_l = state[6], state[7], state[8]
+    push = push_on_speeds(phi, pushes)
+    dv, dw, ddphi = speed_accelerations(k, phi, dphi, dth_r, dth_l, tau[0], tau[1],
+                                        push[0], push[1], push[2])
+    v = 0.5 * R * (dth_r + dth_l)
+    half = 0.5 * W * dw
+    out = np.empty(9)
+    out[0] = v * np.cos(psi)
+    out[1] = v * np.sin(psi)
+    out[2] = R / W * (dth_r - dth_l)
+    out[3] = dphi
+    out[4] = dth_r
+    out[5] = dth_l
+    out[6] = ddphi
+    out[7] = (dv + half) / R
+    out[8] = (dv - half) / R
+    return out

@@ -8,6 +8,9 @@
   axes, and the robot's top-view outline (wheels, axle, heading arrow) at a few instants.
 - :func:`save_animation`: a GIF with a side view (pitch) and a top view (x–y, heading),
   subsampled to at most :data:`MAX_FRAMES` frames so that it renders quickly.
+- :func:`plot_plant_comparison`: the same run on two plants overlaid (pitch, yaw or
+  yaw rate, forward velocity, torques, and the wheels' slip speed), for
+  ``twip compare-plants``.
 
 matplotlib (with pillow for the GIF) is the optional extra ``twip[plots]``; the Agg
 backend is selected, so everything runs headless.
@@ -31,6 +34,9 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
+    from twip.compare import PlantComparison
+    from twip.scenarios import Scenario
+
 #: Most frames of an animation.
 MAX_FRAMES: int = 80
 #: Highest frame rate of an animation in [frames/s] (playback is at real time).
@@ -39,6 +45,16 @@ MAX_FPS: float = 10.0
 REFERENCE_STYLE: dict[str, Any] = {"color": "0.15", "linestyle": "--", "linewidth": 1.2}
 ACTUAL_COLOR: str = "tab:blue"
 PUSH_COLOR: str = "tab:red"
+#: Colours of the plants in a comparison, in order (the reference plant first).
+PLANT_COLORS: tuple[str, ...] = ("tab:blue", "tab:orange", "tab:green")
+
+
+def yaw_panel(scenario: Scenario) -> str:
+    """Return ``"rate"`` (Fig. 4) if ``scenario`` commands a varying yaw rate, else ``"angle"``."""
+    reference = scenario.reference
+    if reference.kind == "command" and any(v != 0.0 for v in reference.yaw_rate.values):
+        return "rate"
+    return "angle"
 
 
 def _pyplot() -> Any:
@@ -440,3 +456,142 @@ def plot_push_envelope(report: dict[str, Any], path: str | Path | None = None) -
     if path is not None:
         fig.savefig(path, dpi=110)
     return fig
+
+
+def plot_plant_comparison(
+    logs: dict[str, RunLog],
+    pushes: Sequence[Push] = (),
+    *,
+    yaw: str = "angle",
+    max_torque: float | None = None,
+    title: str | None = None,
+    notes: dict[str, str] | None = None,
+) -> Figure:
+    """Return the runs of one scenario on several plants overlaid, one colour per plant.
+
+    Panels sharing the time axis: pitch, yaw angle or yaw rate, forward velocity (each
+    with the reference dashed), the commanded torques (τ_r solid, τ_l dotted), and the
+    wheels' slip speed (the larger of the two) when a log has slip columns.
+
+    Args:
+        logs: The logs by plant name, the reference plant first.
+        pushes: Pushes to shade.
+        yaw: ``"angle"`` or ``"rate"`` for the second panel.
+        max_torque: Torque limit in [N·m] drawn as dotted lines, or None.
+        title: Figure title.
+        notes: A text per panel (``"phi"``, ``"yaw"``, ``"v"``, ``"tau"``), written in
+            its top left corner, e.g. the largest difference.
+    """
+    plt = _pyplot()
+    if yaw not in ("angle", "rate"):
+        raise ValueError(f"yaw = {yaw!r}: expected 'angle' or 'rate'")
+    if not logs:
+        raise ValueError("no logs to compare")
+    has_slip = any("slip_r" in log.columns for log in logs.values())
+    count = 5 if has_slip else 4
+    fig, axes = plt.subplots(count, 1, sharex=True, figsize=(8.0, 2.1 * count + 0.6),
+                             constrained_layout=True)
+    ax_pitch, ax_yaw, ax_v, ax_tau = axes[:4]
+    yaw_column, yaw_ref, yaw_label = (
+        ("psi", "psi_ref", r"yaw $\psi$ [rad]") if yaw == "angle"
+        else ("dpsi", "dpsi_ref", r"yaw rate $\dot\psi$ [rad/s]")
+    )
+    panels = (
+        (ax_pitch, "phi", None, r"pitch $\phi$ [rad]"),
+        (ax_yaw, yaw_column, yaw_ref, yaw_label),
+        (ax_v, "v", "v_ref", r"forward velocity $v$ [m/s]"),
+    )
+    first = next(iter(logs.values()))
+    for ax, column, reference, label in panels:
+        if reference is not None and np.any(np.isfinite(first[reference])):
+            ax.plot(first["t"], first[reference], label="reference", **REFERENCE_STYLE)
+        for index, (name, log) in enumerate(logs.items()):
+            ax.plot(log["t"], log[column], color=PLANT_COLORS[index % len(PLANT_COLORS)],
+                    linewidth=1.3, alpha=0.9, label=name)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    for index, (name, log) in enumerate(logs.items()):
+        color = PLANT_COLORS[index % len(PLANT_COLORS)]
+        ax_tau.plot(log["t"], log["tau_r"], color=color, linewidth=1.1,
+                    label=rf"{name} $\tau_r$")
+        ax_tau.plot(log["t"], log["tau_l"], color=color, linewidth=1.1, linestyle=":",
+                    label=rf"{name} $\tau_l$")
+    if max_torque is not None:
+        for bound in (max_torque, -max_torque):
+            ax_tau.axhline(bound, color="0.4", linestyle=":", linewidth=1.0)
+    ax_tau.set_ylabel(r"torque $\tau$ [N·m]")
+    ax_tau.grid(True, alpha=0.3)
+    if has_slip:
+        ax_slip = axes[4]
+        for index, (name, log) in enumerate(logs.items()):
+            if "slip_r" not in log.columns:
+                continue
+            slip = np.maximum(log["slip_r"], log["slip_l"])
+            ax_slip.plot(log["t"], slip, color=PLANT_COLORS[index % len(PLANT_COLORS)],
+                         linewidth=1.1, label=f"{name} (max {np.nanmax(slip, initial=0.0):.2g})")
+        ax_slip.set_ylabel("wheel slip speed\n(larger wheel) [m/s]")
+        ax_slip.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("time t [s]")
+    _shade_pushes(axes, pushes, ax_pitch)
+    for index, log in enumerate(logs.values()):
+        if log.fell and log.fall_time is not None:
+            for ax in axes:
+                ax.axvline(log.fall_time, color=PLANT_COLORS[index % len(PLANT_COLORS)],
+                           linewidth=1.5, linestyle="--")
+    for key, ax in zip(("phi", "yaw", "v", "tau"), (ax_pitch, ax_yaw, ax_v, ax_tau),
+                       strict=True):
+        if notes and key in notes:
+            ax.text(0.01, 0.96, notes[key], transform=ax.transAxes, fontsize=7, va="top",
+                    bbox={"boxstyle": "round", "facecolor": "white", "alpha": 0.8,
+                          "linewidth": 0.5})
+    for ax in axes:
+        handles, labels = ax.get_legend_handles_labels()
+        if ax is ax_pitch and pushes:
+            handles.append(_push_legend_handle())
+            labels.append(handles[-1].get_label())
+        ax.legend(handles, labels, loc="upper right", fontsize=7, framealpha=0.85,
+                  ncol=2 if ax is ax_tau else 1)
+    end = max(max(log.duration for log in logs.values()),
+              max((float(log["t"][-1]) for log in logs.values() if len(log)), default=0.0))
+    axes[-1].set_xlim(0.0, end)
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def save_plant_comparison(comparison: PlantComparison, path: str | Path) -> Path:
+    """Write the overlay figure of a :class:`twip.compare.PlantComparison` as PNG.
+
+    Each panel states the largest difference of its quantity (second plant minus first).
+    """
+    plt = _pyplot()
+    differences = comparison.differences
+    yaw = yaw_panel(comparison.scenario)
+    yaw_column = "psi" if yaw == "angle" else "dpsi"
+
+    def note(column: str) -> str:
+        d = differences.get(column)
+        if d is None or not math.isfinite(d.max_abs):
+            return ""
+        return f"max |Δ| {d.max_abs:.3g} {d.unit} at t = {d.time:.2f} s"
+
+    notes = {"phi": note("phi"), "yaw": note(yaw_column), "v": note("v")}
+    tau = [differences[c] for c in ("tau_r", "tau_l") if c in differences]
+    if tau:
+        largest = max(tau, key=lambda d: d.max_abs if math.isfinite(d.max_abs) else -1.0)
+        notes["tau"] = note(largest.column).replace("max |Δ|", f"max |Δ{largest.column}|")
+    first = next(iter(comparison.runs.values()))
+    a, b = comparison.plants
+    fig = plot_plant_comparison(
+        {name: run.log for name, run in comparison.runs.items()},
+        first.pushes,
+        yaw=yaw,
+        max_torque=first.params.max_torque,
+        title=f"{comparison.scenario.name} ({first.log.controller}): {a} vs {b} plant",
+        notes=notes,
+    )
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

@@ -2,26 +2,32 @@
 
 A :class:`Scenario` is a frozen record: duration, initial pitch, pushes, reference,
 robot-parameter overrides, controller name and settings, and the seed of its random
-pushes. :data:`SCENARIOS` holds the built-in ones by name; every scenario can be saved
-to and loaded from TOML (a ``[scenario]`` table), and a run's ``config.toml`` (the
-scenario plus the full ``[robot]`` table, see :func:`build_run_config`) reproduces it
-exactly. Where the paper leaves a choice open, the definition's ``description`` says
-what was chosen.
+pushes, and the plant it runs on (``"builtin"`` or ``"mujoco"``, see
+:mod:`twip.plants`). :data:`SCENARIOS` holds the built-in ones by name; every scenario
+can be saved to and loaded from TOML (a ``[scenario]`` table), and a run's
+``config.toml`` (the scenario plus the full ``[robot]`` table, see
+:func:`build_run_config`) reproduces it exactly. Where the paper leaves a choice open,
+the definition's ``description`` says what was chosen.
+
+:func:`run_scenario` returns a :class:`PlantLog`: the closed-loop log plus what the
+plant observes beyond the state, the slip speed of each wheel's contact (columns
+:data:`SLIP_COLUMNS`; zero on the built-in rolling model).
 """
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from twip.closed_loop import RunLog, run_closed_loop
+from twip.closed_loop import LOG_COLUMNS, STATUS_COLUMN, RunLog, run_closed_loop
 from twip.config_io import read_toml, record_from_dict, record_to_dict, write_toml
 from twip.control import Controller
 from twip.controllers import CONTROLLERS, DEFAULT_CONTROLLER, build_controller
@@ -29,8 +35,11 @@ from twip.disturbances import Push
 from twip.exceptions import ConfigError, ParameterError, ScenarioError
 from twip.params import ROBOT_TABLE, RobotParams
 from twip.paths import ArcPath, PurePursuitReference, build_yaw_rate_reference
+from twip.plants import DEFAULT_PLANT, PLANTS, build_plant
 from twip.references import CommandReference, Profile, ReferenceGenerator
-from twip.simulation import Plant, TWIPPlant, make_state
+from twip.simulation import Observation, Plant, TWIPPlant, make_state
+
+FloatArray = NDArray[np.float64]
 
 #: TOML table that holds a scenario.
 SCENARIO_TABLE: str = "scenario"
@@ -38,6 +47,8 @@ SCENARIO_TABLE: str = "scenario"
 PUSH_DIRECTIONS: tuple[str, ...] = ("forward", "backward", "random")
 #: Kinds of reference a scenario can ask for.
 REFERENCE_KINDS: tuple[str, ...] = ("command", "path", "path-feedback")
+#: Log columns of the wheels' contact slip speeds ``[right, left]`` in [m/s].
+SLIP_COLUMNS: tuple[str, str] = ("slip_r", "slip_l")
 
 
 def _check_number(name: str, value: object, *, minimum: float | None = None,
@@ -229,6 +240,10 @@ class Scenario:
         controller_settings: Settings per controller name (the one for
             :attr:`controller` is used; a missing one means the defaults).
         seed: Seed of the random pushes.
+        plant: Plant name, a key of :data:`twip.plants.PLANTS`.
+        plant_settings: Settings per plant name (keyword arguments of its
+            constructor; the one for :attr:`plant` is used, a missing one means the
+            defaults).
     """
 
     name: str
@@ -243,6 +258,8 @@ class Scenario:
         default_factory=dict, hash=False
     )
     seed: int = 0
+    plant: str = DEFAULT_PLANT
+    plant_settings: Mapping[str, Mapping[str, Any]] = field(default_factory=dict, hash=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -263,6 +280,13 @@ class Scenario:
             self,
             "controller_settings",
             {str(k): dict(v) for k, v in dict(self.controller_settings).items()},
+        )
+        if not isinstance(self.plant, str) or not self.plant:
+            raise ParameterError("scenario.plant", self.plant, "a plant name")
+        object.__setattr__(
+            self,
+            "plant_settings",
+            {str(k): dict(v) for k, v in dict(self.plant_settings).items()},
         )
 
     # --- building the run ----------------------------------------------------------------
@@ -294,6 +318,16 @@ class Scenario:
         params = params if params is not None else self.build_params()
         return build_controller(self.controller, params, self.settings())
 
+    def build_plant(self, params: RobotParams | None = None) -> Plant:
+        """Return a new plant :attr:`plant` with its settings and the robot parameters.
+
+        Raises:
+            ConfigError: If the plant is not registered or its settings are invalid.
+            ImportError: If the plant needs a missing optional package (MuJoCo).
+        """
+        params = params if params is not None else self.build_params()
+        return build_plant(self.plant, params, dict(self.plant_settings.get(self.plant, {})))
+
     def initial_state(self) -> NDArray[np.float64]:
         """Return the full initial state (9,): at rest, pitched by :attr:`initial_pitch`."""
         return make_state(self.initial_pitch)
@@ -309,6 +343,7 @@ class Scenario:
         seed: int | None = None,
         duration: float | None = None,
         solver: str | None = None,
+        plant: str | None = None,
     ) -> Scenario:
         """Return a copy with command-line overrides applied.
 
@@ -316,7 +351,7 @@ class Scenario:
         ``settings["solver"]``.
 
         Raises:
-            ConfigError: If ``controller`` is not registered.
+            ConfigError: If ``controller`` or ``plant`` is not registered.
         """
         changes: dict[str, Any] = {}
         if controller is not None:
@@ -326,6 +361,12 @@ class Scenario:
                     f"{', '.join(sorted(CONTROLLERS))}"
                 )
             changes["controller"] = controller
+        if plant is not None:
+            if plant not in PLANTS:
+                raise ConfigError(
+                    f"unknown plant {plant!r}; valid choices are: {', '.join(sorted(PLANTS))}"
+                )
+            changes["plant"] = plant
         if seed is not None:
             changes["seed"] = seed
         if duration is not None:
@@ -347,6 +388,7 @@ class Scenario:
             "initial_pitch": self.initial_pitch,
             "seed": self.seed,
             "controller": self.controller,
+            "plant": self.plant,
             "reference": self.reference.to_dict(),
         }
         if self.pushes:
@@ -355,6 +397,8 @@ class Scenario:
             out["robot"] = dict(self.robot)
         if self.controller_settings:
             out["controller_settings"] = {k: dict(v) for k, v in self.controller_settings.items()}
+        if self.plant_settings:
+            out["plant_settings"] = {k: dict(v) for k, v in self.plant_settings.items()}
         return out
 
     @classmethod
@@ -377,7 +421,7 @@ class Scenario:
             values["pushes"] = tuple(PushSpec.from_dict(p) for p in pushes)
         if "reference" in values:
             values["reference"] = ReferenceSpec.from_dict(values["reference"])
-        for key in ("robot", "controller_settings"):
+        for key in ("robot", "controller_settings", "plant_settings"):
             if key in values and not isinstance(values[key], Mapping):
                 raise ConfigError(f"[scenario.{key}]: expected a table, got {values[key]!r}")
         return record_from_dict(cls, values, where=f"[{SCENARIO_TABLE}]")
@@ -517,16 +561,134 @@ def get_scenario(name: str) -> Scenario:
 
 # --- running ---------------------------------------------------------------------------------
 @dataclass
+class PlantLog(RunLog):
+    """A :class:`~twip.closed_loop.RunLog` with the plant's slip speeds as extra columns.
+
+    ``log["slip_r"]``, ``log["slip_l"]`` are the slip speeds in [m/s] of the right and
+    left wheels' contacts in the observation of each tick (zero on the built-in plant,
+    which rolls without slipping); :meth:`write_csv` writes them after the numeric
+    columns of :data:`~twip.closed_loop.LOG_COLUMNS`.
+
+    Attributes:
+        slip: (rows, 2) slip speeds ``[right, left]`` in [m/s].
+    """
+
+    slip: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
+
+    def __getitem__(self, name: str) -> NDArray:
+        """Return the column ``name``; ``"slip_r"``, ``"slip_l"`` are the slip speeds."""
+        if name in SLIP_COLUMNS:
+            return self.slip[:, SLIP_COLUMNS.index(name)]
+        return super().__getitem__(name)
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """All column names, numeric (with the slip) and text."""
+        return (*LOG_COLUMNS, *SLIP_COLUMNS, STATUS_COLUMN)
+
+    def write_csv(self, path: str | Path) -> None:
+        """Write the log as CSV: a header row, then one row per tick."""
+        table = np.column_stack([self.data, self.slip]).tolist()
+        with Path(path).open("w", newline="") as handle:
+            writer = csv.writer(handle)
+            writer.writerow(self.columns)
+            for row, status in zip(table, self.qp_status.tolist(), strict=True):
+                writer.writerow([*(f"{v:.10g}" for v in row), status])
+
+    @classmethod
+    def read_csv(cls, path: str | Path, control_period: float | None = None) -> PlantLog:
+        """Read a log written by :meth:`write_csv`; a log without slip columns reads as zeros.
+
+        Raises:
+            ConfigError: If the file is missing or lacks a column.
+        """
+        log = RunLog.read_csv(path, control_period)
+        with Path(path).open(newline="") as handle:
+            rows = list(csv.reader(handle))
+        header = rows[0]
+        slip = np.zeros((len(log), 2))
+        for j, name in enumerate(SLIP_COLUMNS):
+            if name in header:
+                index = header.index(name)
+                slip[:, j] = [float(r[index]) for r in rows[1:]]
+        fields = {f.name: getattr(log, f.name) for f in dataclasses.fields(RunLog)}
+        return cls(**fields, slip=slip)
+
+
+class _SlipProbe:
+    """A plant wrapper that keeps the slip speeds of the observations it hands out."""
+
+    def __init__(self, plant: Plant) -> None:
+        self.plant = plant
+        self.params = plant.params
+        self.slip: list[FloatArray] = []
+
+    @property
+    def time(self) -> float:
+        return self.plant.time
+
+    def _keep(self, observation: Observation) -> Observation:
+        self.slip.append(np.asarray(observation.slip, dtype=np.float64).reshape(2))
+        return observation
+
+    def reset(self, state: ArrayLike, time: float = 0.0) -> Observation:
+        self.slip.clear()
+        return self._keep(self.plant.reset(state, time))
+
+    def step(self, tau: ArrayLike, duration: float, pushes: Sequence[Push] = ()) -> Observation:
+        return self._keep(self.plant.step(tau, duration, pushes))
+
+    def observe(self) -> Observation:
+        return self.plant.observe()
+
+
+def run_plant_loop(
+    plant: Plant,
+    controller: Controller,
+    reference: ReferenceGenerator,
+    duration: float,
+    **options: Any,
+) -> PlantLog:
+    """Run :func:`twip.closed_loop.run_closed_loop` and return its log with the slip speeds.
+
+    Args:
+        plant: The plant.
+        controller: The controller.
+        reference: The reference generator.
+        duration: Simulated duration in [s].
+        **options: Keyword arguments of :func:`~twip.closed_loop.run_closed_loop`
+            (``pushes``, ``initial_state``, ``progress``, ``path``, ...).
+    """
+    probe = _SlipProbe(plant)
+    log = run_closed_loop(probe, controller, reference, duration, **options)
+    # row k holds the k-th observation (the reset's, then each step's)
+    slip = np.array(probe.slip[: len(log)], dtype=np.float64).reshape(len(log), 2)
+    fields = {f.name: getattr(log, f.name) for f in dataclasses.fields(RunLog)}
+    return PlantLog(**fields, slip=slip)
+
+
+def plant_name(plant: Plant, default: str = DEFAULT_PLANT) -> str:
+    """Return the registered name of ``plant`` (``"builtin"``, ``"mujoco"``), else ``default``."""
+    if isinstance(plant, TWIPPlant):
+        return "builtin"
+    if type(plant).__name__ == "MujocoPlant" and type(plant).__module__ == "twip.plants.mujoco":
+        return "mujoco"
+    return default
+
+
+@dataclass
 class ScenarioRun:
     """A finished run of a scenario and what it was built from.
 
     Attributes:
-        scenario: The scenario as run (overrides applied).
+        scenario: The scenario as run (overrides applied; :attr:`Scenario.plant` names
+            the plant it ran on).
         params: Robot parameters of the plant and the controller.
         pushes: The pushes that start within the duration, random parts drawn.
         path: The path, or None.
         controller: The controller after the run.
-        log: The closed-loop log.
+        log: The closed-loop log, with the slip speeds.
+        plant: The plant after the run.
     """
 
     scenario: Scenario
@@ -534,7 +696,8 @@ class ScenarioRun:
     pushes: tuple[Push, ...]
     path: ArcPath | None
     controller: Controller
-    log: RunLog
+    log: PlantLog
+    plant: Plant | None = None
 
 
 def run_scenario(
@@ -548,17 +711,28 @@ def run_scenario(
 
     Args:
         scenario: The scenario.
-        plant: The plant; a :class:`~twip.simulation.TWIPPlant` with the scenario's
-            robot parameters if None.
+        plant: The plant; built by :meth:`Scenario.build_plant` (the plant
+            :attr:`Scenario.plant` with the scenario's robot parameters) if None. A
+            given built-in or MuJoCo plant sets the plant name of the returned
+            scenario.
         controller: The controller; built from the scenario if None.
         progress: Called after every tick with ``(time, duration)`` in [s].
+
+    Raises:
+        ConfigError: If the scenario's plant is not registered.
+        ImportError: If the plant needs a missing optional package (MuJoCo).
     """
     params = scenario.build_params()
-    plant = plant if plant is not None else TWIPPlant(params)
+    if plant is None:
+        plant = scenario.build_plant(params)
+    else:
+        name = plant_name(plant, scenario.plant)
+        if name != scenario.plant:
+            scenario = scenario.replace(plant=name)
     controller = controller if controller is not None else scenario.build_controller(params)
     pushes = tuple(p for p in scenario.build_pushes(params) if p.start < scenario.duration)
     path = scenario.build_path()
-    log = run_closed_loop(
+    log = run_plant_loop(
         plant,
         controller,
         scenario.build_reference(params),
@@ -568,7 +742,7 @@ def run_scenario(
         progress=progress,
         path=path,
     )
-    return ScenarioRun(scenario, params, pushes, path, controller, log)
+    return ScenarioRun(scenario, params, pushes, path, controller, log, plant)
 
 
 def resolved_settings(controller: Controller, fallback: Mapping[str, Any]) -> dict[str, Any]:
