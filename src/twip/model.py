@@ -359,7 +359,11 @@ class TWIPModel:
         q = as_vector(q, 3, "q")
         dq = as_vector(dq, 3, "dq")
         tau = as_vector(tau, 2, "tau")
-        pushes = push_array(force, point, self._L)
+        return self.ground_forces_of_rows(q, dq, tau, push_array(force, point, self._L))
+
+    def ground_forces_of_rows(self, q: FloatArray, dq: FloatArray, tau: FloatArray,
+                              pushes: FloatArray) -> GroundForces:
+        """:meth:`ground_forces` without validation, pushes as (k, 6) rows (the plant's path)."""
         p = self.params
         R, W, L, mb = self._R, self._W, self._L, self._mb
         phi, dphi = q[0], dq[0]

@@ -246,8 +246,7 @@ class TWIPPlant:
         self._time = t1
         self._applied = tau
         # ground forces at the end of the step, under the pushes acting from then on
-        rows = push_rows(pushes, t1)
-        force = rows[:, :3] if len(rows) else None
-        point = rows[:, 3:] if len(rows) else None
-        self._ground = self.model.ground_forces(state[Q_SLICE], state[DQ_SLICE], tau, force, point)
+        self._ground = self.model.ground_forces_of_rows(
+            state[Q_SLICE], state[DQ_SLICE], tau, push_rows(pushes, t1)
+        )
         return self.observe()
