@@ -262,13 +262,10 @@ def quiet_step(ctrl: DMDMPC, q, dq, x_ref) -> np.ndarray:
 
 # --- (a) the formulations agree ------------------------------------------------------------
 
-_PIQP_GAP = ("BUG: PiqpSolver sets eps_abs/eps_rel but leaves PIQP's duality-gap stopping "
-             "test at its defaults (eps_duality_gap_abs 1e-8, eps_duality_gap_rel 1e-9) on "
-             "an objective of ~1e4, so it stops with torques off by up to 3e-4 N·m")
-_CLARABEL_GAP = ("BUG: ClarabelSolver's tol = 1e-10 on the gap of an objective of ~1e4 leaves "
+_CLARABEL_GAP = ("LIMITATION: ClarabelSolver's tol = 1e-10 on the gap of an objective of ~1e4 leaves "
                  "torques off by up to 3e-6 N·m here (3e-5 at other seeds) where the torque "
                  "is weakly determined (active friction cones, tiny load-split weight)")
-_OSQP_POSITION = ("BUG: OsqpSolver's defaults (eps 1e-7, max_iter 20000) do not converge on "
+_OSQP_POSITION = ("LIMITATION: OsqpSolver's defaults (eps 1e-7, max_iter 20000) do not converge on "
                   "the position form: 'maximum iterations reached' at most random states")
 #: (switch, solver) pairs that miss their agreement tolerance at the seeded cases, with the
 #: diagnosis (in every case the condensed optimum is feasible for the sparse QP and no
@@ -348,7 +345,7 @@ def test_condensed_optimum_solves_the_sparse_qp(switch: str) -> None:
 
 
 CONSTRAINT_SWITCHES = ("default", "uncoupled", "position", "jacobian")
-_OSQP_LIMITS = ("BUG: OsqpSolver's defaults (eps 1e-7, max_iter 20000) reach 'maximum "
+_OSQP_LIMITS = ("LIMITATION: OsqpSolver's defaults (eps 1e-7, max_iter 20000) reach 'maximum "
                 "iterations' at the spinning state (friction cone active), velocity form")
 
 

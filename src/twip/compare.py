@@ -232,13 +232,13 @@ def format_differences(comparison: PlantComparison) -> str:
         f"{comparison.scenario.name} with {next(iter(comparison.runs.values())).log.controller}: "
         f"{b} minus {a} over {comparison.common_time:.2f} s",
     ]
-    labels = {"phi": "pitch φ", "v": "forward speed v", "psi": "yaw ψ", "dpsi": "yaw rate ψ̇",
-              "x": "x", "y": "y", "tau_r": "torque τ_r", "tau_l": "torque τ_l"}
+    labels = {"phi": "pitch φ", "v": "forward speed v", "psi": "yaw ψ", "dpsi": "yaw rate",
+              "x": "position x", "y": "position y", "tau_r": "torque τ_r", "tau_l": "torque τ_l"}
     width = max(len(labels.get(name, name)) for name in comparison.differences)
     for name, d in comparison.differences.items():
         label = labels.get(name, name)
-        lines.append(f"  max |Δ {label:<{width}}|  {d.max_abs:10.4g} {d.unit:<5} at t = "
-                     f"{d.time:6.2f} s   (RMS {d.rms:.3g})")
+        lines.append(f"  {label:<{width}}  max |Δ| {d.max_abs:9.4g} {d.unit:<5} at t = "
+                     f"{d.time:6.2f} s  (RMS {d.rms:.3g})")
     for name, run in comparison.runs.items():
         m = compute_metrics(run.log, run.pushes)
         fell = f"fell at {m['fall_time']:.2f} s" if m["fell"] else "stood"
