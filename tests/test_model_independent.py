@@ -67,7 +67,7 @@ def derive() -> Derivation:
 
     origin = me.Point("origin")
     origin.set_vel(N, 0)
-    O = origin.locatenew("O", x * N.x + y * N.y + R * N.z)  # noqa: E741
+    O = origin.locatenew("O", x * N.x + y * N.y + R * N.z)
     O.set_vel(N, u_x * N.x + u_y * N.y)
     G = O.locatenew("G", L * B.z)
     G.v2pt_theory(O, N, B)
@@ -360,7 +360,7 @@ def test_rolling_constraints_stop_the_contact_points() -> None:
     N = me.ReferenceFrame("N")
     A = N.orientnew("A", "Axis", (psi, N.z))
     v = R / 2 * (th_r.diff(t) + th_l.diff(t))
-    O = me.Point("O")  # noqa: E741
+    O = me.Point("O")
     O.set_vel(N, v * sp.cos(psi) * N.x + v * sp.sin(psi) * N.y)
     A.set_ang_vel(N, R / W * (th_r.diff(t) - th_l.diff(t)) * N.z)
     for side, theta in ((-1, th_r), (1, th_l)):

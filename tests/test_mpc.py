@@ -263,10 +263,11 @@ def quiet_step(ctrl: DMDMPC, q, dq, x_ref) -> np.ndarray:
 # --- (a) the formulations agree ------------------------------------------------------------
 
 _CLARABEL_GAP = ("LIMITATION: ClarabelSolver's tol = 1e-10 on the gap of an objective of "
-                 "~1e4 leaves torques off by up to 3e-6 N·m here (3e-5 at other seeds) where the torque "
-                 "is weakly determined (active friction cones, tiny load-split weight)")
+                 "~1e4 leaves torques off by up to 3e-6 N·m here (3e-5 at other seeds) "
+                 "where the torque is weakly determined (active friction cones, tiny load-split weight)")
 _OSQP_POSITION = ("LIMITATION: OsqpSolver's defaults (eps 1e-7, max_iter 20000) do not "
-                  "converge on the position form: 'maximum iterations reached' at most random states")
+                  "converge on the position form: 'maximum iterations reached' at most "
+                  "random states")
 #: (switch, solver) pairs that miss their agreement tolerance at the seeded cases, with the
 #: diagnosis (in every case the condensed optimum is feasible for the sparse QP and no
 #: worse: see test_condensed_optimum_solves_the_sparse_qp).
