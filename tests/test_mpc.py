@@ -264,7 +264,8 @@ def quiet_step(ctrl: DMDMPC, q, dq, x_ref) -> np.ndarray:
 
 _CLARABEL_GAP = ("LIMITATION: ClarabelSolver's tol = 1e-10 on the gap of an objective of "
                  "~1e4 leaves torques off by up to 3e-6 N·m here (3e-5 at other seeds) "
-                 "where the torque is weakly determined (active friction cones, tiny load-split weight)")
+                 "where the torque is weakly determined (active friction cones, small load-split "
+                 "weight)")
 _OSQP_POSITION = ("LIMITATION: OsqpSolver's defaults (eps 1e-7, max_iter 20000) do not "
                   "converge on the position form: 'maximum iterations reached' at most "
                   "random states")
