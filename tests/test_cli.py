@@ -144,3 +144,89 @@ def test_python_m_twip():
                             text=True, check=False, timeout=60)
     assert result.returncode == 0
     assert "station-keeping" in result.stdout
+
+
+# --- plants, video and compare-plants ------------------------------------------------------------
+def test_builtin_run_logs_zero_slip(capsys, tmp_path):
+    """On the built-in plant the log has zero slip columns and the summary names the plant."""
+    out_dir = tmp_path / "run"
+    code, out, err = run_cli(capsys, "run", "station-keeping", "--controller", "lqr",
+                             "--duration", "0.3", "--out", str(out_dir), "--no-plots")
+    assert code == 0, err
+    header = (out_dir / "log.csv").read_text().splitlines()[0].split(",")
+    assert {"slip_r", "slip_l"} <= set(header)
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert summary["plant"] == summary["metadata"]["plant"] == "builtin"
+    assert summary["metrics"]["max_slip_speed"] == 0.0
+    assert "on the builtin plant" in out and "max wheel slip speed" in out
+
+
+def test_mujoco_run_with_video_and_config_reproduces_it(capsys, tmp_path):
+    """--plant mujoco runs on MuJoCo, --video writes a GIF, and config.toml repeats the run."""
+    mujoco_plant = pytest.importorskip("twip.plants.mujoco", reason="needs MuJoCo")
+    try:
+        mujoco_plant.MujocoPlant().render(width=32, height=32)
+    except mujoco_plant.RenderError as exc:
+        pytest.skip(f"no offscreen rendering: {exc}")
+    first, second = tmp_path / "a", tmp_path / "b"
+    video = tmp_path / "video.gif"
+    code, out, err = run_cli(capsys, "run", "station-keeping", "--plant", "mujoco",
+                             "--duration", "0.4", "--out", str(first), "--no-plots",
+                             "--video", str(video), "--video-fps", "10", "--video-size", "64x48")
+    assert code == 0, err
+    assert video.stat().st_size > 500
+    assert "video: " in out and "(5 frames at 10 fps)" in out
+    summary = json.loads((first / "summary.json").read_text())
+    assert summary["plant"] == summary["metadata"]["plant"] == "mujoco"
+    assert summary["metadata"]["config"]["scenario"]["plant"] == "mujoco"
+    assert 'plant = "mujoco"' in (first / "config.toml").read_text()
+    code, out, err = run_cli(capsys, "run", "--config", str(first / "config.toml"),
+                             "--out", str(second), "--no-plots")
+    assert code == 0, err
+    assert "on the mujoco plant" in out
+    a, b = RunLog.read_csv(first / "log.csv"), RunLog.read_csv(second / "log.csv")
+    np.testing.assert_array_equal(a["phi"], b["phi"])
+
+
+def test_compare_plants_command(capsys, tmp_path):
+    """compare-plants prints the largest differences and writes the JSON (and no figure)."""
+    pytest.importorskip("twip.plants.mujoco", reason="needs MuJoCo")
+    out_dir = tmp_path / "cmp"
+    code, out, err = run_cli(capsys, "compare-plants", "velocity-tracking", "--duration", "1.2",
+                             "--out", str(out_dir), "--no-plots", "--quiet")
+    assert code == 0, err
+    assert "mujoco minus builtin" in out and "pitch φ" in out
+    report = json.loads((out_dir / "comparison.json").read_text())
+    assert report["differences"]["v"]["max_abs"] < 1e-3  # no push: the plants agree
+    assert not (out_dir / "comparison.png").exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["run", "station-keeping", "--plant", "gazebo"],
+         "unknown plant 'gazebo'; valid choices are: builtin, mujoco"),
+        (["run", "station-keeping", "--video", "out.mp4"],
+         "--video 'out.mp4' needs the MuJoCo plant, but the plant is 'builtin': "
+         "add --plant mujoco"),
+        (["run", "station-keeping", "--plant", "mujoco", "--video", "out.avi"],
+         "expected a file name ending in .mp4 or .gif"),
+        (["run", "station-keeping", "--plant", "mujoco", "--video", "out.gif",
+          "--video-size", "big"], "expected WIDTHxHEIGHT"),
+        (["run", "station-keeping", "--plant", "mujoco", "--video", "out.gif",
+          "--video-fps", "0"], "--video-fps 0.0: expected a frame rate"),
+        (["compare-plants", "dance"], "unknown scenario 'dance'"),
+        (["compare-plants", "station-keeping", "--controller", "pid"], "unknown controller"),
+        (["compare-plants", "station-keeping", "--duration", "0"], "duration"),
+    ],
+)
+def test_plant_and_video_errors_exit_2(capsys, tmp_path, monkeypatch, argv, message):
+    """Bad --plant, --video and compare-plants arguments exit 2 with one error line."""
+    monkeypatch.chdir(tmp_path)
+    code, _, err = run_cli(capsys, *argv)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert lines[0].startswith("usage: twip")
+    assert "Traceback" not in err
+    assert message in lines[-1], lines[-1]
+    assert not list(tmp_path.iterdir())  # failed before writing anything

@@ -28,7 +28,7 @@ import json
 import sys
 import textwrap
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -189,8 +189,11 @@ def command_bench(args: argparse.Namespace) -> int:
     """Run a benchmark and write its report."""
     from twip import bench
 
-    runners = {"step-time": bench.main_step_time, "push-envelope": bench.main_push_envelope,
-               "realtime": bench.main_realtime}
+    runners: dict[str, Callable[[Path], Any]] = {
+        "step-time": bench.main_step_time,
+        "push-envelope": bench.main_push_envelope,
+        "realtime": bench.main_realtime,
+    }
     runners[args.benchmark](args.out)
     print(f"outputs in {args.out}")
     return 0

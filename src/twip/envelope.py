@@ -39,6 +39,9 @@ DIRECTIONS: dict[str, tuple[float, float]] = {
     "backward": (-1.0, 0.0),
     "off-centre": (1.0, 0.10),
 }
+#: Relative margin over μ_s before a friction ratio counts as a violation (MuJoCo's
+#: friction cone holds |f| ≤ μ_s·n to solver precision).
+FRICTION_TOLERANCE: float = 1e-6
 #: Push magnitudes of the sweep in [N].
 MAGNITUDES: tuple[float, ...] = tuple(float(m) for m in range(40, 301, 20))
 
@@ -138,13 +141,17 @@ def run_trial(case: EnvelopeCase, direction: str, magnitude: float,
     normal = np.stack([log["n_r"], log["n_l"]])
     tangential = np.abs(np.stack([log["f_r"], log["f_l"]]))
     with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(normal > 0, tangential / normal, np.inf)
-    max_ratio = float(np.nanmax(ratio)) if ratio.size else math.nan
+        # a wheel off the floor (n = 0, as MuJoCo's contacts can be for an instant)
+        # carries no friction and has no ratio; friction without a normal force is inf
+        ratio = np.where(normal > 0, tangential / normal,
+                         np.where(tangential > 0, np.inf, np.nan))
+    finite = ratio[~np.isnan(ratio)]
+    max_ratio = float(np.max(finite)) if finite.size else math.nan
     return Trial(
         case=case.label, direction=direction, magnitude=float(magnitude),
         survived=(not fell) and recovery is not None, fell=fell, recovery_time=recovery,
         max_pitch=float(np.max(np.abs(log["phi"]))), max_friction_ratio=max_ratio,
-        friction_violation=max_ratio > params.friction_coefficient,
+        friction_violation=max_ratio > params.friction_coefficient * (1.0 + FRICTION_TOLERANCE),
         max_slip_speed=float(np.nanmax(log.slip)) if log.slip.size else 0.0,
         plant=plant,
     )

@@ -181,7 +181,7 @@ def compute_metrics(log: RunLog, pushes: Sequence[Push] = ()) -> dict[str, Any]:
     path_error = log["path_error"]
     simulated = log.simulated_time
     has_slip = all(name in log.columns for name in SLIP_COLUMNS)
-    slip = np.concatenate([log[name] for name in SLIP_COLUMNS]) if has_slip else None
+    slip = np.concatenate([log[name] for name in SLIP_COLUMNS]) if has_slip else np.zeros(0)
     return {
         "fell": bool(log.fell),
         "fall_time": log.fall_time,

@@ -579,7 +579,8 @@ def save_plant_comparison(comparison: PlantComparison, path: str | Path) -> Path
     tau = [differences[c] for c in ("tau_r", "tau_l") if c in differences]
     if tau:
         largest = max(tau, key=lambda d: d.max_abs if math.isfinite(d.max_abs) else -1.0)
-        notes["tau"] = note(largest.column).replace("max |Δ|", f"max |Δ{largest.column}|")
+        symbol = {"tau_r": "τ_r", "tau_l": "τ_l"}[largest.column]
+        notes["tau"] = note(largest.column).replace("max |Δ|", f"max |Δ{symbol}|")
     first = next(iter(comparison.runs.values()))
     a, b = comparison.plants
     fig = plot_plant_comparison(

@@ -231,7 +231,9 @@ def condense(acc, K, x1, reference, F_free, F_rest, F_all, gravity, velocity_ind
         GN = matmul(G_friction, N)
         nr = G_friction.shape[0]
         for k in range(steps):
-            C[k * nr : (k + 1) * nr, k * nf : (k + 1) * nf] = GN
+            for r in range(nr):
+                for c in range(nf):
+                    C[k * nr + r, k * nf + c] = GN[r, c]
         rows_f = nr * steps
         cu[:rows_f] = -matmul(u_bar, G_friction.T).ravel()
     if motor_speed_limit:
@@ -239,7 +241,9 @@ def condense(acc, K, x1, reference, F_free, F_rest, F_all, gravity, velocity_ind
         nr = M_motor.shape[0]
         for j in range(steps):
             for i in range(j + 1):
-                C[rows_f + j * nr : rows_f + (j + 1) * nr, i * nf : (i + 1) * nf] = S_v[j, i] * MA
+                for r in range(nr):
+                    for c in range(nf):
+                        C[rows_f + j * nr + r, i * nf + c] = S_v[j, i] * MA[r, c]
         w1 = matvec(M_motor, velocities)
         offset = matmul(S_v, matmul(a_bar, M_motor.T))
         for k in range(steps):
