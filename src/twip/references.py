@@ -74,51 +74,42 @@ class Profile:
             raise ParameterError("Profile", (self.times, self.values), "finite numbers")
         object.__setattr__(self, "times", t)
         object.__setattr__(self, "values", y)
-        # cumulative integral at the knots (trapezoids are exact for linear pieces)
+        # cumulative integral at the knots (trapezoids are exact for linear pieces), and
+        # the slope of the piece that starts at each knot (0 after the last one and on
+        # the zero-length pieces of steps)
         tt, yy = np.array(t), np.array(y)
         areas = 0.5 * (yy[1:] + yy[:-1]) * np.diff(tt)
+        spans = np.diff(tt)
+        slopes = np.zeros(len(tt))
+        slopes[:-1] = np.divide(np.diff(yy), spans, out=np.zeros(len(spans)), where=spans > 0)
         object.__setattr__(self, "_t", tt)
         object.__setattr__(self, "_y", yy)
-        object.__setattr__(self, "_cum", np.concatenate([[0.0], np.cumsum(areas)]))
+        object.__setattr__(self, "_slope", slopes)
+        object.__setattr__(self, "_cum", np.concatenate([[0.0], np.cumsum(areas)]) + yy[0] * tt[0])
 
     @classmethod
     def constant(cls, value: float) -> Profile:
         """Return a profile that is ``value`` at all times."""
         return cls((0.0,), (float(value),))
 
+    def _locate(self, t: ArrayLike) -> tuple[FloatArray, NDArray[np.intp], FloatArray]:
+        """Return (t, index of the last knot <= t (0 before the first), time since it)."""
+        t = np.asarray(t, dtype=np.float64)
+        tt = self._t  # type: ignore[attr-defined]
+        index = np.maximum(np.searchsorted(tt, t, side="right") - 1, 0)
+        return t, index, np.maximum(t - tt[index], 0.0)
+
     def __call__(self, t: ArrayLike) -> FloatArray:
         """Evaluate at times ``t`` in [s] (right-continuous at steps)."""
-        t = np.asarray(t, dtype=np.float64)
-        tt, yy = self._t, self._y  # type: ignore[attr-defined]
-        index = np.searchsorted(tt, t, side="right")  # knots <= t
-        index = np.clip(index, 1, len(tt) - 1) if len(tt) > 1 else np.zeros_like(index)
-        if len(tt) == 1:
-            return np.full_like(t, yy[0])
-        t0, t1 = tt[index - 1], tt[index]
-        y0, y1 = yy[index - 1], yy[index]
-        span = np.where(t1 > t0, t1 - t0, 1.0)
-        frac = np.clip((t - t0) / span, 0.0, 1.0)
-        out = np.where(t1 > t0, y0 + frac * (y1 - y0), y1)
-        out = np.where(t < tt[0], yy[0], out)
-        return np.where(t >= tt[-1], yy[-1], out)
+        _, index, since = self._locate(t)
+        return self._y[index] + self._slope[index] * since  # type: ignore[attr-defined]
 
     def integral(self, t: ArrayLike) -> FloatArray:
         """Return the exact integral of the profile from 0 to ``t`` in [s] (units·s)."""
-        t = np.asarray(t, dtype=np.float64)
-        tt, yy, cum = self._t, self._y, self._cum  # type: ignore[attr-defined]
-        # integral from tt[0] to t, then add the constant part before tt[0]
-        index = np.clip(np.searchsorted(tt, t, side="right") - 1, 0, len(tt) - 1)
-        t0 = tt[index]
-        y_t0 = yy[index]
-        y_t = self(t)
-        inside = cum[index] + 0.5 * (y_t0 + y_t) * (t - t0)
-        # after the last knot the profile is constant
-        inside = np.where(
-            t >= tt[-1], cum[-1] + yy[-1] * (t - tt[-1]), inside
-        )
-        before_start = yy[0] * (np.minimum(t, tt[0]) - 0.0)
-        value = np.where(t < tt[0], yy[0] * t, before_start + inside)
-        return value
+        t, index, since = self._locate(t)
+        y, slope, cum = self._y, self._slope, self._cum  # type: ignore[attr-defined]
+        inside = cum[index] + (y[index] + 0.5 * slope[index] * since) * since
+        return np.where(t < self._t[0], y[0] * t, inside)  # type: ignore[attr-defined]
 
     @property
     def change_times(self) -> tuple[float, ...]:
