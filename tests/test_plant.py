@@ -261,3 +261,19 @@ def test_non_positive_tolerance_raises_parameter_error() -> None:
         TWIPPlant(PARAMS, rtol=0.0)
     with pytest.raises(ParameterError, match="positive tolerances"):
         TWIPPlant(PARAMS, atol=-1.0)
+
+
+def test_compiled_rk45_agrees_with_solve_ivp() -> None:
+    """The compiled Dormand–Prince plant follows solve_ivp's RK45 to the tolerance, pushes included."""
+    initial = make_state(0.1, dtheta=(2.0, 1.0), dphi=-0.3)
+    push = Push((30.0, 5.0, -4.0), (0.02, 0.03, 1.0), 0.105, 0.1)
+    plants = [TWIPPlant(method=m, rtol=1e-9, atol=1e-11) for m in ("RK45", "RK45-compiled")]
+    reference = TWIPPlant(method="DOP853", rtol=1e-12, atol=1e-13)
+    for plant in (*plants, reference):
+        plant.reset(initial)
+        for _ in range(50):
+            plant.step([1.0, 0.5], 0.01, [push])
+    exact = reference.observe().state
+    for plant in plants:
+        assert np.max(np.abs(plant.observe().state - exact)) < 1e-6
+    assert np.max(np.abs(plants[0].observe().state - plants[1].observe().state)) < 1e-6

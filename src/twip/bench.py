@@ -327,17 +327,26 @@ def main_step_time(out: str | Path = "runs/bench", repeats: int = 3,
     return report
 
 
-def bench_realtime(scenarios: Sequence[str] | None = None, controller: str | None = None
-                   ) -> dict[str, Any]:
-    """Wall time and real-time factor of each scenario on the built-in plant."""
+#: Integration methods of the built-in plant compared by the realtime benchmark.
+REALTIME_METHODS: tuple[str, ...] = ("RK45", "RK45-compiled")
+
+
+def bench_realtime(scenarios: Sequence[str] | None = None, controller: str | None = None,
+                   methods: Sequence[str] = REALTIME_METHODS) -> dict[str, Any]:
+    """Wall time and real-time factor of each scenario on the built-in plant.
+
+    Each scenario runs once per integration method of the plant: ``RK45`` through
+    ``solve_ivp`` (the default) and the same method compiled.
+    """
     from twip.scenarios import SCENARIOS, run_scenario
 
     names = list(scenarios or SCENARIOS)
     entries = []
     with single_thread_blas(), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        for name in names:
-            scenario = SCENARIOS[name]
+        for name, method in ((n, m) for n in names for m in methods):
+            scenario = SCENARIOS[name].replace(plant="builtin",
+                                               plant_settings={"builtin": {"method": method}})
             if controller is not None:
                 scenario = scenario.replace(controller=controller)
             scenario.build_controller().reset()  # compile kernels outside the timing
@@ -347,6 +356,7 @@ def bench_realtime(scenarios: Sequence[str] | None = None, controller: str | Non
             step = run.log["build_time_us"] + run.log["solve_time_us"]
             entries.append({
                 "scenario": name,
+                "plant_method": method,
                 "controller": run.controller.name,
                 "simulated_s": float(run.log.simulated_time),
                 "wall_time_s": wall,
@@ -359,10 +369,12 @@ def bench_realtime(scenarios: Sequence[str] | None = None, controller: str | Non
 
 def realtime_table(report: dict[str, Any]) -> str:
     """Return the realtime report as a markdown table."""
-    lines = ["| scenario | controller | simulated [s] | wall [s] | real-time factor "
-             "| controller step median [µs] |", "|---|---|---:|---:|---:|---:|"]
+    lines = ["| scenario | plant integrator | controller | simulated [s] | wall [s] "
+             "| real-time factor | controller step median [µs] |",
+             "|---|---|---|---:|---:|---:|---:|"]
     for e in report["entries"]:
-        lines.append(f"| {e['scenario']} | {e['controller']} | {e['simulated_s']:.1f} "
+        method = {"RK45": "solve_ivp RK45"}.get(e["plant_method"], e["plant_method"])
+        lines.append(f"| {e['scenario']} | {method} | {e['controller']} | {e['simulated_s']:.1f} "
                      f"| {e['wall_time_s']:.2f} | {e['real_time_factor']:.1f} "
                      f"| {e['step_median_us']:.0f} |")
     m = report["machine"]

@@ -178,7 +178,7 @@ class TWIPModel:
             + 2.0 * p.wheel_diametral_inertia
         )
         self._kxz = p.body_inertia_xx - p.body_inertia_zz + p.body_mass * p.axle_to_com**2
-        self._constants = np.array([
+        self.constants = self._constants = np.array([
             self._R, self._W, self._b, self._mbL, self._mbgL, self._kxz, self._mv, self._J,
             self._yaw0,
         ])
@@ -501,3 +501,73 @@ def state_rate(k, state, tau, pushes):
     out[7] = (dv + half) / R
     out[8] = (dv - half) / R
     return out
+
+
+# Dormand–Prince 5(4), the tableau of MATLAB's ode45 and scipy's RK45
+_DP_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0])
+_DP_A = np.array([
+    [0.0, 0.0, 0.0, 0.0, 0.0],
+    [1 / 5, 0.0, 0.0, 0.0, 0.0],
+    [3 / 40, 9 / 40, 0.0, 0.0, 0.0],
+    [44 / 45, -56 / 15, 32 / 9, 0.0, 0.0],
+    [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0.0],
+    [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656],
+])
+_DP_B = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
+_DP_E = np.array([-71 / 57600, 0.0, 71 / 16695, -71 / 1920, 17253 / 339200, -22 / 525, 1 / 40])
+
+
+@jit
+def integrate_dopri(k, y0, t0, t1, tau, pushes, rtol, atol, first_step):
+    """Integrate :func:`state_rate` from t0 to t1 by adaptive Dormand–Prince 5(4).
+
+    The same tableau, error norm (RMS of the error over ``atol + rtol·max(|y|, |y_new|)``)
+    and step-size control (safety 0.9, factors in [0.2, 10], no growth right after a
+    rejection) as ``scipy.integrate.RK45``, compiled. Returns (y(t1), last accepted
+    step, success).
+    """
+    n = y0.shape[0]
+    y = y0.copy()
+    t = t0
+    h = min(first_step, t1 - t0)
+    K = np.empty((7, n))
+    K[0] = state_rate(k, y, tau, pushes)
+    last = h
+    for _ in range(100000):
+        if t >= t1:
+            return y, last, True
+        h = min(h, t1 - t)
+        rejected = False
+        while True:
+            for s in range(1, 6):
+                stage = y.copy()
+                for j in range(s):
+                    stage += h * _DP_A[s, j] * K[j]
+                K[s] = state_rate(k, stage, tau, pushes)
+            y_new = y.copy()
+            for s in range(6):
+                y_new += h * _DP_B[s] * K[s]
+            K[6] = state_rate(k, y_new, tau, pushes)
+            total = 0.0
+            for i in range(n):
+                e = 0.0
+                for s in range(7):
+                    e += _DP_E[s] * K[s, i]
+                scale = atol + rtol * max(abs(y[i]), abs(y_new[i]))
+                total += (h * e / scale) ** 2
+            norm = np.sqrt(total / n)
+            if norm < 1.0:
+                factor = 10.0 if norm == 0.0 else min(10.0, 0.9 * norm ** -0.2)
+                if rejected:
+                    factor = min(1.0, factor)
+                t = t + h
+                last = h
+                y = y_new
+                K[0] = K[6]
+                h = h * factor
+                break
+            h = h * max(0.2, 0.9 * norm ** -0.2)
+            rejected = True
+            if h < 1e-14 * max(abs(t), 1.0):
+                return y, last, False
+    return y, last, False

@@ -21,7 +21,15 @@ from scipy.integrate import solve_ivp
 
 from twip.disturbances import Push, breakpoints, push_rows
 from twip.exceptions import ParameterError, ShapeError, TwipError
-from twip.model import DQ_SLICE, Q_SLICE, STATE_SIZE, GroundForces, State, TWIPModel
+from twip.model import (
+    DQ_SLICE,
+    Q_SLICE,
+    STATE_SIZE,
+    GroundForces,
+    State,
+    TWIPModel,
+    integrate_dopri,
+)
 from twip.params import RobotParams
 
 FloatArray = NDArray[np.float64]
@@ -133,8 +141,10 @@ def check_state(state: ArrayLike) -> FloatArray:
     return array
 
 
-#: Integration methods of ``solve_ivp`` the plant accepts.
-METHODS: tuple[str, ...] = ("RK45", "DOP853", "RK23", "Radau", "BDF", "LSODA")
+#: Integration methods the plant accepts: ``solve_ivp``'s, and ``"RK45-compiled"``, the
+#: same Dormand–Prince 5(4) method and step control as ``RK45``, compiled (about ten
+#: times faster; agrees with ``solve_ivp`` to the integration tolerance).
+METHODS: tuple[str, ...] = ("RK45", "RK45-compiled", "DOP853", "RK23", "Radau", "BDF", "LSODA")
 
 
 class IntegrationError(TwipError, RuntimeError):
@@ -146,7 +156,8 @@ class TWIPPlant:
 
     Args:
         params: Robot parameters.
-        method: ``solve_ivp`` method, ``"RK45"`` (the paper's ode45) by default.
+        method: ``solve_ivp`` method, ``"RK45"`` (the paper's ode45) by default, or
+            ``"RK45-compiled"``: the same method compiled (see :data:`METHODS`).
         rtol: Relative tolerance of the integrator.
         atol: Absolute tolerance of the integrator.
         saturate: Clip torques to ``±params.max_torque`` as a real motor would.
@@ -225,6 +236,14 @@ class TWIPPlant:
         edges = breakpoints(pushes, t0, t1)
         for a, b in pairwise(edges):
             rows = push_rows(pushes, 0.5 * (a + b))
+            if self.method == "RK45-compiled":
+                first = self._step_size or min(1e-3, b - a)
+                state, step, ok = integrate_dopri(self.model.constants, state, a, b, tau, rows,
+                                                  self.rtol, self.atol, first)
+                if not ok:
+                    raise IntegrationError(f"integration failed on [{a}, {b}] s")
+                self._step_size = float(step)
+                continue
             # start from the last accepted step size: saves solve_ivp's initial-step search
             first = min(self._step_size, b - a) if self._step_size else None
             result = solve_ivp(
