@@ -264,7 +264,7 @@ def test_non_positive_tolerance_raises_parameter_error() -> None:
 
 
 def test_compiled_rk45_agrees_with_solve_ivp() -> None:
-    """The compiled Dormand–Prince plant follows solve_ivp's RK45 to the tolerance, pushes included."""
+    """The compiled Dormand–Prince plant follows solve_ivp's RK45 to the tolerance, with pushes."""
     initial = make_state(0.1, dtheta=(2.0, 1.0), dphi=-0.3)
     push = Push((30.0, 5.0, -4.0), (0.02, 0.03, 1.0), 0.105, 0.1)
     plants = [TWIPPlant(method=m, rtol=1e-9, atol=1e-11) for m in ("RK45", "RK45-compiled")]

@@ -349,7 +349,7 @@ def bench_realtime(scenarios: Sequence[str] | None = None, controller: str | Non
                                                plant_settings={"builtin": {"method": method}})
             if controller is not None:
                 scenario = scenario.replace(controller=controller)
-            scenario.build_controller().reset()  # compile kernels outside the timing
+            run_scenario(scenario.replace(duration=0.05))  # compile and load kernels untimed
             start = time.perf_counter()
             run = run_scenario(scenario)
             wall = time.perf_counter() - start
