@@ -83,9 +83,12 @@ def lqr_gain(model: TWIPModel, period: float) -> np.ndarray:
     return np.linalg.solve(R + B_d.T @ P @ B_d, B_d.T @ P @ A_d)
 
 
-def simulate(params: RobotParams, gain: np.ndarray) -> tuple[float, np.ndarray]:
+def simulate(params: RobotParams, gain: np.ndarray, method: str = "RK45"
+             ) -> tuple[float, np.ndarray]:
     """Run the closed loop for DURATION seconds; return (wall time in [s], final state)."""
-    plant = TWIPPlant(params)
+    plant = TWIPPlant(params, method=method)
+    plant.reset(make_state(INITIAL_PITCH))
+    plant.step([0.0, 0.0], SAMPLING_PERIOD)  # load compiled kernels outside the timing
     observation = plant.reset(make_state(INITIAL_PITCH))
     limit = params.max_torque
     steps = round(DURATION / SAMPLING_PERIOD)
@@ -109,6 +112,7 @@ def main() -> None:
         durations = time_state_derivative(model, args.repetitions)
         gain = lqr_gain(model, SAMPLING_PERIOD)
         wall, final = simulate(params, gain)
+        wall_compiled, final_compiled = simulate(params, gain, "RK45-compiled")
     median, p99 = np.percentile(durations, [50, 99])
     print()
     print(f"{'benchmark':<44} {'value':>12}")
@@ -119,6 +123,11 @@ def main() -> None:
     label = f"TWIPPlant {DURATION:g} s at {1 / SAMPLING_PERIOD:g} Hz, LQR (wall)"
     print(f"{label:<44} {wall:>10.3f} s")
     print(f"{'real-time factor':<44} {DURATION / wall:>11.1f}x")
+    label = "same, plant method RK45-compiled (wall)"
+    print(f"{label:<44} {wall_compiled:>10.3f} s")
+    print(f"{'real-time factor':<44} {DURATION / wall_compiled:>11.1f}x")
+    print(f"{'final state difference, the two methods':<44} "
+          f"{np.max(np.abs(final - final_compiled)):>12.2e}")
     print(f"{'final |phi| [rad]':<44} {abs(final[State.PHI]):>12.2e}")
     print(f"{'final x [m]':<44} {final[State.X]:>12.2e}")
 
