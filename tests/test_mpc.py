@@ -302,7 +302,7 @@ def max_torque_difference(switch: str, solver: str) -> float:
     return worst
 
 
-@pytest.mark.parametrize(("switch", "solver"), agreement_params())
+@pytest.mark.parametrize(("switch", "solver"), list(agreement_params()))
 def test_formulations_give_the_same_torques(switch: str, solver: str) -> None:
     """Condensed (DAQP) and the other solvers give the same torques at 100 random states."""
     tolerance = OSQP_TORQUE_AGREEMENT if solver == "osqp" else TORQUE_AGREEMENT
@@ -458,7 +458,7 @@ def equilibrium_params():
             yield pytest.param(solver, switch, marks=marks, id=f"{solver}-{switch}")
 
 
-@pytest.mark.parametrize(("solver", "switch"), equilibrium_params())
+@pytest.mark.parametrize(("solver", "switch"), list(equilibrium_params()))
 def test_upright_at_rest_stays_at_rest(solver: str, switch: str) -> None:
     """Upright at rest with a zero command: τ ≈ 0, the plan stays at rest on static loads."""
     ctrl = DMDMPC(PARAMS, config_for(solver, **SWITCHES[switch]))
@@ -603,7 +603,7 @@ def fallback_params():
     yield pytest.param(0.07, 0.01, id="0.07/0.01")
 
 
-@pytest.mark.parametrize(("sampling_period", "control_period"), fallback_params())
+@pytest.mark.parametrize(("sampling_period", "control_period"), list(fallback_params()))
 @pytest.mark.parametrize("solver", ["daqp", "clarabel"])
 def test_fallback_replays_the_previous_plan_shifted(solver: str, sampling_period: float,
                                                    control_period: float) -> None:
