@@ -60,6 +60,22 @@ def test_agrees_with_dmd_mpc(controllers, q, dq, x_ref, yaw):
     np.testing.assert_allclose(ours.last.pitch_reference, reference.last.pitch_reference)
 
 
+@pytest.mark.parametrize("switches", [
+    {"model": "matrices"},
+    {"kinematics_form": "position"},
+    {"couple_body_wheels": False, "friction_cone": False, "motor_speed_limit": False},
+])
+def test_both_cvxpy_models_agree_with_dmd_mpc(switches):
+    """The equation-by-equation and the matrix models give DMDMPC's torques, per switch."""
+    ours = CvxpyDMDMPC(PARAMS, CvxpyMPCConfig(**switches))
+    reference = DMDMPC(PARAMS, MPCConfig(**{k: v for k, v in switches.items() if k != "model"}))
+    for q, dq, x_ref, yaw in random_ticks(3, seed=7):
+        tau = ours.step(q, dq, x_ref, yaw)
+        assert ours.last.success
+        np.testing.assert_allclose(tau, reference.step(q, dq, x_ref, yaw),
+                                   atol=TORQUE_TOLERANCE, rtol=0.0)
+
+
 def test_osqp_backend_agrees_on_a_tilt():
     """Dispatched to OSQP (tight tolerances, polished) the torques agree too."""
     config = CvxpyMPCConfig(solver="osqp", tolerance=1e-8)

@@ -185,7 +185,7 @@ DMD_CONFIGURATIONS: tuple[tuple[str, str], ...] = (
 
 def bench_step_time(recording: RecordedLoop | None = None, repeats: int = 3,
                     configurations: Sequence[tuple[str, str]] = DMD_CONFIGURATIONS,
-                    extra: Sequence[tuple[str, Callable[[], Any], bool]] = ()
+                    extra: Sequence[tuple[Any, ...]] = ()
                     ) -> dict[str, Any]:
     """Time every DMD-MPC formulation and solver on the same recorded closed loop.
 
@@ -196,9 +196,10 @@ def bench_step_time(recording: RecordedLoop | None = None, repeats: int = 3,
         recording: The state sequence; by default :func:`record_closed_loop` (10 s).
         repeats: Replays per configuration (all timed; torques from the first).
         configurations: (formulation, solver) pairs of the DMD-MPC.
-        extra: Further (name, factory, same_qp) controllers run through the controller
-            protocol, such as baselines; ``same_qp`` marks those that solve the same QP
-            (24), whose torques are compared with the high-accuracy solve.
+        extra: Further (name, factory, same_qp[, max_ticks]) controllers run through the
+            controller protocol, such as baselines; ``same_qp`` marks those that solve
+            the same QP (24), whose torques are compared with the high-accuracy solve;
+            ``max_ticks`` replays only the first ticks (for the slow cvxpy baselines).
     """
     recording = recording or record_closed_loop()
     default = MPCConfig()
@@ -229,8 +230,9 @@ def bench_step_time(recording: RecordedLoop | None = None, repeats: int = 3,
                 "default": solver == default.solver and formulation == (
                     default.formulation or "condensed"),
             })
-        for name, factory, same_qp in extra:
+        for name, factory, same_qp, *limit in extra:
             controller = factory()
+            count = min(len(recording), limit[0]) if limit else len(recording)
 
             def step_extra(i: int, c: Any = controller) -> tuple[FloatArray, float, float, bool]:
                 tau = c.control(recording.observation(i), recording.reference)
@@ -239,14 +241,15 @@ def bench_step_time(recording: RecordedLoop | None = None, repeats: int = 3,
 
             step_extra(0)
             controller.reset()
-            result = time_replay(step_extra, len(recording), 1 if same_qp else repeats)
+            result = time_replay(step_extra, count, 1 if same_qp else repeats)
             torques = result.pop("torques")
             entries.append({
                 "controller": name,
                 "formulation": getattr(controller, "formulation", "-"),
                 "solver": getattr(controller, "solver_name", "-"), **result,
                 # the torque error only means something for the same QP (24)
-                "max_torque_error": float(np.max(np.abs(torques - exact))) if same_qp else None,
+                "max_torque_error": (float(np.max(np.abs(torques - exact[:count])))
+                                     if same_qp else None),
                 "default": False,
             })
     return {"benchmark": "step-time", "machine": machine_description(),
@@ -286,8 +289,7 @@ def write_report(report: dict[str, Any], out: str | Path, stem: str,
     return folder
 
 
-def baseline_controllers(params: RobotParams | None = None
-                         ) -> list[tuple[str, Callable[[], Any], bool]]:
+def baseline_controllers(params: RobotParams | None = None) -> list[tuple[Any, ...]]:
     """The baselines of the step-time benchmark: (name, factory, solves the same QP)."""
     from twip.controllers import build_controller
 
@@ -301,12 +303,21 @@ def baseline_controllers(params: RobotParams | None = None
     except ImportError:
         pass
     else:
-        out.append(("dmd-mpc-cvxpy", lambda: build_controller("dmd-mpc-cvxpy", params), True))
+        # the same QP rebuilt in cvxpy every step, written equation by equation (what a
+        # user writes first) and from the sparse matrices; 150 ticks each (they are slow)
+        out.append(("dmd-mpc-cvxpy", lambda: build_controller("dmd-mpc-cvxpy", params),
+                    True, 150))
+        out.append(("dmd-mpc-cvxpy (matrices)",
+                    lambda: build_controller("dmd-mpc-cvxpy", params, {"model": "matrices"}),
+                    True, 150))
     return out
 
 
 def speedup_over_cvxpy(report: dict[str, Any]) -> float | None:
-    """Return the cvxpy baseline's median step time over the default's, same run."""
+    """Return the cvxpy baseline's median step time over the default's, same run.
+
+    The baseline is the QP written equation by equation in cvxpy and rebuilt every step.
+    """
     default = next((e for e in report["entries"] if e["default"]), None)
     cvxpy = next((e for e in report["entries"] if e["controller"] == "dmd-mpc-cvxpy"), None)
     if default is None or cvxpy is None:

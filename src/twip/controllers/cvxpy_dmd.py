@@ -1,23 +1,24 @@
 r"""The DMD-MPC as a user would write it first: QP (24) in cvxpy, rebuilt every tick.
 
 Each tick prepares the frozen-pitch model and data exactly as :class:`twip.mpc.DMDMPC`
-does (this class inherits that part), writes them into the sparse form
-:class:`twip.mpc.SparseQP` (every variable of (17); its rows are the initial
-condition (20), the dynamics (21), the kinematics (22), the friction cone (23b) and
-the limits (23c–d)), and then builds a *new* cvxpy problem from that tick's matrices
+does (this class inherits that part) and then builds a *new* cvxpy problem: new
+variables, a new ``cp.Problem``, a fresh canonicalization and a cold solver, the cost
+of a modelling layer with no parameters and no warm start. Two ways of writing it:
 
-.. math::
-    \min_z \tfrac12 z^\top P z + q^\top z \quad\text{s.t.}\quad
-    A_{eq} z = b_{eq}, \;\; A_{up} z \le u_{up}, \;\; A_{lo} z \ge l_{lo},
+- ``model = "equations"`` (the default, what a user writes from the paper): a variable
+  per subsystem and horizon (17), and a constraint per equation: the initial condition
+  (20), the body and wheel dynamics (21) with the discrete matrices of (9), (16), the
+  kinematics (22) in the configured form, the friction cone (23b) and the limits
+  (23c–d); the cost (18) as sums of squares.
+- ``model = "matrices"``: one variable and the matrices of :class:`twip.mpc.SparseQP`,
 
-the rows of :math:`l \le Az \le u` split into equalities (:math:`l = u`) and the finite
-sides of the inequalities (cvxpy should not be handed infinite bounds). New
-``cp.Variable``, ``cp.Problem`` and a fresh canonicalization every tick, and a cold
-solver: the cost of a modelling layer with no parameters and no warm start. Writing
-the matrices rather than the equations one horizon step at a time makes the QP the
-same as DMDMPC's by construction, so any difference in the torques is the solver's;
-the equation-by-equation model costs more to canonicalize, so the build time here is
-a lower bound on that baseline.
+  .. math::
+      \min_z \tfrac12 z^\top P z + q^\top z \quad\text{s.t.}\quad
+      A_{eq} z = b_{eq}, \;\; A_{up} z \le u_{up}, \;\; A_{lo} z \ge l_{lo},
+
+  the same QP by construction, and about ten times cheaper to canonicalize.
+
+Both give DMDMPC's torques (tested), so any difference is the solver's.
 
 Timing (:class:`CvxpyStep`): *build* is the tick preparation, the problem construction
 and cvxpy's compilation (``problem.compilation_time``, canonicalization to the
@@ -44,6 +45,7 @@ from twip.config_io import record_from_dict
 from twip.exceptions import ConfigError, ParameterError, SolverError
 from twip.mpc.config import CONTROLLER_TABLE, MPCConfig
 from twip.mpc.controller import DMDMPC, MPCStep
+from twip.mpc.horizon import TickData
 from twip.mpc.sparse import SparseQP
 from twip.params import RobotParams
 from twip.solvers import QPResult
@@ -51,6 +53,8 @@ from twip.validation import controller_inputs
 
 FloatArray = NDArray[np.float64]
 
+#: How the QP is written in cvxpy (see :class:`CvxpyMPCConfig`).
+CVXPY_MODELS: tuple[str, ...] = ("equations", "matrices")
 #: The solvers cvxpy may dispatch the QP to: twip's sparse solver name -> cvxpy's name.
 CVXPY_SOLVERS: dict[str, str] = {"clarabel": "CLARABEL", "osqp": "OSQP", "piqp": "PIQP"}
 
@@ -77,10 +81,14 @@ class CvxpyMPCConfig(MPCConfig):
             tolerances, OSQP's and PIQP's absolute and relative ones (cvxpy has OSQP
             polish its solution). Tight by default so that the torques agree with
             DMDMPC's.
+        model: ``"equations"`` (the default): the QP written as a user writes it from
+            the paper, a cvxpy variable per subsystem and a constraint per equation
+            (20)–(23); ``"matrices"``: one variable and the sparse form's matrices.
     """
 
     solver: str = "clarabel"
     tolerance: float = 1.0e-9
+    model: str = "equations"
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -90,6 +98,8 @@ class CvxpyMPCConfig(MPCConfig):
         if self.formulation not in (None, "sparse"):
             raise ParameterError("formulation", self.formulation,
                                  "'sparse' or unset: cvxpy is given the sparse form of (24)")
+        if self.model not in CVXPY_MODELS:
+            raise ParameterError("model", self.model, f"one of {', '.join(CVXPY_MODELS)}")
         value = self.tolerance
         if (isinstance(value, bool) or not isinstance(value, (int, float))
                 or not math.isfinite(value) or value <= 0.0):
@@ -200,6 +210,64 @@ class CvxpyDMDMPC(DMDMPC):
             constraints.append(A[lower] @ z >= l[lower])
         return cp.Problem(cp.Minimize(objective), constraints), z
 
+    def build_equations(self, tick: TickData) -> tuple[Any, Any]:
+        """Return a new ``(problem, z)`` with QP (24) written equation by equation.
+
+        ``z`` is an expression laid out like the sparse form's variables, so that the
+        solution is read the same way.
+        """
+        cp, cfg, p = self._cp, self.config, self.params
+        N, R, W = cfg.horizon, p.wheel_radius, p.wheel_distance
+        A_b, B_b, G_b = self.model.body.discrete(tick.phi_c)  # (9)-(10) at φ_c
+        wheel = self.model.wheel  # (16)
+        x_b = cp.Variable((N, 8))  # (17)
+        u_b = cp.Variable((N - 1, 6))
+        x_r, x_l = cp.Variable((N, 6)), cp.Variable((N, 6))
+        f, n = cp.Variable((N - 1, 2)), cp.Variable((N - 1, 2))
+        measured = tick.state
+        constraints = [x_b[0] == measured[:8], x_r[0] == measured[8:14],  # (20)
+                       x_l[0] == measured[14:]]
+        for k in range(N - 1):
+            constraints.append(x_b[k + 1] == A_b @ x_b[k] + B_b @ u_b[k] + G_b)  # (21a)
+            for j, x_j in ((0, x_r), (1, x_l)):  # u_j = [h_j, v_j, τ_j, f_j, n_j] (13)
+                u_j = cp.hstack([u_b[k, j], u_b[k, 2 + j], u_b[k, 4 + j], f[k, j], n[k, j]])
+                constraints.append(x_j[k + 1] == wheel.A_d @ x_j[k] + wheel.B_d @ u_j
+                                   + wheel.G_d)  # (21b)
+        a, b = tick.gain_z, tick.gain_s
+        for k in range(1, N):  # (22), k = 2..N, in the configured form
+            if cfg.kinematics_form == "velocity":
+                constraints += [x_r[k, 4] == 0, x_l[k, 4] == 0,  # (22b)
+                                x_r[k, 3] == R * x_r[k, 5], x_l[k, 3] == R * x_l[k, 5],  # (22d)
+                                x_b[k, 6] == R / W * (x_r[k, 5] - x_l[k, 5]),  # (22f)
+                                x_b[k, 5] == a * x_b[k, 7]]  # (22h)
+                if cfg.couple_body_wheels:
+                    constraints.append(x_b[k, 4] == R / 2 * (x_r[k, 5] + x_l[k, 5])
+                                       + b * x_b[k, 7])  # (22j)
+            else:
+                yaw_offset = measured[2] - R / W * (measured[10] - measured[16])
+                phi_c, L = tick.phi_c, p.axle_to_com
+                constraints += [x_r[k, 1] == 0, x_l[k, 1] == 0,  # (22a)
+                                x_r[k, 0] == R * x_r[k, 2], x_l[k, 0] == R * x_l[k, 2],  # (22c)
+                                x_b[k, 2] == R / W * (x_r[k, 2] - x_l[k, 2]) + yaw_offset,
+                                x_b[k, 1] == L * np.cos(phi_c) + a * (x_b[k, 3] - phi_c)]
+                if cfg.couple_body_wheels:
+                    constraints.append(x_b[k, 0] == R / 2 * (x_r[k, 2] + x_l[k, 2])
+                                       + L * np.sin(phi_c) + b * (x_b[k, 3] - phi_c))  # (22i)
+        if cfg.friction_cone:
+            constraints.append(cp.abs(f) <= p.friction_coefficient * n)  # (23b)
+        constraints += [u_b[:, 4:6] <= p.max_torque, u_b[:, 4:6] >= -p.max_torque]  # (23c)
+        if cfg.motor_speed_limit:  # (23d), k = 2..N
+            for x_j in (x_r, x_l):
+                speed = x_j[1:, 5] - x_b[1:, 7]
+                constraints += [speed <= p.max_motor_speed, speed >= -p.max_motor_speed]
+        w = np.sqrt(np.asarray(cfg.state_weights))
+        cost = cp.sum_squares(cp.multiply(x_b - tick.reference, w[None, :]))  # (18)
+        cost += cfg.torque_weight * cp.sum_squares(u_b[:, 4:6])
+        cost += cfg.load_split_weight * cp.sum_squares(u_b[:, 2] - u_b[:, 3])
+        z = cp.hstack([cp.vec(cp.hstack([x_b, x_r, x_l]).T, order="F"),
+                       cp.vec(cp.hstack([u_b, f, n]).T, order="F")])
+        return cp.Problem(cp.Minimize(cost), constraints), z
+
     def step(self, q: ArrayLike, dq: ArrayLike, x_ref: ArrayLike, yaw: float | None = None
              ) -> FloatArray:
         """Build and solve QP (24) in cvxpy; return the torques ``[τ_r, τ_l]`` in [N·m].
@@ -219,9 +287,13 @@ class CvxpyDMDMPC(DMDMPC):
         start = time.perf_counter()
         q, dq, x_ref, yaw = controller_inputs(q, dq, x_ref, yaw, self.config.horizon)
         tick = self._tick(q, dq, x_ref, yaw)
-        self.sparse.update(tick)
+        if self.config.model == "matrices":
+            self.sparse.update(tick)
         prepared = time.perf_counter()
-        problem, z = self.build_problem()
+        if self.config.model == "matrices":
+            problem, z = self.build_problem()
+        else:
+            problem, z = self.build_equations(tick)
         constructed = time.perf_counter()
         try:
             problem.solve(**self._options)
