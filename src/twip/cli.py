@@ -363,12 +363,28 @@ def build_scenario_plant(scenario: Scenario) -> Any:
         raise ConfigError(f"plant {scenario.plant!r} is unavailable: {exc}") from exc
 
 
+def _warm_up(scenario: Scenario, plant: Any, controller: Any, err: TextIO, *,
+             quiet: bool) -> None:
+    """One untimed tick, so that the run's wall time excludes the one-off numba compilation.
+
+    The run resets the plant and the controller, so this leaves no trace in the results.
+    """
+    start = time.perf_counter()
+    observation = plant.reset(scenario.initial_state())
+    tau = controller.control(observation, scenario.build_reference(scenario.build_params()))
+    plant.step(tau, controller.control_period)
+    controller.reset()
+    if not quiet and time.perf_counter() - start > 2.0:
+        err.write("twip: compiled the numba kernels (first run only; cached on disk)\n")
+
+
 def command_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     """Run a scenario and write its outputs (and the video with ``--video``)."""
     scenario = resolve_scenario(args)
     video = resolve_video(args, scenario) if args.video is not None else None
     controller = scenario.build_controller()  # unknown settings fail before the run
     plant = build_scenario_plant(scenario)
+    _warm_up(scenario, plant, controller, err, quiet=args.quiet)
     recorder = None
     if video is not None:
         _, fps, width, height = video
