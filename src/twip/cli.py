@@ -45,6 +45,7 @@ from twip.scenarios import (
     get_scenario,
     run_scenario,
 )
+from twip.simulation import Observation, TWIPPlant
 
 #: QP solvers ``--solver`` accepts when ``twip.solvers`` (SOLVERS) cannot be imported.
 QP_SOLVERS: tuple[str, ...] = ("daqp", "osqp", "piqp", "clarabel", "quadprog")
@@ -370,10 +371,12 @@ def _warm_up(scenario: Scenario, plant: Any, controller: Any, err: TextIO, *,
     The run resets the plant and the controller, so this leaves no trace in the results.
     """
     start = time.perf_counter()
-    observation = plant.reset(scenario.initial_state())
+    observation = Observation(time=0.0, state=scenario.initial_state())
     tau = controller.control(observation, scenario.build_reference(scenario.build_params()))
-    plant.step(tau, controller.control_period)
     controller.reset()
+    if isinstance(plant, TWIPPlant):  # its right-hand side is compiled too
+        plant.reset(observation.state)
+        plant.step(tau, controller.control_period)
     if not quiet and time.perf_counter() - start > 2.0:
         err.write("twip: compiled the numba kernels (first run only; cached on disk)\n")
 
