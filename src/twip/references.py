@@ -106,10 +106,15 @@ class Profile:
 
     def integral(self, t: ArrayLike) -> FloatArray:
         """Return the exact integral of the profile from 0 to ``t`` in [s] (units·s)."""
+        return self.value_and_integral(t)[1]
+
+    def value_and_integral(self, t: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """Return the profile and its integral from 0 at times ``t`` in [s], in one pass."""
         t, index, since = self._locate(t)
-        y, slope, cum = self._y, self._slope, self._cum  # type: ignore[attr-defined]
-        inside = cum[index] + (y[index] + 0.5 * slope[index] * since) * since
-        return np.where(t < self._t[0], y[0] * t, inside)  # type: ignore[attr-defined]
+        y, slope, cum = self._y[index], self._slope[index], self._cum[index]  # type: ignore[attr-defined]
+        value = y + slope * since
+        inside = cum + 0.5 * (y + value) * since
+        return value, np.where(t < self._t[0], self._y[0] * t, inside)  # type: ignore[attr-defined]
 
     @property
     def change_times(self) -> tuple[float, ...]:
@@ -156,11 +161,10 @@ class CommandReference:
         del state
         times = np.asarray(times, dtype=np.float64)
         out = np.zeros((len(times), len(Body)))
-        out[:, Body.S] = self.forward_velocity.integral(times)
+        out[:, Body.DS], out[:, Body.S] = self.forward_velocity.value_and_integral(times)
         out[:, Body.Z] = self.com_height
-        out[:, Body.PSI] = self.initial_yaw + self.yaw_rate.integral(times)
-        out[:, Body.DS] = self.forward_velocity(times)
-        out[:, Body.DPSI] = self.yaw_rate(times)
+        out[:, Body.DPSI], yaw = self.yaw_rate.value_and_integral(times)
+        out[:, Body.PSI] = self.initial_yaw + yaw
         return out
 
 
