@@ -150,15 +150,6 @@ class CondensedQP:
         """Return the stacked inputs (N−1, 10) of a solution ξ."""
         return self.u_bar + xi.reshape(self.steps, self.free_count) @ self.N.T
 
-    def torques(self, xi: FloatArray) -> FloatArray:
-        """Return the planned torques (N−1, 2) in [N·m] of a solution ξ."""
-        return xi.reshape(self.steps, self.free_count)[:, :2]
-
-    def shift(self, xi: FloatArray) -> FloatArray:
-        """Return ξ shifted one step ahead (the last step repeated), for warm starts."""
-        blocks = xi.reshape(self.steps, self.free_count)
-        return np.vstack([blocks[1:], blocks[-1:]]).reshape(-1)
-
 
 
 def condense(acc, K, x1, reference, F_free, F_rest, F_all, gravity, velocity_index, gamma,
