@@ -103,7 +103,8 @@ def _require(module: str, extra: str) -> Any:
 
 
 class DaqpSolver:
-    """DAQP, a dual active-set solver for small dense QPs (warm-started by active set)."""
+    """DAQP, a dual active-set solver for small dense QPs (solved cold each tick: its setup,
+    which factorizes H, is part of the solve time; the iterations are few)."""
 
     name = "daqp"
 
