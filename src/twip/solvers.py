@@ -103,8 +103,11 @@ def _require(module: str, extra: str) -> Any:
 
 
 class DaqpSolver:
-    """DAQP, a dual active-set solver for small dense QPs (solved cold each tick: its setup,
-    which factorizes H, is part of the solve time; the iterations are few)."""
+    """DAQP, a dual active-set solver for small dense QPs.
+
+    Each tick is solved cold: the setup, which factorizes H, is part of the solve time,
+    and the iterations are few.
+    """
 
     name = "daqp"
 
