@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 import numpy as np
 
@@ -28,7 +28,7 @@ def jit(function: F) -> F:
         import numba
     except ImportError:  # pragma: no cover - numba is a dependency
         return function
-    return numba.njit(cache=True)(function)  # type: ignore[no-any-return]
+    return cast(F, numba.njit(cache=True)(function))
 
 
 def _matmul_loops(A, B):

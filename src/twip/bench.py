@@ -131,7 +131,8 @@ def record_closed_loop(duration: float = 10.0, params: RobotParams | None = None
     elapsed = controller.config.sampling_period * np.arange(controller.config.horizon)
     times, states, refs = [], [], []
     for _ in range(ticks):
-        x_ref = reference.body_reference(obs.time + elapsed, obs.state)
+        x_ref = reference.body_reference(np.asarray(obs.time + elapsed, dtype=np.float64),
+                                         obs.state)
         times.append(obs.time)
         states.append(obs.state)
         refs.append(x_ref)
@@ -158,13 +159,13 @@ def time_replay(step: Callable[[int], tuple[FloatArray, float, float, bool]],
                 failures += not ok
             build.append(b)
             solve.append(s)
-    b, s = np.array(build), np.array(solve)
-    total = b + s
+    build_us, solve_us = np.array(build), np.array(solve)
+    total = build_us + solve_us
     return {
-        "build_median_us": float(np.median(b)),
-        "build_p99_us": float(np.percentile(b, 99)),
-        "solve_median_us": float(np.median(s)),
-        "solve_p99_us": float(np.percentile(s, 99)),
+        "build_median_us": float(np.median(build_us)),
+        "build_p99_us": float(np.percentile(build_us, 99)),
+        "solve_median_us": float(np.median(solve_us)),
+        "solve_p99_us": float(np.percentile(solve_us, 99)),
         "total_median_us": float(np.median(total)),
         "total_p99_us": float(np.percentile(total, 99)),
         "failures": int(failures),
@@ -294,7 +295,7 @@ def baseline_controllers(params: RobotParams | None = None) -> list[tuple[Any, .
     from twip.controllers import build_controller
 
     params = params or RobotParams()
-    out: list[tuple[str, Callable[[], Any], bool]] = [
+    out: list[tuple[Any, ...]] = [
         ("lqr", lambda: build_controller("lqr", params), False),
         ("wholebody-mpc", lambda: build_controller("wholebody-mpc", params), False),
     ]

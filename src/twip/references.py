@@ -114,7 +114,9 @@ class Profile:
         y, slope, cum = self._y[index], self._slope[index], self._cum[index]  # type: ignore[attr-defined]
         value = y + slope * since
         inside = cum + 0.5 * (y + value) * since
-        return value, np.where(t < self._t[0], self._y[0] * t, inside)  # type: ignore[attr-defined]
+        before = self._y[0] * t  # type: ignore[attr-defined]
+        integral = np.where(t < self._t[0], before, inside)  # type: ignore[attr-defined]
+        return np.asarray(value, dtype=np.float64), np.asarray(integral, dtype=np.float64)
 
     @property
     def change_times(self) -> tuple[float, ...]:

@@ -221,25 +221,28 @@ class TWIPPlant:
             IntegrationError: If the integrator fails.
         """
         try:
-            tau = np.array(tau, dtype=np.float64)
+            torque = np.array(tau, dtype=np.float64)
         except (TypeError, ValueError):
             raise ShapeError(f"torques {tau!r}: expected 2 numbers [tau_r, tau_l] in N·m") from None
-        if tau.shape != (2,) or not np.all(np.isfinite(tau)):
-            raise ShapeError(f"torques {tau!r}: expected 2 finite numbers [tau_r, tau_l] in N·m")
+        if torque.shape != (2,) or not np.all(np.isfinite(torque)):
+            raise ShapeError(
+                f"torques {torque!r}: expected 2 finite numbers [tau_r, tau_l] in N·m"
+            )
         if not duration > 0:
             raise ParameterError("duration", duration, "a step duration > 0 s")
         if self.saturate:
             limit = self.params.max_torque
-            tau = np.clip(tau, -limit, limit)
+            torque = np.clip(torque, -limit, limit)
+        tau = torque
         t0, t1 = self._time, self._time + duration
         state = self._state
         edges = breakpoints(pushes, t0, t1)
         for a, b in pairwise(edges):
             rows = push_rows(pushes, 0.5 * (a + b))
             if self.method == "RK45-compiled":
-                first = self._step_size or min(1e-3, b - a)
+                initial_step = self._step_size or min(1e-3, b - a)
                 state, step, ok = integrate_dopri(self.model.constants, state, a, b, tau, rows,
-                                                  self.rtol, self.atol, first)
+                                                  self.rtol, self.atol, initial_step)
                 if not ok:
                     raise IntegrationError(f"integration failed on [{a}, {b}] s")
                 self._step_size = float(step)

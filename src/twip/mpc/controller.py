@@ -286,7 +286,7 @@ class DMDMPC:
 
     def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
         """Controller protocol: sample the reference over the horizon and :meth:`step`."""
-        times = observation.time + self._elapsed
+        times = np.asarray(observation.time + self._elapsed, dtype=np.float64)
         x_ref = reference.body_reference(times, observation.state)
         return self.step(observation.q, observation.dq, x_ref, yaw=observation.psi)
 

@@ -47,7 +47,7 @@ def mismatch_schedule(form: str, steps: int) -> FloatArray:
         gamma = np.zeros(steps)
         gamma[0] = 1.0
         return gamma
-    return 2.0 * (-1.0) ** np.arange(steps)
+    return np.asarray(2.0 * (-1.0) ** np.arange(steps), dtype=np.float64)
 
 
 @jit

@@ -41,7 +41,8 @@ class _Triplets:
         self.vals: list[FloatArray] = []
         self.count = 0
 
-    def add(self, rows: NDArray[np.intp], cols: NDArray[np.intp], vals: FloatArray) -> slice:
+    def add(self, rows: NDArray[np.intp], cols: NDArray[np.intp], vals: FloatArray | float
+            ) -> slice:
         rows, cols = np.asarray(rows).ravel(), np.asarray(cols).ravel()
         vals = np.broadcast_to(np.asarray(vals, dtype=np.float64), rows.shape).ravel()
         self.rows.append(rows)
