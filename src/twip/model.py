@@ -135,7 +135,8 @@ def push_array(force: ArrayLike | None, point: ArrayLike | None, com_height: flo
         p = np.atleast_2d(np.asarray(point, dtype=np.float64))
     if f.ndim != 2 or f.shape[1] != 3 or p.shape != f.shape:
         raise ShapeError(
-            f"push force of shape {f.shape} and point of shape {p.shape}: "
+            f"push force of shape {np.asarray(force).shape} and point of shape "
+            f"{() if point is None else np.asarray(point).shape}: "
             "expected (3,) each, or (k, 3) each for k simultaneous pushes"
         )
     if not (np.all(np.isfinite(f)) and np.all(np.isfinite(p))):
