@@ -61,12 +61,18 @@ class EnvelopeCase:
     settings: dict[str, Any] = field(default_factory=dict)
 
 
-#: The controllers compared by default: the paper's MPC, its friction-limited pitch
-#: reference, the LQR and the whole-body MPC baselines.
+#: The controllers compared by default: the paper's MPC, two variants (the friction-limited
+#: pitch reference, and a finer prediction step), the LQR and the whole-body MPC baselines.
 DEFAULT_CASES: tuple[EnvelopeCase, ...] = (
     EnvelopeCase("dmd-mpc", "dmd-mpc"),
     EnvelopeCase("dmd-mpc, friction-limited (19)", "dmd-mpc",
                  {"pitch_reference_limit": "friction"}),
+    # a finer prediction step, same 0.5 s look-ahead: with Δt = 0.1 s each planned torque
+    # is held for 0.1 s in the model, so the motor-speed rows (23d) cut the torque about
+    # 100 ms early at every tick (the plan is re-made every 10 ms) and the robot cannot
+    # gain the pitch-back rate it needs to brake after pushes above 180 N
+    EnvelopeCase("dmd-mpc, dt = 0.05 s (N = 11)", "dmd-mpc",
+                 {"sampling_period": 0.05, "horizon": 11}),
     EnvelopeCase("lqr", "lqr"),
     EnvelopeCase("wholebody-mpc", "wholebody-mpc"),
 )
