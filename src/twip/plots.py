@@ -443,8 +443,9 @@ def plot_push_envelope(report: dict[str, Any], path: str | Path | None = None) -
                     "o", markersize=8, markerfacecolor="none", color=color)
             failed = [t for t in trials if not t["survived"]]
             if failed:
-                ax.plot([failed[0]["magnitude"]], [0.0], "x", color=color, markersize=9,
-                        markeredgewidth=2)
+                # staggered so that two controllers failing at the same push both show
+                ax.plot([failed[0]["magnitude"]], [0.08 * index], "x", color=color,
+                        markersize=9, markeredgewidth=2)
         ax.set_title(f"{direction} push at the top of the body")
         ax.set_xlabel("push magnitude for 100 ms [N]")
         ax.grid(True, alpha=0.3)
