@@ -18,6 +18,7 @@ control tick only rescales the acceleration rows of :math:`B`.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -83,9 +84,9 @@ def double_integrator(positions: int) -> FloatArray:
     return A
 
 
-def zoh_discretize(A: FloatArray, B: FloatArray, G: FloatArray, dt: float) -> tuple[
-    FloatArray, FloatArray, FloatArray
-]:
+def zoh_discretize(A: FloatArray, B: FloatArray, G: FloatArray, dt: float,
+                   exponential: Callable[[FloatArray], FloatArray] = expm
+                   ) -> tuple[FloatArray, FloatArray, FloatArray]:
     r"""Return the exact zero-order-hold discretization (10) by one augmented expm.
 
     .. math::
@@ -97,13 +98,14 @@ def zoh_discretize(A: FloatArray, B: FloatArray, G: FloatArray, dt: float) -> tu
         B: (n, m) input matrix.
         G: (n,) constant term.
         dt: Sampling period Δt in [s].
+        exponential: The matrix exponential to use (scipy's ``expm`` by default).
     """
     n, m = B.shape
     block = np.zeros((n + m + 1, n + m + 1))
     block[:n, :n] = A
     block[:n, n : n + m] = B
     block[:n, -1] = G
-    exp = expm(block * dt)
+    exp = exponential(block * dt)
     return exp[:n, :n], exp[:n, n : n + m], exp[:n, -1]
 
 

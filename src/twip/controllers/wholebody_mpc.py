@@ -59,6 +59,7 @@ from numpy.typing import ArrayLike, NDArray
 from twip._jit import jit
 from twip.config_io import record_from_dict, record_to_dict
 from twip.control import StepInfo
+from twip.decomposition import zoh_discretize
 from twip.exceptions import ParameterError, SolverError
 from twip.mpc.config import POSITION_REFERENCES
 from twip.params import RobotParams
@@ -397,13 +398,7 @@ def discretize_affine(A: FloatArray, B: FloatArray, c: FloatArray, dt: float
         c: (n,) affine term.
         dt: Sampling period Δt in [s].
     """
-    n, m = B.shape
-    block = np.zeros((n + m + 1, n + m + 1))
-    block[:n, :n] = A
-    block[:n, n : n + m] = B
-    block[:n, -1] = c
-    exponential = matrix_exponential(block * dt)
-    return exponential[:n, :n], exponential[:n, n : n + m], exponential[:n, -1]
+    return zoh_discretize(A, B, c, dt, exponential=matrix_exponential)
 
 
 @jit
