@@ -13,11 +13,12 @@ import math
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 from twip.exceptions import ConfigError
 
 T = TypeVar("T")
+R = TypeVar("R", bound="ConfigRecord")
 
 
 def record_to_dict(record: Any) -> dict[str, Any]:
@@ -96,3 +97,31 @@ def write_toml(path: str | Path, document: Mapping[str, Any]) -> None:
     import tomli_w
 
     Path(path).write_text(tomli_w.dumps(dict(document)))
+
+
+class ConfigRecord:
+    """Mixin of the frozen settings dataclasses: copy with changes, and dict/TOML tables.
+
+    Subclasses set :attr:`TABLE`, the name of their table in a configuration file (used
+    in error messages).
+    """
+
+    TABLE: ClassVar[str] = ""
+
+    def replace(self: R, **changes: Any) -> R:
+        """Return a copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)  # type: ignore[type-var]
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the fields as a TOML-friendly dict (``None`` left out)."""
+        return record_to_dict(self)
+
+    @classmethod
+    def from_dict(cls: type[R], mapping: Mapping[str, Any]) -> R:
+        """Build the record from a mapping; missing keys take the defaults.
+
+        Raises:
+            ConfigError: On an unknown key.
+            ParameterError: On an invalid value.
+        """
+        return record_from_dict(cls, mapping, where=f"[{cls.TABLE}]" if cls.TABLE else "")

@@ -11,9 +11,8 @@ import math
 import numbers
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
-from twip.config_io import read_toml, record_from_dict, record_to_dict, write_toml
+from twip.config_io import ConfigRecord, read_toml, write_toml
 from twip.exceptions import ParameterError
 
 #: TOML table that holds the robot parameters in a configuration file.
@@ -21,7 +20,7 @@ ROBOT_TABLE: str = "robot"
 
 
 @dataclass(frozen=True)
-class RobotParams:
+class RobotParams(ConfigRecord):
     """Parameters of the robot, in SI units, validated when constructed.
 
     Attributes:
@@ -67,6 +66,8 @@ class RobotParams:
     max_torque: float = 12.0
     max_motor_speed: float = 35.0
 
+    TABLE = ROBOT_TABLE
+
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
@@ -109,25 +110,6 @@ class RobotParams:
     def total_mass(self) -> float:
         """Mass of the whole robot, body and two wheels, in [kg]."""
         return self.body_mass + 2.0 * self.wheel_mass
-
-    def replace(self, **changes: Any) -> RobotParams:
-        """Return a copy with some fields changed (validated again)."""
-        return dataclasses.replace(self, **changes)
-
-    # --- files -------------------------------------------------------------------
-    def to_dict(self) -> dict[str, float]:
-        """Return the parameters as a plain dict of floats."""
-        return record_to_dict(self)
-
-    @classmethod
-    def from_dict(cls, mapping: dict[str, Any]) -> RobotParams:
-        """Build parameters from a dict; missing keys take the defaults.
-
-        Raises:
-            ConfigError: On an unknown key.
-            ParameterError: On an invalid value.
-        """
-        return record_from_dict(cls, mapping, where=f"[{ROBOT_TABLE}]")
 
     def to_toml(self, path: str | Path) -> None:
         """Write the parameters to ``path`` as a TOML file with a ``[robot]`` table."""

@@ -41,9 +41,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from twip.config_io import record_from_dict
 from twip.exceptions import ConfigError, ParameterError, SolverError
-from twip.mpc.config import CONTROLLER_TABLE, MPCConfig
+from twip.mpc.config import MPCConfig
 from twip.mpc.controller import DMDMPC, MPCStep
 from twip.mpc.horizon import TickData
 from twip.mpc.sparse import SparseQP
@@ -105,15 +104,6 @@ class CvxpyMPCConfig(MPCConfig):
                 or not math.isfinite(value) or value <= 0.0):
             raise ParameterError("tolerance", value, "a finite number > 0")
         object.__setattr__(self, "tolerance", float(value))
-
-    def replace(self, **changes: Any) -> CvxpyMPCConfig:
-        """Return a copy with some fields changed (validated again)."""
-        return dataclasses.replace(self, **changes)
-
-    @classmethod
-    def from_dict(cls, mapping: dict[str, Any]) -> CvxpyMPCConfig:
-        """Build settings from a dict; missing keys take the defaults."""
-        return record_from_dict(cls, mapping, where=f"[{CONTROLLER_TABLE}]")
 
     def solver_options(self) -> dict[str, Any]:
         """Return the keyword arguments of ``problem.solve`` for :attr:`solver`."""

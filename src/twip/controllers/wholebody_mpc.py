@@ -45,7 +45,6 @@ A failed QP falls back to the previous plan, shifted by the time since it was ma
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 import warnings
@@ -57,7 +56,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from twip._jit import jit
-from twip.config_io import record_from_dict, record_to_dict
+from twip.config_io import ConfigRecord
 from twip.control import StepInfo
 from twip.decomposition import zoh_discretize
 from twip.exceptions import ParameterError, SolverError
@@ -96,7 +95,7 @@ def _dense_solver_names() -> tuple[str, ...]:
 
 
 @dataclass(frozen=True)
-class WholeBodyMPCConfig:
+class WholeBodyMPCConfig(ConfigRecord):
     r"""Settings of :class:`WholeBodyMPC`; the defaults are those of the DMD-MPC.
 
     Attributes:
@@ -133,6 +132,8 @@ class WholeBodyMPCConfig:
     motor_speed_limit: bool = True
     solver: str = "daqp"
     strict: bool = False
+
+    TABLE = WHOLEBODY_TABLE
 
     def __post_init__(self) -> None:
         def number(name: str, positive: bool = True) -> None:
@@ -178,23 +179,6 @@ class WholeBodyMPCConfig:
                 f"at least the control period ({self.control_period} s)",
             )
 
-    def replace(self, **changes: Any) -> WholeBodyMPCConfig:
-        """Return a copy with some fields changed (validated again)."""
-        return dataclasses.replace(self, **changes)
-
-    def to_dict(self) -> dict[str, Any]:
-        """Return the settings as a TOML-friendly dict (``None`` left out)."""
-        return record_to_dict(self)
-
-    @classmethod
-    def from_dict(cls, mapping: dict[str, Any]) -> WholeBodyMPCConfig:
-        """Build settings from a dict; missing keys take the defaults.
-
-        Raises:
-            ConfigError: On an unknown key.
-            ParameterError: On an invalid value.
-        """
-        return record_from_dict(cls, mapping, where=f"[{WHOLEBODY_TABLE}]")
 
 
 class FullOrderLinearization:

@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any
 
-from twip.config_io import record_from_dict, record_to_dict
+from twip.config_io import ConfigRecord
 from twip.exceptions import ParameterError
 
 #: TOML table that holds the controller settings in a configuration file.
@@ -20,7 +18,7 @@ POSITION_REFERENCES: tuple[str, ...] = ("absolute", "relative")
 
 
 @dataclass(frozen=True)
-class MPCConfig:
+class MPCConfig(ConfigRecord):
     r"""Settings of :class:`twip.mpc.DMDMPC`.
 
     Attributes:
@@ -92,6 +90,8 @@ class MPCConfig:
     formulation: str | None = None
     strict: bool = False
 
+    TABLE = CONTROLLER_TABLE
+
     def __post_init__(self) -> None:
         def number(name: str, positive: bool = True) -> None:
             value = getattr(self, name)
@@ -154,15 +154,3 @@ class MPCConfig:
                 f"at least the control period ({self.control_period} s)",
             )
 
-    def replace(self, **changes: Any) -> MPCConfig:
-        """Return a copy with some fields changed (validated again)."""
-        return dataclasses.replace(self, **changes)
-
-    def to_dict(self) -> dict[str, Any]:
-        """Return the settings as a TOML-friendly dict (``None`` left out)."""
-        return record_to_dict(self)
-
-    @classmethod
-    def from_dict(cls, mapping: dict[str, Any]) -> MPCConfig:
-        """Build settings from a dict; missing keys take the defaults."""
-        return record_from_dict(cls, mapping, where=f"[{CONTROLLER_TABLE}]")
