@@ -60,7 +60,8 @@ from twip.config_io import ConfigRecord
 from twip.control import StepInfo
 from twip.decomposition import zoh_discretize
 from twip.exceptions import ParameterError, SolverError
-from twip.mpc.config import POSITION_REFERENCES
+from twip.mpc.config import check_horizon_settings
+from twip.mpc.horizon import fill_body_reference, pitch_settings
 from twip.params import RobotParams
 from twip.references import BODY_STATE_SIZE, Body, ReferenceGenerator
 from twip.simulation import Observation
@@ -127,7 +128,7 @@ class WholeBodyMPCConfig(ConfigRecord):
     pitch_gain_p: float = 0.3
     pitch_gain_d: float = 0.3
     pitch_reference: bool = True
-    pitch_reference_limit: float | None = None
+    pitch_reference_limit: float | str | None = None
     position_reference: str = "relative"
     motor_speed_limit: bool = True
     solver: str = "daqp"
@@ -136,48 +137,11 @@ class WholeBodyMPCConfig(ConfigRecord):
     TABLE = WHOLEBODY_TABLE
 
     def __post_init__(self) -> None:
-        def number(name: str, positive: bool = True) -> None:
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ParameterError(name, value, "a real number")
-            if not math.isfinite(value) or (value <= 0 if positive else value < 0):
-                bound = "> 0" if positive else ">= 0"
-                raise ParameterError(name, value, f"a finite number {bound}")
-            object.__setattr__(self, name, float(value))
-
-        if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or self.horizon < 2:
-            raise ParameterError("horizon", self.horizon, "an integer N >= 2 (states k = 1..N)")
-        for name in ("sampling_period", "control_period", "torque_weight"):
-            number(name)
-        for name in ("pitch_gain_p", "pitch_gain_d"):
-            number(name, positive=False)
-        if self.pitch_reference_limit is not None:
-            number("pitch_reference_limit")
-        try:
-            weights = tuple(float(w) for w in self.state_weights)
-        except (TypeError, ValueError):
-            raise ParameterError("state_weights", self.state_weights, "8 numbers >= 0") from None
-        if len(weights) != BODY_STATE_SIZE or not all(math.isfinite(w) and w >= 0 for w in weights):
-            raise ParameterError(
-                "state_weights", self.state_weights,
-                "8 finite numbers >= 0 for [s_b, z_b, psi, phi, ds_b, dz_b, dpsi, dphi]",
-            )
-        object.__setattr__(self, "state_weights", weights)
-        if self.position_reference not in POSITION_REFERENCES:
-            raise ParameterError("position_reference", self.position_reference,
-                                 f"one of {', '.join(POSITION_REFERENCES)}")
-        for name in ("pitch_reference", "motor_speed_limit", "strict"):
-            if not isinstance(getattr(self, name), bool):
-                raise ParameterError(name, getattr(self, name), "true or false")
+        check_horizon_settings(self)
         dense = _dense_solver_names()
         if self.solver not in dense:
             raise ParameterError("solver", self.solver,
                                  f"a dense QP solver for the condensed QP: {', '.join(dense)}")
-        if self.sampling_period < self.control_period:
-            raise ParameterError(
-                "sampling_period", self.sampling_period,
-                f"at least the control period ({self.control_period} s)",
-            )
 
 
 
@@ -558,6 +522,7 @@ class WholeBodyMPC:
         steps = cfg.horizon - 1
         self.steps = steps
         self._elapsed = cfg.sampling_period * np.arange(cfg.horizon)
+        self._pitch_settings = pitch_settings(cfg, self.params)
         self._weights = np.asarray(cfg.state_weights)
         n, nx = INPUT_SIZE * steps, REDUCED_SIZE
         # motor speeds θ̇_j − φ̇ (23d)
@@ -622,22 +587,13 @@ class WholeBodyMPC:
             x_ref: Body reference (N, 8) for k = 1..N.
             yaw: Measured yaw ψ in [rad], or None.
         """
-        cfg, p = self.config, self.params
+        p = self.params
         phi, dphi = float(q[0]), float(dq[0])
         half, L = 0.5 * p.wheel_radius, p.axle_to_com
         s_b = half * float(q[1] + q[2]) + L * math.sin(phi)  # (4c)
         ds_b = half * float(dq[1] + dq[2]) + L * math.cos(phi) * dphi
-        reference = x_ref.copy()
-        if cfg.position_reference == "relative":
-            reference[:, Body.S] += s_b - reference[0, Body.S]
-        if cfg.pitch_reference:  # eq. (19)
-            pitch = cfg.pitch_gain_p * (
-                reference[:, Body.S] - s_b - ds_b * self._elapsed
-            ) + cfg.pitch_gain_d * (reference[:, Body.DS] - ds_b)
-            if cfg.pitch_reference_limit is not None:
-                np.clip(pitch, -cfg.pitch_reference_limit, cfg.pitch_reference_limit, out=pitch)
-            reference[:, Body.PHI] = pitch
-        return reference
+        return fill_body_reference(np.empty_like(x_ref), x_ref, s_b, ds_b, self._elapsed,
+                                   self._pitch_settings)  # (19), shared with the DMD-MPC
 
     def update_qp(self, x0: FloatArray, reference: FloatArray, yaw: float | None) -> None:
         """Linearize at ``x0`` and the previous torques, discretize and condense in place.

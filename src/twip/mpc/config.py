@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 from twip.config_io import ConfigRecord
 from twip.exceptions import ParameterError
@@ -93,64 +94,83 @@ class MPCConfig(ConfigRecord):
     TABLE = CONTROLLER_TABLE
 
     def __post_init__(self) -> None:
-        def number(name: str, positive: bool = True) -> None:
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ParameterError(name, value, "a real number")
-            if not math.isfinite(value) or (value <= 0 if positive else value < 0):
-                bound = "> 0" if positive else ">= 0"
-                raise ParameterError(name, value, f"a finite number {bound}")
-            object.__setattr__(self, name, float(value))
-
-        if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or self.horizon < 2:
-            raise ParameterError("horizon", self.horizon, "an integer N >= 2 (states k = 1..N)")
+        check_horizon_settings(self)
         if (isinstance(self.linearization_samples, bool)
                 or not isinstance(self.linearization_samples, int)
                 or self.linearization_samples < 2):
             raise ParameterError("linearization_samples", self.linearization_samples,
                                  "an integer >= 2")
-        for name in ("sampling_period", "control_period", "linearization_radius"):
-            number(name)
-        for name in ("torque_weight", "load_split_weight"):
-            number(name)
-        for name in ("pitch_gain_p", "pitch_gain_d"):
-            number(name, positive=False)
-        limit = self.pitch_reference_limit
-        if limit is not None and limit != "friction":
-            if isinstance(limit, bool) or not isinstance(limit, (int, float)) or not (
-                    math.isfinite(limit) and limit > 0):
-                raise ParameterError("pitch_reference_limit", limit,
-                                     "a lean > 0 in rad, \"friction\" for atan(mu_s), or unset")
-            object.__setattr__(self, "pitch_reference_limit", float(limit))
-        try:
-            weights = tuple(float(w) for w in self.state_weights)
-        except (TypeError, ValueError):
-            raise ParameterError("state_weights", self.state_weights, "8 numbers >= 0") from None
-        if len(weights) != 8 or not all(math.isfinite(w) and w >= 0 for w in weights):
-            raise ParameterError(
-                "state_weights", self.state_weights,
-                "8 finite numbers >= 0 for [s_b, z_b, psi, phi, ds_b, dz_b, dpsi, dphi]",
-            )
-        object.__setattr__(self, "state_weights", weights)
+        for name in ("linearization_radius", "load_split_weight"):
+            _number(self, name)
         if self.formulation is not None and self.formulation not in FORMULATIONS:
             raise ParameterError("formulation", self.formulation,
                                  f"one of {', '.join(FORMULATIONS)}, or unset")
         for name, choices in (
             ("linearization", LINEARIZATIONS),
             ("kinematics_form", KINEMATICS_FORMS),
-            ("position_reference", POSITION_REFERENCES),
         ):
             if getattr(self, name) not in choices:
                 raise ParameterError(name, getattr(self, name), f"one of {', '.join(choices)}")
-        for name in ("pitch_reference", "couple_body_wheels", "friction_cone",
-                     "motor_speed_limit", "strict"):
+        for name in ("couple_body_wheels", "friction_cone"):
             if not isinstance(getattr(self, name), bool):
                 raise ParameterError(name, getattr(self, name), "true or false")
         if not isinstance(self.solver, str):
             raise ParameterError("solver", self.solver, "a solver name")
-        if self.sampling_period < self.control_period:
-            raise ParameterError(
-                "sampling_period", self.sampling_period,
-                f"at least the control period ({self.control_period} s)",
-            )
 
+
+
+def _number(record: Any, name: str, positive: bool = True) -> None:
+    """Check that field ``name`` is a finite real (> 0, or >= 0) and store it as a float."""
+    value = getattr(record, name)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(name, value, "a real number")
+    if not math.isfinite(value) or (value <= 0 if positive else value < 0):
+        bound = "> 0" if positive else ">= 0"
+        raise ParameterError(name, value, f"a finite number {bound}")
+    object.__setattr__(record, name, float(value))
+
+
+def check_horizon_settings(record: Any) -> None:
+    """Validate the settings every MPC here shares (horizon, periods, cost, (19), flags).
+
+    Used by :class:`MPCConfig` and the whole-body MPC's settings, so that both accept
+    and reject the same values with the same messages.
+
+    Raises:
+        ParameterError: Naming the first invalid field.
+    """
+    if isinstance(record.horizon, bool) or not isinstance(record.horizon, int) or (
+            record.horizon < 2):
+        raise ParameterError("horizon", record.horizon, "an integer N >= 2 (states k = 1..N)")
+    for name in ("sampling_period", "control_period", "torque_weight"):
+        _number(record, name)
+    for name in ("pitch_gain_p", "pitch_gain_d"):
+        _number(record, name, positive=False)
+    limit = record.pitch_reference_limit
+    if limit is not None and limit != "friction":
+        if isinstance(limit, bool) or not isinstance(limit, (int, float)) or not (
+                math.isfinite(limit) and limit > 0):
+            raise ParameterError("pitch_reference_limit", limit,
+                                 "a lean > 0 in rad, \"friction\" for atan(mu_s), or unset")
+        object.__setattr__(record, "pitch_reference_limit", float(limit))
+    try:
+        weights = tuple(float(w) for w in record.state_weights)
+    except (TypeError, ValueError):
+        raise ParameterError("state_weights", record.state_weights, "8 numbers >= 0") from None
+    if len(weights) != 8 or not all(math.isfinite(w) and w >= 0 for w in weights):
+        raise ParameterError(
+            "state_weights", record.state_weights,
+            "8 finite numbers >= 0 for [s_b, z_b, psi, phi, ds_b, dz_b, dpsi, dphi]",
+        )
+    object.__setattr__(record, "state_weights", weights)
+    if record.position_reference not in POSITION_REFERENCES:
+        raise ParameterError("position_reference", record.position_reference,
+                             f"one of {', '.join(POSITION_REFERENCES)}")
+    for name in ("pitch_reference", "motor_speed_limit", "strict"):
+        if not isinstance(getattr(record, name), bool):
+            raise ParameterError(name, getattr(record, name), "true or false")
+    if record.sampling_period < record.control_period:
+        raise ParameterError(
+            "sampling_period", record.sampling_period,
+            f"at least the control period ({record.control_period} s)",
+        )

@@ -28,7 +28,7 @@ from twip.exceptions import ConfigError, ShapeError, SolverError
 from twip.linearization import PitchLinearization
 from twip.mpc.condensed import CondensedQP
 from twip.mpc.config import MPCConfig
-from twip.mpc.horizon import TickData, fill_tick
+from twip.mpc.horizon import TickData, fill_tick, pitch_settings
 from twip.mpc.sparse import SparseQP
 from twip.params import RobotParams
 from twip.references import Body, ReferenceGenerator, check_body_reference
@@ -130,13 +130,7 @@ class DMDMPC:
         self._geometry = np.array([p.wheel_radius, p.wheel_distance, p.axle_to_com,
                                    p.body_inertia_yy, p.body_inertia_xx, p.body_inertia_zz,
                                    self.linearization.kappa])
-        limit = cfg.pitch_reference_limit
-        if limit == "friction":
-            limit = math.atan(p.friction_coefficient)
-        self._pitch_settings = np.array([
-            float(cfg.position_reference == "relative"), float(cfg.pitch_reference),
-            cfg.pitch_gain_p, cfg.pitch_gain_d, np.inf if limit is None else limit,
-        ])
+        self._pitch_settings = pitch_settings(cfg, p)
         self._buffers = {
             "state": np.zeros(STACKED_STATE_SIZE),
             "reference": np.zeros((cfg.horizon, 8)),

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from twip._jit import jit
 from twip.decomposition import fill_acceleration, fill_kinematics, fill_measured_state
+from twip.params import RobotParams
 
 FloatArray = NDArray[np.float64]
 
@@ -50,6 +53,53 @@ def mismatch_schedule(form: str, steps: int) -> FloatArray:
     return np.asarray(2.0 * (-1.0) ** np.arange(steps), dtype=np.float64)
 
 
+def pitch_settings(config: Any, params: RobotParams) -> FloatArray:
+    """Return the settings array of :func:`fill_body_reference` for an MPC config.
+
+    ``[relative position (0/1), use (19) (0/1), k_p, k_d, lean limit]``; the limit is
+    inf when unset and atan(μ_s) for ``"friction"``.
+    """
+    limit = config.pitch_reference_limit
+    if limit is None:
+        limit = math.inf
+    elif limit == "friction":
+        limit = math.atan(params.friction_coefficient)
+    return np.array([float(config.position_reference == "relative"),
+                     float(config.pitch_reference), config.pitch_gain_p, config.pitch_gain_d,
+                     float(limit)])
+
+
+@jit
+def fill_body_reference(reference, x_ref, s_b, ds_b, elapsed, pitch):
+    """Write the tick's body reference into ``reference`` (N, 8).
+
+    With a relative position reference only the commanded increments are kept, from the
+    measured s_b; with (19) on, the pitch column becomes
+    k_p (s_ref[k] − s_b − ṡ_b (k − 1)Δt) + k_d (ṡ_ref[k] − ṡ_b), clipped at the limit.
+
+    Args:
+        reference: Output (N, 8).
+        x_ref: The given body reference (N, 8).
+        s_b: Measured body position (4c) in [m].
+        ds_b: Its rate in [m/s].
+        elapsed: (N,) times (k − 1)Δt in [s].
+        pitch: Settings from :func:`pitch_settings`.
+    """
+    reference[:, :] = x_ref
+    if pitch[0] > 0.5:  # relative position reference: only the commanded increments
+        shift = s_b - x_ref[0, 0]
+        for k in range(reference.shape[0]):
+            reference[k, 0] += shift
+    if pitch[1] > 0.5:  # eq. (19)
+        limit = pitch[4]
+        for k in range(reference.shape[0]):
+            value = pitch[2] * (reference[k, 0] - s_b - ds_b * elapsed[k]) + pitch[3] * (
+                reference[k, 4] - ds_b
+            )
+            reference[k, 3] = min(max(value, -limit), limit)
+    return reference
+
+
 @jit
 def fill_tick(q, dq, yaw, use_yaw, x_ref, geometry, pitch, elapsed, acc_template,
               kinematics_template, state, reference, acc, kinematics):
@@ -85,18 +135,7 @@ def fill_tick(q, dq, yaw, use_yaw, x_ref, geometry, pitch, elapsed, acc_template
     if not np.isfinite(total):  # NaN or inf anywhere in the inputs
         return np.nan, np.nan, np.nan
     fill_measured_state(state, q, dq, yaw, use_yaw, R, W, L)
-    reference[:, :] = x_ref
-    if pitch[0] > 0.5:  # relative position reference: only the commanded increments
-        shift = state[0] - x_ref[0, 0]
-        for k in range(reference.shape[0]):
-            reference[k, 0] += shift
-    if pitch[1] > 0.5:  # eq. (19)
-        limit = pitch[4]
-        for k in range(reference.shape[0]):
-            value = pitch[2] * (reference[k, 0] - state[0] - state[4] * elapsed[k]) + pitch[3] * (
-                reference[k, 4] - state[4]
-            )
-            reference[k, 3] = min(max(value, -limit), limit)
+    fill_body_reference(reference, x_ref, state[0], state[4], elapsed, pitch)
     phi_c = q[0]
     gain_z = -L * np.sin(phi_c) * geometry[6]  # OLQP gains of (22g), (22i)
     gain_s = L * np.cos(phi_c) * geometry[6]
