@@ -55,3 +55,38 @@ class Controller(Protocol):
     def info(self) -> StepInfo:
         """Report of the last call to :meth:`control`."""
         ...
+
+
+class ShiftedPlan:
+    """The fallback policy of the MPCs: the last good plan, shifted by its age.
+
+    After a failed QP the controller applies the torques that the last successful plan
+    had scheduled for now: step ``age // (Δt / T)`` of it (the last step once the plan
+    runs out), zero when there is no plan yet.
+
+    Args:
+        sampling_period: The plan's step Δt in [s].
+        control_period: The control loop's period T in [s].
+    """
+
+    def __init__(self, sampling_period: float, control_period: float) -> None:
+        self.ticks_per_step = max(round(sampling_period / control_period), 1)
+        self.clear()
+
+    def clear(self) -> None:
+        """Forget the plan."""
+        self._plan: FloatArray | None = None
+        self._age = 0
+
+    def store(self, plan: FloatArray) -> None:
+        """Keep a new plan of torques (steps, 2) in [N·m], made now."""
+        self._plan = np.array(plan, dtype=np.float64)
+        self._age = 0
+
+    def next_torque(self) -> FloatArray:
+        """Return the fallback torques for the next tick (and age the plan by one tick)."""
+        if self._plan is None:
+            return np.zeros(2)
+        self._age += 1
+        index = min(self._age // self.ticks_per_step, len(self._plan) - 1)
+        return self._plan[index].copy()

@@ -57,7 +57,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from twip._jit import jit
 from twip.config_io import ConfigRecord
-from twip.control import StepInfo
+from twip.control import ShiftedPlan, StepInfo
 from twip.decomposition import zoh_discretize
 from twip.exceptions import ParameterError, SolverError
 from twip.mpc.config import check_horizon_settings
@@ -559,8 +559,7 @@ class WholeBodyMPC:
         self.last = WholeBodyStep()
         self.failure_count = 0
         self.step_count = 0
-        self._plan: FloatArray | None = None
-        self._plan_index = 0
+        self._fallback = ShiftedPlan(self.config.sampling_period, self.config.control_period)
         self._previous_torque = np.zeros(INPUT_SIZE)
 
     @property
@@ -650,7 +649,7 @@ class WholeBodyMPC:
                                pitch_reference=reference[:, Body.PHI].copy())
         if result.success:
             plan = result.x.reshape(steps, INPUT_SIZE).copy()
-            self._plan, self._plan_index = plan, 0
+            self._fallback.store(plan)
             torque = plan[0].copy()
             states = np.empty((steps + 1, REDUCED_SIZE))
             states[0] = x0
@@ -667,7 +666,7 @@ class WholeBodyMPC:
                 )
             warnings.warn(f"whole-body MPC: QP failed ({result.status}); using the fallback "
                           "torque", RuntimeWarning, stacklevel=3)
-            torque = self._fallback()
+            torque = self._fallback.next_torque()
             record.fallback = True
             record.inputs = np.full((steps, INPUT_SIZE), np.nan)
             record.states = np.full((steps + 1, REDUCED_SIZE), np.nan)
@@ -678,15 +677,6 @@ class WholeBodyMPC:
         self.last = record
         self._previous_torque = torque.copy()
         return torque.copy()
-
-    def _fallback(self) -> FloatArray:
-        """Return the previous plan shifted by the time since it was made, or zero."""
-        if self._plan is None:
-            return np.zeros(INPUT_SIZE)
-        self._plan_index += 1
-        ticks_per_step = self.config.sampling_period / self.config.control_period
-        index = min(int(self._plan_index / ticks_per_step), len(self._plan) - 1)
-        return self._plan[index].copy()
 
     def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
         """Controller protocol: sample the reference over the horizon and :meth:`step`."""

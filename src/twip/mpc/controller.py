@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from twip.control import StepInfo
+from twip.control import ShiftedPlan, StepInfo
 from twip.decomposition import (
     COORDINATE_COUNT,
     STACKED_INPUT_SIZE,
@@ -153,8 +153,7 @@ class DMDMPC:
         self.last = MPCStep()
         self.failure_count = 0
         self.step_count = 0
-        self._plan: FloatArray | None = None  # planned torques (N-1, 2)
-        self._plan_index = 0
+        self._fallback = ShiftedPlan(self.config.sampling_period, self.config.control_period)
 
     @property
     def info(self) -> StepInfo:
@@ -247,8 +246,8 @@ class DMDMPC:
                 record.rollout = (self.model, tick.phi_c, tick.state.copy())
             else:
                 record.predicted = qp.states(result.x)
-            plan = inputs[:, 4:6].copy()
-            self._plan, self._plan_index = plan, 0
+            plan = inputs[:, 4:6]
+            self._fallback.store(plan)
             torque = plan[0].copy()
         else:
             self.failure_count += 1
@@ -259,7 +258,7 @@ class DMDMPC:
                 )
             warnings.warn(f"DMD-MPC: QP failed ({result.status}); using the fallback torque",
                           RuntimeWarning, stacklevel=3)
-            torque = self._fallback()
+            torque = self._fallback.next_torque()
             record.fallback = True
             record.inputs = np.full((steps, 10), np.nan)
             record.predicted = np.full((steps + 1, 20), np.nan)
@@ -268,15 +267,6 @@ class DMDMPC:
         record.torque = torque
         self.last = record
         return torque.copy()
-
-    def _fallback(self) -> FloatArray:
-        """Return the previous plan shifted by the time since it was made, or zero."""
-        if self._plan is None:
-            return np.zeros(2)
-        self._plan_index += 1
-        ticks_per_step = max(round(self.config.sampling_period / self.config.control_period), 1)
-        index = min(self._plan_index // ticks_per_step, len(self._plan) - 1)
-        return self._plan[index].copy()
 
     def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
         """Controller protocol: sample the reference over the horizon and :meth:`step`."""
