@@ -148,6 +148,7 @@ def build_parsers() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argumen
     run.add_argument("--video-size", metavar="WxH", default="{}x{}".format(*VIDEO_SIZE),
                      help="video frame size in pixels (default {}x{})".format(*VIDEO_SIZE))
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_robot_arguments(run)
     compare = commands.add_parser(
         "compare-plants",
         help="run a scenario on the built-in and the MuJoCo plants and compare them",
@@ -179,7 +180,9 @@ def build_parsers() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argumen
                        help=f"one of {', '.join(BENCHMARKS)}")
     bench.add_argument("--out", metavar="DIR", type=Path, default=Path("runs/bench"),
                        help="output directory (default runs/bench)")
-    return parser, {"list": listing, "run": run, "compare-plants": compare, "bench": bench}
+    importer = add_import_parser(commands)
+    return parser, {"list": listing, "run": run, "compare-plants": compare, "bench": bench,
+                    "import-robot": importer}
 
 
 #: The benchmarks of ``twip bench``.
@@ -290,6 +293,7 @@ def write_outputs(run: ScenarioRun, out_dir: Path, *, plots: bool, animate: bool
         run.log, run.pushes, config, run.scenario.seed, scenario=run.scenario.name,
         plant=run.scenario.plant,
     )
+    summary.update(robot_summary(run))
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if plots or animate:
         try:
@@ -384,6 +388,7 @@ def _warm_up(scenario: Scenario, plant: Any, controller: Any, err: TextIO, *,
 def command_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     """Run a scenario and write its outputs (and the video with ``--video``)."""
     scenario = resolve_scenario(args)
+    scenario = apply_robot_options(args, scenario, out)
     video = resolve_video(args, scenario) if args.video is not None else None
     controller = scenario.build_controller()  # unknown settings fail before the run
     plant = build_scenario_plant(scenario)
@@ -404,6 +409,7 @@ def command_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     out_dir = args.out if args.out is not None else _default_out(scenario)
     summary = write_outputs(run, out_dir, plots=not args.no_plots, animate=args.animate, err=err)
     out.write(format_summary(summary) + "\n")
+    write_robot_lines(run, summary, out)
     if recorder is not None and video is not None:
         try:
             written = recorder.save(video[0])
@@ -446,6 +452,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "list":
             return command_list(sys.stdout)
         try:
+            if args.command == "import-robot":
+                return command_import(args, sys.stdout)
             if args.command == "bench":
                 return command_bench(args)
             if args.command == "compare-plants":
@@ -456,6 +464,176 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:
         return exc.code if isinstance(exc.code, int) else 1
     return 0
+
+
+# --- your own robot: twip import-robot, twip run --robot/--model -----------------------------
+
+
+def add_robot_arguments(run: argparse.ArgumentParser) -> None:
+    """Add ``--robot``, ``--model`` and ``--no-push-scaling`` to ``twip run``."""
+    run.add_argument("--robot", metavar="FILE", type=Path,
+                     help="robot parameters: a TOML file with a [robot] table, e.g. written "
+                          "by twip import-robot")
+    run.add_argument("--model", metavar="MODEL", type=Path,
+                     help="simulate this URDF or MJCF robot model itself (needs --plant mujoco)")
+    run.add_argument("--no-push-scaling", action="store_true",
+                     help="keep the scenario's push forces (by default they are scaled by the "
+                          "robot's weight over the paper's robot's)")
+
+
+def add_import_parser(commands: Any) -> argparse.ArgumentParser:
+    """Add ``twip import-robot`` and return its parser."""
+    importer = commands.add_parser(
+        "import-robot",
+        help="derive the robot parameters from a URDF or MJCF model file",
+        description="Read a URDF or MJCF model with MuJoCo, lock every joint but the two "
+                    "wheels', derive every robot parameter and write a [robot] table.",
+    )
+    importer.add_argument("model", metavar="MODEL", type=Path, help="URDF or MJCF file")
+    importer.add_argument("--out", metavar="FILE", type=Path, default=Path("robot.toml"),
+                          help="TOML file to write (default robot.toml)")
+    importer.add_argument("--wheels", metavar="RIGHT,LEFT",
+                          help="the two wheel joints (default: the two hinges named *wheel*)")
+    importer.add_argument("--body", metavar="NAME", help="the body (default: the wheels' root)")
+    importer.add_argument("--posture", metavar="JOINT=VALUE,...",
+                          help="lock these joints at these angles [rad] / positions [m] "
+                               "(default: the model's zero posture)")
+    importer.add_argument("--wheel-radius", metavar="M", type=float,
+                          help="wheel radius (default: from the wheels' collision geometry)")
+    importer.add_argument("--max-torque", metavar="N_M", type=float,
+                          help="motor torque limit (default: the wheel actuators or joint limits)")
+    importer.add_argument("--max-motor-speed", metavar="RAD_S", type=float,
+                          help="motor speed limit (default: the URDF <limit velocity>)")
+    importer.add_argument("--friction", metavar="MU", type=float,
+                          help="wheel-ground friction (default: the wheels' geom friction)")
+    return importer
+
+
+def _import_options(args: argparse.Namespace) -> dict[str, Any]:
+    posture: dict[str, float] = {}
+    if args.posture:
+        for item in args.posture.split(","):
+            name, _, value = item.partition("=")
+            try:
+                posture[name.strip()] = float(value)
+            except ValueError:
+                raise ConfigError(
+                    f"--posture {args.posture!r}: expected JOINT=VALUE,... with numbers"
+                ) from None
+    wheels = None
+    if args.wheels:
+        wheels = [w.strip() for w in args.wheels.split(",")]
+        if len(wheels) != 2:
+            raise ConfigError(f"--wheels {args.wheels!r}: expected RIGHT,LEFT (two joint names)")
+    return dict(wheels=wheels, body=args.body, posture=posture or None,
+                wheel_radius=args.wheel_radius, max_torque=args.max_torque,
+                max_motor_speed=args.max_motor_speed, friction_coefficient=args.friction)
+
+
+def command_import(args: argparse.Namespace, out: TextIO) -> int:
+    """Import a robot model file, print every value with its source, write the TOML."""
+    from twip.robot_import import import_robot
+
+    try:
+        imported = import_robot(args.model, **_import_options(args))
+    except ImportError as exc:
+        raise ConfigError(str(exc)) from exc
+    out.write(imported.report() + "\n")
+    imported.to_toml(args.out)
+    out.write(f"wrote {args.out} ([robot] and [robot_model]); run it with: twip run "
+              f"station-keeping --robot {args.out} --plant mujoco --model {args.model}\n")
+    return 0
+
+
+def apply_robot_options(args: argparse.Namespace, scenario: Scenario, out: TextIO) -> Scenario:
+    """Return the scenario with ``--robot``, ``--model`` and ``--no-push-scaling`` applied.
+
+    ``--robot FILE`` sets every robot parameter. ``--model MODEL`` makes the MuJoCo plant
+    simulate the model file itself; without ``--robot`` the parameters are imported from
+    it (as ``twip import-robot`` would). An imported file's suggested MPC sampling period
+    is used unless the scenario sets one.
+
+    Raises:
+        ConfigError: If ``--model`` is given without the MuJoCo plant, or a file is bad.
+    """
+    from twip.params import RobotParams
+    from twip.robot_import import RobotConventions, import_robot, read_conventions
+
+    robot = getattr(args, "robot", None)
+    model = getattr(args, "model", None)
+    if getattr(args, "no_push_scaling", False):
+        scenario = scenario.replace(scale_pushes=False)
+    conventions: RobotConventions | None = None
+    if robot is not None:
+        params = RobotParams.from_toml(robot)
+        conventions = read_conventions(robot)
+        scenario = scenario.replace(robot=params.to_dict())
+        out.write(f"robot: {robot} ({params.total_mass:.4g} kg)\n")
+    if model is not None:
+        if scenario.plant != "mujoco":
+            raise ConfigError(
+                f"--model {str(model)!r} is simulated by MuJoCo, but the plant is "
+                f"{scenario.plant!r}: add --plant mujoco"
+            )
+        settings = dict(scenario.plant_settings.get("mujoco", {}))
+        settings["model"] = str(model)
+        if conventions is None:
+            try:
+                imported = import_robot(model)
+            except ImportError as exc:
+                raise ConfigError(str(exc)) from exc
+            except TwipError as exc:
+                raise ConfigError(
+                    f"{exc} (twip run imports the model itself without --robot; run "
+                    "twip import-robot with that option and pass --robot robot.toml)"
+                ) from exc
+            conventions = imported.conventions
+            scenario = scenario.replace(robot=imported.params.to_dict())
+            out.write(f"robot: parameters imported from {model} "
+                      f"({imported.params.total_mass:.4g} kg; twip import-robot lists them)\n")
+        settings.update(wheels=list(conventions.wheel_joints), body=conventions.body)
+        if conventions.posture:
+            settings["posture"] = dict(conventions.posture)
+        plant_settings = {k: dict(v) for k, v in scenario.plant_settings.items()}
+        plant_settings["mujoco"] = settings
+        scenario = scenario.replace(plant_settings=plant_settings)
+    if conventions is not None and scenario.controller == "dmd-mpc":
+        current = dict(scenario.controller_settings.get("dmd-mpc", {}))
+        if "sampling_period" not in current:
+            current["sampling_period"] = conventions.suggested_sampling_period
+            controller_settings = {k: dict(v) for k, v in scenario.controller_settings.items()}
+            controller_settings["dmd-mpc"] = current
+            scenario = scenario.replace(controller_settings=controller_settings)
+            out.write(f"controller: sampling_period = {conventions.suggested_sampling_period:g} s "
+                      "(suggested by the import: the paper's 0.1 s scaled by sqrt(L/g))\n")
+    return scenario
+
+
+def robot_summary(run: ScenarioRun) -> dict[str, Any]:
+    """Return the summary.json entries of the robot: push scale, contact losses."""
+    entry: dict[str, Any] = {
+        "push_scale": run.push_scale,
+        "push_scaling": bool(run.scenario.scale_pushes),
+        "robot_mass": run.params.total_mass,
+    }
+    model = run.scenario.plant_settings.get(run.scenario.plant, {}).get("model")
+    if model is not None:
+        entry["robot_model"] = str(model)
+    sensing = getattr(run, "sensing", None)
+    if sensing is not None and hasattr(sensing, "summary"):
+        entry["contact"] = sensing.summary()
+    return entry
+
+
+def write_robot_lines(run: ScenarioRun, summary: dict[str, Any], out: TextIO) -> None:
+    """Print the push scale (when not 1) and the contact losses of the run."""
+    if run.push_scale != 1.0:
+        out.write(f"pushes scaled by {run.push_scale:.4g} (robot weight / the paper's robot's; "
+                  "--no-push-scaling keeps them)\n")
+    contact = summary.get("contact")
+    if contact:
+        out.write(f"wheel contact lost: {contact['events']} time(s), {contact['airborne_ticks']} "
+                  "tick(s) with a wheel off the ground\n")
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -42,3 +42,11 @@ class SolverError(TwipError, RuntimeError):
 
 class ScenarioError(TwipError, ValueError):
     """An unknown scenario, or a scenario definition that cannot be used."""
+
+
+class RobotImportError(TwipError, ValueError):
+    """A robot model file cannot be imported: an element is missing or unsupported.
+
+    The message names the missing element and the option of :func:`twip.robot_import.
+    import_robot` (and of ``twip import-robot``) that supplies it.
+    """

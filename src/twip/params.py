@@ -48,6 +48,14 @@ class RobotParams(ConfigRecord):
         friction_coefficient: Static friction coefficient μ_s between wheel and ground.
         max_torque: Motor torque limit τ_max in [N·m] (τ_min = −τ_max).
         max_motor_speed: Motor speed limit ω_max in [rad/s] (ω_min = −ω_max).
+        com_pitch_offset: Angle δ in [rad] of the axle-to-CoM line from the body frame's
+            long axis, about the axle, positive when the CoM lies forward of that axis
+            (a CoM 2 cm behind the axle of a body frame standing upright gives δ < 0).
+            twip's pitch φ is the lean of the axle-to-CoM line, so φ = φ_body + δ for a
+            robot whose sensors report the body frame's pitch φ_body. The models and the
+            controllers work in the CoM-line frame and never read δ; only the adapter at
+            the robot boundary (:class:`twip.adapter.RobotAdapter`) uses it. In
+            (−π/2, π/2); 0 (the paper's robot) by default.
     """
 
     body_mass: float = 15.0
@@ -65,6 +73,7 @@ class RobotParams(ConfigRecord):
     friction_coefficient: float = 0.8
     max_torque: float = 12.0
     max_motor_speed: float = 35.0
+    com_pitch_offset: float = 0.0
 
     TABLE = ROBOT_TABLE
 
@@ -77,8 +86,15 @@ class RobotParams(ConfigRecord):
                 raise ParameterError(field.name, value, "a finite number")
             object.__setattr__(self, field.name, float(value))
         nonnegative = {"motor_viscous_friction", "gravity"}
+        signed = {"com_pitch_offset"}
+        if abs(self.com_pitch_offset) >= 0.5 * math.pi:
+            raise ParameterError(
+                "com_pitch_offset", self.com_pitch_offset, "an angle in (-pi/2, pi/2) rad"
+            )
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
+            if field.name in signed:
+                continue
             if field.name in nonnegative:
                 if value < 0.0:
                     raise ParameterError(field.name, value, "a number >= 0")

@@ -244,6 +244,9 @@ class Scenario:
         plant_settings: Settings per plant name (keyword arguments of its
             constructor; the one for :attr:`plant` is used, a missing one means the
             defaults).
+        scale_pushes: Scale every push force by the ratio of the robot's weight to the
+            paper's robot's (:func:`push_scale`; 1 for the paper's robot). The
+            scenarios' pushes are sized for the paper's 20 kg robot.
     """
 
     name: str
@@ -260,6 +263,7 @@ class Scenario:
     seed: int = 0
     plant: str = DEFAULT_PLANT
     plant_settings: Mapping[str, Mapping[str, Any]] = field(default_factory=dict, hash=False)
+    scale_pushes: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -399,6 +403,8 @@ class Scenario:
             out["controller_settings"] = {k: dict(v) for k, v in self.controller_settings.items()}
         if self.plant_settings:
             out["plant_settings"] = {k: dict(v) for k, v in self.plant_settings.items()}
+        if not self.scale_pushes:
+            out["scale_pushes"] = False
         return out
 
     @classmethod
@@ -698,6 +704,22 @@ class ScenarioRun:
     controller: Controller
     log: PlantLog
     plant: Plant | None = None
+    push_scale: float = 1.0
+
+
+def push_scale(params: RobotParams) -> float:
+    """Return the robot's weight over the paper's robot's: the factor of the pushes."""
+    paper = RobotParams()
+    return (params.total_mass * params.gravity) / (paper.total_mass * paper.gravity)
+
+
+def scale_push_forces(pushes: Sequence[Push], scale: float) -> tuple[Push, ...]:
+    """Return ``pushes`` with every force multiplied by ``scale``."""
+    if scale == 1.0:
+        return tuple(pushes)
+    return tuple(
+        dataclasses.replace(p, force=tuple(scale * f for f in p.force)) for p in pushes
+    )
 
 
 def run_scenario(
@@ -731,6 +753,13 @@ def run_scenario(
             scenario = scenario.replace(plant=name)
     controller = controller if controller is not None else scenario.build_controller(params)
     pushes = tuple(p for p in scenario.build_pushes(params) if p.start < scenario.duration)
+    # the robot the plant simulates (an imported model knows its own parameters)
+    robot = getattr(plant, "params", params)
+    from twip.adapter import warn_if_default_controller
+
+    warn_if_default_controller(getattr(controller, "params", None), robot)
+    scale = push_scale(robot) if scenario.scale_pushes else 1.0
+    pushes = scale_push_forces(pushes, scale)
     path = scenario.build_path()
     log = run_plant_loop(
         plant,
@@ -742,7 +771,7 @@ def run_scenario(
         progress=progress,
         path=path,
     )
-    return ScenarioRun(scenario, params, pushes, path, controller, log, plant)
+    return ScenarioRun(scenario, params, pushes, path, controller, log, plant, push_scale=scale)
 
 
 def resolved_settings(controller: Controller, fallback: Mapping[str, Any]) -> dict[str, Any]:

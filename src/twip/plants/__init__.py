@@ -30,6 +30,10 @@ def _build_builtin(params: RobotParams, settings: dict[str, Any]) -> Plant:
 def _build_mujoco(params: RobotParams, settings: dict[str, Any]) -> Plant:
     from twip.plants.mujoco import MujocoPlant  # raises ImportError naming the extra
 
+    if "model" in settings:  # the user's robot model file (twip run --model)
+        from twip.plants.mujoco.imported import ImportedMujocoPlant
+
+        return ImportedMujocoPlant(params, **settings)
     return MujocoPlant(params, **settings)
 
 

@@ -253,6 +253,10 @@ class MujocoPlant:
             applied_torque=self._applied.copy(),
         )
 
+    def wheel_contact(self) -> FloatArray:
+        """Return ``[right, left]``: 1.0 where the wheel touches the floor, else 0.0."""
+        return np.array([1.0 if found else 0.0 for found in self._wheel_contacts()])
+
     # --- rendering --------------------------------------------------------------------------
     def record(
         self,
