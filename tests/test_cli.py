@@ -34,7 +34,8 @@ def test_run_writes_outputs(capsys, tmp_path):
     code, out, err = run_cli(capsys, "run", "station-keeping", "--controller", "lqr",
                              "--duration", "2.5", "--out", str(out_dir), "--no-plots")
     assert code == 0, err
-    assert {p.name for p in out_dir.iterdir()} == {"log.csv", "summary.json", "config.toml"}
+    assert {p.name for p in out_dir.iterdir()} == {"log.csv", "log.schema.json", "summary.json",
+                                                "config.toml"}
     summary = json.loads((out_dir / "summary.json").read_text())
     assert summary["scenario"] == "station-keeping"
     assert summary["metrics"]["fell"] is False
@@ -230,3 +231,29 @@ def test_plant_and_video_errors_exit_2(capsys, tmp_path, monkeypatch, argv, mess
     assert "Traceback" not in err
     assert message in lines[-1], lines[-1]
     assert not list(tmp_path.iterdir())  # failed before writing anything
+
+
+def test_run_that_ends_in_an_error_still_writes_its_outputs(capsys, tmp_path, monkeypatch):
+    """A controller that raises mid-run ends it, yet log, summary and config are written; exit 1."""
+    from twip import controllers
+    from twip.controllers.lqr import LQRController
+
+    class Exploding(LQRController):
+        name = "exploding"
+
+        def control(self, observation, reference):
+            if observation.time >= 0.5 - 1e-9:
+                raise RuntimeError("solver crashed")
+            return super().control(observation, reference)
+
+    monkeypatch.setitem(controllers.CONTROLLERS, "exploding",
+                        lambda params, settings: Exploding(params))
+    out_dir = tmp_path / "run"
+    code, _, err = run_cli(capsys, "run", "station-keeping", "--controller", "exploding",
+                           "--duration", "2", "--out", str(out_dir), "--no-plots")
+    assert code == 1
+    assert "solver crashed" in err
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert summary["metrics"]["error"] == "RuntimeError: solver crashed"
+    assert summary["metrics"]["simulated_time"] == pytest.approx(0.51)
+    assert (out_dir / "log.csv").exists() and (out_dir / "config.toml").exists()

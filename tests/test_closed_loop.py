@@ -139,3 +139,193 @@ def test_unknown_column_lists_columns(pushed_log):
     log, _ = pushed_log
     with pytest.raises(KeyError, match="columns are t, x"):
         log["speed"]
+
+
+# --- the seams of the ClosedLoop: sensing, delay, clock, observers, faults --------------------
+
+
+class ConstantTorque:
+    """A controller that asks for a fixed torque after ``switch`` s, zero before."""
+
+    name = "constant"
+    control_period = 0.01
+    info = StepInfo(status="n/a", success=True)
+
+    def __init__(self, torque, switch=0.0):
+        self.torque = np.asarray(torque, dtype=float)
+        self.switch = switch
+
+    def reset(self):
+        """Nothing to forget."""
+
+    def control(self, observation, reference):
+        """Return the torque once the switch time has come."""
+        return self.torque.copy() if observation.time >= self.switch - 1e-12 else np.zeros(2)
+
+
+class RecordingPlant(TWIPPlant):
+    """The built-in plant that remembers every (torque, duration) it was stepped with."""
+
+    def __init__(self, *args, **kwargs):
+        self.calls = []
+        super().__init__(*args, **kwargs)
+
+    def step(self, tau, duration, pushes=()):
+        """Record, then step."""
+        self.calls.append((np.array(tau, dtype=float), float(duration)))
+        return super().step(tau, duration, pushes)
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.004, 0.01, 0.023])
+def test_actuation_delay_is_exact(delay):
+    """With a delay d the plant receives each torque exactly d seconds after its command.
+
+    Checked against the same plant driven by hand with the ideal delayed torque schedule:
+    the final states agree to the integrator's tolerance, and the torque schedule handed to
+    the plant changes exactly at command time + d.
+    """
+    plant = RecordingPlant(method="RK45-compiled", rtol=1e-10, atol=1e-12)
+    controller = ConstantTorque([0.3, -0.2], switch=0.05)
+    log = run_closed_loop(plant, controller, CommandReference(), 0.1, initial_state=make_state(),
+                          actuation_delay=delay)
+    assert len(log) == 10
+    # when did the first non-zero torque reach the plant?
+    elapsed, first = 0.0, None
+    for tau, duration in plant.calls:
+        if first is None and np.any(tau != 0.0):
+            first = elapsed
+        elapsed += duration
+    assert elapsed == pytest.approx(0.1, abs=1e-12)
+    assert first == pytest.approx(0.05 + delay, abs=1e-12) if delay < 0.05 else first is None
+    # the same schedule by hand
+    reference = TWIPPlant(method="RK45-compiled", rtol=1e-10, atol=1e-12)
+    reference.reset(make_state())
+    switch = min(0.05 + delay, 0.1)
+    reference.step([0.0, 0.0], switch)
+    if switch < 0.1:
+        reference.step([0.3, -0.2], 0.1 - switch)
+    np.testing.assert_allclose(plant.observe().state, reference.observe().state, atol=1e-9)
+
+
+class Biased:
+    """A sensing that adds a constant pitch bias (and can return NaN once)."""
+
+    def __init__(self, bias, nan_at=None):
+        self.bias = bias
+        self.nan_at = nan_at
+        self.resets = 0
+
+    def reset(self, observation):
+        """Count the resets."""
+        self.resets += 1
+
+    def measure(self, observation):
+        """Return the observation with a biased (or NaN) pitch."""
+        from twip.model import State
+        from twip.simulation import Observation
+
+        state = observation.state.copy()
+        state[State.PHI] += self.bias
+        if self.nan_at is not None and abs(observation.time - self.nan_at) < 1e-9:
+            state[State.PHI] = np.nan
+        return Observation(time=observation.time, state=state, ground=observation.ground)
+
+
+def test_sensing_feeds_the_controller_and_the_log_keeps_both():
+    """The controller sees the sensing's view; the log keeps the true and the measured pitch."""
+    sensing = Biased(0.01)
+    log = run_closed_loop(TWIPPlant(), LQRController(), CommandReference(), 0.5,
+                          initial_state=make_state(0.05), sensing=sensing)
+    assert sensing.resets == 1
+    np.testing.assert_allclose(log["meas_phi"] - log["phi"], 0.01, atol=1e-12)
+    np.testing.assert_allclose(log["meas_v"], log["v"], atol=1e-12)
+    assert np.all(log["measurement_rejected"] == 0.0)
+
+
+def test_non_finite_measurement_is_held_not_a_fall():
+    """A NaN pitch reading is rejected, the last good one held and counted; no fall."""
+    log = run_closed_loop(TWIPPlant(), LQRController(), CommandReference(), 0.5,
+                          initial_state=make_state(0.03), sensing=Biased(0.0, nan_at=0.2))
+    assert not log.fell and log.error is None and len(log) == 50
+    k = round(0.2 / 0.01)
+    assert log["measurement_rejected"][k] == 1.0
+    assert log["measurement_rejected"].sum() == 1.0
+    assert log["meas_phi"][k] == log["meas_phi"][k - 1]  # held
+    assert np.all(np.isfinite(log["tau_r"]))
+
+
+class Exploding(ConstantTorque):
+    """A controller that raises at a given time."""
+
+    def control(self, observation, reference):
+        """Raise at 0.2 s."""
+        if observation.time >= 0.2 - 1e-12:
+            raise RuntimeError("solver crashed")
+        return np.zeros(2)
+
+
+def test_an_exception_ends_the_run_but_keeps_the_log():
+    """An exception from the controller ends the run with RunLog.error; the rows are kept."""
+    with pytest.warns(RuntimeWarning, match="solver crashed"):
+        log = run_closed_loop(TWIPPlant(), Exploding([0.0, 0.0]), CommandReference(), 1.0,
+                              initial_state=make_state())
+    assert log.error == "RuntimeError: solver crashed"
+    assert len(log) == 21 and log["qp_status"][-1] == "error" and not log.fell
+    assert log.ended_early
+
+
+def test_observers_and_clock_are_called_every_tick():
+    """Each observer runs once per tick with its row written; the clock's lateness is logged."""
+
+    class LateClock:
+        started = 0
+
+        def start(self):
+            self.started += 1
+
+        def wait(self, time):
+            return 0.001
+
+    seen = []
+    clock = LateClock()
+    log = run_closed_loop(TWIPPlant(), LQRController(), CommandReference(), 0.1,
+                          initial_state=make_state(), clock=clock,
+                          observers=[lambda loop, k: seen.append((k, loop.data[k, 0]))])
+    assert clock.started == 1
+    assert seen == [(k, pytest.approx(0.01 * k)) for k in range(10)]
+    np.testing.assert_allclose(log["lateness_us"], 1000.0)
+
+
+def test_log_csv_round_trip_with_schema(tmp_path, pushed_log):
+    """write_csv writes the units beside the log; read_csv gives the same numbers back."""
+    import json
+
+    from twip.closed_loop import COLUMN_UNITS, schema_path
+
+    log, _ = pushed_log
+    sidecar = log.write_csv(tmp_path / "log.csv")
+    assert sidecar == schema_path(tmp_path / "log.csv") == tmp_path / "log.schema.json"
+    schema = json.loads(sidecar.read_text())
+    units = {c["name"]: c["unit"] for c in schema["columns"]}
+    assert units["phi"] == "rad" and units["tau_r"] == "N·m" and units["v"] == "m/s"
+    assert set(COLUMN_UNITS) == set(LOG_COLUMNS)
+    again = RunLog.read_csv(tmp_path / "log.csv")
+    np.testing.assert_allclose(again.data, log.data, rtol=1e-9, equal_nan=True)
+
+
+def test_to_pandas_has_every_column(pushed_log):
+    """RunLog.to_pandas gives one column per log column, units in attrs."""
+    pd = pytest.importorskip("pandas")
+    frame = pushed_log[0].to_pandas()
+    assert isinstance(frame, pd.DataFrame)
+    assert list(frame.columns) == list(pushed_log[0].columns)
+    assert frame.attrs["units"]["phi"] == "rad"
+
+
+def test_huge_duration_is_refused_before_any_allocation():
+    """A run of more than MAX_TICKS ticks is refused with a ParameterError, at once."""
+    from twip.closed_loop import MAX_TICKS
+
+    with pytest.raises(ParameterError, match="ticks"):
+        run_closed_loop(TWIPPlant(), LQRController(), CommandReference(),
+                        (MAX_TICKS + 1) * 0.01, initial_state=make_state())

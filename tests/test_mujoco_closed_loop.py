@@ -13,18 +13,12 @@ import numpy as np
 import pytest
 
 from twip import Push, RobotParams
+from twip.closed_loop import SLIP_COLUMNS, RunLog, run_closed_loop
 from twip.controllers import build_controller
 from twip.metrics import compute_metrics, recovery_times
 from twip.plants import build_plant
 from twip.references import CommandReference, Profile
-from twip.scenarios import (
-    SLIP_COLUMNS,
-    PlantLog,
-    ReferenceSpec,
-    get_scenario,
-    run_plant_loop,
-    run_scenario,
-)
+from twip.scenarios import ReferenceSpec, get_scenario, run_scenario
 from twip.simulation import make_state
 
 pytest.importorskip("twip.plants.mujoco", reason="needs MuJoCo: pip install 'twip[mujoco]'")
@@ -34,10 +28,10 @@ TOP: float = 2.0 * PARAMS.axle_to_com  # [m]
 
 
 def run_push(force: float, offset: float = 0.0, *, duration: float = 0.1, watch: float = 2.5,
-             plant: str = "mujoco") -> tuple[PlantLog, Push]:
+             plant: str = "mujoco") -> tuple[RunLog, Push]:
     """Return the log of one push at the top of the balanced robot, and the push."""
     push = Push((force, 0.0, 0.0), (0.0, offset, TOP), start=0.5, duration=duration)
-    log = run_plant_loop(
+    log = run_closed_loop(
         build_plant(plant, PARAMS), build_controller("dmd-mpc", PARAMS, {}),
         CommandReference(com_height=PARAMS.axle_to_com), 0.5 + duration + watch,
         pushes=(push,), initial_state=make_state(0.0),
@@ -111,6 +105,6 @@ def test_slip_columns_are_zero_on_the_builtin_plant(tmp_path):
     np.testing.assert_array_equal(log.slip, 0.0)
     assert set(SLIP_COLUMNS) <= set(log.columns)
     log.write_csv(tmp_path / "log.csv")
-    again = PlantLog.read_csv(tmp_path / "log.csv")
+    again = RunLog.read_csv(tmp_path / "log.csv")
     np.testing.assert_array_equal(again.slip, log.slip)
     np.testing.assert_allclose(again["phi"], log["phi"], rtol=1e-9, atol=1e-12)

@@ -412,6 +412,10 @@ def command_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
             return 1
         out.write(f"video: {written} ({len(recorder.frames)} frames at {recorder.fps:g} fps)\n")
     out.write(f"outputs in {out_dir}\n")
+    if run.log.error is not None:
+        err.write(f"twip: the run ended early at t = {run.log.simulated_time:.2f} s: "
+                  f"{run.log.error} (log, summary and figures written up to then)\n")
+        return 1
     return 0
 
 

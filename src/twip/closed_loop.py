@@ -1,29 +1,42 @@
-r"""The closed loop: plant ← controller ← reference, one row of log per control tick.
+r"""The closed loop: plant → sensing → controller → (delay) → plant, one log row per tick.
 
-Each tick of :func:`run_closed_loop`, at time :math:`t_k = k\,T`:
+Each tick :math:`k` of a :class:`ClosedLoop`, at simulated time :math:`t_k = k\,T`:
 
-1. observe the plant (state, ground forces of the last step);
-2. stop if the robot has fallen (:math:`|\phi| > 1.2` rad or a normal force < 0);
-3. sample the reference at :math:`t_k` (for the log; the controller samples its own
-   horizon);
-4. ask the controller for the torques;
-5. step the plant over one control period with the torques held, under the pushes.
+1. observe the plant: the *true* observation (state, ground forces, contact, slip);
+2. stop if the robot has fallen, judged on the true state (:math:`|\phi| > 1.2` rad or
+   a normal force < 0 on a plant that cannot lift a wheel);
+3. hand the true observation to the :class:`Sensing` (by default
+   :class:`PerfectSensing`, which passes it through): its answer is what the
+   controller sees; a non-finite answer is rejected and the last good one held;
+4. wait for the tick's deadline on the :class:`Clock` (by default
+   :class:`SimulatedClock`, which never waits; a wall clock makes the loop real time);
+5. ask the controller for the torques, given the measured observation and the
+   reference;
+6. step the plant over one control period under the pushes. With an
+   ``actuation_delay`` d the new torque reaches the plant d seconds after it was
+   commanded: the plant applies the previous torque over :math:`[t_k, t_k + d)` and the
+   new one from then on, by separate plant steps (exact, not rounded to ticks).
 
-Row k of the :class:`RunLog` holds the observation at :math:`t_k`, the reference at
-:math:`t_k`, the torques commanded at :math:`t_k` (applied over
-:math:`[t_k, t_{k+1})`), the ground forces reported with the observation (those at the
-end of the previous step), the push force active at :math:`t_k`, and the
-controller's report for that tick. The summary statistics are in :mod:`twip.metrics`.
+Row k of the :class:`RunLog` holds the true observation at :math:`t_k`, the measured
+one, the reference at :math:`t_k`, the torques commanded at :math:`t_k`, the ground
+forces reported with the observation (those at the end of the previous step), the push
+force active at :math:`t_k`, the controller's report and the tick's lateness. Every
+column's unit is in :data:`COLUMN_UNITS`. A run that ends badly (an exception from the
+controller or the plant, or an interrupt) keeps its rows: :attr:`RunLog.error` says what
+happened. The summary statistics are in :mod:`twip.metrics`.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import math
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -34,56 +47,76 @@ from twip.exceptions import ConfigError, ParameterError
 from twip.model import State
 from twip.paths import ArcPath
 from twip.references import Body, ReferenceGenerator
-from twip.simulation import Plant
+from twip.simulation import Observation, Plant
 
 FloatArray = NDArray[np.float64]
 
 #: Pitch beyond which the robot counts as fallen, in [rad].
 FALL_PITCH: float = 1.2
 
-#: Numeric columns of the log, in order. Units: t [s]; x, y, x_ref, y_ref,
-#: path_error [m]; psi, phi, theta_*, psi_ref, phi_ref, path_heading [rad]; dphi,
-#: dtheta_*, dpsi, dpsi_ref [rad/s]; v, v_ref [m/s]; tau_* [N·m]; f_*, n_*, push_* [N];
-#: qp_success, fallback 1 or 0; build_time_us, solve_time_us [µs].
-LOG_COLUMNS: tuple[str, ...] = (
-    "t",
-    "x",
-    "y",
-    "psi",
-    "phi",
-    "theta_r",
-    "theta_l",
-    "dphi",
-    "dtheta_r",
-    "dtheta_l",
-    "v",
-    "dpsi",
-    "v_ref",
-    "dpsi_ref",
-    "psi_ref",
-    "phi_ref",
-    "x_ref",
-    "y_ref",
-    "path_error",
-    "path_heading",
-    "tau_r",
-    "tau_l",
-    "f_r",
-    "f_l",
-    "n_r",
-    "n_l",
-    "push_fx",
-    "push_fy",
-    "push_fz",
-    "qp_success",
-    "fallback",
-    "build_time_us",
-    "solve_time_us",
+#: The numeric columns of the log: (name, unit, meaning). Angles in [rad] and rates in
+#: [rad/s] follow :class:`twip.model.State`; "true" columns are the plant's state,
+#: ``meas_*`` columns what the controller was given.
+LOG_SCHEMA: tuple[tuple[str, str, str], ...] = (
+    ("t", "s", "time of the tick"),
+    ("x", "m", "true axle-midpoint position, ground frame x"),
+    ("y", "m", "true axle-midpoint position, ground frame y"),
+    ("psi", "rad", "true yaw, counter-clockwise seen from above"),
+    ("phi", "rad", "true pitch of the axle-to-CoM line, + leans forward"),
+    ("theta_r", "rad", "true right wheel angle from the vertical, + rolls forward"),
+    ("theta_l", "rad", "true left wheel angle from the vertical, + rolls forward"),
+    ("dphi", "rad/s", "true pitch rate"),
+    ("dtheta_r", "rad/s", "true right wheel rate"),
+    ("dtheta_l", "rad/s", "true left wheel rate"),
+    ("v", "m/s", "true forward speed of the axle midpoint, R (dtheta_r + dtheta_l) / 2"),
+    ("dpsi", "rad/s", "true yaw rate, R (dtheta_r - dtheta_l) / W"),
+    ("meas_x", "m", "measured x, as given to the controller"),
+    ("meas_y", "m", "measured y"),
+    ("meas_psi", "rad", "measured yaw"),
+    ("meas_phi", "rad", "measured pitch"),
+    ("meas_dphi", "rad/s", "measured pitch rate"),
+    ("meas_v", "m/s", "measured forward speed (from the measured wheel rates)"),
+    ("meas_dpsi", "rad/s", "measured yaw rate (from the measured wheel rates)"),
+    ("measurement_rejected", "1/0", "the sensing gave non-finite values; the last good held"),
+    ("v_ref", "m/s", "forward-velocity reference"),
+    ("dpsi_ref", "rad/s", "yaw-rate reference"),
+    ("psi_ref", "rad", "yaw reference"),
+    ("phi_ref", "rad", "pitch reference of the controller (eq. (19) for the DMD-MPC)"),
+    ("x_ref", "m", "closest point of the path, x (NaN without a path)"),
+    ("y_ref", "m", "closest point of the path, y"),
+    ("path_error", "m", "distance to the path"),
+    ("path_heading", "rad", "heading of the path at its closest point"),
+    ("tau_r", "N·m", "commanded right motor torque on the body"),
+    ("tau_l", "N·m", "commanded left motor torque on the body"),
+    ("f_r", "N", "tangential ground force on the right wheel, heading frame, + forward"),
+    ("f_l", "N", "tangential ground force on the left wheel"),
+    ("n_r", "N", "normal ground force on the right wheel, + pushes up"),
+    ("n_l", "N", "normal ground force on the left wheel"),
+    ("contact_r", "1/0", "right wheel touches the ground (NaN: unknown)"),
+    ("contact_l", "1/0", "left wheel touches the ground"),
+    ("slip_r", "m/s", "slip speed of the right wheel's contact point (0 when rolling)"),
+    ("slip_l", "m/s", "slip speed of the left wheel's contact point"),
+    ("push_fx", "N", "push force at t, heading frame forward"),
+    ("push_fy", "N", "push force at t, heading frame left"),
+    ("push_fz", "N", "push force at t, up"),
+    ("qp_success", "1/0", "the controller's optimization succeeded"),
+    ("fallback", "1/0", "the torques came from the controller's fallback policy"),
+    ("build_time_us", "µs", "time to build or update the controller's problem"),
+    ("solve_time_us", "µs", "time in the controller's solver"),
+    ("lateness_us", "µs", "how late the tick started on the loop's clock (0 in simulated time)"),
 )
+#: Numeric columns of the log, in order.
+LOG_COLUMNS: tuple[str, ...] = tuple(name for name, _, _ in LOG_SCHEMA)
+#: Unit of each numeric column ("1/0" for flags).
+COLUMN_UNITS: dict[str, str] = {name: unit for name, unit, _ in LOG_SCHEMA}
 #: Column index of each numeric column.
 COLUMN: dict[str, int] = {name: i for i, name in enumerate(LOG_COLUMNS)}
 #: Name of the text column holding the controller's status (``StepInfo.status``).
 STATUS_COLUMN: str = "qp_status"
+#: Columns of the wheels' slip speeds ``[right, left]`` in [m/s].
+SLIP_COLUMNS: tuple[str, str] = ("slip_r", "slip_l")
+#: Most ticks a loop keeps in its log (10⁷ ticks: 28 h at 100 Hz, about 4 GB).
+MAX_TICKS: int = 10_000_000
 
 _STATE_COLUMNS: tuple[tuple[str, State], ...] = (
     ("x", State.X),
@@ -96,6 +129,13 @@ _STATE_COLUMNS: tuple[tuple[str, State], ...] = (
     ("dtheta_r", State.DTHETA_R),
     ("dtheta_l", State.DTHETA_L),
 )
+_MEASURED_COLUMNS: tuple[tuple[str, State], ...] = (
+    ("meas_x", State.X),
+    ("meas_y", State.Y),
+    ("meas_psi", State.PSI),
+    ("meas_phi", State.PHI),
+    ("meas_dphi", State.DPHI),
+)
 
 
 @dataclass
@@ -103,7 +143,7 @@ class RunLog:
     """Record of a closed-loop run: one row per control tick.
 
     Attributes:
-        data: (rows, len(LOG_COLUMNS)) numeric columns, see :data:`LOG_COLUMNS`.
+        data: (rows, len(LOG_COLUMNS)) numeric columns, see :data:`LOG_SCHEMA`.
         qp_status: (rows,) controller status of each tick (``StepInfo.status``).
         control_period: Control period T in [s].
         duration: Requested duration in [s].
@@ -112,6 +152,8 @@ class RunLog:
         fall_time: Time of the fall in [s], or None.
         fall_reason: Why the robot counted as fallen, or None.
         wall_time: Wall-clock time of the loop in [s].
+        error: Why the run ended early other than by a fall (an exception from the
+            controller or the plant, an interrupt), or None.
     """
 
     data: FloatArray
@@ -123,6 +165,7 @@ class RunLog:
     fall_time: float | None = None
     fall_reason: str | None = None
     wall_time: float = 0.0
+    error: str | None = None
 
     def __len__(self) -> int:
         return int(self.data.shape[0])
@@ -144,24 +187,61 @@ class RunLog:
         return (*LOG_COLUMNS, STATUS_COLUMN)
 
     @property
+    def slip(self) -> FloatArray:
+        """(rows, 2) slip speeds ``[right, left]`` in [m/s]."""
+        return self.data[:, [COLUMN["slip_r"], COLUMN["slip_l"]]]
+
+    @property
     def simulated_time(self) -> float:
         """Simulated time covered by the log in [s] (ticks × period)."""
         return len(self) * self.control_period
 
-    def write_csv(self, path: str | Path) -> None:
-        """Write the log as CSV, a header row of column names then one row per tick."""
-        with Path(path).open("w", newline="") as handle:
+    @property
+    def ended_early(self) -> bool:
+        """Whether the run stopped before its duration (a fall or an error)."""
+        return self.fell or self.error is not None
+
+    def to_pandas(self) -> Any:
+        """Return the log as a ``pandas.DataFrame`` (needs pandas), one column per column.
+
+        The units are in ``frame.attrs["units"]``.
+
+        Raises:
+            ImportError: If pandas is not installed (the message names the install).
+        """
+        try:
+            import pandas as pd
+        except ImportError as exc:
+            raise ImportError("RunLog.to_pandas needs pandas: pip install pandas") from exc
+        frame = pd.DataFrame(self.data, columns=list(LOG_COLUMNS))
+        frame[STATUS_COLUMN] = self.qp_status
+        frame.attrs["units"] = dict(COLUMN_UNITS)
+        return frame
+
+    def write_csv(self, path: str | Path) -> Path:
+        """Write the log as CSV (a header row of names, then one row per tick).
+
+        The units and meaning of every column go to a sidecar JSON file beside it
+        (``log.csv`` → ``log.schema.json``). Returns the sidecar's path.
+        """
+        path = Path(path)
+        with path.open("w", newline="") as handle:
             writer = csv.writer(handle)
             writer.writerow(self.columns)
             for row, status in zip(self.data.tolist(), self.qp_status.tolist(), strict=True):
                 writer.writerow([*(f"{v:.10g}" for v in row), status])
+        schema = schema_path(path)
+        schema.write_text(json.dumps(log_schema(), indent=2) + "\n")
+        return schema
 
     @classmethod
     def read_csv(cls, path: str | Path, control_period: float | None = None) -> RunLog:
         """Read a log written by :meth:`write_csv` (run metadata is not in the file).
 
+        Columns missing from an older log read as NaN.
+
         Raises:
-            ConfigError: If the file is missing or lacks a column.
+            ConfigError: If the file is missing, empty, or lacks the time column.
         """
         path = Path(path)
         try:
@@ -169,16 +249,36 @@ class RunLog:
                 rows = list(csv.reader(handle))
         except FileNotFoundError as exc:
             raise ConfigError(f"log file {str(path)!r} does not exist") from exc
+        if not rows or "t" not in rows[0]:
+            raise ConfigError(f"log file {str(path)!r} has no header with a 't' column")
         header, body = rows[0], rows[1:]
-        missing = [c for c in (*LOG_COLUMNS, STATUS_COLUMN) if c not in header]
-        if missing:
-            raise ConfigError(f"log file {str(path)!r} lacks column(s) {', '.join(missing)}")
-        index = [header.index(c) for c in LOG_COLUMNS]
-        data = np.array([[float(r[i]) for i in index] for r in body]).reshape(-1, len(LOG_COLUMNS))
-        status = np.array([r[header.index(STATUS_COLUMN)] for r in body], dtype=str)
+        data = np.full((len(body), len(LOG_COLUMNS)), np.nan)
+        for j, name in enumerate(LOG_COLUMNS):
+            if name in header:
+                index = header.index(name)
+                data[:, j] = [float(r[index]) for r in body]
+        if STATUS_COLUMN in header:
+            index = header.index(STATUS_COLUMN)
+            status = np.array([r[index] for r in body], dtype=str)
+        else:
+            status = np.full(len(body), "", dtype=str)
         t = data[:, COLUMN["t"]]
         period = control_period if control_period else (float(t[1] - t[0]) if len(t) > 1 else 0.01)
         return cls(data=data, qp_status=status, control_period=period, duration=len(t) * period)
+
+
+def schema_path(csv_path: str | Path) -> Path:
+    """Return the path of the JSON sidecar that documents a log CSV's columns."""
+    path = Path(csv_path)
+    return path.with_name(path.stem + ".schema.json")
+
+
+def log_schema() -> dict[str, Any]:
+    """Return the description of the log's columns: name, unit and meaning of each."""
+    columns = [{"name": name, "unit": unit, "description": text} for name, unit, text in LOG_SCHEMA]
+    columns.append({"name": STATUS_COLUMN, "unit": "text",
+                    "description": "the controller's status of the tick"})
+    return {"format": "twip run log", "columns": columns}
 
 
 def fall_reason(phi: float, normal: ArrayLike | None) -> str | None:
@@ -197,6 +297,344 @@ def fall_reason(phi: float, normal: ArrayLike | None) -> str | None:
     return None
 
 
+# --- the seams of the loop -------------------------------------------------------------------
+
+
+@runtime_checkable
+class Sensing(Protocol):
+    """What the controller sees: a map from the plant's true observation to its view.
+
+    Sensor models, latency and state estimators implement this. The answer is an
+    :class:`~twip.simulation.Observation` in the package's conventions (the state
+    ordered as :class:`twip.model.State`, SI units).
+    """
+
+    def reset(self, observation: Observation) -> None:
+        """Start again from the plant's observation at its reset."""
+        ...
+
+    def measure(self, observation: Observation) -> Observation:
+        """Return the controller's view of the true ``observation``."""
+        ...
+
+
+class PerfectSensing:
+    """The controller sees the plant's true observation (the default)."""
+
+    def reset(self, observation: Observation) -> None:
+        """Nothing to forget."""
+        del observation
+
+    def measure(self, observation: Observation) -> Observation:
+        """Return ``observation`` itself."""
+        return observation
+
+
+@runtime_checkable
+class Clock(Protocol):
+    """When the loop's ticks happen: simulated time only, or against a wall clock."""
+
+    def start(self) -> None:
+        """Start the clock; called once, just before the first tick."""
+        ...
+
+    def wait(self, time: float) -> float:
+        """Block until simulated ``time`` in [s] is due; return the lateness in [s]."""
+        ...
+
+
+class SimulatedClock:
+    """Simulated time only: the loop runs as fast as it can (the default)."""
+
+    def start(self) -> None:
+        """Nothing to start."""
+
+    def wait(self, time: float) -> float:
+        """Return at once, never late."""
+        del time
+        return 0.0
+
+
+#: A callback run after row k of the loop's log is written: ``observer(loop, k)``.
+TickObserver = Callable[["ClosedLoop", int], None]
+
+
+class ClosedLoop:
+    """A plant, a controller and a reference run together one tick at a time.
+
+    Args:
+        plant: The plant.
+        controller: The controller; called once per tick.
+        reference: The reference generator (its ``reset()`` is called if it has one).
+        pushes: External pushes on the body.
+        control_period: Tick period T in [s]; the controller's ``control_period`` if None.
+        sensing: Between the plant and the controller (:class:`PerfectSensing` if None).
+        actuation_delay: Time from a torque command to its effect on the plant, in [s].
+        clock: When ticks happen (:class:`SimulatedClock` if None).
+        observers: Callbacks run after each tick's log row is written.
+        path: Path whose closest point fills ``x_ref, y_ref, path_error, path_heading``.
+
+    Raises:
+        ParameterError: If the period is not positive or the delay is negative.
+    """
+
+    def __init__(
+        self,
+        plant: Plant,
+        controller: Controller,
+        reference: ReferenceGenerator,
+        *,
+        pushes: Sequence[Push] = (),
+        control_period: float | None = None,
+        sensing: Sensing | None = None,
+        actuation_delay: float = 0.0,
+        clock: Clock | None = None,
+        observers: Sequence[TickObserver] = (),
+        path: ArcPath | None = None,
+    ) -> None:
+        period = float(control_period if control_period is not None
+                       else controller.control_period)
+        if not (math.isfinite(period) and period > 0.0):
+            raise ParameterError("control_period", period, "a period > 0 s")
+        delay = float(actuation_delay)
+        if not (math.isfinite(delay) and delay >= 0.0):
+            raise ParameterError("actuation_delay", actuation_delay, "a delay >= 0 s")
+        self.plant = plant
+        self.controller = controller
+        self.reference = reference
+        self.pushes = tuple(pushes)
+        self.control_period = period
+        self.sensing: Sensing = sensing if sensing is not None else PerfectSensing()
+        self.actuation_delay = delay
+        self.clock: Clock = clock if clock is not None else SimulatedClock()
+        self.observers = tuple(observers)
+        self.path = path
+        self._R = plant.params.wheel_radius
+        self._W = plant.params.wheel_distance
+        self._data = np.full((0, len(LOG_COLUMNS)), np.nan)
+        self._status: list[str] = []
+        self.rows = 0
+        self.ended = False
+        self.fell = False
+        self.fall_time: float | None = None
+        self.fall_reason: str | None = None
+        self.error: str | None = None
+        self.wall_time = 0.0
+        self._observation: Observation | None = None
+        self._measured: Observation | None = None
+        self._commands: list[tuple[float, FloatArray]] = []
+        self._started = False
+        self._start = 0.0
+
+    # --- the run ----------------------------------------------------------------------------
+    def reset(self, initial_state: ArrayLike) -> Observation:
+        """Reset the controller, the reference, the plant (to ``initial_state`` at 0), the log."""
+        self.controller.reset()
+        reset_reference = getattr(self.reference, "reset", None)
+        if callable(reset_reference):
+            reset_reference()
+        observation = self.plant.reset(initial_state, 0.0)
+        self.sensing.reset(observation)
+        self._observation = observation
+        self._measured = None
+        self._commands = [(-math.inf, np.zeros(2))]
+        self._data = np.full((min(MAX_TICKS, 1024), len(LOG_COLUMNS)), np.nan)
+        self._status = []
+        self.rows = 0
+        self.ended = False
+        self.fell, self.fall_time, self.fall_reason = False, None, None
+        self.error = None
+        self.wall_time = 0.0
+        self._started = False
+        return observation
+
+    def _row(self) -> FloatArray:
+        """Return the next empty row of the log, growing it when full."""
+        if self.rows == len(self._data):
+            if self.rows >= MAX_TICKS:
+                raise ParameterError("duration", self.rows * self.control_period,
+                                     f"at most {MAX_TICKS} ticks per run")
+            grown = np.full((min(MAX_TICKS, 2 * len(self._data)), len(LOG_COLUMNS)), np.nan)
+            grown[: self.rows] = self._data
+            self._data = grown
+        return self._data[self.rows]
+
+    def tick(self) -> bool:
+        """Run one control tick and write its log row; return False once the run has ended.
+
+        Raises:
+            TwipError: If the loop was not reset first.
+        """
+        if self._observation is None:
+            raise ConfigError("ClosedLoop.tick() before reset(initial_state)")
+        if self.ended:
+            return False
+        wall = time.perf_counter()
+        if not self._started:
+            self.clock.start()
+            self._started = True
+            self._start = wall
+        c = COLUMN
+        observation = self._observation
+        state = observation.state
+        t = observation.time
+        k = self.rows
+        row = self._row()
+        self.rows += 1
+        status = ""
+        try:
+            row[c["t"]] = t
+            for column, index in _STATE_COLUMNS:
+                row[c[column]] = state[index]
+            R, W = self._R, self._W
+            row[c["v"]] = 0.5 * R * (state[State.DTHETA_R] + state[State.DTHETA_L])
+            row[c["dpsi"]] = R / W * (state[State.DTHETA_R] - state[State.DTHETA_L])
+            ground = observation.ground
+            if ground is not None:
+                row[c["f_r"]], row[c["f_l"]] = ground.tangential
+                row[c["n_r"]], row[c["n_l"]] = ground.normal
+            row[c["contact_r"]], row[c["contact_l"]] = observation.contact
+            row[c["slip_r"]], row[c["slip_l"]] = observation.slip
+            row[c["push_fx"] : c["push_fz"] + 1] = total_force(self.pushes, t)
+            if self.path is not None:
+                s_c, x_c, y_c, distance = self.path.closest_point(state[State.X], state[State.Y])
+                row[c["x_ref"]], row[c["y_ref"]], row[c["path_error"]] = x_c, y_c, distance
+                row[c["path_heading"]] = float(self.path.pose(s_c)[2])
+            reason = fall_reason(state[State.PHI], None if ground is None else ground.normal)
+            if reason is not None:
+                self.fell, self.fall_time, self.fall_reason = True, t, reason
+                status = "fallen"
+                self.ended = True
+                return False
+            measured = self._measure(observation, row)
+            ref_row = self.reference.body_reference(np.array([t]), measured.state)[0]
+            row[c["v_ref"]] = ref_row[Body.DS]
+            row[c["dpsi_ref"]] = ref_row[Body.DPSI]
+            row[c["psi_ref"]] = ref_row[Body.PSI]
+            row[c["lateness_us"]] = 1e6 * self.clock.wait(t)
+            tau = np.asarray(self.controller.control(measured, self.reference), dtype=np.float64)
+            info = self.controller.info
+            row[c["tau_r"]], row[c["tau_l"]] = tau
+            row[c["phi_ref"]] = getattr(self.controller, "last_pitch_reference", math.nan)
+            row[c["qp_success"]] = float(info.success)
+            row[c["fallback"]] = float(info.fallback)
+            row[c["build_time_us"]] = info.build_time_us
+            row[c["solve_time_us"]] = info.solve_time_us
+            status = info.status
+            for observer in self.observers:
+                observer(self, k)
+            self._observation = self._actuate(tau, t)
+            return True
+        except (Exception, KeyboardInterrupt) as exc:
+            self.error = ("interrupted" if isinstance(exc, KeyboardInterrupt)
+                          else f"{type(exc).__name__}: {exc}")
+            status = status or "error"
+            self.ended = True
+            if not isinstance(exc, KeyboardInterrupt):
+                warnings.warn(f"closed loop ended at t = {t:.3f} s by {self.error}",
+                              RuntimeWarning, stacklevel=2)
+            return False
+        finally:
+            self._status.append(status)
+            self.wall_time += time.perf_counter() - wall
+
+    def _measure(self, observation: Observation, row: FloatArray) -> Observation:
+        """Return the controller's view of ``observation``; hold the last good one if not finite."""
+        c = COLUMN
+        measured = self.sensing.measure(observation)
+        rejected = not bool(np.all(np.isfinite(measured.state)))
+        if rejected:
+            if self._measured is None:
+                raise ConfigError("the sensing gave a non-finite first measurement: "
+                                  f"{measured.state!r}")
+            held = self._measured
+            measured = Observation(time=observation.time, state=held.state, ground=held.ground,
+                                   slip=held.slip, applied_torque=held.applied_torque,
+                                   contact=held.contact)
+        else:
+            self._measured = measured
+        m = measured.state
+        for column, index in _MEASURED_COLUMNS:
+            row[c[column]] = m[index]
+        R, W = self._R, self._W
+        row[c["meas_v"]] = 0.5 * R * (m[State.DTHETA_R] + m[State.DTHETA_L])
+        row[c["meas_dpsi"]] = R / W * (m[State.DTHETA_R] - m[State.DTHETA_L])
+        row[c["measurement_rejected"]] = float(rejected)
+        return measured
+
+    def _actuate(self, tau: FloatArray, t: float) -> Observation:
+        """Step the plant over one period, the torque taking effect ``actuation_delay`` later."""
+        period = self.control_period
+        if self.actuation_delay == 0.0:
+            return self.plant.step(tau, period, self.pushes)
+        # commands as (time they take effect, torque); the plant holds each until the next
+        self._commands.append((t + self.actuation_delay, tau.copy()))
+        end = t + period
+        tol = 1e-12 * max(1.0, abs(end))
+        while len(self._commands) > 1 and self._commands[1][0] <= t + tol:
+            self._commands.pop(0)
+        observation = None
+        now = t
+        while now < end - tol:
+            active = self._commands[0][1]
+            change = self._commands[1][0] if len(self._commands) > 1 else math.inf
+            until = end if change >= end - tol else change
+            observation = self.plant.step(active, until - now, self.pushes)
+            now = until
+            if until == change:
+                self._commands.pop(0)
+        assert observation is not None
+        return observation
+
+    def run(self, duration: float, progress: Callable[[float, float], None] | None = None
+            ) -> RunLog:
+        """Tick until ``duration`` in [s] of simulated time (or the run ends) and return the log.
+
+        The loop must have been :meth:`reset`.
+
+        Raises:
+            ParameterError: If ``duration`` is not positive or needs more than
+                :data:`MAX_TICKS` ticks.
+        """
+        if not (math.isfinite(duration) and duration > 0.0):
+            raise ParameterError("duration", duration, "a duration > 0 s")
+        ticks = max(1, round(duration / self.control_period))
+        if ticks > MAX_TICKS:
+            raise ParameterError(
+                "duration", duration,
+                f"at most {MAX_TICKS * self.control_period:g} s ({MAX_TICKS} ticks of "
+                f"{self.control_period:g} s)",
+            )
+        self.duration = float(duration)
+        for _ in range(ticks):
+            if not self.tick():
+                break
+            if progress is not None and self._observation is not None:
+                progress(self._observation.time, duration)
+        return self.log
+
+    @property
+    def log(self) -> RunLog:
+        """The log of the ticks so far."""
+        return RunLog(
+            data=self._data[: self.rows].copy(),
+            qp_status=np.array(self._status[: self.rows], dtype=str),
+            control_period=self.control_period,
+            duration=float(getattr(self, "duration", self.rows * self.control_period)),
+            controller=getattr(self.controller, "name", type(self.controller).__name__),
+            fell=self.fell,
+            fall_time=self.fall_time,
+            fall_reason=self.fall_reason,
+            wall_time=self.wall_time,
+            error=self.error,
+        )
+
+    @property
+    def data(self) -> FloatArray:
+        """The log rows written so far, (rows, len(LOG_COLUMNS)) (a view)."""
+        return self._data[: self.rows]
+
+
 def run_closed_loop(
     plant: Plant,
     controller: Controller,
@@ -208,98 +646,29 @@ def run_closed_loop(
     control_period: float | None = None,
     progress: Callable[[float, float], None] | None = None,
     path: ArcPath | None = None,
+    sensing: Sensing | None = None,
+    actuation_delay: float = 0.0,
+    clock: Clock | None = None,
+    observers: Sequence[TickObserver] = (),
 ) -> RunLog:
     """Run the closed loop for ``duration`` seconds and return its log.
 
-    Args:
-        plant: The plant (reset to ``initial_state`` at time 0).
-        controller: The controller (reset first); called once per tick.
-        reference: The reference generator (its ``reset()`` is called if it has one).
-        duration: Simulated duration in [s].
-        pushes: External pushes on the body.
-        initial_state: Full initial state (9,), see :func:`twip.simulation.make_state`.
-        control_period: Tick period in [s]; the controller's ``control_period`` if None.
-        progress: Called after every tick with ``(time, duration)`` in [s].
-        path: Path whose closest point fills ``x_ref, y_ref, path_error,
-            path_heading`` (NaN without one).
+    Arguments as in :class:`ClosedLoop`; ``initial_state`` is the full initial state (9,)
+    (see :func:`twip.simulation.make_state`), ``progress`` is called after every tick
+    with ``(time, duration)`` in [s].
 
     Returns:
-        The log, truncated at the fall if the robot fell.
+        The log, cut at the fall or the error if the run ended early
+        (:attr:`RunLog.fell`, :attr:`RunLog.error`).
 
     Raises:
         ParameterError: If ``duration`` or ``control_period`` is not positive.
     """
-    period = float(control_period if control_period is not None else controller.control_period)
-    if not (math.isfinite(period) and period > 0.0):
-        raise ParameterError("control_period", period, "a period > 0 s")
+    loop = ClosedLoop(plant, controller, reference, pushes=pushes,
+                      control_period=control_period, sensing=sensing,
+                      actuation_delay=actuation_delay, clock=clock, observers=observers,
+                      path=path)
     if not (math.isfinite(duration) and duration > 0.0):
         raise ParameterError("duration", duration, "a duration > 0 s")
-    ticks = max(1, round(duration / period))
-    data = np.full((ticks, len(LOG_COLUMNS)), np.nan)
-    status = np.full(ticks, "", dtype=object)
-    R = plant.params.wheel_radius
-    W = plant.params.wheel_distance
-    pushes = tuple(pushes)
-    c = COLUMN
-    state_index = [(c[name], index) for name, index in _STATE_COLUMNS]
-
-    controller.reset()
-    reset_reference = getattr(reference, "reset", None)
-    if callable(reset_reference):
-        reset_reference()
-    observation = plant.reset(initial_state, 0.0)
-    fell, fall_time, reason = False, None, None
-    rows = 0
-    start = time.perf_counter()
-    for k in range(ticks):
-        row = data[k]
-        state = observation.state
-        t = observation.time
-        row[c["t"]] = t
-        for column, index in state_index:
-            row[column] = state[index]
-        row[c["v"]] = 0.5 * R * (state[State.DTHETA_R] + state[State.DTHETA_L])
-        row[c["dpsi"]] = R / W * (state[State.DTHETA_R] - state[State.DTHETA_L])
-        ground = observation.ground
-        if ground is not None:
-            row[c["f_r"]], row[c["f_l"]] = ground.tangential
-            row[c["n_r"]], row[c["n_l"]] = ground.normal
-        row[c["push_fx"] : c["push_fz"] + 1] = total_force(pushes, t)
-        if path is not None:
-            s_c, x_c, y_c, distance = path.closest_point(state[State.X], state[State.Y])
-            row[c["x_ref"]], row[c["y_ref"]], row[c["path_error"]] = x_c, y_c, distance
-            row[c["path_heading"]] = float(path.pose(s_c)[2])
-        ref_row = reference.body_reference(np.array([t]), state)[0]
-        row[c["v_ref"]] = ref_row[Body.DS]
-        row[c["dpsi_ref"]] = ref_row[Body.DPSI]
-        row[c["psi_ref"]] = ref_row[Body.PSI]
-        rows = k + 1
-        reason = fall_reason(state[State.PHI], None if ground is None else ground.normal)
-        if reason is not None:
-            fell, fall_time = True, t
-            status[k] = "fallen"
-            break
-        tau = np.asarray(controller.control(observation, reference), dtype=np.float64)
-        info = controller.info
-        row[c["tau_r"]], row[c["tau_l"]] = tau
-        row[c["phi_ref"]] = getattr(controller, "last_pitch_reference", math.nan)
-        row[c["qp_success"]] = float(info.success)
-        row[c["fallback"]] = float(info.fallback)
-        row[c["build_time_us"]] = info.build_time_us
-        row[c["solve_time_us"]] = info.solve_time_us
-        status[k] = info.status
-        observation = plant.step(tau, period, pushes)
-        if progress is not None:
-            progress(observation.time, duration)
-    wall = time.perf_counter() - start
-    return RunLog(
-        data=data[:rows],
-        qp_status=status[:rows].astype(str),
-        control_period=period,
-        duration=float(duration),
-        controller=getattr(controller, "name", type(controller).__name__),
-        fell=fell,
-        fall_time=fall_time,
-        fall_reason=reason,
-        wall_time=wall,
-    )
+    loop.reset(initial_state)
+    return loop.run(duration, progress)

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from twip.closed_loop import run_closed_loop
 from twip.controllers import build_controller
 from twip.disturbances import Push
 from twip.exceptions import ConfigError
@@ -30,7 +31,6 @@ from twip.metrics import recovery_times
 from twip.params import RobotParams
 from twip.plants import DEFAULT_PLANT, PLANTS, build_plant
 from twip.references import CommandReference
-from twip.scenarios import run_plant_loop
 from twip.simulation import make_state
 
 #: Push directions of the sweep: name → (sign of the forward force, lateral offset [m]).
@@ -138,7 +138,7 @@ def run_trial(case: EnvelopeCase, direction: str, magnitude: float,
     simulated = build_plant(plant, params, plant_settings)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        log = run_plant_loop(
+        log = run_closed_loop(
             simulated, controller, CommandReference(com_height=params.axle_to_com),
             settle + 0.1 + watch, pushes=(push,), initial_state=make_state(0.0),
         )

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from twip.closed_loop import RunLog
+from twip.closed_loop import SLIP_COLUMNS, RunLog
 from twip.disturbances import Push
 
 FloatArray = NDArray[np.float64]
@@ -37,9 +37,6 @@ RECOVERY_HOLD: float = 0.5
 TRANSIENT_BEFORE: float = 0.5
 #: ... to this long after [s].
 TRANSIENT_AFTER: float = 1.0
-#: Log columns of the wheels' slip speeds in [m/s] (present in a
-#: :class:`twip.scenarios.PlantLog`).
-SLIP_COLUMNS: tuple[str, str] = ("slip_r", "slip_l")
 #: Packages whose versions are recorded (the QP solvers and the numerics).
 RECORDED_PACKAGES: tuple[str, ...] = (
     "daqp",
@@ -160,7 +157,11 @@ def compute_metrics(log: RunLog, pushes: Sequence[Push] = ()) -> dict[str, Any]:
     slip columns), ``qp_failures`` (ticks whose
     optimization failed), ``fallback_ticks``, ``step_time_median_us`` and
     ``step_time_p99_us`` [µs] (build + solve), ``wall_time`` [s] and
-    ``real_time_factor`` (simulated over wall time; > 1 is faster than real time).
+    ``real_time_factor`` (simulated over wall time; > 1 is faster than real time),
+    ``error`` (why the run ended early other than by a fall, or None),
+    ``measurement_rejected_ticks`` (ticks whose measurement was non-finite and held),
+    ``airborne_ticks`` (ticks with a wheel off the ground) and ``lift_off_events``
+    (times a wheel left the ground).
     """
     phi = log["phi"]
     controlled = np.isfinite(log["tau_r"])  # the fall row has no control
@@ -182,6 +183,8 @@ def compute_metrics(log: RunLog, pushes: Sequence[Push] = ()) -> dict[str, Any]:
     simulated = log.simulated_time
     has_slip = all(name in log.columns for name in SLIP_COLUMNS)
     slip = np.concatenate([log[name] for name in SLIP_COLUMNS]) if has_slip else np.zeros(0)
+    contact = np.stack([log["contact_r"], log["contact_l"]])
+    airborne = np.any(contact == 0.0, axis=0)
     return {
         "fell": bool(log.fell),
         "fall_time": log.fall_time,
@@ -205,6 +208,10 @@ def compute_metrics(log: RunLog, pushes: Sequence[Push] = ()) -> dict[str, Any]:
         "step_time_median_us": _float(np.median(step_time)) if step_time.size else None,
         "step_time_p99_us": _float(np.percentile(step_time, 99)) if step_time.size else None,
         "wall_time": float(log.wall_time),
+        "error": log.error,
+        "measurement_rejected_ticks": int(np.nansum(log["measurement_rejected"])),
+        "airborne_ticks": int(np.sum(airborne)),
+        "lift_off_events": int(np.sum(airborne[1:] & ~airborne[:-1])) + int(airborne[:1].sum()),
         "real_time_factor": simulated / log.wall_time if log.wall_time > 0 else None,
     }
 

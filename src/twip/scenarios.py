@@ -9,25 +9,23 @@ can be saved to and loaded from TOML (a ``[scenario]`` table), and a run's
 :func:`build_run_config`) reproduces it exactly. Where the paper leaves a choice open,
 the definition's ``description`` says what was chosen.
 
-:func:`run_scenario` returns a :class:`PlantLog`: the closed-loop log plus what the
-plant observes beyond the state, the slip speed of each wheel's contact (columns
-:data:`SLIP_COLUMNS`; zero on the built-in rolling model).
+:func:`run_scenario` returns a :class:`ScenarioRun` holding the closed-loop log
+(:class:`~twip.closed_loop.RunLog`).
 """
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
-from twip.closed_loop import LOG_COLUMNS, STATUS_COLUMN, RunLog, run_closed_loop
+from twip.closed_loop import RunLog, run_closed_loop
 from twip.config_io import read_toml, record_from_dict, record_to_dict, write_toml
 from twip.control import Controller
 from twip.controllers import CONTROLLERS, DEFAULT_CONTROLLER, build_controller
@@ -37,7 +35,7 @@ from twip.params import ROBOT_TABLE, RobotParams
 from twip.paths import ArcPath, PurePursuitReference, build_yaw_rate_reference
 from twip.plants import DEFAULT_PLANT, PLANTS, build_plant
 from twip.references import CommandReference, Profile, ReferenceGenerator
-from twip.simulation import Observation, Plant, TWIPPlant, make_state
+from twip.simulation import Plant, TWIPPlant, make_state
 
 FloatArray = NDArray[np.float64]
 
@@ -47,8 +45,6 @@ SCENARIO_TABLE: str = "scenario"
 PUSH_DIRECTIONS: tuple[str, ...] = ("forward", "backward", "random")
 #: Kinds of reference a scenario can ask for.
 REFERENCE_KINDS: tuple[str, ...] = ("command", "path", "path-feedback")
-#: Log columns of the wheels' contact slip speeds ``[right, left]`` in [m/s].
-SLIP_COLUMNS: tuple[str, str] = ("slip_r", "slip_l")
 
 
 def _check_number(name: str, value: object, *, minimum: float | None = None,
@@ -560,86 +556,9 @@ def get_scenario(name: str) -> Scenario:
 
 
 # --- running ---------------------------------------------------------------------------------
-@dataclass
-class PlantLog(RunLog):
-    """A :class:`~twip.closed_loop.RunLog` with the plant's slip speeds as extra columns.
-
-    ``log["slip_r"]``, ``log["slip_l"]`` are the slip speeds in [m/s] of the right and
-    left wheels' contacts in the observation of each tick (zero on the built-in plant,
-    which rolls without slipping); :meth:`write_csv` writes them after the numeric
-    columns of :data:`~twip.closed_loop.LOG_COLUMNS`.
-
-    Attributes:
-        slip: (rows, 2) slip speeds ``[right, left]`` in [m/s].
-    """
-
-    slip: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
-
-    def __getitem__(self, name: str) -> NDArray:
-        """Return the column ``name``; ``"slip_r"``, ``"slip_l"`` are the slip speeds."""
-        if name in SLIP_COLUMNS:
-            return self.slip[:, SLIP_COLUMNS.index(name)]
-        return super().__getitem__(name)
-
-    @property
-    def columns(self) -> tuple[str, ...]:
-        """All column names, numeric (with the slip) and text."""
-        return (*LOG_COLUMNS, *SLIP_COLUMNS, STATUS_COLUMN)
-
-    def write_csv(self, path: str | Path) -> None:
-        """Write the log as CSV: a header row, then one row per tick."""
-        table = np.column_stack([self.data, self.slip]).tolist()
-        with Path(path).open("w", newline="") as handle:
-            writer = csv.writer(handle)
-            writer.writerow(self.columns)
-            for row, status in zip(table, self.qp_status.tolist(), strict=True):
-                writer.writerow([*(f"{v:.10g}" for v in row), status])
-
-    @classmethod
-    def read_csv(cls, path: str | Path, control_period: float | None = None) -> PlantLog:
-        """Read a log written by :meth:`write_csv`; a log without slip columns reads as zeros.
-
-        Raises:
-            ConfigError: If the file is missing or lacks a column.
-        """
-        log = RunLog.read_csv(path, control_period)
-        with Path(path).open(newline="") as handle:
-            rows = list(csv.reader(handle))
-        header = rows[0]
-        slip = np.zeros((len(log), 2))
-        for j, name in enumerate(SLIP_COLUMNS):
-            if name in header:
-                index = header.index(name)
-                slip[:, j] = [float(r[index]) for r in rows[1:]]
-        fields = {f.name: getattr(log, f.name) for f in dataclasses.fields(RunLog)}
-        return cls(**fields, slip=slip)
-
-
-class _SlipProbe:
-    """A plant wrapper that keeps the slip speeds of the observations it hands out."""
-
-    def __init__(self, plant: Plant) -> None:
-        self.plant = plant
-        self.params = plant.params
-        self.slip: list[FloatArray] = []
-
-    @property
-    def time(self) -> float:
-        return self.plant.time
-
-    def _keep(self, observation: Observation) -> Observation:
-        self.slip.append(np.asarray(observation.slip, dtype=np.float64).reshape(2))
-        return observation
-
-    def reset(self, state: ArrayLike, time: float = 0.0) -> Observation:
-        self.slip.clear()
-        return self._keep(self.plant.reset(state, time))
-
-    def step(self, tau: ArrayLike, duration: float, pushes: Sequence[Push] = ()) -> Observation:
-        return self._keep(self.plant.step(tau, duration, pushes))
-
-    def observe(self) -> Observation:
-        return self.plant.observe()
+#: The log of a scenario run. The slip speeds, once an extra of this class, are columns
+#: of every :class:`~twip.closed_loop.RunLog`; the name stays for older code.
+PlantLog = RunLog
 
 
 def run_plant_loop(
@@ -648,23 +567,9 @@ def run_plant_loop(
     reference: ReferenceGenerator,
     duration: float,
     **options: Any,
-) -> PlantLog:
-    """Run :func:`twip.closed_loop.run_closed_loop` and return its log with the slip speeds.
-
-    Args:
-        plant: The plant.
-        controller: The controller.
-        reference: The reference generator.
-        duration: Simulated duration in [s].
-        **options: Keyword arguments of :func:`~twip.closed_loop.run_closed_loop`
-            (``pushes``, ``initial_state``, ``progress``, ``path``, ...).
-    """
-    probe = _SlipProbe(plant)
-    log = run_closed_loop(probe, controller, reference, duration, **options)
-    # row k holds the k-th observation (the reset's, then each step's)
-    slip = np.array(probe.slip[: len(log)], dtype=np.float64).reshape(len(log), 2)
-    fields = {f.name: getattr(log, f.name) for f in dataclasses.fields(RunLog)}
-    return PlantLog(**fields, slip=slip)
+) -> RunLog:
+    """Run :func:`twip.closed_loop.run_closed_loop` (kept for older code; the same call)."""
+    return run_closed_loop(plant, controller, reference, duration, **options)
 
 
 def plant_name(plant: Plant, default: str = DEFAULT_PLANT) -> str:
@@ -696,7 +601,7 @@ class ScenarioRun:
     pushes: tuple[Push, ...]
     path: ArcPath | None
     controller: Controller
-    log: PlantLog
+    log: RunLog
     plant: Plant | None = None
 
 
@@ -706,6 +611,7 @@ def run_scenario(
     plant: Plant | None = None,
     controller: Controller | None = None,
     progress: Callable[[float, float], None] | None = None,
+    **loop_options: Any,
 ) -> ScenarioRun:
     """Build and run a scenario in the closed loop.
 
@@ -717,6 +623,9 @@ def run_scenario(
             scenario.
         controller: The controller; built from the scenario if None.
         progress: Called after every tick with ``(time, duration)`` in [s].
+        **loop_options: Further keyword arguments of
+            :func:`~twip.closed_loop.run_closed_loop` (``sensing``, ``actuation_delay``,
+            ``clock``, ``observers``).
 
     Raises:
         ConfigError: If the scenario's plant is not registered.
@@ -732,7 +641,7 @@ def run_scenario(
     controller = controller if controller is not None else scenario.build_controller(params)
     pushes = tuple(p for p in scenario.build_pushes(params) if p.start < scenario.duration)
     path = scenario.build_path()
-    log = run_plant_loop(
+    log = run_closed_loop(
         plant,
         controller,
         scenario.build_reference(params),
@@ -741,6 +650,7 @@ def run_scenario(
         initial_state=scenario.initial_state(),
         progress=progress,
         path=path,
+        **loop_options,
     )
     return ScenarioRun(scenario, params, pushes, path, controller, log, plant)
 

@@ -47,6 +47,8 @@ class Observation:
         slip: Slip speed of each wheel's contact ``[right, left]`` in [m/s]
             (zero on the ideal rolling model).
         applied_torque: Torques the plant actually applied (after saturation) in [N·m].
+        contact: Whether each wheel ``[right, left]`` touches the ground: 1.0 touching,
+            0.0 in the air, NaN unknown (a plant that cannot tell).
     """
 
     time: float
@@ -54,6 +56,7 @@ class Observation:
     ground: GroundForces | None = None
     slip: FloatArray = field(default_factory=lambda: np.zeros(2))
     applied_torque: FloatArray = field(default_factory=lambda: np.zeros(2))
+    contact: FloatArray = field(default_factory=lambda: np.full(2, np.nan))
 
     @property
     def q(self) -> FloatArray:
@@ -206,11 +209,16 @@ class TWIPPlant:
 
     def observe(self) -> Observation:
         """Return the current observation."""
+        ground = self._ground
+        # the rolling model keeps both wheels on the ground while the normal force is > 0
+        contact = (np.full(2, np.nan) if ground is None
+                   else (ground.normal > 0.0).astype(np.float64))
         return Observation(
             time=self._time,
             state=self._state.copy(),
-            ground=self._ground,
+            ground=ground,
             applied_torque=self._applied.copy(),
+            contact=contact,
         )
 
     def step(self, tau: ArrayLike, duration: float, pushes: Sequence[Push] = ()) -> Observation:
