@@ -329,3 +329,21 @@ def test_huge_duration_is_refused_before_any_allocation():
     with pytest.raises(ParameterError, match="ticks"):
         run_closed_loop(TWIPPlant(), LQRController(), CommandReference(),
                         (MAX_TICKS + 1) * 0.01, initial_state=make_state())
+
+
+def test_push_schedule_answers_like_the_plain_pushes():
+    """PushSchedule's rows, breakpoints and total force equal those of the plain sequence."""
+    from twip.disturbances import PushSchedule, breakpoints, push_rows, total_force
+
+    rng = np.random.default_rng(3)
+    pushes = [Push(tuple(rng.normal(size=3)), tuple(rng.normal(size=3)), float(rng.uniform(0, 2)),
+                   float(rng.uniform(0.01, 0.5))) for _ in range(6)]
+    pushes.append(Push((1.0, 0.0, 0.0), (0.0, 0.0, 1.0), 0.5, 0.5))
+    pushes.append(Push((2.0, 0.0, 0.0), (0.0, 0.0, 1.0), 1.0, 0.25))  # starts as one ends
+    schedule = PushSchedule(pushes)
+    assert tuple(schedule) == tuple(pushes)
+    for t in [*rng.uniform(-0.5, 3.0, 300), 0.5, 1.0, 1.25, 0.0]:
+        np.testing.assert_array_equal(push_rows(schedule, t), push_rows(pushes, t))
+        np.testing.assert_allclose(total_force(schedule, t), total_force(pushes, t), atol=1e-12)
+        t1 = t + float(rng.uniform(0.0, 0.7))
+        assert breakpoints(schedule, t, t1) == breakpoints(pushes, t, t1)

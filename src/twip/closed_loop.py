@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from twip.control import Controller
-from twip.disturbances import Push, total_force
+from twip.disturbances import Push, PushSchedule, total_force
 from twip.exceptions import ConfigError, ParameterError
 from twip.model import State
 from twip.paths import ArcPath
@@ -402,7 +402,7 @@ class ClosedLoop:
         self.plant = plant
         self.controller = controller
         self.reference = reference
-        self.pushes = tuple(pushes)
+        self.pushes = PushSchedule(pushes)
         self.control_period = period
         self.sensing: Sensing = sensing if sensing is not None else PerfectSensing()
         self.actuation_delay = delay

@@ -68,8 +68,56 @@ class Push:
         return np.array(self.force + self.point)
 
 
+class PushSchedule(tuple):  # type: ignore[type-arg]
+    """A fixed set of pushes with their timing precomputed, for the per-tick queries.
+
+    It is a tuple of :class:`Push` (so it is a ``Sequence[Push]`` wherever one is
+    expected); :func:`push_rows`, :func:`breakpoints` and :func:`total_force` answer from
+    its tables without looping over the pushes. The loop hands one to the plant.
+    """
+
+    def __new__(cls, pushes: Iterable[Push] = ()) -> PushSchedule:
+        """Build the schedule of ``pushes``."""
+        self = super().__new__(cls, tuple(pushes))
+        self._starts = np.array([p.start for p in self], dtype=np.float64)
+        self._ends = np.array([p.end for p in self], dtype=np.float64)
+        self._rows = (np.array([p.as_row() for p in self]) if len(self)
+                      else np.empty((0, 6)))
+        edges = sorted({*self._starts.tolist(), *self._ends.tolist()})
+        self._edges = np.array(edges, dtype=np.float64)
+        # rows and total force on each interval [edges[i], edges[i+1]) (index 0: before all)
+        self._interval_rows: list[NDArray[np.float64]] = [np.empty((0, 6))]
+        self._interval_force: list[NDArray[np.float64]] = [np.zeros(3)]
+        for t in edges:
+            active = (self._starts <= t) & (t < self._ends)
+            rows = self._rows[active]
+            self._interval_rows.append(rows)
+            self._interval_force.append(rows[:, :3].sum(axis=0) if len(rows) else np.zeros(3))
+        return self
+
+    def _interval(self, t: float) -> int:
+        return int(np.searchsorted(self._edges, t, side="right"))
+
+    def rows_at(self, t: float) -> NDArray[np.float64]:
+        """Return the (k, 6) rows of the pushes active at ``t`` in [s] (do not modify)."""
+        return self._interval_rows[self._interval(t)]
+
+    def force_at(self, t: float) -> NDArray[np.float64]:
+        """Return the summed force (3,) in [N] at ``t`` in [s] (a copy)."""
+        return self._interval_force[self._interval(t)].copy()
+
+    def edges_within(self, t0: float, t1: float) -> list[float]:
+        """Return the push edges strictly inside (t0, t1), with the tolerance of breakpoints."""
+        tol = 1e-12 * max(1.0, abs(t1))
+        lo = np.searchsorted(self._edges, t0 + tol, side="right")
+        hi = np.searchsorted(self._edges, t1 - tol, side="left")
+        return self._edges[lo:hi].tolist()
+
+
 def push_rows(pushes: Iterable[Push], t: float) -> NDArray[np.float64]:
     """Return the (k, 6) ``[force, point]`` rows of the pushes active at ``t`` in [s]."""
+    if isinstance(pushes, PushSchedule):
+        return pushes.rows_at(t)
     rows = [p.as_row() for p in pushes if p.is_active(t)]
     return np.array(rows) if rows else np.empty((0, 6))
 
@@ -80,6 +128,8 @@ def breakpoints(pushes: Sequence[Push], t0: float, t1: float) -> list[float]:
     Always holds ``t0`` and ``t1``; integrating between consecutive breakpoints keeps
     every push's start and end on an integration boundary.
     """
+    if isinstance(pushes, PushSchedule):
+        return [t0, *pushes.edges_within(t0, t1), t1]
     tol = 1e-12 * max(1.0, abs(t1))
     inner = {
         edge
@@ -92,6 +142,8 @@ def breakpoints(pushes: Sequence[Push], t0: float, t1: float) -> list[float]:
 
 def total_force(pushes: Iterable[Push], t: float) -> NDArray[np.float64]:
     """Return the summed force (3,) in [N] of the pushes active at ``t`` in [s]."""
+    if isinstance(pushes, PushSchedule):
+        return pushes.force_at(t)
     out = np.zeros(3)
     for p in pushes:
         if p.is_active(t):
