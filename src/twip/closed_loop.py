@@ -118,24 +118,33 @@ SLIP_COLUMNS: tuple[str, str] = ("slip_r", "slip_l")
 #: Most ticks a loop keeps in its log (10⁷ ticks: 28 h at 100 Hz, about 4 GB).
 MAX_TICKS: int = 10_000_000
 
-_STATE_COLUMNS: tuple[tuple[str, State], ...] = (
-    ("x", State.X),
-    ("y", State.Y),
-    ("psi", State.PSI),
-    ("phi", State.PHI),
-    ("theta_r", State.THETA_R),
-    ("theta_l", State.THETA_L),
-    ("dphi", State.DPHI),
-    ("dtheta_r", State.DTHETA_R),
-    ("dtheta_l", State.DTHETA_L),
+# where the loop writes: the first column of each contiguous group (see LOG_SCHEMA)
+_T, _X, _V, _DPSI = COLUMN["t"], COLUMN["x"], COLUMN["v"], COLUMN["dpsi"]
+_MEAS = COLUMN["meas_x"]  # meas_x, meas_y, meas_psi, meas_phi, meas_dphi, meas_v, ...
+_MEASURED_STATE = np.array([State.X, State.Y, State.PSI, State.PHI, State.DPHI])
+_REF = COLUMN["v_ref"]  # v_ref, dpsi_ref, psi_ref, phi_ref
+_PATH = COLUMN["x_ref"]  # x_ref, y_ref, path_error, path_heading
+_TAU = COLUMN["tau_r"]
+_F = COLUMN["f_r"]  # f_r, f_l, n_r, n_l
+_CONTACT = COLUMN["contact_r"]
+_SLIP = COLUMN["slip_r"]
+_PUSH = COLUMN["push_fx"]
+_QP = COLUMN["qp_success"]  # qp_success, fallback, build_time_us, solve_time_us
+_LATENESS = COLUMN["lateness_us"]
+_CONTIGUOUS: tuple[tuple[str, ...], ...] = (
+    ("x", "y", "psi", "phi", "theta_r", "theta_l", "dphi", "dtheta_r", "dtheta_l"),
+    ("meas_x", "meas_y", "meas_psi", "meas_phi", "meas_dphi", "meas_v", "meas_dpsi",
+     "measurement_rejected"),
+    ("v_ref", "dpsi_ref", "psi_ref", "phi_ref"),
+    ("x_ref", "y_ref", "path_error", "path_heading"),
+    ("tau_r", "tau_l", "f_r", "f_l", "n_r", "n_l", "contact_r", "contact_l", "slip_r", "slip_l",
+     "push_fx", "push_fy", "push_fz", "qp_success", "fallback", "build_time_us",
+     "solve_time_us"),
 )
-_MEASURED_COLUMNS: tuple[tuple[str, State], ...] = (
-    ("meas_x", State.X),
-    ("meas_y", State.Y),
-    ("meas_psi", State.PSI),
-    ("meas_phi", State.PHI),
-    ("meas_dphi", State.DPHI),
-)
+for _group in _CONTIGUOUS:  # the loop's slice writes rely on this layout
+    if [COLUMN[name] for name in _group] != list(range(COLUMN[_group[0]],
+                                                       COLUMN[_group[0]] + len(_group))):
+        raise ImportError(f"LOG_SCHEMA must keep {_group} contiguous")
 
 
 @dataclass
@@ -291,9 +300,9 @@ def fall_reason(phi: float, normal: ArrayLike | None) -> str | None:
     if not math.isfinite(phi) or abs(phi) > FALL_PITCH:
         return f"|phi| = {abs(phi):.3g} rad > {FALL_PITCH} rad"
     if normal is not None:
-        n = np.asarray(normal, dtype=np.float64)
-        if np.any(n < 0.0):
-            return f"normal force {float(np.min(n)):.3g} N < 0 (a wheel lifts off)"
+        lowest = float(np.min(normal))
+        if lowest < 0.0:
+            return f"normal force {lowest:.3g} N < 0 (a wheel lifts off)"
     return None
 
 
@@ -474,7 +483,6 @@ class ClosedLoop:
             self.clock.start()
             self._started = True
             self._start = wall
-        c = COLUMN
         observation = self._observation
         state = observation.state
         t = observation.time
@@ -483,24 +491,25 @@ class ClosedLoop:
         self.rows += 1
         status = ""
         try:
-            row[c["t"]] = t
-            for column, index in _STATE_COLUMNS:
-                row[c[column]] = state[index]
+            row[_T] = t
+            row[_X : _X + 9] = state  # x .. dtheta_l are the State order
             R, W = self._R, self._W
-            row[c["v"]] = 0.5 * R * (state[State.DTHETA_R] + state[State.DTHETA_L])
-            row[c["dpsi"]] = R / W * (state[State.DTHETA_R] - state[State.DTHETA_L])
+            dth_r, dth_l = float(state[State.DTHETA_R]), float(state[State.DTHETA_L])
+            row[_V] = 0.5 * R * (dth_r + dth_l)
+            row[_DPSI] = R / W * (dth_r - dth_l)
             ground = observation.ground
             if ground is not None:
-                row[c["f_r"]], row[c["f_l"]] = ground.tangential
-                row[c["n_r"]], row[c["n_l"]] = ground.normal
-            row[c["contact_r"]], row[c["contact_l"]] = observation.contact
-            row[c["slip_r"]], row[c["slip_l"]] = observation.slip
-            row[c["push_fx"] : c["push_fz"] + 1] = total_force(self.pushes, t)
+                row[_F : _F + 2] = ground.tangential
+                row[_F + 2 : _F + 4] = ground.normal
+            row[_CONTACT : _CONTACT + 2] = observation.contact
+            row[_SLIP : _SLIP + 2] = observation.slip
+            row[_PUSH : _PUSH + 3] = total_force(self.pushes, t)
             if self.path is not None:
                 s_c, x_c, y_c, distance = self.path.closest_point(state[State.X], state[State.Y])
-                row[c["x_ref"]], row[c["y_ref"]], row[c["path_error"]] = x_c, y_c, distance
-                row[c["path_heading"]] = float(self.path.pose(s_c)[2])
-            reason = fall_reason(state[State.PHI], None if ground is None else ground.normal)
+                row[_PATH : _PATH + 3] = (x_c, y_c, distance)
+                row[_PATH + 3] = float(self.path.pose(s_c)[2])
+            reason = fall_reason(float(state[State.PHI]),
+                                 None if ground is None else ground.normal)
             if reason is not None:
                 self.fell, self.fall_time, self.fall_reason = True, t, reason
                 status = "fallen"
@@ -508,18 +517,18 @@ class ClosedLoop:
                 return False
             measured = self._measure(observation, row)
             ref_row = self.reference.body_reference(np.array([t]), measured.state)[0]
-            row[c["v_ref"]] = ref_row[Body.DS]
-            row[c["dpsi_ref"]] = ref_row[Body.DPSI]
-            row[c["psi_ref"]] = ref_row[Body.PSI]
-            row[c["lateness_us"]] = 1e6 * self.clock.wait(t)
+            row[_REF] = ref_row[Body.DS]
+            row[_REF + 1] = ref_row[Body.DPSI]
+            row[_REF + 2] = ref_row[Body.PSI]
+            row[_LATENESS] = 1e6 * self.clock.wait(t)
             tau = np.asarray(self.controller.control(measured, self.reference), dtype=np.float64)
             info = self.controller.info
-            row[c["tau_r"]], row[c["tau_l"]] = tau
-            row[c["phi_ref"]] = getattr(self.controller, "last_pitch_reference", math.nan)
-            row[c["qp_success"]] = float(info.success)
-            row[c["fallback"]] = float(info.fallback)
-            row[c["build_time_us"]] = info.build_time_us
-            row[c["solve_time_us"]] = info.solve_time_us
+            row[_TAU : _TAU + 2] = tau
+            row[_REF + 3] = getattr(self.controller, "last_pitch_reference", math.nan)
+            row[_QP] = info.success
+            row[_QP + 1] = info.fallback
+            row[_QP + 2] = info.build_time_us
+            row[_QP + 3] = info.solve_time_us
             status = info.status
             for observer in self.observers:
                 observer(self, k)
@@ -540,9 +549,8 @@ class ClosedLoop:
 
     def _measure(self, observation: Observation, row: FloatArray) -> Observation:
         """Return the controller's view of ``observation``; hold the last good one if not finite."""
-        c = COLUMN
         measured = self.sensing.measure(observation)
-        rejected = not bool(np.all(np.isfinite(measured.state)))
+        rejected = not math.isfinite(float(np.sum(measured.state)))  # NaN or inf anywhere
         if rejected:
             if self._measured is None:
                 raise ConfigError("the sensing gave a non-finite first measurement: "
@@ -554,12 +562,12 @@ class ClosedLoop:
         else:
             self._measured = measured
         m = measured.state
-        for column, index in _MEASURED_COLUMNS:
-            row[c[column]] = m[index]
+        row[_MEAS : _MEAS + 5] = m[_MEASURED_STATE]
         R, W = self._R, self._W
-        row[c["meas_v"]] = 0.5 * R * (m[State.DTHETA_R] + m[State.DTHETA_L])
-        row[c["meas_dpsi"]] = R / W * (m[State.DTHETA_R] - m[State.DTHETA_L])
-        row[c["measurement_rejected"]] = float(rejected)
+        dth_r, dth_l = float(m[State.DTHETA_R]), float(m[State.DTHETA_L])
+        row[_MEAS + 5] = 0.5 * R * (dth_r + dth_l)
+        row[_MEAS + 6] = R / W * (dth_r - dth_l)
+        row[_MEAS + 7] = rejected
         return measured
 
     def _actuate(self, tau: FloatArray, t: float) -> Observation:
