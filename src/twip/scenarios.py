@@ -241,8 +241,9 @@ class Scenario:
             constructor; the one for :attr:`plant` is used, a missing one means the
             defaults).
         scale_pushes: Scale every push force by the ratio of the robot's weight to the
-            paper's robot's (:func:`push_scale`; 1 for the paper's robot). The
-            scenarios' pushes are sized for the paper's 20 kg robot.
+            paper's robot's (:func:`push_scale`; 1 for the paper's robot), and the
+            pushes' sideways offsets by the ratio of the tracks. The scenarios' pushes
+            are sized for the paper's 20 kg robot with a 0.5 m track.
     """
 
     name: str
@@ -600,6 +601,9 @@ class ScenarioRun:
         controller: The controller after the run.
         log: The closed-loop log, with the slip speeds.
         plant: The plant after the run.
+        push_scale: Factor applied to the scenario's push forces (:func:`push_scale`).
+        sensing: The sensing between plant and controller (None: perfect); on MuJoCo
+            a :class:`twip.contact_sensing.ContactAwareSensing` by default.
     """
 
     scenario: Scenario
@@ -610,6 +614,7 @@ class ScenarioRun:
     log: RunLog
     plant: Plant | None = None
     push_scale: float = 1.0
+    sensing: Any = None
 
 
 def push_scale(params: RobotParams) -> float:
@@ -618,12 +623,24 @@ def push_scale(params: RobotParams) -> float:
     return (params.total_mass * params.gravity) / (paper.total_mass * paper.gravity)
 
 
-def scale_push_forces(pushes: Sequence[Push], scale: float) -> tuple[Push, ...]:
-    """Return ``pushes`` with every force multiplied by ``scale``."""
-    if scale == 1.0:
+def scale_push_forces(
+    pushes: Sequence[Push], scale: float, lateral_scale: float = 1.0
+) -> tuple[Push, ...]:
+    """Return ``pushes`` with every force times ``scale``, sideways offsets times ``lateral_scale``.
+
+    The point's height is already the robot's (2L by default); the sideways offset of the
+    station-keeping pushes (±0.03 m, a yaw disturbance) is sized for the paper's 0.5 m
+    track and scales with the robot's track W.
+    """
+    if scale == 1.0 and lateral_scale == 1.0:
         return tuple(pushes)
     return tuple(
-        dataclasses.replace(p, force=tuple(scale * f for f in p.force)) for p in pushes
+        dataclasses.replace(
+            p,
+            force=tuple(scale * f for f in p.force),
+            point=(p.point[0], lateral_scale * p.point[1], p.point[2]),
+        )
+        for p in pushes
     )
 
 
@@ -668,7 +685,12 @@ def run_scenario(
 
     warn_if_default_controller(getattr(controller, "params", None), robot)
     scale = push_scale(robot) if scenario.scale_pushes else 1.0
-    pushes = scale_push_forces(pushes, scale)
+    track = robot.wheel_distance / RobotParams().wheel_distance if scenario.scale_pushes else 1.0
+    pushes = scale_push_forces(pushes, scale, track)
+    if loop_options.get("sensing") is None:  # MuJoCo runs: do not trust wheels in the air
+        from twip.contact_sensing import default_sensing
+
+        loop_options["sensing"] = default_sensing(scenario.plant, robot)
     path = scenario.build_path()
     log = run_closed_loop(
         plant,
@@ -681,7 +703,8 @@ def run_scenario(
         path=path,
         **loop_options,
     )
-    return ScenarioRun(scenario, params, pushes, path, controller, log, plant, push_scale=scale)
+    return ScenarioRun(scenario, params, pushes, path, controller, log, plant, push_scale=scale,
+                       sensing=loop_options["sensing"])
 
 
 def resolved_settings(controller: Controller, fallback: Mapping[str, Any]) -> dict[str, Any]:

@@ -251,6 +251,7 @@ class MujocoPlant:
             ground=self._ground_forces(heading),
             slip=self._slip_speeds(),
             applied_torque=self._applied.copy(),
+            contact=self.wheel_contact(),
         )
 
     def wheel_contact(self) -> FloatArray:
