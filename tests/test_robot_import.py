@@ -75,6 +75,7 @@ def robot_mjcf(
         )
     )
     wheels = {}
+    diag = f"{p.wheel_diametral_inertia!r} {p.wheel_inertia!r} {p.wheel_diametral_inertia!r}"
     for name, side, sign in (("right", -1.0, signs[0]), ("left", 1.0, signs[1])):
         pos = [
             float(v) for v in np.array(axle) + np.array([0.0, side * p.wheel_distance / 2.0, 0.0])
@@ -83,8 +84,7 @@ def robot_mjcf(
       <body name="{name}_wheel_link" pos="{pos[0]!r} {pos[1]!r} {pos[2]!r}">
         <joint name="{name}_wheel" type="hinge" axis="0 {sign!r} 0"
                damping="{p.motor_viscous_friction!r}"/>
-        <inertial pos="0 0 0" mass="{p.wheel_mass!r}"
-                  diaginertia="{p.wheel_diametral_inertia!r} {p.wheel_inertia!r} {p.wheel_diametral_inertia!r}"/>
+        <inertial pos="0 0 0" mass="{p.wheel_mass!r}" diaginertia="{diag}"/>
         <geom type="cylinder" size="{p.wheel_radius!r} 0.01" zaxis="0 1 0" mass="0"
               friction="{p.friction_coefficient!r} 0.005 0.0001"/>
       </body>"""
@@ -238,7 +238,8 @@ MOTORS = '<motor joint="right_wheel" ctrlrange="-1 1"/><motor joint="left_wheel"
 
 
 def _robot(inner: str = GOOD_WHEELS, mass: str = 'mass="1"') -> str:
-    return f'<body name="base"><geom type="box" size="0.05 0.05 0.1" pos="0 0 0.1" {mass}/>{inner}</body>'
+    box = f'<geom type="box" size="0.05 0.05 0.1" pos="0 0 0.1" {mass}/>'
+    return f'<body name="base">{box}{inner}</body>'
 
 
 @pytest.mark.parametrize(
@@ -352,8 +353,10 @@ def _imported_plant(path: Path, **options):
 def test_driving_one_wheel_matches_the_twip_built_model(
     tmp_path: Path, wheel: int, params: RobotParams, axle: tuple, tolerance: float
 ) -> None:
-    """One wheel driven at a time: the imported plant (left wheel first in the file, its
-    axis mirrored) moves as twip's own MuJoCo model of the same parameters."""
+    """One wheel driven at a time: the imported plant moves as twip's own model.
+
+    The file lists the left wheel first and mirrors its axis; the adapter must undo both.
+    """
     from twip.plants.mujoco import MujocoPlant
 
     path = _write(tmp_path, robot_mjcf(params, axle=axle))

@@ -624,7 +624,7 @@ def push_scale(params: RobotParams) -> float:
 
 
 def scale_push_forces(
-    pushes: Sequence[Push], scale: float, lateral_scale: float = 1.0
+    pushes: tuple[Push, ...], scale: float, lateral_scale: float = 1.0
 ) -> tuple[Push, ...]:
     """Return ``pushes`` with every force times ``scale``, sideways offsets times ``lateral_scale``.
 
