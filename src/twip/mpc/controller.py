@@ -191,6 +191,30 @@ class DMDMPC:
              ) -> FloatArray:
         """Solve one QP (24) and return the torques ``[τ_r, τ_l]`` in [N·m] to apply now.
 
+        Conventions (docs/conventions.md; a real robot's raw readings are converted by
+        :class:`twip.adapter.RobotAdapter`):
+
+        =====  =========================================  ======  ====================
+        name   what it is                                 unit    sign / order
+        =====  =========================================  ======  ====================
+        φ      lean of the axle-to-CoM line from the      rad     + forward (the CoM
+               vertical, NOT the body frame's pitch                ahead of the axle)
+               (φ = φ_body + ``params.com_pitch_offset``)
+        θ_j    absolute wheel angle from the vertical     rad     [right, left];
+               (encoder angle + body pitch), not the               + rolls forward
+               encoder angle
+        φ̇, θ̇  their rates                                rad/s   as above
+        ψ      heading of the axle                        rad     + counter-clockwise
+                                                                  seen from above
+        τ_j    motor torque on the BODY (the wheel        N·m     [right, left];
+               receives −τ_j about the left-pointing              + pitches the body
+               axle), not the joint torque                        forward
+        =====  =========================================  ======  ====================
+
+        Right is the wheel on the body's −y side (x forward, y left, z up). A driver
+        that lists the left wheel first, or a wheel whose joint axis points right, needs
+        the adapter's order and per-wheel axis sign.
+
         Args:
             q: ``[φ, θ_r, θ_l]`` in [rad].
             dq: Their rates in [rad/s].
