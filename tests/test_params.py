@@ -15,7 +15,9 @@ from twip import ConfigError, ParameterError, RobotParams, TwipError
 FIELDS = [field.name for field in dataclasses.fields(RobotParams)]
 #: Fields that accept zero (gravity off, frictionless motors).
 NONNEGATIVE = {"gravity", "motor_viscous_friction"}
-POSITIVE = [name for name in FIELDS if name not in NONNEGATIVE]
+#: Fields of either sign (the CoM pitch offset, an angle in (-pi/2, pi/2)).
+SIGNED = {"com_pitch_offset"}
+POSITIVE = [name for name in FIELDS if name not in NONNEGATIVE | SIGNED]
 
 positive_finite = st.floats(min_value=0.0, exclude_min=True, allow_nan=False, allow_infinity=False)
 
@@ -48,6 +50,15 @@ def test_negative_gravity_or_friction_is_rejected_but_zero_is_fine(name: str) ->
     assert getattr(RobotParams(**{name: 0.0}), name) == 0.0
     with pytest.raises(ParameterError, match=rf"^{name} = -0.5 is invalid: expected a number >= 0"):
         RobotParams(**{name: -0.5})
+
+
+def test_com_pitch_offset_takes_either_sign_within_a_quarter_turn() -> None:
+    """The CoM pitch offset may be negative or zero, but not a quarter turn or more."""
+    assert RobotParams(com_pitch_offset=-0.06).com_pitch_offset == -0.06
+    assert RobotParams().com_pitch_offset == 0.0
+    for value in (math.pi / 2, -2.0):
+        with pytest.raises(ParameterError, match="com_pitch_offset"):
+            RobotParams(com_pitch_offset=value)
 
 
 @pytest.mark.parametrize("name", FIELDS)
