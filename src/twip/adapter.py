@@ -177,13 +177,13 @@ def warn_if_default_controller(
     default = RobotParams()
     if controller_params != default:
         return None
-    mismatch = abs(plant_params.total_mass - default.total_mass) / plant_params.total_mass
+    mismatch = abs(plant_params.total_mass - default.total_mass) / default.total_mass
     if mismatch <= MASS_MISMATCH:
         return None
     message = (
         f"THE CONTROLLER USES THE PACKAGE'S DEFAULT ROBOT ({default.total_mass:g} kg, the "
         f"paper's) BUT THE PLANT'S ROBOT WEIGHS {plant_params.total_mass:.4g} kg "
-        f"({mismatch:.0%} off): build the controller with the plant's RobotParams "
+        f"({mismatch:.0%} off the controller's): build the controller with the plant's RobotParams "
         "(twip run --robot robot.toml, or build_controller(name, params))"
     )
     key = (plant_params.total_mass, controller_params.total_mass)
