@@ -31,6 +31,7 @@ import math
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -121,7 +122,7 @@ class RobotAdapter:
         state[[State.DTHETA_R, State.DTHETA_L]] = body_pitch_rate + dq
         return state
 
-    def raw(self, state: ArrayLike) -> dict[str, object]:
+    def raw(self, state: ArrayLike) -> dict[str, Any]:
         """Return the raw readings of twip's state (9,): the inverse of :meth:`state`."""
         s = np.asarray(state, dtype=np.float64)
         body_pitch = float(s[State.PHI]) - self.com_pitch_offset

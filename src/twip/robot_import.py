@@ -96,7 +96,7 @@ class RobotConventions:
     com_pitch_offset: float
     posture: Mapping[str, float] = field(default_factory=dict)
     axle_in_body: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    upright_in_body: tuple[tuple[float, float, float], ...] = (
+    upright_in_body: tuple[tuple[float, ...], ...] = (
         (1.0, 0.0, 0.0),
         (0.0, 1.0, 0.0),
         (0.0, 0.0, 1.0),
@@ -265,7 +265,7 @@ def _urdf_limits(path: Path, joints: Sequence[str]) -> dict[str, dict[str, float
     for joint in root.iter("joint"):
         name = joint.get("name")
         limit = joint.find("limit")
-        if name in joints and limit is not None:
+        if name is not None and name in joints and limit is not None:
             out[name] = {
                 k: float(v) for k, v in limit.attrib.items() if k in ("effort", "velocity")
             }
@@ -464,7 +464,7 @@ def prepare_robot(
             if model.actuator_forcelimited[index]:
                 limit = min(limit, float(np.max(np.abs(model.actuator_forcerange[index]))))
             actuators[target].append((model.actuator(index).name, gear, limit))
-    for kind, items in (
+    for label, items in (
         ("actuator", list(spec.actuators)),
         ("sensor", list(spec.sensors)),
         ("keyframe", list(spec.keys)),
@@ -474,7 +474,7 @@ def prepare_robot(
         for item in items:
             spec.delete(item)
         if items:
-            notes.append(f"removed {len(items)} {kind}(s) of the model file")
+            notes.append(f"removed {len(items)} {label}(s) of the model file")
     for name in locked:
         spec.delete(spec.joint(name))
     try:
@@ -785,7 +785,8 @@ def import_robot(
     # limits
     urdf = _urdf_limits(path, (right, left))
     if max_torque is None:
-        limits, where = [], []
+        limits: list[float] = []
+        wheres: list[str] = []
         for w in (right, left):
             j = wheel_info[w]["joint"]
             candidates = [
@@ -807,9 +808,9 @@ def import_robot(
                 )
             best = min(candidates)
             limits.append(best[0])
-            where.append(best[1])
+            wheres.append(best[1])
         max_torque = min(limits)
-        sources["max_torque"] = f"{where[0]} (smaller of the two wheels)"
+        sources["max_torque"] = f"{wheres[0]} (smaller of the two wheels)"
     else:
         sources["max_torque"] = "given (--max-torque)"
     if max_motor_speed is None:

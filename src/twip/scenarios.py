@@ -585,6 +585,8 @@ def plant_name(plant: Plant, default: str = DEFAULT_PLANT) -> str:
         return "builtin"
     if type(plant).__name__ == "MujocoPlant" and type(plant).__module__ == "twip.plants.mujoco":
         return "mujoco"
+    if type(plant).__name__ == "ImportedMujocoPlant":  # the user's model file (--model)
+        return "mujoco"
     return default
 
 
@@ -637,7 +639,7 @@ def scale_push_forces(
     return tuple(
         dataclasses.replace(
             p,
-            force=tuple(scale * f for f in p.force),
+            force=(scale * p.force[0], scale * p.force[1], scale * p.force[2]),
             point=(p.point[0], lateral_scale * p.point[1], p.point[2]),
         )
         for p in pushes
