@@ -278,6 +278,27 @@ def _robot(inner: str = GOOD_WHEELS, mass: str = 'mass="1"') -> str:
             {"max_motor_speed": 10.0},
             "no gravity",
         ),
+        (
+            _mjcf(f'<body name="stand"><geom size="0.01" mass="1"/>{_robot()}</body>', MOTORS),
+            {"max_motor_speed": 10.0, "body": "base"},
+            "not a child of the world",
+        ),
+        (
+            _mjcf(
+                _robot() + '<body name="ball"><freejoint/><geom size="0.1" mass="1"/></body>',
+                MOTORS,
+            ),
+            {"max_motor_speed": 10.0},
+            "not part of the robot",
+        ),
+        (
+            _mjcf(
+                _robot().replace('<body name="base">', '<body name="base"><joint type="slide"/>'),
+                MOTORS,
+            ),
+            {"max_motor_speed": 10.0},
+            "not free",
+        ),
     ],
 )
 def test_refusals_name_the_missing_element_and_option(
