@@ -421,3 +421,39 @@ def test_mass_mismatch_warns_once() -> None:
     assert message is not None
     assert warn_if_default_controller(small, small) is None
     assert warn_if_default_controller(RobotParams(), RobotParams(body_mass=15.2)) is None
+
+
+def test_com_offset_through_the_adapter_stops_the_creep() -> None:
+    """The biped (CoM 2 cm behind the axle) stands still when the adapter adds δ.
+
+    Fed the body-frame pitch as φ instead, it balances but creeps backwards.
+    """
+    from twip.closed_loop import run_closed_loop
+    from twip.controllers import DEFAULT_CONTROLLER
+    from twip.scenarios import get_scenario
+
+    model = EXAMPLES / "wheeled-biped.urdf"
+    imported = import_robot(model)
+    p, adapter = imported.params, None
+    scenario = get_scenario("station-keeping").replace(
+        robot=p.to_dict(),
+        pushes=(),
+        initial_pitch=0.0,
+        controller_settings={DEFAULT_CONTROLLER: {"sampling_period": 0.08}},
+    )
+    speeds = []
+    for offset in (None, 0.0):
+        plant = _imported_plant(model, params=p)
+        if offset is not None:
+            adapter = plant.adapter
+            plant.adapter = RobotAdapter(adapter.wheel_order, adapter.axis_sign, offset)
+        log = run_closed_loop(
+            plant,
+            scenario.build_controller(),
+            scenario.build_reference(),
+            4.0,
+            initial_state=scenario.initial_state(),
+        )
+        speeds.append(float(np.mean(log["v"][log["t"] > 3.0])))
+    assert abs(speeds[0]) < 1e-3
+    assert speeds[1] < -0.1
