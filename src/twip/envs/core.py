@@ -1,0 +1,426 @@
+r"""The robot as Gymnasium environments: balance (push recovery) and command tracking.
+
+Both environments step a twip plant (:class:`twip.simulation.TWIPPlant`, or
+:class:`twip.plants.mujoco.MujocoPlant` with ``plant="mujoco"``) over one control
+period per action with the torques held (zero-order hold), exactly as
+:func:`twip.closed_loop.run_closed_loop` does.
+
+* **Action**: the motor torques ``[τ_r, τ_l]`` on the body in [N·m], a ``Box`` at
+  ``±RobotParams.max_torque`` (the plants clip to it, as the motors would).
+* **Observation**: the plant's full state in the order of :class:`twip.model.State`,
+  ``[x, y, ψ, φ, θ_r, θ_l, φ̇, θ̇_r, θ̇_l]`` (positions in [m], angles in [rad], rates
+  in [rad/s]; φ > 0 leans forward, ψ counter-clockwise from above; ψ and the wheel
+  angles are not wrapped); :class:`TrackingEnv` appends the command
+  ``[v_ref, ψ̇_ref]`` in [m/s] and [rad/s].
+* **Termination**: the robot fell, by :func:`twip.closed_loop.fall_reason`
+  (:math:`|\phi| > 1.2` rad, or a wheel's normal force < 0).
+* **Truncation**: the episode reached ``duration`` seconds.
+* **Seeding**: ``reset(seed=...)`` draws the initial pitch, the pushes (and, for
+  tracking, the commands) from the environment's generator, so two resets with one
+  seed give identical episodes.
+
+Rewards, per step of period T (each term dimensionless):
+
+.. math::
+
+    r_\text{balance} &= 1 - (\phi / \phi_\text{fall})^2 - 0.1\,(v / 1\,\text{m/s})^2
+        - 0.01\,\tfrac12 \textstyle\sum_j (\tau_j / \tau_\text{max})^2, \\
+    r_\text{tracking} &= \exp(-((v - v_\text{ref}) / 0.25\,\text{m/s})^2)
+        + 0.5 \exp(-((\dot\psi - \dot\psi_\text{ref}) / 0.25\,\text{rad/s})^2)
+        - 0.01\,\tfrac12 \textstyle\sum_j (\tau_j / \tau_\text{max})^2,
+
+with :math:`v = R(\dot\theta_r + \dot\theta_l)/2` and :math:`\dot\psi = R(\dot\theta_r
+- \dot\theta_l)/W` measured after the step and :math:`\phi_\text{fall} = 1.2` rad.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+from twip.closed_loop import FALL_PITCH, fall_reason
+from twip.disturbances import Push, total_force
+from twip.exceptions import ConfigError, ParameterError
+from twip.model import STATE_SIZE, State
+from twip.params import RobotParams
+from twip.plants import PLANTS, build_plant
+from twip.simulation import Observation, Plant, make_state
+
+FloatArray = NDArray[np.float64]
+
+#: Plants an environment accepts (``plant=`` keyword).
+ENV_PLANTS: tuple[str, ...] = ("builtin", "mujoco")
+#: Plant settings used when none are given: the compiled Dormand–Prince integrator
+#: for the built-in plant (same method as ``RK45``, about ten times faster).
+DEFAULT_PLANT_SETTINGS: dict[str, dict[str, Any]] = {
+    "builtin": {"method": "RK45-compiled"},
+    "mujoco": {},
+}
+
+
+def load_robot(robot: RobotParams | str | Path | None) -> RobotParams:
+    """Return robot parameters from a :class:`RobotParams`, a ``robot.toml`` path or None.
+
+    Raises:
+        ConfigError: If ``robot`` is none of these, or the file cannot be read.
+    """
+    if robot is None:
+        return RobotParams()
+    if isinstance(robot, RobotParams):
+        return robot
+    if isinstance(robot, (str, Path)):
+        return RobotParams.from_toml(robot)
+    raise ConfigError(
+        f"robot = {robot!r}: expected a RobotParams, the path of a robot.toml, or None"
+    )
+
+
+def state_space_bounds() -> tuple[FloatArray, FloatArray]:
+    """Return the physical bounds (low, high) of the state (9,) as observed.
+
+    Positions, yaw and wheel angles are unbounded; the pitch is an angle in
+    [−π, π] (the episode ends at 1.2 rad); the rates are unbounded.
+    """
+    high = np.full(STATE_SIZE, np.inf)
+    high[State.PHI] = math.pi
+    return -high, high
+
+
+class TwipEnv(gym.Env[FloatArray, FloatArray]):
+    """Base of the twip environments: a plant stepped one control period per action.
+
+    Args:
+        plant: ``"builtin"`` (the full-order rolling model) or ``"mujoco"``.
+        robot: Robot parameters, a ``robot.toml`` path, or None for the defaults.
+        control_period: Period T of one step in [s].
+        duration: Episode length in [s] (then ``truncated`` is True).
+        initial_pitch: The initial pitch is drawn uniformly in ± this, in [rad].
+        plant_settings: Keyword arguments of the plant (None: :data:`DEFAULT_PLANT_SETTINGS`).
+        render_mode: None, ``"rgb_array"`` or ``"human"``.
+        width: Width of rendered frames in pixels.
+        height: Height of rendered frames in pixels.
+
+    Attributes:
+        params: The robot parameters.
+        plant: The plant (:class:`twip.simulation.Plant`).
+        pushes: The pushes of the current episode.
+        observation: The plant's last :class:`twip.simulation.Observation`.
+
+    Raises:
+        ConfigError: If ``plant`` or ``robot`` is invalid, or MuJoCo is missing.
+        ParameterError: If a period, duration or pitch is out of range.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 25}
+
+    def __init__(
+        self,
+        *,
+        plant: str = "builtin",
+        robot: RobotParams | str | Path | None = None,
+        control_period: float = 0.01,
+        duration: float = 10.0,
+        initial_pitch: float = 0.1,
+        plant_settings: dict[str, Any] | None = None,
+        render_mode: str | None = None,
+        width: int = 480,
+        height: int = 360,
+    ) -> None:
+        if plant not in ENV_PLANTS or plant not in PLANTS:
+            raise ConfigError(f"plant = {plant!r}: expected one of {', '.join(ENV_PLANTS)}")
+        for name, value in (("control_period", control_period), ("duration", duration)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ParameterError(name, value, "a time > 0 s")
+        if not (isinstance(initial_pitch, (int, float)) and 0.0 <= initial_pitch < FALL_PITCH):
+            raise ParameterError("initial_pitch", initial_pitch,
+                                 f"a pitch range in [0, {FALL_PITCH}) rad")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ParameterError("render_mode", render_mode, "None, 'rgb_array' or 'human'")
+        self.params = load_robot(robot)
+        self.plant_name = plant
+        settings = DEFAULT_PLANT_SETTINGS[plant] if plant_settings is None else plant_settings
+        try:
+            self.plant: Plant = build_plant(plant, self.params, settings)
+        except ImportError as exc:
+            raise ConfigError(f"plant {plant!r} is unavailable: {exc}") from exc
+        self.control_period = float(control_period)
+        self.duration = float(duration)
+        self.max_steps = max(1, round(self.duration / self.control_period))
+        self.initial_pitch = float(initial_pitch)
+        self.render_mode = render_mode
+        self.width, self.height = int(width), int(height)
+        limit = self.params.max_torque
+        self.action_space = spaces.Box(-limit, limit, shape=(2,), dtype=np.float64)
+        low, high = self.observation_bounds()
+        self.observation_space = spaces.Box(low, high, dtype=np.float64)
+        self.pushes: tuple[Push, ...] = ()
+        self.observation: Observation = self.plant.observe()
+        self.steps = 0
+        self._renderer: Any = None
+
+    # --- task hooks -----------------------------------------------------------------------
+    def observation_bounds(self) -> tuple[FloatArray, FloatArray]:
+        """Return the (low, high) bounds of the observation."""
+        return state_space_bounds()
+
+    def sample_episode(self, rng: np.random.Generator) -> None:
+        """Draw the episode's pushes (and commands) from ``rng``; sets :attr:`pushes`."""
+        self.pushes = ()
+
+    def command(self, time: float) -> tuple[float, float]:
+        """Return the command ``(v_ref [m/s], ψ̇_ref [rad/s])`` at ``time`` in [s]."""
+        del time
+        return 0.0, 0.0
+
+    def reward(self, observation: Observation, action: FloatArray) -> float:
+        """Return the reward of the step that ended in ``observation``."""
+        raise NotImplementedError
+
+    # --- measured quantities ------------------------------------------------------------------
+    def forward_velocity(self, state: FloatArray) -> float:
+        """Return the axle's forward velocity v = R(θ̇_r + θ̇_l)/2 in [m/s]."""
+        return 0.5 * self.params.wheel_radius * (state[State.DTHETA_R] + state[State.DTHETA_L])
+
+    def yaw_rate(self, state: FloatArray) -> float:
+        """Return the yaw rate ψ̇ = R(θ̇_r − θ̇_l)/W in [rad/s]."""
+        p = self.params
+        return p.wheel_radius / p.wheel_distance * (state[State.DTHETA_R] - state[State.DTHETA_L])
+
+    def effort(self, action: FloatArray) -> float:
+        """Return the normalized effort ½ Σ (τ_j/τ_max)² of ``action``, in [0, 1]."""
+        tau = np.clip(np.asarray(action, dtype=np.float64), -self.params.max_torque,
+                      self.params.max_torque)
+        return float(0.5 * np.sum((tau / self.params.max_torque) ** 2))
+
+    def _observe(self) -> FloatArray:
+        return np.asarray(self.observation.state, dtype=np.float64).copy()
+
+    def _info(self) -> dict[str, Any]:
+        obs = self.observation
+        state = obs.state
+        v_ref, dpsi_ref = self.command(obs.time)
+        return {
+            "time": obs.time,
+            "forward_velocity": self.forward_velocity(state),
+            "yaw_rate": self.yaw_rate(state),
+            "command": (v_ref, dpsi_ref),
+            "push_force": total_force(self.pushes, obs.time),
+            "fall_reason": fall_reason(
+                float(state[State.PHI]), None if obs.ground is None else obs.ground.normal
+            ),
+        }
+
+    # --- Gymnasium API ------------------------------------------------------------------------
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[FloatArray, dict[str, Any]]:
+        """Start an episode: draw the initial pitch and the pushes, reset the plant.
+
+        Args:
+            seed: Seed of the episode's generator (None keeps the current one).
+            options: ``{"state": (9,) array}`` starts from that state instead of a
+                random pitch.
+        """
+        super().reset(seed=seed)
+        rng = self.np_random
+        if options is not None and "state" in options:
+            state = np.asarray(options["state"], dtype=np.float64)
+            rng.uniform()  # keep the draws that follow the same as with a random pitch
+        else:
+            state = make_state(float(rng.uniform(-self.initial_pitch, self.initial_pitch)))
+        self.sample_episode(rng)
+        self._clear_plant()
+        self.observation = self.plant.reset(state, 0.0)
+        self.steps = 0
+        if self.render_mode == "human":
+            self.render()
+        return self._observe(), self._info()
+
+    def step(
+        self, action: FloatArray
+    ) -> tuple[FloatArray, float, bool, bool, dict[str, Any]]:
+        """Apply the torques ``action`` in [N·m] for one control period."""
+        action = np.asarray(action, dtype=np.float64).reshape(2)
+        self.observation = self.plant.step(action, self.control_period, self.pushes)
+        self.steps += 1
+        info = self._info()
+        terminated = info["fall_reason"] is not None
+        truncated = not terminated and self.steps >= self.max_steps
+        reward = self.reward(self.observation, action)
+        if self.render_mode == "human":
+            self.render()
+        return self._observe(), reward, terminated, truncated, info
+
+    def _clear_plant(self) -> None:
+        """Make a MuJoCo plant forget the previous episode (solver warm start)."""
+        data = getattr(self.plant, "data", None)
+        if data is not None:
+            import mujoco
+
+            mujoco.mj_resetData(self.plant.model, data)  # type: ignore[attr-defined]
+
+    def render(self) -> NDArray[np.uint8] | None:
+        """Render the current state: an RGB image (``"rgb_array"``) or a window (``"human"``)."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode to make()")
+            return None
+        from twip.envs import rendering
+
+        if self._renderer is None:
+            self._renderer = rendering.build_renderer(self)
+        return self._renderer.render(self)
+
+    def close(self) -> None:
+        """Free the renderer (OpenGL context, window)."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+class BalanceEnv(TwipEnv):
+    """Balance in place and recover from pushes: ``twip/Balance-v0``.
+
+    Each episode draws its initial pitch uniformly in ``±initial_pitch`` and a push
+    every ``push_interval`` seconds from ``push_interval`` on: a horizontal force of
+    magnitude uniform in ``push_force`` [N], forward or backward with probability
+    1/2, for ``push_duration`` seconds at the top of the body (0, y, 2L), offset
+    sideways uniformly within ``±lateral_offset`` [m] (as the paper's Fig. 2 pushes).
+    The command is zero; the reward is :math:`r_\\text{balance}` of :mod:`twip.envs.core`.
+
+    Args:
+        push_interval: Time between pushes in [s]; 0 for no pushes.
+        push_force: (min, max) push magnitude in [N].
+        push_duration: Duration of each push in [s].
+        lateral_offset: Half-width of the sideways offset of the push point in [m].
+        **kwargs: Those of :class:`TwipEnv`.
+    """
+
+    def __init__(
+        self,
+        *,
+        push_interval: float = 2.0,
+        push_force: tuple[float, float] = (60.0, 120.0),
+        push_duration: float = 0.1,
+        lateral_offset: float = 0.03,
+        **kwargs: Any,
+    ) -> None:
+        low, high = (float(f) for f in push_force)
+        if not (0.0 <= low <= high):
+            raise ParameterError("push_force", push_force, "(min, max) with 0 <= min <= max N")
+        if not push_interval >= 0.0:
+            raise ParameterError("push_interval", push_interval, "an interval >= 0 s")
+        self.push_interval = float(push_interval)
+        self.push_force = (low, high)
+        self.push_duration = float(push_duration)
+        self.lateral_offset = float(lateral_offset)
+        super().__init__(**kwargs)
+
+    def sample_episode(self, rng: np.random.Generator) -> None:
+        """Draw the pushes of the episode."""
+        pushes = []
+        if self.push_interval > 0.0:
+            height = 2.0 * self.params.axle_to_com
+            start = self.push_interval
+            while start < self.duration:
+                sign = 1.0 if rng.random() < 0.5 else -1.0
+                magnitude = float(rng.uniform(*self.push_force))
+                offset = float(rng.uniform(-self.lateral_offset, self.lateral_offset))
+                pushes.append(Push(force=(sign * magnitude, 0.0, 0.0),
+                                   point=(0.0, offset, height), start=start,
+                                   duration=self.push_duration))
+                start += self.push_interval
+        self.pushes = tuple(pushes)
+
+    def reward(self, observation: Observation, action: FloatArray) -> float:
+        """Return :math:`r_\\text{balance}`: upright, still and frugal."""
+        state = observation.state
+        phi = float(state[State.PHI]) / FALL_PITCH
+        v = self.forward_velocity(state)
+        return float(1.0 - phi**2 - 0.1 * v**2 - 0.01 * self.effort(action))
+
+
+class TrackingEnv(TwipEnv):
+    """Track forward-velocity and yaw-rate commands: ``twip/Tracking-v0``.
+
+    The commands are piecewise constant: every ``command_interval`` seconds a new
+    forward velocity is drawn uniformly in ``±max_velocity`` [m/s] and a yaw rate in
+    ``±max_yaw_rate`` [rad/s] (the first segment is zero). The observation is the
+    state followed by ``[v_ref, ψ̇_ref]``; the reward is :math:`r_\\text{tracking}`
+    of :mod:`twip.envs.core`. No pushes.
+
+    Args:
+        command_interval: Duration of each command segment in [s].
+        max_velocity: Largest commanded forward speed in [m/s].
+        max_yaw_rate: Largest commanded yaw rate in [rad/s].
+        **kwargs: Those of :class:`TwipEnv`.
+    """
+
+    def __init__(
+        self,
+        *,
+        command_interval: float = 2.0,
+        max_velocity: float = 0.8,
+        max_yaw_rate: float = 0.5,
+        **kwargs: Any,
+    ) -> None:
+        for name, value in (("command_interval", command_interval),
+                            ("max_velocity", max_velocity), ("max_yaw_rate", max_yaw_rate)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ParameterError(name, value, "a positive number")
+        self.command_interval = float(command_interval)
+        self.max_velocity = float(max_velocity)
+        self.max_yaw_rate = float(max_yaw_rate)
+        self.commands = np.zeros((1, 2))
+        super().__init__(**kwargs)
+
+    def observation_bounds(self) -> tuple[FloatArray, FloatArray]:
+        """State bounds followed by the command bounds ``[v_ref, ψ̇_ref]``."""
+        low, high = state_space_bounds()
+        command = np.array([self.max_velocity, self.max_yaw_rate])
+        return np.concatenate([low, -command]), np.concatenate([high, command])
+
+    def sample_episode(self, rng: np.random.Generator) -> None:
+        """Draw the command segments of the episode."""
+        segments = math.ceil(self.duration / self.command_interval) + 1
+        commands = np.column_stack([
+            rng.uniform(-self.max_velocity, self.max_velocity, segments),
+            rng.uniform(-self.max_yaw_rate, self.max_yaw_rate, segments),
+        ])
+        commands[0] = 0.0
+        self.commands = commands
+        self.pushes = ()
+
+    def command(self, time: float) -> tuple[float, float]:
+        """Return ``(v_ref, ψ̇_ref)`` at ``time`` in [s] (piecewise constant)."""
+        index = min(int(math.floor(time / self.command_interval + 1e-9)), len(self.commands) - 1)
+        return float(self.commands[index, 0]), float(self.commands[index, 1])
+
+    def _observe(self) -> FloatArray:
+        v_ref, dpsi_ref = self.command(self.observation.time)
+        return np.concatenate([self.observation.state, [v_ref, dpsi_ref]])
+
+    def reward(self, observation: Observation, action: FloatArray) -> float:
+        """Return :math:`r_\\text{tracking}`: close to the command, frugal."""
+        state = observation.state
+        # the command the step was taken under (the one at its start)
+        v_ref, dpsi_ref = self.command(observation.time - self.control_period)
+        speed_error = (self.forward_velocity(state) - v_ref) / 0.25
+        yaw_error = (self.yaw_rate(state) - dpsi_ref) / 0.25
+        return float(math.exp(-speed_error**2) + 0.5 * math.exp(-yaw_error**2)
+                     - 0.01 * self.effort(action))
+
+
+__all__ = [
+    "DEFAULT_PLANT_SETTINGS",
+    "ENV_PLANTS",
+    "BalanceEnv",
+    "TrackingEnv",
+    "TwipEnv",
+    "load_robot",
+]
