@@ -284,14 +284,14 @@ class TwipEnv(gym.Env[FloatArray, FloatArray]):
 
 
 class BalanceEnv(TwipEnv):
-    """Balance in place and recover from pushes: ``twip/Balance-v0``.
+    r"""Balance in place and recover from pushes: ``twip/Balance-v0``.
 
     Each episode draws its initial pitch uniformly in ``±initial_pitch`` and a push
     every ``push_interval`` seconds from ``push_interval`` on: a horizontal force of
     magnitude uniform in ``push_force`` [N], forward or backward with probability
     1/2, for ``push_duration`` seconds at the top of the body (0, y, 2L), offset
     sideways uniformly within ``±lateral_offset`` [m] (as the paper's Fig. 2 pushes).
-    The command is zero; the reward is :math:`r_\\text{balance}` of :mod:`twip.envs.core`.
+    The command is zero; the reward is :math:`r_\text{balance}` of :mod:`twip.envs.core`.
 
     Args:
         push_interval: Time between pushes in [s]; 0 for no pushes.
@@ -338,7 +338,7 @@ class BalanceEnv(TwipEnv):
         self.pushes = tuple(pushes)
 
     def reward(self, observation: Observation, action: FloatArray) -> float:
-        """Return :math:`r_\\text{balance}`: upright, still and frugal."""
+        r"""Return :math:`r_\text{balance}`: upright, still and frugal."""
         state = observation.state
         phi = float(state[State.PHI]) / FALL_PITCH
         v = self.forward_velocity(state)
@@ -346,12 +346,12 @@ class BalanceEnv(TwipEnv):
 
 
 class TrackingEnv(TwipEnv):
-    """Track forward-velocity and yaw-rate commands: ``twip/Tracking-v0``.
+    r"""Track forward-velocity and yaw-rate commands: ``twip/Tracking-v0``.
 
     The commands are piecewise constant: every ``command_interval`` seconds a new
     forward velocity is drawn uniformly in ``±max_velocity`` [m/s] and a yaw rate in
     ``±max_yaw_rate`` [rad/s] (the first segment is zero). The observation is the
-    state followed by ``[v_ref, ψ̇_ref]``; the reward is :math:`r_\\text{tracking}`
+    state followed by ``[v_ref, ψ̇_ref]``; the reward is :math:`r_\text{tracking}`
     of :mod:`twip.envs.core`. No pushes.
 
     Args:
@@ -398,7 +398,7 @@ class TrackingEnv(TwipEnv):
 
     def command(self, time: float) -> tuple[float, float]:
         """Return ``(v_ref, ψ̇_ref)`` at ``time`` in [s] (piecewise constant)."""
-        index = min(int(math.floor(time / self.command_interval + 1e-9)), len(self.commands) - 1)
+        index = min(math.floor(time / self.command_interval + 1e-9), len(self.commands) - 1)
         return float(self.commands[index, 0]), float(self.commands[index, 1])
 
     def _observe(self) -> FloatArray:
@@ -406,7 +406,7 @@ class TrackingEnv(TwipEnv):
         return np.concatenate([self.observation.state, [v_ref, dpsi_ref]])
 
     def reward(self, observation: Observation, action: FloatArray) -> float:
-        """Return :math:`r_\\text{tracking}`: close to the command, frugal."""
+        r"""Return :math:`r_\text{tracking}`: close to the command, frugal."""
         state = observation.state
         # the command the step was taken under (the one at its start)
         v_ref, dpsi_ref = self.command(observation.time - self.control_period)

@@ -1,0 +1,376 @@
+"""A live view of a running closed loop: MuJoCo's viewer and a live matplotlib figure.
+
+:class:`LiveView` is a tick observer of :class:`twip.closed_loop.ClosedLoop` (called
+after each row of the log is written). It never slows the loop below its rate:
+
+* the **figure** (pitch, speed and torques against their references and limits) is
+  drawn in a separate process (``python -m twip.live``), fed through its stdin pipe
+  with the new log rows a few times a second (``rate``, 4 Hz by default); the loop's
+  side costs one non-blocking ``os.write`` per batch, and a full pipe drops the batch
+  rather than block;
+* MuJoCo's **passive viewer** (MuJoCo plant only) renders in its own thread; the
+  observer calls ``viewer.sync()`` at most ``viewer_rate`` times a second of wall time.
+
+Without a display (no ``$DISPLAY`` or ``$WAYLAND_DISPLAY`` on Linux),
+:func:`require_display` raises :class:`DisplayError` with a one-line message, which
+``twip run --show`` prints before running without the view. The figure process uses
+matplotlib's ``TkAgg`` backend (``MPLBACKEND`` is ignored there, since ``Agg`` draws
+no window); :class:`LiveFigure` is the drawing itself, usable with any backend.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import queue as queue_module
+import subprocess
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from twip.exceptions import TwipError
+
+FloatArray = NDArray[np.float64]
+
+#: Log columns the figure shows, in the order of a sample row.
+LIVE_COLUMNS: tuple[str, ...] = ("t", "phi", "phi_ref", "v", "v_ref", "tau_r", "tau_l")
+#: Default redraw rate of the figure in [Hz] of wall time.
+FIGURE_RATE: float = 4.0
+#: Default rate of ``viewer.sync()`` in [Hz] of wall time.
+VIEWER_RATE: float = 30.0
+#: Screen position of the figure window (Tk geometry), to the right of the viewer.
+FIGURE_GEOMETRY: str = "-0+0"
+
+
+class DisplayError(TwipError, RuntimeError):
+    """No display to open a window on (the message is one line: what, why and the fix)."""
+
+
+def display_available() -> bool:
+    """Return whether a window can be opened: a display on Linux, always elsewhere."""
+    if not sys.platform.startswith("linux"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def require_display(what: str) -> None:
+    """Raise :class:`DisplayError` naming ``what`` if no display is available."""
+    if not display_available():
+        raise DisplayError(
+            f"{what} needs a display, but $DISPLAY is unset: run on a desktop, over ssh -X, "
+            "or under xvfb-run (Debian: apt-get install xvfb)"
+        )
+
+
+def open_viewer(plant: Any) -> Any:
+    """Open MuJoCo's passive viewer on a :class:`~twip.plants.mujoco.MujocoPlant`.
+
+    The camera tracks the robot's body. Returns the viewer handle (``sync()``,
+    ``is_running()``, ``close()``).
+
+    Raises:
+        DisplayError: If there is no display or the viewer cannot open a window.
+    """
+    require_display("MuJoCo's viewer")
+    try:
+        import mujoco
+        import mujoco.viewer
+
+        viewer = mujoco.viewer.launch_passive(
+            plant.model, plant.data, show_left_ui=False, show_right_ui=False
+        )
+    except Exception as exc:  # GLFW errors come as several types
+        raise DisplayError(f"MuJoCo's viewer cannot open a window: {exc}") from exc
+    with viewer.lock():
+        viewer.cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+        viewer.cam.trackbodyid = int(getattr(plant, "_body", 1))
+        viewer.cam.distance = 3.0
+        viewer.cam.elevation = -15.0
+        viewer.cam.azimuth = 120.0
+    return viewer
+
+
+class LiveFigure:
+    """Pitch, speed and torques of a run against their references and limits.
+
+    Three panels over simulated time: pitch φ and its reference (19) in [rad]; forward
+    speed v and its reference in [m/s]; the torques τ_r, τ_l in [N·m] with the limits
+    ±τ_max dashed.
+
+    Args:
+        max_torque: Torque limit τ_max in [N·m].
+        duration: Simulated duration in [s] (the time axis spans it).
+        figure: A matplotlib figure to draw in; None for an offscreen (Agg) one.
+        title: Figure title.
+    """
+
+    def __init__(self, max_torque: float, duration: float, figure: Any = None,
+                 title: str = "") -> None:
+        if figure is None:
+            from matplotlib.backends.backend_agg import FigureCanvasAgg
+            from matplotlib.figure import Figure
+
+            figure = Figure(figsize=(6.4, 6.0), dpi=100)
+            FigureCanvasAgg(figure)
+        self.figure = figure
+        axes = figure.subplots(3, 1, sharex=True)
+        self.axes = axes
+        self.data = np.zeros((0, len(LIVE_COLUMNS)))
+        self.lines: dict[str, Any] = {}
+        specs = (
+            (0, "phi", "φ", "tab:blue", "-"), (0, "phi_ref", "φ ref (19)", "k", "--"),
+            (1, "v", "v", "tab:blue", "-"), (1, "v_ref", "v ref", "k", "--"),
+            (2, "tau_r", "τ_r", "tab:red", "-"), (2, "tau_l", "τ_l", "tab:green", "-"),
+        )
+        for row, name, label, color, style in specs:
+            (self.lines[name],) = axes[row].plot([], [], style, color=color, label=label, lw=1.2)
+        for sign in (1.0, -1.0):
+            axes[2].axhline(sign * max_torque, color="0.4", ls=":", lw=1.0)
+        axes[2].set_ylim(-1.15 * max_torque, 1.15 * max_torque)
+        axes[0].set_ylabel("pitch [rad]")
+        axes[1].set_ylabel("speed [m/s]")
+        axes[2].set_ylabel("torque [N·m]")
+        axes[2].set_xlabel("time [s]")
+        axes[2].set_xlim(0.0, duration)
+        for ax in axes:
+            ax.grid(True, alpha=0.3)
+            ax.legend(loc="upper right", fontsize=8)
+        if title:
+            figure.suptitle(title, fontsize=10)
+        figure.tight_layout()
+
+    def extend(self, rows: FloatArray) -> None:
+        """Append sample rows (n, len(LIVE_COLUMNS)), columns as :data:`LIVE_COLUMNS`."""
+        rows = np.asarray(rows, dtype=np.float64).reshape(-1, len(LIVE_COLUMNS))
+        self.data = np.concatenate([self.data, rows])
+
+    def update(self) -> None:
+        """Set the lines to the samples so far and rescale the pitch and speed axes."""
+        t = self.data[:, 0]
+        for name, line in self.lines.items():
+            line.set_data(t, self.data[:, LIVE_COLUMNS.index(name)])
+        for ax, names in ((self.axes[0], ("phi", "phi_ref")), (self.axes[1], ("v", "v_ref"))):
+            values = self.data[:, [LIVE_COLUMNS.index(n) for n in names]]
+            values = values[np.isfinite(values)]
+            if values.size:
+                low, high = float(values.min()), float(values.max())
+                margin = max(0.1 * (high - low), 0.02)
+                ax.set_ylim(low - margin, high + margin)
+
+
+def sample_row(log: Mapping[str, Any] | Any, k: int) -> list[float]:
+    """Return row ``k`` of a run log as a sample of :data:`LIVE_COLUMNS` (NaN if absent)."""
+    out = []
+    for name in LIVE_COLUMNS:
+        try:
+            out.append(float(log[name][k]))
+        except (KeyError, IndexError):
+            out.append(math.nan)
+    return out
+
+
+#: Most sample rows in one message to the figure process: a message of at most
+#: ``PIPE_BUF`` (4096) bytes is written to the pipe whole or not at all.
+MAX_BATCH_ROWS: int = (4096 - 8) // (8 * len(LIVE_COLUMNS))
+
+
+def encode_batch(rows: FloatArray) -> bytes:
+    """Return a message of sample rows: the row count (8 bytes) then the float64 rows."""
+    rows = np.ascontiguousarray(rows, dtype="<f8").reshape(-1, len(LIVE_COLUMNS))
+    return np.int64(len(rows)).astype("<i8").tobytes() + rows.tobytes()
+
+
+def read_batch(stream: Any) -> FloatArray | None:
+    """Read one message of :func:`encode_batch` from ``stream``; None at its end."""
+    head = stream.read(8)
+    if len(head) < 8:
+        return None
+    count = int(np.frombuffer(head, dtype="<i8")[0])
+    body = stream.read(8 * len(LIVE_COLUMNS) * count)
+    if len(body) < 8 * len(LIVE_COLUMNS) * count:
+        return None
+    return np.frombuffer(body, dtype="<f8").reshape(count, len(LIVE_COLUMNS))
+
+
+def figure_main(argv: Sequence[str] | None = None) -> int:
+    """Body of the figure process: draw the batches read from stdin until it closes.
+
+    ``python -m twip.live MAX_TORQUE DURATION [--title T] [--rate HZ] [--snapshot PNG]``
+    """
+    import argparse
+    import threading
+
+    parser = argparse.ArgumentParser(prog="python -m twip.live")
+    parser.add_argument("max_torque", type=float)
+    parser.add_argument("duration", type=float)
+    parser.add_argument("--title", default="")
+    parser.add_argument("--rate", type=float, default=FIGURE_RATE)
+    parser.add_argument("--snapshot", default=None)
+    args = parser.parse_args(argv)
+    import matplotlib
+
+    matplotlib.use("TkAgg")
+    import matplotlib.pyplot as plt
+
+    figure = plt.figure(figsize=(6.4, 6.0), dpi=100)
+    live = LiveFigure(args.max_torque, args.duration, figure=figure, title=args.title)
+    try:
+        figure.canvas.manager.window.wm_geometry(FIGURE_GEOMETRY)
+    except AttributeError:  # not Tk
+        pass
+    plt.show(block=False)
+    batches: queue_module.SimpleQueue[FloatArray | None] = queue_module.SimpleQueue()
+
+    def reader() -> None:
+        stream = sys.stdin.buffer
+        while (batch := read_batch(stream)) is not None:
+            batches.put(batch)
+        batches.put(None)
+
+    threading.Thread(target=reader, daemon=True).start()
+    running = True
+    while running:
+        plt.pause(1.0 / args.rate)
+        changed = False
+        while not batches.empty():
+            batch = batches.get()
+            if batch is None:
+                running = False
+                break
+            live.extend(batch)
+            changed = True
+        if not plt.fignum_exists(figure.number):  # the user closed the window
+            break
+        if changed:
+            live.update()
+            figure.canvas.draw_idle()
+    if args.snapshot:
+        live.update()
+        figure.savefig(args.snapshot)
+    plt.close(figure)
+    return 0
+
+
+class LiveView:
+    """A tick observer that shows the run live: MuJoCo's viewer and/or a live figure.
+
+    Args:
+        max_torque: Torque limit τ_max in [N·m] (the figure's limit lines).
+        duration: Simulated duration in [s].
+        plant: The plant; a MuJoCo plant gets the passive viewer (when ``viewer``).
+        figure: Show the live matplotlib figure.
+        viewer: Open MuJoCo's viewer on a MuJoCo plant.
+        rate: Figure updates per wall second, in [Hz].
+        viewer_rate: Viewer syncs per wall second, in [Hz].
+        title: Figure title.
+        snapshot: Save the figure to this path when the view closes (None: no file).
+
+    Call :meth:`start` before the run and :meth:`close` after it (or use ``with``).
+
+    Raises:
+        DisplayError: From :meth:`start`, if there is no display.
+    """
+
+    def __init__(self, max_torque: float, duration: float, *, plant: Any = None,
+                 figure: bool = True, viewer: bool = True, rate: float = FIGURE_RATE,
+                 viewer_rate: float = VIEWER_RATE, title: str = "",
+                 snapshot: str | Path | None = None) -> None:
+        self.max_torque = float(max_torque)
+        self.duration = float(duration)
+        self.plant = plant
+        self.show_figure = figure
+        self.show_viewer = viewer and hasattr(plant, "model") and hasattr(plant, "data")
+        self.period = 1.0 / rate
+        self.viewer_period = 1.0 / viewer_rate
+        self.title = title
+        self.snapshot = None if snapshot is None else str(snapshot)
+        self.viewer: Any = None
+        self.process: Any = None
+        self.feed: Any = None
+        self._pending: list[list[float]] = []
+        self._next_send = 0.0
+        self._next_sync = 0.0
+        self.dropped = 0
+        self.returncode: int | None = None
+
+    def start(self) -> LiveView:
+        """Open the windows (the figure process starts in the background)."""
+        require_display("--show")
+        if self.show_viewer:
+            self.viewer = open_viewer(self.plant)
+        if self.show_figure:
+            command = [sys.executable, "-m", "twip.live", repr(self.max_torque),
+                       repr(self.duration), "--title", self.title,
+                       "--rate", repr(1.0 / self.period)]
+            if self.snapshot:
+                command += ["--snapshot", self.snapshot]
+            self.process = subprocess.Popen(command, stdin=subprocess.PIPE)
+            self.feed = self.process.stdin
+            os.set_blocking(self.feed.fileno(), False)
+        now = time.perf_counter()
+        self._next_send = now
+        self._next_sync = now
+        return self
+
+    def push(self, sample: Sequence[float]) -> None:
+        """Add one sample (see :data:`LIVE_COLUMNS`); send the batch when it is due."""
+        self._pending.append(list(sample))
+        now = time.perf_counter()
+        if self.feed is not None and now >= self._next_send:
+            self._send()
+            self._next_send = now + self.period
+        if self.viewer is not None and now >= self._next_sync:
+            if self.viewer.is_running():
+                self.viewer.sync()
+            self._next_sync = now + self.viewer_period
+
+    def _send(self) -> None:
+        """Write the pending rows to the figure's pipe; drop them if it is full or gone."""
+        rows, self._pending = self._pending, []
+        for first in range(0, len(rows), MAX_BATCH_ROWS):
+            chunk = rows[first : first + MAX_BATCH_ROWS]
+            try:
+                os.write(self.feed.fileno(), encode_batch(np.array(chunk)))
+            except (BlockingIOError, BrokenPipeError, ValueError, OSError):
+                self.dropped += len(chunk)
+
+    def __call__(self, loop: Any, k: int) -> None:
+        """Tick observer: show row ``k`` of ``loop.log``."""
+        self.push(sample_row(loop.log, k))
+
+    def close(self, timeout: float = 10.0) -> None:
+        """Send the last samples, let the figure finish (and save the snapshot), close all."""
+        if self.feed is not None:
+            os.set_blocking(self.feed.fileno(), True)
+            self._send()
+            try:
+                self.feed.close()  # end of the data: the figure saves its snapshot and exits
+            except OSError:
+                pass
+            self.feed = None
+        if self.process is not None:
+            try:
+                self.process.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.process.terminate()
+                self.process.wait(1.0)
+            self.returncode = self.process.returncode
+            self.process = None
+        if self.viewer is not None:
+            self.viewer.close()
+            self.viewer = None
+
+    def __enter__(self) -> LiveView:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+if __name__ == "__main__":
+    sys.exit(figure_main())
