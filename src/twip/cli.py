@@ -5,7 +5,7 @@
     twip list
     twip run [SCENARIO] [--out DIR] [--config FILE] [--solver NAME] [--controller NAME]
              [--plant NAME] [--seed N] [--duration S] [--no-plots] [--animate]
-             [--video PATH [--video-fps HZ] [--video-size WxH]]
+             [--video PATH [--video-fps HZ] [--video-size WxH]] [--realtime] [--show]
     twip compare-plants [SCENARIO] [--out DIR] [--config FILE] [--controller NAME]
              [--solver NAME] [--seed N] [--duration S] [--no-plots]
     twip bench BENCHMARK [--out DIR]
@@ -148,6 +148,7 @@ def build_parsers() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argumen
     run.add_argument("--video-size", metavar="WxH", default="{}x{}".format(*VIDEO_SIZE),
                      help="video frame size in pixels (default {}x{})".format(*VIDEO_SIZE))
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_live_arguments(run)
     compare = commands.add_parser(
         "compare-plants",
         help="run a scenario on the built-in and the MuJoCo plants and compare them",
@@ -348,6 +349,7 @@ def format_summary(summary: dict[str, Any]) -> str:
                                    f"{_fmt(m['step_time_p99_us'], 'µs')}"),
         ("wall time", f"{_fmt(m['wall_time'], 's')} ({_fmt(m['real_time_factor'])}× real time)"),
     ]
+    rows.extend(loop_summary_rows(m))
     width = max(len(name) for name, _ in rows)
     header = (
         f"{summary['scenario']} with {summary['controller']} on the "
@@ -394,13 +396,18 @@ def command_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         recorder = plant.record(fps=fps, width=width, height=height)  # RenderError: exit 2
     label = f"{scenario.name} ({controller.name}, {scenario.plant})"
     bar = None if args.quiet else ProgressBar(label, err)
+    loop_options, live = build_live_options(args, scenario, plant, err)
     try:
-        run = run_scenario(scenario, plant=plant, controller=controller, progress=bar)
+        with realtime_priority(args, err):
+            run = run_scenario(scenario, plant=plant, controller=controller, progress=bar,
+                               **loop_options)
     finally:
         if bar is not None:
             bar.close()
         if recorder is not None:
             plant.stop_recording()
+        if live is not None:
+            live.close()
     out_dir = args.out if args.out is not None else _default_out(scenario)
     summary = write_outputs(run, out_dir, plots=not args.no_plots, animate=args.animate, err=err)
     out.write(format_summary(summary) + "\n")
@@ -417,6 +424,78 @@ def command_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
                   f"{run.log.error} (log, summary and figures written up to then)\n")
         return 1
     return 0
+
+
+# --- twip run --realtime / --show ----------------------------------------------------------
+def add_live_arguments(run: argparse.ArgumentParser) -> None:
+    """Add ``--realtime`` and ``--show`` to the ``run`` parser."""
+    run.add_argument("--realtime", action="store_true",
+                     help="run against the wall clock at the control rate (twip.realtime); "
+                          "the summary shows the loop rate, jitter and missed deadlines")
+    run.add_argument("--show", action="store_true",
+                     help="live view: MuJoCo's viewer (MuJoCo plant) and a live figure of "
+                          "pitch, speed and torques (needs a display)")
+
+
+def build_live_options(args: argparse.Namespace, scenario: Scenario, plant: Any,
+                       err: TextIO) -> tuple[dict[str, Any], Any]:
+    """Return the loop options of ``--realtime``/``--show`` and the opened live view.
+
+    Without a display, ``--show`` prints one line and the run goes on without it.
+    """
+    options: dict[str, Any] = {}
+    if getattr(args, "realtime", False):
+        from twip.realtime import WallClock
+
+        options["clock"] = WallClock()
+    live = None
+    if getattr(args, "show", False):
+        from twip.live import DisplayError, LiveView
+
+        params = scenario.build_params()
+        view = LiveView(params.max_torque, scenario.duration, plant=plant,
+                        title=f"{scenario.name} ({scenario.controller}, {scenario.plant})")
+        try:
+            live = view.start()
+        except DisplayError as exc:
+            err.write(f"twip: --show: {exc}; running without the live view\n")
+        else:
+            options["observers"] = (live,)
+    return options, live
+
+
+def realtime_priority(args: argparse.Namespace, err: TextIO) -> Any:
+    """Return the context of the run: the real-time scheduler with ``--realtime``.
+
+    Prints one line saying which scheduling policy the loop got.
+    """
+    import contextlib
+
+    if not getattr(args, "realtime", False):
+        return contextlib.nullcontext()
+    from twip.realtime import RealtimePriority
+
+    class _Reporting(RealtimePriority):
+        def __enter__(self) -> RealtimePriority:
+            super().__enter__()
+            if not args.quiet:
+                err.write(f"twip: --realtime: loop scheduled {self.policy}\n")
+            return self
+
+    return _Reporting()
+
+
+def loop_summary_rows(m: dict[str, Any]) -> list[tuple[str, str]]:
+    """Rows of the loop statistics for :func:`format_summary`, for runs on a wall clock."""
+    if not m.get("lateness_max_us"):  # simulated time: every lateness is 0
+        return []
+    return [
+        ("loop rate", _fmt(m.get("loop_rate_hz"), "Hz", 5)),
+        ("tick lateness median / p99",
+         f"{_fmt(m.get('lateness_median_us'), 'µs')} / {_fmt(m.get('lateness_p99_us'), 'µs')}"
+         f" (max {_fmt(m.get('lateness_max_us'), 'µs')})"),
+        ("missed deadlines", f"{m.get('deadline_misses', 0)}"),
+    ]
 
 
 def command_compare(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:

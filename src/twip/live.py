@@ -340,8 +340,15 @@ class LiveView:
                 self.dropped += len(chunk)
 
     def __call__(self, loop: Any, k: int) -> None:
-        """Tick observer: show row ``k`` of ``loop.log``."""
-        self.push(sample_row(loop.log, k))
+        """Tick observer: show row ``k`` of the loop's log (read in place, not copied)."""
+        data = getattr(loop, "data", None)
+        if data is None:
+            self.push(sample_row(loop.log, k))
+            return
+        from twip.closed_loop import COLUMN
+
+        row = data[k]
+        self.push([float(row[COLUMN[name]]) for name in LIVE_COLUMNS])
 
     def close(self, timeout: float = 10.0) -> None:
         """Send the last samples, let the figure finish (and save the snapshot), close all."""

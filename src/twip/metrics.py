@@ -290,7 +290,7 @@ def build_summary(
         "scenario": scenario,
         "controller": log.controller,
         "plant": metadata["plant"],
-        "metrics": compute_metrics(log, pushes),
+        "metrics": {**compute_metrics(log, pushes), **compute_loop_metrics(log)},
         "pushes": [
             {
                 "start": p.start,
@@ -302,3 +302,20 @@ def build_summary(
         ],
         "metadata": metadata,
     }
+
+
+def compute_loop_metrics(log: RunLog) -> dict[str, Any]:
+    """Return the loop statistics of a run from its ``lateness_us`` column.
+
+    Keys: ``loop_rate_hz`` (ticks per wall second), ``lateness_median_us`` and
+    ``lateness_p99_us`` (jitter of the tick start times, [µs]), ``lateness_max_us``
+    [µs], and ``deadline_misses`` (ticks later than
+    :data:`twip.realtime.MISS_FRACTION` of the period). In simulated time (no wall
+    clock) every lateness is 0; a log without the column gives None and 0 misses.
+    """
+    from twip.realtime import loop_statistics
+
+    if "lateness_us" not in log.columns:
+        return loop_statistics([], log.control_period, log.wall_time)
+    return loop_statistics(1e-6 * np.asarray(log["lateness_us"], dtype=np.float64),
+                           log.control_period, log.wall_time)

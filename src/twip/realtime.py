@@ -20,7 +20,9 @@ before the deadline, since the operating system wakes a sleeping thread up to a
 scheduler tick late, then spins on ``time.perf_counter`` for the rest. A tick
 *misses its deadline* when its lateness exceeds :data:`MISS_FRACTION` of the control
 period (see :func:`deadline_misses`): the previous tick's computation overran, or the
-process was not scheduled in time.
+process was not scheduled in time. On a loaded machine the second dominates: run the
+loop inside :class:`RealtimePriority` (Linux ``SCHED_FIFO``), as ``twip run
+--realtime`` does.
 """
 
 from __future__ import annotations
@@ -168,3 +170,59 @@ def loop_statistics(
         "lateness_max_us": float(np.max(late) * 1e6),
         "deadline_misses": deadline_misses(late, control_period),
     }
+
+
+#: Default real-time priority of :class:`RealtimePriority` (SCHED_FIFO, 1..99).
+FIFO_PRIORITY: int = 10
+
+
+class RealtimePriority:
+    """Run a block with the process on the real-time scheduler, then restore it.
+
+    On a loaded machine a sleeping loop wakes up milliseconds late because the other
+    processes hold the CPUs; under Linux's ``SCHED_FIFO`` policy it runs as soon as it
+    wakes. This needs the right to (root, or ``CAP_SYS_NICE``, or an ``rtprio`` limit
+    in ``/etc/security/limits.conf``); without it the block runs at the normal
+    priority and :attr:`policy` says so. Linux's real-time throttling
+    (``/proc/sys/kernel/sched_rt_runtime_us``) keeps a runaway loop from freezing the
+    machine. Elsewhere than Linux this does nothing.
+
+    Args:
+        priority: ``SCHED_FIFO`` priority, 1 (lowest) to 99.
+
+    Attributes:
+        policy: ``"SCHED_FIFO priority N"``, or why the priority was not raised.
+    """
+
+    def __init__(self, priority: int = FIFO_PRIORITY) -> None:
+        if isinstance(priority, bool) or not isinstance(priority, int) or not 1 <= priority <= 99:
+            raise ParameterError("priority", priority, "an integer SCHED_FIFO priority in 1..99")
+        self.priority = priority
+        self.policy = "normal (not entered)"
+        self._saved: tuple[int, object] | None = None
+
+    def __enter__(self) -> RealtimePriority:
+        import os
+
+        setter = getattr(os, "sched_setscheduler", None)
+        if setter is None:
+            self.policy = "normal (no SCHED_FIFO on this platform)"
+            return self
+        try:
+            saved = (os.sched_getscheduler(0), os.sched_getparam(0))
+            setter(0, os.SCHED_FIFO, os.sched_param(self.priority))
+        except PermissionError:
+            self.policy = ("normal (SCHED_FIFO not permitted: run as root, or grant "
+                           "CAP_SYS_NICE or an rtprio limit)")
+            return self
+        self._saved = saved
+        self.policy = f"SCHED_FIFO priority {self.priority}"
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        import os
+
+        if self._saved is not None:
+            policy, param = self._saved
+            os.sched_setscheduler(0, policy, param)  # type: ignore[arg-type]
+            self._saved = None
