@@ -350,7 +350,7 @@ class LiveView:
         row = data[k]
         self.push([float(row[COLUMN[name]]) for name in LIVE_COLUMNS])
 
-    def close(self, timeout: float = 10.0) -> None:
+    def close(self, timeout: float = 30.0) -> None:
         """Send the last samples, let the figure finish (and save the snapshot), close all."""
         if self.feed is not None:
             os.set_blocking(self.feed.fileno(), True)

@@ -1,0 +1,183 @@
+"""Tests of the live view: the drawing, the feed, the observer, and the windows under Xvfb."""
+
+from __future__ import annotations
+
+import importlib.util
+import io
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+pytest.importorskip("matplotlib")
+
+from twip.closed_loop import ClosedLoop  # noqa: E402
+from twip.controllers import build_controller  # noqa: E402
+from twip.live import (  # noqa: E402
+    LIVE_COLUMNS,
+    MAX_BATCH_ROWS,
+    DisplayError,
+    LiveFigure,
+    LiveView,
+    display_available,
+    encode_batch,
+    read_batch,
+    require_display,
+)
+from twip.references import CommandReference  # noqa: E402
+from twip.simulation import TWIPPlant, make_state  # noqa: E402
+
+HAS_XVFB = shutil.which("xvfb-run") is not None
+HAS_MUJOCO = importlib.util.find_spec("mujoco") is not None
+
+
+def _rows(n: int) -> np.ndarray:
+    t = 0.01 * np.arange(n)
+    return np.column_stack([t, 0.1 * np.cos(t), 0 * t, 0.3 * np.sin(t), 0.3 + 0 * t,
+                            5 * np.sin(3 * t), -5 * np.sin(3 * t)])
+
+
+def test_figure_lines_show_the_samples():
+    """After update, each line holds its column against time; limits are drawn at ±τ_max."""
+    live = LiveFigure(max_torque=12.0, duration=2.0)
+    rows = _rows(150)
+    live.extend(rows[:100])
+    live.extend(rows[100:])
+    live.update()
+    for name, line in live.lines.items():
+        x, y = line.get_data()
+        np.testing.assert_array_equal(x, rows[:, 0])
+        np.testing.assert_array_equal(y, rows[:, LIVE_COLUMNS.index(name)])
+    limits = sorted(line.get_ydata()[0] for line in live.axes[2].get_lines()
+                    if line.get_linestyle() == ":")
+    assert limits == [-12.0, 12.0]
+    low, high = live.axes[0].get_ylim()
+    assert low < rows[:, 1].min() and high > rows[:, 1].max()
+    live.figure.canvas.draw()  # draws headless with Agg
+
+
+def test_batches_round_trip():
+    """A message of sample rows reads back exactly; the end of the stream gives None."""
+    rows = _rows(MAX_BATCH_ROWS)
+    message = encode_batch(rows)
+    assert len(message) <= 4096  # one atomic pipe write
+    stream = io.BytesIO(message + encode_batch(rows[:3]))
+    np.testing.assert_array_equal(read_batch(stream), rows)
+    np.testing.assert_array_equal(read_batch(stream), rows[:3])
+    assert read_batch(stream) is None
+
+
+def test_no_display_is_a_one_line_error(monkeypatch):
+    """Without $DISPLAY the view refuses with one line naming the fix."""
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    if sys.platform.startswith("linux"):
+        assert not display_available()
+        with pytest.raises(DisplayError, match="xvfb-run") as info:
+            require_display("--show")
+        assert "\n" not in str(info.value)
+    monkeypatch.setenv("DISPLAY", ":0")
+    assert display_available()
+
+
+def test_observer_receives_every_log_row(monkeypatch):
+    """As a tick observer, the view gets each row of the log (t, φ, v, τ ...) in order."""
+    monkeypatch.setenv("DISPLAY", ":0")  # nothing opens: no figure, no MuJoCo plant
+    params = TWIPPlant().params
+    view = LiveView(params.max_torque, 0.2, figure=False, viewer=False).start()
+    loop = ClosedLoop(TWIPPlant(params, method="RK45-compiled"), build_controller("lqr", params),
+                      CommandReference(), observers=(view,))
+    loop.reset(make_state(0.05))
+    log = loop.run(0.2)
+    sent = np.array(view._pending)
+    assert sent.shape == (len(log), len(LIVE_COLUMNS))
+    for i, name in enumerate(LIVE_COLUMNS):
+        np.testing.assert_array_equal(sent[:, i], log[name])
+    view.close()
+
+
+LIVE_SCRIPT = """
+import math, sys
+from twip.live import LiveView
+view = LiveView(12.0, 2.0, snapshot=sys.argv[1], title="xvfb test", rate=20.0).start()
+for k in range(200):
+    t = 0.01 * k
+    view.push([t, 0.1 * math.cos(3 * t), 0.0, 0.2 * math.sin(t), 0.2, 3.0, -3.0])
+view.close()
+print("returncode", view.returncode, "dropped", view.dropped)
+"""
+
+
+def _xvfb_run(script: str, *args: str, timeout: float = 240.0) -> subprocess.CompletedProcess:
+    env = dict(os.environ)
+    env.pop("MPLBACKEND", None)
+    return subprocess.run(["xvfb-run", "-a", sys.executable, "-c", textwrap.dedent(script), *args],
+                          capture_output=True, text=True, timeout=timeout, env=env)
+
+
+@pytest.mark.skipif(not HAS_XVFB, reason="xvfb-run missing (Debian: apt-get install xvfb)")
+def test_live_figure_window_under_xvfb(tmp_path):
+    """Under Xvfb the figure process opens a Tk window, draws the samples and saves them."""
+    from PIL import Image
+
+    snapshot = tmp_path / "live.png"
+    result = _xvfb_run(LIVE_SCRIPT, str(snapshot))
+    assert "returncode 0 dropped 0" in result.stdout, result.stderr
+    image = np.asarray(Image.open(snapshot).convert("RGB"))
+    blue = (image[..., 2] > 150) & (image[..., 0] < 80)  # the tab:blue lines
+    assert blue.sum() > 100
+
+
+VIEWER_SCRIPT = """
+from twip.live import open_viewer
+from twip.plants.mujoco import MujocoPlant
+plant = MujocoPlant()
+viewer = open_viewer(plant)
+for _ in range(20):
+    plant.step([0.0, 0.0], 0.01)
+    viewer.sync()
+print("running", viewer.is_running())
+viewer.close()
+"""
+
+
+@pytest.mark.skipif(not (HAS_XVFB and HAS_MUJOCO), reason="needs xvfb-run and MuJoCo")
+def test_mujoco_viewer_under_xvfb():
+    """Under Xvfb MuJoCo's passive viewer opens on the plant and syncs."""
+    result = _xvfb_run(VIEWER_SCRIPT)
+    assert "running True" in result.stdout, result.stderr
+
+
+def test_cli_show_without_display_runs_on(monkeypatch, tmp_path, capsys):
+    """twip run --show without a display prints one line and still runs the scenario."""
+    from twip.cli import main
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    code = main(["run", "station-keeping", "--controller", "lqr", "--duration", "0.1",
+                 "--show", "--no-plots", "--quiet", "--out", str(tmp_path)])
+    captured = capsys.readouterr()
+    assert code == 0
+    lines = [line for line in captured.err.splitlines() if "--show" in line]
+    assert len(lines) == 1 and "running without the live view" in lines[0]
+    assert (tmp_path / "log.csv").exists()
+
+
+def test_cli_realtime_shows_loop_statistics(tmp_path, capsys):
+    """twip run --realtime prints the loop rate, lateness and missed deadlines."""
+    import json
+
+    from twip.cli import main
+
+    code = main(["run", "station-keeping", "--controller", "lqr", "--duration", "0.3",
+                 "--realtime", "--no-plots", "--quiet", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert code == 0
+    assert "loop rate" in out and "missed deadlines" in out
+    metrics = json.loads((tmp_path / "summary.json").read_text())["metrics"]
+    assert metrics["lateness_max_us"] > 0.0
+    assert isinstance(metrics["deadline_misses"], int)
