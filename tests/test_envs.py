@@ -9,8 +9,9 @@ import pytest
 
 gymnasium = pytest.importorskip("gymnasium")
 
-import twip.envs  # noqa: E402
 from gymnasium.utils.env_checker import check_env  # noqa: E402
+
+import twip.envs  # noqa: E402
 from twip.envs import ENV_IDS, ControllerPolicy, run_episode  # noqa: E402
 from twip.envs.policy import _HeldCommand  # noqa: E402
 from twip.exceptions import ConfigError, ParameterError  # noqa: E402
@@ -30,6 +31,7 @@ class RandomPolicy:
         self.space.seed(seed)
 
     def __call__(self, observation):
+        """Return a random action."""
         return self.space.sample()
 
 

@@ -15,9 +15,9 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
-from twip.closed_loop import ClosedLoop  # noqa: E402
-from twip.controllers import build_controller  # noqa: E402
-from twip.live import (  # noqa: E402
+from twip.closed_loop import ClosedLoop
+from twip.controllers import build_controller
+from twip.live import (
     LIVE_COLUMNS,
     MAX_BATCH_ROWS,
     DisplayError,
@@ -28,8 +28,8 @@ from twip.live import (  # noqa: E402
     read_batch,
     require_display,
 )
-from twip.references import CommandReference  # noqa: E402
-from twip.simulation import TWIPPlant, make_state  # noqa: E402
+from twip.references import CommandReference
+from twip.simulation import TWIPPlant, make_state
 
 HAS_XVFB = shutil.which("xvfb-run") is not None
 HAS_MUJOCO = importlib.util.find_spec("mujoco") is not None
@@ -153,7 +153,7 @@ def test_mujoco_viewer_under_xvfb():
 
 
 def test_cli_show_without_display_runs_on(monkeypatch, tmp_path, capsys):
-    """twip run --show without a display prints one line and still runs the scenario."""
+    """Twip run --show without a display prints one line and still runs the scenario."""
     from twip.cli import main
 
     monkeypatch.delenv("DISPLAY", raising=False)
@@ -168,7 +168,7 @@ def test_cli_show_without_display_runs_on(monkeypatch, tmp_path, capsys):
 
 
 def test_cli_realtime_shows_loop_statistics(tmp_path, capsys):
-    """twip run --realtime prints the loop rate, lateness and missed deadlines."""
+    """Twip run --realtime prints the loop rate, lateness and missed deadlines."""
     import json
 
     from twip.cli import main
@@ -181,3 +181,33 @@ def test_cli_realtime_shows_loop_statistics(tmp_path, capsys):
     metrics = json.loads((tmp_path / "summary.json").read_text())["metrics"]
     assert metrics["lateness_max_us"] > 0.0
     assert isinstance(metrics["deadline_misses"], int)
+
+
+def test_rows_wait_while_the_pipe_is_full(monkeypatch):
+    """Rows that do not fit in the pipe stay pending and arrive later, in order, none lost."""
+    import threading
+
+    monkeypatch.setenv("DISPLAY", ":0")
+    view = LiveView(12.0, 60.0, figure=False, viewer=False, rate=1e9).start()
+    read_end, write_end = os.pipe()
+    view.feed = os.fdopen(write_end, "wb")
+    os.set_blocking(write_end, False)
+    rows = _rows(6000)  # about 340 kB: several pipe buffers
+    for row in rows:
+        view.push(row)
+    assert view._pending and view.dropped == 0  # the pipe filled up, nobody reads yet
+    received = []
+
+    def reader():
+        with os.fdopen(read_end, "rb") as stream:
+            while (batch := read_batch(stream)) is not None:
+                received.append(batch)
+
+    thread = threading.Thread(target=reader)
+    thread.start()
+    while view._pending:
+        view._send()
+    view.feed.close()
+    view.feed = None
+    thread.join(10.0)
+    np.testing.assert_array_equal(np.concatenate(received), rows)

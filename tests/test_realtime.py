@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from twip.closed_loop import ClosedLoop, Clock, SimulatedClock, run_closed_loop
+from twip.closed_loop import Clock, ClosedLoop, SimulatedClock, run_closed_loop
 from twip.controllers import build_controller
 from twip.exceptions import ParameterError
 from twip.metrics import compute_loop_metrics
@@ -32,10 +32,12 @@ class FakeTime:
         self.sleeps: list[float] = []
 
     def timer(self) -> float:
+        """Read the clock, advancing it by one tick."""
         self.now += self.tick
         return self.now
 
     def sleep(self, seconds: float) -> None:
+        """Sleep: advance by the time asked for plus the oversleep."""
         self.sleeps.append(seconds)
         self.now += seconds + self.oversleep
 
@@ -106,7 +108,7 @@ def test_speed_scales_the_wall_time():
 
 def test_wait_before_start_raises():
     """wait() before start() is a clear error."""
-    with pytest.raises(RuntimeError, match="before WallClock.start"):
+    with pytest.raises(RuntimeError, match=r"before WallClock\.start"):
         WallClock().wait(0.0)
 
 
@@ -114,7 +116,7 @@ def test_wait_before_start_raises():
                                     {"speed": float("nan")}])
 def test_bad_clock_arguments(kwargs):
     """Non-positive speeds and negative spins are rejected."""
-    with pytest.raises(ParameterError, match="speed|spin"):
+    with pytest.raises(ParameterError, match=r"speed|spin"):
         WallClock(**kwargs)
 
 

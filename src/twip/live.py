@@ -6,8 +6,8 @@ after each row of the log is written). It never slows the loop below its rate:
 * the **figure** (pitch, speed and torques against their references and limits) is
   drawn in a separate process (``python -m twip.live``), fed through its stdin pipe
   with the new log rows a few times a second (``rate``, 4 Hz by default); the loop's
-  side costs one non-blocking ``os.write`` per batch, and a full pipe drops the batch
-  rather than block;
+  side costs one non-blocking ``os.write`` per batch, and rows that do not fit in
+  the pipe wait for the next batch rather than block the loop;
 * MuJoCo's **passive viewer** (MuJoCo plant only) renders in its own thread; the
   observer calls ``viewer.sync()`` at most ``viewer_rate`` times a second of wall time.
 
@@ -179,6 +179,10 @@ def sample_row(log: Mapping[str, Any] | Any, k: int) -> list[float]:
 MAX_BATCH_ROWS: int = (4096 - 8) // (8 * len(LIVE_COLUMNS))
 
 
+#: Most rows kept while the figure process cannot take them (10 min at 100 Hz).
+MAX_PENDING_ROWS: int = 60_000
+
+
 def encode_batch(rows: FloatArray) -> bytes:
     """Return a message of sample rows: the row count (8 bytes) then the float64 rows."""
     rows = np.ascontiguousarray(rows, dtype="<f8").reshape(-1, len(LIVE_COLUMNS))
@@ -330,14 +334,30 @@ class LiveView:
             self._next_sync = now + self.viewer_period
 
     def _send(self) -> None:
-        """Write the pending rows to the figure's pipe; drop them if it is full or gone."""
-        rows, self._pending = self._pending, []
-        for first in range(0, len(rows), MAX_BATCH_ROWS):
-            chunk = rows[first : first + MAX_BATCH_ROWS]
+        """Write the pending rows to the figure's pipe without blocking.
+
+        Rows that do not fit (the figure process is still starting, or busy) stay
+        pending for the next batch, up to :data:`MAX_PENDING_ROWS` (then the oldest are
+        dropped and counted in :attr:`dropped`); a closed pipe drops them.
+        """
+        rows = self._pending
+        sent = 0
+        while sent < len(rows):
+            chunk = rows[sent : sent + MAX_BATCH_ROWS]
             try:
                 os.write(self.feed.fileno(), encode_batch(np.array(chunk)))
-            except (BlockingIOError, BrokenPipeError, ValueError, OSError):
-                self.dropped += len(chunk)
+            except BlockingIOError:
+                break
+            except (BrokenPipeError, ValueError, OSError):
+                self.dropped += len(rows) - sent
+                sent = len(rows)
+                break
+            sent += len(chunk)
+        self._pending = rows[sent:]
+        excess = len(self._pending) - MAX_PENDING_ROWS
+        if excess > 0:
+            del self._pending[:excess]
+            self.dropped += excess
 
     def __call__(self, loop: Any, k: int) -> None:
         """Tick observer: show row ``k`` of the loop's log (read in place, not copied)."""
