@@ -133,23 +133,32 @@ def test_live_figure_window_under_xvfb(tmp_path):
 
 
 VIEWER_SCRIPT = """
-from twip.live import open_viewer
+import os
+from twip.live import LiveView, open_viewer
 from twip.plants.mujoco import MujocoPlant
 plant = MujocoPlant()
-viewer = open_viewer(plant)
+viewer = open_viewer(plant)  # in this process, as render_mode="human" does
 for _ in range(20):
     plant.step([0.0, 0.0], 0.01)
     viewer.sync()
 print("running", viewer.is_running())
 viewer.close()
+view = LiveView(12.0, 1.0, plant=plant, figure=False, viewer_rate=1e9).start()
+mjcf = view._mjcf
+for k in range(50):  # the view process poses its copy of the model
+    plant.step([0.0, 0.0], 0.01)
+    view.push([0.01 * k, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+view.close()
+print("view", view.ready, view.returncode, os.path.exists(mjcf))
 """
 
 
 @pytest.mark.skipif(not (HAS_XVFB and HAS_MUJOCO), reason="needs xvfb-run and MuJoCo")
 def test_mujoco_viewer_under_xvfb():
-    """Under Xvfb MuJoCo's passive viewer opens on the plant and syncs."""
+    """Under Xvfb MuJoCo's passive viewer opens in-process and in the view process."""
     result = _xvfb_run(VIEWER_SCRIPT)
     assert "running True" in result.stdout, result.stderr
+    assert "view True 0 False" in result.stdout, result.stderr  # ready, exit 0, file removed
 
 
 def test_cli_show_without_display_runs_on(monkeypatch, tmp_path, capsys):

@@ -8,8 +8,11 @@ after each row of the log is written). It never slows the loop below its rate:
   with the new log rows a few times a second (``rate``, 4 Hz by default); the loop's
   side costs one non-blocking ``os.write`` per batch, and rows that do not fit in
   the pipe wait for the next batch rather than block the loop;
-* MuJoCo's **passive viewer** (MuJoCo plant only) renders in its own thread; the
-  observer calls ``viewer.sync()`` at most ``viewer_rate`` times a second of wall time.
+* MuJoCo's **passive viewer** (MuJoCo plant only) runs in the same process on a copy
+  of the model, posed by the plant's ``qpos`` sent ``viewer_rate`` times a second. (In
+  the loop's process, ``viewer.sync()`` waits for the viewer's lock, which its render
+  thread holds while it draws: with software OpenGL on a loaded machine that made
+  ticks late by tens of milliseconds.)
 
 Without a display (no ``$DISPLAY`` or ``$WAYLAND_DISPLAY`` on Linux),
 :func:`require_display` raises :class:`DisplayError` with a one-line message, which
@@ -71,7 +74,17 @@ def open_viewer(plant: Any) -> Any:
     """Open MuJoCo's passive viewer on a :class:`~twip.plants.mujoco.MujocoPlant`.
 
     The camera tracks the robot's body. Returns the viewer handle (``sync()``,
-    ``is_running()``, ``close()``).
+    ``is_running()``, ``close()``). The viewer reads ``plant.data`` on ``sync()``;
+    ``twip run --show`` runs it in the figure process instead (see :class:`LiveView`).
+
+    Raises:
+        DisplayError: If there is no display or the viewer cannot open a window.
+    """
+    return launch_viewer(plant.model, plant.data)
+
+
+def launch_viewer(model: Any, data: Any) -> Any:
+    """Open MuJoCo's passive viewer on ``model`` and ``data``, tracking the robot's body.
 
     Raises:
         DisplayError: If there is no display or the viewer cannot open a window.
@@ -81,14 +94,16 @@ def open_viewer(plant: Any) -> Any:
         import mujoco
         import mujoco.viewer
 
-        viewer = mujoco.viewer.launch_passive(
-            plant.model, plant.data, show_left_ui=False, show_right_ui=False
-        )
+        viewer = mujoco.viewer.launch_passive(model, data, show_left_ui=False,
+                                              show_right_ui=False)
     except Exception as exc:  # GLFW errors come as several types
         raise DisplayError(f"MuJoCo's viewer cannot open a window: {exc}") from exc
+    from twip.plants.mujoco import BODY_NAME
+
     with viewer.lock():
         viewer.cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
-        viewer.cam.trackbodyid = int(getattr(plant, "_body", 1))
+        viewer.cam.trackbodyid = max(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY,
+                                                       BODY_NAME), 0)
         viewer.cam.distance = 3.0
         viewer.cam.elevation = -15.0
         viewer.cam.azimuth = 120.0
@@ -189,22 +204,38 @@ def encode_batch(rows: FloatArray) -> bytes:
     return np.int64(len(rows)).astype("<i8").tobytes() + rows.tobytes()
 
 
+def encode_pose(qpos: FloatArray) -> bytes:
+    """Return a message of the MuJoCo plant's ``qpos``: minus its length, then the values."""
+    qpos = np.ascontiguousarray(qpos, dtype="<f8").ravel()
+    return np.int64(-len(qpos)).astype("<i8").tobytes() + qpos.tobytes()
+
+
 def read_batch(stream: Any) -> FloatArray | None:
-    """Read one message of :func:`encode_batch` from ``stream``; None at its end."""
+    """Read one message from ``stream``; None at its end.
+
+    Returns sample rows (n, len(LIVE_COLUMNS)) for :func:`encode_batch`, a 1-D
+    ``qpos`` for :func:`encode_pose`.
+    """
     head = stream.read(8)
     if len(head) < 8:
         return None
     count = int(np.frombuffer(head, dtype="<i8")[0])
-    body = stream.read(8 * len(LIVE_COLUMNS) * count)
-    if len(body) < 8 * len(LIVE_COLUMNS) * count:
+    size = -8 * count if count < 0 else 8 * len(LIVE_COLUMNS) * count
+    body = stream.read(size)
+    if len(body) < size:
         return None
-    return np.frombuffer(body, dtype="<f8").reshape(count, len(LIVE_COLUMNS))
+    values = np.frombuffer(body, dtype="<f8")
+    return values if count < 0 else values.reshape(count, len(LIVE_COLUMNS))
 
 
 def figure_main(argv: Sequence[str] | None = None) -> int:
-    """Body of the figure process: draw the batches read from stdin until it closes.
+    """Body of the view process: draw what arrives on stdin until it closes.
 
-    ``python -m twip.live MAX_TORQUE DURATION [--title T] [--rate HZ] [--snapshot PNG]``
+    ``python -m twip.live MAX_TORQUE DURATION [--title T] [--rate HZ] [--snapshot PNG]
+    [--mjcf FILE [--viewer-rate HZ]] [--no-figure]``: the live figure (unless
+    ``--no-figure``) and, with ``--mjcf``, MuJoCo's passive viewer on a copy of the
+    model, posed by the ``qpos`` messages. Writes ``ready`` on stdout once the windows
+    are up.
     """
     import argparse
     import threading
@@ -215,48 +246,90 @@ def figure_main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--title", default="")
     parser.add_argument("--rate", type=float, default=FIGURE_RATE)
     parser.add_argument("--snapshot", default=None)
+    parser.add_argument("--mjcf", default=None)
+    parser.add_argument("--viewer-rate", type=float, default=VIEWER_RATE)
+    parser.add_argument("--no-figure", action="store_true")
     args = parser.parse_args(argv)
-    import matplotlib
+    viewer = model = data = None
+    if args.mjcf:
+        import mujoco
 
-    matplotlib.use("TkAgg")
-    import matplotlib.pyplot as plt
+        model = mujoco.MjModel.from_xml_path(args.mjcf)
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        viewer = launch_viewer(model, data)
+    plt: Any = None
+    figure: Any = None
+    live: LiveFigure | None = None
+    if not args.no_figure:
+        import matplotlib
 
-    figure = plt.figure(figsize=(6.4, 6.0), dpi=100)
-    live = LiveFigure(args.max_torque, args.duration, figure=figure, title=args.title)
-    try:
-        figure.canvas.manager.window.wm_geometry(FIGURE_GEOMETRY)
-    except AttributeError:  # not Tk
-        pass
-    plt.show(block=False)
-    batches: queue_module.SimpleQueue[FloatArray | None] = queue_module.SimpleQueue()
+        matplotlib.use("TkAgg")
+        import matplotlib.pyplot as plt
+
+        figure = plt.figure(figsize=(6.4, 6.0), dpi=100)
+        live = LiveFigure(args.max_torque, args.duration, figure=figure, title=args.title)
+        try:
+            figure.canvas.manager.window.wm_geometry(FIGURE_GEOMETRY)
+        except AttributeError:  # not Tk
+            pass
+        plt.show(block=False)
+        plt.pause(1e-3)
+    sys.stdout.write("ready\n")  # the windows are up: the parent may start its loop
+    sys.stdout.flush()
+    messages: queue_module.SimpleQueue[FloatArray | None] = queue_module.SimpleQueue()
 
     def reader() -> None:
         stream = sys.stdin.buffer
-        while (batch := read_batch(stream)) is not None:
-            batches.put(batch)
-        batches.put(None)
+        while (message := read_batch(stream)) is not None:
+            messages.put(message)
+        messages.put(None)
 
     threading.Thread(target=reader, daemon=True).start()
-    running = True
+    period = 1.0 / (args.viewer_rate if viewer is not None else args.rate)
+    redraw = 1.0 / args.rate
+    next_draw = time.monotonic()
+    running, changed = True, False
     while running:
-        plt.pause(1.0 / args.rate)
-        changed = False
-        while not batches.empty():
-            batch = batches.get()
-            if batch is None:
+        if plt is not None:
+            plt.pause(period)
+            if not plt.fignum_exists(figure.number):  # the user closed the window
+                break
+        else:
+            time.sleep(period)
+        pose = None
+        while not messages.empty():
+            message = messages.get()
+            if message is None:
                 running = False
                 break
-            live.extend(batch)
-            changed = True
-        if not plt.fignum_exists(figure.number):  # the user closed the window
-            break
-        if changed:
+            if message.ndim == 1:
+                pose = message
+            elif live is not None:
+                live.extend(message)
+                changed = True
+        if viewer is not None and pose is not None and viewer.is_running():
+            import mujoco
+
+            data.qpos[:] = pose
+            mujoco.mj_forward(model, data)
+            viewer.sync()
+        if live is not None and changed and time.monotonic() >= next_draw:
             live.update()
             figure.canvas.draw_idle()
-    if args.snapshot:
-        live.update()
-        figure.savefig(args.snapshot)
-    plt.close(figure)
+            changed = False
+            next_draw = time.monotonic() + redraw
+    if live is not None:
+        if args.snapshot:
+            live.update()
+            figure.savefig(args.snapshot)
+        plt.close(figure)
+    if viewer is not None:
+        # closing MuJoCo's passive viewer and tearing the interpreter down after it can
+        # crash in GLFW (seen under Xvfb); the process is done: leave without teardown
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
     return 0
 
 
@@ -273,6 +346,8 @@ class LiveView:
         viewer_rate: Viewer syncs per wall second, in [Hz].
         title: Figure title.
         snapshot: Save the figure to this path when the view closes (None: no file).
+        ready_timeout: Longest wait in [s] in :meth:`start` for the figure's window to
+            open, so that the run starts with the view up (the loop starts anyway then).
 
     Call :meth:`start` before the run and :meth:`close` after it (or use ``with``).
 
@@ -283,17 +358,16 @@ class LiveView:
     def __init__(self, max_torque: float, duration: float, *, plant: Any = None,
                  figure: bool = True, viewer: bool = True, rate: float = FIGURE_RATE,
                  viewer_rate: float = VIEWER_RATE, title: str = "",
-                 snapshot: str | Path | None = None) -> None:
+                 snapshot: str | Path | None = None, ready_timeout: float = 60.0) -> None:
         self.max_torque = float(max_torque)
         self.duration = float(duration)
         self.plant = plant
         self.show_figure = figure
-        self.show_viewer = viewer and hasattr(plant, "model") and hasattr(plant, "data")
+        self.show_viewer = viewer and all(hasattr(plant, n) for n in ("model", "data", "xml"))
         self.period = 1.0 / rate
         self.viewer_period = 1.0 / viewer_rate
         self.title = title
         self.snapshot = None if snapshot is None else str(snapshot)
-        self.viewer: Any = None
         self.process: Any = None
         self.feed: Any = None
         self._pending: list[list[float]] = []
@@ -301,25 +375,46 @@ class LiveView:
         self._next_sync = 0.0
         self.dropped = 0
         self.returncode: int | None = None
+        self.ready_timeout = float(ready_timeout)
+        self._mjcf: str | None = None
+        self.ready = False
 
     def start(self) -> LiveView:
-        """Open the windows (the figure process starts in the background)."""
+        """Open the windows; wait until the figure's window is up (see ``ready_timeout``)."""
         require_display("--show")
-        if self.show_viewer:
-            self.viewer = open_viewer(self.plant)
-        if self.show_figure:
+        if self.show_figure or self.show_viewer:
             command = [sys.executable, "-m", "twip.live", repr(self.max_torque),
                        repr(self.duration), "--title", self.title,
                        "--rate", repr(1.0 / self.period)]
             if self.snapshot:
                 command += ["--snapshot", self.snapshot]
-            self.process = subprocess.Popen(command, stdin=subprocess.PIPE)
+            if not self.show_figure:
+                command.append("--no-figure")
+            if self.show_viewer:
+                import tempfile
+
+                handle, name = tempfile.mkstemp(prefix="twip-live-", suffix=".xml")
+                with os.fdopen(handle, "w") as stream:
+                    stream.write(self.plant.xml)
+                self._mjcf = name
+                command += ["--mjcf", name, "--viewer-rate", repr(1.0 / self.viewer_period)]
+            self.process = subprocess.Popen(command, stdin=subprocess.PIPE,
+                                            stdout=subprocess.PIPE)
             self.feed = self.process.stdin
             os.set_blocking(self.feed.fileno(), False)
+            self._wait_ready()
         now = time.perf_counter()
         self._next_send = now
         self._next_sync = now
         return self
+
+    def _wait_ready(self) -> None:
+        """Wait (up to :attr:`ready_timeout`) until the figure's window is up."""
+        import select
+
+        stdout = self.process.stdout
+        ready, _, _ = select.select([stdout], [], [], self.ready_timeout)
+        self.ready = bool(ready) and stdout.readline().strip() == b"ready"
 
     def push(self, sample: Sequence[float]) -> None:
         """Add one sample (see :data:`LIVE_COLUMNS`); send the batch when it is due."""
@@ -328,10 +423,12 @@ class LiveView:
         if self.feed is not None and now >= self._next_send:
             self._send()
             self._next_send = now + self.period
-        if self.viewer is not None and now >= self._next_sync:
-            if self.viewer.is_running():
-                self.viewer.sync()
+        if self.show_viewer and self.feed is not None and now >= self._next_sync:
             self._next_sync = now + self.viewer_period
+            try:  # a pose that does not fit is stale by the next one: drop it
+                os.write(self.feed.fileno(), encode_pose(self.plant.data.qpos))
+            except (BlockingIOError, BrokenPipeError, ValueError, OSError):
+                pass
 
     def _send(self) -> None:
         """Write the pending rows to the figure's pipe without blocking.
@@ -387,10 +484,12 @@ class LiveView:
                 self.process.terminate()
                 self.process.wait(1.0)
             self.returncode = self.process.returncode
+            if self.process.stdout is not None:
+                self.process.stdout.close()
             self.process = None
-        if self.viewer is not None:
-            self.viewer.close()
-            self.viewer = None
+        if self._mjcf is not None:
+            os.unlink(self._mjcf)
+            self._mjcf = None
 
     def __enter__(self) -> LiveView:
         return self.start()
