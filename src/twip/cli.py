@@ -447,6 +447,7 @@ def build_live_options(args: argparse.Namespace, scenario: Scenario, plant: Any,
     if getattr(args, "realtime", False):
         from twip.realtime import WallClock
 
+        _warm_up_pushes(scenario, plant)
         options["clock"] = WallClock()
     live = None
     if getattr(args, "show", False):
@@ -483,6 +484,23 @@ def realtime_priority(args: argparse.Namespace, err: TextIO) -> Any:
             return self
 
     return _Reporting()
+
+
+def _warm_up_pushes(scenario: Scenario, plant: Any) -> None:
+    """Step the plant once under each of the scenario's pushes before a real-time run.
+
+    The first step under a push loads the compiled kernels for push rows (about 10 ms
+    from numba's cache), which would make the tick at the first push miss its deadline.
+    The run resets the plant, so this leaves no trace in the results.
+    """
+    pushes = scenario.build_pushes(scenario.build_params())
+    if not pushes:
+        return
+    state = scenario.initial_state()
+    first = min(pushes, key=lambda push: push.start)
+    plant.reset(state, first.start)
+    plant.step([0.0, 0.0], min(0.01, first.duration), [first])
+    plant.reset(state, 0.0)
 
 
 def loop_summary_rows(m: dict[str, Any]) -> list[tuple[str, str]]:

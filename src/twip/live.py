@@ -250,7 +250,9 @@ def figure_main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--viewer-rate", type=float, default=VIEWER_RATE)
     parser.add_argument("--no-figure", action="store_true")
     args = parser.parse_args(argv)
-    viewer = model = data = None
+    viewer: Any = None
+    model: Any = None
+    data: Any = None
     if args.mjcf:
         import mujoco
 

@@ -105,7 +105,8 @@ class ControllerPolicy:
             )
         self.controller = controller
         self.control_period = float(period)
-        self.has_command = base.observation_space.shape[0] == STATE_SIZE + 2
+        shape = base.observation_space.shape or (0,)
+        self.has_command = shape[0] == STATE_SIZE + 2
         self.reference = _HeldCommand(params.axle_to_com)
         self._ticks = 0
 
