@@ -220,3 +220,27 @@ def test_rows_wait_while_the_pipe_is_full(monkeypatch):
     view.feed = None
     thread.join(10.0)
     np.testing.assert_array_equal(np.concatenate(received), rows)
+
+
+HUMAN_SCRIPT = """
+import gymnasium, numpy as np, twip.envs
+import matplotlib
+env = gymnasium.make("twip/Balance-v0", render_mode="human", duration=0.05)
+env.reset(seed=0)
+done = False
+while not done:
+    _, _, terminated, truncated, _ = env.step(np.zeros(2))
+    done = terminated or truncated
+renderer = env.unwrapped._renderer
+print("backend", matplotlib.get_backend(), "human", renderer.human)
+env.close()
+"""
+
+
+@pytest.mark.skipif(not HAS_XVFB, reason="xvfb-run missing (Debian: apt-get install xvfb)")
+def test_env_human_render_under_xvfb():
+    """Under Xvfb render_mode='human' draws the built-in plant in a window each step."""
+    pytest.importorskip("gymnasium")
+    result = _xvfb_run(HUMAN_SCRIPT)
+    assert "human True" in result.stdout, result.stderr
+    assert "agg" != result.stdout.split("backend ")[-1].split()[0].lower()
