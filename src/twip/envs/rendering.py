@@ -168,7 +168,8 @@ class MujocoRenderer:
     """The MuJoCo plant's renderer: offscreen (camera ``"track"``) or the passive viewer."""
 
     def __init__(self, env: TwipEnv) -> None:
-        from twip.plants.mujoco import CAMERA_NAME, _make_renderer
+        from twip.plants.mujoco import CAMERA_NAME
+        from twip.plants.mujoco.render import _make_renderer
 
         plant: Any = env.plant
         self.camera = CAMERA_NAME
