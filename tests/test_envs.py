@@ -14,7 +14,7 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 import twip.envs  # noqa: E402
 from twip.envs import ENV_IDS, ControllerPolicy, run_episode  # noqa: E402
 from twip.envs.policy import _HeldCommand  # noqa: E402
-from twip.exceptions import ConfigError, ParameterError  # noqa: E402
+from twip.exceptions import ConfigError, ParameterError, ShapeError  # noqa: E402
 from twip.params import RobotParams  # noqa: E402
 from twip.references import Body, CommandReference, Profile  # noqa: E402
 
@@ -76,6 +76,11 @@ def test_bad_arguments():
         gymnasium.make("twip/Balance-v0", robot=3)
     with pytest.raises(ParameterError, match="duration"):
         gymnasium.make("twip/Balance-v0", duration=-1.0)
+    env = gymnasium.make("twip/Balance-v0").unwrapped
+    env.reset(seed=0)
+    with pytest.raises(ShapeError, match=r"expected the torques"):
+        env.step(np.zeros(3))
+    assert env.metadata["render_fps"] == 100  # one frame per 10 ms step
 
 
 def _episode(env, seed, steps=60):

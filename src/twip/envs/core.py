@@ -46,7 +46,7 @@ from numpy.typing import NDArray
 
 from twip.closed_loop import FALL_PITCH, fall_reason
 from twip.disturbances import Push, total_force
-from twip.exceptions import ConfigError, ParameterError
+from twip.exceptions import ConfigError, ParameterError, ShapeError
 from twip.model import STATE_SIZE, State
 from twip.params import RobotParams
 from twip.plants import PLANTS, build_plant
@@ -154,6 +154,8 @@ class TwipEnv(gym.Env[FloatArray, FloatArray]):
         self.max_steps = max(1, round(self.duration / self.control_period))
         self.initial_pitch = float(initial_pitch)
         self.render_mode = render_mode
+        # one frame per step: a video of the episode plays in real time
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.control_period)}
         self.width, self.height = int(width), int(height)
         limit = self.params.max_torque
         self.action_space = spaces.Box(-limit, limit, shape=(2,), dtype=np.float64)
@@ -246,7 +248,10 @@ class TwipEnv(gym.Env[FloatArray, FloatArray]):
         self, action: FloatArray
     ) -> tuple[FloatArray, float, bool, bool, dict[str, Any]]:
         """Apply the torques ``action`` in [N·m] for one control period."""
-        action = np.asarray(action, dtype=np.float64).reshape(2)
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (2,):
+            raise ShapeError(f"action of shape {action.shape}: expected the torques "
+                             "[tau_r, tau_l] in N·m, shape (2,)")
         self.observation = self.plant.step(action, self.control_period, self.pushes)
         self.steps += 1
         info = self._info()
