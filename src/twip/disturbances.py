@@ -68,13 +68,20 @@ class Push:
         return np.array(self.force + self.point)
 
 
-class PushSchedule(tuple):  # type: ignore[type-arg]
+class PushSchedule(tuple[Push, ...]):
     """A fixed set of pushes with their timing precomputed, for the per-tick queries.
 
     It is a tuple of :class:`Push` (so it is a ``Sequence[Push]`` wherever one is
     expected); :func:`push_rows`, :func:`breakpoints` and :func:`total_force` answer from
     its tables without looping over the pushes. The loop hands one to the plant.
     """
+
+    _starts: NDArray[np.float64]
+    _ends: NDArray[np.float64]
+    _rows: NDArray[np.float64]
+    _edges: NDArray[np.float64]
+    _interval_rows: list[NDArray[np.float64]]
+    _interval_force: list[NDArray[np.float64]]
 
     def __new__(cls, pushes: Iterable[Push] = ()) -> PushSchedule:
         """Build the schedule of ``pushes``."""
@@ -86,8 +93,8 @@ class PushSchedule(tuple):  # type: ignore[type-arg]
         edges = sorted({*self._starts.tolist(), *self._ends.tolist()})
         self._edges = np.array(edges, dtype=np.float64)
         # rows and total force on each interval [edges[i], edges[i+1]) (index 0: before all)
-        self._interval_rows: list[NDArray[np.float64]] = [np.empty((0, 6))]
-        self._interval_force: list[NDArray[np.float64]] = [np.zeros(3)]
+        self._interval_rows = [np.empty((0, 6))]
+        self._interval_force = [np.zeros(3)]
         for t in edges:
             active = (self._starts <= t) & (t < self._ends)
             rows = self._rows[active]
