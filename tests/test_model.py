@@ -12,7 +12,11 @@ from twip import RobotParams, ShapeError, State, TWIPModel, TWIPPlant, make_stat
 from twip.model import DQ_SLICE, Q_SLICE, push_array
 
 PARAMS = RobotParams()
-FRICTIONLESS = PARAMS.replace(motor_viscous_friction=0.0)
+FRICTIONLESS = PARAMS.replace(
+    motor_viscous_friction=0.0, rolling_resistance_viscous=0.0, rolling_resistance_coefficient=0.0
+)
+#: Slope of the incline tests in [rad] (10°).
+SLOPE = math.radians(10.0)
 #: A tilted, pitching and turning state (θ̇_r ≠ θ̇_l).
 TILTED_TURNING = make_state(0.3, psi=0.4, theta=(0.2, -0.1), dphi=0.5, dtheta=(6.0, 2.0))
 #: Push of the power-balance test: force in [N] (heading frame), point in [m] (body).
@@ -230,12 +234,21 @@ def hand_linear_model(p: RobotParams) -> tuple[np.ndarray, np.ndarray]:
     per_tilt = np.linalg.solve(planar_mass, [0.0, p.body_mass * p.gravity * L])  # per φ
     per_difference = -W / (2.0 * R * yaw_inertia)  # ψ̈ per τ̄_r − τ̄_l
     b = p.motor_viscous_friction
+    # rolling resistance F_j ≈ d v_j near rest, d = c_v + C_rr (m g / 2) / v_ε; its
+    # couple −R F_j does the work −F_j δs_j, δs_j = δs ± W δψ / 2
+    coulomb = p.rolling_resistance_coefficient * p.total_mass * p.gravity / 2.0
+    d = p.rolling_resistance_viscous + coulomb / p.rolling_resistance_speed
+    per_force = np.linalg.solve(planar_mass, [1.0, 0.0])  # (s̈, φ̈) per force on s
+    roll_sum_row = np.array([0.0, 0.0, 0.0, 0.0, -d * R, -d * R])  # −(F_r + F_l)
+    roll_diff_row = np.array([0.0, 0.0, 0.0, 0.0, -d * R, d * R])  # −(F_r − F_l)
     # rows of [s̈, φ̈, ψ̈] over x = [φ, θ_r, θ_l, φ̇, θ̇_r, θ̇_l] and u = [τ_r, τ_l]
     sum_row = np.array([0.0, 0.0, 0.0, -2.0 * b, b, b])  # Στ̄ from the state
     diff_row = np.array([0.0, 0.0, 0.0, 0.0, b, -b])  # τ̄_r − τ̄_l from the state
-    s_dd = per_tilt[0] * np.eye(6)[0] + per_sum_torque[0] * sum_row
-    phi_dd = per_tilt[1] * np.eye(6)[0] + per_sum_torque[1] * sum_row
-    psi_dd = per_difference * diff_row
+    s_dd = (per_tilt[0] * np.eye(6)[0] + per_sum_torque[0] * sum_row
+            + per_force[0] * roll_sum_row)
+    phi_dd = (per_tilt[1] * np.eye(6)[0] + per_sum_torque[1] * sum_row
+              + per_force[1] * roll_sum_row)
+    psi_dd = per_difference * diff_row + W / 2.0 * roll_diff_row / yaw_inertia
     s_dd_u = per_sum_torque[0] * np.array([1.0, 1.0])
     phi_dd_u = per_sum_torque[1] * np.array([1.0, 1.0])
     psi_dd_u = per_difference * np.array([1.0, -1.0])
@@ -295,9 +308,11 @@ def test_planar_motion_satisfies_the_decomposed_equations(seed: int) -> None:
     assert p.body_inertia_yy * ddphi == pytest.approx(
         V * L * s - H * L * c + T, abs=1e-10 * scale
     )  # (6d)
+    rolling = model.rolling_resistance(dq)
     np.testing.assert_allclose(
-        p.wheel_inertia * ddq[1:], -ground.tangential * R - tau_bar, atol=1e-10 * scale
-    )  # (14c)
+        p.wheel_inertia * ddq[1:], -ground.tangential * R - tau_bar - R * rolling,
+        atol=1e-10 * scale,
+    )  # (14c) with the rolling-resistance couple
     np.testing.assert_allclose(m_w * s_j_dd, ground.tangential - h, atol=1e-10 * scale)
     np.testing.assert_allclose(0.0, ground.normal - v - m_w * g, atol=1e-10 * scale)
     assert ground.lateral == pytest.approx(0.0, abs=1e-10 * scale)
@@ -408,3 +423,162 @@ def test_equation_terms_assemble_the_accelerations() -> None:
         q[0], PUSH_FORCE, PUSH_POINT
     )
     np.testing.assert_allclose(lhs, rhs, rtol=1e-12, atol=1e-10)
+
+
+# --- rolling resistance and the incline ---------------------------------------------------------
+
+
+def rest_rows_power(model: TWIPModel, dq: np.ndarray) -> float:
+    """Return the power in [W] of the rolling resistance alone, −Σ F_j R θ̇_j."""
+    return -float(model.rolling_resistance(dq) @ (model.params.wheel_radius * dq[1:]))
+
+
+@pytest.mark.parametrize(("q", "dq"), random_states(seed=7, count=4))
+def test_rolling_resistance_power_is_dissipative_and_additive(q: np.ndarray,
+                                                             dq: np.ndarray) -> None:
+    """The power with rolling resistance minus without it is −Σ F_j v_j < 0."""
+    tau = np.array([1.0, -2.0])
+    with_rolling = TWIPModel(PARAMS).power(q, dq, tau)
+    without = TWIPModel(PARAMS.replace(rolling_resistance_viscous=0.0,
+                                       rolling_resistance_coefficient=0.0)).power(q, dq, tau)
+    rolling = rest_rows_power(TWIPModel(PARAMS), dq)
+    assert with_rolling - without == pytest.approx(rolling, rel=1e-12)
+    assert rolling < 0.0
+
+
+def test_rolling_resistance_is_viscous_plus_smooth_coulomb() -> None:
+    """F_j = c_v v_j + C_rr (m g / 2) tanh(v_j / v_ε): odd, and each part where it dominates."""
+    model = TWIPModel(PARAMS)
+    p = PARAMS
+    R = p.wheel_radius
+    coulomb = p.rolling_resistance_coefficient * p.total_mass * p.gravity / 2.0
+    fast = model.rolling_resistance([0.0, 20.0, -20.0])  # 2 m/s: tanh saturated
+    saturated = p.rolling_resistance_viscous * 20.0 * R + coulomb
+    np.testing.assert_allclose(fast, np.array([1.0, -1.0]) * saturated, rtol=1e-12)
+    slow = model.rolling_resistance([0.0, 1e-4, 0.0])
+    slope = p.rolling_resistance_viscous + coulomb / p.rolling_resistance_speed
+    assert slow[0] == pytest.approx(slope * 1e-4 * R, rel=1e-6)
+    assert slow[1] == 0.0
+
+
+@pytest.mark.parametrize("speed", [0.45, 1.35, -0.5])
+def test_steady_motion_leans_into_the_motion_against_rolling_resistance(speed: float) -> None:
+    """At constant speed the body leans by asin(R ΣF / (m_b g L)); motor friction alone: 0."""
+    from scipy.optimize import fsolve
+
+    R, L = PARAMS.wheel_radius, PARAMS.axle_to_com
+    dq = np.array([0.0, speed / R, speed / R])
+
+    def steady(params: RobotParams) -> np.ndarray:
+        model = TWIPModel(params)
+        return fsolve(lambda z: model.accelerations([z[0], 0.0, 0.0], dq, [z[1], z[1]])[:2],
+                      [0.0, 0.0], xtol=1e-12)
+
+    model = TWIPModel(PARAMS)
+    lean, torque = steady(PARAMS)
+    expected = math.asin(R * float(np.sum(model.rolling_resistance(dq)))
+                         / (PARAMS.body_mass * PARAMS.gravity * L))
+    assert lean == pytest.approx(expected, rel=1e-9)
+    assert np.sign(lean) == np.sign(speed)
+    # the motors supply the motor friction and the rolling couple: τ = −b v/R − R F
+    assert torque == pytest.approx(-PARAMS.motor_viscous_friction * speed / R
+                                   - R * model.rolling_resistance(dq)[0], rel=1e-9)
+    # the ground's tangential force vanishes: the couple, not a force, resists
+    forces = model.ground_forces([lean, 0.0, 0.0], dq, [torque, torque])
+    np.testing.assert_allclose(forces.tangential, 0.0, atol=1e-9)
+    no_rolling = PARAMS.replace(rolling_resistance_viscous=0.0, rolling_resistance_coefficient=0.0)
+    assert abs(steady(no_rolling)[0]) < 1e-12
+    if speed == 1.35:
+        assert 0.5 < math.degrees(lean) < 1.5  # the defaults: a lean of the order of 1°
+
+
+def full_energy(model: TWIPModel, state: np.ndarray) -> float:
+    """Return the energy of a full state (x and ψ matter on an incline)."""
+    return model.energy(state[Q_SLICE], state[DQ_SLICE], x=state[State.X], psi=state[State.PSI])
+
+
+def test_energy_is_conserved_on_the_incline_without_friction() -> None:
+    """On a 10° slope with τ = 0, no friction and no push the energy drifts < 1e-6."""
+    model = TWIPModel(FRICTIONLESS, incline=SLOPE)
+    solution = solve_ivp(model.state_derivative, (0.0, 3.0), TILTED_TURNING, method="DOP853",
+                         rtol=1e-12, atol=1e-12, args=(np.zeros(2),), dense_output=True)
+    assert solution.success
+    energy = np.array([full_energy(model, z) for z in solution.sol(np.linspace(0, 3, 151)).T])
+    assert np.max(np.abs(energy - energy[0])) < 1e-6 * np.max(np.abs(energy))
+    # gravity did work along the slope: the robot rolled down and turned
+    assert abs(solution.y[State.X, -1] - TILTED_TURNING[State.X]) > 0.1
+    assert np.ptp(solution.y[State.PSI]) > 0.5
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_power_is_the_rate_of_energy_on_the_incline(seed: int) -> None:
+    """dE/dt of the full state on a slope equals the power of motors, friction and push."""
+    rng = np.random.default_rng(seed)
+    model = TWIPModel(PARAMS, incline=SLOPE)
+    state = make_state(rng.uniform(-0.8, 0.8), x=rng.uniform(-2, 2), psi=rng.uniform(-3, 3),
+                       dphi=rng.uniform(-2, 2), dtheta=tuple(rng.uniform(-15, 15, 2)))
+    tau = rng.uniform(-5.0, 5.0, 2)
+    pushes = push_array(PUSH_FORCE, PUSH_POINT, PARAMS.axle_to_com)
+    rate_of_state = model.state_derivative(0.0, state, tau, pushes)
+    h = 1e-5
+    rate = (full_energy(model, state + h * rate_of_state)
+            - full_energy(model, state - h * rate_of_state)) / (2.0 * h)
+    power = model.power(state[Q_SLICE], state[DQ_SLICE], tau, PUSH_FORCE, PUSH_POINT)
+    assert rate == pytest.approx(power, rel=1e-7, abs=1e-6)
+
+
+@pytest.mark.parametrize("heading", [0.0, math.pi, math.pi / 2])
+def test_holding_still_on_the_incline(heading: float) -> None:
+    """At rest on a slope: Σ τ = −R m g sin α cos ψ, the body's moment balance, ground forces.
+
+    Zero accelerations at the solved (φ, τ); the ground carries the in-plane weight as
+    tangential and lateral force and m g cos α as normal force.
+    """
+    from scipy.optimize import fsolve
+
+    p = PARAMS
+    model = TWIPModel(p, incline=SLOPE)
+    def residual(z: np.ndarray) -> np.ndarray:
+        return model.accelerations([z[0], 0.0, 0.0], np.zeros(3), [z[1], z[1]], psi=heading)[:2]
+
+    phi, torque = fsolve(residual, [0.0, 0.0], xtol=1e-12)
+    np.testing.assert_allclose(
+        model.accelerations([phi, 0.0, 0.0], np.zeros(3), [torque, torque], psi=heading), 0.0,
+        atol=1e-9)
+    uphill = math.sin(SLOPE) * math.cos(heading)
+    weight = p.total_mass * p.gravity
+    assert 2.0 * torque == pytest.approx(-p.wheel_radius * weight * uphill, rel=1e-9, abs=1e-12)
+    # body balance about the axle: m_b g L (cos α sin φ − sin α cos ψ cos φ) = R m g sin α cos ψ
+    mgl = p.body_mass * p.gravity * p.axle_to_com
+    assert mgl * (math.cos(SLOPE) * math.sin(phi) - uphill * math.cos(phi)) == pytest.approx(
+        p.wheel_radius * weight * uphill, abs=1e-9)
+    forces = model.ground_forces([phi, 0.0, 0.0], np.zeros(3), [torque, torque], psi=heading)
+    assert np.sum(forces.tangential) == pytest.approx(weight * uphill, abs=1e-9)
+    assert np.sum(forces.normal) == pytest.approx(weight * math.cos(SLOPE), rel=1e-12)
+    # sideways the ground holds the weight's cross-slope part
+    assert forces.lateral == pytest.approx(-weight * math.sin(SLOPE) * math.sin(heading),
+                                           abs=1e-9)
+
+
+def test_incline_of_zero_is_flat_ground_and_bad_incline_raises() -> None:
+    """incline=0 reproduces the flat model exactly; a vertical or non-number slope raises."""
+    from twip import ParameterError
+
+    state = TILTED_TURNING
+    np.testing.assert_array_equal(
+        TWIPModel(PARAMS, incline=0.0).state_derivative(0.0, state, np.ones(2)),
+        TWIPModel(PARAMS).state_derivative(0.0, state, np.ones(2)))
+    for bad in (math.pi / 2, float("nan"), "5deg"):
+        with pytest.raises(ParameterError, match="incline"):
+            TWIPModel(PARAMS, incline=bad)  # type: ignore[arg-type]
+
+
+def test_plant_on_the_incline_rolls_downhill_without_torque() -> None:
+    """Unpowered on a 10° slope the plant rolls down −x; compiled and solve_ivp RK45 agree."""
+    final = {}
+    for method in ("RK45", "RK45-compiled"):
+        plant = TWIPPlant(PARAMS, incline=SLOPE, method=method, rtol=1e-9, atol=1e-11)
+        plant.reset(make_state(SLOPE, psi=0.3, dtheta=(2.0, 1.0)))
+        final[method] = plant.step(np.zeros(2), 0.3).state
+    assert final["RK45"][State.X] < -0.01
+    np.testing.assert_allclose(final["RK45-compiled"], final["RK45"], rtol=1e-6, atol=1e-8)

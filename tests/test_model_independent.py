@@ -11,10 +11,16 @@ y left); body frame B = A pitched by φ about A.y (φ > 0 leans the CoM forward,
 long axis is B.z); wheel j = A turned by θ_j about A.y. The axle midpoint O is at
 height R; the wheel centres are at O ∓ (W/2) A.y (right wheel on the −y side); the
 body CoM is at O + L B.z; the contact point of wheel j is R below its centre.
+
+The ground is the plane N.x–N.y, inclined by α: gravity is −g(sin α N.x + cos α N.z)
+(the plane rises along N.x). The rolling resistance is a couple −R F_j A.y from the
+ground on wheel j, F_j = c_v v_j + C_rr (m_b + 2 m_w) g cos α / 2 · tanh(v_j / v_ε),
+v_j = R θ̇_j; in the Newton–Euler balance it is a moment from the ground.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 from typing import Any
@@ -50,8 +56,8 @@ def derive() -> Derivation:
     t = me.dynamicsymbols._t
     x, y, psi, phi, th_r, th_l = me.dynamicsymbols("x y psi phi theta_r theta_l")
     u_x, u_y, u_psi, u_phi, u_r, u_l = me.dynamicsymbols("u_x u_y u_psi u_phi u_r u_l")
-    params = sp.symbols("m_b m_w I_xx I_yy I_zz I_w I_wd W L R g b")
-    m_b, m_w, I_xx, I_yy, I_zz, I_w, I_wd, W, L, R, g, b = params
+    params = sp.symbols("m_b m_w I_xx I_yy I_zz I_w I_wd W L R g b c_v C_rr v_eps alpha")
+    m_b, m_w, I_xx, I_yy, I_zz, I_w, I_wd, W, L, R, g, b, c_v, C_rr, v_eps, alpha = params
     inputs = sp.symbols("tau_r tau_l f_x f_y f_z p_x p_y p_z")
     tau_r, tau_l, f_x, f_y, f_z, p_x, p_y, p_z = inputs
 
@@ -88,13 +94,21 @@ def derive() -> Derivation:
     motor_r = tau_r + b * (u_r - u_phi)  # torque of motor r on the body, friction included
     motor_l = tau_l + b * (u_l - u_phi)
     push = f_x * A.x + f_y * A.y + f_z * A.z
+    down = -(sp.sin(alpha) * N.x + sp.cos(alpha) * N.z)  # direction of gravity
+
+    def rolling(speed: Any) -> Any:
+        load = C_rr * (m_b + 2 * m_w) * g * sp.cos(alpha) / 2
+        return c_v * R * speed + load * sp.tanh(R * speed / v_eps)
+
+    couple_r = -R * rolling(u_r) * A.y  # from the ground on each wheel
+    couple_l = -R * rolling(u_l) * A.y
     loads = [
-        (G, -m_b * g * N.z),
-        (C_r, -m_w * g * N.z),
-        (C_l, -m_w * g * N.z),
+        (G, m_b * g * down),
+        (C_r, m_w * g * down),
+        (C_l, m_w * g * down),
         (B, (motor_r + motor_l) * A.y),
-        (wheel_r, -motor_r * A.y),
-        (wheel_l, -motor_l * A.y),
+        (wheel_r, -motor_r * A.y + couple_r),
+        (wheel_l, -motor_l * A.y + couple_l),
         (P, push),
     ]
 
@@ -135,9 +149,11 @@ def derive() -> Derivation:
         K_r.pos_from(O).cross(contact_r)
         + K_l.pos_from(O).cross(contact_l)
         + P.pos_from(O).cross(push)
+        + couple_r
+        + couple_l
     )
     for part in bodies:
-        weight = -part.mass * g * N.z
+        weight = part.mass * g * down
         inertial = -part.mass * part.masscenter.acc(N)
         force_balance += weight + inertial
         moment_balance += part.masscenter.pos_from(O).cross(weight + inertial)
@@ -221,6 +237,9 @@ def param_vector(p: RobotParams) -> list[float]:
         p.wheel_radius,
         p.gravity,
         p.motor_viscous_friction,
+        p.rolling_resistance_viscous,
+        p.rolling_resistance_coefficient,
+        p.rolling_resistance_speed,
     ]
 
 
@@ -242,6 +261,16 @@ class Case:
     tau: np.ndarray
     force: np.ndarray
     point: np.ndarray
+    incline: float = 0.0
+
+    @property
+    def parameters(self) -> list[float]:
+        """Return the parameter values in the order of the derivation's symbols."""
+        return [*param_vector(self.params), self.incline]
+
+    def model(self) -> TWIPModel:
+        """Return the model under test on this case's ground."""
+        return TWIPModel(self.params, incline=self.incline)
 
     @property
     def inputs(self) -> list[float]:
@@ -274,6 +303,9 @@ def random_params(rng: np.random.Generator) -> RobotParams:
         wheel_radius=radius,
         gravity=rng.uniform(1.0, 20.0),
         motor_viscous_friction=rng.uniform(0.0, 0.5),
+        rolling_resistance_viscous=rng.uniform(0.0, 10.0),
+        rolling_resistance_coefficient=rng.uniform(0.0, 0.1),
+        rolling_resistance_speed=rng.uniform(0.01, 2.0),
     )
 
 
@@ -296,6 +328,7 @@ def random_cases(seed: int = 20240601) -> list[Case]:
                 tau=rng.uniform(-12.0, 12.0, 2),
                 force=rng.uniform(-150.0, 150.0, 3),
                 point=np.array([*rng.uniform(-0.3, 0.3, 2), rng.uniform(-0.2, 1.5)]),
+                incline=0.0 if i == 0 else float(rng.uniform(-0.4, 0.4)),
             )
         )
     return cases
@@ -306,7 +339,7 @@ CASES = random_cases()
 
 def independent_speed_rates(derivation: Derivation, case: Case) -> np.ndarray:
     """Return du = d/dt [φ̇, θ̇_r, θ̇_l, ẋ, ẏ, ψ̇] from Kane's equations."""
-    p = param_vector(case.params)
+    p = case.parameters
     u = full_speeds(case.params, case.psi, case.dq)
     mass = np.asarray(derivation.mass_matrix(case.q6, u, p, case.inputs), dtype=float)
     forcing = np.asarray(derivation.forcing(case.q6, u, p, case.inputs), dtype=float)
@@ -321,7 +354,7 @@ def independent_ground_forces(
     Six balance equations for five unknowns: the least-squares residual must vanish,
     which also checks the accelerations.
     """
-    p = param_vector(case.params)
+    p = case.parameters
     u = full_speeds(case.params, case.psi, case.dq)
     du = independent_speed_rates(derivation, case)
     matrix = np.asarray(derivation.contact_matrix(case.q6, u, du, p, case.inputs), dtype=float)
@@ -335,7 +368,9 @@ def independent_ground_forces(
 
 def holonomic_equations(derivation: Derivation, case: Case) -> tuple[np.ndarray, np.ndarray]:
     """Return (M, rest) of the wrong model M q̈ + rest = 0."""
-    p = param_vector(case.params)
+    if case.incline != 0.0:
+        raise ValueError("the holonomic comparison is made on flat ground (its ψ is θ-bound)")
+    p = case.parameters
     args = (case.q, case.dq, p, case.inputs)
     mass = np.asarray(derivation.holonomic_mass_matrix(*args), dtype=float)
     rest = np.asarray(derivation.holonomic_rest(*args), dtype=float).ravel()
@@ -377,7 +412,8 @@ def test_accelerations_match_independent_derivation(derivation: Derivation, inde
     """TWIPModel.accelerations equals Kane's equations at a random tilted turning state."""
     case = CASES[index]
     expected = independent_speed_rates(derivation, case)[:3]
-    got = TWIPModel(case.params).accelerations(case.q, case.dq, case.tau, case.force, case.point)
+    got = case.model().accelerations(case.q, case.dq, case.tau, case.force, case.point,
+                                     psi=case.psi)
     assert relative_error(got, expected) < RELATIVE_TOLERANCE
 
 
@@ -391,7 +427,7 @@ def test_state_derivative_matches_independent_derivation(
     u = full_speeds(case.params, case.psi, case.dq)
     state = np.array([*case.q6[:3], *case.q, *case.dq])
     pushes = np.array([[*case.force, *case.point]])
-    got = TWIPModel(case.params).state_derivative(0.0, state, case.tau, pushes)
+    got = case.model().state_derivative(0.0, state, case.tau, pushes)
     expected = np.array([u[3], u[4], u[5], *case.dq, *du[:3]])
     assert relative_error(got, expected) < RELATIVE_TOLERANCE
 
@@ -415,12 +451,13 @@ def test_two_simultaneous_pushes_match_independent_derivation(derivation: Deriva
         + independent_speed_rates(derivation, other)
         - independent_speed_rates(derivation, none)
     )[:3]
-    got = TWIPModel(case.params).accelerations(
+    got = case.model().accelerations(
         case.q,
         case.dq,
         case.tau,
         np.vstack([case.force, other.force]),
         np.vstack([case.point, other.point]),
+        psi=case.psi,
     )
     assert relative_error(got, expected) < RELATIVE_TOLERANCE
 
@@ -432,7 +469,8 @@ def test_ground_forces_match_newton_euler(derivation: Derivation, index: int) ->
     tangential, normal, lateral, residual = independent_ground_forces(derivation, case)
     scale = case.params.total_mass * case.params.gravity
     assert residual < RELATIVE_TOLERANCE * max(scale, float(np.max(np.abs(normal))))
-    got = TWIPModel(case.params).ground_forces(case.q, case.dq, case.tau, case.force, case.point)
+    got = case.model().ground_forces(case.q, case.dq, case.tau, case.force, case.point,
+                                     psi=case.psi)
     assert relative_error(got.tangential, tangential) < RELATIVE_TOLERANCE
     assert relative_error(got.normal, normal) < RELATIVE_TOLERANCE
     assert relative_error([got.lateral], [lateral]) < RELATIVE_TOLERANCE
@@ -499,7 +537,7 @@ def test_holonomic_substitution_is_caught(derivation: Derivation, index: int) ->
     accelerations leave exactly −m_b L sinφ ψ̇² (forward) and m_b L sinφ v ψ̇ (yaw)
     unbalanced, mapped to q by the transpose of u = T q̇.
     """
-    case = CASES[index]
+    case = dataclasses.replace(CASES[index], incline=0.0)
     p = case.params
     mass, rest = holonomic_equations(derivation, case)
     wrong = np.linalg.solve(mass, -rest)

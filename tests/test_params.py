@@ -14,7 +14,10 @@ from twip import ConfigError, ParameterError, RobotParams, TwipError
 
 FIELDS = [field.name for field in dataclasses.fields(RobotParams)]
 #: Fields that accept zero (gravity off, frictionless motors).
-NONNEGATIVE = {"gravity", "motor_viscous_friction"}
+NONNEGATIVE = {
+    "gravity", "motor_viscous_friction", "rolling_resistance_viscous",
+    "rolling_resistance_coefficient",
+}
 POSITIVE = [name for name in FIELDS if name not in NONNEGATIVE]
 
 positive_finite = st.floats(min_value=0.0, exclude_min=True, allow_nan=False, allow_infinity=False)

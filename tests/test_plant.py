@@ -21,7 +21,9 @@ from twip import (
 from twip.disturbances import push_rows
 
 PARAMS = RobotParams()
-FRICTIONLESS = PARAMS.replace(motor_viscous_friction=0.0)
+FRICTIONLESS = PARAMS.replace(
+    motor_viscous_friction=0.0, rolling_resistance_viscous=0.0, rolling_resistance_coefficient=0.0
+)
 PERIOD: float = 0.01  # [s]
 
 

@@ -24,18 +24,36 @@ with :math:`m_v = m_b + 2 m_w + 2 I_w/R^2` and
 The terms :math:`-m_b L s\omega^2` and :math:`m_b L s v\omega` come from the
 nonholonomic constraint and are lost if the constraints are substituted into the
 Lagrangian. The generalized forces of the motor torques :math:`\tau_j` (on the body;
-the wheel receives :math:`-\tau_j`) and of the viscous friction
-:math:`b(\dot\theta_j - \dot\phi)` (same path as the torque) are
+the wheel receives :math:`-\tau_j`), of the motors' viscous friction
+:math:`b(\dot\theta_j - \dot\phi)` (same path as the torque) and of the rolling
+resistance (a couple :math:`-R\,F_j` about wheel j's axle from the ground) are
 
 .. math::
-    F_v = -\frac{\bar\tau_r + \bar\tau_l}{R}, \quad
-    F_\omega = -\frac{W}{2R}(\bar\tau_r - \bar\tau_l), \quad
-    F_\phi = \bar\tau_r + \bar\tau_l, \qquad
-    \bar\tau_j = \tau_j + b(\dot\theta_j - \dot\phi),
+    F_v = -\frac{\bar\tau_r + \bar\tau_l}{R} - (F_r + F_l), \quad
+    F_\omega = -\frac{W}{2R}(\bar\tau_r - \bar\tau_l) - \frac{W}{2}(F_r - F_l), \quad
+    F_\phi = \bar\tau_r + \bar\tau_l, \\
+    \bar\tau_j = \tau_j + b(\dot\theta_j - \dot\phi), \qquad
+    F_j = c_v v_j + C_{rr}\,\frac{m g\cos\alpha}{2}\tanh\frac{v_j}{v_\epsilon}, \qquad
+    v_j = R\dot\theta_j,
 
 plus the push terms of :meth:`TWIPModel.generalized_push_force`. In :math:`q`
 coordinates, :math:`M(q) = T^\top M_u T`, :math:`C = T^\top c_u`, and
-:math:`B = [[1, 1], [-1, 0], [0, -1]]`.
+:math:`B = [[1, 1], [-1, 0], [0, -1]]`; the rolling resistance's generalized force
+on :math:`q` is :math:`[0, -R F_r, -R F_l]` (nothing on φ: the couple acts between
+ground and wheel). The motor friction is internal (body against wheel) and leaves
+the body upright in steady motion; the rolling resistance is reacted by the ground,
+and in steady straight motion at speed v the body must lean into the motion by
+:math:`\sin\phi = R(F_r + F_l)/(m_b g L)` for gravity to supply the torque
+(the paper's Fig. 4). With the defaults that is 0.93° at 1.35 m/s.
+
+Incline: the ground may be a plane inclined by α (``incline``) that rises along its
+own x axis. Every coordinate is then in the plane's frame: x, y in the plane (x
+uphill), ψ the heading in the plane measured from its x axis, φ the pitch from the
+plane's normal. Gravity is :math:`g(-\sin\alpha\,\hat x - \cos\alpha\,\hat z)` in
+that frame: its normal part replaces g by g cos α, and its in-plane part acts as a
+force :math:`m_i g \sin\alpha` downhill at every body's centre of mass, which in
+the heading frame is :math:`(-\cos\psi, \sin\psi)\,m_i g\sin\alpha`. The body is
+balanced upright in the world, :math:`\phi = \alpha` when facing uphill.
 
 Frames: the *heading frame* has axes forward, left, up and turns with ψ; the *body
 frame* is the heading frame pitched by φ about the left axis (φ > 0 leans the CoM
@@ -52,7 +70,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from twip._jit import jit
-from twip.exceptions import ShapeError
+from twip.exceptions import ParameterError, ShapeError
 from twip.params import RobotParams
 from twip.validation import as_vector
 
@@ -114,6 +132,11 @@ class GroundForces:
 
 _NO_PUSH: FloatArray = np.empty((0, 6))
 
+#: Indices into :attr:`TWIPModel.constants`, the array the compiled kernels take.
+#: ``GRAVITY_TORQUE`` is m_b g L cos α; ``SLOPE_GRAVITY`` is g sin α in [m/s²].
+K_R, K_W, K_B, K_MBL, K_GRAVITY_TORQUE, K_KXZ, K_MV, K_J, K_YAW0 = range(9)
+K_ROLL_VISCOUS, K_ROLL_COULOMB, K_ROLL_SPEED, K_SLOPE_GRAVITY, K_TOTAL_MASS = range(9, 14)
+
 
 def push_array(force: ArrayLike | None, point: ArrayLike | None, com_height: float) -> FloatArray:
     """Return pushes as a validated (k, 6) array of ``[force, point]`` rows.
@@ -159,8 +182,16 @@ class TWIPModel:
     given as (k, 3) arrays.
     """
 
-    def __init__(self, params: RobotParams | None = None) -> None:
+    def __init__(self, params: RobotParams | None = None, *, incline: float = 0.0) -> None:
         self.params = params if params is not None else RobotParams()
+        if (isinstance(incline, bool) or not isinstance(incline, (int, float))
+                or not math.isfinite(incline) or abs(incline) >= 0.5 * math.pi):
+            raise ParameterError(
+                "incline", incline,
+                "a slope angle in (-pi/2, pi/2) rad (0.0873 rad is 5 degrees)",
+            )
+        #: Slope of the ground in [rad]: the plane rises along its x axis (see module doc).
+        self.incline = float(incline)
         p = self.params
         self._R = p.wheel_radius
         self._W = p.wheel_distance
@@ -171,6 +202,12 @@ class TWIPModel:
         self._mbL = p.body_mass * p.axle_to_com
         self._J = p.body_inertia_yy + p.body_mass * p.axle_to_com**2
         self._mbgL = p.body_mass * p.gravity * p.axle_to_com
+        self._cos_incline = math.cos(self.incline)
+        self._slope_gravity = p.gravity * math.sin(self.incline)
+        #: Coulomb part of the rolling resistance of each wheel in [N] (static load).
+        self.rolling_coulomb_force = (
+            p.rolling_resistance_coefficient * p.total_mass * p.gravity * self._cos_incline / 2.0
+        )
         # I_ω(φ) = yaw0 + yaw_s2 · sin²φ
         self._yaw0 = (
             p.body_inertia_zz
@@ -180,8 +217,10 @@ class TWIPModel:
         )
         self._kxz = p.body_inertia_xx - p.body_inertia_zz + p.body_mass * p.axle_to_com**2
         self.constants = self._constants = np.array([
-            self._R, self._W, self._b, self._mbL, self._mbgL, self._kxz, self._mv, self._J,
-            self._yaw0,
+            self._R, self._W, self._b, self._mbL, self._mbgL * self._cos_incline, self._kxz,
+            self._mv, self._J, self._yaw0,
+            p.rolling_resistance_viscous, self.rolling_coulomb_force,
+            p.rolling_resistance_speed, self._slope_gravity, p.total_mass,
         ])
         # map u = [v, ω, φ̇] = T q̇
         R, W = self._R, self._W
@@ -235,16 +274,46 @@ class TWIPModel:
             ]
         )
 
-    def gravity(self, q: ArrayLike) -> FloatArray:
-        """Return G(q) of eq. (2) in [N·m]."""
+    def gravity(self, q: ArrayLike, *, psi: float = 0.0) -> FloatArray:
+        """Return G(q) of eq. (2) in [N·m].
+
+        Args:
+            q: ``[φ, θ_r, θ_l]`` in [rad].
+            psi: Heading ψ in [rad] in the plane's frame; matters only on an incline.
+        """
         q = as_vector(q, 3, "q")
-        return np.array([-self._mbgL * math.sin(q[0]), 0.0, 0.0])
+        flat = np.array([-self._constants[K_GRAVITY_TORQUE] * math.sin(q[0]), 0.0, 0.0])
+        if self._slope_gravity == 0.0:
+            return flat
+        slope = np.array(slope_on_speeds(self._constants, float(q[0]), float(psi)))
+        return flat - self.speed_map.T @ slope
+
+    def rolling_resistance(self, dq: ArrayLike) -> FloatArray:
+        r"""Return the rolling resistance ``[F_r, F_l]`` of the wheels in [N].
+
+        .. math::
+            F_j = c_v v_j + C_{rr}\,\frac{m g \cos\alpha}{2}\tanh\frac{v_j}{v_\epsilon},
+            \qquad v_j = R\dot\theta_j
+
+        (viscous plus a smooth Coulomb part under the static load of one wheel). The
+        ground applies the couple :math:`-R F_j` to wheel j about its axle.
+
+        Args:
+            dq: ``[φ̇, θ̇_r, θ̇_l]`` in [rad/s].
+        """
+        dq = as_vector(dq, 3, "dq")
+        return np.array(rolling_forces(self._constants, float(dq[1]), float(dq[2])))
 
     def friction(self, dq: ArrayLike) -> FloatArray:
-        """Return F(q̇) of eq. (2): the motors' viscous friction, in [N·m]."""
+        """Return F(q̇) of eq. (2) in [N·m]: motor friction plus rolling resistance.
+
+        The rolling resistance's part is ``[0, R F_r, R F_l]`` (see
+        :meth:`rolling_resistance`); the motors' is ``−B b (θ̇_j − φ̇)``.
+        """
         dq = as_vector(dq, 3, "dq")
         rel = dq[1:] - dq[0]
-        return -INPUT_MATRIX @ (self._b * rel)
+        rolling = np.concatenate([[0.0], self._R * self.rolling_resistance(dq)])
+        return -INPUT_MATRIX @ (self._b * rel) + rolling
 
     def generalized_push_force(self, phi: float, force: ArrayLike, point: ArrayLike) -> FloatArray:
         """Return the generalized force (3,) on q of a push, in [N·m].
@@ -262,9 +331,12 @@ class TWIPModel:
         return push_on_speeds(float(phi), pushes)
 
     def _accel_u(self, phi: float, dphi: float, dth_r: float, dth_l: float, tau_r: float,
-                 tau_l: float, push_u: FloatArray | None) -> tuple[float, float, float]:
-        """Return (v̇, ω̇, φ̈) (see :func:`speed_accelerations`)."""
+                 tau_l: float, push_u: FloatArray | None,
+                 psi: float = 0.0) -> tuple[float, float, float]:
+        """Return (v̇, ω̇, φ̈) (see :func:`speed_accelerations`), the incline included."""
         p = _ZERO3 if push_u is None else push_u
+        if self._slope_gravity != 0.0:
+            p = p + np.array(slope_on_speeds(self._constants, phi, psi))
         return speed_accelerations(self._constants, phi, dphi, dth_r, dth_l, tau_r, tau_l,
                                    p[0], p[1], p[2])
 
@@ -275,6 +347,8 @@ class TWIPModel:
         tau: ArrayLike,
         force: ArrayLike | None = None,
         point: ArrayLike | None = None,
+        *,
+        psi: float = 0.0,
     ) -> FloatArray:
         """Return q̈ = [φ̈, θ̈_r, θ̈_l] in [rad/s²] solving eq. (2).
 
@@ -284,13 +358,15 @@ class TWIPModel:
             tau: Motor torques ``[τ_r, τ_l]`` on the body in [N·m].
             force: Optional push force in [N] (heading frame), (3,) or (k, 3).
             point: Its application point in [m] (body coordinates), default the CoM.
+            psi: Heading ψ in [rad] in the plane's frame; matters only on an incline.
         """
         q = as_vector(q, 3, "q")
         dq = as_vector(dq, 3, "dq")
         tau = as_vector(tau, 2, "tau")
         pushes = push_array(force, point, self._L)
         push_u = self._push_u(q[0], pushes) if len(pushes) else None
-        dv, dw, ddphi = self._accel_u(q[0], dq[0], dq[1], dq[2], tau[0], tau[1], push_u)
+        dv, dw, ddphi = self._accel_u(q[0], dq[0], dq[1], dq[2], tau[0], tau[1], push_u,
+                                      float(psi))
         return self._qdd_from_u(dv, dw, ddphi)
 
     def _qdd_from_u(self, dv: float, dw: float, ddphi: float) -> FloatArray:
@@ -320,13 +396,27 @@ class TWIPModel:
         return state_rate(self._constants, state, tau, pushes)
 
     # --- energy and ground forces ---------------------------------------------------------
-    def energy(self, q: ArrayLike, dq: ArrayLike) -> float:
-        """Return kinetic plus potential energy in [J] (zero potential at the axle height)."""
+    def energy(self, q: ArrayLike, dq: ArrayLike, *, x: float = 0.0, psi: float = 0.0) -> float:
+        r"""Return kinetic plus potential energy in [J].
+
+        Zero potential at the axle height over the plane's origin. On an incline the
+        potential depends on the position along the slope ``x`` in [m] and the heading
+        ``psi`` in [rad] (plane's frame):
+        :math:`m_b g L(\cos\phi\cos\alpha + \sin\phi\cos\psi\sin\alpha)
+        + m g x \sin\alpha`.
+        """
         q = as_vector(q, 3, "q")
         dq = as_vector(dq, 3, "dq")
         u = self.speed_map @ dq
         kinetic = 0.5 * float(u @ self._mass_matrix_u(q[0]) @ u)
-        return kinetic + self._mbgL * math.cos(q[0])
+        s, c = math.sin(q[0]), math.cos(q[0])
+        potential = self._mbgL * c * self._cos_incline
+        if self._slope_gravity != 0.0:
+            p = self.params
+            potential += self._slope_gravity * (
+                self._mbL * s * math.cos(psi) + p.total_mass * float(x)
+            )
+        return kinetic + potential
 
     def power(self, q: ArrayLike, dq: ArrayLike, tau: ArrayLike,
               force: ArrayLike | None = None, point: ArrayLike | None = None) -> float:
@@ -347,34 +437,61 @@ class TWIPModel:
         tau: ArrayLike,
         force: ArrayLike | None = None,
         point: ArrayLike | None = None,
+        *,
+        psi: float = 0.0,
     ) -> GroundForces:
         r"""Return the ground reaction forces on the wheels, in [N].
 
-        The tangential force follows from each wheel's spin equation (14c),
-        :math:`f_j = -(I_w\ddot\theta_j + \bar\tau_j)/R`; the total normal force from
-        the vertical momentum of the robot; the split of the normal force from the
-        balance of moments about the forward axis through the axle midpoint (the
-        centripetal load transfer, the body's roll inertia and the wheels' gyroscopic
-        moment). Arguments as in :meth:`accelerations`.
+        The tangential force follows from each wheel's spin equation (14c) with the
+        rolling-resistance couple, :math:`f_j = -(I_w\ddot\theta_j + \bar\tau_j)/R - F_j`;
+        the total normal force from the momentum of the robot along the ground's
+        normal; the split of the normal force from the balance of moments about the
+        forward axis through the axle midpoint (the centripetal load transfer, the
+        body's roll inertia and the wheels' gyroscopic moment). On an incline the
+        in-plane part of gravity enters as forces at the bodies' centres of mass.
+        Arguments as in :meth:`accelerations`.
         """
         q = as_vector(q, 3, "q")
         dq = as_vector(dq, 3, "dq")
         tau = as_vector(tau, 2, "tau")
-        return self.ground_forces_of_rows(q, dq, tau, push_array(force, point, self._L))
+        return self.ground_forces_of_rows(q, dq, tau, push_array(force, point, self._L),
+                                          float(psi))
+
+    def slope_rows(self, psi: float) -> FloatArray:
+        """Return the in-plane part of gravity as (3, 6) push rows ``[force, point]``.
+
+        The body's weight component at its CoM and each wheel's at its centre, force
+        in [N] in the heading frame, point in [m] in body coordinates; empty (0, 6) on
+        flat ground. ``psi`` is the heading in [rad] in the plane's frame.
+        """
+        if self._slope_gravity == 0.0:
+            return _NO_PUSH
+        p = self.params
+        forward = -self._slope_gravity * math.cos(psi)
+        left = self._slope_gravity * math.sin(psi)
+        half = 0.5 * self._W
+        return np.array([
+            [p.body_mass * forward, p.body_mass * left, 0.0, 0.0, 0.0, self._L],
+            [p.wheel_mass * forward, p.wheel_mass * left, 0.0, 0.0, -half, 0.0],
+            [p.wheel_mass * forward, p.wheel_mass * left, 0.0, 0.0, half, 0.0],
+        ])
 
     def ground_forces_of_rows(self, q: FloatArray, dq: FloatArray, tau: FloatArray,
-                              pushes: FloatArray) -> GroundForces:
+                              pushes: FloatArray, psi: float = 0.0) -> GroundForces:
         """:meth:`ground_forces` without validation, pushes as (k, 6) rows (the plant's path)."""
         p = self.params
         R, W, L, mb = self._R, self._W, self._L, self._mb
         phi, dphi = q[0], dq[0]
         s, c = math.sin(phi), math.cos(phi)
         push_u = self._push_u(phi, pushes) if len(pushes) else None
-        dv, dw, ddphi = self._accel_u(phi, dphi, dq[1], dq[2], tau[0], tau[1], push_u)
+        dv, dw, ddphi = self._accel_u(phi, dphi, dq[1], dq[2], tau[0], tau[1], push_u, psi)
         qdd = self._qdd_from_u(dv, dw, ddphi)
         v, w, _ = self.speed_map @ dq
         tau_bar = tau + self._b * (dq[1:] - dphi)
-        tangential = -(p.wheel_inertia * qdd[1:] + tau_bar) / R
+        rolling = np.array(rolling_forces(self._constants, float(dq[1]), float(dq[2])))
+        tangential = -(p.wheel_inertia * qdd[1:] + tau_bar) / R - rolling
+        if self._slope_gravity != 0.0:
+            pushes = np.vstack([pushes, self.slope_rows(psi)])
         # body CoM acceleration in the heading frame
         a_y = L * s * dw + 2.0 * L * c * dphi * w + v * w
         a_z = -L * (s * ddphi + c * dphi * dphi)
@@ -391,7 +508,7 @@ class TWIPModel:
             fx_tot += fx
             moment_x += py * fz - up * fy
         lateral = mb * a_y + 2.0 * p.wheel_mass * v * w - fy_tot
-        total_normal = p.total_mass * p.gravity + mb * a_z - fz_tot
+        total_normal = p.total_mass * p.gravity * self._cos_incline + mb * a_z - fz_tot
         difference = (2.0 / W) * (
             R * lateral
             + moment_x
@@ -457,11 +574,33 @@ def push_on_speeds(phi, pushes):
 
 
 @jit
+def rolling_forces(k, dth_r, dth_l):
+    """Rolling resistance ``(F_r, F_l)`` in [N] of wheel speeds in [rad/s] (module doc)."""
+    R, viscous, coulomb, speed = k[0], k[9], k[10], k[11]
+    v_r = R * dth_r
+    v_l = R * dth_l
+    return (viscous * v_r + coulomb * np.tanh(v_r / speed),
+            viscous * v_l + coulomb * np.tanh(v_l / speed))
+
+
+@jit
+def slope_on_speeds(k, phi, psi):
+    """Generalized force (3,) on ``[v, ψ̇, φ̇]`` of the in-plane part of gravity (incline)."""
+    mbL, gs, mass = k[3], k[12], k[13]
+    s, c = np.sin(phi), np.cos(phi)
+    forward = -gs * np.cos(psi)
+    left = gs * np.sin(psi)
+    return mass * forward, mbL * s * left, mbL * c * forward
+
+
+@jit
 def speed_accelerations(k, phi, dphi, dth_r, dth_l, tau_r, tau_l, push_v, push_w, push_p):
     """Return (v̇, ψ̈, φ̈) of the equations in the module docstring.
 
-    ``k`` holds ``[R, W, b, m_b L, m_b g L, I_xx − I_zz + m_b L², m_v, I_yy + m_b L²,
-    I_ω(0)]``; the push terms are its generalized forces on ``[v, ψ̇, φ̇]``.
+    ``k`` is :attr:`TWIPModel.constants` (indices ``K_*``): ``[R, W, b, m_b L,
+    m_b g L cos α, I_xx − I_zz + m_b L², m_v, I_yy + m_b L², I_ω(0), c_v,
+    C_rr m g cos α / 2, v_ε, g sin α, m]``; the push terms are the generalized forces
+    on ``[v, ψ̇, φ̇]`` of pushes (and of the incline, added by the caller).
     """
     R, W, b, mbL, mbgL, kxz, mv, J, yaw0 = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8]
     s, c = np.sin(phi), np.cos(phi)
@@ -469,8 +608,10 @@ def speed_accelerations(k, phi, dphi, dth_r, dth_l, tau_r, tau_l, push_v, push_w
     w = R / W * (dth_r - dth_l)
     tr = tau_r + b * (dth_r - dphi)
     tl = tau_l + b * (dth_l - dphi)
-    fv = -(tr + tl) / R + mbL * s * (dphi * dphi + w * w) + push_v
-    fw = -W / (2.0 * R) * (tr - tl) - 2.0 * kxz * s * c * dphi * w - mbL * s * v * w + push_w
+    roll_r, roll_l = rolling_forces(k, dth_r, dth_l)
+    fv = -(tr + tl) / R - (roll_r + roll_l) + mbL * s * (dphi * dphi + w * w) + push_v
+    fw = (-W / (2.0 * R) * (tr - tl) - 0.5 * W * (roll_r - roll_l)
+          - 2.0 * kxz * s * c * dphi * w - mbL * s * v * w + push_w)
     fp = tr + tl + kxz * s * c * w * w + mbgL * s + push_p
     a = mbL * c
     det = mv * J - a * a
@@ -487,8 +628,10 @@ def state_rate(k, state, tau, pushes):
     psi, phi = state[2], state[3]
     dphi, dth_r, dth_l = state[6], state[7], state[8]
     push = push_on_speeds(phi, pushes)
+    slope_v, slope_w, slope_p = slope_on_speeds(k, phi, psi)
     dv, dw, ddphi = speed_accelerations(k, phi, dphi, dth_r, dth_l, tau[0], tau[1],
-                                        push[0], push[1], push[2])
+                                        push[0] + slope_v, push[1] + slope_w,
+                                        push[2] + slope_p)
     v = 0.5 * R * (dth_r + dth_l)
     half = 0.5 * W * dw
     out = np.empty(9)

@@ -1,7 +1,8 @@
 """Physical parameters of a two-wheeled inverted pendulum robot.
 
-The defaults are Table I and Section IV of Shen & Hong, with two additions the paper
-does not give: the wheels' diametral inertia and the motors' viscous friction.
+The defaults are Table I and Section IV of Shen & Hong, with additions the paper does
+not give: the wheels' diametral inertia, the motors' viscous friction and the wheels'
+rolling resistance (the paper's F(q̇) of eq. (2) is "viscous friction" without values).
 """
 
 from __future__ import annotations
@@ -41,10 +42,22 @@ class RobotParams(ConfigRecord):
         gravity: Gravitational acceleration g in [m/s²].
         motor_viscous_friction: Viscous friction b of each motor in [N·m·s/rad],
             acting on the motor's relative speed θ̇_j − φ̇: −b(θ̇_j − φ̇) on the wheel and
-            +b(θ̇_j − φ̇) on the body. The controller's model does not know it, so in
-            steady motion the body must lean into the motion for the model's gravity
-            torque to supply the friction torque (the paper's remark on Fig. 4): a
-            lean of about asin(2·b·v/(R·m_b·g·L)), 1.1° at 1.35 m/s with 0.05.
+            +b(θ̇_j − φ̇) on the body. It is internal (body against wheel): in steady
+            motion the motor cancels it exactly and the body stays upright; it costs
+            the motors torque b·v/R per wheel, and the controller's model does not
+            know it (a feedforward can cancel it exactly, see
+            :mod:`twip.friction_compensation`).
+        rolling_resistance_viscous: Viscous part c_v of each wheel's rolling
+            resistance in [N·s/m]: a force c_v·v_j opposing the wheel's rolling speed
+            v_j = R·θ̇_j, acting as the couple −R·F_j about the axle from the ground.
+            Reacted by the ground, so in steady motion the body leans into the motion
+            by asin(R·(F_r + F_l)/(m_b·g·L)) (the paper's Fig. 4): 0.93° at 1.35 m/s
+            with the defaults.
+        rolling_resistance_coefficient: Coulomb-like rolling-resistance coefficient
+            C_rr (dimensionless): each wheel adds C_rr·(m·g·cos α/2)·tanh(v_j/v_ε),
+            m the total mass, α the ground's incline (0 if flat).
+        rolling_resistance_speed: Transition speed v_ε of the smooth Coulomb part in
+            [m/s] (> 0; the part reaches 76 % of its value at v_ε).
         friction_coefficient: Static friction coefficient μ_s between wheel and ground.
         max_torque: Motor torque limit τ_max in [N·m] (τ_min = −τ_max).
         max_motor_speed: Motor speed limit ω_max in [rad/s] (ω_min = −ω_max).
@@ -62,6 +75,9 @@ class RobotParams(ConfigRecord):
     wheel_radius: float = 0.1
     gravity: float = 9.81
     motor_viscous_friction: float = 0.05
+    rolling_resistance_viscous: float = 3.0
+    rolling_resistance_coefficient: float = 0.02
+    rolling_resistance_speed: float = 0.05
     friction_coefficient: float = 0.8
     max_torque: float = 12.0
     max_motor_speed: float = 35.0
@@ -76,7 +92,8 @@ class RobotParams(ConfigRecord):
             if not math.isfinite(value):
                 raise ParameterError(field.name, value, "a finite number")
             object.__setattr__(self, field.name, float(value))
-        nonnegative = {"motor_viscous_friction", "gravity"}
+        nonnegative = {"motor_viscous_friction", "gravity", "rolling_resistance_viscous",
+                       "rolling_resistance_coefficient"}
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
             if field.name in nonnegative:

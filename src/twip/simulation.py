@@ -161,6 +161,9 @@ class TWIPPlant:
         rtol: Relative tolerance of the integrator.
         atol: Absolute tolerance of the integrator.
         saturate: Clip torques to ``±params.max_torque`` as a real motor would.
+        incline: Slope of the ground in [rad] (0: flat). The plane rises along its x
+            axis; the state is then in the plane's coordinates (x, y in the plane, ψ
+            from its x axis, φ from its normal; see :mod:`twip.model`).
     """
 
     def __init__(
@@ -171,9 +174,10 @@ class TWIPPlant:
         rtol: float = 1e-6,
         atol: float = 1e-8,
         saturate: bool = True,
+        incline: float = 0.0,
     ) -> None:
         self.params = params if params is not None else RobotParams()
-        self.model = TWIPModel(self.params)
+        self.model = TWIPModel(self.params, incline=incline)
         if not (rtol > 0 and atol > 0):
             raise ParameterError("rtol/atol", (rtol, atol), "positive tolerances")
         if method not in METHODS:
@@ -200,7 +204,8 @@ class TWIPPlant:
         self._step_size: float | None = None
         self._applied = np.zeros(2)
         self._ground = self.model.ground_forces(
-            self._state[Q_SLICE], self._state[DQ_SLICE], self._applied
+            self._state[Q_SLICE], self._state[DQ_SLICE], self._applied,
+            psi=float(self._state[State.PSI]),
         )
         return self.observe()
 
@@ -269,6 +274,6 @@ class TWIPPlant:
         self._applied = tau
         # ground forces at the end of the step, under the pushes acting from then on
         self._ground = self.model.ground_forces_of_rows(
-            state[Q_SLICE], state[DQ_SLICE], tau, push_rows(pushes, t1)
+            state[Q_SLICE], state[DQ_SLICE], tau, push_rows(pushes, t1), float(state[State.PSI])
         )
         return self.observe()
