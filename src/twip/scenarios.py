@@ -463,7 +463,11 @@ _STATION_KEEPING = Scenario(
         "inclusive (6 pushes; 'until t = 12 s' read as including 12 s), each forward or "
         "backward at random and offset sideways uniformly within +-0.03 m (a yaw "
         "disturbance), seeded; then a constant 25 N forward push at the top of the body "
-        "from 14 s to 18 s; 20 s in all."
+        "from 14 s to 18 s; 20 s in all. Station keeping holds its station: the position "
+        "reference is absolute (the position term of (19) is zero by construction with "
+        "a relative one, and the robot rolls away under the 25 N push), and the "
+        "controller adds the feedforward that cancels the motor friction and the rolling "
+        "resistance, known robot parameters (twip.friction_compensation)."
     ),
     duration=20.0,
     initial_pitch=0.1,
@@ -477,6 +481,9 @@ _STATION_KEEPING = Scenario(
         ),
         PushSpec(times=(14.0,), force=25.0, duration=4.0, direction="forward"),
     ),
+    controller_settings={
+        "dmd-mpc": {"position_reference": "absolute", "friction_feedforward": True},
+    },
 )
 
 _VELOCITY_TRACKING = Scenario(

@@ -67,6 +67,10 @@ class MPCConfig(ConfigRecord):
             ``None`` (the default) takes the one the solver solves.
         strict: Raise :class:`~twip.exceptions.SolverError` when a QP fails instead of
             falling back.
+        friction_feedforward: Add to the planned torques the feedforward that cancels
+            the motors' viscous friction and the rolling resistance on the wheels, from
+            the robot's parameters (not in the paper; see
+            :mod:`twip.friction_compensation`).
     """
 
     horizon: int = 6
@@ -90,6 +94,7 @@ class MPCConfig(ConfigRecord):
     solver: str = "daqp"
     formulation: str | None = None
     strict: bool = False
+    friction_feedforward: bool = False
 
     TABLE = CONTROLLER_TABLE
 
@@ -116,6 +121,13 @@ class MPCConfig(ConfigRecord):
                 raise ParameterError(name, getattr(self, name), "true or false")
         if not isinstance(self.solver, str):
             raise ParameterError("solver", self.solver, "a solver name")
+        check_added_settings(self)
+
+
+def check_added_settings(config: MPCConfig) -> None:
+    """Validate the settings beyond the paper (friction feedforward); warn on risky ones."""
+    if not isinstance(config.friction_feedforward, bool):
+        raise ParameterError("friction_feedforward", config.friction_feedforward, "true or false")
 
 
 

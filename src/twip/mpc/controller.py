@@ -25,6 +25,7 @@ from twip.decomposition import (
     StackedModel,
 )
 from twip.exceptions import ConfigError, ShapeError, SolverError
+from twip.friction_compensation import FrictionFeedforward
 from twip.linearization import PitchLinearization
 from twip.mpc.condensed import CondensedQP
 from twip.mpc.config import MPCConfig
@@ -131,6 +132,7 @@ class DMDMPC:
                                    p.body_inertia_yy, p.body_inertia_xx, p.body_inertia_zz,
                                    self.linearization.kappa])
         self._pitch_settings = pitch_settings(cfg, p)
+        self._feedforward = FrictionFeedforward(p)
         self._buffers = {
             "state": np.zeros(STACKED_STATE_SIZE),
             "reference": np.zeros((cfg.horizon, 8)),
@@ -272,7 +274,10 @@ class DMDMPC:
         """Controller protocol: sample the reference over the horizon and :meth:`step`."""
         times = np.asarray(observation.time + self._elapsed, dtype=np.float64)
         x_ref = reference.body_reference(times, observation.state)
-        return self.step(observation.q, observation.dq, x_ref, yaw=observation.psi)
+        torque = self.step(observation.q, observation.dq, x_ref, yaw=observation.psi)
+        if self.config.friction_feedforward:  # beyond the paper: twip.friction_compensation
+            torque = self._feedforward.apply(torque, observation.dq)
+        return torque
 
 
 def _roll_out(model: StackedModel, phi_c: float, initial: FloatArray, inputs: FloatArray
