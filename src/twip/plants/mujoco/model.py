@@ -37,6 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from twip.params import RobotParams
+from twip.plants.mujoco.ground import gravity_vector
 
 FloatArray = NDArray[np.float64]
 
@@ -112,6 +113,7 @@ def build_mjcf(
     solimp: Sequence[float] = DEFAULT_SOLIMP,
     noslip_iterations: int = DEFAULT_NOSLIP_ITERATIONS,
     saturate: bool = True,
+    incline: float = 0.0,
 ) -> str:
     """Return the MJCF (MuJoCo XML) text of the robot on a flat floor.
 
@@ -126,10 +128,13 @@ def build_mjcf(
         solimp: Contact ``solimp``: d_min, d_max, width in [m], midpoint, power.
         noslip_iterations: Iterations of MuJoCo's no-slip solver (0 disables it).
         saturate: Give the motors a control range of ``±params.max_torque``.
+        incline: Slope of the floor in [rad]; gravity is tilted in the floor's frame
+            (see :mod:`twip.plants.mujoco.ground`).
     """
     if solref is None:
         solref = default_solref(timestep)
     p = params
+    gravity = _fmt(*gravity_vector(p.gravity, incline))
     R, W, L = p.wheel_radius, p.wheel_distance, p.axle_to_com
     mu = p.friction_coefficient
     contact = f'friction="{_fmt(mu, 0.0, 0.0)}" solref="{_fmt(*solref)}" solimp="{_fmt(*solimp)}"'
@@ -166,7 +171,7 @@ def build_mjcf(
     )
     return f"""<mujoco model="twip">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{timestep!r}" integrator="{integrator}" gravity="{_fmt(0.0, 0.0, -p.gravity)}"
+  <option timestep="{timestep!r}" integrator="{integrator}" gravity="{gravity}"
           noslip_iterations="{int(noslip_iterations)}"/>
   <visual>
     <global offwidth="1920" offheight="1088"/>

@@ -33,6 +33,7 @@ from twip.disturbances import Push, breakpoints, push_rows
 from twip.exceptions import ParameterError, ShapeError
 from twip.model import STATE_SIZE, GroundForces, State
 from twip.params import RobotParams
+from twip.plants.mujoco.ground import RollingResistance, check_incline
 from twip.plants.mujoco.model import (
     _UP,
     BODY_NAME,
@@ -74,6 +75,8 @@ class MujocoPlant:
             creep of the soft friction (the wheels still slide once the friction cone
             is exceeded); 0 disables it.
         saturate: Clip torques to ``±params.max_torque`` as a real motor would.
+        incline: Slope of the floor in [rad] (0: flat); the observation is then in the
+            floor's frame (see :mod:`twip.plants.mujoco.ground`).
 
     Attributes:
         params: Robot parameters.
@@ -95,8 +98,10 @@ class MujocoPlant:
         solimp: Sequence[float] = DEFAULT_SOLIMP,
         noslip_iterations: int = DEFAULT_NOSLIP_ITERATIONS,
         saturate: bool = True,
+        incline: float = 0.0,
     ) -> None:
         self.params = params if params is not None else RobotParams()
+        self.incline = check_incline(incline)
         if isinstance(timestep, bool) or not (
             isinstance(timestep, (int, float)) and math.isfinite(timestep) and timestep > 0
         ):
@@ -133,6 +138,7 @@ class MujocoPlant:
             solimp=solimp,
             noslip_iterations=noslip_iterations,
             saturate=saturate,
+            incline=self.incline,
         )
         self.solref = solref
         self.solimp = solimp
@@ -148,6 +154,8 @@ class MujocoPlant:
             mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in CONTACT_GEOM_NAMES
         ]
         self._floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, FLOOR_NAME)
+        self._rolling = RollingResistance(self.params, self.incline, self._body, self._wheels,
+                                          self._hinge_dof)
         self._jacp = np.zeros((3, m.nv))
         self._force6 = np.zeros(6)
         self._time = 0.0
@@ -214,12 +222,13 @@ class MujocoPlant:
             rows = push_rows(pushes, 0.5 * (a + b))
             count = max(1, math.ceil((b - a) / self.timestep - 1e-9))
             m.opt.timestep = (b - a) / count
-            if len(rows) == 0 and self.recorder is None:
+            if len(rows) == 0 and self.recorder is None and not self._rolling.active:
                 d.xfrc_applied[:] = 0.0
                 mujoco.mj_step(m, d, nstep=count)
             else:
                 for k in range(count):
                     self._apply_pushes(rows)
+                    self._apply_rolling_resistance()
                     mujoco.mj_step(m, d)
                     if self.recorder is not None:
                         self.recorder.update(a + (k + 1) * (b - a) / count)
@@ -237,6 +246,7 @@ class MujocoPlant:
         self._applied = torque
         # observe under the pushes that act from t1 on, as TWIPPlant does
         self._apply_pushes(push_rows(pushes, t1))
+        self._apply_rolling_resistance()
         warmstart = d.qacc_warmstart.copy()
         mujoco.mj_forward(m, d)
         d.qacc_warmstart[:] = warmstart
@@ -442,6 +452,11 @@ class MujocoPlant:
                 tangent = velocity - (velocity @ normal) * normal
                 slip[j] = float(np.linalg.norm(tangent))
         return slip
+
+    def _apply_rolling_resistance(self) -> None:
+        """Set the wheels' rolling-resistance couples (see :mod:`twip.plants.mujoco.ground`)."""
+        if self._rolling.active:
+            self._rolling.apply(self.data, [bool(c) for c in self._wheel_contacts()])
 
     def _apply_pushes(self, rows: FloatArray) -> None:
         """Set ``data.xfrc_applied`` on the body to the wrench of the pushes ``rows``."""

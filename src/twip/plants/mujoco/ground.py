@@ -1,0 +1,89 @@
+r"""The ground of the MuJoCo plant beyond contact: rolling resistance and the incline.
+
+* **Rolling resistance**: the same law as the built-in plant
+  (:meth:`twip.model.TWIPModel.rolling_resistance`): on wheel j a couple
+  :math:`-R F_j` about its axle, :math:`F_j = c_v v_j + C_{rr}(m g\cos\alpha/2)
+  \tanh(v_j/v_\epsilon)`, :math:`v_j = R\dot\theta_j`, applied through
+  ``data.xfrc_applied`` of the wheel's body before every substep, so that the world
+  (the ground) reacts it, not the robot's body. It acts only while the wheel touches
+  the floor.
+* **Incline**: the floor's frame is MuJoCo's world frame and gravity is tilted,
+  :math:`g(-\sin\alpha, 0, -\cos\alpha)`: the same physics as a floor rising by α
+  along its x axis under vertical gravity, seen in the floor's frame. The plant's
+  observation is therefore in the floor's frame (x, y in the plane, ψ from its x
+  axis, φ from its normal), as :class:`twip.simulation.TWIPPlant`'s is.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from twip.exceptions import ParameterError
+from twip.params import RobotParams
+
+FloatArray = NDArray[np.float64]
+
+
+def check_incline(incline: object) -> float:
+    """Return ``incline`` in [rad] as a float, or raise :class:`ParameterError`."""
+    if (isinstance(incline, bool) or not isinstance(incline, (int, float))
+            or not math.isfinite(incline) or abs(incline) >= 0.5 * math.pi):
+        raise ParameterError(
+            "incline", incline, "a slope angle in (-pi/2, pi/2) rad (0.0873 rad is 5 degrees)"
+        )
+    return float(incline)
+
+
+def gravity_vector(gravity: float, incline: float) -> tuple[float, float, float]:
+    """Return gravity in [m/s²] in the floor's frame of a floor rising by ``incline`` [rad]."""
+    return (-gravity * math.sin(incline), 0.0, -gravity * math.cos(incline))
+
+
+class RollingResistance:
+    """Applies the rolling-resistance couples of the module docstring to the wheels.
+
+    Args:
+        params: Robot parameters (rolling-resistance fields, wheel radius, masses).
+        incline: Slope of the floor in [rad] (the Coulomb part's static load).
+        body: MuJoCo id of the robot's body.
+        wheels: MuJoCo ids of the wheel bodies ``[right, left]``.
+        hinge_dofs: DoF addresses of the hinges ``[right, left]``.
+    """
+
+    def __init__(self, params: RobotParams, incline: float, body: int, wheels: list[int],
+                 hinge_dofs: list[int]) -> None:
+        p = params
+        self.radius = p.wheel_radius
+        self.viscous = p.rolling_resistance_viscous
+        self.coulomb = (p.rolling_resistance_coefficient * p.total_mass * p.gravity
+                        * math.cos(incline) / 2.0)
+        self.speed = p.rolling_resistance_speed
+        self.active = self.viscous > 0.0 or self.coulomb > 0.0
+        self._body = body
+        self._wheels = wheels
+        self._dofs = hinge_dofs
+
+    def forces(self, data: mujoco.MjData) -> FloatArray:
+        """Return ``[F_r, F_l]`` in [N] at the current velocities (in contact or not)."""
+        rotation = data.xmat[self._body].reshape(3, 3)
+        axle = rotation[:, 1]
+        body_rate = float(axle @ (rotation @ data.qvel[3:6]))  # body's rate about the axle
+        out = np.empty(2)
+        for j, dof in enumerate(self._dofs):
+            v = self.radius * (body_rate + float(data.qvel[dof]))
+            out[j] = self.viscous * v + self.coulomb * math.tanh(v / self.speed)
+        return out
+
+    def apply(self, data: mujoco.MjData, touching: list[bool]) -> None:
+        """Set the wheels' ``xfrc_applied`` torques to the couples (zero for wheels in the air)."""
+        axle = data.xmat[self._body].reshape(3, 3)[:, 1]
+        forces = self.forces(data)
+        for j, wheel in enumerate(self._wheels):
+            wrench = data.xfrc_applied[wheel]
+            wrench[:] = 0.0
+            if touching[j]:
+                wrench[3:] = -self.radius * forces[j] * axle
