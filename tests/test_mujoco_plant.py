@@ -183,7 +183,8 @@ def test_push_lasts_exactly_its_duration(start: float) -> None:
     the robot; only it changes the yaw momentum. A push cut to whole substeps (0.5 ms)
     or to whole periods would be off by up to 0.5 % or 10 %.
     """
-    p = PARAMS.replace(motor_viscous_friction=0.0)
+    p = PARAMS.replace(motor_viscous_friction=0.0, rolling_resistance_viscous=0.0,
+                       rolling_resistance_coefficient=0.0)
     yaw_rate, offset, lateral, duration = 0.3, 0.2, 40.0, 0.1
     wheel_rate = yaw_rate * p.wheel_distance / (2.0 * p.wheel_radius)
     plant = MujocoPlant(p)

@@ -530,10 +530,41 @@ _PATH_FOLLOWING_FEEDBACK = Scenario(
     ),
 )
 
+#: Slope of the ``incline`` scenario in [rad] (5°).
+INCLINE_SLOPE: float = math.radians(5.0)
+
+_INCLINE = Scenario(
+    name="incline",
+    description=(
+        "Section IV-A's claim that resisting a constant push means operating on an "
+        "inclined plane (not a figure of the paper): on a 5 deg slope rising along +x, "
+        "released at rest upright in the world (phi = 5 deg from the plane's normal), "
+        "climb at 0.5 m/s (ramps of 1 s from 1 s and 6 s), stop and hold from 7 s to "
+        "11 s, descend at -0.5 m/s from 12 s, stop at 17 s; 20 s. The controller's "
+        "model is flat: the slope acts on it as a constant push. Absolute position "
+        "reference and friction feedforward, as in station-keeping. State in the "
+        "plane's coordinates (x along the slope)."
+    ),
+    duration=20.0,
+    initial_pitch=INCLINE_SLOPE,
+    reference=ReferenceSpec(
+        kind="command",
+        forward_velocity=Profile(
+            (0.0, 1.0, 2.0, 6.0, 7.0, 11.0, 12.0, 16.0, 17.0),
+            (0.0, 0.0, 0.5, 0.5, 0.0, 0.0, -0.5, -0.5, 0.0),
+        ),
+    ),
+    controller_settings={
+        "dmd-mpc": {"position_reference": "absolute", "friction_feedforward": True},
+    },
+    plant_settings={"builtin": {"incline": INCLINE_SLOPE}, "mujoco": {"incline": INCLINE_SLOPE}},
+)
+
 #: The built-in scenarios by name.
 SCENARIOS: dict[str, Scenario] = {
     s.name: s
-    for s in (_STATION_KEEPING, _VELOCITY_TRACKING, _PATH_FOLLOWING, _PATH_FOLLOWING_FEEDBACK)
+    for s in (_STATION_KEEPING, _VELOCITY_TRACKING, _PATH_FOLLOWING, _PATH_FOLLOWING_FEEDBACK,
+              _INCLINE)
 }
 
 

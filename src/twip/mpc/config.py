@@ -71,6 +71,11 @@ class MPCConfig(ConfigRecord):
             the motors' viscous friction and the rolling resistance on the wheels, from
             the robot's parameters (not in the paper; see
             :mod:`twip.friction_compensation`).
+        load_split: ``"free"`` (the paper: v_r − v_l is a QP variable, and the two
+            friction cones reduce to one on their sum) or ``"centripetal"``: fixed each
+            tick from the roll-moment balance at the measured speed and yaw rate, so
+            that each wheel's cone is imposed on its own normal force (not in the
+            paper; see :mod:`twip.mpc.load_split`).
     """
 
     horizon: int = 6
@@ -95,6 +100,7 @@ class MPCConfig(ConfigRecord):
     formulation: str | None = None
     strict: bool = False
     friction_feedforward: bool = False
+    load_split: str = "free"
 
     TABLE = CONTROLLER_TABLE
 
@@ -128,6 +134,8 @@ def check_added_settings(config: MPCConfig) -> None:
     """Validate the settings beyond the paper (friction feedforward); warn on risky ones."""
     if not isinstance(config.friction_feedforward, bool):
         raise ParameterError("friction_feedforward", config.friction_feedforward, "true or false")
+    if config.load_split not in ("free", "centripetal"):
+        raise ParameterError("load_split", config.load_split, "one of free, centripetal")
 
 
 

@@ -30,6 +30,7 @@ from twip.linearization import PitchLinearization
 from twip.mpc.condensed import CondensedQP
 from twip.mpc.config import MPCConfig
 from twip.mpc.horizon import TickData, fill_tick, pitch_settings
+from twip.mpc.load_split import compute_load_split, fix_condensed_load_split
 from twip.mpc.sparse import SparseQP
 from twip.params import RobotParams
 from twip.references import Body, ReferenceGenerator, check_body_reference
@@ -221,6 +222,8 @@ class DMDMPC:
                     raise ShapeError(f"{name} holds NaN or inf: {value!r}")
         qp = self.qp
         qp.update(tick)
+        if self.config.load_split != "free":  # beyond the paper: twip.mpc.load_split
+            self._fix_load_split(q, dq)
         if isinstance(qp, SparseQP):
             self.solver.update(qp.q, qp.A.data, qp.l, qp.u)
         built = time.perf_counter()
@@ -234,6 +237,18 @@ class DMDMPC:
         self.last.solve_time_us = (solved - built) * 1e6
         self.step_count += 1
         return torque
+
+    def _fix_load_split(self, q: FloatArray, dq: FloatArray) -> None:
+        """Fix v_r − v_l over the horizon from the roll-moment balance (twip.mpc.load_split)."""
+        p = self.params
+        speed = 0.5 * p.wheel_radius * float(dq[1] + dq[2])
+        yaw_rate = p.wheel_radius / p.wheel_distance * float(dq[1] - dq[2])
+        split = compute_load_split(p, float(q[0]), speed, yaw_rate)
+        qp = self.qp
+        if isinstance(qp, CondensedQP):
+            fix_condensed_load_split(qp.lower, qp.upper, qp.free_count, qp.steps, split)
+        else:
+            qp.fix_load_split(split)
 
     def _accept(self, result: QPResult, tick: TickData) -> FloatArray:
         qp = self.qp

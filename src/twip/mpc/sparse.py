@@ -161,6 +161,18 @@ class SparseQP:
                 upper.append(np.full(2, wmax))
                 equality.append(np.zeros(2, bool))
                 row += 2
+        # beyond the paper: v_r − v_l fixed each tick (twip.mpc.load_split), k = 1..N-1
+        self._load_split_rows = slice(row, row)
+        if getattr(config, "load_split", "free") != "free":
+            for k in range(1, N):
+                trip.add(np.array([row, row]), u(k) + np.array([StackedInput.V_R,
+                                                                StackedInput.V_L]),
+                         np.array([1.0, -1.0]))
+                row += 1
+            self._load_split_rows = slice(row - (N - 1), row)
+            lower.append(np.zeros(N - 1))
+            upper.append(np.zeros(N - 1))
+            equality.append(np.ones(N - 1, bool))
         self.rows = row
         self.l = np.concatenate(lower)
         self.u = np.concatenate(upper)
@@ -216,6 +228,11 @@ class SparseQP:
             self.u[self._kin_rows] = rhs
         self.q[:] = 0.0
         self.q[self._body_cols] = (-2.0 * tick.reference * self._weights).reshape(-1)
+
+    def fix_load_split(self, split: float) -> None:
+        """Set the rows v_r − v_l = ``split`` in [N] (only with ``config.load_split``)."""
+        self.l[self._load_split_rows] = split
+        self.u[self._load_split_rows] = split
 
     def states(self, z: FloatArray) -> FloatArray:
         """Return the stacked states (N, 20) of a solution z."""

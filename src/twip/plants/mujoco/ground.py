@@ -67,21 +67,30 @@ class RollingResistance:
         self._wheels = wheels
         self._dofs = hinge_dofs
 
-    def forces(self, data: mujoco.MjData) -> FloatArray:
-        """Return ``[F_r, F_l]`` in [N] at the current velocities (in contact or not)."""
+    def forces(self, data: mujoco.MjData, lead: float = 0.0) -> FloatArray:
+        """Return ``[F_r, F_l]`` in [N] at the velocities ``lead`` [s] ahead (in contact or not).
+
+        The velocities are extrapolated by the last accelerations, ``qvel + lead·qacc``:
+        with ``lead`` half a substep the couple held over the substep is the midpoint
+        value (second order in the substep instead of first).
+        """
         rotation = data.xmat[self._body].reshape(3, 3)
         axle = rotation[:, 1]
-        body_rate = float(axle @ (rotation @ data.qvel[3:6]))  # body's rate about the axle
+        qvel = data.qvel + lead * data.qacc
+        body_rate = float(axle @ (rotation @ qvel[3:6]))  # body's rate about the axle
         out = np.empty(2)
         for j, dof in enumerate(self._dofs):
-            v = self.radius * (body_rate + float(data.qvel[dof]))
+            v = self.radius * (body_rate + float(qvel[dof]))
             out[j] = self.viscous * v + self.coulomb * math.tanh(v / self.speed)
         return out
 
-    def apply(self, data: mujoco.MjData, touching: list[bool]) -> None:
-        """Set the wheels' ``xfrc_applied`` torques to the couples (zero for wheels in the air)."""
+    def apply(self, data: mujoco.MjData, touching: list[bool], lead: float = 0.0) -> None:
+        """Set the wheels' ``xfrc_applied`` torques to the couples (zero for wheels in the air).
+
+        ``lead`` in [s] as in :meth:`forces` (half the coming substep when stepping).
+        """
         axle = data.xmat[self._body].reshape(3, 3)[:, 1]
-        forces = self.forces(data)
+        forces = self.forces(data, lead)
         for j, wheel in enumerate(self._wheels):
             wrench = data.xfrc_applied[wheel]
             wrench[:] = 0.0

@@ -228,7 +228,7 @@ class MujocoPlant:
             else:
                 for k in range(count):
                     self._apply_pushes(rows)
-                    self._apply_rolling_resistance()
+                    self._apply_rolling_resistance(0.5 * m.opt.timestep)
                     mujoco.mj_step(m, d)
                     if self.recorder is not None:
                         self.recorder.update(a + (k + 1) * (b - a) / count)
@@ -453,10 +453,13 @@ class MujocoPlant:
                 slip[j] = float(np.linalg.norm(tangent))
         return slip
 
-    def _apply_rolling_resistance(self) -> None:
-        """Set the wheels' rolling-resistance couples (see :mod:`twip.plants.mujoco.ground`)."""
+    def _apply_rolling_resistance(self, lead: float = 0.0) -> None:
+        """Set the wheels' rolling-resistance couples (see :mod:`twip.plants.mujoco.ground`).
+
+        ``lead`` in [s]: evaluate them that far ahead (half the coming substep).
+        """
         if self._rolling.active:
-            self._rolling.apply(self.data, [bool(c) for c in self._wheel_contacts()])
+            self._rolling.apply(self.data, [bool(c) for c in self._wheel_contacts()], lead)
 
     def _apply_pushes(self, rows: FloatArray) -> None:
         """Set ``data.xfrc_applied`` on the body to the wrench of the pushes ``rows``."""
