@@ -74,3 +74,11 @@ def test_free_split_differs_and_bad_choice_raises() -> None:
     assert np.max(np.abs(free.last.inputs[:, 2] - free.last.inputs[:, 3] - split)) > 1.0
     with pytest.raises(ParameterError, match="load_split"):
         MPCConfig(load_split="roll")
+
+
+def test_dropping_the_coupling_kinematics_warns_loudly() -> None:
+    """couple_body_wheels=False warns UncoupledKinematicsWarning naming (22i-j) and the fall."""
+    from twip.mpc.config import UncoupledKinematicsWarning
+
+    with pytest.warns(UncoupledKinematicsWarning, match=r"\(22i-j\).*falls"):
+        MPCConfig(couple_body_wheels=False)

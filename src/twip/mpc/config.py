@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -130,8 +131,28 @@ class MPCConfig(ConfigRecord):
         check_added_settings(self)
 
 
+class UncoupledKinematicsWarning(UserWarning):
+    """A config drops (22i–j): the robot falls on the paper's own scenarios."""
+
+
+#: The warning's text (docs/fidelity.md gives the measurement).
+UNCOUPLED_WARNING: str = (
+    "couple_body_wheels=False drops the kinematics (22i-j) that tie the body's horizontal "
+    "position to the wheels. The paper says they may be dropped; they may not: the body's "
+    "horizontal force becomes free, the plan stops predicting the wheels' motion, and the "
+    "robot falls (station-keeping on the built-in plant: at 4.4-4.6 s). Keep "
+    "couple_body_wheels=True."
+)
+
+
 def check_added_settings(config: MPCConfig) -> None:
-    """Validate the settings beyond the paper (friction feedforward); warn on risky ones."""
+    """Validate the settings beyond the paper (friction feedforward); warn on risky ones.
+
+    Warns:
+        UncoupledKinematicsWarning: When ``couple_body_wheels`` is False.
+    """
+    if config.couple_body_wheels is False:
+        warnings.warn(UNCOUPLED_WARNING, UncoupledKinematicsWarning, stacklevel=4)
     if not isinstance(config.friction_feedforward, bool):
         raise ParameterError("friction_feedforward", config.friction_feedforward, "true or false")
     if config.load_split not in ("free", "centripetal"):
