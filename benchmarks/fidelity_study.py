@@ -36,7 +36,12 @@ def with_controller(scenario: Scenario, **changes: Any) -> Scenario:
 
 
 def station_metrics(run: Any) -> dict[str, Any]:
-    """Return the recovery time of every short push and the speed under the long push."""
+    """Return the recovery times of the short pushes and the speed under the long push.
+
+    ``recovery``: time from the push's start after which |φ| and |v| stay below the
+    thresholds until the next push (inf if they do not); ``first_recovered``: the time
+    they are first both below them.
+    """
     log = run.log
     t, phi, v = log["t"], log["phi"], log["v"]
     starts = [p.start for p in run.pushes]
@@ -51,6 +56,9 @@ def station_metrics(run: Any) -> dict[str, Any]:
         window = (t >= push.start + push.duration) & (t < following)
         bad = (np.abs(phi[window]) >= PITCH_RECOVERED) | (np.abs(v[window]) >= SPEED_RECOVERED)
         times = t[window]
+        good = np.nonzero(~bad)[0]
+        out.setdefault("first_recovered", []).append(
+            float(times[good[0]] - push.start) if len(good) else math.inf)
         if not bad.any():
             out["recovery"].append(0.0)
         elif bad[-1]:
@@ -76,6 +84,77 @@ def steady_lean(run: Any, start: float, end: float) -> tuple[float, float]:
     return float(np.mean(log["phi"][window])), float(np.mean(log["v"][window]))
 
 
+def friction_exceedance(run: Any) -> tuple[float, float]:
+    """Return the share of ticks in [%] where a wheel's |f|/n exceeds μ_s, and the max ratio."""
+    log = run.log
+    mu = run.params.friction_coefficient
+    ratios = []
+    for f, n in (("f_r", "n_r"), ("f_l", "n_l")):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratios.append(np.where(log[n] > 0.0, np.abs(log[f]) / log[n], np.inf))
+    worst = np.maximum(*ratios)
+    return 100.0 * float(np.mean(worst > mu)), float(np.max(worst))
+
+
+def fast_turn() -> Scenario:
+    """Return a harder case (not in the paper): 1.35 m/s, then a 2 rad/s turn for 3 s."""
+    from twip.references import Profile
+    from twip.scenarios import ReferenceSpec
+
+    return SCENARIOS["velocity-tracking"].replace(
+        name="fast-turn", duration=9.0,
+        reference=ReferenceSpec(
+            kind="command",
+            forward_velocity=Profile((0.0, 1.0, 2.0, 8.0, 9.0), (0.0, 0.0, 1.35, 1.35, 0.0)),
+            yaw_rate=Profile((0.0, 4.0, 4.0, 7.0, 7.0), (0.0, 0.0, 2.0, 2.0, 0.0)),
+        ),
+    )
+
+
+def cones(plant: str, names: list[str]) -> None:
+    """Print the friction-cone table rows for the scenarios ``names``."""
+    for name in names:
+        base = fast_turn() if name == "fast-turn" else SCENARIOS[name]
+        for split in ("free", "centripetal"):
+            scenario = with_controller(with_plant(base, plant), load_split=split)
+            run = run_scenario(scenario)
+            share, worst = friction_exceedance(run)
+            print(f"| {name} | {plant} | {split} | {share:.1f} % | {worst:.2f} | "
+                  f"{'fell' if run.log.fell else 'ok'} |", flush=True)
+
+
+def hold_and_climb(plant: str, degrees: float, speed: float) -> dict[str, Any]:
+    """Run the incline scenario's controller on a slope: hold at rest, or climb at ``speed``."""
+    from twip.references import Profile
+
+    slope = math.radians(degrees)
+    base = SCENARIOS["incline"]
+    if speed == 0.0:
+        reference = base.reference.__class__(kind="command")
+    else:
+        reference = base.reference.__class__(
+            kind="command", forward_velocity=Profile((0.0, 1.0, 2.0), (0.0, 0.0, speed)))
+    scenario = base.replace(
+        duration=8.0, initial_pitch=slope, reference=reference,
+        plant_settings={"builtin": {"incline": slope}, "mujoco": {"incline": slope}},
+    )
+    run = run_scenario(with_plant(scenario, plant))
+    log = run.log
+    t = log["t"]
+    last = t >= t[-1] - 2.0
+    share, worst = friction_exceedance(run)
+    torques = np.column_stack([log["tau_r"], log["tau_l"]])
+    return {
+        "slope_deg": degrees, "fell": bool(log.fell),
+        "speed_last_2s": float(np.mean(log["v"][last])) if len(t) else math.nan,
+        "max_abs_torque": float(np.nanmax(np.abs(torques))),
+        "final_torque": float(np.mean(torques[last])) if len(t) else math.nan,
+        "final_friction_ratio": float(np.mean(np.abs(log["f_r"][last]) / log["n_r"][last])),
+        "max_friction_ratio": worst, "exceed_share_pct": share,
+        "max_pitch": float(np.nanmax(np.abs(log["phi"]))),
+    }
+
+
 def main(argv: list[str]) -> None:
     """Run the study named in ``argv``."""
     study = argv[0] if argv else "station"
@@ -93,6 +172,12 @@ def main(argv: list[str]) -> None:
         run = run_scenario(with_plant(SCENARIOS["velocity-tracking"], plant))
         phi, v = steady_lean(run, 7.0, 8.0)
         print(f"{plant}: mean pitch {phi:.5f} rad ({math.degrees(phi):.3f} deg) at {v:.3f} m/s")
+    elif study == "cones":
+        cones(plant, argv[2:] or ["velocity-tracking", "path-following"])
+    elif study == "limits":
+        speed = float(argv[2]) if len(argv) > 2 else 0.0
+        for degrees in [float(a) for a in argv[3:]] or [5.0, 10.0, 15.0, 20.0]:
+            print(hold_and_climb(plant, degrees, speed), flush=True)
     else:
         raise SystemExit(f"unknown study {study!r}")
 
