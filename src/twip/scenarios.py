@@ -489,7 +489,9 @@ _VELOCITY_TRACKING = Scenario(
         "until 8 s and ramped to zero by 9 s; from 11 s a constant -0.5 m/s to the end "
         "with a triangular yaw-rate reference from 0 at 11 s to a peak of 0.5 rad/s at "
         "15 s and back to 0 at 19 s (the amplitude is not in the paper); motor viscous "
-        "friction 0.05 N m s/rad in the plant; 20 s."
+        "friction 0.05 N m s/rad and the rolling resistance (reacted by the ground, so "
+        "the body leans into the motion at constant speed: 0.94 deg at 1.4 m/s) in the "
+        "plant; 20 s."
     ),
     duration=20.0,
     reference=ReferenceSpec(
