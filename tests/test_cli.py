@@ -19,12 +19,13 @@ def run_cli(capsys, *argv):
 
 
 def test_list_prints_one_line_per_scenario(capsys):
-    """The list command prints the four scenarios, one line each."""
+    """The list command prints the five scenarios, one line each."""
     code, out, _ = run_cli(capsys, "list")
     assert code == 0
     lines = out.strip().splitlines()
     assert [line.split()[0] for line in lines] == [
-        "station-keeping", "velocity-tracking", "path-following", "path-following-feedback"
+        "station-keeping", "velocity-tracking", "path-following", "path-following-feedback",
+        "incline",
     ]
 
 

@@ -40,8 +40,14 @@ def run_push(force: float, offset: float = 0.0, *, duration: float = 0.1, watch:
 
 
 def test_balances_from_a_tilted_release():
-    """Released at rest at φ = 0.1 rad, the robot is upright and still within 1.5 s."""
+    """Released at rest at φ = 0.1 rad, the robot is upright and still within 1.5 s.
+
+    With the paper's controller settings (relative position reference, no friction
+    feedforward): the scenario's absolute reference would drive it back to the release
+    point afterwards, at about 0.02 m/s.
+    """
     scenario = get_scenario("station-keeping").with_overrides(duration=1.8, plant="mujoco")
+    scenario = scenario.replace(controller_settings={})
     run = run_scenario(scenario)
     log = run.log
     assert run.scenario.plant == "mujoco"
