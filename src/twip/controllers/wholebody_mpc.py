@@ -158,6 +158,10 @@ class FullOrderLinearization:
             - 2 k_{xz} s c \dot\phi\omega - m_b L s v\omega \\
         F_\phi &= \bar\tau_r + \bar\tau_l + k_{xz} s c \omega^2 + m_b g L s
 
+    plus the rolling resistance :math:`F_j` of the wheels (:meth:`twip.model.TWIPModel.
+    rolling_resistance`): :math:`-(F_r + F_l)` on :math:`F_v` and
+    :math:`-\tfrac{W}{2}(F_r - F_l)` on :math:`F_\omega`
+
     give :math:`[\dot v, \ddot\phi] = M_2(\phi)^{-1}[F_v, F_\phi]` with
     :math:`M_2 = [[m_v, m_b L c], [m_b L c, J]]` and
     :math:`\dot\omega = F_\omega / I_\omega(\phi)`; the Jacobians follow by the
@@ -192,9 +196,11 @@ class FullOrderLinearization:
 def model_constants(params: RobotParams) -> FloatArray:
     """Return the constants of the full-order model that the kernels take, as an array.
 
-    ``[R, W, b, m_b L, m_b g L, m_v, J, I_ω0, k_xz]``: wheel radius in [m], wheel
-    distance in [m], motor viscous friction in [N·m·s/rad], then the mass and inertia
-    terms of :mod:`twip.model` in [kg·m], [N·m], [kg] and [kg·m²].
+    ``[R, W, b, m_b L, m_b g L, m_v, J, I_ω0, k_xz, c_v, C_rr m g / 2, v_ε]``: wheel
+    radius in [m], wheel distance in [m], motor viscous friction in [N·m·s/rad], then
+    the mass and inertia terms of :mod:`twip.model` in [kg·m], [N·m], [kg] and
+    [kg·m²], then the rolling resistance: viscous in [N·s/m], Coulomb force per wheel
+    in [N], transition speed in [m/s] (flat ground).
     """
     p = params
     yaw0 = (p.body_inertia_zz + p.wheel_mass * p.wheel_distance**2 / 2.0
@@ -210,6 +216,9 @@ def model_constants(params: RobotParams) -> FloatArray:
         p.body_inertia_yy + p.body_mass * p.axle_to_com**2,
         yaw0,
         p.body_inertia_xx - p.body_inertia_zz + p.body_mass * p.axle_to_com**2,
+        p.rolling_resistance_viscous,
+        p.rolling_resistance_coefficient * p.total_mass * p.gravity / 2.0,
+        p.rolling_resistance_speed,
     ])
 
 
@@ -233,6 +242,15 @@ def fill_linearization(A, B, f, x, u, constants):
     F_v = -(tr + tl) / R + mbL * s * (dphi * dphi + w * w)
     F_w = -k2 * (tr - tl) - 2.0 * kxz * sc * dphi * w - mbL * s * v * w
     F_p = tr + tl + kxz * sc * w * w + mbgL * s
+    # rolling resistance F_j(R θ̇_j) and its slope dF_j/dθ̇_j
+    cv, coulomb, speed = constants[9], constants[10], constants[11]
+    t_r, t_l = np.tanh(R * dth_r / speed), np.tanh(R * dth_l / speed)
+    roll_r = cv * R * dth_r + coulomb * t_r
+    roll_l = cv * R * dth_l + coulomb * t_l
+    droll_r = R * (cv + coulomb / speed * (1.0 - t_r * t_r))
+    droll_l = R * (cv + coulomb / speed * (1.0 - t_l * t_l))
+    F_v -= roll_r + roll_l
+    F_w -= 0.5 * W * (roll_r - roll_l)
     # ∂[F_v, F_ω, F_φ] / ∂[φ, φ̇, θ̇_r, θ̇_l, τ_r, τ_l]
     D = np.empty((3, 6))
     D[0, 0] = mbL * c * (dphi * dphi + w * w)
@@ -250,6 +268,10 @@ def fill_linearization(A, B, f, x, u, constants):
     D[2, 2] = b + 2.0 * kxz * sc * w * rho
     D[2, 3] = b - 2.0 * kxz * sc * w * rho
     D[2, 4] = D[2, 5] = 1.0
+    D[0, 2] -= droll_r
+    D[0, 3] -= droll_l
+    D[1, 2] -= 0.5 * W * droll_r
+    D[1, 3] += 0.5 * W * droll_l
     # [v̇, φ̈] = M_2⁻¹ [F_v, F_φ], M_2 = [[m_v, a], [a, J]], a = m_b L c
     a = mbL * c
     det = mv * J - a * a

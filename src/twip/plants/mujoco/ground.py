@@ -6,7 +6,7 @@ r"""The ground of the MuJoCo plant beyond contact: rolling resistance and the in
   \tanh(v_j/v_\epsilon)`, :math:`v_j = R\dot\theta_j`, applied through
   ``data.xfrc_applied`` of the wheel's body before every substep, so that the world
   (the ground) reacts it, not the robot's body. It acts only while the wheel touches
-  the floor.
+  the floor (sampled at the start of each interval of a plant step).
 * **Incline**: the floor's frame is MuJoCo's world frame and gravity is tilted,
   :math:`g(-\sin\alpha, 0, -\cos\alpha)`: the same physics as a floor rising by α
   along its x axis under vertical gravity, seen in the floor's frame. The plant's
@@ -52,10 +52,13 @@ class RollingResistance:
         body: MuJoCo id of the robot's body.
         wheels: MuJoCo ids of the wheel bodies ``[right, left]``.
         hinge_dofs: DoF addresses of the hinges ``[right, left]``.
+        floor: MuJoCo id of the floor geom.
+        contact_geoms: MuJoCo ids of the wheels' contact geoms ``[right, left]``.
     """
 
     def __init__(self, params: RobotParams, incline: float, body: int, wheels: list[int],
-                 hinge_dofs: list[int]) -> None:
+                 hinge_dofs: list[int], floor: int = -1,
+                 contact_geoms: list[int] | None = None) -> None:
         p = params
         self.radius = p.wheel_radius
         self.viscous = p.rolling_resistance_viscous
@@ -66,6 +69,17 @@ class RollingResistance:
         self._body = body
         self._wheels = wheels
         self._dofs = hinge_dofs
+        self._floor = floor
+        self._contact_geoms = contact_geoms or []
+        #: Whether each wheel touches the floor; sampled by :meth:`update_contacts`.
+        self.in_contact = [True, True]
+
+    def update_contacts(self, data: mujoco.MjData) -> None:
+        """Sample whether each wheel's contact geom touches the floor now."""
+        pairs = data.contact.geom  # (ncon, 2) geom ids of the active contacts
+        with_floor = (pairs == self._floor).any(axis=1)
+        self.in_contact = [bool(np.any(with_floor & (pairs == geom).any(axis=1)))
+                           for geom in self._contact_geoms]
 
     def forces(self, data: mujoco.MjData, lead: float = 0.0) -> FloatArray:
         """Return ``[F_r, F_l]`` in [N] at the velocities ``lead`` [s] ahead (in contact or not).
@@ -84,15 +98,17 @@ class RollingResistance:
             out[j] = self.viscous * v + self.coulomb * math.tanh(v / self.speed)
         return out
 
-    def apply(self, data: mujoco.MjData, touching: list[bool], lead: float = 0.0) -> None:
-        """Set the wheels' ``xfrc_applied`` torques to the couples (zero for wheels in the air).
+    def apply(self, data: mujoco.MjData, lead: float = 0.0) -> None:
+        """Set the wheels' ``xfrc_applied`` torques to the couples.
 
-        ``lead`` in [s] as in :meth:`forces` (half the coming substep when stepping).
+        Zero for a wheel that was not touching the floor at the last
+        :meth:`update_contacts`. ``lead`` in [s] as in :meth:`forces` (half the coming
+        substep when stepping).
         """
         axle = data.xmat[self._body].reshape(3, 3)[:, 1]
         forces = self.forces(data, lead)
+        wrenches = data.xfrc_applied
         for j, wheel in enumerate(self._wheels):
-            wrench = data.xfrc_applied[wheel]
-            wrench[:] = 0.0
-            if touching[j]:
-                wrench[3:] = -self.radius * forces[j] * axle
+            wrenches[wheel, :] = 0.0
+            if self.in_contact[j]:
+                wrenches[wheel, 3:] = -self.radius * forces[j] * axle

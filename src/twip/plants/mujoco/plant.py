@@ -155,7 +155,7 @@ class MujocoPlant:
         ]
         self._floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, FLOOR_NAME)
         self._rolling = RollingResistance(self.params, self.incline, self._body, self._wheels,
-                                          self._hinge_dof)
+                                          self._hinge_dof, self._floor, self._contact_geoms)
         self._jacp = np.zeros((3, m.nv))
         self._force6 = np.zeros(6)
         self._time = 0.0
@@ -220,6 +220,8 @@ class MujocoPlant:
         edges = breakpoints(pushes, t0, t1)
         for a, b in itertools.pairwise(edges):
             rows = push_rows(pushes, 0.5 * (a + b))
+            if self._rolling.active:
+                self._rolling.update_contacts(d)
             count = max(1, math.ceil((b - a) / self.timestep - 1e-9))
             m.opt.timestep = (b - a) / count
             if len(rows) == 0 and self.recorder is None and not self._rolling.active:
@@ -246,6 +248,8 @@ class MujocoPlant:
         self._applied = torque
         # observe under the pushes that act from t1 on, as TWIPPlant does
         self._apply_pushes(push_rows(pushes, t1))
+        if self._rolling.active:
+            self._rolling.update_contacts(d)
         self._apply_rolling_resistance()
         warmstart = d.qacc_warmstart.copy()
         mujoco.mj_forward(m, d)
@@ -456,10 +460,11 @@ class MujocoPlant:
     def _apply_rolling_resistance(self, lead: float = 0.0) -> None:
         """Set the wheels' rolling-resistance couples (see :mod:`twip.plants.mujoco.ground`).
 
-        ``lead`` in [s]: evaluate them that far ahead (half the coming substep).
+        ``lead`` in [s]: evaluate them that far ahead (half the coming substep). Which
+        wheels touch the floor is sampled once per interval of :meth:`step`.
         """
         if self._rolling.active:
-            self._rolling.apply(self.data, [bool(c) for c in self._wheel_contacts()], lead)
+            self._rolling.apply(self.data, lead)
 
     def _apply_pushes(self, rows: FloatArray) -> None:
         """Set ``data.xfrc_applied`` on the body to the wrench of the pushes ``rows``."""
