@@ -478,11 +478,13 @@ def test_kinematics_does_not_keep_earlier_gains() -> None:
 def test_body_and_wheels_recompose_the_full_model_in_planar_motion(seed: int) -> None:
     """With the full model's ground forces, (14) and the body's (6) reproduce its accelerations.
 
-    In planar motion (θ̇_r = θ̇_l, no motor friction) the interaction forces follow from the
-    wheels (14a–b) with z̈_j = 0 and s̈_j = Rθ̈_j; then (6a), (6b), (6d) at the actual φ
-    must hold for the body accelerations implied by (4b–c).
+    In planar motion (θ̇_r = θ̇_l, no motor friction, no rolling resistance: the paper's
+    (14c) has neither) the interaction forces follow from the wheels (14a–b) with
+    z̈_j = 0 and s̈_j = Rθ̈_j; then (6a), (6b), (6d) at the actual φ must hold for the
+    body accelerations implied by (4b–c).
     """
-    p = PARAMS.replace(motor_viscous_friction=0.0)
+    p = PARAMS.replace(motor_viscous_friction=0.0, rolling_resistance_viscous=0.0,
+                       rolling_resistance_coefficient=0.0)
     model = TWIPModel(p)
     rng = np.random.default_rng(200 + seed)
     phi, dphi, rate = rng.uniform(-0.6, 0.6), rng.uniform(-2.0, 2.0), rng.uniform(-20.0, 20.0)
