@@ -14,7 +14,10 @@ from twip import ConfigError, ParameterError, RobotParams, TwipError
 
 FIELDS = [field.name for field in dataclasses.fields(RobotParams)]
 #: Fields that accept zero (gravity off, frictionless motors).
-NONNEGATIVE = {"gravity", "motor_viscous_friction"}
+NONNEGATIVE = {
+    "gravity", "motor_viscous_friction", "rolling_resistance_viscous",
+    "rolling_resistance_coefficient",
+}
 #: Fields of either sign (the CoM pitch offset, an angle in (-pi/2, pi/2)).
 SIGNED = {"com_pitch_offset"}
 POSITIVE = [name for name in FIELDS if name not in NONNEGATIVE | SIGNED]

@@ -466,7 +466,11 @@ _STATION_KEEPING = Scenario(
         "inclusive (6 pushes; 'until t = 12 s' read as including 12 s), each forward or "
         "backward at random and offset sideways uniformly within +-0.03 m (a yaw "
         "disturbance), seeded; then a constant 25 N forward push at the top of the body "
-        "from 14 s to 18 s; 20 s in all."
+        "from 14 s to 18 s; 20 s in all. Station keeping holds its station: the position "
+        "reference is absolute (the position term of (19) is zero by construction with "
+        "a relative one, and the robot rolls away under the 25 N push), and the "
+        "controller adds the feedforward that cancels the motor friction and the rolling "
+        "resistance, known robot parameters (twip.friction_compensation)."
     ),
     duration=20.0,
     initial_pitch=0.1,
@@ -480,6 +484,9 @@ _STATION_KEEPING = Scenario(
         ),
         PushSpec(times=(14.0,), force=25.0, duration=4.0, direction="forward"),
     ),
+    controller_settings={
+        "dmd-mpc": {"position_reference": "absolute", "friction_feedforward": True},
+    },
 )
 
 _VELOCITY_TRACKING = Scenario(
@@ -489,7 +496,9 @@ _VELOCITY_TRACKING = Scenario(
         "until 8 s and ramped to zero by 9 s; from 11 s a constant -0.5 m/s to the end "
         "with a triangular yaw-rate reference from 0 at 11 s to a peak of 0.5 rad/s at "
         "15 s and back to 0 at 19 s (the amplitude is not in the paper); motor viscous "
-        "friction 0.05 N m s/rad in the plant; 20 s."
+        "friction 0.05 N m s/rad and the rolling resistance (reacted by the ground, so "
+        "the body leans into the motion at constant speed: 0.94 deg at 1.4 m/s) in the "
+        "plant; 20 s."
     ),
     duration=20.0,
     reference=ReferenceSpec(
@@ -530,10 +539,41 @@ _PATH_FOLLOWING_FEEDBACK = Scenario(
     ),
 )
 
+#: Slope of the ``incline`` scenario in [rad] (5°).
+INCLINE_SLOPE: float = math.radians(5.0)
+
+_INCLINE = Scenario(
+    name="incline",
+    description=(
+        "Section IV-A's claim that resisting a constant push means operating on an "
+        "inclined plane (not a figure of the paper): on a 5 deg slope rising along +x, "
+        "released at rest upright in the world (phi = 5 deg from the plane's normal), "
+        "climb at 0.5 m/s (ramps of 1 s from 1 s and 6 s), stop and hold from 7 s to "
+        "11 s, descend at -0.5 m/s from 12 s, stop at 17 s; 20 s. The controller's "
+        "model is flat: the slope acts on it as a constant push. Absolute position "
+        "reference and friction feedforward, as in station-keeping. State in the "
+        "plane's coordinates (x along the slope)."
+    ),
+    duration=20.0,
+    initial_pitch=INCLINE_SLOPE,
+    reference=ReferenceSpec(
+        kind="command",
+        forward_velocity=Profile(
+            (0.0, 1.0, 2.0, 6.0, 7.0, 11.0, 12.0, 16.0, 17.0),
+            (0.0, 0.0, 0.5, 0.5, 0.0, 0.0, -0.5, -0.5, 0.0),
+        ),
+    ),
+    controller_settings={
+        "dmd-mpc": {"position_reference": "absolute", "friction_feedforward": True},
+    },
+    plant_settings={"builtin": {"incline": INCLINE_SLOPE}, "mujoco": {"incline": INCLINE_SLOPE}},
+)
+
 #: The built-in scenarios by name.
 SCENARIOS: dict[str, Scenario] = {
     s.name: s
-    for s in (_STATION_KEEPING, _VELOCITY_TRACKING, _PATH_FOLLOWING, _PATH_FOLLOWING_FEEDBACK)
+    for s in (_STATION_KEEPING, _VELOCITY_TRACKING, _PATH_FOLLOWING, _PATH_FOLLOWING_FEEDBACK,
+              _INCLINE)
 }
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -67,6 +68,15 @@ class MPCConfig(ConfigRecord):
             ``None`` (the default) takes the one the solver solves.
         strict: Raise :class:`~twip.exceptions.SolverError` when a QP fails instead of
             falling back.
+        friction_feedforward: Add to the planned torques the feedforward that cancels
+            the motors' viscous friction and the rolling resistance on the wheels, from
+            the robot's parameters (not in the paper; see
+            :mod:`twip.friction_compensation`).
+        load_split: ``"free"`` (the paper: v_r − v_l is a QP variable, and the two
+            friction cones reduce to one on their sum) or ``"centripetal"``: fixed each
+            tick from the roll-moment balance at the measured speed and yaw rate, so
+            that each wheel's cone is imposed on its own normal force (not in the
+            paper; see :mod:`twip.mpc.load_split`).
     """
 
     horizon: int = 6
@@ -90,6 +100,8 @@ class MPCConfig(ConfigRecord):
     solver: str = "daqp"
     formulation: str | None = None
     strict: bool = False
+    friction_feedforward: bool = False
+    load_split: str = "free"
 
     TABLE = CONTROLLER_TABLE
 
@@ -116,6 +128,35 @@ class MPCConfig(ConfigRecord):
                 raise ParameterError(name, getattr(self, name), "true or false")
         if not isinstance(self.solver, str):
             raise ParameterError("solver", self.solver, "a solver name")
+        check_added_settings(self)
+
+
+class UncoupledKinematicsWarning(UserWarning):
+    """A config drops (22i–j): the robot falls on the paper's own scenarios."""
+
+
+#: The warning's text (docs/fidelity.md gives the measurement).
+UNCOUPLED_WARNING: str = (
+    "couple_body_wheels=False drops the kinematics (22i-j) that tie the body's horizontal "
+    "position to the wheels. The paper says they may be dropped; they may not: the body's "
+    "horizontal force becomes free, the plan stops predicting the wheels' motion, and the "
+    "robot falls (station-keeping on the built-in plant: at 4.4-4.6 s). Keep "
+    "couple_body_wheels=True."
+)
+
+
+def check_added_settings(config: MPCConfig) -> None:
+    """Validate the settings beyond the paper (friction feedforward); warn on risky ones.
+
+    Warns:
+        UncoupledKinematicsWarning: When ``couple_body_wheels`` is False.
+    """
+    if config.couple_body_wheels is False:
+        warnings.warn(UNCOUPLED_WARNING, UncoupledKinematicsWarning, stacklevel=4)
+    if not isinstance(config.friction_feedforward, bool):
+        raise ParameterError("friction_feedforward", config.friction_feedforward, "true or false")
+    if config.load_split not in ("free", "centripetal"):
+        raise ParameterError("load_split", config.load_split, "one of free, centripetal")
 
 
 
