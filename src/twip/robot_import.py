@@ -782,6 +782,23 @@ def import_robot(
         float(model.dof_damping[model.jnt_dofadr[wheel_info[w]["joint"]]]) for w in (right, left)
     ]
     sources["motor_viscous_friction"] = "damping of the wheel joints (mean)"
+    # rolling resistance: a model file has no viscous part; MuJoCo's rolling friction (the
+    # third friction coefficient of a condim-6 contact, a length) is a Coulomb couple
+    # mu_roll * n about the axle, i.e. C_rr = mu_roll / R
+    rolling = [float(model.geom_friction[g, 2]) for g in geoms if int(model.geom_condim[g]) >= 6]
+    defaults = RobotParams()
+    rolling_coefficient = defaults.rolling_resistance_coefficient
+    if rolling and max(rolling) > 0.0:
+        rolling_coefficient = max(rolling) / float(wheel_radius)
+        sources["rolling_resistance_coefficient"] = (
+            "rolling friction of the wheels' condim-6 geoms / wheel radius")
+    else:
+        sources["rolling_resistance_coefficient"] = (
+            f"not in the model file: twip's default {rolling_coefficient:g} (edit robot.toml)")
+    sources["rolling_resistance_viscous"] = (
+        "not in the model file: 0 (edit robot.toml to add a viscous rolling resistance)")
+    sources["rolling_resistance_speed"] = (
+        f"not in the model file: twip's default {defaults.rolling_resistance_speed:g} m/s")
     # limits
     urdf = _urdf_limits(path, (right, left))
     if max_torque is None:
@@ -837,6 +854,9 @@ def import_robot(
         wheel_radius=float(wheel_radius),
         gravity=gravity,
         motor_viscous_friction=float(np.mean(damping)),
+        rolling_resistance_viscous=0.0,
+        rolling_resistance_coefficient=float(rolling_coefficient),
+        rolling_resistance_speed=defaults.rolling_resistance_speed,
         friction_coefficient=float(friction_coefficient),
         max_torque=float(max_torque),
         max_motor_speed=float(max_motor_speed),

@@ -37,6 +37,7 @@ from twip.adapter import RobotAdapter
 from twip.exceptions import ParameterError
 from twip.model import STATE_SIZE, State
 from twip.params import RobotParams
+from twip.plants.mujoco.ground import RollingResistance
 from twip.plants.mujoco.model import (
     _UP,
     CAMERA_NAME,
@@ -84,6 +85,10 @@ class ImportedMujocoPlant(MujocoPlant):
         imported: The :class:`~twip.robot_import.ImportedRobot` of the model.
         adapter: The raw-readings adapter the plant observes through.
         added: What the plant added to the model file, in words.
+
+    Limitations: the floor is flat (no ``incline``) and the plant applies no rolling
+    resistance of its own (the twip-built :class:`~twip.plants.mujoco.MujocoPlant` does);
+    a condim-6 contact of the user's file still gives MuJoCo's own rolling friction.
     """
 
     def __init__(
@@ -164,6 +169,14 @@ class ImportedMujocoPlant(MujocoPlant):
         self._psi = 0.0
         self._applied = np.zeros(2)
         self.recorder = None
+        # a flat floor and no rolling resistance: the couples of twip.plants.mujoco.ground
+        # assume twip's own body frame (axle along its y axis), which a user's file need not
+        # have (see the class docstring)
+        self.incline = 0.0
+        self._rolling = RollingResistance(
+            self.params.replace(rolling_resistance_viscous=0.0,
+                                rolling_resistance_coefficient=0.0),
+            0.0, self._body, self._wheels, self._hinge_dof)
         if self._free_dof != 0:
             raise ParameterError("model", str(model), "a robot whose body is the first to move")
         self.static_sink = self._find_static_sink()
