@@ -1,7 +1,7 @@
 """Open-loop agreement of the MuJoCo plant with the built-in plant, by integrator and timestep.
 
 Run with ``python benchmarks/compare_plants_openloop.py`` (needs ``pip install
-"twip[mujoco]"``). From the same initial state and with the same constant torques for
+"twip-mpc[mujoco]"``). From the same initial state and with the same constant torques for
 0.5 s (stepped at 100 Hz), it prints the largest difference between
 :class:`twip.plants.mujoco.MujocoPlant` and :class:`twip.TWIPPlant` (RK45 with
 rtol = 1e-10, atol = 1e-12) in φ, θ_j, x, y and ψ, and the MuJoCo plant's wall time,

@@ -51,7 +51,7 @@ def test_differences_need_the_same_period():
 
 @pytest.fixture(scope="module")
 def comparison():
-    pytest.importorskip("twip.plants.mujoco", reason="needs MuJoCo: pip install 'twip[mujoco]'")
+    pytest.importorskip("twip.plants.mujoco", reason="needs MuJoCo: pip install 'twip-mpc[mujoco]'")
     scenario = get_scenario("station-keeping").with_overrides(duration=2.3)
     return compare_plants(scenario)
 

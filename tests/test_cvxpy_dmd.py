@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-pytest.importorskip("cvxpy", reason='cvxpy is not installed: pip install "twip[bench]"')
+pytest.importorskip("cvxpy", reason='cvxpy is not installed: pip install "twip-mpc[cvxpy]"')
 
 from twip.control import Controller
 from twip.controllers.cvxpy_dmd import (
@@ -175,5 +175,5 @@ def test_infeasible_qp_falls_back_and_strict_mode_raises():
 def test_missing_cvxpy_names_the_install(monkeypatch):
     """Without cvxpy the constructor raises SolverError naming the pip install."""
     monkeypatch.setitem(sys.modules, "cvxpy", None)
-    with pytest.raises(SolverError, match=r'pip install "twip\[bench\]"'):
+    with pytest.raises(SolverError, match=r'pip install "twip-mpc\[cvxpy\]"'):
         CvxpyDMDMPC(PARAMS)

@@ -928,7 +928,7 @@ def test_build_solver_unknown_raises_config_error() -> None:
 @pytest.mark.parametrize("name", list(solvers.SOLVERS))
 def test_missing_solver_package_raises_solver_error_naming_the_extra(monkeypatch,
                                                                     name: str) -> None:
-    """A solver whose package is missing raises SolverError naming pip install "twip[solvers]"."""
+    """A solver whose package is missing raises SolverError naming pip install "twip-mpc[solvers]"."""
     real_import = importlib.import_module
 
     def import_module(module: str, *args, **kwargs):
@@ -937,7 +937,7 @@ def test_missing_solver_package_raises_solver_error_naming_the_extra(monkeypatch
         return real_import(module, *args, **kwargs)
 
     monkeypatch.setattr(solvers.importlib, "import_module", import_module)
-    message = rf"the QP solver '{name}' is not installed: pip install \"twip\[solvers\]\""
+    message = rf"the QP solver '{name}' is not installed: pip install \"twip-mpc\[solvers\]\""
     with pytest.raises(SolverError, match=message):
         solvers.build_solver(name)
     with pytest.raises(SolverError, match=message):

@@ -27,7 +27,7 @@ from twip.scenarios import (
 )
 from twip.simulation import make_state
 
-pytest.importorskip("twip.plants.mujoco", reason="needs MuJoCo: pip install 'twip[mujoco]'")
+pytest.importorskip("twip.plants.mujoco", reason="needs MuJoCo: pip install 'twip-mpc[mujoco]'")
 
 PARAMS = RobotParams()
 TOP: float = 2.0 * PARAMS.axle_to_com  # [m]

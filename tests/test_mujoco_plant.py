@@ -33,7 +33,7 @@ from twip import (
 )
 
 mujoco_plant = pytest.importorskip(
-    "twip.plants.mujoco", reason="needs MuJoCo: pip install 'twip[mujoco]'"
+    "twip.plants.mujoco", reason="needs MuJoCo: pip install 'twip-mpc[mujoco]'"
 )
 MujocoPlant = mujoco_plant.MujocoPlant
 RenderError = mujoco_plant.RenderError
@@ -359,7 +359,7 @@ def test_missing_mujoco_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None
     """Without MuJoCo, importing the plant raises an ImportError naming the pip install."""
     monkeypatch.setitem(sys.modules, "mujoco", None)
     monkeypatch.delitem(sys.modules, "twip.plants.mujoco")
-    with pytest.raises(ImportError, match=r'pip install "twip\[mujoco\]"'):
+    with pytest.raises(ImportError, match=r'pip install "twip-mpc\[mujoco\]"'):
         importlib.import_module("twip.plants.mujoco")
 
 

@@ -23,10 +23,15 @@ from twip.paths import ArcPath
 from twip.scenarios import SCENARIOS, Scenario, get_scenario, run_scenario
 from twip.simulation import Observation, Plant, TWIPPlant, make_state
 
+#: The package's version (the one source: pyproject.toml reads it from here).
 __version__ = "0.1.0"
+#: The name of the distribution on the package index (``pip install twip-mpc``); the
+#: import package and the command are ``twip``. ``twip`` on the index is an unrelated project.
+DISTRIBUTION: str = "twip-mpc"
 
 __all__ = [
     "CONTROLLERS",
+    "DISTRIBUTION",
     "INPUT_MATRIX",
     "SCENARIOS",
     "ArcPath",

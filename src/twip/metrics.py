@@ -50,6 +50,7 @@ RECORDED_PACKAGES: tuple[str, ...] = (
     "numpy",
     "scipy",
     "mujoco",
+    "twip-mpc",  # this package, by its distribution name
 )
 
 

@@ -12,7 +12,7 @@
   yaw rate, forward velocity, torques, and the wheels' slip speed), for
   ``twip compare-plants``.
 
-matplotlib (with pillow for the GIF) is the optional extra ``twip[plots]``; the Agg
+matplotlib (with pillow for the GIF) is the optional extra ``twip-mpc[plots]``; the Agg
 backend is selected, so everything runs headless.
 """
 
@@ -63,7 +63,7 @@ def _pyplot() -> Any:
         import matplotlib
     except ImportError as exc:
         raise ImportError(
-            'twip.plots needs matplotlib: pip install "twip[plots]"'
+            'twip.plots needs matplotlib: pip install "twip-mpc[plots]"'
         ) from exc
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -94,7 +94,7 @@ def _require(module: str, extra: str) -> Any:
         return importlib.import_module(module)
     except ImportError as exc:
         raise SolverError(
-            f"the QP solver {module!r} is not installed: pip install \"twip[{extra}]\""
+            f"the QP solver {module!r} is not installed: pip install \"twip-mpc[{extra}]\""
             f" (or pip install {module})"
         ) from exc
 

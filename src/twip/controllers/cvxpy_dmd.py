@@ -26,7 +26,7 @@ solver's form); *solve* is the time the solver reports
 (``problem.solver_stats.solve_time``). The wall time of ``problem.solve()`` (the
 compilation, the solver, the interface and the unpacking) is recorded as well.
 
-cvxpy is an optional dependency: ``pip install "twip[bench]"`` (or ``pip install cvxpy``).
+cvxpy is an optional dependency: ``pip install "twip-mpc[cvxpy]"`` (or ``pip install cvxpy``).
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ def _import_cvxpy() -> Any:
     except ImportError as exc:
         raise SolverError(
             "controller 'dmd-mpc-cvxpy' needs cvxpy, which is not installed: "
-            "pip install \"twip[bench]\" (or pip install cvxpy)"
+            "pip install \"twip-mpc[cvxpy]\" (or pip install cvxpy)"
         ) from exc
 
 

@@ -79,7 +79,7 @@ try:
     import mujoco
 except ImportError as exc:  # pragma: no cover - exercised only without the extra
     raise ImportError(
-        'twip.plants.mujoco needs MuJoCo, which is not installed: pip install "twip[mujoco]"'
+        'twip.plants.mujoco needs MuJoCo, which is not installed: pip install "twip-mpc[mujoco]"'
     ) from exc
 
 from twip.disturbances import Push, breakpoints, push_rows
@@ -801,7 +801,8 @@ def save_video(path: str | Path, frames: Sequence[NDArray[np.uint8]], fps: float
     """Write ``frames`` to ``path`` at ``fps`` in [Hz] and return the path.
 
     ``.mp4`` needs imageio and imageio-ffmpeg (H.264); ``.gif`` needs Pillow (its frame
-    durations are rounded to 10 ms). Both come with ``pip install "twip[mujoco]"``.
+    durations are rounded to 10 ms). Pillow comes with ``pip install "twip-mpc[mujoco]"``,
+    the MP4 encoder with ``pip install "twip-mpc[video]"``.
 
     Raises:
         ParameterError: If there are no frames or the suffix is not .mp4 or .gif.
@@ -821,7 +822,7 @@ def save_video(path: str | Path, frames: Sequence[NDArray[np.uint8]], fps: float
             import imageio.v2 as imageio
         except ImportError as exc:
             raise ImportError(
-                'writing MP4 needs imageio and imageio-ffmpeg: pip install "twip[mujoco]"'
+                'writing MP4 needs imageio and imageio-ffmpeg: pip install "twip-mpc[video]"'
             ) from exc
         try:
             writer = imageio.get_writer(
@@ -834,7 +835,7 @@ def save_video(path: str | Path, frames: Sequence[NDArray[np.uint8]], fps: float
             )
         except Exception as exc:  # imageio raises ValueError/RuntimeError without ffmpeg
             raise ImportError(
-                f'writing MP4 needs imageio-ffmpeg ({exc}): pip install "twip[mujoco]"'
+                f'writing MP4 needs imageio-ffmpeg ({exc}): pip install "twip-mpc[video]"'
             ) from exc
         with writer:
             for frame in frames:
@@ -845,7 +846,7 @@ def save_video(path: str | Path, frames: Sequence[NDArray[np.uint8]], fps: float
     try:
         from PIL import Image
     except ImportError as exc:
-        raise ImportError('writing GIF needs Pillow: pip install "twip[mujoco]"') from exc
+        raise ImportError('writing GIF needs Pillow: pip install "twip-mpc[mujoco]"') from exc
     images = [Image.fromarray(np.asarray(frame)) for frame in frames]
     images[0].save(
         path, save_all=True, append_images=images[1:], duration=round(1000.0 / fps), loop=0
