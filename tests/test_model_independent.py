@@ -21,8 +21,9 @@ from typing import Any
 
 import numpy as np
 import pytest
-import sympy as sp
-import sympy.physics.mechanics as me
+
+sp = pytest.importorskip("sympy", reason='the symbolic derivation needs sympy: pip install "twip-mpc[symbolic]"')
+import sympy.physics.mechanics as me  # noqa: E402
 
 from twip import RobotParams, TWIPModel
 

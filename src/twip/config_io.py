@@ -69,6 +69,15 @@ def record_from_dict(cls: type[T], mapping: Mapping[str, Any], *, where: str = "
             f"{where or cls.__name__}: unknown key(s) {', '.join(unknown)}; "
             f"valid keys are: {', '.join(fields)}"
         )
+    missing = [name for name, f in fields.items() if name not in mapping
+               and f.default is dataclasses.MISSING
+               and f.default_factory is dataclasses.MISSING]
+    if missing:
+        raise ConfigError(
+            f"{where or cls.__name__}: missing key(s) {', '.join(missing)}; required keys are: "
+            + ", ".join(name for name, f in fields.items() if f.default is dataclasses.MISSING
+                        and f.default_factory is dataclasses.MISSING)
+        )
     kwargs: dict[str, Any] = {}
     for key, value in mapping.items():
         if isinstance(value, list):
@@ -80,14 +89,30 @@ def record_from_dict(cls: type[T], mapping: Mapping[str, Any], *, where: str = "
         raise ConfigError(f"{where or cls.__name__}: {exc}") from exc
 
 
+#: The file ``read_toml`` reads when given a folder (a run's output folder).
+RUN_CONFIG_FILE: str = "config.toml"
+
+
 def read_toml(path: str | Path) -> dict[str, Any]:
-    """Read a TOML file, turning I/O and syntax errors into :class:`ConfigError`."""
+    """Read a TOML file, turning I/O and syntax errors into :class:`ConfigError`.
+
+    A folder holding ``config.toml`` (a run's output folder) reads that file.
+    """
     path = Path(path)
+    if path.is_dir():
+        if not (path / RUN_CONFIG_FILE).is_file():
+            raise ConfigError(
+                f"config file {str(path)!r} is a folder without a {RUN_CONFIG_FILE}; expected "
+                f"a TOML file or a run's folder (which holds {RUN_CONFIG_FILE})"
+            )
+        path = path / RUN_CONFIG_FILE
     try:
         with path.open("rb") as handle:
             return tomllib.load(handle)
     except FileNotFoundError as exc:
         raise ConfigError(f"config file {str(path)!r} does not exist") from exc
+    except (PermissionError, IsADirectoryError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"config file {str(path)!r} cannot be read: {exc}") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config file {str(path)!r} is not valid TOML: {exc}") from exc
 

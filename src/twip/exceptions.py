@@ -42,3 +42,7 @@ class SolverError(TwipError, RuntimeError):
 
 class ScenarioError(TwipError, ValueError):
     """An unknown scenario, or a scenario definition that cannot be used."""
+
+
+class TwipWarning(UserWarning):
+    """A setting that works but is probably not what was meant (e.g. a very long horizon)."""

@@ -85,6 +85,11 @@ class PushSpec:
     lateral_offset: float = 0.0
 
     def __post_init__(self) -> None:
+        if isinstance(self.times, (str, bytes)) or not isinstance(self.times, (tuple, list)):
+            raise ParameterError(
+                "pushes.times", self.times,
+                "a list of start times in [s], e.g. times = [0.2] for one push",
+            )
         times = tuple(_check_number("pushes.times", t, minimum=0.0) for t in self.times)
         object.__setattr__(self, "times", times)
         object.__setattr__(self, "force", _check_number("pushes.force", self.force, minimum=0.0))
@@ -444,9 +449,11 @@ class Scenario:
         if SCENARIO_TABLE not in document:
             raise ConfigError(
                 f"config file {str(path)!r} has no [{SCENARIO_TABLE}] table; "
-                f"tables found: {', '.join(document) or 'none'}"
+                f"tables found: {', '.join(document) or 'none'}. Add [{SCENARIO_TABLE}] with "
+                f'name = "station-keeping" (or another built-in scenario: {", ".join(SCENARIOS)})'
+                f" to run this file's settings in that scenario"
             )
-        scenario = cls.from_dict(document[SCENARIO_TABLE])
+        scenario = cls.from_dict(inherit_builtin(document[SCENARIO_TABLE]))
         if ROBOT_TABLE in document:
             robot = document[ROBOT_TABLE]
             RobotParams.from_dict(robot)  # validate now, with the [robot] table's name
@@ -532,6 +539,37 @@ SCENARIOS: dict[str, Scenario] = {
     s.name: s
     for s in (_STATION_KEEPING, _VELOCITY_TRACKING, _PATH_FOLLOWING, _PATH_FOLLOWING_FEEDBACK)
 }
+
+
+def inherit_builtin(table: Any) -> Any:
+    """Return a ``[scenario]`` table completed from the built-in scenario it names.
+
+    A partial scenario file, ``name = "station-keeping"`` and a few keys, inherits every
+    key it leaves out from the built-in scenario of that name; sub-tables (``reference``,
+    ``robot``, ``controller_settings``, ``plant_settings``) are merged key by key, arrays
+    (``pushes``) are replaced whole (``pushes = []`` for none). A table whose name is
+    not built in is returned unchanged (it must then give every required key).
+    """
+    if not isinstance(table, Mapping) or table.get("name") not in SCENARIOS:
+        return table
+    return _merge(SCENARIOS[table["name"]].to_dict(), table)
+
+
+def inherited_keys(table: Any) -> tuple[str, ...]:
+    """Return the top-level keys a ``[scenario]`` table inherits (see :func:`inherit_builtin`)."""
+    if not isinstance(table, Mapping) or table.get("name") not in SCENARIOS:
+        return ()
+    return tuple(k for k in SCENARIOS[table["name"]].to_dict() if k not in table)
+
+
+def _merge(base: Mapping[str, Any], overlay: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in overlay.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
 
 
 def register_scenario(scenario: Scenario, *, overwrite: bool = False) -> None:

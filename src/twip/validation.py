@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from twip.exceptions import ShapeError
+from twip.exceptions import ParameterError, ShapeError
 from twip.references import check_body_reference
 
 FloatArray = NDArray[np.float64]
@@ -22,6 +23,8 @@ def as_vector(value: ArrayLike, size: int, name: str, *, finite: bool = True) ->
         name: Its name in the error message.
         finite: Also reject NaN and inf.
     """
+    if np.iscomplexobj(value):  # np.asarray(..., float64) would drop the imaginary part
+        raise ShapeError(f"{name} = {value!r} is complex; expected real numbers")
     try:
         array = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
@@ -39,8 +42,48 @@ def controller_inputs(q: ArrayLike, dq: ArrayLike, x_ref: ArrayLike, yaw: float 
     q = as_vector(q, 3, "q = [phi, theta_r, theta_l]")
     dq = as_vector(dq, 3, "dq = [dphi, dtheta_r, dtheta_l]")
     x_ref = check_body_reference(x_ref, horizon)
-    if yaw is not None:
-        yaw = float(yaw)
-        if not math.isfinite(yaw):
-            raise ShapeError(f"yaw = {yaw!r} is not finite")
+    yaw = as_yaw(yaw)
+    if yaw is not None and not math.isfinite(yaw):
+        raise ShapeError(f"yaw = {yaw!r} is not finite")
     return q, dq, x_ref, yaw
+
+
+def as_yaw(yaw: object) -> float | None:
+    """Return the measured yaw ψ in [rad] as a float (None stays None), or raise ShapeError.
+
+    NaN and inf pass (a controller may hold its last plan on them); a string, a complex
+    number or an array is refused.
+    """
+    if yaw is None:
+        return None
+    if isinstance(yaw, (bool, str, bytes, complex)) or np.iscomplexobj(yaw):
+        raise ShapeError(f"yaw = {yaw!r} is not a real number; expected the yaw in [rad]")
+    try:
+        return float(yaw)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ShapeError(f"yaw = {yaw!r} is not a real number; expected the yaw in [rad]") from None
+
+
+def check_control_inputs(observation: Any, reference: Any) -> None:
+    """Check the arguments of ``Controller.control(observation, reference)``.
+
+    Args:
+        observation: A :class:`twip.simulation.Observation`: its ``time`` in [s] must be
+            a finite real number.
+        reference: A reference generator: anything with ``body_reference(times, state)``
+            (:class:`twip.references.CommandReference`, a path follower, ...).
+
+    Raises:
+        ParameterError: If the reference has no ``body_reference`` or the time is not a
+            finite real number.
+    """
+    if not callable(getattr(reference, "body_reference", None)):
+        raise ParameterError(
+            "reference", reference,
+            "a reference generator with body_reference(times, state), e.g. "
+            "twip.references.CommandReference(com_height=params.axle_to_com)",
+        )
+    time = getattr(observation, "time", None)
+    if (isinstance(time, (bool, str, bytes)) or not isinstance(time, (int, float, np.number))
+            or np.iscomplexobj(time) or not math.isfinite(float(time))):
+        raise ParameterError("observation.time", time, "a finite time in [s]")

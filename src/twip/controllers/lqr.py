@@ -53,6 +53,7 @@ from twip.model import DQ_SLICE, Q_SLICE, TWIPModel
 from twip.params import RobotParams
 from twip.references import Body, ReferenceGenerator
 from twip.simulation import Observation
+from twip.validation import check_control_inputs
 
 FloatArray = NDArray[np.float64]
 
@@ -227,6 +228,7 @@ class LQRController:
             observation: Current plant observation.
             reference: Body reference; only its row at ``observation.time`` is used.
         """
+        check_control_inputs(observation, reference)
         start = time.perf_counter()
         z = self.reduced_state(observation)
         row = reference.body_reference(np.array([observation.time]), observation.state)[0]

@@ -66,7 +66,7 @@ from twip.params import RobotParams
 from twip.references import BODY_STATE_SIZE, Body, ReferenceGenerator
 from twip.simulation import Observation
 from twip.solvers import SOLVERS, QPResult, build_solver
-from twip.validation import controller_inputs
+from twip.validation import check_control_inputs, controller_inputs
 
 FloatArray = NDArray[np.float64]
 
@@ -680,6 +680,7 @@ class WholeBodyMPC:
 
     def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
         """Controller protocol: sample the reference over the horizon and :meth:`step`."""
+        check_control_inputs(observation, reference)
         times = np.add(observation.time, self._elapsed, dtype=np.float64)
         x_ref = reference.body_reference(times, observation.state)
         return self.step(observation.q, observation.dq, x_ref, yaw=observation.psi)

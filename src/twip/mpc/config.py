@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
+import numbers
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
 from twip.config_io import ConfigRecord
-from twip.exceptions import ParameterError
+from twip.exceptions import ParameterError, TwipWarning
 
 #: TOML table that holds the controller settings in a configuration file.
 CONTROLLER_TABLE: str = "controller"
@@ -139,9 +141,11 @@ def check_horizon_settings(record: Any) -> None:
     Raises:
         ParameterError: Naming the first invalid field.
     """
-    if isinstance(record.horizon, bool) or not isinstance(record.horizon, int) or (
+    if isinstance(record.horizon, bool) or not isinstance(record.horizon, numbers.Integral) or (
             record.horizon < 2):
         raise ParameterError("horizon", record.horizon, "an integer N >= 2 (states k = 1..N)")
+    object.__setattr__(record, "horizon", int(record.horizon))  # e.g. numpy.int64(6) -> 6
+    warn_long_horizon(record.horizon)
     for name in ("sampling_period", "control_period", "torque_weight"):
         _number(record, name)
     for name in ("pitch_gain_p", "pitch_gain_d"):
@@ -173,4 +177,20 @@ def check_horizon_settings(record: Any) -> None:
         raise ParameterError(
             "sampling_period", record.sampling_period,
             f"at least the control period ({record.control_period} s)",
+        )
+
+
+#: Horizons N above this draw a :class:`~twip.exceptions.TwipWarning`: the QP's size grows
+#: with N (the dense solvers' time about as N³), so N = 1000 takes about a minute a tick.
+HORIZON_WARNING: int = 100
+
+
+def warn_long_horizon(horizon: int) -> None:
+    """Warn (:class:`~twip.exceptions.TwipWarning`) when ``horizon`` exceeds HORIZON_WARNING."""
+    if horizon > HORIZON_WARNING:
+        warnings.warn(
+            f"horizon = {horizon}: a QP of {3 * (horizon - 1)} condensed variables a tick "
+            f"(the default N = 6 has 15); above N = {HORIZON_WARNING} a tick takes seconds to "
+            f"minutes instead of microseconds. Keep N = 1 + T/dt for a look-ahead T.",
+            TwipWarning, stacklevel=4,
         )

@@ -34,7 +34,7 @@ from twip.params import RobotParams
 from twip.references import Body, ReferenceGenerator, check_body_reference
 from twip.simulation import Observation
 from twip.solvers import QPResult, build_solver, solver_formulation
-from twip.validation import as_vector
+from twip.validation import as_vector, as_yaw, check_control_inputs
 
 FloatArray = NDArray[np.float64]
 
@@ -210,8 +210,7 @@ class DMDMPC:
         if not (isinstance(x_ref, np.ndarray) and x_ref.dtype == np.float64
                 and x_ref.shape == (self.config.horizon, 8)):
             x_ref = check_body_reference(x_ref, self.config.horizon)
-        if yaw is not None:
-            yaw = float(yaw)
+        yaw = as_yaw(yaw)
         tick = self._tick(q, dq, x_ref, yaw)
         if tick.phi_c != tick.phi_c:  # NaN: fill_tick found a NaN or inf in the inputs
             for value, name in ((q, "q"), (dq, "dq"), (x_ref, "x_ref"), (yaw, "yaw")):
@@ -270,6 +269,7 @@ class DMDMPC:
 
     def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
         """Controller protocol: sample the reference over the horizon and :meth:`step`."""
+        check_control_inputs(observation, reference)
         times = np.asarray(observation.time + self._elapsed, dtype=np.float64)
         x_ref = reference.body_reference(times, observation.state)
         return self.step(observation.q, observation.dq, x_ref, yaw=observation.psi)
