@@ -22,10 +22,12 @@ from typing import Any
 import numpy as np
 import pytest
 
-sp = pytest.importorskip("sympy", reason='the symbolic derivation needs sympy: pip install "twip-mpc[symbolic]"')
-import sympy.physics.mechanics as me  # noqa: E402
-
 from twip import RobotParams, TWIPModel
+
+sp = pytest.importorskip(
+    "sympy", reason='the symbolic derivation needs sympy: pip install "twip-mpc[symbolic]"'
+)
+import sympy.physics.mechanics as me  # noqa: E402
 
 #: Relative tolerance of the agreement between the model and the derivation.
 RELATIVE_TOLERANCE: float = 1e-9

@@ -50,13 +50,41 @@ def machine_description() -> dict[str, Any]:
             versions[package] = metadata.version(package)
         except metadata.PackageNotFoundError:
             continue
+    if not importable("cvxpy"):
+        versions.pop("cvxpy", None)  # installed but broken: its baselines were not run
     return {
         "platform": platform.platform(),
         "cpu": cpu,
         "cores": os.cpu_count(),
         "python": platform.python_version(),
         "versions": versions,
+        "blas_pinned": importable("threadpoolctl"),
+        "cvxpy": importable("cvxpy"),
     }
+
+
+def importable(module: str) -> bool:
+    """Return whether ``module`` can be imported (what a report may claim was used)."""
+    try:
+        __import__(module)
+    except ImportError:
+        return False
+    return True
+
+
+def blas_note(machine: dict[str, Any]) -> str:
+    """Return the report's sentence on BLAS threads: pinned only when it really was."""
+    if machine.get("blas_pinned", False):
+        return "BLAS pinned to 1 thread (threadpoolctl)"
+    return ('BLAS not pinned (threadpoolctl missing: pip install "twip-mpc[bench]"), '
+            "timings may vary with the BLAS's threads")
+
+
+def progress_bar(total: int, desc: str) -> Any:
+    """Return a tqdm bar on stderr (drawn only on a terminal) for ``total`` steps."""
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, unit="case", disable=None, leave=False)
 
 
 @contextmanager
@@ -205,13 +233,15 @@ def bench_step_time(recording: RecordedLoop | None = None, repeats: int = 3,
     recording = recording or record_closed_loop()
     default = MPCConfig()
     entries: list[dict[str, Any]] = []
-    with single_thread_blas(), warnings.catch_warnings():
+    bar = progress_bar(1 + len(configurations) + len(extra), "step-time")
+    with single_thread_blas(), warnings.catch_warnings(), bar:
         warnings.simplefilter("ignore", RuntimeWarning)
         reference = DMDMPC(config=default.replace(solver="clarabel"))
         exact = np.array([
             reference.step(recording.q[i], recording.dq[i], recording.x_ref[i], recording.yaw[i])
             for i in range(len(recording))
         ])
+        bar.update()
         for formulation, solver in configurations:
             controller = DMDMPC(config=default.replace(solver=solver, formulation=formulation))
 
@@ -231,6 +261,7 @@ def bench_step_time(recording: RecordedLoop | None = None, repeats: int = 3,
                 "default": solver == default.solver and formulation == (
                     default.formulation or "condensed"),
             })
+            bar.update()
         for name, factory, same_qp, *limit in extra:
             controller = factory()
             count = min(len(recording), limit[0]) if limit else len(recording)
@@ -253,6 +284,7 @@ def bench_step_time(recording: RecordedLoop | None = None, repeats: int = 3,
                                      if same_qp else None),
                 "default": False,
             })
+            bar.update()
     return {"benchmark": "step-time", "machine": machine_description(),
             "ticks": len(recording), "repeats": repeats, "entries": entries}
 
@@ -276,7 +308,8 @@ def markdown_table(report: dict[str, Any]) -> str:
     lines.append("")
     lines.append(f"Machine: {m['cpu']}, {m['cores']} cores, {m['platform']}, Python {m['python']}; "
                  + ", ".join(f"{k} {v}" for k, v in m["versions"].items()) + ".")
-    lines.append(f"{report['ticks']} ticks × {report['repeats']} replays; BLAS pinned to 1 thread.")
+    lines.append(f"{report['ticks']} ticks × {report['repeats']} replays; {blas_note(m)}."
+                 + ("" if m.get("cvxpy", False) else " cvxpy not installed: no cvxpy baselines."))
     return "\n".join(lines)
 
 
@@ -354,9 +387,11 @@ def bench_realtime(scenarios: Sequence[str] | None = None, controller: str | Non
 
     names = list(scenarios or SCENARIOS)
     entries = []
-    with single_thread_blas(), warnings.catch_warnings():
+    bar = progress_bar(len(names) * len(methods), "realtime")
+    with single_thread_blas(), warnings.catch_warnings(), bar:
         warnings.simplefilter("ignore", RuntimeWarning)
         for name, method in ((n, m) for n in names for m in methods):
+            bar.update()
             scenario = SCENARIOS[name].replace(plant="builtin",
                                                plant_settings={"builtin": {"method": method}})
             if controller is not None:
@@ -390,7 +425,8 @@ def realtime_table(report: dict[str, Any]) -> str:
                      f"| {e['wall_time_s']:.2f} | {e['real_time_factor']:.1f} "
                      f"| {e['step_median_us']:.0f} |")
     m = report["machine"]
-    lines += ["", f"Machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}."]
+    lines += ["", f"Machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}; "
+                  f"{blas_note(m)}."]
     return "\n".join(lines)
 
 
@@ -402,13 +438,20 @@ def main_realtime(out: str | Path = "runs/bench") -> dict[str, Any]:
     return report
 
 
-def main_push_envelope(out: str | Path = "runs/bench", *, plot: bool = True) -> dict[str, Any]:
-    """Run the push-envelope sweep, print its table, write JSON, markdown and the plot."""
+def main_push_envelope(out: str | Path = "runs/bench", *, plot: bool = True,
+                       plant: str = "builtin") -> dict[str, Any]:
+    """Run the push-envelope sweep, print its table, write JSON, markdown and the plot.
+
+    Args:
+        out: Output folder.
+        plot: Also draw ``push-envelope.png``.
+        plant: Plant name (``"builtin"`` or ``"mujoco"``).
+    """
     from twip.envelope import markdown_table as envelope_table
     from twip.envelope import push_envelope
 
     with single_thread_blas():
-        report = push_envelope()
+        report = push_envelope(plant=plant)
     report["machine"] = machine_description()
     folder = write_report(report, out, "push-envelope", envelope_table)
     if plot:

@@ -19,15 +19,24 @@ renders the run offscreen into an MP4 or GIF. ``twip compare-plants`` runs the s
 controller on the built-in and the MuJoCo plants and writes an overlay figure and
 the largest differences (see :mod:`twip.compare`). Errors in the arguments or the
 configuration print the usage line and one error line and exit with status 2.
+
+Exit status: 0 on success; 1 when an output could not be written (the video); 2 on an
+error in the arguments or the configuration (checked before the simulation starts,
+including the ``--out`` folder); 3 when the robot fell and ``--fail-on-fall`` was given;
+141 when the reader of the output went away (``twip list | head``). ``twip`` without a
+command prints this help.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
+import os
 import sys
 import textwrap
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TextIO
@@ -55,6 +64,13 @@ VIDEO_FPS: float = 25.0
 VIDEO_SIZE: tuple[int, int] = (480, 360)
 #: Video file suffixes ``--video`` writes.
 VIDEO_SUFFIXES: tuple[str, ...] = (".mp4", ".gif")
+#: Longest simulated duration ``twip run`` accepts in [s]: the log holds one row per
+#: control tick in memory (about 0.3 kB a row: 360 000 rows, about 100 MB, at 100 Hz).
+MAX_DURATION: float = 3600.0
+#: Exit status of ``twip run --fail-on-fall`` when the robot fell.
+EXIT_FELL: int = 3
+#: Exit status when the reader of the output went away (128 + SIGPIPE, as a shell reports).
+EXIT_BROKEN_PIPE: int = 141
 
 
 def solver_names() -> tuple[str, ...]:
@@ -116,6 +132,7 @@ def build_parsers() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argumen
         prog="twip",
         description="Simulate the two-wheeled inverted pendulum experiments of Shen & Hong.",
     )
+    parser.add_argument("--version", action="version", version=version_text())
     commands = parser.add_subparsers(dest="command", metavar="COMMAND")
     commands.required = True
     listing = commands.add_parser("list", help="list the scenarios, one line each")
@@ -148,6 +165,10 @@ def build_parsers() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argumen
     run.add_argument("--video-size", metavar="WxH", default="{}x{}".format(*VIDEO_SIZE),
                      help="video frame size in pixels (default {}x{})".format(*VIDEO_SIZE))
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--fail-on-fall", action="store_true",
+                     help=f"exit with status {EXIT_FELL} when the robot fell (default: 0)")
+    run.add_argument("--overwrite", action="store_true",
+                     help="write into an existing, non-empty --out folder")
     compare = commands.add_parser(
         "compare-plants",
         help="run a scenario on the built-in and the MuJoCo plants and compare them",
@@ -171,19 +192,55 @@ def build_parsers() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argumen
                          help="simulated duration in s")
     compare.add_argument("--no-plots", action="store_true", help="write no figure")
     compare.add_argument("--quiet", action="store_true", help="no progress bar")
+    compare.add_argument("--overwrite", action="store_true",
+                         help="write into an existing, non-empty --out folder")
     bench = commands.add_parser(
         "bench", help="benchmarks: step time, push envelope, real-time factor",
-        description="Run a benchmark; results are printed and saved as JSON and markdown.",
+        description="Run a benchmark; results are printed and saved as JSON and markdown "
+                    "(and a figure for push-envelope) in a new folder per run.",
+        epilog=bench_epilog(), formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     bench.add_argument("benchmark", choices=BENCHMARKS, metavar="BENCHMARK",
                        help=f"one of {', '.join(BENCHMARKS)}")
-    bench.add_argument("--out", metavar="DIR", type=Path, default=Path("runs/bench"),
-                       help="output directory (default runs/bench)")
+    bench.add_argument("--out", metavar="DIR", type=Path, default=None,
+                       help="output directory (default runs/bench/<benchmark>-<timestamp>/)")
+    bench.add_argument("--plant", metavar="NAME", default=None,
+                       help=f"push-envelope only: the plant ({', '.join(sorted(PLANTS))}; "
+                            "default builtin)")
+    bench.add_argument("--overwrite", action="store_true",
+                       help="write into an existing, non-empty --out folder")
     return parser, {"list": listing, "run": run, "compare-plants": compare, "bench": bench}
 
 
 #: The benchmarks of ``twip bench``.
 BENCHMARKS: tuple[str, ...] = ("step-time", "push-envelope", "realtime")
+
+#: What each benchmark measures and how long it takes (``twip bench --help``).
+BENCH_HELP: dict[str, str] = {
+    "step-time": "controller step time (build, solve, total; median and p99) of every "
+                 "controller, formulation and QP solver on a recorded 10 s closed loop, "
+                 "1000 ticks x 3 replays, and the torque error against a tight Clarabel "
+                 "solve. About 1 min on 2 cores (cvxpy baselines included when installed).",
+    "push-envelope": "largest 100 ms push at the top of the body (40-300 N, forward, "
+                     "backward, off-centre) each controller survives from rest, and the "
+                     "recovery time from 120 N. About 30 s on 2 cores on the built-in "
+                     "plant, a few minutes with --plant mujoco.",
+    "realtime": "wall time and real-time factor of each 20 s scenario with the DMD-MPC, "
+                "solve_ivp RK45 against the compiled integrator. About 15 s.",
+}
+
+
+def bench_epilog() -> str:
+    """Return the ``twip bench --help`` text that says what each benchmark does."""
+    lines = ["benchmarks:"]
+    for name in BENCHMARKS:
+        text = BENCH_HELP.get(name, "")
+        lines.append(f"  {name}")
+        lines += textwrap.wrap(text, width=76, initial_indent="      ",
+                               subsequent_indent="      ")
+    lines.append("")
+    lines.append("The machine's CPU, core count and package versions are recorded in the JSON.")
+    return "\n".join(lines)
 
 
 def command_bench(args: argparse.Namespace) -> int:
@@ -195,6 +252,23 @@ def command_bench(args: argparse.Namespace) -> int:
         "push-envelope": bench.main_push_envelope,
         "realtime": bench.main_realtime,
     }
+    plant = getattr(args, "plant", None)
+    if plant is not None:
+        if args.benchmark != "push-envelope":
+            raise ConfigError(f"--plant {plant!r} applies to push-envelope only, "
+                              f"not to {args.benchmark}")
+        if plant not in PLANTS:
+            raise ConfigError(
+                f"unknown plant {plant!r}; valid choices are: {', '.join(sorted(PLANTS))}")
+        if plant == "mujoco":
+            build_scenario_plant(get_scenario("station-keeping").replace(plant="mujoco"))
+        runners["push-envelope"] = functools.partial(bench.main_push_envelope, plant=plant)
+    if args.out is not None:
+        out_dir = prepare_out_dir(args.out, overwrite=getattr(args, "overwrite", False))
+    else:
+        suffix = "" if plant in (None, "builtin") else f"-{plant}"
+        out_dir = unique_run_dir(Path("runs") / "bench", f"{args.benchmark}{suffix}")
+    args.out = out_dir
     runners[args.benchmark](args.out)
     print(f"outputs in {args.out}")
     return 0
@@ -221,6 +295,7 @@ def resolve_scenario(args: argparse.Namespace) -> Scenario:
         )
     if args.config is not None:
         scenario = Scenario.from_toml(args.config)
+        note_inherited(args.config, sys.stderr)
     elif args.scenario is not None:
         scenario = get_scenario(args.scenario)
     else:
@@ -241,9 +316,123 @@ def resolve_scenario(args: argparse.Namespace) -> Scenario:
     )
 
 
+def note_inherited(path: Path, err: TextIO) -> None:
+    """Say which keys a partial scenario file takes from the built-in scenario it names."""
+    from twip.config_io import read_toml
+    from twip.scenarios import SCENARIO_TABLE, inherited_keys
+
+    table = read_toml(path).get(SCENARIO_TABLE)
+    keys = inherited_keys(table)
+    if keys:
+        err.write(f"twip: {path}: keys not in the file are those of the built-in scenario "
+                  f"{table['name']!r}: {', '.join(keys)}\n")
+
+
 def _default_out(scenario: Scenario, prefix: str = "") -> Path:
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    return Path("runs") / f"{prefix}{scenario.name}-{stamp}"
+    return unique_run_dir(Path("runs"), f"{prefix}{scenario.name}")
+
+
+def version_text() -> str:
+    """Return the ``twip --version`` line: version, distribution name, Python."""
+    from twip import DISTRIBUTION, __version__
+
+    return f"twip {__version__} (distribution {DISTRIBUTION}, Python {sys.version.split()[0]})"
+
+
+def unique_run_dir(parent: Path, name: str, stamp: str | None = None) -> Path:
+    """Create and return a new folder ``parent/name-<timestamp>[-n]``.
+
+    Creating the folder claims it (``mkdir`` fails if it exists), so two runs started
+    in the same second, even by two processes, get two folders: ``-2``, ``-3``, ... are
+    appended as needed.
+
+    Args:
+        parent: Folder to create it in (created if missing).
+        name: Stem, e.g. the scenario's name.
+        stamp: Time stamp; default the local time as ``YYYYmmdd-HHMMSS``.
+
+    Raises:
+        ConfigError: If ``parent`` cannot be created or written.
+    """
+    stamp = stamp if stamp is not None else time.strftime("%Y%m%d-%H%M%S")
+    check_writable_parent(parent)
+    for n in range(1, 10_000):
+        folder = parent / (f"{name}-{stamp}" if n == 1 else f"{name}-{stamp}-{n}")
+        try:
+            folder.mkdir(parents=True)
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise ConfigError(f"cannot create the output folder {str(folder)!r}: {exc}") from exc
+        return folder
+    raise ConfigError(f"no free folder name {name}-{stamp}-n in {str(parent)!r}")
+
+
+def check_writable_parent(path: Path) -> None:
+    """Raise ConfigError unless ``path`` is, or can be made, a writable folder."""
+    for ancestor in (path, *path.parents):
+        if ancestor.exists():
+            if not ancestor.is_dir():
+                raise ConfigError(
+                    f"cannot write under {str(path)!r}: {str(ancestor)!r} is a file, not a folder"
+                )
+            if not os.access(ancestor, os.W_OK | os.X_OK):
+                raise ConfigError(
+                    f"cannot write under {str(path)!r}: {str(ancestor)!r} is not writable; "
+                    "choose another --out"
+                )
+            return
+
+
+def prepare_out_dir(path: Path, *, overwrite: bool = False) -> Path:
+    """Check and create the ``--out`` folder BEFORE the simulation; return it.
+
+    Refused: a path that is an existing file, a path under a file, a place that is not
+    writable, and an existing non-empty folder (another run's outputs) unless
+    ``overwrite``.
+
+    Raises:
+        ConfigError: Saying which of these it is and what to do.
+    """
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"--out {str(path)!r} is an existing file; expected a folder")
+    if path.is_dir() and any(path.iterdir()) and not overwrite:
+        raise ConfigError(
+            f"--out {str(path)!r} is a folder that is not empty (another run's outputs?); "
+            "choose a new folder, or add --overwrite"
+        )
+    check_writable_parent(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out {str(path)!r} cannot be created: {exc}") from exc
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise ConfigError(f"--out {str(path)!r} is not writable; choose another --out")
+    return path
+
+
+def check_run_length(scenario: Scenario, control_period: float) -> None:
+    """Refuse runs longer than MAX_DURATION or shorter than one control tick.
+
+    Args:
+        scenario: The scenario (its ``duration`` in [s]).
+        control_period: The controller's period in [s].
+
+    Raises:
+        ConfigError: Naming the duration, the bound and the fix.
+    """
+    if scenario.duration > MAX_DURATION:
+        raise ConfigError(
+            f"duration {scenario.duration:g} s exceeds the longest run, {MAX_DURATION:g} s "
+            f"(the log holds every tick in memory: {scenario.duration / control_period:.3g} "
+            "rows); run shorter pieces"
+        )
+    if scenario.duration < control_period:
+        raise ConfigError(
+            f"duration {scenario.duration:g} s is shorter than one control tick "
+            f"(control_period = {control_period:g} s): the run would have no tick; give "
+            f"--duration >= {control_period:g} or a shorter control_period"
+        )
 
 
 def resolve_video(args: argparse.Namespace, scenario: Scenario) -> tuple[Path, float, int, int]:
@@ -386,7 +575,11 @@ def command_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     scenario = resolve_scenario(args)
     video = resolve_video(args, scenario) if args.video is not None else None
     controller = scenario.build_controller()  # unknown settings fail before the run
+    check_run_length(scenario, float(controller.control_period))
     plant = build_scenario_plant(scenario)
+    # the output folder is checked (and claimed) before the simulation, not after it
+    out_dir = (prepare_out_dir(args.out, overwrite=getattr(args, "overwrite", False))
+               if args.out is not None else _default_out(scenario))
     _warm_up(scenario, plant, controller, err, quiet=args.quiet)
     recorder = None
     if video is not None:
@@ -401,7 +594,6 @@ def command_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
             bar.close()
         if recorder is not None:
             plant.stop_recording()
-    out_dir = args.out if args.out is not None else _default_out(scenario)
     summary = write_outputs(run, out_dir, plots=not args.no_plots, animate=args.animate, err=err)
     out.write(format_summary(summary) + "\n")
     if recorder is not None and video is not None:
@@ -412,6 +604,9 @@ def command_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
             return 1
         out.write(f"video: {written} ({len(recorder.frames)} frames at {recorder.fps:g} fps)\n")
     out.write(f"outputs in {out_dir}\n")
+    if getattr(args, "fail_on_fall", False) and summary["metrics"]["fell"]:
+        err.write(f"twip: the robot fell (--fail-on-fall): exit status {EXIT_FELL}\n")
+        return EXIT_FELL
     return 0
 
 
@@ -420,7 +615,9 @@ def command_compare(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     from twip.compare import PLANT_PAIR, compare_plants, format_differences, write_comparison
 
     scenario = resolve_scenario(args)
-    scenario.build_controller()  # unknown settings fail before the runs
+    check_run_length(scenario, float(scenario.build_controller().control_period))
+    out_dir = (prepare_out_dir(args.out, overwrite=getattr(args, "overwrite", False))
+               if args.out is not None else _default_out(scenario, "compare-"))
     plants = {}
     for name in PLANT_PAIR:
         plants[name] = build_scenario_plant(scenario.replace(plant=name))
@@ -429,7 +626,6 @@ def command_compare(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         return None if args.quiet else ProgressBar(f"{scenario.name} on {name}", err)
 
     comparison = compare_plants(scenario, plants=plants, progress=progress)
-    out_dir = args.out if args.out is not None else _default_out(scenario, "compare-")
     written = write_comparison(comparison, out_dir, plots=not args.no_plots, err=err)
     out.write(format_differences(comparison) + "\n")
     for path in written:
@@ -438,9 +634,39 @@ def command_compare(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     return 0
 
 
+def _show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                  file: TextIO | None = None, line: str | None = None) -> None:
+    """Print a warning as one ``twip: warning: ...`` line on stderr (no source line)."""
+    (file or sys.stderr).write(f"twip: warning: {message}\n")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``twip`` with ``argv`` (``sys.argv[1:]`` if None) and return the exit status."""
+    """Run ``twip`` with ``argv`` (``sys.argv[1:]`` if None) and return the exit status.
+
+    A reader that goes away (``twip list | head``) ends the command quietly with
+    :data:`EXIT_BROKEN_PIPE`; ``twip`` alone prints the help.
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        with warnings.catch_warnings():
+            warnings.showwarning = _show_warning
+            return _main(argv)
+    except BrokenPipeError:
+        # Python flushes stdout again at exit: point it at /dev/null so that no second
+        # BrokenPipeError is printed (the recipe of the Python docs, signal module)
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
+        return EXIT_BROKEN_PIPE
+
+
+def _main(argv: list[str]) -> int:
     parser, commands = build_parsers()
+    if not argv:
+        parser.print_help(sys.stdout)
+        return 0
     try:
         args = parser.parse_args(argv)
         if args.command == "list":

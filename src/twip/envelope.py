@@ -192,11 +192,22 @@ def push_envelope(cases: Sequence[EnvelopeCase] = DEFAULT_CASES,
     jobs = [(case, d, m, plant) for case in cases for d in directions for m in magnitudes]
     start = time.perf_counter()
     workers = workers or os.cpu_count() or 1
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            trials = list(pool.map(_run, jobs, chunksize=2))
-    else:
-        trials = [_run(job) for job in jobs]
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(jobs), desc=f"push-envelope ({plant})", unit="trial", disable=None,
+               leave=False)
+    with bar:
+        if workers > 1:
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                trials = []
+                for trial in pool.map(_run, jobs, chunksize=2):
+                    trials.append(trial)
+                    bar.update()
+        else:
+            trials = []
+            for job in jobs:
+                trials.append(_run(job))
+                bar.update()
     largest: dict[str, dict[str, float | None]] = {}
     for case in cases:
         largest[case.label] = {}
