@@ -209,7 +209,18 @@ def build_parsers() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argumen
                             "default builtin)")
     bench.add_argument("--overwrite", action="store_true",
                        help="write into an existing, non-empty --out folder")
-    return parser, {"list": listing, "run": run, "compare-plants": compare, "bench": bench}
+    plot = commands.add_parser(
+        "plot", help="redraw the figures of a saved run (twip plot RUN_DIR)",
+        description="Redraw the figures of a saved run from its log.csv and config.toml "
+                    "(time series, limits, solver, position, path; --animate for the GIF).",
+    )
+    plot.add_argument("run_dir", metavar="RUN_DIR", type=Path,
+                      help="a run's output folder (holds log.csv and config.toml)")
+    plot.add_argument("--out", metavar="DIR", type=Path,
+                      help="where to write the figures (default RUN_DIR)")
+    plot.add_argument("--animate", action="store_true", help="also write animation.gif")
+    return parser, {"list": listing, "run": run, "compare-plants": compare, "bench": bench,
+                    "plot": plot}
 
 
 #: The benchmarks of ``twip bench``.
@@ -479,6 +490,7 @@ def write_outputs(run: ScenarioRun, out_dir: Path, *, plots: bool, animate: bool
         run.log, run.pushes, config, run.scenario.seed, scenario=run.scenario.name,
         plant=run.scenario.plant,
     )
+    summary["limits"] = run_limits(run.params)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if plots or animate:
         try:
@@ -509,9 +521,37 @@ def _fmt(value: Any, unit: str = "", digits: int = 3) -> str:
     return f"{value} {unit}".rstrip()
 
 
+def run_limits(params: Any) -> dict[str, float]:
+    """Return the bounds of a run's constrained quantities (``summary.json["limits"]``).
+
+    ``max_torque`` τ_max in [N·m], ``max_motor_speed`` ω_max in [rad/s],
+    ``friction_coefficient`` μ_s (bound of |f|/n).
+    """
+    return {
+        "max_torque": float(params.max_torque),
+        "max_motor_speed": float(params.max_motor_speed),
+        "friction_coefficient": float(params.friction_coefficient),
+    }
+
+
+def _against(value: Any, bound: float | None, unit: str, *, bound_name: str = "limit",
+             exceeded: str = "") -> str:
+    """Format ``value`` with its bound, and flag a value above the bound."""
+    text = _fmt(value, unit)
+    if bound is None or not isinstance(value, float):
+        return text
+    text += f" (of {bound_name} {_fmt(float(bound), unit)}"
+    if value > bound * (1.0 + 1e-9):
+        text += f"; EXCEEDED{': ' + exceeded if exceeded else ''}"
+    return text + ")"
+
+
 def format_summary(summary: dict[str, Any]) -> str:
     """Return the end-of-run table of the main metrics."""
     m = summary["metrics"]
+    limits = summary.get("limits", {})
+    friction_note = ("a real contact would slip" if summary.get("plant", "builtin") == "builtin"
+                     else "the wheels slip")
     recoveries = m["recovery_times"]
     recovery_text = (
         ", ".join("—" if r is None else f"{r:.2f}" for r in recoveries) + " s"
@@ -528,9 +568,12 @@ def format_summary(summary: dict[str, Any]) -> str:
         ("RMS yaw error", _fmt(m["rms_yaw_error"], "rad")),
         ("RMS / max path error",
          f"{_fmt(m['rms_path_error'], 'm')} / {_fmt(m['max_path_error'], 'm')}"),
-        ("max |torque|", _fmt(m["max_abs_torque"], "N·m")),
-        ("max motor speed", _fmt(m["max_motor_speed"], "rad/s")),
-        ("max friction ratio |f|/n", _fmt(m["max_friction_ratio"])),
+        ("max |torque|", _against(m["max_abs_torque"], limits.get("max_torque"), "N·m")),
+        ("max motor speed", _against(m["max_motor_speed"], limits.get("max_motor_speed"),
+                                     "rad/s")),
+        ("max friction ratio |f|/n", _against(m["max_friction_ratio"],
+                                              limits.get("friction_coefficient"), "",
+                                              bound_name="μ_s", exceeded=friction_note)),
         ("max wheel slip speed", _fmt(m.get("max_slip_speed"), "m/s")),
         ("QP failures / fallback ticks", f"{m['qp_failures']} / {m['fallback_ticks']}"),
         ("step time median / p99", f"{_fmt(m['step_time_median_us'], 'µs')} / "
@@ -634,6 +677,44 @@ def command_compare(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     return 0
 
 
+def command_plot(args: argparse.Namespace, out: TextIO) -> int:
+    """Redraw the figures of the saved run in ``args.run_dir``.
+
+    Raises:
+        ConfigError: If the folder lacks log.csv or config.toml, or matplotlib is missing.
+    """
+    from twip.closed_loop import RunLog
+    from twip.config_io import RUN_CONFIG_FILE
+
+    run_dir: Path = args.run_dir
+    if not run_dir.is_dir():
+        raise ConfigError(f"RUN_DIR {str(run_dir)!r} is not a folder; expected a run's "
+                          "output folder (it holds log.csv and config.toml)")
+    for name in ("log.csv", RUN_CONFIG_FILE):
+        if not (run_dir / name).is_file():
+            raise ConfigError(f"RUN_DIR {str(run_dir)!r} has no {name}: not a run's output "
+                              "folder (twip run writes one)")
+    scenario = Scenario.from_toml(run_dir / RUN_CONFIG_FILE)
+    settings = scenario.settings()
+    period = settings.get("control_period")
+    log = RunLog.read_csv(run_dir / "log.csv", float(period) if period else None)
+    params = scenario.build_params()
+    try:
+        from twip.plots import save_figures, yaw_panel
+    except ImportError as exc:
+        raise ConfigError(f"twip plot needs matplotlib: {exc}") from exc
+    target = prepare_out_dir(args.out, overwrite=True) if args.out is not None else run_dir
+    written = save_figures(
+        log, target, pushes=scenario.build_pushes(params), path=scenario.build_path(),
+        params=params, yaw=yaw_panel(scenario),
+        title=f"{scenario.name} ({log.controller}, {scenario.plant} plant)",
+        animate=args.animate,
+    )
+    for path in written:
+        out.write(f"wrote {path}\n")
+    return 0
+
+
 def _show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,
                   file: TextIO | None = None, line: str | None = None) -> None:
     """Print a warning as one ``twip: warning: ...`` line on stderr (no source line)."""
@@ -676,6 +757,8 @@ def _main(argv: list[str]) -> int:
                 return command_bench(args)
             if args.command == "compare-plants":
                 return command_compare(args, sys.stdout, sys.stderr)
+            if args.command == "plot":
+                return command_plot(args, sys.stdout)
             return command_run(args, sys.stdout, sys.stderr)
         except TwipError as exc:
             commands[args.command].error(str(exc))

@@ -281,14 +281,51 @@ def write_comparison(
                         ROBOT_TABLE: first.params.to_dict()})
     written.append(target)
     if plots:
-        from twip.plots import save_plant_comparison
-
         try:
-            written.append(save_plant_comparison(comparison, out_dir / "comparison.png"))
+            written.append(save_comparison_figure(comparison, out_dir / "comparison.png"))
         except ImportError as exc:  # pragma: no cover - needs matplotlib missing
             if err is not None:
                 err.write(f"twip: figure skipped: {exc}\n")
     return written
+
+
+def save_comparison_figure(comparison: PlantComparison, path: str | Path) -> Path:
+    """Write the overlay figure of a comparison as PNG (needs matplotlib) and return it.
+
+    Each panel states the largest difference of its quantity (second plant minus first).
+
+    Raises:
+        ImportError: Without matplotlib (the message names the extra).
+    """
+    from twip.plots import save_plant_comparison, yaw_panel
+
+    differences = comparison.differences
+    yaw = yaw_panel(comparison.scenario)
+    yaw_column = "psi" if yaw == "angle" else "dpsi"
+
+    def note(column: str) -> str:
+        d = differences.get(column)
+        if d is None or not math.isfinite(d.max_abs):
+            return ""
+        return f"max |Δ| {d.max_abs:.3g} {d.unit} at t = {d.time:.2f} s"
+
+    notes = {"phi": note("phi"), "yaw": note(yaw_column), "v": note("v")}
+    tau = [differences[c] for c in ("tau_r", "tau_l") if c in differences]
+    if tau:
+        largest = max(tau, key=lambda d: d.max_abs if math.isfinite(d.max_abs) else -1.0)
+        symbol = {"tau_r": "τ_r", "tau_l": "τ_l"}[largest.column]
+        notes["tau"] = note(largest.column).replace("max |Δ|", f"max |Δ{symbol}|")
+    first = next(iter(comparison.runs.values()))
+    a, b = comparison.plants
+    return save_plant_comparison(
+        {name: run.log for name, run in comparison.runs.items()},
+        path,
+        first.pushes,
+        yaw=yaw,
+        max_torque=first.params.max_torque,
+        title=f"{comparison.scenario.name} ({first.log.controller}): {a} vs {b} plant",
+        notes=notes,
+    )
 
 
 __all__ = [
@@ -299,5 +336,6 @@ __all__ = [
     "compare_plants",
     "compute_differences",
     "format_differences",
+    "save_comparison_figure",
     "write_comparison",
 ]

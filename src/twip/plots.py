@@ -34,7 +34,6 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from twip.compare import PlantComparison
     from twip.scenarios import Scenario
 
 #: Most frames of an animation.
@@ -390,7 +389,9 @@ def save_figures(
 
     Returns:
         The paths written: ``time_series.png``, ``path.png`` (when there is a path or
-        the robot turned), and ``animation.gif`` with ``animate``.
+        the robot turned), ``limits.png`` (:func:`plot_limits`), ``solver.png``
+        (:func:`plot_solver`), ``position.png`` (:func:`plot_position`), and
+        ``animation.gif`` with ``animate``.
     """
     plt = _pyplot()
     params = params if params is not None else RobotParams()
@@ -408,9 +409,175 @@ def save_figures(
         fig.savefig(target, dpi=120)
         plt.close(fig)
         written.append(target)
+    for name, make in (
+        ("limits.png", lambda: plot_limits(log, params, pushes, title=title)),
+        ("solver.png", lambda: plot_solver(log, pushes, title=title)),
+        ("position.png", lambda: plot_position(log, pushes, title=title)),
+    ):
+        fig = make()
+        target = out_dir / name
+        fig.savefig(target, dpi=120)
+        plt.close(fig)
+        written.append(target)
     if animate:
         written.append(save_animation(log, out_dir / "animation.gif", params, path))
     return written
+
+
+def _bound(ax: Axes, value: float, label: str, *, both: bool = False) -> None:
+    """Draw a bound (and its negative with ``both``) as a red dotted line, labelled."""
+    for bound in ((value, -value) if both else (value,)):
+        ax.axhline(bound, color="tab:red", linestyle=":", linewidth=1.2)
+    if ax.get_yscale() == "linear" and value > 0:  # room for the label above the line
+        lo, hi = ax.get_ylim()
+        ax.set_ylim(min(lo, -1.2 * value) if both else lo, max(hi, 1.2 * value))
+    elif ax.get_yscale() == "log":
+        lo, hi = ax.get_ylim()
+        ax.set_ylim(lo, max(hi, 3.0 * value))
+    ax.text(0.005, value, f" {label}", va="bottom", fontsize=7, color="tab:red",
+            transform=ax.get_yaxis_transform())
+
+
+def _finish_time_axes(fig: Figure, axes: Sequence[Axes], log: RunLog, pushes: Sequence[Push],
+                      title: str | None) -> None:
+    _shade_pushes(axes, pushes, axes[0])
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        if log.fell and log.fall_time is not None:
+            ax.axvline(log.fall_time, color="k", linewidth=1.5)
+        handles, labels = ax.get_legend_handles_labels()
+        if handles:
+            ax.legend(handles, labels, loc="upper right", fontsize=7, framealpha=0.85)
+    axes[-1].set_xlabel("time t [s]")
+    t = log["t"]
+    if len(t):
+        axes[-1].set_xlim(t[0], max(t[-1], log.duration))
+    if title:
+        fig.suptitle(title)
+
+
+def friction_ratio(log: RunLog) -> tuple[np.ndarray, np.ndarray]:
+    """Return each wheel's friction ratio |f_j|/n_j (NaN where n_j <= 0): right, left."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        right = np.where(log["n_r"] > 0.0, np.abs(log["f_r"]) / log["n_r"], np.nan)
+        left = np.where(log["n_l"] > 0.0, np.abs(log["f_l"]) / log["n_l"], np.nan)
+    return right, left
+
+
+def plot_limits(log: RunLog, params: RobotParams | None = None, pushes: Sequence[Push] = (),
+                *, title: str | None = None) -> Figure:
+    r"""Return every constrained quantity of the QP against its bound, over time.
+
+    Panels: the commanded torques against ±τ_max (23c); the motor speeds
+    :math:`\dot\theta_j - \dot\phi` against ±ω_max (23d); the friction ratios
+    :math:`|f_j|/n_j` against μ_s (the friction cone (23b)), the ticks above it marked;
+    the normal forces :math:`n_j` against 0 (a wheel leaves the ground below it).
+
+    Args:
+        log: The run's log.
+        params: The robot (its limits); the defaults if None.
+        pushes: Pushes to shade.
+        title: Figure title.
+    """
+    plt = _pyplot()
+    params = params if params is not None else RobotParams()
+    t = log["t"]
+    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8.0, 8.5), constrained_layout=True)
+    ax_tau, ax_w, ax_mu, ax_n = axes
+    right, left = ("tab:orange", "tab:purple")
+    ax_tau.plot(t, log["tau_r"], color=right, linewidth=1.1, label=r"$\tau_r$")
+    ax_tau.plot(t, log["tau_l"], color=left, linewidth=1.1, alpha=0.8, label=r"$\tau_l$")
+    _bound(ax_tau, params.max_torque, rf"$\pm\tau_{{max}}$ = {params.max_torque:g} N·m",
+           both=True)
+    ax_tau.set_ylabel("torque [N·m]")
+    ax_w.plot(t, log["dtheta_r"] - log["dphi"], color=right, linewidth=1.1,
+              label=r"$\dot\theta_r - \dot\phi$")
+    ax_w.plot(t, log["dtheta_l"] - log["dphi"], color=left, linewidth=1.1, alpha=0.8,
+              label=r"$\dot\theta_l - \dot\phi$")
+    _bound(ax_w, params.max_motor_speed,
+           rf"$\pm\omega_{{max}}$ = {params.max_motor_speed:g} rad/s", both=True)
+    ax_w.set_ylabel("motor speed [rad/s]")
+    ratio_r, ratio_l = friction_ratio(log)
+    mu = params.friction_coefficient
+    ax_mu.plot(t, ratio_r, color=right, linewidth=1.1, label=r"$|f_r|/n_r$")
+    ax_mu.plot(t, ratio_l, color=left, linewidth=1.1, alpha=0.8, label=r"$|f_l|/n_l$")
+    over = np.fmax(ratio_r, ratio_l) > mu
+    if np.any(over):
+        ax_mu.plot(t[over], np.fmax(ratio_r, ratio_l)[over], "x", color="tab:red",
+                   markersize=4, label=f"above μ_s ({int(np.sum(over))} ticks)")
+    _bound(ax_mu, mu, rf"$\mu_s$ = {mu:g}")
+    top = np.nanmax(np.concatenate([ratio_r, ratio_l, [mu]]))
+    ax_mu.set_ylim(0.0, 1.15 * float(top) if math.isfinite(top) else 1.5 * mu)
+    ax_mu.set_ylabel("friction ratio |f|/n")
+    ax_n.plot(t, log["n_r"], color=right, linewidth=1.1, label=r"$n_r$")
+    ax_n.plot(t, log["n_l"], color=left, linewidth=1.1, alpha=0.8, label=r"$n_l$")
+    _bound(ax_n, 0.0, "n = 0: lift-off")
+    ax_n.set_ylabel("normal force [N]")
+    _finish_time_axes(fig, axes, log, pushes, title)
+    return fig
+
+
+def plot_solver(log: RunLog, pushes: Sequence[Push] = (), *, title: str | None = None
+                ) -> Figure:
+    """Return the controller's step time (build and solve) and its QP status over time.
+
+    The step time is drawn on a log scale against the control period (the real-time
+    deadline); the status panel marks the ticks whose QP failed and those on which the
+    controller fell back to its previous plan.
+    """
+    plt = _pyplot()
+    t = log["t"]
+    fig, (ax_time, ax_status) = plt.subplots(
+        2, 1, sharex=True, figsize=(8.0, 5.0), constrained_layout=True,
+        gridspec_kw={"height_ratios": (3, 1)})
+    build, solve = log["build_time_us"], log["solve_time_us"]
+    total = build + solve
+    if np.any(np.isfinite(total) & (total > 0)):
+        ax_time.plot(t, total, color=ACTUAL_COLOR, linewidth=0.8, label="build + solve")
+        ax_time.plot(t, solve, color="tab:green", linewidth=0.6, alpha=0.7, label="solve")
+        ax_time.set_yscale("log")
+        _bound(ax_time, log.control_period * 1e6,
+               f"control period {log.control_period * 1e3:g} ms (real-time deadline)")
+        median = float(np.nanmedian(total))
+        ax_time.axhline(median, color="0.3", linestyle="--", linewidth=0.8,
+                        label=f"median {median:.0f} µs")
+    ax_time.set_ylabel("step time [µs]")
+    failed = log["qp_success"] == 0.0
+    fallback = log["fallback"] == 1.0
+    ax_status.plot(t, np.where(failed, 1.0, np.nan), "|", color="tab:red", markersize=10,
+                   label=f"QP failed ({int(np.sum(failed))})")
+    ax_status.plot(t, np.where(fallback, 0.0, np.nan), "|", color="tab:orange",
+                   markersize=10, label=f"fallback plan ({int(np.sum(fallback))})")
+    ax_status.set_yticks([0.0, 1.0], ["fallback", "failed"])
+    ax_status.set_ylim(-0.6, 1.6)
+    ax_status.set_ylabel("QP status")
+    _finish_time_axes(fig, (ax_time, ax_status), log, pushes, title)
+    return fig
+
+
+def plot_position(log: RunLog, pushes: Sequence[Push] = (), *, title: str | None = None
+                  ) -> Figure:
+    """Return the position over time: x, y of the axle midpoint and the yaw-free travel.
+
+    For station keeping this shows how far each push drives the robot from where it
+    stood; the references are drawn dashed where the scenario has them.
+    """
+    plt = _pyplot()
+    t = log["t"]
+    fig, (ax_xy, ax_d) = plt.subplots(2, 1, sharex=True, figsize=(8.0, 5.0),
+                                      constrained_layout=True)
+    for column, color in (("x", ACTUAL_COLOR), ("y", "tab:green")):
+        reference = log[f"{column}_ref"]
+        if np.any(np.isfinite(reference)):
+            ax_xy.plot(t, reference, color=color, linestyle="--", linewidth=1.0,
+                       label=f"reference {column}")
+        ax_xy.plot(t, log[column], color=color, linewidth=1.3, label=column)
+    ax_xy.set_ylabel("position [m]")
+    distance = np.hypot(log["x"] - log["x"][0], log["y"] - log["y"][0]) if len(t) else t
+    ax_d.plot(t, distance, color="k", linewidth=1.2, label="distance from the start")
+    ax_d.set_ylabel("distance [m]")
+    _finish_time_axes(fig, (ax_xy, ax_d), log, pushes, title)
+    return fig
 
 
 def plot_push_envelope(report: dict[str, Any], path: str | Path | None = None) -> Figure:
@@ -560,38 +727,25 @@ def plot_plant_comparison(
     return fig
 
 
-def save_plant_comparison(comparison: PlantComparison, path: str | Path) -> Path:
-    """Write the overlay figure of a :class:`twip.compare.PlantComparison` as PNG.
+def save_plant_comparison(
+    logs: dict[str, RunLog],
+    path: str | Path,
+    pushes: Sequence[Push] = (),
+    *,
+    yaw: str = "angle",
+    max_torque: float | None = None,
+    title: str | None = None,
+    notes: dict[str, str] | None = None,
+) -> Path:
+    """Write the overlay figure of :func:`plot_plant_comparison` as PNG and return its path.
 
-    Each panel states the largest difference of its quantity (second plant minus first).
+    The arguments are those of :func:`plot_plant_comparison`; :mod:`twip.compare`
+    builds them (this module does not import it: the comparison depends on the plots,
+    never the other way round).
     """
     plt = _pyplot()
-    differences = comparison.differences
-    yaw = yaw_panel(comparison.scenario)
-    yaw_column = "psi" if yaw == "angle" else "dpsi"
-
-    def note(column: str) -> str:
-        d = differences.get(column)
-        if d is None or not math.isfinite(d.max_abs):
-            return ""
-        return f"max |Δ| {d.max_abs:.3g} {d.unit} at t = {d.time:.2f} s"
-
-    notes = {"phi": note("phi"), "yaw": note(yaw_column), "v": note("v")}
-    tau = [differences[c] for c in ("tau_r", "tau_l") if c in differences]
-    if tau:
-        largest = max(tau, key=lambda d: d.max_abs if math.isfinite(d.max_abs) else -1.0)
-        symbol = {"tau_r": "τ_r", "tau_l": "τ_l"}[largest.column]
-        notes["tau"] = note(largest.column).replace("max |Δ|", f"max |Δ{symbol}|")
-    first = next(iter(comparison.runs.values()))
-    a, b = comparison.plants
-    fig = plot_plant_comparison(
-        {name: run.log for name, run in comparison.runs.items()},
-        first.pushes,
-        yaw=yaw,
-        max_torque=first.params.max_torque,
-        title=f"{comparison.scenario.name} ({first.log.controller}): {a} vs {b} plant",
-        notes=notes,
-    )
+    fig = plot_plant_comparison(logs, pushes, yaw=yaw, max_torque=max_torque, title=title,
+                                notes=notes)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
