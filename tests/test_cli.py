@@ -206,9 +206,6 @@ def test_compare_plants_command(capsys, tmp_path):
     [
         (["run", "station-keeping", "--plant", "gazebo"],
          "unknown plant 'gazebo'; valid choices are: builtin, mujoco"),
-        (["run", "station-keeping", "--video", "out.mp4"],
-         "--video 'out.mp4' needs the MuJoCo plant, but the plant is 'builtin': "
-         "add --plant mujoco"),
         (["run", "station-keeping", "--plant", "mujoco", "--video", "out.avi"],
          "expected a file name ending in .mp4 or .gif"),
         (["run", "station-keeping", "--plant", "mujoco", "--video", "out.gif",

@@ -334,3 +334,107 @@ def test_numpy_integer_horizon_is_accepted():
     assert config.horizon == 6 and type(config.horizon) is int
     with pytest.raises(ParameterError, match="horizon"):
         MPCConfig(horizon=6.0)
+
+
+# --- figures, animation, video ---------------------------------------------------------------
+def test_twip_plot_redraws_a_saved_run(capsys, tmp_path):
+    pytest.importorskip("matplotlib")
+    run_dir = tmp_path / "run"
+    assert run_cli(capsys, "run", "station-keeping", "--controller", "lqr", "--duration", "2.3",
+                   "--out", str(run_dir), "--no-plots", "--quiet")[0] == 0
+    assert not list(run_dir.glob("*.png"))
+    code, out, err = run_cli(capsys, "plot", str(run_dir))
+    assert code == 0, err
+    for name in ("time_series.png", "limits.png", "solver.png", "position.png"):
+        assert (run_dir / name).stat().st_size > 5000, name
+        assert f"wrote {run_dir / name}" in out
+    code, _, err = run_cli(capsys, "plot", str(tmp_path))
+    assert code == 2
+    assert "has no log.csv" in last_error(err)
+
+
+def test_builtin_video_is_the_animation_and_is_recorded(capsys, tmp_path):
+    pytest.importorskip("matplotlib")
+    video = tmp_path / "sk.gif"
+    out_dir = tmp_path / "run"
+    code, _, err = run_cli(capsys, "run", "station-keeping", "--controller", "lqr",
+                           "--duration", "2.2", "--out", str(out_dir), "--no-plots",
+                           "--quiet", "--video", str(video), "--video-fps", "10")
+    assert code == 0, err
+    from PIL import Image
+
+    with Image.open(video) as image:
+        assert image.n_frames == 22  # 2.2 s at 10 fps: smooth, not subsampled to a cap
+        assert image.info["duration"] == 100
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert summary["video"]["path"] == str(video)
+    assert summary["video"]["renderer"] == "matplotlib"
+
+
+def test_mujoco_video_has_an_overlay_and_is_recorded(capsys, tmp_path):
+    mujoco_plant = pytest.importorskip("twip.plants.mujoco", reason="needs MuJoCo")
+    pytest.importorskip("PIL")
+    try:
+        mujoco_plant.MujocoPlant().render(width=32, height=32)
+    except mujoco_plant.RenderError as exc:
+        pytest.skip(f"no offscreen rendering: {exc}")
+    out_dir = tmp_path / "run"
+    code, _, err = run_cli(capsys, "run", "station-keeping", "--plant", "mujoco", "--duration",
+                           "0.3", "--out", str(out_dir), "--no-plots", "--quiet", "--video",
+                           str(tmp_path / "v.gif"), "--video-fps", "10",
+                           "--video-size", "160x120")
+    assert code == 0, err
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert summary["video"]["frames"] == 4 and summary["video"]["renderer"] == "mujoco"
+    assert summary["video"]["overlay"] == "time stamp and pushes"
+    from PIL import Image
+
+    with Image.open(tmp_path / "v.gif") as image:
+        band = np.asarray(image.convert("RGB"))[:16, :80].astype(int)
+    assert band[:, :3].max() < 10 and band.max() > 230  # a black band, a white time stamp
+
+
+def test_summary_prints_limits_and_flags_friction_above_mu(capsys, tmp_path):
+    code, out, err = run_cli(capsys, "run", "station-keeping", "--duration", "2.3", "--out",
+                             str(tmp_path / "run"), "--no-plots", "--quiet")
+    assert code == 0, err
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["limits"] == {"max_torque": 12.0, "max_motor_speed": 35.0,
+                                 "friction_coefficient": 0.8}
+    assert re.search(r"max \|torque\| +[\d.]+ N·m \(of limit 12 N·m\)", out)
+    assert re.search(r"max motor speed +[\d.]+ rad/s \(of limit 35 rad/s\)", out)
+    ratio = summary["metrics"]["max_friction_ratio"]
+    line = next(line for line in out.splitlines() if "max friction ratio" in line)
+    assert "of μ_s 0.8" in line
+    assert ("EXCEEDED" in line) == (ratio > 0.8)
+
+
+def test_limits_figure_draws_each_bound(tmp_path):
+    pytest.importorskip("matplotlib")
+    from twip import plots
+    from twip.scenarios import get_scenario, run_scenario
+
+    run = run_scenario(get_scenario("station-keeping").replace(duration=2.3, controller="lqr"))
+    params = run.params
+    fig = plots.plot_limits(run.log, params, run.pushes)
+    lines = [{round(y, 9) for line in ax.get_lines() if len(set(line.get_ydata())) == 1
+              for y in line.get_ydata()} for ax in fig.axes]
+    assert {params.max_torque, -params.max_torque} <= lines[0]
+    assert {params.max_motor_speed, -params.max_motor_speed} <= lines[1]
+    assert params.friction_coefficient in lines[2]
+    assert 0.0 in lines[3]
+
+
+def test_plots_do_not_import_the_comparison():
+    """The import circle is broken: twip.plots never imports twip.compare."""
+    code = ("import sys, twip.plots; "
+            "sys.exit(1 if 'twip.compare' in sys.modules else 0)")
+    assert subprocess.run([sys.executable, "-c", code], check=False, timeout=120).returncode == 0
+    import ast
+    import inspect
+
+    from twip import plots
+
+    tree = ast.parse(inspect.getsource(plots))
+    imported = {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
+    assert "twip.compare" not in imported

@@ -41,6 +41,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
+import numpy as np
+
 from twip.config_io import write_toml
 from twip.controllers import CONTROLLERS
 from twip.exceptions import ConfigError, TwipError
@@ -449,16 +451,15 @@ def check_run_length(scenario: Scenario, control_period: float) -> None:
 def resolve_video(args: argparse.Namespace, scenario: Scenario) -> tuple[Path, float, int, int]:
     """Return the ``--video`` path, frame rate in [Hz], width and height in pixels.
 
+    On the MuJoCo plant the video is rendered offscreen by MuJoCo; on any other plant
+    it is the side and top view of :func:`twip.plots.save_animation`, drawn from the
+    log after the run (its size is matplotlib's, ``--video-size`` is ignored).
+
     Raises:
-        ConfigError: If the plant is not MuJoCo, the suffix is not .mp4 or .gif, the
-            frame rate is not positive, or the size is not ``WxH``.
+        ConfigError: If the suffix is not .mp4 or .gif, the frame rate is not positive,
+            or the size is not ``WxH``.
     """
     path = args.video
-    if scenario.plant != "mujoco":
-        raise ConfigError(
-            f"--video {str(path)!r} needs the MuJoCo plant, but the plant is "
-            f"{scenario.plant!r}: add --plant mujoco"
-        )
     if path.suffix.lower() not in VIDEO_SUFFIXES:
         raise ConfigError(
             f"--video {str(path)!r}: expected a file name ending in {' or '.join(VIDEO_SUFFIXES)}"
@@ -625,7 +626,7 @@ def command_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
                if args.out is not None else _default_out(scenario))
     _warm_up(scenario, plant, controller, err, quiet=args.quiet)
     recorder = None
-    if video is not None:
+    if video is not None and scenario.plant == "mujoco":
         _, fps, width, height = video
         recorder = plant.record(fps=fps, width=width, height=height)  # RenderError: exit 2
     label = f"{scenario.name} ({controller.name}, {scenario.plant})"
@@ -641,11 +642,25 @@ def command_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     out.write(format_summary(summary) + "\n")
     if recorder is not None and video is not None:
         try:
+            overlay_frames(recorder, run)
             written = recorder.save(video[0])
         except ImportError as exc:
             err.write(f"twip: video not written: {exc}\n")
             return 1
         out.write(f"video: {written} ({len(recorder.frames)} frames at {recorder.fps:g} fps)\n")
+        record_video(out_dir, written, len(recorder.frames), recorder.fps, "mujoco",
+                     (video[2], video[3]))
+    elif video is not None:
+        try:
+            from twip.plots import save_animation
+
+            written = save_animation(run.log, video[0], run.params, run.path,
+                                     pushes=run.pushes, fps=video[1], max_frames=1_000_000)
+        except ImportError as exc:
+            err.write(f"twip: video not written: {exc}\n")
+            return 1
+        out.write(f"video: {written} (side and top view at up to {video[1]:g} fps)\n")
+        record_video(out_dir, written, None, video[1], "matplotlib", None)
     out.write(f"outputs in {out_dir}\n")
     if getattr(args, "fail_on_fall", False) and summary["metrics"]["fell"]:
         err.write(f"twip: the robot fell (--fail-on-fall): exit status {EXIT_FELL}\n")
@@ -659,11 +674,11 @@ def command_compare(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
 
     scenario = resolve_scenario(args)
     check_run_length(scenario, float(scenario.build_controller().control_period))
-    out_dir = (prepare_out_dir(args.out, overwrite=getattr(args, "overwrite", False))
-               if args.out is not None else _default_out(scenario, "compare-"))
     plants = {}
     for name in PLANT_PAIR:
         plants[name] = build_scenario_plant(scenario.replace(plant=name))
+    out_dir = (prepare_out_dir(args.out, overwrite=getattr(args, "overwrite", False))
+               if args.out is not None else _default_out(scenario, "compare-"))
 
     def progress(name: str) -> ProgressBar | None:
         return None if args.quiet else ProgressBar(f"{scenario.name} on {name}", err)
@@ -699,6 +714,11 @@ def command_plot(args: argparse.Namespace, out: TextIO) -> int:
     period = settings.get("control_period")
     log = RunLog.read_csv(run_dir / "log.csv", float(period) if period else None)
     params = scenario.build_params()
+    controller = log.controller or scenario.controller
+    try:
+        controller = json.loads((run_dir / "summary.json").read_text())["controller"]
+    except (OSError, ValueError, KeyError):
+        pass
     try:
         from twip.plots import save_figures, yaw_panel
     except ImportError as exc:
@@ -707,12 +727,49 @@ def command_plot(args: argparse.Namespace, out: TextIO) -> int:
     written = save_figures(
         log, target, pushes=scenario.build_pushes(params), path=scenario.build_path(),
         params=params, yaw=yaw_panel(scenario),
-        title=f"{scenario.name} ({log.controller}, {scenario.plant} plant)",
+        title=f"{scenario.name} ({controller}, {scenario.plant} plant)",
         animate=args.animate,
     )
     for path in written:
         out.write(f"wrote {path}\n")
     return 0
+
+
+def overlay_frames(recorder: Any, run: ScenarioRun) -> None:
+    """Stamp each MuJoCo frame with its time and the push acting then (in place).
+
+    Uses Pillow (``twip-mpc[mujoco]``); without it the frames stay as rendered.
+    """
+    try:
+        from PIL import Image, ImageDraw
+    except ImportError:
+        return
+    for k, (frame, time_) in enumerate(zip(recorder.frames, recorder.times, strict=False)):
+        image = Image.fromarray(np.asarray(frame))
+        draw = ImageDraw.Draw(image)
+        text = f"t = {time_:5.2f} s"
+        active = [p for p in run.pushes if p.start <= time_ < p.end]
+        for push in active:
+            text += f"   push {push.force[0]:+.0f} N"
+        draw.rectangle((0, 0, 8 + 7 * len(text), 16), fill=(0, 0, 0))
+        draw.text((4, 2), text, fill=(255, 80, 80) if active else (255, 255, 255))
+        if active:  # an arrow in the push's direction, bottom left
+            sign = 1 if active[0].force[0] >= 0 else -1
+            y0, x0 = image.height - 14, 40
+            draw.line((x0 - sign * 30, y0, x0, y0), fill=(220, 40, 40), width=4)
+            draw.polygon([(x0 + sign * 8, y0), (x0, y0 - 7), (x0, y0 + 7)], fill=(220, 40, 40))
+        recorder.frames[k] = np.asarray(image)
+
+
+def record_video(out_dir: Path, path: Path, frames: int | None, fps: float, renderer: str,
+                 size: tuple[int, int] | None) -> None:
+    """Add the video to the run's summary.json (``"video"``: path, frames, fps, renderer)."""
+    summary_path = out_dir / "summary.json"
+    summary = json.loads(summary_path.read_text())
+    summary["video"] = {"path": str(path), "frames": frames, "fps": fps, "renderer": renderer,
+                        "size": list(size) if size else None,
+                        "overlay": "time stamp and pushes"}
+    summary_path.write_text(json.dumps(summary, indent=2) + "\n")
 
 
 def _show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,

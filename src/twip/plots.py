@@ -37,9 +37,9 @@ if TYPE_CHECKING:
     from twip.scenarios import Scenario
 
 #: Most frames of an animation.
-MAX_FRAMES: int = 80
+MAX_FRAMES: int = 200
 #: Highest frame rate of an animation in [frames/s] (playback is at real time).
-MAX_FPS: float = 10.0
+MAX_FPS: float = 20.0
 #: Colours of the reference and the actual traces, and of the pushes.
 REFERENCE_STYLE: dict[str, Any] = {"color": "0.15", "linestyle": "--", "linewidth": 1.2}
 ACTUAL_COLOR: str = "tab:blue"
@@ -269,20 +269,28 @@ def save_animation(
     path: ArcPath | None = None,
     *,
     max_frames: int = MAX_FRAMES,
-    dpi: int = 72,
+    dpi: int = 80,
+    pushes: Sequence[Push] = (),
+    fps: float = MAX_FPS,
 ) -> Path:
-    """Write a GIF of the run: side view (pitch) and top view (x–y, heading).
+    """Write a GIF or MP4 of the run: side view (pitch) and top view (x–y, heading).
 
     The playback runs at real time with at most ``max_frames`` frames and at most
-    :data:`MAX_FPS` frames per second.
+    ``fps`` frames per second; each frame carries the time stamp, and a red arrow
+    shows each push while it acts (at its point on the body, its length growing with
+    the force).
 
     Args:
         log: The run's log.
-        out: Output file (``.gif``).
+        out: Output file: ``.gif`` (Pillow) or ``.mp4`` (needs imageio-ffmpeg:
+            ``pip install "twip-mpc[video]"``).
         params: Robot dimensions (the defaults if None).
         path: Reference path drawn in the top view, or None.
         max_frames: Most frames.
-        dpi: Resolution of the frames in dots per inch.
+        dpi: Resolution of the frames in dots per inch (80: 720 × 336 pixels).
+        pushes: The run's pushes (their points on the body); without them the arrow
+            is drawn at the top of the body from the logged push force.
+        fps: Highest frame rate in [frames/s].
 
     Returns:
         The path of the written file.
@@ -297,9 +305,8 @@ def save_animation(
     t = log["t"]
     if len(t) == 0:
         raise ValueError("cannot animate an empty log")
-    step = max(1, math.ceil(len(t) / max_frames), round(1.0 / (MAX_FPS * log.control_period)))
+    step = max(1, math.ceil(len(t) / max_frames), round(1.0 / (fps * log.control_period)))
     frames = np.arange(0, len(t), step)
-    fps = max(1.0, 1.0 / (step * log.control_period))
     R, L = params.wheel_radius, params.axle_to_com
     travel = R / 2.0 * (log["theta_r"] + log["theta_l"])
     fig, (ax_side, ax_top) = plt.subplots(1, 2, figsize=(9.0, 4.2), dpi=dpi)
@@ -320,6 +327,19 @@ def save_animation(
     (body,) = ax_side.plot([], [], color=ACTUAL_COLOR, linewidth=4, solid_capstyle="round")
     (com,) = ax_side.plot([], [], "o", color="tab:orange", markersize=6)
     clock = ax_side.text(0.02, 0.95, "", transform=ax_side.transAxes, fontsize=9, va="top")
+    from matplotlib.patches import FancyArrowPatch
+
+    arrow_side = ax_side.add_patch(FancyArrowPatch((0, 0), (0, 0), arrowstyle="-|>",
+                                                   mutation_scale=14, color=PUSH_COLOR,
+                                                   linewidth=2.0, visible=False))
+    largest_push = max([abs(float(log["push_fx"][i])) for i in range(len(t))] + [1e-9])
+    push_height = {(p.start, p.end): float(p.point[2]) for p in pushes}
+
+    def height_at(time: float) -> float:
+        for (start, end), height in push_height.items():
+            if start <= time < end:
+                return height
+        return 2.0 * L
 
     if path is not None:
         points = path.polyline()
@@ -361,9 +381,28 @@ def save_animation(
         while outline:
             outline.pop().remove()
         outline.extend(_robot_outline(ax_top, x[i], y[i], log["psi"][i], params))
-        return [wheel, body, com, clock, trace, ground, marks, *outline]
+        if push:
+            h = height_at(float(t[i]))
+            tip = (s + h * math.sin(phi), R + h * math.cos(phi))
+            length = 0.15 + 0.45 * abs(push) / largest_push
+            arrow_side.set_positions((tip[0] - math.copysign(length, push), tip[1]), tip)
+            arrow_side.set_visible(True)
+            psi = log["psi"][i]
+            direction = math.copysign(0.25 + 0.35 * abs(push) / largest_push, push)
+            outline.append(ax_top.add_patch(FancyArrowPatch(
+                (x[i] - direction * math.cos(psi), y[i] - direction * math.sin(psi)),
+                (x[i], y[i]), arrowstyle="-|>", mutation_scale=12, color=PUSH_COLOR,
+                linewidth=2.0)))
+        else:
+            arrow_side.set_visible(False)
+        return [wheel, body, com, clock, trace, ground, marks, arrow_side, *outline]
 
-    writer = PillowWriter(fps=fps)  # type: ignore[arg-type]  # a float fps is fine: 1000/fps ms
+    rate = max(1.0, 1.0 / (step * log.control_period))
+    writer: Any
+    if out.suffix.lower() == ".mp4":
+        writer = _mp4_writer(rate)
+    else:
+        writer = PillowWriter(fps=rate)  # type: ignore[arg-type]  # a float fps: 1000/fps ms
     try:
         with writer.saving(fig, str(out), dpi=dpi):
             for i in frames:
@@ -372,6 +411,20 @@ def save_animation(
     finally:
         plt.close(fig)
     return out
+
+
+def _mp4_writer(fps: float) -> Any:
+    """Return matplotlib's FFMpeg writer on imageio-ffmpeg's encoder, or raise ImportError."""
+    import matplotlib
+    from matplotlib.animation import FFMpegWriter
+
+    try:
+        import imageio_ffmpeg
+    except ImportError as exc:
+        raise ImportError('an MP4 animation needs imageio-ffmpeg: pip install "twip-mpc[video]"'
+                          " (or write a .gif)") from exc
+    matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
+    return FFMpegWriter(fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p"])
 
 
 def save_figures(
@@ -420,7 +473,8 @@ def save_figures(
         plt.close(fig)
         written.append(target)
     if animate:
-        written.append(save_animation(log, out_dir / "animation.gif", params, path))
+        written.append(save_animation(log, out_dir / "animation.gif", params, path,
+                                      pushes=pushes))
     return written
 
 
