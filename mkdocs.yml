@@ -1,0 +1,56 @@
+site_name: twip
+site_description: >-
+  Model predictive control of two-wheeled inverted pendulum robots by Dynamic Model
+  Decomposition (Shen & Hong)
+docs_dir: docs
+strict: true
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - content.code.copy
+markdown_extensions:
+  - admonition
+  - attr_list
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.highlight
+  - pymdownx.superfences
+  - pymdownx.arithmatex:
+      generic: true
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [src]
+          options:
+            docstring_style: google
+            show_source: false
+            show_root_heading: true
+            members_order: source
+            merge_init_into_class: true
+            show_signature_annotations: true
+            separate_signature: true
+nav:
+  - Home: index.md
+  - Getting started: getting-started.md
+  - Conventions: conventions.md
+  - Tutorials:
+      - Station keeping: tutorials/station-keeping.md
+      - Velocity tracking: tutorials/velocity-tracking.md
+      - Path following: tutorials/path-following.md
+      - Bring your own robot: tutorials/your-robot.md
+      - Bring your own plant: tutorials/your-plant.md
+      - Bring your own solver: tutorials/your-solver.md
+  - Command line: cli.md
+  - Reading a run: outputs.md
+  - API reference:
+      - twip: api/twip.md
+      - Model and plants: api/model.md
+      - Controllers: api/controllers.md
+      - Scenarios and runs: api/scenarios.md
+      - Figures: api/plots.md
+  - Changelog: changelog.md
