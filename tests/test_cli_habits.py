@@ -438,3 +438,25 @@ def test_plots_do_not_import_the_comparison():
     tree = ast.parse(inspect.getsource(plots))
     imported = {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
     assert "twip.compare" not in imported
+
+
+def test_predictions_are_snapshots_of_the_plan(tmp_path):
+    """One snapshot per due time, each the controller's own (N, 8) plan of that tick."""
+    from twip.predictions import PredictionRecorder, snapshot_times
+    from twip.scenarios import get_scenario, run_scenario
+
+    scenario = get_scenario("station-keeping").replace(duration=2.3)
+    times = snapshot_times(scenario.duration, scenario.build_pushes())
+    assert times == [0.0, 2.0, 2.2]
+    recorder = PredictionRecorder(scenario.build_controller(), times)
+    run = run_scenario(scenario, controller=recorder)
+    assert [round(p.time, 6) for p in recorder.predictions] == times
+    horizon = recorder.config.horizon
+    for prediction in recorder.predictions:
+        assert prediction.body_states.shape == (horizon, 8)
+        row = round(prediction.time / run.log.control_period)
+        # the plan starts at the measurement of its tick (k = 1 is the measurement)
+        assert prediction.body_states[0, 3] == pytest.approx(run.log["phi"][row], abs=1e-9)
+    lqr = PredictionRecorder(scenario.replace(controller="lqr").build_controller(), times)
+    run_scenario(scenario.replace(controller="lqr"), controller=lqr)
+    assert lqr.predictions == []

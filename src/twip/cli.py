@@ -85,7 +85,7 @@ def solver_names() -> tuple[str, ...]:
 
 
 class ProgressBar:
-    """A minimal progress bar on a terminal, redrawn at most every percent.
+    """A progress bar of simulated time on a terminal (tqdm), redrawn at most every percent.
 
     It draws nothing when the stream is not a terminal (a log file, a pipe).
 
@@ -101,6 +101,7 @@ class ProgressBar:
         self.width = width
         self._last = -1
         self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())
+        self._bar: Any = None
 
     def __call__(self, elapsed: float, total: float) -> None:
         """Redraw for ``elapsed`` of ``total`` simulated seconds."""
@@ -111,16 +112,21 @@ class ProgressBar:
         if percent == self._last:
             return
         self._last = percent
-        filled = round(self.width * fraction)
-        bar = "#" * filled + "-" * (self.width - filled)
-        self.stream.write(f"\r{self.label} [{bar}] {percent:3d}%  t = {elapsed:5.1f}/{total:.1f} s")
-        self.stream.flush()
+        if self._bar is None:
+            from tqdm.auto import tqdm
+
+            self._bar = tqdm(total=round(total, 6), desc=self.label, unit="s", file=self.stream,
+                             ncols=len(self.label) + self.width + 40,
+                             bar_format="{desc} |{bar}| {percentage:3.0f}%  "
+                                        "t = {n:.1f}/{total:.1f} s  [{elapsed}<{remaining}]")
+        self._bar.n = round(min(elapsed, total), 6)
+        self._bar.refresh()
 
     def close(self) -> None:
         """End the bar's line."""
-        if self._last >= 0:
-            self.stream.write("\n")
-            self.stream.flush()
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -171,6 +177,9 @@ def build_parsers() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argumen
                      help=f"exit with status {EXIT_FELL} when the robot fell (default: 0)")
     run.add_argument("--overwrite", action="store_true",
                      help="write into an existing, non-empty --out folder")
+    run.add_argument("--predictions", action="store_true",
+                     help="also draw predictions.png: the MPC's predicted pitch and speed "
+                          "at a few ticks over the actual ones")
     compare = commands.add_parser(
         "compare-plants",
         help="run a scenario on the built-in and the MuJoCo plants and compare them",
@@ -629,6 +638,13 @@ def command_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     if video is not None and scenario.plant == "mujoco":
         _, fps, width, height = video
         recorder = plant.record(fps=fps, width=width, height=height)  # RenderError: exit 2
+    recorder_of_predictions = None
+    if getattr(args, "predictions", False):
+        from twip.predictions import PredictionRecorder, snapshot_times
+
+        recorder_of_predictions = PredictionRecorder(
+            controller, snapshot_times(scenario.duration, scenario.build_pushes()))
+        controller = recorder_of_predictions
     label = f"{scenario.name} ({controller.name}, {scenario.plant})"
     bar = None if args.quiet else ProgressBar(label, err)
     try:
@@ -639,6 +655,8 @@ def command_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         if recorder is not None:
             plant.stop_recording()
     summary = write_outputs(run, out_dir, plots=not args.no_plots, animate=args.animate, err=err)
+    if recorder_of_predictions is not None:
+        write_predictions(run, recorder_of_predictions.predictions, out_dir, out, err)
     out.write(format_summary(summary) + "\n")
     if recorder is not None and video is not None:
         try:
@@ -733,6 +751,25 @@ def command_plot(args: argparse.Namespace, out: TextIO) -> int:
     for path in written:
         out.write(f"wrote {path}\n")
     return 0
+
+
+def write_predictions(run: ScenarioRun, predictions: Sequence[Any], out_dir: Path,
+                      out: TextIO, err: TextIO) -> None:
+    """Write ``predictions.png`` (the MPC's predictions over the run), or say why not."""
+    if not predictions:
+        err.write(f"twip: no predictions to draw: {run.log.controller} predicts none\n")
+        return
+    try:
+        from twip.plots import _pyplot, plot_predictions
+    except ImportError as exc:
+        err.write(f"twip: predictions skipped: {exc}\n")
+        return
+    plt = _pyplot()
+    fig = plot_predictions(run.log, predictions, run.pushes,
+                           title=f"{run.scenario.name}: predictions of {run.log.controller}")
+    fig.savefig(out_dir / "predictions.png", dpi=120)
+    plt.close(fig)
+    out.write(f"predictions: {out_dir / 'predictions.png'} ({len(predictions)} ticks)\n")
 
 
 def overlay_frames(recorder: Any, run: ScenarioRun) -> None:

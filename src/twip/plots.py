@@ -634,6 +634,41 @@ def plot_position(log: RunLog, pushes: Sequence[Push] = (), *, title: str | None
     return fig
 
 
+def plot_predictions(log: RunLog, predictions: Sequence[Any], pushes: Sequence[Push] = (),
+                     *, title: str | None = None) -> Figure:
+    """Return the pitch and forward speed with the MPC's predictions overlaid at a few ticks.
+
+    Args:
+        log: The run's log.
+        predictions: :class:`twip.predictions.Prediction` snapshots (their ``times`` and
+            ``body_states``); the pitch φ and the body speed ṡ_b are drawn from each.
+        pushes: Pushes to shade.
+        title: Figure title.
+    """
+    from twip.references import Body
+
+    plt = _pyplot()
+    t = log["t"]
+    fig, (ax_phi, ax_v) = plt.subplots(2, 1, sharex=True, figsize=(8.0, 5.5),
+                                       constrained_layout=True)
+    ax_phi.plot(t, log["phi"], color=ACTUAL_COLOR, linewidth=1.3, label=r"actual $\phi$")
+    ax_v.plot(t, log["v"], color=ACTUAL_COLOR, linewidth=1.3, label="actual $v$")
+    for k, prediction in enumerate(predictions):
+        label = "predicted at the dot" if k == 0 else None
+        times, states = prediction.times, prediction.body_states
+        ax_phi.plot(times, states[:, Body.PHI], "o-", color="tab:orange", markersize=3,
+                    linewidth=1.0, label=label)
+        ax_v.plot(times, states[:, Body.DS], "o-", color="tab:orange", markersize=3,
+                  linewidth=1.0, label=label)
+        for ax in (ax_phi, ax_v):
+            ax.plot(times[:1], (states[0, Body.PHI] if ax is ax_phi else states[0, Body.DS],),
+                    "o", color="k", markersize=4)
+    ax_phi.set_ylabel(r"pitch $\phi$ [rad]")
+    ax_v.set_ylabel(r"speed $v$, $\dot s_b$ [m/s]")
+    _finish_time_axes(fig, (ax_phi, ax_v), log, pushes, title)
+    return fig
+
+
 def plot_push_envelope(report: dict[str, Any], path: str | Path | None = None) -> Figure:
     """Plot the push-envelope sweep: recovery time against push magnitude.
 
