@@ -928,7 +928,7 @@ def test_build_solver_unknown_raises_config_error() -> None:
 @pytest.mark.parametrize("name", list(solvers.SOLVERS))
 def test_missing_solver_package_raises_solver_error_naming_the_extra(monkeypatch,
                                                                     name: str) -> None:
-    """A solver whose package is missing raises SolverError naming pip install "twip-mpc[solvers]"."""
+    """A missing solver package raises SolverError naming pip install "twip-mpc[solvers]"."""
     real_import = importlib.import_module
 
     def import_module(module: str, *args, **kwargs):

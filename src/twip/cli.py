@@ -345,7 +345,7 @@ def note_inherited(path: Path, err: TextIO) -> None:
 
     table = read_toml(path).get(SCENARIO_TABLE)
     keys = inherited_keys(table)
-    if keys:
+    if keys and isinstance(table, dict):
         err.write(f"twip: {path}: keys not in the file are those of the built-in scenario "
                   f"{table['name']!r}: {', '.join(keys)}\n")
 

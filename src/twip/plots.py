@@ -424,7 +424,8 @@ def _mp4_writer(fps: float) -> Any:
         raise ImportError('an MP4 animation needs imageio-ffmpeg: pip install "twip-mpc[video]"'
                           " (or write a .gif)") from exc
     matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
-    return FFMpegWriter(fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p"])
+    return FFMpegWriter(fps=fps, codec="libx264",  # type: ignore[arg-type]  # a float is fine
+                        extra_args=["-pix_fmt", "yuv420p"])
 
 
 def save_figures(

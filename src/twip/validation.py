@@ -56,7 +56,7 @@ def as_yaw(yaw: object) -> float | None:
     """
     if yaw is None:
         return None
-    if isinstance(yaw, (bool, str, bytes, complex)) or np.iscomplexobj(yaw):
+    if isinstance(yaw, (bool, str, bytes, complex)) or np.iscomplexobj(yaw):  # type: ignore[arg-type]
         raise ShapeError(f"yaw = {yaw!r} is not a real number; expected the yaw in [rad]")
     try:
         return float(yaw)  # type: ignore[arg-type]
