@@ -65,7 +65,8 @@ def test_save_figures_and_animation(path_run, tmp_path):
     """save_figures writes the PNGs and a GIF."""
     written = plots.save_figures(path_run.log, tmp_path, path=path_run.path,
                                  params=path_run.params, animate=True)
-    assert {p.name for p in written} == {"time_series.png", "path.png", "animation.gif"}
+    assert {p.name for p in written} == {"time_series.png", "path.png", "limits.png",
+                                         "solver.png", "position.png", "animation.gif"}
     assert all(p.stat().st_size > 1000 for p in written)
 
 
