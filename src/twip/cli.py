@@ -680,6 +680,10 @@ def command_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         out.write(f"video: {written} (side and top view at up to {video[1]:g} fps)\n")
         record_video(out_dir, written, None, video[1], "matplotlib", None)
     out.write(f"outputs in {out_dir}\n")
+    if run.log.error is not None:
+        err.write(f"twip: the run ended early at t = {run.log.simulated_time:.2f} s: "
+                  f"{run.log.error} (log, summary and figures written up to then)\n")
+        return 1
     if getattr(args, "fail_on_fall", False) and summary["metrics"]["fell"]:
         err.write(f"twip: the robot fell (--fail-on-fall): exit status {EXIT_FELL}\n")
         return EXIT_FELL
