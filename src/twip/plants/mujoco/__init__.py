@@ -42,7 +42,9 @@ if (
 try:
     import mujoco  # noqa: F401 - fail here, naming the extra, before the submodules
 except ImportError as exc:  # pragma: no cover - exercised only without the extra
-    raise ImportError(
+    # ModuleNotFoundError (an ImportError): what pytest.importorskip and callers that
+    # check for a missing optional package expect
+    raise ModuleNotFoundError(
         'twip.plants.mujoco needs MuJoCo, which is not installed: pip install "twip-mpc[mujoco]"'
     ) from exc
 
