@@ -460,3 +460,18 @@ def test_predictions_are_snapshots_of_the_plan(tmp_path):
     lqr = PredictionRecorder(scenario.replace(controller="lqr").build_controller(), times)
     run_scenario(scenario.replace(controller="lqr"), controller=lqr)
     assert lqr.predictions == []
+
+
+def test_builtin_video_as_mp4(capsys, tmp_path):
+    pytest.importorskip("matplotlib")
+    pytest.importorskip("imageio_ffmpeg", reason='MP4 needs pip install "twip-mpc[video]"')
+    import imageio.v2 as imageio
+
+    video = tmp_path / "sk.mp4"
+    code, _, err = run_cli(capsys, "run", "station-keeping", "--controller", "lqr",
+                           "--duration", "0.6", "--out", str(tmp_path / "run"), "--no-plots",
+                           "--quiet", "--video", str(video), "--video-fps", "25")
+    assert code == 0, err
+    reader = imageio.get_reader(video)
+    assert reader.get_meta_data()["fps"] == 25.0
+    assert reader.count_frames() == 15  # 0.6 s at 25 fps
