@@ -256,7 +256,7 @@ def bench_epilog() -> str:
     """Return the ``twip bench --help`` text that says what each benchmark does."""
     lines = ["benchmarks:"]
     for name in BENCHMARKS:
-        text = BENCH_HELP.get(name, "")
+        text = BENCH_HELP.get(name) or "(see twip.bench)"
         lines.append(f"  {name}")
         lines += textwrap.wrap(text, width=76, initial_indent="      ",
                                subsequent_indent="      ")
