@@ -45,6 +45,10 @@ nav:
       - Bring your own robot: tutorials/your-robot.md
       - Bring your own plant: tutorials/your-plant.md
       - Bring your own solver: tutorials/your-solver.md
+  - Guides:
+      - Robots, adapters and import: robots.md
+      - Gymnasium environments: gymnasium.md
+      - Real time and the live view: realtime.md
   - Command line: cli.md
   - Reading a run: outputs.md
   - API reference:

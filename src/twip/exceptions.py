@@ -46,3 +46,11 @@ class ScenarioError(TwipError, ValueError):
 
 class TwipWarning(UserWarning):
     """A setting that works but is probably not what was meant (e.g. a very long horizon)."""
+
+
+class RobotImportError(TwipError, ValueError):
+    """A robot model file cannot be imported: an element is missing or unsupported.
+
+    The message names the missing element and the option of :func:`twip.robot_import.
+    import_robot` (and of ``twip import-robot``) that supplies it.
+    """

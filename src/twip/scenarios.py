@@ -245,6 +245,10 @@ class Scenario:
         plant_settings: Settings per plant name (keyword arguments of its
             constructor; the one for :attr:`plant` is used, a missing one means the
             defaults).
+        scale_pushes: Scale every push force by the ratio of the robot's weight to the
+            paper's robot's (:func:`push_scale`; 1 for the paper's robot), and the
+            pushes' sideways offsets by the ratio of the tracks. The scenarios' pushes
+            are sized for the paper's 20 kg robot with a 0.5 m track.
     """
 
     name: str
@@ -261,6 +265,7 @@ class Scenario:
     seed: int = 0
     plant: str = DEFAULT_PLANT
     plant_settings: Mapping[str, Mapping[str, Any]] = field(default_factory=dict, hash=False)
+    scale_pushes: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -400,6 +405,8 @@ class Scenario:
             out["controller_settings"] = {k: dict(v) for k, v in self.controller_settings.items()}
         if self.plant_settings:
             out["plant_settings"] = {k: dict(v) for k, v in self.plant_settings.items()}
+        if not self.scale_pushes:
+            out["scale_pushes"] = False
         return out
 
     @classmethod
@@ -616,6 +623,8 @@ def plant_name(plant: Plant, default: str = DEFAULT_PLANT) -> str:
         return "builtin"
     if type(plant).__name__ == "MujocoPlant" and type(plant).__module__ == "twip.plants.mujoco":
         return "mujoco"
+    if type(plant).__name__ == "ImportedMujocoPlant":  # the user's model file (--model)
+        return "mujoco"
     return default
 
 
@@ -632,6 +641,9 @@ class ScenarioRun:
         controller: The controller after the run.
         log: The closed-loop log, with the slip speeds.
         plant: The plant after the run.
+        push_scale: Factor applied to the scenario's push forces (:func:`push_scale`).
+        sensing: The sensing between plant and controller (None: perfect); on MuJoCo
+            a :class:`twip.contact_sensing.ContactAwareSensing` by default.
     """
 
     scenario: Scenario
@@ -641,6 +653,35 @@ class ScenarioRun:
     controller: Controller
     log: RunLog
     plant: Plant | None = None
+    push_scale: float = 1.0
+    sensing: Any = None
+
+
+def push_scale(params: RobotParams) -> float:
+    """Return the robot's weight over the paper's robot's: the factor of the pushes."""
+    paper = RobotParams()
+    return (params.total_mass * params.gravity) / (paper.total_mass * paper.gravity)
+
+
+def scale_push_forces(
+    pushes: tuple[Push, ...], scale: float, lateral_scale: float = 1.0
+) -> tuple[Push, ...]:
+    """Return ``pushes`` with every force times ``scale``, sideways offsets times ``lateral_scale``.
+
+    The point's height is already the robot's (2L by default); the sideways offset of the
+    station-keeping pushes (±0.03 m, a yaw disturbance) is sized for the paper's 0.5 m
+    track and scales with the robot's track W.
+    """
+    if scale == 1.0 and lateral_scale == 1.0:
+        return tuple(pushes)
+    return tuple(
+        dataclasses.replace(
+            p,
+            force=(scale * p.force[0], scale * p.force[1], scale * p.force[2]),
+            point=(p.point[0], lateral_scale * p.point[1], p.point[2]),
+        )
+        for p in pushes
+    )
 
 
 def run_scenario(
@@ -678,6 +719,18 @@ def run_scenario(
             scenario = scenario.replace(plant=name)
     controller = controller if controller is not None else scenario.build_controller(params)
     pushes = tuple(p for p in scenario.build_pushes(params) if p.start < scenario.duration)
+    # the robot the plant simulates (an imported model knows its own parameters)
+    robot = getattr(plant, "params", params)
+    from twip.adapter import warn_if_default_controller
+
+    warn_if_default_controller(getattr(controller, "params", None), robot)
+    scale = push_scale(robot) if scenario.scale_pushes else 1.0
+    track = robot.wheel_distance / RobotParams().wheel_distance if scenario.scale_pushes else 1.0
+    pushes = scale_push_forces(pushes, scale, track)
+    if loop_options.get("sensing") is None:  # MuJoCo runs: do not trust wheels in the air
+        from twip.contact_sensing import default_sensing
+
+        loop_options["sensing"] = default_sensing(scenario.plant, robot)
     path = scenario.build_path()
     log = run_closed_loop(
         plant,
@@ -690,7 +743,8 @@ def run_scenario(
         path=path,
         **loop_options,
     )
-    return ScenarioRun(scenario, params, pushes, path, controller, log, plant)
+    return ScenarioRun(scenario, params, pushes, path, controller, log, plant, push_scale=scale,
+                       sensing=loop_options["sensing"])
 
 
 def resolved_settings(controller: Controller, fallback: Mapping[str, Any]) -> dict[str, Any]:
