@@ -13,7 +13,7 @@ from twip.cli import main
 from twip.closed_loop import RunLog
 from twip.params import RobotParams
 
-pytest.importorskip("twip.plants.mujoco", reason="needs MuJoCo: pip install 'twip[mujoco]'")
+pytest.importorskip("twip.plants.mujoco", reason="needs MuJoCo: pip install 'twip-mpc[mujoco]'")
 
 from twip.robot_import import import_robot, read_conventions
 

@@ -20,7 +20,7 @@ from twip.references import Body, CommandReference, Profile  # noqa: E402
 
 HAS_MUJOCO = importlib.util.find_spec("mujoco") is not None
 PLANTS = ["builtin", pytest.param("mujoco", marks=pytest.mark.skipif(
-    not HAS_MUJOCO, reason="MuJoCo not installed: pip install 'twip[mujoco]'"))]
+    not HAS_MUJOCO, reason="MuJoCo not installed: pip install 'twip-mpc[mujoco]'"))]
 
 
 class RandomPolicy:

@@ -21,7 +21,7 @@ from twip.references import CommandReference, Profile
 from twip.scenarios import ReferenceSpec, get_scenario, run_scenario
 from twip.simulation import make_state
 
-pytest.importorskip("twip.plants.mujoco", reason="needs MuJoCo: pip install 'twip[mujoco]'")
+pytest.importorskip("twip.plants.mujoco", reason="needs MuJoCo: pip install 'twip-mpc[mujoco]'")
 
 PARAMS = RobotParams()
 TOP: float = 2.0 * PARAMS.axle_to_com  # [m]

@@ -13,7 +13,7 @@ from twip.exceptions import RobotImportError
 from twip.model import State
 from twip.params import RobotParams
 
-mujoco = pytest.importorskip("mujoco", reason="needs MuJoCo: pip install 'twip[mujoco]'")
+mujoco = pytest.importorskip("mujoco", reason="needs MuJoCo: pip install 'twip-mpc[mujoco]'")
 
 from twip.robot_import import import_robot, prepare_robot, read_conventions  # noqa: E402
 

@@ -19,18 +19,29 @@ renders the run offscreen into an MP4 or GIF. ``twip compare-plants`` runs the s
 controller on the built-in and the MuJoCo plants and writes an overlay figure and
 the largest differences (see :mod:`twip.compare`). Errors in the arguments or the
 configuration print the usage line and one error line and exit with status 2.
+
+Exit status: 0 on success; 1 when an output could not be written (the video); 2 on an
+error in the arguments or the configuration (checked before the simulation starts,
+including the ``--out`` folder); 3 when the robot fell and ``--fail-on-fall`` was given;
+141 when the reader of the output went away (``twip list | head``). ``twip`` without a
+command prints this help.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
+import os
 import sys
 import textwrap
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TextIO
+
+import numpy as np
 
 from twip.config_io import write_toml
 from twip.controllers import CONTROLLERS
@@ -55,6 +66,13 @@ VIDEO_FPS: float = 25.0
 VIDEO_SIZE: tuple[int, int] = (480, 360)
 #: Video file suffixes ``--video`` writes.
 VIDEO_SUFFIXES: tuple[str, ...] = (".mp4", ".gif")
+#: Longest simulated duration ``twip run`` accepts in [s]: the log holds one row per
+#: control tick in memory (about 0.3 kB a row: 360 000 rows, about 100 MB, at 100 Hz).
+MAX_DURATION: float = 3600.0
+#: Exit status of ``twip run --fail-on-fall`` when the robot fell.
+EXIT_FELL: int = 3
+#: Exit status when the reader of the output went away (128 + SIGPIPE, as a shell reports).
+EXIT_BROKEN_PIPE: int = 141
 
 
 def solver_names() -> tuple[str, ...]:
@@ -67,7 +85,7 @@ def solver_names() -> tuple[str, ...]:
 
 
 class ProgressBar:
-    """A minimal progress bar on a terminal, redrawn at most every percent.
+    """A progress bar of simulated time on a terminal (tqdm), redrawn at most every percent.
 
     It draws nothing when the stream is not a terminal (a log file, a pipe).
 
@@ -83,6 +101,7 @@ class ProgressBar:
         self.width = width
         self._last = -1
         self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())
+        self._bar: Any = None
 
     def __call__(self, elapsed: float, total: float) -> None:
         """Redraw for ``elapsed`` of ``total`` simulated seconds."""
@@ -93,16 +112,21 @@ class ProgressBar:
         if percent == self._last:
             return
         self._last = percent
-        filled = round(self.width * fraction)
-        bar = "#" * filled + "-" * (self.width - filled)
-        self.stream.write(f"\r{self.label} [{bar}] {percent:3d}%  t = {elapsed:5.1f}/{total:.1f} s")
-        self.stream.flush()
+        if self._bar is None:
+            from tqdm.auto import tqdm
+
+            self._bar = tqdm(total=round(total, 6), desc=self.label, unit="s", file=self.stream,
+                             ncols=len(self.label) + self.width + 40,
+                             bar_format="{desc} |{bar}| {percentage:3.0f}%  "
+                                        "t = {n:.1f}/{total:.1f} s  [{elapsed}<{remaining}]")
+        self._bar.n = round(min(elapsed, total), 6)
+        self._bar.refresh()
 
     def close(self) -> None:
         """End the bar's line."""
-        if self._last >= 0:
-            self.stream.write("\n")
-            self.stream.flush()
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -116,6 +140,7 @@ def build_parsers() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argumen
         prog="twip",
         description="Simulate the two-wheeled inverted pendulum experiments of Shen & Hong.",
     )
+    parser.add_argument("--version", action="version", version=version_text())
     commands = parser.add_subparsers(dest="command", metavar="COMMAND")
     commands.required = True
     listing = commands.add_parser("list", help="list the scenarios, one line each")
@@ -148,6 +173,13 @@ def build_parsers() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argumen
     run.add_argument("--video-size", metavar="WxH", default="{}x{}".format(*VIDEO_SIZE),
                      help="video frame size in pixels (default {}x{})".format(*VIDEO_SIZE))
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--fail-on-fall", action="store_true",
+                     help=f"exit with status {EXIT_FELL} when the robot fell (default: 0)")
+    run.add_argument("--overwrite", action="store_true",
+                     help="write into an existing, non-empty --out folder")
+    run.add_argument("--predictions", action="store_true",
+                     help="also draw predictions.png: the MPC's predicted pitch and speed "
+                          "at a few ticks over the actual ones")
     add_robot_arguments(run)
     add_live_arguments(run)
     compare = commands.add_parser(
@@ -173,21 +205,67 @@ def build_parsers() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argumen
                          help="simulated duration in s")
     compare.add_argument("--no-plots", action="store_true", help="write no figure")
     compare.add_argument("--quiet", action="store_true", help="no progress bar")
+    compare.add_argument("--overwrite", action="store_true",
+                         help="write into an existing, non-empty --out folder")
     bench = commands.add_parser(
         "bench", help="benchmarks: step time, push envelope, real-time factor",
-        description="Run a benchmark; results are printed and saved as JSON and markdown.",
+        description="Run a benchmark; results are printed and saved as JSON and markdown "
+                    "(and a figure for push-envelope) in a new folder per run.",
+        epilog=bench_epilog(), formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     bench.add_argument("benchmark", choices=BENCHMARKS, metavar="BENCHMARK",
                        help=f"one of {', '.join(BENCHMARKS)}")
-    bench.add_argument("--out", metavar="DIR", type=Path, default=Path("runs/bench"),
-                       help="output directory (default runs/bench)")
+    bench.add_argument("--out", metavar="DIR", type=Path, default=None,
+                       help="output directory (default runs/bench/<benchmark>-<timestamp>/)")
+    bench.add_argument("--plant", metavar="NAME", default=None,
+                       help=f"push-envelope only: the plant ({', '.join(sorted(PLANTS))}; "
+                            "default builtin)")
+    bench.add_argument("--overwrite", action="store_true",
+                       help="write into an existing, non-empty --out folder")
+    plot = commands.add_parser(
+        "plot", help="redraw the figures of a saved run (twip plot RUN_DIR)",
+        description="Redraw the figures of a saved run from its log.csv and config.toml "
+                    "(time series, limits, solver, position, path; --animate for the GIF).",
+    )
+    plot.add_argument("run_dir", metavar="RUN_DIR", type=Path,
+                      help="a run's output folder (holds log.csv and config.toml)")
+    plot.add_argument("--out", metavar="DIR", type=Path,
+                      help="where to write the figures (default RUN_DIR)")
+    plot.add_argument("--animate", action="store_true", help="also write animation.gif")
     importer = add_import_parser(commands)
     return parser, {"list": listing, "run": run, "compare-plants": compare, "bench": bench,
-                    "import-robot": importer}
+                    "plot": plot, "import-robot": importer}
 
 
 #: The benchmarks of ``twip bench``.
 BENCHMARKS: tuple[str, ...] = ("step-time", "push-envelope", "realtime")
+
+#: What each benchmark measures and how long it takes (``twip bench --help``).
+BENCH_HELP: dict[str, str] = {
+    "step-time": "controller step time (build, solve, total; median and p99) of every "
+                 "controller, formulation and QP solver on a recorded 10 s closed loop, "
+                 "1000 ticks x 3 replays, and the torque error against a tight Clarabel "
+                 "solve. About 1 min on 2 cores (cvxpy baselines included when installed).",
+    "push-envelope": "largest 100 ms push at the top of the body (40-300 N, forward, "
+                     "backward, off-centre) each controller survives from rest, and the "
+                     "recovery time from 120 N. About 30 s on 2 cores on the built-in "
+                     "plant, a few minutes with --plant mujoco.",
+    "realtime": "wall time and real-time factor of each 20 s scenario with the DMD-MPC, "
+                "solve_ivp RK45 against the compiled integrator. About 15 s.",
+}
+
+
+def bench_epilog() -> str:
+    """Return the ``twip bench --help`` text that says what each benchmark does."""
+    lines = ["benchmarks:"]
+    for name in BENCHMARKS:
+        text = BENCH_HELP.get(name) or "(see twip.bench)"
+        lines.append(f"  {name}")
+        lines += textwrap.wrap(text, width=76, initial_indent="      ",
+                               subsequent_indent="      ")
+    lines.append("")
+    lines.append("The machine's CPU, core count and package versions are recorded in the JSON.")
+    return "\n".join(lines)
 
 
 def command_bench(args: argparse.Namespace) -> int:
@@ -199,6 +277,23 @@ def command_bench(args: argparse.Namespace) -> int:
         "push-envelope": bench.main_push_envelope,
         "realtime": bench.main_realtime,
     }
+    plant = getattr(args, "plant", None)
+    if plant is not None:
+        if args.benchmark != "push-envelope":
+            raise ConfigError(f"--plant {plant!r} applies to push-envelope only, "
+                              f"not to {args.benchmark}")
+        if plant not in PLANTS:
+            raise ConfigError(
+                f"unknown plant {plant!r}; valid choices are: {', '.join(sorted(PLANTS))}")
+        if plant == "mujoco":
+            build_scenario_plant(get_scenario("station-keeping").replace(plant="mujoco"))
+        runners["push-envelope"] = functools.partial(bench.main_push_envelope, plant=plant)
+    if args.out is not None:
+        out_dir = prepare_out_dir(args.out, overwrite=getattr(args, "overwrite", False))
+    else:
+        suffix = "" if plant in (None, "builtin") else f"-{plant}"
+        out_dir = unique_run_dir(Path("runs") / "bench", f"{args.benchmark}{suffix}")
+    args.out = out_dir
     runners[args.benchmark](args.out)
     print(f"outputs in {args.out}")
     return 0
@@ -225,6 +320,7 @@ def resolve_scenario(args: argparse.Namespace) -> Scenario:
         )
     if args.config is not None:
         scenario = Scenario.from_toml(args.config)
+        note_inherited(args.config, sys.stderr)
     elif args.scenario is not None:
         scenario = get_scenario(args.scenario)
     else:
@@ -245,24 +341,137 @@ def resolve_scenario(args: argparse.Namespace) -> Scenario:
     )
 
 
+def note_inherited(path: Path, err: TextIO) -> None:
+    """Say which keys a partial scenario file takes from the built-in scenario it names."""
+    from twip.config_io import read_toml
+    from twip.scenarios import SCENARIO_TABLE, inherited_keys
+
+    table = read_toml(path).get(SCENARIO_TABLE)
+    keys = inherited_keys(table)
+    if keys and isinstance(table, dict):
+        err.write(f"twip: {path}: keys not in the file are those of the built-in scenario "
+                  f"{table['name']!r}: {', '.join(keys)}\n")
+
+
 def _default_out(scenario: Scenario, prefix: str = "") -> Path:
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    return Path("runs") / f"{prefix}{scenario.name}-{stamp}"
+    return unique_run_dir(Path("runs"), f"{prefix}{scenario.name}")
+
+
+def version_text() -> str:
+    """Return the ``twip --version`` line: version, distribution name, Python."""
+    from twip import DISTRIBUTION, __version__
+
+    return f"twip {__version__} (distribution {DISTRIBUTION}, Python {sys.version.split()[0]})"
+
+
+def unique_run_dir(parent: Path, name: str, stamp: str | None = None) -> Path:
+    """Create and return a new folder ``parent/name-<timestamp>[-n]``.
+
+    Creating the folder claims it (``mkdir`` fails if it exists), so two runs started
+    in the same second, even by two processes, get two folders: ``-2``, ``-3``, ... are
+    appended as needed.
+
+    Args:
+        parent: Folder to create it in (created if missing).
+        name: Stem, e.g. the scenario's name.
+        stamp: Time stamp; default the local time as ``YYYYmmdd-HHMMSS``.
+
+    Raises:
+        ConfigError: If ``parent`` cannot be created or written.
+    """
+    stamp = stamp if stamp is not None else time.strftime("%Y%m%d-%H%M%S")
+    check_writable_parent(parent)
+    for n in range(1, 10_000):
+        folder = parent / (f"{name}-{stamp}" if n == 1 else f"{name}-{stamp}-{n}")
+        try:
+            folder.mkdir(parents=True)
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise ConfigError(f"cannot create the output folder {str(folder)!r}: {exc}") from exc
+        return folder
+    raise ConfigError(f"no free folder name {name}-{stamp}-n in {str(parent)!r}")
+
+
+def check_writable_parent(path: Path) -> None:
+    """Raise ConfigError unless ``path`` is, or can be made, a writable folder."""
+    for ancestor in (path, *path.parents):
+        if ancestor.exists():
+            if not ancestor.is_dir():
+                raise ConfigError(
+                    f"cannot write under {str(path)!r}: {str(ancestor)!r} is a file, not a folder"
+                )
+            if not os.access(ancestor, os.W_OK | os.X_OK):
+                raise ConfigError(
+                    f"cannot write under {str(path)!r}: {str(ancestor)!r} is not writable; "
+                    "choose another --out"
+                )
+            return
+
+
+def prepare_out_dir(path: Path, *, overwrite: bool = False) -> Path:
+    """Check and create the ``--out`` folder BEFORE the simulation; return it.
+
+    Refused: a path that is an existing file, a path under a file, a place that is not
+    writable, and an existing non-empty folder (another run's outputs) unless
+    ``overwrite``.
+
+    Raises:
+        ConfigError: Saying which of these it is and what to do.
+    """
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"--out {str(path)!r} is an existing file; expected a folder")
+    if path.is_dir() and any(path.iterdir()) and not overwrite:
+        raise ConfigError(
+            f"--out {str(path)!r} is a folder that is not empty (another run's outputs?); "
+            "choose a new folder, or add --overwrite"
+        )
+    check_writable_parent(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out {str(path)!r} cannot be created: {exc}") from exc
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise ConfigError(f"--out {str(path)!r} is not writable; choose another --out")
+    return path
+
+
+def check_run_length(scenario: Scenario, control_period: float) -> None:
+    """Refuse runs longer than MAX_DURATION or shorter than one control tick.
+
+    Args:
+        scenario: The scenario (its ``duration`` in [s]).
+        control_period: The controller's period in [s].
+
+    Raises:
+        ConfigError: Naming the duration, the bound and the fix.
+    """
+    if scenario.duration > MAX_DURATION:
+        raise ConfigError(
+            f"duration {scenario.duration:g} s exceeds the longest run, {MAX_DURATION:g} s "
+            f"(the log holds every tick in memory: {scenario.duration / control_period:.3g} "
+            "rows); run shorter pieces"
+        )
+    if scenario.duration < control_period:
+        raise ConfigError(
+            f"duration {scenario.duration:g} s is shorter than one control tick "
+            f"(control_period = {control_period:g} s): the run would have no tick; give "
+            f"--duration >= {control_period:g} or a shorter control_period"
+        )
 
 
 def resolve_video(args: argparse.Namespace, scenario: Scenario) -> tuple[Path, float, int, int]:
     """Return the ``--video`` path, frame rate in [Hz], width and height in pixels.
 
+    On the MuJoCo plant the video is rendered offscreen by MuJoCo; on any other plant
+    it is the side and top view of :func:`twip.plots.save_animation`, drawn from the
+    log after the run (its size is matplotlib's, ``--video-size`` is ignored).
+
     Raises:
-        ConfigError: If the plant is not MuJoCo, the suffix is not .mp4 or .gif, the
-            frame rate is not positive, or the size is not ``WxH``.
+        ConfigError: If the suffix is not .mp4 or .gif, the frame rate is not positive,
+            or the size is not ``WxH``.
     """
     path = args.video
-    if scenario.plant != "mujoco":
-        raise ConfigError(
-            f"--video {str(path)!r} needs the MuJoCo plant, but the plant is "
-            f"{scenario.plant!r}: add --plant mujoco"
-        )
     if path.suffix.lower() not in VIDEO_SUFFIXES:
         raise ConfigError(
             f"--video {str(path)!r}: expected a file name ending in {' or '.join(VIDEO_SUFFIXES)}"
@@ -294,6 +503,7 @@ def write_outputs(run: ScenarioRun, out_dir: Path, *, plots: bool, animate: bool
         run.log, run.pushes, config, run.scenario.seed, scenario=run.scenario.name,
         plant=run.scenario.plant,
     )
+    summary["limits"] = run_limits(run.params)
     summary.update(robot_summary(run))
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if plots or animate:
@@ -325,9 +535,37 @@ def _fmt(value: Any, unit: str = "", digits: int = 3) -> str:
     return f"{value} {unit}".rstrip()
 
 
+def run_limits(params: Any) -> dict[str, float]:
+    """Return the bounds of a run's constrained quantities (``summary.json["limits"]``).
+
+    ``max_torque`` τ_max in [N·m], ``max_motor_speed`` ω_max in [rad/s],
+    ``friction_coefficient`` μ_s (bound of |f|/n).
+    """
+    return {
+        "max_torque": float(params.max_torque),
+        "max_motor_speed": float(params.max_motor_speed),
+        "friction_coefficient": float(params.friction_coefficient),
+    }
+
+
+def _against(value: Any, bound: float | None, unit: str, *, bound_name: str = "limit",
+             exceeded: str = "") -> str:
+    """Format ``value`` with its bound, and flag a value above the bound."""
+    text = _fmt(value, unit)
+    if bound is None or not isinstance(value, float):
+        return text
+    text += f" (of {bound_name} {_fmt(float(bound), unit)}"
+    if value > bound * (1.0 + 1e-9):
+        text += f"; EXCEEDED{': ' + exceeded if exceeded else ''}"
+    return text + ")"
+
+
 def format_summary(summary: dict[str, Any]) -> str:
     """Return the end-of-run table of the main metrics."""
     m = summary["metrics"]
+    limits = summary.get("limits", {})
+    friction_note = ("a real contact would slip" if summary.get("plant", "builtin") == "builtin"
+                     else "the wheels slip")
     recoveries = m["recovery_times"]
     recovery_text = (
         ", ".join("—" if r is None else f"{r:.2f}" for r in recoveries) + " s"
@@ -344,9 +582,12 @@ def format_summary(summary: dict[str, Any]) -> str:
         ("RMS yaw error", _fmt(m["rms_yaw_error"], "rad")),
         ("RMS / max path error",
          f"{_fmt(m['rms_path_error'], 'm')} / {_fmt(m['max_path_error'], 'm')}"),
-        ("max |torque|", _fmt(m["max_abs_torque"], "N·m")),
-        ("max motor speed", _fmt(m["max_motor_speed"], "rad/s")),
-        ("max friction ratio |f|/n", _fmt(m["max_friction_ratio"])),
+        ("max |torque|", _against(m["max_abs_torque"], limits.get("max_torque"), "N·m")),
+        ("max motor speed", _against(m["max_motor_speed"], limits.get("max_motor_speed"),
+                                     "rad/s")),
+        ("max friction ratio |f|/n", _against(m["max_friction_ratio"],
+                                              limits.get("friction_coefficient"), "",
+                                              bound_name="μ_s", exceeded=friction_note)),
         ("max wheel slip speed", _fmt(m.get("max_slip_speed"), "m/s")),
         ("QP failures / fallback ticks", f"{m['qp_failures']} / {m['fallback_ticks']}"),
         ("step time median / p99", f"{_fmt(m['step_time_median_us'], 'µs')} / "
@@ -393,12 +634,23 @@ def command_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     scenario = apply_robot_options(args, scenario, out)
     video = resolve_video(args, scenario) if args.video is not None else None
     controller = scenario.build_controller()  # unknown settings fail before the run
+    check_run_length(scenario, float(controller.control_period))
     plant = build_scenario_plant(scenario)
+    # the output folder is checked (and claimed) before the simulation, not after it
+    out_dir = (prepare_out_dir(args.out, overwrite=getattr(args, "overwrite", False))
+               if args.out is not None else _default_out(scenario))
     _warm_up(scenario, plant, controller, err, quiet=args.quiet)
     recorder = None
-    if video is not None:
+    if video is not None and scenario.plant == "mujoco":
         _, fps, width, height = video
         recorder = plant.record(fps=fps, width=width, height=height)  # RenderError: exit 2
+    recorder_of_predictions = None
+    if getattr(args, "predictions", False):
+        from twip.predictions import PredictionRecorder, snapshot_times
+
+        recorder_of_predictions = PredictionRecorder(
+            controller, snapshot_times(scenario.duration, scenario.build_pushes()))
+        controller = recorder_of_predictions
     label = f"{scenario.name} ({controller.name}, {scenario.plant})"
     bar = None if args.quiet else ProgressBar(label, err)
     loop_options, live = build_live_options(args, scenario, plant, err)
@@ -413,22 +665,40 @@ def command_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
             plant.stop_recording()
         if live is not None:
             live.close()
-    out_dir = args.out if args.out is not None else _default_out(scenario)
     summary = write_outputs(run, out_dir, plots=not args.no_plots, animate=args.animate, err=err)
+    if recorder_of_predictions is not None:
+        write_predictions(run, recorder_of_predictions.predictions, out_dir, out, err)
     out.write(format_summary(summary) + "\n")
     write_robot_lines(run, summary, out)
     if recorder is not None and video is not None:
         try:
+            overlay_frames(recorder, run)
             written = recorder.save(video[0])
         except ImportError as exc:
             err.write(f"twip: video not written: {exc}\n")
             return 1
         out.write(f"video: {written} ({len(recorder.frames)} frames at {recorder.fps:g} fps)\n")
+        record_video(out_dir, written, len(recorder.frames), recorder.fps, "mujoco",
+                     (video[2], video[3]))
+    elif video is not None:
+        try:
+            from twip.plots import save_animation
+
+            written = save_animation(run.log, video[0], run.params, run.path,
+                                     pushes=run.pushes, fps=video[1], max_frames=1_000_000)
+        except ImportError as exc:
+            err.write(f"twip: video not written: {exc}\n")
+            return 1
+        out.write(f"video: {written} (side and top view at up to {video[1]:g} fps)\n")
+        record_video(out_dir, written, None, video[1], "matplotlib", None)
     out.write(f"outputs in {out_dir}\n")
     if run.log.error is not None:
         err.write(f"twip: the run ended early at t = {run.log.simulated_time:.2f} s: "
                   f"{run.log.error} (log, summary and figures written up to then)\n")
         return 1
+    if getattr(args, "fail_on_fall", False) and summary["metrics"]["fell"]:
+        err.write(f"twip: the robot fell (--fail-on-fall): exit status {EXIT_FELL}\n")
+        return EXIT_FELL
     return 0
 
 
@@ -527,16 +797,17 @@ def command_compare(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     from twip.compare import PLANT_PAIR, compare_plants, format_differences, write_comparison
 
     scenario = resolve_scenario(args)
-    scenario.build_controller()  # unknown settings fail before the runs
+    check_run_length(scenario, float(scenario.build_controller().control_period))
     plants = {}
     for name in PLANT_PAIR:
         plants[name] = build_scenario_plant(scenario.replace(plant=name))
+    out_dir = (prepare_out_dir(args.out, overwrite=getattr(args, "overwrite", False))
+               if args.out is not None else _default_out(scenario, "compare-"))
 
     def progress(name: str) -> ProgressBar | None:
         return None if args.quiet else ProgressBar(f"{scenario.name} on {name}", err)
 
     comparison = compare_plants(scenario, plants=plants, progress=progress)
-    out_dir = args.out if args.out is not None else _default_out(scenario, "compare-")
     written = write_comparison(comparison, out_dir, plots=not args.no_plots, err=err)
     out.write(format_differences(comparison) + "\n")
     for path in written:
@@ -545,9 +816,138 @@ def command_compare(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     return 0
 
 
+def command_plot(args: argparse.Namespace, out: TextIO) -> int:
+    """Redraw the figures of the saved run in ``args.run_dir``.
+
+    Raises:
+        ConfigError: If the folder lacks log.csv or config.toml, or matplotlib is missing.
+    """
+    from twip.closed_loop import RunLog
+    from twip.config_io import RUN_CONFIG_FILE
+
+    run_dir: Path = args.run_dir
+    if not run_dir.is_dir():
+        raise ConfigError(f"RUN_DIR {str(run_dir)!r} is not a folder; expected a run's "
+                          "output folder (it holds log.csv and config.toml)")
+    for name in ("log.csv", RUN_CONFIG_FILE):
+        if not (run_dir / name).is_file():
+            raise ConfigError(f"RUN_DIR {str(run_dir)!r} has no {name}: not a run's output "
+                              "folder (twip run writes one)")
+    scenario = Scenario.from_toml(run_dir / RUN_CONFIG_FILE)
+    settings = scenario.settings()
+    period = settings.get("control_period")
+    log = RunLog.read_csv(run_dir / "log.csv", float(period) if period else None)
+    params = scenario.build_params()
+    controller = log.controller or scenario.controller
+    try:
+        controller = json.loads((run_dir / "summary.json").read_text())["controller"]
+    except (OSError, ValueError, KeyError):
+        pass
+    try:
+        from twip.plots import save_figures, yaw_panel
+    except ImportError as exc:
+        raise ConfigError(f"twip plot needs matplotlib: {exc}") from exc
+    target = prepare_out_dir(args.out, overwrite=True) if args.out is not None else run_dir
+    written = save_figures(
+        log, target, pushes=scenario.build_pushes(params), path=scenario.build_path(),
+        params=params, yaw=yaw_panel(scenario),
+        title=f"{scenario.name} ({controller}, {scenario.plant} plant)",
+        animate=args.animate,
+    )
+    for path in written:
+        out.write(f"wrote {path}\n")
+    return 0
+
+
+def write_predictions(run: ScenarioRun, predictions: Sequence[Any], out_dir: Path,
+                      out: TextIO, err: TextIO) -> None:
+    """Write ``predictions.png`` (the MPC's predictions over the run), or say why not."""
+    if not predictions:
+        err.write(f"twip: no predictions to draw: {run.log.controller} predicts none\n")
+        return
+    try:
+        from twip.plots import _pyplot, plot_predictions
+    except ImportError as exc:
+        err.write(f"twip: predictions skipped: {exc}\n")
+        return
+    plt = _pyplot()
+    fig = plot_predictions(run.log, predictions, run.pushes,
+                           title=f"{run.scenario.name}: predictions of {run.log.controller}")
+    fig.savefig(out_dir / "predictions.png", dpi=120)
+    plt.close(fig)
+    out.write(f"predictions: {out_dir / 'predictions.png'} ({len(predictions)} ticks)\n")
+
+
+def overlay_frames(recorder: Any, run: ScenarioRun) -> None:
+    """Stamp each MuJoCo frame with its time and the push acting then (in place).
+
+    Uses Pillow (``twip-mpc[mujoco]``); without it the frames stay as rendered.
+    """
+    try:
+        from PIL import Image, ImageDraw
+    except ImportError:
+        return
+    for k, (frame, time_) in enumerate(zip(recorder.frames, recorder.times, strict=False)):
+        image = Image.fromarray(np.asarray(frame))
+        draw = ImageDraw.Draw(image)
+        text = f"t = {time_:5.2f} s"
+        active = [p for p in run.pushes if p.start <= time_ < p.end]
+        for push in active:
+            text += f"   push {push.force[0]:+.0f} N"
+        draw.rectangle((0, 0, 8 + 7 * len(text), 16), fill=(0, 0, 0))
+        draw.text((4, 2), text, fill=(255, 80, 80) if active else (255, 255, 255))
+        if active:  # an arrow in the push's direction, bottom left
+            sign = 1 if active[0].force[0] >= 0 else -1
+            y0, x0 = image.height - 14, 40
+            draw.line((x0 - sign * 30, y0, x0, y0), fill=(220, 40, 40), width=4)
+            draw.polygon([(x0 + sign * 8, y0), (x0, y0 - 7), (x0, y0 + 7)], fill=(220, 40, 40))
+        recorder.frames[k] = np.asarray(image)
+
+
+def record_video(out_dir: Path, path: Path, frames: int | None, fps: float, renderer: str,
+                 size: tuple[int, int] | None) -> None:
+    """Add the video to the run's summary.json (``"video"``: path, frames, fps, renderer)."""
+    summary_path = out_dir / "summary.json"
+    summary = json.loads(summary_path.read_text())
+    summary["video"] = {"path": str(path), "frames": frames, "fps": fps, "renderer": renderer,
+                        "size": list(size) if size else None,
+                        "overlay": "time stamp and pushes"}
+    summary_path.write_text(json.dumps(summary, indent=2) + "\n")
+
+
+def _show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                  file: TextIO | None = None, line: str | None = None) -> None:
+    """Print a warning as one ``twip: warning: ...`` line on stderr (no source line)."""
+    (file or sys.stderr).write(f"twip: warning: {message}\n")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``twip`` with ``argv`` (``sys.argv[1:]`` if None) and return the exit status."""
+    """Run ``twip`` with ``argv`` (``sys.argv[1:]`` if None) and return the exit status.
+
+    A reader that goes away (``twip list | head``) ends the command quietly with
+    :data:`EXIT_BROKEN_PIPE`; ``twip`` alone prints the help.
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        with warnings.catch_warnings():
+            warnings.showwarning = _show_warning
+            return _main(argv)
+    except BrokenPipeError:
+        # Python flushes stdout again at exit: point it at /dev/null so that no second
+        # BrokenPipeError is printed (the recipe of the Python docs, signal module)
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
+        return EXIT_BROKEN_PIPE
+
+
+def _main(argv: list[str]) -> int:
     parser, commands = build_parsers()
+    if not argv:
+        parser.print_help(sys.stdout)
+        return 0
     try:
         args = parser.parse_args(argv)
         if args.command == "list":
@@ -559,6 +959,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 return command_bench(args)
             if args.command == "compare-plants":
                 return command_compare(args, sys.stdout, sys.stderr)
+            if args.command == "plot":
+                return command_plot(args, sys.stdout)
             return command_run(args, sys.stdout, sys.stderr)
         except TwipError as exc:
             commands[args.command].error(str(exc))

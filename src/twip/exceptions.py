@@ -44,6 +44,10 @@ class ScenarioError(TwipError, ValueError):
     """An unknown scenario, or a scenario definition that cannot be used."""
 
 
+class TwipWarning(UserWarning):
+    """A setting that works but is probably not what was meant (e.g. a very long horizon)."""
+
+
 class RobotImportError(TwipError, ValueError):
     """A robot model file cannot be imported: an element is missing or unsupported.
 

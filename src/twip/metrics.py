@@ -47,6 +47,7 @@ RECORDED_PACKAGES: tuple[str, ...] = (
     "numpy",
     "scipy",
     "mujoco",
+    "twip-mpc",  # this package, by its distribution name
 )
 
 

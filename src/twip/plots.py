@@ -12,7 +12,7 @@
   yaw rate, forward velocity, torques, and the wheels' slip speed), for
   ``twip compare-plants``.
 
-matplotlib (with pillow for the GIF) is the optional extra ``twip[plots]``; the Agg
+matplotlib (with pillow for the GIF) is the optional extra ``twip-mpc[plots]``; the Agg
 backend is selected, so everything runs headless.
 """
 
@@ -34,13 +34,12 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from twip.compare import PlantComparison
     from twip.scenarios import Scenario
 
 #: Most frames of an animation.
-MAX_FRAMES: int = 80
+MAX_FRAMES: int = 200
 #: Highest frame rate of an animation in [frames/s] (playback is at real time).
-MAX_FPS: float = 10.0
+MAX_FPS: float = 20.0
 #: Colours of the reference and the actual traces, and of the pushes.
 REFERENCE_STYLE: dict[str, Any] = {"color": "0.15", "linestyle": "--", "linewidth": 1.2}
 ACTUAL_COLOR: str = "tab:blue"
@@ -63,7 +62,7 @@ def _pyplot() -> Any:
         import matplotlib
     except ImportError as exc:
         raise ImportError(
-            'twip.plots needs matplotlib: pip install "twip[plots]"'
+            'twip.plots needs matplotlib: pip install "twip-mpc[plots]"'
         ) from exc
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -270,20 +269,28 @@ def save_animation(
     path: ArcPath | None = None,
     *,
     max_frames: int = MAX_FRAMES,
-    dpi: int = 72,
+    dpi: int = 80,
+    pushes: Sequence[Push] = (),
+    fps: float = MAX_FPS,
 ) -> Path:
-    """Write a GIF of the run: side view (pitch) and top view (x–y, heading).
+    """Write a GIF or MP4 of the run: side view (pitch) and top view (x–y, heading).
 
     The playback runs at real time with at most ``max_frames`` frames and at most
-    :data:`MAX_FPS` frames per second.
+    ``fps`` frames per second; each frame carries the time stamp, and a red arrow
+    shows each push while it acts (at its point on the body, its length growing with
+    the force).
 
     Args:
         log: The run's log.
-        out: Output file (``.gif``).
+        out: Output file: ``.gif`` (Pillow) or ``.mp4`` (needs imageio-ffmpeg:
+            ``pip install "twip-mpc[video]"``).
         params: Robot dimensions (the defaults if None).
         path: Reference path drawn in the top view, or None.
         max_frames: Most frames.
-        dpi: Resolution of the frames in dots per inch.
+        dpi: Resolution of the frames in dots per inch (80: 720 × 336 pixels).
+        pushes: The run's pushes (their points on the body); without them the arrow
+            is drawn at the top of the body from the logged push force.
+        fps: Highest frame rate in [frames/s].
 
     Returns:
         The path of the written file.
@@ -298,9 +305,8 @@ def save_animation(
     t = log["t"]
     if len(t) == 0:
         raise ValueError("cannot animate an empty log")
-    step = max(1, math.ceil(len(t) / max_frames), round(1.0 / (MAX_FPS * log.control_period)))
+    step = max(1, math.ceil(len(t) / max_frames), round(1.0 / (fps * log.control_period)))
     frames = np.arange(0, len(t), step)
-    fps = max(1.0, 1.0 / (step * log.control_period))
     R, L = params.wheel_radius, params.axle_to_com
     travel = R / 2.0 * (log["theta_r"] + log["theta_l"])
     fig, (ax_side, ax_top) = plt.subplots(1, 2, figsize=(9.0, 4.2), dpi=dpi)
@@ -321,6 +327,19 @@ def save_animation(
     (body,) = ax_side.plot([], [], color=ACTUAL_COLOR, linewidth=4, solid_capstyle="round")
     (com,) = ax_side.plot([], [], "o", color="tab:orange", markersize=6)
     clock = ax_side.text(0.02, 0.95, "", transform=ax_side.transAxes, fontsize=9, va="top")
+    from matplotlib.patches import FancyArrowPatch
+
+    arrow_side = ax_side.add_patch(FancyArrowPatch((0, 0), (0, 0), arrowstyle="-|>",
+                                                   mutation_scale=14, color=PUSH_COLOR,
+                                                   linewidth=2.0, visible=False))
+    largest_push = max([abs(float(log["push_fx"][i])) for i in range(len(t))] + [1e-9])
+    push_height = {(p.start, p.end): float(p.point[2]) for p in pushes}
+
+    def height_at(time: float) -> float:
+        for (start, end), height in push_height.items():
+            if start <= time < end:
+                return height
+        return 2.0 * L
 
     if path is not None:
         points = path.polyline()
@@ -362,9 +381,28 @@ def save_animation(
         while outline:
             outline.pop().remove()
         outline.extend(_robot_outline(ax_top, x[i], y[i], log["psi"][i], params))
-        return [wheel, body, com, clock, trace, ground, marks, *outline]
+        if push:
+            h = height_at(float(t[i]))
+            tip = (s + h * math.sin(phi), R + h * math.cos(phi))
+            length = 0.15 + 0.45 * abs(push) / largest_push
+            arrow_side.set_positions((tip[0] - math.copysign(length, push), tip[1]), tip)
+            arrow_side.set_visible(True)
+            psi = log["psi"][i]
+            direction = math.copysign(0.25 + 0.35 * abs(push) / largest_push, push)
+            outline.append(ax_top.add_patch(FancyArrowPatch(
+                (x[i] - direction * math.cos(psi), y[i] - direction * math.sin(psi)),
+                (x[i], y[i]), arrowstyle="-|>", mutation_scale=12, color=PUSH_COLOR,
+                linewidth=2.0)))
+        else:
+            arrow_side.set_visible(False)
+        return [wheel, body, com, clock, trace, ground, marks, arrow_side, *outline]
 
-    writer = PillowWriter(fps=fps)  # type: ignore[arg-type]  # a float fps is fine: 1000/fps ms
+    rate = max(1.0, 1.0 / (step * log.control_period))
+    writer: Any
+    if out.suffix.lower() == ".mp4":
+        writer = _mp4_writer(rate)
+    else:
+        writer = PillowWriter(fps=rate)  # type: ignore[arg-type]  # a float fps: 1000/fps ms
     try:
         with writer.saving(fig, str(out), dpi=dpi):
             for i in frames:
@@ -373,6 +411,21 @@ def save_animation(
     finally:
         plt.close(fig)
     return out
+
+
+def _mp4_writer(fps: float) -> Any:
+    """Return matplotlib's FFMpeg writer on imageio-ffmpeg's encoder, or raise ImportError."""
+    import matplotlib
+    from matplotlib.animation import FFMpegWriter
+
+    try:
+        import imageio_ffmpeg
+    except ImportError as exc:
+        raise ImportError('an MP4 animation needs imageio-ffmpeg: pip install "twip-mpc[video]"'
+                          " (or write a .gif)") from exc
+    matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
+    return FFMpegWriter(fps=fps, codec="libx264",  # type: ignore[arg-type]  # a float is fine
+                        extra_args=["-pix_fmt", "yuv420p"])
 
 
 def save_figures(
@@ -390,7 +443,9 @@ def save_figures(
 
     Returns:
         The paths written: ``time_series.png``, ``path.png`` (when there is a path or
-        the robot turned), and ``animation.gif`` with ``animate``.
+        the robot turned), ``limits.png`` (:func:`plot_limits`), ``solver.png``
+        (:func:`plot_solver`), ``position.png`` (:func:`plot_position`), and
+        ``animation.gif`` with ``animate``.
     """
     plt = _pyplot()
     params = params if params is not None else RobotParams()
@@ -408,9 +463,211 @@ def save_figures(
         fig.savefig(target, dpi=120)
         plt.close(fig)
         written.append(target)
+    for name, make in (
+        ("limits.png", lambda: plot_limits(log, params, pushes, title=title)),
+        ("solver.png", lambda: plot_solver(log, pushes, title=title)),
+        ("position.png", lambda: plot_position(log, pushes, title=title)),
+    ):
+        fig = make()
+        target = out_dir / name
+        fig.savefig(target, dpi=120)
+        plt.close(fig)
+        written.append(target)
     if animate:
-        written.append(save_animation(log, out_dir / "animation.gif", params, path))
+        written.append(save_animation(log, out_dir / "animation.gif", params, path,
+                                      pushes=pushes))
     return written
+
+
+def _bound(ax: Axes, value: float, label: str, *, both: bool = False) -> None:
+    """Draw a bound (and its negative with ``both``) as a red dotted line, labelled."""
+    for bound in ((value, -value) if both else (value,)):
+        ax.axhline(bound, color="tab:red", linestyle=":", linewidth=1.2)
+    if ax.get_yscale() == "linear" and value > 0:  # room for the label above the line
+        lo, hi = ax.get_ylim()
+        ax.set_ylim(min(lo, -1.2 * value) if both else lo, max(hi, 1.2 * value))
+    elif ax.get_yscale() == "log":
+        lo, hi = ax.get_ylim()
+        ax.set_ylim(lo, max(hi, 3.0 * value))
+    ax.text(0.005, value, f" {label}", va="bottom", fontsize=7, color="tab:red",
+            transform=ax.get_yaxis_transform())
+
+
+def _finish_time_axes(fig: Figure, axes: Sequence[Axes], log: RunLog, pushes: Sequence[Push],
+                      title: str | None) -> None:
+    _shade_pushes(axes, pushes, axes[0])
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        if log.fell and log.fall_time is not None:
+            ax.axvline(log.fall_time, color="k", linewidth=1.5)
+        handles, labels = ax.get_legend_handles_labels()
+        if handles:
+            ax.legend(handles, labels, loc="upper right", fontsize=7, framealpha=0.85)
+    axes[-1].set_xlabel("time t [s]")
+    t = log["t"]
+    if len(t):
+        axes[-1].set_xlim(t[0], max(t[-1], log.duration))
+    if title:
+        fig.suptitle(title)
+
+
+def friction_ratio(log: RunLog) -> tuple[np.ndarray, np.ndarray]:
+    """Return each wheel's friction ratio |f_j|/n_j (NaN where n_j <= 0): right, left."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        right = np.where(log["n_r"] > 0.0, np.abs(log["f_r"]) / log["n_r"], np.nan)
+        left = np.where(log["n_l"] > 0.0, np.abs(log["f_l"]) / log["n_l"], np.nan)
+    return right, left
+
+
+def plot_limits(log: RunLog, params: RobotParams | None = None, pushes: Sequence[Push] = (),
+                *, title: str | None = None) -> Figure:
+    r"""Return every constrained quantity of the QP against its bound, over time.
+
+    Panels: the commanded torques against ±τ_max (23c); the motor speeds
+    :math:`\dot\theta_j - \dot\phi` against ±ω_max (23d); the friction ratios
+    :math:`|f_j|/n_j` against μ_s (the friction cone (23b)), the ticks above it marked;
+    the normal forces :math:`n_j` against 0 (a wheel leaves the ground below it).
+
+    Args:
+        log: The run's log.
+        params: The robot (its limits); the defaults if None.
+        pushes: Pushes to shade.
+        title: Figure title.
+    """
+    plt = _pyplot()
+    params = params if params is not None else RobotParams()
+    t = log["t"]
+    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8.0, 8.5), constrained_layout=True)
+    ax_tau, ax_w, ax_mu, ax_n = axes
+    right, left = ("tab:orange", "tab:purple")
+    ax_tau.plot(t, log["tau_r"], color=right, linewidth=1.1, label=r"$\tau_r$")
+    ax_tau.plot(t, log["tau_l"], color=left, linewidth=1.1, alpha=0.8, label=r"$\tau_l$")
+    _bound(ax_tau, params.max_torque, rf"$\pm\tau_{{max}}$ = {params.max_torque:g} N·m",
+           both=True)
+    ax_tau.set_ylabel("torque [N·m]")
+    ax_w.plot(t, log["dtheta_r"] - log["dphi"], color=right, linewidth=1.1,
+              label=r"$\dot\theta_r - \dot\phi$")
+    ax_w.plot(t, log["dtheta_l"] - log["dphi"], color=left, linewidth=1.1, alpha=0.8,
+              label=r"$\dot\theta_l - \dot\phi$")
+    _bound(ax_w, params.max_motor_speed,
+           rf"$\pm\omega_{{max}}$ = {params.max_motor_speed:g} rad/s", both=True)
+    ax_w.set_ylabel("motor speed [rad/s]")
+    ratio_r, ratio_l = friction_ratio(log)
+    mu = params.friction_coefficient
+    ax_mu.plot(t, ratio_r, color=right, linewidth=1.1, label=r"$|f_r|/n_r$")
+    ax_mu.plot(t, ratio_l, color=left, linewidth=1.1, alpha=0.8, label=r"$|f_l|/n_l$")
+    over = np.fmax(ratio_r, ratio_l) > mu
+    if np.any(over):
+        ax_mu.plot(t[over], np.fmax(ratio_r, ratio_l)[over], "x", color="tab:red",
+                   markersize=4, label=f"above μ_s ({int(np.sum(over))} ticks)")
+    _bound(ax_mu, mu, rf"$\mu_s$ = {mu:g}")
+    top = np.nanmax(np.concatenate([ratio_r, ratio_l, [mu]]))
+    ax_mu.set_ylim(0.0, 1.15 * float(top) if math.isfinite(top) else 1.5 * mu)
+    ax_mu.set_ylabel("friction ratio |f|/n")
+    ax_n.plot(t, log["n_r"], color=right, linewidth=1.1, label=r"$n_r$")
+    ax_n.plot(t, log["n_l"], color=left, linewidth=1.1, alpha=0.8, label=r"$n_l$")
+    _bound(ax_n, 0.0, "n = 0: lift-off")
+    ax_n.set_ylabel("normal force [N]")
+    _finish_time_axes(fig, axes, log, pushes, title)
+    return fig
+
+
+def plot_solver(log: RunLog, pushes: Sequence[Push] = (), *, title: str | None = None
+                ) -> Figure:
+    """Return the controller's step time (build and solve) and its QP status over time.
+
+    The step time is drawn on a log scale against the control period (the real-time
+    deadline); the status panel marks the ticks whose QP failed and those on which the
+    controller fell back to its previous plan.
+    """
+    plt = _pyplot()
+    t = log["t"]
+    fig, (ax_time, ax_status) = plt.subplots(
+        2, 1, sharex=True, figsize=(8.0, 5.0), constrained_layout=True,
+        gridspec_kw={"height_ratios": (3, 1)})
+    build, solve = log["build_time_us"], log["solve_time_us"]
+    total = build + solve
+    if np.any(np.isfinite(total) & (total > 0)):
+        ax_time.plot(t, total, color=ACTUAL_COLOR, linewidth=0.8, label="build + solve")
+        ax_time.plot(t, solve, color="tab:green", linewidth=0.6, alpha=0.7, label="solve")
+        ax_time.set_yscale("log")
+        _bound(ax_time, log.control_period * 1e6,
+               f"control period {log.control_period * 1e3:g} ms (real-time deadline)")
+        median = float(np.nanmedian(total))
+        ax_time.axhline(median, color="0.3", linestyle="--", linewidth=0.8,
+                        label=f"median {median:.0f} µs")
+    ax_time.set_ylabel("step time [µs]")
+    failed = log["qp_success"] == 0.0
+    fallback = log["fallback"] == 1.0
+    ax_status.plot(t, np.where(failed, 1.0, np.nan), "|", color="tab:red", markersize=10,
+                   label=f"QP failed ({int(np.sum(failed))})")
+    ax_status.plot(t, np.where(fallback, 0.0, np.nan), "|", color="tab:orange",
+                   markersize=10, label=f"fallback plan ({int(np.sum(fallback))})")
+    ax_status.set_yticks([0.0, 1.0], ["fallback", "failed"])
+    ax_status.set_ylim(-0.6, 1.6)
+    ax_status.set_ylabel("QP status")
+    _finish_time_axes(fig, (ax_time, ax_status), log, pushes, title)
+    return fig
+
+
+def plot_position(log: RunLog, pushes: Sequence[Push] = (), *, title: str | None = None
+                  ) -> Figure:
+    """Return the position over time: x, y of the axle midpoint and the yaw-free travel.
+
+    For station keeping this shows how far each push drives the robot from where it
+    stood; the references are drawn dashed where the scenario has them.
+    """
+    plt = _pyplot()
+    t = log["t"]
+    fig, (ax_xy, ax_d) = plt.subplots(2, 1, sharex=True, figsize=(8.0, 5.0),
+                                      constrained_layout=True)
+    for column, color in (("x", ACTUAL_COLOR), ("y", "tab:green")):
+        reference = log[f"{column}_ref"]
+        if np.any(np.isfinite(reference)):
+            ax_xy.plot(t, reference, color=color, linestyle="--", linewidth=1.0,
+                       label=f"reference {column}")
+        ax_xy.plot(t, log[column], color=color, linewidth=1.3, label=column)
+    ax_xy.set_ylabel("position [m]")
+    distance = np.hypot(log["x"] - log["x"][0], log["y"] - log["y"][0]) if len(t) else t
+    ax_d.plot(t, distance, color="k", linewidth=1.2, label="distance from the start")
+    ax_d.set_ylabel("distance [m]")
+    _finish_time_axes(fig, (ax_xy, ax_d), log, pushes, title)
+    return fig
+
+
+def plot_predictions(log: RunLog, predictions: Sequence[Any], pushes: Sequence[Push] = (),
+                     *, title: str | None = None) -> Figure:
+    """Return the pitch and forward speed with the MPC's predictions overlaid at a few ticks.
+
+    Args:
+        log: The run's log.
+        predictions: :class:`twip.predictions.Prediction` snapshots (their ``times`` and
+            ``body_states``); the pitch φ and the body speed ṡ_b are drawn from each.
+        pushes: Pushes to shade.
+        title: Figure title.
+    """
+    from twip.references import Body
+
+    plt = _pyplot()
+    t = log["t"]
+    fig, (ax_phi, ax_v) = plt.subplots(2, 1, sharex=True, figsize=(8.0, 5.5),
+                                       constrained_layout=True)
+    ax_phi.plot(t, log["phi"], color=ACTUAL_COLOR, linewidth=1.3, label=r"actual $\phi$")
+    ax_v.plot(t, log["v"], color=ACTUAL_COLOR, linewidth=1.3, label="actual $v$")
+    for k, prediction in enumerate(predictions):
+        label = "predicted at the dot" if k == 0 else None
+        times, states = prediction.times, prediction.body_states
+        ax_phi.plot(times, states[:, Body.PHI], "o-", color="tab:orange", markersize=3,
+                    linewidth=1.0, label=label)
+        ax_v.plot(times, states[:, Body.DS], "o-", color="tab:orange", markersize=3,
+                  linewidth=1.0, label=label)
+        for ax in (ax_phi, ax_v):
+            ax.plot(times[:1], (states[0, Body.PHI] if ax is ax_phi else states[0, Body.DS],),
+                    "o", color="k", markersize=4)
+    ax_phi.set_ylabel(r"pitch $\phi$ [rad]")
+    ax_v.set_ylabel(r"speed $v$, $\dot s_b$ [m/s]")
+    _finish_time_axes(fig, (ax_phi, ax_v), log, pushes, title)
+    return fig
 
 
 def plot_push_envelope(report: dict[str, Any], path: str | Path | None = None) -> Figure:
@@ -560,38 +817,25 @@ def plot_plant_comparison(
     return fig
 
 
-def save_plant_comparison(comparison: PlantComparison, path: str | Path) -> Path:
-    """Write the overlay figure of a :class:`twip.compare.PlantComparison` as PNG.
+def save_plant_comparison(
+    logs: dict[str, RunLog],
+    path: str | Path,
+    pushes: Sequence[Push] = (),
+    *,
+    yaw: str = "angle",
+    max_torque: float | None = None,
+    title: str | None = None,
+    notes: dict[str, str] | None = None,
+) -> Path:
+    """Write the overlay figure of :func:`plot_plant_comparison` as PNG and return its path.
 
-    Each panel states the largest difference of its quantity (second plant minus first).
+    The arguments are those of :func:`plot_plant_comparison`; :mod:`twip.compare`
+    builds them (this module does not import it: the comparison depends on the plots,
+    never the other way round).
     """
     plt = _pyplot()
-    differences = comparison.differences
-    yaw = yaw_panel(comparison.scenario)
-    yaw_column = "psi" if yaw == "angle" else "dpsi"
-
-    def note(column: str) -> str:
-        d = differences.get(column)
-        if d is None or not math.isfinite(d.max_abs):
-            return ""
-        return f"max |Δ| {d.max_abs:.3g} {d.unit} at t = {d.time:.2f} s"
-
-    notes = {"phi": note("phi"), "yaw": note(yaw_column), "v": note("v")}
-    tau = [differences[c] for c in ("tau_r", "tau_l") if c in differences]
-    if tau:
-        largest = max(tau, key=lambda d: d.max_abs if math.isfinite(d.max_abs) else -1.0)
-        symbol = {"tau_r": "τ_r", "tau_l": "τ_l"}[largest.column]
-        notes["tau"] = note(largest.column).replace("max |Δ|", f"max |Δ{symbol}|")
-    first = next(iter(comparison.runs.values()))
-    a, b = comparison.plants
-    fig = plot_plant_comparison(
-        {name: run.log for name, run in comparison.runs.items()},
-        first.pushes,
-        yaw=yaw,
-        max_torque=first.params.max_torque,
-        title=f"{comparison.scenario.name} ({first.log.controller}): {a} vs {b} plant",
-        notes=notes,
-    )
+    fig = plot_plant_comparison(logs, pushes, yaw=yaw, max_torque=max_torque, title=title,
+                                notes=notes)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)

@@ -61,7 +61,7 @@ def _mujoco() -> Any:
     except ImportError as exc:
         raise ImportError(
             "importing a robot model needs MuJoCo, which is not installed: "
-            'pip install "twip[mujoco]"'
+            'pip install "twip-mpc[mujoco]"'
         ) from exc
     return mujoco
 

@@ -13,7 +13,7 @@ Registered ids (see :mod:`twip.envs.core` for spaces, rewards and endings):
 Every keyword of :class:`twip.envs.core.TwipEnv` (``plant``, ``robot``,
 ``control_period``, ``duration``, ``render_mode``, ...) passes through
 ``gymnasium.make``. :class:`ControllerPolicy` lets the DMD-MPC and the baselines drive
-an environment. Needs the ``gym`` extra: ``pip install 'twip[gym]'``.
+an environment. Needs the ``gym`` extra: ``pip install 'twip-mpc[gym]'``.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ try:
     import gymnasium
 except ImportError as exc:  # pragma: no cover - depends on the environment
     raise ImportError(
-        "twip.envs needs Gymnasium: pip install 'twip[gym]' (or pip install gymnasium)"
+        "twip.envs needs Gymnasium: pip install 'twip-mpc[gym]' (or pip install gymnasium)"
     ) from exc
 
 from twip.envs.core import BalanceEnv, TrackingEnv, TwipEnv
