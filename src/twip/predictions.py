@@ -36,7 +36,8 @@ class Prediction:
     @property
     def times(self) -> FloatArray:
         """The (N,) times of the rows in [s]."""
-        return self.time + self.sampling_period * np.arange(len(self.body_states))
+        return np.asarray(self.time + self.sampling_period * np.arange(len(self.body_states)),
+                          dtype=np.float64)
 
 
 class PredictionRecorder:

@@ -185,7 +185,7 @@ def check_horizon_settings(record: Any) -> None:
             record.horizon < 2):
         raise ParameterError("horizon", record.horizon, "an integer N >= 2 (states k = 1..N)")
     object.__setattr__(record, "horizon", int(record.horizon))  # e.g. numpy.int64(6) -> 6
-    warn_long_horizon(record.horizon)
+    warn_long_horizon(int(record.horizon))
     for name in ("sampling_period", "control_period", "torque_weight"):
         _number(record, name)
     for name in ("pitch_gain_p", "pitch_gain_d"):
