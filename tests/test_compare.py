@@ -64,11 +64,16 @@ def test_both_plants_run_the_same_controller(comparison):
     assert builtin.log.controller == mujoco.log.controller == "dmd-mpc"
     assert builtin.pushes == mujoco.pushes  # the same seeded push
     assert comparison.common_time == pytest.approx(2.3)
-    # balancing then one 120 N push: the plants agree to a few hundredths
-    assert comparison.differences["phi"].max_abs < 0.05
+    # balancing from the release: the plants agree to a micro-radian
+    before = builtin.log["t"] < 2.0
+    rows = int(np.sum(before))
+    assert np.max(np.abs(builtin.log["phi"][:rows] - mujoco.log["phi"][:rows])) < 1e-4
+    # the 120 N push: MuJoCo's wheels slip (the rolling plant cannot), so they part, by a
+    # few hundredths of a radian
+    assert np.max(mujoco.log.slip) > 0.1 and np.max(builtin.log.slip) == 0.0
+    assert comparison.differences["phi"].max_abs < 0.1
     assert comparison.differences["v"].max_abs < 0.6
     assert comparison.differences["psi"].max_abs < 0.1
-    assert np.max(mujoco.log.slip) > 0.0 and np.max(builtin.log.slip) == 0.0
 
 
 def test_comparison_outputs(comparison, tmp_path):

@@ -54,7 +54,8 @@ def test_every_scenario_runs_with_lqr(name):
 def test_toml_round_trip(name, tmp_path):
     """A scenario saved to TOML loads back equal."""
     scenario = get_scenario(name).with_overrides(controller="lqr", solver=None, seed=3)
-    scenario = scenario.replace(robot={"body_mass": 16.0},
+    # another name: a file named like a built-in scenario inherits its missing settings
+    scenario = scenario.replace(name=f"{name}-copy", robot={"body_mass": 16.0},
                                 controller_settings={"lqr": {"pitch_weight": 50.0}})
     scenario.to_toml(tmp_path / "scenario.toml")
     again = Scenario.from_toml(tmp_path / "scenario.toml")
