@@ -153,8 +153,8 @@ def test_rejects_a_plain_mpc_config():
     ],
 )
 def test_step_rejects_bad_input(controllers, q, dq, x_ref, match):
-    """Wrong shapes and non-finite values raise ShapeError."""
-    ctrl, _ = controllers
+    """Wrong shapes, and in strict mode non-finite values, raise ShapeError."""
+    ctrl = CvxpyDMDMPC(PARAMS, CvxpyMPCConfig(strict=True))
     with pytest.raises(ShapeError, match=match):
         ctrl.step(q, dq, x_ref)
 
@@ -163,7 +163,7 @@ def test_infeasible_qp_falls_back_and_strict_mode_raises():
     """A failed QP falls back with a warning; in strict mode it raises SolverError."""
     runaway = [0.0, RUNAWAY_WHEEL_SPEED, RUNAWAY_WHEEL_SPEED]
     with pytest.warns(RuntimeWarning, match="QP failed"):
-        ctrl = CvxpyDMDMPC(PARAMS)
+        ctrl = CvxpyDMDMPC(PARAMS, CvxpyMPCConfig(fallback="shifted-plan"))
         tau = ctrl.step(np.zeros(3), runaway, REST)
     assert ctrl.info.fallback and ctrl.failure_count == 1
     np.testing.assert_array_equal(tau, np.zeros(2))

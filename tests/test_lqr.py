@@ -70,9 +70,10 @@ def test_balances_from_tilt():
 
 
 def test_tracks_constant_velocity():
-    """A 0.5 m/s command is tracked within 2 cm/s after 4 s."""
+    """A 0.5 m/s command on absolute positions (integral action) is tracked within 2 cm/s."""
     controller = LQRController()
-    reference = CommandReference(forward_velocity=Profile.constant(0.5))
+    reference = CommandReference(forward_velocity=Profile.constant(0.5),
+                                 position_reference="absolute")
     model, observation = _simulate(controller, reference, make_state(), 4.0)
     assert model.forward_speed(observation.dq) == pytest.approx(0.5, abs=0.02)
 

@@ -82,15 +82,22 @@ def rest_reference(forward_velocity: float = 0.0, yaw_rate: float = 0.0) -> np.n
 
 
 def random_cases(seed: int, count: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Return seeded random (q, dq, x_ref): tilted, moving, turning, with random commands."""
+    """Return seeded random (q, dq, x_ref): tilted, moving, turning, with random commands.
+
+    The position reference starts at the measured s_b (4c), as the default relative
+    reference generator makes it.
+    """
     rng = np.random.default_rng(seed)
     cases = []
     for _ in range(count):
         q = np.array([rng.uniform(-0.3, 0.3), *rng.uniform(-5.0, 5.0, 2)])
         dq = np.array([rng.uniform(-1.0, 1.0), *rng.uniform(-10.0, 10.0, 2)])
+        velocity, yaw_rate = rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0)
+        rng.uniform(-1.0, 1.0)  # the former random start position: keeps the draws
+        s_b = PARAMS.wheel_radius / 2 * (q[1] + q[2]) + L * math.sin(q[0])
         x_ref = command_reference_horizon(
-            rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), HORIZON, DT,
-            position=rng.uniform(-1.0, 1.0), yaw=rng.uniform(-1.0, 1.0), com_height=L,
+            velocity, yaw_rate, HORIZON, DT, position=s_b, yaw=rng.uniform(-1.0, 1.0),
+            com_height=L,
         )
         cases.append((q, dq, x_ref))
     return cases
@@ -477,10 +484,12 @@ def test_upright_at_rest_stays_at_rest(solver: str, switch: str) -> None:
 
 
 def test_rest_anywhere_stays_put_with_relative_positions() -> None:
-    """At rest upright at any wheel angles and yaw, with a zero command, τ = 0."""
+    """At rest upright at any wheel angles and yaw, with a zero relative command, τ = 0."""
     ctrl = DMDMPC(PARAMS)
-    ref = rest_reference()
+    generator = CommandReference(com_height=L, wheel_radius=PARAMS.wheel_radius)
     for theta_r, theta_l in ((3.0, 3.0), (-7.0, 2.0)):
+        state = make_state(0.0, theta=(theta_r, theta_l))
+        ref = generator.body_reference(DT * np.arange(HORIZON), state)
         tau = ctrl.step([0.0, theta_r, theta_l], np.zeros(3), ref)
         assert ctrl.last.success
         # ψ measured = R/W (θ_r − θ_l) differs from the reference ψ = 0 when turned: only
@@ -578,7 +587,7 @@ def test_infeasible_state_is_infeasible_by_linear_programming() -> None:
 @pytest.mark.parametrize("solver", list(solvers.SOLVERS))
 def test_infeasible_qp_falls_back_with_a_warning(solver: str) -> None:
     """An infeasible QP gives finite torques within limits, fallback, a count and a warning."""
-    ctrl = DMDMPC(PARAMS, config_for(solver))
+    ctrl = DMDMPC(PARAMS, config_for(solver, fallback="shifted-plan"))
     for count in (1, 2):
         with pytest.warns(RuntimeWarning, match=r"QP failed .*fallback"):
             tau = ctrl.step(INFEASIBLE_Q, INFEASIBLE_DQ, rest_reference())
@@ -608,7 +617,8 @@ def fallback_params():
 def test_fallback_replays_the_previous_plan_shifted(solver: str, sampling_period: float,
                                                    control_period: float) -> None:
     """After a good solve, failed tick j applies the plan's step ⌊jT/Δt⌋ torque, then the last."""
-    cfg = config_for(solver, sampling_period=sampling_period, control_period=control_period)
+    cfg = config_for(solver, sampling_period=sampling_period, control_period=control_period,
+                     fallback="shifted-plan")
     ctrl = DMDMPC(PARAMS, cfg)
     x_ref = command_reference_horizon(0.5, 0.2, HORIZON, sampling_period, com_height=L)
     ctrl.step([0.1, 0.0, 0.0], [0.5, 2.0, 1.0], x_ref)
@@ -657,8 +667,8 @@ BAD_STEP_INPUTS = [
                                                   for i, c, m in BAD_STEP_INPUTS])
 @pytest.mark.parametrize("solver", ["daqp", "clarabel"])
 def test_bad_step_input_raises_shape_error(solver: str, changes: dict, message: str) -> None:
-    """A wrong shape or a NaN/inf in q, dq, x_ref or yaw raises ShapeError, a TwipError."""
-    ctrl = DMDMPC(PARAMS, config_for(solver))
+    """A wrong shape, or in strict mode a NaN/inf in q, dq, x_ref or yaw, raises ShapeError."""
+    ctrl = DMDMPC(PARAMS, config_for(solver, strict=True))
     arguments = dict(q=np.zeros(3), dq=np.zeros(3), x_ref=rest_reference(), yaw=None)
     arguments.update(changes)
     with pytest.raises(ShapeError, match=message) as info:
@@ -679,7 +689,7 @@ BAD_CONFIG_FIELDS = [
     ("pitch_gain_p", -0.1), ("pitch_gain_d", -0.1), ("pitch_gain_d", math.nan),
     ("pitch_reference", 1), ("pitch_reference_limit", 0.0), ("pitch_reference_limit", -0.2),
     ("pitch_reference_limit", "grip"),
-    ("position_reference", "global"), ("linearization", "taylor"),
+    ("fallback", "pray"), ("linearization", "taylor"),
     ("linearization_radius", 0.0), ("linearization_samples", 1), ("linearization_samples", 4.0),
     ("couple_body_wheels", "yes"), ("kinematics_form", "both"), ("friction_cone", 1),
     ("motor_speed_limit", None), ("solver", 3), ("formulation", "dense"), ("strict", "no"),
@@ -738,24 +748,20 @@ def test_matching_formulation_is_accepted() -> None:
 
 
 def pitch_reference_19(cfg: MPCConfig, q, dq, x_ref: np.ndarray) -> np.ndarray:
-    """Return φ^ref[k] of (19) for k = 1..N, with the position reference as configured."""
+    """Return φ^ref[k] of (19) for k = 1..N, with the position reference as given."""
     R = PARAMS.wheel_radius
     s_b = R / 2 * (q[1] + q[2]) + L * math.sin(q[0])  # (4c)
     ds_b = R / 2 * (dq[1] + dq[2]) + L * math.cos(q[0]) * dq[0]
     s_ref = x_ref[:, Body.S].copy()
-    if cfg.position_reference == "relative":
-        s_ref = s_ref - s_ref[0] + s_b
     elapsed = np.arange(HORIZON) * cfg.sampling_period  # (k − 1)Δt
     return (cfg.pitch_gain_p * (s_ref - s_b - ds_b * elapsed)
             + cfg.pitch_gain_d * (x_ref[:, Body.DS] - ds_b))
 
 
-@pytest.mark.parametrize("position_reference", ["relative", "absolute"])
 @pytest.mark.parametrize("solver", ["daqp", "clarabel"])
-def test_pitch_reference_is_eq_19(solver: str, position_reference: str) -> None:
-    """last.pitch_reference is (19), and it is the φ reference the cost (18) tracks."""
-    cfg = config_for(solver, position_reference=position_reference, pitch_gain_p=0.4,
-                     pitch_gain_d=0.25)
+def test_pitch_reference_is_eq_19(solver: str) -> None:
+    """last.pitch_reference is (19) on the given positions, the φ reference (18) tracks."""
+    cfg = config_for(solver, pitch_gain_p=0.4, pitch_gain_d=0.25)
     ctrl = DMDMPC(PARAMS, cfg)
     for q, dq, x_ref in random_cases(31, 8):
         ctrl.step(q, dq, x_ref)
@@ -804,19 +810,21 @@ def test_pitch_reference_off_keeps_the_given_pitch_column() -> None:
     np.testing.assert_array_equal(ctrl.last.pitch_reference, x_ref[:, Body.PHI])
 
 
-def test_relative_positions_ignore_where_the_reference_starts() -> None:
-    """Relative position references: adding a constant to s_b^ref changes nothing."""
-    ctrl = DMDMPC(PARAMS, config_for("daqp", position_reference="relative"))
+def test_the_given_position_column_is_used() -> None:
+    """The controller uses the x_ref positions it is given: shifting them changes the plan."""
+    ctrl = DMDMPC(PARAMS, config_for("daqp"))
     for q, dq, x_ref in random_cases(33, 5):
-        tau = ctrl.step(q, dq, x_ref)
+        ctrl.step(q, dq, x_ref)
+        plan = ctrl.last.inputs.copy()
         shifted = x_ref.copy()
-        shifted[:, Body.S] += 3.7
-        np.testing.assert_allclose(ctrl.step(q, dq, shifted), tau, rtol=0, atol=1e-9)
+        shifted[:, Body.S] += 0.5
+        ctrl.step(q, dq, shifted)
+        assert np.max(np.abs(ctrl.last.inputs - plan)) > 1e-3
 
 
 def test_absolute_positions_are_translation_invariant_but_not_shift_invariant() -> None:
-    """Absolute references: moving robot and reference together changes nothing; one alone does."""
-    ctrl = DMDMPC(PARAMS, config_for("daqp", position_reference="absolute"))
+    """Moving robot and reference together changes nothing; moving one alone does."""
+    ctrl = DMDMPC(PARAMS, config_for("daqp"))
     R = PARAMS.wheel_radius
     for q, dq, x_ref in random_cases(34, 5):
         tau = ctrl.step(q, dq, x_ref)

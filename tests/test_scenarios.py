@@ -104,8 +104,8 @@ def test_velocity_tracking_reference():
 def test_path_scenarios_use_the_path():
     """The path scenarios build the open-loop and the pure-pursuit references."""
     assert isinstance(get_scenario("path-following").build_reference(), CommandReference)
-    assert isinstance(get_scenario("path-following-feedback").build_reference(),
-                      PurePursuitReference)
+    feedback = get_scenario("path-following-feedback").build_reference()  # relative positions
+    assert isinstance(getattr(feedback, "generator", feedback), PurePursuitReference)
     assert get_scenario("path-following").build_path().radius == 1.43
 
 

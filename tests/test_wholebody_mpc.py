@@ -175,7 +175,7 @@ def test_default_cost_matches_dmd_mpc():
     """The default horizon, periods, weights and pitch gains are the DMD-MPC's."""
     ours, theirs = WholeBodyMPCConfig().to_dict(), MPCConfig().to_dict()
     for key in ("horizon", "sampling_period", "control_period", "state_weights", "torque_weight",
-                "pitch_gain_p", "pitch_gain_d", "pitch_reference", "position_reference",
+                "pitch_gain_p", "pitch_gain_d", "pitch_reference", "fallback",
                 "motor_speed_limit", "solver"):
         assert ours[key] == theirs[key], key
 
@@ -195,7 +195,7 @@ def test_config_round_trips_and_builds_from_settings():
         ({"solver": "osqp"}, "a dense QP solver"),
         ({"state_weights": (1.0, 2.0)}, "8 finite numbers"),
         ({"torque_weight": 0.0}, "torque_weight = 0.0 is invalid"),
-        ({"position_reference": "far"}, "one of absolute, relative"),
+        ({"fallback": "far"}, "one of lqr, shifted-plan"),
         ({"sampling_period": 0.001}, "at least the control period"),
     ],
 )
@@ -217,18 +217,18 @@ def test_config_rejects_unknown_keys():
         (np.zeros(2), np.zeros(3), REST, None, r"q = \[phi, theta_r, theta_l\] of shape \(2,\)"),
         (np.zeros(3), [0.0, np.nan, 0.0], REST, None, "holds NaN or inf"),
         (np.zeros(3), np.zeros(3), REST[:4], None, r"does not match \(N, 8\) = \(6, 8\)"),
-        (np.zeros(3), np.zeros(3), REST, np.inf, "yaw = inf is not finite"),
+        (np.zeros(3), np.zeros(3), REST, np.inf, "yaw holds NaN or inf"),
     ],
 )
 def test_step_rejects_bad_input(q, dq, x_ref, yaw, match):
-    """Wrong shapes and non-finite values raise ShapeError."""
+    """Wrong shapes, and in strict mode non-finite values, raise ShapeError."""
     with pytest.raises(ShapeError, match=match):
-        WholeBodyMPC(PARAMS).step(q, dq, x_ref, yaw)
+        WholeBodyMPC(PARAMS, WholeBodyMPCConfig(strict=True)).step(q, dq, x_ref, yaw)
 
 
 def test_infeasible_qp_falls_back_to_the_previous_plan():
-    """When the QP fails the torque is the previous plan's, with a warning and a fallback flag."""
-    ctrl = WholeBodyMPC(PARAMS)
+    """With the shifted-plan fallback a failed QP applies the previous plan's torque, flagged."""
+    ctrl = WholeBodyMPC(PARAMS, WholeBodyMPCConfig(fallback="shifted-plan"))
     ctrl.step([0.05, 0.0, 0.0], np.zeros(3), REST)
     plan = ctrl.last.inputs.copy()
     with pytest.warns(RuntimeWarning, match="QP failed"):

@@ -18,6 +18,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from twip._jit import jit
 from twip.exceptions import ParameterError, ShapeError
 
 FloatArray = NDArray[np.float64]
@@ -86,6 +87,9 @@ class Profile:
         object.__setattr__(self, "_y", yy)
         object.__setattr__(self, "_slope", slopes)
         object.__setattr__(self, "_cum", np.concatenate([[0.0], np.cumsum(areas)]) + yy[0] * tt[0])
+        # the same four arrays as one (4, knots) table, for the compiled evaluation
+        object.__setattr__(self, "_table", np.ascontiguousarray(
+            np.vstack([tt, yy, slopes, self._cum])))  # type: ignore[attr-defined]
 
     @classmethod
     def constant(cls, value: float) -> Profile:
@@ -137,36 +141,164 @@ class ReferenceGenerator(Protocol):
         ...
 
 
+#: How a command reference gives positions (:attr:`CommandReference.position_reference`).
+POSITION_REFERENCES: tuple[str, ...] = ("relative", "absolute")
+#: Indices of φ, θ_r, θ_l in the plant's full state (as :class:`twip.model.State`, which
+#: this module cannot import: twip.model depends on it through twip.validation).
+_STATE_PHI, _STATE_THETA_R, _STATE_THETA_L = 3, 4, 5
+
+
+def measured_body_position(state: FloatArray, wheel_radius: float, com_height: float) -> float:
+    r"""Return the body CoM position (4c) :math:`s_b = \tfrac R2(\theta_r+\theta_l) + L\sin\phi`.
+
+    Args:
+        state: The plant's full state (9,) ordered as :class:`twip.model.State`.
+        wheel_radius: R in [m].
+        com_height: L, the axle-to-CoM distance, in [m].
+    """
+    return 0.5 * wheel_radius * (state[_STATE_THETA_R] + state[_STATE_THETA_L]) + (
+        com_height * math.sin(state[_STATE_PHI]))
+
+
 @dataclass(frozen=True)
 class CommandReference:
     """Body reference from a forward-velocity and a yaw-rate command.
 
-    The position reference is the integral of the velocity command and the yaw
-    reference the integral of the yaw-rate command (plus ``initial_yaw``), so that the
-    MPC's position and yaw weights act as integral action on the commands. The pitch
-    column is left at zero: the controller replaces it by eq. (19).
+    The yaw reference is the integral of the yaw-rate command (plus ``initial_yaw``).
+    The position reference depends on :attr:`position_reference`:
+
+    - ``"relative"`` (the default): ``s_ref[k] = s_b + ∫_{t_1}^{t_k} ṡ_ref dt``, the
+      measured body position (4c) of the ``state`` argument plus the commanded
+      increments from now; the position term of (18)–(19) then penalizes only the
+      deviation from the commanded motion over the horizon (no position memory);
+    - ``"absolute"``: ``s_ref[k] = ∫_0^{t_k} ṡ_ref dt``, the integral of the command
+      since t = 0, so that the MPC's position weight acts as integral action (the
+      robot returns to where it was pushed from).
+
+    The pitch column is left at zero: the controller replaces it by eq. (19).
 
     Attributes:
         forward_velocity: Forward velocity command ṡ_b^ref in [m/s].
         yaw_rate: Yaw-rate command ψ̇^ref in [rad/s].
         initial_yaw: Yaw reference at t = 0 in [rad].
-        com_height: Body CoM height reference z_b^ref in [m] (the axle-to-CoM distance).
+        com_height: Body CoM height reference z_b^ref in [m] (the axle-to-CoM distance
+            L, also used for s_b in the relative mode).
+        position_reference: ``"relative"`` or ``"absolute"`` (see above).
+        wheel_radius: Wheel radius R in [m], for s_b in the relative mode.
     """
 
     forward_velocity: Profile = Profile()
     yaw_rate: Profile = Profile()
     initial_yaw: float = 0.0
     com_height: float = 0.5
+    position_reference: str = "relative"
+    wheel_radius: float = 0.1
+
+    def __post_init__(self) -> None:
+        if self.position_reference not in POSITION_REFERENCES:
+            raise ParameterError("position_reference", self.position_reference,
+                                 f"one of {', '.join(POSITION_REFERENCES)}")
+        for name in ("initial_yaw", "com_height", "wheel_radius"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                    math.isfinite(value)):
+                raise ParameterError(name, value, "a finite number")
+            object.__setattr__(self, name, float(value))
+        settings = np.array([self.initial_yaw, self.com_height, self.wheel_radius,
+                             float(self.position_reference == "relative")])
+        object.__setattr__(self, "_settings", settings)
 
     def body_reference(self, times: FloatArray, state: FloatArray) -> FloatArray:
-        """Return the (len(times), 8) body reference at ``times`` in [s]."""
-        del state
-        times = np.asarray(times, dtype=np.float64)
-        out = np.zeros((len(times), len(Body)))
-        out[:, Body.DS], out[:, Body.S] = self.forward_velocity.value_and_integral(times)
-        out[:, Body.Z] = self.com_height
-        out[:, Body.DPSI], yaw = self.yaw_rate.value_and_integral(times)
-        out[:, Body.PSI] = self.initial_yaw + yaw
+        """Return the (len(times), 8) body reference at ``times`` in [s].
+
+        Args:
+            times: Sample times in [s], ``times[0]`` now.
+            state: The plant's full state (9,) (used by the relative mode).
+        """
+        if not (isinstance(times, np.ndarray) and times.dtype == np.float64
+                and times.ndim == 1):
+            times = np.atleast_1d(np.asarray(times, dtype=np.float64))
+        if not (isinstance(state, np.ndarray) and state.dtype == np.float64):
+            state = np.asarray(state, dtype=np.float64)
+        out = np.empty((len(times), BODY_STATE_SIZE))
+        fill_command_reference(out, times, self.forward_velocity._table,  # type: ignore[attr-defined]
+                               self.yaw_rate._table, self._settings, state)  # type: ignore[attr-defined]
+        return out
+
+
+@jit
+def _profile_at(table, t):
+    """Return (value, integral from 0) of a profile table (see :class:`Profile`) at ``t``."""
+    knots = table.shape[1]
+    index = 0  # the last knot <= t (0 before the first), as searchsorted(side="right") - 1
+    while index + 1 < knots and table[0, index + 1] <= t:
+        index += 1
+    since = max(t - table[0, index], 0.0)
+    y = table[1, index]
+    value = y + table[2, index] * since
+    if t < table[0, 0]:
+        return value, table[1, 0] * t
+    return value, table[3, index] + 0.5 * (y + value) * since
+
+
+@jit
+def fill_command_reference(out, times, velocity, yaw_rate, settings, state):
+    """Write the body reference of :class:`CommandReference` at ``times`` into ``out``.
+
+    ``settings`` is ``[initial yaw, L, R, relative (0/1)]``; ``state`` the full state.
+    """
+    for k in range(times.shape[0]):
+        v, s = _profile_at(velocity, times[k])
+        w, yaw = _profile_at(yaw_rate, times[k])
+        out[k, 0] = s
+        out[k, 1] = settings[1]
+        out[k, 2] = settings[0] + yaw
+        out[k, 3] = 0.0
+        out[k, 4] = v
+        out[k, 5] = 0.0
+        out[k, 6] = w
+        out[k, 7] = 0.0
+    if settings[3] > 0.5 and times.shape[0] > 0:
+        # relative: s_b + the commanded increments from now
+        s_b = 0.5 * settings[2] * (state[4] + state[5]) + settings[1] * np.sin(state[3])
+        shift = s_b - out[0, 0]
+        for k in range(times.shape[0]):
+            out[k, 0] += shift
+    return out
+
+
+class RelativePositions:
+    """Any reference generator with its position column made relative to the measurement.
+
+    ``s_ref[k] ← s_ref[k] − s_ref[1] + s_b`` with s_b the measured body position (4c):
+    the generator's increments from now, from where the body is.
+
+    Args:
+        generator: The reference generator to wrap.
+        wheel_radius: R in [m].
+        com_height: L, the axle-to-CoM distance, in [m].
+    """
+
+    def __init__(self, generator: ReferenceGenerator, wheel_radius: float,
+                 com_height: float) -> None:
+        self.generator = generator
+        self.wheel_radius = float(wheel_radius)
+        self.com_height = float(com_height)
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.generator, name)
+
+    def reset(self) -> None:
+        """Reset the wrapped generator, if it has state."""
+        reset = getattr(self.generator, "reset", None)
+        if reset is not None:
+            reset()
+
+    def body_reference(self, times: FloatArray, state: FloatArray) -> FloatArray:
+        """Return the wrapped generator's reference with relative positions."""
+        out = self.generator.body_reference(times, state)
+        shift = measured_body_position(state, self.wheel_radius, self.com_height) - out[0, 0]
+        out[:, Body.S] += shift
         return out
 
 

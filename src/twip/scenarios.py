@@ -36,7 +36,13 @@ from twip.exceptions import ConfigError, ParameterError, ScenarioError
 from twip.params import ROBOT_TABLE, RobotParams
 from twip.paths import ArcPath, PurePursuitReference, build_yaw_rate_reference
 from twip.plants import DEFAULT_PLANT, PLANTS, build_plant
-from twip.references import CommandReference, Profile, ReferenceGenerator
+from twip.references import (
+    POSITION_REFERENCES,
+    CommandReference,
+    Profile,
+    ReferenceGenerator,
+    RelativePositions,
+)
 from twip.simulation import Observation, Plant, TWIPPlant, make_state
 
 FloatArray = NDArray[np.float64]
@@ -161,6 +167,11 @@ class ReferenceSpec:
         speed: Forward speed along the path in [m/s] (path kinds).
         start_time: Time the robot sets off along the path in [s] (path kinds).
         lookahead: Pure-pursuit lookahead in [m] (kind ``"path-feedback"``).
+        position_reference: ``"relative"`` (the default): the position reference is the
+            measured body position plus the commanded increments over the horizon (no
+            position memory); ``"absolute"``: the integral of the command since t = 0
+            (integral action: the robot returns to where it was pushed from). See
+            :class:`twip.references.CommandReference`.
     """
 
     kind: str = "command"
@@ -170,10 +181,14 @@ class ReferenceSpec:
     speed: float = 0.5
     start_time: float = 1.0
     lookahead: float = 0.4
+    position_reference: str = "relative"
 
     def __post_init__(self) -> None:
         if self.kind not in REFERENCE_KINDS:
             raise ParameterError("reference.kind", self.kind, f"one of {REFERENCE_KINDS}")
+        if self.position_reference not in POSITION_REFERENCES:
+            raise ParameterError("reference.position_reference", self.position_reference,
+                                 f"one of {', '.join(POSITION_REFERENCES)}")
         for name in ("speed", "start_time", "lookahead"):
             object.__setattr__(self, name, _check_number(f"reference.{name}", getattr(self, name)))
 
@@ -186,10 +201,19 @@ class ReferenceSpec:
         """Return the reference generator for a robot of ``params``."""
         height = params.axle_to_com
         if self.kind == "command":
-            return CommandReference(self.forward_velocity, self.yaw_rate, com_height=height)
+            return CommandReference(self.forward_velocity, self.yaw_rate, com_height=height,
+                                    position_reference=self.position_reference,
+                                    wheel_radius=params.wheel_radius)
         if self.kind == "path":
-            return build_yaw_rate_reference(self.path, self.speed, self.start_time, height)
-        return PurePursuitReference(self.path, self.speed, self.start_time, self.lookahead, height)
+            return dataclasses.replace(
+                build_yaw_rate_reference(self.path, self.speed, self.start_time, height),
+                position_reference=self.position_reference, wheel_radius=params.wheel_radius)
+        generator = PurePursuitReference(self.path, self.speed, self.start_time,
+                                         self.lookahead, height)
+        if self.position_reference == "relative":
+            # the positions relative to the measurement, as the controllers used to make them
+            return RelativePositions(generator, params.wheel_radius, height)
+        return generator
 
     def to_dict(self) -> dict[str, Any]:
         """Return the fields that matter for :attr:`kind` as a TOML-ready dict."""
@@ -198,9 +222,11 @@ class ReferenceSpec:
                 "kind": self.kind,
                 "forward_velocity": _profile_to_dict(self.forward_velocity),
                 "yaw_rate": _profile_to_dict(self.yaw_rate),
+                "position_reference": self.position_reference,
             }
         out: dict[str, Any] = {
             "kind": self.kind,
+            "position_reference": self.position_reference,
             "speed": self.speed,
             "start_time": self.start_time,
             "path": self.path.to_dict(),

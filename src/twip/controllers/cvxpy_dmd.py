@@ -48,7 +48,6 @@ from twip.mpc.horizon import TickData
 from twip.mpc.sparse import SparseQP
 from twip.params import RobotParams
 from twip.solvers import QPResult
-from twip.validation import controller_inputs
 
 FloatArray = NDArray[np.float64]
 
@@ -179,11 +178,6 @@ class CvxpyDMDMPC(DMDMPC):
         self._options = config.solver_options()
         self.last = CvxpyStep()
 
-    def reset(self) -> None:
-        """Forget the previous plan and the counters."""
-        super().reset()
-        self.last = CvxpyStep()
-
     def build_problem(self) -> tuple[Any, Any]:
         """Return a new ``(problem, z)`` in cvxpy from the sparse QP's current matrices."""
         cp, qp = self._cp, self.sparse
@@ -258,33 +252,26 @@ class CvxpyDMDMPC(DMDMPC):
                        cp.vec(cp.hstack([u_b, f, n]).T, order="F")])
         return cp.Problem(cp.Minimize(cost), constraints), z
 
-    def step(self, q: ArrayLike, dq: ArrayLike, x_ref: ArrayLike, yaw: float | None = None
-             ) -> FloatArray:
-        """Build and solve QP (24) in cvxpy; return the torques ``[τ_r, τ_l]`` in [N·m].
-
-        Args:
-            q: ``[φ, θ_r, θ_l]`` in [rad].
-            dq: Their rates in [rad/s].
-            x_ref: Body reference (N, 8) ``[s_b, z_b, ψ, φ, ṡ_b, ż_b, ψ̇, φ̇]`` for
-                k = 1..N; its φ column is replaced by (19) unless
-                ``config.pitch_reference`` is off.
-            yaw: Measured yaw ψ in [rad]; default R/W (θ_r − θ_l) (4a).
-
-        Raises:
-            ShapeError: On wrong shapes or NaN/inf inputs.
-            SolverError: In strict mode, when the QP fails.
-        """
-        start = time.perf_counter()
-        q, dq, x_ref, yaw = controller_inputs(q, dq, x_ref, yaw, self.config.horizon)
+    def update(self, q: FloatArray, dq: FloatArray, x_ref: FloatArray, yaw: float | None
+               ) -> TickData | None:
+        """Prepare the tick (and the sparse matrices for ``model = "matrices"``)."""
         tick = self._tick(q, dq, x_ref, yaw)
+        if tick.phi_c != tick.phi_c:  # NaN or inf in the inputs
+            return None
         if self.config.model == "matrices":
             self.sparse.update(tick)
-        prepared = time.perf_counter()
+        return tick
+
+    def solve(self, tick: TickData) -> QPResult:
+        """Build a new cvxpy problem, solve it, and keep cvxpy's own times."""
+        started = time.perf_counter()
         if self.config.model == "matrices":
             problem, z = self.build_problem()
         else:
             problem, z = self.build_equations(tick)
         constructed = time.perf_counter()
+        self._times = {"construction": constructed - started, "compilation": 0.0,
+                       "solve_call": 0.0, "solver": 0.0}
         try:
             problem.solve(**self._options)
             status = str(problem.status)
@@ -294,28 +281,51 @@ class CvxpyDMDMPC(DMDMPC):
         success = status == self._cp.OPTIMAL and z.value is not None
         stats = problem.solver_stats
         iterations = getattr(stats, "num_iters", None) if stats is not None else None
-        result = QPResult(
-            x=np.asarray(z.value) if success else np.full(self.sparse.size, np.nan),
-            success=success, status=status,
-            iterations=int(iterations) if iterations is not None else -1,
-        )
         compilation = float(problem.compilation_time or 0.0)
         solve_call = solved - constructed
         reported = getattr(stats, "solve_time", None) if stats is not None else None
         solver_time = float(reported) if reported else max(solve_call - compilation, 0.0)
-        torque = self._accept(result, tick)
-        record = CvxpyStep(
-            **{f.name: getattr(self.last, f.name) for f in dataclasses.fields(MPCStep)},
-            prepare_time_us=(prepared - start) * 1e6,
-            construction_time_us=(constructed - prepared) * 1e6,
-            compilation_time_us=compilation * 1e6,
-            solve_call_time_us=solve_call * 1e6,
-            solver_time_us=solver_time * 1e6,
+        self._times.update(compilation=compilation, solve_call=solve_call, solver=solver_time)
+        return QPResult(
+            x=np.asarray(z.value) if success else np.full(self.sparse.size, np.nan),
+            success=success, status=status,
+            iterations=int(iterations) if iterations is not None else -1,
         )
-        record.build_time_us = (constructed - start + compilation) * 1e6
+
+    def _with_times(self, record: MPCStep) -> CvxpyStep:
+        return CvxpyStep(**{f.name: getattr(record, f.name) for f in dataclasses.fields(MPCStep)})
+
+    def accept(self, result: QPResult, tick: TickData) -> tuple[FloatArray, FloatArray, CvxpyStep]:
+        """As :meth:`DMDMPC.accept`, with a :class:`CvxpyStep` record."""
+        torque, plan, record = super().accept(result, tick)
+        return torque, plan, self._with_times(record)
+
+    def failed_record(self, result: QPResult, tick: TickData | None) -> CvxpyStep:
+        """As :meth:`DMDMPC.failed_record`, with a :class:`CvxpyStep` record."""
+        return self._with_times(super().failed_record(result, tick))
+
+    def empty_record(self) -> CvxpyStep:
+        """The record before the first tick."""
+        return CvxpyStep()
+
+    def step(self, q: ArrayLike, dq: ArrayLike, x_ref: ArrayLike, yaw: float | None = None
+             ) -> FloatArray:
+        """Build and solve QP (24) in cvxpy; return the torques ``[τ_r, τ_l]`` in [N·m].
+
+        See :meth:`twip.mpc.template.MPCTemplate.step`; the record splits cvxpy's times.
+        """
+        self._times = {"construction": 0.0, "compilation": 0.0, "solve_call": 0.0,
+                       "solver": 0.0}
+        torque = super().step(q, dq, x_ref, yaw)
+        record, times = self.last, self._times
+        record.prepare_time_us = record.build_time_us
+        record.construction_time_us = times["construction"] * 1e6
+        record.compilation_time_us = times["compilation"] * 1e6
+        record.solve_call_time_us = times["solve_call"] * 1e6
+        record.solver_time_us = times["solver"] * 1e6
+        record.build_time_us = (record.prepare_time_us + record.construction_time_us
+                                + record.compilation_time_us)
         record.solve_time_us = record.solver_time_us
-        self.last = record
-        self.step_count += 1
         return torque
 
 

@@ -202,6 +202,7 @@ class LQRController:
         self._limits = np.array([c.max_position_error, c.max_yaw_error])
         self._info = StepInfo()
         self.last_pitch_reference = 0.0
+        self._last_torque = np.zeros(2)
 
     @property
     def info(self) -> StepInfo:
@@ -212,6 +213,7 @@ class LQRController:
         """Forget the last step's report (the LQR has no other internal state)."""
         self._info = StepInfo()
         self.last_pitch_reference = 0.0
+        self._last_torque = np.zeros(2)
 
     def reduced_state(self, observation: Observation) -> FloatArray:
         """Return z = [s, ψ, φ, ṡ, ψ̇, φ̇] of an observation (ψ is the plant's absolute yaw)."""
@@ -220,27 +222,51 @@ class LQRController:
         z[PSI] = observation.psi
         return z
 
+    def compute_torque(self, q: FloatArray, dq: FloatArray, row: FloatArray,
+                       yaw: float | None = None) -> FloatArray:
+        """Return the saturated torques ``[τ_r, τ_l]`` in [N·m] for one measurement.
+
+        Args:
+            q: ``[φ, θ_r, θ_l]`` in [rad].
+            dq: Their rates in [rad/s].
+            row: The body reference (8,) ``[s_b, z_b, ψ, φ, ṡ_b, ż_b, ψ̇, φ̇]`` now.
+            yaw: Measured yaw ψ in [rad]; default R/W (θ_r − θ_l) (4a).
+
+        The result is NaN when an input is not finite (:meth:`control` refuses it).
+        """
+        Z = self._z_map
+        x = np.concatenate([q, dq])
+        z = Z @ x
+        if yaw is not None:
+            z[PSI] = yaw
+        error = z - np.array([row[Body.S], row[Body.PSI], row[Body.PHI], row[Body.DS],
+                              row[Body.DPSI], 0.0])
+        limits = self._limits
+        error[S] = min(max(error[S], -limits[0]), limits[0])
+        error[PSI] = min(max(error[PSI], -limits[1]), limits[1])
+        limit = self.params.max_torque
+        return np.clip(-self.gain @ error, -limit, limit)
+
     def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
         """Return saturated torques ``[τ_r, τ_l]`` in [N·m] on the body.
+
+        A non-finite observation or reference is refused: the last torques are held
+        (zero before the first) and the step is reported as a fallback.
 
         Args:
             observation: Current plant observation.
             reference: Body reference; only its row at ``observation.time`` is used.
         """
         start = time.perf_counter()
-        z = self.reduced_state(observation)
-        row = reference.body_reference(np.array([observation.time]), observation.state)[0]
-        z_ref = np.zeros(6)
-        z_ref[S] = row[Body.S]
-        z_ref[PSI] = row[Body.PSI]
-        z_ref[PHI] = row[Body.PHI]
-        z_ref[DS] = row[Body.DS]
-        z_ref[DPSI] = row[Body.DPSI]
-        error = z - z_ref
-        error[[S, PSI]] = np.clip(error[[S, PSI]], -self._limits, self._limits)
-        limit = self.params.max_torque
-        tau = np.clip(-self.gain @ error, -limit, limit)
-        self.last_pitch_reference = float(z_ref[PHI])
+        state = observation.state
+        row = reference.body_reference(np.array([observation.time]), state)[0]
+        tau = self.compute_torque(state[Q_SLICE], state[DQ_SLICE], row, observation.psi)
+        self.last_pitch_reference = float(row[Body.PHI])
         elapsed_us = 1e6 * (time.perf_counter() - start)
+        if not (math.isfinite(tau[0]) and math.isfinite(tau[1])):
+            self._info = StepInfo(status="non-finite input", success=False, fallback=True,
+                                  solve_time_us=elapsed_us)
+            return self._last_torque.copy()
+        self._last_torque = tau
         self._info = StepInfo(status="n/a", success=True, solve_time_us=elapsed_us)
         return tau

@@ -46,8 +46,6 @@ A failed QP falls back to the previous plan, shifted by the time since it was ma
 from __future__ import annotations
 
 import math
-import time
-import warnings
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Any
@@ -57,16 +55,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from twip._jit import jit
 from twip.config_io import ConfigRecord
-from twip.control import ShiftedPlan, StepInfo
 from twip.decomposition import zoh_discretize
-from twip.exceptions import ParameterError, SolverError
-from twip.mpc.config import check_horizon_settings
+from twip.exceptions import ParameterError
+from twip.mpc.config import check_horizon_settings, check_moved_keys
 from twip.mpc.horizon import fill_body_reference, pitch_settings
+from twip.mpc.template import MPCTemplate
 from twip.params import RobotParams
-from twip.references import BODY_STATE_SIZE, Body, ReferenceGenerator
-from twip.simulation import Observation
+from twip.references import BODY_STATE_SIZE, Body
 from twip.solvers import SOLVERS, QPResult, build_solver
-from twip.validation import controller_inputs
 
 FloatArray = NDArray[np.float64]
 
@@ -112,12 +108,12 @@ class WholeBodyMPCConfig(ConfigRecord):
         pitch_reference: Replace the reference's pitch column by (19).
         pitch_reference_limit: Clip the pitch reference (19) to ±this lean in [rad];
             ``None`` for no clipping.
-        position_reference: ``"absolute"`` or ``"relative"``, as in
-            :class:`twip.mpc.MPCConfig`.
         motor_speed_limit: Impose (23d) for k = 2..N.
         solver: Dense QP solver (``"daqp"`` or ``"quadprog"``).
         strict: Raise :class:`~twip.exceptions.SolverError` when a QP fails instead of
             falling back.
+        fallback: What a failed tick applies: ``"lqr"`` (the default) or
+            ``"shifted-plan"``, as in :class:`twip.mpc.MPCConfig`.
     """
 
     horizon: int = 6
@@ -129,12 +125,18 @@ class WholeBodyMPCConfig(ConfigRecord):
     pitch_gain_d: float = 0.3
     pitch_reference: bool = True
     pitch_reference_limit: float | str | None = None
-    position_reference: str = "relative"
     motor_speed_limit: bool = True
     solver: str = "daqp"
     strict: bool = False
+    fallback: str = "lqr"
 
     TABLE = WHOLEBODY_TABLE
+
+    @classmethod
+    def from_dict(cls, mapping: Any) -> Any:
+        """Build the settings from a dict (``position_reference`` moved to the scenario)."""
+        check_moved_keys(mapping, f"[{cls.TABLE}]")
+        return super().from_dict(mapping)
 
     def __post_init__(self) -> None:
         check_horizon_settings(self)
@@ -489,7 +491,7 @@ class WholeBodyStep:
     body_states: FloatArray = field(default_factory=lambda: np.zeros((0, BODY_STATE_SIZE)))
 
 
-class WholeBodyMPC:
+class WholeBodyMPC(MPCTemplate):
     """Whole-body linear MPC: the full-order model linearized at the current state each tick.
 
     Implements :class:`twip.control.Controller` (name ``"wholebody-mpc"``) with the
@@ -508,6 +510,7 @@ class WholeBodyMPC:
     """
 
     name = "wholebody-mpc"
+    qp_name = "whole-body QP"
     formulation = "condensed"
 
     def __init__(self, params: RobotParams | None = None,
@@ -551,29 +554,18 @@ class WholeBodyMPC:
             "powers": np.zeros((nx, n)),  # [A_d^{N-2} B_d, ..., A_d B_d, B_d]
         }
         self._kernel = condense_compiled if compiled else condense
+        self.solution_size = n
         self.reset()
 
     # --- bookkeeping ----------------------------------------------------------------
     def reset(self) -> None:
         """Forget the previous plan, the linearization torque and the counters."""
-        self.last = WholeBodyStep()
-        self.failure_count = 0
-        self.step_count = 0
-        self._fallback = ShiftedPlan(self.config.sampling_period, self.config.control_period)
+        super().reset()
         self._previous_torque = np.zeros(INPUT_SIZE)
 
-    @property
-    def info(self) -> StepInfo:
-        """The last tick's report, in the controller-protocol form."""
-        last = self.last
-        return StepInfo(status=last.status, success=last.success, fallback=last.fallback,
-                        build_time_us=last.build_time_us, solve_time_us=last.solve_time_us)
-
-    @property
-    def last_pitch_reference(self) -> float:
-        """The pitch reference (19) at k = 1 of the last tick, in [rad]."""
-        ref = self.last.pitch_reference
-        return float(ref[0]) if len(ref) else math.nan
+    def empty_record(self) -> WholeBodyStep:
+        """The record before the first tick."""
+        return WholeBodyStep()
 
     # --- one tick ------------------------------------------------------------------------
     def compute_reference(self, q: FloatArray, dq: FloatArray, x_ref: FloatArray,
@@ -612,77 +604,62 @@ class WholeBodyMPC:
             self.lower, self.upper,
         )
 
+    def update(self, q: FloatArray, dq: FloatArray, x_ref: FloatArray, yaw: float | None
+               ) -> tuple[FloatArray, FloatArray] | None:
+        """Compute the reference (19) and update the QP; None if an input is not finite."""
+        total = float(np.add.reduce(q) + np.add.reduce(dq) + np.add.reduce(x_ref, axis=None))
+        if yaw is not None:
+            total += yaw
+        if total - total != 0.0:  # NaN or inf somewhere
+            return None
+        x0 = np.concatenate([q, dq])
+        reference = self.compute_reference(q, dq, x_ref, yaw)
+        self.update_qp(x0, reference, yaw)
+        return x0, reference
+
+    def solve(self, tick: tuple[FloatArray, FloatArray]) -> QPResult:
+        """Solve the condensed whole-body QP."""
+        return self.solver.solve(self.H, self.g, self.C, self.lower, self.upper)
+
+    def accept(self, result: QPResult, tick: tuple[FloatArray, FloatArray]
+               ) -> tuple[FloatArray, FloatArray, WholeBodyStep]:
+        """Return the first planned torques, the plan and the tick's record."""
+        x0, reference = tick
+        steps = self.steps
+        record = WholeBodyStep(status=result.status, success=True,
+                               iterations=result.iterations,
+                               pitch_reference=reference[:, Body.PHI].copy())
+        plan = result.x.reshape(steps, INPUT_SIZE).copy()
+        states = np.empty((steps + 1, REDUCED_SIZE))
+        states[0] = x0
+        states[1:] = self.X_free + self.Gamma @ result.x
+        record.inputs, record.states = plan, states
+        record.body_states = states @ self._Cy.T + self._dy
+        return plan[0].copy(), plan, record
+
+    def failed_record(self, result: QPResult, tick: tuple[FloatArray, FloatArray] | None
+                      ) -> WholeBodyStep:
+        """The record of a tick without a plan: NaN plan and predictions."""
+        steps = self.steps
+        return WholeBodyStep(
+            status=result.status, success=False, iterations=result.iterations,
+            pitch_reference=(tick[1][:, Body.PHI].copy() if tick is not None
+                             else np.full(steps + 1, np.nan)),
+            inputs=np.full((steps, INPUT_SIZE), np.nan),
+            states=np.full((steps + 1, REDUCED_SIZE), np.nan),
+            body_states=np.full((steps + 1, BODY_STATE_SIZE), np.nan),
+        )
+
     def step(self, q: ArrayLike, dq: ArrayLike, x_ref: ArrayLike, yaw: float | None = None
              ) -> FloatArray:
         """Solve one whole-body QP and return the torques ``[τ_r, τ_l]`` in [N·m] to apply now.
 
-        Args:
-            q: ``[φ, θ_r, θ_l]`` in [rad].
-            dq: Their rates in [rad/s].
-            x_ref: Body reference (N, 8) ``[s_b, z_b, ψ, φ, ṡ_b, ż_b, ψ̇, φ̇]`` for
-                k = 1..N (k = 1 is now); its φ column is replaced by (19) unless
-                ``config.pitch_reference`` is off.
-            yaw: Measured yaw ψ in [rad]; default R/W (θ_r − θ_l) (4a).
-
-        Raises:
-            ShapeError: On wrong shapes or NaN/inf inputs.
-            SolverError: In strict mode, when the QP fails.
+        See :meth:`twip.mpc.template.MPCTemplate.step`. The torques the model is
+        linearized at next are the finite ones applied now.
         """
-        start = time.perf_counter()
-        q, dq, x_ref, yaw = controller_inputs(q, dq, x_ref, yaw, self.config.horizon)
-        x0 = np.concatenate([q, dq])
-        reference = self.compute_reference(q, dq, x_ref, yaw)
-        self.update_qp(x0, reference, yaw)
-        built = time.perf_counter()
-        result = self.solver.solve(self.H, self.g, self.C, self.lower, self.upper)
-        solved = time.perf_counter()
-        torque = self._accept(result, x0, reference)
-        self.last.build_time_us = (built - start) * 1e6
-        self.last.solve_time_us = (solved - built) * 1e6
-        self.step_count += 1
-        return torque
-
-    def _accept(self, result: QPResult, x0: FloatArray, reference: FloatArray) -> FloatArray:
-        steps = self.steps
-        record = WholeBodyStep(status=result.status, success=result.success,
-                               iterations=result.iterations,
-                               pitch_reference=reference[:, Body.PHI].copy())
-        if result.success:
-            plan = result.x.reshape(steps, INPUT_SIZE).copy()
-            self._fallback.store(plan)
-            torque = plan[0].copy()
-            states = np.empty((steps + 1, REDUCED_SIZE))
-            states[0] = x0
-            states[1:] = self.X_free + self.Gamma @ result.x
-            Cy, dy = self._Cy, self._dy
-            record.inputs, record.states = plan, states
-            record.body_states = states @ Cy.T + dy
-        else:
-            self.failure_count += 1
-            if self.config.strict:
-                raise SolverError(
-                    f"whole-body QP failed with status {result.status!r} at phi = "
-                    f"{x0[Reduced.PHI]:.4f} rad ({self.config.solver}, condensed)"
-                )
-            warnings.warn(f"whole-body MPC: QP failed ({result.status}); using the fallback "
-                          "torque", RuntimeWarning, stacklevel=3)
-            torque = self._fallback.next_torque()
-            record.fallback = True
-            record.inputs = np.full((steps, INPUT_SIZE), np.nan)
-            record.states = np.full((steps + 1, REDUCED_SIZE), np.nan)
-            record.body_states = np.full((steps + 1, BODY_STATE_SIZE), np.nan)
-        limit = self.params.max_torque
-        np.clip(torque, -limit, limit, out=torque)
-        record.torque = torque
-        self.last = record
+        torque = super().step(q, dq, x_ref, yaw)
         self._previous_torque = torque.copy()
-        return torque.copy()
-
-    def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
-        """Controller protocol: sample the reference over the horizon and :meth:`step`."""
-        times = np.add(observation.time, self._elapsed, dtype=np.float64)
-        x_ref = reference.body_reference(times, observation.state)
-        return self.step(observation.q, observation.dq, x_ref, yaw=observation.psi)
+        return torque
 
 
 def build_wholebody_mpc(params: RobotParams, settings: dict[str, Any]) -> WholeBodyMPC:

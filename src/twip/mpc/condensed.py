@@ -131,12 +131,22 @@ class CondensedQP:
         self.N = np.zeros((STACKED_INPUT_SIZE, self.free_count))
         self.u_bar = np.zeros((steps, STACKED_INPUT_SIZE))
         self._kernel = condense_compiled if compiled else condense
+        #: The coordinates' constant accelerations (10,): gravity, plus an assumed
+        #: external wrench on the body (:meth:`set_disturbance`).
+        self.constant_acceleration = model.gravity.copy()
+
+    def set_disturbance(self, body_acceleration: float, pitch_acceleration: float) -> None:
+        """Set the constant s̈_b [m/s²] and φ̈ [rad/s²] that an external wrench adds."""
+        acc = self.constant_acceleration
+        acc[:] = self.model.gravity
+        acc[Coordinate.S_B] += body_acceleration
+        acc[Coordinate.PHI] += pitch_acceleration
 
     def update(self, tick: TickData) -> None:
         """Rebuild H, g and the constraints for this tick's φ_c, measurement and reference."""
         status = self._kernel(
             tick.acceleration, tick.kinematics, tick.state, tick.reference,
-            self.F_free, self.F_rest, self.F_all, self.model.gravity, VELOCITY_INDEX,
+            self.F_free, self.F_rest, self.F_all, self.constant_acceleration, VELOCITY_INDEX,
             self.gamma, self.elapsed, self.S_p, self.S_v, self.q_pos, self.q_vel,
             self.SpTSp, self.SvTSv, self.H_input, self.G_friction, self.M_motor,
             self.config.friction_cone, self.config.motor_speed_limit,

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from twip.config_io import ConfigRecord
-from twip.exceptions import ParameterError
+from twip.exceptions import ConfigError, ParameterError
 
 #: TOML table that holds the controller settings in a configuration file.
 CONTROLLER_TABLE: str = "controller"
@@ -15,7 +15,8 @@ CONTROLLER_TABLE: str = "controller"
 FORMULATIONS: tuple[str, ...] = ("condensed", "sparse")
 LINEARIZATIONS: tuple[str, ...] = ("olqp", "jacobian")
 KINEMATICS_FORMS: tuple[str, ...] = ("velocity", "position")
-POSITION_REFERENCES: tuple[str, ...] = ("absolute", "relative")
+#: Fallback policies (see :mod:`twip.controllers.fallback`).
+FALLBACKS: tuple[str, ...] = ("lqr", "shifted-plan")
 
 
 @dataclass(frozen=True)
@@ -42,10 +43,6 @@ class MPCConfig(ConfigRecord):
             ``"friction"`` for atan(μ_s), the steepest lean whose braking the friction
             can hold; ``None`` for no clipping. After pushes above about 150 N, (19)
             asks for a braking lean beyond what the friction allows.
-        position_reference: ``"absolute"``: s_b^ref is the integral of the commanded
-            velocity since the start (integral action, the robot returns to where it
-            was pushed from); ``"relative"``: only the commanded increments over the
-            horizon, from the measured s_b (no position memory).
         linearization: ``"olqp"`` (the paper, ref. [16]) or ``"jacobian"`` for the
             kinematics (22g–j).
         linearization_radius: Half-width of the OLQP region of interest in [rad].
@@ -67,6 +64,9 @@ class MPCConfig(ConfigRecord):
             ``None`` (the default) takes the one the solver solves.
         strict: Raise :class:`~twip.exceptions.SolverError` when a QP fails instead of
             falling back.
+        fallback: What a failed tick applies (:mod:`twip.controllers.fallback`):
+            ``"lqr"`` (the default: the LQR on the same robot parameters, feedback on
+            the measured state) or ``"shifted-plan"`` (the last plan, open loop).
     """
 
     horizon: int = 6
@@ -79,7 +79,6 @@ class MPCConfig(ConfigRecord):
     pitch_gain_d: float = 0.3
     pitch_reference: bool = True
     pitch_reference_limit: float | str | None = None
-    position_reference: str = "relative"
     linearization: str = "olqp"
     linearization_radius: float = 0.2
     linearization_samples: int = 41
@@ -90,8 +89,20 @@ class MPCConfig(ConfigRecord):
     solver: str = "daqp"
     formulation: str | None = None
     strict: bool = False
+    fallback: str = "lqr"
 
     TABLE = CONTROLLER_TABLE
+
+    @classmethod
+    def from_dict(cls, mapping: Any) -> Any:
+        """Build the settings from a dict; missing keys take the defaults.
+
+        Raises:
+            ConfigError: On an unknown key, and on ``position_reference``, which moved to
+                ``[scenario.reference]``.
+        """
+        check_moved_keys(mapping, f"[{cls.TABLE}]")
+        return super().from_dict(mapping)
 
     def __post_init__(self) -> None:
         check_horizon_settings(self)
@@ -117,6 +128,17 @@ class MPCConfig(ConfigRecord):
         if not isinstance(self.solver, str):
             raise ParameterError("solver", self.solver, "a solver name")
 
+
+
+def check_moved_keys(mapping: Any, where: str) -> None:
+    """Raise :class:`ConfigError` for controller settings that moved elsewhere."""
+    if isinstance(mapping, dict) and "position_reference" in mapping:
+        raise ConfigError(
+            f"{where}: position_reference = {mapping['position_reference']!r} is no longer a "
+            "controller setting; it moved to [scenario.reference] position_reference "
+            "(\"relative\" or \"absolute\"): whether positions are relative is the reference "
+            "generator's business. Move the key there."
+        )
 
 
 def _number(record: Any, name: str, positive: bool = True) -> None:
@@ -163,12 +185,12 @@ def check_horizon_settings(record: Any) -> None:
             "8 finite numbers >= 0 for [s_b, z_b, psi, phi, ds_b, dz_b, dpsi, dphi]",
         )
     object.__setattr__(record, "state_weights", weights)
-    if record.position_reference not in POSITION_REFERENCES:
-        raise ParameterError("position_reference", record.position_reference,
-                             f"one of {', '.join(POSITION_REFERENCES)}")
     for name in ("pitch_reference", "motor_speed_limit", "strict"):
         if not isinstance(getattr(record, name), bool):
             raise ParameterError(name, getattr(record, name), "true or false")
+    fallback = getattr(record, "fallback", "lqr")
+    if fallback not in FALLBACKS:
+        raise ParameterError("fallback", fallback, f"one of {', '.join(FALLBACKS)}")
     if record.sampling_period < record.control_period:
         raise ParameterError(
             "sampling_period", record.sampling_period,

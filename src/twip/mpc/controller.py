@@ -10,31 +10,27 @@ and solved; the first planned torques :math:`\tau^*[1]` are applied.
 from __future__ import annotations
 
 import math
-import time
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
-from twip.control import ShiftedPlan, StepInfo
 from twip.decomposition import (
     COORDINATE_COUNT,
     STACKED_INPUT_SIZE,
     STACKED_STATE_SIZE,
     StackedModel,
 )
-from twip.exceptions import ConfigError, ShapeError, SolverError
+from twip.exceptions import ConfigError, ParameterError
 from twip.linearization import PitchLinearization
 from twip.mpc.condensed import CondensedQP
 from twip.mpc.config import MPCConfig
 from twip.mpc.horizon import TickData, fill_tick, pitch_settings
 from twip.mpc.sparse import SparseQP
+from twip.mpc.template import MPCTemplate
 from twip.params import RobotParams
-from twip.references import Body, ReferenceGenerator, check_body_reference
-from twip.simulation import Observation
+from twip.references import Body
 from twip.solvers import QPResult, build_solver, solver_formulation
-from twip.validation import as_vector
 
 FloatArray = NDArray[np.float64]
 
@@ -69,7 +65,8 @@ class MPCStep:
     pitch_reference: FloatArray = field(default_factory=lambda: np.zeros(0))
     inputs: FloatArray = field(default_factory=lambda: np.zeros((0, 10)))
     predicted: FloatArray | None = None
-    rollout: tuple[StackedModel, float, FloatArray] | None = field(default=None, repr=False)
+    rollout: tuple[StackedModel, float, FloatArray, FloatArray] | None = field(
+        default=None, repr=False)
 
     @property
     def states(self) -> FloatArray:
@@ -91,8 +88,11 @@ class MPCStep:
         return self.inputs[:, 6:10]
 
 
-class DMDMPC:
+class DMDMPC(MPCTemplate):
     """Model predictive control by Dynamic Model Decomposition (Shen & Hong, Sec. III).
+
+    The tick's skeleton (validation, timing, fallback) is :class:`twip.mpc.template.MPCTemplate`;
+    this class supplies the tick preparation and QP update (:meth:`update`) and the solve.
 
     Args:
         params: Robot parameters (the controller's model; limits and μ_s).
@@ -145,28 +145,53 @@ class DMDMPC:
             self.qp.update(self._tick(np.zeros(3), np.zeros(3), self._rest_reference(), None))
             qp = self.qp
             self.solver.setup(qp.P, qp.q, qp.A, qp.l, qp.u, qp.equality)
+        self.solution_size = self.qp.size
+        #: The assumed constant external wrench (force [N], torque [N·m]) on the body.
+        self.disturbance = (0.0, 0.0)
+        self._G_d = self.model.G_d
+        self._condensed = isinstance(self.qp, CondensedQP)
         self.reset()
 
+    def set_disturbance(self, force: float, torque: float) -> None:
+        r"""Assume a constant external wrench on the body over the whole horizon.
+
+        It enters the body's constant acceleration term, in the condensed and the sparse
+        form alike, from the next tick on (and stays until set again):
+
+        .. math::
+            \ddot s_b \mathrel{+}= F / m_b, \qquad \ddot\phi \mathrel{+}= T / I_{yy}.
+
+        Args:
+            force: Horizontal force F on the body along the heading in [N], forward +.
+            torque: Pitch torque T on the body about the axle in [N·m], + leans forward
+                (it enters (6d), the body's rotation, as T / I_yy; a force acting at
+                height h above the axle also gives a torque F (h − L) cos φ about the CoM).
+
+        Raises:
+            ParameterError: If a value is not a finite number.
+        """
+        values = []
+        for name, value in (("force", force), ("torque", torque)):
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or (
+                    not math.isfinite(value)):
+                raise ParameterError(name, value, "a finite number")
+            values.append(float(value))
+        self.disturbance = (values[0], values[1])
+        p = self.params
+        acc_s, acc_phi = values[0] / p.body_mass, values[1] / p.body_inertia_yy
+        self.qp.set_disturbance(acc_s, acc_phi)
+        body = self.model.body
+        G = body.G.copy()
+        G[Body.DS] += acc_s
+        G[Body.DPHI] += acc_phi
+        G_d = self.model.G_d.copy()
+        G_d[: len(G)] = body.gamma @ G
+        self._G_d = G_d
+
     # --- bookkeeping ----------------------------------------------------------------
-    def reset(self) -> None:
-        """Forget the previous plan and the counters."""
-        self.last = MPCStep()
-        self.failure_count = 0
-        self.step_count = 0
-        self._fallback = ShiftedPlan(self.config.sampling_period, self.config.control_period)
-
-    @property
-    def info(self) -> StepInfo:
-        """The last tick's report, in the controller-protocol form."""
-        last = self.last
-        return StepInfo(status=last.status, success=last.success, fallback=last.fallback,
-                        build_time_us=last.build_time_us, solve_time_us=last.solve_time_us)
-
-    @property
-    def last_pitch_reference(self) -> float:
-        """The pitch reference (19) at k = 1 of the last tick, in [rad]."""
-        ref = self.last.pitch_reference
-        return float(ref[0]) if len(ref) else math.nan
+    def empty_record(self) -> MPCStep:
+        """The record before the first tick."""
+        return MPCStep()
 
     def _rest_reference(self) -> FloatArray:
         ref = np.zeros((self.config.horizon, 8))
@@ -187,100 +212,62 @@ class DMDMPC:
                         reference=b["reference"], acceleration=b["acceleration"],
                         kinematics=b["kinematics"])
 
-    def step(self, q: ArrayLike, dq: ArrayLike, x_ref: ArrayLike, yaw: float | None = None
-             ) -> FloatArray:
-        """Solve one QP (24) and return the torques ``[τ_r, τ_l]`` in [N·m] to apply now.
+    def update(self, q: FloatArray, dq: FloatArray, x_ref: FloatArray, yaw: float | None
+               ) -> TickData | None:
+        """Prepare the tick (4), (12), (19), (22) and update the QP in place.
 
-        Args:
-            q: ``[φ, θ_r, θ_l]`` in [rad].
-            dq: Their rates in [rad/s].
-            x_ref: Body reference (N, 8) ``[s_b, z_b, ψ, φ, ṡ_b, ż_b, ψ̇, φ̇]`` for
-                k = 1..N (k = 1 is now); its φ column is replaced by (19) unless
-                ``config.pitch_reference`` is off.
-            yaw: Measured yaw ψ in [rad]; default R/W (θ_r − θ_l) (4a).
-
-        Raises:
-            ShapeError: On wrong shapes or NaN/inf inputs.
-            SolverError: In strict mode, when the QP fails.
+        Returns None when an input is not finite (the compiled preparation checks).
         """
-        start = time.perf_counter()
-        # shapes here; NaN and inf are caught by the compiled tick preparation
-        q = as_vector(q, 3, "q = [phi, theta_r, theta_l]", finite=False)
-        dq = as_vector(dq, 3, "dq = [dphi, dtheta_r, dtheta_l]", finite=False)
-        if not (isinstance(x_ref, np.ndarray) and x_ref.dtype == np.float64
-                and x_ref.shape == (self.config.horizon, 8)):
-            x_ref = check_body_reference(x_ref, self.config.horizon)
-        if yaw is not None:
-            yaw = float(yaw)
         tick = self._tick(q, dq, x_ref, yaw)
         if tick.phi_c != tick.phi_c:  # NaN: fill_tick found a NaN or inf in the inputs
-            for value, name in ((q, "q"), (dq, "dq"), (x_ref, "x_ref"), (yaw, "yaw")):
-                if value is not None and not np.all(np.isfinite(value)):
-                    raise ShapeError(f"{name} holds NaN or inf: {value!r}")
+            return None
         qp = self.qp
         qp.update(tick)
-        if isinstance(qp, SparseQP):
+        if not self._condensed:
             self.solver.update(qp.q, qp.A.data, qp.l, qp.u)
-        built = time.perf_counter()
-        if isinstance(qp, CondensedQP):
-            result = self.solver.solve(qp.H, qp.g, qp.C, qp.lower, qp.upper)
-        else:
-            result = self.solver.solve()
-        solved = time.perf_counter()
-        torque = self._accept(result, tick)
-        self.last.build_time_us = (built - start) * 1e6
-        self.last.solve_time_us = (solved - built) * 1e6
-        self.step_count += 1
-        return torque
+        return tick
 
-    def _accept(self, result: QPResult, tick: TickData) -> FloatArray:
+    def solve(self, tick: TickData) -> QPResult:
+        """Solve the updated QP (24)."""
         qp = self.qp
-        steps = self.config.horizon - 1
-        record = MPCStep(status=result.status, success=result.success,
-                         iterations=result.iterations,
+        if self._condensed:
+            return self.solver.solve(qp.H, qp.g, qp.C, qp.lower, qp.upper)
+        return self.solver.solve()
+
+    def accept(self, result: QPResult, tick: TickData) -> tuple[FloatArray, FloatArray, MPCStep]:
+        """Return the first planned torques, the torque plan and the tick's record."""
+        qp = self.qp
+        record = MPCStep(status=result.status, success=True, iterations=result.iterations,
                          pitch_reference=tick.reference[:, Body.PHI].copy())
-        if result.success:
-            inputs = qp.inputs(result.x)
-            record.inputs = inputs
-            if isinstance(qp, CondensedQP):
-                record.rollout = (self.model, tick.phi_c, tick.state.copy())
-            else:
-                record.predicted = qp.states(result.x)
-            plan = inputs[:, 4:6]
-            self._fallback.store(plan)
-            torque = plan[0].copy()
+        inputs = qp.inputs(result.x)
+        record.inputs = inputs
+        if self._condensed:
+            record.rollout = (self.model, tick.phi_c, tick.state.copy(), self._G_d)
         else:
-            self.failure_count += 1
-            if self.config.strict:
-                raise SolverError(
-                    f"QP failed with status {result.status!r} at phi_c = {tick.phi_c:.4f} rad "
-                    f"({self.config.solver}, {self.formulation})"
-                )
-            warnings.warn(f"DMD-MPC: QP failed ({result.status}); using the fallback torque",
-                          RuntimeWarning, stacklevel=3)
-            torque = self._fallback.next_torque()
-            record.fallback = True
-            record.inputs = np.full((steps, 10), np.nan)
-            record.predicted = np.full((steps + 1, 20), np.nan)
-        limit = self.params.max_torque
-        np.clip(torque, -limit, limit, out=torque)
-        record.torque = torque
-        self.last = record
-        return torque.copy()
+            record.predicted = qp.states(result.x)
+        plan = inputs[:, 4:6]
+        return plan[0].copy(), plan, record
 
-    def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
-        """Controller protocol: sample the reference over the horizon and :meth:`step`."""
-        times = np.asarray(observation.time + self._elapsed, dtype=np.float64)
-        x_ref = reference.body_reference(times, observation.state)
-        return self.step(observation.q, observation.dq, x_ref, yaw=observation.psi)
+    def failed_record(self, result: QPResult, tick: TickData | None) -> MPCStep:
+        """The record of a tick without a plan: NaN inputs and states."""
+        steps = self.config.horizon - 1
+        return MPCStep(
+            status=result.status, success=False, iterations=result.iterations,
+            pitch_reference=(tick.reference[:, Body.PHI].copy() if tick is not None
+                             else np.full(steps + 1, np.nan)),
+            inputs=np.full((steps, 10), np.nan), predicted=np.full((steps + 1, 20), np.nan),
+        )
 
 
-def _roll_out(model: StackedModel, phi_c: float, initial: FloatArray, inputs: FloatArray
-              ) -> FloatArray:
-    """Predicted stacked states (N, 20) from the measurement under ``inputs`` (9), (16)."""
+def _roll_out(model: StackedModel, phi_c: float, initial: FloatArray, G_d: FloatArray,
+              inputs: FloatArray) -> FloatArray:
+    """Predicted stacked states (N, 20) from the measurement under ``inputs`` (9), (16).
+
+    ``G_d`` is the discrete constant term (gravity and the assumed disturbance).
+    """
     B = model.input_matrix(phi_c)
     states = np.empty((len(inputs) + 1, len(initial)))
     states[0] = initial
     for k, u in enumerate(inputs):
-        states[k + 1] = model.A_d @ states[k] + B @ u + model.G_d
+        states[k + 1] = model.A_d @ states[k] + B @ u + G_d
     return states

@@ -56,16 +56,16 @@ def mismatch_schedule(form: str, steps: int) -> FloatArray:
 def pitch_settings(config: Any, params: RobotParams) -> FloatArray:
     """Return the settings array of :func:`fill_body_reference` for an MPC config.
 
-    ``[relative position (0/1), use (19) (0/1), k_p, k_d, lean limit]``; the limit is
-    inf when unset and atan(μ_s) for ``"friction"``.
+    ``[use (19) (0/1), k_p, k_d, lean limit]``; the limit is inf when unset and
+    atan(μ_s) for ``"friction"``. (Whether positions are relative is the reference
+    generator's business: :attr:`twip.references.CommandReference.position_reference`.)
     """
     limit = config.pitch_reference_limit
     if limit is None:
         limit = math.inf
     elif limit == "friction":
         limit = math.atan(params.friction_coefficient)
-    return np.array([float(config.position_reference == "relative"),
-                     float(config.pitch_reference), config.pitch_gain_p, config.pitch_gain_d,
+    return np.array([float(config.pitch_reference), config.pitch_gain_p, config.pitch_gain_d,
                      float(limit)])
 
 
@@ -73,8 +73,7 @@ def pitch_settings(config: Any, params: RobotParams) -> FloatArray:
 def fill_body_reference(reference, x_ref, s_b, ds_b, elapsed, pitch):
     """Write the tick's body reference into ``reference`` (N, 8).
 
-    With a relative position reference only the commanded increments are kept, from the
-    measured s_b; with (19) on, the pitch column becomes
+    The position column is used as given; with (19) on, the pitch column becomes
     k_p (s_ref[k] − s_b − ṡ_b (k − 1)Δt) + k_d (ṡ_ref[k] − ṡ_b), clipped at the limit.
 
     Args:
@@ -86,14 +85,10 @@ def fill_body_reference(reference, x_ref, s_b, ds_b, elapsed, pitch):
         pitch: Settings from :func:`pitch_settings`.
     """
     reference[:, :] = x_ref
-    if pitch[0] > 0.5:  # relative position reference: only the commanded increments
-        shift = s_b - x_ref[0, 0]
+    if pitch[0] > 0.5:  # eq. (19)
+        limit = pitch[3]
         for k in range(reference.shape[0]):
-            reference[k, 0] += shift
-    if pitch[1] > 0.5:  # eq. (19)
-        limit = pitch[4]
-        for k in range(reference.shape[0]):
-            value = pitch[2] * (reference[k, 0] - s_b - ds_b * elapsed[k]) + pitch[3] * (
+            value = pitch[1] * (reference[k, 0] - s_b - ds_b * elapsed[k]) + pitch[2] * (
                 reference[k, 4] - ds_b
             )
             reference[k, 3] = min(max(value, -limit), limit)
@@ -105,9 +100,9 @@ def fill_tick(q, dq, yaw, use_yaw, x_ref, geometry, pitch, elapsed, acc_template
               kinematics_template, state, reference, acc, kinematics):
     """Prepare one tick in place; return (φ_c, a*, b*), or NaNs if an input is not finite.
 
-    Writes the measured stacked state (4), (12), the body reference with the relative
-    position shift and the pitch reference (19), the acceleration map at φ_c and the
-    kinematic relations (22) with the OLQP gains.
+    Writes the measured stacked state (4), (12), the body reference with the pitch
+    reference (19), the acceleration map at φ_c and the kinematic relations (22) with
+    the OLQP gains.
 
     Args:
         q: ``[φ, θ_r, θ_l]`` in [rad].
@@ -116,7 +111,7 @@ def fill_tick(q, dq, yaw, use_yaw, x_ref, geometry, pitch, elapsed, acc_template
         use_yaw: Take ``yaw`` rather than R/W (θ_r − θ_l).
         x_ref: Body reference (N, 8) as given.
         geometry: ``[R, W, L, I_yy, I_xx, I_zz, κ]`` (κ the OLQP shrink factor).
-        pitch: ``[relative position (0/1), use (19) (0/1), k_p, k_d, lean limit]``.
+        pitch: ``[use (19) (0/1), k_p, k_d, lean limit]``.
         elapsed: (N,) times (k − 1)Δt in [s].
         acc_template: Constant entries of the acceleration map.
         kinematics_template: Gain-independent entries of the kinematic relations.

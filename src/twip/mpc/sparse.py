@@ -27,7 +27,7 @@ from twip.decomposition import (
 from twip.mpc.config import MPCConfig
 from twip.mpc.horizon import TickData
 from twip.params import RobotParams
-from twip.references import BODY_STATE_SIZE
+from twip.references import BODY_STATE_SIZE, Body
 
 FloatArray = NDArray[np.float64]
 
@@ -103,6 +103,7 @@ class SparseQP:
         row += nx
         # (21) dynamics
         self._B_slots = []
+        self._dynamics_rows = slice(row, row + nx * (N - 1))
         A_mask = model.A_d != 0.0
         for k in range(1, N):
             trip.add(row + eye, x(k + 1) + eye, 1.0)
@@ -196,6 +197,22 @@ class SparseQP:
             [np.arange(x(k), x(k) + BODY_STATE_SIZE) for k in range(1, N + 1)]
         )
         self.q = np.zeros(self.size)
+
+    def set_disturbance(self, body_acceleration: float, pitch_acceleration: float) -> None:
+        r"""Set the constant s̈_b [m/s²] and φ̈ [rad/s²] that an external wrench adds.
+
+        The dynamics' constant term G_d of (21) becomes that of
+        :math:`G_b + (\ddot s_b, \ddot\phi)` on the body's velocity rows, discretized
+        like G_b (10).
+        """
+        body = self.model.body
+        G = body.G.copy()
+        G[Body.DS] += body_acceleration
+        G[Body.DPHI] += pitch_acceleration
+        G_d = np.concatenate([body.gamma @ G, self.model.G_d[BODY_STATE_SIZE:]])
+        rhs = np.tile(G_d, self.horizon - 1)
+        self.l[self._dynamics_rows] = rhs
+        self.u[self._dynamics_rows] = rhs
 
     def update(self, tick: TickData) -> None:
         """Write this tick's φ_c-dependent values, measurement and reference."""

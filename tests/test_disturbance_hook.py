@@ -1,0 +1,99 @@
+"""DMDMPC.set_disturbance: an assumed constant wrench on the body, in both QP forms."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from twip.disturbances import Push
+from twip.exceptions import ParameterError
+from twip.mpc import DMDMPC, MPCConfig
+from twip.params import RobotParams
+from twip.references import Body, CommandReference, command_reference_horizon
+from twip.simulation import TWIPPlant, make_state
+
+PARAMS = RobotParams()
+L = PARAMS.axle_to_com
+
+
+def cases(seed: int, count: int):
+    """Seeded near-upright states with a moving reference."""
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        q = np.array([rng.uniform(-0.1, 0.1), rng.uniform(-3, 3), rng.uniform(-3, 3)])
+        dq = np.array([rng.uniform(-0.5, 0.5), rng.uniform(-3, 3), rng.uniform(-3, 3)])
+        yield q, dq, command_reference_horizon(rng.uniform(-0.5, 0.5), rng.uniform(-0.3, 0.3),
+                                               6, 0.1, com_height=L)
+
+
+@pytest.mark.parametrize("wrench", [(25.0, 0.0), (-40.0, 3.0), (0.0, -5.0)])
+def test_condensed_and_sparse_agree_with_a_disturbance(wrench) -> None:
+    """Condensed (DAQP) and sparse (PIQP) plans agree with a wrench, and the wrench matters."""
+    condensed = DMDMPC(PARAMS, MPCConfig(solver="daqp"))
+    sparse = DMDMPC(PARAMS, MPCConfig(solver="piqp"))
+    plain = DMDMPC(PARAMS, MPCConfig(solver="daqp"))
+    condensed.set_disturbance(*wrench)
+    sparse.set_disturbance(*wrench)
+    for q, dq, x_ref in cases(5, 8):
+        tau_c = condensed.step(q, dq, x_ref)
+        tau_s = sparse.step(q, dq, x_ref)
+        assert condensed.last.success and sparse.last.success
+        np.testing.assert_allclose(tau_c, tau_s, rtol=0, atol=2e-6)
+        np.testing.assert_allclose(condensed.last.inputs, sparse.last.inputs, rtol=0, atol=1e-4)
+        np.testing.assert_allclose(condensed.last.states, sparse.last.states, rtol=0, atol=1e-6)
+        assert np.max(np.abs(plain.step(q, dq, x_ref) - tau_c)) > 1e-3
+
+
+def test_prediction_carries_the_wrench() -> None:
+    """The predicted body accelerations change by exactly F/m_b and T/I_yy per step."""
+    ctrl = DMDMPC(PARAMS)
+    F, T = 30.0, 2.0
+    ctrl.set_disturbance(F, T)
+    ctrl.step([0.02, 0.0, 0.0], [0.1, 0.3, 0.3], command_reference_horizon(0, 0, 6, 0.1,
+                                                                          com_height=L))
+    states, inputs = ctrl.last.states, ctrl.last.inputs
+    acc = ctrl.model.acceleration_matrix(0.02)
+    dt = ctrl.config.sampling_period
+    for k in range(len(inputs)):
+        a = (states[k + 1, Body.DS] - states[k, Body.DS]) / dt
+        a_phi = (states[k + 1, Body.DPHI] - states[k, Body.DPHI]) / dt
+        assert a == pytest.approx(acc[0] @ inputs[k] + F / PARAMS.body_mass, abs=1e-9)
+        assert a_phi == pytest.approx(acc[3] @ inputs[k] + T / PARAMS.body_inertia_yy, abs=1e-9)
+
+
+def test_bad_wrench_is_rejected() -> None:
+    """A non-finite wrench raises ParameterError naming the argument."""
+    with pytest.raises(ParameterError, match="torque"):
+        DMDMPC(PARAMS).set_disturbance(0.0, math.nan)
+
+
+def hold_a_constant_push(force: float, assumed: float) -> tuple[float, float, float, float]:
+    """Hold a constant push at the body CoM (absolute positions); return the steady state.
+
+    Returns (|v| [m/s], pitch φ [rad], pitch reference (19) at k = 1 [rad], spread of the
+    predicted pitch over the horizon [rad]).
+    """
+    ctrl = DMDMPC(PARAMS)
+    ctrl.set_disturbance(assumed, 0.0)
+    plant = TWIPPlant(PARAMS, method="RK45-compiled")
+    reference = CommandReference(com_height=L, wheel_radius=PARAMS.wheel_radius,
+                                 position_reference="absolute")
+    pushes = [Push((force, 0.0, 0.0), (0.0, 0.0, L), 0.0, 100.0)]
+    obs = plant.reset(make_state(0.0))
+    for _ in range(800):
+        obs = plant.step(ctrl.control(obs, reference), ctrl.control_period, pushes)
+    speed = 0.5 * PARAMS.wheel_radius * abs(obs.dq[1] + obs.dq[2])
+    plan_phi = ctrl.last.body_states[:, Body.PHI]
+    return speed, obs.phi, ctrl.last_pitch_reference, float(np.ptp(plan_phi))
+
+
+def test_a_known_constant_push_is_held_without_a_steady_lean_error() -> None:
+    """Told the 25 N push, the MPC stands still leaning as its plan and (19) expect."""
+    speed, phi, phi_ref, spread = hold_a_constant_push(25.0, 25.0)
+    assert speed < 1e-3 and phi < -0.05  # at rest, leaning against the push
+    assert abs(phi - phi_ref) < 1e-3
+    _, phi0, phi_ref0, spread0 = hold_a_constant_push(25.0, 0.0)
+    assert abs(phi0 - phi_ref0) > 5e-3  # the unknown push leaves a lean error
+    assert spread < 0.2 * spread0  # and a plan that expects the body to tip further

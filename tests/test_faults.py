@@ -1,0 +1,165 @@
+"""Faults on the controller side: failed solvers and non-finite inputs never give a NaN torque."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from twip.controllers.lqr import LQRController
+from twip.controllers.wholebody_mpc import WholeBodyMPC, WholeBodyMPCConfig
+from twip.disturbances import Push
+from twip.exceptions import SolverError
+from twip.mpc import DMDMPC, MPCConfig
+from twip.params import RobotParams
+from twip.references import CommandReference, command_reference_horizon
+from twip.simulation import Observation, TWIPPlant, make_state
+from twip.solvers import QPResult
+
+PARAMS = RobotParams()
+L = PARAMS.axle_to_com
+REST = command_reference_horizon(0.0, 0.0, 6, 0.1, com_height=L)
+TILT_Q, TILT_DQ = np.array([0.05, 0.0, 0.0]), np.array([0.1, 0.5, 0.5])
+
+
+class BrokenSolver:
+    """Wraps a dense solver; fails in one of several ways while ``failing`` is true."""
+
+    name = "broken"
+
+    def __init__(self, inner, mode: str) -> None:
+        self.inner, self.mode, self.failing = inner, mode, True
+
+    def solve(self, H, g, C, lower, upper):
+        """Solve, then break the result as configured while failing."""
+        result = self.inner.solve(H, g, C, lower, upper)
+        if not self.failing:
+            return result
+        if self.mode == "raise":
+            raise RuntimeError("solver crashed")
+        if self.mode == "nan":
+            return QPResult(np.full(len(g), np.nan), True, "solved")
+        if self.mode == "short":
+            return QPResult(result.x[:-1], True, "solved")
+        return QPResult(np.full(len(g), np.nan), False, "infeasible")
+
+
+def quiet(ctrl, q, dq, x_ref, yaw=None):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return ctrl.step(q, dq, x_ref, yaw)
+
+
+@pytest.mark.parametrize("mode", ["raise", "nan", "short", "fail"])
+@pytest.mark.parametrize("kind", ["dmd-mpc", "wholebody-mpc"])
+def test_a_broken_solver_is_a_failed_qp_with_the_lqr_fallback(kind: str, mode: str) -> None:
+    """A solver that raises or returns a NaN/short 'solution' is counted and replaced by the LQR."""
+    ctrl = DMDMPC(PARAMS) if kind == "dmd-mpc" else WholeBodyMPC(PARAMS)
+    ctrl.solver = BrokenSolver(ctrl.solver, mode)
+    with pytest.warns(RuntimeWarning, match="QP failed .*lqr fallback"):
+        tau = ctrl.step(TILT_Q, TILT_DQ, REST)
+    assert ctrl.failure_count == 1 and ctrl.last.fallback and not ctrl.last.success
+    lqr = LQRController(PARAMS)
+    np.testing.assert_allclose(tau, lqr.compute_torque(TILT_Q, TILT_DQ, REST[0]), rtol=1e-12)
+    assert np.all(np.isfinite(tau))
+    assert np.all(np.isnan(ctrl.last.inputs))
+    ctrl.solver.failing = False
+    ctrl.step(TILT_Q, TILT_DQ, REST)
+    assert ctrl.last.success and not ctrl.last.fallback and ctrl.failure_count == 1
+
+
+@pytest.mark.parametrize("kind", ["dmd-mpc", "wholebody-mpc"])
+def test_strict_mode_raises_solver_error_on_a_crash(kind: str) -> None:
+    """In strict mode a solver exception becomes SolverError naming it."""
+    ctrl = (DMDMPC(PARAMS, MPCConfig(strict=True)) if kind == "dmd-mpc"
+            else WholeBodyMPC(PARAMS, WholeBodyMPCConfig(strict=True)))
+    ctrl.solver = BrokenSolver(ctrl.solver, "raise")
+    with pytest.raises(SolverError, match="solver raised RuntimeError: solver crashed"):
+        ctrl.step(TILT_Q, TILT_DQ, REST)
+    assert ctrl.failure_count == 1
+
+
+@pytest.mark.parametrize("where", ["q", "dq", "x_ref", "yaw"])
+@pytest.mark.parametrize("kind", ["dmd-mpc", "wholebody-mpc"])
+def test_non_finite_input_holds_the_last_torque(kind: str, where: str) -> None:
+    """A NaN input falls back: the LQR where it can use the input, else the last torque."""
+    ctrl = DMDMPC(PARAMS) if kind == "dmd-mpc" else WholeBodyMPC(PARAMS)
+    good = ctrl.step(TILT_Q, TILT_DQ, REST)
+    args = {"q": TILT_Q.copy(), "dq": TILT_DQ.copy(), "x_ref": REST.copy(), "yaw": 0.0}
+    if where == "x_ref":
+        args["x_ref"][2, 4] = math.nan
+    elif where == "yaw":
+        args["yaw"] = math.inf
+    else:
+        args[where][1] = math.nan
+    tau = quiet(ctrl, **args)
+    lqr = LQRController(PARAMS).compute_torque(args["q"], args["dq"], args["x_ref"][0],
+                                               args["yaw"])
+    np.testing.assert_array_equal(tau, lqr if np.all(np.isfinite(lqr)) else good)
+    assert np.all(np.isfinite(tau))
+    assert ctrl.last.fallback and ctrl.last.status == "non-finite input"
+    assert ctrl.failure_count == 1
+
+
+def test_wholebody_recovers_after_an_absurd_state() -> None:
+    """After one absurd state the whole-body MPC solves the next sane tick (no NaN 'solved')."""
+    ctrl = WholeBodyMPC(PARAMS)
+    tau = quiet(ctrl, np.array([3.0, 0.0, 0.0]), np.array([1e6, -1e6, 1e6]), REST)
+    assert np.all(np.isfinite(tau))
+    for _ in range(3):
+        tau = ctrl.step(TILT_Q, TILT_DQ, REST)
+        assert ctrl.last.success and np.all(np.isfinite(tau)), ctrl.last.status
+        assert np.all(np.isfinite(ctrl.last.inputs))
+
+
+def test_lqr_refuses_a_non_finite_observation() -> None:
+    """The LQR holds its last torque for a NaN observation and flags the step."""
+    lqr = LQRController(PARAMS)
+    reference = CommandReference(com_height=L)
+    good = lqr.control(Observation(0.0, make_state(0.05)), reference)
+    bad = make_state(0.05)
+    bad[7] = math.nan
+    tau = lqr.control(Observation(0.01, bad), reference)
+    np.testing.assert_array_equal(tau, good)
+    assert lqr.info.fallback and not lqr.info.success
+
+
+def push_recovery_with_outage(fallback: str, outage: int = 50) -> tuple[float, float, float]:
+    """Run a 120 N push at the top with ``outage`` failed QPs in the recovery.
+
+    Returns (max |φ| [rad], final |φ| [rad], final |v| [m/s]).
+    """
+    ctrl = DMDMPC(PARAMS, MPCConfig(fallback=fallback))
+    ctrl.solver = BrokenSolver(ctrl.solver, "fail")
+    ctrl.solver.failing = False
+    plant = TWIPPlant(PARAMS, method="RK45-compiled")
+    reference = CommandReference(com_height=L)
+    pushes = [Push((120.0, 0.0, 0.0), (0.0, 0.0, 2.0 * L), 1.0, 0.1)]
+    obs = plant.reset(make_state(0.0))
+    start = round(1.15 / ctrl.control_period)  # mid-recovery: just after the push ends
+    worst = 0.0
+    for k in range(round(5.0 / ctrl.control_period)):
+        ctrl.solver.failing = start <= k < start + outage
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            tau = ctrl.control(obs, reference)
+        obs = plant.step(tau, ctrl.control_period, pushes)
+        worst = max(worst, abs(obs.phi))
+        if worst > 1.2:
+            break
+    speed = 0.5 * PARAMS.wheel_radius * abs(obs.dq[1] + obs.dq[2])
+    return worst, abs(obs.phi), speed
+
+
+def test_a_50_tick_outage_during_a_push_recovery_is_survived_with_the_lqr_fallback() -> None:
+    """50 failed QPs in a row (0.5 s) after a 120 N push: the LQR fallback recovers."""
+    worst, phi, speed = push_recovery_with_outage("lqr")
+    assert worst < 0.5 and phi < 0.05 and speed < 0.15, (worst, phi, speed)
+
+
+def test_the_open_loop_fallback_falls_in_the_same_outage() -> None:
+    """The same outage with the open-loop shifted plan makes the robot fall."""
+    worst, _, _ = push_recovery_with_outage("shifted-plan")
+    assert worst > 1.2
