@@ -9,6 +9,7 @@ Compiled code is cached on disk next to the sources, so only the first run compi
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Callable
 from typing import Any, TypeVar, cast
 
@@ -20,6 +21,12 @@ F = TypeVar("F", bound=Callable[..., Any])
 ENABLED: bool = not os.environ.get("TWIP_NO_NUMBA")
 
 
+#: Rough cost of compiling all kernels on a cold cache, in [s] (measured on a shared
+#: 2-core machine: 35–60 s; a quiet core takes about half).
+COMPILE_SECONDS: str = "30-60"
+_announced: set[int] = set()
+
+
 def jit(function: F) -> F:
     """Return ``function`` compiled by numba (cached), or unchanged when disabled."""
     if not ENABLED:
@@ -29,6 +36,43 @@ def jit(function: F) -> F:
     except ImportError:  # pragma: no cover - numba is a dependency
         return function
     return cast(F, numba.njit(cache=True)(function))
+
+
+def _is_cached(dispatcher: Any) -> bool:
+    """Whether numba's on-disk cache holds a valid (current-source) entry for a kernel."""
+    try:
+        cache_file = dispatcher._cache._cache_file
+        if not os.path.exists(cache_file._index_path):
+            return False
+        return bool(cache_file._load_index())  # {} when the source changed since
+    except Exception:  # numba internals: when in doubt, say nothing
+        return True
+
+
+def announce_compilation(*kernels: Any) -> bool:
+    """Print one line to stderr before a cold-cache compilation; return whether it did.
+
+    Called, with the top-level kernels it will run, when a controller or plant is
+    built, so that the first run of a fresh install says what it waits for instead of
+    staying silent (the kernels they call are compiled and cached with them). Each
+    kernel is announced at most once per process, and nothing is printed once the
+    cache is warm.
+
+    Args:
+        kernels: The kernels (as returned by :func:`jit`) about to run.
+    """
+    if not ENABLED:
+        return False
+    cold = [k for k in kernels if id(k) not in _announced and hasattr(k, "py_func")
+            and not _is_cached(k)]
+    _announced.update(id(k) for k in kernels)
+    if not cold:
+        return False
+    names = ", ".join(k.py_func.__name__ for k in cold)
+    print(f"twip: compiling {names} once with numba (about {COMPILE_SECONDS} s in all on a "
+          "busy 2-core machine); later runs load them from the cache", file=sys.stderr,
+          flush=True)
+    return True
 
 
 def _matmul_loops(A, B):

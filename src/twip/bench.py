@@ -257,6 +257,71 @@ def bench_step_time(recording: RecordedLoop | None = None, repeats: int = 3,
             "ticks": len(recording), "repeats": repeats, "entries": entries}
 
 
+def step_split(recording: RecordedLoop, repeats: int = 3) -> dict[str, float]:
+    """Split the default controller's step into preparation, update, solve and Python.
+
+    On the recorded states, each tick is timed four ways in turn: the tick preparation
+    alone (:func:`twip.mpc.horizon.fill_tick`), the one compiled call that prepares the
+    tick and updates the condensed QP (:func:`twip.mpc.fused.tick_condensed`), the DAQP
+    solve of that QP, and the whole :meth:`DMDMPC.step`. *Update* is the compiled call
+    minus the preparation; *Python* is the step minus the compiled call and the solve
+    (validation, timing, the fallback logic, the record of the step).
+
+    Returns medians in [µs] (keys ``preparation_us``, ``update_us``, ``solve_us``,
+    ``python_us``, ``step_us``) and the step's p99 (``step_p99_us``).
+    """
+    ctrl = DMDMPC()
+    qp, W, sense = ctrl.qp, ctrl._workspace, ctrl._sense
+    views = W.views
+    clock = time.perf_counter
+    prep, fused, solve, step = [], [], [], []
+    from twip.decomposition import VELOCITY_INDEX
+    from twip.mpc.fused import tick_condensed
+
+    for repeat in range(repeats + 1):
+        for i in range(len(recording)):
+            q, dq, x_ref = recording.q[i], recording.dq[i], recording.x_ref[i]
+            yaw = float(recording.yaw[i])
+            t0 = clock()
+            ctrl._tick(q, dq, x_ref, yaw)
+            t1 = clock()
+            tick_condensed(q, dq, yaw, True, x_ref, W.data, W.layout, VELOCITY_INDEX, sense)
+            t2 = clock()
+            ctrl.solver.solve_finite(qp.H, qp.g, qp.C, views["daqp_upper"],
+                                     views["daqp_lower"], sense)
+            t3 = clock()
+            ctrl.step(q, dq, x_ref, yaw)
+            t4 = clock()
+            if repeat:  # the first pass warms up
+                prep.append(t1 - t0)
+                fused.append(t2 - t1)
+                solve.append(t3 - t2)
+                step.append(t4 - t3)
+    med = {name: 1e6 * float(np.median(values))
+           for name, values in (("preparation", prep), ("fused", fused), ("solve", solve),
+                                ("step", step))}
+    return {
+        "preparation_us": med["preparation"],
+        "update_us": max(med["fused"] - med["preparation"], 0.0),
+        "compiled_call_us": med["fused"],
+        "solve_us": med["solve"],
+        "python_us": max(med["step"] - med["fused"] - med["solve"], 0.0),
+        "step_us": med["step"],
+        "step_p99_us": 1e6 * float(np.percentile(step, 99)),
+    }
+
+
+def split_table(split: dict[str, float]) -> str:
+    """Return the step split as a markdown table."""
+    return "\n".join([
+        "| preparation [µs] | update [µs] | solve [µs] | Python [µs] | step median [µs] "
+        "| step p99 [µs] |",
+        "|---:|---:|---:|---:|---:|---:|",
+        f"| {split['preparation_us']:.1f} | {split['update_us']:.1f} | {split['solve_us']:.1f} "
+        f"| {split['python_us']:.1f} | {split['step_us']:.1f} | {split['step_p99_us']:.1f} |",
+    ])
+
+
 def markdown_table(report: dict[str, Any]) -> str:
     """Return the step-time report as a markdown table."""
     lines = [
@@ -277,6 +342,10 @@ def markdown_table(report: dict[str, Any]) -> str:
     lines.append(f"Machine: {m['cpu']}, {m['cores']} cores, {m['platform']}, Python {m['python']}; "
                  + ", ".join(f"{k} {v}" for k, v in m["versions"].items()) + ".")
     lines.append(f"{report['ticks']} ticks × {report['repeats']} replays; BLAS pinned to 1 thread.")
+    if report.get("split"):
+        lines += ["", "Default controller (condensed, DAQP), split of one step (medians; "
+                  "preparation + update is one compiled call):", "",
+                  split_table(report["split"])]
     return "\n".join(lines)
 
 
@@ -330,8 +399,11 @@ def main_step_time(out: str | Path = "runs/bench", repeats: int = 3,
                    duration: float = 10.0) -> dict[str, Any]:
     """Run the step-time benchmark, print its table and write JSON and markdown."""
     start = time.perf_counter()
-    report = bench_step_time(record_closed_loop(duration), repeats=repeats,
-                             extra=baseline_controllers())
+    recording = record_closed_loop(duration)
+    report = bench_step_time(recording, repeats=repeats, extra=baseline_controllers())
+    with single_thread_blas(), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        report["split"] = step_split(recording, repeats)
     report["speedup_over_cvxpy"] = speedup_over_cvxpy(report)
     report["wall_time_s"] = time.perf_counter() - start
     write_report(report, out, "step-time", markdown_table)

@@ -18,7 +18,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from twip._jit import jit
+from twip._jit import announce_compilation, jit
 from twip.exceptions import ParameterError, ShapeError
 
 FloatArray = NDArray[np.float64]
@@ -207,6 +207,7 @@ class CommandReference:
         settings = np.array([self.initial_yaw, self.com_height, self.wheel_radius,
                              float(self.position_reference == "relative")])
         object.__setattr__(self, "_settings", settings)
+        announce_compilation(fill_command_reference)
 
     def body_reference(self, times: FloatArray, state: FloatArray) -> FloatArray:
         """Return the (len(times), 8) body reference at ``times`` in [s].

@@ -2,8 +2,9 @@
 
 A :class:`Plant` is reset to a state, stepped over a control period with torques held
 constant (zero-order hold) and a list of pushes, and observed. :class:`TWIPPlant` is
-the built-in plant: the full-order model of :mod:`twip.model` integrated by
-``scipy.integrate.solve_ivp`` (RK45 by default, like the paper's ode45), with every
+the built-in plant: the full-order model of :mod:`twip.model` integrated by the
+Dormand–Prince RK45 method (the paper's ode45), compiled by default (``solve_ivp``'s
+RK45 and its other methods are selectable; the two RK45 agree to 1e-6), with every
 push start and end on an integration boundary so that a 100 ms push lasts exactly
 100 ms. Other plants (MuJoCo, a real robot) implement the same protocol.
 """
@@ -19,6 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 
+from twip._jit import announce_compilation
 from twip.disturbances import Push, breakpoints, push_rows
 from twip.exceptions import ParameterError, ShapeError, TwipError
 from twip.model import (
@@ -156,8 +158,10 @@ class TWIPPlant:
 
     Args:
         params: Robot parameters.
-        method: ``solve_ivp`` method, ``"RK45"`` (the paper's ode45) by default, or
-            ``"RK45-compiled"``: the same method compiled (see :data:`METHODS`).
+        method: ``"RK45-compiled"`` (the default): the Dormand–Prince RK45 of
+            ``solve_ivp`` (the paper's ode45), compiled; or a ``solve_ivp`` method
+            such as ``"RK45"`` (see :data:`METHODS`). Both RK45 agree to 1e-6 on every
+            built-in scenario (tested).
         rtol: Relative tolerance of the integrator.
         atol: Absolute tolerance of the integrator.
         saturate: Clip torques to ``±params.max_torque`` as a real motor would.
@@ -167,7 +171,7 @@ class TWIPPlant:
         self,
         params: RobotParams | None = None,
         *,
-        method: str = "RK45",
+        method: str = "RK45-compiled",
         rtol: float = 1e-6,
         atol: float = 1e-8,
         saturate: bool = True,
@@ -179,6 +183,8 @@ class TWIPPlant:
         if method not in METHODS:
             raise ParameterError("method", method, f"one of {', '.join(METHODS)}")
         self.method = method
+        if method == "RK45-compiled":
+            announce_compilation(integrate_dopri)
         self.rtol = rtol
         self.atol = atol
         self.saturate = saturate

@@ -126,19 +126,42 @@ class DaqpSolver:
             self._sense = np.zeros(len(upper), dtype=np.int32)
         np.minimum(upper, BIG, out=self._upper)  # DAQP takes no inf
         np.maximum(lower, -BIG, out=self._lower)
-        x, _, exitflag, info = self._daqp.solve(
-            H, g, C, self._upper, self._lower, self._sense, primal_tol=self.primal_tol
-        )
-        success = exitflag in (1, 2)  # 1 optimal, 2 soft-optimal
-        status = {1: "solved", 2: "solved (soft)", -1: "infeasible", -2: "cycling",
-                  -3: "unbounded", -4: "iteration limit", -5: "non-convex",
-                  -6: "initial working set overdetermined"}.get(exitflag, f"exitflag {exitflag}")
+        return self.solve_finite(H, g, C, self._upper, self._lower, self._sense)
+
+    def solve_finite(self, H: FloatArray, g: FloatArray, C: FloatArray, upper: FloatArray,
+                     lower: FloatArray, sense: NDArray[np.int32]) -> QPResult:
+        """Solve with bounds already finite (±:data:`BIG` for none) and DAQP's sense flags.
+
+        The lowest-overhead way into DAQP from Python: ``daqp.solve`` on preallocated,
+        contiguous arrays. (``daqp.Model`` keeps a workspace, but its ``update`` with a
+        new H refactorizes and rebuilds the dual problem anyway; measured here it is
+        slower than ``daqp.solve`` when every number of H changes each tick.)
+
+        Args:
+            H: (n, n) Hessian.
+            g: (n,) linear term.
+            C: (m, n) constraint matrix.
+            upper: (n + m,) finite upper bounds, simple bounds first.
+            lower: (n + m,) finite lower bounds.
+            sense: (n + m,) int32 DAQP sense flags (0 inequality, 5 equality).
+        """
+        x, _, exitflag, info = self._daqp.solve(H, g, C, upper, lower, sense,
+                                                primal_tol=self.primal_tol)
+        if exitflag == 1 or exitflag == 2:  # 1 optimal, 2 soft-optimal
+            return QPResult(x=x, success=True, status=DAQP_STATUS[exitflag],
+                            iterations=info["iterations"])
         return QPResult(
-            x=np.asarray(x) if success else np.full(len(g), np.nan),
-            success=success,
-            status=status,
+            x=np.full(len(g), np.nan), success=False,
+            status=DAQP_STATUS.get(exitflag, f"exitflag {exitflag}"),
             iterations=int(info.get("iterations", -1)),
         )
+
+
+#: DAQP's exit flags in words.
+DAQP_STATUS: dict[int, str] = {
+    1: "solved", 2: "solved (soft)", -1: "infeasible", -2: "cycling", -3: "unbounded",
+    -4: "iteration limit", -5: "non-convex", -6: "initial working set overdetermined",
+}
 
 
 class QuadprogSolver:

@@ -36,6 +36,8 @@ class FallbackPolicy(Protocol):
     """What an MPC applies on a failed tick."""
 
     name: str
+    #: Whether :meth:`store` uses the plans (else the MPC need not form them).
+    needs_plan: bool
 
     def clear(self) -> None:
         """Forget any stored plan (at reset)."""
@@ -60,6 +62,7 @@ class ShiftedPlanFallback:
     """
 
     name = "shifted-plan"
+    needs_plan = True
 
     def __init__(self, sampling_period: float, control_period: float) -> None:
         self.plan = ShiftedPlan(sampling_period, control_period)
@@ -88,6 +91,7 @@ class LQRFallback:
     """
 
     name = "lqr"
+    needs_plan = False
 
     def __init__(self, params: RobotParams, control_period: float) -> None:
         from twip.controllers.lqr import LQRConfig, LQRController

@@ -46,6 +46,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
+from twip._jit import announce_compilation, jit
 from twip.config_io import record_from_dict, record_to_dict
 from twip.control import StepInfo
 from twip.exceptions import ConfigError, ParameterError
@@ -119,6 +120,42 @@ class LQRConfig:
             )
         settings = {k: v for k, v in settings.items() if k != "solver"}
         return record_from_dict(cls, settings, where="[lqr]")
+
+
+@jit
+def lqr_torque(q, dq, row, Z, gain, settings):
+    """Return τ = sat(−K (z − z_ref)) of :meth:`LQRController.compute_torque` (NaN in, NaN out).
+
+    ``settings`` is ``[max |s error|, max |ψ error|, τ_max, measured ψ, use it (0/1)]``.
+    """
+    x = np.empty(6)
+    for i in range(3):
+        x[i] = q[i]
+        x[3 + i] = dq[i]
+    z = np.zeros(6)
+    for i in range(6):
+        total = 0.0
+        for j in range(6):
+            total += Z[i, j] * x[j]
+        z[i] = total
+    if settings[4] > 0.5:
+        z[1] = settings[3]
+    # z_ref = [s_b, ψ, φ, ṡ_b, ψ̇] of the reference row (Body order), φ̇_ref = 0
+    error = np.empty(6)
+    error[0] = min(max(z[0] - row[0], -settings[0]), settings[0])
+    error[1] = min(max(z[1] - row[2], -settings[1]), settings[1])
+    error[2] = z[2] - row[3]
+    error[3] = z[3] - row[4]
+    error[4] = z[4] - row[6]
+    error[5] = z[5]
+    tau = np.empty(2)
+    limit = settings[2]
+    for r in range(2):
+        total = 0.0
+        for j in range(6):
+            total -= gain[r, j] * error[j]
+        tau[r] = min(max(total, -limit), limit)  # NaN stays NaN: min/max keep it
+    return tau
 
 
 def discretize_zoh(
@@ -200,6 +237,12 @@ class LQRController:
         self.gain: FloatArray = np.linalg.solve(self.R + BtP @ self.B_d, BtP @ self.A_d)
         self._z_map = Z
         self._limits = np.array([c.max_position_error, c.max_yaw_error])
+        # [max |s error|, max |ψ error|, τ_max, measured ψ, use it (0/1)] for lqr_torque
+        self._settings = np.array([c.max_position_error, c.max_yaw_error,
+                                   self.params.max_torque, 0.0, 1.0])
+        self._settings_wheel_yaw = self._settings.copy()
+        self._settings_wheel_yaw[4] = 0.0
+        announce_compilation(lqr_torque)
         self._info = StepInfo()
         self.last_pitch_reference = 0.0
         self._last_torque = np.zeros(2)
@@ -234,18 +277,12 @@ class LQRController:
 
         The result is NaN when an input is not finite (:meth:`control` refuses it).
         """
-        Z = self._z_map
-        x = np.concatenate([q, dq])
-        z = Z @ x
-        if yaw is not None:
-            z[PSI] = yaw
-        error = z - np.array([row[Body.S], row[Body.PSI], row[Body.PHI], row[Body.DS],
-                              row[Body.DPSI], 0.0])
-        limits = self._limits
-        error[S] = min(max(error[S], -limits[0]), limits[0])
-        error[PSI] = min(max(error[PSI], -limits[1]), limits[1])
-        limit = self.params.max_torque
-        return np.clip(-self.gain @ error, -limit, limit)
+        settings = self._settings
+        if yaw is None:
+            settings = self._settings_wheel_yaw
+        else:
+            settings[3] = yaw
+        return lqr_torque(q, dq, row, self._z_map, self.gain, settings)
 
     def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
         """Return saturated torques ``[τ_r, τ_l]`` in [N·m] on the body.

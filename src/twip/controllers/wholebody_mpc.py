@@ -53,7 +53,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from twip._jit import jit
+from twip._jit import announce_compilation, jit
 from twip.config_io import ConfigRecord
 from twip.decomposition import zoh_discretize
 from twip.exceptions import ParameterError
@@ -555,6 +555,8 @@ class WholeBodyMPC(MPCTemplate):
         }
         self._kernel = condense_compiled if compiled else condense
         self.solution_size = n
+        if compiled:
+            announce_compilation(condense_compiled)
         self.reset()
 
     # --- bookkeeping ----------------------------------------------------------------

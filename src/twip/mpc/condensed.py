@@ -120,7 +120,10 @@ class CondensedQP:
         row_count = steps * ((4 if config.friction_cone else 0)
                              + (2 if config.motor_speed_limit else 0))
         self.C = np.zeros((row_count, self.size))
-        # all bounds in one array each, simple bounds first: lb ≤ ξ ≤ ub, cl ≤ Cξ ≤ cu
+        # all bounds in one array each, simple bounds first: lb ≤ ξ ≤ ub, cl ≤ Cξ ≤ cu.
+        # They are read at every solve: write into them in place (e.g. lower[2::nf] =
+        # upper[2::nf] = value fixes the load split v_r − v_l, index 2 of each step's
+        # block); update() rewrites only cl and cu
         self.lower = np.concatenate([simple_lb, np.full(row_count, -np.inf)])
         self.upper = np.concatenate([simple_ub, np.full(row_count, np.inf)])
         self.lb, self.cl = self.lower[: self.size], self.lower[self.size :]
@@ -134,6 +137,19 @@ class CondensedQP:
         #: The coordinates' constant accelerations (10,): gravity, plus an assumed
         #: external wrench on the body (:meth:`set_disturbance`).
         self.constant_acceleration = model.gravity.copy()
+
+    def bind(self, views: dict[str, FloatArray]) -> None:
+        """Use the given arrays (views into a workspace, same shapes) instead of its own."""
+        for name in ("F_free", "F_rest", "F_all", "constant_acceleration", "gamma", "elapsed",
+                     "S_p", "S_v", "q_pos", "q_vel", "SpTSp", "SvTSv", "H_input",
+                     "G_friction", "M_motor", "H", "g", "C", "N", "u_bar", "lower", "upper"):
+            source = views["elapsed_steps" if name == "elapsed" else name]
+            if source.shape != getattr(self, name).shape:
+                raise ValueError(f"{name}: shape {source.shape}, expected "
+                                 f"{getattr(self, name).shape}")
+            setattr(self, name, source)
+        self.lb, self.cl = self.lower[: self.size], self.lower[self.size :]
+        self.ub, self.cu = self.upper[: self.size], self.upper[self.size :]
 
     def set_disturbance(self, body_acceleration: float, pitch_acceleration: float) -> None:
         """Set the constant s̈_b [m/s²] and φ̈ [rad/s²] that an external wrench adds."""

@@ -15,22 +15,25 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from twip._jit import announce_compilation
 from twip.decomposition import (
     COORDINATE_COUNT,
     STACKED_INPUT_SIZE,
     STACKED_STATE_SIZE,
+    VELOCITY_INDEX,
     StackedModel,
 )
 from twip.exceptions import ConfigError, ParameterError
 from twip.linearization import PitchLinearization
 from twip.mpc.condensed import CondensedQP
 from twip.mpc.config import MPCConfig
+from twip.mpc.fused import build_workspace, tick_condensed
 from twip.mpc.horizon import TickData, fill_tick, pitch_settings
 from twip.mpc.sparse import SparseQP
 from twip.mpc.template import MPCTemplate
 from twip.params import RobotParams
 from twip.references import Body
-from twip.solvers import QPResult, build_solver, solver_formulation
+from twip.solvers import DaqpSolver, QPResult, build_solver, solver_formulation
 
 FloatArray = NDArray[np.float64]
 
@@ -67,6 +70,28 @@ class MPCStep:
     predicted: FloatArray | None = None
     rollout: tuple[StackedModel, float, FloatArray, FloatArray] | None = field(
         default=None, repr=False)
+
+    def __getattr__(self, name: str) -> object:
+        # the condensed fast path leaves ``inputs`` to be computed when first read, from
+        # the solution ξ and that tick's (N, ū): ū + ξ Nᵀ
+        if name == "inputs" and "_source" in self.__dict__:
+            x, N, u_bar = self.__dict__["_source"]
+            inputs = u_bar + x.reshape(len(u_bar), N.shape[1]) @ N.T
+            self.__dict__["inputs"] = inputs
+            return inputs
+        raise AttributeError(name)
+
+    @classmethod
+    def solved(cls, status: str, iterations: int, pitch_reference: FloatArray,
+               source: tuple[FloatArray, FloatArray, FloatArray],
+               rollout: tuple[StackedModel, float, FloatArray, FloatArray]) -> MPCStep:
+        """A successful condensed tick's record, its inputs computed when first read."""
+        record = object.__new__(cls)
+        record.__dict__.update(
+            torque=None, status=status, success=True, fallback=False, build_time_us=0.0,
+            solve_time_us=0.0, iterations=iterations, pitch_reference=pitch_reference,
+            predicted=None, rollout=rollout, _source=source)
+        return record
 
     @property
     def states(self) -> FloatArray:
@@ -145,11 +170,14 @@ class DMDMPC(MPCTemplate):
             self.qp.update(self._tick(np.zeros(3), np.zeros(3), self._rest_reference(), None))
             qp = self.qp
             self.solver.setup(qp.P, qp.q, qp.A, qp.l, qp.u, qp.equality)
+        self._condensed = isinstance(self.qp, CondensedQP)
         self.solution_size = self.qp.size
+        self._sense = np.zeros(len(self.qp.lower) if self._condensed else 0, dtype=np.int32)
+        self._workspace = build_workspace(self) if self._condensed else None
+        announce_compilation(tick_condensed if self._condensed else fill_tick)
         #: The assumed constant external wrench (force [N], torque [N·m]) on the body.
         self.disturbance = (0.0, 0.0)
         self._G_d = self.model.G_d
-        self._condensed = isinstance(self.qp, CondensedQP)
         self.reset()
 
     def set_disturbance(self, force: float, torque: float) -> None:
@@ -213,48 +241,82 @@ class DMDMPC(MPCTemplate):
                         kinematics=b["kinematics"])
 
     def update(self, q: FloatArray, dq: FloatArray, x_ref: FloatArray, yaw: float | None
-               ) -> TickData | None:
+               ) -> TickData | float | None:
         """Prepare the tick (4), (12), (19), (22) and update the QP in place.
 
-        Returns None when an input is not finite (the compiled preparation checks).
+        The condensed form does it in one compiled call (:func:`twip.mpc.fused.tick_condensed`)
+        and returns φ_c; the sparse form returns the :class:`TickData`. None when an input
+        is not finite (the compiled preparation checks).
+
+        Raises:
+            ParameterError: If the kinematics cannot be solved at this φ_c.
         """
+        if self._condensed:
+            W = self._workspace
+            status, phi_c = tick_condensed(q, dq, 0.0 if yaw is None else yaw, yaw is not None,
+                                           x_ref, W.data, W.layout, VELOCITY_INDEX,
+                                           self._sense)
+            if status == 0:
+                return phi_c
+            if status == 1:
+                return None
+            raise ParameterError("phi_c", phi_c, "a pitch where the kinematics can be solved")
         tick = self._tick(q, dq, x_ref, yaw)
         if tick.phi_c != tick.phi_c:  # NaN: fill_tick found a NaN or inf in the inputs
             return None
         qp = self.qp
         qp.update(tick)
-        if not self._condensed:
-            self.solver.update(qp.q, qp.A.data, qp.l, qp.u)
+        self.solver.update(qp.q, qp.A.data, qp.l, qp.u)
         return tick
 
-    def solve(self, tick: TickData) -> QPResult:
+    def solve(self, tick: TickData | float) -> QPResult:
         """Solve the updated QP (24)."""
         qp = self.qp
         if self._condensed:
-            return self.solver.solve(qp.H, qp.g, qp.C, qp.lower, qp.upper)
+            solver = self.solver
+            if type(solver) is DaqpSolver:
+                v = self._workspace.views
+                return solver.solve_finite(qp.H, qp.g, qp.C, v["daqp_upper"], v["daqp_lower"],
+                                           self._sense)
+            return solver.solve(qp.H, qp.g, qp.C, qp.lower, qp.upper)
         return self.solver.solve()
 
-    def accept(self, result: QPResult, tick: TickData) -> tuple[FloatArray, FloatArray, MPCStep]:
-        """Return the first planned torques, the torque plan and the tick's record."""
+    def accept(self, result: QPResult, tick: TickData | float
+               ) -> tuple[FloatArray, FloatArray | None, MPCStep]:
+        """Return the first planned torques, the torque plan and the tick's record.
+
+        The condensed form's plan is None (the record computes it when read): its first
+        torques are ξ's first two entries.
+        """
         qp = self.qp
+        x = result.x
+        if self._condensed:
+            b = self._buffers
+            record = MPCStep.solved(
+                result.status, result.iterations, b["reference"][:, Body.PHI].copy(),
+                (x, qp.N.copy(), qp.u_bar.copy()),
+                (self.model, tick, b["state"].copy(), self._G_d))
+            return x[:2].copy(), None, record
         record = MPCStep(status=result.status, success=True, iterations=result.iterations,
                          pitch_reference=tick.reference[:, Body.PHI].copy())
-        inputs = qp.inputs(result.x)
+        inputs = qp.inputs(x)
         record.inputs = inputs
-        if self._condensed:
-            record.rollout = (self.model, tick.phi_c, tick.state.copy(), self._G_d)
-        else:
-            record.predicted = qp.states(result.x)
+        record.predicted = qp.states(x)
         plan = inputs[:, 4:6]
         return plan[0].copy(), plan, record
 
     def failed_record(self, result: QPResult, tick: TickData | None) -> MPCStep:
         """The record of a tick without a plan: NaN inputs and states."""
         steps = self.config.horizon - 1
+        if tick is None:
+            pitch_reference = np.full(steps + 1, np.nan)
+        elif isinstance(tick, TickData):
+            pitch_reference = tick.reference[:, Body.PHI].copy()
+        else:
+            pitch_reference = self._buffers["reference"][:, Body.PHI].copy()
         return MPCStep(
             status=result.status, success=False, iterations=result.iterations,
-            pitch_reference=(tick.reference[:, Body.PHI].copy() if tick is not None
-                             else np.full(steps + 1, np.nan)),
+            pitch_reference=pitch_reference,
             inputs=np.full((steps, 10), np.nan), predicted=np.full((steps + 1, 20), np.nan),
         )
 

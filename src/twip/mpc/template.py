@@ -45,10 +45,10 @@ _clock = time.perf_counter
 
 def solution_is_usable(x: Any, size: int) -> bool:
     """Return whether ``x`` is a finite float vector of length ``size``."""
-    if not isinstance(x, np.ndarray) or x.shape != (size,):
+    if not isinstance(x, np.ndarray) or x.shape != (size,) or x.dtype != np.float64:
         return False
-    total = float(np.add.reduce(x)) if size else 0.0
-    return total - total == 0.0  # NaN or inf anywhere makes the sum non-finite
+    total = float(x.dot(x))  # NaN or inf anywhere (or an absurd 1e160) makes it non-finite
+    return total - total == 0.0
 
 
 class MPCTemplate:
@@ -83,8 +83,12 @@ class MPCTemplate:
         """Solve the QP of this tick."""
         raise NotImplementedError
 
-    def accept(self, result: QPResult, tick: Any) -> tuple[FloatArray, FloatArray, Any]:
-        """Return (torques (2,), torque plan (N−1, 2), record) of a usable solution."""
+    def accept(self, result: QPResult, tick: Any) -> tuple[FloatArray, FloatArray | None, Any]:
+        """Return (torques (2,), torque plan (N−1, 2), record) of a usable solution.
+
+        The plan may be None when ``record.inputs[:, 4:6]`` holds it (read only by a
+        fallback policy that needs plans).
+        """
         raise NotImplementedError
 
     def failed_record(self, result: QPResult, tick: Any) -> Any:
@@ -186,7 +190,9 @@ class MPCTemplate:
         if result.success:
             torque, plan, record = self.accept(result, tick)
             if torque[0] - torque[0] == 0.0 and torque[1] - torque[1] == 0.0:
-                self.fallback_policy.store(plan)
+                policy = self.fallback_policy
+                if policy.needs_plan:
+                    policy.store(plan if plan is not None else record.inputs[:, 4:6])
                 self.last = record
             else:
                 torque = None
@@ -196,7 +202,8 @@ class MPCTemplate:
             torque = self._fall_back(result, tick, q, dq, x_ref, yaw)
             record = self.last
         limit = self.params.max_torque
-        np.clip(torque, -limit, limit, out=torque)
+        torque = np.array((min(max(torque[0], -limit), limit),
+                           min(max(torque[1], -limit), limit)))
         record.torque = torque
         record.build_time_us = (built - start) * 1e6
         record.solve_time_us = (solved - built) * 1e6

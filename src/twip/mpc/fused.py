@@ -1,0 +1,193 @@
+r"""One compiled call per tick, from the measurement to the condensed QP's data.
+
+The per-tick work of the condensed DMD-MPC is three steps (:func:`twip.mpc.horizon.fill_tick`,
+:func:`twip.mpc.condensed.condense`, and the clamping of the bounds that DAQP takes). Each
+compiled call costs about 0.15 µs per argument to dispatch, and ``condense`` alone has 31.
+:class:`TickWorkspace` keeps every array these steps read or write as a view into one
+contiguous float64 array, so that :func:`tick_condensed` runs all three with nine
+arguments; the numbers it computes are those of the separate kernels (the same source).
+
+The QP's arrays (``H``, ``g``, ``C``, ``lower``, ``upper``) stay numpy arrays — views into
+the workspace — that are read at every tick: writing ``qp.lower[2::3] = qp.upper[2::3] =
+value`` fixes the load split :math:`v_r - v_l` of every step for the following solves.
+A simple bound with ``lower == upper`` is handed to DAQP as an equality (sense 5).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from twip._jit import jit
+from twip.decomposition import fill_acceleration, fill_kinematics, fill_measured_state
+from twip.mpc.condensed import condense_compiled
+from twip.mpc.horizon import fill_body_reference
+
+FloatArray = NDArray[np.float64]
+
+#: Stand-in for an infinite bound, for DAQP (which takes no inf); as twip.solvers.BIG.
+BIG: float = 1.0e20
+#: DAQP's sense flag of an equality constraint.
+DAQP_EQUALITY: int = 5
+
+#: The workspace's blocks, in order; their index is the kernel's handle on them.
+BLOCKS: tuple[str, ...] = (
+    # tick preparation
+    "geometry", "pitch", "elapsed", "acc_template", "kin_template", "state", "reference",
+    "acceleration", "kinematics",
+    # condensation
+    "F_free", "F_rest", "F_all", "constant_acceleration", "gamma", "elapsed_steps", "S_p",
+    "S_v", "q_pos", "q_vel", "SpTSp", "SvTSv", "H_input", "G_friction", "M_motor", "scalars",
+    "H", "g", "C", "N", "u_bar", "lower", "upper",
+    # what DAQP is handed
+    "daqp_lower", "daqp_upper",
+)
+(GEOMETRY, PITCH, ELAPSED, ACC_TEMPLATE, KIN_TEMPLATE, STATE, REFERENCE, ACCELERATION,
+ KINEMATICS, F_FREE, F_REST, F_ALL, CONSTANT_ACCELERATION, GAMMA, ELAPSED_STEPS, S_P, S_V,
+ Q_POS, Q_VEL, SPTSP, SVTSV, H_INPUT, G_FRICTION, M_MOTOR, SCALARS, H, G, C, N, U_BAR, LOWER,
+ UPPER, DAQP_LOWER, DAQP_UPPER) = range(len(BLOCKS))
+
+
+class TickWorkspace:
+    """Named float64 arrays stored as views into one contiguous array.
+
+    Args:
+        arrays: Name -> initial value (1-D or 2-D), for every name of :data:`BLOCKS`.
+
+    Attributes:
+        data: The contiguous array.
+        layout: (blocks, 3) int64 ``[offset, rows, columns]`` (columns 0 for a 1-D block).
+        views: Name -> the view into :attr:`data`.
+    """
+
+    def __init__(self, arrays: dict[str, Any]) -> None:
+        missing = [name for name in BLOCKS if name not in arrays]
+        if missing:
+            raise KeyError(f"workspace blocks missing: {', '.join(missing)}")
+        values = [np.asarray(arrays[name], dtype=np.float64) for name in BLOCKS]
+        sizes = [v.size for v in values]
+        self.data = np.zeros(max(sum(sizes), 1))
+        self.layout = np.zeros((len(BLOCKS), 3), dtype=np.int64)
+        self.views: dict[str, FloatArray] = {}
+        offset = 0
+        for index, (name, value) in enumerate(zip(BLOCKS, values, strict=True)):
+            if value.ndim > 2:
+                raise ValueError(f"block {name} has {value.ndim} dimensions; at most 2")
+            rows = value.shape[0] if value.ndim else 1
+            columns = value.shape[1] if value.ndim == 2 else 0
+            view = self.data[offset : offset + value.size].reshape(value.shape)
+            view[...] = value
+            self.layout[index] = (offset, rows, columns)
+            self.views[name] = view
+            offset += value.size
+
+
+@jit
+def _matrix(W, layout, index):
+    """The 2-D block ``index`` of the workspace."""
+    offset, rows, columns = layout[index, 0], layout[index, 1], layout[index, 2]
+    return W[offset : offset + rows * columns].reshape((rows, columns))
+
+
+@jit
+def _vector(W, layout, index):
+    """The 1-D block ``index`` of the workspace."""
+    offset, rows = layout[index, 0], layout[index, 1]
+    return W[offset : offset + rows]
+
+
+@jit
+def tick_condensed(q, dq, yaw, use_yaw, x_ref, W, layout, velocity_index, sense):
+    """Prepare the tick and fill the condensed QP and DAQP's bounds; return (status, φ_c).
+
+    Status 0: done; 1: an input is not finite (nothing written but the check); 2: the
+    kinematics cannot be solved at this φ_c. See :func:`twip.mpc.horizon.fill_tick`
+    and :func:`twip.mpc.condensed.condense` for the numbers written.
+    """
+    total = yaw
+    for i in range(3):
+        total += q[i] + dq[i]
+    for k in range(x_ref.shape[0]):
+        for j in range(x_ref.shape[1]):
+            total += x_ref[k, j]
+    if not np.isfinite(total):  # NaN or inf anywhere in the inputs
+        return 1, np.nan
+    geometry = _vector(W, layout, GEOMETRY)
+    state = _vector(W, layout, STATE)
+    reference = _matrix(W, layout, REFERENCE)
+    acc = _matrix(W, layout, ACCELERATION)
+    kinematics = _matrix(W, layout, KINEMATICS)
+    R, Wd, L = geometry[0], geometry[1], geometry[2]
+    # the tick preparation, as fill_tick
+    fill_measured_state(state, q, dq, yaw, use_yaw, R, Wd, L)
+    fill_body_reference(reference, x_ref, state[0], state[4], _vector(W, layout, ELAPSED),
+                        _vector(W, layout, PITCH))
+    phi_c = q[0]
+    gain_z = -L * np.sin(phi_c) * geometry[6]  # OLQP gains of (22g), (22i)
+    gain_s = L * np.cos(phi_c) * geometry[6]
+    fill_acceleration(acc, _matrix(W, layout, ACC_TEMPLATE), phi_c, L, geometry[3], 0.5 * Wd,
+                      geometry[4], geometry[5])
+    fill_kinematics(kinematics, _matrix(W, layout, KIN_TEMPLATE), gain_z, gain_s)
+    # the condensation
+    scalars = _vector(W, layout, SCALARS)
+    lower = _vector(W, layout, LOWER)
+    upper = _vector(W, layout, UPPER)
+    n = layout[H, 1]
+    status = condense_compiled(
+        acc, kinematics, state, reference, _matrix(W, layout, F_FREE),
+        _matrix(W, layout, F_REST), _matrix(W, layout, F_ALL),
+        _vector(W, layout, CONSTANT_ACCELERATION), velocity_index, _vector(W, layout, GAMMA),
+        _vector(W, layout, ELAPSED_STEPS), _matrix(W, layout, S_P), _matrix(W, layout, S_V),
+        _vector(W, layout, Q_POS), _vector(W, layout, Q_VEL), _matrix(W, layout, SPTSP),
+        _matrix(W, layout, SVTSV), _matrix(W, layout, H_INPUT), _matrix(W, layout, G_FRICTION),
+        _matrix(W, layout, M_MOTOR), scalars[0] > 0.5, scalars[1] > 0.5, scalars[2], scalars[3],
+        _matrix(W, layout, H), _vector(W, layout, G), _matrix(W, layout, C), lower[n:],
+        upper[n:], _matrix(W, layout, N), _matrix(W, layout, U_BAR),
+    )
+    if status != 0:
+        return 2, phi_c
+    # DAQP takes no inf; a simple bound with lower == upper is an equality
+    daqp_lower = _vector(W, layout, DAQP_LOWER)
+    daqp_upper = _vector(W, layout, DAQP_UPPER)
+    for i in range(lower.shape[0]):
+        daqp_lower[i] = max(lower[i], -BIG)
+        daqp_upper[i] = min(upper[i], BIG)
+        sense[i] = DAQP_EQUALITY if (i < n and lower[i] == upper[i]) else 0
+    return 0, phi_c
+
+
+def build_workspace(controller: Any) -> TickWorkspace:
+    """Return the workspace of a condensed :class:`twip.mpc.DMDMPC` and rebind its arrays.
+
+    The controller's tick buffers and its :class:`~twip.mpc.condensed.CondensedQP`'s
+    arrays become views into the workspace, so the separate kernels (``_tick``,
+    ``qp.update``) and :func:`tick_condensed` read and write the same numbers.
+    """
+    qp, b, model = controller.qp, controller._buffers, controller.model
+    cfg, params = controller.config, controller.params
+    arrays = {
+        "geometry": controller._geometry, "pitch": controller._pitch_settings,
+        "elapsed": controller._elapsed, "acc_template": model.acceleration_template,
+        "kin_template": model.kinematics_template, "state": b["state"],
+        "reference": b["reference"], "acceleration": b["acceleration"],
+        "kinematics": b["kinematics"], "F_free": qp.F_free, "F_rest": qp.F_rest,
+        "F_all": qp.F_all, "constant_acceleration": qp.constant_acceleration,
+        "gamma": qp.gamma, "elapsed_steps": qp.elapsed, "S_p": qp.S_p, "S_v": qp.S_v,
+        "q_pos": qp.q_pos, "q_vel": qp.q_vel, "SpTSp": qp.SpTSp, "SvTSv": qp.SvTSv,
+        "H_input": qp.H_input, "G_friction": qp.G_friction, "M_motor": qp.M_motor,
+        "scalars": np.array([float(cfg.friction_cone), float(cfg.motor_speed_limit),
+                             params.max_motor_speed, qp.dt]),
+        "H": qp.H, "g": qp.g, "C": qp.C, "N": qp.N, "u_bar": qp.u_bar,
+        "lower": qp.lower, "upper": qp.upper,
+        "daqp_lower": np.maximum(qp.lower, -BIG), "daqp_upper": np.minimum(qp.upper, BIG),
+    }
+    workspace = TickWorkspace(arrays)
+    v = workspace.views
+    for name in ("state", "reference", "acceleration", "kinematics"):
+        b[name] = v[name]
+    controller._geometry, controller._pitch_settings = v["geometry"], v["pitch"]
+    controller._elapsed = v["elapsed"]
+    qp.bind(v)
+    return workspace
