@@ -420,7 +420,7 @@ def bench_realtime(scenarios: Sequence[str] | None = None, controller: str | Non
     """Wall time and real-time factor of each scenario on the built-in plant.
 
     Each scenario runs once per integration method of the plant: ``RK45`` through
-    ``solve_ivp`` (the default) and the same method compiled.
+    ``solve_ivp`` and the same method compiled (the plant's default).
     """
     from twip.scenarios import SCENARIOS, run_scenario
 
@@ -479,13 +479,24 @@ def main_push_envelope(out: str | Path = "runs/bench", *, plot: bool = True) -> 
     from twip.envelope import markdown_table as envelope_table
     from twip.envelope import push_envelope
 
+    start = time.perf_counter()
     with single_thread_blas():
         report = push_envelope()
+    wall = time.perf_counter() - start
     report["machine"] = machine_description()
-    folder = write_report(report, out, "push-envelope", envelope_table)
+    report["wall_time_s"] = wall
+    report["trials_per_minute"] = len(report["trials"]) / wall * 60.0 if wall > 0 else None
+
+    def table(rep: dict[str, Any]) -> str:
+        rate = rep["trials_per_minute"]
+        return envelope_table(rep) + (
+            f"\n\n{len(rep['trials'])} trials in {rep['wall_time_s']:.1f} s wall: "
+            f"{rate:.1f} trials per minute on {rep['machine']['cores']} cores.")
+
+    folder = write_report(report, out, "push-envelope", table)
     if plot:
         from twip.plots import plot_push_envelope
 
         plot_push_envelope(report, folder / "push-envelope.png")
-    print(envelope_table(report))
+    print(table(report))
     return report

@@ -179,6 +179,8 @@ class TWIPPlant:
         atol: float = 1e-8,
         saturate: bool = True,
     ) -> None:
+        if method == "RK45-compiled":
+            announce_compilation(integrate_dopri)  # before anything compiles
         self.params = params if params is not None else RobotParams()
         self.model = TWIPModel(self.params)
         if not (rtol > 0 and atol > 0):
@@ -186,8 +188,6 @@ class TWIPPlant:
         if method not in METHODS:
             raise ParameterError("method", method, f"one of {', '.join(METHODS)}")
         self.method = method
-        if method == "RK45-compiled":
-            announce_compilation(integrate_dopri)
         self.rtol = rtol
         self.atol = atol
         self.saturate = saturate

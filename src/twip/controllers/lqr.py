@@ -210,6 +210,7 @@ class LQRController:
     name: str = "lqr"
 
     def __init__(self, params: RobotParams | None = None, config: LQRConfig | None = None) -> None:
+        announce_compilation(lqr_torque)  # before anything compiles
         self.params = params if params is not None else RobotParams()
         self.config = config if config is not None else LQRConfig()
         self.control_period = self.config.control_period
@@ -242,7 +243,6 @@ class LQRController:
                                    self.params.max_torque, 0.0, 1.0])
         self._settings_wheel_yaw = self._settings.copy()
         self._settings_wheel_yaw[4] = 0.0
-        announce_compilation(lqr_torque)
         self._info = StepInfo()
         self.last_pitch_reference = 0.0
         self._last_torque = np.zeros(2)

@@ -53,7 +53,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from twip._jit import announce_compilation, jit
+from twip._jit import announce_compilation, jit, matmul, matvec
 from twip.config_io import ConfigRecord
 from twip.decomposition import zoh_discretize
 from twip.exceptions import ParameterError
@@ -294,7 +294,11 @@ EXPM_ORDER: int = 10
 
 @jit
 def fill_exponential(E, M):
-    r"""Write :math:`e^M` of a small square matrix into ``E`` (see :func:`matrix_exponential`)."""
+    r"""Write :math:`e^M` of a small square matrix into ``E`` (see :func:`matrix_exponential`).
+
+    The products are compiled loops (:func:`twip._jit.matmul`), far cheaper than BLAS
+    calls on a 9×9 matrix.
+    """
     n = M.shape[0]
     norm = 0.0
     for j in range(n):
@@ -309,9 +313,9 @@ def fill_exponential(E, M):
     identity = np.eye(n)
     E[:, :] = identity
     for k in range(EXPM_ORDER, 0, -1):  # Horner: I + X/1 (I + X/2 (I + ...))
-        E[:, :] = identity + (X @ E) / k
+        E[:, :] = identity + matmul(X, E) / k
     for _ in range(squarings):
-        E[:, :] = E @ E
+        E[:, :] = matmul(E, E)
 
 
 def matrix_exponential(M: FloatArray) -> FloatArray:
@@ -421,7 +425,7 @@ def condense(x0, u0, reference, yaw, use_yaw, constants, L, dt, weights, H_input
     fill_linearization(A, B, f, x0, u0, constants)
     block[:nx, :nx] = A * dt
     block[:nx, nx : nx + nu] = B * dt
-    block[:nx, nx + nu] = (f - A @ x0 - B @ u0) * dt
+    block[:nx, nx + nu] = (f - matvec(A, x0) - matvec(B, u0)) * dt
     fill_exponential(E, block)
     A_d = np.ascontiguousarray(E[:nx, :nx])
     B_d = np.ascontiguousarray(E[:nx, nx : nx + nu])
@@ -432,24 +436,24 @@ def condense(x0, u0, reference, yaw, use_yaw, constants, L, dt, weights, H_input
     for j in range(steps):
         column = n - nu * (j + 1)
         powers[:, column : column + nu] = B_d
-        B_d = A_d @ B_d
-        free = A_d @ free + c_d
+        B_d = matmul(A_d, B_d)
+        free = matvec(A_d, free) + c_d
         X_free[j, :] = free
     for k in range(steps):  # X_{k+2} depends on U_1..U_{k+1}
         width = nu * (k + 1)
         Gamma[k, :, :width] = powers[:, n - width :]
     # cost (18) on the body states k = 2..N through x_b = Cy x + dy
-    weighted = Cy.T @ (weights.reshape((weights.shape[0], 1)) * Cy)  # Cyᵀ Q Cy
+    weighted = matmul(Cy.T, weights.reshape((weights.shape[0], 1)) * Cy)  # Cyᵀ Q Cy
     H[:, :] = H_input
     g[:] = 0.0
     for k in range(steps):
         G = Gamma[k]
-        residual = (Cy @ X_free[k] + dy - reference[k + 1]) * weights
-        H += 2.0 * (G.T @ (weighted @ G))
-        g += 2.0 * (G.T @ (Cy.T @ residual))
+        residual = (matvec(Cy, X_free[k]) + dy - reference[k + 1]) * weights
+        H += 2.0 * matmul(G.T, matmul(weighted, G))
+        g += 2.0 * matvec(G.T, matvec(Cy.T, residual))
         if motor_speed_limit:  # (23d) for k = 2..N
-            C[2 * k : 2 * k + 2, :] = M_motor @ G
-            offset = M_motor @ X_free[k]
+            C[2 * k : 2 * k + 2, :] = matmul(M_motor, G)
+            offset = matvec(M_motor, X_free[k])
             lower[n + 2 * k : n + 2 * k + 2] = -max_motor_speed - offset
             upper[n + 2 * k : n + 2 * k + 2] = max_motor_speed - offset
 
@@ -518,6 +522,10 @@ class WholeBodyMPC(MPCTemplate):
         self.params = params if params is not None else RobotParams()
         self.config = config if config is not None else WholeBodyMPCConfig()
         cfg = self.config
+        if compiled:  # before anything compiles
+            from twip.controllers.lqr import lqr_torque
+
+            announce_compilation(condense_compiled, fill_body_reference, lqr_torque)
         self.solver_name = cfg.solver
         self.control_period = cfg.control_period
         self.linearization = FullOrderLinearization(self.params)
@@ -555,8 +563,6 @@ class WholeBodyMPC(MPCTemplate):
         }
         self._kernel = condense_compiled if compiled else condense
         self.solution_size = n
-        if compiled:
-            announce_compilation(condense_compiled)
         self.reset()
 
     # --- bookkeeping ----------------------------------------------------------------

@@ -32,7 +32,7 @@ from twip.mpc.horizon import TickData, fill_tick, pitch_settings
 from twip.mpc.sparse import SparseQP
 from twip.mpc.template import MPCTemplate
 from twip.params import RobotParams
-from twip.references import Body
+from twip.references import Body, fill_command_reference
 from twip.solvers import DaqpSolver, QPResult, build_solver, solver_formulation
 
 FloatArray = NDArray[np.float64]
@@ -135,6 +135,10 @@ class DMDMPC(MPCTemplate):
         self.params = params if params is not None else RobotParams()
         self.config = config if config is not None else MPCConfig()
         cfg = self.config
+        # before anything compiles: the tick, its reference and the LQR fallback
+        from twip.controllers.lqr import lqr_torque
+
+        announce_compilation(tick_condensed, fill_tick, fill_command_reference, lqr_torque)
         solver_kind = solver_formulation(cfg.solver)
         formulation = cfg.formulation or solver_kind
         if formulation != solver_kind:
@@ -174,7 +178,6 @@ class DMDMPC(MPCTemplate):
         self.solution_size = self.qp.size
         self._sense = np.zeros(len(self.qp.lower) if self._condensed else 0, dtype=np.int32)
         self._workspace = build_workspace(self) if self._condensed else None
-        announce_compilation(tick_condensed if self._condensed else fill_tick)
         #: The assumed constant external wrench (force [N], torque [N·m]) on the body.
         self.disturbance = (0.0, 0.0)
         self._G_d = self.model.G_d
