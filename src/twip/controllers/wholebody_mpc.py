@@ -494,6 +494,19 @@ class WholeBodyStep:
     states: FloatArray = field(default_factory=lambda: np.zeros((0, REDUCED_SIZE)))
     body_states: FloatArray = field(default_factory=lambda: np.zeros((0, BODY_STATE_SIZE)))
 
+    def __getattr__(self, name: str) -> object:
+        # a successful tick leaves its predictions to be computed when first read, from
+        # the solution and that tick's condensed prediction (X_free, Γ) and output map
+        if name in ("states", "body_states") and "_source" in self.__dict__:
+            x, x0, X_free, Gamma, Cy, dy = self.__dict__["_source"]
+            states = np.empty((len(X_free) + 1, len(x0)))
+            states[0] = x0
+            states[1:] = X_free + Gamma @ x
+            self.__dict__["states"] = states
+            self.__dict__["body_states"] = states @ Cy.T + dy
+            return self.__dict__[name]
+        raise AttributeError(name)
+
 
 class WholeBodyMPC(MPCTemplate):
     """Whole-body linear MPC: the full-order model linearized at the current state each tick.
@@ -615,7 +628,7 @@ class WholeBodyMPC(MPCTemplate):
     def update(self, q: FloatArray, dq: FloatArray, x_ref: FloatArray, yaw: float | None
                ) -> tuple[FloatArray, FloatArray] | None:
         """Compute the reference (19) and update the QP; None if an input is not finite."""
-        total = float(np.add.reduce(q) + np.add.reduce(dq) + np.add.reduce(x_ref, axis=None))
+        total = q.dot(q) + dq.dot(dq) + float(x_ref.sum())
         if yaw is not None:
             total += yaw
         if total - total != 0.0:  # NaN or inf somewhere
@@ -633,17 +646,16 @@ class WholeBodyMPC(MPCTemplate):
                ) -> tuple[FloatArray, FloatArray, WholeBodyStep]:
         """Return the first planned torques, the plan and the tick's record."""
         x0, reference = tick
-        steps = self.steps
-        record = WholeBodyStep(status=result.status, success=True,
-                               iterations=result.iterations,
-                               pitch_reference=reference[:, Body.PHI].copy())
-        plan = result.x.reshape(steps, INPUT_SIZE).copy()
-        states = np.empty((steps + 1, REDUCED_SIZE))
-        states[0] = x0
-        states[1:] = self.X_free + self.Gamma @ result.x
-        record.inputs, record.states = plan, states
-        record.body_states = states @ self._Cy.T + self._dy
-        return plan[0].copy(), plan, record
+        x = result.x
+        plan = x.reshape(self.steps, INPUT_SIZE)
+        record = object.__new__(WholeBodyStep)  # the predictions are computed when read
+        record.__dict__.update(
+            torque=None, status=result.status, success=True, fallback=False,
+            build_time_us=0.0, solve_time_us=0.0, iterations=result.iterations,
+            pitch_reference=reference[:, Body.PHI].copy(), inputs=plan,
+            _source=(x, x0, self.X_free.copy(), self.Gamma.copy(), self._Cy.copy(),
+                     self._dy.copy()))
+        return x[:2].copy(), plan, record
 
     def failed_record(self, result: QPResult, tick: tuple[FloatArray, FloatArray] | None
                       ) -> WholeBodyStep:
