@@ -243,6 +243,10 @@ class LQRController:
                                    self.params.max_torque, 0.0, 1.0])
         self._settings_wheel_yaw = self._settings.copy()
         self._settings_wheel_yaw[4] = 0.0
+        # compile (or load) the law now, not at the first call: as an MPC's fallback its
+        # first call comes during a solver outage
+        lqr_torque(np.zeros(3), np.zeros(3), np.zeros(8), self._z_map, self.gain,
+                   self._settings)
         self._info = StepInfo()
         self.last_pitch_reference = 0.0
         self._last_torque = np.zeros(2)

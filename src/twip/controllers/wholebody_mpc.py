@@ -535,10 +535,8 @@ class WholeBodyMPC(MPCTemplate):
         self.params = params if params is not None else RobotParams()
         self.config = config if config is not None else WholeBodyMPCConfig()
         cfg = self.config
-        if compiled:  # before anything compiles
-            from twip.controllers.lqr import lqr_torque
-
-            announce_compilation(condense_compiled, fill_body_reference, lqr_torque)
+        if compiled:  # before anything compiles (the fallback announces its own kernel)
+            announce_compilation(condense_compiled, fill_body_reference)
         self.solver_name = cfg.solver
         self.control_period = cfg.control_period
         self.linearization = FullOrderLinearization(self.params)

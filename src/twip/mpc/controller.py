@@ -32,7 +32,7 @@ from twip.mpc.horizon import TickData, fill_tick, pitch_settings
 from twip.mpc.sparse import SparseQP
 from twip.mpc.template import MPCTemplate
 from twip.params import RobotParams
-from twip.references import Body, fill_command_reference
+from twip.references import Body
 from twip.solvers import DaqpSolver, QPResult, build_solver, solver_formulation
 
 FloatArray = NDArray[np.float64]
@@ -135,10 +135,9 @@ class DMDMPC(MPCTemplate):
         self.params = params if params is not None else RobotParams()
         self.config = config if config is not None else MPCConfig()
         cfg = self.config
-        # before anything compiles: the tick, its reference and the LQR fallback
-        from twip.controllers.lqr import lqr_torque
-
-        announce_compilation(tick_condensed, fill_tick, fill_command_reference, lqr_torque)
+        # before anything compiles: the tick (the fallback announces its own kernel)
+        announce_compilation(tick_condensed if solver_formulation(cfg.solver) == "condensed"
+                             else fill_tick)
         solver_kind = solver_formulation(cfg.solver)
         formulation = cfg.formulation or solver_kind
         if formulation != solver_kind:
