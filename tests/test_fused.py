@@ -49,7 +49,7 @@ def test_workspace_views_share_one_array() -> None:
     """Every block is a view into the one data array, in BLOCKS order, without overlap."""
     arrays = {name: np.full((2, 3) if i % 2 else (4,), float(i)) for i, name in enumerate(BLOCKS)}
     workspace = TickWorkspace(arrays)
-    for i, name in enumerate(BLOCKS):
+    for name in BLOCKS:
         view = workspace.views[name]
         assert np.shares_memory(view, workspace.data)
         np.testing.assert_array_equal(view, arrays[name])
@@ -59,7 +59,7 @@ def test_workspace_views_share_one_array() -> None:
 
 
 def test_load_split_fixed_through_the_live_bounds() -> None:
-    """lower = upper on index 2 of each step's block fixes v_r − v_l in the plan; undo restores."""
+    """Equal bounds on index 2 of each step's block fix v_r − v_l in the plan; undo restores."""
     ctrl = DMDMPC(PARAMS)
     qp = ctrl.qp
     nf = qp.free_count
