@@ -251,7 +251,12 @@ class MujocoPlant:
             ground=self._ground_forces(heading),
             slip=self._slip_speeds(),
             applied_torque=self._applied.copy(),
+            contact=self.wheel_contact(),
         )
+
+    def wheel_contact(self) -> FloatArray:
+        """Return ``[right, left]``: 1.0 where the wheel touches the floor, else 0.0."""
+        return np.array([1.0 if found else 0.0 for found in self._wheel_contacts()])
 
     # --- rendering --------------------------------------------------------------------------
     def record(
