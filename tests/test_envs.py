@@ -186,8 +186,8 @@ def test_held_command_integrates_like_command_reference():
     knots_t = [0.0, 0.5, 0.5, 1.2, 1.2]
     speed = Profile(tuple(knots_t), (0.0, 0.0, 0.6, 0.6, -0.4))
     yaw = Profile(tuple(knots_t), (0.0, 0.0, 0.3, 0.3, -0.2))
-    expected = CommandReference(speed, yaw).body_reference(t_now + times - times[0],
-                                                           np.zeros(9))
+    expected = CommandReference(speed, yaw, position_reference="absolute").body_reference(
+        t_now + times - times[0], np.zeros(9))
     got = held.body_reference(t_now + times - times[0], np.zeros(9))
     for column in (Body.S, Body.PSI, Body.DS, Body.DPSI):
         np.testing.assert_allclose(got[:, column], expected[:, column], atol=1e-12)

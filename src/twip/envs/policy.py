@@ -35,7 +35,7 @@ from twip.control import Controller
 from twip.controllers import build_controller
 from twip.exceptions import ConfigError, ShapeError
 from twip.model import STATE_SIZE
-from twip.references import Body
+from twip.references import Body, RelativePositions
 from twip.simulation import Observation
 
 FloatArray = NDArray[np.float64]
@@ -108,6 +108,10 @@ class ControllerPolicy:
         shape = base.observation_space.shape or (0,)
         self.has_command = shape[0] == STATE_SIZE + 2
         self.reference = _HeldCommand(params.axle_to_com)
+        # the controllers see positions relative to the measurement, as before the
+        # relative/absolute choice moved from the MPC into the reference generators
+        self._relative = RelativePositions(self.reference, params.wheel_radius,
+                                           params.axle_to_com)
         self._ticks = 0
 
     @property
@@ -135,7 +139,7 @@ class ControllerPolicy:
         now = self._ticks * self.control_period
         self._ticks += 1
         measured = Observation(time=now, state=obs[:STATE_SIZE].copy())
-        return np.asarray(self.controller.control(measured, self.reference), dtype=np.float64)
+        return np.asarray(self.controller.control(measured, self._relative), dtype=np.float64)
 
 
 def run_episode(
