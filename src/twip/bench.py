@@ -150,7 +150,7 @@ def record_closed_loop(duration: float = 10.0, params: RobotParams | None = None
     params = params or RobotParams()
     controller = DMDMPC(params, config or MPCConfig())
     plant = TWIPPlant(params)
-    reference = CommandReference(com_height=params.axle_to_com)
+    reference = CommandReference(com_height=params.axle_to_com, wheel_radius=params.wheel_radius)
     top = 2.0 * params.axle_to_com
     pushes = [Push((120.0 * (-1) ** i, 0.0, 0.0), (0.0, 0.02, top), 2.0 * (i + 1), 0.1)
               for i in range(int(duration // 2))]
@@ -289,6 +289,71 @@ def bench_step_time(recording: RecordedLoop | None = None, repeats: int = 3,
             "ticks": len(recording), "repeats": repeats, "entries": entries}
 
 
+def step_split(recording: RecordedLoop, repeats: int = 3) -> dict[str, float]:
+    """Split the default controller's step into preparation, update, solve and Python.
+
+    On the recorded states, each tick is timed four ways in turn: the tick preparation
+    alone (:func:`twip.mpc.horizon.fill_tick`), the one compiled call that prepares the
+    tick and updates the condensed QP (:func:`twip.mpc.fused.tick_condensed`), the DAQP
+    solve of that QP, and the whole :meth:`DMDMPC.step`. *Update* is the compiled call
+    minus the preparation; *Python* is the step minus the compiled call and the solve
+    (validation, timing, the fallback logic, the record of the step).
+
+    Returns medians in [µs] (keys ``preparation_us``, ``update_us``, ``solve_us``,
+    ``python_us``, ``step_us``) and the step's p99 (``step_p99_us``).
+    """
+    ctrl = DMDMPC()
+    qp, W, sense = ctrl.qp, ctrl._workspace, ctrl._sense
+    views = W.views
+    clock = time.perf_counter
+    prep, fused, solve, step = [], [], [], []
+    from twip.decomposition import VELOCITY_INDEX
+    from twip.mpc.fused import tick_condensed
+
+    for repeat in range(repeats + 1):
+        for i in range(len(recording)):
+            q, dq, x_ref = recording.q[i], recording.dq[i], recording.x_ref[i]
+            yaw = float(recording.yaw[i])
+            t0 = clock()
+            ctrl._tick(q, dq, x_ref, yaw)
+            t1 = clock()
+            tick_condensed(q, dq, yaw, True, x_ref, W.data, W.layout, VELOCITY_INDEX, sense)
+            t2 = clock()
+            ctrl.solver.solve_finite(qp.H, qp.g, qp.C, views["daqp_upper"],
+                                     views["daqp_lower"], sense)
+            t3 = clock()
+            ctrl.step(q, dq, x_ref, yaw)
+            t4 = clock()
+            if repeat:  # the first pass warms up
+                prep.append(t1 - t0)
+                fused.append(t2 - t1)
+                solve.append(t3 - t2)
+                step.append(t4 - t3)
+    med = {name: 1e6 * float(np.median(values))
+           for name, values in (("preparation", prep), ("fused", fused), ("solve", solve),
+                                ("step", step))}
+    return {
+        "preparation_us": med["preparation"],
+        "update_us": max(med["fused"] - med["preparation"], 0.0),
+        "compiled_call_us": med["fused"],
+        "solve_us": med["solve"],
+        "python_us": max(med["step"] - med["fused"] - med["solve"], 0.0),
+        "step_us": med["step"],
+        "step_p99_us": 1e6 * float(np.percentile(step, 99)),
+    }
+
+
+def split_table(split: dict[str, float]) -> str:
+    """Return the step split as a markdown table."""
+    return "\n".join([
+        "| preparation [µs] | update [µs] | solve [µs] | Python [µs] | step median [µs] "
+        "| step p99 [µs] |",
+        "|---:|---:|---:|---:|---:|---:|",
+        f"| {split['preparation_us']:.1f} | {split['update_us']:.1f} | {split['solve_us']:.1f} "
+        f"| {split['python_us']:.1f} | {split['step_us']:.1f} | {split['step_p99_us']:.1f} |",
+    ])
+
+
 def markdown_table(report: dict[str, Any]) -> str:
     """Return the step-time report as a markdown table."""
     lines = [
@@ -310,6 +375,10 @@ def markdown_table(report: dict[str, Any]) -> str:
                  + ", ".join(f"{k} {v}" for k, v in m["versions"].items()) + ".")
     lines.append(f"{report['ticks']} ticks × {report['repeats']} replays; {blas_note(m)}."
                  + ("" if m.get("cvxpy", False) else " cvxpy not installed: no cvxpy baselines."))
+    if report.get("split"):
+        lines += ["", "Default controller (condensed, DAQP), split of one step (medians; "
+                  "preparation + update is one compiled call):", "",
+                  split_table(report["split"])]
     return "\n".join(lines)
 
 
@@ -363,8 +432,11 @@ def main_step_time(out: str | Path = "runs/bench", repeats: int = 3,
                    duration: float = 10.0) -> dict[str, Any]:
     """Run the step-time benchmark, print its table and write JSON and markdown."""
     start = time.perf_counter()
-    report = bench_step_time(record_closed_loop(duration), repeats=repeats,
-                             extra=baseline_controllers())
+    recording = record_closed_loop(duration)
+    report = bench_step_time(recording, repeats=repeats, extra=baseline_controllers())
+    with single_thread_blas(), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        report["split"] = step_split(recording, repeats)
     report["speedup_over_cvxpy"] = speedup_over_cvxpy(report)
     report["wall_time_s"] = time.perf_counter() - start
     write_report(report, out, "step-time", markdown_table)
@@ -381,7 +453,7 @@ def bench_realtime(scenarios: Sequence[str] | None = None, controller: str | Non
     """Wall time and real-time factor of each scenario on the built-in plant.
 
     Each scenario runs once per integration method of the plant: ``RK45`` through
-    ``solve_ivp`` (the default) and the same method compiled.
+    ``solve_ivp`` and the same method compiled (the plant's default).
     """
     from twip.scenarios import SCENARIOS, run_scenario
 
@@ -450,13 +522,24 @@ def main_push_envelope(out: str | Path = "runs/bench", *, plot: bool = True,
     from twip.envelope import markdown_table as envelope_table
     from twip.envelope import push_envelope
 
+    start = time.perf_counter()
     with single_thread_blas():
         report = push_envelope(plant=plant)
+    wall = time.perf_counter() - start
     report["machine"] = machine_description()
-    folder = write_report(report, out, "push-envelope", envelope_table)
+    report["wall_time_s"] = wall
+    report["trials_per_minute"] = len(report["trials"]) / wall * 60.0 if wall > 0 else None
+
+    def table(rep: dict[str, Any]) -> str:
+        rate = rep["trials_per_minute"]
+        return envelope_table(rep) + (
+            f"\n\n{len(rep['trials'])} trials in {rep['wall_time_s']:.1f} s wall: "
+            f"{rate:.1f} trials per minute on {rep['machine']['cores']} cores.")
+
+    folder = write_report(report, out, "push-envelope", table)
     if plot:
         from twip.plots import plot_push_envelope
 
         plot_push_envelope(report, folder / "push-envelope.png")
-    print(envelope_table(report))
+    print(table(report))
     return report

@@ -46,6 +46,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
+from twip._jit import announce_compilation, jit
 from twip.config_io import record_from_dict, record_to_dict
 from twip.control import StepInfo
 from twip.exceptions import ConfigError, ParameterError
@@ -122,6 +123,42 @@ class LQRConfig:
         return record_from_dict(cls, settings, where="[lqr]")
 
 
+@jit
+def lqr_torque(q, dq, row, Z, gain, settings):
+    """Return τ = sat(−K (z − z_ref)) of :meth:`LQRController.compute_torque` (NaN in, NaN out).
+
+    ``settings`` is ``[max |s error|, max |ψ error|, τ_max, measured ψ, use it (0/1)]``.
+    """
+    x = np.empty(6)
+    for i in range(3):
+        x[i] = q[i]
+        x[3 + i] = dq[i]
+    z = np.zeros(6)
+    for i in range(6):
+        total = 0.0
+        for j in range(6):
+            total += Z[i, j] * x[j]
+        z[i] = total
+    if settings[4] > 0.5:
+        z[1] = settings[3]
+    # z_ref = [s_b, ψ, φ, ṡ_b, ψ̇] of the reference row (Body order), φ̇_ref = 0
+    error = np.empty(6)
+    error[0] = min(max(z[0] - row[0], -settings[0]), settings[0])
+    error[1] = min(max(z[1] - row[2], -settings[1]), settings[1])
+    error[2] = z[2] - row[3]
+    error[3] = z[3] - row[4]
+    error[4] = z[4] - row[6]
+    error[5] = z[5]
+    tau = np.empty(2)
+    limit = settings[2]
+    for r in range(2):
+        total = 0.0
+        for j in range(6):
+            total -= gain[r, j] * error[j]
+        tau[r] = min(max(total, -limit), limit)  # NaN stays NaN: min/max keep it
+    return tau
+
+
 def discretize_zoh(
     A: FloatArray, B: FloatArray, period: float
 ) -> tuple[FloatArray, FloatArray]:
@@ -174,6 +211,7 @@ class LQRController:
     name: str = "lqr"
 
     def __init__(self, params: RobotParams | None = None, config: LQRConfig | None = None) -> None:
+        announce_compilation(lqr_torque)  # before anything compiles
         self.params = params if params is not None else RobotParams()
         self.config = config if config is not None else LQRConfig()
         self.control_period = self.config.control_period
@@ -201,8 +239,18 @@ class LQRController:
         self.gain: FloatArray = np.linalg.solve(self.R + BtP @ self.B_d, BtP @ self.A_d)
         self._z_map = Z
         self._limits = np.array([c.max_position_error, c.max_yaw_error])
+        # [max |s error|, max |ψ error|, τ_max, measured ψ, use it (0/1)] for lqr_torque
+        self._settings = np.array([c.max_position_error, c.max_yaw_error,
+                                   self.params.max_torque, 0.0, 1.0])
+        self._settings_wheel_yaw = self._settings.copy()
+        self._settings_wheel_yaw[4] = 0.0
+        # compile (or load) the law now, not at the first call: as an MPC's fallback its
+        # first call comes during a solver outage
+        lqr_torque(np.zeros(3), np.zeros(3), np.zeros(8), self._z_map, self.gain,
+                   self._settings)
         self._info = StepInfo()
         self.last_pitch_reference = 0.0
+        self._last_torque = np.zeros(2)
 
     @property
     def info(self) -> StepInfo:
@@ -213,6 +261,7 @@ class LQRController:
         """Forget the last step's report (the LQR has no other internal state)."""
         self._info = StepInfo()
         self.last_pitch_reference = 0.0
+        self._last_torque = np.zeros(2)
 
     def reduced_state(self, observation: Observation) -> FloatArray:
         """Return z = [s, ψ, φ, ṡ, ψ̇, φ̇] of an observation (ψ is the plant's absolute yaw)."""
@@ -221,8 +270,30 @@ class LQRController:
         z[PSI] = observation.psi
         return z
 
+    def compute_torque(self, q: FloatArray, dq: FloatArray, row: FloatArray,
+                       yaw: float | None = None) -> FloatArray:
+        """Return the saturated torques ``[τ_r, τ_l]`` in [N·m] for one measurement.
+
+        Args:
+            q: ``[φ, θ_r, θ_l]`` in [rad].
+            dq: Their rates in [rad/s].
+            row: The body reference (8,) ``[s_b, z_b, ψ, φ, ṡ_b, ż_b, ψ̇, φ̇]`` now.
+            yaw: Measured yaw ψ in [rad]; default R/W (θ_r − θ_l) (4a).
+
+        The result is NaN when an input is not finite (:meth:`control` refuses it).
+        """
+        settings = self._settings
+        if yaw is None:
+            settings = self._settings_wheel_yaw
+        else:
+            settings[3] = yaw
+        return lqr_torque(q, dq, row, self._z_map, self.gain, settings)
+
     def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
         """Return saturated torques ``[τ_r, τ_l]`` in [N·m] on the body.
+
+        A non-finite observation or reference is refused: the last torques are held
+        (zero before the first) and the step is reported as a fallback.
 
         Args:
             observation: Current plant observation.
@@ -230,19 +301,15 @@ class LQRController:
         """
         check_control_inputs(observation, reference)
         start = time.perf_counter()
-        z = self.reduced_state(observation)
-        row = reference.body_reference(np.array([observation.time]), observation.state)[0]
-        z_ref = np.zeros(6)
-        z_ref[S] = row[Body.S]
-        z_ref[PSI] = row[Body.PSI]
-        z_ref[PHI] = row[Body.PHI]
-        z_ref[DS] = row[Body.DS]
-        z_ref[DPSI] = row[Body.DPSI]
-        error = z - z_ref
-        error[[S, PSI]] = np.clip(error[[S, PSI]], -self._limits, self._limits)
-        limit = self.params.max_torque
-        tau = np.clip(-self.gain @ error, -limit, limit)
-        self.last_pitch_reference = float(z_ref[PHI])
+        state = observation.state
+        row = reference.body_reference(np.array([observation.time]), state)[0]
+        tau = self.compute_torque(state[Q_SLICE], state[DQ_SLICE], row, observation.psi)
+        self.last_pitch_reference = float(row[Body.PHI])
         elapsed_us = 1e6 * (time.perf_counter() - start)
+        if not (math.isfinite(tau[0]) and math.isfinite(tau[1])):
+            self._info = StepInfo(status="non-finite input", success=False, fallback=True,
+                                  solve_time_us=elapsed_us)
+            return self._last_torque.copy()
+        self._last_torque = tau
         self._info = StepInfo(status="n/a", success=True, solve_time_us=elapsed_us)
         return tau

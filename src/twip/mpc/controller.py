@@ -10,33 +10,33 @@ and solved; the first planned torques :math:`\tau^*[1]` are applied.
 from __future__ import annotations
 
 import math
-import time
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
-from twip.control import ShiftedPlan, StepInfo
+from twip._jit import announce_compilation
 from twip.decomposition import (
     COORDINATE_COUNT,
     STACKED_INPUT_SIZE,
     STACKED_STATE_SIZE,
+    VELOCITY_INDEX,
     StackedModel,
 )
-from twip.exceptions import ConfigError, ShapeError, SolverError
+from twip.exceptions import ConfigError, ParameterError
 from twip.friction_compensation import FrictionFeedforward
 from twip.linearization import PitchLinearization
 from twip.mpc.condensed import CondensedQP
 from twip.mpc.config import MPCConfig
+from twip.mpc.fused import build_workspace, tick_condensed
 from twip.mpc.horizon import TickData, fill_tick, pitch_settings
 from twip.mpc.load_split import compute_load_split, fix_condensed_load_split
 from twip.mpc.sparse import SparseQP
+from twip.mpc.template import MPCTemplate
 from twip.params import RobotParams
-from twip.references import Body, ReferenceGenerator, check_body_reference
+from twip.references import Body, ReferenceGenerator
 from twip.simulation import Observation
-from twip.solvers import QPResult, build_solver, solver_formulation
-from twip.validation import as_vector, as_yaw, check_control_inputs
+from twip.solvers import DaqpSolver, QPResult, build_solver, solver_formulation
 
 FloatArray = NDArray[np.float64]
 
@@ -71,7 +71,30 @@ class MPCStep:
     pitch_reference: FloatArray = field(default_factory=lambda: np.zeros(0))
     inputs: FloatArray = field(default_factory=lambda: np.zeros((0, 10)))
     predicted: FloatArray | None = None
-    rollout: tuple[StackedModel, float, FloatArray] | None = field(default=None, repr=False)
+    rollout: tuple[StackedModel, float, FloatArray, FloatArray] | None = field(
+        default=None, repr=False)
+
+    def __getattr__(self, name: str) -> object:
+        # the condensed fast path leaves ``inputs`` to be computed when first read, from
+        # the solution ξ and that tick's (N, ū): ū + ξ Nᵀ
+        if name == "inputs" and "_source" in self.__dict__:
+            x, N, u_bar = self.__dict__["_source"]
+            inputs = u_bar + x.reshape(len(u_bar), N.shape[1]) @ N.T
+            self.__dict__["inputs"] = inputs
+            return inputs
+        raise AttributeError(name)
+
+    @classmethod
+    def solved(cls, status: str, iterations: int, pitch_reference: FloatArray,
+               source: tuple[FloatArray, FloatArray, FloatArray],
+               rollout: tuple[StackedModel, float, FloatArray, FloatArray]) -> MPCStep:
+        """A successful condensed tick's record, its inputs computed when first read."""
+        record = object.__new__(cls)
+        record.__dict__.update(
+            torque=None, status=status, success=True, fallback=False, build_time_us=0.0,
+            solve_time_us=0.0, iterations=iterations, pitch_reference=pitch_reference,
+            predicted=None, rollout=rollout, _source=source)
+        return record
 
     @property
     def states(self) -> FloatArray:
@@ -93,8 +116,11 @@ class MPCStep:
         return self.inputs[:, 6:10]
 
 
-class DMDMPC:
+class DMDMPC(MPCTemplate):
     """Model predictive control by Dynamic Model Decomposition (Shen & Hong, Sec. III).
+
+    The tick's skeleton (validation, timing, fallback) is :class:`twip.mpc.template.MPCTemplate`;
+    this class supplies the tick preparation and QP update (:meth:`update`) and the solve.
 
     Args:
         params: Robot parameters (the controller's model; limits and μ_s).
@@ -112,6 +138,9 @@ class DMDMPC:
         self.params = params if params is not None else RobotParams()
         self.config = config if config is not None else MPCConfig()
         cfg = self.config
+        # before anything compiles: the tick (the fallback announces its own kernel)
+        announce_compilation(tick_condensed if solver_formulation(cfg.solver) == "condensed"
+                             else fill_tick)
         solver_kind = solver_formulation(cfg.solver)
         formulation = cfg.formulation or solver_kind
         if formulation != solver_kind:
@@ -148,28 +177,55 @@ class DMDMPC:
             self.qp.update(self._tick(np.zeros(3), np.zeros(3), self._rest_reference(), None))
             qp = self.qp
             self.solver.setup(qp.P, qp.q, qp.A, qp.l, qp.u, qp.equality)
+        self._condensed = isinstance(self.qp, CondensedQP)
+        self.solution_size = self.qp.size
+        self._sense = np.zeros(len(self.qp.lower) if self._condensed else 0, dtype=np.int32)
+        self._workspace = build_workspace(self) if self._condensed else None
+        #: The assumed constant external wrench (force [N], torque [N·m]) on the body.
+        self.disturbance = (0.0, 0.0)
+        self._G_d = self.model.G_d
         self.reset()
 
+    def set_disturbance(self, force: float, torque: float) -> None:
+        r"""Assume a constant external wrench on the body over the whole horizon.
+
+        It enters the body's constant acceleration term, in the condensed and the sparse
+        form alike, from the next tick on (and stays until set again):
+
+        .. math::
+            \ddot s_b \mathrel{+}= F / m_b, \qquad \ddot\phi \mathrel{+}= T / I_{yy}.
+
+        Args:
+            force: Horizontal force F on the body along the heading in [N], forward +.
+            torque: Pitch torque T on the body about the axle in [N·m], + leans forward
+                (it enters (6d), the body's rotation, as T / I_yy; a force acting at
+                height h above the axle also gives a torque F (h − L) cos φ about the CoM).
+
+        Raises:
+            ParameterError: If a value is not a finite number.
+        """
+        values = []
+        for name, value in (("force", force), ("torque", torque)):
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or (
+                    not math.isfinite(value)):
+                raise ParameterError(name, value, "a finite number")
+            values.append(float(value))
+        self.disturbance = (values[0], values[1])
+        p = self.params
+        acc_s, acc_phi = values[0] / p.body_mass, values[1] / p.body_inertia_yy
+        self.qp.set_disturbance(acc_s, acc_phi)
+        body = self.model.body
+        G = body.G.copy()
+        G[Body.DS] += acc_s
+        G[Body.DPHI] += acc_phi
+        G_d = self.model.G_d.copy()
+        G_d[: len(G)] = body.gamma @ G
+        self._G_d = G_d
+
     # --- bookkeeping ----------------------------------------------------------------
-    def reset(self) -> None:
-        """Forget the previous plan and the counters."""
-        self.last = MPCStep()
-        self.failure_count = 0
-        self.step_count = 0
-        self._fallback = ShiftedPlan(self.config.sampling_period, self.config.control_period)
-
-    @property
-    def info(self) -> StepInfo:
-        """The last tick's report, in the controller-protocol form."""
-        last = self.last
-        return StepInfo(status=last.status, success=last.success, fallback=last.fallback,
-                        build_time_us=last.build_time_us, solve_time_us=last.solve_time_us)
-
-    @property
-    def last_pitch_reference(self) -> float:
-        """The pitch reference (19) at k = 1 of the last tick, in [rad]."""
-        ref = self.last.pitch_reference
-        return float(ref[0]) if len(ref) else math.nan
+    def empty_record(self) -> MPCStep:
+        """The record before the first tick."""
+        return MPCStep()
 
     def _rest_reference(self) -> FloatArray:
         ref = np.zeros((self.config.horizon, 8))
@@ -190,141 +246,129 @@ class DMDMPC:
                         reference=b["reference"], acceleration=b["acceleration"],
                         kinematics=b["kinematics"])
 
-    def step(self, q: ArrayLike, dq: ArrayLike, x_ref: ArrayLike, yaw: float | None = None
-             ) -> FloatArray:
-        """Solve one QP (24) and return the torques ``[τ_r, τ_l]`` in [N·m] to apply now.
+    def update(self, q: FloatArray, dq: FloatArray, x_ref: FloatArray, yaw: float | None
+               ) -> TickData | float | None:
+        """Prepare the tick (4), (12), (19), (22) and update the QP in place.
 
-        Conventions (docs/conventions.md; a real robot's raw readings are converted by
-        :class:`twip.adapter.RobotAdapter`):
-
-        =====  =========================================  ======  ====================
-        name   what it is                                 unit    sign / order
-        =====  =========================================  ======  ====================
-        φ      lean of the axle-to-CoM line from the      rad     + forward (the CoM
-               vertical, NOT the body frame's pitch                ahead of the axle)
-               (φ = φ_body + ``params.com_pitch_offset``)
-        θ_j    absolute wheel angle from the vertical     rad     [right, left];
-               (encoder angle + body pitch), not the               + rolls forward
-               encoder angle
-        φ̇, θ̇  their rates                                rad/s   as above
-        ψ      heading of the axle                        rad     + counter-clockwise
-                                                                  seen from above
-        τ_j    motor torque on the BODY (the wheel        N·m     [right, left];
-               receives −τ_j about the left-pointing              + pitches the body
-               axle), not the joint torque                        forward
-        =====  =========================================  ======  ====================
-
-        Right is the wheel on the body's −y side (x forward, y left, z up). A driver
-        that lists the left wheel first, or a wheel whose joint axis points right, needs
-        the adapter's order and per-wheel axis sign.
-
-        Args:
-            q: ``[φ, θ_r, θ_l]`` in [rad].
-            dq: Their rates in [rad/s].
-            x_ref: Body reference (N, 8) ``[s_b, z_b, ψ, φ, ṡ_b, ż_b, ψ̇, φ̇]`` for
-                k = 1..N (k = 1 is now); its φ column is replaced by (19) unless
-                ``config.pitch_reference`` is off.
-            yaw: Measured yaw ψ in [rad]; default R/W (θ_r − θ_l) (4a).
+        The condensed form does it in one compiled call (:func:`twip.mpc.fused.tick_condensed`)
+        and returns φ_c; the sparse form returns the :class:`TickData`. None when an input
+        is not finite (the compiled preparation checks).
 
         Raises:
-            ShapeError: On wrong shapes or NaN/inf inputs.
-            SolverError: In strict mode, when the QP fails.
+            ParameterError: If the kinematics cannot be solved at this φ_c.
         """
-        start = time.perf_counter()
-        # shapes here; NaN and inf are caught by the compiled tick preparation
-        q = as_vector(q, 3, "q = [phi, theta_r, theta_l]", finite=False)
-        dq = as_vector(dq, 3, "dq = [dphi, dtheta_r, dtheta_l]", finite=False)
-        if not (isinstance(x_ref, np.ndarray) and x_ref.dtype == np.float64
-                and x_ref.shape == (self.config.horizon, 8)):
-            x_ref = check_body_reference(x_ref, self.config.horizon)
-        yaw = as_yaw(yaw)
-        tick = self._tick(q, dq, x_ref, yaw)
-        if tick.phi_c != tick.phi_c:  # NaN: fill_tick found a NaN or inf in the inputs
-            for value, name in ((q, "q"), (dq, "dq"), (x_ref, "x_ref"), (yaw, "yaw")):
-                if value is not None and not np.all(np.isfinite(value)):
-                    raise ShapeError(f"{name} holds NaN or inf: {value!r}")
-        qp = self.qp
-        qp.update(tick)
         if self.config.load_split != "free":  # beyond the paper: twip.mpc.load_split
             self._fix_load_split(q, dq)
-        if isinstance(qp, SparseQP):
-            self.solver.update(qp.q, qp.A.data, qp.l, qp.u)
-        built = time.perf_counter()
-        if isinstance(qp, CondensedQP):
-            result = self.solver.solve(qp.H, qp.g, qp.C, qp.lower, qp.upper)
+        if self._condensed:
+            W = self._workspace
+            status, phi_c = tick_condensed(q, dq, 0.0 if yaw is None else yaw, yaw is not None,
+                                           x_ref, W.data, W.layout, VELOCITY_INDEX,
+                                           self._sense)
+            if status == 0:
+                return phi_c
+            if status == 1:
+                return None
+            raise ParameterError("phi_c", phi_c, "a pitch where the kinematics can be solved")
+        tick = self._tick(q, dq, x_ref, yaw)
+        if tick.phi_c != tick.phi_c:  # NaN: fill_tick found a NaN or inf in the inputs
+            return None
+        qp = self.qp
+        qp.update(tick)
+        if self.config.load_split != "free":
+            qp.fix_load_split(self._load_split)
+        self.solver.update(qp.q, qp.A.data, qp.l, qp.u)
+        return tick
+
+    def solve(self, tick: TickData | float) -> QPResult:
+        """Solve the updated QP (24)."""
+        qp = self.qp
+        if self._condensed:
+            solver = self.solver
+            if type(solver) is DaqpSolver:
+                v = self._workspace.views
+                return solver.solve_finite(qp.H, qp.g, qp.C, v["daqp_upper"], v["daqp_lower"],
+                                           self._sense)
+            return solver.solve(qp.H, qp.g, qp.C, qp.lower, qp.upper)
+        return self.solver.solve()
+
+    def accept(self, result: QPResult, tick: TickData | float
+               ) -> tuple[FloatArray, FloatArray | None, MPCStep]:
+        """Return the first planned torques, the torque plan and the tick's record.
+
+        The condensed form's plan is None (the record computes it when read): its first
+        torques are ξ's first two entries.
+        """
+        qp = self.qp
+        x = result.x
+        if self._condensed:
+            b = self._buffers
+            record = MPCStep.solved(
+                result.status, result.iterations, b["reference"][:, Body.PHI].copy(),
+                (x, qp.N.copy(), qp.u_bar.copy()),
+                (self.model, tick, b["state"].copy(), self._G_d))
+            return x[:2].copy(), None, record
+        record = MPCStep(status=result.status, success=True, iterations=result.iterations,
+                         pitch_reference=tick.reference[:, Body.PHI].copy())
+        inputs = qp.inputs(x)
+        record.inputs = inputs
+        record.predicted = qp.states(x)
+        plan = inputs[:, 4:6]
+        return plan[0].copy(), plan, record
+
+    def failed_record(self, result: QPResult, tick: TickData | None) -> MPCStep:
+        """The record of a tick without a plan: NaN inputs and states."""
+        steps = self.config.horizon - 1
+        if tick is None:
+            pitch_reference = np.full(steps + 1, np.nan)
+        elif isinstance(tick, TickData):
+            pitch_reference = tick.reference[:, Body.PHI].copy()
         else:
-            result = self.solver.solve()
-        solved = time.perf_counter()
-        torque = self._accept(result, tick)
-        self.last.build_time_us = (built - start) * 1e6
-        self.last.solve_time_us = (solved - built) * 1e6
-        self.step_count += 1
-        return torque
+            pitch_reference = self._buffers["reference"][:, Body.PHI].copy()
+        return MPCStep(
+            status=result.status, success=False, iterations=result.iterations,
+            pitch_reference=pitch_reference,
+            inputs=np.full((steps, 10), np.nan), predicted=np.full((steps + 1, 20), np.nan),
+        )
+
 
     def _fix_load_split(self, q: FloatArray, dq: FloatArray) -> None:
-        """Fix v_r − v_l over the horizon from the roll-moment balance (twip.mpc.load_split)."""
+        """Fix v_r − v_l over the horizon from the roll-moment balance (twip.mpc.load_split).
+
+        The condensed form fixes it through the split variable's simple bounds (lb = ub,
+        before the compiled tick, which passes equal bounds to DAQP as an equality); the
+        sparse form through its split rows, after its update.
+        """
         p = self.params
         speed = 0.5 * p.wheel_radius * float(dq[1] + dq[2])
         yaw_rate = p.wheel_radius / p.wheel_distance * float(dq[1] - dq[2])
-        split = compute_load_split(p, float(q[0]), speed, yaw_rate)
+        self._load_split = compute_load_split(p, float(q[0]), speed, yaw_rate)
         qp = self.qp
         if isinstance(qp, CondensedQP):
-            fix_condensed_load_split(qp.lower, qp.upper, qp.free_count, qp.steps, split)
-        else:
-            qp.fix_load_split(split)
-
-    def _accept(self, result: QPResult, tick: TickData) -> FloatArray:
-        qp = self.qp
-        steps = self.config.horizon - 1
-        record = MPCStep(status=result.status, success=result.success,
-                         iterations=result.iterations,
-                         pitch_reference=tick.reference[:, Body.PHI].copy())
-        if result.success:
-            inputs = qp.inputs(result.x)
-            record.inputs = inputs
-            if isinstance(qp, CondensedQP):
-                record.rollout = (self.model, tick.phi_c, tick.state.copy())
-            else:
-                record.predicted = qp.states(result.x)
-            plan = inputs[:, 4:6]
-            self._fallback.store(plan)
-            torque = plan[0].copy()
-        else:
-            self.failure_count += 1
-            if self.config.strict:
-                raise SolverError(
-                    f"QP failed with status {result.status!r} at phi_c = {tick.phi_c:.4f} rad "
-                    f"({self.config.solver}, {self.formulation})"
-                )
-            warnings.warn(f"DMD-MPC: QP failed ({result.status}); using the fallback torque",
-                          RuntimeWarning, stacklevel=3)
-            torque = self._fallback.next_torque()
-            record.fallback = True
-            record.inputs = np.full((steps, 10), np.nan)
-            record.predicted = np.full((steps + 1, 20), np.nan)
-        limit = self.params.max_torque
-        np.clip(torque, -limit, limit, out=torque)
-        record.torque = torque
-        self.last = record
-        return torque.copy()
+            fix_condensed_load_split(qp.lower, qp.upper, qp.free_count, qp.steps,
+                                     self._load_split)
 
     def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
-        """Controller protocol: sample the reference over the horizon and :meth:`step`."""
-        check_control_inputs(observation, reference)
-        times = np.asarray(observation.time + self._elapsed, dtype=np.float64)
-        x_ref = reference.body_reference(times, observation.state)
-        torque = self.step(observation.q, observation.dq, x_ref, yaw=observation.psi)
-        if self.config.friction_feedforward:  # beyond the paper: twip.friction_compensation
+        """Controller protocol: :meth:`MPCTemplate.control`, then the friction feedforward.
+
+        With ``config.friction_feedforward`` the torques gain the feedforward that cancels
+        the known motor friction and rolling resistance (beyond the paper;
+        :mod:`twip.friction_compensation`), clipped to ±τ_max again.
+        """
+        torque = super().control(observation, reference)
+        if self.config.friction_feedforward:
             torque = self._feedforward.apply(torque, observation.dq)
         return torque
 
 
-def _roll_out(model: StackedModel, phi_c: float, initial: FloatArray, inputs: FloatArray
-              ) -> FloatArray:
-    """Predicted stacked states (N, 20) from the measurement under ``inputs`` (9), (16)."""
+def _roll_out(model: StackedModel, phi_c: float, initial: FloatArray, G_d: FloatArray,
+              inputs: FloatArray) -> FloatArray:
+    """Predicted stacked states (N, 20) from the measurement under ``inputs`` (9), (16).
+
+    ``G_d`` is the discrete constant term (gravity and the assumed disturbance).
+    """
     B = model.input_matrix(phi_c)
     states = np.empty((len(inputs) + 1, len(initial)))
     states[0] = initial
     for k, u in enumerate(inputs):
-        states[k + 1] = model.A_d @ states[k] + B @ u + model.G_d
+        states[k + 1] = model.A_d @ states[k] + B @ u + G_d
     return states
