@@ -517,9 +517,8 @@ _STATION_KEEPING = Scenario(
         ),
         PushSpec(times=(14.0,), force=25.0, duration=4.0, direction="forward"),
     ),
-    controller_settings={
-        "dmd-mpc": {"position_reference": "absolute", "friction_feedforward": True},
-    },
+    reference=ReferenceSpec(position_reference="absolute"),
+    controller_settings={"dmd-mpc": {"friction_feedforward": True}},
 )
 
 _VELOCITY_TRACKING = Scenario(
@@ -595,10 +594,9 @@ _INCLINE = Scenario(
             (0.0, 1.0, 2.0, 6.0, 7.0, 11.0, 12.0, 16.0, 17.0),
             (0.0, 0.0, 0.5, 0.5, 0.0, 0.0, -0.5, -0.5, 0.0),
         ),
+        position_reference="absolute",
     ),
-    controller_settings={
-        "dmd-mpc": {"position_reference": "absolute", "friction_feedforward": True},
-    },
+    controller_settings={"dmd-mpc": {"friction_feedforward": True}},
     plant_settings={"builtin": {"incline": INCLINE_SLOPE}, "mujoco": {"incline": INCLINE_SLOPE}},
 )
 
