@@ -303,7 +303,8 @@ def step_split(recording: RecordedLoop, repeats: int = 3) -> dict[str, float]:
     ``python_us``, ``step_us``) and the step's p99 (``step_p99_us``).
     """
     ctrl = DMDMPC()
-    qp, W, sense = ctrl.qp, ctrl._workspace, ctrl._sense
+    qp, sense = ctrl.qp, ctrl._sense
+    W: Any = ctrl._workspace
     views = W.views
     clock = time.perf_counter
     prep, fused, solve, step = [], [], [], []

@@ -262,7 +262,7 @@ class CvxpyDMDMPC(DMDMPC):
             self.sparse.update(tick)
         return tick
 
-    def solve(self, tick: TickData) -> QPResult:
+    def solve(self, tick: Any) -> QPResult:
         """Build a new cvxpy problem, solve it, and keep cvxpy's own times."""
         started = time.perf_counter()
         if self.config.model == "matrices":
@@ -295,7 +295,8 @@ class CvxpyDMDMPC(DMDMPC):
     def _with_times(self, record: MPCStep) -> CvxpyStep:
         return CvxpyStep(**{f.name: getattr(record, f.name) for f in dataclasses.fields(MPCStep)})
 
-    def accept(self, result: QPResult, tick: TickData) -> tuple[FloatArray, FloatArray, CvxpyStep]:
+    def accept(self, result: QPResult, tick: Any
+               ) -> tuple[FloatArray, FloatArray | None, CvxpyStep]:
         """As :meth:`DMDMPC.accept`, with a :class:`CvxpyStep` record."""
         torque, plan, record = super().accept(result, tick)
         return torque, plan, self._with_times(record)

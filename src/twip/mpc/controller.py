@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -169,7 +170,8 @@ class DMDMPC(MPCTemplate):
             "acceleration": np.zeros((COORDINATE_COUNT, STACKED_INPUT_SIZE)),
             "kinematics": np.zeros((self.model.relation_count, COORDINATE_COUNT)),
         }
-        self.qp: CondensedQP | SparseQP
+        # CondensedQP or SparseQP, by self._condensed (Any: the two have different members)
+        self.qp: Any
         if formulation == "condensed":
             self.qp = CondensedQP(self.model, self.params, cfg)
         else:
@@ -180,7 +182,7 @@ class DMDMPC(MPCTemplate):
         self._condensed = isinstance(self.qp, CondensedQP)
         self.solution_size = self.qp.size
         self._sense = np.zeros(len(self.qp.lower) if self._condensed else 0, dtype=np.int32)
-        self._workspace = build_workspace(self) if self._condensed else None
+        self._workspace: Any = build_workspace(self) if self._condensed else None
         #: The assumed constant external wrench (force [N], torque [N·m]) on the body.
         self.disturbance = (0.0, 0.0)
         self._G_d = self.model.G_d
@@ -300,12 +302,12 @@ class DMDMPC(MPCTemplate):
         """
         qp = self.qp
         x = result.x
-        if self._condensed:
+        if not isinstance(tick, TickData):  # the condensed form: the tick is φ_c
             b = self._buffers
             record = MPCStep.solved(
                 result.status, result.iterations, b["reference"][:, Body.PHI].copy(),
                 (x, qp.N.copy(), qp.u_bar.copy()),
-                (self.model, tick, b["state"].copy(), self._G_d))
+                (self.model, float(tick), b["state"].copy(), self._G_d))
             return x[:2].copy(), None, record
         record = MPCStep(status=result.status, success=True, iterations=result.iterations,
                          pitch_reference=tick.reference[:, Body.PHI].copy())

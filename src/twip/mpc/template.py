@@ -72,6 +72,12 @@ class MPCTemplate:
     #: Fallback policy (built by :meth:`reset`).
     fallback_policy: FallbackPolicy
     last: Any
+    #: Set by the subclass: the robot parameters, its settings record (horizon,
+    #: sampling_period, control_period, strict, fallback, solver) and the (N,) times
+    #: (k − 1)Δt in [s].
+    params: Any
+    config: Any
+    _elapsed: FloatArray
 
     # --- supplied by a formulation ---------------------------------------------------------
     def update(self, q: FloatArray, dq: FloatArray, x_ref: FloatArray, yaw: float | None
