@@ -47,7 +47,7 @@ def test_balances_from_a_tilted_release():
     point afterwards, at about 0.02 m/s.
     """
     scenario = get_scenario("station-keeping").with_overrides(duration=1.8, plant="mujoco")
-    scenario = scenario.replace(controller_settings={})
+    scenario = scenario.replace(controller_settings={}, reference=ReferenceSpec())
     run = run_scenario(scenario)
     log = run.log
     assert run.scenario.plant == "mujoco"

@@ -437,7 +437,7 @@ def test_com_offset_through_the_adapter_stops_the_creep() -> None:
     """
     from twip.closed_loop import run_closed_loop
     from twip.controllers import DEFAULT_CONTROLLER
-    from twip.scenarios import get_scenario
+    from twip.scenarios import ReferenceSpec, get_scenario
 
     model = EXAMPLES / "wheeled-biped.urdf"
     imported = import_robot(model)
@@ -447,6 +447,7 @@ def test_com_offset_through_the_adapter_stops_the_creep() -> None:
         pushes=(),
         initial_pitch=0.0,
         controller_settings={DEFAULT_CONTROLLER: {"sampling_period": 0.08}},
+        reference=ReferenceSpec(),  # relative: no position memory to hide the creep
     )
     speeds = []
     for offset in (None, 0.0):
