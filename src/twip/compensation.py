@@ -1,0 +1,235 @@
+r"""Controller wrappers against what the nominal loop does not see: latency and model error.
+
+:class:`LatencyCompensator` predicts the measured state forward to the time the new
+torque will act, with the controller's full-order model (:mod:`twip.model`, the
+nominal parameters) and the torques it sent itself, then asks the wrapped controller.
+With a measurement latency :math:`d_m` (the measured state is that of :math:`t-d_m`)
+and an actuation delay :math:`d_a` (a command sent at :math:`t_j` acts on
+:math:`[t_j + d_a, t_{j+1} + d_a)`), the prediction integrates the model from
+:math:`t - d_m` to :math:`t + d_a`, piecewise with the command that acts at each
+instant.
+
+:class:`DisturbanceObserver` (offset-free MPC) estimates a constant horizontal force
+:math:`F` at the body's CoM and a pitch torque :math:`M` on the body from the one-tick
+prediction error of the same model: with the measured generalized velocities
+:math:`\dot q_k` and the model's prediction :math:`\hat{\dot q}_k` from
+:math:`x_{k-1}`, the applied torque and the current estimate, the residual generalized
+force is :math:`M(q)(\dot q_k - \hat{\dot q}_k)/T`; its least-squares fit by the two
+disturbance directions is low-passed (time constant τ_d) into the estimate, which is
+handed to the controller by ``set_disturbance(force, torque)`` when it has one (the
+DMD-MPC then assumes it over its horizon).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from itertools import pairwise
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from twip.control import Controller, StepInfo
+from twip.exceptions import ParameterError
+from twip.model import DQ_SLICE, Q_SLICE, State, TWIPModel, integrate_dopri
+from twip.params import RobotParams
+from twip.references import ReferenceGenerator
+from twip.simulation import Observation
+
+FloatArray = NDArray[np.float64]
+
+_NO_PUSH: FloatArray = np.empty((0, 6))
+
+
+def predict_state(model: TWIPModel, state: FloatArray, t0: float, t1: float,
+                  commands: list[tuple[float, FloatArray]], pushes: FloatArray = _NO_PUSH,
+                  rtol: float = 1e-6, atol: float = 1e-8) -> FloatArray:
+    """Integrate the full model from ``t0`` to ``t1`` in [s] under a command schedule.
+
+    Args:
+        model: The model (its parameters are the controller's).
+        state: Full state (9,) at ``t0``.
+        t0: Start time in [s].
+        t1: End time in [s].
+        commands: ``(activation time [s], torques (2,) [N·m])`` sorted by time; the
+            torque acting at s is the last one activated at or before s (zero before the
+            first).
+        pushes: Push rows (k, 6) ``[force, point]`` acting throughout.
+        rtol: Relative tolerance of the integrator.
+        atol: Absolute tolerance of the integrator.
+    """
+    if t1 <= t0:
+        return np.array(state, dtype=np.float64)
+    edges = [t0, *(t for t, _ in commands if t0 < t < t1), t1]
+    x = np.array(state, dtype=np.float64)
+    limit = model.params.max_torque
+    for a, b in pairwise(edges):
+        tau = np.zeros(2)
+        for t, u in commands:
+            if t <= a + 1e-12:
+                tau = u
+        tau = np.clip(tau, -limit, limit)
+        if b - a <= 1e-12:
+            continue
+        x, _, ok = integrate_dopri(model.constants, x, a, b, tau, pushes, rtol, atol,
+                                   min(1e-3, b - a))
+        if not ok:
+            break
+    return x
+
+
+class LatencyCompensator:
+    """Wrap a controller so that it acts on the state predicted to when its torque acts.
+
+    Args:
+        controller: The wrapped controller.
+        params: The controller's (nominal) parameters of the prediction model.
+        measurement_latency: Age of the measured state d_m in [s].
+        actuation_delay: Delay d_a between a command and its torque in [s].
+    """
+
+    def __init__(self, controller: Controller, params: RobotParams, *,
+                 measurement_latency: float = 0.0, actuation_delay: float = 0.0) -> None:
+        for name, value in (("measurement_latency", measurement_latency),
+                            ("actuation_delay", actuation_delay)):
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ParameterError(name, value, "a delay >= 0 s")
+        self.controller = controller
+        self.model = TWIPModel(params)
+        self.measurement_latency = float(measurement_latency)
+        self.actuation_delay = float(actuation_delay)
+        self.name = getattr(controller, "name", type(controller).__name__)
+        self.control_period = controller.control_period
+        self.reset()
+
+    def reset(self) -> None:
+        """Reset the wrapped controller and forget the sent commands."""
+        self.controller.reset()
+        self._commands: deque[tuple[float, FloatArray]] = deque()
+        self.predicted: FloatArray | None = None
+
+    @property
+    def info(self) -> StepInfo:
+        """The wrapped controller's report."""
+        return self.controller.info
+
+    def __getattr__(self, name: str) -> Any:
+        # forward the rest (last_pitch_reference, set_disturbance, config, ...)
+        return getattr(self.__dict__["controller"], name)
+
+    def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
+        """Predict the measured state to ``t + d_a`` and return the wrapped controller's torques."""
+        t = observation.time
+        start, end = t - self.measurement_latency, t + self.actuation_delay
+        horizon = self.measurement_latency + self.actuation_delay + 2.0 * self.control_period
+        while len(self._commands) > 1 and self._commands[1][0] <= start - horizon:
+            self._commands.popleft()
+        predicted = predict_state(self.model, observation.state, start, end, list(self._commands))
+        if not np.all(np.isfinite(predicted)):
+            predicted = np.array(observation.state, dtype=np.float64)
+        self.predicted = predicted
+        ahead = Observation(time=end, state=predicted, ground=observation.ground,
+                            slip=observation.slip, applied_torque=observation.applied_torque)
+        tau = np.asarray(self.controller.control(ahead, reference), dtype=np.float64)
+        self._commands.append((end, tau.copy()))
+        return tau
+
+
+class DisturbanceObserver:
+    """Offset-free wrapper: estimate a constant force and pitch torque, tell the controller.
+
+    Args:
+        controller: The wrapped controller; its ``set_disturbance(force, torque)`` is
+            called each tick when it has one (else the estimate is only recorded).
+        params: The controller's (nominal) parameters.
+        time_constant: τ_d of the estimate's low-pass in [s].
+        max_force: Bound on |F| in [N]; max_torque: bound on |M| in [N·m].
+    """
+
+    def __init__(self, controller: Controller, params: RobotParams, *,
+                 time_constant: float = 0.5, max_force: float = 60.0,
+                 max_torque: float = 20.0) -> None:
+        if not (math.isfinite(time_constant) and time_constant > 0.0):
+            raise ParameterError("time_constant", time_constant, "a time constant > 0 s")
+        self.controller = controller
+        self.params = params
+        self.model = TWIPModel(params)
+        self.time_constant = float(time_constant)
+        self.max_force = float(max_force)
+        self.max_torque = float(max_torque)
+        self.name = getattr(controller, "name", type(controller).__name__)
+        self.control_period = controller.control_period
+        self.supported = callable(getattr(controller, "set_disturbance", None))
+        self.reset()
+
+    def reset(self) -> None:
+        """Reset the wrapped controller and the estimate."""
+        self.controller.reset()
+        self.force = 0.0
+        self.torque = 0.0
+        self._last: tuple[float, FloatArray, FloatArray] | None = None
+        self._apply()
+
+    @property
+    def info(self) -> StepInfo:
+        """The wrapped controller's report."""
+        return self.controller.info
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.__dict__["controller"], name)
+
+    def _rows(self, phi: float) -> FloatArray:
+        # the force at the CoM (heading frame, forward); the torque as a couple of
+        # forces ±M/(2L) at the top and the axle (a pure pitch torque on the body)
+        L = self.params.axle_to_com
+        rows = [[self.force, 0.0, 0.0, 0.0, 0.0, L]]
+        if self.torque:
+            f = self.torque / L
+            rows += [[f, 0.0, 0.0, 0.0, 0.0, 2.0 * L], [-f, 0.0, 0.0, 0.0, 0.0, L]]
+        del phi
+        return np.array(rows)
+
+    def _apply(self) -> None:
+        if self.supported:
+            self.controller.set_disturbance(self.force, self.torque)  # type: ignore[attr-defined]
+
+    def _directions(self, phi: float) -> FloatArray:
+        L = self.params.axle_to_com
+        force = self.model.generalized_push_force(phi, [1.0, 0.0, 0.0], [0.0, 0.0, L])
+        torque = (self.model.generalized_push_force(phi, [1.0 / L, 0.0, 0.0], [0.0, 0.0, 2 * L])
+                  - self.model.generalized_push_force(phi, [1.0 / L, 0.0, 0.0], [0.0, 0.0, L]))
+        return np.column_stack([force, torque])
+
+    def _update(self, observation: Observation) -> None:
+        if self._last is None:
+            return
+        t0, x0, tau = self._last
+        dt = observation.time - t0
+        if not dt > 0.0:
+            return
+        rows = self._rows(float(x0[State.PHI]))
+        predicted, _, ok = integrate_dopri(self.model.constants, x0, t0, observation.time,
+                                           tau, rows, 1e-6, 1e-8, min(1e-3, dt))
+        state = np.asarray(observation.state, dtype=np.float64)
+        if not ok or not np.all(np.isfinite(predicted)) or not np.all(np.isfinite(state)):
+            return
+        q = state[Q_SLICE]
+        residual = self.model.mass_matrix(float(q[0])) @ (state[DQ_SLICE] - predicted[DQ_SLICE])
+        residual /= dt
+        D = self._directions(float(q[0]))
+        delta, *_ = np.linalg.lstsq(D, residual, rcond=None)
+        gain = min(dt / self.time_constant, 1.0)
+        self.force = float(np.clip(self.force + gain * delta[0], -self.max_force, self.max_force))
+        self.torque = float(np.clip(self.torque + gain * delta[1],
+                                    -self.max_torque, self.max_torque))
+
+    def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
+        """Update the estimate from the last tick's prediction error, then control."""
+        self._update(observation)
+        self._apply()
+        tau = np.asarray(self.controller.control(observation, reference), dtype=np.float64)
+        limit = self.params.max_torque
+        self._last = (observation.time, np.array(observation.state, dtype=np.float64),
+                      np.clip(tau, -limit, limit))
+        return tau

@@ -1,0 +1,309 @@
+r"""State estimation from the sensors of :mod:`twip.sensors` only.
+
+:class:`SensorEstimator` implements the closed loop's ``Sensing`` protocol: the true
+observation goes into the sensor models (:class:`twip.sensors.SensorSuite`), and the
+estimator sees nothing but their readings (gyroscope, accelerometer, encoder counts and
+the torque command), and returns the controller's view as an
+:class:`~twip.simulation.Observation`.
+
+- **Pitch and pitch rate** from the IMU, by one of :data:`ESTIMATORS`:
+
+  ``"complementary"``: the gyroscope integrated, pulled towards the accelerometer's
+  pitch with time constant τ, and a gyroscope-bias estimate driven by the same error
+  (a PI complementary filter, Mahony et al. 2008 reduced to one axis):
+
+  .. math::
+      \hat\phi \leftarrow \hat\phi + (\omega_y - \hat b)\Delta t
+          + \tfrac{\Delta t}{\tau}(\phi_a - \hat\phi), \qquad
+      \hat b \leftarrow \hat b - k_i \Delta t (\phi_a - \hat\phi);
+
+  ``"kalman"``: a two-state Kalman filter on :math:`[\phi, b]` with the gyroscope as
+  the input and the accelerometer's pitch as the measurement.
+
+  The accelerometer's pitch is :math:`\phi_a = \operatorname{atan2}(-f_1, f_3)` after
+  subtracting the estimated acceleration of the IMU point
+  (:func:`twip.sensors.point_acceleration` at the estimated state, its derivatives by
+  backward differences: the filter low-passes them, so their noise does not matter);
+  without it a 1 m/s² acceleration would read as a 0.1 rad lean. While the norm of the
+  compensated specific force is away from g by Δ (a push, a hard brake) the correction
+  is weighted down by :math:`1/(1 + (\Delta/\text{gate})^2)`.
+- **Wheel angles and speeds** from the encoders: the angle relative to the body by a
+  steady-state Kalman filter (constant velocity, white acceleration; an α-β filter),
+  plus the estimated pitch: :math:`\theta_j = \alpha_j + \hat\phi`.
+- **Yaw** from the gyroscope's yaw rate :math:`-\omega_1\sin\phi + \omega_3\cos\phi`
+  integrated, pulled towards the odometry heading :math:`\tfrac{R}{W}(\alpha_r -
+  \alpha_l)` with time constant τ_ψ (gyro at high, odometry at low frequency); x, y by
+  dead reckoning. The pose at reset defines the odometry frame.
+
+A reading that is not finite, beyond a sensor's full scale, or an encoder step faster
+than three times the motor speed limit is *rejected*: the estimate is predicted over the
+tick from the last rates (angles integrated, rates held) and :attr:`rejected` counts it.
+The estimator never returns a non-finite value.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import solve_discrete_are
+
+from twip.exceptions import ParameterError
+from twip.model import STATE_SIZE, State
+from twip.params import RobotParams
+from twip.sensors import SensorReadings, SensorSettings, SensorSuite, point_acceleration
+from twip.simulation import Observation
+
+FloatArray = NDArray[np.float64]
+
+#: Estimators by name: ``"perfect"`` passes the true state (no sensors).
+ESTIMATORS: tuple[str, ...] = ("perfect", "complementary", "kalman")
+
+
+def encoder_filter_gains(period: float, acceleration_density: float,
+                         resolution: float) -> tuple[float, float]:
+    r"""Return the steady-state Kalman gains ``(k_angle, k_rate·Δt)`` of an encoder filter.
+
+    Model: angle and rate with a white acceleration of density q in [rad/s²/√Hz]
+    (process covariance :math:`q^2[[\Delta t^3/3, \Delta t^2/2],[\Delta t^2/2, \Delta
+    t]]`), measured angle with the quantization variance :math:`\Delta^2/12`.
+
+    Args:
+        period: Filter step Δt in [s].
+        acceleration_density: q in [rad/s²/√Hz].
+        resolution: Encoder count Δ in [rad].
+    """
+    F = np.array([[1.0, period], [0.0, 1.0]])
+    H = np.array([[1.0, 0.0]])
+    Q = acceleration_density**2 * np.array([[period**3 / 3, period**2 / 2],
+                                            [period**2 / 2, period]])
+    R = np.array([[resolution**2 / 12.0]])
+    P = solve_discrete_are(F.T, H.T, Q, R)
+    K = P @ H.T / (H @ P @ H.T + R)
+    return float(K[0, 0]), float(K[1, 0] * period)
+
+
+class SensorEstimator:
+    """Sensors plus estimator: the ``Sensing`` of a robot without the true state.
+
+    Args:
+        settings: Sensor settings (noise, rates, encoder counts, latency, seed).
+        plant_params: The plant's parameters (the sensors measure the real robot).
+        model_params: The parameters the estimator assumes (nominal; wheel radius and
+            distance for odometry, gravity, limits); ``plant_params`` if None.
+        method: ``"complementary"`` or ``"kalman"`` (see :data:`ESTIMATORS`).
+        time_constant: τ of the complementary filter in [s].
+        bias_gain: k_i of the complementary filter's bias estimate in [1/s²].
+        accel_pitch_sigma: Standard deviation of the accelerometer pitch assumed by the
+            Kalman filter in [rad] (its noise plus unmodelled accelerations).
+        pitch_process_density: Process noise of the Kalman filter's pitch beyond the
+            gyroscope's, in [rad/√s] (the gyro-integration model's error; with
+            ``accel_pitch_sigma`` it sets the filter's time constant, about 0.5 s).
+        yaw_time_constant: τ_ψ of the yaw filter in [s].
+        encoder_acceleration_density: q of the encoder filters in [rad/s²/√Hz].
+        initial_pitch: Pitch estimate at reset in [rad]; None: the accelerometer's.
+        compensate_acceleration: Whether to subtract the estimated acceleration of the
+            IMU point from the accelerometer before taking its pitch.
+        accel_gate: Scale in [m/s²] of the accelerometer's de-weighting: its
+            correction is weighted by 1/(1 + (Δ/gate)²), Δ the distance of the norm of
+            its (compensated) specific force from g (the body's own acceleration).
+    """
+
+    def __init__(
+        self,
+        settings: SensorSettings | None = None,
+        plant_params: RobotParams | None = None,
+        model_params: RobotParams | None = None,
+        *,
+        method: str = "complementary",
+        time_constant: float = 0.5,
+        bias_gain: float = 0.05,
+        accel_pitch_sigma: float = 0.05,
+        yaw_time_constant: float = 2.0,
+        encoder_acceleration_density: float = 300.0,
+        initial_pitch: float | None = None,
+        compensate_acceleration: bool = True,
+        accel_gate: float = 1.0,
+        pitch_process_density: float = 0.01,
+    ) -> None:
+        if method not in ESTIMATORS[1:]:
+            raise ParameterError("estimator", method, f"one of {', '.join(ESTIMATORS[1:])}")
+        for name, value in (("time_constant", time_constant), ("bias_gain", bias_gain),
+                            ("accel_pitch_sigma", accel_pitch_sigma),
+                            ("yaw_time_constant", yaw_time_constant),
+                            ("encoder_acceleration_density", encoder_acceleration_density)):
+            if not (math.isfinite(value) and value > 0.0):
+                raise ParameterError(f"estimator.{name}", value, "a number > 0")
+        self.settings = settings if settings is not None else SensorSettings()
+        self.plant_params = plant_params if plant_params is not None else RobotParams()
+        self.params = model_params if model_params is not None else self.plant_params
+        self.sensors = SensorSuite(self.settings, self.plant_params)
+        self.method = method
+        self.time_constant = time_constant
+        self.bias_gain = bias_gain
+        self.accel_pitch_sigma = accel_pitch_sigma
+        self.yaw_time_constant = yaw_time_constant
+        self.encoder_acceleration_density = encoder_acceleration_density
+        self.initial_pitch = initial_pitch
+        self.compensate_acceleration = compensate_acceleration
+        self.accel_gate = float(accel_gate)
+        self.pitch_process_density = float(pitch_process_density)
+        self._accel_weight = 1.0
+        self._gains: dict[float, tuple[float, float]] = {}
+        self.rejected = 0
+        self.last_rejected = False
+        self.estimate = np.zeros(STATE_SIZE)
+
+    # --- Sensing protocol ----------------------------------------------------------------
+    def reset(self, observation: Observation) -> None:
+        """Start over at the plant's reset: sensors reset, estimate from the first readings."""
+        self.sensors.reset(observation)
+        readings = self.sensors.read(observation)
+        self.rejected = 0
+        self.last_rejected = False
+        pose = np.asarray(observation.state, dtype=np.float64)
+        accel = readings.accel
+        pitch = (math.atan2(-accel[0], accel[2]) if np.all(np.isfinite(accel)) else 0.0)
+        if self.initial_pitch is not None:
+            pitch = float(self.initial_pitch)
+        self.phi, self.bias = pitch, 0.0
+        bias_sigma = max(self.settings.gyro_initial_bias, 1e-3)
+        self.P = np.diag([self.accel_pitch_sigma**2, bias_sigma**2])
+        self.dphi = 0.0
+        angle = np.where(np.isfinite(readings.encoder_angle), readings.encoder_angle, 0.0)
+        self.alpha = angle.copy()
+        self.dalpha = np.zeros(2)
+        R, W = self.params.wheel_radius, self.params.wheel_distance
+        self.psi = float(pose[State.PSI])
+        self._psi_offset = self.psi - R / W * (angle[0] - angle[1])
+        self.xy = np.array([pose[State.X], pose[State.Y]], dtype=np.float64)
+        self._sample_time = readings.sample_time
+        self._v = 0.0
+        self._dpsi = 0.0
+        self._dv = 0.0
+        self._ddpsi = 0.0
+        self._ddphi = 0.0
+        self.estimate = self._state()
+
+    def measure(self, observation: Observation) -> Observation:
+        """Return the estimated observation at ``observation.time`` from the sensors."""
+        readings = self.sensors.read(observation)
+        dt = readings.sample_time - self._sample_time
+        if dt > 0.0:
+            if self._plausible(readings, dt):
+                self.last_rejected = False
+                self._update(readings, dt)
+            else:
+                self.rejected += 1
+                self.last_rejected = True
+                self._predict(dt)
+            self._sample_time = readings.sample_time
+        self.estimate = self._state()
+        return Observation(time=observation.time, state=self.estimate.copy(),
+                           applied_torque=readings.applied_torque)
+
+    # --- internals -----------------------------------------------------------------------
+    def _plausible(self, r: SensorReadings, dt: float) -> bool:
+        s = self.settings
+        values = (r.gyro, r.accel, r.encoder_angle, r.encoder_rate)
+        if not all(np.all(np.isfinite(v)) for v in values):
+            return False
+        if np.any(np.abs(r.gyro) > s.gyro_range) or np.any(np.abs(r.accel) > s.accel_range):
+            return False
+        limit = 3.0 * self.params.max_motor_speed * dt + 2.0 * s.encoder_resolution
+        return not np.any(np.abs(r.encoder_angle - self.alpha) > limit + np.abs(self.dalpha) * dt)
+
+    def _predict(self, dt: float) -> None:
+        self.phi += self.dphi * dt
+        self.alpha = self.alpha + self.dalpha * dt
+        self.psi += self._dpsi * dt
+        self.xy = self.xy + self._v * dt * np.array([math.cos(self.psi), math.sin(self.psi)])
+
+    def _gain(self, dt: float) -> tuple[float, float]:
+        key = round(dt, 12)
+        if key not in self._gains:
+            self._gains[key] = encoder_filter_gains(dt, self.encoder_acceleration_density,
+                                                    self.settings.encoder_resolution)
+        return self._gains[key]
+
+    def _accel_pitch(self, accel: FloatArray) -> float:
+        f = accel
+        if self.compensate_acceleration:
+            a = point_acceleration(self.settings.imu_height, self.phi, self.dphi, self._ddphi,
+                                   self._v, self._dv, self._dpsi, self._ddpsi)
+            s, c = math.sin(self.phi), math.cos(self.phi)
+            f = accel - np.array([c * a[0] - s * a[2], a[1], s * a[0] + c * a[2]])
+        excess = (float(np.linalg.norm(f)) - self.params.gravity) / self.accel_gate
+        self._accel_weight = 1.0 / (1.0 + excess * excess)
+        return math.atan2(-f[0], f[2])
+
+    def _update(self, r: SensorReadings, dt: float) -> None:
+        p = self.params
+        R, W = p.wheel_radius, p.wheel_distance
+        omega = float(r.gyro[1])
+        phi_a = self._accel_pitch(r.accel)
+        weight = self._accel_weight
+        if self.method == "complementary":
+            error = phi_a - self.phi
+            self.phi += (omega - self.bias) * dt + weight * dt / self.time_constant * error
+            self.bias -= weight * self.bias_gain * dt * error
+        else:
+            s = self.settings
+            F = np.array([[1.0, -dt], [0.0, 1.0]])
+            Q = np.diag([(s.gyro_sigma * dt) ** 2 + self.pitch_process_density**2 * dt,
+                         max(s.gyro_bias_random_walk, 1e-6) ** 2 * dt])
+            x = np.array([self.phi + (omega - self.bias) * dt, self.bias])
+            P = F @ self.P @ F.T + Q
+            innovation = phi_a - x[0]
+            gain = P[:, 0] / (P[0, 0] + self.accel_pitch_sigma**2 / max(weight, 1e-6))
+            x = x + gain * innovation
+            self.P = P - np.outer(gain, P[0, :])
+            self.phi, self.bias = float(x[0]), float(x[1])
+        dphi = omega - self.bias
+        self._ddphi = (dphi - self.dphi) / dt
+        self.dphi = dphi
+        # encoders: alpha-beta filter on the angle relative to the body
+        k_angle, k_rate = self._gain(dt)
+        predicted = self.alpha + self.dalpha * dt
+        innovation = r.encoder_angle - predicted
+        self.alpha = predicted + k_angle * innovation
+        self.dalpha = self.dalpha + k_rate / dt * innovation
+        dtheta = self.dalpha + self.dphi
+        v = 0.5 * R * float(dtheta[0] + dtheta[1])
+        dpsi_odometry = R / W * float(self.dalpha[0] - self.dalpha[1])
+        self._dv = (v - self._v) / dt
+        self._ddpsi = (dpsi_odometry - self._dpsi) / dt
+        self._v, self._dpsi = v, dpsi_odometry
+        # yaw: gyro at high, odometry at low frequency
+        psi_odometry = self._psi_offset + R / W * float(r.encoder_angle[0] - r.encoder_angle[1])
+        dpsi_gyro = -float(r.gyro[0]) * math.sin(self.phi) + float(r.gyro[2]) * math.cos(self.phi)
+        self.psi += dpsi_gyro * dt + dt / self.yaw_time_constant * (psi_odometry - self.psi)
+        self.xy = self.xy + v * dt * np.array([math.cos(self.psi), math.sin(self.psi)])
+
+    def _state(self) -> FloatArray:
+        state = np.zeros(STATE_SIZE)
+        state[State.X], state[State.Y] = self.xy
+        state[State.PSI] = self.psi
+        state[State.PHI] = self.phi
+        state[State.THETA_R], state[State.THETA_L] = self.alpha + self.phi
+        state[State.DPHI] = self.dphi
+        state[State.DTHETA_R], state[State.DTHETA_L] = self.dalpha + self.dphi
+        if not np.all(np.isfinite(state)):  # never hand a non-finite state on
+            state = np.where(np.isfinite(state), state, self.estimate)
+        return state
+
+
+def build_sensing(settings: SensorSettings, plant_params: RobotParams,
+                  model_params: RobotParams) -> SensorEstimator | None:
+    """Return the ``Sensing`` that ``settings.estimator`` names (None for ``"perfect"``).
+
+    Raises:
+        ParameterError: If the estimator is unknown.
+    """
+    if settings.estimator == "perfect":
+        return None
+    if settings.estimator not in ESTIMATORS:
+        raise ParameterError("sensing.estimator", settings.estimator,
+                             f"one of {', '.join(ESTIMATORS)}")
+    return SensorEstimator(settings, plant_params, model_params, method=settings.estimator)
