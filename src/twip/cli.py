@@ -179,15 +179,83 @@ def build_parsers() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argumen
                        help=f"one of {', '.join(BENCHMARKS)}")
     bench.add_argument("--out", metavar="DIR", type=Path, default=Path("runs/bench"),
                        help="output directory (default runs/bench)")
+    _add_robustness_arguments(bench)
     return parser, {"list": listing, "run": run, "compare-plants": compare, "bench": bench}
 
 
+# --- twip bench robustness (issue 11) ---------------------------------------------------------
+def _add_robustness_arguments(bench: argparse.ArgumentParser) -> None:
+    """Add the options of ``twip bench robustness`` to the bench parser."""
+    group = bench.add_argument_group("robustness study (twip bench robustness)")
+    group.add_argument("--trials", metavar="N", type=int, default=200,
+                       help="trials per row (default 200)")
+    group.add_argument("--first-trial", metavar="N", type=int, default=0,
+                       help="first trial index (default 0)")
+    group.add_argument("--controllers", metavar="LIST",
+                       help="comma-separated controllers (default: all of the study)")
+    group.add_argument("--conditions", metavar="LIST",
+                       help="comma-separated conditions (default: all)")
+    group.add_argument("--plants", metavar="LIST", default="builtin",
+                       help="comma-separated plants (default builtin; mujoco too)")
+    group.add_argument("--scheduler", metavar="ADDRESS",
+                       help="Dask scheduler address (default: a LocalCluster on 127.0.0.1)")
+    group.add_argument("--workers", metavar="N", type=int, default=2,
+                       help="workers of the LocalCluster (default 2)")
+    group.add_argument("--local", action="store_true",
+                       help="run in this process, without Dask")
+
+
+def command_bench_robustness(args: argparse.Namespace) -> int:
+    """Run the robustness study: results appended to OUT/robustness.jsonl, table printed."""
+    from twip import robustness
+    from twip.exceptions import ParameterError
+
+    def split(text: str | None, default: Sequence[str]) -> list[str]:
+        return [x.strip() for x in text.split(",") if x.strip()] if text else list(default)
+
+    if args.trials < 0 or args.first_trial < 0 or args.workers < 1:
+        raise ParameterError("--trials/--first-trial/--workers",
+                             (args.trials, args.first_trial, args.workers),
+                             "trials >= 0, first trial >= 0, workers >= 1")
+    path = Path(args.out) / "robustness.jsonl"
+    client = None if args.local else robustness.start_client(args.scheduler, args.workers)
+    start = time.perf_counter()
+    try:
+        new = robustness.run_study(
+            path, controllers=split(args.controllers, robustness.STUDY_CONTROLLERS),
+            conditions=split(args.conditions, tuple(robustness.CONDITIONS)),
+            trials=args.trials, first_trial=args.first_trial,
+            plants=split(args.plants, ("builtin",)), client=client,
+            progress=lambda r: print(f"{r['controller']:>16} {r['condition']:>28} "
+                                     f"{r['plant']:>8} #{r['trial']:<4} "
+                                     f"{'ok' if r['success'] else 'FAIL'}", flush=True),
+        )
+    finally:
+        if client is not None:
+            cluster = getattr(client, "cluster", None)
+            client.close()
+            if cluster is not None and args.scheduler is None:
+                cluster.close()
+    elapsed = time.perf_counter() - start
+    rows = robustness.summarize(robustness.read_results(path))
+    table = robustness.format_table(rows)
+    (Path(args.out) / "robustness.md").write_text(table + "\n")
+    print(table)
+    if new:
+        print(f"{len(new)} new trials in {elapsed:.0f} s: {60 * len(new) / elapsed:.1f} "
+              "trials per minute")
+    print(f"results in {path}")
+    return 0
+
+
 #: The benchmarks of ``twip bench``.
-BENCHMARKS: tuple[str, ...] = ("step-time", "push-envelope", "realtime")
+BENCHMARKS: tuple[str, ...] = ("step-time", "push-envelope", "realtime", "robustness")
 
 
 def command_bench(args: argparse.Namespace) -> int:
     """Run a benchmark and write its report."""
+    if args.benchmark == "robustness":
+        return command_bench_robustness(args)
     from twip import bench
 
     runners: dict[str, Callable[[Path], Any]] = {

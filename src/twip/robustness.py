@@ -146,8 +146,43 @@ CONDITIONS: dict[str, Condition] = {c.name: c for c in (
 #: Plant settings of the study: the compiled integrator for the built-in plant.
 PLANT_SETTINGS: dict[str, dict[str, Any]] = {"builtin": {"method": "RK45-compiled"}}
 
-#: Controllers of the study.
-STUDY_CONTROLLERS: tuple[str, ...] = ("dmd-mpc", "lqr", "wholebody-mpc")
+#: Controller variants of the study: name -> (registered controller, settings).
+VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
+    "dmd-mpc-absolute": ("dmd-mpc", {"position_reference": "absolute"}),
+    "wholebody-mpc-absolute": ("wholebody-mpc", {"position_reference": "absolute"}),
+}
+
+#: Controllers of the study (today's settings), then the variants.
+STUDY_CONTROLLERS: tuple[str, ...] = ("dmd-mpc", "lqr", "wholebody-mpc", "dmd-mpc-absolute")
+
+
+def build_study_controller(name: str, params: RobotParams,
+                           settings: Mapping[str, Mapping[str, Any]] | None = None
+                           ) -> Controller:
+    """Return the controller ``name``: a registered one or a :data:`VARIANTS` entry."""
+    base, extra = VARIANTS.get(name, (name, {}))
+    merged = {**extra, **dict((settings or {}).get(name, {}))}
+    return build_controller(base, params, merged)
+
+
+def scenario_sensing(scenario: Scenario, plant_params: RobotParams, controller: Controller
+                     ) -> tuple[Any, float, Controller]:
+    """Return ``(sensing, actuation_delay, controller)`` for a scenario's ``[sensing]`` table.
+
+    The sensing is None for the true state; the controller is wrapped by a
+    :class:`~twip.compensation.LatencyCompensator` when ``compensate_latency`` is set.
+    For ``run_scenario`` to pass on to the loop (``sensing=``, ``actuation_delay=``).
+    """
+    if not scenario.sensing:
+        return None, 0.0, controller
+    settings = scenario.build_sensor_settings()
+    nominal = scenario.build_params()
+    sensing = build_sensing(settings, plant_params, nominal)
+    if settings.compensate_latency:
+        controller = LatencyCompensator(controller, nominal,
+                                        measurement_latency=settings.latency,
+                                        actuation_delay=settings.actuation_delay)
+    return sensing, settings.actuation_delay, controller
 
 
 class GaussianNoise:
@@ -375,7 +410,7 @@ def run_trial(controller: str, condition: str | Condition, trial: int,
     scenario = task.replace(seed=int(seeds[1].generate_state(1)[0]))
     pushes = tuple(p for p in scenario.build_pushes(nominal) if p.start < task.duration)
     noise_seed = int(seeds[2].generate_state(1)[0])
-    ctrl = build_controller(controller, nominal, dict((settings or {}).get(controller, {})))
+    ctrl = build_study_controller(controller, nominal, settings)
     sensing: Any = None
     latency = 0.0
     if cond.sensing is not None:

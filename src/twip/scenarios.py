@@ -244,6 +244,9 @@ class Scenario:
         plant_settings: Settings per plant name (keyword arguments of its
             constructor; the one for :attr:`plant` is used, a missing one means the
             defaults).
+        sensing: Sensor, estimator and delay settings (the ``[scenario.sensing]``
+            table, fields of :class:`twip.sensors.SensorSettings`); empty: the
+            controller sees the true state without delay.
     """
 
     name: str
@@ -260,6 +263,7 @@ class Scenario:
     seed: int = 0
     plant: str = DEFAULT_PLANT
     plant_settings: Mapping[str, Mapping[str, Any]] = field(default_factory=dict, hash=False)
+    sensing: Mapping[str, Any] = field(default_factory=dict, hash=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -288,6 +292,9 @@ class Scenario:
             "plant_settings",
             {str(k): dict(v) for k, v in dict(self.plant_settings).items()},
         )
+        object.__setattr__(self, "sensing", dict(self.sensing))
+        if self.sensing:
+            self.build_sensor_settings()  # validate now
 
     # --- building the run ----------------------------------------------------------------
     def build_params(self) -> RobotParams:
@@ -327,6 +334,17 @@ class Scenario:
         """
         params = params if params is not None else self.build_params()
         return build_plant(self.plant, params, dict(self.plant_settings.get(self.plant, {})))
+
+    def build_sensor_settings(self) -> Any:
+        """Return the :class:`twip.sensors.SensorSettings` of :attr:`sensing`.
+
+        Raises:
+            ConfigError: On an unknown key.
+            ParameterError: On an invalid value.
+        """
+        from twip.sensors import SensorSettings
+
+        return SensorSettings.from_dict(dict(self.sensing))
 
     def initial_state(self) -> NDArray[np.float64]:
         """Return the full initial state (9,): at rest, pitched by :attr:`initial_pitch`."""
@@ -399,6 +417,8 @@ class Scenario:
             out["controller_settings"] = {k: dict(v) for k, v in self.controller_settings.items()}
         if self.plant_settings:
             out["plant_settings"] = {k: dict(v) for k, v in self.plant_settings.items()}
+        if self.sensing:
+            out["sensing"] = self.build_sensor_settings().to_dict()
         return out
 
     @classmethod
@@ -421,7 +441,7 @@ class Scenario:
             values["pushes"] = tuple(PushSpec.from_dict(p) for p in pushes)
         if "reference" in values:
             values["reference"] = ReferenceSpec.from_dict(values["reference"])
-        for key in ("robot", "controller_settings", "plant_settings"):
+        for key in ("robot", "controller_settings", "plant_settings", "sensing"):
             if key in values and not isinstance(values[key], Mapping):
                 raise ConfigError(f"[scenario.{key}]: expected a table, got {values[key]!r}")
         return record_from_dict(cls, values, where=f"[{SCENARIO_TABLE}]")
