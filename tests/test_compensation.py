@@ -1,5 +1,7 @@
 """Tests of the actuation delay, the latency compensation and the disturbance observer."""
 
+from itertools import pairwise
+
 import numpy as np
 import pytest
 
@@ -34,7 +36,7 @@ def test_actuation_delay_is_exact(delay):
         observation = delayed.step(u, PERIOD)
         t0, t1 = k * PERIOD, (k + 1) * PERIOD
         edges = [t0, *(t for t, _ in schedule if t0 + 1e-12 < t < t1 - 1e-12), t1]
-        for a, b in zip(edges[:-1], edges[1:], strict=True):
+        for a, b in pairwise(edges):
             active = [v for t, v in schedule if t <= a + 1e-12]
             by_hand.step(active[-1] if active else np.zeros(2), b - a)
         assert np.allclose(observation.state, by_hand.observe().state, rtol=0, atol=1e-12)

@@ -73,8 +73,8 @@ def test_trials_are_seeded_and_paired():
 
 
 def _strip(records):
-    return sorted((json.dumps({k: v for k, v in r.items() if k != "wall_time"}, sort_keys=True)
-                   for r in records))
+    return sorted(json.dumps({k: v for k, v in r.items() if k != "wall_time"}, sort_keys=True)
+                   for r in records)
 
 
 def test_distributed_run_equals_local_run_and_resumes(tmp_path):
