@@ -146,10 +146,12 @@ CONDITIONS: dict[str, Condition] = {c.name: c for c in (
 #: Plant settings of the study: the compiled integrator for the built-in plant.
 PLANT_SETTINGS: dict[str, dict[str, Any]] = {"builtin": {"method": "RK45-compiled"}}
 
-#: Controller variants of the study: name -> (registered controller, settings).
-VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
-    "dmd-mpc-absolute": ("dmd-mpc", {"position_reference": "absolute"}),
-    "wholebody-mpc-absolute": ("wholebody-mpc", {"position_reference": "absolute"}),
+#: Controller variants of the study: name -> (registered controller, settings,
+#: reference options). ``position_reference`` is a reference option where
+#: :class:`~twip.references.CommandReference` has that field, else a controller setting.
+VARIANTS: dict[str, tuple[str, dict[str, Any], dict[str, Any]]] = {
+    "dmd-mpc-absolute": ("dmd-mpc", {}, {"position_reference": "absolute"}),
+    "wholebody-mpc-absolute": ("wholebody-mpc", {}, {"position_reference": "absolute"}),
 }
 
 #: Controllers of the study (today's settings), then the variants.
@@ -160,9 +162,27 @@ def build_study_controller(name: str, params: RobotParams,
                            settings: Mapping[str, Mapping[str, Any]] | None = None
                            ) -> Controller:
     """Return the controller ``name``: a registered one or a :data:`VARIANTS` entry."""
-    base, extra = VARIANTS.get(name, (name, {}))
+    base, extra, reference = VARIANTS.get(name, (name, {}, {}))
     merged = {**extra, **dict((settings or {}).get(name, {}))}
+    if "position_reference" not in _reference_fields():
+        merged.update(reference)
     return build_controller(base, params, merged)
+
+
+def _reference_fields() -> set[str]:
+    import dataclasses
+
+    return {f.name for f in dataclasses.fields(CommandReference)}
+
+
+def build_study_reference(name: str, params: RobotParams) -> CommandReference:
+    """Return the station-keeping reference of the controller ``name`` (zero commands)."""
+    options = dict(VARIANTS.get(name, (name, {}, {}))[2])
+    fields = _reference_fields()
+    options = {k: v for k, v in options.items() if k in fields}
+    if "wheel_radius" in fields:
+        options["wheel_radius"] = params.wheel_radius
+    return CommandReference(com_height=params.axle_to_com, **options)
 
 
 def scenario_sensing(scenario: Scenario, plant_params: RobotParams, controller: Controller
@@ -437,7 +457,7 @@ def run_trial(controller: str, condition: str | Condition, trial: int,
             options["actuation_delay"] = cond.actuation_delay
         else:
             loop_plant = DelayedPlant(the_plant, cond.actuation_delay)
-    reference = CommandReference(com_height=nominal.axle_to_com)
+    reference = build_study_reference(controller, nominal)
     start = time.perf_counter()
     error = None
     try:
