@@ -26,7 +26,8 @@ the torque command), and returns the controller's view as an
   backward differences: the filter low-passes them, so their noise does not matter);
   without it a 1 m/s² acceleration would read as a 0.1 rad lean. While the norm of the
   compensated specific force is away from g by Δ (a push, a hard brake) the correction
-  is weighted down by :math:`1/(1 + (\Delta/\text{gate})^2)`.
+  is weighted down by :math:`1/(1 + (\Delta/\text{gate})^2)`, and dropped beyond three
+  gates (the gyroscope alone integrates).
 - **Wheel angles and speeds** from the encoders: the angle relative to the body by a
   steady-state Kalman filter (constant velocity, white acceleration; an α-β filter),
   plus the estimated pitch: :math:`\theta_j = \alpha_j + \hat\phi`.
@@ -107,7 +108,8 @@ class SensorEstimator:
             IMU point from the accelerometer before taking its pitch.
         accel_gate: Scale in [m/s²] of the accelerometer's de-weighting: its
             correction is weighted by 1/(1 + (Δ/gate)²), Δ the distance of the norm of
-            its (compensated) specific force from g (the body's own acceleration).
+            its (compensated) specific force from g (the body's own acceleration), and
+            dropped beyond 3 gates.
     """
 
     def __init__(
@@ -117,7 +119,7 @@ class SensorEstimator:
         model_params: RobotParams | None = None,
         *,
         method: str = "complementary",
-        time_constant: float = 0.5,
+        time_constant: float = 1.0,
         bias_gain: float = 0.05,
         accel_pitch_sigma: float = 0.05,
         yaw_time_constant: float = 2.0,
@@ -235,7 +237,8 @@ class SensorEstimator:
             s, c = math.sin(self.phi), math.cos(self.phi)
             f = accel - np.array([c * a[0] - s * a[2], a[1], s * a[0] + c * a[2]])
         excess = (float(np.linalg.norm(f)) - self.params.gravity) / self.accel_gate
-        self._accel_weight = 1.0 / (1.0 + excess * excess)
+        # beyond three gates the body's acceleration swamps gravity: gyro only
+        self._accel_weight = 1.0 / (1.0 + excess * excess) if abs(excess) < 3.0 else 0.0
         return math.atan2(-f[0], f[2])
 
     def _update(self, r: SensorReadings, dt: float) -> None:
@@ -256,7 +259,8 @@ class SensorEstimator:
             x = np.array([self.phi + (omega - self.bias) * dt, self.bias])
             P = F @ self.P @ F.T + Q
             innovation = phi_a - x[0]
-            gain = P[:, 0] / (P[0, 0] + self.accel_pitch_sigma**2 / max(weight, 1e-6))
+            gain = (P[:, 0] / (P[0, 0] + self.accel_pitch_sigma**2 / weight) if weight > 0.0
+                    else np.zeros(2))
             x = x + gain * innovation
             self.P = P - np.outer(gain, P[0, :])
             self.phi, self.bias = float(x[0]), float(x[1])
