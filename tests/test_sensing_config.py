@@ -1,0 +1,43 @@
+"""Tests of the [scenario.sensing] table: recorded in config.toml, read back, validated."""
+
+import pytest
+
+from twip.controllers import build_controller
+from twip.exceptions import ConfigError, ParameterError
+from twip.robustness import scenario_sensing
+from twip.scenarios import SCENARIOS, Scenario
+from twip.sensors import SensorSettings
+
+
+def test_sensing_table_round_trips_through_toml(tmp_path):
+    """A scenario's sensing settings are written in full and read back equal."""
+    scenario = SCENARIOS["station-keeping"].replace(
+        sensing={"estimator": "kalman", "latency": 0.02, "encoder_counts": 1024})
+    path = tmp_path / "config.toml"
+    scenario.to_toml(path)
+    assert "[scenario.sensing]" in path.read_text()
+    back = Scenario.from_toml(path)
+    assert back.build_sensor_settings() == SensorSettings(estimator="kalman", latency=0.02,
+                                                          encoder_counts=1024)
+    assert SCENARIOS["station-keeping"].to_dict().get("sensing") is None
+
+
+def test_bad_sensing_table_raises():
+    """Unknown keys and invalid values are refused when the scenario is built."""
+    with pytest.raises(ConfigError, match="imu_speed"):
+        SCENARIOS["station-keeping"].replace(sensing={"imu_speed": 1.0})
+    with pytest.raises(ParameterError, match=r"sensing\.latency"):
+        SCENARIOS["station-keeping"].replace(sensing={"latency": -1.0})
+
+
+def test_scenario_sensing_builds_the_loop_options():
+    """The table gives the estimator, the delay and the compensating wrapper."""
+    scenario = SCENARIOS["station-keeping"].replace(
+        sensing={"estimator": "complementary", "actuation_delay": 0.01,
+                 "compensate_latency": True})
+    params = scenario.build_params()
+    sensing, delay, controller = scenario_sensing(scenario, params,
+                                                  build_controller("lqr", params))
+    assert sensing.method == "complementary" and delay == 0.01
+    assert type(controller).__name__ == "LatencyCompensator"
+    assert scenario_sensing(SCENARIOS["station-keeping"], params, controller)[0] is None
