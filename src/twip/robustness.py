@@ -635,9 +635,9 @@ def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
     for plant, condition in keys:
         cells = []
         for c in controllers:
-            r = cell.get((plant, condition, c))
-            cells.append("—" if r is None else
-                         f"{100 * r['rate']:.0f} % [{100 * r['low']:.0f}, {100 * r['high']:.0f}]"
-                         f" n={r['trials']}, {r['falls']} fell")
+            found = cell.get((plant, condition, c))
+            cells.append("—" if found is None else
+                         f"{100 * found['rate']:.0f} % [{100 * found['low']:.0f}, "
+                         f"{100 * found['high']:.0f}] n={found['trials']}, {found['falls']} fell")
         lines.append(f"| {plant} | {condition} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
