@@ -93,3 +93,17 @@ def test_distributed_run_equals_local_run_and_resumes(tmp_path):
     rows = summarize(read_results(tmp_path / "dask.jsonl"))
     assert {r["condition"] for r in rows} == {"nominal", "sensed-combined"}
     assert "lqr" in format_table(rows)
+
+
+def test_cli_bench_robustness_writes_results(tmp_path, capsys):
+    """`twip bench robustness --local` appends JSON lines and writes the markdown table."""
+    from twip.cli import main
+
+    argv = ["bench", "robustness", "--local", "--trials", "1", "--controllers", "lqr",
+            "--conditions", "nominal", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    assert len(read_results(tmp_path / "robustness.jsonl")) == 1
+    assert "| builtin | nominal |" in (tmp_path / "robustness.md").read_text()
+    assert main(argv) == 0  # resumed: nothing new
+    assert len(read_results(tmp_path / "robustness.jsonl")) == 1
+    assert "trials per minute" in capsys.readouterr().out
