@@ -340,6 +340,7 @@ class TrialResult:
         fallbacks: Ticks whose torque came from a fallback policy.
         wall_time: Wall time of the trial in [s].
         factors: Parameter factors of the plant (empty without spread).
+        fall_reason: Why the robot counted as fallen (pitch or a lifted wheel), or None.
     """
 
     controller: str
@@ -356,6 +357,7 @@ class TrialResult:
     fallbacks: int = 0
     wall_time: float = 0.0
     factors: dict[str, float] = field(default_factory=dict)
+    fall_reason: str | None = None
 
     @property
     def key(self) -> tuple[str, str, str, int]:
@@ -480,6 +482,7 @@ def run_trial(controller: str, condition: str | Condition, trial: int,
         recovered=recovered, constant_push_speed=speed,
         error=None if error is None else str(error), rejected=rejected,
         fallbacks=int(np.nansum(log["fallback"])), wall_time=wall, factors=factors,
+        fall_reason=log.fall_reason,
     )
 
 
