@@ -41,3 +41,19 @@ def test_scenario_sensing_builds_the_loop_options():
     assert sensing.method == "complementary" and delay == 0.01
     assert type(controller).__name__ == "LatencyCompensator"
     assert scenario_sensing(SCENARIOS["station-keeping"], params, controller)[0] is None
+
+
+def test_run_scenario_uses_the_sensing_table():
+    """A scenario with sensors runs on the estimate: measured and true pitch differ, slightly."""
+    import numpy as np
+
+    from twip.scenarios import run_scenario
+
+    scenario = SCENARIOS["station-keeping"].replace(
+        duration=1.0, controller="lqr",
+        sensing={"estimator": "complementary", "actuation_delay": 0.01,
+                 "compensate_latency": True})
+    log = run_scenario(scenario).log
+    error = np.abs(log["meas_phi"] - log["phi"])
+    assert not log.fell
+    assert 0.0 < np.max(error) < 0.05

@@ -661,6 +661,11 @@ def run_scenario(
     controller = controller if controller is not None else scenario.build_controller(params)
     pushes = tuple(p for p in scenario.build_pushes(params) if p.start < scenario.duration)
     path = scenario.build_path()
+    if scenario.sensing and "sensing" not in loop_options:  # [scenario.sensing], issue 11
+        from twip.robustness import scenario_sensing
+
+        sensing, delay, controller = scenario_sensing(scenario, plant.params, controller)
+        loop_options = {"sensing": sensing, "actuation_delay": delay, **loop_options}
     log = run_closed_loop(
         plant,
         controller,
