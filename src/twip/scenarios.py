@@ -275,6 +275,9 @@ class Scenario:
             paper's robot's (:func:`push_scale`; 1 for the paper's robot), and the
             pushes' sideways offsets by the ratio of the tracks. The scenarios' pushes
             are sized for the paper's 20 kg robot with a 0.5 m track.
+        sensing: Sensor, estimator and delay settings (the ``[scenario.sensing]``
+            table, fields of :class:`twip.sensors.SensorSettings`); empty: the
+            controller sees the true state without delay.
     """
 
     name: str
@@ -292,6 +295,7 @@ class Scenario:
     plant: str = DEFAULT_PLANT
     plant_settings: Mapping[str, Mapping[str, Any]] = field(default_factory=dict, hash=False)
     scale_pushes: bool = True
+    sensing: Mapping[str, Any] = field(default_factory=dict, hash=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -320,6 +324,9 @@ class Scenario:
             "plant_settings",
             {str(k): dict(v) for k, v in dict(self.plant_settings).items()},
         )
+        object.__setattr__(self, "sensing", dict(self.sensing))
+        if self.sensing:
+            self.build_sensor_settings()  # validate now
 
     # --- building the run ----------------------------------------------------------------
     def build_params(self) -> RobotParams:
@@ -359,6 +366,17 @@ class Scenario:
         """
         params = params if params is not None else self.build_params()
         return build_plant(self.plant, params, dict(self.plant_settings.get(self.plant, {})))
+
+    def build_sensor_settings(self) -> Any:
+        """Return the :class:`twip.sensors.SensorSettings` of :attr:`sensing`.
+
+        Raises:
+            ConfigError: On an unknown key.
+            ParameterError: On an invalid value.
+        """
+        from twip.sensors import SensorSettings
+
+        return SensorSettings.from_dict(dict(self.sensing))
 
     def initial_state(self) -> NDArray[np.float64]:
         """Return the full initial state (9,): at rest, pitched by :attr:`initial_pitch`."""
@@ -433,6 +451,8 @@ class Scenario:
             out["plant_settings"] = {k: dict(v) for k, v in self.plant_settings.items()}
         if not self.scale_pushes:
             out["scale_pushes"] = False
+        if self.sensing:
+            out["sensing"] = self.build_sensor_settings().to_dict()
         return out
 
     @classmethod
@@ -455,7 +475,7 @@ class Scenario:
             values["pushes"] = tuple(PushSpec.from_dict(p) for p in pushes)
         if "reference" in values:
             values["reference"] = ReferenceSpec.from_dict(values["reference"])
-        for key in ("robot", "controller_settings", "plant_settings"):
+        for key in ("robot", "controller_settings", "plant_settings", "sensing"):
             if key in values and not isinstance(values[key], Mapping):
                 raise ConfigError(f"[scenario.{key}]: expected a table, got {values[key]!r}")
         return record_from_dict(cls, values, where=f"[{SCENARIO_TABLE}]")
@@ -796,6 +816,11 @@ def run_scenario(
 
         loop_options["sensing"] = default_sensing(scenario.plant, robot)
     path = scenario.build_path()
+    if scenario.sensing and "sensing" not in loop_options:  # [scenario.sensing], issue 11
+        from twip.robustness import scenario_sensing
+
+        sensing, delay, controller = scenario_sensing(scenario, plant.params, controller)
+        loop_options = {"sensing": sensing, "actuation_delay": delay, **loop_options}
     log = run_closed_loop(
         plant,
         controller,
