@@ -49,6 +49,10 @@ nav:
       - Robots, adapters and import: robots.md
       - Gymnasium environments: gymnasium.md
       - Real time and the live view: realtime.md
+      - Fidelity to Section IV: fidelity.md
+      - Robustness and the study on Dask: robustness.md
+      - Robustness results: robustness-results.md
+      - Performance: performance.md
   - Command line: cli.md
   - Reading a run: outputs.md
   - API reference:

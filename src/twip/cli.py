@@ -325,8 +325,9 @@ BENCH_HELP: dict[str, str] = {
                   "(pushes, sensor noise, delay, plant parameter spread, sensors + estimator "
                   "+ latency compensation) per controller, on Dask (a LocalCluster, or "
                   "--scheduler ADDRESS); resumable, results appended to "
-                  "runs/bench/robustness/robustness.jsonl. About 10-15 trials per minute on "
-                  "2 cores: 200 trials x 8 rows x 3 controllers take hours.",
+                  "runs/bench/robustness/robustness.jsonl. About 12 min for 20 trials of "
+                  "every row of one controller (2 workers on 2 cores, 10-15 trials per "
+                  "minute): 200 trials x 8 rows x 3 controllers take hours.",
 }
 
 

@@ -152,10 +152,15 @@ PLANT_SETTINGS: dict[str, dict[str, Any]] = {"builtin": {"method": "RK45-compile
 VARIANTS: dict[str, tuple[str, dict[str, Any], dict[str, Any]]] = {
     "dmd-mpc-absolute": ("dmd-mpc", {}, {"position_reference": "absolute"}),
     "wholebody-mpc-absolute": ("wholebody-mpc", {}, {"position_reference": "absolute"}),
+    # the station-keeping scenario's own settings: absolute positions and the feedforward
+    # of the known motor friction and rolling resistance
+    "dmd-mpc-station": ("dmd-mpc", {"friction_feedforward": True},
+                        {"position_reference": "absolute"}),
 }
 
 #: Controllers of the study (today's settings), then the variants.
-STUDY_CONTROLLERS: tuple[str, ...] = ("dmd-mpc", "lqr", "wholebody-mpc", "dmd-mpc-absolute")
+STUDY_CONTROLLERS: tuple[str, ...] = ("dmd-mpc", "lqr", "wholebody-mpc", "dmd-mpc-absolute",
+                                      "dmd-mpc-station")
 
 
 def build_study_controller(name: str, params: RobotParams,

@@ -811,16 +811,17 @@ def run_scenario(
     scale = push_scale(robot) if scenario.scale_pushes else 1.0
     track = robot.wheel_distance / RobotParams().wheel_distance if scenario.scale_pushes else 1.0
     pushes = scale_push_forces(pushes, scale, track)
+    if scenario.sensing and loop_options.get("sensing") is None:  # [scenario.sensing]
+        from twip.robustness import scenario_sensing
+
+        sensing, delay, controller = scenario_sensing(scenario, plant.params, controller)
+        loop_options = {**loop_options, "sensing": sensing}
+        loop_options.setdefault("actuation_delay", delay)
     if loop_options.get("sensing") is None:  # MuJoCo runs: do not trust wheels in the air
         from twip.contact_sensing import default_sensing
 
         loop_options["sensing"] = default_sensing(scenario.plant, robot)
     path = scenario.build_path()
-    if scenario.sensing and "sensing" not in loop_options:  # [scenario.sensing], issue 11
-        from twip.robustness import scenario_sensing
-
-        sensing, delay, controller = scenario_sensing(scenario, plant.params, controller)
-        loop_options = {"sensing": sensing, "actuation_delay": delay, **loop_options}
     log = run_closed_loop(
         plant,
         controller,
