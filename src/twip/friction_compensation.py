@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from twip.model import TWIPModel
+from twip.model import TWIPModel, rolling_forces
 from twip.params import RobotParams
 from twip.validation import as_vector
 
@@ -52,14 +52,22 @@ class FrictionFeedforward:
             dq: ``[φ̇, θ̇_r, θ̇_l]`` in [rad/s] (measured).
         """
         dq = as_vector(dq, 3, "dq = [dphi, dtheta_r, dtheta_l]")
-        out = np.zeros(2)
+        dphi, dth_r, dth_l = float(dq[0]), float(dq[1]), float(dq[2])
+        out_r = out_l = 0.0
         if self.motor:
-            out -= self.params.motor_viscous_friction * (dq[1:] - dq[0])
+            b = self.params.motor_viscous_friction
+            out_r -= b * (dth_r - dphi)
+            out_l -= b * (dth_l - dphi)
         if self.rolling:
-            out -= self.params.wheel_radius * self._model.rolling_resistance(dq)
-        return out
+            f_r, f_l = rolling_forces(self._model.constants, dth_r, dth_l)
+            R = self.params.wheel_radius
+            out_r -= R * f_r
+            out_l -= R * f_l
+        return np.array((out_r, out_l))
 
     def apply(self, tau: ArrayLike, dq: ArrayLike) -> FloatArray:
         """Return ``tau`` plus the feedforward, clipped to ``±params.max_torque``, in [N·m]."""
         limit = self.params.max_torque
-        return np.clip(np.asarray(tau, dtype=np.float64) + self.torque(dq), -limit, limit)
+        total = np.asarray(tau, dtype=np.float64) + self.torque(dq)
+        return np.array((min(max(float(total[0]), -limit), limit),
+                         min(max(float(total[1]), -limit), limit)))

@@ -23,6 +23,10 @@ def as_vector(value: ArrayLike, size: int, name: str, *, finite: bool = True) ->
         name: Its name in the error message.
         finite: Also reject NaN and inf.
     """
+    if isinstance(value, np.ndarray) and value.dtype == np.float64 and value.shape == (size,):
+        if finite and not np.isfinite(value.sum()):  # NaN or inf anywhere: name it below
+            raise ShapeError(f"{name} = {value} holds NaN or inf; expected finite values")
+        return value  # the per-tick case: already a real vector of the right shape
     if np.iscomplexobj(value):  # np.asarray(..., float64) would drop the imaginary part
         raise ShapeError(f"{name} = {value!r} is complex; expected real numbers")
     try:
