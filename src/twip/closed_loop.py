@@ -221,7 +221,8 @@ class RunLog:
         try:
             import pandas as pd
         except ImportError as exc:
-            raise ImportError("RunLog.to_pandas needs pandas: pip install pandas") from exc
+            raise ImportError(
+                'RunLog.to_pandas needs pandas: pip install "twip-mpc[frames]"') from exc
         frame = pd.DataFrame(self.data, columns=list(LOG_COLUMNS))
         frame[STATUS_COLUMN] = self.qp_status
         frame.attrs["units"] = dict(COLUMN_UNITS)
