@@ -9,7 +9,7 @@ import pytest
 
 from twip import RobotParams, State, TWIPPlant, make_state
 
-pytest.importorskip("twip.plants.mujoco", reason="needs MuJoCo: pip install 'twip[mujoco]'")
+pytest.importorskip("twip.plants.mujoco", reason="needs MuJoCo: pip install 'twip-mpc[mujoco]'")
 
 from twip.plants.mujoco import MujocoPlant
 

@@ -542,7 +542,7 @@ def start_client(scheduler: str | None = None, workers: int = 2) -> Any:
         from dask.distributed import Client, LocalCluster
     except ImportError as exc:
         raise ImportError("the robustness study needs Dask distributed: "
-                          "pip install 'twip[study]' (dask[distributed])") from exc
+                          "pip install 'twip-mpc[study]' (dask[distributed])") from exc
     if scheduler:
         return Client(scheduler)
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, host="127.0.0.1",
