@@ -49,6 +49,10 @@ def _is_cached(dispatcher: Any) -> bool:
         return True
 
 
+#: Whether this process has printed the full compilation notice already.
+_explained: bool = False
+
+
 def announce_compilation(*kernels: Any) -> bool:
     """Print one line to stderr before a cold-cache compilation; return whether it did.
 
@@ -69,9 +73,14 @@ def announce_compilation(*kernels: Any) -> bool:
     if not cold:
         return False
     names = ", ".join(k.py_func.__name__ for k in cold)
-    print(f"twip: compiling {names} once with numba (about {COMPILE_SECONDS} s in all on a "
-          "busy 2-core machine); later runs load them from the cache", file=sys.stderr,
-          flush=True)
+    global _explained
+    if _explained:  # the first line said why and how long; later ones only name the kernels
+        print(f"twip: compiling {names} once too", file=sys.stderr, flush=True)
+    else:
+        print(f"twip: compiling {names} once with numba (about {COMPILE_SECONDS} s in all on "
+              "a busy 2-core machine); later runs load them from the cache", file=sys.stderr,
+              flush=True)
+        _explained = True
     return True
 
 
