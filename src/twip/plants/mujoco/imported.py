@@ -43,11 +43,9 @@ from twip.plants.mujoco.model import (
     CAMERA_NAME,
     DEFAULT_NOSLIP_ITERATIONS,
     DEFAULT_SOLIMP,
-    INTEGRATORS,
     SIDE_CAMERA_NAME,
-    default_solref,
 )
-from twip.plants.mujoco.plant import FloatArray, MujocoPlant, _wrap
+from twip.plants.mujoco.plant import FloatArray, MujocoPlant, _wrap, check_simulation_settings
 from twip.robot_import import ImportedRobot, import_robot, prepare_robot
 
 #: Name of the floor geom the plant adds.
@@ -106,16 +104,8 @@ class ImportedMujocoPlant(MujocoPlant):
         noslip_iterations: int = DEFAULT_NOSLIP_ITERATIONS,
         saturate: bool = True,
     ) -> None:
-        if isinstance(timestep, bool) or not (
-            isinstance(timestep, (int, float)) and math.isfinite(timestep) and timestep > 0
-        ):
-            raise ParameterError("timestep", timestep, "a substep > 0 s (0.0005 s recommended)")
-        if integrator not in INTEGRATORS:
-            raise ParameterError("integrator", integrator, f"one of {', '.join(INTEGRATORS)}")
-        solref = tuple(float(v) for v in (default_solref(timestep) if solref is None else solref))
-        solimp = tuple(float(v) for v in solimp)
-        if len(solref) != 2 or (0 < solref[0] < 2.0 * timestep):
-            raise ParameterError("solref", solref, f"(time constant >= {2 * timestep:g} s, ratio)")
+        solref, solimp = check_simulation_settings(timestep, integrator, solref, solimp,
+                                                   noslip_iterations)
         given = {}
         if params is not None:
             given = dict(

@@ -59,6 +59,48 @@ def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
+
+def check_simulation_settings(
+    timestep: float, integrator: str, solref: Sequence[float] | None,
+    solimp: Sequence[float], noslip_iterations: int,
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Validate the MuJoCo plants' simulation settings; return (solref, solimp) as floats.
+
+    Shared by :class:`MujocoPlant` and the plant of a user's model file
+    (:class:`twip.plants.mujoco.imported.ImportedMujocoPlant`). ``solref`` None is
+    :func:`~twip.plants.mujoco.model.default_solref` of the timestep.
+
+    Raises:
+        ParameterError: Naming the first invalid setting.
+    """
+    if isinstance(timestep, bool) or not (
+        isinstance(timestep, (int, float)) and math.isfinite(timestep) and timestep > 0
+    ):
+        raise ParameterError("timestep", timestep, "a substep > 0 s (0.0005 s recommended)")
+    if integrator not in INTEGRATORS:
+        raise ParameterError("integrator", integrator, f"one of {', '.join(INTEGRATORS)}")
+    if (
+        isinstance(noslip_iterations, bool)
+        or not isinstance(noslip_iterations, int)
+        or (noslip_iterations < 0)
+    ):
+        raise ParameterError("noslip_iterations", noslip_iterations, "an integer >= 0")
+    solref = tuple(float(v) for v in (default_solref(timestep) if solref is None else solref))
+    solimp = tuple(float(v) for v in solimp)
+    if len(solref) != 2 or not all(math.isfinite(v) for v in solref):
+        raise ParameterError("solref", solref, "2 finite numbers (time constant [s], ratio)")
+    if solref[0] > 0 and solref[0] < 2.0 * timestep:
+        raise ParameterError(
+            "solref",
+            solref,
+            f"a contact time constant >= 2 × timestep = {2.0 * timestep:g} s "
+            "(MuJoCo would silently soften it); lower the timestep or raise solref[0]",
+        )
+    if len(solimp) not in (3, 5) or not all(math.isfinite(v) for v in solimp):
+        raise ParameterError("solimp", solimp, "3 or 5 finite numbers")
+    return solref, solimp
+
+
 class MujocoPlant:
     """The robot simulated by MuJoCo, behind the :class:`twip.simulation.Plant` protocol.
 
@@ -102,31 +144,8 @@ class MujocoPlant:
     ) -> None:
         self.params = params if params is not None else RobotParams()
         self.incline = check_incline(incline)
-        if isinstance(timestep, bool) or not (
-            isinstance(timestep, (int, float)) and math.isfinite(timestep) and timestep > 0
-        ):
-            raise ParameterError("timestep", timestep, "a substep > 0 s (0.0005 s recommended)")
-        if integrator not in INTEGRATORS:
-            raise ParameterError("integrator", integrator, f"one of {', '.join(INTEGRATORS)}")
-        if (
-            isinstance(noslip_iterations, bool)
-            or not isinstance(noslip_iterations, int)
-            or (noslip_iterations < 0)
-        ):
-            raise ParameterError("noslip_iterations", noslip_iterations, "an integer >= 0")
-        solref = tuple(float(v) for v in (default_solref(timestep) if solref is None else solref))
-        solimp = tuple(float(v) for v in solimp)
-        if len(solref) != 2 or not all(math.isfinite(v) for v in solref):
-            raise ParameterError("solref", solref, "2 finite numbers (time constant [s], ratio)")
-        if solref[0] > 0 and solref[0] < 2.0 * timestep:
-            raise ParameterError(
-                "solref",
-                solref,
-                f"a contact time constant >= 2 × timestep = {2.0 * timestep:g} s "
-                "(MuJoCo would silently soften it); lower the timestep or raise solref[0]",
-            )
-        if len(solimp) not in (3, 5) or not all(math.isfinite(v) for v in solimp):
-            raise ParameterError("solimp", solimp, "3 or 5 finite numbers")
+        solref, solimp = check_simulation_settings(timestep, integrator, solref, solimp,
+                                                   noslip_iterations)
         self.timestep = float(timestep)
         self.integrator = integrator
         self.saturate = saturate
