@@ -25,12 +25,11 @@ from __future__ import annotations
 import math
 from collections import deque
 from itertools import pairwise
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from twip.control import Controller, StepInfo
+from twip.control import Controller, ControllerWrapper
 from twip.exceptions import ParameterError
 from twip.model import DQ_SLICE, Q_SLICE, State, TWIPModel, integrate_dopri
 from twip.params import RobotParams
@@ -79,7 +78,7 @@ def predict_state(model: TWIPModel, state: FloatArray, t0: float, t1: float,
     return x
 
 
-class LatencyCompensator:
+class LatencyCompensator(ControllerWrapper):
     """Wrap a controller so that it acts on the state predicted to when its torque acts.
 
     Args:
@@ -95,28 +94,17 @@ class LatencyCompensator:
                             ("actuation_delay", actuation_delay)):
             if not (math.isfinite(value) and value >= 0.0):
                 raise ParameterError(name, value, "a delay >= 0 s")
-        self.controller = controller
+        super().__init__(controller)
         self.model = TWIPModel(params)
         self.measurement_latency = float(measurement_latency)
         self.actuation_delay = float(actuation_delay)
-        self.name = getattr(controller, "name", type(controller).__name__)
-        self.control_period = controller.control_period
         self.reset()
 
     def reset(self) -> None:
         """Reset the wrapped controller and forget the sent commands."""
-        self.controller.reset()
+        super().reset()
         self._commands: deque[tuple[float, FloatArray]] = deque()
         self.predicted: FloatArray | None = None
-
-    @property
-    def info(self) -> StepInfo:
-        """The wrapped controller's report."""
-        return self.controller.info
-
-    def __getattr__(self, name: str) -> Any:
-        # forward the rest (last_pitch_reference, set_disturbance, config, ...)
-        return getattr(self.__dict__["controller"], name)
 
     def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
         """Predict the measured state to ``t + d_a`` and return the wrapped controller's torques."""
@@ -136,7 +124,7 @@ class LatencyCompensator:
         return tau
 
 
-class DisturbanceObserver:
+class DisturbanceObserver(ControllerWrapper):
     """Offset-free wrapper: estimate a constant force and pitch torque, tell the controller.
 
     Args:
@@ -152,32 +140,22 @@ class DisturbanceObserver:
                  max_torque: float = 20.0) -> None:
         if not (math.isfinite(time_constant) and time_constant > 0.0):
             raise ParameterError("time_constant", time_constant, "a time constant > 0 s")
-        self.controller = controller
+        super().__init__(controller)
         self.params = params
         self.model = TWIPModel(params)
         self.time_constant = float(time_constant)
         self.max_force = float(max_force)
         self.max_torque = float(max_torque)
-        self.name = getattr(controller, "name", type(controller).__name__)
-        self.control_period = controller.control_period
         self.supported = callable(getattr(controller, "set_disturbance", None))
         self.reset()
 
     def reset(self) -> None:
         """Reset the wrapped controller and the estimate."""
-        self.controller.reset()
+        super().reset()
         self.force = 0.0
         self.torque = 0.0
         self._last: tuple[float, FloatArray, FloatArray] | None = None
         self._apply()
-
-    @property
-    def info(self) -> StepInfo:
-        """The wrapped controller's report."""
-        return self.controller.info
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.__dict__["controller"], name)
 
     def _rows(self, phi: float) -> FloatArray:
         # the force at the CoM (heading frame, forward); the torque as a couple of

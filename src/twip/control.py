@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -55,6 +55,39 @@ class Controller(Protocol):
     def info(self) -> StepInfo:
         """Report of the last call to :meth:`control`."""
         ...
+
+
+class ControllerWrapper:
+    """Base of a controller that wraps another one (sensing, latency, offset-free wrappers).
+
+    It takes the wrapped controller's name and control period, reports its
+    :attr:`info`, resets it, and forwards every other attribute to it
+    (``last_pitch_reference``, ``set_disturbance``, ``config``, ...). A subclass
+    overrides :meth:`control` and extends :meth:`reset`.
+
+    Args:
+        controller: The wrapped controller.
+    """
+
+    def __init__(self, controller: Controller) -> None:
+        self.controller = controller
+        self.name = getattr(controller, "name", type(controller).__name__)
+        self.control_period = controller.control_period
+
+    def reset(self) -> None:
+        """Reset the wrapped controller."""
+        self.controller.reset()
+
+    @property
+    def info(self) -> StepInfo:
+        """The wrapped controller's report."""
+        return self.controller.info
+
+    def __getattr__(self, name: str) -> Any:
+        inner = self.__dict__.get("controller")
+        if inner is None:
+            raise AttributeError(name)
+        return getattr(inner, name)
 
 
 class ShiftedPlan:

@@ -39,7 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from twip.closed_loop import run_closed_loop
 from twip.compensation import DisturbanceObserver, LatencyCompensator
-from twip.control import Controller, StepInfo
+from twip.control import Controller, ControllerWrapper
 from twip.controllers import build_controller
 from twip.disturbances import Push
 from twip.estimation import build_sensing
@@ -239,7 +239,7 @@ class GaussianNoise:
 
 
 # --- stand-ins for the loop's sensing= and actuation_delay= ----------------------------------
-class SensedController:
+class SensedController(ControllerWrapper):
     """A controller that sees ``sensing.measure(observation)`` instead of the observation.
 
     The stand-in for ``run_closed_loop(..., sensing=)`` on a loop without it: the
@@ -248,23 +248,14 @@ class SensedController:
     """
 
     def __init__(self, controller: Controller, sensing: Any) -> None:
-        self.controller, self.sensing = controller, sensing
-        self.name = getattr(controller, "name", type(controller).__name__)
-        self.control_period = controller.control_period
+        super().__init__(controller)
+        self.sensing = sensing
         self._fresh = True
 
     def reset(self) -> None:
         """Reset the controller; the sensing is reset at the next tick."""
-        self.controller.reset()
+        super().reset()
         self._fresh = True
-
-    @property
-    def info(self) -> StepInfo:
-        """The wrapped controller's report."""
-        return self.controller.info
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.__dict__["controller"], name)
 
     def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
         """Measure, then control."""
