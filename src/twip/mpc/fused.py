@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from twip._jit import jit
 from twip.decomposition import fill_acceleration, fill_kinematics, fill_measured_state
 from twip.mpc.condensed import condense_compiled
-from twip.mpc.horizon import fill_body_reference
+from twip.mpc.horizon import fill_body_reference, inputs_finite
 
 FloatArray = NDArray[np.float64]
 
@@ -106,13 +106,7 @@ def tick_condensed(q, dq, yaw, use_yaw, x_ref, W, layout, velocity_index, sense)
     kinematics cannot be solved at this φ_c. See :func:`twip.mpc.horizon.fill_tick`
     and :func:`twip.mpc.condensed.condense` for the numbers written.
     """
-    total = yaw
-    for i in range(3):
-        total += q[i] + dq[i]
-    for k in range(x_ref.shape[0]):
-        for j in range(x_ref.shape[1]):
-            total += x_ref[k, j]
-    if not np.isfinite(total):  # NaN or inf anywhere in the inputs
+    if not inputs_finite(q, dq, yaw, x_ref):  # NaN or inf anywhere in the inputs
         return 1, np.nan
     geometry = _vector(W, layout, GEOMETRY)
     state = _vector(W, layout, STATE)

@@ -96,6 +96,18 @@ def fill_body_reference(reference, x_ref, s_b, ds_b, elapsed, pitch):
 
 
 @jit
+def inputs_finite(q, dq, yaw, x_ref):
+    """Return whether ``q``, ``dq``, ``yaw`` and ``x_ref`` are all finite (one sum, no copy)."""
+    total = yaw
+    for i in range(3):
+        total += q[i] + dq[i]
+    for k in range(x_ref.shape[0]):
+        for j in range(x_ref.shape[1]):
+            total += x_ref[k, j]
+    return np.isfinite(total)
+
+
+@jit
 def fill_tick(q, dq, yaw, use_yaw, x_ref, geometry, pitch, elapsed, acc_template,
               kinematics_template, state, reference, acc, kinematics):
     """Prepare one tick in place; return (φ_c, a*, b*), or NaNs if an input is not finite.
@@ -121,13 +133,7 @@ def fill_tick(q, dq, yaw, use_yaw, x_ref, geometry, pitch, elapsed, acc_template
         kinematics: Output (m, 10) kinematic relations.
     """
     R, W, L = geometry[0], geometry[1], geometry[2]
-    total = yaw
-    for i in range(3):
-        total += q[i] + dq[i]
-    for k in range(x_ref.shape[0]):
-        for j in range(x_ref.shape[1]):
-            total += x_ref[k, j]
-    if not np.isfinite(total):  # NaN or inf anywhere in the inputs
+    if not inputs_finite(q, dq, yaw, x_ref):
         return np.nan, np.nan, np.nan
     fill_measured_state(state, q, dq, yaw, use_yaw, R, W, L)
     fill_body_reference(reference, x_ref, state[0], state[4], elapsed, pitch)
