@@ -97,3 +97,93 @@ def test_a_known_constant_push_is_held_without_a_steady_lean_error() -> None:
     _, phi0, phi_ref0, spread0 = hold_a_constant_push(25.0, 0.0)
     assert abs(phi0 - phi_ref0) > 5e-3  # the unknown push leaves a lean error
     assert spread < 0.2 * spread0  # and a plan that expects the body to tip further
+
+
+# --- the equilibrium lean of the offset-free target ---------------------------------------
+@pytest.mark.parametrize("force", [-40.0, -10.0, 10.0, 25.0, 60.0])
+def test_equilibrium_lean_is_a_rest_state_of_the_plant_model(force: float) -> None:
+    """At φ_eq a pair of equal wheel torques keeps every coordinate of (2) at rest.
+
+    Checked on the plant's full model (an independent implementation of the dynamics):
+    the torque that stops the wheels also stops the pitch at φ_eq, and not 0.02 rad away.
+    """
+    from twip.model import TWIPModel
+    from twip.mpc.controller import equilibrium_lean
+
+    model = TWIPModel(PARAMS)
+    phi_eq = equilibrium_lean(PARAMS, force, 0.0)
+    assert np.sign(phi_eq) == -np.sign(force)  # leaning against the push
+
+    def pitch_acceleration_at_rest(phi: float) -> float:
+        def qdd(tau: float) -> np.ndarray:
+            return model.accelerations([phi, 0.0, 0.0], [0.0, 0.0, 0.0], [tau, tau],
+                                       [force, 0.0, 0.0], [0.0, 0.0, L])
+        a0, a1 = qdd(0.0), qdd(1.0)
+        tau = -a0[1] / (a1[1] - a0[1])  # the torque that holds the wheels (q̈ is affine in τ)
+        held = qdd(tau)
+        assert abs(held[1]) < 1e-9 and abs(held[2]) < 1e-9
+        return float(held[0])
+
+    assert abs(pitch_acceleration_at_rest(phi_eq)) < 1e-9
+    assert abs(pitch_acceleration_at_rest(phi_eq + 0.02)) > 0.1
+
+
+def test_equilibrium_lean_solves_the_moment_balance_with_a_torque() -> None:
+    """m_b g L sin φ + F (R + L cos φ) + T = 0 at the returned lean, for forces and torques."""
+    from twip.mpc.controller import equilibrium_lean
+
+    p = PARAMS
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        F, T = rng.uniform(-60, 60), rng.uniform(-20, 20)
+        phi = equilibrium_lean(p, F, T)
+        residual = (p.body_mass * p.gravity * L * math.sin(phi)
+                    + F * (p.wheel_radius + L * math.cos(phi)) + T)
+        assert abs(residual) < 1e-9
+    assert equilibrium_lean(p, 0.0, 0.0) == 0.0
+
+
+def hold_with_relative_positions(disturbance_lean: bool) -> tuple[float, float, float]:
+    """A known 25 N push at the CoM, relative positions: return (|v| [m/s], φ, φ_eq)."""
+    from twip.mpc.controller import equilibrium_lean
+
+    ctrl = DMDMPC(PARAMS, MPCConfig(disturbance_lean=disturbance_lean))
+    ctrl.set_disturbance(25.0, 0.0)
+    plant = TWIPPlant(PARAMS, method="RK45-compiled")
+    reference = CommandReference(com_height=L, wheel_radius=PARAMS.wheel_radius)
+    pushes = [Push((25.0, 0.0, 0.0), (0.0, 0.0, L), 0.0, 100.0)]
+    obs = plant.reset(make_state(0.0))
+    for _ in range(800):
+        obs = plant.step(ctrl.control(obs, reference), ctrl.control_period, pushes)
+    speed = 0.5 * PARAMS.wheel_radius * abs(obs.dq[1] + obs.dq[2])
+    return speed, obs.phi, equilibrium_lean(PARAMS, 25.0, 0.0)
+
+
+def test_the_disturbance_lean_holds_a_known_push_without_position_memory() -> None:
+    """With relative positions (19) has no position term: only the lean target stops the robot.
+
+    With it the robot stands still at the equilibrium lean; without it, it rolls with the
+    push, since (19) asks for a lean only in proportion to the speed.
+    """
+    speed, phi, phi_eq = hold_with_relative_positions(True)
+    assert speed < 1e-3 and abs(phi - phi_eq) < 2e-3
+    speed_off, _, _ = hold_with_relative_positions(False)
+    assert speed_off > 0.1
+
+
+def test_position_error_limit_bounds_the_position_term() -> None:
+    """Far from the station (19) asks for k_p × limit, not k_p × error."""
+    far = command_reference_horizon(0.0, 0.0, 6, 0.1, position=5.0, com_height=L)
+    at_rest = ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    plain = DMDMPC(PARAMS)
+    plain.step(*at_rest, far)
+    assert plain.last.pitch_reference[0] == pytest.approx(0.3 * 5.0)
+    limited = DMDMPC(PARAMS, MPCConfig(position_error_limit=0.15))
+    limited.step(*at_rest, far)
+    np.testing.assert_allclose(limited.last.pitch_reference, 0.3 * 0.15, rtol=0, atol=1e-12)
+    near = command_reference_horizon(0.0, 0.0, 6, 0.1, position=0.1, com_height=L)
+    limited.step(*at_rest, near)
+    assert limited.last.pitch_reference[0] == pytest.approx(0.3 * 0.1)  # inside: untouched
+    for bad in (0.0, -1.0, math.inf, True):
+        with pytest.raises(ParameterError, match="position_error_limit"):
+            MPCConfig(position_error_limit=bad)

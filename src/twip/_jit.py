@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar, cast
 
 import numpy as np
@@ -20,6 +21,38 @@ F = TypeVar("F", bound=Callable[..., Any])
 #: Whether kernels are compiled in this process.
 ENABLED: bool = not os.environ.get("TWIP_NO_NUMBA")
 
+
+def _drop_stale_cache(package: Path) -> bool:
+    """Delete numba's cached kernels of ``package`` if any of its sources changed since.
+
+    numba checks only the source file of the kernel it loads, not the files of the
+    kernels it inlined from other modules: change :func:`twip.mpc.horizon.fill_body_reference`
+    and the cached :func:`twip.mpc.fused.tick_condensed` would keep running the old one.
+    So the package's sources are hashed together, and a changed hash (an edit, an
+    upgrade) clears every ``*.nbi``/``*.nbc`` under the package's ``__pycache__``
+    folders. Returns whether it cleared them; a read-only install is left alone.
+    """
+    import hashlib
+
+    try:
+        digest = hashlib.sha256()
+        for source in sorted(package.rglob("*.py")):
+            digest.update(str(source.relative_to(package)).encode())
+            digest.update(source.read_bytes())
+        stamp = package / "__pycache__" / "numba-sources.sha256"
+        if stamp.exists() and stamp.read_text() == digest.hexdigest():
+            return False
+        for cached in [*package.rglob("__pycache__/*.nbi"), *package.rglob("__pycache__/*.nbc")]:
+            cached.unlink(missing_ok=True)
+        stamp.parent.mkdir(exist_ok=True)
+        stamp.write_text(digest.hexdigest())
+        return True
+    except OSError:  # a read-only install: numba's own checks are all there is
+        return False
+
+
+if ENABLED:
+    _drop_stale_cache(Path(__file__).resolve().parent)
 
 #: Rough cost of compiling all kernels on a cold cache, in [s] (measured on a shared
 #: 2-core machine: 35–60 s; a quiet core takes about half).

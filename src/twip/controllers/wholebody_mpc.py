@@ -108,6 +108,8 @@ class WholeBodyMPCConfig(ConfigRecord):
         pitch_reference: Replace the reference's pitch column by (19).
         pitch_reference_limit: Clip the pitch reference (19) to ±this lean in [rad];
             ``None`` for no clipping.
+        position_error_limit: Clip the position error of (19) to ±this distance in
+            [m], as in :class:`twip.mpc.MPCConfig`; ``None`` for no clipping.
         motor_speed_limit: Impose (23d) for k = 2..N.
         solver: Dense QP solver (``"daqp"`` or ``"quadprog"``).
         strict: Raise :class:`~twip.exceptions.SolverError` when a QP fails instead of
@@ -125,6 +127,7 @@ class WholeBodyMPCConfig(ConfigRecord):
     pitch_gain_d: float = 0.3
     pitch_reference: bool = True
     pitch_reference_limit: float | str | None = None
+    position_error_limit: float | None = None
     motor_speed_limit: bool = True
     solver: str = "daqp"
     strict: bool = False

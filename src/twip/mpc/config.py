@@ -45,6 +45,15 @@ class MPCConfig(ConfigRecord):
             ``"friction"`` for atan(μ_s), the steepest lean whose braking the friction
             can hold; ``None`` for no clipping. After pushes above about 150 N, (19)
             asks for a braking lean beyond what the friction allows.
+        position_error_limit: Clip the position error of (19),
+            s_ref[k] − s_b − ṡ_b (k − 1)Δt, to ±this distance in [m]; ``None`` (the
+            paper) for no clipping. With an absolute position reference it bounds the
+            lean that a far station asks for after a push (k_p × limit), and with it the
+            speed of the way back (about k_p/k_d × limit); not in the paper.
+        disturbance_lean: With an assumed disturbance (:meth:`DMDMPC.set_disturbance`),
+            add to (19) the lean that balances it at rest, so that the robot holds a
+            constant push where it is rather than where k_p × error gives that lean (the
+            target of offset-free MPC); not in the paper.
         linearization: ``"olqp"`` (the paper, ref. [16]) or ``"jacobian"`` for the
             kinematics (22g–j).
         linearization_radius: Half-width of the OLQP region of interest in [rad].
@@ -90,6 +99,8 @@ class MPCConfig(ConfigRecord):
     pitch_gain_d: float = 0.3
     pitch_reference: bool = True
     pitch_reference_limit: float | str | None = None
+    position_error_limit: float | None = None
+    disturbance_lean: bool = True
     linearization: str = "olqp"
     linearization_radius: float = 0.2
     linearization_samples: int = 41
@@ -219,6 +230,13 @@ def check_horizon_settings(record: Any) -> None:
             raise ParameterError("pitch_reference_limit", limit,
                                  "a lean > 0 in rad, \"friction\" for atan(mu_s), or unset")
         object.__setattr__(record, "pitch_reference_limit", float(limit))
+    position_limit = getattr(record, "position_error_limit", None)
+    if position_limit is not None:
+        if isinstance(position_limit, bool) or not isinstance(position_limit, (int, float)) or (
+                not (math.isfinite(position_limit) and position_limit > 0)):
+            raise ParameterError("position_error_limit", position_limit,
+                                 "a distance > 0 in m, or unset")
+        object.__setattr__(record, "position_error_limit", float(position_limit))
     try:
         weights = tuple(float(w) for w in record.state_weights)
     except (TypeError, ValueError):
@@ -229,7 +247,7 @@ def check_horizon_settings(record: Any) -> None:
             "8 finite numbers >= 0 for [s_b, z_b, psi, phi, ds_b, dz_b, dpsi, dphi]",
         )
     object.__setattr__(record, "state_weights", weights)
-    for name in ("pitch_reference", "motor_speed_limit", "strict"):
+    for name in ("pitch_reference", "motor_speed_limit", "strict", "disturbance_lean"):
         if not isinstance(getattr(record, name), bool):
             raise ParameterError(name, getattr(record, name), "true or false")
     fallback = getattr(record, "fallback", "lqr")

@@ -197,6 +197,10 @@ class DMDMPC(MPCTemplate):
         .. math::
             \ddot s_b \mathrel{+}= F / m_b, \qquad \ddot\phi \mathrel{+}= T / I_{yy}.
 
+        With ``config.disturbance_lean`` (the default) the pitch reference (19) also gains
+        the lean that balances this wrench at rest (:func:`equilibrium_lean`), so that the
+        robot leans against a known push where it stands.
+
         Args:
             force: Horizontal force F on the body along the heading in [N], forward +.
             torque: Pitch torque T on the body about the axle in [N·m], + leans forward
@@ -214,6 +218,8 @@ class DMDMPC(MPCTemplate):
             values.append(float(value))
         self.disturbance = (values[0], values[1])
         p = self.params
+        self._pitch_settings[5] = (equilibrium_lean(p, values[0], values[1])
+                                   if self.config.disturbance_lean else 0.0)
         acc_s, acc_phi = values[0] / p.body_mass, values[1] / p.body_inertia_yy
         self.qp.set_disturbance(acc_s, acc_phi)
         body = self.model.body
@@ -360,6 +366,31 @@ class DMDMPC(MPCTemplate):
         if self.config.friction_feedforward:
             torque = self._feedforward.apply(torque, observation.dq)
         return torque
+
+
+def equilibrium_lean(params: RobotParams, force: float, torque: float) -> float:
+    r"""Return the pitch at which the robot stands still under a constant wrench, in [rad].
+
+    The force F acts at the body CoM along the heading (forward +, in [N]) and the
+    torque T on the body about the axle (+ leans forward, in [N·m]), as in
+    :meth:`DMDMPC.set_disturbance`. At rest the moments about the wheels' contact line
+    balance (the wheels' weight and the ground force act on that line, the motor
+    torques are internal):
+
+    .. math::
+        m_b g L \sin\phi + F (R + L\cos\phi) + T = 0 ,
+
+    solved as :math:`r \sin(\phi + \alpha) = -(F R + T)` with
+    :math:`r = L\sqrt{(m_b g)^2 + F^2}`, :math:`\alpha = \operatorname{atan2}(F, m_b g)`.
+    Where no lean balances the wrench (|F R + T| > r) the lean of largest balancing
+    moment is returned (±π/2 − α).
+    """
+    p = params
+    weight = p.body_mass * p.gravity
+    r = p.axle_to_com * math.hypot(weight, force)
+    alpha = math.atan2(force, weight)
+    ratio = -(force * p.wheel_radius + torque) / r
+    return math.asin(min(max(ratio, -1.0), 1.0)) - alpha
 
 
 def _roll_out(model: StackedModel, phi_c: float, initial: FloatArray, G_d: FloatArray,

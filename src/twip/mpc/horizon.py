@@ -56,17 +56,22 @@ def mismatch_schedule(form: str, steps: int) -> FloatArray:
 def pitch_settings(config: Any, params: RobotParams) -> FloatArray:
     """Return the settings array of :func:`fill_body_reference` for an MPC config.
 
-    ``[use (19) (0/1), k_p, k_d, lean limit]``; the limit is inf when unset and
-    atan(μ_s) for ``"friction"``. (Whether positions are relative is the reference
-    generator's business: :attr:`twip.references.CommandReference.position_reference`.)
+    ``[use (19) (0/1), k_p, k_d, lean limit, position-error limit, lean offset]``; the
+    lean limit is inf when unset and atan(μ_s) for ``"friction"``, the position-error
+    limit inf when unset, and the lean offset (the equilibrium lean against an assumed
+    disturbance, :meth:`twip.mpc.DMDMPC.set_disturbance`) starts at 0. (Whether positions
+    are relative is the reference generator's business:
+    :attr:`twip.references.CommandReference.position_reference`.)
     """
     limit = config.pitch_reference_limit
     if limit is None:
         limit = math.inf
     elif limit == "friction":
         limit = math.atan(params.friction_coefficient)
+    position_limit = getattr(config, "position_error_limit", None)
     return np.array([float(config.pitch_reference), config.pitch_gain_p, config.pitch_gain_d,
-                     float(limit)])
+                     float(limit), math.inf if position_limit is None else float(position_limit),
+                     0.0])
 
 
 @jit
@@ -74,7 +79,9 @@ def fill_body_reference(reference, x_ref, s_b, ds_b, elapsed, pitch):
     """Write the tick's body reference into ``reference`` (N, 8).
 
     The position column is used as given; with (19) on, the pitch column becomes
-    k_p (s_ref[k] − s_b − ṡ_b (k − 1)Δt) + k_d (ṡ_ref[k] − ṡ_b), clipped at the limit.
+    φ_d + k_p e[k] + k_d (ṡ_ref[k] − ṡ_b), clipped at the lean limit, where
+    e[k] = s_ref[k] − s_b − ṡ_b (k − 1)Δt is clipped at the position-error limit and φ_d
+    is the lean offset (both beyond the paper; inf and 0 give (19) as printed).
 
     Args:
         reference: Output (N, 8).
@@ -86,11 +93,11 @@ def fill_body_reference(reference, x_ref, s_b, ds_b, elapsed, pitch):
     """
     reference[:, :] = x_ref
     if pitch[0] > 0.5:  # eq. (19)
-        limit = pitch[3]
+        limit, position_limit, offset = pitch[3], pitch[4], pitch[5]
         for k in range(reference.shape[0]):
-            value = pitch[1] * (reference[k, 0] - s_b - ds_b * elapsed[k]) + pitch[2] * (
-                reference[k, 4] - ds_b
-            )
+            error = reference[k, 0] - s_b - ds_b * elapsed[k]
+            error = min(max(error, -position_limit), position_limit)
+            value = offset + pitch[1] * error + pitch[2] * (reference[k, 4] - ds_b)
             reference[k, 3] = min(max(value, -limit), limit)
     return reference
 
