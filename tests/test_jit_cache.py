@@ -11,8 +11,9 @@ def _package(root: Path) -> Path:
     package = root / "pkg"
     (package / "sub" / "__pycache__").mkdir(parents=True)
     (package / "__pycache__").mkdir()
-    (package / "a.py").write_text("x = 1\n")
-    (package / "sub" / "b.py").write_text("y = 2\n")
+    (package / "a.py").write_text("@jit\ndef x(): pass\n")
+    (package / "sub" / "b.py").write_text("@jit\ndef y(): pass\n")
+    (package / "plain.py").write_text("z = 0\n")
     return package
 
 
@@ -31,7 +32,9 @@ def test_a_changed_source_anywhere_drops_every_cached_kernel(tmp_path: Path) -> 
     files = _cached(package)
     assert not _drop_stale_cache(package)
     assert all(f.exists() for f in files)
-    (package / "sub" / "b.py").write_text("y = 3\n")  # the inlined helper changed
+    (package / "plain.py").write_text("z = 1\n")  # no kernel in it: the cache stays
+    assert not _drop_stale_cache(package)
+    (package / "sub" / "b.py").write_text("@jit\ndef y(): return 1\n")  # an inlined kernel
     assert _drop_stale_cache(package)
     assert not any(f.exists() for f in files)
     assert (package / "a.py").exists()  # only numba's files go

@@ -48,3 +48,47 @@ def test_rolling_resistance_decelerates_mujoco_as_the_builtin_plant() -> None:
     with_rolling = trajectory(MujocoPlant(PARAMS), state, tau)
     without = trajectory(MujocoPlant(free), state, tau)
     assert without[-1, State.X] - with_rolling[-1, State.X] > 1e-3
+
+
+@pytest.mark.parametrize("push", [False, True])
+def test_tilted_floor_and_tilted_gravity_agree(push: bool) -> None:
+    """The slope as a tilted floor geom and as tilted gravity: the same states and forces.
+
+    Two implementations of one physics (the world rotated by the slope): the floor's
+    frame conversions of the tilted floor (state, ground forces, pushes) are checked
+    against the flat floor under tilted gravity, turning, braking and pushed.
+    """
+    from twip.disturbances import Push
+
+    pushes = [Push((30.0, 10.0, 0.0), (0.0, 0.02, 2 * PARAMS.axle_to_com), 0.1, 0.2)] if push else []
+    state = make_state(0.1, psi=0.4, dtheta=(6.0, 4.0))
+    runs = []
+    for slope in ("floor", "gravity"):
+        plant = MujocoPlant(PARAMS, incline=SLOPE, slope=slope)
+        obs = plant.reset(state)
+        states, forces = [obs.state], [np.r_[obs.ground.tangential, obs.ground.normal]]
+        for _ in range(40):
+            obs = plant.step((HOLD - 0.3, HOLD), 0.01, pushes)
+            states.append(obs.state)
+            forces.append(np.r_[obs.ground.tangential, obs.ground.normal])
+        runs.append((np.array(states), np.array(forces), plant))
+    (floor, floor_forces, tilted), (gravity, gravity_forces, _) = runs
+    np.testing.assert_allclose(floor, gravity, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(floor_forces, gravity_forces, rtol=0, atol=1e-4)
+    # and the tilted floor is tilted: its normal leans back, and the axle moved along it
+    normal = tilted.data.geom_xmat[tilted._floor].reshape(3, 3)[:, 2]
+    np.testing.assert_allclose(normal, [-math.sin(SLOPE), 0.0, math.cos(SLOPE)], atol=1e-12)
+    x, y = floor[-1, State.X], floor[-1, State.Y]
+    assert abs(x - floor[0, State.X]) > 0.05
+    height = PARAMS.wheel_radius - tilted.static_sink
+    expected = [x * math.cos(SLOPE) - height * math.sin(SLOPE), y,
+                x * math.sin(SLOPE) + height * math.cos(SLOPE)]
+    np.testing.assert_allclose(tilted.data.qpos[0:3], expected, rtol=0, atol=1e-4)
+
+
+def test_a_bad_slope_mode_is_refused() -> None:
+    """slope must be "floor" or "gravity"."""
+    from twip.exceptions import ParameterError
+
+    with pytest.raises(ParameterError, match="slope"):
+        MujocoPlant(PARAMS, incline=SLOPE, slope="tilted")

@@ -28,8 +28,8 @@ def _drop_stale_cache(package: Path) -> bool:
     numba checks only the source file of the kernel it loads, not the files of the
     kernels it inlined from other modules: change :func:`twip.mpc.horizon.fill_body_reference`
     and the cached :func:`twip.mpc.fused.tick_condensed` would keep running the old one.
-    So the package's sources are hashed together, and a changed hash (an edit, an
-    upgrade) clears every ``*.nbi``/``*.nbc`` under the package's ``__pycache__``
+    So the package's kernel modules (those with an ``@jit``) are hashed together, and a
+    changed hash (an edit, an upgrade) clears every ``*.nbi``/``*.nbc`` under the package's ``__pycache__``
     folders. Returns whether it cleared them; a read-only install is left alone.
     """
     import hashlib
@@ -37,8 +37,11 @@ def _drop_stale_cache(package: Path) -> bool:
     try:
         digest = hashlib.sha256()
         for source in sorted(package.rglob("*.py")):
+            text = source.read_bytes()
+            if b"@jit" not in text:  # kernels live only in modules that compile some
+                continue
             digest.update(str(source.relative_to(package)).encode())
-            digest.update(source.read_bytes())
+            digest.update(text)
         stamp = package / "__pycache__" / "numba-sources.sha256"
         if stamp.exists() and stamp.read_text() == digest.hexdigest():
             return False

@@ -156,11 +156,18 @@ VARIANTS: dict[str, tuple[str, dict[str, Any], dict[str, Any]]] = {
     # of the known motor friction and rolling resistance
     "dmd-mpc-station": ("dmd-mpc", {"friction_feedforward": True},
                         {"position_reference": "absolute"}),
+    # offset-free: the paper's relative positions, the disturbance observer of
+    # twip.compensation in every row, and (19) leaning against its estimate
+    # (MPCConfig.disturbance_lean)
+    "dmd-mpc-offset-free": ("dmd-mpc", {}, {}),
 }
+
+#: Variants that wrap the :class:`~twip.compensation.DisturbanceObserver` in every row.
+OFFSET_FREE_VARIANTS: frozenset[str] = frozenset({"dmd-mpc-offset-free"})
 
 #: Controllers of the study (today's settings), then the variants.
 STUDY_CONTROLLERS: tuple[str, ...] = ("dmd-mpc", "lqr", "wholebody-mpc", "dmd-mpc-absolute",
-                                      "dmd-mpc-station")
+                                      "dmd-mpc-station", "dmd-mpc-offset-free")
 
 
 def build_study_controller(name: str, params: RobotParams,
@@ -439,7 +446,7 @@ def run_trial(controller: str, condition: str | Condition, trial: int,
     if cond.compensate:
         ctrl = LatencyCompensator(ctrl, nominal, measurement_latency=latency,
                                   actuation_delay=cond.actuation_delay)
-    if cond.offset_free:
+    if cond.offset_free or controller in OFFSET_FREE_VARIANTS:
         ctrl = DisturbanceObserver(ctrl, nominal)
     the_plant: Plant = build_plant(plant, plant_params, dict(PLANT_SETTINGS.get(plant, {})))
     options: dict[str, Any] = {}

@@ -7,11 +7,15 @@ r"""The ground of the MuJoCo plant beyond contact: rolling resistance and the in
   ``data.xfrc_applied`` of the wheel's body before every substep, so that the world
   (the ground) reacts it, not the robot's body. It acts only while the wheel touches
   the floor (sampled at the start of each interval of a plant step).
-* **Incline**: the floor's frame is MuJoCo's world frame and gravity is tilted,
-  :math:`g(-\sin\alpha, 0, -\cos\alpha)`: the same physics as a floor rising by α
-  along its x axis under vertical gravity, seen in the floor's frame. The plant's
-  observation is therefore in the floor's frame (x, y in the plane, ψ from its x
-  axis, φ from its normal), as :class:`twip.simulation.TWIPPlant`'s is.
+* **Incline**: by default (``slope="floor"``) the floor geom is tilted, rising by α
+  along the world's x axis, under vertical gravity: the world frame is
+  :math:`P^\top`-rotated into the floor's frame, :math:`P = R_y(-\alpha)` (columns:
+  uphill, left, the floor's normal), and the plant reads and writes its state in the
+  floor's frame. With ``slope="gravity"`` the floor stays MuJoCo's xy plane and
+  gravity is tilted, :math:`g(-\sin\alpha, 0, -\cos\alpha)`: the same physics seen
+  in the floor's frame, a second implementation the tests compare with the first.
+  Either way the plant's observation is in the floor's frame (x, y in the plane, ψ
+  from its x axis, φ from its normal), as :class:`twip.simulation.TWIPPlant`'s is.
 """
 
 from __future__ import annotations
@@ -38,9 +42,26 @@ def check_incline(incline: object) -> float:
     return float(incline)
 
 
+#: How the MuJoCo plant makes a slope: a tilted floor geom, or tilted gravity.
+SLOPE_MODES: tuple[str, ...] = ("floor", "gravity")
+
+
+def check_slope(slope: object) -> str:
+    """Return ``slope`` if it is one of :data:`SLOPE_MODES`, or raise :class:`ParameterError`."""
+    if slope not in SLOPE_MODES:
+        raise ParameterError("slope", slope, f"one of {', '.join(SLOPE_MODES)}")
+    return str(slope)
+
+
 def gravity_vector(gravity: float, incline: float) -> tuple[float, float, float]:
     """Return gravity in [m/s²] in the floor's frame of a floor rising by ``incline`` [rad]."""
     return (-gravity * math.sin(incline), 0.0, -gravity * math.cos(incline))
+
+
+def plane_rotation(incline: float) -> FloatArray:
+    """Return P (3, 3): the floor's axes (uphill, left, normal) as world columns, R_y(−α)."""
+    c, s = math.cos(incline), math.sin(incline)
+    return np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
 
 
 class RollingResistance:

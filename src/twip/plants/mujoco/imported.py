@@ -163,6 +163,8 @@ class ImportedMujocoPlant(MujocoPlant):
         # assume twip's own body frame (axle along its y axis), which a user's file need not
         # have (see the class docstring)
         self.incline = 0.0
+        self.slope = "floor"
+        self.plane = np.eye(3)
         self._rolling = RollingResistance(
             self.params.replace(rolling_resistance_viscous=0.0,
                                 rolling_resistance_coefficient=0.0),

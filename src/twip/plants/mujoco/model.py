@@ -114,8 +114,9 @@ def build_mjcf(
     noslip_iterations: int = DEFAULT_NOSLIP_ITERATIONS,
     saturate: bool = True,
     incline: float = 0.0,
+    slope: str = "floor",
 ) -> str:
-    """Return the MJCF (MuJoCo XML) text of the robot on a flat floor.
+    """Return the MJCF (MuJoCo XML) text of the robot on its floor.
 
     The file can be opened on its own, e.g. ``python -m mujoco.viewer --mjcf=robot.xml``.
 
@@ -128,13 +129,18 @@ def build_mjcf(
         solimp: Contact ``solimp``: d_min, d_max, width in [m], midpoint, power.
         noslip_iterations: Iterations of MuJoCo's no-slip solver (0 disables it).
         saturate: Give the motors a control range of ``±params.max_torque``.
-        incline: Slope of the floor in [rad]; gravity is tilted in the floor's frame
-            (see :mod:`twip.plants.mujoco.ground`).
+        incline: Slope of the floor in [rad], rising along +x.
+        slope: ``"floor"``: the floor geom is tilted under vertical gravity;
+            ``"gravity"``: the floor is flat and gravity is tilted in its frame (see
+            :mod:`twip.plants.mujoco.ground`).
     """
     if solref is None:
         solref = default_solref(timestep)
     p = params
-    gravity = _fmt(*gravity_vector(p.gravity, incline))
+    tilted_floor = slope == "floor" and incline != 0.0
+    gravity = _fmt(*((0.0, 0.0, -p.gravity) if tilted_floor
+                     else gravity_vector(p.gravity, incline)))
+    floor_tilt = f' euler="0 {-incline!r} 0"' if tilted_floor else ""
     R, W, L = p.wheel_radius, p.wheel_distance, p.axle_to_com
     mu = p.friction_coefficient
     contact = f'friction="{_fmt(mu, 0.0, 0.0)}" solref="{_fmt(*solref)}" solimp="{_fmt(*solimp)}"'
@@ -191,7 +197,7 @@ def build_mjcf(
     <material name="axle" rgba="0.5 0.5 0.5 1"/>
   </asset>
   <worldbody>
-    <geom name="{FLOOR_NAME}" type="plane" size="0 0 0.5" material="floor" {contact}
+    <geom name="{FLOOR_NAME}" type="plane" size="0 0 0.5" material="floor"{floor_tilt} {contact}
           contype="1" conaffinity="1"/>
     <body name="{BODY_NAME}" pos="{_fmt(0.0, 0.0, R)}">
       <freejoint name="root"/>

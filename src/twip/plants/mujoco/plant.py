@@ -33,7 +33,12 @@ from twip.disturbances import Push, breakpoints, push_rows
 from twip.exceptions import ParameterError, ShapeError
 from twip.model import STATE_SIZE, GroundForces, State
 from twip.params import RobotParams
-from twip.plants.mujoco.ground import RollingResistance, check_incline
+from twip.plants.mujoco.ground import (
+    RollingResistance,
+    check_incline,
+    check_slope,
+    plane_rotation,
+)
 from twip.plants.mujoco.model import (
     _UP,
     BODY_NAME,
@@ -117,8 +122,10 @@ class MujocoPlant:
             creep of the soft friction (the wheels still slide once the friction cone
             is exceeded); 0 disables it.
         saturate: Clip torques to ``±params.max_torque`` as a real motor would.
-        incline: Slope of the floor in [rad] (0: flat); the observation is then in the
-            floor's frame (see :mod:`twip.plants.mujoco.ground`).
+        incline: Slope of the floor in [rad] (0: flat), rising along +x; the observation
+            is then in the floor's frame (see :mod:`twip.plants.mujoco.ground`).
+        slope: ``"floor"`` (the default: a tilted floor geom under vertical gravity) or
+            ``"gravity"`` (a flat floor under tilted gravity; the same physics).
 
     Attributes:
         params: Robot parameters.
@@ -141,9 +148,14 @@ class MujocoPlant:
         noslip_iterations: int = DEFAULT_NOSLIP_ITERATIONS,
         saturate: bool = True,
         incline: float = 0.0,
+        slope: str = "floor",
     ) -> None:
         self.params = params if params is not None else RobotParams()
         self.incline = check_incline(incline)
+        self.slope = check_slope(slope)
+        #: The floor's axes (uphill, left, normal) as world columns; identity when the
+        #: floor is MuJoCo's xy plane (flat, or tilted gravity).
+        self.plane = plane_rotation(self.incline if self.slope == "floor" else 0.0)
         solref, solimp = check_simulation_settings(timestep, integrator, solref, solimp,
                                                    noslip_iterations)
         self.timestep = float(timestep)
@@ -158,6 +170,7 @@ class MujocoPlant:
             noslip_iterations=noslip_iterations,
             saturate=saturate,
             incline=self.incline,
+            slope=self.slope,
         )
         self.solref = solref
         self.solimp = solimp
@@ -375,16 +388,21 @@ class MujocoPlant:
         pitch = np.array([math.cos(phi / 2.0), 0.0, math.sin(phi / 2.0), 0.0])
         orientation = np.zeros(4)
         mujoco.mju_mulQuat(orientation, quat, pitch)
+        P = self.plane  # the state is in the floor's frame; MuJoCo's is the world's
+        plane_quat = np.zeros(4)
+        mujoco.mju_mat2Quat(plane_quat, P.reshape(-1))
+        in_world = np.zeros(4)
+        mujoco.mju_mulQuat(in_world, plane_quat, orientation)
         d.qpos[:] = self.model.qpos0
         d.qvel[:] = 0.0
-        d.qpos[0:3] = (state[State.X], state[State.Y], R - sink)
-        d.qpos[3:7] = orientation
+        d.qpos[0:3] = P @ np.array([state[State.X], state[State.Y], R - sink])
+        d.qpos[3:7] = in_world
         c, s = math.cos(psi), math.sin(psi)
-        d.qvel[0:3] = (v * c, v * s, 0.0)
-        omega_world = np.array([-dphi * s, dphi * c, yaw_rate])
+        d.qvel[0:3] = P @ np.array([v * c, v * s, 0.0])
+        omega_plane = np.array([-dphi * s, dphi * c, yaw_rate])
         rotation = np.zeros(9)
-        mujoco.mju_quat2Mat(rotation, orientation)
-        d.qvel[3:6] = rotation.reshape(3, 3).T @ omega_world  # free joint: local angular rate
+        mujoco.mju_quat2Mat(rotation, orientation)  # the body's axes in the floor's frame
+        d.qvel[3:6] = rotation.reshape(3, 3).T @ omega_plane  # free joint: local angular rate
         for j in range(2):
             d.qpos[self._hinge_qpos[j]] = theta[j] - phi
             d.qvel[self._hinge_dof[j]] = dtheta[j] - dphi
@@ -401,7 +419,7 @@ class MujocoPlant:
             mid = 0.5 * (low + high)
             self._set_state(np.zeros(STATE_SIZE), mid)
             mujoco.mj_forward(m, d)
-            if d.qacc[2] < 0.0:  # still falling: sink deeper
+            if self.plane[:, 2] @ d.qacc[0:3] < 0.0:  # still falling: sink deeper
                 low = mid
             else:
                 high = mid
@@ -410,7 +428,7 @@ class MujocoPlant:
     def _read_state(self) -> tuple[FloatArray, FloatArray]:
         """Return the state (9,) and the heading rotation (3, 3) (columns forward, left, up)."""
         d = self.data
-        rotation = d.xmat[self._body].reshape(3, 3)
+        rotation = self.plane.T @ d.xmat[self._body].reshape(3, 3)  # in the floor's frame
         axle = rotation[:, 1]
         psi = self._psi + _wrap(math.atan2(-axle[0], axle[1]) - self._psi)
         c, s = math.cos(psi), math.sin(psi)
@@ -421,11 +439,12 @@ class MujocoPlant:
         top = forward @ rotation
         phi = self._phi + _wrap(math.atan2(top[2], top[0]) - self._phi)
         self._phi, self._psi = phi, psi
-        omega = rotation @ d.qvel[3:6]  # world angular velocity of the body
+        omega = rotation @ d.qvel[3:6]  # the body's angular velocity, floor's frame
         roll_cos = math.sqrt(max(1.0 - axle[2] ** 2, 1e-12))
         dphi = float(omega @ left) / roll_cos
         state = np.zeros(STATE_SIZE)
-        state[State.X], state[State.Y] = d.qpos[0], d.qpos[1]
+        position = self.plane.T @ d.qpos[0:3]
+        state[State.X], state[State.Y] = position[0], position[1]
         state[State.PSI] = psi
         state[State.PHI] = phi
         state[State.DPHI] = dphi
@@ -461,7 +480,7 @@ class MujocoPlant:
                 force = frame.T @ self._force6[:3]  # on geom2, from geom1, in world axes
                 if int(d.contact[i].geom1) != self._floor:
                     force = -force  # the wheel is geom1: the floor's force is the opposite
-                local = heading.T @ force
+                local = heading.T @ (self.plane.T @ force)
                 tangential[j] += local[0]
                 lateral += local[1]
                 normal[j] += local[2]
@@ -498,10 +517,11 @@ class MujocoPlant:
         if len(rows) == 0:
             return
         rotation = d.xmat[self._body].reshape(3, 3)
-        axle = rotation[:, 1]
+        axle = self.plane.T @ rotation[:, 1]
         psi = math.atan2(-axle[0], axle[1])
         c, s = math.cos(psi), math.sin(psi)
-        heading = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        # the heading frame in the floor's frame, then in the world's
+        heading = self.plane @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         origin = d.xpos[self._body]
         com = d.xipos[self._body]
         for row in rows:
