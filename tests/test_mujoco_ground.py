@@ -60,7 +60,8 @@ def test_tilted_floor_and_tilted_gravity_agree(push: bool) -> None:
     """
     from twip.disturbances import Push
 
-    pushes = [Push((30.0, 10.0, 0.0), (0.0, 0.02, 2 * PARAMS.axle_to_com), 0.1, 0.2)] if push else []
+    top = (0.0, 0.02, 2 * PARAMS.axle_to_com)
+    pushes = [Push((30.0, 10.0, 0.0), top, 0.1, 0.2)] if push else []
     state = make_state(0.1, psi=0.4, dtheta=(6.0, 4.0))
     runs = []
     for slope in ("floor", "gravity"):
@@ -87,7 +88,7 @@ def test_tilted_floor_and_tilted_gravity_agree(push: bool) -> None:
 
 
 def test_a_bad_slope_mode_is_refused() -> None:
-    """slope must be "floor" or "gravity"."""
+    """A slope mode other than "floor" or "gravity" raises ParameterError."""
     from twip.exceptions import ParameterError
 
     with pytest.raises(ParameterError, match="slope"):

@@ -29,8 +29,9 @@ def _drop_stale_cache(package: Path) -> bool:
     kernels it inlined from other modules: change :func:`twip.mpc.horizon.fill_body_reference`
     and the cached :func:`twip.mpc.fused.tick_condensed` would keep running the old one.
     So the package's kernel modules (those with an ``@jit``) are hashed together, and a
-    changed hash (an edit, an upgrade) clears every ``*.nbi``/``*.nbc`` under the package's ``__pycache__``
-    folders. Returns whether it cleared them; a read-only install is left alone.
+    changed hash (an edit, an upgrade) clears every ``*.nbi``/``*.nbc`` under the
+    package's ``__pycache__`` folders. Returns whether it cleared them; a read-only
+    install is left alone.
     """
     import hashlib
 
