@@ -129,36 +129,18 @@ class ImportedMujocoPlant(MujocoPlant):
         self.added: list[str] = []
         spec = self._build_spec(conventions, int(noslip_iterations))
         self.xml = spec.to_xml()
-        self.model = spec.compile()
-        self.data = mujoco.MjData(self.model)
+        self._bind(spec.compile(), conventions.body, conventions.wheel_joints,
+                   IMPORTED_CONTACT_NAMES, IMPORTED_FLOOR_NAME)
         m = self.model
-        self._body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, conventions.body)
-        joints = [
-            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in conventions.wheel_joints
-        ]
-        self._wheels = [int(m.jnt_bodyid[j]) for j in joints]
-        self._hinge_qpos = [int(m.jnt_qposadr[j]) for j in joints]
-        self._hinge_dof = [int(m.jnt_dofadr[j]) for j in joints]
         raw = [conventions.wheel_joints[conventions.wheel_order.index(i)] for i in range(2)]
         raw_ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in raw]
         self._raw_qpos = [int(m.jnt_qposadr[j]) for j in raw_ids]
         self._raw_dof = [int(m.jnt_dofadr[j]) for j in raw_ids]
         free = [j for j in range(m.njnt) if m.jnt_type[j] == int(mujoco.mjtJoint.mjJNT_FREE)]
         self._free_qpos, self._free_dof = int(m.jnt_qposadr[free[0]]), int(m.jnt_dofadr[free[0]])
-        self._contact_geoms = [
-            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in IMPORTED_CONTACT_NAMES
-        ]
-        self._floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, IMPORTED_FLOOR_NAME)
         self._axle = np.array(conventions.axle_in_body)
         self._upright = np.array(conventions.upright_in_body)
         self._com_frame = _rot_y(conventions.com_pitch_offset)
-        self._jacp = np.zeros((3, m.nv))
-        self._force6 = np.zeros(6)
-        self._time = 0.0
-        self._phi = 0.0
-        self._psi = 0.0
-        self._applied = np.zeros(2)
-        self.recorder = None
         # a flat floor and no rolling resistance: the couples of twip.plants.mujoco.ground
         # assume twip's own body frame (axle along its y axis), which a user's file need not
         # have (see the class docstring)

@@ -49,7 +49,6 @@ from twip.plants.mujoco.model import (
     FLOOR_NAME,
     HINGE_NAMES,
     INTEGRATORS,
-    WHEEL_NAMES,
     build_mjcf,
     default_solref,
 )
@@ -174,20 +173,33 @@ class MujocoPlant:
         )
         self.solref = solref
         self.solimp = solimp
-        self.model = mujoco.MjModel.from_xml_string(self.xml)
-        self.data = mujoco.MjData(self.model)
-        m = self.model
-        self._body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, BODY_NAME)
-        self._wheels = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in WHEEL_NAMES]
-        joints = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in HINGE_NAMES]
+        self._bind(mujoco.MjModel.from_xml_string(self.xml), BODY_NAME, HINGE_NAMES,
+                   CONTACT_GEOM_NAMES, FLOOR_NAME)
+        self._rolling = RollingResistance(self.params, self.incline, self._body, self._wheels,
+                                          self._hinge_dof, self._floor, self._contact_geoms)
+        self.static_sink = self._find_static_sink()
+        self.reset(np.zeros(STATE_SIZE))
+
+    def _bind(self, model: mujoco.MjModel, body: str, hinges: Sequence[str],
+              contact_geoms: Sequence[str], floor: str) -> None:
+        """Take ``model``, find the robot's elements in it by name, and zero the loop state.
+
+        Shared with :class:`twip.plants.mujoco.imported.ImportedMujocoPlant`, whose names
+        are the user's. ``hinges`` and ``contact_geoms`` are ordered ``[right, left]``;
+        the wheels are the hinges' child bodies.
+        """
+        self.model = model
+        self.data = mujoco.MjData(model)
+        m = model
+        self._body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body)
+        joints = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in hinges]
+        self._wheels = [int(m.jnt_bodyid[j]) for j in joints]
         self._hinge_qpos = [int(m.jnt_qposadr[j]) for j in joints]
         self._hinge_dof = [int(m.jnt_dofadr[j]) for j in joints]
         self._contact_geoms = [
-            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in CONTACT_GEOM_NAMES
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in contact_geoms
         ]
-        self._floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, FLOOR_NAME)
-        self._rolling = RollingResistance(self.params, self.incline, self._body, self._wheels,
-                                          self._hinge_dof, self._floor, self._contact_geoms)
+        self._floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, floor)
         self._jacp = np.zeros((3, m.nv))
         self._force6 = np.zeros(6)
         self._time = 0.0
@@ -195,8 +207,6 @@ class MujocoPlant:
         self._psi = 0.0
         self._applied = np.zeros(2)
         self.recorder: VideoRecorder | None = None
-        self.static_sink = self._find_static_sink()
-        self.reset(np.zeros(STATE_SIZE))
 
     # --- protocol -------------------------------------------------------------------------
     @property
