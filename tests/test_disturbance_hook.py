@@ -187,3 +187,15 @@ def test_position_error_limit_bounds_the_position_term() -> None:
     for bad in (0.0, -1.0, math.inf, True):
         with pytest.raises(ParameterError, match="position_error_limit"):
             MPCConfig(position_error_limit=bad)
+
+
+def test_the_whole_body_mpc_shares_the_position_error_limit() -> None:
+    """The whole-body MPC's (19) comes from the same kernel and obeys the same limit."""
+    from twip.controllers.wholebody_mpc import WholeBodyMPC, WholeBodyMPCConfig
+
+    far = command_reference_horizon(0.0, 0.0, 6, 0.1, position=5.0, com_height=L)
+    ctrl = WholeBodyMPC(PARAMS, WholeBodyMPCConfig(position_error_limit=0.15))
+    ctrl.step([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], far)
+    assert ctrl.last_pitch_reference == pytest.approx(0.3 * 0.15)
+    with pytest.raises(ParameterError, match="position_error_limit"):
+        WholeBodyMPCConfig(position_error_limit=-0.1)

@@ -248,7 +248,7 @@ def check_horizon_settings(record: Any) -> None:
         )
     object.__setattr__(record, "state_weights", weights)
     for name in ("pitch_reference", "motor_speed_limit", "strict", "disturbance_lean"):
-        if not isinstance(getattr(record, name), bool):
+        if not isinstance(getattr(record, name, False), bool):
             raise ParameterError(name, getattr(record, name), "true or false")
     fallback = getattr(record, "fallback", "lqr")
     if fallback not in FALLBACKS:
