@@ -21,15 +21,45 @@ def test_incline_scenario_is_registered_on_a_5_degree_slope() -> None:
     assert scenario.build_plant().model.incline == INCLINE_SLOPE
 
 
-def test_station_keeping_uses_the_absolute_reference_and_the_feedforward() -> None:
-    """station-keeping's controller holds its station: absolute reference, friction feedforward."""
+def test_station_keeping_is_offset_free() -> None:
+    """station-keeping wraps the disturbance observer; positions relative; no feedforward."""
+    from twip.compensation import DisturbanceObserver
+
     scenario = get_scenario("station-keeping")
-    settings = scenario.settings()
-    # the position reference moves to ReferenceSpec when "perf" lands; either place counts
-    reference = getattr(scenario.reference, "position_reference",
-                        settings.get("position_reference"))
-    assert reference == "absolute"
-    assert scenario.build_controller().config.friction_feedforward is True
+    assert scenario.disturbance_observer is True
+    assert scenario.reference.position_reference == "relative"
+    assert scenario.build_controller().config.friction_feedforward is False
+    assert scenario.build_controller().config.disturbance_lean is True
+    run = run_scenario(scenario.replace(duration=0.05))
+    assert isinstance(run.controller, DisturbanceObserver)
+
+
+def test_station_keeping_holds_its_ground_and_recovers_between_the_pushes() -> None:
+    """Issue 10's bar on the built-in plant, motor friction and rolling resistance on.
+
+    Every 120 N push is recovered (|φ| < 0.05 rad, |v| < 0.15 m/s) before the next one,
+    and over the last second of the 25 N push the robot moves slower than 0.1 m/s,
+    leaning against it; without the observer it rolls with the push.
+    """
+    from twip.metrics import recovery_times
+
+    base = get_scenario("station-keeping").replace(
+        plant_settings={"builtin": {"method": "RK45-compiled"}})
+    assert base.build_params().motor_viscous_friction > 0.0
+    speeds = {}
+    for observer in (True, False):
+        run = run_scenario(base.replace(disturbance_observer=observer))
+        log = run.log
+        assert not log.fell
+        constant = max(run.pushes, key=lambda p: p.duration)
+        last = (log["t"] >= constant.end - 1.0) & (log["t"] < constant.end)
+        speeds[observer] = float(np.max(np.abs(log["v"][last])))
+        if observer:
+            recovered = [r for p, r in zip(run.pushes, recovery_times(log, run.pushes),
+                                           strict=True) if p.duration < 1.0]
+            assert len(recovered) == 6 and all(r is not None for r in recovered)
+            assert np.mean(log["phi"][last]) < -0.3  # leaning against the push
+    assert speeds[True] < 0.1 < speeds[False]
 
 
 def test_incline_climbs_the_slope_on_the_builtin_plant() -> None:

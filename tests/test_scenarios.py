@@ -128,8 +128,8 @@ def test_overrides():
         controller="dmd-mpc", seed=5, duration=3.0, solver="osqp"
     )
     assert (scenario.controller, scenario.seed, scenario.duration) == ("dmd-mpc", 5, 3.0)
-    assert scenario.settings() == {"friction_feedforward": True, "solver": "osqp"}
-    assert scenario.reference.position_reference == "absolute"
+    assert scenario.settings() == {"solver": "osqp"}
+    assert scenario.disturbance_observer is True  # the scenario's own choice is kept
     with pytest.raises(ConfigError, match=r"valid choices are: .*dmd-mpc.*lqr"):
         scenario.with_overrides(controller="pid")
 

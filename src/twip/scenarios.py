@@ -278,6 +278,11 @@ class Scenario:
         sensing: Sensor, estimator and delay settings (the ``[scenario.sensing]``
             table, fields of :class:`twip.sensors.SensorSettings`); empty: the
             controller sees the true state without delay.
+        disturbance_observer: Wrap the controller in the offset-free
+            :class:`twip.compensation.DisturbanceObserver` (on its own parameters): a
+            constant force and pitch couple on the body are estimated from the
+            prediction error and handed to ``set_disturbance``, which the DMD-MPC
+            predicts and leans against (``disturbance_lean``). Not in the paper.
     """
 
     name: str
@@ -296,6 +301,7 @@ class Scenario:
     plant_settings: Mapping[str, Mapping[str, Any]] = field(default_factory=dict, hash=False)
     scale_pushes: bool = True
     sensing: Mapping[str, Any] = field(default_factory=dict, hash=False)
+    disturbance_observer: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -325,6 +331,9 @@ class Scenario:
             {str(k): dict(v) for k, v in dict(self.plant_settings).items()},
         )
         object.__setattr__(self, "sensing", dict(self.sensing))
+        for name in ("scale_pushes", "disturbance_observer"):
+            if not isinstance(getattr(self, name), bool):
+                raise ParameterError(f"scenario.{name}", getattr(self, name), "true or false")
         if self.sensing:
             self.build_sensor_settings()  # validate now
 
@@ -453,6 +462,8 @@ class Scenario:
             out["scale_pushes"] = False
         if self.sensing:
             out["sensing"] = self.build_sensor_settings().to_dict()
+        if self.disturbance_observer:
+            out["disturbance_observer"] = True
         return out
 
     @classmethod
@@ -519,11 +530,13 @@ _STATION_KEEPING = Scenario(
         "inclusive (6 pushes; 'until t = 12 s' read as including 12 s), each forward or "
         "backward at random and offset sideways uniformly within +-0.03 m (a yaw "
         "disturbance), seeded; then a constant 25 N forward push at the top of the body "
-        "from 14 s to 18 s; 20 s in all. Station keeping holds its station: the position "
-        "reference is absolute (the position term of (19) is zero by construction with "
-        "a relative one, and the robot rolls away under the 25 N push), and the "
-        "controller adds the feedforward that cancels the motor friction and the rolling "
-        "resistance, known robot parameters (twip.friction_compensation)."
+        "from 14 s to 18 s; 20 s in all. Station keeping holds its ground offset-free: "
+        "the disturbance observer (twip.compensation) estimates the constant force and "
+        "pitch couple on the body (the push, and the friction the model lacks), the "
+        "MPC predicts them and (19) leans against them (disturbance_lean), so the robot "
+        "stops under the 25 N push instead of rolling with it; positions are the "
+        "paper's relative ones (with absolute ones the robot drives back after each "
+        "push and is still moving at the next)."
     ),
     duration=20.0,
     initial_pitch=0.1,
@@ -537,8 +550,7 @@ _STATION_KEEPING = Scenario(
         ),
         PushSpec(times=(14.0,), force=25.0, duration=4.0, direction="forward"),
     ),
-    reference=ReferenceSpec(position_reference="absolute"),
-    controller_settings={"dmd-mpc": {"friction_feedforward": True}},
+    disturbance_observer=True,
 )
 
 _VELOCITY_TRACKING = Scenario(
@@ -817,6 +829,10 @@ def run_scenario(
         sensing, delay, controller = scenario_sensing(scenario, plant.params, controller)
         loop_options = {**loop_options, "sensing": sensing}
         loop_options.setdefault("actuation_delay", delay)
+    if scenario.disturbance_observer:  # offset-free: outermost, on the controller's view
+        from twip.compensation import DisturbanceObserver
+
+        controller = DisturbanceObserver(controller, getattr(controller, "params", params))
     if loop_options.get("sensing") is None:  # MuJoCo runs: do not trust wheels in the air
         from twip.contact_sensing import default_sensing
 
