@@ -7,6 +7,7 @@ the docs). Timings are not measured.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 from typing import Any
@@ -69,12 +70,24 @@ def station_metrics(run: Any) -> dict[str, Any]:
     return out
 
 
-def station(plant: str = "builtin", **controller: Any) -> dict[str, Any]:
-    """Run station keeping on ``plant`` with controller settings; return its metrics."""
-    scenario = with_plant(SCENARIOS["station-keeping"], plant)
-    if controller:
-        scenario = with_controller(scenario, **controller)
-    return station_metrics(run_scenario(scenario))
+def station(plant: str = "builtin", design: str = "offset-free") -> dict[str, Any]:
+    """Run station keeping on ``plant`` with one of :data:`STATION_DESIGNS`; its metrics."""
+    return station_metrics(run_scenario(STATION_DESIGNS[design](with_plant(
+        SCENARIOS["station-keeping"], plant))))
+
+
+def _absolute_with_feedforward(scenario: Scenario) -> Scenario:
+    reference = dataclasses.replace(scenario.reference, position_reference="absolute")
+    return with_controller(scenario.replace(disturbance_observer=False, reference=reference),
+                           friction_feedforward=True)
+
+
+#: Station-keeping designs compared in docs/fidelity.md: name -> scenario change.
+STATION_DESIGNS: dict[str, Any] = {
+    "offset-free": lambda s: s,  # the scenario's own (observer, lean target, relative)
+    "absolute + feedforward": _absolute_with_feedforward,  # the design before it
+    "relative, no observer": lambda s: s.replace(disturbance_observer=False),  # the paper's
+}
 
 
 def steady_lean(run: Any, start: float, end: float) -> tuple[float, float]:
@@ -160,14 +173,8 @@ def main(argv: list[str]) -> None:
     study = argv[0] if argv else "station"
     plant = argv[1] if len(argv) > 1 else "builtin"
     if study == "station":
-        for label, settings in (
-            ("paper controller, relative", {"controller": "dmd-mpc",
-                                            "position_reference": "relative"}),
-            ("paper controller, absolute", {"controller": "dmd-mpc",
-                                            "position_reference": "absolute"}),
-        ):
-            print(label, station(plant, **{k: v for k, v in settings.items()
-                                           if k != "controller"}))
+        for design in STATION_DESIGNS:
+            print(design, station(plant, design), flush=True)
     elif study == "lean":
         run = run_scenario(with_plant(SCENARIOS["velocity-tracking"], plant))
         phi, v = steady_lean(run, 7.0, 8.0)
