@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 
 from twip.control import Controller, ControllerWrapper
 from twip.exceptions import ParameterError
-from twip.model import DQ_SLICE, Q_SLICE, State, TWIPModel, integrate_dopri
+from twip.model import DQ_SLICE, Q_SLICE, State, TWIPModel, integrate_dopri, push_array
 from twip.params import RobotParams
 from twip.references import ReferenceGenerator
 from twip.simulation import Observation
@@ -147,6 +147,12 @@ class DisturbanceObserver(ControllerWrapper):
         self.max_force = float(max_force)
         self.max_torque = float(max_torque)
         self.supported = callable(getattr(controller, "set_disturbance", None))
+        # the unit pushes of the two directions, validated once: a force of 1 N at the
+        # CoM; a couple of ±1/L N at the top (2L) and the axle... as :meth:`_rows` applies
+        L = params.axle_to_com
+        self._unit_force = push_array([1.0, 0.0, 0.0], [0.0, 0.0, L], L)
+        self._unit_couple = (push_array([1.0 / L, 0.0, 0.0], [0.0, 0.0, 2 * L], L),
+                             push_array([1.0 / L, 0.0, 0.0], [0.0, 0.0, L], L))
         self.reset()
 
     def reset(self) -> None:
@@ -173,10 +179,12 @@ class DisturbanceObserver(ControllerWrapper):
             self.controller.set_disturbance(self.force, self.torque)  # type: ignore[attr-defined]
 
     def _directions(self, phi: float) -> FloatArray:
-        L = self.params.axle_to_com
-        force = self.model.generalized_push_force(phi, [1.0, 0.0, 0.0], [0.0, 0.0, L])
-        torque = (self.model.generalized_push_force(phi, [1.0 / L, 0.0, 0.0], [0.0, 0.0, 2 * L])
-                  - self.model.generalized_push_force(phi, [1.0 / L, 0.0, 0.0], [0.0, 0.0, L]))
+        """The generalized forces (3, 2) on q of a unit force at the CoM and a unit couple."""
+        model = self.model
+        T = model.speed_map.T
+        force = T @ model._push_u(phi, self._unit_force)
+        top, axle = self._unit_couple
+        torque = T @ (model._push_u(phi, top) - model._push_u(phi, axle))
         return np.column_stack([force, torque])
 
     def _update(self, observation: Observation) -> None:
@@ -196,11 +204,18 @@ class DisturbanceObserver(ControllerWrapper):
         residual = self.model.mass_matrix(float(q[0])) @ (state[DQ_SLICE] - predicted[DQ_SLICE])
         residual /= dt
         D = self._directions(float(q[0]))
-        delta, *_ = np.linalg.lstsq(D, residual, rcond=None)
+        # least squares of the two directions on the 3 residuals (normal equations, 2 x 2)
+        a, b, c = D[:, 0] @ D[:, 0], D[:, 0] @ D[:, 1], D[:, 1] @ D[:, 1]
+        r0, r1 = D[:, 0] @ residual, D[:, 1] @ residual
+        det = a * c - b * b
+        if not det > 1e-12 * max(a * c, 1e-300):
+            return
+        delta = ((c * r0 - b * r1) / det, (a * r1 - b * r0) / det)
         gain = min(dt / self.time_constant, 1.0)
-        self.force = float(np.clip(self.force + gain * delta[0], -self.max_force, self.max_force))
-        self.torque = float(np.clip(self.torque + gain * delta[1],
-                                    -self.max_torque, self.max_torque))
+        force = float(self.force + gain * delta[0])
+        torque = float(self.torque + gain * delta[1])
+        self.force = min(max(force, -self.max_force), self.max_force)
+        self.torque = min(max(torque, -self.max_torque), self.max_torque)
 
     def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
         """Update the estimate from the last tick's prediction error, then control."""
