@@ -1,8 +1,8 @@
 """Measurements of docs/fidelity.md: station keeping, lean, incline limits, per-wheel cones.
 
 Run ``python benchmarks/fidelity_study.py station [plant]`` (or ``lean``, ``incline``,
-``cones``, ``limits``). Prints tables; pass/fail is not decided here (the numbers go to
-the docs). Timings are not measured.
+``cones``, ``limits``, ``unloaded``). Prints tables; pass/fail is not decided here (the
+numbers go to the docs). Timings are not measured.
 """
 
 from __future__ import annotations
@@ -88,6 +88,35 @@ STATION_DESIGNS: dict[str, Any] = {
     "absolute + feedforward": _absolute_with_feedforward,  # the design before it
     "relative, no observer": lambda s: s.replace(disturbance_observer=False),  # the paper's
 }
+
+
+def unloaded_wheels(name: str, plant: str) -> dict[str, Any]:
+    """Planned first-step wheel forces against the plant's normal forces, tick by tick.
+
+    Returns the ticks with a wheel unloaded by the plant (n_j <= 0), the largest planned
+    tangential force on such a wheel, and the ticks where a planned |f_j| exceeds μ_s
+    times the plant's n_j (the free load split's single cone, issue 10).
+    """
+    records: list[tuple[float, ...]] = []
+
+    def watch(loop: Any, k: int) -> None:
+        last = getattr(loop.controller, "last", None)
+        if last is not None and getattr(last, "success", False):
+            obs = loop._observation
+            records.append((obs.time, *last.ground_forces[0], *obs.ground.normal))
+
+    run_scenario(with_plant(SCENARIOS[name], plant), observers=[watch])
+    t, f_r, f_l, _, _, n_r, n_l = np.array(records).T
+    planned, normal = np.c_[f_r, f_l], np.c_[n_r, n_l]
+    unloaded = normal <= 0.0
+    mu = SCENARIOS[name].build_params().friction_coefficient
+    return {
+        "ticks": len(t),
+        "unloaded_ticks": unloaded.sum(axis=0).tolist(),
+        "largest_force_on_unloaded": float(np.max(np.abs(planned[unloaded]), initial=0.0)),
+        "beyond_own_cone_ticks": int(np.sum(np.any(
+            np.abs(planned) > mu * np.maximum(normal, 0.0), axis=1))),
+    }
 
 
 def steady_lean(run: Any, start: float, end: float) -> tuple[float, float]:
@@ -179,6 +208,9 @@ def main(argv: list[str]) -> None:
         run = run_scenario(with_plant(SCENARIOS["velocity-tracking"], plant))
         phi, v = steady_lean(run, 7.0, 8.0)
         print(f"{plant}: mean pitch {phi:.5f} rad ({math.degrees(phi):.3f} deg) at {v:.3f} m/s")
+    elif study == "unloaded":
+        for name in argv[2:] or ["station-keeping"]:
+            print(name, plant, unloaded_wheels(name, plant), flush=True)
     elif study == "cones":
         cones(plant, argv[2:] or ["velocity-tracking", "path-following"])
     elif study == "limits":
