@@ -282,7 +282,9 @@ class Scenario:
             :class:`twip.compensation.DisturbanceObserver` (on its own parameters): a
             constant force and pitch couple on the body are estimated from the
             prediction error and handed to ``set_disturbance``, which the DMD-MPC
-            predicts and leans against (``disturbance_lean``). Not in the paper.
+            predicts and leans against (``disturbance_lean``). Only for a controller
+            with ``set_disturbance`` (the DMD-MPC); others run without it. Not in the
+            paper.
     """
 
     name: str
@@ -829,7 +831,9 @@ def run_scenario(
         sensing, delay, controller = scenario_sensing(scenario, plant.params, controller)
         loop_options = {**loop_options, "sensing": sensing}
         loop_options.setdefault("actuation_delay", delay)
-    if scenario.disturbance_observer:  # offset-free: outermost, on the controller's view
+    if scenario.disturbance_observer and callable(getattr(controller, "set_disturbance", None)):
+        # offset-free: outermost, on the controller's view (a controller that cannot take
+        # the estimate, the LQR or the whole-body MPC, runs without it)
         from twip.compensation import DisturbanceObserver
 
         controller = DisturbanceObserver(controller, getattr(controller, "params", params))
