@@ -205,8 +205,10 @@ class DisturbanceObserver(ControllerWrapper):
         residual /= dt
         D = self._directions(float(q[0]))
         # least squares of the two directions on the 3 residuals (normal equations, 2 x 2)
-        a, b, c = D[:, 0] @ D[:, 0], D[:, 0] @ D[:, 1], D[:, 1] @ D[:, 1]
-        r0, r1 = D[:, 0] @ residual, D[:, 1] @ residual
+        a = float(D[:, 0] @ D[:, 0])
+        b = float(D[:, 0] @ D[:, 1])
+        c = float(D[:, 1] @ D[:, 1])
+        r0, r1 = float(D[:, 0] @ residual), float(D[:, 1] @ residual)
         det = a * c - b * b
         if not det > 1e-12 * max(a * c, 1e-300):
             return
