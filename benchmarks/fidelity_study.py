@@ -171,11 +171,9 @@ def hold_and_climb(plant: str, degrees: float, speed: float) -> dict[str, Any]:
 
     slope = math.radians(degrees)
     base = SCENARIOS["incline"]
-    if speed == 0.0:
-        reference = base.reference.__class__(kind="command")
-    else:
-        reference = base.reference.__class__(
-            kind="command", forward_velocity=Profile((0.0, 1.0, 2.0), (0.0, 0.0, speed)))
+    # the scenario's reference (absolute positions) with the hold or climb command
+    command = Profile() if speed == 0.0 else Profile((0.0, 1.0, 2.0), (0.0, 0.0, speed))
+    reference = dataclasses.replace(base.reference, kind="command", forward_velocity=command)
     scenario = base.replace(
         duration=8.0, initial_pitch=slope, reference=reference,
         plant_settings={"builtin": {"incline": slope}, "mujoco": {"incline": slope}},
