@@ -230,7 +230,7 @@ def check_horizon_settings(record: Any) -> None:
             raise ParameterError("pitch_reference_limit", limit,
                                  "a lean > 0 in rad, \"friction\" for atan(mu_s), or unset")
         object.__setattr__(record, "pitch_reference_limit", float(limit))
-    position_limit = getattr(record, "position_error_limit", None)
+    position_limit = record.position_error_limit
     if position_limit is not None:
         if isinstance(position_limit, bool) or not isinstance(position_limit, (int, float)) or (
                 not (math.isfinite(position_limit) and position_limit > 0)):

@@ -68,7 +68,7 @@ def pitch_settings(config: Any, params: RobotParams) -> FloatArray:
         limit = math.inf
     elif limit == "friction":
         limit = math.atan(params.friction_coefficient)
-    position_limit = getattr(config, "position_error_limit", None)
+    position_limit = config.position_error_limit
     return np.array([float(config.pitch_reference), config.pitch_gain_p, config.pitch_gain_d,
                      float(limit), math.inf if position_limit is None else float(position_limit),
                      0.0])

@@ -45,7 +45,7 @@ from twip.plants.mujoco.model import (
     DEFAULT_SOLIMP,
     SIDE_CAMERA_NAME,
 )
-from twip.plants.mujoco.plant import FloatArray, MujocoPlant, _wrap, check_simulation_settings
+from twip.plants.mujoco.plant import FloatArray, MujocoPlant, check_simulation_settings
 from twip.robot_import import ImportedRobot, import_robot, prepare_robot
 
 #: Name of the floor geom the plant adds.
@@ -308,25 +308,15 @@ class ImportedMujocoPlant(MujocoPlant):
     def _read_state(self) -> tuple[FloatArray, FloatArray]:
         """Return twip's state (9,) through the adapter and the heading rotation (3, 3)."""
         d = self.data
-        rotation = d.xmat[self._body].reshape(3, 3)
-        upright = rotation @ self._upright
-        axle = upright[:, 1]
-        psi = self._psi + _wrap(math.atan2(-axle[0], axle[1]) - self._psi)
-        c, s = math.cos(psi), math.sin(psi)
-        forward = np.array([c, s, 0.0])
-        left = np.array([-s, c, 0.0])
-        heading = np.column_stack([forward, left, _UP])
-        top = forward @ upright
-        pitch = self._phi + _wrap(math.atan2(top[2], top[0]) - self._phi)
-        self._phi, self._psi = pitch, psi
+        rotation = d.xmat[self._body].reshape(3, 3)  # the floor is the world's xy plane
         omega = rotation @ d.qvel[self._free_dof + 3 : self._free_dof + 6]
-        roll_cos = math.sqrt(max(1.0 - axle[2] ** 2, 1e-12))
+        psi, pitch, pitch_rate, heading = self._attitude(rotation @ self._upright, omega)
         position = d.xpos[self._body] + rotation @ self._axle
         encoders = [d.qpos[a] - self.model.qpos0[a] for a in self._raw_qpos]
         rates = [d.qvel[b] for b in self._raw_dof]
         state = self.adapter.state(
             body_pitch=pitch,
-            body_pitch_rate=float(omega @ left) / roll_cos,
+            body_pitch_rate=pitch_rate,
             encoders=encoders,
             encoder_rates=rates,
             yaw=psi,

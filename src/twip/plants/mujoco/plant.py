@@ -435,23 +435,36 @@ class MujocoPlant:
                 high = mid
         return 0.5 * (low + high)
 
-    def _read_state(self) -> tuple[FloatArray, FloatArray]:
-        """Return the state (9,) and the heading rotation (3, 3) (columns forward, left, up)."""
-        d = self.data
-        rotation = self.plane.T @ d.xmat[self._body].reshape(3, 3)  # in the floor's frame
-        axle = rotation[:, 1]
+    def _attitude(self, upright: FloatArray, omega: FloatArray
+                  ) -> tuple[float, float, float, FloatArray]:
+        """Return (ψ, pitch, pitch rate, heading rotation) of an upright body frame.
+
+        Args:
+            upright: The body frame that stands upright at zero pitch (columns: forward,
+                axle to the left, up), in the floor's frame.
+            omega: The body's angular velocity in the floor's frame in [rad/s].
+
+        ψ and the pitch are unwrapped against the last reading; the heading rotation has
+        the columns forward, left, up. Shared with the imported plant.
+        """
+        axle = upright[:, 1]
         psi = self._psi + _wrap(math.atan2(-axle[0], axle[1]) - self._psi)
         c, s = math.cos(psi), math.sin(psi)
         forward = np.array([c, s, 0.0])
         left = np.array([-s, c, 0.0])
-        heading = np.column_stack([forward, left, _UP])
         # R = R_z(ψ) R_x(ρ) R_y(φ): the first row of R_z(ψ)ᵀR is (cos φ, 0, sin φ)
-        top = forward @ rotation
+        top = forward @ upright
         phi = self._phi + _wrap(math.atan2(top[2], top[0]) - self._phi)
         self._phi, self._psi = phi, psi
-        omega = rotation @ d.qvel[3:6]  # the body's angular velocity, floor's frame
         roll_cos = math.sqrt(max(1.0 - axle[2] ** 2, 1e-12))
-        dphi = float(omega @ left) / roll_cos
+        return psi, phi, float(omega @ left) / roll_cos, np.column_stack([forward, left, _UP])
+
+    def _read_state(self) -> tuple[FloatArray, FloatArray]:
+        """Return the state (9,) and the heading rotation (3, 3) (columns forward, left, up)."""
+        d = self.data
+        rotation = self.plane.T @ d.xmat[self._body].reshape(3, 3)  # in the floor's frame
+        # the body's angular velocity in the floor's frame (the free joint's is local)
+        psi, phi, dphi, heading = self._attitude(rotation, rotation @ d.qvel[3:6])
         state = np.zeros(STATE_SIZE)
         position = self.plane.T @ d.qpos[0:3]
         state[State.X], state[State.Y] = position[0], position[1]
