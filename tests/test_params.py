@@ -227,3 +227,15 @@ def test_config_error_is_twip_error_and_value_error() -> None:
     assert issubclass(ConfigError, ValueError)
     with pytest.raises(ValueError, match="unknown key"):
         RobotParams.from_dict({"mass": 1.0})
+
+
+def test_parameter_error_survives_pickling():
+    """A ParameterError raised on a Dask worker reaches the client intact (pickled)."""
+    import pickle
+
+    from twip.exceptions import ParameterError
+
+    error = pickle.loads(pickle.dumps(ParameterError("wheel_radius", -1.0, "a radius > 0 m")))
+    assert isinstance(error, ParameterError)
+    assert (error.field, error.value, error.expected) == ("wheel_radius", -1.0, "a radius > 0 m")
+    assert str(error) == "wheel_radius = -1.0 is invalid: expected a radius > 0 m"

@@ -57,3 +57,32 @@ def test_run_scenario_uses_the_sensing_table():
     error = np.abs(log["meas_phi"] - log["phi"])
     assert not log.fell
     assert 0.0 < np.max(error) < 0.05
+
+
+def test_model_error_options_wrap_the_controller_and_round_trip(tmp_path):
+    """The model-error options are recorded in config.toml and wrap the controller.
+
+    observer_inertia_correction and sensing.estimate_wheel_radius give the wheel-radius
+    correction outside the corrected observer.
+    """
+    from twip.compensation import DisturbanceObserver, WheelRadiusCorrection
+    from twip.scenarios import run_scenario
+
+    scenario = SCENARIOS["station-keeping"].replace(
+        duration=0.5, observer_inertia_correction=True,
+        sensing={"estimator": "complementary", "estimate_wheel_radius": True})
+    path = tmp_path / "config.toml"
+    scenario.to_toml(path)
+    back = Scenario.from_toml(path)
+    assert back.observer_inertia_correction
+    assert back.build_sensor_settings().estimate_wheel_radius
+    run = run_scenario(back)
+    assert isinstance(run.controller, WheelRadiusCorrection)
+    assert run.controller.radius is run.sensing
+    inner = run.controller.controller
+    assert isinstance(inner, DisturbanceObserver) and inner.inertia_correction
+    with pytest.raises(ParameterError, match="observer_inertia_correction"):
+        SCENARIOS["station-keeping"].replace(disturbance_observer=False,
+                                             observer_inertia_correction=True)
+    with pytest.raises(ParameterError, match="estimate_wheel_radius"):
+        SCENARIOS["station-keeping"].replace(sensing={"estimate_wheel_radius": "yes"})

@@ -18,6 +18,18 @@ force is :math:`M(q)(\dot q_k - \hat{\dot q}_k)/T`; its least-squares fit by the
 disturbance directions is low-passed (time constant τ_d) into the estimate, which is
 handed to the controller by ``set_disturbance(force, torque)`` when it has one (the
 DMD-MPC then assumes it over its horizon).
+
+With ``inertia_correction`` the observer is a Kalman filter instead, on the wrench and
+three corrections of the mass matrix in the pitch/forward plane: a plant whose inertia
+differs from the model's (a higher CoM, a lighter body, a smaller wheel) leaves a residual
+:math:`(M - M_p)\ddot q` that follows the robot's own acceleration; read as a force, it
+moves the lean target of (19) the way the robot is already accelerating, and the loop
+through the estimate oscillates or runs away. The corrections take up that part.
+
+:class:`WheelRadiusCorrection` lets a controller with the nominal wheel radius drive a
+robot whose radius differs (known, or estimated online by
+:class:`twip.estimation.WheelRadiusEstimator`): it rescales the wheel angles, the rates
+and the torques at the controller's boundary.
 """
 
 from __future__ import annotations
@@ -125,7 +137,22 @@ class LatencyCompensator(ControllerWrapper):
 
 
 class DisturbanceObserver(ControllerWrapper):
-    """Offset-free wrapper: estimate a constant force and pitch torque, tell the controller.
+    r"""Offset-free wrapper: estimate a constant force and pitch torque, tell the controller.
+
+    With ``inertia_correction``, the estimate is
+    :math:`p = [F, M, \Delta_{\phi\phi}, \Delta_{\phi\theta}, \Delta_{\theta\theta}]`, the
+    residual against the model *without* disturbance is measured as
+    :math:`r = D(\phi)[F, M]^T + A(\ddot q)\,\Delta + w`, with
+    :math:`A` the regressors of a symmetric error of the mass matrix
+    (:math:`\Delta_{\phi\phi}` on :math:`\ddot\phi` in the pitch row,
+    :math:`\Delta_{\phi\theta}` coupling :math:`\ddot\phi` and :math:`\ddot\theta_r +
+    \ddot\theta_l`, :math:`\Delta_{\theta\theta}` on :math:`\ddot\theta_r + \ddot\theta_l`
+    in the wheel rows) at the model's own acceleration over the tick, and w white with the
+    standard deviations ``residual_sigma``. F and M are random walks sized so that the
+    filter's time constant on them is ``time_constant``; the Δ start at 0 with standard
+    deviation ``correction_sigma`` [kg·m²] and walk with time constant
+    ``correction_time_constant``. The Δ are a regularized nuisance, not an identification
+    of the plant's inertia: they stay within a few ``correction_sigma`` of zero.
 
     Args:
         controller: The wrapped controller; its ``set_disturbance(force, torque)`` is
@@ -133,14 +160,34 @@ class DisturbanceObserver(ControllerWrapper):
         params: The controller's (nominal) parameters.
         time_constant: τ_d of the estimate's low-pass in [s].
         max_force: Bound on |F| in [N]; max_torque: bound on |M| in [N·m].
+        inertia_correction: Whether to estimate the mass-matrix corrections (a Kalman
+            filter, above) or not (the low-passed least-squares fit).
+        residual_sigma: Standard deviations of the residual's noise on the pitch row and
+            the two wheel rows in [N·m] (inertia_correction only).
+        correction_sigma: Prior standard deviation of each Δ in [kg·m²].
+        correction_time_constant: Time constant of the Δ random walk in [s].
     """
 
     def __init__(self, controller: Controller, params: RobotParams, *,
                  time_constant: float = 0.5, max_force: float = 60.0,
-                 max_torque: float = 20.0) -> None:
-        if not (math.isfinite(time_constant) and time_constant > 0.0):
-            raise ParameterError("time_constant", time_constant, "a time constant > 0 s")
+                 max_torque: float = 20.0, inertia_correction: bool = False,
+                 residual_sigma: tuple[float, float, float] = (15.0, 3.0, 3.0),
+                 correction_sigma: float = 0.1,
+                 correction_time_constant: float = 1000.0) -> None:
+        for name, value in (("time_constant", time_constant),
+                            ("correction_sigma", correction_sigma),
+                            ("correction_time_constant", correction_time_constant),
+                            *((f"residual_sigma[{i}]", v) for i, v in enumerate(residual_sigma))):
+            if not (math.isfinite(value) and value > 0.0):
+                raise ParameterError(name, value, "a number > 0")
+        if len(residual_sigma) != 3:
+            raise ParameterError("residual_sigma", residual_sigma,
+                                 "three standard deviations (pitch, right, left rows) in N·m")
         super().__init__(controller)
+        self.inertia_correction = bool(inertia_correction)
+        self.residual_sigma = tuple(float(v) for v in residual_sigma)
+        self.correction_sigma = float(correction_sigma)
+        self.correction_time_constant = float(correction_time_constant)
         self.params = params
         self.model = TWIPModel(params)
         self.time_constant = float(time_constant)
@@ -160,6 +207,10 @@ class DisturbanceObserver(ControllerWrapper):
         super().reset()
         self.force = 0.0
         self.torque = 0.0
+        #: Mass-matrix corrections [Δφφ, Δφθ, Δθθ] in [kg·m²] (inertia_correction).
+        self.correction = np.zeros(3)
+        self._estimate = np.zeros(5)  # [F, M, Δ] of the Kalman filter, unclipped
+        self._covariance = np.diag([1e2, 1e2, *[self.correction_sigma**2] * 3])
         self._last: tuple[float, FloatArray, FloatArray] | None = None
         self._apply()
 
@@ -204,6 +255,12 @@ class DisturbanceObserver(ControllerWrapper):
         residual = self.model.mass_matrix(float(q[0])) @ (state[DQ_SLICE] - predicted[DQ_SLICE])
         residual /= dt
         D = self._directions(float(q[0]))
+        if self.inertia_correction:
+            acceleration = (predicted[DQ_SLICE] - x0[DQ_SLICE]) / dt
+            # the residual against the model without the assumed wrench
+            self._kalman_update(residual + D @ np.array([self.force, self.torque]), D,
+                                acceleration, dt)
+            return
         # least squares of the two directions on the 3 residuals (normal equations, 2 x 2)
         a = float(D[:, 0] @ D[:, 0])
         b = float(D[:, 0] @ D[:, 1])
@@ -219,6 +276,35 @@ class DisturbanceObserver(ControllerWrapper):
         self.force = min(max(force, -self.max_force), self.max_force)
         self.torque = min(max(torque, -self.max_torque), self.max_torque)
 
+    def _kalman_update(self, residual: FloatArray, D: FloatArray, acceleration: FloatArray,
+                       dt: float) -> None:
+        """One step of the Kalman filter on [F, M, Δ] (``inertia_correction``)."""
+        ddphi, ddr, ddl = (float(a) for a in acceleration)
+        wheels = ddr + ddl
+        H = np.empty((3, 5))
+        H[:, :2] = D
+        H[:, 2] = (ddphi, 0.0, 0.0)
+        H[:, 3] = (wheels, ddphi, ddphi)
+        H[:, 4] = (0.0, wheels, wheels)
+        noise = np.square(self.residual_sigma)
+        # the wrench's random walk: per-tick gain dt/τ_d on its one-tick information
+        info = (D * D / noise[:, None]).sum(axis=0)
+        walk = (dt / self.time_constant) ** 2 / info
+        Q = np.diag([*walk, *[self.correction_sigma**2 * dt
+                              / self.correction_time_constant] * 3])
+        P = self._covariance + Q
+        p = self._estimate
+        S = H @ P @ H.T + np.diag(noise)
+        K = np.linalg.solve(S, H @ P).T
+        p = p + K @ (residual - H @ p)
+        self._covariance = P - K @ H @ P
+        if not np.all(np.isfinite(p)):
+            return
+        self._estimate = p
+        self.correction = p[2:].copy()
+        self.force = min(max(float(p[0]), -self.max_force), self.max_force)
+        self.torque = min(max(float(p[1]), -self.max_torque), self.max_torque)
+
     def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
         """Update the estimate from the last tick's prediction error, then control."""
         self._update(observation)
@@ -228,3 +314,54 @@ class DisturbanceObserver(ControllerWrapper):
         self._last = (observation.time, np.array(observation.state, dtype=np.float64),
                       np.clip(tau, -limit, limit))
         return tau
+
+
+class WheelRadiusCorrection(ControllerWrapper):
+    r"""Let a controller built for the nominal wheel radius drive a robot of another radius.
+
+    With the radius ratio :math:`\rho = R/R_0` (the plant's radius over the controller's),
+    the wrapped controller sees the wheel angles and rates scaled by ρ, so that its
+    :math:`R_0\theta` is the distance the plant really rolled and :math:`R_0\dot\theta` its
+    real speed, and its torques are scaled by ρ, so that the ground force it plans,
+    :math:`\tau/R_0`, is the one the plant's wheel of radius R produces. The wheels'
+    own rotational inertia and the motor-speed limit stay in the controller's units
+    (the limit then holds for ρθ̇, not θ̇).
+
+    Args:
+        controller: The wrapped controller (nominal parameters).
+        nominal_radius: R_0, the controller's wheel radius, in [m].
+        radius: The plant's radius in [m]: a number, or an object whose
+            ``wheel_radius`` attribute is read each tick (an estimator such as
+            :class:`twip.estimation.SensorEstimator` with ``estimate_wheel_radius``).
+    """
+
+    def __init__(self, controller: Controller, nominal_radius: float,
+                 radius: float | object) -> None:
+        if not (math.isfinite(nominal_radius) and nominal_radius > 0.0):
+            raise ParameterError("nominal_radius", nominal_radius, "a radius > 0 m")
+        if not isinstance(radius, (int, float)) and not hasattr(radius, "wheel_radius"):
+            raise ParameterError("radius", radius,
+                                 "a radius in m or an object with a wheel_radius attribute")
+        super().__init__(controller)
+        self.nominal_radius = float(nominal_radius)
+        self.radius = radius
+        self.ratio = 1.0
+
+    def _ratio(self) -> float:
+        radius = self.radius
+        value = float(radius if isinstance(radius, (int, float))
+                      else radius.wheel_radius)  # type: ignore[attr-defined]
+        return value / self.nominal_radius if math.isfinite(value) and value > 0.0 else 1.0
+
+    def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
+        """Scale the wheel angles and rates by ρ, control, scale the torques by ρ."""
+        rho = self.ratio = self._ratio()
+        state = np.array(observation.state, dtype=np.float64)
+        state[_WHEEL_ENTRIES] *= rho
+        scaled = Observation(time=observation.time, state=state, ground=observation.ground,
+                             slip=observation.slip,
+                             applied_torque=np.asarray(observation.applied_torque) / rho)
+        return rho * np.asarray(self.controller.control(scaled, reference), dtype=np.float64)
+
+
+_WHEEL_ENTRIES = [State.THETA_R, State.THETA_L, State.DTHETA_R, State.DTHETA_L]

@@ -85,6 +85,97 @@ def encoder_filter_gains(period: float, acceleration_density: float,
     return float(K[0, 0]), float(K[1, 0] * period)
 
 
+class WheelRadiusEstimator:
+    r"""Online estimate of the wheel radius: the IMU's forward acceleration against the encoders'.
+
+    The axle's forward acceleration is measured twice: by the accelerometer, as
+    :math:`a_\text{imu}` (its specific force rotated into the heading frame by the estimated
+    pitch, minus the IMU point's acceleration about the axle), and by the encoders at the
+    *nominal* radius, as :math:`a_\text{enc} = \tfrac{d}{dt} R_0\bar{\dot\theta}`. They
+    agree when :math:`R = R_0`; otherwise :math:`a_\text{imu} = \rho\, a_\text{enc}` with the
+    radius ratio :math:`\rho = R/R_0`. Both go through the same band-pass
+    :math:`\mathrm{LP}_{\tau_f} - \mathrm{LP}_{\tau_s}` (the differenced encoder speed's
+    quantization noise out at high frequency, a slow pitch error's gravity leak at low),
+    and :math:`1/\rho` is their least-squares ratio with the *accelerometer* as the regressor
+    (its noise is small; the encoders' noise sits on the regressand, where it does not
+    bias the ratio):
+
+    .. math::
+        \frac{1}{\hat\rho} = \frac{w_0 + \sum \lambda^{k} y_\text{imu} y_\text{enc}\,\Delta t}
+                              {w_0 + \sum \lambda^{k} y_\text{imu}^2\,\Delta t},
+
+    :math:`w_0` a prior that holds :math:`\hat\rho = 1` until the robot has accelerated,
+    :math:`\lambda` a forgetting factor of time constant ``memory``. Only the pushes, the
+    release and the braking excite it; a robot at rest keeps its last estimate. A wheel
+    that slips or leaves the ground breaks the encoder's side: do not use it on a plant
+    that slips often.
+
+    Args:
+        nominal_radius: R_0 in [m].
+        fast: τ_f of the band-pass in [s].
+        slow: τ_s of the band-pass in [s].
+        memory: Forgetting time constant in [s] (inf: never forget).
+        prior: w_0 in [m²/s³] (a band-passed acceleration of 1 m/s² for w_0 seconds).
+        bounds: Range of ρ̂.
+    """
+
+    def __init__(self, nominal_radius: float, *, fast: float = 0.05, slow: float = 1.0,
+                 memory: float = 60.0, prior: float = 0.5,
+                 bounds: tuple[float, float] = (0.5, 2.0)) -> None:
+        for name, value in (("fast", fast), ("slow", slow), ("memory", memory),
+                            ("prior", prior), ("nominal_radius", nominal_radius)):
+            if not (value > 0.0):
+                raise ParameterError(f"wheel_radius.{name}", value, "a number > 0")
+        if not fast < slow:
+            raise ParameterError("wheel_radius.fast", fast, f"a time constant < slow = {slow} s")
+        if not 0.0 < bounds[0] <= 1.0 <= bounds[1]:
+            raise ParameterError("wheel_radius.bounds", bounds, "(low <= 1 <= high), low > 0")
+        self.nominal_radius = float(nominal_radius)
+        self.fast, self.slow, self.memory, self.prior = fast, slow, memory, prior
+        self.bounds = (float(bounds[0]), float(bounds[1]))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything: ρ̂ = 1."""
+        self.ratio = 1.0
+        self._filters = np.zeros(4)  # LP_fast(imu), LP_slow(imu), LP_fast(enc), LP_slow(enc)
+        self._speed: float | None = None
+        self._sxx = self._sxy = 0.0
+
+    @property
+    def radius(self) -> float:
+        """The estimated wheel radius ρ̂ R_0 in [m]."""
+        return self.ratio * self.nominal_radius
+
+    def update(self, acceleration: float, speed: float, dt: float) -> float:
+        r"""Take one tick's measurements; return ρ̂.
+
+        Args:
+            acceleration: The axle's forward acceleration from the IMU in [m/s²].
+            speed: The axle's forward speed from the encoders at the nominal radius,
+                :math:`R_0(\dot\theta_r + \dot\theta_l)/2`, in [m/s].
+            dt: Time since the last update in [s].
+        """
+        if not (dt > 0.0 and math.isfinite(acceleration) and math.isfinite(speed)):
+            return self.ratio
+        previous, self._speed = self._speed, speed
+        if previous is None:
+            return self.ratio
+        encoder = (speed - previous) / dt
+        f = self._filters
+        gf, gs = min(dt / self.fast, 1.0), min(dt / self.slow, 1.0)
+        f += np.array([gf, gs, gf, gs]) * (np.array([acceleration, acceleration,
+                                                     encoder, encoder]) - f)
+        y_imu, y_enc = f[0] - f[1], f[2] - f[3]
+        keep = math.exp(-dt / self.memory)
+        self._sxx = keep * self._sxx + y_imu * y_imu * dt
+        self._sxy = keep * self._sxy + y_imu * y_enc * dt
+        inverse = (self.prior + self._sxy) / (self.prior + self._sxx)
+        low, high = self.bounds
+        self.ratio = min(max(1.0 / inverse, low), high) if inverse > 0.0 else high
+        return self.ratio
+
+
 class SensorEstimator:
     """Sensors plus estimator: the ``Sensing`` of a robot without the true state.
 
@@ -110,6 +201,10 @@ class SensorEstimator:
             correction is weighted by 1/(1 + (Δ/gate)²), Δ the distance of the norm of
             its (compensated) specific force from g (the body's own acceleration), and
             dropped beyond 3 gates.
+        estimate_wheel_radius: Whether to estimate the wheel radius online
+            (:class:`WheelRadiusEstimator`, exposed as :attr:`wheel_radius`) and use the
+            estimate for the odometry and the IMU point's acceleration; else the
+            nominal radius.
     """
 
     def __init__(
@@ -128,6 +223,7 @@ class SensorEstimator:
         compensate_acceleration: bool = True,
         accel_gate: float = 1.0,
         pitch_process_density: float = 0.01,
+        estimate_wheel_radius: bool = False,
     ) -> None:
         if method not in ESTIMATORS[1:]:
             raise ParameterError("estimator", method, f"one of {', '.join(ESTIMATORS[1:])}")
@@ -152,6 +248,8 @@ class SensorEstimator:
         self.accel_gate = float(accel_gate)
         self.pitch_process_density = float(pitch_process_density)
         self._accel_weight = 1.0
+        self.radius_estimator = (WheelRadiusEstimator(self.params.wheel_radius)
+                                 if estimate_wheel_radius else None)
         self._gains: dict[float, tuple[float, float]] = {}
         self.rejected = 0
         self.last_rejected = False
@@ -164,6 +262,8 @@ class SensorEstimator:
         readings = self.sensors.read(observation)
         self.rejected = 0
         self.last_rejected = False
+        if self.radius_estimator is not None:
+            self.radius_estimator.reset()
         pose = np.asarray(observation.state, dtype=np.float64)
         accel = readings.accel
         pitch = (math.atan2(-accel[0], accel[2]) if np.all(np.isfinite(accel)) else 0.0)
@@ -176,9 +276,8 @@ class SensorEstimator:
         angle = np.where(np.isfinite(readings.encoder_angle), readings.encoder_angle, 0.0)
         self.alpha = angle.copy()
         self.dalpha = np.zeros(2)
-        R, W = self.params.wheel_radius, self.params.wheel_distance
         self.psi = float(pose[State.PSI])
-        self._psi_offset = self.psi - R / W * (angle[0] - angle[1])
+        self._psi0, self._turn0 = self.psi, float(angle[0] - angle[1])
         self.xy = np.array([pose[State.X], pose[State.Y]], dtype=np.float64)
         self._sample_time = readings.sample_time
         self._v = 0.0
@@ -204,6 +303,13 @@ class SensorEstimator:
         self.estimate = self._state()
         return Observation(time=observation.time, state=self.estimate.copy(),
                            applied_torque=readings.applied_torque)
+
+    @property
+    def wheel_radius(self) -> float:
+        """The wheel radius the odometry uses in [m]: the estimate, or the nominal one."""
+        if self.radius_estimator is None:
+            return self.params.wheel_radius
+        return self.radius_estimator.radius
 
     # --- internals -----------------------------------------------------------------------
     def _plausible(self, r: SensorReadings, dt: float) -> bool:
@@ -242,8 +348,7 @@ class SensorEstimator:
         return math.atan2(-f[0], f[2])
 
     def _update(self, r: SensorReadings, dt: float) -> None:
-        p = self.params
-        R, W = p.wheel_radius, p.wheel_distance
+        W = self.params.wheel_distance
         omega = float(r.gyro[1])
         phi_a = self._accel_pitch(r.accel)
         weight = self._accel_weight
@@ -273,6 +378,9 @@ class SensorEstimator:
         innovation = r.encoder_angle - predicted
         self.alpha = predicted + k_angle * innovation
         self.dalpha = self.dalpha + k_rate / dt * innovation
+        if self.radius_estimator is not None:
+            self._update_radius(r, dt)
+        R = self.wheel_radius
         dtheta = self.dalpha + self.dphi
         v = 0.5 * R * float(dtheta[0] + dtheta[1])
         dpsi_odometry = R / W * float(self.dalpha[0] - self.dalpha[1])
@@ -280,10 +388,24 @@ class SensorEstimator:
         self._ddpsi = (dpsi_odometry - self._dpsi) / dt
         self._v, self._dpsi = v, dpsi_odometry
         # yaw: gyro at high, odometry at low frequency
-        psi_odometry = self._psi_offset + R / W * float(r.encoder_angle[0] - r.encoder_angle[1])
+        psi_odometry = self._psi0 + R / W * (float(r.encoder_angle[0] - r.encoder_angle[1])
+                                             - self._turn0)
         dpsi_gyro = -float(r.gyro[0]) * math.sin(self.phi) + float(r.gyro[2]) * math.cos(self.phi)
         self.psi += dpsi_gyro * dt + dt / self.yaw_time_constant * (psi_odometry - self.psi)
         self.xy = self.xy + v * dt * np.array([math.cos(self.psi), math.sin(self.psi)])
+
+    def _update_radius(self, r: SensorReadings, dt: float) -> None:
+        """Feed the wheel-radius estimate: the IMU's and the encoders' axle acceleration."""
+        assert self.radius_estimator is not None
+        phi = self.phi
+        # the specific force in the heading frame, forward (inverse of specific_force)
+        forward = math.cos(phi) * float(r.accel[0]) + math.sin(phi) * float(r.accel[2])
+        # minus the IMU point's acceleration about the axle (v = 0, dv = 0 leave only it)
+        about_axle = point_acceleration(self.settings.imu_height, phi, self.dphi, self._ddphi,
+                                        0.0, 0.0, self._dpsi, self._ddpsi)[0]
+        rate = 0.5 * float(r.encoder_rate[0] + r.encoder_rate[1]) + self.dphi
+        self.radius_estimator.update(forward - float(about_axle),
+                                     self.params.wheel_radius * rate, dt)
 
     def _state(self) -> FloatArray:
         state = np.zeros(STATE_SIZE)
@@ -310,4 +432,5 @@ def build_sensing(settings: SensorSettings, plant_params: RobotParams,
     if settings.estimator not in ESTIMATORS:
         raise ParameterError("sensing.estimator", settings.estimator,
                              f"one of {', '.join(ESTIMATORS)}")
-    return SensorEstimator(settings, plant_params, model_params, method=settings.estimator)
+    return SensorEstimator(settings, plant_params, model_params, method=settings.estimator,
+                           estimate_wheel_radius=settings.estimate_wheel_radius)

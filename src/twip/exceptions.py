@@ -27,6 +27,10 @@ class ParameterError(TwipError, ValueError):
         self.expected = expected
         super().__init__(f"{field} = {value!r} is invalid: expected {expected}")
 
+    def __reduce__(self) -> tuple[type, tuple[str, object, str]]:
+        # picklable with its three arguments (a Dask worker sends it to the client)
+        return (type(self), (self.field, self.value, self.expected))
+
 
 class ConfigError(TwipError, ValueError):
     """A configuration file or mapping cannot be read or has unknown keys."""

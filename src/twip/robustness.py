@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from twip.closed_loop import run_closed_loop
-from twip.compensation import DisturbanceObserver, LatencyCompensator
+from twip.compensation import DisturbanceObserver, LatencyCompensator, WheelRadiusCorrection
 from twip.control import Controller, ControllerWrapper
 from twip.controllers import build_controller
 from twip.disturbances import Push
@@ -160,14 +160,24 @@ VARIANTS: dict[str, tuple[str, dict[str, Any], dict[str, Any]]] = {
     # twip.compensation in every row, and (19) leaning against its estimate
     # (MPCConfig.disturbance_lean)
     "dmd-mpc-offset-free": ("dmd-mpc", {}, {}),
+    # offset-free with the observer's mass-matrix corrections (inertia_correction), and
+    # where the robot has sensors, the wheel radius estimated online from the IMU and the
+    # encoders and the controller rescaled by it (twip.estimation.WheelRadiusEstimator,
+    # twip.compensation.WheelRadiusCorrection)
+    "dmd-mpc-adaptive": ("dmd-mpc", {}, {}),
 }
 
 #: Variants that wrap the :class:`~twip.compensation.DisturbanceObserver` in every row.
-OFFSET_FREE_VARIANTS: frozenset[str] = frozenset({"dmd-mpc-offset-free"})
+OFFSET_FREE_VARIANTS: frozenset[str] = frozenset({"dmd-mpc-offset-free", "dmd-mpc-adaptive"})
+#: Variants that estimate the wheel radius in the rows with sensors.
+WHEEL_RADIUS_VARIANTS: frozenset[str] = frozenset({"dmd-mpc-adaptive"})
+#: Variants whose disturbance observer carries the mass-matrix corrections.
+INERTIA_VARIANTS: frozenset[str] = frozenset({"dmd-mpc-adaptive"})
 
 #: Controllers of the study (today's settings), then the variants.
 STUDY_CONTROLLERS: tuple[str, ...] = ("dmd-mpc", "lqr", "wholebody-mpc", "dmd-mpc-absolute",
-                                      "dmd-mpc-station", "dmd-mpc-offset-free")
+                                      "dmd-mpc-station", "dmd-mpc-offset-free",
+                                      "dmd-mpc-adaptive")
 
 
 def build_study_controller(name: str, params: RobotParams,
@@ -439,7 +449,9 @@ def run_trial(controller: str, condition: str | Condition, trial: int,
     sensing: Any = None
     latency = 0.0
     if cond.sensing is not None:
-        sensing = build_sensing(cond.sensing.replace(seed=noise_seed), plant_params, nominal)
+        sensor_settings = cond.sensing.replace(
+            seed=noise_seed, estimate_wheel_radius=controller in WHEEL_RADIUS_VARIANTS)
+        sensing = build_sensing(sensor_settings, plant_params, nominal)
         latency = cond.sensing.latency
     elif cond.noise is not None:
         sensing = GaussianNoise(*cond.noise, seed=noise_seed)
@@ -447,7 +459,10 @@ def run_trial(controller: str, condition: str | Condition, trial: int,
         ctrl = LatencyCompensator(ctrl, nominal, measurement_latency=latency,
                                   actuation_delay=cond.actuation_delay)
     if cond.offset_free or controller in OFFSET_FREE_VARIANTS:
-        ctrl = DisturbanceObserver(ctrl, nominal)
+        ctrl = DisturbanceObserver(ctrl, nominal,
+                                   inertia_correction=controller in INERTIA_VARIANTS)
+    if getattr(sensing, "radius_estimator", None) is not None:
+        ctrl = WheelRadiusCorrection(ctrl, nominal.wheel_radius, sensing)
     the_plant: Plant = build_plant(plant, plant_params, dict(PLANT_SETTINGS.get(plant, {})))
     options: dict[str, Any] = {}
     loop_plant: Plant = the_plant

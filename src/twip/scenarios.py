@@ -285,6 +285,11 @@ class Scenario:
             predicts and leans against (``disturbance_lean``). Only for a controller
             with ``set_disturbance`` (the DMD-MPC); others run without it. Not in the
             paper.
+        observer_inertia_correction: The disturbance observer also carries three
+            corrections of the mass matrix (``inertia_correction`` of
+            :class:`~twip.compensation.DisturbanceObserver`): against a plant whose
+            inertia, CoM height or wheel radius differ from the controller's. Only with
+            ``disturbance_observer``.
     """
 
     name: str
@@ -304,6 +309,7 @@ class Scenario:
     scale_pushes: bool = True
     sensing: Mapping[str, Any] = field(default_factory=dict, hash=False)
     disturbance_observer: bool = False
+    observer_inertia_correction: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -333,11 +339,15 @@ class Scenario:
             {str(k): dict(v) for k, v in dict(self.plant_settings).items()},
         )
         object.__setattr__(self, "sensing", dict(self.sensing))
-        for name in ("scale_pushes", "disturbance_observer"):
+        for name in ("scale_pushes", "disturbance_observer", "observer_inertia_correction"):
             if not isinstance(getattr(self, name), bool):
                 raise ParameterError(f"scenario.{name}", getattr(self, name), "true or false")
         if self.sensing:
             self.build_sensor_settings()  # validate now
+        if self.observer_inertia_correction and not self.disturbance_observer:
+            raise ParameterError("scenario.observer_inertia_correction", True,
+                                 "false, or disturbance_observer = true (it corrects the "
+                                 "observer)")
 
     # --- building the run ----------------------------------------------------------------
     def build_params(self) -> RobotParams:
@@ -466,6 +476,8 @@ class Scenario:
             out["sensing"] = self.build_sensor_settings().to_dict()
         if self.disturbance_observer:
             out["disturbance_observer"] = True
+        if self.observer_inertia_correction:
+            out["observer_inertia_correction"] = True
         return out
 
     @classmethod
@@ -836,7 +848,14 @@ def run_scenario(
         # the estimate, the LQR or the whole-body MPC, runs without it)
         from twip.compensation import DisturbanceObserver
 
-        controller = DisturbanceObserver(controller, getattr(controller, "params", params))
+        controller = DisturbanceObserver(controller, getattr(controller, "params", params),
+                                         inertia_correction=scenario.observer_inertia_correction)
+    if getattr(loop_options.get("sensing"), "radius_estimator", None) is not None:
+        # the estimated wheel radius: outermost, where the estimator's view comes in
+        from twip.compensation import WheelRadiusCorrection
+
+        controller = WheelRadiusCorrection(controller, params.wheel_radius,
+                                           loop_options["sensing"])
     if loop_options.get("sensing") is None:  # MuJoCo runs: do not trust wheels in the air
         from twip.contact_sensing import default_sensing
 

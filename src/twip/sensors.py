@@ -91,6 +91,11 @@ class SensorSettings(ConfigRecord):
         compensate_latency: Whether the controller predicts the measured state forward
             over the measurement latency and the actuation delay (see
             :mod:`twip.compensation`).
+        estimate_wheel_radius: Whether the estimator also estimates the wheel radius
+            online from the accelerometer and the encoders
+            (:class:`twip.estimation.WheelRadiusEstimator`) and the controller's wheel
+            angles, rates and torques are rescaled by the estimate
+            (:class:`twip.compensation.WheelRadiusCorrection`).
         actuation_delay: Delay between the controller's output and the motor torque in
             [s] (a scenario's ``[scenario.sensing]`` table sets the loop's delay).
     """
@@ -108,6 +113,7 @@ class SensorSettings(ConfigRecord):
     seed: int = 0
     estimator: str = "perfect"
     compensate_latency: bool = False
+    estimate_wheel_radius: bool = False
     actuation_delay: float = 0.0
 
     TABLE = SENSING_TABLE
@@ -136,9 +142,9 @@ class SensorSettings(ConfigRecord):
                                      "an integer >= 1" if name != "seed" else "an integer >= 0")
         if not isinstance(self.estimator, str):
             raise ParameterError("sensing.estimator", self.estimator, "an estimator name")
-        if not isinstance(self.compensate_latency, bool):
-            raise ParameterError("sensing.compensate_latency", self.compensate_latency,
-                                 "true or false")
+        for name in ("compensate_latency", "estimate_wheel_radius"):
+            if not isinstance(getattr(self, name), bool):
+                raise ParameterError(f"sensing.{name}", getattr(self, name), "true or false")
 
     @property
     def gyro_sigma(self) -> float:
