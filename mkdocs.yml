@@ -60,5 +60,6 @@ nav:
       - Model and plants: api/model.md
       - Controllers: api/controllers.md
       - Scenarios and runs: api/scenarios.md
+      - Sensors, estimation, robustness: api/robustness.md
       - Figures: api/plots.md
   - Changelog: changelog.md
