@@ -215,3 +215,38 @@ def test_observer_rejects_bad_noise_settings():
                             residual_sigma=(1.0, 2.0))
     with pytest.raises(ParameterError, match="correction_sigma"):
         DisturbanceObserver(build_controller("lqr", params), params, correction_sigma=-1.0)
+
+
+def test_observer_predicts_with_the_torques_that_acted():
+    """With a known actuation delay the observer's prediction uses the delayed torques.
+
+    Exact model, no disturbance, 10 ms delay: the delay-aware observer estimates ~0 through
+    the release transient; told nothing of the delay it reads the torque's change as a
+    wrench.
+    """
+    from twip.compensation import LatencyCompensator
+    from twip.robustness import DelayedPlant
+
+    params = RobotParams()
+    peaks = {}
+    for delay in (0.0, 0.01):
+        inner = LatencyCompensator(build_controller("lqr", params), params, actuation_delay=0.01)
+        observer = DisturbanceObserver(inner, params, inertia_correction=True, delay=delay)
+        forces = []
+
+        class _Probe:
+            def reset(self, observation):
+                del observation
+
+            def measure(self, observation):
+                forces.append(abs(observer.force))  # noqa: B023 - read within this loop
+                return observation
+
+        run_closed_loop(DelayedPlant(TWIPPlant(params, method="RK45-compiled"), 0.01),
+                        observer, CommandReference(), 2.0, initial_state=make_state(0.1),
+                        sensing=_Probe())
+        peaks[delay] = max(forces)
+    assert peaks[0.01] < 0.5
+    assert peaks[0.0] > 5 * peaks[0.01]
+    with pytest.raises(ParameterError, match="delay"):
+        DisturbanceObserver(build_controller("lqr", params), params, delay=-0.01)

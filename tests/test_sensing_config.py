@@ -70,7 +70,8 @@ def test_model_error_options_wrap_the_controller_and_round_trip(tmp_path):
 
     scenario = SCENARIOS["station-keeping"].replace(
         duration=0.5, observer_inertia_correction=True,
-        sensing={"estimator": "complementary", "estimate_wheel_radius": True})
+        sensing={"estimator": "complementary", "estimate_wheel_radius": True,
+                 "actuation_delay": 0.01, "latency": 0.01, "compensate_latency": True})
     path = tmp_path / "config.toml"
     scenario.to_toml(path)
     back = Scenario.from_toml(path)
@@ -81,6 +82,7 @@ def test_model_error_options_wrap_the_controller_and_round_trip(tmp_path):
     assert run.controller.radius is run.sensing
     inner = run.controller.controller
     assert isinstance(inner, DisturbanceObserver) and inner.inertia_correction
+    assert inner.delay == pytest.approx(0.02)  # the known delay: actuation + latency
     with pytest.raises(ParameterError, match="observer_inertia_correction"):
         SCENARIOS["station-keeping"].replace(disturbance_observer=False,
                                              observer_inertia_correction=True)

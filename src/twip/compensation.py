@@ -166,6 +166,10 @@ class DisturbanceObserver(ControllerWrapper):
             the two wheel rows in [N·m] (inertia_correction only).
         correction_sigma: Prior standard deviation of each Δ in [kg·m²].
         correction_time_constant: Time constant of the Δ random walk in [s].
+        delay: Known delay in [s] between a command and its effect on the measured
+            state, the actuation delay plus the measurement latency: the prediction then
+            integrates with the torques that acted over the tick, not the last one sent
+            (as :class:`LatencyCompensator` does).
     """
 
     def __init__(self, controller: Controller, params: RobotParams, *,
@@ -173,7 +177,9 @@ class DisturbanceObserver(ControllerWrapper):
                  max_torque: float = 20.0, inertia_correction: bool = False,
                  residual_sigma: tuple[float, float, float] = (15.0, 3.0, 3.0),
                  correction_sigma: float = 0.1,
-                 correction_time_constant: float = 1000.0) -> None:
+                 correction_time_constant: float = 1000.0, delay: float = 0.0) -> None:
+        if not (math.isfinite(delay) and delay >= 0.0):
+            raise ParameterError("delay", delay, "a delay >= 0 s")
         for name, value in (("time_constant", time_constant),
                             ("correction_sigma", correction_sigma),
                             ("correction_time_constant", correction_time_constant),
@@ -184,6 +190,7 @@ class DisturbanceObserver(ControllerWrapper):
             raise ParameterError("residual_sigma", residual_sigma,
                                  "three standard deviations (pitch, right, left rows) in N·m")
         super().__init__(controller)
+        self.delay = float(delay)
         self.inertia_correction = bool(inertia_correction)
         self.residual_sigma = tuple(float(v) for v in residual_sigma)
         self.correction_sigma = float(correction_sigma)
@@ -212,6 +219,7 @@ class DisturbanceObserver(ControllerWrapper):
         self._estimate = np.zeros(5)  # [F, M, Δ] of the Kalman filter, unclipped
         self._covariance = np.diag([1e2, 1e2, *[self.correction_sigma**2] * 3])
         self._last: tuple[float, FloatArray, FloatArray] | None = None
+        self._commands: deque[tuple[float, FloatArray]] = deque()
         self._apply()
 
     def _rows(self, phi: float) -> FloatArray:
@@ -246,8 +254,15 @@ class DisturbanceObserver(ControllerWrapper):
         if not dt > 0.0:
             return
         rows = self._rows(float(x0[State.PHI]))
-        predicted, _, ok = integrate_dopri(self.model.constants, x0, t0, observation.time,
-                                           tau, rows, 1e-6, 1e-8, min(1e-3, dt))
+        if self.delay > 0.0:  # the torques that acted over the tick
+            while len(self._commands) > 1 and self._commands[1][0] <= t0:
+                self._commands.popleft()
+            predicted = predict_state(self.model, x0, t0, observation.time,
+                                      list(self._commands), rows)
+            ok = True
+        else:
+            predicted, _, ok = integrate_dopri(self.model.constants, x0, t0, observation.time,
+                                               tau, rows, 1e-6, 1e-8, min(1e-3, dt))
         state = np.asarray(observation.state, dtype=np.float64)
         if not ok or not np.all(np.isfinite(predicted)) or not np.all(np.isfinite(state)):
             return
@@ -313,6 +328,8 @@ class DisturbanceObserver(ControllerWrapper):
         limit = self.params.max_torque
         self._last = (observation.time, np.array(observation.state, dtype=np.float64),
                       np.clip(tau, -limit, limit))
+        if self.delay > 0.0:
+            self._commands.append((observation.time + self.delay, self._last[2]))
         return tau
 
 

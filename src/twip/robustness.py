@@ -459,8 +459,11 @@ def run_trial(controller: str, condition: str | Condition, trial: int,
         ctrl = LatencyCompensator(ctrl, nominal, measurement_latency=latency,
                                   actuation_delay=cond.actuation_delay)
     if cond.offset_free or controller in OFFSET_FREE_VARIANTS:
+        # a known delay (compensate) is known to the observer's prediction as well
         ctrl = DisturbanceObserver(ctrl, nominal,
-                                   inertia_correction=controller in INERTIA_VARIANTS)
+                                   inertia_correction=controller in INERTIA_VARIANTS,
+                                   delay=cond.actuation_delay + latency if cond.compensate
+                                   else 0.0)
     if getattr(sensing, "radius_estimator", None) is not None:
         ctrl = WheelRadiusCorrection(ctrl, nominal.wheel_radius, sensing)
     the_plant: Plant = build_plant(plant, plant_params, dict(PLANT_SETTINGS.get(plant, {})))

@@ -848,8 +848,13 @@ def run_scenario(
         # the estimate, the LQR or the whole-body MPC, runs without it)
         from twip.compensation import DisturbanceObserver
 
+        known_delay = 0.0
+        if scenario.sensing and scenario.build_sensor_settings().compensate_latency:
+            settings = scenario.build_sensor_settings()
+            known_delay = settings.actuation_delay + settings.latency
         controller = DisturbanceObserver(controller, getattr(controller, "params", params),
-                                         inertia_correction=scenario.observer_inertia_correction)
+                                         inertia_correction=scenario.observer_inertia_correction,
+                                         delay=known_delay)
     if getattr(loop_options.get("sensing"), "radius_estimator", None) is not None:
         # the estimated wheel radius: outermost, where the estimator's view comes in
         from twip.compensation import WheelRadiusCorrection
