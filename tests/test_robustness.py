@@ -107,3 +107,15 @@ def test_cli_bench_robustness_writes_results(tmp_path, capsys):
     assert main(argv) == 0  # resumed: nothing new
     assert len(read_results(tmp_path / "robustness.jsonl")) == 1
     assert "trials per minute" in capsys.readouterr().out
+
+
+def test_table_never_rounds_a_failure_away():
+    """199 of 200 reads 99.5 %, not 100 %; 200 of 200 reads 100 %."""
+    rows = summarize([{"plant": "builtin", "condition": "nominal", "controller": "lqr",
+                       "trial": i, "success": i > 0, "fell": False, "wall_time": 1.0}
+                      for i in range(200)])
+    assert "99.5 % [97, 100] n=200" in format_table(rows)
+    rows = summarize([{"plant": "builtin", "condition": "nominal", "controller": "lqr",
+                       "trial": i, "success": True, "fell": False, "wall_time": 1.0}
+                      for i in range(200)])
+    assert "| 100 % [98, 100] n=200, 0 fell |" in format_table(rows)

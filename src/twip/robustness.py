@@ -646,6 +646,14 @@ def summarize(records: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
     return rows
 
 
+def _percent(successes: int, trials: int) -> str:
+    """A success rate in %, to one decimal where whole percents would round to 0 or 100."""
+    text = f"{100 * successes / trials:.0f}"
+    if text in ("0", "100") and 0 < successes < trials:
+        text = f"{100 * successes / trials:.1f}"
+    return text
+
+
 def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
     """Return the summary as a markdown table: success % [Wilson 95 %] (falls) per cell."""
     controllers = sorted({r["controller"] for r in rows})
@@ -661,7 +669,8 @@ def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
         for c in controllers:
             found = cell.get((plant, condition, c))
             cells.append("—" if found is None else
-                         f"{100 * found['rate']:.0f} % [{100 * found['low']:.0f}, "
-                         f"{100 * found['high']:.0f}] n={found['trials']}, {found['falls']} fell")
+                         f"{_percent(found['successes'], found['trials'])} % "
+                         f"[{100 * found['low']:.0f}, {100 * found['high']:.0f}] "
+                         f"n={found['trials']}, {found['falls']} fell")
         lines.append(f"| {plant} | {condition} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
