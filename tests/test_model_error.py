@@ -38,7 +38,8 @@ def _feed(estimator, ratio, *, excite=True, seed=0):
     v = _speed_profile(t) if excite else np.full_like(t, 0.3)
     R = ratio * estimator.nominal_radius
     resolution = 2 * math.pi / 2048
-    angle = np.cumsum(v / R) * DT                          # true wheel angle [rad]
+    # true wheel angle [rad] (trapezoidal: the encoder rate is then the tick's mean)
+    angle = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) / R) * DT])
     counts = np.floor(angle / resolution + 0.5) * resolution
     rate = np.diff(counts, prepend=counts[0]) / DT         # finite-difference encoder rate
     accel = np.diff(v, prepend=v[0]) / DT                  # mean acceleration over the tick

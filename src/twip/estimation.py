@@ -140,6 +140,7 @@ class WheelRadiusEstimator:
         self.ratio = 1.0
         self._filters = np.zeros(4)  # LP_fast(imu), LP_slow(imu), LP_fast(enc), LP_slow(enc)
         self._speed: float | None = None
+        self._acceleration: float | None = None
         self._sxx = self._sxy = 0.0
 
     @property
@@ -151,17 +152,24 @@ class WheelRadiusEstimator:
         r"""Take one tick's measurements; return ρ̂.
 
         Args:
-            acceleration: The axle's forward acceleration from the IMU in [m/s²].
+            acceleration: The axle's forward acceleration from the IMU in [m/s²], its
+                mean over the last tick.
             speed: The axle's forward speed from the encoders at the nominal radius,
-                :math:`R_0(\dot\theta_r + \dot\theta_l)/2`, in [m/s].
+                :math:`R_0(\dot\theta_r + \dot\theta_l)/2`, in [m/s], its mean over the
+                last tick (encoder counts differenced).
             dt: Time since the last update in [s].
         """
         if not (dt > 0.0 and math.isfinite(acceleration) and math.isfinite(speed)):
             return self.ratio
         previous, self._speed = self._speed, speed
-        if previous is None:
+        earlier, self._acceleration = self._acceleration, acceleration
+        if previous is None or earlier is None:
             return self.ratio
         encoder = (speed - previous) / dt
+        # the speeds are means over their ticks, so their difference is centred a tick
+        # before now; the accelerometer's mean over the last tick is centred half a tick
+        # before now: its mean over the last two ticks lines up with the encoders'
+        acceleration = 0.5 * (acceleration + earlier)
         f = self._filters
         gf, gs = min(dt / self.fast, 1.0), min(dt / self.slow, 1.0)
         f += np.array([gf, gs, gf, gs]) * (np.array([acceleration, acceleration,
@@ -272,7 +280,7 @@ class SensorEstimator:
         self.phi, self.bias = pitch, 0.0
         bias_sigma = max(self.settings.gyro_initial_bias, 1e-3)
         self.P = np.diag([self.accel_pitch_sigma**2, bias_sigma**2])
-        self.dphi = 0.0
+        self.dphi = self._dphi_previous = 0.0
         angle = np.where(np.isfinite(readings.encoder_angle), readings.encoder_angle, 0.0)
         self.alpha = angle.copy()
         self.dalpha = np.zeros(2)
@@ -371,7 +379,7 @@ class SensorEstimator:
             self.phi, self.bias = float(x[0]), float(x[1])
         dphi = omega - self.bias
         self._ddphi = (dphi - self.dphi) / dt
-        self.dphi = dphi
+        self._dphi_previous, self.dphi = self.dphi, dphi
         # encoders: alpha-beta filter on the angle relative to the body
         k_angle, k_rate = self._gain(dt)
         predicted = self.alpha + self.dalpha * dt
@@ -403,7 +411,9 @@ class SensorEstimator:
         # minus the IMU point's acceleration about the axle (v = 0, dv = 0 leave only it)
         about_axle = point_acceleration(self.settings.imu_height, phi, self.dphi, self._ddphi,
                                         0.0, 0.0, self._dpsi, self._ddpsi)[0]
-        rate = 0.5 * float(r.encoder_rate[0] + r.encoder_rate[1]) + self.dphi
+        # the encoders' mean rate over the tick, plus the pitch rate at the tick's middle
+        rate = (0.5 * float(r.encoder_rate[0] + r.encoder_rate[1])
+                + 0.5 * (self.dphi + self._dphi_previous))
         self.radius_estimator.update(forward - float(about_axle),
                                      self.params.wheel_radius * rate, dt)
 
