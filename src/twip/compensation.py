@@ -51,6 +51,8 @@ from twip.simulation import Observation
 FloatArray = NDArray[np.float64]
 
 _NO_PUSH: FloatArray = np.empty((0, 6))
+#: State entries :class:`WheelRadiusCorrection` rescales: the wheel angles and rates.
+_WHEEL_ENTRIES = [State.THETA_R, State.THETA_L, State.DTHETA_R, State.DTHETA_L]
 
 
 def predict_state(model: TWIPModel, state: FloatArray, t0: float, t1: float,
@@ -381,4 +383,31 @@ class WheelRadiusCorrection(ControllerWrapper):
         return rho * np.asarray(self.controller.control(scaled, reference), dtype=np.float64)
 
 
-_WHEEL_ENTRIES = [State.THETA_R, State.THETA_L, State.DTHETA_R, State.DTHETA_L]
+
+def wrap_model_error(controller: Controller, params: RobotParams, *, observer: bool = True,
+                     inertia_correction: bool = False, delay: float = 0.0,
+                     sensing: object = None) -> Controller:
+    """Wrap a controller in the model-error wrappers, in their order.
+
+    The :class:`DisturbanceObserver` around the controller (if ``observer``), then, when
+    ``sensing``
+    estimates the wheel radius (a :class:`~twip.estimation.SensorEstimator` with
+    ``estimate_wheel_radius``), the :class:`WheelRadiusCorrection` outermost, where the
+    estimator's view comes in.
+
+    Args:
+        controller: The controller (wrapped by a :class:`LatencyCompensator` already,
+            when the loop compensates a delay).
+        params: The controller's (nominal) parameters (its wheel radius is R_0).
+        observer: Whether to add the disturbance observer.
+        inertia_correction: The observer's mass-matrix corrections.
+        delay: The known delay of the observer in [s] (actuation delay + latency).
+        sensing: The loop's sensing, or None.
+    """
+    wrapped = controller
+    if observer:
+        wrapped = DisturbanceObserver(controller, params, inertia_correction=inertia_correction,
+                                      delay=delay)
+    if getattr(sensing, "radius_estimator", None) is not None:
+        wrapped = WheelRadiusCorrection(wrapped, params.wheel_radius, sensing)
+    return wrapped

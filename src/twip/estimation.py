@@ -138,7 +138,8 @@ class WheelRadiusEstimator:
     def reset(self) -> None:
         """Forget everything: ρ̂ = 1."""
         self.ratio = 1.0
-        self._filters = np.zeros(4)  # LP_fast(imu), LP_slow(imu), LP_fast(enc), LP_slow(enc)
+        # the band-pass's low-passes: fast and slow, of the IMU's and the encoders' signal
+        self._imu_fast = self._imu_slow = self._enc_fast = self._enc_slow = 0.0
         self._speed: float | None = None
         self._acceleration: float | None = None
         self._sxx = self._sxy = 0.0
@@ -170,11 +171,13 @@ class WheelRadiusEstimator:
         # before now; the accelerometer's mean over the last tick is centred half a tick
         # before now: its mean over the last two ticks lines up with the encoders'
         acceleration = 0.5 * (acceleration + earlier)
-        f = self._filters
         gf, gs = min(dt / self.fast, 1.0), min(dt / self.slow, 1.0)
-        f += np.array([gf, gs, gf, gs]) * (np.array([acceleration, acceleration,
-                                                     encoder, encoder]) - f)
-        y_imu, y_enc = f[0] - f[1], f[2] - f[3]
+        self._imu_fast += gf * (acceleration - self._imu_fast)
+        self._imu_slow += gs * (acceleration - self._imu_slow)
+        self._enc_fast += gf * (encoder - self._enc_fast)
+        self._enc_slow += gs * (encoder - self._enc_slow)
+        y_imu = self._imu_fast - self._imu_slow
+        y_enc = self._enc_fast - self._enc_slow
         keep = math.exp(-dt / self.memory)
         self._sxx = keep * self._sxx + y_imu * y_imu * dt
         self._sxy = keep * self._sxy + y_imu * y_enc * dt

@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from twip.closed_loop import run_closed_loop
-from twip.compensation import DisturbanceObserver, LatencyCompensator, WheelRadiusCorrection
+from twip.compensation import LatencyCompensator, wrap_model_error
 from twip.control import Controller, ControllerWrapper
 from twip.controllers import build_controller
 from twip.disturbances import Push
@@ -458,14 +458,12 @@ def run_trial(controller: str, condition: str | Condition, trial: int,
     if cond.compensate:
         ctrl = LatencyCompensator(ctrl, nominal, measurement_latency=latency,
                                   actuation_delay=cond.actuation_delay)
-    if cond.offset_free or controller in OFFSET_FREE_VARIANTS:
-        # a known delay (compensate) is known to the observer's prediction as well
-        ctrl = DisturbanceObserver(ctrl, nominal,
-                                   inertia_correction=controller in INERTIA_VARIANTS,
-                                   delay=cond.actuation_delay + latency if cond.compensate
-                                   else 0.0)
-    if getattr(sensing, "radius_estimator", None) is not None:
-        ctrl = WheelRadiusCorrection(ctrl, nominal.wheel_radius, sensing)
+    # a known delay (compensate) is known to the observer's prediction as well
+    ctrl = wrap_model_error(ctrl, nominal,
+                            observer=cond.offset_free or controller in OFFSET_FREE_VARIANTS,
+                            inertia_correction=controller in INERTIA_VARIANTS,
+                            delay=cond.actuation_delay + latency if cond.compensate else 0.0,
+                            sensing=sensing)
     the_plant: Plant = build_plant(plant, plant_params, dict(PLANT_SETTINGS.get(plant, {})))
     options: dict[str, Any] = {}
     loop_plant: Plant = the_plant

@@ -843,24 +843,21 @@ def run_scenario(
         sensing, delay, controller = scenario_sensing(scenario, plant.params, controller)
         loop_options = {**loop_options, "sensing": sensing}
         loop_options.setdefault("actuation_delay", delay)
-    if scenario.disturbance_observer and callable(getattr(controller, "set_disturbance", None)):
-        # offset-free: outermost, on the controller's view (a controller that cannot take
-        # the estimate, the LQR or the whole-body MPC, runs without it)
-        from twip.compensation import DisturbanceObserver
+    from twip.compensation import wrap_model_error
 
-        known_delay = 0.0
-        if scenario.sensing and scenario.build_sensor_settings().compensate_latency:
-            settings = scenario.build_sensor_settings()
+    known_delay = 0.0
+    if scenario.sensing:
+        settings = scenario.build_sensor_settings()
+        if settings.compensate_latency:
             known_delay = settings.actuation_delay + settings.latency
-        controller = DisturbanceObserver(controller, getattr(controller, "params", params),
-                                         inertia_correction=scenario.observer_inertia_correction,
-                                         delay=known_delay)
-    if getattr(loop_options.get("sensing"), "radius_estimator", None) is not None:
-        # the estimated wheel radius: outermost, where the estimator's view comes in
-        from twip.compensation import WheelRadiusCorrection
-
-        controller = WheelRadiusCorrection(controller, params.wheel_radius,
-                                           loop_options["sensing"])
+    # offset-free: on the controller's view (a controller that cannot take the estimate,
+    # the LQR or the whole-body MPC, runs without it); the estimated wheel radius outermost
+    controller = wrap_model_error(
+        controller, getattr(controller, "params", params),
+        observer=scenario.disturbance_observer
+        and callable(getattr(controller, "set_disturbance", None)),
+        inertia_correction=scenario.observer_inertia_correction, delay=known_delay,
+        sensing=loop_options.get("sensing"))
     if loop_options.get("sensing") is None:  # MuJoCo runs: do not trust wheels in the air
         from twip.contact_sensing import default_sensing
 
