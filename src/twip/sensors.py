@@ -32,6 +32,9 @@ axis) accelerates, in the heading frame (forward, left, up; ω = φ̇ e_y + ψ̇
 
 The sensors only see what a real one would; the true accelerations come from finite
 differences of the true velocities between two control ticks (the mean over the tick).
+The IMU measures the body: v and ψ̇ are the plant's
+:attr:`~twip.simulation.Observation.body_velocity` where it reports one (a plant whose
+wheels slip or lift), else the wheels' rolling kinematics.
 
 Defaults (datasheet figures): gyroscope rate-noise spectral density 0.005 °/s/√Hz and
 accelerometer noise density 400 µg/√Hz, both from the InvenSense MPU-6050 product
@@ -236,7 +239,11 @@ def specific_force(acceleration: FloatArray, phi: float, gravity: float) -> Floa
     return np.array([c * f[0] - s * f[2], f[1], s * f[0] + c * f[2]])
 
 
-def _speeds(state: FloatArray, params: RobotParams) -> tuple[float, float]:
+def _speeds(observation: Observation, params: RobotParams) -> tuple[float, float]:
+    """The body's forward speed in [m/s] and yaw rate in [rad/s]: the plant's, or rolling."""
+    if observation.body_velocity is not None:
+        return float(observation.body_velocity[0]), float(observation.body_velocity[1])
+    state = observation.state
     R, W = params.wheel_radius, params.wheel_distance
     v = 0.5 * R * (state[State.DTHETA_R] + state[State.DTHETA_L])
     dpsi = R / W * (state[State.DTHETA_R] - state[State.DTHETA_L])
@@ -289,11 +296,11 @@ class SensorSuite:
         s, p = self.settings, self.params
         state = true.state
         phi, dphi = float(state[State.PHI]), float(state[State.DPHI])
-        v, dpsi = _speeds(state, p)
+        v, dpsi = _speeds(true, p)
         previous = self._previous
         if previous is not None and true.time > previous.time:
             dt = true.time - previous.time
-            v0, dpsi0 = _speeds(previous.state, p)
+            v0, dpsi0 = _speeds(previous, p)
             dv, ddpsi = (v - v0) / dt, (dpsi - dpsi0) / dt
             ddphi = (dphi - float(previous.state[State.DPHI])) / dt
         else:

@@ -51,6 +51,11 @@ class Observation:
         applied_torque: Torques the plant actually applied (after saturation) in [N·m].
         contact: Whether each wheel ``[right, left]`` touches the ground: 1.0 touching,
             0.0 in the air, NaN unknown (a plant that cannot tell).
+        body_velocity: ``[v, ψ̇]``: the axle midpoint's speed along the heading in [m/s]
+            and the yaw rate in [rad/s], as the body moves, from a plant whose wheels can
+            slip or leave the floor; None on a rolling plant, where both follow from the
+            wheel rates (v = R(θ̇_r + θ̇_l)/2, ψ̇ = R(θ̇_r − θ̇_l)/W). The simulated IMU
+            measures this motion (:class:`twip.sensors.SensorSuite`).
     """
 
     time: float
@@ -59,6 +64,7 @@ class Observation:
     slip: FloatArray = field(default_factory=lambda: np.zeros(2))
     applied_torque: FloatArray = field(default_factory=lambda: np.zeros(2))
     contact: FloatArray = field(default_factory=lambda: np.full(2, np.nan))
+    body_velocity: FloatArray | None = None
 
     @property
     def q(self) -> FloatArray:

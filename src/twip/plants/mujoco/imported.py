@@ -324,6 +324,10 @@ class ImportedMujocoPlant(MujocoPlant):
         )
         return state, heading
 
+    def _axle_point(self) -> FloatArray:
+        d = self.data
+        return d.xpos[self._body] + d.xmat[self._body].reshape(3, 3) @ self._axle
+
     def _apply_pushes(self, rows: FloatArray) -> None:
         """Set the body's ``xfrc_applied``: points in the CoM-line frame at the axle midpoint."""
         d = self.data

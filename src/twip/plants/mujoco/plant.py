@@ -201,6 +201,7 @@ class MujocoPlant:
         ]
         self._floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, floor)
         self._jacp = np.zeros((3, m.nv))
+        self._jacr = np.zeros((3, m.nv))
         self._force6 = np.zeros(6)
         self._time = 0.0
         self._phi = 0.0
@@ -308,7 +309,24 @@ class MujocoPlant:
             slip=self._slip_speeds(),
             applied_torque=self._applied.copy(),
             contact=self.wheel_contact(),
+            body_velocity=self._body_velocity(heading),
         )
+
+    def _axle_point(self) -> FloatArray:
+        """The axle midpoint in world coordinates (the body frame's origin here)."""
+        return self.data.xpos[self._body]
+
+    def _body_velocity(self, heading: FloatArray) -> FloatArray:
+        """Return ``[v, ψ̇]``: the axle midpoint's speed along the heading, the yaw rate.
+
+        The yaw rate is the body's angular velocity about the floor's normal (exact at
+        zero roll; off by φ̇ sin(roll) when the body rolls).
+        """
+        m, d = self.model, self.data
+        mujoco.mj_jac(m, d, self._jacp, self._jacr, self._axle_point(), self._body)
+        velocity = self.plane.T @ (self._jacp @ d.qvel)
+        omega = self.plane.T @ (self._jacr @ d.qvel)
+        return np.array([float(heading[:, 0] @ velocity), float(omega[2])])
 
     def wheel_contact(self) -> FloatArray:
         """Return ``[right, left]``: 1.0 where the wheel touches the floor, else 0.0."""
