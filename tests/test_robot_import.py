@@ -398,6 +398,10 @@ def test_driving_one_wheel_matches_the_twip_built_model(
         a = imported.step(tau, 0.01)
         b = reference.step(tau, 0.01)
     assert np.allclose(a.state, b.state, rtol=0.0, atol=tolerance * np.max(np.abs(b.state)))
+    # the body's own motion at the axle midpoint, wherever the file puts the body frame
+    assert a.body_velocity is not None and b.body_velocity is not None
+    assert np.allclose(a.body_velocity, b.body_velocity, rtol=0.0,
+                       atol=tolerance * np.max(np.abs(b.state)))
     # the driven wheel turns backwards relative to the body; the body leans forward
     relative = a.state[[State.DTHETA_R, State.DTHETA_L]] - a.state[State.DPHI]
     assert relative[wheel] < 0 < a.state[State.DPHI]
