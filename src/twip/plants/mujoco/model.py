@@ -23,7 +23,12 @@ Model (all in the paper's conventions, Section II):
   rest; MuJoCo's no-slip solver makes static friction hard (no creep). The plant
   converges to the rolling model as the time constant goes to zero: the open-loop
   difference from :class:`~twip.simulation.TWIPPlant` is proportional to it (see
-  ``benchmarks/compare_plants_openloop.py``).
+  ``benchmarks/compare_plants_openloop.py``). A wheel that *slides* hops: MuJoCo's soft
+  contact lifts a sliding body, more the faster it slides (a sphere sliding at 1 m/s on
+  this contact rises 0.33 mm, at 5 m/s 8.4 mm; the cone type, the no-slip iterations,
+  ``solimp`` and time constants of 1–20 ms leave it), so the normal force chatters while
+  a wheel slips; its impulse, and so the motion, stays right (a spinning sphere set down
+  ends rolling at the speed friction gives).
 
 The names of the MJCF elements are the constants below (:data:`BODY_NAME`, ...).
 """
