@@ -8,6 +8,7 @@ motion, and falls back to the wheels' rolling kinematics where the plant reports
 import numpy as np
 import pytest
 
+from twip.exceptions import ShapeError
 from twip.params import RobotParams
 from twip.sensors import SensorSettings, SensorSuite
 from twip.simulation import Observation, make_state
@@ -55,3 +56,12 @@ def test_mujoco_plant_reports_the_body_velocity():
     wheels = 0.5 * R * (obs.state[7] + obs.state[8])
     assert abs(wheels) > 1.0
     assert abs(obs.body_velocity[0]) < 0.2 * abs(wheels)
+
+
+def test_a_body_velocity_of_the_wrong_shape_is_refused():
+    """A plant that reports [vx, vy, vz] instead of [v, ψ̇] gets a clear error."""
+    suite = SensorSuite(SensorSettings(), RobotParams())
+    state = make_state(0.0)
+    with pytest.raises(ShapeError, match="body_velocity"):
+        suite.reset(Observation(0.0, state, body_velocity=np.zeros(3)))
+        suite.read(Observation(DT, state, body_velocity=np.zeros(3)))

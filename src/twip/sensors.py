@@ -55,7 +55,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from twip.config_io import ConfigRecord
-from twip.exceptions import ParameterError
+from twip.exceptions import ParameterError, ShapeError
 from twip.model import State
 from twip.params import RobotParams
 from twip.simulation import Observation
@@ -241,8 +241,12 @@ def specific_force(acceleration: FloatArray, phi: float, gravity: float) -> Floa
 
 def _speeds(observation: Observation, params: RobotParams) -> tuple[float, float]:
     """The body's forward speed in [m/s] and yaw rate in [rad/s]: the plant's, or rolling."""
-    if observation.body_velocity is not None:
-        return float(observation.body_velocity[0]), float(observation.body_velocity[1])
+    body = observation.body_velocity
+    if body is not None:
+        if np.shape(body) != (2,):
+            raise ShapeError(f"Observation.body_velocity of shape {np.shape(body)} is not "
+                             "[v in m/s, yaw rate in rad/s] (shape (2,))")
+        return float(body[0]), float(body[1])
     state = observation.state
     R, W = params.wheel_radius, params.wheel_distance
     v = 0.5 * R * (state[State.DTHETA_R] + state[State.DTHETA_L])
