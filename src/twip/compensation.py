@@ -383,17 +383,15 @@ class WheelRadiusCorrection(ControllerWrapper):
         return rho * np.asarray(self.controller.control(scaled, reference), dtype=np.float64)
 
 
-
 def wrap_model_error(controller: Controller, params: RobotParams, *, observer: bool = True,
-                     inertia_correction: bool = False, delay: float = 0.0,
+                     inertia_correction: bool = False, delay: float | None = None,
                      sensing: object = None) -> Controller:
     """Wrap a controller in the model-error wrappers, in their order.
 
     The :class:`DisturbanceObserver` around the controller (if ``observer``), then, when
-    ``sensing``
-    estimates the wheel radius (a :class:`~twip.estimation.SensorEstimator` with
-    ``estimate_wheel_radius``), the :class:`WheelRadiusCorrection` outermost, where the
-    estimator's view comes in.
+    ``sensing`` estimates the wheel radius (a :class:`~twip.estimation.SensorEstimator`
+    with ``estimate_wheel_radius``), the :class:`WheelRadiusCorrection` outermost, where
+    the estimator's view comes in.
 
     Args:
         controller: The controller (wrapped by a :class:`LatencyCompensator` already,
@@ -401,9 +399,14 @@ def wrap_model_error(controller: Controller, params: RobotParams, *, observer: b
         params: The controller's (nominal) parameters (its wheel radius is R_0).
         observer: Whether to add the disturbance observer.
         inertia_correction: The observer's mass-matrix corrections.
-        delay: The known delay of the observer in [s] (actuation delay + latency).
+        delay: The known delay of the observer in [s] (actuation delay + latency); None:
+            the delay ``controller`` compensates when it is a :class:`LatencyCompensator`,
+            else 0.
         sensing: The loop's sensing, or None.
     """
+    if delay is None:
+        delay = (controller.measurement_latency + controller.actuation_delay
+                 if isinstance(controller, LatencyCompensator) else 0.0)
     wrapped = controller
     if observer:
         wrapped = DisturbanceObserver(controller, params, inertia_correction=inertia_correction,

@@ -458,11 +458,10 @@ def run_trial(controller: str, condition: str | Condition, trial: int,
     if cond.compensate:
         ctrl = LatencyCompensator(ctrl, nominal, measurement_latency=latency,
                                   actuation_delay=cond.actuation_delay)
-    # a known delay (compensate) is known to the observer's prediction as well
+    # the delay the compensator knows is known to the observer's prediction as well
     ctrl = wrap_model_error(ctrl, nominal,
                             observer=cond.offset_free or controller in OFFSET_FREE_VARIANTS,
                             inertia_correction=controller in INERTIA_VARIANTS,
-                            delay=cond.actuation_delay + latency if cond.compensate else 0.0,
                             sensing=sensing)
     the_plant: Plant = build_plant(plant, plant_params, dict(PLANT_SETTINGS.get(plant, {})))
     options: dict[str, Any] = {}

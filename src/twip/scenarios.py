@@ -845,18 +845,14 @@ def run_scenario(
         loop_options.setdefault("actuation_delay", delay)
     from twip.compensation import wrap_model_error
 
-    known_delay = 0.0
-    if scenario.sensing:
-        settings = scenario.build_sensor_settings()
-        if settings.compensate_latency:
-            known_delay = settings.actuation_delay + settings.latency
     # offset-free: on the controller's view (a controller that cannot take the estimate,
-    # the LQR or the whole-body MPC, runs without it); the estimated wheel radius outermost
+    # the LQR or the whole-body MPC, runs without it; the observer knows the delay a
+    # latency compensator compensates); the estimated wheel radius outermost
     controller = wrap_model_error(
         controller, getattr(controller, "params", params),
         observer=scenario.disturbance_observer
         and callable(getattr(controller, "set_disturbance", None)),
-        inertia_correction=scenario.observer_inertia_correction, delay=known_delay,
+        inertia_correction=scenario.observer_inertia_correction,
         sensing=loop_options.get("sensing"))
     if loop_options.get("sensing") is None:  # MuJoCo runs: do not trust wheels in the air
         from twip.contact_sensing import default_sensing
