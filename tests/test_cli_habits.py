@@ -315,7 +315,7 @@ def test_reference_none_is_a_twip_error(controllers):
 
 @pytest.mark.parametrize("time", [float("nan"), float("inf"), "0.0"])
 def test_bad_time_is_a_twip_error(controllers, time):
-    reference = CommandReference(com_height=twip.RobotParams().axle_to_com)
+    reference = CommandReference.for_robot(twip.RobotParams())
     for controller in controllers:
         with pytest.raises(ParameterError, match=r"observation\.time"):
             controller.control(_observation(time), reference)

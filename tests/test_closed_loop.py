@@ -3,12 +3,15 @@
 import numpy as np
 import pytest
 
-from twip import ParameterError, Push, TWIPPlant, make_state
+from twip import ParameterError, Push, RobotParams, TWIPPlant, make_state
 from twip.closed_loop import FALL_PITCH, LOG_COLUMNS, RunLog, fall_reason, run_closed_loop
 from twip.control import StepInfo
 from twip.controllers import LQRController
 from twip.paths import ArcPath, build_yaw_rate_reference
 from twip.references import CommandReference
+
+#: Stand still, on the paper's robot (the plants below use its L and R).
+STILL = CommandReference.for_robot(RobotParams())
 
 
 class ZeroTorque:
@@ -30,7 +33,7 @@ class ZeroTorque:
 def pushed_log():
     push = Push(force=(60.0, 0.0, 0.0), point=(0.0, 0.0, 1.0), start=0.5, duration=0.1)
     log = run_closed_loop(
-        TWIPPlant(), LQRController(), CommandReference(), 1.5,
+        TWIPPlant(), LQRController(), STILL, 1.5,
         pushes=[push], initial_state=make_state(0.05),
     )
     return log, push
@@ -71,7 +74,7 @@ def test_push_columns_mark_the_push_window(pushed_log):
 
 def test_fall_stops_the_run():
     """Without control the robot falls; the run stops and records when."""
-    log = run_closed_loop(TWIPPlant(), ZeroTorque(), CommandReference(), 5.0,
+    log = run_closed_loop(TWIPPlant(), ZeroTorque(), STILL, 5.0,
                           initial_state=make_state(0.3))
     assert log.fell
     assert log.fall_time is not None and log.fall_time < 5.0
@@ -91,7 +94,8 @@ def test_fall_reason():
 def test_path_columns():
     """With a path, x_ref, y_ref is the closest path point and path_error its distance."""
     path = ArcPath()
-    log = run_closed_loop(TWIPPlant(), LQRController(), build_yaw_rate_reference(path), 2.0,
+    reference = build_yaw_rate_reference(path, RobotParams())
+    log = run_closed_loop(TWIPPlant(), LQRController(), reference, 2.0,
                           initial_state=make_state(), path=path)
     distance = np.hypot(log["x"] - log["x_ref"], log["y"] - log["y_ref"])
     np.testing.assert_allclose(distance, log["path_error"], atol=1e-9)
@@ -112,7 +116,7 @@ def test_csv_round_trip(pushed_log, tmp_path):
 
 def test_control_period_override():
     """An explicit control period sets the tick."""
-    log = run_closed_loop(TWIPPlant(), LQRController(), CommandReference(), 0.2,
+    log = run_closed_loop(TWIPPlant(), LQRController(), STILL, 0.2,
                           initial_state=make_state(), control_period=0.02)
     assert len(log) == 10
 
@@ -120,7 +124,7 @@ def test_control_period_override():
 def test_progress_is_called():
     """The progress callback sees the time advance to the duration."""
     seen = []
-    run_closed_loop(TWIPPlant(), LQRController(), CommandReference(), 0.1,
+    run_closed_loop(TWIPPlant(), LQRController(), STILL, 0.1,
                     initial_state=make_state(), progress=lambda t, d: seen.append((t, d)))
     assert len(seen) == 10
     assert seen[-1] == pytest.approx((0.1, 0.1))
@@ -130,7 +134,7 @@ def test_progress_is_called():
 def test_invalid_duration_or_period_raises(duration, period):
     """A non-positive duration or period raises ParameterError."""
     with pytest.raises(ParameterError):
-        run_closed_loop(TWIPPlant(), LQRController(), CommandReference(), duration,
+        run_closed_loop(TWIPPlant(), LQRController(), STILL, duration,
                         initial_state=make_state(), control_period=period)
 
 
@@ -186,7 +190,7 @@ def test_actuation_delay_is_exact(delay):
     """
     plant = RecordingPlant(method="RK45-compiled", rtol=1e-10, atol=1e-12)
     controller = ConstantTorque([0.3, -0.2], switch=0.05)
-    log = run_closed_loop(plant, controller, CommandReference(), 0.1, initial_state=make_state(),
+    log = run_closed_loop(plant, controller, STILL, 0.1, initial_state=make_state(),
                           actuation_delay=delay)
     assert len(log) == 10
     # when did the first non-zero torque reach the plant?
@@ -234,7 +238,7 @@ class Biased:
 def test_sensing_feeds_the_controller_and_the_log_keeps_both():
     """The controller sees the sensing's view; the log keeps the true and the measured pitch."""
     sensing = Biased(0.01)
-    log = run_closed_loop(TWIPPlant(), LQRController(), CommandReference(), 0.5,
+    log = run_closed_loop(TWIPPlant(), LQRController(), STILL, 0.5,
                           initial_state=make_state(0.05), sensing=sensing)
     assert sensing.resets == 1
     np.testing.assert_allclose(log["meas_phi"] - log["phi"], 0.01, atol=1e-12)
@@ -244,7 +248,7 @@ def test_sensing_feeds_the_controller_and_the_log_keeps_both():
 
 def test_non_finite_measurement_is_held_not_a_fall():
     """A NaN pitch reading is rejected, the last good one held and counted; no fall."""
-    log = run_closed_loop(TWIPPlant(), LQRController(), CommandReference(), 0.5,
+    log = run_closed_loop(TWIPPlant(), LQRController(), STILL, 0.5,
                           initial_state=make_state(0.03), sensing=Biased(0.0, nan_at=0.2))
     assert not log.fell and log.error is None and len(log) == 50
     k = round(0.2 / 0.01)
@@ -267,7 +271,7 @@ class Exploding(ConstantTorque):
 def test_an_exception_ends_the_run_but_keeps_the_log():
     """An exception from the controller ends the run with RunLog.error; the rows are kept."""
     with pytest.warns(RuntimeWarning, match="solver crashed"):
-        log = run_closed_loop(TWIPPlant(), Exploding([0.0, 0.0]), CommandReference(), 1.0,
+        log = run_closed_loop(TWIPPlant(), Exploding([0.0, 0.0]), STILL, 1.0,
                               initial_state=make_state())
     assert log.error == "RuntimeError: solver crashed"
     assert len(log) == 21 and log["qp_status"][-1] == "error" and not log.fell
@@ -288,7 +292,7 @@ def test_observers_and_clock_are_called_every_tick():
 
     seen = []
     clock = LateClock()
-    log = run_closed_loop(TWIPPlant(), LQRController(), CommandReference(), 0.1,
+    log = run_closed_loop(TWIPPlant(), LQRController(), STILL, 0.1,
                           initial_state=make_state(), clock=clock,
                           observers=[lambda loop, k: seen.append((k, loop.data[k, 0]))])
     assert clock.started == 1
@@ -327,7 +331,7 @@ def test_huge_duration_is_refused_before_any_allocation():
     from twip.closed_loop import MAX_TICKS
 
     with pytest.raises(ParameterError, match="ticks"):
-        run_closed_loop(TWIPPlant(), LQRController(), CommandReference(),
+        run_closed_loop(TWIPPlant(), LQRController(), STILL,
                         (MAX_TICKS + 1) * 0.01, initial_state=make_state())
 
 

@@ -16,6 +16,9 @@ from twip.references import CommandReference
 from twip.robustness import DelayedPlant
 from twip.simulation import TWIPPlant, make_state
 
+#: Stand still, on the paper's robot (the plants below use its L and R).
+STILL = CommandReference.for_robot(RobotParams())
+
 PERIOD = 0.01
 
 
@@ -69,7 +72,7 @@ def test_loop_actuation_delay_is_exact():
     for plant, options in ((DelayedPlant(_plant(), 0.004), {}),
                            (_plant(), {"actuation_delay": 0.004})):
         logs.append(run_closed_loop(plant, build_controller("lqr", params),
-                                    CommandReference(), 1.0, initial_state=make_state(0.1),
+                                    STILL, 1.0, initial_state=make_state(0.1),
                                     **options))
     assert np.allclose(logs[0]["phi"], logs[1]["phi"], rtol=0, atol=1e-9)
 
@@ -111,7 +114,7 @@ def test_compensation_restores_the_undelayed_loop():
             controller = LatencyCompensator(controller, params, actuation_delay=delay)
         plant = DelayedPlant(TWIPPlant(params, method="RK45-compiled", rtol=1e-10,
                                        atol=1e-12), delay)
-        return run_closed_loop(plant, controller, CommandReference(), 2.0,
+        return run_closed_loop(plant, controller, STILL, 2.0,
                                initial_state=initial)["phi"]
 
     ideal = run(x_d, 0.0, False)
@@ -128,7 +131,7 @@ def test_disturbance_observer_finds_a_constant_force():
     push = (Push(force=(20.0, 0.0, 0.0), point=(0.0, 0.0, params.axle_to_com), start=0.0,
                  duration=10.0),)
     observer = DisturbanceObserver(build_controller("lqr", params), params, time_constant=0.2)
-    run_closed_loop(TWIPPlant(params, method="RK45-compiled"), observer, CommandReference(),
+    run_closed_loop(TWIPPlant(params, method="RK45-compiled"), observer, STILL,
                     3.0, pushes=push, initial_state=make_state(0.0))
     assert observer.force == pytest.approx(20.0, rel=0.02)
     assert abs(observer.torque) < 0.2

@@ -186,7 +186,8 @@ def test_held_command_integrates_like_command_reference():
     knots_t = [0.0, 0.5, 0.5, 1.2, 1.2]
     speed = Profile(tuple(knots_t), (0.0, 0.0, 0.6, 0.6, -0.4))
     yaw = Profile(tuple(knots_t), (0.0, 0.0, 0.3, 0.3, -0.2))
-    expected = CommandReference(speed, yaw, position_reference="absolute").body_reference(
+    expected = CommandReference(speed, yaw, position_reference="absolute",
+                                com_height=0.5, wheel_radius=0.1).body_reference(
         t_now + times - times[0], np.zeros(9))
     got = held.body_reference(t_now + times - times[0], np.zeros(9))
     for column in (Body.S, Body.PSI, Body.DS, Body.DPSI):

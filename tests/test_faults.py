@@ -117,7 +117,7 @@ def test_wholebody_recovers_after_an_absurd_state() -> None:
 def test_lqr_refuses_a_non_finite_observation() -> None:
     """The LQR holds its last torque for a NaN observation and flags the step."""
     lqr = LQRController(PARAMS)
-    reference = CommandReference(com_height=L)
+    reference = CommandReference.for_robot(PARAMS)
     good = lqr.control(Observation(0.0, make_state(0.05)), reference)
     bad = make_state(0.05)
     bad[7] = math.nan
@@ -135,7 +135,7 @@ def push_recovery_with_outage(fallback: str, outage: int = 50) -> tuple[float, f
     ctrl.solver = BrokenSolver(ctrl.solver, "fail")
     ctrl.solver.failing = False
     plant = TWIPPlant(PARAMS, method="RK45-compiled")
-    reference = CommandReference(com_height=L)
+    reference = CommandReference.for_robot(PARAMS)
     pushes = [Push((120.0, 0.0, 0.0), (0.0, 0.0, 2.0 * L), 1.0, 0.1)]
     obs = plant.reset(make_state(0.0))
     start = round(1.15 / ctrl.control_period)  # mid-recovery: just after the push ends

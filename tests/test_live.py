@@ -28,8 +28,12 @@ from twip.live import (
     read_batch,
     require_display,
 )
+from twip.params import RobotParams
 from twip.references import CommandReference
 from twip.simulation import TWIPPlant, make_state
+
+#: Stand still, on the paper's robot (the plants below use its L and R).
+STILL = CommandReference.for_robot(RobotParams())
 
 HAS_XVFB = shutil.which("xvfb-run") is not None
 HAS_MUJOCO = importlib.util.find_spec("mujoco") is not None
@@ -90,7 +94,7 @@ def test_observer_receives_every_log_row(monkeypatch):
     params = TWIPPlant().params
     view = LiveView(params.max_torque, 0.2, figure=False, viewer=False).start()
     loop = ClosedLoop(TWIPPlant(params, method="RK45-compiled"), build_controller("lqr", params),
-                      CommandReference(), observers=(view,))
+                      STILL, observers=(view,))
     loop.reset(make_state(0.05))
     log = loop.run(0.2)
     sent = np.array(view._pending)

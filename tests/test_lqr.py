@@ -16,6 +16,9 @@ from twip.controllers.lqr import discretize_zoh
 from twip.references import CommandReference, Profile
 from twip.simulation import Observation
 
+#: Stand still, on the paper's robot (the plants below use its L and R).
+STILL = CommandReference.for_robot(RobotParams())
+
 
 def _simulate(controller, reference, state, duration):
     plant = TWIPPlant(controller.params)
@@ -64,7 +67,7 @@ def test_reduced_state_from_wheel_angles():
 def test_balances_from_tilt():
     """Released at rest at φ = 0.1 rad, the robot is upright and still after 3 s."""
     controller = LQRController()
-    model, observation = _simulate(controller, CommandReference(), make_state(0.1), 3.0)
+    model, observation = _simulate(controller, STILL, make_state(0.1), 3.0)
     assert abs(observation.phi) < 0.01
     assert abs(model.forward_speed(observation.dq)) < 0.05
 
@@ -72,8 +75,8 @@ def test_balances_from_tilt():
 def test_tracks_constant_velocity():
     """A 0.5 m/s command on absolute positions (integral action) is tracked within 2 cm/s."""
     controller = LQRController()
-    reference = CommandReference(forward_velocity=Profile.constant(0.5),
-                                 position_reference="absolute")
+    reference = CommandReference.for_robot(RobotParams(), Profile.constant(0.5),
+                                           position_reference="absolute")
     model, observation = _simulate(controller, reference, make_state(), 4.0)
     assert model.forward_speed(observation.dq) == pytest.approx(0.5, abs=0.02)
 
@@ -82,7 +85,7 @@ def test_torques_saturate():
     """A large error gives torques clipped at ±max_torque."""
     params = RobotParams()
     controller = LQRController(params)
-    tau = controller.control(Observation(time=0.0, state=make_state(0.8)), CommandReference())
+    tau = controller.control(Observation(time=0.0, state=make_state(0.8)), STILL)
     assert np.all(np.abs(tau) <= params.max_torque)
     assert np.max(np.abs(tau)) == pytest.approx(params.max_torque)
 
@@ -90,7 +93,7 @@ def test_torques_saturate():
 def test_info_reports_success_without_qp():
     """The step report says n/a, success, and times the step."""
     controller = LQRController()
-    controller.control(Observation(time=0.0, state=make_state(0.1)), CommandReference())
+    controller.control(Observation(time=0.0, state=make_state(0.1)), STILL)
     assert controller.info.status == "n/a"
     assert controller.info.success
     assert controller.info.solve_time_us > 0.0

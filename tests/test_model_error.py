@@ -21,6 +21,9 @@ from twip.references import CommandReference
 from twip.sensors import SensorSettings
 from twip.simulation import Observation, TWIPPlant, make_state
 
+#: Stand still, on the paper's robot (the plants below use its L and R).
+STILL = CommandReference.for_robot(RobotParams())
+
 DT = 0.01
 
 
@@ -112,7 +115,7 @@ def test_sensor_estimator_learns_the_plant_wheel_radius():
                                   nominal, estimate_wheel_radius=estimate)
         recorder = _SpeedRecorder(sensing, plant_params.wheel_radius)
         run_closed_loop(TWIPPlant(plant_params, method="RK45-compiled"),
-                        build_controller("lqr", nominal), CommandReference(), 4.0,
+                        build_controller("lqr", nominal), STILL, 4.0,
                         pushes=push, initial_state=make_state(0.1), sensing=recorder)
         late = slice(len(recorder.true) // 2, None)
         errors[estimate] = float(np.sqrt(np.mean(np.square(
@@ -152,7 +155,7 @@ def test_wheel_radius_correction_scales_angles_rates_and_torques():
     wrapper = WheelRadiusCorrection(stub, 0.1, _Source())
     state = make_state(0.05)
     state[[State.THETA_R, State.THETA_L, State.DTHETA_R, State.DTHETA_L]] = (1.0, 2.0, 3.0, 4.0)
-    tau = wrapper.control(Observation(time=0.0, state=state), CommandReference())
+    tau = wrapper.control(Observation(time=0.0, state=state), STILL)
     seen = stub.seen[-1]
     entries = [State.THETA_R, State.THETA_L, State.DTHETA_R, State.DTHETA_L]
     assert np.allclose(0.1 * seen[entries], 0.08 * state[entries])
@@ -161,7 +164,7 @@ def test_wheel_radius_correction_scales_angles_rates_and_torques():
     assert np.allclose(tau, [0.8, -1.6])
     # a number is a fixed radius; the attribute is read every tick
     assert np.allclose(WheelRadiusCorrection(_Stub(), 0.1, 0.1).control(
-        Observation(time=0.0, state=state), CommandReference()), [1.0, -2.0])
+        Observation(time=0.0, state=state), STILL), [1.0, -2.0])
     with pytest.raises(ParameterError, match="radius"):
         WheelRadiusCorrection(_Stub(), 0.1, "big")
     with pytest.raises(ParameterError, match="nominal_radius"):
@@ -175,7 +178,7 @@ def test_inertia_correction_still_finds_a_constant_force():
                  duration=10.0),)
     observer = DisturbanceObserver(build_controller("lqr", params), params, time_constant=0.2,
                                    inertia_correction=True)
-    run_closed_loop(TWIPPlant(params, method="RK45-compiled"), observer, CommandReference(),
+    run_closed_loop(TWIPPlant(params, method="RK45-compiled"), observer, STILL,
                     3.0, pushes=push, initial_state=make_state(0.0))
     assert observer.force == pytest.approx(20.0, rel=0.03)
     assert abs(observer.torque) < 0.5
@@ -199,7 +202,7 @@ def test_inertia_correction_keeps_the_offset_free_loop_stable():
         observer = DisturbanceObserver(build_controller("dmd-mpc", nominal), nominal,
                                        inertia_correction=correct)
         log = run_closed_loop(TWIPPlant(plant_params, method="RK45-compiled"), observer,
-                              CommandReference(com_height=nominal.axle_to_com), 7.0,
+                              CommandReference.for_robot(nominal), 7.0,
                               pushes=pushes, initial_state=make_state(0.1))
         assert not log.fell
         v = 0.5 * plant_params.wheel_radius * (log["dtheta_r"] + log["dtheta_l"])
@@ -244,7 +247,7 @@ def test_observer_predicts_with_the_torques_that_acted():
                 return observation
 
         run_closed_loop(DelayedPlant(TWIPPlant(params, method="RK45-compiled"), 0.01),
-                        observer, CommandReference(), 2.0, initial_state=make_state(0.1),
+                        observer, STILL, 2.0, initial_state=make_state(0.1),
                         sensing=_Probe())
         peaks[delay] = max(forces)
     assert peaks[0.01] < 0.5

@@ -846,7 +846,7 @@ def closed_loop(initial_state: np.ndarray, duration: float, pushes=(),
     """Run DMDMPC on TWIPPlant at 100 Hz; return t, φ, v, τ per tick and QP successes."""
     plant = TWIPPlant(PARAMS)
     ctrl = DMDMPC(PARAMS, config_for(solver))
-    reference = CommandReference(com_height=L)
+    reference = CommandReference.for_robot(PARAMS)
     observation = plant.reset(initial_state)
     ticks = round(duration / ctrl.control_period)
     log = {name: np.empty(ticks + 1) for name in ("t", "phi", "v")}

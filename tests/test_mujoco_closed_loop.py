@@ -33,7 +33,7 @@ def run_push(force: float, offset: float = 0.0, *, duration: float = 0.1, watch:
     push = Push((force, 0.0, 0.0), (0.0, offset, TOP), start=0.5, duration=duration)
     log = run_closed_loop(
         build_plant(plant, PARAMS), build_controller("dmd-mpc", PARAMS, {}),
-        CommandReference(com_height=PARAMS.axle_to_com), 0.5 + duration + watch,
+        CommandReference.for_robot(PARAMS), 0.5 + duration + watch,
         pushes=(push,), initial_state=make_state(0.0),
     )
     return log, push

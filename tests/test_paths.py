@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from twip import ParameterError, make_state
+from twip import ParameterError, RobotParams, make_state
 from twip.paths import ArcPath, PurePursuitReference, build_yaw_rate_reference
 from twip.references import Body
 
@@ -80,7 +80,7 @@ def test_polyline_spacing(path):
 
 def test_yaw_rate_reference(path):
     """The open-loop reference turns at ±v/r on each arc and its yaw is the path heading."""
-    reference = build_yaw_rate_reference(path, speed=0.5, start_time=1.0)
+    reference = build_yaw_rate_reference(path, RobotParams(), speed=0.5, start_time=1.0)
     arc_time = math.pi / 2 * RADIUS / 0.5
     mid = 1.0 + arc_time * (np.arange(4) + 0.5)
     rows = reference.body_reference(mid, make_state())
@@ -98,7 +98,8 @@ def test_yaw_rate_reference(path):
 def test_pure_pursuit_turns_toward_the_path():
     """A robot right of a straight path, heading along it, is told to turn left."""
     straight = ArcPath(radius=5.0, turns=("straight",))
-    reference = PurePursuitReference(straight, speed=0.5, start_time=0.0, lookahead=0.5)
+    reference = PurePursuitReference(straight, speed=0.5, start_time=0.0, lookahead=0.5,
+                                     com_height=RobotParams().axle_to_com)
     rows = reference.body_reference(np.array([1.0, 1.1]), make_state(x=1.0, y=-0.2))
     assert np.all(rows[:, Body.DPSI] > 0.0)
     assert rows[1, Body.PSI] > rows[0, Body.PSI] == 0.0
@@ -106,7 +107,8 @@ def test_pure_pursuit_turns_toward_the_path():
 
 def test_pure_pursuit_on_an_arc_matches_curvature(path):
     """On the first arc, aligned with it, the yaw-rate command is close to v/r."""
-    reference = PurePursuitReference(path, speed=0.5, start_time=0.0, lookahead=0.4)
+    reference = PurePursuitReference(path, speed=0.5, start_time=0.0, lookahead=0.4,
+                                     com_height=RobotParams().axle_to_com)
     x, y, h = (float(v) for v in path.pose(1.0))
     reference._progress = 0.9
     rows = reference.body_reference(np.array([2.0]), make_state(x=x, y=y, psi=h))
@@ -115,7 +117,8 @@ def test_pure_pursuit_on_an_arc_matches_curvature(path):
 
 def test_pure_pursuit_before_start_holds():
     """Before the start time the reference is at rest with the start heading."""
-    reference = PurePursuitReference(ArcPath(heading=0.3), start_time=1.0)
+    reference = PurePursuitReference(ArcPath(heading=0.3), start_time=1.0,
+                                     com_height=RobotParams().axle_to_com)
     row = reference.body_reference(np.array([0.5]), make_state(psi=0.3))[0]
     assert row[Body.DS] == 0.0
     assert row[Body.DPSI] == 0.0
@@ -141,7 +144,7 @@ def test_invalid_path_raises(changes, field):
 def test_invalid_speed_raises(path):
     """A non-positive path speed raises ParameterError."""
     with pytest.raises(ParameterError, match="speed"):
-        build_yaw_rate_reference(path, speed=0.0)
+        build_yaw_rate_reference(path, RobotParams(), speed=0.0)
 
 
 def test_path_dict_round_trip(path):

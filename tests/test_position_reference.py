@@ -42,7 +42,7 @@ def test_state_indices_match_the_model() -> None:
 def test_absolute_reference_is_the_profiles_and_their_integrals(start: float) -> None:
     """Absolute mode: S, DS, PSI, DPSI are the profiles' integrals and values (numpy path)."""
     ref = CommandReference(VELOCITY, YAW_RATE, initial_yaw=0.2, com_height=L,
-                           position_reference="absolute")
+                           position_reference="absolute", wheel_radius=R)
     times = start + 0.1 * np.arange(6)
     out = ref.body_reference(times, make_state(0.1))
     v, s = VELOCITY.value_and_integral(times)
@@ -60,7 +60,8 @@ def test_relative_reference_starts_at_the_measured_body_position() -> None:
     state = make_state(0.07, theta=(3.0, 2.0))
     times = 1.3 + 0.1 * np.arange(6)
     rel = CommandReference(VELOCITY, com_height=L, wheel_radius=R).body_reference(times, state)
-    absolute = CommandReference(VELOCITY, com_height=L, position_reference="absolute")
+    absolute = CommandReference(VELOCITY, com_height=L, position_reference="absolute",
+                                wheel_radius=R)
     s = absolute.body_reference(times, state)[:, Body.S]
     s_b = R / 2 * (3.0 + 2.0) + L * math.sin(0.07)
     np.testing.assert_allclose(rel[:, Body.S], s_b + s - s[0], rtol=0, atol=1e-14)
@@ -69,7 +70,7 @@ def test_relative_reference_starts_at_the_measured_body_position() -> None:
 def test_bad_position_reference_is_rejected() -> None:
     """An unknown mode raises ParameterError naming the choices."""
     with pytest.raises(ParameterError, match="relative, absolute"):
-        CommandReference(position_reference="global")
+        CommandReference(position_reference="global", com_height=L, wheel_radius=R)
     with pytest.raises(ParameterError, match="relative, absolute"):
         ReferenceSpec(position_reference="global")
 
@@ -118,7 +119,8 @@ def test_relative_reference_gives_the_old_torques_on_a_recorded_run() -> None:
     """A pushed closed loop: torques on the relative reference = the old rewrite's, to 1e-9."""
     ctrl, old = DMDMPC(PARAMS), DMDMPC(PARAMS)
     relative = CommandReference(VELOCITY, YAW_RATE, com_height=L, wheel_radius=R)
-    absolute = CommandReference(VELOCITY, YAW_RATE, com_height=L, position_reference="absolute")
+    absolute = CommandReference(VELOCITY, YAW_RATE, com_height=L, position_reference="absolute",
+                                wheel_radius=R)
     plant = TWIPPlant(PARAMS, method="RK45-compiled")
     pushes = [Push((120.0, 0.0, 0.0), (0.0, 0.02, 2 * L), 1.0, 0.1)]
     obs = plant.reset(make_state(0.1))

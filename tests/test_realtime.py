@@ -11,6 +11,7 @@ from twip.closed_loop import Clock, ClosedLoop, SimulatedClock, run_closed_loop
 from twip.controllers import build_controller
 from twip.exceptions import ParameterError
 from twip.metrics import compute_loop_metrics
+from twip.params import RobotParams
 from twip.realtime import (
     MISS_FRACTION,
     RealtimePriority,
@@ -20,6 +21,9 @@ from twip.realtime import (
 )
 from twip.references import CommandReference
 from twip.simulation import TWIPPlant, make_state
+
+#: Stand still, on the paper's robot (the plants below use its L and R).
+STILL = CommandReference.for_robot(RobotParams())
 
 
 class FakeTime:
@@ -157,7 +161,7 @@ def test_realtime_loop_keeps_pace_and_logs_lateness():
     controller = build_controller("lqr", params)
     start = time.perf_counter()
     log = run_closed_loop(TWIPPlant(params, method="RK45-compiled"), controller,
-                          CommandReference(), 0.2, initial_state=make_state(0.05),
+                          STILL, 0.2, initial_state=make_state(0.05),
                           clock=WallClock())
     wall = time.perf_counter() - start
     assert wall >= 0.2 - controller.control_period  # the last tick is not waited after
@@ -172,7 +176,7 @@ def test_simulated_clock_gives_zero_lateness():
     """Without a wall clock every lateness is 0, so no deadline is missed."""
     params = TWIPPlant().params
     loop = ClosedLoop(TWIPPlant(params, method="RK45-compiled"), build_controller("lqr", params),
-                      CommandReference(), clock=SimulatedClock())
+                      STILL, clock=SimulatedClock())
     loop.reset(make_state(0.05))
     log = loop.run(0.1)
     assert np.all(log["lateness_us"] == 0.0)

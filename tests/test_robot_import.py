@@ -131,11 +131,12 @@ def test_round_trip_recovers_known_parameters(tmp_path: Path) -> None:
     path = _write(tmp_path, robot_mjcf(KNOWN))
     imported = import_robot(path, max_motor_speed=KNOWN.max_motor_speed)
     got, want = imported.params.to_dict(), KNOWN.to_dict()
-    # a model file holds no viscous rolling resistance: the import says 0
-    assert got.pop("rolling_resistance_viscous") == 0.0
-    assert "not in the model file" in imported.sources["rolling_resistance_viscous"]
+    # a model file without rolling friction holds no rolling resistance: the import says 0
+    for name in ("rolling_resistance_viscous", "rolling_resistance_coefficient"):
+        assert got.pop(name) == 0.0
+        assert "not in the model file" in imported.sources[name]
     for name, value in want.items():
-        if name == "rolling_resistance_viscous":
+        if name in ("rolling_resistance_viscous", "rolling_resistance_coefficient"):
             continue
         assert got[name] == pytest.approx(value, rel=1e-9, abs=1e-12), name
     c = imported.conventions
@@ -388,7 +389,8 @@ def test_driving_one_wheel_matches_the_twip_built_model(
     # the imported plant applies no rolling resistance (see its docstring): compare without
     params = params.replace(rolling_resistance_viscous=0.0, rolling_resistance_coefficient=0.0)
     path = _write(tmp_path, robot_mjcf(params, axle=axle))
-    imported = _imported_plant(path, params=params)
+    # twip's point contact on both: contact spheres with the twip-built plant's softness
+    imported = _imported_plant(path, params=params, contact="spheres")
     reference = MujocoPlant(params)
     tau = np.zeros(2)
     tau[wheel] = 0.2

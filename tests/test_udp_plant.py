@@ -15,6 +15,9 @@ from twip.plants.udp import REPLY, STEP, DeviceTimeout, UDPDevice, UDPPlant
 from twip.references import CommandReference
 from twip.simulation import Plant, TWIPPlant, make_state
 
+#: Stand still, on the paper's robot (the plants below use its L and R).
+STILL = CommandReference.for_robot(RobotParams())
+
 
 @pytest.fixture
 def device():
@@ -36,10 +39,10 @@ def test_closed_loop_through_udp_equals_the_direct_loop(device):
     params = RobotParams()
     initial = make_state(0.08, dphi=-0.1)
     direct = run_closed_loop(TWIPPlant(params, method="RK45-compiled"),
-                             build_controller("lqr", params), CommandReference(), 0.5,
+                             build_controller("lqr", params), STILL, 0.5,
                              initial_state=initial)
     plant = UDPPlant(device.address, params)
-    remote = run_closed_loop(plant, build_controller("lqr", params), CommandReference(), 0.5,
+    remote = run_closed_loop(plant, build_controller("lqr", params), STILL, 0.5,
                              initial_state=initial)
     plant.close()
     assert remote.error is None
@@ -99,7 +102,7 @@ def test_timeout_ends_the_closed_loop_with_an_error():
                 server.stop()
 
     with pytest.warns(RuntimeWarning, match="DeviceTimeout"):
-        log = run_closed_loop(plant, controller, CommandReference(), 0.2,
+        log = run_closed_loop(plant, controller, STILL, 0.2,
                               initial_state=make_state(0.05), observers=(StopDevice(),))
     plant.close()
     assert log.error is not None and "did not answer" in log.error

@@ -51,7 +51,7 @@ def push_log():
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)  # a fallback would warn
         return run_closed_loop(TWIPPlant(PARAMS), WholeBodyMPC(PARAMS),
-                               CommandReference(com_height=L), 5.0, pushes=pushes,
+                               CommandReference.for_robot(PARAMS), 5.0, pushes=pushes,
                                initial_state=make_state(0.1))
 
 

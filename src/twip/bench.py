@@ -150,7 +150,7 @@ def record_closed_loop(duration: float = 10.0, params: RobotParams | None = None
     params = params or RobotParams()
     controller = DMDMPC(params, config or MPCConfig())
     plant = TWIPPlant(params)
-    reference = CommandReference(com_height=params.axle_to_com, wheel_radius=params.wheel_radius)
+    reference = CommandReference.for_robot(params)
     top = 2.0 * params.axle_to_com
     pushes = [Push((120.0 * (-1) ** i, 0.0, 0.0), (0.0, 0.02, top), 2.0 * (i + 1), 0.1)
               for i in range(int(duration // 2))]

@@ -139,7 +139,7 @@ def run_trial(case: EnvelopeCase, direction: str, magnitude: float,
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         log = run_closed_loop(
-            simulated, controller, CommandReference(com_height=params.axle_to_com),
+            simulated, controller, CommandReference.for_robot(params),
             settle + 0.1 + watch, pushes=(push,), initial_state=make_state(0.0),
         )
     fell = bool(log.fell)

@@ -48,7 +48,7 @@ from numpy.typing import NDArray
 from twip.config_io import record_from_dict, record_to_dict
 from twip.exceptions import ParameterError
 from twip.model import State
-from twip.references import Body, CommandReference, Profile
+from twip.references import Body, CommandReference, Profile, RobotScales
 
 FloatArray = NDArray[np.float64]
 
@@ -264,7 +264,7 @@ def build_speed_profile(path: ArcPath, speed: float, start_time: float) -> Profi
 
 
 def build_yaw_rate_reference(
-    path: ArcPath, speed: float = 0.5, start_time: float = 1.0, com_height: float = 0.5
+    path: ArcPath, params: RobotScales, speed: float = 0.5, start_time: float = 1.0,
 ) -> CommandReference:
     r"""Return the paper's open-loop conversion of a path into commands.
 
@@ -275,9 +275,10 @@ def build_yaw_rate_reference(
 
     Args:
         path: The path.
+        params: The robot's [`RobotParams`][twip.params.RobotParams] (its L and R, see
+            [`CommandReference.for_robot`][twip.references.CommandReference.for_robot]).
         speed: Forward speed in [m/s] (the paper's 0.5).
         start_time: Time the robot sets off in [s] (the paper's 1 s).
-        com_height: Body CoM height reference in [m].
     """
     velocity = build_speed_profile(path, speed, start_time)
     junction_times = start_time + path.junctions / speed
@@ -290,12 +291,8 @@ def build_yaw_rate_reference(
         values += [float(kappa * speed)] * 2
     times.append(float(junction_times[-1]))
     values.append(0.0)
-    return CommandReference(
-        forward_velocity=velocity,
-        yaw_rate=Profile(tuple(times), tuple(values)),
-        initial_yaw=path.heading,
-        com_height=com_height,
-    )
+    return CommandReference.for_robot(params, velocity, Profile(tuple(times), tuple(values)),
+                                      initial_yaw=path.heading)
 
 
 class PurePursuitReference:
@@ -322,7 +319,8 @@ class PurePursuitReference:
         speed: Forward speed in [m/s].
         start_time: Time the robot sets off in [s].
         lookahead: Lookahead arc length in [m].
-        com_height: Body CoM height reference in [m].
+        com_height: Body CoM height reference in [m]: the robot's axle-to-CoM distance
+            L (``params.axle_to_com``). Required: no default robot is assumed.
         stop_gain: Speed per metre of arc length left near the end, in [1/s].
     """
 
@@ -332,10 +330,14 @@ class PurePursuitReference:
         speed: float = 0.5,
         start_time: float = 1.0,
         lookahead: float = 0.4,
-        com_height: float = 0.5,
+        com_height: float | None = None,
         stop_gain: float = 1.0,
     ) -> None:
         _check_speed(speed, start_time)
+        if com_height is None:
+            raise ParameterError("PurePursuitReference.com_height", None,
+                                 "the robot's axle-to-CoM distance L in [m] "
+                                 "(params.axle_to_com): no default robot is assumed")
         if not (math.isfinite(stop_gain) and stop_gain > 0.0):
             raise ParameterError("stop_gain", stop_gain, "a gain > 0 1/s")
         if not (math.isfinite(lookahead) and lookahead > 0.0):

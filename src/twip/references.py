@@ -128,6 +128,20 @@ class Profile:
         return tuple(sorted(set(self.times)))
 
 
+class RobotScales(Protocol):
+    """What a reference needs of the robot: [`RobotParams`][twip.params.RobotParams] has it."""
+
+    @property
+    def axle_to_com(self) -> float:
+        """L, the axle-to-CoM distance, in [m]."""
+        ...
+
+    @property
+    def wheel_radius(self) -> float:
+        """R, the wheel radius, in [m]."""
+        ...
+
+
 class ReferenceGenerator(Protocol):
     """Gives the body reference at future times; may use the current observation."""
 
@@ -177,27 +191,82 @@ class CommandReference:
 
     The pitch column is left at zero: the controller replaces it by eq. (19).
 
+    The robot's scales come from its parameters: build it with
+    [`for_robot`][twip.references.CommandReference.for_robot] (``CommandReference.for_robot(
+    params, forward_velocity=...)``), or give both ``com_height`` and ``wheel_radius``.
+    Nothing is assumed: a reference without either is refused (it used to default to
+    the paper's robot: ``CommandReference(com_height=L)`` silently took R = 0.1 m, and
+    on a robot with another wheel radius the relative position reference drifted).
+
     Attributes:
         forward_velocity: Forward velocity command ṡ_b^ref in [m/s].
         yaw_rate: Yaw-rate command ψ̇^ref in [rad/s].
         initial_yaw: Yaw reference at t = 0 in [rad].
         com_height: Body CoM height reference z_b^ref in [m] (the axle-to-CoM distance
-            L, also used for s_b in the relative mode).
+            L, also used for s_b in the relative mode). Required.
         position_reference: ``"relative"`` or ``"absolute"`` (see above).
-        wheel_radius: Wheel radius R in [m], for s_b in the relative mode.
+        wheel_radius: Wheel radius R in [m], for s_b in the relative mode. Required.
+
+    Raises:
+        ParameterError: If ``com_height`` or ``wheel_radius`` is missing or not a finite
+            number > 0, or ``position_reference`` is unknown.
+
+    Example:
+        >>> from twip import RobotParams
+        >>> reference = CommandReference.for_robot(RobotParams(wheel_radius=0.08))
+        >>> reference.wheel_radius
+        0.08
     """
 
     forward_velocity: Profile = Profile()
     yaw_rate: Profile = Profile()
     initial_yaw: float = 0.0
-    com_height: float = 0.5
+    com_height: float | None = None
     position_reference: str = "relative"
-    wheel_radius: float = 0.1
+    wheel_radius: float | None = None
+
+    @classmethod
+    def for_robot(cls, params: RobotScales, forward_velocity: Profile | None = None,
+                  yaw_rate: Profile | None = None, *, initial_yaw: float = 0.0,
+                  position_reference: str = "relative") -> CommandReference:
+        """Return the command reference of the robot of ``params``.
+
+        Args:
+            params: The robot's parameters ([`RobotParams`][twip.params.RobotParams]):
+                its ``axle_to_com`` L in [m] is the CoM height reference, its
+                ``wheel_radius`` R in [m] gives the measured body position (4c).
+            forward_velocity: Forward velocity command in [m/s] (default: 0).
+            yaw_rate: Yaw-rate command in [rad/s] (default: 0).
+            initial_yaw: Yaw reference at t = 0 in [rad].
+            position_reference: ``"relative"`` or ``"absolute"``.
+        """
+        height = getattr(params, "axle_to_com", None)
+        radius = getattr(params, "wheel_radius", None)
+        if height is None or radius is None:
+            raise ParameterError("params", params,
+                                 "the robot's RobotParams (with axle_to_com and wheel_radius)")
+        return cls(forward_velocity if forward_velocity is not None else Profile(),
+                   yaw_rate if yaw_rate is not None else Profile(), initial_yaw,
+                   com_height=height, position_reference=position_reference,
+                   wheel_radius=radius)
 
     def __post_init__(self) -> None:
         if self.position_reference not in POSITION_REFERENCES:
             raise ParameterError("position_reference", self.position_reference,
                                  f"one of {', '.join(POSITION_REFERENCES)}")
+        for name, meaning in (("com_height", "the robot's axle-to-CoM distance L in [m]"),
+                              ("wheel_radius", "the robot's wheel radius R in [m]")):
+            value = getattr(self, name)
+            if value is None:
+                raise ParameterError(
+                    f"CommandReference.{name}", None,
+                    f"{meaning}: build the reference with CommandReference.for_robot(params) "
+                    "(no default robot is assumed; CommandReference(com_height=L) used to "
+                    "take the paper's R = 0.1 m silently)")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                    math.isfinite(value) and value > 0.0):
+                raise ParameterError(f"CommandReference.{name}", value,
+                                     f"{meaning}, a finite number > 0")
         for name in ("initial_yaw", "com_height", "wheel_radius"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (

@@ -202,13 +202,12 @@ class ReferenceSpec:
         """Return the reference generator for a robot of ``params``."""
         height = params.axle_to_com
         if self.kind == "command":
-            return CommandReference(self.forward_velocity, self.yaw_rate, com_height=height,
-                                    position_reference=self.position_reference,
-                                    wheel_radius=params.wheel_radius)
+            return CommandReference.for_robot(params, self.forward_velocity, self.yaw_rate,
+                                              position_reference=self.position_reference)
         if self.kind == "path":
             return dataclasses.replace(
-                build_yaw_rate_reference(self.path, self.speed, self.start_time, height),
-                position_reference=self.position_reference, wheel_radius=params.wheel_radius)
+                build_yaw_rate_reference(self.path, params, self.speed, self.start_time),
+                position_reference=self.position_reference)
         generator = PurePursuitReference(self.path, self.speed, self.start_time,
                                          self.lookahead, height)
         if self.position_reference == "relative":

@@ -85,7 +85,7 @@ def check_control_inputs(observation: Any, reference: Any) -> None:
         raise ParameterError(
             "reference", reference,
             "a reference generator with body_reference(times, state), e.g. "
-            "twip.references.CommandReference(com_height=params.axle_to_com)",
+            "twip.references.CommandReference.for_robot(params)",
         )
     time = getattr(observation, "time", None)
     if (isinstance(time, (bool, str, bytes)) or not isinstance(time, (int, float, np.number))

@@ -12,11 +12,22 @@ file lacks what the plant needs, so the plant adds, and lists in
 * a motor on each wheel joint, ``[right, left]``, whose gear is the adapter's torque
   map (joint torque −s_j per unit τ_j, so that the control is twip's τ_j on the body);
   the model's own actuators, sensors, keyframes, tendons and equalities are removed;
-* contact on the wheels only: every geom of the model stops colliding, and each wheel
-  gets a hidden contact sphere of radius R at its centre (a point contact as in the
-  paper; a cylinder's line contact drags when the robot turns), friction μ;
+* the contact (``contact``, see [`CONTACT_MODES`][twip.robot_import.CONTACT_MODES]):
+  ``"model"`` (the default) keeps the file's own collision geometry (tyres, and a body
+  that can touch the floor), against the floor only (no self-collision), with the
+  file's contact softness or MuJoCo's defaults (``solref`` 0.02 s, ``solimp``
+  0.9/0.95/1 mm) unless ``solref``/``solimp`` are given; ``"spheres"`` replaces it by
+  a hidden sphere of radius R per wheel at the middle of its contact patch (the paper's
+  point contact) with twip's stiff contact of the twip-built plant; friction μ either
+  way (the floor's and the wheels' sliding friction);
 * the plant's integrator and timestep (the model's ``<option>`` is replaced) and two
   cameras ``"track"`` and ``"side"`` for videos.
+
+Settling: the wheel axes are aligned by the import (within 2° and 5 mm, see
+[`twip.robot_import.axle`][twip.robot_import.axle]), so both wheels touch at φ = 0; the
+plant is reset at the rest depth where the floor carries the robot's weight (a
+bisection on the free joint's vertical acceleration, as the twip-built plant), so it
+starts settled on both wheels, at rest, at time 0.
 
 Observation: the plant reads the body frame's pitch and the wheel encoders as a real
 robot would, and converts them with :class:`twip.adapter.RobotAdapter` (wheel order,
@@ -46,7 +57,9 @@ from twip.plants.mujoco.model import (
     SIDE_CAMERA_NAME,
 )
 from twip.plants.mujoco.plant import FloatArray, MujocoPlant, check_simulation_settings
-from twip.robot_import import ImportedRobot, import_robot, prepare_robot
+from twip.robot_import import CONTACT_MODES, ImportedRobot, import_robot, prepare_robot
+from twip.robot_import.geometry import collision_geoms, read_wheel, wheel_contact
+from twip.robot_import.loading import subtree
 
 #: Name of the floor geom the plant adds.
 IMPORTED_FLOOR_NAME: str = "twip_floor"
@@ -75,7 +88,12 @@ class ImportedMujocoPlant(MujocoPlant):
             the model's own. None imports everything from the model.
         model: URDF or MJCF file of the robot.
         wheels, body, posture: As :func:`twip.robot_import.import_robot`.
-        timestep, integrator, solref, solimp, noslip_iterations, saturate: As
+        contact: ``"model"`` (the file's collision geometry) or ``"spheres"`` (see above).
+        solref, solimp: Contact softness for the floor and the robot's collision geoms
+            (as [`MujocoPlant`][twip.plants.mujoco.MujocoPlant]); None: the file's own
+            or MuJoCo's defaults with ``contact="model"``, twip's stiff contact with
+            ``"spheres"``.
+        timestep, integrator, noslip_iterations, saturate: As
             :class:`~twip.plants.mujoco.MujocoPlant`.
 
     Attributes:
@@ -97,15 +115,22 @@ class ImportedMujocoPlant(MujocoPlant):
         wheels: Sequence[str] | None = None,
         body: str | None = None,
         posture: Mapping[str, float] | None = None,
+        contact: str = "model",
         timestep: float = 0.0005,
         integrator: str = "RK4",
         solref: Sequence[float] | None = None,
-        solimp: Sequence[float] = DEFAULT_SOLIMP,
+        solimp: Sequence[float] | None = None,
         noslip_iterations: int = DEFAULT_NOSLIP_ITERATIONS,
         saturate: bool = True,
     ) -> None:
-        solref, solimp = check_simulation_settings(timestep, integrator, solref, solimp,
-                                                   noslip_iterations)
+        if contact not in CONTACT_MODES:
+            raise ParameterError("contact", contact, f"one of {', '.join(CONTACT_MODES)}")
+        self.contact = contact
+        #: Whether the contact softness is the plant's (given, or "spheres"), not the file's.
+        self._own_softness = contact == "spheres" or solref is not None or solimp is not None
+        solref, solimp = check_simulation_settings(
+            timestep, integrator, solref, DEFAULT_SOLIMP if solimp is None else solimp,
+            noslip_iterations)
         given = {}
         if params is not None:
             given = dict(
@@ -132,6 +157,10 @@ class ImportedMujocoPlant(MujocoPlant):
         self._bind(spec.compile(), conventions.body, conventions.wheel_joints,
                    IMPORTED_CONTACT_NAMES, IMPORTED_FLOOR_NAME)
         m = self.model
+        #: Per geom id: the wheel [right = 0, left = 1] whose floor contacts it makes, or -1.
+        self._geom_wheel = np.full(m.ngeom, -1, dtype=np.intp)
+        for j, b in enumerate(self._wheels):
+            self._geom_wheel[collision_geoms(m, subtree(m, b))] = j
         raw = [conventions.wheel_joints[conventions.wheel_order.index(i)] for i in range(2)]
         raw_ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in raw]
         self._raw_qpos = [int(m.jnt_qposadr[j]) for j in raw_ids]
@@ -172,14 +201,12 @@ class ImportedMujocoPlant(MujocoPlant):
                 "locked joints "
                 + ", ".join(f"{n} = {prepared.posture.get(n, 0.0):g}" for n in prepared.locked)
             )
+        if prepared.axle.corrected:
+            self.added.append(prepared.axle.describe())
         compiled = spec.compile()
         data = mujoco.MjData(compiled)
         mujoco.mj_forward(compiled, data)
-        geoms = list(spec.geoms)
-        for geom in geoms:
-            geom.contype = 0
-            geom.conaffinity = 0
-        self.added.append(f"contact off for the model's {len(geoms)} geom(s)")
+        self._set_up_contact(spec, compiled, data, conventions)
         body = spec.body(conventions.body)
         if prepared.free_joint is None:
             body.add_freejoint(name="twip_root")
@@ -190,42 +217,8 @@ class ImportedMujocoPlant(MujocoPlant):
         spec.option.gravity = [0.0, 0.0, -p.gravity]
         spec.visual.global_.offwidth = 1920
         spec.visual.global_.offheight = 1088
-        spec.worldbody.add_geom(
-            name=IMPORTED_FLOOR_NAME,
-            type=mujoco.mjtGeom.mjGEOM_PLANE,
-            size=[0.0, 0.0, 0.5],
-            rgba=[0.72, 0.74, 0.76, 1.0],
-            contype=1,
-            conaffinity=1,
-            friction=[p.friction_coefficient, 0.0, 0.0],
-            solref=list(self.solref),
-            solimp=list(self.solimp),
-        )
-        self.added.append("a floor (plane z = 0)")
         gears = [self.adapter.commands(np.eye(2)[j])[self.adapter.wheel_order[j]] for j in range(2)]
         for j, joint in enumerate(conventions.wheel_joints):
-            jid = mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_JOINT, joint)
-            bid = int(compiled.jnt_bodyid[jid])
-            axis, anchor = data.xaxis[jid], data.xanchor[jid]
-            com = data.xipos[bid]
-            centre = anchor + ((com - anchor) @ axis) * axis
-            local = data.xmat[bid].reshape(3, 3).T @ (centre - data.xpos[bid])
-            wheel = spec.body(compiled.body(bid).name)
-            wheel.add_geom(
-                name=IMPORTED_CONTACT_NAMES[j],
-                type=mujoco.mjtGeom.mjGEOM_SPHERE,
-                size=[p.wheel_radius, 0.0, 0.0],
-                pos=list(local),
-                contype=1,
-                conaffinity=1,
-                group=3,
-                mass=0.0,
-                density=0.0,
-                rgba=[0.9, 0.5, 0.1, 0.3],
-                friction=[p.friction_coefficient, 0.0, 0.0],
-                solref=list(self.solref),
-                solimp=list(self.solimp),
-            )
             spec.add_actuator(
                 name=IMPORTED_MOTOR_NAMES[j],
                 target=joint,
@@ -236,10 +229,6 @@ class ImportedMujocoPlant(MujocoPlant):
                 else mujoco.mjtLimited.mjLIMITED_FALSE,
                 ctrlrange=[-p.max_torque, p.max_torque],
             )
-        self.added.append(
-            f"contact spheres of radius {p.wheel_radius:g} m at the wheel centres (friction "
-            f"{p.friction_coefficient:g})"
-        )
         self.added.append(
             f"motors [right, left] on {list(conventions.wheel_joints)} with gear "
             f"{[float(g) for g in gears]} (control = twip's tau on the body)"
@@ -257,6 +246,82 @@ class ImportedMujocoPlant(MujocoPlant):
             up = np.cross(back, right)
             self._add_camera(body, name, axle, height, distance, back, right, up)
         return spec
+
+    def _set_up_contact(self, spec, compiled, data, conventions) -> None:
+        """Add the floor and make the contact of the ``contact`` mode (module docstring).
+
+        ``compiled`` must be ``spec`` compiled, unchanged since (the geoms' ids are its).
+        """
+        p = self.params
+        wheel_ids = [int(compiled.jnt_bodyid[compiled.joint(w).id])
+                     for w in conventions.wheel_joints]
+        wheel_bodies = {b for w in wheel_ids for b in subtree(compiled, w)}
+        colliding = set(collision_geoms(compiled, range(compiled.nbody)))
+        softness = "MuJoCo's defaults or the file's"
+        if self._own_softness:
+            softness = f"solref {list(self.solref)}, solimp {list(self.solimp)}"
+        keep = self.contact == "model"
+        for geom in spec.geoms:
+            g = int(geom.id)  # the id in ``compiled``
+            if not (keep and g in colliding):
+                geom.contype, geom.conaffinity = 0, 0
+                continue
+            # against the floor only (no self-collision); the wheels' friction is μ
+            geom.contype, geom.conaffinity = 1, 0
+            if int(compiled.geom_bodyid[g]) in wheel_bodies:
+                geom.friction = [p.friction_coefficient, *list(geom.friction)[1:]]
+            if self._own_softness:
+                geom.solref, geom.solimp = list(self.solref), list(self.solimp)
+        floor = spec.worldbody.add_geom(
+            name=IMPORTED_FLOOR_NAME, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0.0, 0.0, 0.5],
+            rgba=[0.72, 0.74, 0.76, 1.0], contype=1, conaffinity=1,
+            friction=[p.friction_coefficient, 0.0, 0.0])
+        if self._own_softness:
+            floor.solref, floor.solimp = list(self.solref), list(self.solimp)
+        self.added.append("a floor (plane z = 0)")
+        if keep:
+            self.added.append(
+                f"contact: the model's {len(colliding)} collision geom(s) against the floor "
+                f"only (wheel friction {p.friction_coefficient:g}; softness {softness})")
+            return
+        wheels = [read_wheel(compiled, data, compiled.joint(w).id)
+                  for w in conventions.wheel_joints]
+        mid = 0.5 * (wheels[0].centre + wheels[1].centre)
+        axle = wheels[1].centre - wheels[0].centre
+        axle /= np.linalg.norm(axle)
+        for j, wheel in enumerate(wheels):
+            patch = wheel_contact(compiled, data, wheel, axle, mid)
+            point = wheel.centre if patch is None else (
+                wheel.centre + (patch.axial - (wheel.centre - mid) @ axle) * axle)
+            bid = int(compiled.jnt_bodyid[wheel.joint])
+            local = data.xmat[bid].reshape(3, 3).T @ (point - data.xpos[bid])
+            spec.body(compiled.body(bid).name).add_geom(
+                name=IMPORTED_CONTACT_NAMES[j], type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                size=[p.wheel_radius, 0.0, 0.0], pos=list(local), contype=1, conaffinity=1,
+                group=3, mass=0.0, density=0.0, rgba=[0.9, 0.5, 0.1, 0.3],
+                friction=[p.friction_coefficient, 0.0, 0.0], solref=list(self.solref),
+                solimp=list(self.solimp))
+        self.added.append(
+            f"contact: the model's geoms off; spheres of radius {p.wheel_radius:g} m at the "
+            f"middle of each wheel's contact patch (friction {p.friction_coefficient:g}; "
+            f"{softness})")
+
+    def _wheel_contacts(self) -> list[list[int]]:
+        """Return, per wheel, the indices of its active contacts with the floor.
+
+        A wheel's contacts are those of any collision geom of its bodies (a tyre may be
+        several geoms), looked up in one pass over the contact arrays.
+        """
+        d = self.data
+        count = int(d.ncon)
+        if count == 0:
+            return [[], []]
+        first = np.asarray(d.contact.geom1[:count])
+        second = np.asarray(d.contact.geom2[:count])
+        other = np.where(first == self._floor, second,
+                         np.where(second == self._floor, first, -1))
+        owner = np.where(other >= 0, self._geom_wheel[np.maximum(other, 0)], -1)
+        return [np.flatnonzero(owner == j).tolist() for j in range(2)]
 
     @staticmethod
     def _add_camera(body, name, axle, height, distance, back, right, up) -> None:
