@@ -1,0 +1,240 @@
+r"""A zoo of two-wheeled robots: a generated family written as MJCF, and public models.
+
+The generated family (:func:`generate_family`) draws robots of every size twip should
+balance: body mass :math:`m_b` 0.5–60 kg, axle-to-CoM distance L 0.05–1 m, wheel
+radius R 0.03–0.3 m (each log-uniform), a CoM pitch offset δ within ±0.05 rad, and the
+rest from the sizes by the rules below, then writes each as a standalone MJCF file
+(:meth:`ZooRobot.to_mjcf`) that [`import_robot`][twip.robot_import.import_robot] reads
+back to the same [`RobotParams`][twip.params.RobotParams] (tested: a round trip).
+
+**Motor law.** Each wheel's motor is sized to the robot, as a designer would:
+
+.. math::
+    \tau_{max} = c_\tau \, \frac{m_b g L}{2}, \qquad
+    \omega_{max} = \mathrm{Fr} \, \frac{\sqrt{g L}}{R}, \qquad
+    b = c_b \, \frac{\tau_{max}}{\omega_{max}},
+
+the two stall torques together hold the body's gravity couple at a lean of
+:math:`\arcsin c_\tau` (:math:`c_\tau` ~ U(0.25, 0.6)); the no-load speed drives the
+robot at a Froude number Fr = v / √(gL) ~ U(1.2, 2.5) of its pendulum; the motor's
+viscous friction b loses a fraction :math:`c_b` ~ U(0, 0.15) of the stall torque at
+the no-load speed. The paper's robot has :math:`c_\tau` = 0.33, Fr = 1.58,
+:math:`c_b` = 0.15.
+
+**Bodies and wheels.** The wheels are solid discs of width 0.3 R (1–8 cm) and mass
+:math:`c_w m_b` (:math:`c_w` ~ U(0.05, 0.2); the paper's 0.17), the track
+W = max(U(0.6, 1.2)·L, 3·width + 2 cm); the body is a box of height U(0.7, 1)·2L, depth
+U(0.3, 0.7) of its height and the width between the wheels, centred on the CoM (its
+inertia is the box's, about the CoM-line frame), and collides with the floor like the
+tyres; wheel–floor friction μ ~ U(0.7, 1); MuJoCo's default contact.
+
+Public models (:data:`PUBLIC_MODELS`) are loaded at run time from their packages
+on the package index (the ``zoo`` extra); none is copied into twip.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from twip.exceptions import ParameterError
+from twip.params import RobotParams
+
+#: Ranges of the generated family: (low, high) of m_b [kg], L [m], R [m] (log-uniform).
+BODY_MASS_RANGE: tuple[float, float] = (0.5, 60.0)
+COM_HEIGHT_RANGE: tuple[float, float] = (0.05, 1.0)
+WHEEL_RADIUS_RANGE: tuple[float, float] = (0.03, 0.3)
+#: Number of robots in the generated family of ``twip bench zoo``.
+FAMILY_SIZE: int = 24
+
+
+@dataclass(frozen=True)
+class ZooRobot:
+    """A generated robot: its parameters and the geometry its MJCF file adds.
+
+    Attributes:
+        name: Name of the robot (``zoo-00``, ...), also the MJCF model name.
+        params: The robot's parameters (what an import of its MJCF gives back).
+        wheel_width: Width of each wheel (a cylinder) in [m].
+        body_size: The body box's (depth, width, height) in [m].
+        max_motor_speed: ω_max in [rad/s] (MJCF holds no speed limit: give it to the
+            import, as ``--max-motor-speed``).
+    """
+
+    name: str
+    params: RobotParams
+    wheel_width: float
+    body_size: tuple[float, float, float]
+
+    @property
+    def max_motor_speed(self) -> float:
+        """The motor speed limit in [rad/s]."""
+        return self.params.max_motor_speed
+
+    def to_mjcf(self) -> str:
+        """Return the robot as a standalone MJCF model (body frame on the axle, z up)."""
+        p = self.params
+        delta, L = p.com_pitch_offset, p.axle_to_com
+        c, s = math.cos(delta), math.sin(delta)
+        turn = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+        inertia = turn @ np.diag([p.body_inertia_xx, p.body_inertia_yy,
+                                  p.body_inertia_zz]) @ turn.T
+        full = " ".join(repr(float(inertia[i, k]))
+                        for i, k in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)))
+        com = (L * s, 0.0, L * c)
+        depth, width, height = self.body_size
+        wheels = []
+        for side, y in (("right", -0.5 * p.wheel_distance), ("left", 0.5 * p.wheel_distance)):
+            wheels.append(f"""
+      <body name="{side}_wheel_link" pos="0 {y!r} 0">
+        <joint name="{side}_wheel" type="hinge" axis="0 1 0" damping="{p.motor_viscous_friction!r}"/>
+        <inertial pos="0 0 0" mass="{p.wheel_mass!r}" diaginertia="{p.wheel_diametral_inertia!r} {p.wheel_inertia!r} {p.wheel_diametral_inertia!r}"/>
+        <geom name="{side}_tyre" type="cylinder" size="{p.wheel_radius!r} {0.5 * self.wheel_width!r}" zaxis="0 1 0" mass="0" friction="{p.friction_coefficient!r} 0.005 0.0001"/>
+      </body>""")  # noqa: E501
+        motors = "\n".join(
+            f'    <motor name="{side}_motor" joint="{side}_wheel" ctrlrange="{-p.max_torque!r} '
+            f'{p.max_torque!r}"/>' for side in ("right", "left"))
+        return f"""<mujoco model="{self.name}">
+  <!-- generated by twip.zoo: omega_max = {p.max_motor_speed!r} rad/s (not an MJCF field) -->
+  <option gravity="0 0 {-p.gravity!r}"/>
+  <worldbody>
+    <body name="body" pos="0 0 {p.wheel_radius!r}">
+      <inertial pos="{com[0]!r} 0 {com[2]!r}" mass="{p.body_mass!r}" fullinertia="{full}"/>
+      <geom name="chassis" type="box" size="{0.5 * depth!r} {0.5 * width!r} {0.5 * height!r}" pos="{com[0]!r} 0 {com[2]!r}" mass="0"/>{"".join(wheels)}
+    </body>
+  </worldbody>
+  <actuator>
+{motors}
+  </actuator>
+</mujoco>
+"""  # noqa: E501
+
+    def write(self, directory: str | Path) -> Path:
+        """Write the MJCF file ``<name>.xml`` into ``directory`` and return its path."""
+        path = Path(directory) / f"{self.name}.xml"
+        path.write_text(self.to_mjcf())
+        return path
+
+
+def _log_uniform(rng: np.random.Generator, bounds: tuple[float, float]) -> float:
+    return float(math.exp(rng.uniform(math.log(bounds[0]), math.log(bounds[1]))))
+
+
+def generate_robot(rng: np.random.Generator, name: str, gravity: float = 9.81) -> ZooRobot:
+    """Draw one robot of the family (see the module docstring for the rules).
+
+    Args:
+        rng: The random generator (its state advances).
+        name: The robot's name.
+        gravity: g in [m/s²].
+    """
+    m_b = _log_uniform(rng, BODY_MASS_RANGE)
+    L = _log_uniform(rng, COM_HEIGHT_RANGE)
+    R = _log_uniform(rng, WHEEL_RADIUS_RANGE)
+    delta = float(rng.uniform(-0.05, 0.05))
+    width = float(np.clip(0.3 * R, 0.01, 0.08))
+    track = max(float(rng.uniform(0.6, 1.2)) * L, 3.0 * width + 0.02)
+    m_w = float(rng.uniform(0.05, 0.2)) * m_b
+    height = float(rng.uniform(0.7, 1.0)) * 2.0 * L
+    depth = float(rng.uniform(0.3, 0.7)) * height
+    body_width = track - width - 0.01
+    max_torque = float(rng.uniform(0.25, 0.6)) * m_b * gravity * L / 2.0
+    max_speed = float(rng.uniform(1.2, 2.5)) * math.sqrt(gravity * L) / R
+    params = RobotParams(
+        body_mass=m_b,
+        wheel_mass=m_w,
+        body_inertia_xx=m_b / 12.0 * (body_width**2 + height**2),
+        body_inertia_yy=m_b / 12.0 * (depth**2 + height**2),
+        body_inertia_zz=m_b / 12.0 * (body_width**2 + depth**2),
+        wheel_inertia=0.5 * m_w * R**2,
+        wheel_diametral_inertia=m_w * (R**2 / 4.0 + width**2 / 12.0),
+        wheel_distance=track,
+        axle_to_com=L,
+        wheel_radius=R,
+        gravity=gravity,
+        motor_viscous_friction=float(rng.uniform(0.0, 0.15)) * max_torque / max_speed,
+        rolling_resistance_viscous=0.0,
+        rolling_resistance_coefficient=0.0,
+        friction_coefficient=float(rng.uniform(0.7, 1.0)),
+        max_torque=max_torque,
+        max_motor_speed=max_speed,
+        com_pitch_offset=delta,
+    )
+    return ZooRobot(name, params, width, (depth, body_width, height))
+
+
+def generate_family(count: int = FAMILY_SIZE, seed: int = 0) -> list[ZooRobot]:
+    """Return ``count`` robots drawn from ``seed`` (the same robots for the same seed).
+
+    Raises:
+        ParameterError: If ``count`` is not an integer >= 1 or ``seed`` not >= 0.
+    """
+    if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+        raise ParameterError("count", count, "an integer >= 1")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ParameterError("seed", seed, "an integer >= 0")
+    rng = np.random.default_rng(seed)
+    return [generate_robot(rng, f"zoo-{i:02d}") for i in range(count)]
+
+
+@dataclass(frozen=True)
+class PublicModel:
+    """A public robot model loaded from an installed package.
+
+    Attributes:
+        name: Short name in the zoo table.
+        package: Distribution on the package index that ships the model.
+        module: Module to import, and ``attribute``, the path of the model file in it.
+        attribute: Name of the module's attribute holding the model file's path.
+        license: The model's license, as the package states it.
+        options: Keyword arguments of the import (wheels, posture, ...).
+    """
+
+    name: str
+    package: str
+    module: str
+    attribute: str
+    license: str
+    options: tuple[tuple[str, Any], ...] = ()
+
+    def path(self) -> Path | None:
+        """Return the model file's path, or None if the package is not installed."""
+        try:
+            module = importlib.import_module(self.module)
+        except ImportError:
+            return None
+        return Path(getattr(module, self.attribute))
+
+
+#: Public wheeled robots loaded from the package index (legs locked at the zero posture).
+PUBLIC_MODELS: tuple[PublicModel, ...] = (
+    PublicModel("upkie", "upkie_description", "upkie_description", "URDF_PATH", "Apache-2.0"),
+)
+
+
+def zoo_entries(count: int = FAMILY_SIZE, seed: int = 0, directory: str | Path = ".",
+                models: Sequence[str | Path | tuple[str | Path, dict[str, Any]]] = ()
+                ) -> list[tuple[str, Path, dict[str, Any]]]:
+    """Return (name, model file, import options) of every zoo robot available here.
+
+    The generated family is written into ``directory``; the installed public models
+    and the given model files follow (a path, or a (path, import options) pair).
+    """
+    out: list[tuple[str, Path, dict[str, Any]]] = []
+    for robot in generate_family(count, seed):
+        out.append((robot.name, robot.write(directory),
+                    {"max_motor_speed": robot.max_motor_speed}))
+    for model in PUBLIC_MODELS:
+        found = model.path()
+        if found is not None:
+            out.append((model.name, found, dict(model.options)))
+    for extra in models:
+        given, options = (extra if isinstance(extra, tuple) else (extra, {}))
+        out.append((Path(given).stem, Path(given), dict(options)))
+    return out
