@@ -30,14 +30,20 @@ EXAMPLE_MODELS = ((EXAMPLES / "balance-bot.xml", {"max_motor_speed": 80.0}),
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("models", nargs="*", type=Path, help="further URDF/MJCF files")
+    parser.add_argument("models", nargs="*", type=Path,
+                        help="further URDF/MJCF files (FILE or FILE:max_motor_speed=80,...)")
     parser.add_argument("--count", type=int, default=FAMILY_SIZE, help="generated robots")
     parser.add_argument("--seed", type=int, default=0, help="seed of the generated family")
     parser.add_argument("--duration", type=float, default=None, help="simulated time [s]")
     parser.add_argument("--only", nargs="*", default=(), help="run only these robots")
     parser.add_argument("--out", type=Path, default=None, help="output directory")
     args = parser.parse_args(argv)
-    args.models = [*(m for m in EXAMPLE_MODELS if m[0].is_file()), *args.models]
+    given = []
+    for model in args.models:  # FILE or FILE:option=value,... (numbers)
+        path, _, options = str(model).partition(":")
+        pairs = (item.split("=", 1) for item in options.split(",") if item)
+        given.append((Path(path), {key: float(value) for key, value in pairs}))
+    args.models = [*(m for m in EXAMPLE_MODELS if m[0].is_file()), *given]
     return command_bench_zoo(args)
 
 

@@ -215,6 +215,8 @@ class PublicModel:
 #: Public wheeled robots loaded from the package index (legs locked at the zero posture).
 PUBLIC_MODELS: tuple[PublicModel, ...] = (
     PublicModel("upkie", "upkie_description", "upkie_description", "URDF_PATH", "Apache-2.0"),
+    PublicModel("cookie", "cookie_description", "cookie_description", "URDF_PATH",
+                "Apache-2.0"),
 )
 
 

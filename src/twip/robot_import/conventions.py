@@ -145,10 +145,15 @@ class AxleAlignment:
     corrected: bool = False
 
     def describe(self) -> str:
-        """Return the measurement and what was done, in words."""
-        size = (f"{self.angle:.3g} rad ({math.degrees(self.angle):.3g} deg) between the wheel "
-                f"axes; the left axis {self.offset * 1000:.3g} mm off the right one "
-                f"({self.forward * 1000:+.3g} mm forward, {self.up * 1000:+.3g} mm up)")
+        """Return the measurement and what was done, in words (sizes under 1e-9 as 0)."""
+        def shown(value: float) -> float:
+            return 0.0 if abs(value) < 1e-9 else value
+
+        angle, offset = shown(self.angle), shown(self.offset)
+        size = (f"{angle:.3g} rad ({math.degrees(angle):.3g} deg) between the wheel axes; the "
+                f"left axis {offset * 1000:.3g} mm off the right one "
+                f"({shown(self.forward) * 1000:+.3g} mm forward, "
+                f"{shown(self.up) * 1000:+.3g} mm up)")
         if self.corrected:
             return (f"axle aligned: {size}; both wheels turned and moved onto the common "
                     "axle (the plant simulates the aligned axle)")
