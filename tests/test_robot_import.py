@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from twip.adapter import RobotAdapter, warn_if_default_controller
-from twip.exceptions import RobotImportError
+from twip.exceptions import ParameterError, RobotImportError
 from twip.model import State
 from twip.params import RobotParams
 
@@ -471,3 +471,35 @@ def test_com_offset_through_the_adapter_stops_the_creep() -> None:
         speeds.append(float(np.mean(log["v"][log["t"] > 3.0])))
     assert abs(speeds[0]) < 1e-3
     assert speeds[1] < -0.1
+
+
+def test_imported_plant_keeps_the_files_contact_by_default(tmp_path: Path) -> None:
+    """Default: the file's geoms touch the floor (not each other) with MuJoCo's softness.
+
+    ``contact="spheres"`` switches them off for a sphere per wheel with twip's contact.
+    """
+    from twip.plants.mujoco.imported import IMPORTED_CONTACT_NAMES, IMPORTED_FLOOR_NAME
+
+    path = _write(tmp_path, robot_mjcf(KNOWN))
+    plant = _imported_plant(path, params=KNOWN)
+    m = plant.model
+    floor = m.geom(IMPORTED_FLOOR_NAME).id
+    assert np.allclose(m.geom_solref[floor], mujoco.MjModel.from_xml_string(
+        "<mujoco><worldbody><geom size='1'/></worldbody></mujoco>").geom_solref[0])
+    robot = [g for g in range(m.ngeom) if g != floor and m.geom_bodyid[g] != 0]
+    tyres = [g for g in robot if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER]
+    assert len(tyres) == 2 and all(m.geom_contype[g] == 1 for g in tyres)
+    assert all(m.geom_conaffinity[g] == 0 for g in robot)  # no self-collision
+    assert all(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) < 0
+               for n in IMPORTED_CONTACT_NAMES)
+    observation = plant.reset(np.zeros(9))
+    assert np.allclose(observation.contact, (1.0, 1.0))
+    spheres = _imported_plant(path, params=KNOWN, contact="spheres")
+    s = spheres.model
+    cylinders = [g for g in range(s.ngeom) if s.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER]
+    assert len(cylinders) == 2 and all(s.geom_contype[g] == 0 for g in cylinders)
+    assert all(mujoco.mj_name2id(s, mujoco.mjtObj.mjOBJ_GEOM, n) >= 0
+               for n in IMPORTED_CONTACT_NAMES)
+    assert spheres.static_sink < plant.static_sink  # twip's stiff contact sinks less
+    with pytest.raises(ParameterError, match="contact"):
+        _imported_plant(path, params=KNOWN, contact="tyres")
