@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import importlib.util
+import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,12 +16,18 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 import twip.envs  # noqa: E402
 from twip.envs import ENV_IDS, ControllerPolicy, run_episode  # noqa: E402
+from twip.envs.core import MAX_EPISODE_STEPS  # noqa: E402
 from twip.envs.policy import _HeldCommand  # noqa: E402
 from twip.exceptions import ConfigError, ParameterError, ShapeError  # noqa: E402
+from twip.model import State  # noqa: E402
 from twip.params import RobotParams  # noqa: E402
+from twip.plants import build_plant  # noqa: E402
 from twip.references import Body, CommandReference, Profile  # noqa: E402
+from twip.simulation import Observation, make_state  # noqa: E402
 
 HAS_MUJOCO = importlib.util.find_spec("mujoco") is not None
+HAS_SB3 = importlib.util.find_spec("stable_baselines3") is not None
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 PLANTS = ["builtin", pytest.param("mujoco", marks=pytest.mark.skipif(
     not HAS_MUJOCO, reason="MuJoCo not installed: pip install 'twip-mpc[mujoco]'"))]
 
@@ -35,27 +44,134 @@ class RandomPolicy:
         return self.space.sample()
 
 
-@pytest.mark.filterwarnings("ignore:.*(symmetric and normalized|infinity).*")
+@pytest.mark.filterwarnings("error")
 @pytest.mark.parametrize("plant", PLANTS)
 @pytest.mark.parametrize("env_id", sorted(ENV_IDS))
 def test_env_checker_passes(env_id, plant):
-    """Gymnasium's env checker accepts every registered env on every plant."""
+    """Gymnasium's env checker accepts every registered env on every plant, no warning."""
     env = gymnasium.make(env_id, plant=plant)
     check_env(env.unwrapped, skip_render_check=True)
     env.close()
 
 
+@pytest.mark.skipif(not HAS_SB3, reason="Stable-Baselines3 not installed: pip install "
+                    "'twip-mpc[rl]'")
+@pytest.mark.filterwarnings("error")
 @pytest.mark.parametrize("env_id", sorted(ENV_IDS))
-def test_spaces_are_physical(env_id):
-    """Actions are the torques at ±τ_max; the observation starts with the 9 states."""
+def test_sb3_env_checker_passes(env_id):
+    """Stable-Baselines3's env checker accepts every registered env, no warning."""
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = gymnasium.make(env_id)
+    sb3_check_env(env, warn=True)
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", sorted(ENV_IDS))
+def test_spaces_are_float32_and_normalised(env_id):
+    """Actions are a float32 Box in [-1, 1]; observations are float32, state first."""
     params = RobotParams(max_torque=7.5)
     env = gymnasium.make(env_id, robot=params)
-    np.testing.assert_array_equal(env.action_space.high, [7.5, 7.5])
-    np.testing.assert_array_equal(env.action_space.low, [-7.5, -7.5])
+    assert env.action_space.dtype == np.float32
+    np.testing.assert_array_equal(env.action_space.high, [1.0, 1.0])
+    np.testing.assert_array_equal(env.action_space.low, [-1.0, -1.0])
+    assert env.unwrapped.torque_scale == 7.5
     size = 11 if "Tracking" in env_id else 9
     assert env.observation_space.shape == (size,)
+    assert env.observation_space.dtype == np.float32
+    assert np.all(np.isfinite(env.observation_space.low))
+    assert np.all(np.isfinite(env.observation_space.high))
     assert env.observation_space.high[3] == pytest.approx(np.pi)  # pitch
+    observation, _ = env.reset(seed=0)
+    assert observation.dtype == np.float32 and observation in env.observation_space
+    observation, *_ = env.step(env.action_space.sample())
+    assert observation.dtype == np.float32 and observation in env.observation_space
     env.close()
+
+
+def test_action_scaling_round_trip():
+    """An action a applies tau_max * clip(a, -1, 1) N·m, as the plant stepped directly does."""
+    params = RobotParams(max_torque=7.5)
+    env = gymnasium.make("twip/Balance-v0", robot=params, push_interval=0.0).unwrapped
+    torques = np.array([[7.5, -7.5], [3.0, -1.5], [0.0, 0.0], [-7.5, 2.25]])
+    for torque in torques:
+        action = env.action_from_torque(torque)
+        assert action.dtype == np.float32 and action in env.action_space
+        np.testing.assert_allclose(env.torque(action), torque, rtol=1e-6)
+    np.testing.assert_array_equal(env.torque([2.0, -3.0]), [7.5, -7.5])  # clipped
+    np.testing.assert_array_equal(env.action_from_torque([20.0, -20.0]), [1.0, -1.0])
+    start = make_state(0.05)
+    plant = build_plant("builtin", params, {"method": "RK45-compiled"})
+    plant.reset(start, 0.0)
+    env.reset(seed=0, options={"state": start})
+    for action in ([0.4, -0.2], [1.0, 1.0], [-0.7, 0.3]):
+        observation, _, _, _, info = env.step(np.array(action, dtype=np.float32))
+        expected = plant.step(7.5 * np.array(action, dtype=np.float32).astype(np.float64),
+                              env.control_period, ())
+        np.testing.assert_allclose(info["torque"], 7.5 * np.asarray(action), rtol=1e-6)
+        np.testing.assert_allclose(observation, expected.state.astype(np.float32), rtol=1e-6)
+
+
+def test_max_episode_steps_on_the_spec():
+    """The specs carry max_episode_steps; an episode is truncated at that many steps."""
+    for env_id in ENV_IDS:
+        assert gymnasium.spec(env_id).max_episode_steps == MAX_EPISODE_STEPS
+    env = gymnasium.make("twip/Balance-v0")
+    assert env.spec.max_episode_steps == MAX_EPISODE_STEPS
+    # the env's own default duration is the same 1000 steps of 10 ms
+    assert env.unwrapped.max_steps == MAX_EPISODE_STEPS
+    assert env.unwrapped.duration == pytest.approx(MAX_EPISODE_STEPS * 0.01)
+    short = gymnasium.make("twip/Balance-v0", max_episode_steps=30, push_interval=0.0)
+    short.reset(seed=0, options={"state": np.zeros(9)})  # upright: no fall under zero torque
+    for step in range(1, 31):
+        _, _, terminated, truncated, info = short.step(np.zeros(2, dtype=np.float32))
+        assert not terminated
+        assert truncated == (step == 30)
+    assert info["time"] == pytest.approx(0.3)
+
+
+def test_duration_or_step_limit_whichever_first():
+    """A duration shorter than the step limit ends the episode; a longer one needs both."""
+    def length(env):
+        env.reset(seed=0, options={"state": np.zeros(9)})
+        steps = 0
+        while True:
+            _, _, terminated, truncated, _ = env.step(np.zeros(2, dtype=np.float32))
+            steps += 1
+            if terminated or truncated:
+                return steps, truncated
+
+    assert length(gymnasium.make("twip/Balance-v0", duration=0.2, push_interval=0.0)) \
+        == (20, True)
+    assert length(gymnasium.make("twip/Balance-v0", duration=0.5, push_interval=0.0,
+                                 max_episode_steps=25)) == (25, True)
+    assert length(gymnasium.make("twip/Balance-v0", duration=0.5, push_interval=0.0,
+                                 max_episode_steps=80)) == (50, True)
+
+
+def test_reward_and_termination_keep_their_meaning():
+    """The reward is r_balance of the applied torques; a fall (|phi| > 1.2, lift-off) ends it."""
+    env = gymnasium.make("twip/Balance-v0", push_interval=0.0).unwrapped
+    params = env.params
+    env.reset(seed=4)
+    env.action_space.seed(4)
+    fell = False
+    for _ in range(400):
+        action = env.action_space.sample()
+        _, reward, terminated, _, info = env.step(action)
+        state = env.observation.state
+        v = params.wheel_radius * 0.5 * (state[State.DTHETA_R] + state[State.DTHETA_L])
+        effort = 0.5 * np.sum((info["torque"] / params.max_torque) ** 2)
+        expected = 1.0 - (state[State.PHI] / 1.2) ** 2 - 0.1 * v**2 - 0.01 * effort
+        assert reward == pytest.approx(expected, rel=1e-12)
+        assert np.allclose(info["torque"], params.max_torque * action)
+        ground = env.observation.ground
+        lifted = ground is not None and float(np.min(ground.normal)) < 0.0
+        assert terminated == (abs(state[State.PHI]) > 1.2 or lifted)
+        if terminated:
+            fell = True
+            break
+    assert fell  # random torques knock the robot over
 
 
 def test_robot_from_toml(tmp_path):
@@ -64,7 +180,7 @@ def test_robot_from_toml(tmp_path):
     RobotParams(body_mass=11.0, max_torque=9.0).to_toml(path)
     env = gymnasium.make("twip/Balance-v0", robot=str(path))
     assert env.unwrapped.params.body_mass == 11.0
-    assert env.action_space.high[0] == 9.0
+    assert env.unwrapped.torque_scale == 9.0
     env.close()
 
 
@@ -78,7 +194,7 @@ def test_bad_arguments():
         gymnasium.make("twip/Balance-v0", duration=-1.0)
     env = gymnasium.make("twip/Balance-v0").unwrapped
     env.reset(seed=0)
-    with pytest.raises(ShapeError, match=r"expected the torques"):
+    with pytest.raises(ShapeError, match=r"expected the normalised torques"):
         env.step(np.zeros(3))
     assert env.metadata["render_fps"] == 100  # one frame per 10 ms step
 
@@ -263,3 +379,42 @@ def test_registration_is_idempotent():
     twip.envs.register_envs()
     for env_id in ENV_IDS:
         assert env_id in gymnasium.registry
+
+
+def test_controller_policy_acts_in_normalised_torques():
+    """ControllerPolicy returns the controller's torques divided by max_torque."""
+    env = gymnasium.make("twip/Balance-v0", push_interval=0.0).unwrapped
+    policy = ControllerPolicy("lqr", env)
+    state = make_state(0.08)
+    observation, _ = env.reset(seed=0, options={"state": state})
+    policy.reset()
+    action = policy(observation)
+    assert action.dtype == np.float32 and action in env.action_space
+    reference = ControllerPolicy("lqr", env)
+    reference.reset()
+    torque = reference.controller.control(Observation(time=0.0, state=state),
+                                          reference._relative)
+    np.testing.assert_allclose(action, np.clip(torque / env.torque_scale, -1, 1), rtol=1e-5)
+    assert np.any(np.abs(action) > 1e-3)  # a leaning robot is pushed back
+
+
+@pytest.mark.skipif(not HAS_SB3, reason="Stable-Baselines3 not installed: pip install "
+                    "'twip-mpc[rl]'")
+def test_ppo_example_runs(capsys, monkeypatch):
+    """examples/ppo_balance.py trains for a few hundred steps and evaluates (no learning)."""
+    monkeypatch.syspath_prepend(str(EXAMPLES))
+    sys.modules.pop("ppo_balance", None)
+    import ppo_balance
+
+    assert ppo_balance.main(["--steps", "300", "--eval-episodes", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "episode 0: return" in out
+    assert "episodes balanced for 250 steps (5 s) after 300 steps" in out
+    env = ppo_balance.make_env()
+    observation, _ = env.reset(seed=0)
+    assert observation.shape == (4,) and observation.dtype == np.float32
+    pitch = env.unwrapped.observation.state[State.PHI]
+    assert observation[0] == pytest.approx(pitch / 0.2, rel=1e-6)
+    assert env.spec.max_episode_steps == 250
+    assert env.unwrapped.max_steps == 250  # the env's duration agrees with the limit
+    assert math.isclose(env.unwrapped.control_period, 0.02)

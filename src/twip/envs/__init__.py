@@ -10,6 +10,11 @@ Registered ids (see :mod:`twip.envs.core` for spaces, rewards and endings):
 * ``twip/Balance-v0``: balance in place and recover from random pushes (10 s).
 * ``twip/Tracking-v0``: track random forward-velocity and yaw-rate commands (10 s).
 
+Both follow the ecosystem's conventions: ``float32`` spaces, actions normalised to
+[−1, 1] (action 1 is ``RobotParams.max_torque`` in [N·m]; ``info["torque"]`` holds
+the torques applied), ``max_episode_steps`` = 1000 on the spec (10 s at 10 ms), and
+Gymnasium's and Stable-Baselines3's env checkers pass without a warning.
+
 Every keyword of :class:`twip.envs.core.TwipEnv` (``plant``, ``robot``,
 ``control_period``, ``duration``, ``render_mode``, ...) passes through
 ``gymnasium.make``. :class:`ControllerPolicy` lets the DMD-MPC and the baselines drive
@@ -25,7 +30,7 @@ except ImportError as exc:  # pragma: no cover - depends on the environment
         "twip.envs needs Gymnasium: pip install 'twip-mpc[gym]' (or pip install gymnasium)"
     ) from exc
 
-from twip.envs.core import BalanceEnv, TrackingEnv, TwipEnv
+from twip.envs.core import MAX_EPISODE_STEPS, BalanceEnv, TrackingEnv, TwipEnv
 from twip.envs.policy import ControllerPolicy, run_episode
 
 #: The registered environment ids and their entry points.
@@ -36,10 +41,14 @@ ENV_IDS: dict[str, str] = {
 
 
 def register_envs() -> None:
-    """Register :data:`ENV_IDS` with Gymnasium (once; later calls do nothing)."""
+    """Register :data:`ENV_IDS` with Gymnasium (once; later calls do nothing).
+
+    Each spec has ``max_episode_steps`` = :data:`twip.envs.core.MAX_EPISODE_STEPS`.
+    """
     for env_id, entry_point in ENV_IDS.items():
         if env_id not in gymnasium.registry:
             gymnasium.register(id=env_id, entry_point=entry_point,
+                               max_episode_steps=MAX_EPISODE_STEPS,
                                disable_env_checker=False)
 
 
@@ -47,6 +56,7 @@ register_envs()
 
 __all__ = [
     "ENV_IDS",
+    "MAX_EPISODE_STEPS",
     "BalanceEnv",
     "ControllerPolicy",
     "TrackingEnv",

@@ -5,16 +5,24 @@ Both environments step a twip plant (:class:`twip.simulation.TWIPPlant`, or
 period per action with the torques held (zero-order hold), exactly as
 :func:`twip.closed_loop.run_closed_loop` does.
 
-* **Action**: the motor torques ``[τ_r, τ_l]`` on the body in [N·m], a ``Box`` at
-  ``±RobotParams.max_torque`` (the plants clip to it, as the motors would).
-* **Observation**: the plant's full state in the order of :class:`twip.model.State`,
-  ``[x, y, ψ, φ, θ_r, θ_l, φ̇, θ̇_r, θ̇_l]`` (positions in [m], angles in [rad], rates
-  in [rad/s]; φ > 0 leans forward, ψ counter-clockwise from above; ψ and the wheel
-  angles are not wrapped); :class:`TrackingEnv` appends the command
-  ``[v_ref, ψ̇_ref]`` in [m/s] and [rad/s].
+* **Action**: the normalised motor torques ``[a_r, a_l]``, a ``float32`` ``Box`` in
+  [−1, 1]. The env applies the torques ``τ_j = τ_max · clip(a_j, −1, 1)`` in [N·m]
+  on the body, with ``τ_max = RobotParams.max_torque`` (:attr:`TwipEnv.torque_scale`);
+  ``info["torque"]`` holds the torques applied in [N·m], :meth:`TwipEnv.torque` and
+  :meth:`TwipEnv.action_from_torque` convert.
+* **Observation**: the plant's full state as ``float32`` in the order of
+  :class:`twip.model.State`, ``[x, y, ψ, φ, θ_r, θ_l, φ̇, θ̇_r, θ̇_l]`` (positions in
+  [m], angles in [rad], rates in [rad/s]; φ > 0 leans forward, ψ counter-clockwise
+  from above; ψ and the wheel angles are not wrapped); :class:`TrackingEnv` appends
+  the command ``[v_ref, ψ̇_ref]`` in [m/s] and [rad/s]. Bounds: the pitch in [−π, π],
+  the commands within their maxima, the rest the finite ``float32`` range.
 * **Termination**: the robot fell, by :func:`twip.closed_loop.fall_reason`
   (:math:`|\phi| > 1.2` rad, or a wheel's normal force < 0).
-* **Truncation**: the episode reached ``duration`` seconds.
+* **Truncation**: the episode reached ``duration`` seconds, or, made through
+  ``gymnasium.make``, the spec's ``max_episode_steps`` (:data:`MAX_EPISODE_STEPS`,
+  10 s at the default 10 ms period; Gymnasium's ``TimeLimit``), whichever comes
+  first. For longer episodes pass both: ``gymnasium.make(id, duration=20.0,
+  max_episode_steps=2000)``.
 * **Seeding**: ``reset(seed=...)`` draws the initial pitch, the pushes (and, for
   tracking, the commands) from the environment's generator, so two resets with one
   seed give identical episodes.
@@ -29,8 +37,9 @@ Rewards, per step of period T (each term dimensionless):
         + 0.5 \exp(-((\dot\psi - \dot\psi_\text{ref}) / 0.25\,\text{rad/s})^2)
         - 0.01\,\tfrac12 \textstyle\sum_j (\tau_j / \tau_\text{max})^2,
 
-with :math:`v = R(\dot\theta_r + \dot\theta_l)/2` and :math:`\dot\psi = R(\dot\theta_r
-- \dot\theta_l)/W` measured after the step and :math:`\phi_\text{fall} = 1.2` rad.
+with the applied torques :math:`\tau_j` in [N·m], :math:`v = R(\dot\theta_r +
+\dot\theta_l)/2` and :math:`\dot\psi = R(\dot\theta_r - \dot\theta_l)/W` measured
+after the step and :math:`\phi_\text{fall} = 1.2` rad.
 """
 
 from __future__ import annotations
@@ -42,7 +51,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from twip.closed_loop import FALL_PITCH, fall_reason
 from twip.disturbances import Push, total_force
@@ -53,6 +62,7 @@ from twip.plants import PLANTS, build_plant
 from twip.simulation import Observation, Plant, make_state
 
 FloatArray = NDArray[np.float64]
+Float32Array = NDArray[np.float32]
 
 #: Plants an environment accepts (``plant=`` keyword).
 ENV_PLANTS: tuple[str, ...] = ("builtin", "mujoco")
@@ -62,6 +72,13 @@ DEFAULT_PLANT_SETTINGS: dict[str, dict[str, Any]] = {
     "builtin": {"method": "RK45-compiled"},
     "mujoco": {},
 }
+
+#: Steps of one episode on the registered specs: 10 s at the default 10 ms period.
+MAX_EPISODE_STEPS: int = 1000
+#: Default episode length in [s]: MAX_EPISODE_STEPS periods of 10 ms.
+DEFAULT_DURATION: float = 10.0
+#: The largest finite float32: the bound of the observed quantities without a limit.
+FLOAT32_MAX: float = float(np.finfo(np.float32).max)
 
 
 def load_robot(robot: RobotParams | str | Path | None) -> RobotParams:
@@ -84,22 +101,24 @@ def load_robot(robot: RobotParams | str | Path | None) -> RobotParams:
 def state_space_bounds() -> tuple[FloatArray, FloatArray]:
     """Return the physical bounds (low, high) of the state (9,) as observed.
 
-    Positions, yaw and wheel angles are unbounded; the pitch is an angle in
-    [−π, π] (the episode ends at 1.2 rad); the rates are unbounded.
+    Positions, yaw and wheel angles and the rates have no limit (bounded by the
+    finite float32 range, :data:`FLOAT32_MAX`); the pitch is an angle in [−π, π]
+    (the episode ends at 1.2 rad).
     """
-    high = np.full(STATE_SIZE, np.inf)
+    high = np.full(STATE_SIZE, FLOAT32_MAX)
     high[State.PHI] = math.pi
     return -high, high
 
 
-class TwipEnv(gym.Env[FloatArray, FloatArray]):
+class TwipEnv(gym.Env[Float32Array, Float32Array]):
     """Base of the twip environments: a plant stepped one control period per action.
 
     Args:
         plant: ``"builtin"`` (the full-order rolling model) or ``"mujoco"``.
         robot: Robot parameters, a ``robot.toml`` path, or None for the defaults.
         control_period: Period T of one step in [s].
-        duration: Episode length in [s] (then ``truncated`` is True).
+        duration: Episode length in [s] (then ``truncated`` is True). Made by
+            ``gymnasium.make``, the spec's ``max_episode_steps`` may end it first.
         initial_pitch: The initial pitch is drawn uniformly in ± this, in [rad].
         plant_settings: Keyword arguments of the plant (None: :data:`DEFAULT_PLANT_SETTINGS`).
         render_mode: None, ``"rgb_array"`` or ``"human"``.
@@ -108,6 +127,7 @@ class TwipEnv(gym.Env[FloatArray, FloatArray]):
 
     Attributes:
         params: The robot parameters.
+        torque_scale: τ_max in [N·m]: the torque of action 1 (``params.max_torque``).
         plant: The plant (:class:`twip.simulation.Plant`).
         pushes: The pushes of the current episode.
         observation: The plant's last :class:`twip.simulation.Observation`.
@@ -125,7 +145,7 @@ class TwipEnv(gym.Env[FloatArray, FloatArray]):
         plant: str = "builtin",
         robot: RobotParams | str | Path | None = None,
         control_period: float = 0.01,
-        duration: float = 10.0,
+        duration: float = DEFAULT_DURATION,
         initial_pitch: float = 0.1,
         plant_settings: dict[str, Any] | None = None,
         render_mode: str | None = None,
@@ -157,10 +177,11 @@ class TwipEnv(gym.Env[FloatArray, FloatArray]):
         # one frame per step: a video of the episode plays in real time
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.control_period)}
         self.width, self.height = int(width), int(height)
-        limit = self.params.max_torque
-        self.action_space = spaces.Box(-limit, limit, shape=(2,), dtype=np.float64)
+        self.torque_scale = float(self.params.max_torque)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         low, high = self.observation_bounds()
-        self.observation_space = spaces.Box(low, high, dtype=np.float64)
+        self.observation_space = spaces.Box(low.astype(np.float32), high.astype(np.float32),
+                                            dtype=np.float32)
         self.pushes: tuple[Push, ...] = ()
         self.observation: Observation = self.plant.observe()
         self.steps = 0
@@ -180,8 +201,8 @@ class TwipEnv(gym.Env[FloatArray, FloatArray]):
         del time
         return 0.0, 0.0
 
-    def reward(self, observation: Observation, action: FloatArray) -> float:
-        """Return the reward of the step that ended in ``observation``."""
+    def reward(self, observation: Observation, torque: FloatArray) -> float:
+        """Return the reward of a step: ``torque`` [N·m] applied, ``observation`` reached."""
         raise NotImplementedError
 
     # --- measured quantities ------------------------------------------------------------------
@@ -194,14 +215,26 @@ class TwipEnv(gym.Env[FloatArray, FloatArray]):
         p = self.params
         return p.wheel_radius / p.wheel_distance * (state[State.DTHETA_R] - state[State.DTHETA_L])
 
-    def effort(self, action: FloatArray) -> float:
-        """Return the normalized effort ½ Σ (τ_j/τ_max)² of ``action``, in [0, 1]."""
-        tau = np.clip(np.asarray(action, dtype=np.float64), -self.params.max_torque,
-                      self.params.max_torque)
-        return float(0.5 * np.sum((tau / self.params.max_torque) ** 2))
+    def torque(self, action: ArrayLike) -> FloatArray:
+        """Return the torques ``[τ_r, τ_l]`` in [N·m] that ``action`` (2,) applies.
 
-    def _observe(self) -> FloatArray:
-        return np.asarray(self.observation.state, dtype=np.float64).copy()
+        ``τ_j = τ_max · clip(a_j, −1, 1)`` with τ_max = :attr:`torque_scale`.
+        """
+        return self.torque_scale * np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+
+    def action_from_torque(self, torque: ArrayLike) -> Float32Array:
+        """Return the action (2,) in [−1, 1] that applies ``torque`` in [N·m] (clipped)."""
+        scaled = np.asarray(torque, dtype=np.float64) / self.torque_scale
+        return np.clip(scaled, -1.0, 1.0).astype(np.float32)
+
+    def effort(self, torque: FloatArray) -> float:
+        """Return the normalized effort ½ Σ (τ_j/τ_max)² of ``torque`` in [N·m], in [0, 1]."""
+        tau = np.clip(np.asarray(torque, dtype=np.float64), -self.torque_scale,
+                      self.torque_scale)
+        return float(0.5 * np.sum((tau / self.torque_scale) ** 2))
+
+    def _observe(self) -> Float32Array:
+        return np.asarray(self.observation.state, dtype=np.float32)
 
     def _info(self) -> dict[str, Any]:
         obs = self.observation
@@ -221,7 +254,7 @@ class TwipEnv(gym.Env[FloatArray, FloatArray]):
     # --- Gymnasium API ------------------------------------------------------------------------
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[FloatArray, dict[str, Any]]:
+    ) -> tuple[Float32Array, dict[str, Any]]:
         """Start an episode: draw the initial pitch and the pushes, reset the plant.
 
         Args:
@@ -242,22 +275,30 @@ class TwipEnv(gym.Env[FloatArray, FloatArray]):
         self.steps = 0
         if self.render_mode == "human":
             self.render()
-        return self._observe(), self._info()
+        info = self._info()
+        info["torque"] = np.zeros(2)
+        return self._observe(), info
 
     def step(
-        self, action: FloatArray
-    ) -> tuple[FloatArray, float, bool, bool, dict[str, Any]]:
-        """Apply the torques ``action`` in [N·m] for one control period."""
+        self, action: ArrayLike
+    ) -> tuple[Float32Array, float, bool, bool, dict[str, Any]]:
+        """Apply the normalised torques ``action`` (2,) in [−1, 1] for one control period.
+
+        The torques applied, ``τ_max · clip(action, −1, 1)`` in [N·m], are
+        ``info["torque"]``.
+        """
         action = np.asarray(action, dtype=np.float64)
         if action.shape != (2,):
-            raise ShapeError(f"action of shape {action.shape}: expected the torques "
-                             "[tau_r, tau_l] in N·m, shape (2,)")
-        self.observation = self.plant.step(action, self.control_period, self.pushes)
+            raise ShapeError(f"action of shape {action.shape}: expected the normalised "
+                             "torques [a_r, a_l] in [-1, 1], shape (2,)")
+        torque = self.torque(action)
+        self.observation = self.plant.step(torque, self.control_period, self.pushes)
         self.steps += 1
         info = self._info()
+        info["torque"] = torque
         terminated = info["fall_reason"] is not None
         truncated = not terminated and self.steps >= self.max_steps
-        reward = self.reward(self.observation, action)
+        reward = self.reward(self.observation, torque)
         if self.render_mode == "human":
             self.render()
         return self._observe(), reward, terminated, truncated, info
@@ -342,12 +383,12 @@ class BalanceEnv(TwipEnv):
                 start += self.push_interval
         self.pushes = tuple(pushes)
 
-    def reward(self, observation: Observation, action: FloatArray) -> float:
-        r"""Return :math:`r_\text{balance}`: upright, still and frugal."""
+    def reward(self, observation: Observation, torque: FloatArray) -> float:
+        r"""Return :math:`r_\text{balance}`: upright, still and frugal (``torque`` in [N·m])."""
         state = observation.state
         phi = float(state[State.PHI]) / FALL_PITCH
         v = self.forward_velocity(state)
-        return float(1.0 - phi**2 - 0.1 * v**2 - 0.01 * self.effort(action))
+        return float(1.0 - phi**2 - 0.1 * v**2 - 0.01 * self.effort(torque))
 
 
 class TrackingEnv(TwipEnv):
@@ -406,24 +447,27 @@ class TrackingEnv(TwipEnv):
         index = min(math.floor(time / self.command_interval + 1e-9), len(self.commands) - 1)
         return float(self.commands[index, 0]), float(self.commands[index, 1])
 
-    def _observe(self) -> FloatArray:
+    def _observe(self) -> Float32Array:
         v_ref, dpsi_ref = self.command(self.observation.time)
-        return np.concatenate([self.observation.state, [v_ref, dpsi_ref]])
+        return np.concatenate([self.observation.state, [v_ref, dpsi_ref]]).astype(np.float32)
 
-    def reward(self, observation: Observation, action: FloatArray) -> float:
-        r"""Return :math:`r_\text{tracking}`: close to the command, frugal."""
+    def reward(self, observation: Observation, torque: FloatArray) -> float:
+        r"""Return :math:`r_\text{tracking}`: close to the command, frugal (``torque`` in [N·m])."""
         state = observation.state
         # the command the step was taken under (the one at its start)
         v_ref, dpsi_ref = self.command(observation.time - self.control_period)
         speed_error = (self.forward_velocity(state) - v_ref) / 0.25
         yaw_error = (self.yaw_rate(state) - dpsi_ref) / 0.25
         return float(math.exp(-speed_error**2) + 0.5 * math.exp(-yaw_error**2)
-                     - 0.01 * self.effort(action))
+                     - 0.01 * self.effort(torque))
 
 
 __all__ = [
+    "DEFAULT_DURATION",
     "DEFAULT_PLANT_SETTINGS",
     "ENV_PLANTS",
+    "FLOAT32_MAX",
+    "MAX_EPISODE_STEPS",
     "BalanceEnv",
     "TrackingEnv",
     "TwipEnv",

@@ -16,10 +16,12 @@ paper's controller run on the same environment::
         if terminated or truncated:
             break
 
-The policy keeps its own tick count (call :meth:`ControllerPolicy.reset` after each
-``env.reset``) and builds the controller's body reference from the observed command:
-the position and yaw references are the integrals of the commands over the ticks so
-far, as :class:`twip.references.CommandReference` integrates a scenario's profile.
+The policy returns the controller's torques as the env's normalised action,
+``τ / RobotParams.max_torque`` in [−1, 1]. It keeps its own tick count (call
+`ControllerPolicy.reset` after each ``env.reset``) and builds the controller's body
+reference from the observed command: the position and yaw references are the integrals
+of the commands over the ticks so far, as :class:`twip.references.CommandReference`
+integrates a scenario's profile.
 """
 
 from __future__ import annotations
@@ -93,7 +95,7 @@ class ControllerPolicy:
         base = env.unwrapped
         params = getattr(base, "params", None)
         period = getattr(base, "control_period", None)
-        if params is None or period is None:
+        if params is None or period is None or not hasattr(base, "action_from_torque"):
             raise ConfigError(f"{base!r} is not a twip environment (no params/control_period)")
         if isinstance(controller, str):
             controller = build_controller(controller, params, settings)
@@ -104,6 +106,7 @@ class ControllerPolicy:
                 "env's control_period to match"
             )
         self.controller = controller
+        self._env = base
         self.control_period = float(period)
         shape = base.observation_space.shape or (0,)
         self.has_command = shape[0] == STATE_SIZE + 2
@@ -125,8 +128,12 @@ class ControllerPolicy:
         self.reference.reset()
         self._ticks = 0
 
-    def __call__(self, observation: ArrayLike) -> FloatArray:
-        """Return the torques ``[τ_r, τ_l]`` in [N·m] for ``observation``."""
+    def __call__(self, observation: ArrayLike) -> NDArray[np.float32]:
+        """Return the action for ``observation``: the controller's torques, normalised.
+
+        The torques ``[τ_r, τ_l]`` in [N·m] divided by ``max_torque`` and clipped to
+        [−1, 1] (the env's action space).
+        """
         obs = np.asarray(observation, dtype=np.float64)
         if obs.shape[0] < STATE_SIZE:
             raise ShapeError(f"observation of shape {obs.shape}: expected the state (9,) first")
@@ -139,7 +146,8 @@ class ControllerPolicy:
         now = self._ticks * self.control_period
         self._ticks += 1
         measured = Observation(time=now, state=obs[:STATE_SIZE].copy())
-        return np.asarray(self.controller.control(measured, self._relative), dtype=np.float64)
+        torque = self.controller.control(measured, self._relative)
+        return self._env.action_from_torque(torque)
 
 
 def run_episode(
