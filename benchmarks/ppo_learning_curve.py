@@ -5,11 +5,12 @@ episode's return and length (SB3's ``Monitor``) and, every ``--eval-every`` step
 mean return and length of ``--eval-episodes`` deterministic evaluation episodes on fixed
 seeds; prints them, writes them as JSON and plots them (PNG)::
 
-    python benchmarks/ppo_learning_curve.py            # 150k steps, seed 0
-    python benchmarks/ppo_learning_curve.py --steps 300000 --seeds 0 1
+    python benchmarks/ppo_learning_curve.py            # 40k steps, seeds 0, 1 and 2
+    python benchmarks/ppo_learning_curve.py --steps 150000 --seeds 0
+    python benchmarks/ppo_learning_curve.py --replot ppo_learning_curve.json
 
-A benchmark, not a test: it takes minutes (about 10-15 min per 150k-step seed on a
-shared 2-core machine). Needs the ``rl`` extra and matplotlib.
+A benchmark, not a test: it takes minutes (about 5 min per 40k-step seed on a shared,
+busy 2-core machine). Needs the ``rl`` extra and matplotlib.
 """
 
 from __future__ import annotations
@@ -78,14 +79,16 @@ def plot(runs: list[dict[str, Any]], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, (ax_r, ax_l) = plt.subplots(2, 1, figsize=(7.5, 6.0), sharex=True)
-    for run in runs:
+    for k, run in enumerate(runs):
+        color = f"C{k}"
         t, r, length = zip(*run["episodes"], strict=True) if run["episodes"] else ((), (), ())
-        ax_r.plot(t, r, ".", ms=2, alpha=0.3, label=f"training episodes, seed {run['seed']}")
-        ax_l.plot(t, length, ".", ms=2, alpha=0.3)
+        ax_r.plot(t, r, ".", ms=2, alpha=0.25, color=color)
+        ax_l.plot(t, length, ".", ms=2, alpha=0.25, color=color)
         te = [e["timesteps"] for e in run["evaluations"]]
         ax_r.plot(te, [e["mean_return"] for e in run["evaluations"]], "-o", ms=3,
-                  label=f"evaluation mean (deterministic), seed {run['seed']}")
-        ax_l.plot(te, [e["mean_steps"] for e in run["evaluations"]], "-o", ms=3)
+                  color=color, label=f"seed {run['seed']}: evaluation mean (lines), "
+                  "training episodes (dots)")
+        ax_l.plot(te, [e["mean_steps"] for e in run["evaluations"]], "-o", ms=3, color=color)
     limit = ppo_balance.EPISODE_STEPS
     ax_l.axhline(limit, color="0.4", ls="--", lw=1)
     ax_l.text(0, limit * 0.95, f"time limit {limit} steps (5 s)", va="top", fontsize=8)
@@ -111,15 +114,21 @@ def summarize(name: str, results: list[dict[str, Any]]) -> str:
 def main(argv: list[str] | None = None) -> int:
     """Train each seed, print the curves and the final evaluations, write JSON and PNG."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--steps", type=int, default=150_000)
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
-    parser.add_argument("--eval-every", type=int, default=10_000)
+    parser.add_argument("--steps", type=int, default=40_000)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--eval-every", type=int, default=4_000)
     parser.add_argument("--eval-episodes", type=int, default=5)
     parser.add_argument("--json", type=Path, default=Path("ppo_learning_curve.json"))
     parser.add_argument("--png", type=Path,
                         default=Path(__file__).resolve().parents[1] / "docs" / "figures"
                         / "ppo-balance-learning-curve.png")
+    parser.add_argument("--replot", type=Path, default=None,
+                        help="only plot the runs of this JSON file")
     args = parser.parse_args(argv)
+    if args.replot is not None:
+        plot(json.loads(args.replot.read_text()), args.png)
+        print(f"wrote {args.png}")
+        return 0
     print(f"machine: {platform.processor() or platform.machine()}, python "
           f"{platform.python_version()}", flush=True)
     runs = [train_seed(seed, args.steps, args.eval_every, args.eval_episodes)
