@@ -2,7 +2,7 @@
 
 Run it (needs the ``rl`` extra: ``pip install 'twip-mpc[rl]'``)::
 
-    python examples/ppo_balance.py                 # 150k steps, then 10 evaluation episodes
+    python examples/ppo_balance.py                 # 50k steps, then 10 evaluation episodes
     python examples/ppo_balance.py --steps 300 --eval-episodes 1   # a smoke run
 
 The recipe, chosen so that PPO learns on two CPU cores within minutes:
@@ -37,6 +37,7 @@ import gymnasium
 import numpy as np
 
 import twip.envs  # noqa: F401  (registers the environments)
+from twip.envs import run_episode
 from twip.model import State
 
 #: The env's keywords for the training task (see the module docstring).
@@ -96,21 +97,20 @@ def build_model(seed: int, monitor_dir: Path | None = None) -> Any:
 
 
 def evaluate(model: Any, episodes: int, seed: int, **overrides: Any) -> list[dict[str, Any]]:
-    """Run ``episodes`` deterministic episodes of ``model``; return each one's outcome."""
+    """Run ``episodes`` deterministic episodes of ``model`` (seeds ``seed``, ``seed + 1``, ...).
+
+    Returns each episode's ``{"return", "steps", "fell", "time"}`` (time in [s]).
+    """
     env = make_env(**overrides)
+
+    def policy(observation: np.ndarray) -> np.ndarray:
+        return model.predict(observation, deterministic=True)[0]
+
     results = []
     for k in range(episodes):
-        observation, info = env.reset(seed=seed + k)
-        total, steps, done = 0.0, 0, False
-        terminated = False
-        while not done:
-            action, _ = model.predict(observation, deterministic=True)
-            observation, reward, terminated, truncated, info = env.step(action)
-            total += float(reward)
-            steps += 1
-            done = terminated or truncated
-        results.append({"return": total, "steps": steps, "fell": bool(terminated),
-                        "time": float(info["time"])})
+        result = run_episode(env, policy, seed=seed + k)
+        results.append({"return": result["return"], "steps": result["steps"],
+                        "fell": result["terminated"], "time": result["time"]})
     env.close()
     return results
 
@@ -118,7 +118,7 @@ def evaluate(model: Any, episodes: int, seed: int, **overrides: Any) -> list[dic
 def main(argv: list[str] | None = None) -> int:
     """Train PPO, evaluate it, print one line per evaluation episode and a summary."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--steps", type=int, default=150_000, help="training timesteps")
+    parser.add_argument("--steps", type=int, default=50_000, help="training timesteps")
     parser.add_argument("--seed", type=int, default=0, help="seed of PPO and the envs")
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--save", type=Path, default=None, help="save the model (.zip)")

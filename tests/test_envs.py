@@ -418,3 +418,13 @@ def test_ppo_example_runs(capsys, monkeypatch):
     assert env.spec.max_episode_steps == 250
     assert env.unwrapped.max_steps == 250  # the env's duration agrees with the limit
     assert math.isclose(env.unwrapped.control_period, 0.02)
+
+
+def test_gymnasium_page_prints_what_it_shows(capsys):
+    """The first example of docs/gymnasium.md prints exactly its Output block."""
+    page = (Path(__file__).resolve().parents[1] / "docs" / "gymnasium.md").read_text()
+    section = page.split("## Fifteen lines", 1)[1]
+    code = section.split("```python\n", 1)[1].split("```", 1)[0]
+    shown = section.split("```text\n", 1)[1].split("```", 1)[0]
+    exec(compile(code, "docs/gymnasium.md", "exec"), {"__name__": "docs_example"})
+    assert capsys.readouterr().out == shown
