@@ -28,16 +28,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
 import ppo_balance
 
 
-def train_seed(seed: int, steps: int, eval_every: int, eval_episodes: int) -> dict[str, Any]:
+def train_seed(seed: int, steps: int, eval_every: int, eval_episodes: int,
+               features: bool = True) -> dict[str, Any]:
     """Train one seed; return its training episodes, evaluations and wall time."""
     from stable_baselines3.common.callbacks import BaseCallback
 
-    model = ppo_balance.build_model(seed)
+    model = ppo_balance.build_model(seed, features=features)
     episodes: list[tuple[int, float, int]] = []
     evaluations: list[dict[str, Any]] = []
 
     def run_evaluation(timesteps: int) -> None:
-        results = ppo_balance.evaluate(model, eval_episodes, seed=10_000)
+        results = ppo_balance.evaluate(model, eval_episodes, seed=10_000, features=features)
         evaluations.append({
             "timesteps": timesteps,
             "mean_return": sum(r["return"] for r in results) / len(results),
@@ -65,9 +66,9 @@ def train_seed(seed: int, steps: int, eval_every: int, eval_episodes: int) -> di
     run_evaluation(0)
     model.learn(total_timesteps=steps, callback=Record())
     wall = time.perf_counter() - start
-    final = ppo_balance.evaluate(model, 20, seed=20_000)
-    pushed = ppo_balance.evaluate(model, 20, seed=30_000, push_interval=2.0)
-    return {"seed": seed, "episodes": episodes, "evaluations": evaluations,
+    final = ppo_balance.evaluate(model, 20, seed=20_000, features=features)
+    pushed = ppo_balance.evaluate(model, 20, seed=30_000, features=features, push_interval=2.0)
+    return {"seed": seed, "features": features, "episodes": episodes, "evaluations": evaluations,
             "wall_s": wall, "final": final, "final_pushed": pushed}
 
 
@@ -96,8 +97,9 @@ def plot(runs: list[dict[str, Any]], path: Path) -> None:
     ax_l.set_ylabel("episode length [steps of 20 ms]")
     ax_l.set_xlabel("training timesteps")
     ax_r.legend(fontsize=7, loc="lower right")
-    ax_r.set_title("PPO on twip/Balance-v0 (50 Hz, no pushes, examples/ppo_balance.py)",
-                   fontsize=9)
+    observed = "features" if runs[0].get("features", True) else "full state"
+    ax_r.set_title(f"PPO on twip/Balance-v0 (50 Hz, no pushes, {observed} observed; "
+                   "examples/ppo_balance.py)", fontsize=9)
     for ax in (ax_r, ax_l):
         ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -122,6 +124,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--png", type=Path,
                         default=Path(__file__).resolve().parents[1] / "docs" / "figures"
                         / "ppo-balance-learning-curve.png")
+    parser.add_argument("--state", action="store_true",
+                        help="observe the env's full state (9,) instead of the features")
     parser.add_argument("--replot", type=Path, default=None,
                         help="only plot the runs of this JSON file")
     args = parser.parse_args(argv)
@@ -131,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f"machine: {platform.processor() or platform.machine()}, python "
           f"{platform.python_version()}", flush=True)
-    runs = [train_seed(seed, args.steps, args.eval_every, args.eval_episodes)
+    runs = [train_seed(seed, args.steps, args.eval_every, args.eval_episodes, not args.state)
             for seed in args.seeds]
     for run in runs:
         print(f"seed {run['seed']}: {args.steps} steps in {run['wall_s']:.0f} s wall "

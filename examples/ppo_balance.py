@@ -76,15 +76,20 @@ class BalanceFeatures(gymnasium.ObservationWrapper):
         return (features / self._scales).astype(np.float32)
 
 
-def make_env(**overrides: Any) -> gymnasium.Env:
-    """Return the training task (:data:`ENV_KWARGS`, 250 steps) wrapped in the features."""
+def make_env(features: bool = True, **overrides: Any) -> gymnasium.Env:
+    """Return the training task (:data:`ENV_KWARGS`, 250 steps).
+
+    Args:
+        features: Observe :class:`BalanceFeatures` (True) or the env's full state (9,).
+        **overrides: Keywords of ``gymnasium.make`` that replace :data:`ENV_KWARGS`.
+    """
     kwargs = {**ENV_KWARGS, **overrides}
     steps = kwargs.pop("max_episode_steps", EPISODE_STEPS)
-    return BalanceFeatures(gymnasium.make("twip/Balance-v0", max_episode_steps=steps,
-                                          **kwargs))
+    env = gymnasium.make("twip/Balance-v0", max_episode_steps=steps, **kwargs)
+    return BalanceFeatures(env) if features else env
 
 
-def build_model(seed: int, monitor_dir: Path | None = None) -> Any:
+def build_model(seed: int, monitor_dir: Path | None = None, features: bool = True) -> Any:
     """Return a PPO model on :data:`N_ENVS` monitored training envs, seeded by ``seed``."""
     import torch
     from stable_baselines3 import PPO
@@ -92,16 +97,18 @@ def build_model(seed: int, monitor_dir: Path | None = None) -> Any:
 
     torch.set_num_threads(1)
     vec_env = make_vec_env(make_env, n_envs=N_ENVS, seed=seed,
+                           env_kwargs={"features": features},
                            monitor_dir=None if monitor_dir is None else str(monitor_dir))
     return PPO("MlpPolicy", vec_env, seed=seed, verbose=0, device="cpu", **PPO_KWARGS)
 
 
-def evaluate(model: Any, episodes: int, seed: int, **overrides: Any) -> list[dict[str, Any]]:
+def evaluate(model: Any, episodes: int, seed: int, features: bool = True,
+             **overrides: Any) -> list[dict[str, Any]]:
     """Run ``episodes`` deterministic episodes of ``model`` (seeds ``seed``, ``seed + 1``, ...).
 
     Returns each episode's ``{"return", "steps", "fell", "time"}`` (time in [s]).
     """
-    env = make_env(**overrides)
+    env = make_env(features, **overrides)
 
     def policy(observation: np.ndarray) -> np.ndarray:
         return model.predict(observation, deterministic=True)[0]
@@ -122,12 +129,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="seed of PPO and the envs")
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--save", type=Path, default=None, help="save the model (.zip)")
+    parser.add_argument("--state", action="store_true",
+                        help="observe the env's full state (9,) instead of the features")
     args = parser.parse_args(argv)
-    model = build_model(args.seed)
+    features = not args.state
+    model = build_model(args.seed, features=features)
     model.learn(total_timesteps=args.steps)
     if args.save is not None:
         model.save(args.save)
-    results = evaluate(model, args.eval_episodes, seed=1000 + args.seed)
+    results = evaluate(model, args.eval_episodes, seed=1000 + args.seed, features=features)
     for k, result in enumerate(results):
         print(f"episode {k}: return {result['return']:6.1f}  steps {result['steps']:3d}  "
               f"fell {result['fell']}")
