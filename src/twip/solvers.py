@@ -353,11 +353,21 @@ FORMULATION_OF_KIND: dict[str, str] = {"dense": "condensed", "sparse": "sparse"}
 def solver_formulation(name: str) -> str:
     """Return the formulation (``"condensed"`` or ``"sparse"``) a solver takes.
 
+    A name ``"qpsolvers:NAME"`` is any solver qpsolvers has
+    ([`twip.solvers_qpsolvers`][twip.solvers_qpsolvers]); it takes the condensed form.
+
     Raises:
         ConfigError: If the name is unknown.
+        SolverError: For ``"qpsolvers:NAME"`` if qpsolvers is not installed.
     """
+    if isinstance(name, str) and name.startswith("qpsolvers:"):  # any solver qpsolvers has
+        from twip.solvers_qpsolvers import check_qpsolvers_name
+
+        check_qpsolvers_name(name)
+        return "condensed"
     if name not in SOLVERS:
-        raise ConfigError(f"unknown QP solver {name!r}; valid choices: {', '.join(SOLVERS)}")
+        raise ConfigError(f"unknown QP solver {name!r}; valid choices: {', '.join(SOLVERS)}, "
+                          "or qpsolvers:NAME for any solver qpsolvers has")
     return FORMULATION_OF_KIND[SOLVERS[name][0]]
 
 
@@ -368,7 +378,10 @@ def build_solver(name: str, **settings: Any) -> Any:
         ConfigError: If the name is unknown.
         SolverError: If the solver's package is not installed.
     """
-    solver_formulation(name)
+    if solver_formulation(name) == "condensed" and name not in SOLVERS:  # qpsolvers:NAME
+        from twip.solvers_qpsolvers import QpsolversSolver
+
+        return QpsolversSolver(name, **settings)
     return SOLVERS[name][1](**settings)
 
 
