@@ -505,16 +505,20 @@ def run_trial(controller: str, condition: str | Condition, trial: int,
 
 
 # --- the study -------------------------------------------------------------------------------
-def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054
+def wilson_interval(successes: int, trials: int, confidence: float = 0.95
                     ) -> tuple[float, float]:
-    """Return the Wilson score interval (low, high) of a success rate (95 % by default)."""
+    """Return the Wilson score interval (low, high) of a success rate (95 % by default).
+
+    ``scipy.stats.binomtest(successes, trials).proportion_ci(method="wilson")``; no
+    trials give (0, 1).
+    """
     if trials <= 0:
         return (0.0, 1.0)
-    p = successes / trials
-    denominator = 1.0 + z * z / trials
-    centre = (p + z * z / (2 * trials)) / denominator
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denominator
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    from scipy.stats import binomtest
+
+    interval = binomtest(successes, trials).proportion_ci(confidence_level=confidence,
+                                                          method="wilson")
+    return (float(interval.low), float(interval.high))
 
 
 def read_results(path: str | Path) -> list[dict[str, Any]]:
