@@ -23,6 +23,14 @@ period (see :func:`deadline_misses`): the previous tick's computation overran, o
 process was not scheduled in time. On a loaded machine the second dominates: run the
 loop inside :class:`RealtimePriority` (Linux ``SCHED_FIFO``), as ``twip run
 --realtime`` does.
+
+Why not a rate-limiting library: ``limits``, ``ratelimit`` and ``aiolimiter`` cap how
+many calls fall in a window (a quota: ``limits`` answers "may I?" and never sleeps,
+``ratelimit`` raises or sleeps out the rest of a window, ``aiolimiter`` is a leaky
+bucket for asyncio). A control loop needs the opposite: each tick at its own absolute
+deadline, no burst to catch up and no drift, sub-millisecond precision (sleep, then
+spin), the lateness of every tick measured, and an injectable timer and sleep for
+tests. None of them offers these, so this clock stays.
 """
 
 from __future__ import annotations
