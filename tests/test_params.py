@@ -15,12 +15,12 @@ from twip import ConfigError, ParameterError, RobotParams, TwipError
 FIELDS = [field.name for field in dataclasses.fields(RobotParams)]
 #: Fields that accept zero (gravity off, frictionless motors).
 NONNEGATIVE = {
-    "gravity", "motor_viscous_friction", "rolling_resistance_viscous",
-    "rolling_resistance_coefficient",
+    "motor_viscous_friction", "rolling_resistance_viscous", "rolling_resistance_coefficient",
 }
 #: Fields of either sign (the CoM pitch offset, an angle in (-pi/2, pi/2)).
 SIGNED = {"com_pitch_offset"}
-POSITIVE = [name for name in FIELDS if name not in NONNEGATIVE | SIGNED]
+# gravity has a floor of its own (MIN_GRAVITY), tested in test_bad_input.py
+POSITIVE = [name for name in FIELDS if name not in NONNEGATIVE | SIGNED | {"gravity"}]
 
 positive_finite = st.floats(min_value=0.0, exclude_min=True, allow_nan=False, allow_infinity=False)
 
@@ -48,8 +48,8 @@ def test_non_positive_value_is_rejected(name: str, value: float) -> None:
 
 
 @pytest.mark.parametrize("name", sorted(NONNEGATIVE))
-def test_negative_gravity_or_friction_is_rejected_but_zero_is_fine(name: str) -> None:
-    """Gravity and motor friction may be zero but not negative."""
+def test_negative_friction_is_rejected_but_zero_is_fine(name: str) -> None:
+    """Motor friction and rolling resistance may be zero but not negative."""
     assert getattr(RobotParams(**{name: 0.0}), name) == 0.0
     with pytest.raises(ParameterError, match=rf"^{name} = -0.5 is invalid: expected a number >= 0"):
         RobotParams(**{name: -0.5})
@@ -132,7 +132,7 @@ def test_params_are_frozen_and_replace_validates() -> None:
 
 def test_integers_are_stored_as_floats() -> None:
     """Integer values are accepted and converted to float."""
-    p = RobotParams(body_mass=15, gravity=0)
+    p = RobotParams(body_mass=15, gravity=10)
     assert type(p.body_mass) is float and type(p.gravity) is float
 
 

@@ -15,7 +15,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, ClassVar, TypeVar
 
-from twip.exceptions import ConfigError
+from twip.exceptions import ConfigError, ParameterError
 
 T = TypeVar("T")
 R = TypeVar("R", bound="ConfigRecord")
@@ -59,6 +59,7 @@ def record_from_dict(cls: type[T], mapping: Mapping[str, Any], *, where: str = "
 
     Raises:
         ConfigError: If a key is not a field of ``cls``.
+        ParameterError: If a value is or holds NaN (`check_no_nan`).
     """
     if not isinstance(mapping, Mapping):
         raise ConfigError(f"{where or cls.__name__}: expected a table of keys, got {mapping!r}")
@@ -78,6 +79,7 @@ def record_from_dict(cls: type[T], mapping: Mapping[str, Any], *, where: str = "
             + ", ".join(name for name, f in fields.items() if f.default is dataclasses.MISSING
                         and f.default_factory is dataclasses.MISSING)
         )
+    check_no_nan(mapping, where.strip("[]") or cls.__name__)
     kwargs: dict[str, Any] = {}
     for key, value in mapping.items():
         if isinstance(value, list):
@@ -89,6 +91,55 @@ def record_from_dict(cls: type[T], mapping: Mapping[str, Any], *, where: str = "
         raise ConfigError(f"{where or cls.__name__}: {exc}") from exc
 
 
+def check_no_nan(value: Any, where: str) -> None:
+    """Raise ParameterError if ``value`` is NaN or holds one, at any depth of tables and arrays.
+
+    No setting of the package takes NaN (an unset value is a key left out), so a NaN in a
+    configuration is a mistake; the message names its dotted key and index.
+
+    Args:
+        value: A number, string, table (mapping) or array (list or tuple).
+        where: The dotted name of ``value`` in the message, e.g.
+            ``"scenario.reference.forward_velocity"``.
+
+    Raises:
+        ParameterError: Naming e.g. ``scenario.reference.forward_velocity.values[0]``.
+    """
+    if isinstance(value, float):
+        if math.isnan(value):
+            raise ParameterError(where, value, "a number (NaN is never a valid setting)")
+    elif isinstance(value, Mapping):
+        for key, item in value.items():
+            check_no_nan(item, f"{where}.{key}" if where else str(key))
+    elif isinstance(value, (list, tuple)):
+        for index, item in enumerate(value):
+            check_no_nan(item, f"{where}[{index}]")
+
+
+def check_tables(mapping: Any, where: str, what: str) -> dict[str, dict[str, Any]]:
+    """Return a table of tables (settings per name) as dicts, or raise ConfigError.
+
+    Args:
+        mapping: E.g. a scenario's ``plant_settings``: ``{"mujoco": {"timestep": 0.001}}``.
+        where: Its name in the message, e.g. ``"scenario.plant_settings"``.
+        what: What each inner table holds, e.g. ``"the plant's settings"``.
+
+    Raises:
+        ConfigError: If ``mapping`` or one of its values is not a table; the message
+            names the key, the value and the table to write instead.
+    """
+    if not isinstance(mapping, Mapping):
+        raise ConfigError(f"{where} = {mapping!r}: expected a table of {what} per name, "
+                          f"e.g. [{where}.NAME]")
+    out: dict[str, dict[str, Any]] = {}
+    for key, value in mapping.items():
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{where}.{key} = {value!r}: expected a table of {what}, "
+                              f"e.g. [{where}.{key}] with one key = value per setting")
+        out[str(key)] = dict(value)
+    return out
+
+
 #: The file ``read_toml`` reads when given a folder (a run's output folder).
 RUN_CONFIG_FILE: str = "config.toml"
 
@@ -97,6 +148,10 @@ def read_toml(path: str | Path) -> dict[str, Any]:
     """Read a TOML file, turning I/O and syntax errors into :class:`ConfigError`.
 
     A folder holding ``config.toml`` (a run's output folder) reads that file.
+
+    Raises:
+        ConfigError: If the file cannot be read or is not valid TOML.
+        ParameterError: If a value is NaN (the message names its dotted key).
     """
     path = Path(path)
     if path.is_dir():
@@ -108,13 +163,15 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         path = path / RUN_CONFIG_FILE
     try:
         with path.open("rb") as handle:
-            return tomllib.load(handle)
+            document = tomllib.load(handle)
     except FileNotFoundError as exc:
         raise ConfigError(f"config file {str(path)!r} does not exist") from exc
     except (PermissionError, IsADirectoryError, UnicodeDecodeError) as exc:
         raise ConfigError(f"config file {str(path)!r} cannot be read: {exc}") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config file {str(path)!r} is not valid TOML: {exc}") from exc
+    check_no_nan(document, "")
+    return document
 
 
 def write_toml(path: str | Path, document: Mapping[str, Any]) -> None:

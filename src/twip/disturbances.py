@@ -12,6 +12,29 @@ from numpy.typing import NDArray
 
 from twip.exceptions import ParameterError
 
+#: Largest push force accepted, in [N]: 1 MN, about 5000 times the paper's robot's weight
+#: (the scenarios push with 25-150 N). A force of 1e308 N overflows the integrator.
+MAX_PUSH_FORCE: float = 1.0e6
+#: Farthest push application point from the axle midpoint accepted, in [m] (100 times the
+#: paper's body height 2L = 1 m).
+MAX_PUSH_LEVER: float = 100.0
+
+
+def check_push_force(name: str, value: object) -> float:
+    """Return a push force magnitude in [N] as a float, or raise ParameterError.
+
+    Args:
+        name: The field's name in the message (e.g. ``"pushes.force"``).
+        value: A finite real number in [0, [`MAX_PUSH_FORCE`][twip.disturbances.MAX_PUSH_FORCE]].
+
+    Raises:
+        ParameterError: Naming ``name``, the value and the accepted range.
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (
+            0.0 <= float(value) <= MAX_PUSH_FORCE):  # NaN fails the comparison too
+        raise ParameterError(name, value, f"a force magnitude in [0, {MAX_PUSH_FORCE:g}] N")
+    return float(value)
+
 
 @dataclass(frozen=True)
 class Push:
@@ -22,10 +45,12 @@ class Push:
 
     Attributes:
         force: ``(forward, left, up)`` force in [N] in the heading frame (it turns with
-            the robot's yaw, not with its pitch).
+            the robot's yaw, not with its pitch); its magnitude at most
+            [`MAX_PUSH_FORCE`][twip.disturbances.MAX_PUSH_FORCE] (1 MN).
         point: Application point in [m] in body coordinates relative to the axle
-            midpoint: ``(forward, left, along the body's long axis)``. The top of a
-            body of axle-to-CoM distance L is ``(0, 0, 2L)``.
+            midpoint: ``(forward, left, along the body's long axis)``, at most
+            [`MAX_PUSH_LEVER`][twip.disturbances.MAX_PUSH_LEVER] (100 m) from it. The top
+            of a body of axle-to-CoM distance L is ``(0, 0, 2L)``.
         start: Start time in [s].
         duration: Duration in [s], > 0.
     """
@@ -45,6 +70,12 @@ class Push:
             if len(vector) != 3 or not all(math.isfinite(v) for v in vector):
                 raise ParameterError(f"Push.{name}", value, "3 finite numbers")
             object.__setattr__(self, name, vector)
+        if math.hypot(*self.force) > MAX_PUSH_FORCE:
+            raise ParameterError("Push.force", self.force,
+                                 f"a force of magnitude at most {MAX_PUSH_FORCE:g} N")
+        if math.hypot(*self.point) > MAX_PUSH_LEVER:
+            raise ParameterError("Push.point", self.point,
+                                 f"a point at most {MAX_PUSH_LEVER:g} m from the axle midpoint")
         for name in ("start", "duration"):
             value = getattr(self, name)
             if (isinstance(value, bool) or not isinstance(value, numbers.Real)

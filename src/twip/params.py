@@ -18,6 +18,11 @@ from twip.exceptions import ParameterError
 
 #: TOML table that holds the robot parameters in a configuration file.
 ROBOT_TABLE: str = "robot"
+#: Smallest gravitational acceleration accepted, in [m/s²] (a thousandth of Earth's).
+#: Without gravity there is no pendulum to balance, and toward zero its unstable pole
+#: √(g/L) slows until the LQR's discrete Riccati equation at the control rate is
+#: ill-posed (it fails at 1e-6 m/s² on the paper's robot); g = 0 "falls" by round-off.
+MIN_GRAVITY: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -39,7 +44,8 @@ class RobotParams(ConfigRecord):
         wheel_distance: Distance W between the two wheels' contact points in [m].
         axle_to_com: Distance L from the axle to the body CoM in [m].
         wheel_radius: Wheel radius R in [m].
-        gravity: Gravitational acceleration g in [m/s²].
+        gravity: Gravitational acceleration g in [m/s²], at least
+            [`MIN_GRAVITY`][twip.params.MIN_GRAVITY] (0.01).
         motor_viscous_friction: Viscous friction b of each motor in [N·m·s/rad],
             acting on the motor's relative speed θ̇_j − φ̇: −b(θ̇_j − φ̇) on the wheel and
             +b(θ̇_j − φ̇) on the body. It is internal (body against wheel): in steady
@@ -101,7 +107,13 @@ class RobotParams(ConfigRecord):
             if not math.isfinite(value):
                 raise ParameterError(field.name, value, "a finite number")
             object.__setattr__(self, field.name, float(value))
-        nonnegative = {"motor_viscous_friction", "gravity", "rolling_resistance_viscous",
+        if self.gravity < MIN_GRAVITY:
+            raise ParameterError(
+                "gravity", self.gravity,
+                f"a gravitational acceleration >= {MIN_GRAVITY:g} m/s² (Earth: 9.81; "
+                "without gravity there is no pendulum to balance)",
+            )
+        nonnegative = {"motor_viscous_friction", "rolling_resistance_viscous",
                        "rolling_resistance_coefficient"}
         signed = {"com_pitch_offset"}
         if abs(self.com_pitch_offset) >= 0.5 * math.pi:

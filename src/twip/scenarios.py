@@ -26,10 +26,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from twip.closed_loop import RunLog, run_closed_loop
-from twip.config_io import read_toml, record_from_dict, record_to_dict, write_toml
+from twip.config_io import (
+    check_tables,
+    read_toml,
+    record_from_dict,
+    record_to_dict,
+    write_toml,
+)
 from twip.control import Controller
 from twip.controllers import CONTROLLERS, DEFAULT_CONTROLLER, build_controller
-from twip.disturbances import Push
+from twip.disturbances import Push, check_push_force
 from twip.exceptions import ConfigError, ParameterError, ScenarioError
 from twip.params import ROBOT_TABLE, RobotParams
 from twip.paths import ArcPath, PurePursuitReference, build_yaw_rate_reference
@@ -94,7 +100,7 @@ class PushSpec:
             )
         times = tuple(_check_number("pushes.times", t, minimum=0.0) for t in self.times)
         object.__setattr__(self, "times", times)
-        object.__setattr__(self, "force", _check_number("pushes.force", self.force, minimum=0.0))
+        object.__setattr__(self, "force", check_push_force("pushes.force", self.force))
         object.__setattr__(
             self,
             "duration",
@@ -326,18 +332,12 @@ class Scenario:
             raise ParameterError("scenario.seed", self.seed, "an integer >= 0")
         object.__setattr__(self, "pushes", tuple(self.pushes))
         object.__setattr__(self, "robot", dict(self.robot))
-        object.__setattr__(
-            self,
-            "controller_settings",
-            {str(k): dict(v) for k, v in dict(self.controller_settings).items()},
-        )
+        object.__setattr__(self, "controller_settings", check_tables(
+            self.controller_settings, "scenario.controller_settings", "the controller's settings"))
         if not isinstance(self.plant, str) or not self.plant:
             raise ParameterError("scenario.plant", self.plant, "a plant name")
-        object.__setattr__(
-            self,
-            "plant_settings",
-            {str(k): dict(v) for k, v in dict(self.plant_settings).items()},
-        )
+        object.__setattr__(self, "plant_settings", check_tables(
+            self.plant_settings, "scenario.plant_settings", "the plant's settings"))
         object.__setattr__(self, "sensing", dict(self.sensing))
         for name in ("scale_pushes", "disturbance_observer", "observer_inertia_correction"):
             if not isinstance(getattr(self, name), bool):

@@ -67,26 +67,57 @@ STANDARD_GRAVITY: float = 9.80665
 #: TOML table of the sensor settings (under ``[scenario.sensing]``).
 SENSING_TABLE: str = "sensing"
 
+#: Upper bounds of the sensor settings, each far beyond any sensor it models and below
+#: where the model stops meaning anything (a run then "falls" for no physical reason).
+#: A sample rate above 1 MHz is beyond any IMU (MEMS gyroscopes sample at up to 32 kHz),
+#: in [Hz].
+MAX_IMU_RATE: float = 1.0e6
+#: A latency or actuation delay above 1 s is more than four time constants √(L/g) of the
+#: paper's pendulum (0.23 s): no feedback balances on a state that old, in [s].
+MAX_DELAY: float = 1.0
+#: Gyroscope white-noise density, in [rad/s/√Hz]: 0.1 is over 1000 times the MPU-6050's
+#: (8.7e-5) and beyond the noisiest MEMS gyroscopes sold.
+MAX_GYRO_NOISE_DENSITY: float = 0.1
+#: Gyroscope bias random walk, in [rad/s/√s]: 0.1 is 10⁴ times the default's.
+MAX_GYRO_BIAS_RANDOM_WALK: float = 0.1
+#: Accelerometer white-noise density, in [m/s²/√Hz]: 1 is about 250 times the MPU-6050's
+#: (3.9e-3, 400 µg/√Hz).
+MAX_ACCEL_NOISE_DENSITY: float = 1.0
+#: The upper bound of each bounded setting, with its unit.
+SENSING_BOUNDS: dict[str, tuple[float, str]] = {
+    "imu_rate": (MAX_IMU_RATE, "Hz"),
+    "latency": (MAX_DELAY, "s"),
+    "actuation_delay": (MAX_DELAY, "s"),
+    "gyro_noise_density": (MAX_GYRO_NOISE_DENSITY, "rad/s/√Hz"),
+    "gyro_bias_random_walk": (MAX_GYRO_BIAS_RANDOM_WALK, "rad/s/√s"),
+    "accel_noise_density": (MAX_ACCEL_NOISE_DENSITY, "m/s²/√Hz"),
+}
+
 
 @dataclass(frozen=True)
 class SensorSettings(ConfigRecord):
     """Settings of the IMU, the encoders and the latency (defaults: MPU-6050, AMT102-V).
 
     Attributes:
-        imu_rate: IMU sample rate in [Hz]; between samples the last sample is held.
+        imu_rate: IMU sample rate in [Hz], in (0, 1 MHz] (`MAX_IMU_RATE`);
+            between samples the last sample is held (a rate below the control rate
+            is allowed: the controller then sees repeated samples).
         imu_height: Distance of the IMU from the axle along the body's long axis in [m].
-        gyro_noise_density: Gyroscope white-noise density in [rad/s/√Hz]
-            (MPU-6050: 0.005 °/s/√Hz).
-        gyro_bias_random_walk: Density of the gyroscope bias random walk in [rad/s/√s].
+        gyro_noise_density: Gyroscope white-noise density in [rad/s/√Hz], in [0, 0.1]
+            (`MAX_GYRO_NOISE_DENSITY`; MPU-6050: 0.005 °/s/√Hz = 8.7e-5).
+        gyro_bias_random_walk: Density of the gyroscope bias random walk in [rad/s/√s],
+            in [0, 0.1] (`MAX_GYRO_BIAS_RANDOM_WALK`).
         gyro_initial_bias: Standard deviation of each gyroscope axis' bias at start in
-            [rad/s] (what is left after the calibration at rest; 0 = calibrated).
+            [rad/s] (what is left after the calibration at rest; 0 = calibrated), at
+            most ``gyro_range``.
         gyro_range: Gyroscope full scale in [rad/s] (readings are clipped to ±this;
             MPU-6050: 2000 °/s).
-        accel_noise_density: Accelerometer white-noise density in [m/s²/√Hz]
-            (MPU-6050: 400 µg/√Hz).
+        accel_noise_density: Accelerometer white-noise density in [m/s²/√Hz], in [0, 1]
+            (`MAX_ACCEL_NOISE_DENSITY`; MPU-6050: 400 µg/√Hz = 3.9e-3).
         accel_range: Accelerometer full scale in [m/s²] (MPU-6050: 16 g).
         encoder_counts: Encoder counts per wheel revolution (AMT102-V at 512 PPR, ×4).
-        latency: Measurement latency in [s], realized on the control-tick grid.
+        latency: Measurement latency in [s], in [0, 1] (`MAX_DELAY`), realized on
+            the control-tick grid.
         seed: Seed of the sensor noise.
         estimator: Name of the state estimator fed by these sensors (see
             :data:`twip.estimation.ESTIMATORS`); ``"perfect"`` turns the sensors off
@@ -100,7 +131,8 @@ class SensorSettings(ConfigRecord):
             angles, rates and torques are rescaled by the estimate
             (:class:`twip.compensation.WheelRadiusCorrection`).
         actuation_delay: Delay between the controller's output and the motor torque in
-            [s] (a scenario's ``[scenario.sensing]`` table sets the loop's delay).
+            [s], in [0, 1] (`MAX_DELAY`; a scenario's ``[scenario.sensing]`` table
+            sets the loop's delay).
     """
 
     imu_rate: float = 1000.0
@@ -137,6 +169,13 @@ class SensorSettings(ConfigRecord):
         for name in nonnegative:
             if getattr(self, name) < 0.0:
                 raise ParameterError(f"sensing.{name}", getattr(self, name), "a number >= 0")
+        for name, (bound, unit) in SENSING_BOUNDS.items():
+            if getattr(self, name) > bound:
+                raise ParameterError(f"sensing.{name}", getattr(self, name),
+                                     f"at most {bound:g} {unit} (see twip.sensors.SENSING_BOUNDS)")
+        if self.gyro_initial_bias > self.gyro_range:
+            raise ParameterError("sensing.gyro_initial_bias", self.gyro_initial_bias,
+                                 f"at most gyro_range = {self.gyro_range:g} rad/s")
         for name in ("encoder_counts", "seed"):
             value = getattr(self, name)
             smallest = 0 if name == "seed" else 1

@@ -33,6 +33,7 @@ from twip.model import (
     integrate_dopri,
 )
 from twip.params import RobotParams
+from twip.validation import as_time
 
 FloatArray = NDArray[np.float64]
 
@@ -193,8 +194,10 @@ class TWIPPlant:
             announce_compilation(integrate_dopri)  # before anything compiles
         self.params = params if params is not None else RobotParams()
         self.model = TWIPModel(self.params, incline=incline)
-        if not (rtol > 0 and atol > 0):
-            raise ParameterError("rtol/atol", (rtol, atol), "positive tolerances")
+        for name, tolerance in (("rtol", rtol), ("atol", atol)):
+            if (isinstance(tolerance, bool) or not isinstance(tolerance, (int, float))
+                    or not 0.0 < tolerance < 1.0):
+                raise ParameterError(name, tolerance, "one of the positive tolerances < 1")
         if method not in METHODS:
             raise ParameterError("method", method, f"one of {', '.join(METHODS)}")
         self.method = method
@@ -213,9 +216,15 @@ class TWIPPlant:
         return self._time
 
     def reset(self, state: ArrayLike, time: float = 0.0) -> Observation:
-        """Put the plant in ``state`` (9,) at ``time`` in [s]."""
+        """Put the plant in ``state`` (9,) at ``time`` in [s].
+
+        Raises:
+            ShapeError: If ``state`` is not 9 finite numbers.
+            ParameterError: If ``time`` is not a finite real number.
+        """
+        time = as_time(time, "time")
         self._state = check_state(state)
-        self._time = float(time)
+        self._time = time
         self._step_size: float | None = None
         self._applied = np.zeros(2)
         self._ground = self.model.ground_forces(
@@ -243,6 +252,7 @@ class TWIPPlant:
 
         Raises:
             ShapeError: If ``tau`` is not two finite numbers.
+            ParameterError: If ``duration`` is not a finite number > 0.
             IntegrationError: If the integrator fails.
         """
         try:
@@ -253,8 +263,7 @@ class TWIPPlant:
             raise ShapeError(
                 f"torques {torque!r}: expected 2 finite numbers [tau_r, tau_l] in N·m"
             )
-        if not duration > 0:
-            raise ParameterError("duration", duration, "a step duration > 0 s")
+        duration = as_time(duration, "duration", duration=True)
         if self.saturate:
             limit = self.params.max_torque
             torque = np.clip(torque, -limit, limit)

@@ -1,4 +1,4 @@
-"""Checks of array arguments shared by the model and the controllers."""
+"""Checks of array and number arguments shared by the plants and the controllers."""
 
 from __future__ import annotations
 
@@ -12,6 +12,61 @@ from twip.exceptions import ParameterError, ShapeError
 from twip.references import check_body_reference
 
 FloatArray = NDArray[np.float64]
+
+#: Size of the plant state a controller observes: ``[x, y, ψ, φ, θ_r, θ_l, φ̇, θ̇_r, θ̇_l]``
+#: (see [`twip.model.State`][twip.model.State]).
+OBSERVED_STATE_SIZE: int = 9
+#: Largest magnitude of a finite state or reference entry a controller accepts, in SI
+#: units ([m], [rad], [m/s], [rad/s]): 1e9 rad of wheel angle is 1e8 m on a 0.1 m
+#: wheel. Beyond about 1e150 the whole-body MPC's squares overflow.
+MAX_STATE_MAGNITUDE: float = 1.0e9
+
+
+def as_time(value: object, name: str, *, duration: bool = False) -> float:
+    """Return a time or a duration in [s] as a float, or raise ParameterError.
+
+    Args:
+        value: The argument: a finite real number (a duration also > 0).
+        name: Its name in the message (e.g. ``"time"``, ``"duration"``).
+        duration: Require a duration > 0 s rather than any finite time.
+
+    Raises:
+        ParameterError: Naming ``name``, the value and what is accepted.
+    """
+    expected = "a step duration > 0 s (finite)" if duration else "a finite time in [s]"
+    if (isinstance(value, (bool, str, bytes)) or not isinstance(value, (int, float, np.number))
+            or np.iscomplexobj(value)):
+        raise ParameterError(name, value, expected)
+    number = float(value)  # type: ignore[arg-type]
+    if not math.isfinite(number) or (duration and not number > 0.0):
+        raise ParameterError(name, value, expected)
+    return number
+
+
+def check_magnitude(value: ArrayLike, name: str, limit: float = MAX_STATE_MAGNITUDE) -> None:
+    """Raise ShapeError if a finite entry of ``value`` exceeds ``limit`` in magnitude.
+
+    NaN and inf are left to the caller (a controller may hold its last plan on them);
+    a value that is not an array of numbers is left to the shape checks.
+
+    Args:
+        value: An array argument (a state, a reference).
+        name: Its name in the message.
+        limit: The largest magnitude accepted, in the argument's SI units.
+
+    Raises:
+        ShapeError: Naming the argument, its largest entry and the limit.
+    """
+    try:
+        magnitude = np.abs(np.asarray(value, dtype=np.float64))
+    except (TypeError, ValueError):
+        return
+    huge = (magnitude > limit) & (magnitude < np.inf)
+    if np.any(huge):
+        raise ShapeError(
+            f"{name} holds {float(magnitude[huge].max()):g} in magnitude; expected finite "
+            f"entries of at most {limit:g} (SI units: m, rad, m/s, rad/s)"
+        )
 
 
 def as_vector(value: ArrayLike, size: int, name: str, *, finite: bool = True) -> FloatArray:
@@ -80,6 +135,7 @@ def check_control_inputs(observation: Any, reference: Any) -> None:
     Raises:
         ParameterError: If the reference has no ``body_reference`` or the time is not a
             finite real number.
+        ShapeError: If ``observation.state`` is not of shape (9,).
     """
     if not callable(getattr(reference, "body_reference", None)):
         raise ParameterError(
@@ -91,3 +147,11 @@ def check_control_inputs(observation: Any, reference: Any) -> None:
     if (isinstance(time, (bool, str, bytes)) or not isinstance(time, (int, float, np.number))
             or np.iscomplexobj(time) or not math.isfinite(float(time))):
         raise ParameterError("observation.time", time, "a finite time in [s]")
+    state = getattr(observation, "state", None)
+    shape = None if state is None else np.shape(state)
+    if shape != (OBSERVED_STATE_SIZE,):
+        raise ShapeError(
+            f"observation.state of shape {shape} does not match the plant state's shape "
+            f"({OBSERVED_STATE_SIZE},): [x, y, psi, phi, theta_r, theta_l, dphi, dtheta_r, "
+            "dtheta_l]"
+        )

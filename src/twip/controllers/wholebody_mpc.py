@@ -63,6 +63,7 @@ from twip.mpc.template import MPCTemplate
 from twip.params import RobotParams
 from twip.references import BODY_STATE_SIZE, Body
 from twip.solvers import SOLVERS, QPResult, build_solver
+from twip.validation import check_magnitude
 
 FloatArray = NDArray[np.float64]
 
@@ -699,7 +700,14 @@ class WholeBodyMPC(MPCTemplate):
 
         See :meth:`twip.mpc.template.MPCTemplate.step`. The torques the model is
         linearized at next are the finite ones applied now.
+
+        Raises:
+            ShapeError: If a finite entry of ``q``, ``dq`` or ``x_ref`` exceeds
+                [`MAX_STATE_MAGNITUDE`][twip.validation.MAX_STATE_MAGNITUDE] (1e9) in
+                magnitude (the QP's squares would overflow), besides the template's checks.
         """
+        for value, name in ((q, "q"), (dq, "dq"), (x_ref, "x_ref")):
+            check_magnitude(value, name)
         torque = super().step(q, dq, x_ref, yaw)
         self._previous_torque = torque.copy()
         return torque

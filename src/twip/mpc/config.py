@@ -151,6 +151,7 @@ class MPCConfig(ConfigRecord):
                 raise ParameterError(name, getattr(self, name), "true or false")
         if not isinstance(self.solver, str):
             raise ParameterError("solver", self.solver, "a solver name")
+        check_solver_name(self.solver)
         check_added_settings(self)
 
 
@@ -181,6 +182,28 @@ def check_added_settings(config: MPCConfig) -> None:
     if config.load_split not in ("free", "centripetal"):
         raise ParameterError("load_split", config.load_split, "one of free, centripetal")
 
+
+
+def check_solver_name(name: str) -> None:
+    """Refuse a QP solver name that is neither registered nor ``"qpsolvers:NAME"``.
+
+    A name is checked, not its package: a registered solver that is not installed is
+    refused when the controller builds it (a SolverError naming the extra).
+
+    Raises:
+        ConfigError: Naming the field, the value and the valid names (those of
+            [`twip.solvers.SOLVERS`][twip.solvers.SOLVERS], or ``qpsolvers:NAME`` with a
+            solver qpsolvers has here).
+    """
+    from twip.exceptions import SolverError
+    from twip.solvers import solver_formulation
+
+    try:
+        solver_formulation(name)
+    except ConfigError as exc:
+        raise ConfigError(f"solver = {name!r} is invalid: {exc}") from None
+    except SolverError:  # qpsolvers:NAME without qpsolvers: building it says what to install
+        pass
 
 
 def check_moved_keys(mapping: Any, where: str) -> None:
@@ -218,6 +241,14 @@ def check_horizon_settings(record: Any) -> None:
             record.horizon < 2):
         raise ParameterError("horizon", record.horizon, "an integer N >= 2 (states k = 1..N)")
     object.__setattr__(record, "horizon", int(record.horizon))  # e.g. numpy.int64(6) -> 6
+    horizon = int(record.horizon)
+    if horizon > MAX_HORIZON:
+        raise ParameterError(
+            "horizon", horizon,
+            f"an integer N in [2, {MAX_HORIZON}] (N = {horizon} makes a QP of "
+            f"{3 * (horizon - 1)} condensed variables a tick; N = 300 already takes "
+            "about 2 s a tick, N = 1000 minutes)",
+        )
     warn_long_horizon(int(record.horizon))
     for name in ("sampling_period", "control_period", "torque_weight"):
         _number(record, name)
@@ -263,6 +294,12 @@ def check_horizon_settings(record: Any) -> None:
 #: Horizons N above this draw a :class:`~twip.exceptions.TwipWarning`: the QP's size grows
 #: with N (the dense solvers' time about as N³), so N = 1000 takes about a minute a tick.
 HORIZON_WARNING: int = 100
+
+
+#: Horizons N above this are refused (measured, Xeon 2.00 GHz, one BLAS thread: a tick of
+#: the DMD-MPC with DAQP takes 0.09 ms at N = 6, 11 ms at N = 100, 0.25 s at N = 200 and
+#: 2.2 s at N = 300; the whole-body MPC 0.48 s at N = 200).
+MAX_HORIZON: int = 200
 
 
 def warn_long_horizon(horizon: int) -> None:
