@@ -155,8 +155,8 @@ def test_control_period_longer_than_the_run_is_refused(capsys, tmp_path, no_simu
 
 
 def test_long_horizon_warns(capsys, tmp_path, no_simulation):
-    with pytest.warns(TwipWarning, match="horizon = 1000"):
-        MPCConfig(horizon=1000)
+    with pytest.warns(TwipWarning, match="horizon = 150"):
+        MPCConfig(horizon=150)  # above N = 200 it is refused (test_bad_input.py)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         MPCConfig(horizon=100)  # the limit itself: no warning
