@@ -350,24 +350,34 @@ SOLVERS: dict[str, tuple[str, Callable[..., Any]]] = {
 FORMULATION_OF_KIND: dict[str, str] = {"dense": "condensed", "sparse": "sparse"}
 
 
+#: Solver families by prefix: ``"PREFIX:NAME"`` is solver NAME of a family, resolved by
+#: the module registered here, imported on first use, which provides
+#: ``solver_formulation(name)`` and ``build_solver(name, **settings)``.
+#: ``"qpsolvers:NAME"`` is any solver qpsolvers has (`twip.solvers_qpsolvers`).
+SOLVER_FAMILIES: dict[str, str] = {"qpsolvers": "twip.solvers_qpsolvers"}
+
+
+def _family(name: object) -> Any:
+    """Return the module of the family ``name`` belongs to, or None."""
+    if not isinstance(name, str) or ":" not in name:
+        return None
+    module = SOLVER_FAMILIES.get(name.partition(":")[0])
+    return None if module is None else importlib.import_module(module)
+
+
 def solver_formulation(name: str) -> str:
     """Return the formulation (``"condensed"`` or ``"sparse"``) a solver takes.
 
-    A name ``"qpsolvers:NAME"`` is any solver qpsolvers has
-    ([`twip.solvers_qpsolvers`][twip.solvers_qpsolvers]); it takes the condensed form.
-
     Raises:
         ConfigError: If the name is unknown.
-        SolverError: For ``"qpsolvers:NAME"`` if qpsolvers is not installed.
+        SolverError: For a family's name (``"qpsolvers:NAME"``) if its package is missing.
     """
-    if isinstance(name, str) and name.startswith("qpsolvers:"):  # any solver qpsolvers has
-        from twip.solvers_qpsolvers import check_qpsolvers_name
-
-        check_qpsolvers_name(name)
-        return "condensed"
+    family = _family(name)
+    if family is not None:
+        return str(family.solver_formulation(name))
     if name not in SOLVERS:
         raise ConfigError(f"unknown QP solver {name!r}; valid choices: {', '.join(SOLVERS)}, "
-                          "or qpsolvers:NAME for any solver qpsolvers has")
+                          f"or {' or '.join(f'{prefix}:NAME' for prefix in SOLVER_FAMILIES)}")
     return FORMULATION_OF_KIND[SOLVERS[name][0]]
 
 
@@ -378,10 +388,10 @@ def build_solver(name: str, **settings: Any) -> Any:
         ConfigError: If the name is unknown.
         SolverError: If the solver's package is not installed.
     """
-    if solver_formulation(name) == "condensed" and name not in SOLVERS:  # qpsolvers:NAME
-        from twip.solvers_qpsolvers import QpsolversSolver
-
-        return QpsolversSolver(name, **settings)
+    family = _family(name)
+    if family is not None:
+        return family.build_solver(name, **settings)
+    solver_formulation(name)
     return SOLVERS[name][1](**settings)
 
 

@@ -28,6 +28,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from twip.exceptions import ConfigError, SolverError
+from twip.solvers import QPResult
 
 FloatArray = NDArray[np.float64]
 
@@ -78,6 +79,22 @@ def check_qpsolvers_name(name: str) -> str:
     return inner
 
 
+def solver_formulation(name: str) -> str:
+    """Return ``"condensed"``, the form every qpsolvers solver takes here, for a valid name.
+
+    Raises:
+        ConfigError: If NAME is not a solver qpsolvers has here.
+        SolverError: If qpsolvers is not installed.
+    """
+    check_qpsolvers_name(name)
+    return "condensed"
+
+
+def build_solver(name: str, **settings: Any) -> QpsolversSolver:
+    """Return a [`QpsolversSolver`][twip.solvers_qpsolvers.QpsolversSolver] for ``name``."""
+    return QpsolversSolver(name, **settings)
+
+
 class QpsolversSolver:
     """A dense solver (the condensed QP) that hands each QP to qpsolvers.
 
@@ -99,7 +116,7 @@ class QpsolversSolver:
             and self.backend not in self._qpsolvers.dense_solvers
 
     def solve(self, H: FloatArray, g: FloatArray, C: FloatArray, lower: FloatArray,
-              upper: FloatArray) -> Any:
+              upper: FloatArray) -> QPResult:
         """Solve the condensed QP, arguments as [`DenseSolver.solve`][twip.solvers.DenseSolver].
 
         A bound of magnitude 1e20 or more (``BIG``) counts as none, like inf.
@@ -107,8 +124,6 @@ class QpsolversSolver:
         Returns:
             A [`QPResult`][twip.solvers.QPResult]; ``success`` is qpsolvers' ``found``.
         """
-        from twip.solvers import QPResult
-
         problem = self._problem(H, g, C, lower, upper)
         try:
             solution = self._qpsolvers.solve_problem(problem, solver=self.backend,
