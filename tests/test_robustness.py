@@ -1,9 +1,12 @@
 """Tests of the robustness study: parameter draws, judging, intervals, Dask = local."""
 
 import json
+import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from twip.disturbances import Push
 from twip.exceptions import ConfigError
@@ -40,6 +43,21 @@ def test_wilson_interval_known_values():
     assert low == pytest.approx(0.7225, abs=1e-4) and high == pytest.approx(1.0)
     low, high = wilson_interval(50, 100)
     assert 0.5 - low == pytest.approx(high - 0.5)
+
+
+@settings(max_examples=200, deadline=None)
+@given(data=st.data(), trials=st.integers(1, 10_000))
+def test_wilson_interval_is_the_closed_form_score_interval(data, trials):
+    """The interval (scipy's binomtest) equals Wilson's closed form to round-off, in [0, 1]."""
+    successes = data.draw(st.integers(0, trials))
+    z = 1.959963984540054  # the 97.5 % normal quantile
+    p = successes / trials
+    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials**2)) / (1 + z * z / trials)
+    low, high = wilson_interval(successes, trials)
+    assert low == pytest.approx(max(0.0, centre - half), abs=1e-15)
+    assert high == pytest.approx(min(1.0, centre + half), abs=1e-15)
+    assert 0.0 <= low <= p <= high <= 1.0
 
 
 def test_judge_on_synthetic_runs():
