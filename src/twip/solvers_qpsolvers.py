@@ -20,32 +20,23 @@ Each solver runs with qpsolvers' defaults for it, so its accuracy is that solver
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from twip.exceptions import ConfigError, SolverError
-from twip.solvers import QPResult
+from twip.exceptions import ConfigError
+from twip.solvers import BIG, QPResult, _require
 
 FloatArray = NDArray[np.float64]
 
 #: The prefix of a qpsolvers solver name: ``"qpsolvers:osqp"``.
 QPSOLVERS_PREFIX: str = "qpsolvers:"
-#: Bounds at or beyond this magnitude are "none" (twip.solvers.BIG is 1e20).
-_NO_BOUND: float = 1.0e20
 
 
 def _qpsolvers() -> Any:
-    try:
-        return importlib.import_module("qpsolvers")
-    except ImportError as exc:
-        raise SolverError(
-            "the QP solver interface 'qpsolvers' is not installed: "
-            'pip install "twip-mpc[solvers]" (or pip install qpsolvers)'
-        ) from exc
+    return _require("qpsolvers", "solvers")  # SolverError naming the extra if missing
 
 
 def qpsolvers_names() -> tuple[str, ...]:
@@ -141,12 +132,12 @@ class QpsolversSolver:
                  upper: FloatArray) -> Any:
         """Return the ``qpsolvers.Problem`` of the condensed QP."""
         n = len(g)
-        lb = np.where(lower[:n] > -_NO_BOUND, lower[:n], -np.inf)
-        ub = np.where(upper[:n] < _NO_BOUND, upper[:n], np.inf)
+        lb = np.where(lower[:n] > -BIG, lower[:n], -np.inf)
+        ub = np.where(upper[:n] < BIG, upper[:n], np.inf)
         c_lower, c_upper = lower[n:], upper[n:]
         equal = c_lower == c_upper
-        high = ~equal & (c_upper < _NO_BOUND)
-        low = ~equal & (c_lower > -_NO_BOUND)
+        high = ~equal & (c_upper < BIG)
+        low = ~equal & (c_lower > -BIG)
         G = np.vstack([C[high], -C[low]])
         h = np.concatenate([c_upper[high], -c_lower[low]])
         A, b = C[equal], c_upper[equal]
