@@ -1,21 +1,23 @@
 r"""Any QP solver qpsolvers knows, by name: ``solver = "qpsolvers:NAME"``.
 
-`qpsolvers <https://qpsolvers.github.io/qpsolvers/>`_ reaches 20+ QP solvers through one
-``solve_problem`` call. This adapter solves the condensed QP of [`twip.solvers`][twip.solvers]
+[qpsolvers](https://qpsolvers.github.io/qpsolvers/) reaches 20+ QP solvers through one
+``solve_problem`` call. This adapter solves the condensed QP of
+[`twip.solvers`][twip.solvers]
 
 .. math::
     \min_x \tfrac12 x^\top H x + g^\top x \quad \text{s.t.} \quad
     lb \le x \le ub, \; c_l \le C x \le c_u
 
-with any of them, rewriting it in qpsolvers' form
-:math:`\min \tfrac12 x^\top P x + q^\top x` s.t. :math:`G x \le h`, :math:`A x = b`,
-:math:`lb \le x \le ub`: the rows of C with :math:`c_l = c_u` become equalities, the
-others one row of G per finite side. It is the general path, for trying a solver; the
-hot loop's direct DAQP path ([`DaqpSolver`][twip.solvers.DaqpSolver]) stays the fast one
-(each tick here builds a ``qpsolvers.Problem`` and converts matrices for sparse solvers).
+with any of them, in qpsolvers' form (min ½ xᵀPx + qᵀx s.t. Gx ≤ h, Ax = b,
+lb ≤ x ≤ ub): the rows of C with c_l = c_u become equalities, the others one row of G
+per finite side. It is the general path, for trying a solver; the hot loop's direct DAQP
+path ([`DaqpSolver`][twip.solvers.DaqpSolver]) stays the fast one (each tick here builds
+a ``qpsolvers.Problem``, and sparse solvers get their matrices converted).
 
-Each solver runs with qpsolvers' defaults for it, so its accuracy is that solver's
-(e.g. OSQP's ADMM stops near 1e-5 relative; the interior-point solvers near 1e-8).
+Each solver runs with qpsolvers' defaults for it, so its accuracy is that solver's. On
+the DMD-MPC's QPs (tests/test_solvers_qpsolvers.py), relative to the largest entry of
+DAQP's solution: quadprog agrees to 1e-13, Clarabel, PIQP and HiGHS to 1e-7, SCS to
+1e-4, OSQP (ADMM, no polishing) to 1e-2.
 """
 
 from __future__ import annotations
