@@ -283,10 +283,12 @@ def test_wholebody_mpc_refuses_every_huge_random_state() -> None:
 
 
 def test_check_magnitude_leaves_nan_and_inf_to_the_caller() -> None:
-    """NaN and inf pass check_magnitude (the MPC's fallback handles them), huge finite not."""
+    """Values holding NaN or inf pass check_magnitude (the MPC's fallback handles them)."""
     check_magnitude(np.array([np.nan, np.inf, -np.inf, 1.0]), "q")
+    check_magnitude(np.array([np.nan, -2e9]), "q")
+    check_magnitude(np.zeros(0), "q")
     with pytest.raises(ShapeError, match=r"^q holds 2e\+09"):
-        check_magnitude(np.array([np.nan, -2e9]), "q")
+        check_magnitude(np.array([1.0, -2e9]), "q")
 
 
 @pytest.mark.parametrize("solver", ["gurobi", "DAQP", "", "qpsolvers:nope"])

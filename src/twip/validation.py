@@ -46,8 +46,8 @@ def as_time(value: object, name: str, *, duration: bool = False) -> float:
 def check_magnitude(value: ArrayLike, name: str, limit: float = MAX_STATE_MAGNITUDE) -> None:
     """Raise ShapeError if a finite entry of ``value`` exceeds ``limit`` in magnitude.
 
-    NaN and inf are left to the caller (a controller may hold its last plan on them);
-    a value that is not an array of numbers is left to the shape checks.
+    A value holding NaN or inf is left to the caller (a controller may hold its last
+    plan on it); a value that is not an array of numbers is left to the shape checks.
 
     Args:
         value: An array argument (a state, a reference).
@@ -58,14 +58,16 @@ def check_magnitude(value: ArrayLike, name: str, limit: float = MAX_STATE_MAGNIT
         ShapeError: Naming the argument, its largest entry and the limit.
     """
     try:
-        magnitude = np.abs(np.asarray(value, dtype=np.float64))
+        array = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
         return
-    huge = (magnitude > limit) & (magnitude < np.inf)
-    if np.any(huge):
+    # one reduction a call (it runs each tick): a NaN or inf maximum means a non-finite
+    # entry, which the caller handles before any arithmetic
+    largest = float(np.abs(array).max()) if array.size else 0.0
+    if limit < largest < math.inf:
         raise ShapeError(
-            f"{name} holds {float(magnitude[huge].max()):g} in magnitude; expected finite "
-            f"entries of at most {limit:g} (SI units: m, rad, m/s, rad/s)"
+            f"{name} holds {largest:g} in magnitude; expected finite entries of at most "
+            f"{limit:g} (SI units: m, rad, m/s, rad/s)"
         )
 
 
