@@ -61,9 +61,13 @@ def check_magnitude(value: ArrayLike, name: str, limit: float = MAX_STATE_MAGNIT
         array = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
         return
-    # one reduction a call (it runs each tick): a NaN or inf maximum means a non-finite
-    # entry, which the caller handles before any arithmetic
-    largest = float(np.abs(array).max()) if array.size else 0.0
+    flat = array.ravel()
+    squares = float(flat.dot(flat))  # one dot product a call: it runs each tick
+    if squares <= limit * limit:  # every |entry| <= sqrt(squares) <= limit
+        return
+    # a NaN or inf maximum means a non-finite entry: the caller handles it before any
+    # arithmetic
+    largest = float(np.abs(flat).max())
     if limit < largest < math.inf:
         raise ShapeError(
             f"{name} holds {largest:g} in magnitude; expected finite entries of at most "
