@@ -121,14 +121,25 @@ def test_bad_clock_arguments(kwargs):
 
 
 def test_wait_with_the_real_timer_is_never_early():
-    """With time.perf_counter, each wait returns at or after its deadline."""
-    clock = WallClock()
+    """With time.perf_counter and time.sleep, each wait returns at or after its own deadline.
+
+    The assertion compares the clock's last reading with the deadline it computed from
+    the same timer, so it holds however late the machine schedules the test.
+    """
+    readings: list[float] = []
+
+    def timer() -> float:
+        readings.append(time.perf_counter())
+        return readings[-1]
+
+    clock = WallClock(timer=timer)
     clock.start()
-    start = time.perf_counter()
     clock.wait(0.0)
     for k in range(1, 4):
-        clock.wait(0.005 * k)
-        assert time.perf_counter() - start >= 0.005 * k
+        deadline = clock.deadline(0.005 * k)
+        late = clock.wait(0.005 * k)
+        assert readings[-1] >= deadline
+        assert late == readings[-1] - deadline
 
 
 def test_deadline_misses_counts_ticks_beyond_the_fraction():
@@ -152,20 +163,53 @@ def test_loop_statistics():
 
 
 def test_realtime_loop_keeps_pace_and_logs_lateness():
-    """run_closed_loop with a WallClock takes at least the simulated time and logs lateness."""
+    """run_closed_loop with a WallClock waits for every tick's deadline and logs the lateness.
+
+    The wall clock is a fake (each reading advances it by 1 µs, each sleep by the time
+    asked for): the loop's schedule is checked, not the machine's.
+    """
     params = TWIPPlant().params
     controller = build_controller("lqr", params)
-    start = time.perf_counter()
+    fake = FakeTime()
+    clock = WallClock(timer=fake.timer, sleep=fake.sleep)
+    origin = fake.now
     log = run_closed_loop(TWIPPlant(params, method="RK45-compiled"), controller,
                           CommandReference(), 0.2, initial_state=make_state(0.05),
-                          clock=WallClock())
-    wall = time.perf_counter() - start
-    assert wall >= 0.2 - controller.control_period  # the last tick is not waited after
+                          clock=clock)
+    period = controller.control_period
+    assert len(log) == 20
+    # the last tick (t = 0.19 s) is waited for, and nothing after it
+    assert fake.now >= origin + 0.2 - period
+    assert fake.now < origin + 0.2
+    assert len(fake.sleeps) == 19  # every tick after the first sleeps until `spin` before it
     lateness = log["lateness_us"]
-    assert len(lateness) == 20 and np.all(np.isfinite(lateness)) and np.all(lateness >= 0.0)
+    assert np.all(np.isfinite(lateness)) and np.all(lateness >= 0.0)
+    np.testing.assert_allclose(lateness, 1e6 * np.array(clock.lateness), rtol=0, atol=1e-9)
     metrics = compute_loop_metrics(log)
     assert metrics["lateness_max_us"] == pytest.approx(float(np.max(lateness)))
     assert metrics["deadline_misses"] == deadline_misses(1e-6 * lateness, log.control_period)
+
+
+def test_realtime_loop_reports_a_late_tick():
+    """A tick whose work overran by 5 ms is logged 5 ms late and counted as a missed deadline."""
+    params = TWIPPlant().params
+    controller = build_controller("lqr", params)
+    fake = FakeTime()
+    clock = WallClock(timer=fake.timer, sleep=fake.sleep)
+
+    class Overrun:
+        def __call__(self, loop, k):
+            if k == 5:
+                fake.now += 0.015  # tick 5's work takes 15 ms of a 10 ms period
+
+    log = run_closed_loop(TWIPPlant(params, method="RK45-compiled"), controller,
+                          CommandReference(), 0.2, initial_state=make_state(0.05),
+                          clock=clock, observers=(Overrun(),))
+    lateness = log["lateness_us"]
+    late = np.flatnonzero(lateness > 1e3)
+    assert late.tolist() == [6]
+    assert lateness[6] == pytest.approx(5e3, abs=50.0)
+    assert compute_loop_metrics(log)["deadline_misses"] == 1
 
 
 def test_simulated_clock_gives_zero_lateness():

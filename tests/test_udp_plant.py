@@ -15,6 +15,10 @@ from twip.plants.udp import REPLY, STEP, DeviceTimeout, UDPDevice, UDPPlant
 from twip.references import CommandReference
 from twip.simulation import Plant, TWIPPlant, make_state
 
+#: Reply timeout in [s] for the tests whose device must answer every request: the device
+#: serves from a thread of the test's process, which a busy machine can hold up.
+GENEROUS_TIMEOUT = 5.0
+
 
 @pytest.fixture
 def device():
@@ -26,7 +30,7 @@ def device():
 
 def test_udp_plant_is_a_plant(device):
     """UDPPlant implements the Plant protocol."""
-    plant = UDPPlant(device.address)
+    plant = UDPPlant(device.address, timeout=GENEROUS_TIMEOUT)
     assert isinstance(plant, Plant)
     plant.close()
 
@@ -38,7 +42,9 @@ def test_closed_loop_through_udp_equals_the_direct_loop(device):
     direct = run_closed_loop(TWIPPlant(params, method="RK45-compiled"),
                              build_controller("lqr", params), CommandReference(), 0.5,
                              initial_state=initial)
-    plant = UDPPlant(device.address, params)
+    # a generous timeout: a request sent again would step the device twice, and a busy
+    # machine can delay the device's thread by more than the default 50 ms
+    plant = UDPPlant(device.address, params, timeout=GENEROUS_TIMEOUT)
     remote = run_closed_loop(plant, build_controller("lqr", params), CommandReference(), 0.5,
                              initial_state=initial)
     plant.close()
@@ -50,7 +56,7 @@ def test_closed_loop_through_udp_equals_the_direct_loop(device):
 
 def test_observe_reports_without_acting(device):
     """observe() returns the device's state and leaves its time unchanged."""
-    plant = UDPPlant(device.address)
+    plant = UDPPlant(device.address, timeout=GENEROUS_TIMEOUT)
     plant.reset(make_state(0.05))
     after = plant.step([1.0, 1.0], 0.01)
     seen = plant.observe()
@@ -62,7 +68,7 @@ def test_observe_reports_without_acting(device):
 
 def test_late_replies_are_dropped(device):
     """A reply to an older request is skipped; the plant returns the reply to its own."""
-    plant = UDPPlant(device.address)
+    plant = UDPPlant(device.address, timeout=GENEROUS_TIMEOUT)
     plant.reset(make_state(0.0))
     # a stale datagram, echoing sequence 0, arrives at the plant's socket first
     stale = REPLY.pack(b"STAT", 0, 99.0, *np.full(9, 7.0), 0.0, 0.0)
@@ -88,15 +94,17 @@ def test_silent_device_times_out():
 def test_timeout_ends_the_closed_loop_with_an_error():
     """A device that stops answering ends the run with RunLog.error, the log kept."""
     server = UDPDevice(TWIPPlant(RobotParams(), method="RK45-compiled")).start()
-    plant = UDPPlant(server.address, timeout=0.01, retries=0)
+    plant = UDPPlant(server.address, timeout=GENEROUS_TIMEOUT, retries=0)
     controller = build_controller("lqr", plant.params)
 
     stop_after = 5
 
     class StopDevice:
         def __call__(self, loop, k):
-            if k == stop_after:
+            if k == stop_after:  # the device answered every tick so far, however slowly
                 server.stop()
+                plant.timeout = 0.01
+                plant.socket.settimeout(plant.timeout)
 
     with pytest.warns(RuntimeWarning, match="DeviceTimeout"):
         log = run_closed_loop(plant, controller, CommandReference(), 0.2,
@@ -108,7 +116,7 @@ def test_timeout_ends_the_closed_loop_with_an_error():
 
 def test_bad_torques_are_rejected(device):
     """Torques that are not two finite numbers raise ShapeError before anything is sent."""
-    plant = UDPPlant(device.address)
+    plant = UDPPlant(device.address, timeout=GENEROUS_TIMEOUT)
     with pytest.raises(ShapeError, match="expected 2 finite numbers"):
         plant.step([1.0, np.nan], 0.01)
     plant.close()
@@ -122,6 +130,6 @@ def test_device_ignores_malformed_datagrams(device):
     with pytest.raises(TimeoutError):
         probe.recv(256)
     probe.close()
-    plant = UDPPlant(device.address)
+    plant = UDPPlant(device.address, timeout=GENEROUS_TIMEOUT)
     assert plant.observe().state.shape == (9,)
     plant.close()
