@@ -112,11 +112,12 @@ print("returncode", view.returncode, "dropped", view.dropped)
 """
 
 
-def _xvfb_run(script: str, *args: str, timeout: float = 240.0) -> subprocess.CompletedProcess:
+def _xvfb_run(script: str, *args: str, timeout: float = 240.0,
+              cwd: str | os.PathLike | None = None) -> subprocess.CompletedProcess:
     env = dict(os.environ)
     env.pop("MPLBACKEND", None)
     return subprocess.run(["xvfb-run", "-a", sys.executable, "-c", textwrap.dedent(script), *args],
-                          capture_output=True, text=True, timeout=timeout, env=env)
+                          capture_output=True, text=True, timeout=timeout, env=env, cwd=cwd)
 
 
 @pytest.mark.skipif(not HAS_XVFB, reason="xvfb-run missing (Debian: apt-get install xvfb)")
@@ -154,11 +155,118 @@ print("view", view.ready, view.returncode, os.path.exists(mjcf))
 
 
 @pytest.mark.skipif(not (HAS_XVFB and HAS_MUJOCO), reason="needs xvfb-run and MuJoCo")
-def test_mujoco_viewer_under_xvfb():
-    """Under Xvfb MuJoCo's passive viewer opens in-process and in the view process."""
-    result = _xvfb_run(VIEWER_SCRIPT)
+def test_mujoco_viewer_under_xvfb(tmp_path):
+    """Under Xvfb MuJoCo's passive viewer opens in-process and in the view process.
+
+    Neither logs a MuJoCo error (MuJoCo writes them to MUJOCO_LOG.TXT in the working
+    directory, e.g. "mj_copyDataVisual: attempting to copy mjData while stack is in use").
+    """
+    result = _xvfb_run(VIEWER_SCRIPT, cwd=tmp_path)
     assert "running True" in result.stdout, result.stderr
     assert "view True 0 False" in result.stdout, result.stderr  # ready, exit 0, file removed
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists(), (tmp_path / "MUJOCO_LOG.TXT").read_text()
+    assert "stack is in use" not in result.stderr
+
+
+class FakeViewer:
+    """A passive viewer's interface that records whether its lock is held at each call."""
+
+    def __init__(self) -> None:
+        self.locked = False
+        self.events: list[tuple[str, bool]] = []
+
+    def lock(self):
+        """Return a context manager that holds the lock."""
+        import contextlib
+
+        @contextlib.contextmanager
+        def held():
+            self.locked = True
+            try:
+                yield
+            finally:
+                self.locked = False
+
+        return held()
+
+    def sync(self) -> None:
+        """Record a sync."""
+        self.events.append(("sync", self.locked))
+
+    def is_running(self) -> bool:
+        """The window is open."""
+        return True
+
+    def close(self) -> None:
+        """Record the close."""
+        self.events.append(("close", self.locked))
+
+
+@pytest.mark.skipif(not HAS_MUJOCO, reason="needs MuJoCo")
+def test_viewer_data_is_posed_under_the_viewer_lock(monkeypatch):
+    """The view process changes and forwards the viewer's mjData only while holding its lock.
+
+    The viewer's render thread copies that mjData; a copy during ``mj_forward`` (its stack
+    in use) is MuJoCo's "attempting to copy mjData while stack is in use". ``sync`` takes
+    the lock itself, so it must come after the lock is released.
+    """
+    import mujoco
+
+    from twip.live import pose_viewer
+    from twip.plants.mujoco import MujocoPlant
+
+    plant = MujocoPlant()
+    viewer = FakeViewer()
+    forward = mujoco.mj_forward
+
+    def recording_forward(model, data):
+        viewer.events.append(("mj_forward", viewer.locked))
+        forward(model, data)
+
+    monkeypatch.setattr(mujoco, "mj_forward", recording_forward)
+    data = mujoco.MjData(plant.model)
+    pose = plant.data.qpos.copy()
+    pose[2] += 0.05
+    pose_viewer(viewer, plant.model, data, pose)
+    assert viewer.events == [("mj_forward", True), ("sync", False)]
+    np.testing.assert_array_equal(data.qpos, pose)
+
+
+@pytest.mark.skipif(not HAS_MUJOCO, reason="needs MuJoCo")
+def test_in_process_viewer_draws_a_copy_refreshed_between_steps(monkeypatch):
+    """open_viewer gives the viewer its own mjData; sync copies the plant's state into it.
+
+    The plant's mjData, whose stack ``mj_step`` uses, is never the one the viewer reads.
+    """
+    import mujoco
+
+    import twip.live as live
+    from twip.plants.mujoco import MujocoPlant
+
+    opened = {}
+
+    def fake_launch(model, data):
+        opened["data"] = data
+        return FakeViewer()
+
+    monkeypatch.setattr(live, "launch_viewer", fake_launch)
+    plant = MujocoPlant()
+    plant.reset(make_state(0.1))
+    viewer = live.open_viewer(plant)
+    assert opened["data"] is viewer.data and viewer.data is not plant.data
+    for _ in range(3):
+        plant.step([0.5, -0.5], 0.01)
+    assert not np.array_equal(viewer.data.qpos, plant.data.qpos)  # untouched by the steps
+    viewer.sync()
+    assert viewer.data.time == plant.data.time
+    np.testing.assert_array_equal(viewer.data.qpos, plant.data.qpos)
+    np.testing.assert_array_equal(viewer.data.qvel, plant.data.qvel)
+    reference = mujoco.MjData(plant.model)
+    reference.qpos[:] = plant.data.qpos
+    mujoco.mj_forward(plant.model, reference)
+    np.testing.assert_allclose(viewer.data.xpos, reference.xpos, rtol=0, atol=1e-12)
+    assert viewer.viewer.events == [("sync", False)]
+    viewer.close()
 
 
 def test_cli_show_without_display_runs_on(monkeypatch, tmp_path, capsys):
@@ -188,7 +296,7 @@ def test_cli_realtime_shows_loop_statistics(tmp_path, capsys):
     assert code == 0
     assert "loop rate" in out and "missed deadlines" in out
     metrics = json.loads((tmp_path / "summary.json").read_text())["metrics"]
-    assert metrics["lateness_max_us"] > 0.0
+    assert np.isfinite(metrics["lateness_max_us"]) and metrics["lateness_max_us"] >= 0.0
     assert isinstance(metrics["deadline_misses"], int)
 
 

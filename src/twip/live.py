@@ -12,7 +12,10 @@ after each row of the log is written). It never slows the loop below its rate:
   of the model, posed by the plant's ``qpos`` sent ``viewer_rate`` times a second. (In
   the loop's process, ``viewer.sync()`` waits for the viewer's lock, which its render
   thread holds while it draws: with software OpenGL on a loaded machine that made
-  ticks late by tens of milliseconds.)
+  ticks late by tens of milliseconds.) The view process poses its ``mjData`` under the
+  viewer's lock (`pose_viewer`), and a viewer opened in the loop's process draws its
+  own copy of the plant's ``mjData`` (`PlantViewer`): the viewer never copies an
+  ``mjData`` that a step or ``mj_forward`` is using.
 
 Without a display (no ``$DISPLAY`` or ``$WAYLAND_DISPLAY`` on Linux),
 :func:`require_display` raises :class:`DisplayError` with a one-line message, which
@@ -70,17 +73,94 @@ def require_display(what: str) -> None:
         )
 
 
-def open_viewer(plant: Any) -> Any:
-    """Open MuJoCo's passive viewer on a :class:`~twip.plants.mujoco.MujocoPlant`.
+def open_viewer(plant: Any) -> PlantViewer:
+    """Open MuJoCo's passive viewer on a [`MujocoPlant`][twip.plants.mujoco.MujocoPlant].
 
-    The camera tracks the robot's body. Returns the viewer handle (``sync()``,
-    ``is_running()``, ``close()``). The viewer reads ``plant.data`` on ``sync()``;
-    ``twip run --show`` runs it in the figure process instead (see :class:`LiveView`).
+    The camera tracks the robot's body. The viewer draws its own copy of the plant's
+    ``mjData``, which ``sync()`` refreshes from the plant between two of its steps (see
+    [`PlantViewer`][twip.live.PlantViewer]); ``twip run --show`` runs the viewer in the
+    figure process instead (see [`LiveView`][twip.live.LiveView]).
 
     Raises:
         DisplayError: If there is no display or the viewer cannot open a window.
     """
-    return launch_viewer(plant.model, plant.data)
+    import mujoco
+
+    data = mujoco.MjData(plant.model)
+    copy_pose(plant.model, plant.data, data)
+    return PlantViewer(plant, data, launch_viewer(plant.model, data))
+
+
+def copy_pose(model: Any, source: Any, target: Any) -> None:
+    """Copy the state (time, ``qpos``, ``qvel``) of ``source`` to ``target``; forward it.
+
+    Both are ``mjData`` of ``model``. Only the state is copied, never the whole
+    ``mjData`` (its stack), so ``source`` may belong to a plant that is between steps.
+    """
+    import mujoco
+
+    target.time = source.time
+    target.qpos[:] = source.qpos
+    target.qvel[:] = source.qvel
+    mujoco.mj_forward(model, target)
+
+
+def pose_viewer(viewer: Any, model: Any, data: Any, qpos: FloatArray | None = None,
+                source: Any = None) -> None:
+    """Pose the viewer's ``data`` (from ``qpos`` or the ``mjData`` ``source``), then sync.
+
+    The viewer's render thread reads ``data``: every change to it, and the ``mj_forward``
+    that uses ``data``'s stack, is made while holding ``viewer.lock()``, so that the
+    viewer never copies ``data`` while its stack is in use (MuJoCo's "mj_copyDataVisual:
+    attempting to copy mjData while stack is in use"). ``viewer.sync()`` takes the lock
+    itself, so it is called after the lock is released.
+    """
+    import mujoco
+
+    with viewer.lock():
+        if source is not None:
+            copy_pose(model, source, data)
+        else:
+            data.qpos[:] = qpos
+            mujoco.mj_forward(model, data)
+    viewer.sync()
+
+
+class PlantViewer:
+    """MuJoCo's passive viewer on a copy of a plant's ``mjData``, refreshed between steps.
+
+    The viewer's render thread reads the ``mjData`` it was opened on at any time; the
+    plant's own ``mjData`` is in use (its stack) throughout ``mj_step``. So the viewer
+    draws a separate ``mjData``, and `sync` (called by the loop between two plant
+    steps, in the loop's thread) copies the plant's state into it under the viewer's
+    lock. The plant's ``mjData`` is never touched by the viewer.
+
+    Args:
+        plant: The MuJoCo plant (``model`` and ``data``).
+        data: The viewer's own ``mjData`` of ``plant.model``.
+        viewer: The passive viewer opened on ``plant.model`` and ``data``.
+    """
+
+    def __init__(self, plant: Any, data: Any, viewer: Any) -> None:
+        self.plant = plant
+        self.data = data
+        self.viewer = viewer
+
+    def sync(self) -> None:
+        """Show the plant's current state (call between two steps of the plant)."""
+        pose_viewer(self.viewer, self.plant.model, self.data, source=self.plant.data)
+
+    def is_running(self) -> bool:
+        """Return whether the viewer's window is still open."""
+        return bool(self.viewer.is_running())
+
+    def lock(self) -> Any:
+        """Return the viewer's lock (a context manager)."""
+        return self.viewer.lock()
+
+    def close(self) -> None:
+        """Close the viewer's window."""
+        self.viewer.close()
 
 
 def launch_viewer(model: Any, data: Any) -> Any:
@@ -311,11 +391,7 @@ def figure_main(argv: Sequence[str] | None = None) -> int:
                 live.extend(message)
                 changed = True
         if viewer is not None and pose is not None and viewer.is_running():
-            import mujoco
-
-            data.qpos[:] = pose
-            mujoco.mj_forward(model, data)
-            viewer.sync()
+            pose_viewer(viewer, model, data, pose)
         if live is not None and changed and time.monotonic() >= next_draw:
             live.update()
             figure.canvas.draw_idle()
