@@ -24,7 +24,7 @@ from twip.scenarios import SCENARIOS, Scenario, get_scenario, run_scenario
 from twip.simulation import Observation, Plant, TWIPPlant, make_state
 
 #: The package's version (the one source: pyproject.toml reads it from here).
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 #: The name of the distribution on the package index (``pip install twip-mpc``); the
 #: import package and the command are ``twip``. ``twip`` on the index is an unrelated project.
 DISTRIBUTION: str = "twip-mpc"
