@@ -123,3 +123,53 @@ def test_path_following_headline_figures(name, pattern):
     assert not result.log.fell
     assert as_stated(metrics["rms_path_error"], rms_error) == rms_error
     assert as_stated(metrics["max_path_error"], largest) == largest
+
+
+#: What in a README command needs which extra of pyproject.toml (beyond the Quick start's
+#: `test`): the text must name that extra in the same paragraph, or on the same line of a
+#: code block (or the block installs `dev`, which holds every extra).
+NEEDS_EXTRA: dict[str, str] = {
+    "--plant mujoco": "mujoco",
+    "import-robot": "mujoco",
+    "compare-plants": "mujoco",
+    "compare_plants_openloop": "mujoco",
+    "--video": "video",
+    "bench robustness": "study",
+    "import twip.envs": "gym",
+    "mkdocs serve": "docs",
+    "python -m build": "release",
+}
+
+
+def names_extra(text: str, extra: str) -> bool:
+    """Return whether ``text`` names ``extra``: ``.[a,extra]`` or "extra `extra`"."""
+    return bool(re.search(rf"\[[a-z,-]*\b{extra}\b[a-z,-]*\]|extra `?{extra}\b", text))
+
+
+def commands_missing_their_extra(text: str) -> list[str]:
+    """Return each README passage that shows a command needing an extra it does not name."""
+    missing = []
+    blocks = re.split(r"^```[a-z]*\n(.*?)^```\n", text, flags=re.S | re.M)
+    for i, chunk in enumerate(blocks):
+        in_code = i % 2 == 1
+        units = chunk.splitlines() if in_code else re.split(r"\n\s*\n", chunk)
+        for unit in units:
+            for needle, extra in NEEDS_EXTRA.items():
+                if needle not in unit or names_extra(unit, extra):
+                    continue
+                if in_code and names_extra(chunk, "dev"):
+                    continue
+                missing.append(f"{needle!r} needs the extra {extra!r}: {unit.strip()[:120]}")
+    return missing
+
+
+def test_readme_commands_name_the_extra_they_need():
+    """A README command that does not run after the Quick start names the extra it needs."""
+    assert commands_missing_their_extra(README.read_text(encoding="utf-8")) == []
+
+
+def test_the_extras_check_finds_an_unnamed_extra():
+    """The check above flags a MuJoCo command whose paragraph names no extra."""
+    assert commands_missing_their_extra("Run `twip run x --plant mujoco` now.\n")
+    assert not commands_missing_their_extra('Run `twip run x --plant mujoco` (extra `mujoco`).\n')
+    assert not commands_missing_their_extra('```bash\ntwip compare-plants x  # .[mujoco]\n```\n')
