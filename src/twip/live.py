@@ -74,7 +74,7 @@ def require_display(what: str) -> None:
 
 
 def open_viewer(plant: Any) -> PlantViewer:
-    """Open MuJoCo's passive viewer on a [`MujocoPlant`][twip.plants.mujoco.MujocoPlant].
+    """Open MuJoCo's passive viewer on a [`MujocoPlant`][twip.plants.mujoco.plant.MujocoPlant].
 
     The camera tracks the robot's body. The viewer draws its own copy of the plant's
     ``mjData``, which ``sync()`` refreshes from the plant between two of its steps (see
