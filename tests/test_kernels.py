@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import numpy as np
 import pytest
 
 import twip._jit as jit
-from twip import RobotParams, TWIPModel, make_state
+from twip import Push, RobotParams, TWIPModel, make_state
 from twip.decomposition import StackedModel
-from twip.model import state_rate
+from twip.disturbances import breakpoints, push_rows
+from twip.model import advance_plant, ground_reaction, integrate_dopri, state_rate
 from twip.mpc import DMDMPC, CondensedQP, MPCConfig
 from twip.mpc.horizon import fill_tick
 from twip.references import command_reference_horizon
@@ -92,3 +95,42 @@ def test_small_linear_algebra_kernels() -> None:
     singular = A.copy()
     singular[3] = singular[1]
     assert np.all(np.isnan(jit.solve(singular, B)))
+
+
+def test_ground_reaction_compiled_equals_numpy() -> None:
+    """The compiled ground forces equal their Python source, with pushes and on an incline."""
+    state = make_state(0.3, psi=0.7, dphi=-0.4, dtheta=(3.0, -1.0))
+    pushes = np.array([[30.0, -5.0, 2.0, 0.02, 0.03, 1.0], [-3.0, 8.0, 0.0, 0.0, -0.1, 0.4]])
+    tau = np.array([1.5, -0.5])
+    for incline in (0.0, 0.1):
+        k = TWIPModel(incline=incline).constants
+        np.testing.assert_allclose(ground_reaction(k, state, tau, pushes),
+                                   _python(ground_reaction)(k, state, tau, pushes),
+                                   rtol=1e-13, atol=1e-12)
+
+
+def test_one_call_plant_step_is_the_pieces_between_push_edges() -> None:
+    """advance_plant integrates piece by piece between the push edges, then the ground forces.
+
+    The same as integrating each piece with integrate_dopri under the pushes active on
+    it (breakpoints and push_rows, the plant's earlier path), bit for bit.
+    """
+    pushes = [Push(force=(40.0, 0.0, 0.0), point=(0.0, 0.02, 0.4), start=0.013, duration=0.004),
+              Push(force=(0.0, 9.0, 0.0), point=(0.1, 0.0, 0.2), start=0.015, duration=0.1)]
+    table = np.array([(p.start, p.end, *p.force, *p.point) for p in pushes])
+    model = TWIPModel()
+    k, y0, tau = model.constants, make_state(0.2, dphi=0.5), np.array([0.3, -0.2])
+    y, step, ok, _, _, ground = advance_plant(k, y0, 0.01, 0.02, tau, table, 1e-6, 1e-8, 0.0)
+    assert ok
+    expected, size = y0, 0.0
+    edges = breakpoints(pushes, 0.01, 0.02)
+    assert len(edges) == 5  # three push edges inside the step
+    for a, b in pairwise(edges):
+        first = size if size > 0.0 else min(1e-3, b - a)
+        expected, size, piece_ok = integrate_dopri(k, expected, a, b, tau,
+                                                   push_rows(pushes, 0.5 * (a + b)), 1e-6, 1e-8,
+                                                   first)
+        assert piece_ok
+    np.testing.assert_array_equal(y, expected)
+    assert step == size
+    np.testing.assert_array_equal(ground, ground_reaction(k, y, tau, push_rows(pushes, 0.02)))

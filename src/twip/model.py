@@ -136,6 +136,9 @@ _NO_PUSH: FloatArray = np.empty((0, 6))
 #: ``GRAVITY_TORQUE`` is m_b g L cos α; ``SLOPE_GRAVITY`` is g sin α in [m/s²].
 K_R, K_W, K_B, K_MBL, K_GRAVITY_TORQUE, K_KXZ, K_MV, K_J, K_YAW0 = range(9)
 K_ROLL_VISCOUS, K_ROLL_COULOMB, K_ROLL_SPEED, K_SLOPE_GRAVITY, K_TOTAL_MASS = range(9, 14)
+#: Further constants of the ground-force kernel: L in [m], m_b, m_w in [kg], I_w, I_xx,
+#: I_yy, I_zz in [kg·m²] and ``NORMAL_WEIGHT`` m g cos α in [N].
+K_L, K_MB, K_MW, K_IW, K_IXX, K_IYY, K_IZZ, K_NORMAL_WEIGHT = range(14, 22)
 
 
 def push_array(force: ArrayLike | None, point: ArrayLike | None, com_height: float) -> FloatArray:
@@ -221,6 +224,8 @@ class TWIPModel:
             self._mv, self._J, self._yaw0,
             p.rolling_resistance_viscous, self.rolling_coulomb_force,
             p.rolling_resistance_speed, self._slope_gravity, p.total_mass,
+            p.axle_to_com, p.body_mass, p.wheel_mass, p.wheel_inertia, p.body_inertia_xx,
+            p.body_inertia_yy, p.body_inertia_zz, p.total_mass * p.gravity * self._cos_incline,
         ])
         # map u = [v, ω, φ̇] = T q̇
         R, W = self._R, self._W
@@ -478,46 +483,16 @@ class TWIPModel:
 
     def ground_forces_of_rows(self, q: FloatArray, dq: FloatArray, tau: FloatArray,
                               pushes: FloatArray, psi: float = 0.0) -> GroundForces:
-        """:meth:`ground_forces` without validation, pushes as (k, 6) rows (the plant's path)."""
-        p = self.params
-        R, W, L, mb = self._R, self._W, self._L, self._mb
-        phi, dphi = q[0], dq[0]
-        s, c = math.sin(phi), math.cos(phi)
-        push_u = self._push_u(phi, pushes) if len(pushes) else None
-        dv, dw, ddphi = self._accel_u(phi, dphi, dq[1], dq[2], tau[0], tau[1], push_u, psi)
-        qdd = self._qdd_from_u(dv, dw, ddphi)
-        v, w, _ = self.speed_map @ dq
-        tau_bar = tau + self._b * (dq[1:] - dphi)
-        rolling = np.array(rolling_forces(self._constants, float(dq[1]), float(dq[2])))
-        tangential = -(p.wheel_inertia * qdd[1:] + tau_bar) / R - rolling
-        if self._slope_gravity != 0.0:
-            pushes = np.vstack([pushes, self.slope_rows(psi)])
-        # body CoM acceleration in the heading frame
-        a_y = L * s * dw + 2.0 * L * c * dphi * w + v * w
-        a_z = -L * (s * ddphi + c * dphi * dphi)
-        # body rotational inertia torque (I α + ω × I ω), body-frame x and z components
-        ixx, iyy, izz = p.body_inertia_xx, p.body_inertia_yy, p.body_inertia_zz
-        t_x = ixx * (-c * dphi * w - s * dw) + (izz - iyy) * c * dphi * w
-        t_z = izz * (-s * dphi * w + c * dw) + (ixx - iyy) * s * dphi * w
-        roll_rate_of_momentum = c * t_x + s * t_z
-        fx_tot = fy_tot = fz_tot = moment_x = 0.0
-        for fx, fy, fz, px, py, pz in pushes:
-            up = c * pz - s * px
-            fy_tot += fy
-            fz_tot += fz
-            fx_tot += fx
-            moment_x += py * fz - up * fy
-        lateral = mb * a_y + 2.0 * p.wheel_mass * v * w - fy_tot
-        total_normal = p.total_mass * p.gravity * self._cos_incline + mb * a_z - fz_tot
-        difference = (2.0 / W) * (
-            R * lateral
-            + moment_x
-            - roll_rate_of_momentum
-            + mb * L * c * a_y
-            + p.wheel_inertia * w * (dq[1] + dq[2])
-        )
-        normal = np.array([0.5 * (total_normal + difference), 0.5 * (total_normal - difference)])
-        return GroundForces(tangential=tangential, normal=normal, lateral=float(lateral))
+        """:meth:`ground_forces` without validation, pushes as (k, 6) rows (the plant's path).
+
+        Computed by the compiled :func:`ground_reaction`.
+        """
+        state = np.zeros(STATE_SIZE)
+        state[State.PSI] = psi
+        state[Q_SLICE] = q
+        state[DQ_SLICE] = dq
+        return ground_forces_of(ground_reaction(self._constants, state,
+                                                np.asarray(tau, dtype=np.float64), pushes))
 
     # --- linearization ------------------------------------------------------------------
     def linearize(
@@ -647,6 +622,82 @@ def state_rate(k, state, tau, pushes):
     return out
 
 
+#: Order of the (5,) array of :func:`ground_reaction`: ``[f_r, f_l, n_r, n_l, lateral]``.
+GROUND_SIZE: int = 5
+
+
+def ground_forces_of(values: FloatArray) -> GroundForces:
+    """Return the :class:`GroundForces` of a (5,) array ``[f_r, f_l, n_r, n_l, lateral]`` in [N]."""
+    return GroundForces(tangential=values[0:2].copy(), normal=values[2:4].copy(),
+                        lateral=float(values[4]))
+
+
+@jit
+def ground_reaction(k, state, tau, pushes):
+    """Ground reaction forces ``[f_r, f_l, n_r, n_l, lateral]`` in [N] (see :class:`TWIPModel`).
+
+    The compiled body of :meth:`TWIPModel.ground_forces`: ``k`` is
+    :attr:`TWIPModel.constants`, ``state`` the full state (9,), ``tau`` the torques (2,)
+    in [N·m], ``pushes`` the active pushes as (k, 6) rows ``[force, point]``; on an
+    incline the in-plane part of gravity enters as forces at the bodies' centres of mass
+    (:meth:`TWIPModel.slope_rows`, summed after the pushes).
+    """
+    R, W, b, gs = k[K_R], k[K_W], k[K_B], k[K_SLOPE_GRAVITY]
+    L, mb, mw, iw = k[K_L], k[K_MB], k[K_MW], k[K_IW]
+    ixx, iyy, izz = k[K_IXX], k[K_IYY], k[K_IZZ]
+    psi, phi = state[2], state[3]
+    dphi, dth_r, dth_l = state[6], state[7], state[8]
+    s, c = np.sin(phi), np.cos(phi)
+    push = push_on_speeds(phi, pushes)
+    if gs != 0.0:
+        slope_v, slope_w, slope_p = slope_on_speeds(k, phi, psi)
+        push[0] += slope_v
+        push[1] += slope_w
+        push[2] += slope_p
+    dv, dw, ddphi = speed_accelerations(k, phi, dphi, dth_r, dth_l, tau[0], tau[1],
+                                        push[0], push[1], push[2])
+    half = 0.5 * W * dw
+    v = 0.5 * R * (dth_r + dth_l)
+    w = R / W * (dth_r - dth_l)
+    roll_r, roll_l = rolling_forces(k, dth_r, dth_l)
+    out = np.empty(GROUND_SIZE)
+    out[0] = -(iw * ((dv + half) / R) + (tau[0] + b * (dth_r - dphi))) / R - roll_r
+    out[1] = -(iw * ((dv - half) / R) + (tau[1] + b * (dth_l - dphi))) / R - roll_l
+    # body CoM acceleration in the heading frame
+    a_y = L * s * dw + 2.0 * L * c * dphi * w + v * w
+    a_z = -L * (s * ddphi + c * dphi * dphi)
+    # body rotational inertia torque (I α + ω × I ω), body-frame x and z components
+    t_x = ixx * (-c * dphi * w - s * dw) + (izz - iyy) * c * dphi * w
+    t_z = izz * (-s * dphi * w + c * dw) + (ixx - iyy) * s * dphi * w
+    roll_rate_of_momentum = c * t_x + s * t_z
+    fy_tot = fz_tot = moment_x = 0.0
+    for i in range(pushes.shape[0]):
+        fy, fz = pushes[i, 1], pushes[i, 2]
+        px, py, pz = pushes[i, 3], pushes[i, 4], pushes[i, 5]
+        fy_tot += fy
+        fz_tot += fz
+        moment_x += py * fz - (c * pz - s * px) * fy
+    if gs != 0.0:  # the slope rows: the body's weight at its CoM, the wheels' at their centres
+        left = gs * np.sin(psi)
+        fy_tot += mb * left
+        moment_x += -(c * L) * (mb * left)
+        fy_tot += mw * left  # the wheels' rows add no moment: their points are on the axle
+        fy_tot += mw * left
+    lateral = mb * a_y + 2.0 * mw * v * w - fy_tot
+    total_normal = k[K_NORMAL_WEIGHT] + mb * a_z - fz_tot
+    difference = (2.0 / W) * (
+        R * lateral
+        + moment_x
+        - roll_rate_of_momentum
+        + mb * L * c * a_y
+        + iw * w * (dth_r + dth_l)
+    )
+    out[2] = 0.5 * (total_normal + difference)
+    out[3] = 0.5 * (total_normal - difference)
+    out[4] = lateral
+    return out
+
+
 # Dormand–Prince 5(4), the tableau of MATLAB's ode45 and scipy's RK45
 _DP_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0])
 _DP_A = np.array([
@@ -683,14 +734,19 @@ def integrate_dopri(k, y0, t0, t1, tau, pushes, rtol, atol, first_step):
         h = min(h, t1 - t)
         rejected = False
         while True:
+            # element by element (array expressions compile numba's broadcasting machinery)
             for s in range(1, 6):
                 stage = y.copy()
                 for j in range(s):
-                    stage += h * _DP_A[s, j] * K[j]
+                    weight = h * _DP_A[s, j]
+                    for i in range(n):
+                        stage[i] += weight * K[j, i]
                 K[s] = state_rate(k, stage, tau, pushes)
             y_new = y.copy()
             for s in range(6):
-                y_new += h * _DP_B[s] * K[s]
+                weight = h * _DP_B[s]
+                for i in range(n):
+                    y_new[i] += weight * K[s, i]
             K[6] = state_rate(k, y_new, tau, pushes)
             total = 0.0
             for i in range(n):
@@ -715,3 +771,87 @@ def integrate_dopri(k, y0, t0, t1, tau, pushes, rtol, atol, first_step):
             if h < 1e-14 * max(abs(t), 1.0):
                 return y, last, False
     return y, last, False
+
+
+#: Columns of a push table (see :func:`advance_plant`): start, end in [s], then the row
+#: ``[force, point]`` of :func:`push_array` (force in [N], heading frame; point in [m],
+#: body coordinates).
+PUSH_TABLE_WIDTH: int = 8
+
+
+@jit
+def active_push_rows(table, t):
+    """The (k, 6) rows ``[force, point]`` of the pushes of ``table`` acting at ``t`` in [s].
+
+    A push acts on ``[start, end)``; the rows keep the table's order.
+    """
+    count = 0
+    for i in range(table.shape[0]):
+        if table[i, 0] <= t < table[i, 1]:
+            count += 1
+    rows = np.empty((count, 6))
+    j = 0
+    for i in range(table.shape[0]):
+        if table[i, 0] <= t < table[i, 1]:
+            rows[j] = table[i, 2:8]
+            j += 1
+    return rows
+
+
+@jit
+def advance_plant(k, y0, t0, t1, tau, table, rtol, atol, step_size):
+    """One step of the built-in plant: integrate over [t0, t1], then its ground forces.
+
+    The interval is cut at every push start and end strictly inside it (with the
+    tolerance of :func:`twip.disturbances.breakpoints`), each piece integrated by
+    :func:`integrate_dopri` under the pushes acting at its midpoint, from the last
+    accepted step size (``step_size``; 0 for none yet: then min(1 ms, piece)). The
+    ground forces are those at t1 under the pushes acting from t1 on.
+
+    Args:
+        k: :attr:`TWIPModel.constants`.
+        y0: Full state (9,) at t0.
+        t0: Start time in [s].
+        t1: End time in [s].
+        tau: Torques (2,) in [N·m], held over the step.
+        table: Pushes (n, 8): ``[start, end, force (3), point (3)]`` (see
+            :data:`PUSH_TABLE_WIDTH`).
+        rtol: Relative tolerance.
+        atol: Absolute tolerance.
+        step_size: Last accepted step size in [s], or 0.
+
+    Returns:
+        (state at t1, last accepted step size, success, start and end in [s] of the
+        piece that failed (t1, t1 on success), ground forces (5,) as
+        :func:`ground_reaction`).
+    """
+    tol = 1e-12 * max(1.0, abs(t1))
+    n = table.shape[0]
+    inner = np.empty(2 * n)
+    m = 0
+    for i in range(n):
+        for edge in (table[i, 0], table[i, 1]):
+            if t0 + tol < edge < t1 - tol:
+                inner[m] = edge
+                m += 1
+    for i in range(1, m):  # insertion sort of the few edges (np.sort costs seconds to compile)
+        edge = inner[i]
+        j = i - 1
+        while j >= 0 and inner[j] > edge:
+            inner[j + 1] = inner[j]
+            j -= 1
+        inner[j + 1] = edge
+    y = y0
+    a = t0
+    for i in range(m + 1):
+        b = t1 if i == m else inner[i]
+        if b == a:  # a repeated edge
+            continue
+        first = step_size if step_size > 0.0 else min(1e-3, b - a)
+        y, step, ok = integrate_dopri(k, y, a, b, tau, active_push_rows(table, 0.5 * (a + b)),
+                                      rtol, atol, first)
+        if not ok:
+            return y, step_size, False, a, b, np.full(GROUND_SIZE, np.nan)
+        step_size = step
+        a = b
+    return y, step_size, True, t1, t1, ground_reaction(k, y, tau, active_push_rows(table, t1))

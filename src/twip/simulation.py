@@ -25,12 +25,14 @@ from twip.disturbances import Push, breakpoints, push_rows
 from twip.exceptions import ParameterError, ShapeError, TwipError
 from twip.model import (
     DQ_SLICE,
+    PUSH_TABLE_WIDTH,
     Q_SLICE,
     STATE_SIZE,
     GroundForces,
     State,
     TWIPModel,
-    integrate_dopri,
+    advance_plant,
+    ground_forces_of,
 )
 from twip.params import RobotParams
 
@@ -190,7 +192,7 @@ class TWIPPlant:
         incline: float = 0.0,
     ) -> None:
         if method == "RK45-compiled":
-            announce_compilation(integrate_dopri)  # before anything compiles
+            announce_compilation(advance_plant)  # before anything compiles
         self.params = params if params is not None else RobotParams()
         self.model = TWIPModel(self.params, incline=incline)
         if not (rtol > 0 and atol > 0):
@@ -205,6 +207,8 @@ class TWIPPlant:
         self._time = 0.0
         self._ground: GroundForces | None = None
         self._applied = np.zeros(2)
+        self._table_of: Sequence[Push] | None = None
+        self._table = np.empty((0, PUSH_TABLE_WIDTH))
         self.reset(self._state)
 
     @property
@@ -257,21 +261,25 @@ class TWIPPlant:
             raise ParameterError("duration", duration, "a step duration > 0 s")
         if self.saturate:
             limit = self.params.max_torque
-            torque = np.clip(torque, -limit, limit)
+            torque = np.minimum(np.maximum(torque, -limit), limit)
         tau = torque
         t0, t1 = self._time, self._time + duration
+        if self.method == "RK45-compiled":  # one compiled call: the pieces and the ground forces
+            state, step, ok, a, b, ground = advance_plant(
+                self.model.constants, self._state, t0, t1, tau, self._push_table(pushes),
+                self.rtol, self.atol, self._step_size or 0.0)
+            if not ok:
+                raise IntegrationError(f"integration failed on [{a}, {b}] s")
+            self._step_size = float(step)
+            self._state = state
+            self._time = t1
+            self._applied = tau
+            self._ground = ground_forces_of(ground)
+            return self.observe()
         state = self._state
         edges = breakpoints(pushes, t0, t1)
         for a, b in pairwise(edges):
             rows = push_rows(pushes, 0.5 * (a + b))
-            if self.method == "RK45-compiled":
-                initial_step = self._step_size or min(1e-3, b - a)
-                state, step, ok = integrate_dopri(self.model.constants, state, a, b, tau, rows,
-                                                  self.rtol, self.atol, initial_step)
-                if not ok:
-                    raise IntegrationError(f"integration failed on [{a}, {b}] s")
-                self._step_size = float(step)
-                continue
             # start from the last accepted step size: saves solve_ivp's initial-step search
             first = min(self._step_size, b - a) if self._step_size else None
             result = solve_ivp(
@@ -297,3 +305,17 @@ class TWIPPlant:
             state[Q_SLICE], state[DQ_SLICE], tau, push_rows(pushes, t1), float(state[State.PSI])
         )
         return self.observe()
+
+    def _push_table(self, pushes: Sequence[Push]) -> FloatArray:
+        """Return ``pushes`` as the (n, 8) table of :func:`twip.model.advance_plant`.
+
+        Cached for a tuple (a :class:`twip.disturbances.PushSchedule`, which the loop
+        hands over every tick): its pushes cannot change.
+        """
+        if pushes is self._table_of:
+            return self._table
+        table = np.array([(p.start, p.end, *p.force, *p.point) for p in pushes],
+                         dtype=np.float64).reshape(-1, PUSH_TABLE_WIDTH)
+        if isinstance(pushes, tuple):
+            self._table_of, self._table = pushes, table
+        return table
