@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import importlib
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -418,3 +419,63 @@ def test_render_and_save_errors(render_plant: MujocoPlant, tmp_path) -> None:
     with pytest.raises(ParameterError, match=r"\.mp4 or \.gif"):
         mujoco_plant.save_video(tmp_path / "robot.avi", [np.zeros((8, 8, 3), np.uint8)], 30.0)
     assert issubclass(RenderError, TwipError)
+
+
+# --- the compiled substeps (issue 22) ---------------------------------------------------------
+
+RECORDED = Path(__file__).parent / "data" / "mujoco_pushes_before_issue22.npz"
+
+
+def _recorded_loop(plant, pushes, rows: int) -> np.ndarray:
+    """Run the recorded feedback law on ``plant``; return rows [tau, state, f, n] per tick."""
+    out = []
+    observation = plant.reset(make_state(0.1, psi=0.3))
+    for _ in range(rows):
+        s = observation.state
+        tau = np.clip((30.0 * s[3] + 3.0 * s[6]) * np.ones(2) + np.array([0.5, -0.5]) * s[2],
+                      -12, 12)
+        observation = plant.step(tau, 0.01, pushes)
+        ground = observation.ground
+        out.append(np.concatenate([tau, observation.state, ground.tangential, ground.normal]))
+    return np.array(out)
+
+
+def _recorded_pushes():
+    from twip.disturbances import PushSchedule
+
+    return PushSchedule([
+        Push(force=(120.0, 0.0, 0.0), point=(0.0, 0.03, 0.4), start=0.05, duration=0.1),
+        Push(force=(-40.0, 10.0, 0.0), point=(0.01, -0.03, 0.3), start=0.0737, duration=0.15),
+    ])
+
+
+def test_pushes_and_rolling_resistance_follow_the_recorded_per_substep_python_path() -> None:
+    """Pushes and rolling couples set by the compiled kernels give the earlier trajectory.
+
+    Recorded with the Python per-substep code before issue 22 (flat and 0.08 rad
+    floors, two overlapping pushes, one starting mid-tick); the kernels compute the same
+    wrenches, so the trajectories agree to rounding, amplified by 0.3 s of soft contact.
+    """
+    import mujoco
+
+    recorded = np.load(RECORDED)
+    if str(recorded["mujoco"]) != mujoco.__version__:
+        pytest.skip(f"recorded with MuJoCo {recorded['mujoco']}, not {mujoco.__version__}")
+    rows = recorded["rows"]
+    half = len(rows) // 2
+    got = np.vstack([_recorded_loop(MujocoPlant(incline=incline), _recorded_pushes(), half)
+                     for incline in (0.0, 0.08)])
+    np.testing.assert_allclose(got[:, :11], rows[:, :11], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(got[:, 11:], rows[:, 11:], rtol=1e-6, atol=1e-5)
+
+
+def test_compiled_substep_loop_equals_the_python_loop() -> None:
+    """The substeps looped in compiled code (C mj_step) equal mujoco.mj_step from Python."""
+    compiled = MujocoPlant()
+    if compiled._mj_step is None:
+        pytest.skip("MuJoCo's C library was not found (or TWIP_NO_NUMBA): no compiled loop")
+    python = MujocoPlant()
+    python._mj_step = None
+    a = _recorded_loop(compiled, _recorded_pushes(), 20)
+    b = _recorded_loop(python, _recorded_pushes(), 20)
+    np.testing.assert_array_equal(a, b)

@@ -4,9 +4,10 @@ r"""The ground of the MuJoCo plant beyond contact: rolling resistance and the in
   (:meth:`twip.model.TWIPModel.rolling_resistance`): on wheel j a couple
   :math:`-R F_j` about its axle, :math:`F_j = c_v v_j + C_{rr}(m g\cos\alpha/2)
   \tanh(v_j/v_\epsilon)`, :math:`v_j = R\dot\theta_j`, applied through
-  ``data.xfrc_applied`` of the wheel's body before every substep, so that the world
-  (the ground) reacts it, not the robot's body. It acts only while the wheel touches
-  the floor (sampled at the start of each interval of a plant step).
+  ``data.xfrc_applied`` of the wheel's body before every substep (by the compiled
+  :func:`twip.plants.mujoco.forces.substep_wrenches`), so that the world (the ground)
+  reacts it, not the robot's body. It acts only while the wheel touches the floor
+  (sampled at the start of each interval of a plant step).
 * **Incline**: by default (``slope="floor"``) the floor geom is tilted, rising by α
   along the world's x axis, under vertical gravity: the world frame is
   :math:`P^\top`-rotated into the floor's frame, :math:`P = R_y(-\alpha)` (columns:
@@ -28,6 +29,7 @@ from numpy.typing import NDArray
 
 from twip.exceptions import ParameterError
 from twip.params import RobotParams
+from twip.plants.mujoco import forces as kernels
 
 FloatArray = NDArray[np.float64]
 
@@ -65,7 +67,11 @@ def plane_rotation(incline: float) -> FloatArray:
 
 
 class RollingResistance:
-    """Applies the rolling-resistance couples of the module docstring to the wheels.
+    """The rolling-resistance couples of the module docstring, on the wheels.
+
+    The law is evaluated by the compiled kernels of :mod:`twip.plants.mujoco.forces`
+    (which the plant calls once per substep, pushes included); this object holds its
+    constants and which wheels touch the floor.
 
     Args:
         params: Robot parameters (rolling-resistance fields, wheel radius, masses).
@@ -75,6 +81,11 @@ class RollingResistance:
         hinge_dofs: DoF addresses of the hinges ``[right, left]``.
         floor: MuJoCo id of the floor geom.
         contact_geoms: MuJoCo ids of the wheels' contact geoms ``[right, left]``.
+
+    Attributes:
+        ids: The kernels' ``ids`` (int64, see :data:`twip.plants.mujoco.forces.ID_SIZE`).
+        geometry: The kernels' ``geometry`` with the rolling law's constants (the floor
+            and push frames are the identity and zero here; the plant fills them in).
     """
 
     def __init__(self, params: RobotParams, incline: float, body: int, wheels: list[int],
@@ -87,20 +98,23 @@ class RollingResistance:
                         * math.cos(incline) / 2.0)
         self.speed = p.rolling_resistance_speed
         self.active = self.viscous > 0.0 or self.coulomb > 0.0
-        self._body = body
-        self._wheels = wheels
-        self._dofs = hinge_dofs
         self._floor = floor
-        self._contact_geoms = contact_geoms or []
-        #: Whether each wheel touches the floor; sampled by :meth:`update_contacts`.
-        self.in_contact = [True, True]
+        self._contact_geoms = list(contact_geoms or [-2, -2])
+        self.ids = np.zeros(kernels.ID_SIZE, dtype=np.int64)
+        self.ids[kernels.ID_BODY] = body
+        self.ids[kernels.ID_WHEEL_R], self.ids[kernels.ID_WHEEL_L] = wheels
+        self.ids[kernels.ID_DOF_R], self.ids[kernels.ID_DOF_L] = hinge_dofs
+        self.ids[kernels.ID_ROLLING] = int(self.active)
+        self.geometry = kernels.build_geometry(np.eye(3), np.eye(3), np.zeros(3), self.radius,
+                                              self.viscous, self.coulomb, self.speed)
+        #: Whether each wheel ``[right, left]`` touches the floor (1.0 or 0.0); sampled
+        #: by :meth:`update_contacts`.
+        self.in_contact = np.ones(2)
 
     def update_contacts(self, data: mujoco.MjData) -> None:
         """Sample whether each wheel's contact geom touches the floor now."""
-        pairs = data.contact.geom  # (ncon, 2) geom ids of the active contacts
-        with_floor = (pairs == self._floor).any(axis=1)
-        self.in_contact = [bool(np.any(with_floor & (pairs == geom).any(axis=1)))
-                           for geom in self._contact_geoms]
+        self.in_contact = kernels.floor_contacts(data.contact.geom, self._floor,
+                                                *self._contact_geoms)
 
     def forces(self, data: mujoco.MjData, lead: float = 0.0) -> FloatArray:
         """Return ``[F_r, F_l]`` in [N] at the velocities ``lead`` [s] ahead (in contact or not).
@@ -109,15 +123,8 @@ class RollingResistance:
         with ``lead`` half a substep the couple held over the substep is the midpoint
         value (second order in the substep instead of first).
         """
-        rotation = data.xmat[self._body].reshape(3, 3)
-        axle = rotation[:, 1]
-        qvel = data.qvel + lead * data.qacc
-        body_rate = float(axle @ (rotation @ qvel[3:6]))  # body's rate about the axle
-        out = np.empty(2)
-        for j, dof in enumerate(self._dofs):
-            v = self.radius * (body_rate + float(qvel[dof]))
-            out[j] = self.viscous * v + self.coulomb * math.tanh(v / self.speed)
-        return out
+        return kernels.rolling_forces(data.xmat, data.qvel, data.qacc, self.geometry, self.ids,
+                                     float(lead))
 
     def apply(self, data: mujoco.MjData, lead: float = 0.0) -> None:
         """Set the wheels' ``xfrc_applied`` torques to the couples.
@@ -126,10 +133,5 @@ class RollingResistance:
         :meth:`update_contacts`. ``lead`` in [s] as in :meth:`forces` (half the coming
         substep when stepping).
         """
-        axle = data.xmat[self._body].reshape(3, 3)[:, 1]
-        forces = self.forces(data, lead)
-        wrenches = data.xfrc_applied
-        for j, wheel in enumerate(self._wheels):
-            wrenches[wheel, :] = 0.0
-            if self.in_contact[j]:
-                wrenches[wheel, 3:] = -self.radius * forces[j] * axle
+        kernels.rolling_couples(data.xfrc_applied, data.xmat, data.qvel, data.qacc,
+                               self.geometry, self.ids, self.in_contact, float(lead))

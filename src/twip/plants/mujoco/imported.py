@@ -151,6 +151,8 @@ class ImportedMujocoPlant(MujocoPlant):
             self.params.replace(rolling_resistance_viscous=0.0,
                                 rolling_resistance_coefficient=0.0),
             0.0, self._body, self._wheels, self._hinge_dof)
+        # pushes act at points of the CoM-line frame, whose origin is the axle midpoint
+        self._bind_forces(self._upright @ self._com_frame, self._axle)
         if self._free_dof != 0:
             raise ParameterError("model", str(model), "a robot whose body is the first to move")
         self.static_sink = self._find_static_sink()
@@ -327,26 +329,6 @@ class ImportedMujocoPlant(MujocoPlant):
     def _axle_point(self) -> FloatArray:
         d = self.data
         return d.xpos[self._body] + d.xmat[self._body].reshape(3, 3) @ self._axle
-
-    def _apply_pushes(self, rows: FloatArray) -> None:
-        """Set the body's ``xfrc_applied``: points in the CoM-line frame at the axle midpoint."""
-        d = self.data
-        wrench = d.xfrc_applied[self._body]
-        wrench[:] = 0.0
-        if len(rows) == 0:
-            return
-        rotation = d.xmat[self._body].reshape(3, 3)
-        frame = rotation @ self._upright @ self._com_frame
-        axle = frame[:, 1]
-        psi = math.atan2(-axle[0], axle[1])
-        heading = _rot_z(psi)
-        origin = d.xpos[self._body] + rotation @ self._axle
-        com = d.xipos[self._body]
-        for row in rows:
-            force = heading @ row[:3]
-            point = origin + frame @ row[3:]
-            wrench[:3] += force
-            wrench[3:] += np.cross(point - com, force)
 
 
 __all__ = [

@@ -29,10 +29,17 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from twip._jit import announce_compilation
 from twip.disturbances import Push, breakpoints, push_rows
 from twip.exceptions import ParameterError, ShapeError
 from twip.model import STATE_SIZE, GroundForces, State
 from twip.params import RobotParams
+from twip.plants.mujoco.forces import (
+    build_geometry,
+    c_mj_step,
+    step_with_wrenches,
+    substep_wrenches,
+)
 from twip.plants.mujoco.ground import (
     RollingResistance,
     check_incline,
@@ -56,6 +63,12 @@ from twip.plants.mujoco.render import VideoRecorder, _make_renderer
 from twip.simulation import IntegrationError, Observation, check_state
 
 FloatArray = NDArray[np.float64]
+
+
+#: MuJoCo's warnings of a diverged integration: bad positions, velocities, accelerations.
+_INSTABILITY_WARNINGS: list[int] = [int(mujoco.mjtWarning.mjWARN_BADQPOS),
+                                    int(mujoco.mjtWarning.mjWARN_BADQVEL),
+                                    int(mujoco.mjtWarning.mjWARN_BADQACC)]
 
 
 def _wrap(angle: float) -> float:
@@ -177,6 +190,7 @@ class MujocoPlant:
                    CONTACT_GEOM_NAMES, FLOOR_NAME)
         self._rolling = RollingResistance(self.params, self.incline, self._body, self._wheels,
                                           self._hinge_dof, self._floor, self._contact_geoms)
+        self._bind_forces(np.eye(3), np.zeros(3))
         self.static_sink = self._find_static_sink()
         self.reset(np.zeros(STATE_SIZE))
 
@@ -208,6 +222,37 @@ class MujocoPlant:
         self._psi = 0.0
         self._applied = np.zeros(2)
         self.recorder: VideoRecorder | None = None
+
+    def _bind_forces(self, frame: FloatArray, origin: FloatArray) -> None:
+        """Prepare the per-substep wrenches of :mod:`twip.plants.mujoco.forces`.
+
+        Args:
+            frame: The push frame's axes as columns in the body frame (3, 3).
+            origin: The push frame's origin in the body frame in [m] (3,).
+
+        Needs :attr:`plane` and the rolling resistance set; shared with the imported plant.
+        """
+        rolling = self._rolling
+        self._ids = rolling.ids.copy()
+        self._geometry = build_geometry(self.plane, frame, origin, rolling.radius,
+                                        rolling.viscous, rolling.coulomb, rolling.speed)
+        d = self.data  # MuJoCo's arrays keep their memory for the data's life: bind them once
+        self._arrays = (d.xfrc_applied, d.xmat, d.xpos, d.xipos, d.qvel, d.qacc)
+        self._addresses = (int(self.model._address), int(d._address))
+        #: MuJoCo's C mj_step for the compiled substep loop (None: a Python loop).
+        self._mj_step = c_mj_step()
+        if self._mj_step is not None:
+            announce_compilation(step_with_wrenches)
+
+    def _apply_wrenches(self, rows: FloatArray, lead: float = 0.0) -> None:
+        """Set ``data.xfrc_applied``: the pushes ``rows`` (k, 6) and the rolling couples.
+
+        ``lead`` in [s]: evaluate the rolling resistance that far ahead (half the coming
+        substep; see :class:`twip.plants.mujoco.ground.RollingResistance`). Which wheels
+        touch the floor is sampled once per interval of :meth:`step`.
+        """
+        substep_wrenches(*self._arrays, self._geometry, self._ids, rows,
+                         self._rolling.in_contact, lead)
 
     # --- protocol -------------------------------------------------------------------------
     @property
@@ -250,12 +295,13 @@ class MujocoPlant:
             IntegrationError: If MuJoCo's integration diverged.
         """
         torque = np.array(tau, dtype=np.float64)
-        if torque.shape != (2,) or not np.all(np.isfinite(torque)):
+        if torque.shape != (2,) or not (math.isfinite(torque[0]) and math.isfinite(torque[1])):
             raise ShapeError(f"torques {torque!r}: expected 2 finite numbers [tau_r, tau_l] in N·m")
         if not duration > 0:
             raise ParameterError("duration", duration, "a step duration > 0 s")
         if self.saturate:
-            torque = np.clip(torque, -self.params.max_torque, self.params.max_torque)
+            limit = self.params.max_torque
+            torque = np.minimum(np.maximum(torque, -limit), limit)
         m, d = self.model, self.data
         d.ctrl[:] = torque
         warnings_before = self._instability_warnings()
@@ -270,17 +316,23 @@ class MujocoPlant:
             if len(rows) == 0 and self.recorder is None and not self._rolling.active:
                 d.xfrc_applied[:] = 0.0
                 mujoco.mj_step(m, d, nstep=count)
-            else:
+            elif self.recorder is None and self._mj_step is not None:  # compiled substeps
+                step_with_wrenches(self._mj_step, self._addresses[0], self._addresses[1], count,
+                                   *self._arrays, self._geometry, self._ids, rows,
+                                   self._rolling.in_contact, 0.5 * m.opt.timestep)
+            else:  # the wrenches change with the state: set them before every substep
+                lead = 0.5 * m.opt.timestep
+                arrays, geometry, ids = self._arrays, self._geometry, self._ids
+                in_contact = self._rolling.in_contact
                 for k in range(count):
-                    self._apply_pushes(rows)
-                    self._apply_rolling_resistance(0.5 * m.opt.timestep)
+                    substep_wrenches(*arrays, geometry, ids, rows, in_contact, lead)
                     mujoco.mj_step(m, d)
                     if self.recorder is not None:
                         self.recorder.update(a + (k + 1) * (b - a) / count)
         m.opt.timestep = self.timestep
         # on bad accelerations MuJoCo warns and resets the data (which also rewinds d.time)
         warned = self._instability_warnings() > warnings_before
-        if warned or abs(d.time - t1) > 1e-6 or not np.all(np.isfinite(d.qvel)):
+        if warned or abs(d.time - t1) > 1e-6 or not math.isfinite(float(d.qvel.sum())):
             raise IntegrationError(
                 f"MuJoCo's integration diverged on [{t0}, {t1}] s (bad positions, velocities or "
                 "accelerations; MuJoCo reset the data): lower the timestep or soften the "
@@ -290,10 +342,9 @@ class MujocoPlant:
         d.time = t1
         self._applied = torque
         # observe under the pushes that act from t1 on, as TWIPPlant does
-        self._apply_pushes(push_rows(pushes, t1))
         if self._rolling.active:
             self._rolling.update_contacts(d)
-        self._apply_rolling_resistance()
+        self._apply_wrenches(push_rows(pushes, t1))
         warmstart = d.qacc_warmstart.copy()
         mujoco.mj_forward(m, d)
         d.qacc_warmstart[:] = warmstart
@@ -302,13 +353,14 @@ class MujocoPlant:
     def observe(self) -> Observation:
         """Return the current observation in the paper's conventions."""
         state, heading = self._read_state()
+        contacts = self._wheel_contacts()  # once for the ground forces, the slip, the contact
         return Observation(
             time=self._time,
             state=state,
-            ground=self._ground_forces(heading),
-            slip=self._slip_speeds(),
+            ground=self._ground_forces(heading, contacts),
+            slip=self._slip_speeds(contacts),
             applied_torque=self._applied.copy(),
-            contact=self.wheel_contact(),
+            contact=np.array([1.0 if found else 0.0 for found in contacts]),
             body_velocity=self._body_velocity(heading),
         )
 
@@ -392,15 +444,7 @@ class MujocoPlant:
     # --- internals -------------------------------------------------------------------------
     def _instability_warnings(self) -> int:
         """Return how many times MuJoCo found bad positions, velocities or accelerations."""
-        warning = self.data.warning
-        return sum(
-            int(warning[kind].number)
-            for kind in (
-                mujoco.mjtWarning.mjWARN_BADQPOS,
-                mujoco.mjtWarning.mjWARN_BADQVEL,
-                mujoco.mjtWarning.mjWARN_BADQACC,
-            )
-        )
+        return int(self.data.warning.number[_INSTABILITY_WARNINGS].sum())
 
     def _set_state(self, state: FloatArray, sink: float) -> None:
         """Write ``state`` into ``data.qpos``/``qvel`` (without mj_forward)."""
@@ -498,75 +542,61 @@ class MujocoPlant:
 
     def _wheel_contacts(self) -> list[list[int]]:
         """Return, per wheel, the indices of its active contacts with the floor."""
-        d = self.data
         found: list[list[int]] = [[], []]
-        for i in range(d.ncon):
-            contact = d.contact[i]
-            pair = (int(contact.geom1), int(contact.geom2))
-            if self._floor not in pair:
+        if self.data.ncon == 0:
+            return found
+        floor, right, left = self._floor, self._contact_geoms[0], self._contact_geoms[1]
+        for i, (a, b) in enumerate(self.data.contact.geom.tolist()):
+            if a != floor and b != floor:
                 continue
-            for j, geom in enumerate(self._contact_geoms):
-                if geom in pair:
-                    found[j].append(i)
+            if right in (a, b):
+                found[0].append(i)
+            if left in (a, b):
+                found[1].append(i)
         return found
 
-    def _ground_forces(self, heading: FloatArray) -> GroundForces:
-        """Return the floor's forces on the wheels in the heading frame."""
+    def _ground_forces(self, heading: FloatArray,
+                       contacts: list[list[int]] | None = None) -> GroundForces:
+        """Return the floor's forces on the wheels in the heading frame.
+
+        ``contacts`` as :meth:`_wheel_contacts` returns them (found again if None).
+        """
         m, d = self.model, self.data
         tangential, normal, lateral = np.zeros(2), np.zeros(2), 0.0
-        for j, indices in enumerate(self._wheel_contacts()):
+        contacts = self._wheel_contacts() if contacts is None else contacts
+        if not (contacts[0] or contacts[1]):
+            return GroundForces(tangential=tangential, normal=normal, lateral=0.0)
+        frames, geom1 = d.contact.frame, d.contact.geom[:, 0]
+        to_heading = heading.T @ self.plane.T
+        for j, indices in enumerate(contacts):
             for i in indices:
                 mujoco.mj_contactForce(m, d, i, self._force6)
-                frame = d.contact[i].frame.reshape(3, 3)  # rows: normal, tangent 1, tangent 2
+                frame = frames[i].reshape(3, 3)  # rows: normal, tangent 1, tangent 2
                 force = frame.T @ self._force6[:3]  # on geom2, from geom1, in world axes
-                if int(d.contact[i].geom1) != self._floor:
+                if int(geom1[i]) != self._floor:
                     force = -force  # the wheel is geom1: the floor's force is the opposite
-                local = heading.T @ (self.plane.T @ force)
+                local = to_heading @ force
                 tangential[j] += local[0]
                 lateral += local[1]
                 normal[j] += local[2]
         return GroundForces(tangential=tangential, normal=normal, lateral=float(lateral))
 
-    def _slip_speeds(self) -> FloatArray:
-        """Return the tangential speed in [m/s] of each wheel's material at its contact."""
+    def _slip_speeds(self, contacts: list[list[int]] | None = None) -> FloatArray:
+        """Return the tangential speed in [m/s] of each wheel's material at its contact.
+
+        ``contacts`` as :meth:`_wheel_contacts` returns them (found again if None).
+        """
         m, d = self.model, self.data
         slip = np.zeros(2)
-        for j, indices in enumerate(self._wheel_contacts()):
+        contacts = self._wheel_contacts() if contacts is None else contacts
+        if not (contacts[0] or contacts[1]):
+            return slip
+        positions, frames = d.contact.pos, d.contact.frame
+        for j, indices in enumerate(contacts):
             for i in indices[:1]:
-                contact = d.contact[i]
-                mujoco.mj_jac(m, d, self._jacp, None, contact.pos, self._wheels[j])
+                mujoco.mj_jac(m, d, self._jacp, None, positions[i], self._wheels[j])
                 velocity = self._jacp @ d.qvel
-                normal = contact.frame[:3]
+                normal = frames[i, :3]
                 tangent = velocity - (velocity @ normal) * normal
-                slip[j] = float(np.linalg.norm(tangent))
+                slip[j] = math.sqrt(float(tangent @ tangent))
         return slip
-
-    def _apply_rolling_resistance(self, lead: float = 0.0) -> None:
-        """Set the wheels' rolling-resistance couples (see :mod:`twip.plants.mujoco.ground`).
-
-        ``lead`` in [s]: evaluate them that far ahead (half the coming substep). Which
-        wheels touch the floor is sampled once per interval of :meth:`step`.
-        """
-        if self._rolling.active:
-            self._rolling.apply(self.data, lead)
-
-    def _apply_pushes(self, rows: FloatArray) -> None:
-        """Set ``data.xfrc_applied`` on the body to the wrench of the pushes ``rows``."""
-        d = self.data
-        wrench = d.xfrc_applied[self._body]
-        wrench[:] = 0.0
-        if len(rows) == 0:
-            return
-        rotation = d.xmat[self._body].reshape(3, 3)
-        axle = self.plane.T @ rotation[:, 1]
-        psi = math.atan2(-axle[0], axle[1])
-        c, s = math.cos(psi), math.sin(psi)
-        # the heading frame in the floor's frame, then in the world's
-        heading = self.plane @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        origin = d.xpos[self._body]
-        com = d.xipos[self._body]
-        for row in rows:
-            force = heading @ row[:3]
-            point = origin + rotation @ row[3:]
-            wrench[:3] += force
-            wrench[3:] += np.cross(point - com, force)
