@@ -1,16 +1,27 @@
-"""Optional numba compilation of the controller's per-tick kernels.
+"""Optional numba compilation of the per-tick kernels (controller and plants).
 
 The kernels are written in the subset of numpy that numba compiles, so that one source
 runs compiled (the default: the per-tick update then costs microseconds) or as plain
 numpy (``TWIP_NO_NUMBA=1``, or without numba), which the tests use as the reference.
-Compiled code is cached on disk next to the sources, so only the first run compiles.
+
+Each kernel is compiled on its first call (so a run compiles only what it uses) and
+cached on disk in a per-user folder keyed by the versions it was compiled for:
+``~/.cache/twip/numba/twip-<version>-numba-<version>-numpy-<version>-py<X.Y>-<sources>``
+(``$XDG_CACHE_HOME/twip`` or ``$TWIP_CACHE_DIR`` in place of ``~/.cache/twip``;
+``<sources>`` is a hash of the package's kernel modules, so that an edit or an upgrade
+compiles afresh and two installs never share stale code). The cache survives
+reinstalls of the same versions and is shared by every environment of the user. With
+``NUMBA_CACHE_DIR`` set, numba's own folder is used instead (and the caches next to
+the sources when neither is writable).
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
+import re
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar, cast
 
@@ -20,47 +31,246 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 #: Whether kernels are compiled in this process.
 ENABLED: bool = not os.environ.get("TWIP_NO_NUMBA")
+#: Rough cost of compiling the kernels of a run on a cold cache, in [s] of one core
+#: (measured: 46 s of CPU for station keeping with the DMD-MPC; wall time is longer on
+#: a busy machine).
+COMPILE_SECONDS: str = "45-60"
+
+
+def _kernel_sources_digest(package: Path) -> str:
+    """Return the SHA-256 of the package's kernel modules (those with an ``@jit``), in hex.
+
+    numba checks only the source file of the kernel it loads, not the files of the
+    kernels it inlined from other modules: change ``twip.mpc.horizon.fill_body_reference``
+    and a cached ``twip.mpc.fused.tick_condensed`` would keep running the old one. So
+    the cache is keyed (or dropped) by this digest of all of them together.
+    """
+    digest = hashlib.sha256()
+    for source in sorted(package.rglob("*.py")):
+        text = source.read_bytes()
+        if b"@jit" not in text:  # kernels live only in modules that compile some
+            continue
+        digest.update(str(source.relative_to(package)).encode())
+        digest.update(text)
+    return digest.hexdigest()
 
 
 def _drop_stale_cache(package: Path) -> bool:
     """Delete numba's cached kernels of ``package`` if any of its sources changed since.
 
-    numba checks only the source file of the kernel it loads, not the files of the
-    kernels it inlined from other modules: change :func:`twip.mpc.horizon.fill_body_reference`
-    and the cached :func:`twip.mpc.fused.tick_condensed` would keep running the old one.
-    So the package's kernel modules (those with an ``@jit``) are hashed together, and a
-    changed hash (an edit, an upgrade) clears every ``*.nbi``/``*.nbc`` under the
-    package's ``__pycache__`` folders. Returns whether it cleared them; a read-only
-    install is left alone.
+    For caches next to the sources (when the per-user cache is not in use): a changed
+    :func:`_kernel_sources_digest` (an edit, an upgrade) clears every ``*.nbi``/``*.nbc``
+    under the package's ``__pycache__`` folders. Returns whether it cleared them; a
+    read-only install is left alone.
     """
-    import hashlib
-
     try:
-        digest = hashlib.sha256()
-        for source in sorted(package.rglob("*.py")):
-            text = source.read_bytes()
-            if b"@jit" not in text:  # kernels live only in modules that compile some
-                continue
-            digest.update(str(source.relative_to(package)).encode())
-            digest.update(text)
+        digest = _kernel_sources_digest(package)
         stamp = package / "__pycache__" / "numba-sources.sha256"
-        if stamp.exists() and stamp.read_text() == digest.hexdigest():
+        if stamp.exists() and stamp.read_text() == digest:
             return False
         for cached in [*package.rglob("__pycache__/*.nbi"), *package.rglob("__pycache__/*.nbc")]:
             cached.unlink(missing_ok=True)
         stamp.parent.mkdir(exist_ok=True)
-        stamp.write_text(digest.hexdigest())
+        stamp.write_text(digest)
         return True
     except OSError:  # a read-only install: numba's own checks are all there is
         return False
 
 
-if ENABLED:
-    _drop_stale_cache(Path(__file__).resolve().parent)
+def user_cache_root() -> Path:
+    """Return the per-user folder of twip's caches.
 
-#: Rough cost of compiling all kernels on a cold cache, in [s] (measured on a shared
-#: 2-core machine: 35–60 s; a quiet core takes about half).
-COMPILE_SECONDS: str = "30-60"
+    ``$TWIP_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/twip``, else ``~/.cache/twip``.
+    """
+    explicit = os.environ.get("TWIP_CACHE_DIR")
+    if explicit:
+        return Path(explicit).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base).expanduser() / "twip"
+
+
+def cache_key(package: Path) -> str:
+    """Return the name of the cache folder of ``package``'s kernels: the versions and sources.
+
+    ``twip-<version>-numba-<version>-numpy-<version>-py<X.Y>-<first 12 hex digits of
+    the kernel sources' digest>``.
+    """
+    import numba
+
+    match = re.search(r'^__version__ = "([^"]+)"', (package / "__init__.py").read_text(),
+                      re.MULTILINE)
+    version = match.group(1) if match else "unknown"
+    python = f"{sys.version_info.major}.{sys.version_info.minor}"
+    return (f"twip-{version}-numba-{numba.__version__}-numpy-{np.__version__}-py{python}-"
+            f"{_kernel_sources_digest(package)[:12]}")
+
+
+#: Days a cache folder (of other versions or sources) is kept after its last use.
+CACHE_KEEP_DAYS: float = 30.0
+
+
+def _prune_caches(root: Path, keep: Path) -> None:
+    """Delete the folders under ``root`` but ``keep`` not used for :data:`CACHE_KEEP_DAYS`."""
+    import shutil
+    import time
+
+    limit = time.time() - CACHE_KEEP_DAYS * 86400.0
+    for folder in root.iterdir():
+        if folder != keep and folder.is_dir() and folder.stat().st_mtime < limit:
+            shutil.rmtree(folder, ignore_errors=True)
+
+
+def _install_user_cache(package: Path) -> Path | None:
+    """Make numba cache ``package``'s kernels in the per-user folder; return it, or None.
+
+    None (numba's own locators then apply) when ``NUMBA_CACHE_DIR`` is set or the folder
+    cannot be written. Must run before the first ``@jit``: numba picks a kernel's cache
+    folder when the kernel is decorated.
+    """
+    try:
+        from numba.core import caching, config
+    except ImportError:  # pragma: no cover - numba is a dependency
+        return None
+    if getattr(config, "CACHE_DIR", ""):
+        return None
+    try:
+        root = user_cache_root() / "numba"
+        folder = root / cache_key(package)
+        new = not folder.exists()
+        folder.mkdir(parents=True, exist_ok=True)
+        os.utime(folder)  # its last use, for the pruning
+        if new:
+            _prune_caches(root, folder)
+    except OSError:
+        return None
+
+    class TwipCacheLocator(caching._SourceFileBackedLocatorMixin, caching._CacheLocator):
+        """numba's cache locator for twip's kernels: ``folder``, then the module's path."""
+
+        def __init__(self, py_func: Any, py_file: str) -> None:
+            self._py_file = py_file
+            self._lineno = py_func.__code__.co_firstlineno
+            relative = Path(py_file).resolve().relative_to(package)
+            self._cache_path = str(folder.joinpath(*relative.parent.parts))
+
+        def get_cache_path(self) -> str:
+            return self._cache_path
+
+        @classmethod
+        def from_function(cls, py_func: Any, py_file: str) -> Any:
+            try:
+                Path(py_file).resolve().relative_to(package)
+            except ValueError:  # not one of twip's kernels
+                return None
+            return super().from_function(py_func, py_file)
+
+    caching.CacheImpl._locator_classes.insert(0, TwipCacheLocator)
+    return folder
+
+
+#: Name of the file that marks a cache folder as warm (the first run's kernels are in it).
+WARM_STAMP: str = "warm"
+
+
+def _is_cli_run(argv: Sequence[str]) -> bool:
+    """Whether ``argv`` (the interpreter's, ``sys.orig_argv``) is ``twip run ...``.
+
+    The console script ``twip run`` or ``python -m twip run``; a library import, the
+    tests and the other commands (``twip bench`` times the compiled kernels) are not.
+    """
+    args = list(argv)
+    if len(args) >= 2 and Path(args[0]).name == "twip":
+        return args[1] == "run"
+    for i in range(len(args) - 2):
+        if args[i] == "-m" and args[i + 1] == "twip":
+            return args[i + 2] == "run"
+    return False
+
+
+def warm_cache() -> None:
+    """Compile what a run needs into the cache, then mark the folder warm.
+
+    Runs 0.05 s of station keeping on the built-in plant (the DMD-MPC step, the
+    disturbance observer, the plant). The background worker of a first
+    ``twip run`` calls it; ``python -c "import twip._jit as j; j.warm_cache()"`` does
+    the same by hand.
+    """
+    import dataclasses
+
+    from twip.scenarios import SCENARIOS, run_scenario
+
+    run_scenario(dataclasses.replace(SCENARIOS["station-keeping"], duration=0.05))
+    if CACHE_FOLDER is not None:
+        (CACHE_FOLDER / WARM_STAMP).write_text("compiled\n")
+
+
+def _compile_in_background(folder: Path) -> bool:
+    """Start :func:`warm_cache` in a detached low-priority process; return whether it started.
+
+    At most one at a time (a lock file in ``folder``; its output goes to
+    ``folder / "compile.log"``).
+    """
+    import subprocess
+
+    lock = folder / "compiling"
+    try:
+        with lock.open("x") as handle:  # fails if another worker holds it
+            handle.write(f"{os.getpid()}\n")
+    except FileExistsError:
+        import time
+
+        if time.time() - lock.stat().st_mtime < 3600.0:  # a worker is (likely) at it
+            return False
+        lock.unlink(missing_ok=True)  # a dead worker's: take over
+        return _compile_in_background(folder)
+    except OSError:
+        return False
+    code = ("import os, pathlib\n"
+            "try:\n    os.nice(10)\nexcept OSError:\n    pass\n"
+            "try:\n    import twip._jit as j\n    j.warm_cache()\n"
+            f"finally:\n    pathlib.Path({str(lock)!r}).unlink(missing_ok=True)\n")
+    environment = {k: v for k, v in os.environ.items() if k != "TWIP_NO_NUMBA"}
+    try:
+        with (folder / "compile.log").open("w") as log:
+            subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.DEVNULL, stdout=log,
+                             stderr=log, start_new_session=True, env=environment)
+    except OSError:
+        lock.unlink(missing_ok=True)
+        return False
+    return True
+
+
+def _start_cold(folder: Path | None) -> bool:
+    """On a first ``twip run`` (cold cache): compile in the background, run uncompiled.
+
+    Returns whether this process runs the kernels as plain numpy. Compiling everything
+    a run needs takes longer than the run itself on plain numpy (measured: 46 s of CPU
+    against 6 s, see docs/performance.md), so the first run does not wait for it; the
+    worker fills the cache for the next runs. ``TWIP_COMPILE_FIRST=1`` compiles in the
+    foreground instead (the runs' timings are then the compiled ones from the start).
+    """
+    if (folder is None or (folder / WARM_STAMP).exists() or os.environ.get("TWIP_COMPILE_FIRST")
+            or not _is_cli_run(getattr(sys, "orig_argv", sys.argv))):
+        return False
+    started = _compile_in_background(folder)
+    print("twip: first run: the compiled kernels are not cached yet, so this run uses plain "
+          "numpy (slower, the same results to rounding) while "
+          + ("they compile in the background" if started else "another process compiles them")
+          + f" for the next runs (about {COMPILE_SECONDS} s; {folder})", file=sys.stderr,
+          flush=True)
+    return True
+
+
+#: The per-user folder this process caches twip's kernels in (None: numba's own choice).
+CACHE_FOLDER: Path | None = None
+if ENABLED:
+    _package = Path(__file__).resolve().parent
+    CACHE_FOLDER = _install_user_cache(_package)
+    if CACHE_FOLDER is None:
+        _drop_stale_cache(_package)
+    elif _start_cold(CACHE_FOLDER):
+        ENABLED = False
+
 _announced: set[int] = set()
 
 
