@@ -472,10 +472,23 @@ def test_pushes_and_rolling_resistance_follow_the_recorded_per_substep_python_pa
 def test_compiled_substep_loop_equals_the_python_loop() -> None:
     """The substeps looped in compiled code (C mj_step) equal mujoco.mj_step from Python."""
     compiled = MujocoPlant()
-    if compiled._mj_step is None:
+    if not compiled._compiled_loop:
         pytest.skip("MuJoCo's C library was not found (or TWIP_NO_NUMBA): no compiled loop")
     python = MujocoPlant()
-    python._mj_step = None
+    python._compiled_loop = False
     a = _recorded_loop(compiled, _recorded_pushes(), 20)
     b = _recorded_loop(python, _recorded_pushes(), 20)
     np.testing.assert_array_equal(a, b)
+
+
+def test_a_deep_copied_plant_steps_its_own_data() -> None:
+    """A copy of a plant steps its own MuJoCo data (the compiled loop holds raw addresses)."""
+    import copy
+
+    plant = MujocoPlant()
+    plant.reset(make_state(0.05))
+    twin = copy.deepcopy(plant)
+    a = plant.step([0.2, 0.1], 0.01, _recorded_pushes())
+    b = twin.step([0.2, 0.1], 0.01, _recorded_pushes())
+    np.testing.assert_array_equal(a.state, b.state)
+    assert twin.data.time == pytest.approx(0.01) and plant.data.time == pytest.approx(0.01)

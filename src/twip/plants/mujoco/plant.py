@@ -232,6 +232,7 @@ class MujocoPlant:
 
         Needs :attr:`plane` and the rolling resistance set; shared with the imported plant.
         """
+        self._push_frame, self._push_origin = frame, origin
         rolling = self._rolling
         self._ids = rolling.ids.copy()
         self._geometry = build_geometry(self.plane, frame, origin, rolling.radius,
@@ -239,9 +240,9 @@ class MujocoPlant:
         d = self.data  # MuJoCo's arrays keep their memory for the data's life: bind them once
         self._arrays = (d.xfrc_applied, d.xmat, d.xpos, d.xipos, d.qvel, d.qacc)
         self._addresses = (int(self.model._address), int(d._address))
-        #: MuJoCo's C mj_step for the compiled substep loop (None: a Python loop).
-        self._mj_step = c_mj_step()
-        if self._mj_step is not None:
+        #: Whether the substeps loop in compiled code (MuJoCo's C mj_step found).
+        self._compiled_loop = c_mj_step() is not None
+        if self._compiled_loop:
             announce_compilation(step_with_wrenches)
 
     def _apply_wrenches(self, rows: FloatArray, lead: float = 0.0) -> None:
@@ -303,6 +304,8 @@ class MujocoPlant:
             limit = self.params.max_torque
             torque = np.minimum(np.maximum(torque, -limit), limit)
         m, d = self.model, self.data
+        if int(d._address) != self._addresses[1]:  # a copied plant: bind its own data's arrays
+            self._bind_forces(self._push_frame, self._push_origin)
         d.ctrl[:] = torque
         warnings_before = self._instability_warnings()
         t0, t1 = self._time, self._time + float(duration)
@@ -316,8 +319,8 @@ class MujocoPlant:
             if len(rows) == 0 and self.recorder is None and not self._rolling.active:
                 d.xfrc_applied[:] = 0.0
                 mujoco.mj_step(m, d, nstep=count)
-            elif self.recorder is None and self._mj_step is not None:  # compiled substeps
-                step_with_wrenches(self._mj_step, self._addresses[0], self._addresses[1], count,
+            elif self.recorder is None and self._compiled_loop:  # compiled substeps
+                step_with_wrenches(c_mj_step(), self._addresses[0], self._addresses[1], count,
                                    *self._arrays, self._geometry, self._ids, rows,
                                    self._rolling.in_contact, 0.5 * m.opt.timestep)
             else:  # the wrenches change with the state: set them before every substep
