@@ -191,15 +191,19 @@ def warm_cache() -> None:
     """Compile what a run needs into the cache, then mark the folder warm.
 
     Runs 0.05 s of station keeping on the built-in plant (the DMD-MPC step, the
-    disturbance observer, the plant). The background worker of a first
-    ``twip run`` calls it; ``python -c "import twip._jit as j; j.warm_cache()"`` does
-    the same by hand.
+    disturbance observer, the plant), then on MuJoCo if it is installed. The
+    background worker of a first ``twip run`` calls it;
+    ``python -c "import twip._jit as j; j.warm_cache()"`` does the same by hand.
     """
     import dataclasses
+    import importlib.util
 
     from twip.scenarios import SCENARIOS, run_scenario
 
-    run_scenario(dataclasses.replace(SCENARIOS["station-keeping"], duration=0.05))
+    scenario = dataclasses.replace(SCENARIOS["station-keeping"], duration=0.05)
+    run_scenario(scenario)
+    if importlib.util.find_spec("mujoco") is not None:
+        run_scenario(scenario.replace(plant="mujoco"))
     if CACHE_FOLDER is not None:
         (CACHE_FOLDER / WARM_STAMP).write_text("compiled\n")
 
