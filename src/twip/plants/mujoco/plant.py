@@ -66,9 +66,9 @@ FloatArray = NDArray[np.float64]
 
 
 #: MuJoCo's warnings of a diverged integration: bad positions, velocities, accelerations.
-_INSTABILITY_WARNINGS: list[int] = [int(mujoco.mjtWarning.mjWARN_BADQPOS),
-                                    int(mujoco.mjtWarning.mjWARN_BADQVEL),
-                                    int(mujoco.mjtWarning.mjWARN_BADQACC)]
+_BADQPOS, _BADQVEL, _BADQACC = (int(mujoco.mjtWarning.mjWARN_BADQPOS),
+                                int(mujoco.mjtWarning.mjWARN_BADQVEL),
+                                int(mujoco.mjtWarning.mjWARN_BADQACC))
 
 
 def _wrap(angle: float) -> float:
@@ -239,6 +239,7 @@ class MujocoPlant:
                                         rolling.viscous, rolling.coulomb, rolling.speed)
         d = self.data  # MuJoCo's arrays keep their memory for the data's life: bind them once
         self._arrays = (d.xfrc_applied, d.xmat, d.xpos, d.xipos, d.qvel, d.qacc)
+        self._warning_numbers = d.warning.number  # a live view of MuJoCo's warning counts
         self._addresses = (int(self.model._address), int(d._address))
         #: Whether the substeps loop in compiled code (MuJoCo's C mj_step found).
         self._compiled_loop = c_mj_step() is not None
@@ -447,7 +448,8 @@ class MujocoPlant:
     # --- internals -------------------------------------------------------------------------
     def _instability_warnings(self) -> int:
         """Return how many times MuJoCo found bad positions, velocities or accelerations."""
-        return int(self.data.warning.number[_INSTABILITY_WARNINGS].sum())
+        numbers = self._warning_numbers
+        return int(numbers[_BADQPOS]) + int(numbers[_BADQVEL]) + int(numbers[_BADQACC])
 
     def _set_state(self, state: FloatArray, sink: float) -> None:
         """Write ``state`` into ``data.qpos``/``qvel`` (without mj_forward)."""
