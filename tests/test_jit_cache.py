@@ -6,7 +6,14 @@ from pathlib import Path
 
 import pytest
 
-from twip._jit import _drop_stale_cache, _is_cli_run, cache_key, user_cache_root
+from twip._jit import (
+    WARM_STAMP,
+    _drop_stale_cache,
+    _is_cli_run,
+    _is_warm,
+    cache_key,
+    user_cache_root,
+)
 
 
 def _package(root: Path) -> Path:
@@ -103,3 +110,17 @@ def test_twips_kernels_are_cached_in_the_per_user_folder() -> None:
 def test_only_a_twip_run_command_may_start_uncompiled(argv: list[str], expected: bool) -> None:
     """The cold-cache fallback is for `twip run` only: not the library, the tests or a bench."""
     assert _is_cli_run(argv) is expected
+
+
+def test_a_folder_is_warm_by_its_stamp_or_the_default_runs_kernels(tmp_path: Path) -> None:
+    """Empty: cold; the plant's kernel alone: cold; with the MPC tick too, or the stamp: warm."""
+    assert not _is_warm(tmp_path)
+    (tmp_path / "model.advance_plant-801.py311.nbi").write_bytes(b"")
+    assert not _is_warm(tmp_path)
+    (tmp_path / "mpc").mkdir()
+    (tmp_path / "mpc" / "fused.tick_condensed-101.py311.nbi").write_bytes(b"")
+    assert _is_warm(tmp_path)
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / WARM_STAMP).write_text("compiled\n")
+    assert _is_warm(other)

@@ -170,6 +170,17 @@ def _install_user_cache(package: Path) -> Path | None:
 
 #: Name of the file that marks a cache folder as warm (the first run's kernels are in it).
 WARM_STAMP: str = "warm"
+#: numba's index files of the top-level kernels of a default run (the built-in plant's
+#: step, the DMD-MPC tick), relative to the cache folder: a folder holding them all is
+#: warm too (filled by the library or the tests rather than by :func:`warm_cache`).
+DEFAULT_RUN_KERNELS: tuple[str, ...] = ("model.advance_plant-*.nbi",
+                                        "mpc/fused.tick_condensed-*.nbi")
+
+
+def _is_warm(folder: Path) -> bool:
+    """Whether ``folder`` holds the first run's kernels: the stamp, or their index files."""
+    return (folder / WARM_STAMP).exists() or all(
+        any(folder.glob(pattern)) for pattern in DEFAULT_RUN_KERNELS)
 
 
 def _is_cli_run(argv: Sequence[str]) -> bool:
@@ -253,8 +264,8 @@ def _start_cold(folder: Path | None) -> bool:
     worker fills the cache for the next runs. ``TWIP_COMPILE_FIRST=1`` compiles in the
     foreground instead (the runs' timings are then the compiled ones from the start).
     """
-    if (folder is None or (folder / WARM_STAMP).exists() or os.environ.get("TWIP_COMPILE_FIRST")
-            or not _is_cli_run(getattr(sys, "orig_argv", sys.argv))):
+    if (folder is None or os.environ.get("TWIP_COMPILE_FIRST")
+            or not _is_cli_run(getattr(sys, "orig_argv", sys.argv)) or _is_warm(folder)):
         return False
     started = _compile_in_background(folder)
     print("twip: first run: the compiled kernels are not cached yet, so this run uses plain "
