@@ -4,9 +4,11 @@ Each test is one finding of the "package people can install, read and trust" iss
 """
 
 import json
+import os
 import re
 import subprocess
 import sys
+import time
 import warnings
 
 import numpy as np
@@ -15,6 +17,7 @@ import pytest
 import twip
 from twip import cli
 from twip.cli import main
+from twip.cli import run as cli_run
 from twip.exceptions import ParameterError, ShapeError, TwipError, TwipWarning
 from twip.mpc import DMDMPC, MPCConfig
 from twip.references import CommandReference
@@ -38,7 +41,7 @@ def no_simulation(monkeypatch):
     """Fail the test if a simulation starts (the checks must come before it)."""
     def refuse(*args, **kwargs):
         raise AssertionError("the simulation started before the check")
-    monkeypatch.setattr(cli, "run_scenario", refuse)
+    monkeypatch.setattr(cli_run, "run_scenario", refuse)
 
 
 # --- help, version, pipes ------------------------------------------------------------------
@@ -190,7 +193,7 @@ def test_fall_exit_status(capsys, tmp_path):
 
 def test_runs_started_in_the_same_second_get_their_own_folders(capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(cli.time, "strftime", lambda fmt: "20260101-000000")
+    monkeypatch.setattr(time, "strftime", lambda fmt: "20260101-000000")
     for _ in range(2):
         assert run_cli(capsys, "run", "station-keeping", "--controller", "lqr", "--duration",
                        "0.1", "--no-plots", "--quiet")[0] == 0
@@ -204,7 +207,7 @@ def test_bench_outputs_are_kept_per_run(capsys, tmp_path, monkeypatch):
     from twip import bench
 
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(cli.time, "strftime", lambda fmt: "20260101-000000")
+    monkeypatch.setattr(time, "strftime", lambda fmt: "20260101-000000")
     calls = []
 
     def fake(out):
@@ -235,9 +238,9 @@ def test_bad_out_is_refused_before_the_simulation(capsys, tmp_path, monkeypatch,
         "unwritable": (readonly / "run", "is not writable"),
     }[case]
     if case == "unwritable":  # as root, chmod does not stop writes: ask os.access
-        real_access = cli.os.access
+        real_access = os.access
         monkeypatch.setattr(
-            cli.os, "access",
+            os, "access",
             lambda p, mode: False if str(p) == str(readonly) else real_access(p, mode))
     code, _, err = run_cli(capsys, "run", "station-keeping", "--out", str(out))
     assert code == 2

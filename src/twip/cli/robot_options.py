@@ -1,0 +1,86 @@
+"""Your own robot in ``twip run``: ``--robot``, ``--model`` and ``--no-push-scaling``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import TextIO
+
+from twip.exceptions import ConfigError, TwipError
+from twip.scenarios import Scenario
+
+
+def add_robot_arguments(run: argparse.ArgumentParser) -> None:
+    """Add ``--robot``, ``--model`` and ``--no-push-scaling`` to ``twip run``."""
+    run.add_argument("--robot", metavar="FILE", type=Path,
+                     help="robot parameters: a TOML file with a [robot] table, e.g. written "
+                          "by twip import-robot")
+    run.add_argument("--model", metavar="MODEL", type=Path,
+                     help="simulate this URDF or MJCF robot model itself (needs --plant mujoco)")
+    run.add_argument("--no-push-scaling", action="store_true",
+                     help="keep the scenario's push forces (by default they are scaled by the "
+                          "robot's weight over the paper's robot's)")
+
+
+def apply_robot_options(args: argparse.Namespace, scenario: Scenario, out: TextIO) -> Scenario:
+    """Return the scenario with ``--robot``, ``--model`` and ``--no-push-scaling`` applied.
+
+    ``--robot FILE`` sets every robot parameter. ``--model MODEL`` makes the MuJoCo plant
+    simulate the model file itself; without ``--robot`` the parameters are imported from
+    it (as ``twip import-robot`` would). An imported file's suggested MPC sampling period
+    is used unless the scenario sets one.
+
+    Raises:
+        ConfigError: If ``--model`` is given without the MuJoCo plant, or a file is bad.
+    """
+    from twip.params import RobotParams
+    from twip.robot_import import RobotConventions, import_robot, read_conventions
+
+    robot = getattr(args, "robot", None)
+    model = getattr(args, "model", None)
+    if getattr(args, "no_push_scaling", False):
+        scenario = scenario.replace(scale_pushes=False)
+    conventions: RobotConventions | None = None
+    if robot is not None:
+        params = RobotParams.from_toml(robot)
+        conventions = read_conventions(robot)
+        scenario = scenario.replace(robot=params.to_dict())
+        out.write(f"robot: {robot} ({params.total_mass:.4g} kg)\n")
+    if model is not None:
+        if scenario.plant != "mujoco":
+            raise ConfigError(
+                f"--model {str(model)!r} is simulated by MuJoCo, but the plant is "
+                f"{scenario.plant!r}: add --plant mujoco"
+            )
+        settings = dict(scenario.plant_settings.get("mujoco", {}))
+        settings["model"] = str(model)
+        if conventions is None:
+            try:
+                imported = import_robot(model)
+            except ImportError as exc:
+                raise ConfigError(str(exc)) from exc
+            except TwipError as exc:
+                raise ConfigError(
+                    f"{exc} (twip run imports the model itself without --robot; run "
+                    "twip import-robot with that option and pass --robot robot.toml)"
+                ) from exc
+            conventions = imported.conventions
+            scenario = scenario.replace(robot=imported.params.to_dict())
+            out.write(f"robot: parameters imported from {model} "
+                      f"({imported.params.total_mass:.4g} kg; twip import-robot lists them)\n")
+        settings.update(wheels=list(conventions.wheel_joints), body=conventions.body)
+        if conventions.posture:
+            settings["posture"] = dict(conventions.posture)
+        plant_settings = {k: dict(v) for k, v in scenario.plant_settings.items()}
+        plant_settings["mujoco"] = settings
+        scenario = scenario.replace(plant_settings=plant_settings)
+    if conventions is not None and scenario.controller == "dmd-mpc":
+        current = dict(scenario.controller_settings.get("dmd-mpc", {}))
+        if "sampling_period" not in current:
+            current["sampling_period"] = conventions.suggested_sampling_period
+            controller_settings = {k: dict(v) for k, v in scenario.controller_settings.items()}
+            controller_settings["dmd-mpc"] = current
+            scenario = scenario.replace(controller_settings=controller_settings)
+            out.write(f"controller: sampling_period = {conventions.suggested_sampling_period:g} s "
+                      "(suggested by the import: the paper's 0.1 s scaled by sqrt(L/g))\n")
+    return scenario
