@@ -49,6 +49,7 @@ from twip.params import RobotParams
 from twip.plants import build_plant
 from twip.references import CommandReference, ReferenceGenerator
 from twip.scenarios import PushSpec, Scenario
+from twip.scenarios import scenario_sensing as scenario_sensing  # re-exported
 from twip.sensors import SensorSettings
 from twip.simulation import Observation, Plant
 
@@ -205,26 +206,6 @@ def build_study_reference(name: str, params: RobotParams) -> CommandReference:
     if "wheel_radius" in fields:
         options["wheel_radius"] = params.wheel_radius
     return CommandReference(com_height=params.axle_to_com, **options)
-
-
-def scenario_sensing(scenario: Scenario, plant_params: RobotParams, controller: Controller
-                     ) -> tuple[Any, float, Controller]:
-    """Return ``(sensing, actuation_delay, controller)`` for a scenario's ``[sensing]`` table.
-
-    The sensing is None for the true state; the controller is wrapped by a
-    :class:`~twip.compensation.LatencyCompensator` when ``compensate_latency`` is set.
-    For ``run_scenario`` to pass on to the loop (``sensing=``, ``actuation_delay=``).
-    """
-    if not scenario.sensing:
-        return None, 0.0, controller
-    settings = scenario.build_sensor_settings()
-    nominal = scenario.build_params()
-    sensing = build_sensing(settings, plant_params, nominal)
-    if settings.compensate_latency:
-        controller = LatencyCompensator(controller, nominal,
-                                        measurement_latency=settings.latency,
-                                        actuation_delay=settings.actuation_delay)
-    return sensing, settings.actuation_delay, controller
 
 
 class GaussianNoise:

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from twip.adapter import warn_if_default_controller
 from twip.closed_loop import RunLog, run_closed_loop
 from twip.config_io import (
     check_tables,
@@ -33,6 +34,7 @@ from twip.config_io import (
     record_to_dict,
     write_toml,
 )
+from twip.contact_sensing import default_sensing
 from twip.control import Controller
 from twip.controllers import CONTROLLERS, DEFAULT_CONTROLLER, build_controller
 from twip.disturbances import Push, check_push_force
@@ -47,7 +49,15 @@ from twip.references import (
     ReferenceGenerator,
     RelativePositions,
 )
-from twip.simulation import Plant, TWIPPlant, make_state
+from twip.scenario_build import (
+    build_loop_sensing,
+    build_run_pushes,
+    plant_name,
+    wrap_run_controller,
+)
+from twip.scenario_build import push_scale as push_scale  # re-exported
+from twip.scenario_build import scale_push_forces as scale_push_forces  # re-exported
+from twip.simulation import Plant, make_state
 
 FloatArray = NDArray[np.float64]
 
@@ -726,17 +736,6 @@ def run_plant_loop(
     return run_closed_loop(plant, controller, reference, duration, **options)
 
 
-def plant_name(plant: Plant, default: str = DEFAULT_PLANT) -> str:
-    """Return the registered name of ``plant`` (``"builtin"``, ``"mujoco"``), else ``default``."""
-    if isinstance(plant, TWIPPlant):
-        return "builtin"
-    if type(plant).__name__ == "MujocoPlant" and type(plant).__module__ == "twip.plants.mujoco":
-        return "mujoco"
-    if type(plant).__name__ == "ImportedMujocoPlant":  # the user's model file (--model)
-        return "mujoco"
-    return default
-
-
 @dataclass
 class ScenarioRun:
     """A finished run of a scenario and what it was built from.
@@ -766,31 +765,19 @@ class ScenarioRun:
     sensing: Any = None
 
 
-def push_scale(params: RobotParams) -> float:
-    """Return the robot's weight over the paper's robot's: the factor of the pushes."""
-    paper = RobotParams()
-    return (params.total_mass * params.gravity) / (paper.total_mass * paper.gravity)
+def scenario_sensing(scenario: Scenario, plant_params: RobotParams, controller: Controller
+                     ) -> tuple[Any, float, Controller]:
+    """Return ``(sensing, actuation_delay, controller)`` for a scenario's ``[sensing]`` table.
 
-
-def scale_push_forces(
-    pushes: tuple[Push, ...], scale: float, lateral_scale: float = 1.0
-) -> tuple[Push, ...]:
-    """Return ``pushes`` with every force times ``scale``, sideways offsets times ``lateral_scale``.
-
-    The point's height is already the robot's (2L by default); the sideways offset of the
-    station-keeping pushes (±0.03 m, a yaw disturbance) is sized for the paper's 0.5 m
-    track and scales with the robot's track W.
+    The sensing is None for the true state; the controller is wrapped by a
+    [`LatencyCompensator`][twip.compensation.LatencyCompensator] when
+    ``compensate_latency`` is set (see
+    [`build_loop_sensing`][twip.scenario_build.build_loop_sensing]). For
+    [`run_scenario`][twip.scenarios.run_scenario] to pass on to the loop (``sensing=``,
+    ``actuation_delay=``).
     """
-    if scale == 1.0 and lateral_scale == 1.0:
-        return tuple(pushes)
-    return tuple(
-        dataclasses.replace(
-            p,
-            force=(scale * p.force[0], scale * p.force[1], scale * p.force[2]),
-            point=(p.point[0], lateral_scale * p.point[1], p.point[2]),
-        )
-        for p in pushes
-    )
+    settings = scenario.build_sensor_settings() if scenario.sensing else None
+    return build_loop_sensing(settings, plant_params, scenario.build_params(), controller)
 
 
 def run_scenario(
@@ -802,6 +789,10 @@ def run_scenario(
     **loop_options: Any,
 ) -> ScenarioRun:
     """Build and run a scenario in the closed loop.
+
+    The parts are built in the order of [`twip.scenario_build`][twip.scenario_build]
+    (plant, controller, pushes, sensing, model-error wrappers), then
+    [`run_closed_loop`][twip.closed_loop.run_closed_loop] runs them.
 
     Args:
         scenario: The scenario.
@@ -827,35 +818,20 @@ def run_scenario(
         if name != scenario.plant:
             scenario = scenario.replace(plant=name)
     controller = controller if controller is not None else scenario.build_controller(params)
-    pushes = tuple(p for p in scenario.build_pushes(params) if p.start < scenario.duration)
     # the robot the plant simulates (an imported model knows its own parameters)
     robot = getattr(plant, "params", params)
-    from twip.adapter import warn_if_default_controller
-
     warn_if_default_controller(getattr(controller, "params", None), robot)
-    scale = push_scale(robot) if scenario.scale_pushes else 1.0
-    track = robot.wheel_distance / RobotParams().wheel_distance if scenario.scale_pushes else 1.0
-    pushes = scale_push_forces(pushes, scale, track)
+    pushes, scale = build_run_pushes(scenario.build_pushes(params), scenario.duration, robot,
+                                     scale_pushes=scenario.scale_pushes)
     if scenario.sensing and loop_options.get("sensing") is None:  # [scenario.sensing]
-        from twip.robustness import scenario_sensing
-
         sensing, delay, controller = scenario_sensing(scenario, plant.params, controller)
         loop_options = {**loop_options, "sensing": sensing}
         loop_options.setdefault("actuation_delay", delay)
-    from twip.compensation import wrap_model_error
-
-    # offset-free: on the controller's view (a controller that cannot take the estimate,
-    # the LQR or the whole-body MPC, runs without it; the observer knows the delay a
-    # latency compensator compensates); the estimated wheel radius outermost
-    controller = wrap_model_error(
-        controller, getattr(controller, "params", params),
-        observer=scenario.disturbance_observer
-        and callable(getattr(controller, "set_disturbance", None)),
+    controller = wrap_run_controller(
+        controller, params, observer=scenario.disturbance_observer,
         inertia_correction=scenario.observer_inertia_correction,
         sensing=loop_options.get("sensing"))
     if loop_options.get("sensing") is None:  # MuJoCo runs: do not trust wheels in the air
-        from twip.contact_sensing import default_sensing
-
         loop_options["sensing"] = default_sensing(scenario.plant, robot)
     path = scenario.build_path()
     log = run_closed_loop(
