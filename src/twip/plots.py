@@ -297,8 +297,6 @@ def save_animation(
     """
     plt = _pyplot()
     from matplotlib.animation import PillowWriter
-    from matplotlib.patches import Circle
-    from matplotlib.ticker import MaxNLocator
 
     params = params if params is not None else RobotParams()
     out = Path(out)
@@ -307,96 +305,9 @@ def save_animation(
         raise ValueError("cannot animate an empty log")
     step = max(1, math.ceil(len(t) / max_frames), round(1.0 / (fps * log.control_period)))
     frames = np.arange(0, len(t), step)
-    R, L = params.wheel_radius, params.axle_to_com
-    travel = R / 2.0 * (log["theta_r"] + log["theta_l"])
     fig, (ax_side, ax_top) = plt.subplots(1, 2, figsize=(9.0, 4.2), dpi=dpi)
     fig.subplots_adjust(left=0.08, right=0.98, bottom=0.13, top=0.9, wspace=0.25)
-
-    half_width = 1.2
-    ax_side.set_xlim(-half_width, half_width)
-    ax_side.set_ylim(-0.05, 2.0 * L + R + 0.3)
-    ax_side.set_aspect("equal", adjustable="box")
-    (ground,) = ax_side.plot([], [], color="0.3", linewidth=1.0)
-    (marks,) = ax_side.plot([], [], "|", color="0.3", markersize=8)  # 1 m marks
-    ax_side.set_xticks([])
-    ax_side.yaxis.set_major_locator(MaxNLocator(3))
-    ax_side.set_xlabel("along the heading (view follows the robot; marks every 1 m)")
-    ax_side.set_ylabel("height [m]")
-    ax_side.set_title("side view")
-    wheel = ax_side.add_patch(Circle((0.0, R), R, fill=False, color="k", linewidth=1.5))
-    (body,) = ax_side.plot([], [], color=ACTUAL_COLOR, linewidth=4, solid_capstyle="round")
-    (com,) = ax_side.plot([], [], "o", color="tab:orange", markersize=6)
-    clock = ax_side.text(0.02, 0.95, "", transform=ax_side.transAxes, fontsize=9, va="top")
-    from matplotlib.patches import FancyArrowPatch
-
-    arrow_side = ax_side.add_patch(FancyArrowPatch((0, 0), (0, 0), arrowstyle="-|>",
-                                                   mutation_scale=14, color=PUSH_COLOR,
-                                                   linewidth=2.0, visible=False))
-    largest_push = max([abs(float(log["push_fx"][i])) for i in range(len(t))] + [1e-9])
-    push_height = {(p.start, p.end): float(p.point[2]) for p in pushes}
-
-    def height_at(time: float) -> float:
-        for (start, end), height in push_height.items():
-            if start <= time < end:
-                return height
-        return 2.0 * L
-
-    if path is not None:
-        points = path.polyline()
-        ax_top.plot(points[:, 0], points[:, 1], label="reference path", **REFERENCE_STYLE)
-    x, y = log["x"], log["y"]
-    margin = 0.6
-    xs = np.concatenate([x, points[:, 0]]) if path is not None else x
-    ys = np.concatenate([y, points[:, 1]]) if path is not None else y
-    x_lo, x_hi = float(np.nanmin(xs)) - margin, float(np.nanmax(xs)) + margin
-    y_lo, y_hi = float(np.nanmin(ys)) - margin, float(np.nanmax(ys)) + margin
-    # equal axes: widen the shorter side so that the box keeps the data centred
-    span = max(x_hi - x_lo, y_hi - y_lo)
-    x_mid, y_mid = 0.5 * (x_lo + x_hi), 0.5 * (y_lo + y_hi)
-    ax_top.set_xlim(x_mid - 0.5 * span, x_mid + 0.5 * span)
-    ax_top.set_ylim(y_mid - 0.5 * span, y_mid + 0.5 * span)
-    ax_top.set_aspect("equal", adjustable="box")
-    ax_top.set_xlabel("x [m]")
-    ax_top.set_ylabel("y [m]")
-    ax_top.set_title("top view")
-    ax_top.grid(True, alpha=0.3)
-    ax_top.xaxis.set_major_locator(MaxNLocator(4))
-    ax_top.yaxis.set_major_locator(MaxNLocator(4))
-    (trace,) = ax_top.plot([], [], color=ACTUAL_COLOR, linewidth=1.2)
-    outline: list[Any] = []
-
-    def update(i: int) -> list[Any]:
-        s, phi = travel[i], log["phi"][i]
-        wheel.center = (s, R)
-        top = (s + 2.0 * L * math.sin(phi), R + 2.0 * L * math.cos(phi))
-        body.set_data([s, top[0]], [R, top[1]])
-        com.set_data([s + L * math.sin(phi)], [R + L * math.cos(phi)])
-        ground.set_data([s - 2 * half_width, s + 2 * half_width], [0.0, 0.0])
-        marks.set_data(np.floor(s) + np.arange(-2.0, 3.0), np.zeros(5))
-        ax_side.set_xlim(s - half_width, s + half_width)
-        push = log["push_fx"][i]
-        clock.set_text(f"t = {t[i]:5.2f} s   s = {s:+.2f} m   pitch = {phi:+.3f} rad"
-                       + (f"   push {push:+.0f} N" if push else ""))
-        trace.set_data(x[: i + 1], y[: i + 1])
-        while outline:
-            outline.pop().remove()
-        outline.extend(_robot_outline(ax_top, x[i], y[i], log["psi"][i], params))
-        if push:
-            h = height_at(float(t[i]))
-            tip = (s + h * math.sin(phi), R + h * math.cos(phi))
-            length = 0.15 + 0.45 * abs(push) / largest_push
-            arrow_side.set_positions((tip[0] - math.copysign(length, push), tip[1]), tip)
-            arrow_side.set_visible(True)
-            psi = log["psi"][i]
-            direction = math.copysign(0.25 + 0.35 * abs(push) / largest_push, push)
-            outline.append(ax_top.add_patch(FancyArrowPatch(
-                (x[i] - direction * math.cos(psi), y[i] - direction * math.sin(psi)),
-                (x[i], y[i]), arrowstyle="-|>", mutation_scale=12, color=PUSH_COLOR,
-                linewidth=2.0)))
-        else:
-            arrow_side.set_visible(False)
-        return [wheel, body, com, clock, trace, ground, marks, arrow_side, *outline]
-
+    scene = _AnimationScene(ax_side, ax_top, log, params, path, pushes)
     rate = max(1.0, 1.0 / (step * log.control_period))
     writer: Any
     if out.suffix.lower() == ".mp4":
@@ -406,11 +317,137 @@ def save_animation(
     try:
         with writer.saving(fig, str(out), dpi=dpi):
             for i in frames:
-                update(int(i))
+                scene.update(int(i))
                 writer.grab_frame()  # one draw per frame
     finally:
         plt.close(fig)
     return out
+
+
+class _AnimationScene:
+    """The artists of [`save_animation`][twip.plots.save_animation]: side and top view.
+
+    Args:
+        ax_side: Axes of the side view (pitch; the view follows the robot).
+        ax_top: Axes of the top view (x–y, heading).
+        log: The run's log.
+        params: Robot dimensions.
+        path: Reference path drawn in the top view, or None.
+        pushes: The run's pushes (their points on the body).
+    """
+
+    #: Half the width of the side view in [m].
+    HALF_WIDTH: float = 1.2
+
+    def __init__(self, ax_side: Axes, ax_top: Axes, log: RunLog, params: RobotParams,
+                 path: ArcPath | None, pushes: Sequence[Push]) -> None:
+        self.ax_side, self.ax_top = ax_side, ax_top
+        self.log, self.params = log, params
+        self.t = log["t"]
+        self.R, self.L = params.wheel_radius, params.axle_to_com
+        self.travel = self.R / 2.0 * (log["theta_r"] + log["theta_l"])
+        self._build_side_view()
+        self.largest_push = max([abs(float(log["push_fx"][i])) for i in range(len(self.t))]
+                                + [1e-9])
+        self.push_height = {(p.start, p.end): float(p.point[2]) for p in pushes}
+        self._build_top_view(path)
+        self.outline: list[Any] = []
+
+    def _build_side_view(self) -> None:
+        from matplotlib.patches import Circle, FancyArrowPatch
+        from matplotlib.ticker import MaxNLocator
+
+        ax, R, L, half_width = self.ax_side, self.R, self.L, self.HALF_WIDTH
+        ax.set_xlim(-half_width, half_width)
+        ax.set_ylim(-0.05, 2.0 * L + R + 0.3)
+        ax.set_aspect("equal", adjustable="box")
+        (self.ground,) = ax.plot([], [], color="0.3", linewidth=1.0)
+        (self.marks,) = ax.plot([], [], "|", color="0.3", markersize=8)  # 1 m marks
+        ax.set_xticks([])
+        ax.yaxis.set_major_locator(MaxNLocator(3))
+        ax.set_xlabel("along the heading (view follows the robot; marks every 1 m)")
+        ax.set_ylabel("height [m]")
+        ax.set_title("side view")
+        self.wheel: Any = ax.add_patch(Circle((0.0, R), R, fill=False, color="k", linewidth=1.5))
+        (self.body,) = ax.plot([], [], color=ACTUAL_COLOR, linewidth=4, solid_capstyle="round")
+        (self.com,) = ax.plot([], [], "o", color="tab:orange", markersize=6)
+        self.clock = ax.text(0.02, 0.95, "", transform=ax.transAxes, fontsize=9, va="top")
+        self.arrow_side: Any = ax.add_patch(FancyArrowPatch((0, 0), (0, 0), arrowstyle="-|>",
+                                                       mutation_scale=14, color=PUSH_COLOR,
+                                                       linewidth=2.0, visible=False))
+
+    def _build_top_view(self, path: ArcPath | None) -> None:
+        from matplotlib.ticker import MaxNLocator
+
+        ax, log = self.ax_top, self.log
+        if path is not None:
+            points = path.polyline()
+            ax.plot(points[:, 0], points[:, 1], label="reference path", **REFERENCE_STYLE)
+        self.x, self.y = x, y = log["x"], log["y"]
+        margin = 0.6
+        xs = np.concatenate([x, points[:, 0]]) if path is not None else x
+        ys = np.concatenate([y, points[:, 1]]) if path is not None else y
+        x_lo, x_hi = float(np.nanmin(xs)) - margin, float(np.nanmax(xs)) + margin
+        y_lo, y_hi = float(np.nanmin(ys)) - margin, float(np.nanmax(ys)) + margin
+        # equal axes: widen the shorter side so that the box keeps the data centred
+        span = max(x_hi - x_lo, y_hi - y_lo)
+        x_mid, y_mid = 0.5 * (x_lo + x_hi), 0.5 * (y_lo + y_hi)
+        ax.set_xlim(x_mid - 0.5 * span, x_mid + 0.5 * span)
+        ax.set_ylim(y_mid - 0.5 * span, y_mid + 0.5 * span)
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_title("top view")
+        ax.grid(True, alpha=0.3)
+        ax.xaxis.set_major_locator(MaxNLocator(4))
+        ax.yaxis.set_major_locator(MaxNLocator(4))
+        (self.trace,) = ax.plot([], [], color=ACTUAL_COLOR, linewidth=1.2)
+
+    def height_at(self, time: float) -> float:
+        """Return the height of the push acting at ``time`` in [s] on the body, in [m]."""
+        for (start, end), height in self.push_height.items():
+            if start <= time < end:
+                return height
+        return 2.0 * self.L
+
+    def update(self, i: int) -> list[Any]:
+        """Draw the robot at tick ``i``; return the artists changed."""
+        from matplotlib.patches import FancyArrowPatch
+
+        log, t, x, y, R, L = self.log, self.t, self.x, self.y, self.R, self.L
+        s, phi = self.travel[i], log["phi"][i]
+        self.wheel.center = (s, R)
+        top = (s + 2.0 * L * math.sin(phi), R + 2.0 * L * math.cos(phi))
+        self.body.set_data([s, top[0]], [R, top[1]])
+        self.com.set_data([s + L * math.sin(phi)], [R + L * math.cos(phi)])
+        half_width = self.HALF_WIDTH
+        self.ground.set_data([s - 2 * half_width, s + 2 * half_width], [0.0, 0.0])
+        self.marks.set_data(np.floor(s) + np.arange(-2.0, 3.0), np.zeros(5))
+        self.ax_side.set_xlim(s - half_width, s + half_width)
+        push = log["push_fx"][i]
+        self.clock.set_text(f"t = {t[i]:5.2f} s   s = {s:+.2f} m   pitch = {phi:+.3f} rad"
+                            + (f"   push {push:+.0f} N" if push else ""))
+        self.trace.set_data(x[: i + 1], y[: i + 1])
+        outline = self.outline
+        while outline:
+            outline.pop().remove()
+        outline.extend(_robot_outline(self.ax_top, x[i], y[i], log["psi"][i], self.params))
+        if push:
+            h = self.height_at(float(t[i]))
+            tip = (s + h * math.sin(phi), R + h * math.cos(phi))
+            length = 0.15 + 0.45 * abs(push) / self.largest_push
+            self.arrow_side.set_positions((tip[0] - math.copysign(length, push), tip[1]), tip)
+            self.arrow_side.set_visible(True)
+            psi = log["psi"][i]
+            direction = math.copysign(0.25 + 0.35 * abs(push) / self.largest_push, push)
+            outline.append(self.ax_top.add_patch(FancyArrowPatch(
+                (x[i] - direction * math.cos(psi), y[i] - direction * math.sin(psi)),
+                (x[i], y[i]), arrowstyle="-|>", mutation_scale=12, color=PUSH_COLOR,
+                linewidth=2.0)))
+        else:
+            self.arrow_side.set_visible(False)
+        return [self.wheel, self.body, self.com, self.clock, self.trace, self.ground, self.marks,
+                self.arrow_side, *outline]
 
 
 def _mp4_writer(fps: float) -> Any:
