@@ -60,13 +60,24 @@ def test_version_names_the_version_and_the_distribution(capsys):
     assert twip.DISTRIBUTION != "twip"  # the name on the index belongs to another project
 
 
-def test_broken_pipe_is_quiet():
-    """`twip list | head`: the reader goes away first; no traceback, status 141."""
+@pytest.mark.parametrize("buffered", [True, False], ids=["buffered", "unbuffered"])
+def test_broken_pipe_is_quiet(buffered):
+    """`twip list | head`: the reader goes away first; no traceback, status 141.
+
+    With a buffered stdout (a pipe, the default) the output reaches the pipe only when
+    it is flushed, which must happen inside ``main`` (at interpreter exit it would print
+    "Exception ignored ... BrokenPipeError" and exit 120); unbuffered, at the first write.
+    The reader closes before the child has imported twip, so the child's first write to
+    the pipe always finds it closed, however busy the machine.
+    """
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    if not buffered:
+        env["PYTHONUNBUFFERED"] = "1"
     process = subprocess.Popen([sys.executable, "-m", "twip", "list"], stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE)
+                               stderr=subprocess.PIPE, env=env)
     process.stdout.close()  # before the child writes: its first write gets EPIPE
     err = process.stderr.read().decode()
-    process.wait(timeout=120)
+    process.wait(timeout=300)
     assert "Traceback" not in err and "BrokenPipe" not in err, err
     assert process.returncode == cli.EXIT_BROKEN_PIPE
 

@@ -32,13 +32,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run ``twip`` with ``argv`` (``sys.argv[1:]`` if None) and return the exit status.
 
     A reader that goes away (``twip list | head``) ends the command quietly with
-    :data:`EXIT_BROKEN_PIPE`; ``twip`` alone prints the help.
+    [`EXIT_BROKEN_PIPE`][twip.cli.app.EXIT_BROKEN_PIPE]; ``twip`` alone prints the help.
     """
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         with warnings.catch_warnings():
             warnings.showwarning = _show_warning
-            return _main(argv)
+            status = _main(argv)
+        # a buffered stdout (a pipe) is written here, not at exit, so that a reader that
+        # went away raises its BrokenPipeError here, where it is handled
+        sys.stdout.flush()
+        return status
     except BrokenPipeError:
         # Python flushes stdout again at exit: point it at /dev/null so that no second
         # BrokenPipeError is printed (the recipe of the Python docs, signal module)
