@@ -19,10 +19,10 @@ def run_cli(capsys, *argv):
 
 
 def test_list_prints_one_line_per_scenario(capsys):
-    """The list command prints the five scenarios, one line each."""
+    """The list command prints the five scenarios, one entry each (descriptions wrapped)."""
     code, out, _ = run_cli(capsys, "list")
     assert code == 0
-    lines = out.strip().splitlines()
+    lines = [line for line in out.strip().splitlines() if not line.startswith(" ")]
     assert [line.split()[0] for line in lines] == [
         "station-keeping", "velocity-tracking", "path-following", "path-following-feedback",
         "incline",
@@ -150,7 +150,10 @@ def test_python_m_twip():
 
 # --- plants, video and compare-plants ------------------------------------------------------------
 def test_builtin_run_logs_zero_slip(capsys, tmp_path):
-    """On the built-in plant the log has zero slip columns and the summary names the plant."""
+    """On the built-in plant the log has zero slip columns and the summary names the plant.
+
+    The table leaves the slip out: the rolling model cannot slip.
+    """
     out_dir = tmp_path / "run"
     code, out, err = run_cli(capsys, "run", "station-keeping", "--controller", "lqr",
                              "--duration", "0.3", "--out", str(out_dir), "--no-plots")
@@ -160,7 +163,7 @@ def test_builtin_run_logs_zero_slip(capsys, tmp_path):
     summary = json.loads((out_dir / "summary.json").read_text())
     assert summary["plant"] == summary["metadata"]["plant"] == "builtin"
     assert summary["metrics"]["max_slip_speed"] == 0.0
-    assert "on the builtin plant" in out and "max wheel slip speed" in out
+    assert "on the builtin plant" in out and "max wheel slip speed" not in out
 
 
 def test_mujoco_run_with_video_and_config_reproduces_it(capsys, tmp_path):

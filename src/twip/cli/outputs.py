@@ -14,8 +14,11 @@ from twip.scenarios import ScenarioRun, build_run_config
 
 
 def write_outputs(run: ScenarioRun, out_dir: Path, *, plots: bool, animate: bool,
-                  err: TextIO) -> dict[str, Any]:
-    """Write log.csv, summary.json, config.toml and the figures; return the summary."""
+                  err: TextIO, robot_file: Path | None = None) -> dict[str, Any]:
+    """Write log.csv, summary.json, config.toml and the figures; return the summary.
+
+    ``robot_file`` (``--robot``) is recorded in the summary as ``robot_file``.
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
     config = build_run_config(run)
     write_toml(out_dir / "config.toml", config)
@@ -26,6 +29,8 @@ def write_outputs(run: ScenarioRun, out_dir: Path, *, plots: bool, animate: bool
     )
     summary["limits"] = run_limits(run.params)
     summary.update(robot_summary(run))
+    if robot_file is not None:
+        summary["robot_file"] = str(robot_file)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if plots or animate:
         try:

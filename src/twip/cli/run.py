@@ -28,6 +28,7 @@ from twip.cli.scenario_args import (
     build_scenario_plant,
     check_run_length,
     resolve_scenario,
+    solver_names,
 )
 from twip.cli.summary import format_summary, write_robot_lines
 from twip.cli.video import VIDEO_FPS, VIDEO_SIZE, resolve_video, write_video
@@ -49,7 +50,9 @@ def add_run_parser(commands: Any) -> argparse.ArgumentParser:
         description="Run a scenario in closed loop and write its outputs.",
     )
     add_scenario_arguments(run, "output directory (default runs/<scenario>-<timestamp>/)")
-    run.add_argument("--solver", metavar="NAME", help="QP solver of the MPC (settings['solver'])")
+    run.add_argument("--solver", metavar="NAME",
+                     help=f"QP solver of the MPC: {', '.join(solver_names())} "
+                          "(settings['solver'])")
     run.add_argument("--controller", metavar="NAME",
                      help=f"controller ({', '.join(sorted(CONTROLLERS))})")
     run.add_argument("--plant", metavar="NAME",
@@ -131,7 +134,8 @@ def command_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
             plant.stop_recording()
         if live is not None:
             live.close()
-    summary = write_outputs(run, out_dir, plots=not args.no_plots, animate=args.animate, err=err)
+    summary = write_outputs(run, out_dir, plots=not args.no_plots, animate=args.animate, err=err,
+                            robot_file=getattr(args, "robot", None))
     if recorder_of_predictions is not None:
         write_predictions(run, recorder_of_predictions.predictions, out_dir, out, err)
     out.write(format_summary(summary) + "\n")
