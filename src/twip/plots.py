@@ -70,6 +70,14 @@ def _pyplot() -> Any:
     return plt
 
 
+def check_matplotlib() -> None:
+    """Raise an ImportError naming the extra ``twip-mpc[plots]`` if matplotlib is missing.
+
+    For a command that draws a figure at the end of its work to refuse before it starts.
+    """
+    _pyplot()
+
+
 def _shade_pushes(axes: Sequence[Axes], pushes: Sequence[Push], label_axis: Axes) -> None:
     """Shade each push window on every axis; alpha grows with the force magnitude."""
     if not pushes:

@@ -86,6 +86,13 @@ def command_bench(args: argparse.Namespace) -> int:
         "push-envelope": bench.main_push_envelope,
         "realtime": bench.main_realtime,
     }
+    if args.benchmark == "push-envelope":  # its figure is drawn after the sweep: check now
+        from twip.plots import check_matplotlib
+
+        try:
+            check_matplotlib()
+        except ImportError as exc:
+            raise ConfigError(f"push-envelope draws push-envelope.png: {exc}") from None
     plant = getattr(args, "plant", None)
     if plant is not None:
         if args.benchmark != "push-envelope":

@@ -12,6 +12,7 @@ from twip.cli.scenario_args import (
     build_scenario_plant,
     check_run_length,
     resolve_scenario,
+    solver_names,
 )
 from twip.controllers import CONTROLLERS
 
@@ -29,7 +30,8 @@ def add_compare_parser(commands: Any) -> argparse.ArgumentParser:
     compare.add_argument("--controller", metavar="NAME",
                          help=f"controller ({', '.join(sorted(CONTROLLERS))}; default dmd-mpc)")
     compare.add_argument("--solver", metavar="NAME",
-                         help="QP solver of the MPC (settings['solver'])")
+                         help=f"QP solver of the MPC: {', '.join(solver_names())} "
+                              "(settings['solver'])")
     compare.add_argument("--seed", metavar="N", type=int, help="seed of the random pushes")
     compare.add_argument("--duration", metavar="S", type=float,
                          help="simulated duration in s")

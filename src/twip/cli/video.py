@@ -32,7 +32,8 @@ def resolve_video(args: argparse.Namespace, scenario: Scenario) -> tuple[Path, f
 
     Raises:
         ConfigError: If the suffix is not .mp4 or .gif, the frame rate is not positive,
-            or the size is not ``WxH``.
+            the size is not ``WxH``, or a package that writes the video is missing
+            ([`check_video_packages`][twip.cli.video.check_video_packages]).
     """
     path = args.video
     if path.suffix.lower() not in VIDEO_SUFFIXES:
@@ -52,7 +53,49 @@ def resolve_video(args: argparse.Namespace, scenario: Scenario) -> tuple[Path, f
         raise ConfigError(
             f"--video-size {args.video_size!r}: expected 16..1920 x 16..1088 pixels"
         )
+    check_video_packages(path, scenario.plant)
     return path, float(fps), width, height
+
+
+#: What writes a video: (module, package, extra) by (suffix, renderer).
+VIDEO_PACKAGES: dict[tuple[str, str], tuple[tuple[str, str, str], ...]] = {
+    (".mp4", "mujoco"): (("imageio", "imageio", "video"),
+                         ("imageio_ffmpeg", "the MP4 encoder imageio-ffmpeg", "video")),
+    (".gif", "mujoco"): (("PIL", "Pillow", "mujoco"),),
+    (".mp4", "matplotlib"): (("matplotlib", "matplotlib", "plots"),
+                             ("imageio_ffmpeg", "the MP4 encoder imageio-ffmpeg", "video")),
+    (".gif", "matplotlib"): (("matplotlib", "matplotlib", "plots"), ("PIL", "Pillow", "plots")),
+}
+
+
+def check_video_packages(path: Path, plant: str) -> None:
+    """Refuse ``--video PATH`` before the run when a package that writes it is missing.
+
+    On the MuJoCo plant the frames are MuJoCo's (written by imageio or Pillow); on any
+    other plant they are drawn by matplotlib. An MP4 needs the encoder imageio-ffmpeg
+    (and its ffmpeg binary) either way.
+
+    Args:
+        path: The ``--video`` file (.mp4 or .gif).
+        plant: The plant's name.
+
+    Raises:
+        ConfigError: Naming the missing package and the ``pip install`` that adds it.
+    """
+    import importlib
+
+    renderer = "mujoco" if plant == "mujoco" else "matplotlib"
+    for module, package, extra in VIDEO_PACKAGES[(path.suffix.lower(), renderer)]:
+        try:
+            imported = importlib.import_module(module)
+            if module == "imageio_ffmpeg":
+                imported.get_ffmpeg_exe()  # the binary: RuntimeError if it is missing
+        except (ImportError, RuntimeError) as exc:
+            alternative = ", or write a .gif" if path.suffix.lower() == ".mp4" else ""
+            raise ConfigError(
+                f"--video {str(path)!r} needs {package}, which is missing ({exc}): "
+                f'pip install "twip-mpc[{extra}]"{alternative}'
+            ) from None
 
 
 def overlay_frames(recorder: Any, run: ScenarioRun) -> None:
