@@ -189,3 +189,25 @@ def test_missing_mp4_encoder_is_reported_before_the_run(capsys, tmp_path, monkey
     assert "imageio-ffmpeg" in message and 'pip install "twip-mpc[video]"' in message
     assert ".gif" in message  # the way out without the encoder
     assert not (tmp_path / "r").exists() or not any((tmp_path / "r").iterdir())
+
+
+def test_predictions_without_matplotlib_are_skipped_with_a_line(capsys, tmp_path, monkeypatch):
+    """--predictions without matplotlib: the run's outputs are written, one line says why not."""
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    code, _, err = run_cli(capsys, "run", "station-keeping", "--duration", "0.3",
+                             "--predictions", "--no-plots", "--quiet", "--out", tmp_path / "r")
+    assert code == 0, err
+    assert "Traceback" not in err
+    assert "twip: predictions skipped" in err and "twip-mpc[plots]" in err
+    assert (tmp_path / "r" / "summary.json").exists()
+    assert not (tmp_path / "r" / "predictions.png").exists()
+
+
+def test_predictions_are_drawn(capsys, tmp_path):
+    """--predictions writes predictions.png and names it."""
+    pytest.importorskip("matplotlib")
+    code, out, err = run_cli(capsys, "run", "station-keeping", "--duration", "0.5",
+                             "--predictions", "--no-plots", "--quiet", "--out", tmp_path / "r")
+    assert code == 0, err
+    assert (tmp_path / "r" / "predictions.png").stat().st_size > 0
+    assert f"predictions: {tmp_path / 'r' / 'predictions.png'}" in out

@@ -715,6 +715,23 @@ def plot_predictions(log: RunLog, predictions: Sequence[Any], pushes: Sequence[P
     return fig
 
 
+def save_predictions(log: RunLog, predictions: Sequence[Any], path: str | Path,
+                     pushes: Sequence[Push] = (), *, title: str | None = None) -> Path:
+    """Write the figure of [`plot_predictions`][twip.plots.plot_predictions] as PNG.
+
+    Returns:
+        The path written.
+
+    Raises:
+        ImportError: Naming the extra ``twip-mpc[plots]`` if matplotlib is missing.
+    """
+    plt = _pyplot()
+    fig = plot_predictions(log, predictions, pushes, title=title)
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
 def plot_push_envelope(report: dict[str, Any], path: str | Path | None = None) -> Figure:
     """Plot the push-envelope sweep: recovery time against push magnitude.
 

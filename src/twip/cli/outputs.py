@@ -57,16 +57,14 @@ def write_predictions(run: ScenarioRun, predictions: Sequence[Any], out_dir: Pat
     if not predictions:
         err.write(f"twip: no predictions to draw: {run.log.controller} predicts none\n")
         return
+    from twip.plots import save_predictions
+
     try:
-        from twip.plots import _pyplot, plot_predictions
+        save_predictions(run.log, predictions, out_dir / "predictions.png", run.pushes,
+                         title=f"{run.scenario.name}: predictions of {run.log.controller}")
     except ImportError as exc:
         err.write(f"twip: predictions skipped: {exc}\n")
         return
-    plt = _pyplot()
-    fig = plot_predictions(run.log, predictions, run.pushes,
-                           title=f"{run.scenario.name}: predictions of {run.log.controller}")
-    fig.savefig(out_dir / "predictions.png", dpi=120)
-    plt.close(fig)
     out.write(f"predictions: {out_dir / 'predictions.png'} ({len(predictions)} ticks)\n")
 
 
