@@ -70,6 +70,13 @@ def _pyplot() -> Any:
     return plt
 
 
+def _write(fig: Figure, target: Path, dpi: int = 120) -> Path:
+    """Save ``fig`` as ``target`` (PNG at ``dpi``), close it and return ``target``."""
+    fig.savefig(target, dpi=dpi)
+    _pyplot().close(fig)
+    return target
+
+
 def check_matplotlib() -> None:
     """Raise an ImportError naming the extra ``twip-mpc[plots]`` if matplotlib is missing.
 
@@ -492,32 +499,20 @@ def save_figures(
         (:func:`plot_solver`), ``position.png`` (:func:`plot_position`), and
         ``animation.gif`` with ``animate``.
     """
-    plt = _pyplot()
+    _pyplot()
     params = params if params is not None else RobotParams()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    written: list[Path] = []
-    fig = plot_time_series(log, pushes, yaw=yaw, max_torque=params.max_torque, title=title)
-    target = out_dir / "time_series.png"
-    fig.savefig(target, dpi=120)
-    plt.close(fig)
-    written.append(target)
+    written = [_write(plot_time_series(log, pushes, yaw=yaw, max_torque=params.max_torque,
+                                       title=title), out_dir / "time_series.png")]
     if path is not None or float(np.nanmax(np.abs(log["psi"]), initial=0.0)) > 0.2:
-        fig = plot_path(log, path, params, title=title)
-        target = out_dir / "path.png"
-        fig.savefig(target, dpi=120)
-        plt.close(fig)
-        written.append(target)
+        written.append(_write(plot_path(log, path, params, title=title), out_dir / "path.png"))
     for name, make in (
         ("limits.png", lambda: plot_limits(log, params, pushes, title=title)),
         ("solver.png", lambda: plot_solver(log, pushes, title=title)),
         ("position.png", lambda: plot_position(log, pushes, title=title)),
     ):
-        fig = make()
-        target = out_dir / name
-        fig.savefig(target, dpi=120)
-        plt.close(fig)
-        written.append(target)
+        written.append(_write(make(), out_dir / name))
     if animate:
         written.append(save_animation(log, out_dir / "animation.gif", params, path,
                                       pushes=pushes))
@@ -725,12 +720,8 @@ def save_predictions(log: RunLog, predictions: Sequence[Any], path: str | Path,
     Raises:
         ImportError: Naming the extra ``twip-mpc[plots]`` if matplotlib is missing.
     """
-    plt = _pyplot()
-    fig = plot_predictions(log, predictions, pushes, title=title)
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    _pyplot()
+    return _write(plot_predictions(log, predictions, pushes, title=title), Path(path))
 
 def plot_push_envelope(report: dict[str, Any], path: str | Path | None = None) -> Figure:
     """Plot the push-envelope sweep: recovery time against push magnitude.
@@ -895,11 +886,9 @@ def save_plant_comparison(
     builds them (this module does not import it: the comparison depends on the plots,
     never the other way round).
     """
-    plt = _pyplot()
+    _pyplot()
     fig = plot_plant_comparison(logs, pushes, yaw=yaw, max_torque=max_torque, title=title,
                                 notes=notes)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _write(fig, path)
