@@ -28,19 +28,13 @@ including the ``--out`` folder); 3 when the robot fell and ``--fail-on-fall`` wa
 141 when the reader of the output went away (``twip list | head``). ``twip`` without a
 command prints this help.
 
-The package holds one module per command ([`run`][twip.cli.run],
-[`compare_plants`][twip.cli.compare_plants], [`bench`][twip.cli.bench],
-[`listing`][twip.cli.listing], [`plot`][twip.cli.plot],
-[`import_robot`][twip.cli.import_robot]), the parser that gathers them
-([`build_parser`][twip.cli.parser.build_parser]), [`main`][twip.cli.app.main], and the
-small pieces the commands share: the scenario of the arguments
-([`scenario_args`][twip.cli.scenario_args]), the output folders
-([`folders`][twip.cli.folders]), the progress bar ([`progress`][twip.cli.progress]), the
-written files ([`outputs`][twip.cli.outputs]), the summary table
-([`summary`][twip.cli.summary]), the video ([`video`][twip.cli.video]), the live view and
-wall clock ([`live_options`][twip.cli.live_options]), the real-time scheduling
-([`priority`][twip.cli.priority]) and your own robot
-([`robot_options`][twip.cli.robot_options]).
+The package holds one module per command (`run`, `compare_plants`, `bench`, `listing`,
+`plot`, `import_robot`), the parser that gathers them (`build_parser`), `main`, and the
+small pieces the commands share: the scenario of the arguments (`scenario_args`), the
+output folders (`folders`), the progress bar (`progress`), the written files
+(`outputs`), the summary table (`summary`), the video (`video`), the live view and wall
+clock (`live_options`), the real-time scheduling (`priority`) and your own robot
+(`robot_options`).
 """
 
 from __future__ import annotations

@@ -32,7 +32,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run ``twip`` with ``argv`` (``sys.argv[1:]`` if None) and return the exit status.
 
     A reader that goes away (``twip list | head``) ends the command quietly with
-    [`EXIT_BROKEN_PIPE`][twip.cli.app.EXIT_BROKEN_PIPE]; ``twip`` alone prints the help.
+    `EXIT_BROKEN_PIPE`; ``twip`` alone prints the help.
     """
     argv = list(sys.argv[1:] if argv is None else argv)
     try:

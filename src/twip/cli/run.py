@@ -1,13 +1,12 @@
 """``twip run``: a scenario in closed loop, its outputs written.
 
-The path of a run, in the order it happens:
-[`resolve_scenario`][twip.cli.scenario_args.resolve_scenario] (SCENARIO or ``--config``,
-the overrides), [`apply_robot_options`][twip.cli.robot_options.apply_robot_options], the
-checks before the simulation (video options, controller, run length, plant, output
-folder), then [`run_scenario`][twip.scenarios.run_scenario], which builds the loop's parts
+The path of a run, in the order it happens: `resolve_scenario` (SCENARIO or
+``--config``, the overrides), `apply_robot_options`, the checks before the simulation
+(video options, controller, run length, plant, output folder), then
+[`run_scenario`][twip.scenarios.run_scenario], which builds the loop's parts
 ([`twip.scenario_build`][twip.scenario_build]) and runs
 [`run_closed_loop`][twip.closed_loop.run_closed_loop] on the plant; last the outputs
-([`write_outputs`][twip.cli.outputs.write_outputs]) and the summary table.
+(`write_outputs`) and the summary table.
 """
 
 from __future__ import annotations

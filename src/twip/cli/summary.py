@@ -116,10 +116,10 @@ def applicable_rows(summary: dict[str, Any]) -> set[str]:
     """Return the names of the optional summary rows that apply to this run.
 
     ``recovery`` (the run had pushes), ``steady velocity`` (step transients were left
-    out), ``yaw`` (the yaw is commanded, see
-    [`UNCOMMANDED_YAW`][twip.cli.summary.UNCOMMANDED_YAW]), ``path`` (a path to follow),
-    ``slip`` (a plant whose wheels can slip: not the built-in rolling model), ``qp`` (the
-    controller solves a QP: it has a ``solver`` setting; unknown settings keep the row).
+    out), ``yaw`` (the yaw is commanded, see `UNCOMMANDED_YAW`), ``path`` (a path to
+    follow), ``slip`` (a plant whose wheels can slip: not the built-in rolling model),
+    ``qp`` (the controller solves a QP: it has a ``solver`` setting; unknown settings keep
+    the row).
     """
     m = summary["metrics"]
     kind = _config(summary).get("scenario", {}).get("reference", {}).get("kind")
@@ -146,7 +146,7 @@ def format_summary(summary: dict[str, Any]) -> str:
 
     Rows that do not apply to the run are left out.
 
-    See [`applicable_rows`][twip.cli.summary.applicable_rows] for which rows are optional.
+    See `applicable_rows` for which rows are optional.
     """
     m = summary["metrics"]
     limits = summary.get("limits", {})

@@ -26,14 +26,14 @@ VIDEO_SUFFIXES: tuple[str, ...] = (".mp4", ".gif")
 def resolve_video(args: argparse.Namespace, scenario: Scenario) -> tuple[Path, float, int, int]:
     """Return the ``--video`` path, frame rate in [Hz], width and height in pixels.
 
-    On the MuJoCo plant the video is rendered offscreen by MuJoCo; on any other plant
-    it is the side and top view of :func:`twip.plots.save_animation`, drawn from the
-    log after the run (its size is matplotlib's, ``--video-size`` is ignored).
+    On the MuJoCo plant the video is rendered offscreen by MuJoCo; on any other plant it
+    is the side and top view of [`save_animation`][twip.plots.save_animation], drawn from
+    the log after the run (its size is matplotlib's, ``--video-size`` is ignored).
 
     Raises:
         ConfigError: If the suffix is not .mp4 or .gif, the frame rate is not positive,
             the size is not ``WxH``, or a package that writes the video is missing
-            ([`check_video_packages`][twip.cli.video.check_video_packages]).
+            (`check_video_packages`).
     """
     path = args.video
     if path.suffix.lower() not in VIDEO_SUFFIXES:
@@ -134,7 +134,7 @@ def write_video(video: tuple[Path, float, int, int], recorder: Any, run: Scenari
 
     Args:
         video: The ``--video`` path, frame rate in [Hz], width and height in pixels
-            ([`resolve_video`][twip.cli.video.resolve_video]).
+            (`resolve_video`).
         recorder: The MuJoCo plant's recorder, or None.
         run: The finished run.
         out_dir: The run's output folder.
