@@ -157,6 +157,21 @@ def test_solver_help_names_the_solvers(capsys, command):
     text = " ".join(capsys.readouterr().out.split())
     help_text = text[text.index("--solver NAME"):]
     assert f"QP solver of the MPC: {', '.join(solver_names())}" in help_text
+    assert "qpsolvers:NAME" in help_text
+
+
+def test_solver_of_a_family_is_accepted(capsys, tmp_path):
+    """`--solver qpsolvers:NAME` reaches the MPC; an unknown name is refused with the choices."""
+    pytest.importorskip("qpsolvers")
+    code, out, err = run_cli(capsys, "run", "station-keeping", "--solver", "qpsolvers:osqp",
+                             "--duration", "0.05", "--no-plots", "--quiet", "--out",
+                             tmp_path / "r")
+    assert code == 0, err
+    assert "(QP solver qpsolvers:osqp)" in out
+    code, _, err = run_cli(capsys, "run", "station-keeping", "--solver", "gurobi-ish",
+                           "--out", tmp_path / "s")
+    assert code == 2
+    assert "unknown solver 'gurobi-ish'" in last_error(err) and "qpsolvers:NAME" in err
 
 
 # --- a missing extra is reported before the work --------------------------------------------

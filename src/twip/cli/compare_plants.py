@@ -12,7 +12,7 @@ from twip.cli.scenario_args import (
     build_scenario_plant,
     check_run_length,
     resolve_scenario,
-    solver_names,
+    solver_choices,
 )
 from twip.controllers import CONTROLLERS
 
@@ -30,7 +30,7 @@ def add_compare_parser(commands: Any) -> argparse.ArgumentParser:
     compare.add_argument("--controller", metavar="NAME",
                          help=f"controller ({', '.join(sorted(CONTROLLERS))}; default dmd-mpc)")
     compare.add_argument("--solver", metavar="NAME",
-                         help=f"QP solver of the MPC: {', '.join(solver_names())} "
+                         help=f"QP solver of the MPC: {solver_choices()} "
                               "(settings['solver'])")
     compare.add_argument("--seed", metavar="N", type=int, help="seed of the random pushes")
     compare.add_argument("--duration", metavar="S", type=float,

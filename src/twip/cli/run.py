@@ -27,7 +27,7 @@ from twip.cli.scenario_args import (
     build_scenario_plant,
     check_run_length,
     resolve_scenario,
-    solver_names,
+    solver_choices,
 )
 from twip.cli.summary import format_summary, write_robot_lines
 from twip.cli.video import VIDEO_FPS, VIDEO_SIZE, resolve_video, write_video
@@ -50,7 +50,7 @@ def add_run_parser(commands: Any) -> argparse.ArgumentParser:
     )
     add_scenario_arguments(run, "output directory (default runs/<scenario>-<timestamp>/)")
     run.add_argument("--solver", metavar="NAME",
-                     help=f"QP solver of the MPC: {', '.join(solver_names())} "
+                     help=f"QP solver of the MPC: {solver_choices()} "
                           "(settings['solver'])")
     run.add_argument("--controller", metavar="NAME",
                      help=f"controller ({', '.join(sorted(CONTROLLERS))})")

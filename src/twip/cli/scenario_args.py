@@ -28,6 +28,29 @@ def solver_names() -> tuple[str, ...]:
     return tuple(SOLVERS) or QP_SOLVERS
 
 
+def solver_families() -> tuple[str, ...]:
+    """Return the prefixes of the solver families (``"qpsolvers"`` for ``qpsolvers:NAME``)."""
+    try:
+        from twip.solvers import SOLVER_FAMILIES
+    except ImportError:
+        return ()
+    return tuple(SOLVER_FAMILIES)
+
+
+def solver_choices() -> str:
+    """Return the ``--solver`` choices as text: the names, then ``PREFIX:NAME`` per family."""
+    return ", ".join([*solver_names(), *(f"{prefix}:NAME" for prefix in solver_families())])
+
+
+def is_solver_name(name: str) -> bool:
+    """Whether ``name`` is a registered solver or ``PREFIX:NAME`` of a family.
+
+    The NAME of a family's solver is checked when the controller is built (before the run).
+    """
+    prefix, colon, rest = name.partition(":")
+    return name in solver_names() or bool(colon and rest and prefix in solver_families())
+
+
 def add_scenario_arguments(parser: argparse.ArgumentParser, out_help: str) -> None:
     """Add SCENARIO, ``--out DIR`` (helped by ``out_help``) and ``--config FILE`` to a parser."""
     parser.add_argument(
@@ -58,10 +81,8 @@ def resolve_scenario(args: argparse.Namespace) -> Scenario:
         raise ConfigError(
             f"give a SCENARIO ({', '.join(SCENARIOS)}) or --config FILE"
         )
-    if args.solver is not None and args.solver not in solver_names():
-        raise ConfigError(
-            f"unknown solver {args.solver!r}; valid choices are: {', '.join(solver_names())}"
-        )
+    if args.solver is not None and not is_solver_name(args.solver):
+        raise ConfigError(f"unknown solver {args.solver!r}; valid choices are: {solver_choices()}")
     if args.duration is not None and not args.duration > 0:
         raise ConfigError(f"--duration {args.duration}: expected a duration > 0 s")
     if args.seed is not None and args.seed < 0:
