@@ -253,7 +253,7 @@ def test_lqr_refuses_an_observation_of_the_wrong_shape(size: int) -> None:
     bad = dataclasses.replace(observation, state=np.zeros(size))
     with pytest.raises(ShapeError, match=re.escape(
             f"observation.state of shape ({size},) does not match the plant state's shape (9,)")):
-        controller.control(bad, CommandReference(com_height=PARAMS.axle_to_com))
+        controller.control(bad, CommandReference.for_robot(PARAMS))
 
 
 @pytest.mark.parametrize("index", [3, 6, 7])
@@ -267,14 +267,14 @@ def test_wholebody_mpc_refuses_huge_finite_states(index: int, magnitude: float) 
     with pytest.raises(ShapeError, match=r"holds .* in magnitude; expected finite entries of "
                                          r"at most 1e\+09"):
         controller.control(dataclasses.replace(observation, state=state),
-                           CommandReference(com_height=PARAMS.axle_to_com))
+                           CommandReference.for_robot(PARAMS))
 
 
 def test_wholebody_mpc_refuses_every_huge_random_state() -> None:
     """States with every entry huge (they overflowed the QP's squares) are TwipErrors."""
     controller = build_controller("wholebody-mpc", PARAMS, {})
     observation = TWIPPlant(PARAMS).observe()
-    reference = CommandReference(com_height=PARAMS.axle_to_com)
+    reference = CommandReference.for_robot(PARAMS)
     rng = np.random.default_rng(0)
     for scale in (1e12, 1e150, 1e300):
         state = rng.uniform(-1.0, 1.0, 9) * scale
