@@ -47,6 +47,7 @@ from twip.model import DQ_SLICE, Q_SLICE, State, TWIPModel, integrate_dopri, pus
 from twip.params import RobotParams
 from twip.references import ReferenceGenerator
 from twip.simulation import Observation
+from twip.tuning import Tuning, default_tuning
 
 FloatArray = NDArray[np.float64]
 
@@ -385,7 +386,7 @@ class WheelRadiusCorrection(ControllerWrapper):
 
 def wrap_model_error(controller: Controller, params: RobotParams, *, observer: bool = True,
                      inertia_correction: bool = False, delay: float | None = None,
-                     sensing: object = None) -> Controller:
+                     sensing: object = None, tuning: Tuning | None = None) -> Controller:
     """Wrap a controller in the model-error wrappers, in their order.
 
     The :class:`DisturbanceObserver` around the controller (if ``observer``), then, when
@@ -403,14 +404,18 @@ def wrap_model_error(controller: Controller, params: RobotParams, *, observer: b
             the delay ``controller`` compensates when it is a :class:`LatencyCompensator`,
             else 0.
         sensing: The loop's sensing, or None.
+        tuning: The observer's time constant and bounds, a
+            [`Tuning`][twip.tuning.Tuning]; None: the one of ``params``
+            ([`default_tuning`][twip.tuning.default_tuning]).
     """
     if delay is None:
         delay = (controller.measurement_latency + controller.actuation_delay
                  if isinstance(controller, LatencyCompensator) else 0.0)
     wrapped = controller
     if observer:
+        tuning = tuning if tuning is not None else default_tuning(params)
         wrapped = DisturbanceObserver(controller, params, inertia_correction=inertia_correction,
-                                      delay=delay)
+                                      delay=delay, **tuning.observer_settings())
     if getattr(sensing, "radius_estimator", None) is not None:
         wrapped = WheelRadiusCorrection(wrapped, params.wheel_radius, sensing)
     return wrapped

@@ -141,8 +141,14 @@ def steady_velocity_mask(
     return mask
 
 
-def compute_metrics(log: RunLog, pushes: Sequence[Push] = ()) -> dict[str, Any]:
+def compute_metrics(log: RunLog, pushes: Sequence[Push] = (),
+                    thresholds: Mapping[str, float] | None = None) -> dict[str, Any]:
     r"""Return the run's summary statistics as a JSON-ready dict.
+
+    ``thresholds`` are the recovery's (``pitch`` [rad], ``speed`` [m/s], ``hold`` [s]:
+    keyword arguments of :func:`recovery_times`, e.g. a robot's
+    [`Tuning.recovery_thresholds`][twip.tuning.Tuning.recovery_thresholds]); None: the
+    paper robot's, :data:`RECOVERY_PITCH`, :data:`RECOVERY_SPEED`, :data:`RECOVERY_HOLD`.
 
     Keys (units in the names' docs): ``fell``, ``fall_time`` [s], ``fall_reason``,
     ``simulated_time`` [s], ``max_abs_pitch`` [rad], ``recovery_times`` [s] (one per
@@ -177,7 +183,7 @@ def compute_metrics(log: RunLog, pushes: Sequence[Push] = ()) -> dict[str, Any]:
     step_time = step_time[np.isfinite(step_time)]
     t_end = float(log["t"][-1]) if len(log) else 0.0
     pushes = [p for p in pushes if p.start <= t_end]
-    recoveries = recovery_times(log, pushes)
+    recoveries = recovery_times(log, pushes, **dict(thresholds or {}))
     finite_recoveries = [r for r in recoveries if r is not None]
     steady = steady_velocity_mask(log)
     path_error = log["path_error"]
@@ -284,14 +290,19 @@ def build_summary(
     """Return the content of ``summary.json``: metrics, pushes and metadata.
 
     ``plant`` is the plant's name (see :func:`run_metadata`); it is written at the top
-    level and in the metadata.
+    level and in the metadata. The recovery thresholds are the tuning of the robot of
+    ``config`` (its ``[robot]`` table and ``[scenario]``'s ``tuning``; see
+    [`config_tuning`][twip.tuning.config_tuning]).
     """
+    from twip.tuning import config_tuning
+
     metadata = run_metadata(config, seed, plant=plant)
+    thresholds = config_tuning(config).recovery_thresholds()
     return {
         "scenario": scenario,
         "controller": log.controller,
         "plant": metadata["plant"],
-        "metrics": {**compute_metrics(log, pushes), **compute_loop_metrics(log)},
+        "metrics": {**compute_metrics(log, pushes, thresholds), **compute_loop_metrics(log)},
         "pushes": [
             {
                 "start": p.start,

@@ -42,6 +42,7 @@ from twip.references import (
     RelativePositions,
 )
 from twip.simulation import Plant, TWIPPlant, make_state
+from twip.tuning import IMPULSIVE_DURATION, MPC_FIELDS, Tuning, default_tuning
 
 FloatArray = NDArray[np.float64]
 
@@ -289,6 +290,9 @@ class Scenario:
             :class:`~twip.compensation.DisturbanceObserver`): against a plant whose
             inertia, CoM height or wheel radius differ from the controller's. Only with
             ``disturbance_observer``.
+        tuning: Overrides of the robot's tuning (the ``[tuning]`` table of a
+            robot.toml; fields of [`Tuning`][twip.tuning.Tuning]); the rest derives
+            from the robot ([`default_tuning`][twip.tuning.default_tuning]).
     """
 
     name: str
@@ -309,6 +313,7 @@ class Scenario:
     sensing: Mapping[str, Any] = field(default_factory=dict, hash=False)
     disturbance_observer: bool = False
     observer_inertia_correction: bool = False
+    tuning: Mapping[str, Any] = field(default_factory=dict, hash=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -343,6 +348,9 @@ class Scenario:
                 raise ParameterError(f"scenario.{name}", getattr(self, name), "true or false")
         if self.sensing:
             self.build_sensor_settings()  # validate now
+        object.__setattr__(self, "tuning", dict(self.tuning))
+        if self.tuning:
+            default_tuning(RobotParams(), self.tuning)  # validate now
         if self.observer_inertia_correction and not self.disturbance_observer:
             raise ParameterError("scenario.observer_inertia_correction", True,
                                  "false, or disturbance_observer = true (it corrects the "
@@ -375,7 +383,13 @@ class Scenario:
     def build_controller(self, params: RobotParams | None = None) -> Controller:
         """Return a new controller :attr:`controller` with :meth:`settings`."""
         params = params if params is not None else self.build_params()
-        return build_controller(self.controller, params, self.settings())
+        overrides = ({k: v for k, v in self.tuning.items() if k in MPC_FIELDS}
+                     if self.controller == "dmd-mpc" else {})
+        return build_controller(self.controller, params, {**overrides, **self.settings()})
+
+    def build_tuning(self, params: RobotParams | None = None) -> Tuning:
+        """Return the tuning of ``params`` (default: the scenario's robot), overrides applied."""
+        return default_tuning(params if params is not None else self.build_params(), self.tuning)
 
     def build_plant(self, params: RobotParams | None = None) -> Plant:
         """Return a new plant :attr:`plant` with its settings and the robot parameters.
@@ -477,6 +491,8 @@ class Scenario:
             out["disturbance_observer"] = True
         if self.observer_inertia_correction:
             out["observer_inertia_correction"] = True
+        if self.tuning:
+            out["tuning"] = dict(self.tuning)
         return out
 
     @classmethod
@@ -768,26 +784,30 @@ class ScenarioRun:
 
 def push_scale(params: RobotParams) -> float:
     """Return the robot's weight over the paper's robot's: the factor of the pushes."""
-    paper = RobotParams()
-    return (params.total_mass * params.gravity) / (paper.total_mass * paper.gravity)
+    return default_tuning(params).push_force_scale
 
 
 def scale_push_forces(
-    pushes: tuple[Push, ...], scale: float, lateral_scale: float = 1.0
+    pushes: tuple[Push, ...], scale: float, lateral_scale: float = 1.0,
+    duration_scale: float = 1.0,
 ) -> tuple[Push, ...]:
     """Return ``pushes`` with every force times ``scale``, sideways offsets times ``lateral_scale``.
 
     The point's height is already the robot's (2L by default); the sideways offset of the
     station-keeping pushes (±0.03 m, a yaw disturbance) is sized for the paper's 0.5 m
-    track and scales with the robot's track W.
+    track and scales with the robot's track W. The duration of every impulsive push
+    (:data:`twip.tuning.IMPULSIVE_DURATION` or shorter) is times ``duration_scale``
+    (the start times are kept; a steady push keeps its duration).
     """
-    if scale == 1.0 and lateral_scale == 1.0:
+    if scale == 1.0 and lateral_scale == 1.0 and duration_scale == 1.0:
         return tuple(pushes)
     return tuple(
         dataclasses.replace(
             p,
             force=(scale * p.force[0], scale * p.force[1], scale * p.force[2]),
             point=(p.point[0], lateral_scale * p.point[1], p.point[2]),
+            duration=(duration_scale * p.duration if p.duration <= IMPULSIVE_DURATION
+                      else p.duration),
         )
         for p in pushes
     )
@@ -833,9 +853,11 @@ def run_scenario(
     from twip.adapter import warn_if_default_controller
 
     warn_if_default_controller(getattr(controller, "params", None), robot)
-    scale = push_scale(robot) if scenario.scale_pushes else 1.0
-    track = robot.wheel_distance / RobotParams().wheel_distance if scenario.scale_pushes else 1.0
-    pushes = scale_push_forces(pushes, scale, track)
+    tuning = scenario.build_tuning(robot)  # pushes: in the simulated robot's scales
+    scale = tuning.push_force_scale if scenario.scale_pushes else 1.0
+    if scenario.scale_pushes:
+        pushes = scale_push_forces(pushes, scale, tuning.push_lateral_scale,
+                                   tuning.push_duration_scale)
     if scenario.sensing and loop_options.get("sensing") is None:  # [scenario.sensing]
         from twip.robustness import scenario_sensing
 
@@ -852,7 +874,8 @@ def run_scenario(
         observer=scenario.disturbance_observer
         and callable(getattr(controller, "set_disturbance", None)),
         inertia_correction=scenario.observer_inertia_correction,
-        sensing=loop_options.get("sensing"))
+        sensing=loop_options.get("sensing"),
+        tuning=scenario.build_tuning(getattr(controller, "params", params)))
     if loop_options.get("sensing") is None:  # MuJoCo runs: do not trust wheels in the air
         from twip.contact_sensing import default_sensing
 

@@ -41,7 +41,11 @@ def _build_dmd_mpc(params: RobotParams, settings: dict[str, Any]) -> Controller:
             "controller 'dmd-mpc' is not available: twip.mpc (DMDMPC, MPCConfig) cannot be "
             f"imported ({exc}); use --controller lqr"
         ) from exc
-    return DMDMPC(params, MPCConfig.from_dict(settings))
+    from twip.tuning import mpc_defaults
+
+    # the robot's tuning (twip.tuning: the paper's values for the paper's robot) where
+    # the settings leave a value out
+    return DMDMPC(params, MPCConfig.from_dict({**mpc_defaults(params), **settings}))
 
 
 def _build_wholebody_mpc(params: RobotParams, settings: dict[str, Any]) -> Controller:

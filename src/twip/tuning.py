@@ -1,0 +1,316 @@
+r"""Tuning from the robot: every controller and observer setting from the robot's scales.
+
+The paper tunes its controller for one robot (20 kg, L = 0.5 m, R = 0.1 m). Its weights,
+gains, time constants and thresholds have units, so on another robot the same numbers
+mean something else: a speed weight of 10 (m/s)⁻² is a mild one for a robot whose
+natural speed √(gL) is 3 m/s and a tyrannical one at 0.5 m/s. [`default_tuning`][]
+keeps their *meaning* instead: each value is written as the paper's value made
+dimensionless by the paper robot's physical scales, then given the units of the robot
+at hand with its own scales. The robot's scales are
+
+- length ℓ = L (axle to CoM, ``axle_to_com``), time T = √(L/g), speed v = √(gL) = ℓ/T,
+  rate 1/T, angle 1;
+- force F = m g (m the total mass), wheel torque τ_w = m g R (the torque whose ground
+  force holds the robot's weight: the torque scale of balancing), body torque
+  τ_b = m g L (the gravity torque at 1 rad), track W (``wheel_distance``).
+
+A value with the units ℓ^a T^b F^c ... is then ``paper value × (robot scale / paper
+robot's scale)`` for each unit, so that the paper's robot maps onto the paper's values
+exactly (every ratio is 1.0) and any other robot gets a dimensionless cost, gains and
+times that are the paper's. The rule, value by value (subscript p: the paper's robot;
+``/`` between scales: their ratio):
+
+- ``sampling_period`` Δt (paper 0.1 s): 0.1 s × T/T_p, rounded to 0.01 s, within
+  [0.01, 0.1] s (the import's
+  [`suggested_sampling_period`][twip.robot_import.suggested_sampling_period]);
+- ``horizon`` N (6): 1 + round(0.5 s × (T/T_p) / Δt), a look-ahead of 0.5 s × T/T_p;
+- ``state_weights`` Q ((10, 0, 100, 10⁴, 10, 0, 10, 3)): the positions s_b, z_b
+  × (ℓ_p/ℓ)², the angles ψ, φ × 1, the speeds ṡ_b, ż_b × (v_p/v)², the rates ψ̇, φ̇
+  × (T/T_p)²;
+- ``torque_weight`` R (0.1 (N·m)⁻²): × (τ_w,p/τ_w)²;
+- ``load_split_weight`` (10⁻⁴ N⁻²): × (F_p/F)²;
+- ``pitch_gain_p`` k_p of (19) (0.3 rad/m): × ℓ_p/ℓ;
+- ``pitch_gain_d`` k_d of (19) (0.3 rad·s/m): × v_p/v;
+- ``observer_time_constant`` τ_d (0.5 s): × T/T_p;
+- ``observer_max_force`` (60 N): × F/F_p; ``observer_max_torque`` (20 N·m): × τ_b/τ_b,p;
+- ``push_force_scale`` (1): F/F_p, a push's force in units of the weight is the paper's;
+- ``push_duration_scale`` (1): T/T_p, an impulsive push's (one of at most
+  [`IMPULSIVE_DURATION`][twip.tuning.IMPULSIVE_DURATION]) duration in units of T, so
+  that its impulse in units of m·v is the paper's too (a steady push keeps its
+  duration: what it means is the lean that holds it, its force over the weight);
+- ``push_lateral_scale`` (1): W/W_p, the sideways offset of its point in units of the
+  track;
+- ``recovery_pitch`` (0.05 rad): × 1; ``recovery_speed`` (0.15 m/s): × v/v_p;
+  ``recovery_hold`` (0.5 s): × T/T_p.
+
+With the cost's weights so scaled, (18) is the paper's cost in the robot's units: a
+state entry x_i enters as (x_i/s_i)² with the paper's dimensionless weight Q_i,p·s_i,p²,
+a torque as (τ/τ_w)² with R_p·τ_w,p². Any value can be overridden (``overrides``, the
+``[tuning]`` table of a robot.toml, see [`read_tuning_overrides`][]).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from twip.config_io import ConfigRecord, read_toml
+from twip.exceptions import ConfigError, ParameterError
+from twip.params import RobotParams
+
+#: TOML table of a robot.toml that overrides the derived tuning.
+TUNING_TABLE: str = "tuning"
+
+#: The paper robot's values (their units in [`Tuning`][twip.tuning.Tuning]).
+PAPER_STATE_WEIGHTS: tuple[float, ...] = (10.0, 0.0, 100.0, 1.0e4, 10.0, 0.0, 10.0, 3.0)
+PAPER_TORQUE_WEIGHT: float = 0.1
+PAPER_LOAD_SPLIT_WEIGHT: float = 1.0e-4
+PAPER_PITCH_GAIN_P: float = 0.3
+PAPER_PITCH_GAIN_D: float = 0.3
+PAPER_LOOK_AHEAD: float = 0.5
+PAPER_OBSERVER_TIME_CONSTANT: float = 0.5
+PAPER_OBSERVER_MAX_FORCE: float = 60.0
+PAPER_OBSERVER_MAX_TORQUE: float = 20.0
+PAPER_RECOVERY_PITCH: float = 0.05
+PAPER_RECOVERY_SPEED: float = 0.15
+PAPER_RECOVERY_HOLD: float = 0.5
+
+#: Pushes of the scenarios this long or shorter, in [s], are impulsive: their
+#: duration scales with the robot's time scale (``push_duration_scale``).
+IMPULSIVE_DURATION: float = 0.2
+
+#: Fields of [`Tuning`][twip.tuning.Tuning] that are settings of the DMD-MPC
+#: ([`MPCConfig`][twip.mpc.MPCConfig]), under the same names.
+MPC_FIELDS: tuple[str, ...] = ("sampling_period", "horizon", "state_weights", "torque_weight",
+                               "load_split_weight", "pitch_gain_p", "pitch_gain_d")
+
+#: Which scale each state weight's entry is in, for [s_b, z_b, ψ, φ, ṡ_b, ż_b, ψ̇, φ̇].
+_STATE_UNITS: tuple[str, ...] = ("length", "length", "angle", "angle",
+                                 "speed", "speed", "rate", "rate")
+
+
+@dataclass(frozen=True)
+class Scales:
+    """A robot's physical scales (see the module docstring).
+
+    Attributes:
+        length: ℓ = L in [m]. time: T = √(L/g) in [s]. speed: v = √(gL) in [m/s].
+        force: F = m g in [N]. wheel_torque: τ_w = m g R in [N·m]. body_torque:
+        τ_b = m g L in [N·m]. track: W in [m].
+    """
+
+    length: float
+    time: float
+    speed: float
+    force: float
+    wheel_torque: float
+    body_torque: float
+    track: float
+
+    @classmethod
+    def of(cls, params: RobotParams) -> Scales:
+        """Return the scales of ``params``."""
+        L, g, m = params.axle_to_com, params.gravity, params.total_mass
+        return cls(length=L, time=math.sqrt(L / g), speed=math.sqrt(g * L), force=m * g,
+                   wheel_torque=m * g * params.wheel_radius, body_torque=m * g * L,
+                   track=params.wheel_distance)
+
+
+@dataclass(frozen=True)
+class Tuning(ConfigRecord):
+    """Every controller, observer, push and recovery setting that depends on the robot.
+
+    [`default_tuning`][twip.tuning.default_tuning] derives them from the robot (the rule
+    is in the module docstring); the defaults here are the paper robot's.
+
+    Attributes:
+        sampling_period: Δt of the MPC in [s].
+        horizon: N, states of the MPC's horizon.
+        state_weights: Diagonal of Q in (18) for [s_b, z_b, ψ, φ, ṡ_b, ż_b, ψ̇, φ̇] (SI).
+        torque_weight: R in (18) in [1/(N·m)²].
+        load_split_weight: Weight on (v_r − v_l)² in [1/N²].
+        pitch_gain_p: k_p of (19) in [rad/m]. pitch_gain_d: k_d of (19) in [rad·s/m].
+        observer_time_constant: τ_d of the disturbance observer's low-pass in [s].
+        observer_max_force: Bound on the observer's force estimate in [N].
+        observer_max_torque: Bound on its pitch-torque estimate in [N·m].
+        push_force_scale: Factor of the scenarios' push forces (sized for the paper's
+            robot). push_duration_scale: Factor of their durations.
+            push_lateral_scale: Factor of their points' sideways offsets.
+        recovery_pitch: |φ| below which a robot has recovered, in [rad].
+        recovery_speed: |v| below which it has recovered, in [m/s].
+        recovery_hold: How long both must hold, in [s].
+    """
+
+    sampling_period: float = 0.1
+    horizon: int = 6
+    state_weights: tuple[float, ...] = PAPER_STATE_WEIGHTS
+    torque_weight: float = PAPER_TORQUE_WEIGHT
+    load_split_weight: float = PAPER_LOAD_SPLIT_WEIGHT
+    pitch_gain_p: float = PAPER_PITCH_GAIN_P
+    pitch_gain_d: float = PAPER_PITCH_GAIN_D
+    observer_time_constant: float = PAPER_OBSERVER_TIME_CONSTANT
+    observer_max_force: float = PAPER_OBSERVER_MAX_FORCE
+    observer_max_torque: float = PAPER_OBSERVER_MAX_TORQUE
+    push_force_scale: float = 1.0
+    push_duration_scale: float = 1.0
+    push_lateral_scale: float = 1.0
+    recovery_pitch: float = PAPER_RECOVERY_PITCH
+    recovery_speed: float = PAPER_RECOVERY_SPEED
+    recovery_hold: float = PAPER_RECOVERY_HOLD
+
+    TABLE = TUNING_TABLE
+
+    def __post_init__(self) -> None:
+        if (isinstance(self.horizon, bool) or not isinstance(self.horizon, int)
+                or self.horizon < 2):
+            raise ParameterError("tuning.horizon", self.horizon, "an integer N >= 2")
+        try:
+            weights = tuple(float(w) for w in self.state_weights)
+        except (TypeError, ValueError):
+            weights = ()
+        if len(weights) != 8 or not all(math.isfinite(w) and w >= 0 for w in weights):
+            raise ParameterError("tuning.state_weights", self.state_weights,
+                                 "8 finite numbers >= 0 for [s_b, z_b, psi, phi, ds_b, dz_b, "
+                                 "dpsi, dphi]")
+        object.__setattr__(self, "state_weights", weights)
+        for f in dataclasses.fields(self):
+            if f.name in ("horizon", "state_weights"):
+                continue
+            value = getattr(self, f.name)
+            positive = f.name not in ("pitch_gain_p", "pitch_gain_d")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                    math.isfinite(value) and (value > 0 if positive else value >= 0)):
+                raise ParameterError(f"tuning.{f.name}", value,
+                                     f"a finite number {'> 0' if positive else '>= 0'}")
+            object.__setattr__(self, f.name, float(value))
+
+    def mpc_settings(self) -> dict[str, Any]:
+        """Return the DMD-MPC's settings ([`MPCConfig`][twip.mpc.MPCConfig] keys)."""
+        return {name: getattr(self, name) for name in MPC_FIELDS}
+
+    def observer_settings(self) -> dict[str, Any]:
+        """Return the keyword arguments of the disturbance observer.
+
+        They are those of [`DisturbanceObserver`][twip.compensation.DisturbanceObserver].
+        """
+        return {"time_constant": self.observer_time_constant,
+                "max_force": self.observer_max_force,
+                "max_torque": self.observer_max_torque}
+
+    def recovery_thresholds(self) -> dict[str, float]:
+        """Return the keyword arguments of [`recovery_times`][twip.metrics.recovery_times]."""
+        return {"pitch": self.recovery_pitch, "speed": self.recovery_speed,
+                "hold": self.recovery_hold}
+
+
+def default_tuning(params: RobotParams,
+                   overrides: Mapping[str, Any] | None = None) -> Tuning:
+    """Return the tuning of the robot ``params``: the paper's, in the robot's scales.
+
+    Each value is the paper robot's value times the ratio of the robot's scale to the
+    paper robot's in each of its units (the table of the module docstring); every ratio is
+    exactly 1.0 for ``RobotParams()``, so that robot gets the paper's values bit for bit.
+
+    Args:
+        params: The robot (SI units).
+        overrides: Values that replace the derived ones (keys: [`Tuning`][twip.tuning.Tuning]'s
+            fields, e.g. a robot.toml's ``[tuning]`` table).
+
+    Raises:
+        ConfigError: On an unknown key of ``overrides`` (the message lists the valid ones).
+        ParameterError: On an invalid value.
+    """
+    from twip.robot_import.conventions import suggested_sampling_period
+
+    robot, paper = Scales.of(params), Scales.of(RobotParams())
+    ratio = {"length": robot.length / paper.length, "speed": robot.speed / paper.speed,
+             "rate": paper.time / robot.time, "angle": 1.0}
+    time = robot.time / paper.time
+    dt = suggested_sampling_period(params)
+    derived = Tuning(
+        sampling_period=dt,
+        horizon=1 + round(PAPER_LOOK_AHEAD * time / dt),
+        state_weights=tuple(q / ratio[unit] ** 2
+                            for q, unit in zip(PAPER_STATE_WEIGHTS, _STATE_UNITS, strict=True)),
+        torque_weight=PAPER_TORQUE_WEIGHT * (paper.wheel_torque / robot.wheel_torque) ** 2,
+        load_split_weight=PAPER_LOAD_SPLIT_WEIGHT * (paper.force / robot.force) ** 2,
+        pitch_gain_p=PAPER_PITCH_GAIN_P * (paper.length / robot.length),
+        pitch_gain_d=PAPER_PITCH_GAIN_D * (paper.speed / robot.speed),
+        observer_time_constant=PAPER_OBSERVER_TIME_CONSTANT * time,
+        observer_max_force=PAPER_OBSERVER_MAX_FORCE * (robot.force / paper.force),
+        observer_max_torque=PAPER_OBSERVER_MAX_TORQUE * (robot.body_torque / paper.body_torque),
+        push_force_scale=robot.force / paper.force,
+        push_duration_scale=time,
+        push_lateral_scale=robot.track / paper.track,
+        recovery_pitch=PAPER_RECOVERY_PITCH,
+        recovery_speed=PAPER_RECOVERY_SPEED * (robot.speed / paper.speed),
+        recovery_hold=PAPER_RECOVERY_HOLD * time,
+    )
+    if not overrides:
+        return derived
+    check_tuning_keys(overrides)
+    changes: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v)
+                               for k, v in overrides.items()}
+    return dataclasses.replace(derived, **changes)
+
+
+def check_tuning_keys(overrides: Mapping[str, Any], where: str = f"[{TUNING_TABLE}]") -> None:
+    """Raise [`ConfigError`][twip.exceptions.ConfigError] on a key that is not a tuning value."""
+    if not isinstance(overrides, Mapping):
+        raise ConfigError(f"{where}: expected a table of keys, got {overrides!r}")
+    valid = [f.name for f in dataclasses.fields(Tuning)]
+    unknown = sorted(set(overrides) - set(valid))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; valid keys are: "
+                          f"{', '.join(valid)}")
+
+
+def read_tuning_overrides(path: str | Path) -> dict[str, Any]:
+    """Return the ``[tuning]`` table of a robot.toml (empty without one), validated.
+
+    Raises:
+        ConfigError: On an unknown key, or if the file cannot be read.
+        ParameterError: On an invalid value.
+    """
+    document = read_toml(path)
+    overrides = document.get(TUNING_TABLE, {})
+    check_tuning_keys(overrides, f"{path}: [{TUNING_TABLE}]")
+    default_tuning(RobotParams(), overrides)  # validate the values now
+    return dict(overrides)
+
+
+def config_tuning(config: Mapping[str, Any]) -> Tuning:
+    """Return the tuning of a run's configuration (a ``config.toml`` document).
+
+    The robot is its ``[robot]`` table (the paper's robot without one), the overrides its
+    ``[scenario]`` table's ``tuning``.
+    """
+    robot = config.get("robot") if isinstance(config, Mapping) else None
+    scenario = config.get("scenario") if isinstance(config, Mapping) else None
+    params = RobotParams.from_dict(robot) if isinstance(robot, Mapping) else RobotParams()
+    overrides = scenario.get("tuning") if isinstance(scenario, Mapping) else None
+    return default_tuning(params, overrides)
+
+
+def mpc_defaults(params: RobotParams, overrides: Mapping[str, Any] | None = None
+                 ) -> dict[str, Any]:
+    """Return the DMD-MPC settings the tuning of ``params`` gives (explicit settings win)."""
+    return default_tuning(params, overrides).mpc_settings()
+
+
+__all__ = [
+    "IMPULSIVE_DURATION",
+    "MPC_FIELDS",
+    "TUNING_TABLE",
+    "Scales",
+    "Tuning",
+    "check_tuning_keys",
+    "config_tuning",
+    "default_tuning",
+    "mpc_defaults",
+    "read_tuning_overrides",
+]
