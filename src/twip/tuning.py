@@ -10,8 +10,8 @@ at hand with its own scales. The robot's scales are
 
 - length ℓ = L (axle to CoM, ``axle_to_com``), time T = √(L/g), speed v = √(gL) = ℓ/T,
   rate 1/T, angle 1;
-- force F = m g (m the total mass), wheel torque τ_w = m g R (the torque whose ground
-  force holds the robot's weight: the torque scale of balancing), body torque
+- force F = m g (m the total mass), wheel torque τ_w = τ_max (each motor's limit,
+  ``max_torque``: a torque in units of what the motor can give), body torque
   τ_b = m g L (the gravity torque at 1 rad), track W (``wheel_distance``).
 
 A value with the units ℓ^a T^b F^c ... is then ``paper value × (robot scale / paper
@@ -99,7 +99,7 @@ class Scales:
 
     Attributes:
         length: ℓ = L in [m]. time: T = √(L/g) in [s]. speed: v = √(gL) in [m/s].
-        force: F = m g in [N]. wheel_torque: τ_w = m g R in [N·m]. body_torque:
+        force: F = m g in [N]. wheel_torque: τ_w = τ_max in [N·m]. body_torque:
         τ_b = m g L in [N·m]. track: W in [m].
     """
 
@@ -116,7 +116,7 @@ class Scales:
         """Return the scales of ``params``."""
         L, g, m = params.axle_to_com, params.gravity, params.total_mass
         return cls(length=L, time=math.sqrt(L / g), speed=math.sqrt(g * L), force=m * g,
-                   wheel_torque=m * g * params.wheel_radius, body_torque=m * g * L,
+                   wheel_torque=params.max_torque, body_torque=m * g * L,
                    track=params.wheel_distance)
 
 
