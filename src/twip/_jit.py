@@ -172,7 +172,7 @@ def _install_user_cache(package: Path) -> Path | None:
 WARM_STAMP: str = "warm"
 #: numba's index files of the top-level kernels of a default run (the built-in plant's
 #: step, the DMD-MPC tick), relative to the cache folder: a folder holding them all is
-#: warm too (filled by the library or the tests rather than by :func:`warm_cache`).
+#: warm too (filled by the library or the tests rather than by `twip._warmup.warm_cache`).
 DEFAULT_RUN_KERNELS: tuple[str, ...] = ("model.advance_plant-*.nbi",
                                         "mpc/fused.tick_condensed-*.nbi")
 
@@ -198,29 +198,8 @@ def _is_cli_run(argv: Sequence[str]) -> bool:
     return False
 
 
-def warm_cache() -> None:
-    """Compile what a run needs into the cache, then mark the folder warm.
-
-    Runs 0.05 s of station keeping on the built-in plant (the DMD-MPC step, the
-    disturbance observer, the plant), then on MuJoCo if it is installed. The
-    background worker of a first ``twip run`` calls it;
-    ``python -c "import twip._jit as j; j.warm_cache()"`` does the same by hand.
-    """
-    import dataclasses
-    import importlib.util
-
-    from twip.scenarios import SCENARIOS, run_scenario
-
-    scenario = dataclasses.replace(SCENARIOS["station-keeping"], duration=0.05)
-    run_scenario(scenario)
-    if importlib.util.find_spec("mujoco") is not None:
-        run_scenario(scenario.replace(plant="mujoco"))
-    if CACHE_FOLDER is not None:
-        (CACHE_FOLDER / WARM_STAMP).write_text("compiled\n")
-
-
 def _compile_in_background(folder: Path) -> bool:
-    """Start :func:`warm_cache` in a detached low-priority process; return whether it started.
+    """Start `twip._warmup.warm_cache` in a detached low-priority process; say if it started.
 
     At most one at a time (a lock file in ``folder``; its output goes to
     ``folder / "compile.log"``).
@@ -242,7 +221,7 @@ def _compile_in_background(folder: Path) -> bool:
         return False
     code = ("import os, pathlib\n"
             "try:\n    os.nice(10)\nexcept OSError:\n    pass\n"
-            "try:\n    import twip._jit as j\n    j.warm_cache()\n"
+            "try:\n    import twip._warmup as w\n    w.warm_cache()\n"
             f"finally:\n    pathlib.Path({str(lock)!r}).unlink(missing_ok=True)\n")
     environment = {k: v for k, v in os.environ.items() if k != "TWIP_NO_NUMBA"}
     try:

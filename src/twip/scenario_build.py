@@ -34,6 +34,7 @@ from twip.params import RobotParams
 from twip.plants import DEFAULT_PLANT
 from twip.sensors import SensorSettings
 from twip.simulation import Plant, TWIPPlant
+from twip.tuning import IMPULSIVE_DURATION, Tuning, default_tuning
 
 
 def plant_name(plant: Plant, default: str = DEFAULT_PLANT) -> str:
@@ -49,50 +50,57 @@ def plant_name(plant: Plant, default: str = DEFAULT_PLANT) -> str:
 
 def push_scale(params: RobotParams) -> float:
     """Return the robot's weight over the paper's robot's: the factor of the pushes."""
-    paper = RobotParams()
-    return (params.total_mass * params.gravity) / (paper.total_mass * paper.gravity)
+    return default_tuning(params).push_force_scale
 
 
 def scale_push_forces(
-    pushes: tuple[Push, ...], scale: float, lateral_scale: float = 1.0
+    pushes: tuple[Push, ...], scale: float, lateral_scale: float = 1.0,
+    duration_scale: float = 1.0,
 ) -> tuple[Push, ...]:
     """Return ``pushes`` with every force times ``scale``, sideways offsets times ``lateral_scale``.
 
     The point's height is already the robot's (2L by default); the sideways offset of the
     station-keeping pushes (±0.03 m, a yaw disturbance) is sized for the paper's 0.5 m
-    track and scales with the robot's track W.
+    track and scales with the robot's track W. The duration of every impulsive push
+    ([`IMPULSIVE_DURATION`][twip.tuning.IMPULSIVE_DURATION] or shorter) is times
+    ``duration_scale`` (the start times are kept; a steady push keeps its duration).
     """
-    if scale == 1.0 and lateral_scale == 1.0:
+    if scale == 1.0 and lateral_scale == 1.0 and duration_scale == 1.0:
         return tuple(pushes)
     return tuple(
         dataclasses.replace(
             p,
             force=(scale * p.force[0], scale * p.force[1], scale * p.force[2]),
             point=(p.point[0], lateral_scale * p.point[1], p.point[2]),
+            duration=(duration_scale * p.duration if p.duration <= IMPULSIVE_DURATION
+                      else p.duration),
         )
         for p in pushes
     )
 
 
-def build_run_pushes(pushes: tuple[Push, ...], duration: float, robot: RobotParams, *,
+def build_run_pushes(pushes: tuple[Push, ...], duration: float, tuning: Tuning, *,
                      scale_pushes: bool) -> tuple[tuple[Push, ...], float]:
-    """Return the pushes that start within ``duration``, scaled to ``robot``, and the scale.
+    """Return the pushes that start within ``duration``, scaled to the robot, and the scale.
 
     Args:
         pushes: The scenario's pushes, sorted by start.
         duration: The run's duration in [s].
-        robot: The robot the plant simulates.
-        scale_pushes: Scale the forces by [`push_scale`][twip.scenario_build.push_scale]
-            and the sideways offsets by the robot's track over the paper's robot's;
-            False: keep them (scale 1).
+        tuning: The simulated robot's tuning
+            ([`default_tuning`][twip.tuning.default_tuning]): its push force, sideways
+            offset and impulsive-duration scales.
+        scale_pushes: Scale the forces, the sideways offsets and the impulsive pushes'
+            durations by the tuning's scales; False: keep them (scale 1).
 
     Returns:
         The pushes and the force scale (1.0 when not scaled).
     """
     within = tuple(p for p in pushes if p.start < duration)
-    scale = push_scale(robot) if scale_pushes else 1.0
-    track = robot.wheel_distance / RobotParams().wheel_distance if scale_pushes else 1.0
-    return scale_push_forces(within, scale, track), scale
+    if not scale_pushes:
+        return within, 1.0
+    scale = tuning.push_force_scale
+    return (scale_push_forces(within, scale, tuning.push_lateral_scale,
+                              tuning.push_duration_scale), scale)
 
 
 def build_loop_sensing(settings: SensorSettings | None, plant_params: RobotParams,
@@ -125,7 +133,8 @@ def build_loop_sensing(settings: SensorSettings | None, plant_params: RobotParam
 
 
 def wrap_run_controller(controller: Controller, params: RobotParams, *, observer: bool,
-                        inertia_correction: bool, sensing: Any) -> Controller:
+                        inertia_correction: bool, sensing: Any,
+                        tuning: Tuning | None = None) -> Controller:
     """Return the controller in the model-error wrappers of a run.
 
     Offset-free on the controller's view: a controller that cannot take the estimate
@@ -139,8 +148,10 @@ def wrap_run_controller(controller: Controller, params: RobotParams, *, observer
         observer: The scenario's ``disturbance_observer``.
         inertia_correction: The scenario's ``observer_inertia_correction``.
         sensing: The loop's sensing, or None.
+        tuning: The controller's robot's tuning (the observer's settings); None: derived
+            from its parameters.
     """
     return wrap_model_error(
         controller, getattr(controller, "params", params),
         observer=observer and callable(getattr(controller, "set_disturbance", None)),
-        inertia_correction=inertia_correction, sensing=sensing)
+        inertia_correction=inertia_correction, sensing=sensing, tuning=tuning)

@@ -58,6 +58,7 @@ from twip.scenario_build import (
 from twip.scenario_build import push_scale as push_scale  # re-exported
 from twip.scenario_build import scale_push_forces as scale_push_forces  # re-exported
 from twip.simulation import Plant, make_state
+from twip.tuning import MPC_FIELDS, Tuning, default_tuning
 
 FloatArray = NDArray[np.float64]
 
@@ -305,6 +306,9 @@ class Scenario:
             :class:`~twip.compensation.DisturbanceObserver`): against a plant whose
             inertia, CoM height or wheel radius differ from the controller's. Only with
             ``disturbance_observer``.
+        tuning: Overrides of the robot's tuning (the ``[tuning]`` table of a
+            robot.toml; fields of [`Tuning`][twip.tuning.Tuning]); the rest derives
+            from the robot ([`default_tuning`][twip.tuning.default_tuning]).
     """
 
     name: str
@@ -325,6 +329,7 @@ class Scenario:
     sensing: Mapping[str, Any] = field(default_factory=dict, hash=False)
     disturbance_observer: bool = False
     observer_inertia_correction: bool = False
+    tuning: Mapping[str, Any] = field(default_factory=dict, hash=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -353,6 +358,9 @@ class Scenario:
                 raise ParameterError(f"scenario.{name}", getattr(self, name), "true or false")
         if self.sensing:
             self.build_sensor_settings()  # validate now
+        object.__setattr__(self, "tuning", dict(self.tuning))
+        if self.tuning:
+            default_tuning(RobotParams(), self.tuning)  # validate now
         if self.observer_inertia_correction and not self.disturbance_observer:
             raise ParameterError("scenario.observer_inertia_correction", True,
                                  "false, or disturbance_observer = true (it corrects the "
@@ -385,7 +393,13 @@ class Scenario:
     def build_controller(self, params: RobotParams | None = None) -> Controller:
         """Return a new controller :attr:`controller` with :meth:`settings`."""
         params = params if params is not None else self.build_params()
-        return build_controller(self.controller, params, self.settings())
+        overrides = ({k: v for k, v in self.tuning.items() if k in MPC_FIELDS}
+                     if self.controller == "dmd-mpc" else {})
+        return build_controller(self.controller, params, {**overrides, **self.settings()})
+
+    def build_tuning(self, params: RobotParams | None = None) -> Tuning:
+        """Return the tuning of ``params`` (default: the scenario's robot), overrides applied."""
+        return default_tuning(params if params is not None else self.build_params(), self.tuning)
 
     def build_plant(self, params: RobotParams | None = None) -> Plant:
         """Return a new plant :attr:`plant` with its settings and the robot parameters.
@@ -487,6 +501,8 @@ class Scenario:
             out["disturbance_observer"] = True
         if self.observer_inertia_correction:
             out["observer_inertia_correction"] = True
+        if self.tuning:
+            out["tuning"] = dict(self.tuning)
         return out
 
     @classmethod
@@ -821,7 +837,8 @@ def run_scenario(
     # the robot the plant simulates (an imported model knows its own parameters)
     robot = getattr(plant, "params", params)
     warn_if_default_controller(getattr(controller, "params", None), robot)
-    pushes, scale = build_run_pushes(scenario.build_pushes(params), scenario.duration, robot,
+    tuning = scenario.build_tuning(robot)  # pushes: in the simulated robot's scales
+    pushes, scale = build_run_pushes(scenario.build_pushes(params), scenario.duration, tuning,
                                      scale_pushes=scenario.scale_pushes)
     if scenario.sensing and loop_options.get("sensing") is None:  # [scenario.sensing]
         sensing, delay, controller = scenario_sensing(scenario, plant.params, controller)
@@ -830,7 +847,8 @@ def run_scenario(
     controller = wrap_run_controller(
         controller, params, observer=scenario.disturbance_observer,
         inertia_correction=scenario.observer_inertia_correction,
-        sensing=loop_options.get("sensing"))
+        sensing=loop_options.get("sensing"),
+        tuning=scenario.build_tuning(getattr(controller, "params", params)))
     if loop_options.get("sensing") is None:  # MuJoCo runs: do not trust wheels in the air
         loop_options["sensing"] = default_sensing(scenario.plant, robot)
     path = scenario.build_path()
