@@ -3,15 +3,26 @@
 from __future__ import annotations
 
 import socket
+import threading
 
 import numpy as np
 import pytest
 
 from twip.closed_loop import run_closed_loop
 from twip.controllers import build_controller
-from twip.exceptions import ShapeError
+from twip.exceptions import ParameterError, ShapeError
 from twip.params import RobotParams
-from twip.plants.udp import REPLY, STEP, DeviceTimeout, UDPDevice, UDPPlant
+from twip.plants.udp import (
+    ERROR,
+    OBSERVE,
+    REPLY,
+    RESET,
+    STEP,
+    DeviceError,
+    DeviceTimeout,
+    UDPDevice,
+    UDPPlant,
+)
 from twip.references import CommandReference
 from twip.simulation import Plant, TWIPPlant, make_state
 
@@ -114,14 +125,191 @@ def test_bad_torques_are_rejected(device):
     plant.close()
 
 
-def test_device_ignores_malformed_datagrams(device):
-    """A datagram of the wrong size gets no reply; the device keeps serving."""
+def _malformed_requests() -> list[bytes]:
+    """Every kind of bad request: non-finite numbers, bad durations, wrong lengths, garbage."""
+    good_state = np.zeros(9)
+    bad: list[bytes] = []
+    for tau in ([np.nan, 0.0], [0.0, np.inf], [-np.inf, 0.0]):
+        bad.append(STEP.pack(b"STEP", 7, 0.01, *tau))
+    for duration in (np.nan, 0.0, -1.0, np.inf, 10.0):
+        bad.append(STEP.pack(b"STEP", 7, duration, 0.0, 0.0))
+    for index, value in ((3, np.nan), (6, np.inf), (0, -np.inf)):
+        state = good_state.copy()
+        state[index] = value
+        bad.append(RESET.pack(b"RSET", 7, 0.0, *state))
+    for t in (np.nan, np.inf):
+        bad.append(RESET.pack(b"RSET", 7, t, *good_state))
+    step = STEP.pack(b"STEP", 7, 0.01, 0.0, 0.0)
+    bad += [step[:-3], step + b"\0", OBSERVE.pack(b"OBSV", 7) + b"x",
+            RESET.pack(b"RSET", 7, 0.0, *good_state)[:-8], OBSERVE.pack(b"WHAT", 7),
+            b"", b"\x01", b"\xff" * 2000, bytes(range(40))]
+    return bad
+
+
+def test_device_answers_every_malformed_datagram_with_an_error_and_lives(device):
+    """Each bad request gets an error reply and is counted; the serving thread survives."""
     probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    probe.settimeout(0.05)
-    probe.sendto(STEP.pack(b"STEP", 1, 0.01, 0.0, 0.0)[:-3], device.address)
-    with pytest.raises(TimeoutError):
-        probe.recv(256)
+    probe.settimeout(2.0)
+    malformed = _malformed_requests()
+    for message in malformed:
+        probe.sendto(message, device.address)
+        reply = probe.recv(256)
+        assert len(reply) == ERROR.size and reply[:4] == b"ERRR", message
+        sequence = ERROR.unpack(reply)[1]
+        header = OBSERVE.unpack_from(message)[1] if len(message) >= OBSERVE.size else 0
+        assert sequence == header  # echoed when there is one
     probe.close()
+    assert device.serving
+    assert device.rejected == len(malformed) and device.requests == 0
     plant = UDPPlant(device.address)
-    assert plant.observe().state.shape == (9,)
+    plant.reset(make_state(0.05))
+    assert plant.step([0.1, 0.1], 0.01).time == pytest.approx(0.01)
     plant.close()
+
+
+def test_device_error_reply_names_the_field(device):
+    """The plant raises DeviceError with the device's reason (here a duration beyond 1 s)."""
+    plant = UDPPlant(device.address)
+    plant.reset(make_state(0.0))
+    with pytest.raises(DeviceError, match=r"duration = 5\.0 is invalid"):
+        plant.step([0.0, 0.0], 5.0)
+    assert device.rejected == 1
+    plant.close()
+
+
+def test_a_failing_plant_is_an_error_reply_not_a_dead_thread():
+    """An exception inside the served plant becomes an error reply; serving goes on."""
+
+    class Fragile(TWIPPlant):
+        def step(self, tau, duration, pushes=()):
+            if tau[0] > 5.0:
+                raise RuntimeError("motor driver fault")
+            return super().step(tau, duration, pushes)
+
+    with UDPDevice(Fragile(RobotParams(), method="RK45-compiled")) as server:
+        plant = UDPPlant(server.address)
+        plant.reset(make_state(0.0))
+        with pytest.raises(DeviceError, match="motor driver fault"):
+            plant.step([6.0, 0.0], 0.01)
+        assert plant.step([0.0, 0.0], 0.01).time == pytest.approx(0.01)
+        assert server.serving and server.rejected == 1
+        plant.close()
+
+
+def test_plant_refuses_bad_arguments_before_sending(device):
+    """A NaN reset time or a duration that is not finite and > 0 raises ParameterError."""
+    plant = UDPPlant(device.address)
+    with pytest.raises(ParameterError, match="time"):
+        plant.reset(make_state(0.0), np.nan)
+    for duration in (np.nan, 0.0, -1.0, np.inf):
+        with pytest.raises(ParameterError, match="duration"):
+            plant.step([0.0, 0.0], duration)
+    assert device.requests == 0 and device.rejected == 0
+    plant.close()
+
+
+class FakeDevice:
+    """A socket on 127.0.0.1 that answers each request with replies the test scripts."""
+
+    def __init__(self):
+        self.socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.socket.bind(("127.0.0.1", 0))
+        self.socket.settimeout(2.0)
+        self.address = self.socket.getsockname()
+
+    def answer(self, *replies):
+        """Receive one request; send each of ``replies(sequence)`` back."""
+        message, sender = self.socket.recvfrom(256)
+        sequence = OBSERVE.unpack_from(message)[1]
+        for reply in replies:
+            self.socket.sendto(reply(sequence), sender)
+
+    def close(self):
+        """Close the socket."""
+        self.socket.close()
+
+
+def _stat(t, state=None, applied=(0.0, 0.0)):
+    state = np.zeros(9) if state is None else state
+    return lambda sequence: REPLY.pack(b"STAT", sequence, t, *state, *applied)
+
+
+@pytest.mark.parametrize(("reply", "reason"), [
+    (_stat(np.nan), "device time"),
+    (_stat(0.02, np.r_[np.nan, np.zeros(8)]), "device state"),
+    (_stat(0.02, applied=(np.inf, 0.0)), "applied torques"),
+    (_stat(0.005), "previous reply"),  # time goes backwards
+    (lambda sequence: REPLY.pack(b"STAT", sequence, 0.02, *np.zeros(11))[:-1], "bytes"),
+    (lambda sequence: b"garbage", "bytes"),
+])
+def test_plant_skips_invalid_replies_and_takes_the_next_valid_one(reply, reason):
+    """NaN state or time, time going backwards, wrong lengths: skipped, counted, named."""
+    device = FakeDevice()
+    plant = UDPPlant(device.address, timeout=2.0, retries=0)
+    threading.Thread(target=device.answer, args=(_stat(0.01),), daemon=True).start()
+    plant.reset(make_state(0.0), 0.01)
+    threading.Thread(target=device.answer, args=(reply, _stat(0.02)), daemon=True).start()
+    observation = plant.step([0.0, 0.0], 0.01)
+    assert observation.time == 0.02 and np.all(np.isfinite(observation.state))
+    assert plant.rejected == 1 and reason in plant.last_rejection
+    plant.close()
+    device.close()
+
+
+def test_plant_reports_invalid_replies_when_it_times_out():
+    """Only invalid replies until the deadline: DeviceTimeout says how many and why."""
+    device = FakeDevice()
+    plant = UDPPlant(device.address, timeout=0.05, retries=0)
+    threading.Thread(target=device.answer, args=(_stat(np.nan),), daemon=True).start()
+    with pytest.raises(DeviceTimeout, match=r"1 invalid replies skipped \(last: device time"):
+        plant.observe()
+    plant.close()
+    device.close()
+
+
+class TickingClock:
+    """A clock that advances by ``tick`` [s] each time it is read (no wall clock)."""
+
+    def __init__(self, tick):
+        self.now = 0.0
+        self.tick = tick
+
+    def __call__(self):
+        """The time after one more tick in [s]."""
+        self.now += self.tick
+        return self.now
+
+
+def test_a_flood_of_garbage_cannot_stretch_the_deadline():
+    """A bounded flood on 127.0.0.1: the plant gives up after its deadline, flood unread.
+
+    The clock advances 1 ms per reading, so the three 50 ms tries read about 150
+    datagrams; a deadline restarted by every datagram would read the whole flood (and
+    with a real clock wait for as long as the flood lasts).
+    """
+    silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    silent.bind(("127.0.0.1", 0))  # a device that never answers
+    clock = TickingClock(0.001)
+    plant = UDPPlant(silent.getsockname(), timeout=0.05, retries=2, clock=clock)
+    plant.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+    plant.socket.bind(("127.0.0.1", 0))
+    flood = 600
+    attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    for k in range(flood):
+        attacker.sendto(b"garbage %d" % k, plant.socket.getsockname())
+    attacker.close()
+    with pytest.raises(DeviceTimeout, match=r"did not answer within 0\.05 s"):
+        plant.observe()
+    assert 0 < plant.rejected <= 3 * 0.05 / 0.001
+    assert clock.now <= 3 * (0.05 + 2 * 0.001) + 1e-9  # time spent: bounded by the deadlines
+    plant.socket.setblocking(False)
+    leftover = 0
+    while True:
+        try:
+            plant.socket.recv(256)
+        except BlockingIOError:
+            break
+        leftover += 1
+    assert leftover + plant.rejected == flood  # the rest of the flood was never read
+    plant.close()
+    silent.close()
