@@ -163,3 +163,85 @@ def test_the_open_loop_fallback_falls_in_the_same_outage() -> None:
     """The same outage with the open-loop shifted plan makes the robot fall."""
     worst, _, _ = push_recovery_with_outage("shifted-plan")
     assert worst > 1.2
+
+
+# --- faults on the plant and sensor side, in the closed loop ---------------------------------
+
+
+class FaultyPlant:
+    """Wraps a plant; ``corrupt(observation, k)`` may change the k-th observation it returns."""
+
+    def __init__(self, inner, corrupt) -> None:
+        self.inner, self.corrupt, self.params, self.steps = inner, corrupt, inner.params, 0
+
+    @property
+    def time(self) -> float:
+        """The inner plant's time in [s]."""
+        return self.inner.time
+
+    def reset(self, state, time=0.0):
+        """Reset the inner plant."""
+        self.steps = 0
+        return self.inner.reset(state, time)
+
+    def step(self, tau, duration, pushes=()):
+        """Step the inner plant, then corrupt what it reports."""
+        self.steps += 1
+        return self.corrupt(self.inner.step(tau, duration, pushes), self.steps)
+
+    def observe(self):
+        """Observe the inner plant."""
+        return self.inner.observe()
+
+
+def _push_run(plant, sensing=None, duration=4.0):
+    from twip.closed_loop import run_closed_loop
+    from twip.controllers import build_controller
+
+    push = Push((120.0, 0.0, 0.0), (0.0, 0.0, 2.0 * L), 1.0, 0.1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return run_closed_loop(plant, build_controller("lqr", PARAMS),
+                               CommandReference(com_height=L), duration, pushes=(push,),
+                               initial_state=make_state(0.0), sensing=sensing)
+
+
+def test_applied_torque_is_logged_beside_the_command() -> None:
+    """A plant that saturates at 9 N·m: the log's applied torque is what acted, not the 12 N·m."""
+    import dataclasses
+
+    weak = TWIPPlant(dataclasses.replace(PARAMS, max_torque=9.0), method="RK45-compiled")
+    log = _push_run(weak)
+    command = np.abs(log["tau_r"])
+    applied = np.abs(log["applied_tau_r"])
+    assert np.max(command) > 9.5  # the push drives the command beyond the plant's limit
+    assert np.max(applied) <= 9.0 + 1e-12
+    unsaturated = command < 9.0
+    np.testing.assert_allclose(log["applied_tau_r"][unsaturated], log["tau_r"][unsaturated])
+    np.testing.assert_allclose(log["applied_tau_l"][unsaturated], log["tau_l"][unsaturated])
+
+
+@pytest.mark.parametrize("estimator", ["perfect", "complementary"])
+def test_a_non_finite_pitch_reading_is_bridged_not_a_fall(estimator: str) -> None:
+    """The plant reports NaN pitch for 5 ticks during a push: bridged, logged, no fall."""
+    from twip.estimation import SensorEstimator
+    from twip.sensors import SensorSettings
+
+    def nan_pitch(observation, k):
+        if 105 <= k < 110:  # 50 ms in the push's recovery
+            state = observation.state.copy()
+            state[3] = math.nan if k % 2 else math.inf
+            return Observation(observation.time, state, observation.ground, observation.slip,
+                               observation.applied_torque, observation.contact)
+        return observation
+
+    sensing = None if estimator == "perfect" else SensorEstimator(SensorSettings())
+    log = _push_run(FaultyPlant(TWIPPlant(PARAMS, method="RK45-compiled"), nan_pitch),
+                    sensing)
+    assert not log.fell and log.error is None and len(log) == 400
+    bad = ~np.isfinite(log["phi"])
+    assert np.count_nonzero(bad) == 5
+    assert np.all(np.isfinite(log["meas_phi"])) and np.all(np.isfinite(log["tau_r"]))
+    if estimator == "perfect":
+        assert np.all(log["measurement_rejected"][bad] == 1)
+    assert np.max(np.abs(log["phi"][~bad][-50:])) < 0.05

@@ -88,6 +88,9 @@ LOG_SCHEMA: tuple[tuple[str, str, str], ...] = (
     ("path_heading", "rad", "heading of the path at its closest point"),
     ("tau_r", "N·m", "commanded right motor torque on the body"),
     ("tau_l", "N·m", "commanded left motor torque on the body"),
+    ("applied_tau_r", "N·m", "right motor torque the plant reports it applied over the tick "
+     "(Observation.applied_torque: after its saturation; with a delay, the tick's last part)"),
+    ("applied_tau_l", "N·m", "left motor torque the plant applied over the tick"),
     ("f_r", "N", "tangential ground force on the right wheel, heading frame, + forward"),
     ("f_l", "N", "tangential ground force on the left wheel"),
     ("n_r", "N", "normal ground force on the right wheel, + pushes up"),
@@ -125,6 +128,7 @@ _MEASURED_STATE = np.array([State.X, State.Y, State.PSI, State.PHI, State.DPHI])
 _REF = COLUMN["v_ref"]  # v_ref, dpsi_ref, psi_ref, phi_ref
 _PATH = COLUMN["x_ref"]  # x_ref, y_ref, path_error, path_heading
 _TAU = COLUMN["tau_r"]
+_APPLIED = COLUMN["applied_tau_r"]
 _F = COLUMN["f_r"]  # f_r, f_l, n_r, n_l
 _CONTACT = COLUMN["contact_r"]
 _SLIP = COLUMN["slip_r"]
@@ -137,9 +141,9 @@ _CONTIGUOUS: tuple[tuple[str, ...], ...] = (
      "measurement_rejected"),
     ("v_ref", "dpsi_ref", "psi_ref", "phi_ref"),
     ("x_ref", "y_ref", "path_error", "path_heading"),
-    ("tau_r", "tau_l", "f_r", "f_l", "n_r", "n_l", "contact_r", "contact_l", "slip_r", "slip_l",
-     "push_fx", "push_fy", "push_fz", "qp_success", "fallback", "build_time_us",
-     "solve_time_us"),
+    ("tau_r", "tau_l", "applied_tau_r", "applied_tau_l", "f_r", "f_l", "n_r", "n_l",
+     "contact_r", "contact_l", "slip_r", "slip_l", "push_fx", "push_fy", "push_fz",
+     "qp_success", "fallback", "build_time_us", "solve_time_us"),
 )
 for _group in _CONTIGUOUS:  # the loop's slice writes rely on this layout
     if [COLUMN[name] for name in _group] != list(range(COLUMN[_group[0]],
@@ -509,7 +513,10 @@ class ClosedLoop:
                 s_c, x_c, y_c, distance = self.path.closest_point(state[State.X], state[State.Y])
                 row[_PATH : _PATH + 3] = (x_c, y_c, distance)
                 row[_PATH + 3] = float(self.path.pose(s_c)[2])
-            reason = fall_reason(float(state[State.PHI]),
+            phi = float(state[State.PHI])
+            # a non-finite pitch is a failed reading, not a fall: the measurement is
+            # rejected and bridged below, like a non-finite value of any other channel
+            reason = fall_reason(phi if math.isfinite(phi) else 0.0,
                                  None if ground is None else ground.normal)
             if reason is not None:
                 self.fell, self.fall_time, self.fall_reason = True, t, reason
@@ -534,6 +541,7 @@ class ClosedLoop:
             for observer in self.observers:
                 observer(self, k)
             self._observation = self._actuate(tau, t)
+            row[_APPLIED : _APPLIED + 2] = self._observation.applied_torque
             return True
         except (Exception, KeyboardInterrupt) as exc:
             self.error = ("interrupted" if isinstance(exc, KeyboardInterrupt)

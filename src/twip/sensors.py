@@ -339,11 +339,20 @@ class SensorSuite:
         return angle, rate
 
     def read(self, observation: Observation) -> SensorReadings:
-        """Return the readings delivered at ``observation.time`` (the true observation)."""
+        """Return the readings delivered at ``observation.time`` (the true observation).
+
+        A true state holding NaN or inf (a plant whose measurement failed) reads NaN on
+        every channel; the estimator rejects and bridges it.
+        """
         true = self._delayed(observation)
-        gyro, accel = self._imu(true)
-        angle, rate = self._encoders(true)
-        self._previous = true
+        if np.all(np.isfinite(true.state)):
+            gyro, accel = self._imu(true)
+            angle, rate = self._encoders(true)
+            self._previous = true
+        else:  # a failed measurement of the plant (a dropout): every channel reads NaN,
+            # and the next good sample differences against the last good one
+            gyro, accel = np.full(3, np.nan), np.full(3, np.nan)
+            angle, rate = np.full(2, np.nan), np.full(2, np.nan)
         return SensorReadings(
             time=observation.time, sample_time=true.time, gyro=gyro, accel=accel,
             encoder_angle=angle, encoder_rate=rate,
