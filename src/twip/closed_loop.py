@@ -44,6 +44,7 @@ from numpy.typing import ArrayLike, NDArray
 from twip.control import Controller
 from twip.disturbances import Push, PushSchedule, total_force
 from twip.exceptions import ConfigError, ParameterError
+from twip.log_store import LogStore
 from twip.model import State
 from twip.paths import ArcPath
 from twip.references import Body, ReferenceGenerator
@@ -387,6 +388,10 @@ class ClosedLoop:
         clock: When ticks happen (:class:`SimulatedClock` if None).
         observers: Callbacks run after each tick's log row is written.
         path: Path whose closest point fills ``x_ref, y_ref, path_error, path_heading``.
+        log_file: File the log's numeric rows stream to (raw float64, see
+            [`LogStore`][twip.log_store.LogStore]): memory then stays at one chunk of
+            rows however long the run, and the final `RunLog.data` maps the file
+            read-only. None (the default): the rows stay in memory, in fixed chunks.
 
     Raises:
         ParameterError: If the period is not positive or the delay is negative.
@@ -405,6 +410,7 @@ class ClosedLoop:
         clock: Clock | None = None,
         observers: Sequence[TickObserver] = (),
         path: ArcPath | None = None,
+        log_file: str | Path | None = None,
     ) -> None:
         period = float(control_period if control_period is not None
                        else controller.control_period)
@@ -425,7 +431,8 @@ class ClosedLoop:
         self.path = path
         self._R = plant.params.wheel_radius
         self._W = plant.params.wheel_distance
-        self._data = np.full((0, len(LOG_COLUMNS)), np.nan)
+        self.log_file = log_file
+        self._store = LogStore(len(LOG_COLUMNS))
         self._status: list[str] = []
         self.rows = 0
         self.ended = False
@@ -452,7 +459,7 @@ class ClosedLoop:
         self._observation = observation
         self._measured = None
         self._commands = [(-math.inf, np.zeros(2))]
-        self._data = np.full((min(MAX_TICKS, 1024), len(LOG_COLUMNS)), np.nan)
+        self._store = LogStore(len(LOG_COLUMNS), spool=self.log_file)
         self._status = []
         self.rows = 0
         self.ended = False
@@ -463,15 +470,11 @@ class ClosedLoop:
         return observation
 
     def _row(self) -> FloatArray:
-        """Return the next empty row of the log, growing it when full."""
-        if self.rows == len(self._data):
-            if self.rows >= MAX_TICKS:
-                raise ParameterError("duration", self.rows * self.control_period,
-                                     f"at most {MAX_TICKS} ticks per run")
-            grown = np.full((min(MAX_TICKS, 2 * len(self._data)), len(LOG_COLUMNS)), np.nan)
-            grown[: self.rows] = self._data
-            self._data = grown
-        return self._data[self.rows]
+        """Return the next empty row of the log (a new fixed-size chunk when one is full)."""
+        if self.rows >= MAX_TICKS:
+            raise ParameterError("duration", self.rows * self.control_period,
+                                 f"at most {MAX_TICKS} ticks per run")
+        return self._store.next_row()
 
     def tick(self) -> bool:
         """Run one control tick and write its log row; return False once the run has ended.
@@ -634,7 +637,7 @@ class ClosedLoop:
     def log(self) -> RunLog:
         """The log of the ticks so far."""
         return RunLog(
-            data=self._data[: self.rows].copy(),
+            data=self._store.array(),
             qp_status=np.array(self._status[: self.rows], dtype=str),
             control_period=self.control_period,
             duration=float(getattr(self, "duration", self.rows * self.control_period)),
@@ -647,9 +650,13 @@ class ClosedLoop:
         )
 
     @property
-    def data(self) -> FloatArray:
-        """The log rows written so far, (rows, len(LOG_COLUMNS)) (a view)."""
-        return self._data[: self.rows]
+    def data(self) -> LogStore:
+        """The log rows written so far, in fixed chunks (see `twip.log_store.LogStore`).
+
+        ``data[k]`` is row k (a view while in memory), ``data[k, j]`` its column j,
+        ``data.array()`` all of them as one (rows, len(LOG_COLUMNS)) array.
+        """
+        return self._store
 
 
 def run_closed_loop(
@@ -667,6 +674,7 @@ def run_closed_loop(
     actuation_delay: float = 0.0,
     clock: Clock | None = None,
     observers: Sequence[TickObserver] = (),
+    log_file: str | Path | None = None,
 ) -> RunLog:
     """Run the closed loop for ``duration`` seconds and return its log.
 
@@ -684,7 +692,7 @@ def run_closed_loop(
     loop = ClosedLoop(plant, controller, reference, pushes=pushes,
                       control_period=control_period, sensing=sensing,
                       actuation_delay=actuation_delay, clock=clock, observers=observers,
-                      path=path)
+                      path=path, log_file=log_file)
     if not (math.isfinite(duration) and duration > 0.0):
         raise ParameterError("duration", duration, "a duration > 0 s")
     loop.reset(initial_state)
