@@ -83,6 +83,7 @@ def test_tracks_the_true_state_through_a_push():
     assert np.sqrt(np.mean(v_err**2)) < 0.05
     assert np.max(np.abs(error[:, State.PSI])) < 0.01
     assert estimator.rejected == 0
+    assert not np.any(estimator.encoder_fault_ticks)  # no good encoder taken for stuck
 
 
 def test_non_finite_and_implausible_readings_are_rejected_and_bridged():

@@ -245,3 +245,48 @@ def test_a_non_finite_pitch_reading_is_bridged_not_a_fall(estimator: str) -> Non
     if estimator == "perfect":
         assert np.all(log["measurement_rejected"][bad] == 1)
     assert np.max(np.abs(log["phi"][~bad][-50:])) < 0.05
+
+
+def _encoder_fault(estimator, start, end, mode):
+    """Make the right encoder freeze (``"stuck"``) or read NaN (``"dropped"``) in [start, end)."""
+    read = estimator.sensors.read
+    frozen = {}
+
+    def faulty(observation):
+        r = read(observation)
+        if start <= r.sample_time < end:
+            if mode == "stuck":
+                value = frozen.setdefault("angle", float(r.encoder_angle[0]))
+                r.encoder_angle[0], r.encoder_rate[0] = value, 0.0
+            else:
+                r.encoder_angle[0] = r.encoder_rate[0] = math.nan
+        return r
+
+    estimator.sensors.read = faulty
+
+
+@pytest.mark.parametrize(("mode", "end"), [("stuck", 1.3), ("stuck", math.inf),
+                                           ("dropped", 1.3), ("dropped", math.inf)])
+def test_a_stuck_or_dropped_encoder_is_flagged_and_bridged_from_the_imu(mode, end) -> None:
+    """The right encoder fails from the 120 N push on, for 0.3 s or for good: no fall.
+
+    It is flagged (``encoder_fault``), bridged from the left wheel and the gyro's yaw
+    rate, and when it reads again none of its good readings are rejected.
+    """
+    from twip.estimation import SensorEstimator
+    from twip.sensors import SensorSettings
+
+    estimator = SensorEstimator(SensorSettings())
+    _encoder_fault(estimator, 1.0, end, mode)
+    log = _push_run(TWIPPlant(PARAMS, method="RK45-compiled"), estimator)
+    assert not log.fell and log.error is None
+    assert estimator.rejected == 0
+    faulty = estimator.encoder_fault_ticks
+    assert faulty[1] == 0  # the left encoder is never blamed
+    assert faulty[0] >= (25 if end < 2 else 250)  # flagged for (nearly) all of the fault
+    if end < 2:
+        assert faulty[0] <= 31 and not estimator.encoder_fault[0]  # and released after it
+    else:
+        assert estimator.encoder_fault[0]
+    assert np.max(np.abs(log["phi"][-50:])) < 0.05
+    assert np.max(np.abs(log["meas_phi"] - log["phi"])) < 0.03

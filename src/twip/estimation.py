@@ -44,6 +44,7 @@ The estimator never returns a non-finite value.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -58,6 +59,9 @@ from twip.simulation import Observation
 
 FloatArray = NDArray[np.float64]
 
+#: Encoder counts of expected wheel motion without a change of the reading after which
+#: the encoder counts as stuck (the bridge takes over; see `SensorEstimator`).
+STUCK_COUNTS: float = 5.0
 #: Estimators by name: ``"perfect"`` passes the true state (no sensors).
 ESTIMATORS: tuple[str, ...] = ("perfect", "complementary", "kalman")
 
@@ -287,6 +291,10 @@ class SensorEstimator:
         angle = np.where(np.isfinite(readings.encoder_angle), readings.encoder_angle, 0.0)
         self.alpha = angle.copy()
         self.dalpha = np.zeros(2)
+        self._encoder_reading = angle.copy()
+        self._unseen_motion = np.zeros(2)
+        self.encoder_fault = np.zeros(2, dtype=bool)
+        self.encoder_fault_ticks = np.zeros(2, dtype=np.int64)
         self.psi = float(pose[State.PSI])
         self._psi0, self._turn0 = self.psi, float(angle[0] - angle[1])
         self.xy = np.array([pose[State.X], pose[State.Y]], dtype=np.float64)
@@ -303,6 +311,7 @@ class SensorEstimator:
         readings = self.sensors.read(observation)
         dt = readings.sample_time - self._sample_time
         if dt > 0.0:
+            readings = self._bridge_encoders(readings, dt)
             if self._plausible(readings, dt):
                 self.last_rejected = False
                 self._update(readings, dt)
@@ -323,6 +332,52 @@ class SensorEstimator:
         return self.radius_estimator.radius
 
     # --- internals -----------------------------------------------------------------------
+    def _bridge_encoders(self, r: SensorReadings, dt: float) -> SensorReadings:
+        r"""Detect a stuck or dropped encoder and replace its reading by the IMU's bridge.
+
+        The gyroscope's yaw rate ties the wheels together, :math:`\dot\alpha_r -
+        \dot\alpha_l = \tfrac{W}{R}\dot\psi`, so each wheel's expected increment over
+        the tick is the other wheel's plus or minus :math:`\tfrac{W}{R}\dot\psi\Delta t`
+        (the filter's own rate if the other wheel is faulty too). A wheel is faulty
+        while its reading is not finite, or has not changed while its expected motion
+        since the last change exceeds ``STUCK_COUNTS`` counts; its reading is then the
+        filter's angle plus the expected increment. When a stuck reading moves again
+        the filter's angle is re-based on it. `encoder_fault` flags the wheels
+        ``[right, left]``; `encoder_fault_ticks` counts their faulty ticks.
+        """
+        angle = np.array(r.encoder_angle, dtype=np.float64)
+        if not (np.all(np.isfinite(r.gyro)) and math.isfinite(self.phi)):
+            return r  # no yaw rate to bridge with: the plausibility check decides
+        W, R = self.params.wheel_distance, self.wheel_radius
+        dpsi = -float(r.gyro[0]) * math.sin(self.phi) + float(r.gyro[2]) * math.cos(self.phi)
+        turn = W / R * dpsi * dt  # alpha_r - alpha_l gained over the tick
+        finite = np.isfinite(angle)
+        step = np.where(finite, angle - self._encoder_reading, np.nan)
+        resolution = self.settings.encoder_resolution
+        expected = np.empty(2)
+        for j, sign in ((0, 1.0), (1, -1.0)):
+            other = 1 - j
+            good_other = finite[other] and not self.encoder_fault[other]
+            expected[j] = (step[other] + sign * turn if good_other
+                           else float(self.dalpha[j]) * dt)
+        moved = finite & (np.abs(np.nan_to_num(step)) > 0.5 * resolution)
+        self._unseen_motion = np.where(moved, 0.0, self._unseen_motion + np.abs(expected))
+        stuck = finite & ~moved & (self._unseen_motion > STUCK_COUNTS * resolution)
+        resumed = self.encoder_fault & moved
+        self.alpha = np.where(resumed, angle, self.alpha)  # re-based on the moving reading
+        fault = ~finite | stuck
+        self.encoder_fault = fault
+        self.encoder_fault_ticks += fault
+        self._encoder_reading = np.where(finite, angle, self._encoder_reading)
+        rate = np.asarray(r.encoder_rate, dtype=np.float64)
+        if not np.any(fault) and np.all(np.isfinite(rate)):
+            return r
+        # a finite angle with a failed rate: the rate from the angle's step
+        rate = np.where(np.isfinite(rate), rate, np.nan_to_num(step) / dt)
+        angle = np.where(fault, self.alpha + expected, angle)
+        rate = np.where(fault, expected / dt, rate)
+        return dataclasses.replace(r, encoder_angle=angle, encoder_rate=rate)
+
     def _plausible(self, r: SensorReadings, dt: float) -> bool:
         s = self.settings
         values = (r.gyro, r.accel, r.encoder_angle, r.encoder_rate)
