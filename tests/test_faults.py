@@ -290,3 +290,55 @@ def test_a_stuck_or_dropped_encoder_is_flagged_and_bridged_from_the_imu(mode, en
         assert estimator.encoder_fault[0]
     assert np.max(np.abs(log["phi"][-50:])) < 0.05
     assert np.max(np.abs(log["meas_phi"] - log["phi"])) < 0.03
+
+
+def _bias_step_run(gate, step):
+    """LQR, 120 N pushes at 3 s and 6 s; the gyro's pitch axis gains ``step`` rad/s at 1 s."""
+    from twip.closed_loop import run_closed_loop
+    from twip.controllers import build_controller
+    from twip.estimation import SensorEstimator
+    from twip.sensors import SensorSettings
+
+    estimator = SensorEstimator(SensorSettings(), bias_step_gate=gate)
+    read = estimator.sensors.read
+
+    def faulty(observation):
+        r = read(observation)
+        if r.sample_time >= 1.0:
+            r.gyro[1] += step
+        return r
+
+    estimator.sensors.read = faulty
+    pushes = [Push((120.0, 0.0, 0.0), (0.0, 0.0, 2.0 * L), t, 0.1) for t in (3.0, 6.0)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        log = run_closed_loop(TWIPPlant(PARAMS, method="RK45-compiled"),
+                              build_controller("lqr", PARAMS), CommandReference(com_height=L),
+                              9.0, pushes=pushes, initial_state=make_state(0.0),
+                              sensing=estimator)
+    return log, estimator
+
+
+def test_a_gyro_bias_step_is_tracked_with_the_bias_step_gate() -> None:
+    """+0.2 rad/s on the gyro at 1 s: the gated filter learns it; the pitch error stays small.
+
+    Without the gate the bias estimate creeps (time constant about 19 s) and the pitch
+    estimate sits b·τ = 0.2 rad off for seconds (measured: RMS 0.25 rad over 12 s).
+    """
+    log, estimator = _bias_step_run(0.03, 0.2)
+    assert not log.fell and log.error is None
+    assert estimator.bias == pytest.approx(0.2, rel=0.15)
+    error = log["meas_phi"] - log["phi"]
+    assert np.sqrt(np.mean(error[log["t"] > 4.0] ** 2)) < 0.02  # after the step is learnt
+    assert np.max(np.abs(error)) < 0.2
+    _, ungated = _bias_step_run(None, 0.2)
+    assert ungated.bias < 0.5 * 0.2  # what the gate fixes
+
+
+def test_the_bias_step_gate_changes_nothing_without_a_bias_step() -> None:
+    """No fault: the gated filter never runs fast, its log is the ungated one exactly."""
+    gated, estimator = _bias_step_run(0.03, 0.0)
+    plain, _ = _bias_step_run(None, 0.0)
+    assert not estimator.bias_step
+    np.testing.assert_array_equal(gated["meas_phi"], plain["meas_phi"])
+    np.testing.assert_array_equal(gated["tau_r"], plain["tau_r"])

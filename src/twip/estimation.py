@@ -62,6 +62,9 @@ FloatArray = NDArray[np.float64]
 #: Encoder counts of expected wheel motion without a change of the reading after which
 #: the encoder counts as stuck (the bridge takes over; see `SensorEstimator`).
 STUCK_COUNTS: float = 5.0
+#: Averaging time of the accelerometer innovation that detects a gyroscope bias step
+#: in [s] (see `SensorEstimator`'s ``bias_step_gate``).
+BIAS_STEP_WINDOW: float = 0.5  # [s]
 #: Estimators by name: ``"perfect"`` passes the true state (no sensors).
 ESTIMATORS: tuple[str, ...] = ("perfect", "complementary", "kalman")
 
@@ -220,6 +223,9 @@ class SensorEstimator:
             (:class:`WheelRadiusEstimator`, exposed as :attr:`wheel_radius`) and use the
             estimate for the odometry and the IMU point's acceleration; else the
             nominal radius.
+        bias_step_gate: Mean accelerometer innovation in [rad] beyond which the
+            complementary filter runs fast to track a gyroscope bias step (see
+            `_complementary_gains`; `bias_step` flags it); None (the default): off.
     """
 
     def __init__(
@@ -239,6 +245,7 @@ class SensorEstimator:
         accel_gate: float = 1.0,
         pitch_process_density: float = 0.01,
         estimate_wheel_radius: bool = False,
+        bias_step_gate: float | None = None,
     ) -> None:
         if method not in ESTIMATORS[1:]:
             raise ParameterError("estimator", method, f"one of {', '.join(ESTIMATORS[1:])}")
@@ -262,6 +269,11 @@ class SensorEstimator:
         self.compensate_acceleration = compensate_acceleration
         self.accel_gate = float(accel_gate)
         self.pitch_process_density = float(pitch_process_density)
+        if bias_step_gate is not None and not (math.isfinite(bias_step_gate)
+                                               and bias_step_gate > 0.0):
+            raise ParameterError("estimator.bias_step_gate", bias_step_gate,
+                                 "None or an innovation in rad > 0")
+        self.bias_step_gate = bias_step_gate
         self._accel_weight = 1.0
         self.radius_estimator = (WheelRadiusEstimator(self.params.wheel_radius)
                                  if estimate_wheel_radius else None)
@@ -285,6 +297,7 @@ class SensorEstimator:
         if self.initial_pitch is not None:
             pitch = float(self.initial_pitch)
         self.phi, self.bias = pitch, 0.0
+        self._innovation_mean, self.bias_step = 0.0, False
         bias_sigma = max(self.settings.gyro_initial_bias, 1e-3)
         self.P = np.diag([self.accel_pitch_sigma**2, bias_sigma**2])
         self.dphi = self._dphi_previous = 0.0
@@ -332,6 +345,26 @@ class SensorEstimator:
         return self.radius_estimator.radius
 
     # --- internals -----------------------------------------------------------------------
+    def _complementary_gains(self, error: float, dt: float) -> tuple[float, float]:
+        r"""Return the complementary filter's ``(τ, k_i)`` for this tick.
+
+        With a ``bias_step_gate``, the accelerometer's weighted innovation is averaged
+        over ``BIAS_STEP_WINDOW``; while its mean exceeds the gate (a gyroscope bias
+        step makes it one-signed; noise and pushes average out) the filter runs fast:
+        τ/4 and the critically damped :math:`k_i = 1/(4(\tau/4)^2)`, until the mean is
+        back under half the gate.
+        """
+        if self.bias_step_gate is None:
+            return self.time_constant, self.bias_gain
+        self._innovation_mean += min(dt / BIAS_STEP_WINDOW, 1.0) * (error
+                                                                     - self._innovation_mean)
+        level = abs(self._innovation_mean) / self.bias_step_gate
+        self.bias_step = level > 1.0 or (self.bias_step and level > 0.5)
+        if not self.bias_step:
+            return self.time_constant, self.bias_gain
+        fast = 0.25 * self.time_constant
+        return fast, 1.0 / (4.0 * fast * fast)
+
     def _bridge_encoders(self, r: SensorReadings, dt: float) -> SensorReadings:
         r"""Detect a stuck or dropped encoder and replace its reading by the IMU's bridge.
 
@@ -420,8 +453,9 @@ class SensorEstimator:
         weight = self._accel_weight
         if self.method == "complementary":
             error = phi_a - self.phi
-            self.phi += (omega - self.bias) * dt + weight * dt / self.time_constant * error
-            self.bias -= weight * self.bias_gain * dt * error
+            tau, k_i = self._complementary_gains(weight * error, dt)
+            self.phi += (omega - self.bias) * dt + weight * dt / tau * error
+            self.bias -= weight * k_i * dt * error
         else:
             s = self.settings
             F = np.array([[1.0, -dt], [0.0, 1.0]])
