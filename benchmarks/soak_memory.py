@@ -60,7 +60,7 @@ def main() -> None:
     pushes = random_pushes(args.minutes, args.seed, 2.0 * params.axle_to_com)
     loop = ClosedLoop(TWIPPlant(params, method="RK45-compiled"),
                       build_controller(args.controller, params),
-                      CommandReference(com_height=params.axle_to_com), pushes=pushes,
+                      CommandReference.for_robot(params), pushes=pushes,
                       log_file=args.log_file)
     loop.reset(make_state(0.0))
     ticks_per_minute = round(60.0 / loop.control_period)

@@ -69,8 +69,8 @@ def test_a_loop_logging_to_a_file_logs_what_it_logs_in_memory(tmp_path):
 
     def run(**extra):
         return run_closed_loop(TWIPPlant(params, method="RK45-compiled"),
-                               build_controller("lqr", params), CommandReference(), 0.5,
-                               **kwargs, **extra)
+                               build_controller("lqr", params),
+                               CommandReference.for_robot(params), 0.5, **kwargs, **extra)
 
     in_memory = run()
     spooled = run(log_file=tmp_path / "run.f64")
@@ -80,7 +80,7 @@ def test_a_loop_logging_to_a_file_logs_what_it_logs_in_memory(tmp_path):
     np.testing.assert_array_equal(spooled.data[:, same], in_memory.data[:, same])
     np.testing.assert_array_equal(spooled.qp_status, in_memory.qp_status)
     loop = ClosedLoop(TWIPPlant(params, method="RK45-compiled"),
-                      build_controller("lqr", params), CommandReference(),
+                      build_controller("lqr", params), CommandReference.for_robot(params),
                       log_file=tmp_path / "loop.f64")
     loop.reset(make_state(0.05))
     loop._store.chunk_rows = 16  # small chunks, to see the bound within a short run

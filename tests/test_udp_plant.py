@@ -26,6 +26,13 @@ from twip.plants.udp import (
 from twip.references import CommandReference
 from twip.simulation import Plant, TWIPPlant, make_state
 
+#: Stand still, on the paper's robot (the plants below use its L and R).
+STILL = CommandReference.for_robot(RobotParams())
+
+#: Reply timeout in [s] for the tests whose device must answer every request: the device
+#: serves from a thread of the test's process, which a busy machine can hold up.
+GENEROUS_TIMEOUT = 5.0
+
 
 @pytest.fixture
 def device():
@@ -37,7 +44,7 @@ def device():
 
 def test_udp_plant_is_a_plant(device):
     """UDPPlant implements the Plant protocol."""
-    plant = UDPPlant(device.address)
+    plant = UDPPlant(device.address, timeout=GENEROUS_TIMEOUT)
     assert isinstance(plant, Plant)
     plant.close()
 
@@ -47,10 +54,12 @@ def test_closed_loop_through_udp_equals_the_direct_loop(device):
     params = RobotParams()
     initial = make_state(0.08, dphi=-0.1)
     direct = run_closed_loop(TWIPPlant(params, method="RK45-compiled"),
-                             build_controller("lqr", params), CommandReference(), 0.5,
+                             build_controller("lqr", params), STILL, 0.5,
                              initial_state=initial)
-    plant = UDPPlant(device.address, params)
-    remote = run_closed_loop(plant, build_controller("lqr", params), CommandReference(), 0.5,
+    # a generous timeout: a request sent again would step the device twice, and a busy
+    # machine can delay the device's thread by more than the default 50 ms
+    plant = UDPPlant(device.address, params, timeout=GENEROUS_TIMEOUT)
+    remote = run_closed_loop(plant, build_controller("lqr", params), STILL, 0.5,
                              initial_state=initial)
     plant.close()
     assert remote.error is None
@@ -61,7 +70,7 @@ def test_closed_loop_through_udp_equals_the_direct_loop(device):
 
 def test_observe_reports_without_acting(device):
     """observe() returns the device's state and leaves its time unchanged."""
-    plant = UDPPlant(device.address)
+    plant = UDPPlant(device.address, timeout=GENEROUS_TIMEOUT)
     plant.reset(make_state(0.05))
     after = plant.step([1.0, 1.0], 0.01)
     seen = plant.observe()
@@ -73,7 +82,7 @@ def test_observe_reports_without_acting(device):
 
 def test_late_replies_are_dropped(device):
     """A reply to an older request is skipped; the plant returns the reply to its own."""
-    plant = UDPPlant(device.address)
+    plant = UDPPlant(device.address, timeout=GENEROUS_TIMEOUT)
     plant.reset(make_state(0.0))
     # a stale datagram, echoing sequence 0, arrives at the plant's socket first
     stale = REPLY.pack(b"STAT", 0, 99.0, *np.full(9, 7.0), 0.0, 0.0)
@@ -99,18 +108,20 @@ def test_silent_device_times_out():
 def test_timeout_ends_the_closed_loop_with_an_error():
     """A device that stops answering ends the run with RunLog.error, the log kept."""
     server = UDPDevice(TWIPPlant(RobotParams(), method="RK45-compiled")).start()
-    plant = UDPPlant(server.address, timeout=0.01, retries=0)
+    plant = UDPPlant(server.address, timeout=GENEROUS_TIMEOUT, retries=0)
     controller = build_controller("lqr", plant.params)
 
     stop_after = 5
 
     class StopDevice:
         def __call__(self, loop, k):
-            if k == stop_after:
+            if k == stop_after:  # the device answered every tick so far, however slowly
                 server.stop()
+                plant.timeout = 0.01
+                plant.socket.settimeout(plant.timeout)
 
     with pytest.warns(RuntimeWarning, match="DeviceTimeout"):
-        log = run_closed_loop(plant, controller, CommandReference(), 0.2,
+        log = run_closed_loop(plant, controller, STILL, 0.2,
                               initial_state=make_state(0.05), observers=(StopDevice(),))
     plant.close()
     assert log.error is not None and "did not answer" in log.error
@@ -119,7 +130,7 @@ def test_timeout_ends_the_closed_loop_with_an_error():
 
 def test_bad_torques_are_rejected(device):
     """Torques that are not two finite numbers raise ShapeError before anything is sent."""
-    plant = UDPPlant(device.address)
+    plant = UDPPlant(device.address, timeout=GENEROUS_TIMEOUT)
     with pytest.raises(ShapeError, match="expected 2 finite numbers"):
         plant.step([1.0, np.nan], 0.01)
     plant.close()
@@ -161,7 +172,7 @@ def test_device_answers_every_malformed_datagram_with_an_error_and_lives(device)
     probe.close()
     assert device.serving
     assert device.rejected == len(malformed) and device.requests == 0
-    plant = UDPPlant(device.address)
+    plant = UDPPlant(device.address, timeout=GENEROUS_TIMEOUT)
     plant.reset(make_state(0.05))
     assert plant.step([0.1, 0.1], 0.01).time == pytest.approx(0.01)
     plant.close()
@@ -169,7 +180,7 @@ def test_device_answers_every_malformed_datagram_with_an_error_and_lives(device)
 
 def test_device_error_reply_names_the_field(device):
     """The plant raises DeviceError with the device's reason (here a duration beyond 1 s)."""
-    plant = UDPPlant(device.address)
+    plant = UDPPlant(device.address, timeout=GENEROUS_TIMEOUT)
     plant.reset(make_state(0.0))
     with pytest.raises(DeviceError, match=r"duration = 5\.0 is invalid"):
         plant.step([0.0, 0.0], 5.0)
@@ -187,7 +198,7 @@ def test_a_failing_plant_is_an_error_reply_not_a_dead_thread():
             return super().step(tau, duration, pushes)
 
     with UDPDevice(Fragile(RobotParams(), method="RK45-compiled")) as server:
-        plant = UDPPlant(server.address)
+        plant = UDPPlant(server.address, timeout=GENEROUS_TIMEOUT)
         plant.reset(make_state(0.0))
         with pytest.raises(DeviceError, match="motor driver fault"):
             plant.step([6.0, 0.0], 0.01)
@@ -198,7 +209,7 @@ def test_a_failing_plant_is_an_error_reply_not_a_dead_thread():
 
 def test_plant_refuses_bad_arguments_before_sending(device):
     """A NaN reset time or a duration that is not finite and > 0 raises ParameterError."""
-    plant = UDPPlant(device.address)
+    plant = UDPPlant(device.address, timeout=GENEROUS_TIMEOUT)
     with pytest.raises(ParameterError, match="time"):
         plant.reset(make_state(0.0), np.nan)
     for duration in (np.nan, 0.0, -1.0, np.inf):
@@ -259,7 +270,7 @@ def test_plant_skips_invalid_replies_and_takes_the_next_valid_one(reply, reason)
 def test_plant_reports_invalid_replies_when_it_times_out():
     """Only invalid replies until the deadline: DeviceTimeout says how many and why."""
     device = FakeDevice()
-    plant = UDPPlant(device.address, timeout=0.05, retries=0)
+    plant = UDPPlant(device.address, timeout=1.0, retries=0)
     threading.Thread(target=device.answer, args=(_stat(np.nan),), daemon=True).start()
     with pytest.raises(DeviceTimeout, match=r"1 invalid replies skipped \(last: device time"):
         plant.observe()
