@@ -163,3 +163,182 @@ def test_the_open_loop_fallback_falls_in_the_same_outage() -> None:
     """The same outage with the open-loop shifted plan makes the robot fall."""
     worst, _, _ = push_recovery_with_outage("shifted-plan")
     assert worst > 1.2
+
+
+# --- faults on the plant and sensor side, in the closed loop ---------------------------------
+
+
+class FaultyPlant:
+    """Wraps a plant; ``corrupt(observation, k)`` may change the k-th observation it returns."""
+
+    def __init__(self, inner, corrupt) -> None:
+        self.inner, self.corrupt, self.params, self.steps = inner, corrupt, inner.params, 0
+
+    @property
+    def time(self) -> float:
+        """The inner plant's time in [s]."""
+        return self.inner.time
+
+    def reset(self, state, time=0.0):
+        """Reset the inner plant."""
+        self.steps = 0
+        return self.inner.reset(state, time)
+
+    def step(self, tau, duration, pushes=()):
+        """Step the inner plant, then corrupt what it reports."""
+        self.steps += 1
+        return self.corrupt(self.inner.step(tau, duration, pushes), self.steps)
+
+    def observe(self):
+        """Observe the inner plant."""
+        return self.inner.observe()
+
+
+def _push_run(plant, sensing=None, duration=4.0):
+    from twip.closed_loop import run_closed_loop
+    from twip.controllers import build_controller
+
+    push = Push((120.0, 0.0, 0.0), (0.0, 0.0, 2.0 * L), 1.0, 0.1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return run_closed_loop(plant, build_controller("lqr", PARAMS),
+                               CommandReference.for_robot(PARAMS), duration, pushes=(push,),
+                               initial_state=make_state(0.0), sensing=sensing)
+
+
+def test_applied_torque_is_logged_beside_the_command() -> None:
+    """A plant that saturates at 9 N·m: the log's applied torque is what acted, not the 12 N·m."""
+    import dataclasses
+
+    weak = TWIPPlant(dataclasses.replace(PARAMS, max_torque=9.0), method="RK45-compiled")
+    log = _push_run(weak)
+    command = np.abs(log["tau_r"])
+    applied = np.abs(log["applied_tau_r"])
+    assert np.max(command) > 9.5  # the push drives the command beyond the plant's limit
+    assert np.max(applied) <= 9.0 + 1e-12
+    unsaturated = command < 9.0
+    np.testing.assert_allclose(log["applied_tau_r"][unsaturated], log["tau_r"][unsaturated])
+    np.testing.assert_allclose(log["applied_tau_l"][unsaturated], log["tau_l"][unsaturated])
+
+
+@pytest.mark.parametrize("estimator", ["perfect", "complementary"])
+def test_a_non_finite_pitch_reading_is_bridged_not_a_fall(estimator: str) -> None:
+    """The plant reports NaN pitch for 5 ticks during a push: bridged, logged, no fall."""
+    from twip.estimation import SensorEstimator
+    from twip.sensors import SensorSettings
+
+    def nan_pitch(observation, k):
+        if 105 <= k < 110:  # 50 ms in the push's recovery
+            state = observation.state.copy()
+            state[3] = math.nan if k % 2 else math.inf
+            return Observation(observation.time, state, observation.ground, observation.slip,
+                               observation.applied_torque, observation.contact)
+        return observation
+
+    sensing = None if estimator == "perfect" else SensorEstimator(SensorSettings())
+    log = _push_run(FaultyPlant(TWIPPlant(PARAMS, method="RK45-compiled"), nan_pitch),
+                    sensing)
+    assert not log.fell and log.error is None and len(log) == 400
+    bad = ~np.isfinite(log["phi"])
+    assert np.count_nonzero(bad) == 5
+    assert np.all(np.isfinite(log["meas_phi"])) and np.all(np.isfinite(log["tau_r"]))
+    if estimator == "perfect":
+        assert np.all(log["measurement_rejected"][bad] == 1)
+    assert np.max(np.abs(log["phi"][~bad][-50:])) < 0.05
+
+
+def _encoder_fault(estimator, start, end, mode):
+    """Make the right encoder freeze (``"stuck"``) or read NaN (``"dropped"``) in [start, end)."""
+    read = estimator.sensors.read
+    frozen = {}
+
+    def faulty(observation):
+        r = read(observation)
+        if start <= r.sample_time < end:
+            if mode == "stuck":
+                value = frozen.setdefault("angle", float(r.encoder_angle[0]))
+                r.encoder_angle[0], r.encoder_rate[0] = value, 0.0
+            else:
+                r.encoder_angle[0] = r.encoder_rate[0] = math.nan
+        return r
+
+    estimator.sensors.read = faulty
+
+
+@pytest.mark.parametrize(("mode", "end"), [("stuck", 1.3), ("stuck", math.inf),
+                                           ("dropped", 1.3), ("dropped", math.inf)])
+def test_a_stuck_or_dropped_encoder_is_flagged_and_bridged_from_the_imu(mode, end) -> None:
+    """The right encoder fails from the 120 N push on, for 0.3 s or for good: no fall.
+
+    It is flagged (``encoder_fault``), bridged from the left wheel and the gyro's yaw
+    rate, and when it reads again none of its good readings are rejected.
+    """
+    from twip.estimation import SensorEstimator
+    from twip.sensors import SensorSettings
+
+    estimator = SensorEstimator(SensorSettings())
+    _encoder_fault(estimator, 1.0, end, mode)
+    log = _push_run(TWIPPlant(PARAMS, method="RK45-compiled"), estimator)
+    assert not log.fell and log.error is None
+    assert estimator.rejected == 0
+    faulty = estimator.encoder_fault_ticks
+    assert faulty[1] == 0  # the left encoder is never blamed
+    assert faulty[0] >= (25 if end < 2 else 250)  # flagged for (nearly) all of the fault
+    if end < 2:
+        assert faulty[0] <= 31 and not estimator.encoder_fault[0]  # and released after it
+    else:
+        assert estimator.encoder_fault[0]
+    assert np.max(np.abs(log["phi"][-50:])) < 0.05
+    assert np.max(np.abs(log["meas_phi"] - log["phi"])) < 0.03
+
+
+def _bias_step_run(gate, step):
+    """LQR, 120 N pushes at 3 s and 6 s; the gyro's pitch axis gains ``step`` rad/s at 1 s."""
+    from twip.closed_loop import run_closed_loop
+    from twip.controllers import build_controller
+    from twip.estimation import SensorEstimator
+    from twip.sensors import SensorSettings
+
+    estimator = SensorEstimator(SensorSettings(), bias_step_gate=gate)
+    read = estimator.sensors.read
+
+    def faulty(observation):
+        r = read(observation)
+        if r.sample_time >= 1.0:
+            r.gyro[1] += step
+        return r
+
+    estimator.sensors.read = faulty
+    pushes = [Push((120.0, 0.0, 0.0), (0.0, 0.0, 2.0 * L), t, 0.1) for t in (3.0, 6.0)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        log = run_closed_loop(TWIPPlant(PARAMS, method="RK45-compiled"),
+                              build_controller("lqr", PARAMS), CommandReference.for_robot(PARAMS),
+                              9.0, pushes=pushes, initial_state=make_state(0.0),
+                              sensing=estimator)
+    return log, estimator
+
+
+def test_a_gyro_bias_step_is_tracked_with_the_bias_step_gate() -> None:
+    """+0.2 rad/s on the gyro at 1 s: the gated filter learns it; the pitch error stays small.
+
+    Without the gate the bias estimate creeps (time constant about 19 s) and the pitch
+    estimate sits b·τ = 0.2 rad off for seconds (measured: RMS 0.25 rad over 12 s).
+    """
+    log, estimator = _bias_step_run(0.03, 0.2)
+    assert not log.fell and log.error is None
+    assert estimator.bias == pytest.approx(0.2, rel=0.15)
+    error = log["meas_phi"] - log["phi"]
+    assert np.sqrt(np.mean(error[log["t"] > 4.0] ** 2)) < 0.02  # after the step is learnt
+    assert np.max(np.abs(error)) < 0.2
+    _, ungated = _bias_step_run(None, 0.2)
+    assert ungated.bias < 0.5 * 0.2  # what the gate fixes
+
+
+def test_the_bias_step_gate_changes_nothing_without_a_bias_step() -> None:
+    """No fault: the gated filter never runs fast, its log is the ungated one exactly."""
+    gated, estimator = _bias_step_run(0.03, 0.0)
+    plain, _ = _bias_step_run(None, 0.0)
+    assert not estimator.bias_step
+    np.testing.assert_array_equal(gated["meas_phi"], plain["meas_phi"])
+    np.testing.assert_array_equal(gated["tau_r"], plain["tau_r"])

@@ -44,6 +44,7 @@ The estimator never returns a non-finite value.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -58,6 +59,12 @@ from twip.simulation import Observation
 
 FloatArray = NDArray[np.float64]
 
+#: Encoder counts of expected wheel motion without a change of the reading after which
+#: the encoder counts as stuck (the bridge takes over; see `SensorEstimator`).
+STUCK_COUNTS: float = 5.0
+#: Averaging time of the accelerometer innovation that detects a gyroscope bias step
+#: in [s] (see `SensorEstimator`'s ``bias_step_gate``).
+BIAS_STEP_WINDOW: float = 0.5  # [s]
 #: Estimators by name: ``"perfect"`` passes the true state (no sensors).
 ESTIMATORS: tuple[str, ...] = ("perfect", "complementary", "kalman")
 
@@ -216,6 +223,9 @@ class SensorEstimator:
             (:class:`WheelRadiusEstimator`, exposed as :attr:`wheel_radius`) and use the
             estimate for the odometry and the IMU point's acceleration; else the
             nominal radius.
+        bias_step_gate: Mean accelerometer innovation in [rad] beyond which the
+            complementary filter runs fast to track a gyroscope bias step (see
+            `_complementary_gains`; `bias_step` flags it); None (the default): off.
     """
 
     def __init__(
@@ -235,6 +245,7 @@ class SensorEstimator:
         accel_gate: float = 1.0,
         pitch_process_density: float = 0.01,
         estimate_wheel_radius: bool = False,
+        bias_step_gate: float | None = None,
     ) -> None:
         if method not in ESTIMATORS[1:]:
             raise ParameterError("estimator", method, f"one of {', '.join(ESTIMATORS[1:])}")
@@ -258,6 +269,11 @@ class SensorEstimator:
         self.compensate_acceleration = compensate_acceleration
         self.accel_gate = float(accel_gate)
         self.pitch_process_density = float(pitch_process_density)
+        if bias_step_gate is not None and not (math.isfinite(bias_step_gate)
+                                               and bias_step_gate > 0.0):
+            raise ParameterError("estimator.bias_step_gate", bias_step_gate,
+                                 "None or an innovation in rad > 0")
+        self.bias_step_gate = bias_step_gate
         self._accel_weight = 1.0
         self.radius_estimator = (WheelRadiusEstimator(self.params.wheel_radius)
                                  if estimate_wheel_radius else None)
@@ -281,12 +297,17 @@ class SensorEstimator:
         if self.initial_pitch is not None:
             pitch = float(self.initial_pitch)
         self.phi, self.bias = pitch, 0.0
+        self._innovation_mean, self.bias_step = 0.0, False
         bias_sigma = max(self.settings.gyro_initial_bias, 1e-3)
         self.P = np.diag([self.accel_pitch_sigma**2, bias_sigma**2])
         self.dphi = self._dphi_previous = 0.0
         angle = np.where(np.isfinite(readings.encoder_angle), readings.encoder_angle, 0.0)
         self.alpha = angle.copy()
         self.dalpha = np.zeros(2)
+        self._encoder_reading = angle.copy()
+        self._unseen_motion = np.zeros(2)
+        self.encoder_fault = np.zeros(2, dtype=bool)
+        self.encoder_fault_ticks = np.zeros(2, dtype=np.int64)
         self.psi = float(pose[State.PSI])
         self._psi0, self._turn0 = self.psi, float(angle[0] - angle[1])
         self.xy = np.array([pose[State.X], pose[State.Y]], dtype=np.float64)
@@ -303,6 +324,7 @@ class SensorEstimator:
         readings = self.sensors.read(observation)
         dt = readings.sample_time - self._sample_time
         if dt > 0.0:
+            readings = self._bridge_encoders(readings, dt)
             if self._plausible(readings, dt):
                 self.last_rejected = False
                 self._update(readings, dt)
@@ -323,6 +345,72 @@ class SensorEstimator:
         return self.radius_estimator.radius
 
     # --- internals -----------------------------------------------------------------------
+    def _complementary_gains(self, error: float, dt: float) -> tuple[float, float]:
+        r"""Return the complementary filter's ``(τ, k_i)`` for this tick.
+
+        With a ``bias_step_gate``, the accelerometer's weighted innovation is averaged
+        over ``BIAS_STEP_WINDOW``; while its mean exceeds the gate (a gyroscope bias
+        step makes it one-signed; noise and pushes average out) the filter runs fast:
+        τ/4 and the critically damped :math:`k_i = 1/(4(\tau/4)^2)`, until the mean is
+        back under half the gate.
+        """
+        if self.bias_step_gate is None:
+            return self.time_constant, self.bias_gain
+        self._innovation_mean += min(dt / BIAS_STEP_WINDOW, 1.0) * (error
+                                                                     - self._innovation_mean)
+        level = abs(self._innovation_mean) / self.bias_step_gate
+        self.bias_step = level > 1.0 or (self.bias_step and level > 0.5)
+        if not self.bias_step:
+            return self.time_constant, self.bias_gain
+        fast = 0.25 * self.time_constant
+        return fast, 1.0 / (4.0 * fast * fast)
+
+    def _bridge_encoders(self, r: SensorReadings, dt: float) -> SensorReadings:
+        r"""Detect a stuck or dropped encoder and replace its reading by the IMU's bridge.
+
+        The gyroscope's yaw rate ties the wheels together, :math:`\dot\alpha_r -
+        \dot\alpha_l = \tfrac{W}{R}\dot\psi`, so each wheel's expected increment over
+        the tick is the other wheel's plus or minus :math:`\tfrac{W}{R}\dot\psi\Delta t`
+        (the filter's own rate if the other wheel is faulty too). A wheel is faulty
+        while its reading is not finite, or has not changed while its expected motion
+        since the last change exceeds ``STUCK_COUNTS`` counts; its reading is then the
+        filter's angle plus the expected increment. When a stuck reading moves again
+        the filter's angle is re-based on it. `encoder_fault` flags the wheels
+        ``[right, left]``; `encoder_fault_ticks` counts their faulty ticks.
+        """
+        angle = np.array(r.encoder_angle, dtype=np.float64)
+        if not (np.all(np.isfinite(r.gyro)) and math.isfinite(self.phi)):
+            return r  # no yaw rate to bridge with: the plausibility check decides
+        W, R = self.params.wheel_distance, self.wheel_radius
+        dpsi = -float(r.gyro[0]) * math.sin(self.phi) + float(r.gyro[2]) * math.cos(self.phi)
+        turn = W / R * dpsi * dt  # alpha_r - alpha_l gained over the tick
+        finite = np.isfinite(angle)
+        step = np.where(finite, angle - self._encoder_reading, np.nan)
+        resolution = self.settings.encoder_resolution
+        expected = np.empty(2)
+        for j, sign in ((0, 1.0), (1, -1.0)):
+            other = 1 - j
+            good_other = finite[other] and not self.encoder_fault[other]
+            expected[j] = (step[other] + sign * turn if good_other
+                           else float(self.dalpha[j]) * dt)
+        moved = finite & (np.abs(np.nan_to_num(step)) > 0.5 * resolution)
+        self._unseen_motion = np.where(moved, 0.0, self._unseen_motion + np.abs(expected))
+        stuck = finite & ~moved & (self._unseen_motion > STUCK_COUNTS * resolution)
+        resumed = self.encoder_fault & moved
+        self.alpha = np.where(resumed, angle, self.alpha)  # re-based on the moving reading
+        fault = ~finite | stuck
+        self.encoder_fault = fault
+        self.encoder_fault_ticks += fault
+        self._encoder_reading = np.where(finite, angle, self._encoder_reading)
+        rate = np.asarray(r.encoder_rate, dtype=np.float64)
+        if not np.any(fault) and np.all(np.isfinite(rate)):
+            return r
+        # a finite angle with a failed rate: the rate from the angle's step
+        rate = np.where(np.isfinite(rate), rate, np.nan_to_num(step) / dt)
+        angle = np.where(fault, self.alpha + expected, angle)
+        rate = np.where(fault, expected / dt, rate)
+        return dataclasses.replace(r, encoder_angle=angle, encoder_rate=rate)
+
     def _plausible(self, r: SensorReadings, dt: float) -> bool:
         s = self.settings
         values = (r.gyro, r.accel, r.encoder_angle, r.encoder_rate)
@@ -365,8 +453,9 @@ class SensorEstimator:
         weight = self._accel_weight
         if self.method == "complementary":
             error = phi_a - self.phi
-            self.phi += (omega - self.bias) * dt + weight * dt / self.time_constant * error
-            self.bias -= weight * self.bias_gain * dt * error
+            tau, k_i = self._complementary_gains(weight * error, dt)
+            self.phi += (omega - self.bias) * dt + weight * dt / tau * error
+            self.bias -= weight * k_i * dt * error
         else:
             s = self.settings
             F = np.array([[1.0, -dt], [0.0, 1.0]])
