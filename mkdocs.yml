@@ -19,6 +19,9 @@ markdown_extensions:
   - pymdownx.superfences
   - pymdownx.arithmatex:
       generic: true
+extra_javascript:
+  - javascripts/mathjax.js
+  - https://unpkg.com/mathjax@3/es5/tex-mml-chtml.js
 plugins:
   - search
   - mkdocstrings:
@@ -27,7 +30,11 @@ plugins:
         python:
           paths: [src]
           options:
+            extensions:
+              - griffe_sphinx  # `#:` comments above attributes are their docstrings
             docstring_style: google
+            docstring_options:
+              warn_missing_types: false  # the numba kernels carry no annotations
             show_source: false
             show_root_heading: true
             members_order: source
@@ -56,10 +63,16 @@ nav:
   - Command line: cli.md
   - Reading a run: outputs.md
   - API reference:
-      - twip: api/twip.md
+      - Package, parameters, errors: api/twip.md
       - Model and plants: api/model.md
+      - MuJoCo plant: api/mujoco.md
+      - Robots, adapter, import: api/robots.md
+      - DMD-MPC: api/mpc.md
       - Controllers: api/controllers.md
       - Scenarios and runs: api/scenarios.md
       - Sensors, estimation, robustness: api/robustness.md
+      - Real time and the live view: api/realtime.md
+      - Gymnasium environments: api/envs.md
       - Figures: api/plots.md
+      - Command line (module): api/cli.md
   - Changelog: changelog.md

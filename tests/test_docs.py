@@ -73,3 +73,85 @@ def test_every_nav_page_exists():
     assert len(nav) >= 10
     for page in nav:
         assert (DOCS / page).is_file(), page
+
+
+# --- the API reference -----------------------------------------------------------------
+
+API = DOCS / "api"
+#: A directive of mkdocstrings: ``::: twip.module`` and its indented options block.
+DIRECTIVE = re.compile(r"^::: *(?P<path>[\w.]+)[ \t]*\n(?P<options>(?:[ \t]+.*\n?)*)", re.M)
+
+
+def public_modules() -> list[str]:
+    """Every public module of the package (no part of its name starts with ``_``)."""
+    src = ROOT / "src"
+    names = []
+    for path in sorted((src / "twip").rglob("*.py")):
+        parts = list(path.relative_to(src).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts.pop()
+        if not any(part.startswith("_") for part in parts):
+            names.append(".".join(parts))
+    return names
+
+
+def api_directives() -> dict[str, str]:
+    """The objects the API pages render, each with its options block."""
+    found: dict[str, str] = {}
+    for page in sorted(API.glob("*.md")):
+        for match in DIRECTIVE.finditer(page.read_text()):
+            found[match["path"]] = match["options"]
+    return found
+
+
+def test_public_modules_are_walked():
+    modules = public_modules()
+    assert {"twip", "twip.model", "twip.mpc.controller"} <= set(modules)
+    assert not [name for name in modules if "._" in name]
+
+
+def test_every_public_module_has_an_api_page():
+    """A new public module without a ``::: twip.x`` on a page under docs/api/ fails here.
+
+    A package rendered with ``show_submodules: true`` covers its submodules (the command
+    line package, whatever modules it is split into).
+    """
+    directives = api_directives()
+    with_submodules = [path for path, options in directives.items()
+                       if re.search(r"show_submodules:\s*true", options)]
+    missing = [
+        name for name in public_modules()
+        if name not in directives
+        and not any(name.startswith(package + ".") for package in with_submodules)
+    ]
+    assert not missing, f"public modules without an API page: {missing}"
+
+
+def test_api_pages_are_in_the_navigation():
+    nav = (ROOT / "mkdocs.yml").read_text()
+    for page in API.glob("*.md"):
+        assert f"api/{page.name}" in nav, f"{page.name} is not in mkdocs.yml's nav"
+
+
+# --- docstrings render as Markdown -----------------------------------------------------
+
+#: reST markup that mkdocstrings prints literally: Sphinx roles, ``.. math::`` and
+#: ``.. code-block::`` directives, an ``Example:`` admonition of ``>>>`` lines.
+REST = re.compile(
+    r":(?:py:)?(?:class|func|meth|attr|mod|data|obj|exc|const|math|ref):`"
+    r"|^[ \t]*\.\. (?:math|code-block|code|sourcecode)::"
+    r"|^[ \t]*Example:[ \t]*\n(?:[ \t]*\n)*[ \t]*>>>",
+    re.M,
+)
+
+
+SOURCES = sorted((ROOT / "src" / "twip").rglob("*.py"))
+
+
+@pytest.mark.parametrize("path", SOURCES, ids=[str(p.relative_to(ROOT)) for p in SOURCES])
+def test_docstrings_have_no_rest_markup(path):
+    """Cross-references are ``[`X`][twip.module.X]``, math ``$x$``, examples ``Examples:``."""
+    text = path.read_text()
+    found = [f"line {text.count(chr(10), 0, match.start()) + 1}: {match.group(0)!r}"
+             for match in REST.finditer(text)]
+    assert not found, f"{path.relative_to(ROOT)}: {found}"

@@ -26,8 +26,10 @@ def _drop_stale_cache(package: Path) -> bool:
     """Delete numba's cached kernels of ``package`` if any of its sources changed since.
 
     numba checks only the source file of the kernel it loads, not the files of the
-    kernels it inlined from other modules: change :func:`twip.mpc.horizon.fill_body_reference`
-    and the cached :func:`twip.mpc.fused.tick_condensed` would keep running the old one.
+    kernels it inlined from other modules: change
+    [`twip.mpc.horizon.fill_body_reference`][twip.mpc.horizon.fill_body_reference]
+    and the cached [`twip.mpc.fused.tick_condensed`][twip.mpc.fused.tick_condensed] would keep
+    running the old one.
     So the package's kernel modules (those with an ``@jit``) are hashed together, and a
     changed hash (an edit, an upgrade) clears every ``*.nbi``/``*.nbc`` under the
     package's ``__pycache__`` folders. Returns whether it cleared them; a read-only
@@ -100,7 +102,7 @@ def announce_compilation(*kernels: Any) -> bool:
     cache is warm.
 
     Args:
-        kernels: The kernels (as returned by :func:`jit`) about to run.
+        kernels: The kernels (as returned by `jit`) about to run.
     """
     if not ENABLED:
         return False
@@ -136,7 +138,7 @@ def _matmul_loops(A, B):
 
 
 def _matvec_loops(A, x):
-    """Matrix-vector product by plain loops (see :func:`_matmul_loops`)."""
+    """Matrix-vector product by plain loops (see `_matmul_loops`)."""
     n, k = A.shape
     out = np.zeros(n)
     for i in range(n):

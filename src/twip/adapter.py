@@ -3,8 +3,9 @@ r"""The one adapter between a robot's raw readings and twip's conventions.
 A real robot (or a robot model file simulated as it is) reports its body-frame pitch,
 its wheel encoders in its driver's order and sign, and takes motor commands in the
 same order and sign. twip's models and controllers use the conventions of the paper
-(:class:`twip.simulation.Observation`, :meth:`twip.mpc.controller.DMDMPC.step`).
-:class:`RobotAdapter` converts between the two, once, in both directions:
+([`twip.simulation.Observation`][twip.simulation.Observation],
+[`twip.mpc.controller.DMDMPC.step`][twip.mpc.template.MPCTemplate.step]).
+[`RobotAdapter`][twip.adapter.RobotAdapter] converts between the two, once, in both directions:
 
 ============================  ======================================  ======  ===============
 twip quantity                 from raw readings                       unit    order / sign
@@ -42,13 +43,14 @@ from twip.params import RobotParams
 
 FloatArray = NDArray[np.float64]
 
-#: Relative difference in total mass above which :func:`warn_if_default_controller` warns.
+#: Relative difference in total mass above which
+#: [`warn_if_default_controller`][twip.adapter.warn_if_default_controller] warns.
 MASS_MISMATCH: float = 0.03
 
 
 @dataclass(frozen=True)
 class RobotAdapter:
-    """Raw robot readings to twip's :class:`~twip.simulation.Observation` state, and back.
+    """Raw robot readings to twip's [`Observation`][twip.simulation.Observation] state, and back.
 
     Args:
         wheel_order: Index in the raw order of ``[right, left]`` (``(1, 0)`` for a
@@ -56,7 +58,7 @@ class RobotAdapter:
         axis_sign: Per wheel ``[right, left]``: +1 if a positive raw angle rolls the
             wheel forward, −1 if backward.
         com_pitch_offset: δ in [rad]: angle of the axle-to-CoM line from the body
-            frame's long axis, + forward (see :class:`twip.params.RobotParams`).
+            frame's long axis, + forward (see [`twip.params.RobotParams`][twip.params.RobotParams]).
         gear: Per raw command ``[raw 0, raw 1]``: joint torque per unit command (1).
     """
 
@@ -77,7 +79,7 @@ class RobotAdapter:
 
     @classmethod
     def from_conventions(cls, conventions: object) -> RobotAdapter:
-        """Return the adapter of :class:`twip.robot_import.RobotConventions`."""
+        """Return the adapter of `twip.robot_import.RobotConventions`."""
         return cls(
             wheel_order=tuple(conventions.wheel_order),  # type: ignore[attr-defined]
             axis_sign=tuple(conventions.axis_sign),  # type: ignore[attr-defined]
@@ -123,7 +125,7 @@ class RobotAdapter:
         return state
 
     def raw(self, state: ArrayLike) -> dict[str, Any]:
-        """Return the raw readings of twip's state (9,): the inverse of :meth:`state`."""
+        """Return the raw readings of twip's state (9,): the inverse of `state`."""
         s = np.asarray(state, dtype=np.float64)
         body_pitch = float(s[State.PHI]) - self.com_pitch_offset
         rel = s[[State.THETA_R, State.THETA_L]] - body_pitch
@@ -153,7 +155,7 @@ class RobotAdapter:
         return out
 
     def torques(self, commands: ArrayLike) -> FloatArray:
-        """Return twip's torques ``[τ_r, τ_l]`` of raw commands: the inverse of :meth:`commands`."""
+        """Return twip's torques ``[τ_r, τ_l]`` of raw commands: the inverse of `commands`."""
         raw = np.asarray(commands, dtype=np.float64)
         return np.array(
             [

@@ -222,7 +222,8 @@ def bench_step_time(recording: RecordedLoop | None = None, repeats: int = 3,
     feasibility tolerances 1e-10). Returns a report with one entry per configuration.
 
     Args:
-        recording: The state sequence; by default :func:`record_closed_loop` (10 s).
+        recording: The state sequence; by default
+            [`record_closed_loop`][twip.bench.record_closed_loop] (10 s).
         repeats: Replays per configuration (all timed; torques from the first).
         configurations: (formulation, solver) pairs of the DMD-MPC.
         extra: Further (name, factory, same_qp[, max_ticks]) controllers run through the
@@ -293,9 +294,12 @@ def step_split(recording: RecordedLoop, repeats: int = 3) -> dict[str, float]:
     """Split the default controller's step into preparation, update, solve and Python.
 
     On the recorded states, each tick is timed four ways in turn: the tick preparation
-    alone (:func:`twip.mpc.horizon.fill_tick`), the one compiled call that prepares the
-    tick and updates the condensed QP (:func:`twip.mpc.fused.tick_condensed`), the DAQP
-    solve of that QP, and the whole :meth:`DMDMPC.step`. *Update* is the compiled call
+    alone ([`twip.mpc.horizon.fill_tick`][twip.mpc.horizon.fill_tick]), the one compiled call that
+    prepares the
+    tick and updates the condensed QP
+    ([`twip.mpc.fused.tick_condensed`][twip.mpc.fused.tick_condensed]), the DAQP
+    solve of that QP, and the whole [`DMDMPC.step`][twip.mpc.template.MPCTemplate.step]. *Update* is
+    the compiled call
     minus the preparation; *Python* is the step minus the compiled call and the solve
     (validation, timing, the fallback logic, the record of the step).
 

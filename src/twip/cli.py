@@ -1,23 +1,23 @@
 """The ``twip`` command line: list the scenarios, run one, write its outputs.
 
-.. code-block:: text
-
-    twip list
-    twip run [SCENARIO] [--out DIR] [--config FILE] [--solver NAME] [--controller NAME]
-             [--plant NAME] [--seed N] [--duration S] [--no-plots] [--animate]
-             [--video PATH [--video-fps HZ] [--video-size WxH]] [--realtime] [--show]
-    twip compare-plants [SCENARIO] [--out DIR] [--config FILE] [--controller NAME]
-             [--solver NAME] [--seed N] [--duration S] [--no-plots]
-    twip bench BENCHMARK [--out DIR]
+```text
+twip list
+twip run [SCENARIO] [--out DIR] [--config FILE] [--solver NAME] [--controller NAME]
+         [--plant NAME] [--seed N] [--duration S] [--no-plots] [--animate]
+         [--video PATH [--video-fps HZ] [--video-size WxH]] [--realtime] [--show]
+twip compare-plants [SCENARIO] [--out DIR] [--config FILE] [--controller NAME]
+         [--solver NAME] [--seed N] [--duration S] [--no-plots]
+twip bench BENCHMARK [--out DIR]
+```
 
 ``twip run`` writes into DIR (default ``runs/<scenario>-<timestamp>/``): ``log.csv``
 (one row per control tick), ``summary.json`` (metrics and metadata), ``config.toml``
 (``twip run --config DIR/config.toml`` repeats the run exactly, on the same plant),
 the figures as PNG, and ``animation.gif`` with ``--animate``. ``--plant mujoco`` runs
-on the MuJoCo plant (:mod:`twip.plants.mujoco`), and ``--video PATH`` (MuJoCo only)
+on the MuJoCo plant ([`twip.plants.mujoco`][twip.plants.mujoco]), and ``--video PATH`` (MuJoCo only)
 renders the run offscreen into an MP4 or GIF. ``twip compare-plants`` runs the same
 controller on the built-in and the MuJoCo plants and writes an overlay figure and
-the largest differences (see :mod:`twip.compare`). Errors in the arguments or the
+the largest differences (see [`twip.compare`][twip.compare]). Errors in the arguments or the
 configuration print the usage line and one error line and exit with status 2.
 
 Exit status: 0 on success; 1 when an output could not be written (the video); 2 on an
@@ -542,7 +542,8 @@ def resolve_video(args: argparse.Namespace, scenario: Scenario) -> tuple[Path, f
     """Return the ``--video`` path, frame rate in [Hz], width and height in pixels.
 
     On the MuJoCo plant the video is rendered offscreen by MuJoCo; on any other plant
-    it is the side and top view of :func:`twip.plots.save_animation`, drawn from the
+    it is the side and top view of [`twip.plots.save_animation`][twip.plots.save_animation], drawn
+    from the
     log after the run (its size is matplotlib's, ``--video-size`` is ignored).
 
     Raises:
@@ -858,7 +859,7 @@ def _warm_up_pushes(scenario: Scenario, plant: Any) -> None:
 
 
 def loop_summary_rows(m: dict[str, Any]) -> list[tuple[str, str]]:
-    """Rows of the loop statistics for :func:`format_summary`, for runs on a wall clock."""
+    """Rows of the loop statistics for `format_summary`, for runs on a wall clock."""
     if not m.get("lateness_max_us"):  # simulated time: every lateness is 0
         return []
     return [
@@ -1003,7 +1004,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run ``twip`` with ``argv`` (``sys.argv[1:]`` if None) and return the exit status.
 
     A reader that goes away (``twip list | head``) ends the command quietly with
-    :data:`EXIT_BROKEN_PIPE`; ``twip`` alone prints the help.
+    [`EXIT_BROKEN_PIPE`][twip.cli.EXIT_BROKEN_PIPE]; ``twip`` alone prints the help.
     """
     argv = list(sys.argv[1:] if argv is None else argv)
     try:

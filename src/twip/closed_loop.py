@@ -1,29 +1,33 @@
 r"""The closed loop: plant → sensing → controller → (delay) → plant, one log row per tick.
 
-Each tick :math:`k` of a :class:`ClosedLoop`, at simulated time :math:`t_k = k\,T`:
+Each tick $k$ of a [`ClosedLoop`][twip.closed_loop.ClosedLoop], at simulated time $t_k = k\,T$:
 
 1. observe the plant: the *true* observation (state, ground forces, contact, slip);
-2. stop if the robot has fallen, judged on the true state (:math:`|\phi| > 1.2` rad or
+2. stop if the robot has fallen, judged on the true state ($|\phi| > 1.2$ rad or
    a normal force < 0 on a plant that cannot lift a wheel);
-3. hand the true observation to the :class:`Sensing` (by default
-   :class:`PerfectSensing`, which passes it through): its answer is what the
+3. hand the true observation to the [`Sensing`][twip.closed_loop.Sensing] (by default
+   [`PerfectSensing`][twip.closed_loop.PerfectSensing], which passes it through): its answer is what
+   the
    controller sees; a non-finite answer is rejected and the last good one held;
-4. wait for the tick's deadline on the :class:`Clock` (by default
-   :class:`SimulatedClock`, which never waits; a wall clock makes the loop real time);
+4. wait for the tick's deadline on the [`Clock`][twip.closed_loop.Clock] (by default
+   [`SimulatedClock`][twip.closed_loop.SimulatedClock], which never waits; a wall clock makes the
+   loop real time);
 5. ask the controller for the torques, given the measured observation and the
    reference;
 6. step the plant over one control period under the pushes. With an
    ``actuation_delay`` d the new torque reaches the plant d seconds after it was
-   commanded: the plant applies the previous torque over :math:`[t_k, t_k + d)` and the
+   commanded: the plant applies the previous torque over $[t_k, t_k + d)$ and the
    new one from then on, by separate plant steps (exact, not rounded to ticks).
 
-Row k of the :class:`RunLog` holds the true observation at :math:`t_k`, the measured
-one, the reference at :math:`t_k`, the torques commanded at :math:`t_k`, the ground
+Row k of the [`RunLog`][twip.closed_loop.RunLog] holds the true observation at $t_k$, the measured
+one, the reference at $t_k$, the torques commanded at $t_k$, the ground
 forces reported with the observation (those at the end of the previous step), the push
-force active at :math:`t_k`, the controller's report and the tick's lateness. Every
-column's unit is in :data:`COLUMN_UNITS`. A run that ends badly (an exception from the
-controller or the plant, or an interrupt) keeps its rows: :attr:`RunLog.error` says what
-happened. The summary statistics are in :mod:`twip.metrics`.
+force active at $t_k$, the controller's report and the tick's lateness. Every
+column's unit is in [`COLUMN_UNITS`][twip.closed_loop.COLUMN_UNITS]. A run that ends badly (an
+exception from the
+controller or the plant, or an interrupt) keeps its rows: [`RunLog.error`][twip.closed_loop.RunLog]
+says what
+happened. The summary statistics are in [`twip.metrics`][twip.metrics].
 """
 
 from __future__ import annotations
@@ -55,7 +59,7 @@ FloatArray = NDArray[np.float64]
 FALL_PITCH: float = 1.2
 
 #: The numeric columns of the log: (name, unit, meaning). Angles in [rad] and rates in
-#: [rad/s] follow :class:`twip.model.State`; "true" columns are the plant's state,
+#: [rad/s] follow [`twip.model.State`][twip.model.State]; "true" columns are the plant's state,
 #: ``meas_*`` columns what the controller was given.
 LOG_SCHEMA: tuple[tuple[str, str, str], ...] = (
     ("t", "s", "time of the tick"),
@@ -152,7 +156,8 @@ class RunLog:
     """Record of a closed-loop run: one row per control tick.
 
     Attributes:
-        data: (rows, len(LOG_COLUMNS)) numeric columns, see :data:`LOG_SCHEMA`.
+        data: (rows, len(LOG_COLUMNS)) numeric columns, see
+            [`LOG_SCHEMA`][twip.closed_loop.LOG_SCHEMA].
         qp_status: (rows,) controller status of each tick (``StepInfo.status``).
         control_period: Control period T in [s].
         duration: Requested duration in [s].
@@ -246,7 +251,7 @@ class RunLog:
 
     @classmethod
     def read_csv(cls, path: str | Path, control_period: float | None = None) -> RunLog:
-        """Read a log written by :meth:`write_csv` (run metadata is not in the file).
+        """Read a log written by `write_csv` (run metadata is not in the file).
 
         Columns missing from an older log read as NaN.
 
@@ -315,8 +320,8 @@ class Sensing(Protocol):
     """What the controller sees: a map from the plant's true observation to its view.
 
     Sensor models, latency and state estimators implement this. The answer is an
-    :class:`~twip.simulation.Observation` in the package's conventions (the state
-    ordered as :class:`twip.model.State`, SI units).
+    [`Observation`][twip.simulation.Observation] in the package's conventions (the state
+    ordered as [`twip.model.State`][twip.model.State], SI units).
     """
 
     def reset(self, observation: Observation) -> None:
@@ -378,9 +383,10 @@ class ClosedLoop:
         reference: The reference generator (its ``reset()`` is called if it has one).
         pushes: External pushes on the body.
         control_period: Tick period T in [s]; the controller's ``control_period`` if None.
-        sensing: Between the plant and the controller (:class:`PerfectSensing` if None).
+        sensing: Between the plant and the controller
+            ([`PerfectSensing`][twip.closed_loop.PerfectSensing] if None).
         actuation_delay: Time from a torque command to its effect on the plant, in [s].
-        clock: When ticks happen (:class:`SimulatedClock` if None).
+        clock: When ticks happen ([`SimulatedClock`][twip.closed_loop.SimulatedClock] if None).
         observers: Callbacks run after each tick's log row is written.
         path: Path whose closest point fills ``x_ref, y_ref, path_error, path_heading``.
 
@@ -599,11 +605,11 @@ class ClosedLoop:
             ) -> RunLog:
         """Tick until ``duration`` in [s] of simulated time (or the run ends) and return the log.
 
-        The loop must have been :meth:`reset`.
+        The loop must have been [`reset`][twip.closed_loop.ClosedLoop.reset].
 
         Raises:
             ParameterError: If ``duration`` is not positive or needs more than
-                :data:`MAX_TICKS` ticks.
+                [`MAX_TICKS`][twip.closed_loop.MAX_TICKS] ticks.
         """
         if not (math.isfinite(duration) and duration > 0.0):
             raise ParameterError("duration", duration, "a duration > 0 s")
@@ -662,13 +668,15 @@ def run_closed_loop(
 ) -> RunLog:
     """Run the closed loop for ``duration`` seconds and return its log.
 
-    Arguments as in :class:`ClosedLoop`; ``initial_state`` is the full initial state (9,)
-    (see :func:`twip.simulation.make_state`), ``progress`` is called after every tick
+    Arguments as in [`ClosedLoop`][twip.closed_loop.ClosedLoop]; ``initial_state`` is the full
+    initial state (9,)
+    (see [`twip.simulation.make_state`][twip.simulation.make_state]), ``progress`` is called after
+    every tick
     with ``(time, duration)`` in [s].
 
     Returns:
         The log, cut at the fall or the error if the run ended early
-        (:attr:`RunLog.fell`, :attr:`RunLog.error`).
+        ([`RunLog.fell`][twip.closed_loop.RunLog], [`RunLog.error`][twip.closed_loop.RunLog]).
 
     Raises:
         ParameterError: If ``duration`` or ``control_period`` is not positive.

@@ -1,12 +1,15 @@
 """The same controller on two plants: the built-in rolling model against MuJoCo.
 
-:func:`compare_plants` runs a scenario once on each plant of :data:`PLANT_PAIR`, with a
+[`compare_plants`][twip.compare.compare_plants] runs a scenario once on each plant of
+[`PLANT_PAIR`][twip.compare.PLANT_PAIR], with a
 new controller built from the scenario for each (same name, same settings) and the
-same pushes (same seed), and :func:`compute_differences` reduces the two logs to the
+same pushes (same seed), and [`compute_differences`][twip.compare.compute_differences] reduces the
+two logs to the
 largest and RMS differences of each compared column, tick by tick, over the ticks both
-runs cover (a run that falls ends early). :func:`write_comparison` writes the
+runs cover (a run that falls ends early). [`write_comparison`][twip.compare.write_comparison] writes
+the
 differences as JSON, both logs, the scenario, and the overlay figure of
-:func:`twip.plots.plot_plant_comparison`.
+[`twip.plots.plot_plant_comparison`][twip.plots.plot_plant_comparison].
 
 The built-in plant rolls without slipping on rigid contacts; the MuJoCo plant has soft
 frictional contacts that can slip, and integrates its own multibody model. Over a
@@ -124,7 +127,7 @@ class PlantComparison:
     """Runs of one scenario on two plants and their differences.
 
     Attributes:
-        scenario: The scenario (its :attr:`~twip.scenarios.Scenario.plant` is ignored).
+        scenario: The scenario (its [`plant`][twip.scenarios.Scenario] is ignored).
         runs: The run on each plant, by plant name, the reference plant first.
         differences: Second plant minus first, by log column.
         common_time: Simulated time both runs cover in [s].

@@ -1,20 +1,22 @@
 r"""Controller wrappers against what the nominal loop does not see: latency and model error.
 
-:class:`LatencyCompensator` predicts the measured state forward to the time the new
-torque will act, with the controller's full-order model (:mod:`twip.model`, the
+[`LatencyCompensator`][twip.compensation.LatencyCompensator] predicts the measured state forward to
+the time the new
+torque will act, with the controller's full-order model ([`twip.model`][twip.model], the
 nominal parameters) and the torques it sent itself, then asks the wrapped controller.
-With a measurement latency :math:`d_m` (the measured state is that of :math:`t-d_m`)
-and an actuation delay :math:`d_a` (a command sent at :math:`t_j` acts on
-:math:`[t_j + d_a, t_{j+1} + d_a)`), the prediction integrates the model from
-:math:`t - d_m` to :math:`t + d_a`, piecewise with the command that acts at each
+With a measurement latency $d_m$ (the measured state is that of $t-d_m$)
+and an actuation delay $d_a$ (a command sent at $t_j$ acts on
+$[t_j + d_a, t_{j+1} + d_a)$), the prediction integrates the model from
+$t - d_m$ to $t + d_a$, piecewise with the command that acts at each
 instant.
 
-:class:`DisturbanceObserver` (offset-free MPC) estimates a constant horizontal force
-:math:`F` at the body's CoM and a pitch torque :math:`M` on the body from the one-tick
+[`DisturbanceObserver`][twip.compensation.DisturbanceObserver] (offset-free MPC) estimates a
+constant horizontal force
+$F$ at the body's CoM and a pitch torque $M$ on the body from the one-tick
 prediction error of the same model: with the measured generalized velocities
-:math:`\dot q_k` and the model's prediction :math:`\hat{\dot q}_k` from
-:math:`x_{k-1}`, the applied torque and the current estimate, the residual generalized
-force is :math:`M(q)(\dot q_k - \hat{\dot q}_k)/T`; its least-squares fit by the two
+$\dot q_k$ and the model's prediction $\hat{\dot q}_k$ from
+$x_{k-1}$, the applied torque and the current estimate, the residual generalized
+force is $M(q)(\dot q_k - \hat{\dot q}_k)/T$; its least-squares fit by the two
 disturbance directions is low-passed (time constant τ_d) into the estimate, which is
 handed to the controller by ``set_disturbance(force, torque)`` when it has one (the
 DMD-MPC then assumes it over its horizon).
@@ -22,13 +24,15 @@ DMD-MPC then assumes it over its horizon).
 With ``inertia_correction`` the observer is a Kalman filter instead, on the wrench and
 three corrections of the mass matrix in the pitch/forward plane: a plant whose inertia
 differs from the model's (a higher CoM, a lighter body, a smaller wheel) leaves a residual
-:math:`(M - M_p)\ddot q` that follows the robot's own acceleration; read as a force, it
+$(M - M_p)\ddot q$ that follows the robot's own acceleration; read as a force, it
 moves the lean target of (19) the way the robot is already accelerating, and the loop
 through the estimate oscillates or runs away. The corrections take up that part.
 
-:class:`WheelRadiusCorrection` lets a controller with the nominal wheel radius drive a
+[`WheelRadiusCorrection`][twip.compensation.WheelRadiusCorrection] lets a controller with the
+nominal wheel radius drive a
 robot whose radius differs (known, or estimated online by
-:class:`twip.estimation.WheelRadiusEstimator`): it rescales the wheel angles, the rates
+[`twip.estimation.WheelRadiusEstimator`][twip.estimation.WheelRadiusEstimator]): it rescales the
+wheel angles, the rates
 and the torques at the controller's boundary.
 """
 
@@ -51,7 +55,8 @@ from twip.simulation import Observation
 FloatArray = NDArray[np.float64]
 
 _NO_PUSH: FloatArray = np.empty((0, 6))
-#: State entries :class:`WheelRadiusCorrection` rescales: the wheel angles and rates.
+#: State entries [`WheelRadiusCorrection`][twip.compensation.WheelRadiusCorrection] rescales: the
+#: wheel angles and rates.
 _WHEEL_ENTRIES = [State.THETA_R, State.THETA_L, State.DTHETA_R, State.DTHETA_L]
 
 
@@ -142,13 +147,13 @@ class DisturbanceObserver(ControllerWrapper):
     r"""Offset-free wrapper: estimate a constant force and pitch torque, tell the controller.
 
     With ``inertia_correction``, the estimate is
-    :math:`p = [F, M, \Delta_{\phi\phi}, \Delta_{\phi\theta}, \Delta_{\theta\theta}]`, the
+    $p = [F, M, \Delta_{\phi\phi}, \Delta_{\phi\theta}, \Delta_{\theta\theta}]$, the
     residual against the model *without* disturbance is measured as
-    :math:`r = D(\phi)[F, M]^T + A(\ddot q)\,\Delta + w`, with
-    :math:`A` the regressors of a symmetric error of the mass matrix
-    (:math:`\Delta_{\phi\phi}` on :math:`\ddot\phi` in the pitch row,
-    :math:`\Delta_{\phi\theta}` coupling :math:`\ddot\phi` and :math:`\ddot\theta_r +
-    \ddot\theta_l`, :math:`\Delta_{\theta\theta}` on :math:`\ddot\theta_r + \ddot\theta_l`
+    $r = D(\phi)[F, M]^T + A(\ddot q)\,\Delta + w$, with
+    $A$ the regressors of a symmetric error of the mass matrix
+    ($\Delta_{\phi\phi}$ on $\ddot\phi$ in the pitch row,
+    $\Delta_{\phi\theta}$ coupling $\ddot\phi$ and $\ddot\theta_r +
+    \ddot\theta_l$, $\Delta_{\theta\theta}$ on $\ddot\theta_r + \ddot\theta_l$
     in the wheel rows) at the model's own acceleration over the tick, and w white with the
     standard deviations ``residual_sigma``. F and M are random walks sized so that the
     filter's time constant on them is ``time_constant``; the Δ start at 0 with standard
@@ -171,7 +176,7 @@ class DisturbanceObserver(ControllerWrapper):
         delay: Known delay in [s] between a command and its effect on the measured
             state, the actuation delay plus the measurement latency: the prediction then
             integrates with the torques that acted over the tick, not the last one sent
-            (as :class:`LatencyCompensator` does).
+            (as [`LatencyCompensator`][twip.compensation.LatencyCompensator] does).
     """
 
     def __init__(self, controller: Controller, params: RobotParams, *,
@@ -204,7 +209,7 @@ class DisturbanceObserver(ControllerWrapper):
         self.max_torque = float(max_torque)
         self.supported = callable(getattr(controller, "set_disturbance", None))
         # the unit pushes of the two directions, validated once: a force of 1 N at the
-        # CoM; a couple of ±1/L N at the top (2L) and the axle... as :meth:`_rows` applies
+        # CoM; a couple of ±1/L N at the top (2L) and the axle... as `_rows` applies
         L = params.axle_to_com
         self._unit_force = push_array([1.0, 0.0, 0.0], [0.0, 0.0, L], L)
         self._unit_couple = (push_array([1.0 / L, 0.0, 0.0], [0.0, 0.0, 2 * L], L),
@@ -338,11 +343,11 @@ class DisturbanceObserver(ControllerWrapper):
 class WheelRadiusCorrection(ControllerWrapper):
     r"""Let a controller built for the nominal wheel radius drive a robot of another radius.
 
-    With the radius ratio :math:`\rho = R/R_0` (the plant's radius over the controller's),
+    With the radius ratio $\rho = R/R_0$ (the plant's radius over the controller's),
     the wrapped controller sees the wheel angles and rates scaled by ρ, so that its
-    :math:`R_0\theta` is the distance the plant really rolled and :math:`R_0\dot\theta` its
+    $R_0\theta$ is the distance the plant really rolled and $R_0\dot\theta$ its
     real speed, and its torques are scaled by ρ, so that the ground force it plans,
-    :math:`\tau/R_0`, is the one the plant's wheel of radius R produces. The wheels'
+    $\tau/R_0$, is the one the plant's wheel of radius R produces. The wheels'
     own rotational inertia and the motor-speed limit stay in the controller's units
     (the limit then holds for ρθ̇, not θ̇).
 
@@ -351,7 +356,8 @@ class WheelRadiusCorrection(ControllerWrapper):
         nominal_radius: R_0, the controller's wheel radius, in [m].
         radius: The plant's radius in [m]: a number, or an object whose
             ``wheel_radius`` attribute is read each tick (an estimator such as
-            :class:`twip.estimation.SensorEstimator` with ``estimate_wheel_radius``).
+            [`twip.estimation.SensorEstimator`][twip.estimation.SensorEstimator] with
+            ``estimate_wheel_radius``).
     """
 
     def __init__(self, controller: Controller, nominal_radius: float,
@@ -388,19 +394,23 @@ def wrap_model_error(controller: Controller, params: RobotParams, *, observer: b
                      sensing: object = None) -> Controller:
     """Wrap a controller in the model-error wrappers, in their order.
 
-    The :class:`DisturbanceObserver` around the controller (if ``observer``), then, when
-    ``sensing`` estimates the wheel radius (a :class:`~twip.estimation.SensorEstimator`
-    with ``estimate_wheel_radius``), the :class:`WheelRadiusCorrection` outermost, where
+    The [`DisturbanceObserver`][twip.compensation.DisturbanceObserver] around the controller (if
+    ``observer``), then, when
+    ``sensing`` estimates the wheel radius (a [`SensorEstimator`][twip.estimation.SensorEstimator]
+    with ``estimate_wheel_radius``), the
+    [`WheelRadiusCorrection`][twip.compensation.WheelRadiusCorrection] outermost, where
     the estimator's view comes in.
 
     Args:
-        controller: The controller (wrapped by a :class:`LatencyCompensator` already,
+        controller: The controller (wrapped by a
+            [`LatencyCompensator`][twip.compensation.LatencyCompensator] already,
             when the loop compensates a delay).
         params: The controller's (nominal) parameters (its wheel radius is R_0).
         observer: Whether to add the disturbance observer.
         inertia_correction: The observer's mass-matrix corrections.
         delay: The known delay of the observer in [s] (actuation delay + latency); None:
-            the delay ``controller`` compensates when it is a :class:`LatencyCompensator`,
+            the delay ``controller`` compensates when it is a
+            [`LatencyCompensator`][twip.compensation.LatencyCompensator],
             else 0.
         sensing: The loop's sensing, or None.
     """

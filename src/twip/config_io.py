@@ -3,7 +3,7 @@
 Every configuration record of the package (robot parameters, controller settings,
 scenarios) is a frozen dataclass of plain numbers, strings, booleans and tuples.
 This module turns such a record into a TOML table and back, and turns unknown or
-mistyped keys into a :class:`~twip.exceptions.ConfigError` that lists the valid keys.
+mistyped keys into a [`ConfigError`][twip.exceptions.ConfigError] that lists the valid keys.
 """
 
 from __future__ import annotations
@@ -94,7 +94,7 @@ RUN_CONFIG_FILE: str = "config.toml"
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:
-    """Read a TOML file, turning I/O and syntax errors into :class:`ConfigError`.
+    """Read a TOML file, turning I/O and syntax errors into `ConfigError`.
 
     A folder holding ``config.toml`` (a run's output folder) reads that file.
     """
@@ -127,7 +127,8 @@ def write_toml(path: str | Path, document: Mapping[str, Any]) -> None:
 class ConfigRecord:
     """Mixin of the frozen settings dataclasses: copy with changes, and dict/TOML tables.
 
-    Subclasses set :attr:`TABLE`, the name of their table in a configuration file (used
+    Subclasses set [`TABLE`][twip.config_io.ConfigRecord], the name of their table in a
+    configuration file (used
     in error messages).
     """
 

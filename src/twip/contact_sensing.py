@@ -1,11 +1,13 @@
 r"""Sensing that stops trusting the wheels while they are off the ground.
 
 The controller reads the body's speed from the wheel rates,
-:math:`v = R(\dot\theta_r + \dot\theta_l)/2`, which holds only while the wheels roll on
+$v = R(\dot\theta_r + \dot\theta_l)/2$, which holds only while the wheels roll on
 the floor. When a hard brake or a push lifts the wheels, they spin freely under the
 motor torque, the "speed" read from them is fiction, and the controller answers it
-with more torque: the robot hops back and forth. :class:`ContactAwareSensing` (a
-:class:`twip.closed_loop.Sensing`) passes the observation through while both wheels
+with more torque: the robot hops back and forth.
+[`ContactAwareSensing`][twip.contact_sensing.ContactAwareSensing] (a
+[`twip.closed_loop.Sensing`][twip.closed_loop.Sensing]) passes the observation through while both
+wheels
 touch the ground, and while a wheel is airborne it replaces the (absolute) wheel rates
 by those of the last grounded estimate of the body's speed and yaw rate (in the air no floor
 force acts on the robot, so its horizontal momentum, and with it that estimate, is
@@ -13,9 +15,11 @@ what the robot keeps), and the wheel angles by their integral, so that the
 odometry continues smoothly on touch-down. Pitch and pitch rate (the IMU's) are
 always passed through.
 
-Contact comes from :attr:`Observation.contact` (1 touching, 0 airborne); where it is
+Contact comes from [`Observation.contact`][twip.simulation.Observation] (1 touching, 0 airborne);
+where it is
 unknown (NaN) a wheel counts as touching while its normal force is above
-``min_normal_force``. Each lift-off is counted (:meth:`ContactAwareSensing.summary`, in
+``min_normal_force``. Each lift-off is counted
+([`ContactAwareSensing.summary`][twip.contact_sensing.ContactAwareSensing.summary], in
 ``summary.json`` as ``contact``).
 """
 

@@ -40,7 +40,7 @@ class Controller(Protocol):
 
     #: Short name, e.g. ``"dmd-mpc"`` or ``"lqr"``.
     name: str
-    #: Period at which :meth:`control` is called, in [s].
+    #: Period at which [`control`][twip.control.Controller.control] is called, in [s].
     control_period: float
 
     def reset(self) -> None:
@@ -53,7 +53,7 @@ class Controller(Protocol):
 
     @property
     def info(self) -> StepInfo:
-        """Report of the last call to :meth:`control`."""
+        """Report of the last call to [`control`][twip.control.Controller.control]."""
         ...
 
 
@@ -61,9 +61,10 @@ class ControllerWrapper:
     """Base of a controller that wraps another one (sensing, latency, offset-free wrappers).
 
     It takes the wrapped controller's name and control period, reports its
-    :attr:`info`, resets it, and forwards every other attribute to it
+    [`info`][twip.control.ControllerWrapper.info], resets it, and forwards every other attribute to
+    it
     (``last_pitch_reference``, ``set_disturbance``, ``config``, ...). A subclass
-    overrides :meth:`control` and extends :meth:`reset`.
+    overrides `control` and extends [`reset`][twip.control.ControllerWrapper.reset].
 
     Args:
         controller: The wrapped controller.

@@ -1,18 +1,19 @@
 r"""The decomposed models of Section II: the body (3)–(10) and the wheels (11)–(16).
 
 Dynamic Model Decomposition splits the robot into the body and two wheels joined by
-the interaction forces :math:`h_j, v_j` and the motor torques :math:`\tau_j`. With the
-pitch frozen at :math:`\phi_c` over the horizon, both are linear, time-invariant
+the interaction forces $h_j, v_j$ and the motor torques $\tau_j$. With the
+pitch frozen at $\phi_c$ over the horizon, both are linear, time-invariant
 double integrators
 
-.. math::
-    \dot{x} = A x + B u + G, \qquad A = \begin{bmatrix} 0 & I \\ 0 & 0 \end{bmatrix},
+$$
+\dot{x} = A x + B u + G, \qquad A = \begin{bmatrix} 0 & I \\ 0 & 0 \end{bmatrix},
+$$
 
 whose zero-order-hold discretizations (10) are computed by one augmented matrix
-exponential. Because :math:`A` does not depend on :math:`\phi_c`, the discrete input
-matrix is :math:`B_d(\phi_c) = \Gamma B(\phi_c)` with the constant
-:math:`\Gamma = \int_0^{\Delta t} e^{A\tau}\,d\tau`: it is computed once, and each
-control tick only rescales the acceleration rows of :math:`B`.
+exponential. Because $A$ does not depend on $\phi_c$, the discrete input
+matrix is $B_d(\phi_c) = \Gamma B(\phi_c)$ with the constant
+$\Gamma = \int_0^{\Delta t} e^{A\tau}\,d\tau$: it is computed once, and each
+control tick only rescales the acceleration rows of $B$.
 """
 
 from __future__ import annotations
@@ -71,7 +72,7 @@ WHEEL_INPUT_SIZE: int = len(WheelInput)
 
 
 def yaw_inertia(params: RobotParams, phi: float) -> float:
-    r"""Return the body yaw inertia (7), :math:`I_{xx}\sin^2\phi + I_{zz}\cos^2\phi`, in [kg·m²]."""
+    r"""Return the body yaw inertia (7), $I_{xx}\sin^2\phi + I_{zz}\cos^2\phi$, in [kg·m²]."""
     s, c = math.sin(phi), math.cos(phi)
     return params.body_inertia_xx * s * s + params.body_inertia_zz * c * c
 
@@ -89,9 +90,10 @@ def zoh_discretize(A: FloatArray, B: FloatArray, G: FloatArray, dt: float,
                    ) -> tuple[FloatArray, FloatArray, FloatArray]:
     r"""Return the exact zero-order-hold discretization (10) by one augmented expm.
 
-    .. math::
-        \exp\left(\begin{bmatrix} A & B & G \\ 0 & 0 & 0 \end{bmatrix}\Delta t\right)
-        = \begin{bmatrix} A_d & B_d & G_d \\ 0 & I & 0 \\ 0 & 0 & 1 \end{bmatrix}
+    $$
+    \exp\left(\begin{bmatrix} A & B & G \\ 0 & 0 & 0 \end{bmatrix}\Delta t\right)
+    = \begin{bmatrix} A_d & B_d & G_d \\ 0 & I & 0 \\ 0 & 0 & 1 \end{bmatrix}
+    $$
 
     Args:
         A: (n, n) state matrix.
@@ -110,7 +112,7 @@ def zoh_discretize(A: FloatArray, B: FloatArray, G: FloatArray, dt: float,
 
 
 def input_integral(A: FloatArray, dt: float) -> FloatArray:
-    r"""Return :math:`\Gamma = \int_0^{\Delta t} e^{A\tau}\,d\tau` by the augmented expm."""
+    r"""Return $\Gamma = \int_0^{\Delta t} e^{A\tau}\,d\tau$ by the augmented expm."""
     n = A.shape[0]
     _, gamma, _ = zoh_discretize(A, np.eye(n), np.zeros(n), dt)
     return gamma
@@ -143,10 +145,11 @@ class BodyModel:
     def acceleration_matrix(self, phi_c: float) -> FloatArray:
         r"""Return the (4, 6) map from u_b to ``[s̈_b, z̈_b, ψ̈, φ̈]`` of (6) at φ_c.
 
-        .. math::
-            m_b\ddot s_b = \mathcal H,\quad m_b\ddot z_b = \mathcal V - m_b g,\quad
-            I_\psi\ddot\psi = \tfrac W2(h_r - h_l),\quad
-            I_{yy}\ddot\phi = \mathcal V L\sin\phi_c - \mathcal H L\cos\phi_c + \mathcal T
+        $$
+        m_b\ddot s_b = \mathcal H,\quad m_b\ddot z_b = \mathcal V - m_b g,\quad
+        I_\psi\ddot\psi = \tfrac W2(h_r - h_l),\quad
+        I_{yy}\ddot\phi = \mathcal V L\sin\phi_c - \mathcal H L\cos\phi_c + \mathcal T
+        $$
         """
         p = self.params
         return fill_acceleration(np.empty_like(self._template), self._template, float(phi_c),
@@ -283,7 +286,8 @@ VELOCITY_INDEX: NDArray[np.intp] = np.array(
      LEFT_OFFSET + 3, LEFT_OFFSET + 4, LEFT_OFFSET + 5]
 )
 
-#: Names of the kinematic relations of (22), one row each of :meth:`StackedModel.kinematics`.
+#: Names of the kinematic relations of (22), one row each of
+#: [`StackedModel.kinematics`][twip.decomposition.StackedModel.kinematics].
 KINEMATIC_RELATIONS: tuple[str, ...] = (
     "z_r = 0 (22a-b)",
     "z_l = 0 (22a-b)",
@@ -335,12 +339,12 @@ class StackedModel:
 
     @property
     def acceleration_template(self) -> FloatArray:
-        """The constant entries of :meth:`acceleration_matrix` (its value at φ_c = 0)."""
+        """The constant entries of `acceleration_matrix` (its value at φ_c = 0)."""
         return self._acc
 
     @property
     def kinematics_template(self) -> FloatArray:
-        """The gain-independent entries of :meth:`kinematics` (zero gains)."""
+        """The gain-independent entries of `kinematics` (zero gains)."""
         return self._kinematics
 
     def acceleration_matrix(self, phi_c: float, out: FloatArray | None = None) -> FloatArray:
@@ -375,7 +379,8 @@ class StackedModel:
     def kinematics(self, gain_z: float, gain_s: float) -> FloatArray:
         """Return the (m, 10) coefficients of the kinematic relations (22) on the coordinates.
 
-        Row i applied to the positions gives relation i of :data:`KINEMATIC_RELATIONS`
+        Row i applied to the positions gives relation i of
+        [`KINEMATIC_RELATIONS`][twip.decomposition.KINEMATIC_RELATIONS]
         (constant right-hand side) and applied to the velocities its rate form (zero
         right-hand side). The last row, (22i–j), is left out when the body and the
         wheels are not coupled.

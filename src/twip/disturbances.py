@@ -71,8 +71,10 @@ class Push:
 class PushSchedule(tuple[Push, ...]):
     """A fixed set of pushes with their timing precomputed, for the per-tick queries.
 
-    It is a tuple of :class:`Push` (so it is a ``Sequence[Push]`` wherever one is
-    expected); :func:`push_rows`, :func:`breakpoints` and :func:`total_force` answer from
+    It is a tuple of [`Push`][twip.disturbances.Push] (so it is a ``Sequence[Push]`` wherever one is
+    expected); [`push_rows`][twip.disturbances.push_rows],
+    [`breakpoints`][twip.disturbances.breakpoints] and
+    [`total_force`][twip.disturbances.total_force] answer from
     its tables without looping over the pushes. The loop hands one to the plant.
     """
 

@@ -4,7 +4,7 @@ For each controller and each push direction, the robot stands balanced, is pushe
 once for 100 ms at the top of its body with a magnitude swept from 40 N to 300 N, and
 is watched for a few seconds. A trial *survives* when the robot does not fall and
 recovers (|φ| < 0.05 rad and |v| < 0.15 m/s for 0.5 s) before the trial ends. The
-sweep runs on a plant by name (:mod:`twip.plants`): the built-in rolling model by
+sweep runs on a plant by name ([`twip.plants`][twip.plants]): the built-in rolling model by
 default, or MuJoCo. The plant's friction ratio |f|/n and the wheels' largest slip speed
 are recorded: the built-in plant never slips, so there a ratio above μ_s marks a push
 that a real contact could not hold; on MuJoCo the contact slips instead.
@@ -118,12 +118,12 @@ def run_trial(case: EnvelopeCase, direction: str, magnitude: float,
 
     Args:
         case: The controller.
-        direction: A key of :data:`DIRECTIONS`.
+        direction: A key of [`DIRECTIONS`][twip.envelope.DIRECTIONS].
         magnitude: Push magnitude in [N], for 100 ms at the top of the body.
         params: Robot parameters of the plant and the controller.
         settle: Time before the push in [s].
         watch: Time after the push's end in [s].
-        plant: Plant name, a key of :data:`twip.plants.PLANTS`.
+        plant: Plant name, a key of [`twip.plants.PLANTS`][twip.plants.PLANTS].
         plant_settings: Keyword arguments of the plant's constructor.
 
     Raises:
@@ -178,9 +178,9 @@ def push_envelope(cases: Sequence[EnvelopeCase] = DEFAULT_CASES,
     Args:
         cases: Controllers to compare.
         magnitudes: Push magnitudes in [N].
-        directions: Push directions (keys of :data:`DIRECTIONS`).
+        directions: Push directions (keys of [`DIRECTIONS`][twip.envelope.DIRECTIONS]).
         workers: Processes to use (default: the machine's cores).
-        plant: Plant name, a key of :data:`twip.plants.PLANTS`.
+        plant: Plant name, a key of [`twip.plants.PLANTS`][twip.plants.PLANTS].
 
     Raises:
         ConfigError: If ``plant`` is not registered.

@@ -1,44 +1,48 @@
-r"""State estimation from the sensors of :mod:`twip.sensors` only.
+r"""State estimation from the sensors of [`twip.sensors`][twip.sensors] only.
 
-:class:`SensorEstimator` implements the closed loop's ``Sensing`` protocol: the true
-observation goes into the sensor models (:class:`twip.sensors.SensorSuite`), and the
+[`SensorEstimator`][twip.estimation.SensorEstimator] implements the closed loop's ``Sensing``
+protocol: the true
+observation goes into the sensor models ([`twip.sensors.SensorSuite`][twip.sensors.SensorSuite]),
+and the
 estimator sees nothing but their readings (gyroscope, accelerometer, encoder counts and
 the torque command), and returns the controller's view as an
-:class:`~twip.simulation.Observation`.
+[`Observation`][twip.simulation.Observation].
 
-- **Pitch and pitch rate** from the IMU, by one of :data:`ESTIMATORS`:
+- **Pitch and pitch rate** from the IMU, by one of [`ESTIMATORS`][twip.estimation.ESTIMATORS]:
 
   ``"complementary"``: the gyroscope integrated, pulled towards the accelerometer's
   pitch with time constant τ, and a gyroscope-bias estimate driven by the same error
   (a PI complementary filter, Mahony et al. 2008 reduced to one axis):
 
-  .. math::
-      \hat\phi \leftarrow \hat\phi + (\omega_y - \hat b)\Delta t
-          + \tfrac{\Delta t}{\tau}(\phi_a - \hat\phi), \qquad
-      \hat b \leftarrow \hat b - k_i \Delta t (\phi_a - \hat\phi);
+    $$
+    \hat\phi \leftarrow \hat\phi + (\omega_y - \hat b)\Delta t
+        + \tfrac{\Delta t}{\tau}(\phi_a - \hat\phi), \qquad
+    \hat b \leftarrow \hat b - k_i \Delta t (\phi_a - \hat\phi);
+    $$
 
-  ``"kalman"``: a two-state Kalman filter on :math:`[\phi, b]` with the gyroscope as
+  ``"kalman"``: a two-state Kalman filter on $[\phi, b]$ with the gyroscope as
   the input and the accelerometer's pitch as the measurement.
 
-  The accelerometer's pitch is :math:`\phi_a = \operatorname{atan2}(-f_1, f_3)` after
+  The accelerometer's pitch is $\phi_a = \operatorname{atan2}(-f_1, f_3)$ after
   subtracting the estimated acceleration of the IMU point
-  (:func:`twip.sensors.point_acceleration` at the estimated state, its derivatives by
+  ([`twip.sensors.point_acceleration`][twip.sensors.point_acceleration] at the estimated state, its
+  derivatives by
   backward differences: the filter low-passes them, so their noise does not matter);
   without it a 1 m/s² acceleration would read as a 0.1 rad lean. While the norm of the
   compensated specific force is away from g by Δ (a push, a hard brake) the correction
-  is weighted down by :math:`1/(1 + (\Delta/\text{gate})^2)`, and dropped beyond three
+  is weighted down by $1/(1 + (\Delta/\text{gate})^2)$, and dropped beyond three
   gates (the gyroscope alone integrates).
 - **Wheel angles and speeds** from the encoders: the angle relative to the body by a
   steady-state Kalman filter (constant velocity, white acceleration; an α-β filter),
-  plus the estimated pitch: :math:`\theta_j = \alpha_j + \hat\phi`.
-- **Yaw** from the gyroscope's yaw rate :math:`-\omega_1\sin\phi + \omega_3\cos\phi`
-  integrated, pulled towards the odometry heading :math:`\tfrac{R}{W}(\alpha_r -
-  \alpha_l)` with time constant τ_ψ (gyro at high, odometry at low frequency); x, y by
+  plus the estimated pitch: $\theta_j = \alpha_j + \hat\phi$.
+- **Yaw** from the gyroscope's yaw rate $-\omega_1\sin\phi + \omega_3\cos\phi$
+  integrated, pulled towards the odometry heading $\tfrac{R}{W}(\alpha_r -
+  \alpha_l)$ with time constant τ_ψ (gyro at high, odometry at low frequency); x, y by
   dead reckoning. The pose at reset defines the odometry frame.
 
 A reading that is not finite, beyond a sensor's full scale, or an encoder step faster
 than three times the motor speed limit is *rejected*: the estimate is predicted over the
-tick from the last rates (angles integrated, rates held) and :attr:`rejected` counts it.
+tick from the last rates (angles integrated, rates held) and `rejected` counts it.
 The estimator never returns a non-finite value.
 """
 
@@ -67,8 +71,8 @@ def encoder_filter_gains(period: float, acceleration_density: float,
     r"""Return the steady-state Kalman gains ``(k_angle, k_rate·Δt)`` of an encoder filter.
 
     Model: angle and rate with a white acceleration of density q in [rad/s²/√Hz]
-    (process covariance :math:`q^2[[\Delta t^3/3, \Delta t^2/2],[\Delta t^2/2, \Delta
-    t]]`), measured angle with the quantization variance :math:`\Delta^2/12`.
+    (process covariance $q^2[[\Delta t^3/3, \Delta t^2/2],[\Delta t^2/2, \Delta
+    t]]$), measured angle with the quantization variance $\Delta^2/12$.
 
     Args:
         period: Filter step Δt in [s].
@@ -89,23 +93,24 @@ class WheelRadiusEstimator:
     r"""Online estimate of the wheel radius: the IMU's forward acceleration against the encoders'.
 
     The axle's forward acceleration is measured twice: by the accelerometer, as
-    :math:`a_\text{imu}` (its specific force rotated into the heading frame by the estimated
+    $a_\text{imu}$ (its specific force rotated into the heading frame by the estimated
     pitch, minus the IMU point's acceleration about the axle), and by the encoders at the
-    *nominal* radius, as :math:`a_\text{enc} = \tfrac{d}{dt} R_0\bar{\dot\theta}`. They
-    agree when :math:`R = R_0`; otherwise :math:`a_\text{imu} = \rho\, a_\text{enc}` with the
-    radius ratio :math:`\rho = R/R_0`. Both go through the same band-pass
-    :math:`\mathrm{LP}_{\tau_f} - \mathrm{LP}_{\tau_s}` (the differenced encoder speed's
+    *nominal* radius, as $a_\text{enc} = \tfrac{d}{dt} R_0\bar{\dot\theta}$. They
+    agree when $R = R_0$; otherwise $a_\text{imu} = \rho\, a_\text{enc}$ with the
+    radius ratio $\rho = R/R_0$. Both go through the same band-pass
+    $\mathrm{LP}_{\tau_f} - \mathrm{LP}_{\tau_s}$ (the differenced encoder speed's
     quantization noise out at high frequency, a slow pitch error's gravity leak at low),
-    and :math:`1/\rho` is their least-squares ratio with the *accelerometer* as the regressor
+    and $1/\rho$ is their least-squares ratio with the *accelerometer* as the regressor
     (its noise is small; the encoders' noise sits on the regressand, where it does not
     bias the ratio):
 
-    .. math::
-        \frac{1}{\hat\rho} = \frac{w_0 + \sum \lambda^{k} y_\text{imu} y_\text{enc}\,\Delta t}
-                              {w_0 + \sum \lambda^{k} y_\text{imu}^2\,\Delta t},
+    $$
+    \frac{1}{\hat\rho} = \frac{w_0 + \sum \lambda^{k} y_\text{imu} y_\text{enc}\,\Delta t}
+                          {w_0 + \sum \lambda^{k} y_\text{imu}^2\,\Delta t},
+    $$
 
-    :math:`w_0` a prior that holds :math:`\hat\rho = 1` until the robot has accelerated,
-    :math:`\lambda` a forgetting factor of time constant ``memory``. Only the pushes, the
+    $w_0$ a prior that holds $\hat\rho = 1$ until the robot has accelerated,
+    $\lambda$ a forgetting factor of time constant ``memory``. Only the pushes, the
     release and the braking excite it; a robot at rest keeps its last estimate. A wheel
     that slips or leaves the ground breaks the encoder's side: do not use it on a plant
     that slips often.
@@ -156,7 +161,7 @@ class WheelRadiusEstimator:
             acceleration: The axle's forward acceleration from the IMU in [m/s²], its
                 mean over the last tick.
             speed: The axle's forward speed from the encoders at the nominal radius,
-                :math:`R_0(\dot\theta_r + \dot\theta_l)/2`, in [m/s], its mean over the
+                $R_0(\dot\theta_r + \dot\theta_l)/2$, in [m/s], its mean over the
                 last tick (encoder counts differenced).
             dt: Time since the last update in [s].
         """
@@ -195,7 +200,8 @@ class SensorEstimator:
         plant_params: The plant's parameters (the sensors measure the real robot).
         model_params: The parameters the estimator assumes (nominal; wheel radius and
             distance for odometry, gravity, limits); ``plant_params`` if None.
-        method: ``"complementary"`` or ``"kalman"`` (see :data:`ESTIMATORS`).
+        method: ``"complementary"`` or ``"kalman"`` (see
+            [`ESTIMATORS`][twip.estimation.ESTIMATORS]).
         time_constant: τ of the complementary filter in [s].
         bias_gain: k_i of the complementary filter's bias estimate in [1/s²].
         accel_pitch_sigma: Standard deviation of the accelerometer pitch assumed by the
@@ -213,7 +219,8 @@ class SensorEstimator:
             its (compensated) specific force from g (the body's own acceleration), and
             dropped beyond 3 gates.
         estimate_wheel_radius: Whether to estimate the wheel radius online
-            (:class:`WheelRadiusEstimator`, exposed as :attr:`wheel_radius`) and use the
+            ([`WheelRadiusEstimator`][twip.estimation.WheelRadiusEstimator], exposed as
+            [`wheel_radius`][twip.estimation.SensorEstimator.wheel_radius]) and use the
             estimate for the odometry and the IMU point's acceleration; else the
             nominal radius.
     """

@@ -1,6 +1,7 @@
 """Exceptions raised by twip.
 
-Every error the package raises on purpose is a :class:`TwipError`. The subclasses
+Every error the package raises on purpose is a [`TwipError`][twip.exceptions.TwipError]. The
+subclasses
 also derive from the builtin exception that fits, so ``except ValueError`` keeps
 working for callers who do not know about twip.
 """
@@ -55,6 +56,7 @@ class TwipWarning(UserWarning):
 class RobotImportError(TwipError, ValueError):
     """A robot model file cannot be imported: an element is missing or unsupported.
 
-    The message names the missing element and the option of :func:`twip.robot_import.
-    import_robot` (and of ``twip import-robot``) that supplies it.
+    The message names the missing element and the option of
+    [`twip.robot_import.import_robot`][twip.robot_import.import_robot] (and of ``twip
+    import-robot``) that supplies it.
     """

@@ -1,13 +1,14 @@
 r"""Friction feedforward: cancel the friction the MPC's model lacks, from the robot's parameters.
 
 The paper's prediction model (Sections II–III) has no friction, but the robot has two
-kinds (:class:`twip.params.RobotParams`): the motors' viscous friction
-:math:`b(\dot\theta_j - \dot\phi)`, internal between body and wheel, and the wheels'
-rolling resistance :math:`F_j`, a couple :math:`-R F_j` on wheel j from the ground.
+kinds ([`twip.params.RobotParams`][twip.params.RobotParams]): the motors' viscous friction
+$b(\dot\theta_j - \dot\phi)$, internal between body and wheel, and the wheels'
+rolling resistance $F_j$, a couple $-R F_j$ on wheel j from the ground.
 Both are robot parameters a user knows, so the controller adds to its planned torque
 
-.. math::
-    \tau_j = \tau_j^{plan} - b(\dot\theta_j - \dot\phi) - R\,F_j(R\dot\theta_j).
+$$
+\tau_j = \tau_j^{plan} - b(\dot\theta_j - \dot\phi) - R\,F_j(R\dot\theta_j).
+$$
 
 The first term cancels the motor friction exactly: it acts on the same path as the
 motor torque (+ on the body, − on the wheel). The second cancels the rolling couple on

@@ -1,77 +1,80 @@
 r"""Optimal linearization via quadratic programming (OLQP).
 
 The MPC's kinematics constraints (22g)–(22j) replace the nonlinear relations
-:math:`z_b = L\cos\phi` (4b) and :math:`s_b = \frac{R}{2}(\theta_r + \theta_l) + L\sin\phi`
-(4c) by affine ones around the current pitch :math:`\phi_c`. The paper takes the slopes
-:math:`a^*, b^*` from OLQP (Shen & Hong, RA-L 2020, ref. [16]) instead of the Jacobian.
+$z_b = L\cos\phi$ (4b) and $s_b = \frac{R}{2}(\theta_r + \theta_l) + L\sin\phi$
+(4c) by affine ones around the current pitch $\phi_c$. The paper takes the slopes
+$a^*, b^*$ from OLQP (Shen & Hong, RA-L 2020, ref. [16]) instead of the Jacobian.
 
-**The problem.** Given a scalar function :math:`f`, an operating point :math:`x_c` and a
-region of interest :math:`[x_c - r, x_c + r]` sampled on a uniform grid
-:math:`x_i = x_c + \delta_i`, :math:`\delta_i \in [-r, r]`, :math:`i = 1, \dots, n`, OLQP
-fits the affine model :math:`c_0 + a\,(x - x_c)` that is exact at :math:`x_c` and has the
+**The problem.** Given a scalar function $f$, an operating point $x_c$ and a
+region of interest $[x_c - r, x_c + r]$ sampled on a uniform grid
+$x_i = x_c + \delta_i$, $\delta_i \in [-r, r]$, $i = 1, \dots, n$, OLQP
+fits the affine model $c_0 + a\,(x - x_c)$ that is exact at $x_c$ and has the
 least (optionally weighted) squared error over the region:
 
-.. math::
+$$
+\min_{c_0,\,a}\; \sum_{i=1}^{n} w_i \bigl(c_0 + a\,\delta_i - f(x_i)\bigr)^2
+\quad \text{s.t.} \quad c_0 = f(x_c).
+$$
 
-    \min_{c_0,\,a}\; \sum_{i=1}^{n} w_i \bigl(c_0 + a\,\delta_i - f(x_i)\bigr)^2
-    \quad \text{s.t.} \quad c_0 = f(x_c).
-
-With :math:`z = (c_0, a)`, :math:`\Phi = [\mathbf{1}\;\; \delta]` (one row
-:math:`[1, \delta_i]` per sample), :math:`W = \operatorname{diag}(w)` and
-:math:`y_i = f(x_i)`, this is the equality-constrained QP
-:math:`\min \tfrac12 z^\top H z + g^\top z` s.t. :math:`e^\top z = f(x_c)` with
-:math:`H = 2\Phi^\top W \Phi`, :math:`g = -2\Phi^\top W y`, :math:`e = (1, 0)`. Its
+With $z = (c_0, a)$, $\Phi = [\mathbf{1}\;\; \delta]$ (one row
+$[1, \delta_i]$ per sample), $W = \operatorname{diag}(w)$ and
+$y_i = f(x_i)$, this is the equality-constrained QP
+$\min \tfrac12 z^\top H z + g^\top z$ s.t. $e^\top z = f(x_c)$ with
+$H = 2\Phi^\top W \Phi$, $g = -2\Phi^\top W y$, $e = (1, 0)$. Its
 optimum is the solution of the KKT system
 
-.. math::
-
-    \begin{bmatrix} H & e \\ e^\top & 0 \end{bmatrix}
-    \begin{bmatrix} z \\ \lambda \end{bmatrix}
-    =
-    \begin{bmatrix} -g \\ f(x_c) \end{bmatrix},
+$$
+\begin{bmatrix} H & e \\ e^\top & 0 \end{bmatrix}
+\begin{bmatrix} z \\ \lambda \end{bmatrix}
+=
+\begin{bmatrix} -g \\ f(x_c) \end{bmatrix},
+$$
 
 which is 3 × 3 and solved directly with numpy (no QP solver). It is nonsingular exactly
-when :math:`\sum_i w_i \delta_i^2 > 0`. :func:`optimal_linearization` solves it in the
-scaled variable :math:`a r` (basis :math:`\delta_i / r \in [-1, 1]`) so that its
-conditioning does not degrade as the radius shrinks. Eliminating :math:`c_0` gives the
+when $\sum_i w_i \delta_i^2 > 0$.
+[`optimal_linearization`][twip.linearization.optimal_linearization] solves it in the
+scaled variable $a r$ (basis $\delta_i / r \in [-1, 1]$) so that its
+conditioning does not degrade as the radius shrinks. Eliminating $c_0$ gives the
 closed form
 
-.. math::
+$$
+a^* = \frac{\sum_i w_i \bigl(f(x_c + \delta_i) - f(x_c)\bigr)\,\delta_i}
+           {\sum_i w_i \delta_i^2}.
+$$
 
-    a^* = \frac{\sum_i w_i \bigl(f(x_c + \delta_i) - f(x_c)\bigr)\,\delta_i}
-               {\sum_i w_i \delta_i^2}.
-
-**The pitch kinematics.** For :math:`f = L\sin` and :math:`f = L\cos` on a symmetric grid
+**The pitch kinematics.** For $f = L\sin$ and $f = L\cos$ on a symmetric grid
 the angle-sum identities turn the closed form into a constant times the Jacobian,
 
-.. math::
+$$
+b^* = L\cos\phi_c\,\kappa, \qquad a^* = -L\sin\phi_c\,\kappa, \qquad
+\kappa = \frac{\sum_i \sin(\delta_i)\,\delta_i}{\sum_i \delta_i^2},
+$$
 
-    b^* = L\cos\phi_c\,\kappa, \qquad a^* = -L\sin\phi_c\,\kappa, \qquad
-    \kappa = \frac{\sum_i \sin(\delta_i)\,\delta_i}{\sum_i \delta_i^2},
-
-(the terms in :math:`\sum_i (\cos\delta_i - 1)\,\delta_i` vanish because the grid is
-symmetric), so :class:`PitchLinearization` precomputes :math:`\kappa` once and each
+(the terms in $\sum_i (\cos\delta_i - 1)\,\delta_i$ vanish because the grid is
+symmetric), so [`PitchLinearization`][twip.linearization.PitchLinearization] precomputes $\kappa$
+once and each
 control tick costs one ``sin``, one ``cos`` and two products. In the continuous limit
 (the integral of the squared error over the interval),
-:math:`\kappa \to 3(\sin r - r\cos r)/r^3 = 1 - r^2/10 + O(r^4)`
-(:func:`continuous_shrink_factor`), and :math:`\kappa \to 1` (the Jacobian) as
-:math:`r \to 0`.
+$\kappa \to 3(\sin r - r\cos r)/r^3 = 1 - r^2/10 + O(r^4)$
+([`continuous_shrink_factor`][twip.linearization.continuous_shrink_factor]), and $\kappa \to 1$ (the
+Jacobian) as
+$r \to 0$.
 
 **Why it beats the Jacobian over a region.** The Jacobian slope is optimal only
-infinitesimally close to :math:`x_c`; the OLQP slope minimizes the squared error over the
+infinitesimally close to $x_c$; the OLQP slope minimizes the squared error over the
 whole region of interest, where the MPC's predicted pitch actually lives over the
-horizon. For :math:`f = L\sin\phi` with :math:`L = 0.5` m (Table I) at
-:math:`\phi_c = 0.1` rad and the default region ±0.2 rad (41 samples), the largest
+horizon. For $f = L\sin\phi$ with $L = 0.5$ m (Table I) at
+$\phi_c = 0.1$ rad and the default region ±0.2 rad (41 samples), the largest
 error over the region (evaluated on a fine grid by
 ``tests/test_linearization.py::test_docstring_error_figures``) is
 
-* OLQP, :math:`b^*` = 0.49542 m/rad: max error 1.240 mm;
-* Jacobian, :math:`L\cos\phi_c` = 0.49750 m/rad: max error 1.657 mm;
+* OLQP, $b^*$ = 0.49542 m/rad: max error 1.240 mm;
+* Jacobian, $L\cos\phi_c$ = 0.49750 m/rad: max error 1.657 mm;
 
-and at :math:`\phi_c = 0` it is 0.246 mm against 0.665 mm. The part of the error that
-comes from curvature at :math:`x_c` (here :math:`L\sin\phi_c(\cos\delta - 1)`) cannot be
-removed by any slope because the model is pinned to :math:`f(x_c)`, which is why the
-advantage of OLQP shrinks away from :math:`\phi_c = 0`; for :math:`L\cos` that term dominates
+and at $\phi_c = 0$ it is 0.246 mm against 0.665 mm. The part of the error that
+comes from curvature at $x_c$ (here $L\sin\phi_c(\cos\delta - 1)$) cannot be
+removed by any slope because the model is pinned to $f(x_c)$, which is why the
+advantage of OLQP shrinks away from $\phi_c = 0$; for $L\cos$ that term dominates
 the error (9.94 mm with OLQP and 9.98 mm with the Jacobian at ±0.2 rad).
 """
 
@@ -98,7 +101,7 @@ __all__ = [
     "sample_offsets",
 ]
 
-#: Methods accepted by :class:`PitchLinearization`.
+#: Methods accepted by [`PitchLinearization`][twip.linearization.PitchLinearization].
 LINEARIZATION_METHODS: Final[tuple[str, ...]] = ("olqp", "jacobian")
 
 #: Default half-width of the region of interest around φ_c, in [rad].
@@ -107,7 +110,8 @@ DEFAULT_PITCH_RADIUS: Final[float] = 0.2
 #: Default number of samples of the region of interest.
 DEFAULT_SAMPLES: Final[int] = 41
 
-#: Below this radius in [rad], :func:`continuous_shrink_factor` uses its Taylor series,
+#: Below this radius in [rad],
+#: [`continuous_shrink_factor`][twip.linearization.continuous_shrink_factor] uses its Taylor series,
 #: which avoids the cancellation in sin r − r cos r ≈ r³/3.
 _SERIES_RADIUS: Final[float] = 1.0
 
@@ -203,18 +207,18 @@ def _evaluate_weights(
 
 # --- OLQP ---------------------------------------------------------------------------
 def sample_offsets(radius: float, samples: int = DEFAULT_SAMPLES) -> NDArray[np.float64]:
-    r"""Return the uniform sampling grid :math:`\delta_i` of the region of interest.
+    r"""Return the uniform sampling grid $\delta_i$ of the region of interest.
 
-    The grid spans :math:`[-r, r]` with both endpoints, and is exactly antisymmetric in
-    floating point (:math:`\delta_{n+1-i} = -\delta_i`; the middle point is 0 when
+    The grid spans $[-r, r]$ with both endpoints, and is exactly antisymmetric in
+    floating point ($\delta_{n+1-i} = -\delta_i$; the middle point is 0 when
     ``samples`` is odd), so odd sums over it vanish to rounding.
 
     Args:
-        radius: Half-width :math:`r` of the region in the units of x; > 0.
-        samples: Number :math:`n` of grid points; >= 2.
+        radius: Half-width $r$ of the region in the units of x; > 0.
+        samples: Number $n$ of grid points; >= 2.
 
     Returns:
-        Offsets :math:`\delta_i` from the operating point, shape (samples,).
+        Offsets $\delta_i$ from the operating point, shape (samples,).
 
     Raises:
         ParameterError: If ``radius`` is not finite and > 0, or ``samples`` < 2.
@@ -238,27 +242,27 @@ def optimal_linearization(
     Solves the equality-constrained least-squares QP of the module docstring through
     its KKT system:
 
-    .. math::
+    $$
+    \min_{c_0,\,a} \sum_{i=1}^{n} w_i \bigl(c_0 + a\,\delta_i - f(x_c + \delta_i)\bigr)^2
+    \quad \text{s.t.} \quad c_0 = f(x_c),
+    $$
 
-        \min_{c_0,\,a} \sum_{i=1}^{n} w_i \bigl(c_0 + a\,\delta_i - f(x_c + \delta_i)\bigr)^2
-        \quad \text{s.t.} \quad c_0 = f(x_c),
-
-    so that :math:`f(x) \approx f(x_c) + a^*(x - x_c)` near :math:`x_c`.
+    so that $f(x) \approx f(x_c) + a^*(x - x_c)$ near $x_c$.
 
     Args:
         f: Scalar function, vectorized: maps an array of shape (m,) of points to an
             array of shape (m,) of values (e.g. ``np.sin`` or ``lambda x: 0.5 * np.cos(x)``).
         x_c: Operating point, in the units of x.
-        radius: Half-width :math:`r` of the region of interest, in the units of x; > 0.
-        samples: Number :math:`n` of uniformly spaced sample points, endpoints included;
+        radius: Half-width $r$ of the region of interest, in the units of x; > 0.
+        samples: Number $n$ of uniformly spaced sample points, endpoints included;
             >= 2 (need not be odd).
-        weights: Optional vectorized callable giving the weight :math:`w_i \ge 0` of each
-            sample point from the points :math:`x_i` (shape (n,) to shape (n,)), for a
+        weights: Optional vectorized callable giving the weight $w_i \ge 0$ of each
+            sample point from the points $x_i$ (shape (n,) to shape (n,)), for a
             weighted region of interest. None (default) weights every point by 1.
 
     Returns:
-        ``(value, slope)``: :math:`f(x_c)` (which the equality constraint enforces
-        exactly) in the units of f, and the optimal slope :math:`a^*` in units of f per
+        ``(value, slope)``: $f(x_c)$ (which the equality constraint enforces
+        exactly) in the units of f, and the optimal slope $a^*$ in units of f per
         unit of x.
 
     Raises:
@@ -296,21 +300,22 @@ def jacobian_linearization(
 ) -> tuple[float, float]:
     r"""Linearize ``f`` at ``x_c`` by its derivative, estimated by a central difference.
 
-    .. math::
+    $$
+    f'(x_c) \approx \frac{f(x_c + h) - f(x_c - h)}{2h},
+    $$
 
-        f'(x_c) \approx \frac{f(x_c + h) - f(x_c - h)}{2h},
-
-    with truncation error :math:`h^2 f'''/6` and rounding error about
-    :math:`\epsilon |f| / h`.
+    with truncation error $h^2 f'''/6$ and rounding error about
+    $\epsilon |f| / h$.
 
     Args:
-        f: Scalar function, vectorized as in :func:`optimal_linearization`.
+        f: Scalar function, vectorized as in
+            [`optimal_linearization`][twip.linearization.optimal_linearization].
         x_c: Operating point, in the units of x.
-        step: Difference step :math:`h`, in the units of x; > 0.
+        step: Difference step $h$, in the units of x; > 0.
 
     Returns:
-        ``(value, slope)``: :math:`f(x_c)` in the units of f and the estimated
-        :math:`f'(x_c)` in units of f per unit of x.
+        ``(value, slope)``: $f(x_c)$ in the units of f and the estimated
+        $f'(x_c)$ in units of f per unit of x.
 
     Raises:
         ParameterError: If ``x_c`` is not finite, ``step`` is not finite and > 0, or ``f``
@@ -326,23 +331,23 @@ def jacobian_linearization(
 def continuous_shrink_factor(radius: float) -> float:
     r"""Return the ratio of the continuous OLQP slope of sin or cos to the Jacobian's.
 
-    Minimizing :math:`\int_{x_c-r}^{x_c+r} (f(x_c) + a(x - x_c) - f(x))^2\,dx` gives
-    :math:`a^* = \int (f(x) - f(x_c))(x - x_c)\,dx \big/ \int (x - x_c)^2\,dx`. For
-    :math:`f = \sin`, :math:`\sin(x_c + \delta) - \sin x_c = \sin x_c(\cos\delta - 1) +
-    \cos x_c \sin\delta`; the first term is even in δ and integrates to zero against δ,
-    and :math:`\int_{-r}^{r} \delta\sin\delta\,d\delta = 2(\sin r - r\cos r)`,
-    :math:`\int_{-r}^{r} \delta^2\,d\delta = 2r^3/3`, so
+    Minimizing $\int_{x_c-r}^{x_c+r} (f(x_c) + a(x - x_c) - f(x))^2\,dx$ gives
+    $a^* = \int (f(x) - f(x_c))(x - x_c)\,dx \big/ \int (x - x_c)^2\,dx$. For
+    $f = \sin$, $\sin(x_c + \delta) - \sin x_c = \sin x_c(\cos\delta - 1) +
+    \cos x_c \sin\delta$; the first term is even in δ and integrates to zero against δ,
+    and $\int_{-r}^{r} \delta\sin\delta\,d\delta = 2(\sin r - r\cos r)$,
+    $\int_{-r}^{r} \delta^2\,d\delta = 2r^3/3$, so
 
-    .. math::
+    $$
+    \frac{a^*}{f'(x_c)} = \frac{3(\sin r - r\cos r)}{r^3}
+    = 1 - \frac{r^2}{10} + \frac{r^4}{280} - \cdots,
+    $$
 
-        \frac{a^*}{f'(x_c)} = \frac{3(\sin r - r\cos r)}{r^3}
-        = 1 - \frac{r^2}{10} + \frac{r^4}{280} - \cdots,
-
-    and the same holds for cos. Below 1 rad the Taylor series (to :math:`r^{14}`) is
-    used, which avoids the cancellation in :math:`\sin r - r\cos r`.
+    and the same holds for cos. Below 1 rad the Taylor series (to $r^{14}$) is
+    used, which avoids the cancellation in $\sin r - r\cos r$.
 
     Args:
-        radius: Half-width :math:`r` of the interval in [rad]; > 0.
+        radius: Half-width $r$ of the interval in [rad]; > 0.
 
     Returns:
         The factor, dimensionless: 1 − r²/10 + O(r⁴), tending to 1 as r → 0.
@@ -361,16 +366,16 @@ def continuous_shrink_factor(radius: float) -> float:
 
 
 def continuous_sin_slope(x_c: float, radius: float, amplitude: float = 1.0) -> float:
-    r"""Return the continuous OLQP slope of :math:`L\sin` at ``x_c``.
+    r"""Return the continuous OLQP slope of $L\sin$ at ``x_c``.
 
-    .. math::
-
-        a^* = L\cos(x_c)\,\frac{3(\sin r - r\cos r)}{r^3}.
+    $$
+    a^* = L\cos(x_c)\,\frac{3(\sin r - r\cos r)}{r^3}.
+    $$
 
     Args:
         x_c: Operating point in [rad].
-        radius: Half-width :math:`r` of the interval in [rad]; > 0.
-        amplitude: The factor :math:`L` (e.g. ``axle_to_com`` in [m]).
+        radius: Half-width $r$ of the interval in [rad]; > 0.
+        amplitude: The factor $L$ (e.g. ``axle_to_com`` in [m]).
 
     Returns:
         The slope, in units of ``amplitude`` per [rad].
@@ -384,16 +389,16 @@ def continuous_sin_slope(x_c: float, radius: float, amplitude: float = 1.0) -> f
 
 
 def continuous_cos_slope(x_c: float, radius: float, amplitude: float = 1.0) -> float:
-    r"""Return the continuous OLQP slope of :math:`L\cos` at ``x_c``.
+    r"""Return the continuous OLQP slope of $L\cos$ at ``x_c``.
 
-    .. math::
-
-        a^* = -L\sin(x_c)\,\frac{3(\sin r - r\cos r)}{r^3}.
+    $$
+    a^* = -L\sin(x_c)\,\frac{3(\sin r - r\cos r)}{r^3}.
+    $$
 
     Args:
         x_c: Operating point in [rad].
-        radius: Half-width :math:`r` of the interval in [rad]; > 0.
-        amplitude: The factor :math:`L` (e.g. ``axle_to_com`` in [m]).
+        radius: Half-width $r$ of the interval in [rad]; > 0.
+        amplitude: The factor $L$ (e.g. ``axle_to_com`` in [m]).
 
     Returns:
         The slope, in units of ``amplitude`` per [rad].
@@ -410,26 +415,30 @@ def continuous_cos_slope(x_c: float, radius: float, amplitude: float = 1.0) -> f
 class PitchLinearization:
     r"""Slopes of the linearized pitch kinematics (22g)–(22j), cheap enough for each tick.
 
-    Linearizes :math:`z_b = L\cos\phi` (4b) and the pitch part :math:`L\sin\phi` of
-    :math:`s_b` (4c) around :math:`\phi_c`:
+    Linearizes $z_b = L\cos\phi$ (4b) and the pitch part $L\sin\phi$ of
+    $s_b$ (4c) around $\phi_c$:
 
-    .. math::
+    $$
+    \begin{aligned}
+    z_b &\approx L\cos\phi_c + a^*(\phi - \phi_c), \qquad a^* = -L\sin\phi_c\,\kappa,
+    \quad \text{(22g)} \\
+    s_b &\approx \tfrac{R}{2}(\theta_r + \theta_l) + L\sin\phi_c + b^*(\phi - \phi_c),
+    \qquad b^* = L\cos\phi_c\,\kappa, \quad \text{(22i)}
+    \end{aligned}
+    $$
 
-        z_b &\approx L\cos\phi_c + a^*(\phi - \phi_c), \qquad a^* = -L\sin\phi_c\,\kappa,
-        \quad \text{(22g)} \\
-        s_b &\approx \tfrac{R}{2}(\theta_r + \theta_l) + L\sin\phi_c + b^*(\phi - \phi_c),
-        \qquad b^* = L\cos\phi_c\,\kappa, \quad \text{(22i)}
-
-    where :math:`\kappa = \sum_i \sin(\delta_i)\delta_i / \sum_i \delta_i^2` over the
-    fixed grid of :func:`sample_offsets` for ``method="olqp"`` (the exact solution of the
-    sampled OLQP problem of :func:`optimal_linearization`, precomputed once here), and
-    :math:`\kappa = 1` for ``method="jacobian"``. The velocity constraints (22h), (22j)
+    where $\kappa = \sum_i \sin(\delta_i)\delta_i / \sum_i \delta_i^2$ over the
+    fixed grid of [`sample_offsets`][twip.linearization.sample_offsets] for ``method="olqp"`` (the
+    exact solution of the
+    sampled OLQP problem of [`optimal_linearization`][twip.linearization.optimal_linearization],
+    precomputed once here), and
+    $\kappa = 1$ for ``method="jacobian"``. The velocity constraints (22h), (22j)
     use the same slopes.
 
     Args:
-        axle_to_com: Distance :math:`L` from the wheel axle to the body CoM in [m]; > 0.
+        axle_to_com: Distance $L$ from the wheel axle to the body CoM in [m]; > 0.
         method: ``"olqp"`` (the paper's choice) or ``"jacobian"``.
-        radius: Half-width of the region of interest around :math:`\phi_c` in [rad]; > 0.
+        radius: Half-width of the region of interest around $\phi_c$ in [rad]; > 0.
             Only used by ``"olqp"``.
         samples: Number of samples of the region of interest; >= 2. Only used by
             ``"olqp"``.
@@ -488,18 +497,18 @@ class PitchLinearization:
         return self._kappa
 
     def gains(self, phi_c: float) -> tuple[float, float]:
-        r"""Return the slopes :math:`(a^*, b^*)` of (22g) and (22i) at the pitch ``phi_c``.
+        r"""Return the slopes $(a^*, b^*)$ of (22g) and (22i) at the pitch ``phi_c``.
 
-        .. math::
-
-            a^* = -L\sin(\phi_c)\,\kappa, \qquad b^* = L\cos(\phi_c)\,\kappa.
+        $$
+        a^* = -L\sin(\phi_c)\,\kappa, \qquad b^* = L\cos(\phi_c)\,\kappa.
+        $$
 
         Args:
-            phi_c: Operating pitch angle :math:`\phi_c` in [rad].
+            phi_c: Operating pitch angle $\phi_c$ in [rad].
 
         Returns:
-            ``(a_star, b_star)``: slope of :math:`z_b` and of the pitch part of
-            :math:`s_b` with respect to :math:`\phi`, both in [m/rad].
+            ``(a_star, b_star)``: slope of $z_b$ and of the pitch part of
+            $s_b$ with respect to $\phi$, both in [m/rad].
 
         Raises:
             ParameterError: If ``phi_c`` is not finite.

@@ -1,6 +1,7 @@
 """A live view of a running closed loop: MuJoCo's viewer and a live matplotlib figure.
 
-:class:`LiveView` is a tick observer of :class:`twip.closed_loop.ClosedLoop` (called
+[`LiveView`][twip.live.LiveView] is a tick observer of
+[`twip.closed_loop.ClosedLoop`][twip.closed_loop.ClosedLoop] (called
 after each row of the log is written). It never slows the loop below its rate:
 
 * the **figure** (pitch, speed and torques against their references and limits) is
@@ -15,10 +16,11 @@ after each row of the log is written). It never slows the loop below its rate:
   ticks late by tens of milliseconds.)
 
 Without a display (no ``$DISPLAY`` or ``$WAYLAND_DISPLAY`` on Linux),
-:func:`require_display` raises :class:`DisplayError` with a one-line message, which
+[`require_display`][twip.live.require_display] raises [`DisplayError`][twip.live.DisplayError] with
+a one-line message, which
 ``twip run --show`` prints before running without the view. The figure process uses
 matplotlib's ``TkAgg`` backend (``MPLBACKEND`` is ignored there, since ``Agg`` draws
-no window); :class:`LiveFigure` is the drawing itself, usable with any backend.
+no window); [`LiveFigure`][twip.live.LiveFigure] is the drawing itself, usable with any backend.
 """
 
 from __future__ import annotations
@@ -62,7 +64,7 @@ def display_available() -> bool:
 
 
 def require_display(what: str) -> None:
-    """Raise :class:`DisplayError` naming ``what`` if no display is available."""
+    """Raise [`DisplayError`][twip.live.DisplayError] naming ``what`` if no display is available."""
     if not display_available():
         raise DisplayError(
             f"{what} needs a display, but $DISPLAY is unset: run on a desktop, over ssh -X, "
@@ -71,11 +73,12 @@ def require_display(what: str) -> None:
 
 
 def open_viewer(plant: Any) -> Any:
-    """Open MuJoCo's passive viewer on a :class:`~twip.plants.mujoco.MujocoPlant`.
+    """Open MuJoCo's passive viewer on a [`MujocoPlant`][twip.plants.mujoco.plant.MujocoPlant].
 
     The camera tracks the robot's body. Returns the viewer handle (``sync()``,
     ``is_running()``, ``close()``). The viewer reads ``plant.data`` on ``sync()``;
-    ``twip run --show`` runs it in the figure process instead (see :class:`LiveView`).
+    ``twip run --show`` runs it in the figure process instead (see
+    [`LiveView`][twip.live.LiveView]).
 
     Raises:
         DisplayError: If there is no display or the viewer cannot open a window.
@@ -160,7 +163,7 @@ class LiveFigure:
         figure.tight_layout()
 
     def extend(self, rows: FloatArray) -> None:
-        """Append sample rows (n, len(LIVE_COLUMNS)), columns as :data:`LIVE_COLUMNS`."""
+        """Append sample rows (n, len(LIVE_COLUMNS)), columns as `LIVE_COLUMNS`."""
         rows = np.asarray(rows, dtype=np.float64).reshape(-1, len(LIVE_COLUMNS))
         self.data = np.concatenate([self.data, rows])
 
@@ -179,7 +182,7 @@ class LiveFigure:
 
 
 def sample_row(log: Mapping[str, Any] | Any, k: int) -> list[float]:
-    """Return row ``k`` of a run log as a sample of :data:`LIVE_COLUMNS` (NaN if absent)."""
+    """Return row ``k`` of a run log as a sample of `LIVE_COLUMNS` (NaN if absent)."""
     out = []
     for name in LIVE_COLUMNS:
         try:
@@ -213,8 +216,8 @@ def encode_pose(qpos: FloatArray) -> bytes:
 def read_batch(stream: Any) -> FloatArray | None:
     """Read one message from ``stream``; None at its end.
 
-    Returns sample rows (n, len(LIVE_COLUMNS)) for :func:`encode_batch`, a 1-D
-    ``qpos`` for :func:`encode_pose`.
+    Returns sample rows (n, len(LIVE_COLUMNS)) for [`encode_batch`][twip.live.encode_batch], a 1-D
+    ``qpos`` for [`encode_pose`][twip.live.encode_pose].
     """
     head = stream.read(8)
     if len(head) < 8:
@@ -348,13 +351,15 @@ class LiveView:
         viewer_rate: Viewer syncs per wall second, in [Hz].
         title: Figure title.
         snapshot: Save the figure to this path when the view closes (None: no file).
-        ready_timeout: Longest wait in [s] in :meth:`start` for the figure's window to
+        ready_timeout: Longest wait in [s] in [`start`][twip.live.LiveView.start] for the figure's
+            window to
             open, so that the run starts with the view up (the loop starts anyway then).
 
-    Call :meth:`start` before the run and :meth:`close` after it (or use ``with``).
+    Call [`start`][twip.live.LiveView.start] before the run and [`close`][twip.live.LiveView.close]
+    after it (or use ``with``).
 
     Raises:
-        DisplayError: From :meth:`start`, if there is no display.
+        DisplayError: From [`start`][twip.live.LiveView.start], if there is no display.
     """
 
     def __init__(self, max_torque: float, duration: float, *, plant: Any = None,
@@ -411,7 +416,7 @@ class LiveView:
         return self
 
     def _wait_ready(self) -> None:
-        """Wait (up to :attr:`ready_timeout`) until the figure's window is up."""
+        """Wait (up to [`ready_timeout`][twip.live.LiveView]) until the figure's window is up."""
         import select
 
         stdout = self.process.stdout
@@ -419,7 +424,7 @@ class LiveView:
         self.ready = bool(ready) and stdout.readline().strip() == b"ready"
 
     def push(self, sample: Sequence[float]) -> None:
-        """Add one sample (see :data:`LIVE_COLUMNS`); send the batch when it is due."""
+        """Add one sample (see `LIVE_COLUMNS`); send the batch when it is due."""
         self._pending.append(list(sample))
         now = time.perf_counter()
         if self.feed is not None and now >= self._next_send:
@@ -436,8 +441,9 @@ class LiveView:
         """Write the pending rows to the figure's pipe without blocking.
 
         Rows that do not fit (the figure process is still starting, or busy) stay
-        pending for the next batch, up to :data:`MAX_PENDING_ROWS` (then the oldest are
-        dropped and counted in :attr:`dropped`); a closed pipe drops them.
+        pending for the next batch, up to [`MAX_PENDING_ROWS`][twip.live.MAX_PENDING_ROWS] (then the
+        oldest are
+        dropped and counted in [`dropped`][twip.live.LiveView]); a closed pipe drops them.
         """
         rows = self._pending
         sent = 0

@@ -1,9 +1,10 @@
 """Summary statistics of a closed-loop run (the content of ``summary.json``).
 
-:func:`compute_metrics` reduces a :class:`~twip.closed_loop.RunLog` to numbers: the
+[`compute_metrics`][twip.metrics.compute_metrics] reduces a [`RunLog`][twip.closed_loop.RunLog] to
+numbers: the
 fall, the largest pitch, the recovery after each push, the RMS tracking errors, the
 actuator and friction margins, the wheels' slip, the QP failures and the timing.
-:func:`run_metadata` records what is needed to trust and reproduce it: the
+[`run_metadata`][twip.metrics.run_metadata] records what is needed to trust and reproduce it: the
 configuration, the seed, the package version, the git commit and the solver versions.
 All values are plain Python (float, int, bool, str, None, lists, dicts), ready for JSON.
 """
@@ -83,7 +84,7 @@ def recovery_times(
     r"""Return the recovery time after the end of each push, in [s].
 
     The robot has recovered at the first tick after the push's end from which
-    :math:`|\phi| <` ``pitch`` and :math:`|v| <` ``speed`` hold for ``hold`` seconds. The
+    $|\phi| <$ ``pitch`` and $|v| <$ ``speed`` hold for ``hold`` seconds. The
     search stops at the start of the next push; a hold cut short by the next push or
     by the end of the log counts if the conditions held until then.
 
@@ -152,8 +153,8 @@ def compute_metrics(log: RunLog, pushes: Sequence[Push] = ()) -> dict[str, Any]:
     change of the velocity reference), ``rms_yaw_rate_error`` [rad/s],
     ``rms_yaw_error`` [rad], ``rms_path_error`` [m] and ``max_path_error`` [m]
     (distance to the path; None without a path), ``max_abs_torque`` [N·m],
-    ``max_motor_speed`` [rad/s] (:math:`|\dot\theta_j - \dot\phi|`),
-    ``max_friction_ratio`` (:math:`|f_j|/n_j`), ``max_slip_speed`` [m/s] (largest
+    ``max_motor_speed`` [rad/s] ($|\dot\theta_j - \dot\phi|$),
+    ``max_friction_ratio`` ($|f_j|/n_j$), ``max_slip_speed`` [m/s] (largest
     slip speed of a wheel's contact; 0 on the rolling model, None if the log has no
     slip columns), ``qp_failures`` (ticks whose
     optimization failed), ``fallback_ticks``, ``step_time_median_us`` and
@@ -283,7 +284,8 @@ def build_summary(
 ) -> dict[str, Any]:
     """Return the content of ``summary.json``: metrics, pushes and metadata.
 
-    ``plant`` is the plant's name (see :func:`run_metadata`); it is written at the top
+    ``plant`` is the plant's name (see [`run_metadata`][twip.metrics.run_metadata]); it is written
+    at the top
     level and in the metadata.
     """
     metadata = run_metadata(config, seed, plant=plant)
@@ -311,7 +313,8 @@ def compute_loop_metrics(log: RunLog) -> dict[str, Any]:
     Keys: ``loop_rate_hz`` (ticks per wall second), ``lateness_median_us`` and
     ``lateness_p99_us`` (jitter of the tick start times, [µs]), ``lateness_max_us``
     [µs], and ``deadline_misses`` (ticks later than
-    :data:`twip.realtime.MISS_FRACTION` of the period). In simulated time (no wall
+    [`twip.realtime.MISS_FRACTION`][twip.realtime.MISS_FRACTION] of the period). In simulated time
+    (no wall
     clock) every lateness is 0; a log without the column gives None and 0 misses.
     """
     from twip.realtime import loop_statistics

@@ -1,59 +1,67 @@
 r"""Full-order nonlinear dynamics of the two-wheeled inverted pendulum, eq. (2).
 
 Derivation (Kane's method, checked against an independent sympy derivation in the
-tests). Generalized coordinates are :math:`q = [\phi, \theta_r, \theta_l]`; the
+tests). Generalized coordinates are $q = [\phi, \theta_r, \theta_l]$; the
 rolling constraints give the forward speed of the axle midpoint and the yaw rate
 
-.. math::
-    v = \tfrac{R}{2}(\dot\theta_r + \dot\theta_l), \qquad
-    \omega = \dot\psi = \tfrac{R}{W}(\dot\theta_r - \dot\theta_l), \qquad
-    \dot x = v\cos\psi, \quad \dot y = v\sin\psi .
+$$
+v = \tfrac{R}{2}(\dot\theta_r + \dot\theta_l), \qquad
+\omega = \dot\psi = \tfrac{R}{W}(\dot\theta_r - \dot\theta_l), \qquad
+\dot x = v\cos\psi, \quad \dot y = v\sin\psi .
+$$
 
-With the generalized speeds :math:`u = [v, \omega, \dot\phi]` (a constant linear map
-:math:`u = T\dot q`), :math:`s = \sin\phi`, :math:`c = \cos\phi`, the equations are
+With the generalized speeds $u = [v, \omega, \dot\phi]$ (a constant linear map
+$u = T\dot q$), $s = \sin\phi$, $c = \cos\phi$, the equations are
 
-.. math::
-    m_v \dot v + m_b L c \ddot\phi - m_b L s (\dot\phi^2 + \omega^2) &= F_v \\
-    I_\omega(\phi)\dot\omega + 2(I_{xx} - I_{zz} + m_b L^2) s c \dot\phi\omega
-        + m_b L s v \omega &= F_\omega \\
-    m_b L c \dot v + (I_{yy} + m_b L^2)\ddot\phi
-        + (I_{zz} - I_{xx} - m_b L^2) s c \omega^2 - m_b g L s &= F_\phi
+$$
+\begin{aligned}
+m_v \dot v + m_b L c \ddot\phi - m_b L s (\dot\phi^2 + \omega^2) &= F_v \\
+I_\omega(\phi)\dot\omega + 2(I_{xx} - I_{zz} + m_b L^2) s c \dot\phi\omega
+    + m_b L s v \omega &= F_\omega \\
+m_b L c \dot v + (I_{yy} + m_b L^2)\ddot\phi
+    + (I_{zz} - I_{xx} - m_b L^2) s c \omega^2 - m_b g L s &= F_\phi
+\end{aligned}
+$$
 
-with :math:`m_v = m_b + 2 m_w + 2 I_w/R^2` and
-:math:`I_\omega = I_{xx}s^2 + I_{zz}c^2 + m_b L^2 s^2 + m_w W^2/2 + I_w W^2/(2R^2) + 2 I_{wd}`.
-The terms :math:`-m_b L s\omega^2` and :math:`m_b L s v\omega` come from the
+with $m_v = m_b + 2 m_w + 2 I_w/R^2$ and
+$I_\omega = I_{xx}s^2 + I_{zz}c^2 + m_b L^2 s^2 + m_w W^2/2 + I_w W^2/(2R^2) + 2 I_{wd}$.
+The terms $-m_b L s\omega^2$ and $m_b L s v\omega$ come from the
 nonholonomic constraint and are lost if the constraints are substituted into the
-Lagrangian. The generalized forces of the motor torques :math:`\tau_j` (on the body;
-the wheel receives :math:`-\tau_j`), of the motors' viscous friction
-:math:`b(\dot\theta_j - \dot\phi)` (same path as the torque) and of the rolling
-resistance (a couple :math:`-R\,F_j` about wheel j's axle from the ground) are
+Lagrangian. The generalized forces of the motor torques $\tau_j$ (on the body;
+the wheel receives $-\tau_j$), of the motors' viscous friction
+$b(\dot\theta_j - \dot\phi)$ (same path as the torque) and of the rolling
+resistance (a couple $-R\,F_j$ about wheel j's axle from the ground) are
 
-.. math::
-    F_v = -\frac{\bar\tau_r + \bar\tau_l}{R} - (F_r + F_l), \quad
-    F_\omega = -\frac{W}{2R}(\bar\tau_r - \bar\tau_l) - \frac{W}{2}(F_r - F_l), \quad
-    F_\phi = \bar\tau_r + \bar\tau_l, \\
-    \bar\tau_j = \tau_j + b(\dot\theta_j - \dot\phi), \qquad
-    F_j = c_v v_j + C_{rr}\,\frac{m g\cos\alpha}{2}\tanh\frac{v_j}{v_\epsilon}, \qquad
-    v_j = R\dot\theta_j,
+$$
+\begin{gathered}
+F_v = -\frac{\bar\tau_r + \bar\tau_l}{R} - (F_r + F_l), \quad
+F_\omega = -\frac{W}{2R}(\bar\tau_r - \bar\tau_l) - \frac{W}{2}(F_r - F_l), \quad
+F_\phi = \bar\tau_r + \bar\tau_l, \\
+\bar\tau_j = \tau_j + b(\dot\theta_j - \dot\phi), \qquad
+F_j = c_v v_j + C_{rr}\,\frac{m g\cos\alpha}{2}\tanh\frac{v_j}{v_\epsilon}, \qquad
+v_j = R\dot\theta_j,
+\end{gathered}
+$$
 
-plus the push terms of :meth:`TWIPModel.generalized_push_force`. In :math:`q`
-coordinates, :math:`M(q) = T^\top M_u T`, :math:`C = T^\top c_u`, and
-:math:`B = [[1, 1], [-1, 0], [0, -1]]`; the rolling resistance's generalized force
-on :math:`q` is :math:`[0, -R F_r, -R F_l]` (nothing on φ: the couple acts between
+plus the push terms of
+[`TWIPModel.generalized_push_force`][twip.model.TWIPModel.generalized_push_force]. In $q$
+coordinates, $M(q) = T^\top M_u T$, $C = T^\top c_u$, and
+$B = [[1, 1], [-1, 0], [0, -1]]$; the rolling resistance's generalized force
+on $q$ is $[0, -R F_r, -R F_l]$ (nothing on φ: the couple acts between
 ground and wheel). The motor friction is internal (body against wheel) and leaves
 the body upright in steady motion; the rolling resistance is reacted by the ground,
 and in steady straight motion at speed v the body must lean into the motion by
-:math:`\sin\phi = R(F_r + F_l)/(m_b g L)` for gravity to supply the torque
+$\sin\phi = R(F_r + F_l)/(m_b g L)$ for gravity to supply the torque
 (the paper's Fig. 4). With the defaults that is 0.93° at 1.35 m/s.
 
 Incline: the ground may be a plane inclined by α (``incline``) that rises along its
 own x axis. Every coordinate is then in the plane's frame: x, y in the plane (x
 uphill), ψ the heading in the plane measured from its x axis, φ the pitch from the
-plane's normal. Gravity is :math:`g(-\sin\alpha\,\hat x - \cos\alpha\,\hat z)` in
+plane's normal. Gravity is $g(-\sin\alpha\,\hat x - \cos\alpha\,\hat z)$ in
 that frame: its normal part replaces g by g cos α, and its in-plane part acts as a
-force :math:`m_i g \sin\alpha` downhill at every body's centre of mass, which in
-the heading frame is :math:`(-\cos\psi, \sin\psi)\,m_i g\sin\alpha`. The body is
-balanced upright in the world, :math:`\phi = \alpha` when facing uphill.
+force $m_i g \sin\alpha$ downhill at every body's centre of mass, which in
+the heading frame is $(-\cos\psi, \sin\psi)\,m_i g\sin\alpha$. The body is
+balanced upright in the world, $\phi = \alpha$ when facing uphill.
 
 Frames: the *heading frame* has axes forward, left, up and turns with ψ; the *body
 frame* is the heading frame pitched by φ about the left axis (φ > 0 leans the CoM
@@ -124,7 +132,7 @@ class GroundForces:
     lateral: float
 
     def friction_ratio(self) -> FloatArray:
-        r"""Return :math:`|f_j| / n_j` for each wheel (inf where :math:`n_j \le 0`)."""
+        r"""Return $|f_j| / n_j$ for each wheel (inf where $n_j \le 0$)."""
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.abs(self.tangential) / self.normal
         return np.where(self.normal > 0.0, ratio, np.inf)
@@ -132,7 +140,7 @@ class GroundForces:
 
 _NO_PUSH: FloatArray = np.empty((0, 6))
 
-#: Indices into :attr:`TWIPModel.constants`, the array the compiled kernels take.
+#: Indices into [`TWIPModel.constants`][twip.model.TWIPModel], the array the compiled kernels take.
 #: ``GRAVITY_TORQUE`` is m_b g L cos α; ``SLOPE_GRAVITY`` is g sin α in [m/s²].
 K_R, K_W, K_B, K_MBL, K_GRAVITY_TORQUE, K_KXZ, K_MV, K_J, K_YAW0 = range(9)
 K_ROLL_VISCOUS, K_ROLL_COULOMB, K_ROLL_SPEED, K_SLOPE_GRAVITY, K_TOTAL_MASS = range(9, 14)
@@ -291,12 +299,13 @@ class TWIPModel:
     def rolling_resistance(self, dq: ArrayLike) -> FloatArray:
         r"""Return the rolling resistance ``[F_r, F_l]`` of the wheels in [N].
 
-        .. math::
-            F_j = c_v v_j + C_{rr}\,\frac{m g \cos\alpha}{2}\tanh\frac{v_j}{v_\epsilon},
-            \qquad v_j = R\dot\theta_j
+        $$
+        F_j = c_v v_j + C_{rr}\,\frac{m g \cos\alpha}{2}\tanh\frac{v_j}{v_\epsilon},
+        \qquad v_j = R\dot\theta_j
+        $$
 
         (viscous plus a smooth Coulomb part under the static load of one wheel). The
-        ground applies the couple :math:`-R F_j` to wheel j about its axle.
+        ground applies the couple $-R F_j$ to wheel j about its axle.
 
         Args:
             dq: ``[φ̇, θ̇_r, θ̇_l]`` in [rad/s].
@@ -308,7 +317,8 @@ class TWIPModel:
         """Return F(q̇) of eq. (2) in [N·m]: motor friction plus rolling resistance.
 
         The rolling resistance's part is ``[0, R F_r, R F_l]`` (see
-        :meth:`rolling_resistance`); the motors' is ``−B b (θ̇_j − φ̇)``.
+        [`rolling_resistance`][twip.model.TWIPModel.rolling_resistance]); the motors' is ``−B b
+        (θ̇_j − φ̇)``.
         """
         dq = as_vector(dq, 3, "dq")
         rel = dq[1:] - dq[0]
@@ -333,7 +343,7 @@ class TWIPModel:
     def _accel_u(self, phi: float, dphi: float, dth_r: float, dth_l: float, tau_r: float,
                  tau_l: float, push_u: FloatArray | None,
                  psi: float = 0.0) -> tuple[float, float, float]:
-        """Return (v̇, ω̇, φ̈) (see :func:`speed_accelerations`), the incline included."""
+        """Return (v̇, ω̇, φ̈) (see `speed_accelerations`), the incline included."""
         p = _ZERO3 if push_u is None else push_u
         if self._slope_gravity != 0.0:
             p = p + np.array(slope_on_speeds(self._constants, phi, psi))
@@ -386,10 +396,11 @@ class TWIPModel:
 
         Args:
             t: Time in [s] (unused: the caller holds the inputs constant).
-            state: Full state (9,) ordered as :class:`State`.
+            state: Full state (9,) ordered as [`State`][twip.model.State].
             tau: Motor torques (2,) in [N·m].
             pushes: Active pushes as a (k, 6) array of rows ``[force, point]`` (see
-                :func:`push_array`); force in [N], heading frame; point in [m], body
+                [`push_array`][twip.model.push_array]); force in [N], heading frame; point in [m],
+                body
                 coordinates.
         """
         del t
@@ -402,8 +413,8 @@ class TWIPModel:
         Zero potential at the axle height over the plane's origin. On an incline the
         potential depends on the position along the slope ``x`` in [m] and the heading
         ``psi`` in [rad] (plane's frame):
-        :math:`m_b g L(\cos\phi\cos\alpha + \sin\phi\cos\psi\sin\alpha)
-        + m g x \sin\alpha`.
+        $m_b g L(\cos\phi\cos\alpha + \sin\phi\cos\psi\sin\alpha)
+        + m g x \sin\alpha$.
         """
         q = as_vector(q, 3, "q")
         dq = as_vector(dq, 3, "dq")
@@ -443,13 +454,13 @@ class TWIPModel:
         r"""Return the ground reaction forces on the wheels, in [N].
 
         The tangential force follows from each wheel's spin equation (14c) with the
-        rolling-resistance couple, :math:`f_j = -(I_w\ddot\theta_j + \bar\tau_j)/R - F_j`;
+        rolling-resistance couple, $f_j = -(I_w\ddot\theta_j + \bar\tau_j)/R - F_j$;
         the total normal force from the momentum of the robot along the ground's
         normal; the split of the normal force from the balance of moments about the
         forward axis through the axle midpoint (the centripetal load transfer, the
         body's roll inertia and the wheels' gyroscopic moment). On an incline the
         in-plane part of gravity enters as forces at the bodies' centres of mass.
-        Arguments as in :meth:`accelerations`.
+        Arguments as in [`accelerations`][twip.model.TWIPModel.accelerations].
         """
         q = as_vector(q, 3, "q")
         dq = as_vector(dq, 3, "dq")
@@ -478,7 +489,7 @@ class TWIPModel:
 
     def ground_forces_of_rows(self, q: FloatArray, dq: FloatArray, tau: FloatArray,
                               pushes: FloatArray, psi: float = 0.0) -> GroundForces:
-        """:meth:`ground_forces` without validation, pushes as (k, 6) rows (the plant's path)."""
+        """`ground_forces` without validation, pushes as (k, 6) rows (the plant's path)."""
         p = self.params
         R, W, L, mb = self._R, self._W, self._L, self._mb
         phi, dphi = q[0], dq[0]
@@ -597,7 +608,7 @@ def slope_on_speeds(k, phi, psi):
 def speed_accelerations(k, phi, dphi, dth_r, dth_l, tau_r, tau_l, push_v, push_w, push_p):
     """Return (v̇, ψ̈, φ̈) of the equations in the module docstring.
 
-    ``k`` is :attr:`TWIPModel.constants` (indices ``K_*``): ``[R, W, b, m_b L,
+    ``k`` is [`TWIPModel.constants`][twip.model.TWIPModel] (indices ``K_*``): ``[R, W, b, m_b L,
     m_b g L cos α, I_xx − I_zz + m_b L², m_v, I_yy + m_b L², I_ω(0), c_v,
     C_rr m g cos α / 2, v_ε, g sin α, m]``; the push terms are the generalized forces
     on ``[v, ψ̇, φ̇]`` of pushes (and of the incline, added by the caller).
@@ -623,7 +634,7 @@ def speed_accelerations(k, phi, dphi, dth_r, dth_l, tau_r, tau_l, push_v, push_w
 
 @jit
 def state_rate(k, state, tau, pushes):
-    """Time derivative (9,) of the full state (see :meth:`TWIPModel.state_derivative`)."""
+    """Time derivative (9,) of the full state (see `TWIPModel.state_derivative`)."""
     R, W = k[0], k[1]
     psi, phi = state[2], state[3]
     dphi, dth_r, dth_l = state[6], state[7], state[8]
@@ -663,7 +674,7 @@ _DP_E = np.array([-71 / 57600, 0.0, 71 / 16695, -71 / 1920, 17253 / 339200, -22 
 
 @jit
 def integrate_dopri(k, y0, t0, t1, tau, pushes, rtol, atol, first_step):
-    """Integrate :func:`state_rate` from t0 to t1 by adaptive Dormand–Prince 5(4).
+    """Integrate `state_rate` from t0 to t1 by adaptive Dormand–Prince 5(4).
 
     The same tableau, error norm (RMS of the error over ``atol + rtol·max(|y|, |y_new|)``)
     and step-size control (safety 0.9, factors in [0.2, 10], no growth right after a

@@ -46,7 +46,7 @@ class RobotParams(ConfigRecord):
             motion the motor cancels it exactly and the body stays upright; it costs
             the motors torque b·v/R per wheel, and the controller's model does not
             know it (a feedforward can cancel it exactly, see
-            :mod:`twip.friction_compensation`).
+            [`twip.friction_compensation`][twip.friction_compensation]).
         rolling_resistance_viscous: Viscous part c_v of each wheel's rolling
             resistance in [N·s/m]: a force c_v·v_j opposing the wheel's rolling speed
             v_j = R·θ̇_j, acting as the couple −R·F_j about the axle from the ground.
@@ -67,7 +67,8 @@ class RobotParams(ConfigRecord):
             twip's pitch φ is the lean of the axle-to-CoM line, so φ = φ_body + δ for a
             robot whose sensors report the body frame's pitch φ_body. The models and the
             controllers work in the CoM-line frame and never read δ; only the adapter at
-            the robot boundary (:class:`twip.adapter.RobotAdapter`) uses it. In
+            the robot boundary ([`twip.adapter.RobotAdapter`][twip.adapter.RobotAdapter]) uses it.
+            In
             (−π/2, π/2); 0 (the paper's robot) by default.
     """
 

@@ -1,39 +1,43 @@
 r"""Planar paths of circular arcs, and the references that follow them.
 
 The paper's path (Section IV-C, Fig. 5) is "composed of four quarter circles with the
-same radius of 1.43 m"; its shape is not given in the text. :class:`ArcPath` describes
+same radius of 1.43 m"; its shape is not given in the text. [`ArcPath`][twip.paths.ArcPath]
+describes
 any chain of tangent arcs by a radius and a sequence of turns; the default is the
 S-like bump *left, right, right, left* from the origin heading along +x:
 
-.. code-block:: text
-
-    y                 (2r, 2r)
-    ^            .---->----.
-    |          /  right  right \
-    |   (r, r) ^               v (3r, r)
-    |   left  /                 \  left
-    +--->----'                   '---->---  x
-    (0, 0)                             (4r, 0)
+```text
+y                 (2r, 2r)
+^            .---->----.
+|          /  right  right \
+|   (r, r) ^               v (3r, r)
+|   left  /                 \  left
++--->----'                   '---->---  x
+(0, 0)                             (4r, 0)
+```
 
 The heading goes 0 → π/2 → 0 → −π/2 → 0, so the yaw reference of Fig. 6 is a bump,
 and the yaw-rate reference jumps between ±v/r at each junction (the "sudden changes
 in the reference" the paper mentions). A constant-curvature arc of curvature
-:math:`\kappa` from the pose :math:`(x_0, y_0, h_0)` reaches, after an arc length
-:math:`\sigma`,
+$\kappa$ from the pose $(x_0, y_0, h_0)$ reaches, after an arc length
+$\sigma$,
 
-.. math::
-    h = h_0 + \kappa\sigma, \quad
-    x = x_0 + \frac{\sin h - \sin h_0}{\kappa}, \quad
-    y = y_0 - \frac{\cos h - \cos h_0}{\kappa}.
+$$
+h = h_0 + \kappa\sigma, \quad
+x = x_0 + \frac{\sin h - \sin h_0}{\kappa}, \quad
+y = y_0 - \frac{\cos h - \cos h_0}{\kappa}.
+$$
 
 Two references are built from a path:
 
-- :func:`build_yaw_rate_reference`: the paper's open-loop conversion: a constant
-  forward speed from a start time and the yaw rate :math:`\pm v/r` of each arc in
-  turn (a :class:`~twip.references.CommandReference`); no position feedback.
-- :class:`PurePursuitReference`: a feedback :class:`~twip.references.ReferenceGenerator`
+- [`build_yaw_rate_reference`][twip.paths.build_yaw_rate_reference]: the paper's open-loop
+  conversion: a constant
+  forward speed from a start time and the yaw rate $\pm v/r$ of each arc in
+  turn (a [`CommandReference`][twip.references.CommandReference]); no position feedback.
+- [`PurePursuitReference`][twip.paths.PurePursuitReference]: a feedback
+  [`ReferenceGenerator`][twip.references.ReferenceGenerator]
   that steers toward a point ``lookahead`` metres ahead on the path from the robot's
-  measured position (pure pursuit, curvature :math:`2\sin\alpha / l_d`).
+  measured position (pure pursuit, curvature $2\sin\alpha / l_d$).
 """
 
 from __future__ import annotations
@@ -269,7 +273,7 @@ def build_yaw_rate_reference(
     r"""Return the paper's open-loop conversion of a path into commands.
 
     The forward velocity is ``speed`` from ``start_time`` until the path's length is
-    covered; the yaw rate is :math:`\kappa_i v` on arc i (±v/r), so that the yaw
+    covered; the yaw rate is $\kappa_i v$ on arc i (±v/r), so that the yaw
     reference (its integral plus the path's start heading) is the path's heading at
     the distance a robot moving exactly at the commanded speed would have covered.
 
@@ -301,21 +305,24 @@ def build_yaw_rate_reference(
 class PurePursuitReference:
     r"""Feedback path following: pure pursuit on the measured position.
 
-    Implements :class:`twip.references.ReferenceGenerator`. Until ``start_time`` the
+    Implements [`twip.references.ReferenceGenerator`][twip.references.ReferenceGenerator]. Until
+    ``start_time`` the
     robot stands still; then the forward velocity follows the measured progress along
     the path: ``speed``, reduced near the end to ``stop_gain`` times the arc length
     left, so that the robot stops at the path's end wherever it is at that time. The
     yaw rate steers toward the point ``lookahead`` metres of arc length
     ahead of the robot's closest point on the path:
 
-    .. math::
-        \kappa = \frac{2\sin\alpha}{l_d}, \qquad \dot\psi^{ref}_k = \kappa\,\dot s^{ref}_k,
+    $$
+    \kappa = \frac{2\sin\alpha}{l_d}, \qquad \dot\psi^{ref}_k = \kappa\,\dot s^{ref}_k,
+    $$
 
-    with :math:`\alpha` the angle from the heading to the lookahead point and
-    :math:`l_d` its distance. The yaw reference starts at the measured yaw and
+    with $\alpha$ the angle from the heading to the lookahead point and
+    $l_d$ its distance. The yaw reference starts at the measured yaw and
     integrates that rate over the horizon, so the yaw loop acts on the rate. The
     closest-point search is restricted to a window around the last progress, so that
-    a path that comes back near itself is not short-cut; :meth:`reset` forgets it.
+    a path that comes back near itself is not short-cut;
+    [`reset`][twip.paths.PurePursuitReference.reset] forgets it.
 
     Args:
         path: The path to follow.

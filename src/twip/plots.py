@@ -1,14 +1,18 @@
 """Figures of a run, laid out like the paper's: the only module that imports matplotlib.
 
-- :func:`plot_time_series`: Fig. 2/4/6, stacked panels sharing the time axis: pitch
+- [`plot_time_series`][twip.plots.plot_time_series]: Fig. 2/4/6, stacked panels sharing the time
+  axis: pitch
   (reference vs actual), yaw angle or yaw rate (reference vs actual), forward velocity
   (reference vs actual) and the commanded torques, the push windows shaded on every
   panel (the darker the shade, the larger the force; the magnitude is written above).
-- :func:`plot_path`: Fig. 5, the reference and actual paths in the x–y plane with equal
+- [`plot_path`][twip.plots.plot_path]: Fig. 5, the reference and actual paths in the x–y plane with
+  equal
   axes, and the robot's top-view outline (wheels, axle, heading arrow) at a few instants.
-- :func:`save_animation`: a GIF with a side view (pitch) and a top view (x–y, heading),
-  subsampled to at most :data:`MAX_FRAMES` frames so that it renders quickly.
-- :func:`plot_plant_comparison`: the same run on two plants overlaid (pitch, yaw or
+- [`save_animation`][twip.plots.save_animation]: a GIF with a side view (pitch) and a top view (x–y,
+  heading),
+  subsampled to at most [`MAX_FRAMES`][twip.plots.MAX_FRAMES] frames so that it renders quickly.
+- [`plot_plant_comparison`][twip.plots.plot_plant_comparison]: the same run on two plants overlaid
+  (pitch, yaw or
   yaw rate, forward velocity, torques, and the wheels' slip speed), for
   ``twip compare-plants``.
 
@@ -443,8 +447,9 @@ def save_figures(
 
     Returns:
         The paths written: ``time_series.png``, ``path.png`` (when there is a path or
-        the robot turned), ``limits.png`` (:func:`plot_limits`), ``solver.png``
-        (:func:`plot_solver`), ``position.png`` (:func:`plot_position`), and
+        the robot turned), ``limits.png`` ([`plot_limits`][twip.plots.plot_limits]), ``solver.png``
+        ([`plot_solver`][twip.plots.plot_solver]), ``position.png``
+        ([`plot_position`][twip.plots.plot_position]), and
         ``animation.gif`` with ``animate``.
     """
     plt = _pyplot()
@@ -524,9 +529,9 @@ def plot_limits(log: RunLog, params: RobotParams | None = None, pushes: Sequence
     r"""Return every constrained quantity of the QP against its bound, over time.
 
     Panels: the commanded torques against ±τ_max (23c); the motor speeds
-    :math:`\dot\theta_j - \dot\phi` against ±ω_max (23d); the friction ratios
-    :math:`|f_j|/n_j` against μ_s (the friction cone (23b)), the ticks above it marked;
-    the normal forces :math:`n_j` against 0 (a wheel leaves the ground below it).
+    $\dot\theta_j - \dot\phi$ against ±ω_max (23d); the friction ratios
+    $|f_j|/n_j$ against μ_s (the friction cone (23b)), the ticks above it marked;
+    the normal forces $n_j$ against 0 (a wheel leaves the ground below it).
 
     Args:
         log: The run's log.
@@ -641,7 +646,8 @@ def plot_predictions(log: RunLog, predictions: Sequence[Any], pushes: Sequence[P
 
     Args:
         log: The run's log.
-        predictions: :class:`twip.predictions.Prediction` snapshots (their ``times`` and
+        predictions: [`twip.predictions.Prediction`][twip.predictions.Prediction] snapshots (their
+            ``times`` and
             ``body_states``); the pitch φ and the body speed ṡ_b are drawn from each.
         pushes: Pushes to shade.
         title: Figure title.
@@ -678,7 +684,7 @@ def plot_push_envelope(report: dict[str, Any], path: str | Path | None = None) -
     push whose plant friction ratio exceeded μ_s.
 
     Args:
-        report: The report of :func:`twip.envelope.push_envelope`.
+        report: The report of [`twip.envelope.push_envelope`][twip.envelope.push_envelope].
         path: Where to save the PNG, or None.
     """
     plt = _pyplot()
@@ -827,9 +833,10 @@ def save_plant_comparison(
     title: str | None = None,
     notes: dict[str, str] | None = None,
 ) -> Path:
-    """Write the overlay figure of :func:`plot_plant_comparison` as PNG and return its path.
+    """Write the overlay figure of `plot_plant_comparison` as PNG and return its path.
 
-    The arguments are those of :func:`plot_plant_comparison`; :mod:`twip.compare`
+    The arguments are those of [`plot_plant_comparison`][twip.plots.plot_plant_comparison];
+    [`twip.compare`][twip.compare]
     builds them (this module does not import it: the comparison depends on the plots,
     never the other way round).
     """

@@ -1,6 +1,7 @@
 """Snapshots of the MPC's predicted trajectory during a run, for the figures.
 
-:class:`PredictionRecorder` wraps a controller: it passes every call through and, at
+[`PredictionRecorder`][twip.predictions.PredictionRecorder] wraps a controller: it passes every call
+through and, at
 the first tick at or after each of a few chosen times, keeps a copy of the body
 trajectory the controller predicted then (``controller.last.body_states``, the (N, 8)
 ``[s_b, z_b, ψ, φ, ṡ_b, ż_b, ψ̇, φ̇]`` of the DMD-MPC). Controllers without a

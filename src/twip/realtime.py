@@ -1,27 +1,32 @@
 r"""A wall clock for the closed loop: run the controller at its real rate.
 
-:class:`WallClock` implements the :class:`twip.closed_loop.Clock` protocol. The loop
-calls :meth:`WallClock.start` once before the first tick and :meth:`WallClock.wait`
-with each tick's simulated time :math:`t_k = k\,T`; the clock blocks until the wall
-time :math:`w_0 + t_k / \text{speed}` (:math:`w_0` the wall time of ``start``) and
+[`WallClock`][twip.realtime.WallClock] implements the
+[`twip.closed_loop.Clock`][twip.closed_loop.Clock] protocol. The loop
+calls [`WallClock.start`][twip.realtime.WallClock.start] once before the first tick and
+[`WallClock.wait`][twip.realtime.WallClock.wait]
+with each tick's simulated time $t_k = k\,T$; the clock blocks until the wall
+time $w_0 + t_k / \text{speed}$ ($w_0$ the wall time of ``start``) and
 returns the tick's lateness
 
-.. math::
+$$
+\ell_k = \max(0,\; w_k - (w_0 + t_k / \text{speed})) \quad [\text{s}],
+$$
 
-    \ell_k = \max(0,\; w_k - (w_0 + t_k / \text{speed})) \quad [\text{s}],
-
-where :math:`w_k` is the wall time at which ``wait`` returns. Deadlines are absolute
-(:math:`w_0 + t_k`), not relative to the previous tick, so that a late tick does not
-shift all later ones and the run's wall time stays :math:`t_\text{end}` however the
+where $w_k$ is the wall time at which ``wait`` returns. Deadlines are absolute
+($w_0 + t_k$), not relative to the previous tick, so that a late tick does not
+shift all later ones and the run's wall time stays $t_\text{end}$ however the
 lateness is spread.
 
 The rate limiter sleeps precisely: ``time.sleep`` until ``spin`` (1 ms by default)
 before the deadline, since the operating system wakes a sleeping thread up to a
 scheduler tick late, then spins on ``time.perf_counter`` for the rest. A tick
-*misses its deadline* when its lateness exceeds :data:`MISS_FRACTION` of the control
-period (see :func:`deadline_misses`): the previous tick's computation overran, or the
+*misses its deadline* when its lateness exceeds [`MISS_FRACTION`][twip.realtime.MISS_FRACTION] of
+the control
+period (see [`deadline_misses`][twip.realtime.deadline_misses]): the previous tick's computation
+    overran, or the
 process was not scheduled in time. On a loaded machine the second dominates: run the
-loop inside :class:`RealtimePriority` (Linux ``SCHED_FIFO``), as ``twip run
+loop inside [`RealtimePriority`][twip.realtime.RealtimePriority] (Linux ``SCHED_FIFO``), as ``twip
+run
 --realtime`` does.
 """
 
@@ -39,7 +44,8 @@ from twip.exceptions import ParameterError
 #: A tick misses its deadline when its lateness exceeds this fraction of the control
 #: period (10 %: 1 ms at the paper's 100 Hz).
 MISS_FRACTION: float = 0.1
-#: Default time before a deadline at which :class:`WallClock` stops sleeping and spins,
+#: Default time before a deadline at which [`WallClock`][twip.realtime.WallClock] stops sleeping and
+#: spins,
 #: in [s].
 SPIN_TIME: float = 1e-3
 
@@ -59,7 +65,7 @@ class WallClock:
     Raises:
         ParameterError: If ``speed`` is not positive or ``spin`` is negative.
 
-    Example:
+    Examples:
         >>> from twip.realtime import WallClock
         >>> clock = WallClock()
         >>> clock.start()
@@ -105,7 +111,8 @@ class WallClock:
     def wait(self, time: float) -> float:
         """Block until simulated ``time`` in [s] is due; return the lateness in [s].
 
-        The first call fixes the simulated time that :meth:`start` stands for (a loop
+        The first call fixes the simulated time that [`start`][twip.realtime.WallClock.start] stands
+        for (a loop
         reset at t = 5 s runs from 5 s), so it never waits.
         """
         if self._origin is None:
@@ -151,7 +158,8 @@ def loop_statistics(
     Returns:
         ``loop_rate_hz`` (ticks per wall second), ``lateness_median_us`` and
         ``lateness_p99_us`` (the jitter of the tick start times, in [µs]),
-        ``lateness_max_us`` [µs] and ``deadline_misses`` (see :func:`deadline_misses`).
+        ``lateness_max_us`` [µs] and ``deadline_misses`` (see
+        [`deadline_misses`][twip.realtime.deadline_misses]).
     """
     late: NDArray[np.float64] = np.asarray(lateness, dtype=np.float64)
     late = late[np.isfinite(late)]
@@ -172,7 +180,8 @@ def loop_statistics(
     }
 
 
-#: Default real-time priority of :class:`RealtimePriority` (SCHED_FIFO, 1..99).
+#: Default real-time priority of [`RealtimePriority`][twip.realtime.RealtimePriority] (SCHED_FIFO,
+#: 1..99).
 FIFO_PRIORITY: int = 10
 
 
@@ -183,7 +192,7 @@ class RealtimePriority:
     processes hold the CPUs; under Linux's ``SCHED_FIFO`` policy it runs as soon as it
     wakes. This needs the right to (root, or ``CAP_SYS_NICE``, or an ``rtprio`` limit
     in ``/etc/security/limits.conf``); without it the block runs at the normal
-    priority and :attr:`policy` says so. Linux's real-time throttling
+    priority and [`policy`][twip.realtime.RealtimePriority] says so. Linux's real-time throttling
     (``/proc/sys/kernel/sched_rt_runtime_us``) keeps a runaway loop from freezing the
     machine. Elsewhere than Linux this does nothing.
 

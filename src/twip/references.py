@@ -2,7 +2,8 @@ r"""Commands turned into the body reference over the MPC horizon.
 
 The body reference is the paper's body state (3),
 ``[s_b, z_b, ψ, φ, ṡ_b, ż_b, ψ̇, φ̇]``, sampled at the horizon's times. Commands are
-piecewise-linear :class:`Profile` s of time (a step is two knots at the same time), so
+piecewise-linear [`Profile`][twip.references.Profile] s of time (a step is two knots at the same
+time), so
 that a scenario is plain data and the integrals (position along the path from the
 forward velocity, yaw from the yaw rate) are exact.
 """
@@ -141,18 +142,20 @@ class ReferenceGenerator(Protocol):
         ...
 
 
-#: How a command reference gives positions (:attr:`CommandReference.position_reference`).
+#: How a command reference gives positions
+#: ([`CommandReference.position_reference`][twip.references.CommandReference]).
 POSITION_REFERENCES: tuple[str, ...] = ("relative", "absolute")
-#: Indices of φ, θ_r, θ_l in the plant's full state (as :class:`twip.model.State`, which
+#: Indices of φ, θ_r, θ_l in the plant's full state (as [`twip.model.State`][twip.model.State],
+#: which
 #: this module cannot import: twip.model depends on it through twip.validation).
 _STATE_PHI, _STATE_THETA_R, _STATE_THETA_L = 3, 4, 5
 
 
 def measured_body_position(state: FloatArray, wheel_radius: float, com_height: float) -> float:
-    r"""Return the body CoM position (4c) :math:`s_b = \tfrac R2(\theta_r+\theta_l) + L\sin\phi`.
+    r"""Return the body CoM position (4c) $s_b = \tfrac R2(\theta_r+\theta_l) + L\sin\phi$.
 
     Args:
-        state: The plant's full state (9,) ordered as :class:`twip.model.State`.
+        state: The plant's full state (9,) ordered as [`twip.model.State`][twip.model.State].
         wheel_radius: R in [m].
         com_height: L, the axle-to-CoM distance, in [m].
     """
@@ -165,7 +168,7 @@ class CommandReference:
     """Body reference from a forward-velocity and a yaw-rate command.
 
     The yaw reference is the integral of the yaw-rate command (plus ``initial_yaw``).
-    The position reference depends on :attr:`position_reference`:
+    The position reference depends on [`position_reference`][twip.references.CommandReference]:
 
     - ``"relative"`` (the default): ``s_ref[k] = s_b + ∫_{t_1}^{t_k} ṡ_ref dt``, the
       measured body position (4c) of the ``state`` argument plus the commanded
@@ -229,7 +232,7 @@ class CommandReference:
 
 @jit
 def _profile_at(table, t):
-    """Return (value, integral from 0) of a profile table (see :class:`Profile`) at ``t``."""
+    """Return (value, integral from 0) of a profile table (see `Profile`) at ``t``."""
     knots = table.shape[1]
     index = 0  # the last knot <= t (0 before the first), as searchsorted(side="right") - 1
     while index + 1 < knots and table[0, index + 1] <= t:
@@ -244,7 +247,7 @@ def _profile_at(table, t):
 
 @jit
 def fill_command_reference(out, times, velocity, yaw_rate, settings, state):
-    """Write the body reference of :class:`CommandReference` at ``times`` into ``out``.
+    """Write the body reference of `CommandReference` at ``times`` into ``out``.
 
     ``settings`` is ``[initial yaw, L, R, relative (0/1)]``; ``state`` the full state.
     """
@@ -337,7 +340,7 @@ def command_reference_horizon(
 
 
 def check_body_reference(x_ref: ArrayLike, horizon: int) -> FloatArray:
-    """Return ``x_ref`` as a finite (N, 8) array or raise :class:`ShapeError`."""
+    """Return ``x_ref`` as a finite (N, 8) array or raise `ShapeError`."""
     array = np.asarray(x_ref, dtype=np.float64)
     if array.shape != (horizon, len(Body)):
         raise ShapeError(

@@ -1,32 +1,33 @@
-r"""Import a robot model file (URDF or MJCF) as :class:`~twip.params.RobotParams`.
+r"""Import a robot model file (URDF or MJCF) as [`RobotParams`][twip.params.RobotParams].
 
-:func:`import_robot` reads the file with MuJoCo's own compiler (``mujoco.MjSpec``; a
+[`import_robot`][twip.robot_import.import_robot] reads the file with MuJoCo's own compiler
+(``mujoco.MjSpec``; a
 URDF is read with ``fusestatic="false"`` so that its base link survives), finds or is
 told the two wheel joints and the body, locks every other joint at a posture (default:
 the model's zero posture, ``qpos0``) and derives every field of ``RobotParams`` from
 the compiled model. Each value comes with the place it was read from
-(:attr:`ImportedRobot.sources`); whatever cannot be derived raises
-:class:`~twip.exceptions.RobotImportError` naming the missing element and the option
+([`ImportedRobot.sources`][twip.robot_import.ImportedRobot]); whatever cannot be derived raises
+[`RobotImportError`][twip.exceptions.RobotImportError] naming the missing element and the option
 that supplies it.
 
 Frames (all derived from the model at the locked posture):
 
 * the **axle** runs through the two wheel centres (each wheel's CoM projected on its
-  hinge axis); its direction :math:`a` points from the right wheel to the left one.
+  hinge axis); its direction $a$ points from the right wheel to the left one.
   The right wheel is the one on the body frame's −y side (x forward, y left, z up,
   as ROS REP 103 and twip);
-* the **upright body frame** :math:`(f, a, u)`: :math:`u` is the body frame's z axis
-  made normal to the axle, :math:`f = a \times u` points forward;
+* the **upright body frame** $(f, a, u)$: $u$ is the body frame's z axis
+  made normal to the axle, $f = a \times u$ points forward;
 * the **CoM-line frame** is the upright body frame turned about the axle by the CoM
-  pitch offset :math:`\delta = \operatorname{atan2}(c\cdot f, c\cdot u)`, where
-  :math:`c` is the axle-to-CoM vector of the body (every body but the wheels'
+  pitch offset $\delta = \operatorname{atan2}(c\cdot f, c\cdot u)$, where
+  $c$ is the axle-to-CoM vector of the body (every body but the wheels'
   subtrees, locked joints included); its z axis points from the axle to the CoM, and
-  twip's pitch φ is the lean of that axis. :math:`L = |c_\perp|`.
+  twip's pitch φ is the lean of that axis. $L = |c_\perp|$.
 
 The body inertia is the MuJoCo composite inertia of the body's bodies about their
 common CoM, expressed in the CoM-line frame; its diagonal becomes
 ``body_inertia_xx/yy/zz`` and the products of inertia that ``RobotParams`` cannot hold
-are reported in :attr:`ImportedRobot.dropped` with their size.
+are reported in [`ImportedRobot.dropped`][twip.robot_import.ImportedRobot] with their size.
 """
 
 from __future__ import annotations
@@ -78,7 +79,8 @@ class RobotConventions:
             ``(0, 1)`` when the file lists the right wheel first, ``(1, 0)`` when left.
         axis_sign: Per wheel ``[right, left]``: +1 when a positive joint angle rolls the
             wheel forward (its hinge axis points left, along the axle), −1 otherwise.
-        com_pitch_offset: δ in [rad], see :attr:`twip.params.RobotParams.com_pitch_offset`.
+        com_pitch_offset: δ in [rad], see
+            [`twip.params.RobotParams.com_pitch_offset`][twip.params.RobotParams].
         posture: Locked joints and the angle [rad] or position [m] they are locked at.
         axle_in_body: Axle midpoint in the body frame in [m] (3,).
         upright_in_body: The upright body frame's axes (forward, left, up) as the
@@ -120,7 +122,7 @@ class RobotConventions:
 
     @classmethod
     def from_dict(cls, mapping: Mapping[str, Any]) -> RobotConventions:
-        """Build the conventions from :meth:`to_dict`'s output."""
+        """Build the conventions from `to_dict`'s output."""
         return cls(
             model=str(mapping["model"]),
             body=str(mapping["body"]),
@@ -148,7 +150,7 @@ def suggested_sampling_period(params: RobotParams) -> float:
 
 @dataclass
 class ImportedRobot:
-    """The result of :func:`import_robot`.
+    """The result of [`import_robot`][twip.robot_import.import_robot].
 
     Attributes:
         params: The derived robot parameters (a complete ``[robot]`` table).
@@ -576,7 +578,7 @@ def import_robot(
     max_motor_speed: float | None = None,
     friction_coefficient: float | None = None,
 ) -> ImportedRobot:
-    """Derive :class:`~twip.params.RobotParams` and the conventions from a model file.
+    """Derive [`RobotParams`][twip.params.RobotParams] and the conventions from a model file.
 
     Args:
         path: URDF or MJCF file.

@@ -7,18 +7,22 @@ the robot does not fall, every push is *recovered* (|φ| < 0.05 rad and |v| < 0.
 held for 0.5 s, starting within 2.5 s of the push's end) and |v| < 0.2 m/s over the last
 second of the constant push; all judged on the *true* state.
 
-A :class:`Condition` is what differs from the ideal: Gaussian noise on the measured
+A [`Condition`][twip.robustness.Condition] is what differs from the ideal: Gaussian noise on the
+measured
 pitch and rates, an actuation delay, the plant's parameters spread (body mass, the three
 body inertias, CoM height, wheel radius, wheel mass and motor friction each × U(0.8,
 1.2), inertia triples that no rigid body has redrawn; the controller keeps the nominal
-parameters), the sensors of :mod:`twip.sensors` with an estimator of
-:mod:`twip.estimation`, latency compensation and the disturbance observer of
-:mod:`twip.compensation`. Trial ``i`` draws its pushes, its parameters and its noise from
+parameters), the sensors of [`twip.sensors`][twip.sensors] with an estimator of
+[`twip.estimation`][twip.estimation], latency compensation and the disturbance observer of
+[`twip.compensation`][twip.compensation]. Trial ``i`` draws its pushes, its parameters and its noise
+from
 seed ``i`` in every row and for every controller (paired).
 
-:func:`run_study` runs the trials on Dask distributed (a ``LocalCluster`` on 127.0.0.1 by
+[`run_study`][twip.robustness.run_study] runs the trials on Dask distributed (a ``LocalCluster`` on
+127.0.0.1 by
 default, or the scheduler at an address), appends each result as one JSON line as it
-finishes (a rerun skips what the file already holds), and :func:`summarize` gives the
+finishes (a rerun skips what the file already holds), and [`summarize`][twip.robustness.summarize]
+gives the
 success rates with Wilson 95 % intervals.
 """
 
@@ -88,7 +92,7 @@ SPREAD: tuple[float, float] = (0.8, 1.2)
 
 
 def draw_plant_params(nominal: RobotParams, rng: np.random.Generator) -> RobotParams:
-    """Return the plant's parameters: each of :data:`SPREAD_FIELDS` × U(0.8, 1.2).
+    """Return the plant's parameters: each of `SPREAD_FIELDS` × U(0.8, 1.2).
 
     Inertia triples that violate the triangle inequality (no rigid body has them) are
     redrawn (the three inertia factors together).
@@ -112,7 +116,8 @@ class Condition:
         noise: Gaussian noise (pitch σ in [rad], rate σ in [rad/s]) on the true state, or
             None.
         actuation_delay: Actuation delay in [s].
-        spread: Whether the plant's parameters are spread (:func:`draw_plant_params`).
+        spread: Whether the plant's parameters are spread
+            ([`draw_plant_params`][twip.robustness.draw_plant_params]).
         sensing: Sensors and estimator settings, or None for the true state.
         compensate: Whether the controller predicts over latency and delay.
         offset_free: Whether the disturbance observer wraps the controller.
@@ -148,7 +153,7 @@ PLANT_SETTINGS: dict[str, dict[str, Any]] = {"builtin": {"method": "RK45-compile
 
 #: Controller variants of the study: name -> (registered controller, settings,
 #: reference options). ``position_reference`` is a reference option where
-#: :class:`~twip.references.CommandReference` has that field, else a controller setting.
+#: [`CommandReference`][twip.references.CommandReference] has that field, else a controller setting.
 VARIANTS: dict[str, tuple[str, dict[str, Any], dict[str, Any]]] = {
     "dmd-mpc-absolute": ("dmd-mpc", {}, {"position_reference": "absolute"}),
     "wholebody-mpc-absolute": ("wholebody-mpc", {}, {"position_reference": "absolute"}),
@@ -167,7 +172,8 @@ VARIANTS: dict[str, tuple[str, dict[str, Any], dict[str, Any]]] = {
     "dmd-mpc-adaptive": ("dmd-mpc", {}, {}),
 }
 
-#: Variants that wrap the :class:`~twip.compensation.DisturbanceObserver` in every row.
+#: Variants that wrap the [`DisturbanceObserver`][twip.compensation.DisturbanceObserver] in every
+#: row.
 OFFSET_FREE_VARIANTS: frozenset[str] = frozenset({"dmd-mpc-offset-free", "dmd-mpc-adaptive"})
 #: Variants that estimate the wheel radius in the rows with sensors.
 WHEEL_RADIUS_VARIANTS: frozenset[str] = frozenset({"dmd-mpc-adaptive"})
@@ -183,7 +189,7 @@ STUDY_CONTROLLERS: tuple[str, ...] = ("dmd-mpc", "lqr", "wholebody-mpc", "dmd-mp
 def build_study_controller(name: str, params: RobotParams,
                            settings: Mapping[str, Mapping[str, Any]] | None = None
                            ) -> Controller:
-    """Return the controller ``name``: a registered one or a :data:`VARIANTS` entry."""
+    """Return the controller ``name``: a registered one or a `VARIANTS` entry."""
     base, extra, reference = VARIANTS.get(name, (name, {}, {}))
     merged = {**extra, **dict((settings or {}).get(name, {}))}
     if "position_reference" not in _reference_fields():
@@ -212,7 +218,7 @@ def scenario_sensing(scenario: Scenario, plant_params: RobotParams, controller: 
     """Return ``(sensing, actuation_delay, controller)`` for a scenario's ``[sensing]`` table.
 
     The sensing is None for the true state; the controller is wrapped by a
-    :class:`~twip.compensation.LatencyCompensator` when ``compensate_latency`` is set.
+    [`LatencyCompensator`][twip.compensation.LatencyCompensator] when ``compensate_latency`` is set.
     For ``run_scenario`` to pass on to the loop (``sensing=``, ``actuation_delay=``).
     """
     if not scenario.sensing:
@@ -260,7 +266,8 @@ class SensedController(ControllerWrapper):
     """A controller that sees ``sensing.measure(observation)`` instead of the observation.
 
     The stand-in for ``run_closed_loop(..., sensing=)`` on a loop without it: the
-    sensing is reset on the first tick after :meth:`reset` (the plant's reset
+    sensing is reset on the first tick after [`reset`][twip.robustness.SensedController.reset] (the
+    plant's reset
     observation).
     """
 
@@ -422,7 +429,8 @@ def run_trial(controller: str, condition: str | Condition, trial: int,
 
     Args:
         controller: Controller name.
-        condition: A :class:`Condition` or the name of one in :data:`CONDITIONS`.
+        condition: A [`Condition`][twip.robustness.Condition] or the name of one in
+            [`CONDITIONS`][twip.robustness.CONDITIONS].
         trial: Trial index; seeds the pushes, the parameter draw and the noise.
         plant: Plant name (``"builtin"`` or ``"mujoco"``).
         task: The task.
@@ -582,7 +590,7 @@ def run_study(
     Args:
         path: JSON-lines file of results (created if missing; existing results kept).
         controllers: Controller names.
-        conditions: Condition names (keys of :data:`CONDITIONS`).
+        conditions: Condition names (keys of [`CONDITIONS`][twip.robustness.CONDITIONS]).
         plants: Plant names.
         trials: Trials per row (indices ``first_trial .. first_trial + trials - 1``).
         first_trial: First trial index.

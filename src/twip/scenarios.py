@@ -1,16 +1,20 @@
 """The paper's experiments (Section IV) as data, by name, and how to run one.
 
-A :class:`Scenario` is a frozen record: duration, initial pitch, pushes, reference,
+A [`Scenario`][twip.scenarios.Scenario] is a frozen record: duration, initial pitch, pushes,
+reference,
 robot-parameter overrides, controller name and settings, and the seed of its random
 pushes, and the plant it runs on (``"builtin"`` or ``"mujoco"``, see
-:mod:`twip.plants`). :data:`SCENARIOS` holds the built-in ones by name; every scenario
+[`twip.plants`][twip.plants]). [`SCENARIOS`][twip.scenarios.SCENARIOS] holds the built-in ones by
+name; every scenario
 can be saved to and loaded from TOML (a ``[scenario]`` table), and a run's
 ``config.toml`` (the scenario plus the full ``[robot]`` table, see
-:func:`build_run_config`) reproduces it exactly. Where the paper leaves a choice open,
+[`build_run_config`][twip.scenarios.build_run_config]) reproduces it exactly. Where the paper leaves
+a choice open,
 the definition's ``description`` says what was chosen.
 
-:func:`run_scenario` returns a :class:`ScenarioRun` holding the closed-loop log
-(:class:`~twip.closed_loop.RunLog`).
+[`run_scenario`][twip.scenarios.run_scenario] returns a [`ScenarioRun`][twip.scenarios.ScenarioRun]
+holding the closed-loop log
+([`RunLog`][twip.closed_loop.RunLog]).
 """
 
 from __future__ import annotations
@@ -172,7 +176,7 @@ class ReferenceSpec:
             measured body position plus the commanded increments over the horizon (no
             position memory); ``"absolute"``: the integral of the command since t = 0
             (integral action: the robot returns to where it was pushed from). See
-            :class:`twip.references.CommandReference`.
+            [`twip.references.CommandReference`][twip.references.CommandReference].
     """
 
     kind: str = "command"
@@ -195,7 +199,7 @@ class ReferenceSpec:
 
     @property
     def uses_path(self) -> bool:
-        """Whether the reference follows :attr:`path`."""
+        """Whether the reference follows [`path`][twip.scenarios.ReferenceSpec]."""
         return self.kind != "command"
 
     def build(self, params: RobotParams) -> ReferenceGenerator:
@@ -217,7 +221,7 @@ class ReferenceSpec:
         return generator
 
     def to_dict(self) -> dict[str, Any]:
-        """Return the fields that matter for :attr:`kind` as a TOML-ready dict."""
+        """Return the fields that matter for `kind` as a TOML-ready dict."""
         if self.kind == "command":
             return {
                 "kind": self.kind,
@@ -260,26 +264,31 @@ class Scenario:
             is silent.
         duration: Simulated duration in [s].
         initial_pitch: Pitch the robot is released at, at rest, in [rad].
-        pushes: Push trains (see :class:`PushSpec`).
+        pushes: Push trains (see [`PushSpec`][twip.scenarios.PushSpec]).
         reference: What the robot is asked to do.
-        robot: Overrides of :class:`~twip.params.RobotParams` fields (SI units).
-        controller: Controller name, a key of :data:`twip.controllers.CONTROLLERS`.
+        robot: Overrides of [`RobotParams`][twip.params.RobotParams] fields (SI units).
+        controller: Controller name, a key of
+            [`twip.controllers.CONTROLLERS`][twip.controllers.CONTROLLERS].
         controller_settings: Settings per controller name (the one for
-            :attr:`controller` is used; a missing one means the defaults).
+            [`controller`][twip.scenarios.Scenario] is used; a missing one means the defaults).
         seed: Seed of the random pushes.
-        plant: Plant name, a key of :data:`twip.plants.PLANTS`.
+        plant: Plant name, a key of [`twip.plants.PLANTS`][twip.plants.PLANTS].
         plant_settings: Settings per plant name (keyword arguments of its
-            constructor; the one for :attr:`plant` is used, a missing one means the
+            constructor; the one for [`plant`][twip.scenarios.Scenario] is used, a missing one means
+            the
             defaults).
         scale_pushes: Scale every push force by the ratio of the robot's weight to the
-            paper's robot's (:func:`push_scale`; 1 for the paper's robot), and the
+            paper's robot's ([`push_scale`][twip.scenarios.push_scale]; 1 for the paper's robot),
+            and the
             pushes' sideways offsets by the ratio of the tracks. The scenarios' pushes
             are sized for the paper's 20 kg robot with a 0.5 m track.
         sensing: Sensor, estimator and delay settings (the ``[scenario.sensing]``
-            table, fields of :class:`twip.sensors.SensorSettings`); empty: the
+            table, fields of [`twip.sensors.SensorSettings`][twip.sensors.SensorSettings]); empty:
+            the
             controller sees the true state without delay.
         disturbance_observer: Wrap the controller in the offset-free
-            :class:`twip.compensation.DisturbanceObserver` (on its own parameters): a
+            [`twip.compensation.DisturbanceObserver`][twip.compensation.DisturbanceObserver] (on its
+            own parameters): a
             constant force and pitch couple on the body are estimated from the
             prediction error and handed to ``set_disturbance``, which the DMD-MPC
             predicts and leans against (``disturbance_lean``). Only for a controller
@@ -287,7 +296,7 @@ class Scenario:
             paper.
         observer_inertia_correction: The disturbance observer also carries three
             corrections of the mass matrix (``inertia_correction`` of
-            :class:`~twip.compensation.DisturbanceObserver`): against a plant whose
+            [`DisturbanceObserver`][twip.compensation.DisturbanceObserver]): against a plant whose
             inertia, CoM height or wheel radius differ from the controller's. Only with
             ``disturbance_observer``.
     """
@@ -351,11 +360,11 @@ class Scenario:
 
     # --- building the run ----------------------------------------------------------------
     def build_params(self) -> RobotParams:
-        """Return the robot parameters: the defaults with :attr:`robot` applied."""
+        """Return the robot parameters: the defaults with `robot` applied."""
         return RobotParams.from_dict(dict(self.robot))
 
     def build_pushes(self, params: RobotParams | None = None) -> tuple[Push, ...]:
-        """Return the pushes, random parts drawn from :attr:`seed`, sorted by start."""
+        """Return the pushes, random parts drawn from `seed`, sorted by start."""
         params = params if params is not None else self.build_params()
         rng = np.random.default_rng(self.seed)
         pushes = [push for spec in self.pushes for push in spec.build(params, rng)]
@@ -370,16 +379,16 @@ class Scenario:
         return self.reference.path if self.reference.uses_path else None
 
     def settings(self) -> dict[str, Any]:
-        """Return the settings of :attr:`controller` (empty: the defaults)."""
+        """Return the settings of [`controller`][twip.scenarios.Scenario] (empty: the defaults)."""
         return dict(self.controller_settings.get(self.controller, {}))
 
     def build_controller(self, params: RobotParams | None = None) -> Controller:
-        """Return a new controller :attr:`controller` with :meth:`settings`."""
+        """Return a new controller [`controller`][twip.scenarios.Scenario] with `settings`."""
         params = params if params is not None else self.build_params()
         return build_controller(self.controller, params, self.settings())
 
     def build_plant(self, params: RobotParams | None = None) -> Plant:
-        """Return a new plant :attr:`plant` with its settings and the robot parameters.
+        """Return a new plant `plant` with its settings and the robot parameters.
 
         Raises:
             ConfigError: If the plant is not registered or its settings are invalid.
@@ -389,7 +398,7 @@ class Scenario:
         return build_plant(self.plant, params, dict(self.plant_settings.get(self.plant, {})))
 
     def build_sensor_settings(self) -> Any:
-        """Return the :class:`twip.sensors.SensorSettings` of :attr:`sensing`.
+        """Return the [`twip.sensors.SensorSettings`][twip.sensors.SensorSettings] of `sensing`.
 
         Raises:
             ConfigError: On an unknown key.
@@ -400,7 +409,7 @@ class Scenario:
         return SensorSettings.from_dict(dict(self.sensing))
 
     def initial_state(self) -> NDArray[np.float64]:
-        """Return the full initial state (9,): at rest, pitched by :attr:`initial_pitch`."""
+        """Return the full initial state (9,): at rest, pitched by `initial_pitch`."""
         return make_state(self.initial_pitch)
 
     def replace(self, **changes: Any) -> Scenario:
@@ -669,7 +678,7 @@ def inherit_builtin(table: Any) -> Any:
 
 
 def inherited_keys(table: Any) -> tuple[str, ...]:
-    """Return the top-level keys a ``[scenario]`` table inherits (see :func:`inherit_builtin`)."""
+    """Return the top-level keys a ``[scenario]`` table inherits (see `inherit_builtin`)."""
     if not isinstance(table, Mapping) or table.get("name") not in SCENARIOS:
         return ()
     return tuple(k for k in SCENARIOS[table["name"]].to_dict() if k not in table)
@@ -686,7 +695,7 @@ def _merge(base: Mapping[str, Any], overlay: Mapping[str, Any]) -> dict[str, Any
 
 
 def register_scenario(scenario: Scenario, *, overwrite: bool = False) -> None:
-    """Add ``scenario`` to :data:`SCENARIOS` under its name.
+    """Add ``scenario`` to [`SCENARIOS`][twip.scenarios.SCENARIOS] under its name.
 
     Raises:
         ScenarioError: If the name is taken and ``overwrite`` is False.
@@ -712,7 +721,7 @@ def get_scenario(name: str) -> Scenario:
 
 # --- running ---------------------------------------------------------------------------------
 #: The log of a scenario run. The slip speeds, once an extra of this class, are columns
-#: of every :class:`~twip.closed_loop.RunLog`; the name stays for older code.
+#: of every [`RunLog`][twip.closed_loop.RunLog]; the name stays for older code.
 PlantLog = RunLog
 
 
@@ -723,7 +732,7 @@ def run_plant_loop(
     duration: float,
     **options: Any,
 ) -> RunLog:
-    """Run :func:`twip.closed_loop.run_closed_loop` (kept for older code; the same call)."""
+    """Run `twip.closed_loop.run_closed_loop` (kept for older code; the same call)."""
     return run_closed_loop(plant, controller, reference, duration, **options)
 
 
@@ -743,7 +752,8 @@ class ScenarioRun:
     """A finished run of a scenario and what it was built from.
 
     Attributes:
-        scenario: The scenario as run (overrides applied; :attr:`Scenario.plant` names
+        scenario: The scenario as run (overrides applied;
+            [`Scenario.plant`][twip.scenarios.Scenario] names
             the plant it ran on).
         params: Robot parameters of the plant and the controller.
         pushes: The pushes that start within the duration, random parts drawn.
@@ -751,9 +761,11 @@ class ScenarioRun:
         controller: The controller after the run.
         log: The closed-loop log, with the slip speeds.
         plant: The plant after the run.
-        push_scale: Factor applied to the scenario's push forces (:func:`push_scale`).
+        push_scale: Factor applied to the scenario's push forces
+            ([`push_scale`][twip.scenarios.push_scale]).
         sensing: The sensing between plant and controller (None: perfect); on MuJoCo
-            a :class:`twip.contact_sensing.ContactAwareSensing` by default.
+            a [`twip.contact_sensing.ContactAwareSensing`][twip.contact_sensing.ContactAwareSensing]
+            by default.
     """
 
     scenario: Scenario
@@ -806,14 +818,16 @@ def run_scenario(
 
     Args:
         scenario: The scenario.
-        plant: The plant; built by :meth:`Scenario.build_plant` (the plant
-            :attr:`Scenario.plant` with the scenario's robot parameters) if None. A
+        plant: The plant; built by [`Scenario.build_plant`][twip.scenarios.Scenario.build_plant]
+            (the plant
+            [`Scenario.plant`][twip.scenarios.Scenario] with the scenario's robot parameters) if
+            None. A
             given built-in or MuJoCo plant sets the plant name of the returned
             scenario.
         controller: The controller; built from the scenario if None.
         progress: Called after every tick with ``(time, duration)`` in [s].
         **loop_options: Further keyword arguments of
-            :func:`~twip.closed_loop.run_closed_loop` (``sensing``, ``actuation_delay``,
+            [`run_closed_loop`][twip.closed_loop.run_closed_loop] (``sensing``, ``actuation_delay``,
             ``clock``, ``observers``).
 
     Raises:

@@ -4,36 +4,38 @@ The robot carries what a low-cost balancing robot carries:
 
 - an **IMU** on the body, ``imu_height`` along the body's long axis above the axle
   midpoint, sampled at ``imu_rate``: a three-axis gyroscope (white noise of density
-  :math:`N_g` and a bias doing a random walk of density :math:`K_g`) and a three-axis
-  accelerometer (white noise of density :math:`N_a`) that measures the specific force
-  :math:`f = a_p - g` of its point p, gravity included, in the body frame;
+  $N_g$ and a bias doing a random walk of density $K_g$) and a three-axis
+  accelerometer (white noise of density $N_a$) that measures the specific force
+  $f = a_p - g$ of its point p, gravity included, in the body frame;
 - two **wheel encoders** on the motor shafts, ``encoder_counts`` counts per wheel
   revolution, so each reads the wheel's angle *relative to the body*
-  :math:`\alpha_j = \theta_j - \phi` quantized to :math:`2\pi/\text{CPR}`, and the rate
+  $\alpha_j = \theta_j - \phi$ quantized to $2\pi/\text{CPR}$, and the rate
   is the finite difference of two readings;
 - a **measurement latency** d: the readings delivered at t are those of the true state
   at the last control tick at or before t − d (a buffer of true observations).
 
 A white noise of density N sampled at f_s has the per-sample standard deviation
-:math:`\sigma = N\sqrt{f_s/2}` (the noise in the band up to Nyquist); the bias moves by
-:math:`K_g\sqrt{\Delta t}` per sample. Frames (see :mod:`twip.model`): the body frame
+$\sigma = N\sqrt{f_s/2}$ (the noise in the band up to Nyquist); the bias moves by
+$K_g\sqrt{\Delta t}$ per sample. Frames (see [`twip.model`][twip.model]): the body frame
 has axes forward, left and along the long axis; the body's angular velocity in it is
 
-.. math::
-    \omega_b = [-\dot\psi\sin\phi,\ \dot\phi,\ \dot\psi\cos\phi],
+$$
+\omega_b = [-\dot\psi\sin\phi,\ \dot\phi,\ \dot\psi\cos\phi],
+$$
 
-and the IMU point :math:`p = o + h\,e_3` (o the axle midpoint, :math:`e_3` the long
+and the IMU point $p = o + h\,e_3$ (o the axle midpoint, $e_3$ the long
 axis) accelerates, in the heading frame (forward, left, up; ω = φ̇ e_y + ψ̇ e_z),
 
-.. math::
-    a_p = (\dot v,\ v\dot\psi,\ 0) + \alpha\times r + \omega\times(\omega\times r),
-    \quad r = h(\sin\phi, 0, \cos\phi),\quad \alpha = (-\dot\phi\dot\psi,\ \ddot\phi,
-    \ \ddot\psi).
+$$
+a_p = (\dot v,\ v\dot\psi,\ 0) + \alpha\times r + \omega\times(\omega\times r),
+\quad r = h(\sin\phi, 0, \cos\phi),\quad \alpha = (-\dot\phi\dot\psi,\ \ddot\phi,
+\ \ddot\psi).
+$$
 
 The sensors only see what a real one would; the true accelerations come from finite
 differences of the true velocities between two control ticks (the mean over the tick).
 The IMU measures the body: v and ψ̇ are the plant's
-:attr:`~twip.simulation.Observation.body_velocity` where it reports one (a plant whose
+[`body_velocity`][twip.simulation.Observation] where it reports one (a plant whose
 wheels slip or lift), else the wheels' rolling kinematics.
 
 Defaults (datasheet figures): gyroscope rate-noise spectral density 0.005 °/s/√Hz and
@@ -89,16 +91,18 @@ class SensorSettings(ConfigRecord):
         latency: Measurement latency in [s], realized on the control-tick grid.
         seed: Seed of the sensor noise.
         estimator: Name of the state estimator fed by these sensors (see
-            :data:`twip.estimation.ESTIMATORS`); ``"perfect"`` turns the sensors off
+            [`twip.estimation.ESTIMATORS`][twip.estimation.ESTIMATORS]); ``"perfect"`` turns the
+            sensors off
             (the controller sees the true state).
         compensate_latency: Whether the controller predicts the measured state forward
             over the measurement latency and the actuation delay (see
-            :mod:`twip.compensation`).
+            [`twip.compensation`][twip.compensation]).
         estimate_wheel_radius: Whether the estimator also estimates the wheel radius
             online from the accelerometer and the encoders
-            (:class:`twip.estimation.WheelRadiusEstimator`) and the controller's wheel
+            ([`twip.estimation.WheelRadiusEstimator`][twip.estimation.WheelRadiusEstimator]) and the
+            controller's wheel
             angles, rates and torques are rescaled by the estimate
-            (:class:`twip.compensation.WheelRadiusCorrection`).
+            ([`twip.compensation.WheelRadiusCorrection`][twip.compensation.WheelRadiusCorrection]).
         actuation_delay: Delay between the controller's output and the motor torque in
             [s] (a scenario's ``[scenario.sensing]`` table sets the loop's delay).
     """

@@ -1,8 +1,10 @@
 """Plants: what the controller acts on, behind one small protocol.
 
-A :class:`Plant` is reset to a state, stepped over a control period with torques held
-constant (zero-order hold) and a list of pushes, and observed. :class:`TWIPPlant` is
-the built-in plant: the full-order model of :mod:`twip.model` integrated by the
+A [`Plant`][twip.simulation.Plant] is reset to a state, stepped over a control period with torques
+held
+constant (zero-order hold) and a list of pushes, and observed.
+[`TWIPPlant`][twip.simulation.TWIPPlant] is
+the built-in plant: the full-order model of [`twip.model`][twip.model] integrated by the
 Dormand–Prince RK45 method (the paper's ode45), compiled by default (``solve_ivp``'s
 RK45 and its other methods are selectable; the two RK45 agree to 1e-6), with every
 push start and end on an integration boundary so that a 100 ms push lasts exactly
@@ -43,7 +45,7 @@ class Observation:
 
     Attributes:
         time: Plant time in [s].
-        state: Full state (9,) ordered as :class:`twip.model.State`: x, y in [m],
+        state: Full state (9,) ordered as [`twip.model.State`][twip.model.State]: x, y in [m],
             ψ, φ, θ_r, θ_l in [rad], then φ̇, θ̇_r, θ̇_l in [rad/s].
         ground: Ground reaction forces at the end of the step, or None if unknown.
         slip: Slip speed of each wheel's contact ``[right, left]`` in [m/s]
@@ -55,7 +57,7 @@ class Observation:
             and the yaw rate in [rad/s], as the body moves, from a plant whose wheels can
             slip or leave the floor; None on a rolling plant, where both follow from the
             wheel rates (v = R(θ̇_r + θ̇_l)/2, ψ̇ = R(θ̇_r − θ̇_l)/W). The simulated IMU
-            measures this motion (:class:`twip.sensors.SensorSuite`).
+            measures this motion ([`twip.sensors.SensorSuite`][twip.sensors.SensorSuite]).
     """
 
     time: float
@@ -137,7 +139,7 @@ def make_state(
 
 
 def check_state(state: ArrayLike) -> FloatArray:
-    """Return ``state`` as a finite (9,) float array or raise :class:`ShapeError`."""
+    """Return ``state`` as a finite (9,) float array or raise `ShapeError`."""
     try:
         array = np.array(state, dtype=np.float64)
     except (TypeError, ValueError):
@@ -169,14 +171,15 @@ class TWIPPlant:
         params: Robot parameters.
         method: ``"RK45-compiled"`` (the default): the Dormand–Prince RK45 of
             ``solve_ivp`` (the paper's ode45), compiled; or a ``solve_ivp`` method
-            such as ``"RK45"`` (see :data:`METHODS`). Both RK45 agree to 1e-6 on every
+            such as ``"RK45"`` (see [`METHODS`][twip.simulation.METHODS]). Both RK45 agree to 1e-6
+            on every
             built-in scenario (tested).
         rtol: Relative tolerance of the integrator.
         atol: Absolute tolerance of the integrator.
         saturate: Clip torques to ``±params.max_torque`` as a real motor would.
         incline: Slope of the ground in [rad] (0: flat). The plane rises along its x
             axis; the state is then in the plane's coordinates (x, y in the plane, ψ
-            from its x axis, φ from its normal; see :mod:`twip.model`).
+            from its x axis, φ from its normal; see [`twip.model`][twip.model]).
     """
 
     def __init__(

@@ -2,18 +2,20 @@ r"""QP solvers behind two small interfaces, chosen by name.
 
 A *dense* solver takes the condensed QP
 
-.. math::
-    \min_x \tfrac12 x^\top H x + g^\top x \quad \text{s.t.} \quad
-    lb \le x \le ub, \; c_l \le C x \le c_u,
+$$
+\min_x \tfrac12 x^\top H x + g^\top x \quad \text{s.t.} \quad
+lb \le x \le ub, \; c_l \le C x \le c_u,
+$$
 
 a *sparse* solver the paper's form with every variable of (17), in the OSQP layout
 
-.. math::
-    \min_z \tfrac12 z^\top P z + q^\top z \quad \text{s.t.} \quad l \le A z \le u
+$$
+\min_z \tfrac12 z^\top P z + q^\top z \quad \text{s.t.} \quad l \le A z \le u
+$$
 
 (rows with ``l == u`` are equalities), set up once and then updated in place each tick.
 Every solver is an optional import: asking for a missing one raises
-:class:`~twip.exceptions.SolverError` naming the extra to install.
+[`SolverError`][twip.exceptions.SolverError] naming the extra to install.
 """
 
 from __future__ import annotations
@@ -130,7 +132,7 @@ class DaqpSolver:
 
     def solve_finite(self, H: FloatArray, g: FloatArray, C: FloatArray, upper: FloatArray,
                      lower: FloatArray, sense: NDArray[np.int32]) -> QPResult:
-        """Solve with bounds already finite (±:data:`BIG` for none) and DAQP's sense flags.
+        """Solve with bounds already finite (±`BIG` for none) and DAQP's sense flags.
 
         The lowest-overhead way into DAQP from Python: ``daqp.solve`` on preallocated,
         contiguous arrays. (``daqp.Model`` keeps a workspace, but its ``update`` with a

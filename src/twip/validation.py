@@ -15,7 +15,7 @@ FloatArray = NDArray[np.float64]
 
 
 def as_vector(value: ArrayLike, size: int, name: str, *, finite: bool = True) -> FloatArray:
-    """Return ``value`` as a float array of shape (size,), or raise :class:`ShapeError`.
+    """Return ``value`` as a float array of shape (size,), or raise `ShapeError`.
 
     Args:
         value: The argument.
@@ -72,10 +72,12 @@ def check_control_inputs(observation: Any, reference: Any) -> None:
     """Check the arguments of ``Controller.control(observation, reference)``.
 
     Args:
-        observation: A :class:`twip.simulation.Observation`: its ``time`` in [s] must be
+        observation: A [`twip.simulation.Observation`][twip.simulation.Observation]: its ``time`` in
+            [s] must be
             a finite real number.
         reference: A reference generator: anything with ``body_reference(times, state)``
-            (:class:`twip.references.CommandReference`, a path follower, ...).
+            ([`twip.references.CommandReference`][twip.references.CommandReference], a path
+            follower, ...).
 
     Raises:
         ParameterError: If the reference has no ``body_reference`` or the time is not a

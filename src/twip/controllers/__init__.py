@@ -1,8 +1,11 @@
-"""Controllers behind the :class:`twip.control.Controller` protocol, by name.
+"""Controllers behind the [`twip.control.Controller`][twip.control.Controller] protocol, by name.
 
-:data:`CONTROLLERS` maps a name to a factory ``factory(params, settings) -> Controller``;
-:func:`build_controller` looks a name up and builds it. ``"dmd-mpc"`` (the paper's
-controller, :class:`twip.mpc.DMDMPC`) is the default and is imported lazily, so that
+[`CONTROLLERS`][twip.controllers.CONTROLLERS] maps a name to a factory ``factory(params, settings)
+-> Controller``;
+[`build_controller`][twip.controllers.build_controller] looks a name up and builds it. ``"dmd-mpc"``
+(the paper's
+controller, [`twip.mpc.DMDMPC`][twip.mpc.controller.DMDMPC]) is the default and is imported lazily,
+so that
 the baselines work without it.
 """
 
@@ -71,7 +74,7 @@ def build_controller(
     """Return a new controller by name.
 
     Args:
-        name: A key of :data:`CONTROLLERS`.
+        name: A key of [`CONTROLLERS`][twip.controllers.CONTROLLERS].
         params: Robot parameters the controller is designed for.
         settings: Controller settings (weights, solver, ...); the defaults if None.
 

@@ -1,6 +1,7 @@
 r"""The DMD-MPC as a user would write it first: QP (24) in cvxpy, rebuilt every tick.
 
-Each tick prepares the frozen-pitch model and data exactly as :class:`twip.mpc.DMDMPC`
+Each tick prepares the frozen-pitch model and data exactly as
+[`twip.mpc.DMDMPC`][twip.mpc.controller.DMDMPC]
 does (this class inherits that part) and then builds a *new* cvxpy problem: new
 variables, a new ``cp.Problem``, a fresh canonicalization and a cold solver, the cost
 of a modelling layer with no parameters and no warm start. Two ways of writing it:
@@ -10,17 +11,20 @@ of a modelling layer with no parameters and no warm start. Two ways of writing i
   (20), the body and wheel dynamics (21) with the discrete matrices of (9), (16), the
   kinematics (22) in the configured form, the friction cone (23b) and the limits
   (23c–d); the cost (18) as sums of squares.
-- ``model = "matrices"``: one variable and the matrices of :class:`twip.mpc.SparseQP`,
+- ``model = "matrices"``: one variable and the matrices of
+  [`twip.mpc.SparseQP`][twip.mpc.sparse.SparseQP],
 
-  .. math::
-      \min_z \tfrac12 z^\top P z + q^\top z \quad\text{s.t.}\quad
-      A_{eq} z = b_{eq}, \;\; A_{up} z \le u_{up}, \;\; A_{lo} z \ge l_{lo},
+    $$
+    \min_z \tfrac12 z^\top P z + q^\top z \quad\text{s.t.}\quad
+    A_{eq} z = b_{eq}, \;\; A_{up} z \le u_{up}, \;\; A_{lo} z \ge l_{lo},
+    $$
 
   the same QP by construction, and about ten times cheaper to canonicalize.
 
 Both give DMDMPC's torques (tested), so any difference is the solver's.
 
-Timing (:class:`CvxpyStep`): *build* is the tick preparation, the problem construction
+Timing ([`CvxpyStep`][twip.controllers.cvxpy_dmd.CvxpyStep]): *build* is the tick preparation, the
+    problem construction
 and cvxpy's compilation (``problem.compilation_time``, canonicalization to the
 solver's form); *solve* is the time the solver reports
 (``problem.solver_stats.solve_time``). The wall time of ``problem.solve()`` (the
@@ -51,7 +55,8 @@ from twip.solvers import QPResult
 
 FloatArray = NDArray[np.float64]
 
-#: How the QP is written in cvxpy (see :class:`CvxpyMPCConfig`).
+#: How the QP is written in cvxpy (see
+#: [`CvxpyMPCConfig`][twip.controllers.cvxpy_dmd.CvxpyMPCConfig]).
 CVXPY_MODELS: tuple[str, ...] = ("equations", "matrices")
 #: The solvers cvxpy may dispatch the QP to: twip's sparse solver name -> cvxpy's name.
 CVXPY_SOLVERS: dict[str, str] = {"clarabel": "CLARABEL", "osqp": "OSQP", "piqp": "PIQP"}
@@ -69,7 +74,7 @@ def _import_cvxpy() -> Any:
 
 @dataclass(frozen=True)
 class CvxpyMPCConfig(MPCConfig):
-    """Settings of :class:`CvxpyDMDMPC`: those of :class:`twip.mpc.MPCConfig` and a tolerance.
+    """Settings of `CvxpyDMDMPC`: those of `twip.mpc.MPCConfig` and a tolerance.
 
     Attributes:
         solver: The solver cvxpy dispatches the sparse QP to: ``"clarabel"`` (the
@@ -105,7 +110,7 @@ class CvxpyMPCConfig(MPCConfig):
         object.__setattr__(self, "tolerance", float(value))
 
     def solver_options(self) -> dict[str, Any]:
-        """Return the keyword arguments of ``problem.solve`` for :attr:`solver`."""
+        """Return the keyword arguments of ``problem.solve`` for `solver`."""
         tol = self.tolerance
         options: dict[str, Any] = {"solver": CVXPY_SOLVERS[self.solver]}
         if self.solver == "clarabel":
@@ -119,7 +124,7 @@ class CvxpyMPCConfig(MPCConfig):
 
 @dataclass
 class CvxpyStep(MPCStep):
-    """The record of the last tick of :class:`CvxpyDMDMPC`: :class:`MPCStep` and cvxpy's times.
+    """The record of the last tick of `CvxpyDMDMPC`: `MPCStep` and cvxpy's times.
 
     ``build_time_us`` is ``prepare_time_us + construction_time_us +
     compilation_time_us``; ``solve_time_us`` is ``solver_time_us``.
@@ -144,7 +149,8 @@ class CvxpyDMDMPC(DMDMPC):
     """The DMD-MPC with QP (24) rebuilt in cvxpy every tick (name ``"dmd-mpc-cvxpy"``).
 
     Same ``step``/``control``/``info``/``last``/``reset`` interface, tick preparation,
-    sparse QP and fallback policy as :class:`twip.mpc.DMDMPC`; only the solve differs.
+    sparse QP and fallback policy as [`twip.mpc.DMDMPC`][twip.mpc.controller.DMDMPC]; only the solve
+    differs.
     (The base class also sets up its own warm solver workspace, ``self.solver``, which
     this class does not use.)
 
@@ -297,12 +303,12 @@ class CvxpyDMDMPC(DMDMPC):
 
     def accept(self, result: QPResult, tick: Any
                ) -> tuple[FloatArray, FloatArray | None, CvxpyStep]:
-        """As :meth:`DMDMPC.accept`, with a :class:`CvxpyStep` record."""
+        """As [`DMDMPC.accept`][twip.mpc.controller.DMDMPC.accept], with a `CvxpyStep` record."""
         torque, plan, record = super().accept(result, tick)
         return torque, plan, self._with_times(record)
 
     def failed_record(self, result: QPResult, tick: TickData | None) -> CvxpyStep:
-        """As :meth:`DMDMPC.failed_record`, with a :class:`CvxpyStep` record."""
+        """As `DMDMPC.failed_record`, with a `CvxpyStep` record."""
         return self._with_times(super().failed_record(result, tick))
 
     def empty_record(self) -> CvxpyStep:
@@ -313,7 +319,8 @@ class CvxpyDMDMPC(DMDMPC):
              ) -> FloatArray:
         """Build and solve QP (24) in cvxpy; return the torques ``[τ_r, τ_l]`` in [N·m].
 
-        See :meth:`twip.mpc.template.MPCTemplate.step`; the record splits cvxpy's times.
+        See [`twip.mpc.template.MPCTemplate.step`][twip.mpc.template.MPCTemplate.step]; the record
+        splits cvxpy's times.
         """
         self._times = {"construction": 0.0, "compilation": 0.0, "solve_call": 0.0,
                        "solver": 0.0}
@@ -331,7 +338,7 @@ class CvxpyDMDMPC(DMDMPC):
 
 
 def build_cvxpy_dmd_mpc(params: RobotParams, settings: dict[str, Any]) -> CvxpyDMDMPC:
-    """Controller-registry factory: a :class:`CvxpyDMDMPC` from a settings dict.
+    """Controller-registry factory: a `CvxpyDMDMPC` from a settings dict.
 
     Raises:
         ConfigError: On an unknown key.

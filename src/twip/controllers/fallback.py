@@ -4,11 +4,13 @@ A tick falls back when the solver reports a failure, raises, or reports success 
 non-finite or malformed solution, and when the measurement itself is not finite. Two
 policies, chosen by the MPC setting ``fallback``:
 
-- ``"lqr"`` (the default): the discrete LQR of :mod:`twip.controllers.lqr` designed on
-  the controller's own :class:`~twip.params.RobotParams` and control period. It keeps
+- ``"lqr"`` (the default): the discrete LQR of [`twip.controllers.lqr`][twip.controllers.lqr]
+  designed on
+  the controller's own [`RobotParams`][twip.params.RobotParams] and control period. It keeps
   feedback on the measured state, so a long solver outage during a push is survived.
 - ``"shifted-plan"``: the last good plan, replayed open loop and shifted by its age
-  (:class:`twip.control.ShiftedPlan`); zero torque before the first plan. Without
+  ([`twip.control.ShiftedPlan`][twip.control.ShiftedPlan]); zero torque before the first plan.
+  Without
   feedback, about 20 failed ticks in a row during a 120 N push make the robot fall.
 
 Whatever the policy, a non-finite torque is never returned: a measurement that is not
@@ -36,7 +38,8 @@ class FallbackPolicy(Protocol):
     """What an MPC applies on a failed tick."""
 
     name: str
-    #: Whether :meth:`store` uses the plans (else the MPC need not form them).
+    #: Whether [`store`][twip.controllers.fallback.FallbackPolicy.store] uses the plans (else the
+    #: MPC need not form them).
     needs_plan: bool
 
     def clear(self) -> None:
@@ -54,7 +57,7 @@ class FallbackPolicy(Protocol):
 
 
 class ShiftedPlanFallback:
-    """The open-loop policy: :class:`twip.control.ShiftedPlan` behind :class:`FallbackPolicy`.
+    """The open-loop policy: `twip.control.ShiftedPlan` behind `FallbackPolicy`.
 
     Args:
         sampling_period: The plan's step Δt in [s].
@@ -113,7 +116,7 @@ class LQRFallback:
 
 def build_fallback(name: str, params: RobotParams, sampling_period: float,
                    control_period: float) -> FallbackPolicy:
-    """Return the fallback policy ``name`` (see :data:`FALLBACKS`).
+    """Return the fallback policy ``name`` (see [`FALLBACKS`][twip.controllers.fallback.FALLBACKS]).
 
     Raises:
         ParameterError: If the name is unknown.

@@ -1,32 +1,35 @@
 r"""A discrete LQR baseline on the full-order model linearized at upright.
 
-The full-order model of :mod:`twip.model` is linearized at the upright equilibrium
-(:meth:`twip.model.TWIPModel.linearize`, which includes the motors' viscous friction),
+The full-order model of [`twip.model`][twip.model] is linearized at the upright equilibrium
+([`twip.model.TWIPModel.linearize`][twip.model.TWIPModel.linearize], which includes the motors'
+viscous friction),
 rewritten in the reduced coordinates
 
-.. math::
-    z = [s, \psi, \phi, \dot s, \dot\psi, \dot\phi], \qquad
-    s = \tfrac{R}{2}(\theta_r + \theta_l), \quad \psi = \tfrac{R}{W}(\theta_r - \theta_l),
+$$
+z = [s, \psi, \phi, \dot s, \dot\psi, \dot\phi], \qquad
+s = \tfrac{R}{2}(\theta_r + \theta_l), \quad \psi = \tfrac{R}{W}(\theta_r - \theta_l),
+$$
 
 discretized with a zero-order hold over the control period (the exponential of the
 augmented matrix, as eq. (10)), and regulated by the infinite-horizon discrete LQR
 
-.. math::
-    \tau = -K (z - z^{ref}), \qquad
-    K = (R + B_d^\top P B_d)^{-1} B_d^\top P A_d,
+$$
+\tau = -K (z - z^{ref}), \qquad
+K = (R + B_d^\top P B_d)^{-1} B_d^\top P A_d,
+$$
 
-with :math:`P` the solution of the discrete algebraic Riccati equation. The torques are
-then saturated at :math:`\pm\tau_{max}`.
+with $P$ the solution of the discrete algebraic Riccati equation. The torques are
+then saturated at $\pm\tau_{max}$.
 
 **Reference.** Only the first row (now) of the reference generator is used:
-:math:`s^{ref} = s_b^{ref}`, :math:`\psi^{ref}`, :math:`\dot s^{ref} = \dot s_b^{ref}`,
-:math:`\dot\psi^{ref}`, and :math:`\phi^{ref} = \dot\phi^{ref} = 0`.
-The body reference :math:`s_b^{ref}` is compared with the *wheel* position
-:math:`s = \frac{R}{2}(\theta_r + \theta_l)` (the axle midpoint's travel), not with
-the body CoM position :math:`s_b = s + L\sin\phi` of eq. (4c). The two agree whenever
+$s^{ref} = s_b^{ref}$, $\psi^{ref}$, $\dot s^{ref} = \dot s_b^{ref}$,
+$\dot\psi^{ref}$, and $\phi^{ref} = \dot\phi^{ref} = 0$.
+The body reference $s_b^{ref}$ is compared with the *wheel* position
+$s = \frac{R}{2}(\theta_r + \theta_l)$ (the axle midpoint's travel), not with
+the body CoM position $s_b = s + L\sin\phi$ of eq. (4c). The two agree whenever
 the body is upright, which is where the LQR drives it; in steady motion against the
 motor friction the body leans by about 1° and the wheels then run
-:math:`L\sin\phi \approx 1` cm behind the body reference. Using the wheel position keeps
+$L\sin\phi \approx 1$ cm behind the body reference. Using the wheel position keeps
 the LQR a regulator of the linear model's own coordinates; the pitch is regulated to
 zero separately by its own weight.
 
@@ -125,7 +128,7 @@ class LQRConfig:
 
 @jit
 def lqr_torque(q, dq, row, Z, gain, settings):
-    """Return τ = sat(−K (z − z_ref)) of :meth:`LQRController.compute_torque` (NaN in, NaN out).
+    """Return τ = sat(−K (z − z_ref)) of `LQRController.compute_torque` (NaN in, NaN out).
 
     ``settings`` is ``[max |s error|, max |ψ error|, τ_max, measured ψ, use it (0/1)]``.
     """
@@ -164,9 +167,10 @@ def discretize_zoh(
 ) -> tuple[FloatArray, FloatArray]:
     r"""Return the zero-order-hold discretization (A_d, B_d) of ẋ = A x + B u, eq. (10).
 
-    .. math::
-        \exp\left(\begin{bmatrix} A & B \\ 0 & 0 \end{bmatrix}\Delta t\right)
-        = \begin{bmatrix} A_d & B_d \\ 0 & I \end{bmatrix}
+    $$
+    \exp\left(\begin{bmatrix} A & B \\ 0 & 0 \end{bmatrix}\Delta t\right)
+    = \begin{bmatrix} A_d & B_d \\ 0 & I \end{bmatrix}
+    $$
 
     Args:
         A: (n, n) state matrix in [1/s].
@@ -197,7 +201,7 @@ def reduced_coordinates_map(model: TWIPModel) -> FloatArray:
 class LQRController:
     """Discrete LQR on the upright linearization, tracking the reference's first row.
 
-    Implements :class:`twip.control.Controller` (name ``"lqr"``).
+    Implements [`twip.control.Controller`][twip.control.Controller] (name ``"lqr"``).
 
     Args:
         params: Robot parameters (the model to linearize and the torque limit).
@@ -280,7 +284,8 @@ class LQRController:
             row: The body reference (8,) ``[s_b, z_b, ψ, φ, ṡ_b, ż_b, ψ̇, φ̇]`` now.
             yaw: Measured yaw ψ in [rad]; default R/W (θ_r − θ_l) (4a).
 
-        The result is NaN when an input is not finite (:meth:`control` refuses it).
+        The result is NaN when an input is not finite
+        ([`control`][twip.controllers.lqr.LQRController.control] refuses it).
         """
         settings = self._settings
         if yaw is None:

@@ -1,42 +1,51 @@
 r"""The conventional whole-body linear MPC that the paper argues against (Sec. I, III-B).
 
 Instead of decomposing the robot, each tick linearizes the full-order model (2) of
-:mod:`twip.model` at the *current* state :math:`x_0` and the previously applied torques
-:math:`u_0`, on the reduced state
+[`twip.model`][twip.model] at the *current* state $x_0$ and the previously applied torques
+$u_0$, on the reduced state
 
-.. math::
-    x = [\phi, \theta_r, \theta_l, \dot\phi, \dot\theta_r, \dot\theta_l], \qquad
-    \dot x \approx A x + B u + c, \quad c = f(x_0, u_0) - A x_0 - B u_0,
+$$
+x = [\phi, \theta_r, \theta_l, \dot\phi, \dot\theta_r, \dot\theta_l], \qquad
+\dot x \approx A x + B u + c, \quad c = f(x_0, u_0) - A x_0 - B u_0,
+$$
 
-with the motor torques :math:`u = \tau = [\tau_r, \tau_l]` as inputs and the Jacobians
-computed analytically (:class:`FullOrderLinearization`; the motors' viscous friction of
+with the motor torques $u = \tau = [\tau_r, \tau_l]$ as inputs and the Jacobians
+computed analytically
+([`FullOrderLinearization`][twip.controllers.wholebody_mpc.FullOrderLinearization]; the motors'
+viscous friction of
 the model is included). One augmented matrix exponential gives the zero-order-hold
-discretization at the same :math:`\Delta t` as the DMD-MPC,
+discretization at the same $\Delta t$ as the DMD-MPC,
 
-.. math::
-    \exp\left(\begin{bmatrix} A & B & c \\ 0 & 0 & 0 \end{bmatrix}\Delta t\right)
-    = \begin{bmatrix} A_d & B_d & c_d \\ 0 & I & 0 \\ 0 & 0 & 1 \end{bmatrix}.
+$$
+\exp\left(\begin{bmatrix} A & B & c \\ 0 & 0 & 0 \end{bmatrix}\Delta t\right)
+= \begin{bmatrix} A_d & B_d & c_d \\ 0 & I & 0 \\ 0 & 0 & 1 \end{bmatrix}.
+$$
 
-The cost is (18) on the body state (3), obtained from :math:`x` by the exact kinematics
-(4) linearized at :math:`x_0` (:func:`compute_body_output`; exact at k = 1), with the
-same weights, torque weight and pitch reference (19) as :class:`twip.mpc.DMDMPC`. The
+The cost is (18) on the body state (3), obtained from $x$ by the exact kinematics
+(4) linearized at $x_0$
+([`compute_body_output`][twip.controllers.wholebody_mpc.compute_body_output]; exact at k = 1), with
+the
+same weights, torque weight and pitch reference (19) as
+[`twip.mpc.DMDMPC`][twip.mpc.controller.DMDMPC]. The
 constraints are the torque limits (23c) for k = 1..N−1 and the motor-speed limits
 (23d) for k = 2..N; there is no friction cone: the ground forces are not variables of
 this model. The states are eliminated (condensed form), leaving the 2(N−1) torques as
 the QP's variables:
 
-.. math::
-    X = X_{free} + \Gamma U, \qquad
-    \min_U \tfrac12 U^\top H U + g^\top U \quad\text{s.t.}\quad
-    |U| \le \tau_{max}, \;\; |M X| \le \omega_{max},
+$$
+X = X_{free} + \Gamma U, \qquad
+\min_U \tfrac12 U^\top H U + g^\top U \quad\text{s.t.}\quad
+|U| \le \tau_{max}, \;\; |M X| \le \omega_{max},
+$$
 
-with :math:`X_{free}` the response to :math:`x_0` and :math:`c_d` and :math:`\Gamma` the
-block lower-triangular matrix of :math:`A_d^j B_d`. The QP's arrays are allocated once
+with $X_{free}$ the response to $x_0$ and $c_d$ and $\Gamma$ the
+block lower-triangular matrix of $A_d^j B_d$. The QP's arrays are allocated once
 and overwritten each tick, but every number in them changes: the Jacobians, the
 matrix exponential and the condensation are recomputed from the state, where the
-decomposed model of the paper only rescales a few entries of its :math:`B_d(\phi_c)`.
-The per-tick update (:func:`condense`: Jacobians, exponential, condensation) is one
-kernel compiled by numba like the DMD-MPC's (:mod:`twip._jit`; ``TWIP_NO_NUMBA=1`` runs
+decomposed model of the paper only rescales a few entries of its $B_d(\phi_c)$.
+The per-tick update ([`condense`][twip.controllers.wholebody_mpc.condense]: Jacobians, exponential,
+condensation) is one
+kernel compiled by numba like the DMD-MPC's (`twip._jit`; ``TWIP_NO_NUMBA=1`` runs
 the same source in numpy). *Build* time is everything from the call to the solver
 (validation, reference (19), the update); *solve* time is the solver call.
 A failed QP falls back to the previous plan, shifted by the time since it was made
@@ -71,7 +80,7 @@ WHOLEBODY_TABLE: str = "wholebody-mpc"
 
 
 class Reduced(IntEnum):
-    """Indices of the reduced state ``[q, dq]`` of :meth:`twip.model.TWIPModel.linearize`."""
+    """Indices of the reduced state ``[q, dq]`` of `twip.model.TWIPModel.linearize`."""
 
     PHI = 0  #: pitch φ [rad]
     THETA_R = 1  #: right wheel angle θ_r [rad]
@@ -93,7 +102,7 @@ def _dense_solver_names() -> tuple[str, ...]:
 
 @dataclass(frozen=True)
 class WholeBodyMPCConfig(ConfigRecord):
-    r"""Settings of :class:`WholeBodyMPC`; the defaults are those of the DMD-MPC.
+    r"""Settings of `WholeBodyMPC`; the defaults are those of the DMD-MPC.
 
     Attributes:
         horizon: Number of horizon states N (k = 1..N; k = 1 is the measurement).
@@ -101,7 +110,7 @@ class WholeBodyMPCConfig(ConfigRecord):
         control_period: Period of the control loop in [s].
         state_weights: Diagonal of Q in (18) for the body state
             ``[s_b, z_b, ψ, φ, ṡ_b, ż_b, ψ̇, φ̇]`` in SI units (1/m², 1/rad², ...),
-            the same as :attr:`twip.mpc.MPCConfig.state_weights`.
+            the same as [`twip.mpc.MPCConfig.state_weights`][twip.mpc.config.MPCConfig].
         torque_weight: Diagonal of R in (18) in [1/(N·m)²].
         pitch_gain_p: k_p of the pitch reference (19) in [rad/m].
         pitch_gain_d: k_d of (19) in [rad·s/m].
@@ -109,13 +118,13 @@ class WholeBodyMPCConfig(ConfigRecord):
         pitch_reference_limit: Clip the pitch reference (19) to ±this lean in [rad];
             ``None`` for no clipping.
         position_error_limit: Clip the position error of (19) to ±this distance in
-            [m], as in :class:`twip.mpc.MPCConfig`; ``None`` for no clipping.
+            [m], as in [`twip.mpc.MPCConfig`][twip.mpc.config.MPCConfig]; ``None`` for no clipping.
         motor_speed_limit: Impose (23d) for k = 2..N.
         solver: Dense QP solver (``"daqp"`` or ``"quadprog"``).
-        strict: Raise :class:`~twip.exceptions.SolverError` when a QP fails instead of
+        strict: Raise [`SolverError`][twip.exceptions.SolverError] when a QP fails instead of
             falling back.
         fallback: What a failed tick applies: ``"lqr"`` (the default) or
-            ``"shifted-plan"``, as in :class:`twip.mpc.MPCConfig`.
+            ``"shifted-plan"``, as in [`twip.mpc.MPCConfig`][twip.mpc.config.MPCConfig].
     """
 
     horizon: int = 6
@@ -151,26 +160,30 @@ class WholeBodyMPCConfig(ConfigRecord):
 
 
 class FullOrderLinearization:
-    r"""Analytic Jacobians of the full-order dynamics (2) of :class:`twip.model.TWIPModel`.
+    r"""Analytic Jacobians of the full-order dynamics (2) of `twip.model.TWIPModel`.
 
-    The model is written in the generalized speeds :math:`[v, \omega, \dot\phi]`
-    (see :mod:`twip.model`): with :math:`\bar\tau_j = \tau_j + b(\dot\theta_j -
-    \dot\phi)`, the generalized forces
+    The model is written in the generalized speeds $[v, \omega, \dot\phi]$
+    (see [`twip.model`][twip.model]): with $\bar\tau_j = \tau_j + b(\dot\theta_j -
+    \dot\phi)$, the generalized forces
 
-    .. math::
-        F_v &= -\frac{\bar\tau_r + \bar\tau_l}{R} + m_b L s(\dot\phi^2 + \omega^2) \\
-        F_\omega &= -\frac{W}{2R}(\bar\tau_r - \bar\tau_l)
-            - 2 k_{xz} s c \dot\phi\omega - m_b L s v\omega \\
-        F_\phi &= \bar\tau_r + \bar\tau_l + k_{xz} s c \omega^2 + m_b g L s
+    $$
+    \begin{aligned}
+    F_v &= -\frac{\bar\tau_r + \bar\tau_l}{R} + m_b L s(\dot\phi^2 + \omega^2) \\
+    F_\omega &= -\frac{W}{2R}(\bar\tau_r - \bar\tau_l)
+        - 2 k_{xz} s c \dot\phi\omega - m_b L s v\omega \\
+    F_\phi &= \bar\tau_r + \bar\tau_l + k_{xz} s c \omega^2 + m_b g L s
+    \end{aligned}
+    $$
 
-    plus the rolling resistance :math:`F_j` of the wheels (:meth:`twip.model.TWIPModel.
-    rolling_resistance`): :math:`-(F_r + F_l)` on :math:`F_v` and
-    :math:`-\tfrac{W}{2}(F_r - F_l)` on :math:`F_\omega`
+    plus the rolling resistance $F_j$ of the wheels
+    ([`twip.model.TWIPModel.rolling_resistance`][twip.model.TWIPModel.rolling_resistance]):
+    $-(F_r + F_l)$ on $F_v$ and
+    $-\tfrac{W}{2}(F_r - F_l)$ on $F_\omega$
 
-    give :math:`[\dot v, \ddot\phi] = M_2(\phi)^{-1}[F_v, F_\phi]` with
-    :math:`M_2 = [[m_v, m_b L c], [m_b L c, J]]` and
-    :math:`\dot\omega = F_\omega / I_\omega(\phi)`; the Jacobians follow by the
-    chain rule, :math:`\partial M_2^{-1}/\partial\phi = -M_2^{-1} M_2' M_2^{-1}`.
+    give $[\dot v, \ddot\phi] = M_2(\phi)^{-1}[F_v, F_\phi]$ with
+    $M_2 = [[m_v, m_b L c], [m_b L c, J]]$ and
+    $\dot\omega = F_\omega / I_\omega(\phi)$; the Jacobians follow by the
+    chain rule, $\partial M_2^{-1}/\partial\phi = -M_2^{-1} M_2' M_2^{-1}$.
 
     Args:
         params: Robot parameters.
@@ -181,10 +194,11 @@ class FullOrderLinearization:
         self.constants = model_constants(params)
 
     def compute(self, x: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        r"""Return (A, B, f) of :math:`\dot x = f(x, u)` at ``(x, u)``.
+        r"""Return (A, B, f) of $\dot x = f(x, u)$ at ``(x, u)``.
 
         Args:
-            x: Reduced state (6,) ordered as :class:`Reduced`, in [rad] and [rad/s].
+            x: Reduced state (6,) ordered as [`Reduced`][twip.controllers.wholebody_mpc.Reduced], in
+                [rad] and [rad/s].
             u: Torques ``[τ_r, τ_l]`` (2,) in [N·m].
 
         Returns:
@@ -203,7 +217,7 @@ def model_constants(params: RobotParams) -> FloatArray:
 
     ``[R, W, b, m_b L, m_b g L, m_v, J, I_ω0, k_xz, c_v, C_rr m g / 2, v_ε]``: wheel
     radius in [m], wheel distance in [m], motor viscous friction in [N·m·s/rad], then
-    the mass and inertia terms of :mod:`twip.model` in [kg·m], [N·m], [kg] and
+    the mass and inertia terms of [`twip.model`][twip.model] in [kg·m], [N·m], [kg] and
     [kg·m²], then the rolling resistance: viscous in [N·s/m], Coulomb force per wheel
     in [N], transition speed in [m/s] (flat ground).
     """
@@ -232,7 +246,7 @@ def model_constants(params: RobotParams) -> FloatArray:
 
 @jit
 def fill_linearization(A, B, f, x, u, constants):
-    """Write A (6, 6), B (6, 2) and f (6,) of :class:`FullOrderLinearization` at (x, u)."""
+    """Write A (6, 6), B (6, 2) and f (6,) of `FullOrderLinearization` at (x, u)."""
     R, W, b = constants[0], constants[1], constants[2]
     mbL, mbgL, mv, J = constants[3], constants[4], constants[5], constants[6]
     yaw0, kxz = constants[7], constants[8]
@@ -311,17 +325,19 @@ def fill_linearization(A, B, f, x, u, constants):
     f[5] = (dv - 0.5 * W * dw) / R
 
 
-#: Scaling target of :func:`matrix_exponential`: ‖M / 2^s‖₁ ≤ this.
+#: Scaling target of [`matrix_exponential`][twip.controllers.wholebody_mpc.matrix_exponential]: ‖M /
+#: 2^s‖₁ ≤ this.
 EXPM_SCALED_NORM: float = 0.25
-#: Taylor order of :func:`matrix_exponential`: truncation error ≤ 0.25¹¹/11! ≈ 6e-15.
+#: Taylor order of [`matrix_exponential`][twip.controllers.wholebody_mpc.matrix_exponential]:
+#: truncation error ≤ 0.25¹¹/11! ≈ 6e-15.
 EXPM_ORDER: int = 10
 
 
 @jit
 def fill_exponential(E, M):
-    r"""Write :math:`e^M` of a small square matrix into ``E`` (see :func:`matrix_exponential`).
+    r"""Write $e^M$ of a small square matrix into ``E`` (see `matrix_exponential`).
 
-    The products are compiled loops (:func:`twip._jit.matmul`), far cheaper than BLAS
+    The products are compiled loops (`twip._jit.matmul`), far cheaper than BLAS
     calls on a 9×9 matrix.
     """
     n = M.shape[0]
@@ -344,11 +360,12 @@ def fill_exponential(E, M):
 
 
 def matrix_exponential(M: FloatArray) -> FloatArray:
-    r"""Return :math:`e^M` of a small square matrix by scaling and squaring a Taylor series.
+    r"""Return $e^M$ of a small square matrix by scaling and squaring a Taylor series.
 
-    .. math::
-        e^M = \left(\sum_{k=0}^{10} \frac{(M/2^s)^k}{k!}\right)^{2^s}, \qquad
-        \|M/2^s\|_1 \le 0.25 .
+    $$
+    e^M = \left(\sum_{k=0}^{10} \frac{(M/2^s)^k}{k!}\right)^{2^s}, \qquad
+    \|M/2^s\|_1 \le 0.25 .
+    $$
 
     Only matrix products. (SciPy's ``expm`` calls ``scipy.linalg.solve``, which in
     SciPy 1.17 with its threaded OpenBLAS can stall for milliseconds on a machine whose
@@ -367,9 +384,10 @@ def discretize_affine(A: FloatArray, B: FloatArray, c: FloatArray, dt: float
                       ) -> tuple[FloatArray, FloatArray, FloatArray]:
     r"""Return the zero-order-hold (A_d, B_d, c_d) of ẋ = A x + B u + c by one augmented expm.
 
-    .. math::
-        \exp\left(\begin{bmatrix} A & B & c \\ 0 & 0 & 0 \end{bmatrix}\Delta t\right)
-        = \begin{bmatrix} A_d & B_d & c_d \\ 0 & I & 0 \\ 0 & 0 & 1 \end{bmatrix}
+    $$
+    \exp\left(\begin{bmatrix} A & B & c \\ 0 & 0 & 0 \end{bmatrix}\Delta t\right)
+    = \begin{bmatrix} A_d & B_d & c_d \\ 0 & I & 0 \\ 0 & 0 & 1 \end{bmatrix}
+    $$
 
     Args:
         A: (n, n) state matrix in [1/s].
@@ -382,7 +400,7 @@ def discretize_affine(A: FloatArray, B: FloatArray, c: FloatArray, dt: float
 
 @jit
 def fill_body_output(C, d, x0, yaw, use_yaw, R, W, L):
-    """Write (C, d) of :func:`compute_body_output` into (8, 6) and (8,) arrays."""
+    """Write (C, d) of `compute_body_output` into (8, 6) and (8,) arrays."""
     phi, dphi = x0[0], x0[3]
     s, c = np.sin(phi), np.cos(phi)
     rho, half = R / W, 0.5 * R
@@ -409,24 +427,28 @@ def fill_body_output(C, d, x0, yaw, use_yaw, R, W, L):
 
 def compute_body_output(params: RobotParams, x0: FloatArray, yaw: float | None = None
                         ) -> tuple[FloatArray, FloatArray]:
-    r"""Return (C, d): the body state (3) as :math:`x_b \approx C x + d`, exact at ``x0``.
+    r"""Return (C, d): the body state (3) as $x_b \approx C x + d$, exact at ``x0``.
 
-    The kinematics (4) linearized at :math:`(\phi_0, \dot\phi_0)`:
+    The kinematics (4) linearized at $(\phi_0, \dot\phi_0)$:
 
-    .. math::
-        s_b &= \tfrac R2(\theta_r + \theta_l) + L\sin\phi, &
-        \dot s_b &= \tfrac R2(\dot\theta_r + \dot\theta_l) + L\cos\phi\,\dot\phi, \\
-        z_b &= L\cos\phi, & \dot z_b &= -L\sin\phi\,\dot\phi, \\
-        \psi &= \tfrac RW(\theta_r - \theta_l) + \psi_0 - \tfrac RW(\theta_{r0} - \theta_{l0}),
-        & \dot\psi &= \tfrac RW(\dot\theta_r - \dot\theta_l).
+    $$
+    \begin{aligned}
+    s_b &= \tfrac R2(\theta_r + \theta_l) + L\sin\phi, &
+    \dot s_b &= \tfrac R2(\dot\theta_r + \dot\theta_l) + L\cos\phi\,\dot\phi, \\
+    z_b &= L\cos\phi, & \dot z_b &= -L\sin\phi\,\dot\phi, \\
+    \psi &= \tfrac RW(\theta_r - \theta_l) + \psi_0 - \tfrac RW(\theta_{r0} - \theta_{l0}),
+    & \dot\psi &= \tfrac RW(\dot\theta_r - \dot\theta_l).
+    \end{aligned}
+    $$
 
     Args:
         params: Robot parameters.
-        x0: Reduced state (6,) of the linearization, ordered as :class:`Reduced`.
+        x0: Reduced state (6,) of the linearization, ordered as
+            [`Reduced`][twip.controllers.wholebody_mpc.Reduced].
         yaw: Measured yaw ψ_0 in [rad]; default R/W (θ_r − θ_l) (4a).
 
     Returns:
-        C (8, 6) and d (8,), rows ordered as :class:`twip.references.Body`.
+        C (8, 6) and d (8,), rows ordered as [`twip.references.Body`][twip.references.Body].
     """
     C = np.zeros((BODY_STATE_SIZE, REDUCED_SIZE))
     d = np.zeros(BODY_STATE_SIZE)
@@ -441,8 +463,10 @@ def condense(x0, u0, reference, yaw, use_yaw, constants, L, dt, weights, H_input
              X_free, H, g, C, lower, upper):
     """Linearize at (x0, u0), discretize, and fill H, g, C and the bounds of the QP in place.
 
-    Written in the subset of numpy that numba compiles (see :mod:`twip._jit`): the
-    same source runs compiled (:data:`condense_compiled`, the default) or as plain numpy.
+    Written in the subset of numpy that numba compiles (see `twip._jit`): the
+    same source runs compiled
+    ([`condense_compiled`][twip.controllers.wholebody_mpc.condense_compiled], the default) or as
+    plain numpy.
     """
     nx, nu = A.shape[0], B.shape[1]
     steps, n = X_free.shape[0], H.shape[0]
@@ -483,13 +507,13 @@ def condense(x0, u0, reference, yaw, use_yaw, constants, L, dt, weights, H_input
             upper[n + 2 * k : n + 2 * k + 2] = max_motor_speed - offset
 
 
-#: The compiled kernel (the same source as :func:`condense`).
+#: The compiled kernel (the same source as [`condense`][twip.controllers.wholebody_mpc.condense]).
 condense_compiled = jit(condense)
 
 
 @dataclass
 class WholeBodyStep:
-    """The record of the last tick of :class:`WholeBodyMPC`.
+    """The record of the last tick of [`WholeBodyMPC`][twip.controllers.wholebody_mpc.WholeBodyMPC].
 
     Attributes:
         torque: Applied torques ``[τ_r, τ_l]`` in [N·m].
@@ -501,7 +525,8 @@ class WholeBodyStep:
         iterations: Solver iterations (-1 if unknown).
         pitch_reference: The pitch reference (19) for k = 1..N in [rad].
         inputs: Planned torques (N−1, 2) in [N·m] (NaN after a failure).
-        states: Predicted reduced states (N, 6) ordered as :class:`Reduced` (NaN
+        states: Predicted reduced states (N, 6) ordered as
+            [`Reduced`][twip.controllers.wholebody_mpc.Reduced] (NaN
             after a failure).
         body_states: Predicted body states (N, 8) ``[s_b, z_b, ψ, φ, ṡ_b, ż_b, ψ̇, φ̇]``
             through the linearized kinematics (NaN after a failure).
@@ -536,8 +561,9 @@ class WholeBodyStep:
 class WholeBodyMPC(MPCTemplate):
     """Whole-body linear MPC: the full-order model linearized at the current state each tick.
 
-    Implements :class:`twip.control.Controller` (name ``"wholebody-mpc"``) with the
-    same ``step``/``info``/``last`` interface as :class:`twip.mpc.DMDMPC`.
+    Implements [`twip.control.Controller`][twip.control.Controller] (name ``"wholebody-mpc"``) with
+    the
+    same ``step``/``info``/``last`` interface as [`twip.mpc.DMDMPC`][twip.mpc.controller.DMDMPC].
 
     Args:
         params: Robot parameters (the controller's model and limits).
@@ -545,7 +571,7 @@ class WholeBodyMPC(MPCTemplate):
         compiled: Run the per-tick update compiled by numba (False: plain numpy, the
             same source; used to check the compiled one).
 
-    Example:
+    Examples:
         >>> ctrl = WholeBodyMPC()
         >>> x_ref = command_reference_horizon(0.0, 0.0, ctrl.config.horizon, 0.1)
         >>> tau = ctrl.step([0.05, 0.0, 0.0], [0.0, 0.0, 0.0], x_ref)
@@ -634,7 +660,8 @@ class WholeBodyMPC(MPCTemplate):
         """Linearize at ``x0`` and the previous torques, discretize and condense in place.
 
         Args:
-            x0: Measured reduced state (6,) ordered as :class:`Reduced`.
+            x0: Measured reduced state (6,) ordered as
+                [`Reduced`][twip.controllers.wholebody_mpc.Reduced].
             reference: Body reference (N, 8) with its pitch column from (19).
             yaw: Measured yaw ψ in [rad], or None for (4a).
         """
@@ -697,7 +724,8 @@ class WholeBodyMPC(MPCTemplate):
              ) -> FloatArray:
         """Solve one whole-body QP and return the torques ``[τ_r, τ_l]`` in [N·m] to apply now.
 
-        See :meth:`twip.mpc.template.MPCTemplate.step`. The torques the model is
+        See [`twip.mpc.template.MPCTemplate.step`][twip.mpc.template.MPCTemplate.step]. The torques
+        the model is
         linearized at next are the finite ones applied now.
         """
         torque = super().step(q, dq, x_ref, yaw)
@@ -706,7 +734,7 @@ class WholeBodyMPC(MPCTemplate):
 
 
 def build_wholebody_mpc(params: RobotParams, settings: dict[str, Any]) -> WholeBodyMPC:
-    """Controller-registry factory: a :class:`WholeBodyMPC` from a settings dict.
+    """Controller-registry factory: a `WholeBodyMPC` from a settings dict.
 
     Raises:
         ConfigError: On an unknown key.

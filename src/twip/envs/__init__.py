@@ -1,18 +1,19 @@
 """The robot as Gymnasium environments, registered on import.
 
-.. code-block:: python
+```python
+import gymnasium, twip.envs
+env = gymnasium.make("twip/Balance-v0", plant="builtin")   # or plant="mujoco"
+```
 
-    import gymnasium, twip.envs
-    env = gymnasium.make("twip/Balance-v0", plant="builtin")   # or plant="mujoco"
-
-Registered ids (see :mod:`twip.envs.core` for spaces, rewards and endings):
+Registered ids (see [`twip.envs.core`][twip.envs.core] for spaces, rewards and endings):
 
 * ``twip/Balance-v0``: balance in place and recover from random pushes (10 s).
 * ``twip/Tracking-v0``: track random forward-velocity and yaw-rate commands (10 s).
 
-Every keyword of :class:`twip.envs.core.TwipEnv` (``plant``, ``robot``,
+Every keyword of [`twip.envs.core.TwipEnv`][twip.envs.core.TwipEnv] (``plant``, ``robot``,
 ``control_period``, ``duration``, ``render_mode``, ...) passes through
-``gymnasium.make``. :class:`ControllerPolicy` lets the DMD-MPC and the baselines drive
+``gymnasium.make``. [`ControllerPolicy`][twip.envs.policy.ControllerPolicy] lets the DMD-MPC and the
+baselines drive
 an environment. Needs the ``gym`` extra: ``pip install 'twip-mpc[gym]'``.
 """
 
@@ -36,7 +37,7 @@ ENV_IDS: dict[str, str] = {
 
 
 def register_envs() -> None:
-    """Register :data:`ENV_IDS` with Gymnasium (once; later calls do nothing)."""
+    """Register [`ENV_IDS`][twip.envs.ENV_IDS] with Gymnasium (once; later calls do nothing)."""
     for env_id, entry_point in ENV_IDS.items():
         if env_id not in gymnasium.registry:
             gymnasium.register(id=env_id, entry_point=entry_point,

@@ -1,19 +1,20 @@
 r"""The robot as Gymnasium environments: balance (push recovery) and command tracking.
 
-Both environments step a twip plant (:class:`twip.simulation.TWIPPlant`, or
-:class:`twip.plants.mujoco.MujocoPlant` with ``plant="mujoco"``) over one control
+Both environments step a twip plant ([`twip.simulation.TWIPPlant`][twip.simulation.TWIPPlant], or
+[`twip.plants.mujoco.MujocoPlant`][twip.plants.mujoco.plant.MujocoPlant] with ``plant="mujoco"``)
+over one control
 period per action with the torques held (zero-order hold), exactly as
-:func:`twip.closed_loop.run_closed_loop` does.
+[`twip.closed_loop.run_closed_loop`][twip.closed_loop.run_closed_loop] does.
 
 * **Action**: the motor torques ``[τ_r, τ_l]`` on the body in [N·m], a ``Box`` at
   ``±RobotParams.max_torque`` (the plants clip to it, as the motors would).
-* **Observation**: the plant's full state in the order of :class:`twip.model.State`,
+* **Observation**: the plant's full state in the order of [`twip.model.State`][twip.model.State],
   ``[x, y, ψ, φ, θ_r, θ_l, φ̇, θ̇_r, θ̇_l]`` (positions in [m], angles in [rad], rates
   in [rad/s]; φ > 0 leans forward, ψ counter-clockwise from above; ψ and the wheel
-  angles are not wrapped); :class:`TrackingEnv` appends the command
+  angles are not wrapped); [`TrackingEnv`][twip.envs.core.TrackingEnv] appends the command
   ``[v_ref, ψ̇_ref]`` in [m/s] and [rad/s].
-* **Termination**: the robot fell, by :func:`twip.closed_loop.fall_reason`
-  (:math:`|\phi| > 1.2` rad, or a wheel's normal force < 0).
+* **Termination**: the robot fell, by [`twip.closed_loop.fall_reason`][twip.closed_loop.fall_reason]
+  ($|\phi| > 1.2$ rad, or a wheel's normal force < 0).
 * **Truncation**: the episode reached ``duration`` seconds.
 * **Seeding**: ``reset(seed=...)`` draws the initial pitch, the pushes (and, for
   tracking, the commands) from the environment's generator, so two resets with one
@@ -21,16 +22,18 @@ period per action with the torques held (zero-order hold), exactly as
 
 Rewards, per step of period T (each term dimensionless):
 
-.. math::
+$$
+\begin{aligned}
+r_\text{balance} &= 1 - (\phi / \phi_\text{fall})^2 - 0.1\,(v / 1\,\text{m/s})^2
+    - 0.01\,\tfrac12 \textstyle\sum_j (\tau_j / \tau_\text{max})^2, \\
+r_\text{tracking} &= \exp(-((v - v_\text{ref}) / 0.25\,\text{m/s})^2)
+    + 0.5 \exp(-((\dot\psi - \dot\psi_\text{ref}) / 0.25\,\text{rad/s})^2)
+    - 0.01\,\tfrac12 \textstyle\sum_j (\tau_j / \tau_\text{max})^2,
+\end{aligned}
+$$
 
-    r_\text{balance} &= 1 - (\phi / \phi_\text{fall})^2 - 0.1\,(v / 1\,\text{m/s})^2
-        - 0.01\,\tfrac12 \textstyle\sum_j (\tau_j / \tau_\text{max})^2, \\
-    r_\text{tracking} &= \exp(-((v - v_\text{ref}) / 0.25\,\text{m/s})^2)
-        + 0.5 \exp(-((\dot\psi - \dot\psi_\text{ref}) / 0.25\,\text{rad/s})^2)
-        - 0.01\,\tfrac12 \textstyle\sum_j (\tau_j / \tau_\text{max})^2,
-
-with :math:`v = R(\dot\theta_r + \dot\theta_l)/2` and :math:`\dot\psi = R(\dot\theta_r
-- \dot\theta_l)/W` measured after the step and :math:`\phi_\text{fall} = 1.2` rad.
+with $v = R(\dot\theta_r + \dot\theta_l)/2$ and $\dot\psi = R(\dot\theta_r
+- \dot\theta_l)/W$ measured after the step and $\phi_\text{fall} = 1.2$ rad.
 """
 
 from __future__ import annotations
@@ -65,7 +68,7 @@ DEFAULT_PLANT_SETTINGS: dict[str, dict[str, Any]] = {
 
 
 def load_robot(robot: RobotParams | str | Path | None) -> RobotParams:
-    """Return robot parameters from a :class:`RobotParams`, a ``robot.toml`` path or None.
+    """Return robot parameters from a `RobotParams`, a ``robot.toml`` path or None.
 
     Raises:
         ConfigError: If ``robot`` is none of these, or the file cannot be read.
@@ -101,16 +104,17 @@ class TwipEnv(gym.Env[FloatArray, FloatArray]):
         control_period: Period T of one step in [s].
         duration: Episode length in [s] (then ``truncated`` is True).
         initial_pitch: The initial pitch is drawn uniformly in ± this, in [rad].
-        plant_settings: Keyword arguments of the plant (None: :data:`DEFAULT_PLANT_SETTINGS`).
+        plant_settings: Keyword arguments of the plant (None:
+            [`DEFAULT_PLANT_SETTINGS`][twip.envs.core.DEFAULT_PLANT_SETTINGS]).
         render_mode: None, ``"rgb_array"`` or ``"human"``.
         width: Width of rendered frames in pixels.
         height: Height of rendered frames in pixels.
 
     Attributes:
         params: The robot parameters.
-        plant: The plant (:class:`twip.simulation.Plant`).
+        plant: The plant ([`twip.simulation.Plant`][twip.simulation.Plant]).
         pushes: The pushes of the current episode.
-        observation: The plant's last :class:`twip.simulation.Observation`.
+        observation: The plant's last [`twip.simulation.Observation`][twip.simulation.Observation].
 
     Raises:
         ConfigError: If ``plant`` or ``robot`` is invalid, or MuJoCo is missing.
@@ -172,7 +176,7 @@ class TwipEnv(gym.Env[FloatArray, FloatArray]):
         return state_space_bounds()
 
     def sample_episode(self, rng: np.random.Generator) -> None:
-        """Draw the episode's pushes (and commands) from ``rng``; sets :attr:`pushes`."""
+        """Draw the episode's pushes (and commands) from ``rng``; sets `pushes`."""
         self.pushes = ()
 
     def command(self, time: float) -> tuple[float, float]:
@@ -296,14 +300,14 @@ class BalanceEnv(TwipEnv):
     magnitude uniform in ``push_force`` [N], forward or backward with probability
     1/2, for ``push_duration`` seconds at the top of the body (0, y, 2L), offset
     sideways uniformly within ``±lateral_offset`` [m] (as the paper's Fig. 2 pushes).
-    The command is zero; the reward is :math:`r_\text{balance}` of :mod:`twip.envs.core`.
+    The command is zero; the reward is $r_\text{balance}$ of [`twip.envs.core`][twip.envs.core].
 
     Args:
         push_interval: Time between pushes in [s]; 0 for no pushes.
         push_force: (min, max) push magnitude in [N].
         push_duration: Duration of each push in [s].
         lateral_offset: Half-width of the sideways offset of the push point in [m].
-        **kwargs: Those of :class:`TwipEnv`.
+        **kwargs: Those of [`TwipEnv`][twip.envs.core.TwipEnv].
     """
 
     def __init__(
@@ -343,7 +347,7 @@ class BalanceEnv(TwipEnv):
         self.pushes = tuple(pushes)
 
     def reward(self, observation: Observation, action: FloatArray) -> float:
-        r"""Return :math:`r_\text{balance}`: upright, still and frugal."""
+        r"""Return $r_\text{balance}$: upright, still and frugal."""
         state = observation.state
         phi = float(state[State.PHI]) / FALL_PITCH
         v = self.forward_velocity(state)
@@ -356,14 +360,14 @@ class TrackingEnv(TwipEnv):
     The commands are piecewise constant: every ``command_interval`` seconds a new
     forward velocity is drawn uniformly in ``±max_velocity`` [m/s] and a yaw rate in
     ``±max_yaw_rate`` [rad/s] (the first segment is zero). The observation is the
-    state followed by ``[v_ref, ψ̇_ref]``; the reward is :math:`r_\text{tracking}`
-    of :mod:`twip.envs.core`. No pushes.
+    state followed by ``[v_ref, ψ̇_ref]``; the reward is $r_\text{tracking}$
+    of [`twip.envs.core`][twip.envs.core]. No pushes.
 
     Args:
         command_interval: Duration of each command segment in [s].
         max_velocity: Largest commanded forward speed in [m/s].
         max_yaw_rate: Largest commanded yaw rate in [rad/s].
-        **kwargs: Those of :class:`TwipEnv`.
+        **kwargs: Those of [`TwipEnv`][twip.envs.core.TwipEnv].
     """
 
     def __init__(
@@ -411,7 +415,7 @@ class TrackingEnv(TwipEnv):
         return np.concatenate([self.observation.state, [v_ref, dpsi_ref]])
 
     def reward(self, observation: Observation, action: FloatArray) -> float:
-        r"""Return :math:`r_\text{tracking}`: close to the command, frugal."""
+        r"""Return $r_\text{tracking}$: close to the command, frugal."""
         state = observation.state
         # the command the step was taken under (the one at its start)
         v_ref, dpsi_ref = self.command(observation.time - self.control_period)

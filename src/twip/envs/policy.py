@@ -1,7 +1,9 @@
 """Drive an environment with a twip controller: a policy from observation to action.
 
-:class:`ControllerPolicy` wraps any :class:`twip.control.Controller` (the DMD-MPC,
-the LQR, the whole-body MPC: the names of :func:`twip.controllers.build_controller`)
+[`ControllerPolicy`][twip.envs.policy.ControllerPolicy] wraps any
+[`twip.control.Controller`][twip.control.Controller] (the DMD-MPC,
+the LQR, the whole-body MPC: the names of
+[`twip.controllers.build_controller`][twip.controllers.build_controller])
 as a function ``policy(observation) -> action``, so that a learned policy and the
 paper's controller run on the same environment::
 
@@ -16,10 +18,12 @@ paper's controller run on the same environment::
         if terminated or truncated:
             break
 
-The policy keeps its own tick count (call :meth:`ControllerPolicy.reset` after each
+The policy keeps its own tick count (call
+[`ControllerPolicy.reset`][twip.envs.policy.ControllerPolicy.reset] after each
 ``env.reset``) and builds the controller's body reference from the observed command:
 the position and yaw references are the integrals of the commands over the ticks so
-far, as :class:`twip.references.CommandReference` integrates a scenario's profile.
+far, as [`twip.references.CommandReference`][twip.references.CommandReference] integrates a
+scenario's profile.
 """
 
 from __future__ import annotations
@@ -78,7 +82,8 @@ class ControllerPolicy:
     """A twip controller as a policy ``observation -> action`` on a twip environment.
 
     Args:
-        controller: A controller, or a name of :data:`twip.controllers.CONTROLLERS`
+        controller: A controller, or a name of
+            [`twip.controllers.CONTROLLERS`][twip.controllers.CONTROLLERS]
             (``"dmd-mpc"``, ``"lqr"``, ``"wholebody-mpc"``) built for the env's robot.
         env: The environment (wrapped or not) the policy acts on.
         settings: Controller settings when ``controller`` is a name.
@@ -147,7 +152,8 @@ def run_episode(
 ) -> dict[str, Any]:
     """Run one episode of ``policy`` on ``env``; return its return, length and ending.
 
-    A :class:`ControllerPolicy` is reset after the env. Returns ``{"return", "steps",
+    A [`ControllerPolicy`][twip.envs.policy.ControllerPolicy] is reset after the env. Returns
+    ``{"return", "steps",
     "terminated", "truncated", "time"}`` (time in [s] of simulated time).
     """
     observation, info = env.reset(seed=seed)

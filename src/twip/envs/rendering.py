@@ -2,9 +2,10 @@
 
 ``render_mode="rgb_array"`` returns an image (height, width, 3) of ``uint8``: MuJoCo's
 offscreen renderer (camera ``"track"``) on the MuJoCo plant, a matplotlib side view of
-the robot (:class:`RobotDrawing`) on the built-in plant. ``render_mode="human"`` opens
+the robot ([`RobotDrawing`][twip.envs.rendering.RobotDrawing]) on the built-in plant.
+``render_mode="human"`` opens
 MuJoCo's passive viewer or a matplotlib window. Both need a display; without one they
-raise :class:`twip.live.DisplayError` with a one-line message.
+raise [`twip.live.DisplayError`][twip.live.DisplayError] with a one-line message.
 """
 
 from __future__ import annotations
@@ -127,7 +128,7 @@ class RobotDrawing:
 
 
 class DrawingRenderer:
-    """The built-in plant's renderer: a :class:`RobotDrawing`, offscreen or in a window."""
+    """The built-in plant's renderer: a `RobotDrawing`, offscreen or in a window."""
 
     def __init__(self, env: TwipEnv) -> None:
         self.human = env.render_mode == "human"

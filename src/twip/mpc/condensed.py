@@ -1,17 +1,19 @@
 r"""The condensed form of QP (24): states and equality constraints eliminated.
 
 The kinematics (22) hold for k = 2..N, so at every step the input must satisfy
-:math:`E u_k = e_k` with :math:`E = K\,B_{acc}(\phi_c)` (K the kinematic relations on
-the coordinates, :math:`B_{acc}` the map from the stacked input to the accelerations)
-and :math:`e_k = -K g - \gamma_k K\dot p_1/\Delta t` (:func:`mismatch_schedule`). The
-solutions are :math:`u_k = \bar u_k + N\xi_k` where the free variables ξ_k are the
-two motor torques and the split of the vertical load :math:`v_r - v_l` (and, when
+$E u_k = e_k$ with $E = K\,B_{acc}(\phi_c)$ (K the kinematic relations on
+the coordinates, $B_{acc}$ the map from the stacked input to the accelerations)
+and $e_k = -K g - \gamma_k K\dot p_1/\Delta t$
+([`mismatch_schedule`][twip.mpc.horizon.mismatch_schedule]). The
+solutions are $u_k = \bar u_k + N\xi_k$ where the free variables ξ_k are the
+two motor torques and the split of the vertical load $v_r - v_l$ (and, when
 (22i–j) is dropped, the body's horizontal force). The accelerations are then affine in
 ξ, and the states follow by double integration:
 
-.. math::
-    p_b[k] = p_b[1] + (k-1)\Delta t\,\dot p_b[1] + \sum_{i<k}(k-i-\tfrac12)\Delta t^2 a_i,
-    \qquad \dot p_b[k] = \dot p_b[1] + \Delta t\sum_{i<k} a_i .
+$$
+p_b[k] = p_b[1] + (k-1)\Delta t\,\dot p_b[1] + \sum_{i<k}(k-i-\tfrac12)\Delta t^2 a_i,
+\qquad \dot p_b[k] = \dot p_b[1] + \Delta t\sum_{i<k} a_i .
+$$
 
 With diagonal Q the Hessian is a sum of Kronecker products of constant horizon
 matrices with 3×3 blocks, so a tick costs a handful of small matrix products.
@@ -135,7 +137,8 @@ class CondensedQP:
         self.u_bar = np.zeros((steps, STACKED_INPUT_SIZE))
         self._kernel = condense_compiled if compiled else condense
         #: The coordinates' constant accelerations (10,): gravity, plus an assumed
-        #: external wrench on the body (:meth:`set_disturbance`).
+        #: external wrench on the body
+        #: ([`set_disturbance`][twip.mpc.condensed.CondensedQP.set_disturbance]).
         self.constant_acceleration = model.gravity.copy()
 
     def bind(self, views: dict[str, FloatArray]) -> None:
@@ -184,8 +187,9 @@ def condense(acc, K, x1, reference, F_free, F_rest, F_all, gravity, velocity_ind
              H, g, C, cl, cu, N, u_bar):
     """Fill H, g, C, cl, cu, N and ū of the condensed QP in place; return 0 on success.
 
-    Written in the subset of numpy that numba compiles (see :mod:`twip._jit`): the
-    same source runs compiled (:data:`condense_compiled`, the default) or as plain numpy.
+    Written in the subset of numpy that numba compiles (see `twip._jit`): the
+    same source runs compiled ([`condense_compiled`][twip.mpc.condensed.condense_compiled], the
+    default) or as plain numpy.
     """
     nf = F_free.shape[1]
     nu = F_all.shape[0]
@@ -271,5 +275,5 @@ def condense(acc, K, x1, reference, F_free, F_rest, F_all, gravity, velocity_ind
     return 0
 
 
-#: The compiled kernel (the same source as :func:`condense`).
+#: The compiled kernel (the same source as [`condense`][twip.mpc.condensed.condense]).
 condense_compiled = jit(condense)

@@ -17,13 +17,13 @@ CONTROLLER_TABLE: str = "controller"
 FORMULATIONS: tuple[str, ...] = ("condensed", "sparse")
 LINEARIZATIONS: tuple[str, ...] = ("olqp", "jacobian")
 KINEMATICS_FORMS: tuple[str, ...] = ("velocity", "position")
-#: Fallback policies (see :mod:`twip.controllers.fallback`).
+#: Fallback policies (see [`twip.controllers.fallback`][twip.controllers.fallback]).
 FALLBACKS: tuple[str, ...] = ("lqr", "shifted-plan")
 
 
 @dataclass(frozen=True)
 class MPCConfig(ConfigRecord):
-    r"""Settings of :class:`twip.mpc.DMDMPC`.
+    r"""Settings of [`twip.mpc.DMDMPC`][twip.mpc.controller.DMDMPC].
 
     Attributes:
         horizon: Number of horizon states N = 1 + T/Δt (k = 1..N; k = 1 is the
@@ -34,7 +34,7 @@ class MPCConfig(ConfigRecord):
             in SI units (1/m², 1/rad², ...). The frozen pitch makes the gravity torque
             constant over the horizon, so the pitch weight must dominate.
         torque_weight: Diagonal of R in (18) in [1/(N·m)²].
-        load_split_weight: Weight on :math:`(v_r - v_l)^2` in [1/N²]. The model has no
+        load_split_weight: Weight on $(v_r - v_l)^2$ in [1/N²]. The model has no
             roll, so the split of the vertical load between the wheels is not
             determined; this tiny weight makes the problem strictly convex.
         pitch_gain_p: k_p of the pitch reference (19) in [rad/m].
@@ -50,7 +50,8 @@ class MPCConfig(ConfigRecord):
             paper) for no clipping. With an absolute position reference it bounds the
             lean that a far station asks for after a push (k_p × limit), and with it the
             speed of the way back (about k_p/k_d × limit); not in the paper.
-        disturbance_lean: With an assumed disturbance (:meth:`DMDMPC.set_disturbance`),
+        disturbance_lean: With an assumed disturbance
+            ([`DMDMPC.set_disturbance`][twip.mpc.controller.DMDMPC.set_disturbance]),
             add to (19) the lean that balances it at rest, so that the robot holds a
             constant push where it is rather than where k_p × error gives that lean (the
             target of offset-free MPC); not in the paper.
@@ -67,24 +68,26 @@ class MPCConfig(ConfigRecord):
         friction_cone: Impose (23b).
         motor_speed_limit: Impose (23d) for k = 2..N (at k = 1 it would constrain only
             the measurement and can make the QP infeasible at once).
-        solver: Name of the QP solver (see :data:`twip.solvers.SOLVERS`). Dense solvers
+        solver: Name of the QP solver (see [`twip.solvers.SOLVERS`][twip.solvers.SOLVERS]). Dense
+            solvers
             (``daqp``, ``quadprog``) take the condensed form, sparse ones (``osqp``,
             ``piqp``, ``clarabel``) the sparse form.
         formulation: ``"condensed"`` (states and equalities eliminated, 3(N−1)
             variables) or ``"sparse"`` (every variable of (17), the paper's form);
             ``None`` (the default) takes the one the solver solves.
-        strict: Raise :class:`~twip.exceptions.SolverError` when a QP fails instead of
+        strict: Raise [`SolverError`][twip.exceptions.SolverError] when a QP fails instead of
             falling back.
         friction_feedforward: Add to the planned torques the feedforward that cancels
             the motors' viscous friction and the rolling resistance on the wheels, from
             the robot's parameters (not in the paper; see
-            :mod:`twip.friction_compensation`).
+            [`twip.friction_compensation`][twip.friction_compensation]).
         load_split: ``"free"`` (the paper: v_r − v_l is a QP variable, and the two
             friction cones reduce to one on their sum) or ``"centripetal"``: fixed each
             tick from the roll-moment balance at the measured speed and yaw rate, so
             that each wheel's cone is imposed on its own normal force (not in the
-            paper; see :mod:`twip.mpc.load_split`).
-        fallback: What a failed tick applies (:mod:`twip.controllers.fallback`):
+            paper; see [`twip.mpc.load_split`][twip.mpc.load_split]).
+        fallback: What a failed tick applies
+            ([`twip.controllers.fallback`][twip.controllers.fallback]):
             ``"lqr"`` (the default: the LQR on the same robot parameters, feedback on
             the measured state) or ``"shifted-plan"`` (the last plan, open loop).
     """
@@ -184,7 +187,7 @@ def check_added_settings(config: MPCConfig) -> None:
 
 
 def check_moved_keys(mapping: Any, where: str) -> None:
-    """Raise :class:`ConfigError` for controller settings that moved elsewhere."""
+    """Raise `ConfigError` for controller settings that moved elsewhere."""
     if isinstance(mapping, dict) and "position_reference" in mapping:
         raise ConfigError(
             f"{where}: position_reference = {mapping['position_reference']!r} is no longer a "
@@ -208,7 +211,8 @@ def _number(record: Any, name: str, positive: bool = True) -> None:
 def check_horizon_settings(record: Any) -> None:
     """Validate the settings every MPC here shares (horizon, periods, cost, (19), flags).
 
-    Used by :class:`MPCConfig` and the whole-body MPC's settings, so that both accept
+    Used by [`MPCConfig`][twip.mpc.config.MPCConfig] and the whole-body MPC's settings, so that both
+    accept
     and reject the same values with the same messages.
 
     Raises:
@@ -260,13 +264,13 @@ def check_horizon_settings(record: Any) -> None:
         )
 
 
-#: Horizons N above this draw a :class:`~twip.exceptions.TwipWarning`: the QP's size grows
+#: Horizons N above this draw a [`TwipWarning`][twip.exceptions.TwipWarning]: the QP's size grows
 #: with N (the dense solvers' time about as N³), so N = 1000 takes about a minute a tick.
 HORIZON_WARNING: int = 100
 
 
 def warn_long_horizon(horizon: int) -> None:
-    """Warn (:class:`~twip.exceptions.TwipWarning`) when ``horizon`` exceeds HORIZON_WARNING."""
+    """Warn (`TwipWarning`) when ``horizon`` exceeds HORIZON_WARNING."""
     if horizon > HORIZON_WARNING:
         warnings.warn(
             f"horizon = {horizon}: a QP of {3 * (horizon - 1)} condensed variables a tick "

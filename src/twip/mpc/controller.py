@@ -1,10 +1,10 @@
 r"""The paper's controller: Dynamic Model Decomposition MPC, one QP (24) per tick.
 
 Each tick: the pitch φ_c is measured and frozen over the horizon; the body model (8)
-is discretized exactly at φ_c (only the acceleration rows of :math:`B_b` change); the
+is discretized exactly at φ_c (only the acceleration rows of $B_b$ change); the
 OLQP gains a*, b* of (22g–j) are computed at φ_c; the body reference's pitch column
 is replaced by (19); the QP (condensed or sparse, built once) is updated in place
-and solved; the first planned torques :math:`\tau^*[1]` are applied.
+and solved; the first planned torques $\tau^*[1]$ are applied.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ FloatArray = NDArray[np.float64]
 
 @dataclass
 class MPCStep:
-    """The record of the last tick of :class:`DMDMPC`.
+    """The record of the last tick of [`DMDMPC`][twip.mpc.controller.DMDMPC].
 
     Attributes:
         torque: Applied torques ``[τ_r, τ_l]`` in [N·m].
@@ -120,14 +120,16 @@ class MPCStep:
 class DMDMPC(MPCTemplate):
     """Model predictive control by Dynamic Model Decomposition (Shen & Hong, Sec. III).
 
-    The tick's skeleton (validation, timing, fallback) is :class:`twip.mpc.template.MPCTemplate`;
-    this class supplies the tick preparation and QP update (:meth:`update`) and the solve.
+    The tick's skeleton (validation, timing, fallback) is
+    [`twip.mpc.template.MPCTemplate`][twip.mpc.template.MPCTemplate];
+    this class supplies the tick preparation and QP update
+    ([`update`][twip.mpc.controller.DMDMPC.update]) and the solve.
 
     Args:
         params: Robot parameters (the controller's model; limits and μ_s).
         config: MPC settings; defaults are the paper's Section IV.
 
-    Example:
+    Examples:
         >>> ctrl = DMDMPC()
         >>> x_ref = command_reference_horizon(0.0, 0.0, ctrl.config.horizon, 0.1)
         >>> tau = ctrl.step([0.05, 0.0, 0.0], [0.0, 0.0, 0.0], x_ref)
@@ -194,11 +196,13 @@ class DMDMPC(MPCTemplate):
         It enters the body's constant acceleration term, in the condensed and the sparse
         form alike, from the next tick on (and stays until set again):
 
-        .. math::
-            \ddot s_b \mathrel{+}= F / m_b, \qquad \ddot\phi \mathrel{+}= T / I_{yy}.
+        $$
+        \ddot s_b \mathrel{+}= F / m_b, \qquad \ddot\phi \mathrel{+}= T / I_{yy}.
+        $$
 
         With ``config.disturbance_lean`` (the default) the pitch reference (19) also gains
-        the lean that balances this wrench at rest (:func:`equilibrium_lean`), so that the
+        the lean that balances this wrench at rest
+        ([`equilibrium_lean`][twip.mpc.controller.equilibrium_lean]), so that the
         robot leans against a known push where it stands.
 
         Args:
@@ -258,8 +262,10 @@ class DMDMPC(MPCTemplate):
                ) -> TickData | float | None:
         """Prepare the tick (4), (12), (19), (22) and update the QP in place.
 
-        The condensed form does it in one compiled call (:func:`twip.mpc.fused.tick_condensed`)
-        and returns φ_c; the sparse form returns the :class:`TickData`. None when an input
+        The condensed form does it in one compiled call
+        ([`twip.mpc.fused.tick_condensed`][twip.mpc.fused.tick_condensed])
+        and returns φ_c; the sparse form returns the [`TickData`][twip.mpc.horizon.TickData]. None
+        when an input
         is not finite (the compiled preparation checks).
 
         Raises:
@@ -356,11 +362,11 @@ class DMDMPC(MPCTemplate):
                                      self._load_split)
 
     def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
-        """Controller protocol: :meth:`MPCTemplate.control`, then the friction feedforward.
+        """Controller protocol: `MPCTemplate.control`, then the friction feedforward.
 
         With ``config.friction_feedforward`` the torques gain the feedforward that cancels
         the known motor friction and rolling resistance (beyond the paper;
-        :mod:`twip.friction_compensation`), clipped to ±τ_max again.
+        [`twip.friction_compensation`][twip.friction_compensation]), clipped to ±τ_max again.
         """
         torque = super().control(observation, reference)
         if self.config.friction_feedforward:
@@ -373,15 +379,17 @@ def equilibrium_lean(params: RobotParams, force: float, torque: float) -> float:
 
     The force F acts at the body CoM along the heading (forward +, in [N]) and the
     torque T on the body about the axle (+ leans forward, in [N·m]), as in
-    :meth:`DMDMPC.set_disturbance`. At rest the moments about the wheels' contact line
+    [`DMDMPC.set_disturbance`][twip.mpc.controller.DMDMPC.set_disturbance]. At rest the moments
+    about the wheels' contact line
     balance (the wheels' weight and the ground force act on that line, the motor
     torques are internal):
 
-    .. math::
-        m_b g L \sin\phi + F (R + L\cos\phi) + T = 0 ,
+    $$
+    m_b g L \sin\phi + F (R + L\cos\phi) + T = 0 ,
+    $$
 
-    solved as :math:`r \sin(\phi + \alpha) = -(F R + T)` with
-    :math:`r = L\sqrt{(m_b g)^2 + F^2}`, :math:`\alpha = \operatorname{atan2}(F, m_b g)`.
+    solved as $r \sin(\phi + \alpha) = -(F R + T)$ with
+    $r = L\sqrt{(m_b g)^2 + F^2}$, $\alpha = \operatorname{atan2}(F, m_b g)$.
     Where no lean balances the wrench (|F R + T| > r) the lean of largest balancing
     moment is returned (±π/2 − α).
     """

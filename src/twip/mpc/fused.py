@@ -1,15 +1,19 @@
 r"""One compiled call per tick, from the measurement to the condensed QP's data.
 
-The per-tick work of the condensed DMD-MPC is three steps (:func:`twip.mpc.horizon.fill_tick`,
-:func:`twip.mpc.condensed.condense`, and the clamping of the bounds that DAQP takes). Each
+The per-tick work of the condensed DMD-MPC is three steps
+([`twip.mpc.horizon.fill_tick`][twip.mpc.horizon.fill_tick],
+[`twip.mpc.condensed.condense`][twip.mpc.condensed.condense], and the clamping of the bounds that
+DAQP takes). Each
 compiled call costs about 0.15 µs per argument to dispatch, and ``condense`` alone has 31.
-:class:`TickWorkspace` keeps every array these steps read or write as a view into one
-contiguous float64 array, so that :func:`tick_condensed` runs all three with nine
+[`TickWorkspace`][twip.mpc.fused.TickWorkspace] keeps every array these steps read or write as a
+view into one
+contiguous float64 array, so that [`tick_condensed`][twip.mpc.fused.tick_condensed] runs all three
+with nine
 arguments; the numbers it computes are those of the separate kernels (the same source).
 
 The QP's arrays (``H``, ``g``, ``C``, ``lower``, ``upper``) stay numpy arrays — views into
 the workspace — that are read at every tick: writing ``qp.lower[2::3] = qp.upper[2::3] =
-value`` fixes the load split :math:`v_r - v_l` of every step for the following solves.
+value`` fixes the load split $v_r - v_l$ of every step for the following solves.
 A simple bound with ``lower == upper`` is handed to DAQP as an equality (sense 5).
 """
 
@@ -54,12 +58,13 @@ class TickWorkspace:
     """Named float64 arrays stored as views into one contiguous array.
 
     Args:
-        arrays: Name -> initial value (1-D or 2-D), for every name of :data:`BLOCKS`.
+        arrays: Name -> initial value (1-D or 2-D), for every name of
+            [`BLOCKS`][twip.mpc.fused.BLOCKS].
 
     Attributes:
         data: The contiguous array.
         layout: (blocks, 3) int64 ``[offset, rows, columns]`` (columns 0 for a 1-D block).
-        views: Name -> the view into :attr:`data`.
+        views: Name -> the view into [`data`][twip.mpc.fused.TickWorkspace].
     """
 
     def __init__(self, arrays: dict[str, Any]) -> None:
@@ -103,8 +108,9 @@ def tick_condensed(q, dq, yaw, use_yaw, x_ref, W, layout, velocity_index, sense)
     """Prepare the tick and fill the condensed QP and DAQP's bounds; return (status, φ_c).
 
     Status 0: done; 1: an input is not finite (nothing written but the check); 2: the
-    kinematics cannot be solved at this φ_c. See :func:`twip.mpc.horizon.fill_tick`
-    and :func:`twip.mpc.condensed.condense` for the numbers written.
+    kinematics cannot be solved at this φ_c. See
+    [`twip.mpc.horizon.fill_tick`][twip.mpc.horizon.fill_tick]
+    and [`twip.mpc.condensed.condense`][twip.mpc.condensed.condense] for the numbers written.
     """
     if not inputs_finite(q, dq, yaw, x_ref):  # NaN or inf anywhere in the inputs
         return 1, np.nan
@@ -153,11 +159,12 @@ def tick_condensed(q, dq, yaw, use_yaw, x_ref, W, layout, velocity_index, sense)
 
 
 def build_workspace(controller: Any) -> TickWorkspace:
-    """Return the workspace of a condensed :class:`twip.mpc.DMDMPC` and rebind its arrays.
+    """Return the workspace of a condensed `twip.mpc.DMDMPC` and rebind its arrays.
 
-    The controller's tick buffers and its :class:`~twip.mpc.condensed.CondensedQP`'s
+    The controller's tick buffers and its [`CondensedQP`][twip.mpc.condensed.CondensedQP]'s
     arrays become views into the workspace, so the separate kernels (``_tick``,
-    ``qp.update``) and :func:`tick_condensed` read and write the same numbers.
+    ``qp.update``) and [`tick_condensed`][twip.mpc.fused.tick_condensed] read and write the same
+    numbers.
     """
     qp, b, model = controller.qp, controller._buffers, controller.model
     cfg, params = controller.config, controller.params

@@ -43,8 +43,8 @@ def mismatch_schedule(form: str, steps: int) -> FloatArray:
     r"""Return γ_k, how the measurement's kinematic mismatch enters step k = 1..N−1.
 
     With the velocity form imposed for k = 2..N, the first step absorbs the mismatch
-    :math:`K\dot p_1` of the measured rates: γ = (1, 0, 0, ...). With the position
-    form, :math:`K\dot p_{k+1} = -K\dot p_k`, so γ_k = 2(−1)^{k−1}.
+    $K\dot p_1$ of the measured rates: γ = (1, 0, 0, ...). With the position
+    form, $K\dot p_{k+1} = -K\dot p_k$, so γ_k = 2(−1)^{k−1}.
     """
     if form == "velocity":
         gamma = np.zeros(steps)
@@ -54,14 +54,15 @@ def mismatch_schedule(form: str, steps: int) -> FloatArray:
 
 
 def pitch_settings(config: Any, params: RobotParams) -> FloatArray:
-    """Return the settings array of :func:`fill_body_reference` for an MPC config.
+    """Return the settings array of `fill_body_reference` for an MPC config.
 
     ``[use (19) (0/1), k_p, k_d, lean limit, position-error limit, lean offset]``; the
     lean limit is inf when unset and atan(μ_s) for ``"friction"``, the position-error
     limit inf when unset, and the lean offset (the equilibrium lean against an assumed
-    disturbance, :meth:`twip.mpc.DMDMPC.set_disturbance`) starts at 0. (Whether positions
+    disturbance, [`twip.mpc.DMDMPC.set_disturbance`][twip.mpc.controller.DMDMPC.set_disturbance])
+    starts at 0. (Whether positions
     are relative is the reference generator's business:
-    :attr:`twip.references.CommandReference.position_reference`.)
+    [`twip.references.CommandReference.position_reference`][twip.references.CommandReference].)
     """
     limit = config.pitch_reference_limit
     if limit is None:
@@ -89,7 +90,7 @@ def fill_body_reference(reference, x_ref, s_b, ds_b, elapsed, pitch):
         s_b: Measured body position (4c) in [m].
         ds_b: Its rate in [m/s].
         elapsed: (N,) times (k − 1)Δt in [s].
-        pitch: Settings from :func:`pitch_settings`.
+        pitch: Settings from [`pitch_settings`][twip.mpc.horizon.pitch_settings].
     """
     reference[:, :] = x_ref
     if pitch[0] > 0.5:  # eq. (19)

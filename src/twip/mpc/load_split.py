@@ -1,27 +1,29 @@
 r"""Per-wheel friction: fix the split of the vertical load from the roll-moment balance.
 
-The paper's model has no roll, so the split :math:`v_r - v_l` of the vertical load
+The paper's model has no roll, so the split $v_r - v_l$ of the vertical load
 between the wheels is free in QP (24): only the load on both wheels is determined.
 The two friction cones (23b) then reduce to one cone on the sum,
-:math:`|f_r + f_l| \le \mu_s(n_r + n_l)`, and the plan may put a tangential force on
+$|f_r + f_l| \le \mu_s(n_r + n_l)$, and the plan may put a tangential force on
 a wheel whose real normal force is far smaller (in a fast turn, the inner wheel's).
 
 With ``MPCConfig(load_split="centripetal")`` the split is fixed, at every step of the
 horizon, to the value the roll-moment balance gives at the measured speed v and yaw
 rate ω in steady turning (no pitch or yaw acceleration): about the forward axis
-through the axle midpoint, the ground's lateral force :math:`(m_b + 2m_w) v\omega`
-at depth R, the body's centripetal inertia :math:`m_b v\omega` at height
-:math:`L\cos\phi` and the wheels' gyroscopic moment :math:`2 I_w v\omega/R` must be
+through the axle midpoint, the ground's lateral force $(m_b + 2m_w) v\omega$
+at depth R, the body's centripetal inertia $m_b v\omega$ at height
+$L\cos\phi$ and the wheels' gyroscopic moment $2 I_w v\omega/R$ must be
 balanced by the normal forces W/2 either side:
 
-.. math::
-    n_r - n_l = v_r - v_l = \frac{2}{W}\,v\,\omega\,
-        \left(R\,(m_b + 2m_w) + m_b L\cos\phi + \frac{2 I_w}{R}\right)
+$$
+n_r - n_l = v_r - v_l = \frac{2}{W}\,v\,\omega\,
+    \left(R\,(m_b + 2m_w) + m_b L\cos\phi + \frac{2 I_w}{R}\right)
+$$
 
 (a left turn forward, ω v > 0, loads the right, outer, wheel). These are the terms
-of :meth:`twip.model.TWIPModel.ground_forces` with the accelerations set to zero.
+of [`twip.model.TWIPModel.ground_forces`][twip.model.TWIPModel.ground_forces] with the accelerations
+set to zero.
 Each cone is then imposed on its own wheel's normal force (wheel j's
-:math:`n_j = v_j + m_w g`, (14b)).
+$n_j = v_j + m_w g$, (14b)).
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ LOAD_SPLITS: tuple[str, ...] = ("free", "centripetal")
 
 
 def compute_load_split(params: RobotParams, phi: float, speed: float, yaw_rate: float) -> float:
-    """Return :math:`v_r - v_l` in [N] of the module docstring.
+    """Return $v_r - v_l$ in [N] of the module docstring.
 
     Args:
         params: Robot parameters.

@@ -5,7 +5,7 @@ Variables, in order: the stacked states ``X_1..X_N`` (body (3) and both wheels (
 10 each). Rows: initial condition (20), dynamics (21), kinematics (22) for k = 2..N in
 the configured form, friction cone (23b), torque limits (23c) and motor-speed limits
 (23d) for k = 2..N. The sparsity pattern is fixed when the QP is built: each tick
-writes only the φ_c-dependent entries of :math:`B_d` and the OLQP gains into the
+writes only the φ_c-dependent entries of $B_d$ and the OLQP gains into the
 constraint matrix's data array, and the measurement and reference into the vectors.
 """
 
@@ -214,7 +214,7 @@ class SparseQP:
         r"""Set the constant s̈_b [m/s²] and φ̈ [rad/s²] that an external wrench adds.
 
         The dynamics' constant term G_d of (21) becomes that of
-        :math:`G_b + (\ddot s_b, \ddot\phi)` on the body's velocity rows, discretized
+        $G_b + (\ddot s_b, \ddot\phi)$ on the body's velocity rows, discretized
         like G_b (10).
         """
         body = self.model.body

@@ -1,22 +1,27 @@
 r"""One tick of any MPC here: validate, prepare and update, solve, accept or fall back.
 
-:class:`MPCTemplate` holds the skeleton that the DMD-MPC (:class:`twip.mpc.DMDMPC`), the
+[`MPCTemplate`][twip.mpc.template.MPCTemplate] holds the skeleton that the DMD-MPC
+([`twip.mpc.DMDMPC`][twip.mpc.controller.DMDMPC]), the
 whole-body MPC and the cvxpy MPC share; a formulation supplies only
 
-- :meth:`MPCTemplate.update`: prepare the tick from the measurement and update its QP
+- [`MPCTemplate.update`][twip.mpc.template.MPCTemplate.update]: prepare the tick from the
+  measurement and update its QP
   in place; return the tick's data, or ``None`` when an input is not finite;
-- :meth:`MPCTemplate.solve`: solve the QP of that tick;
-- :meth:`MPCTemplate.accept`: turn a checked solution into the torques, the torque plan
+- [`MPCTemplate.solve`][twip.mpc.template.MPCTemplate.solve]: solve the QP of that tick;
+- [`MPCTemplate.accept`][twip.mpc.template.MPCTemplate.accept]: turn a checked solution into the
+  torques, the torque plan
   and the tick's record;
-- :meth:`MPCTemplate.failed_record`: the record of a tick without a plan.
+- [`MPCTemplate.failed_record`][twip.mpc.template.MPCTemplate.failed_record]: the record of a tick
+  without a plan.
 
 The template times the tick (*build*: from the call to the solver; *solve*: the solver
 call), counts the ticks and the failures, and applies the fallback policy
-(:mod:`twip.controllers.fallback`) whenever the tick gives no usable plan: the solver
+([`twip.controllers.fallback`][twip.controllers.fallback]) whenever the tick gives no usable plan:
+the solver
 reports a failure, raises, or reports success with a solution that is not finite or
 not of the QP's size, or the measurement is not finite. In strict mode those raise
-instead (:class:`~twip.exceptions.SolverError`, or
-:class:`~twip.exceptions.ShapeError` for a non-finite input). The returned torques are
+instead ([`SolverError`][twip.exceptions.SolverError], or
+[`ShapeError`][twip.exceptions.ShapeError] for a non-finite input). The returned torques are
 always finite and within ±τ_max.
 """
 
@@ -56,9 +61,13 @@ class MPCTemplate:
 
     Subclasses set ``params``, ``config`` (with ``horizon``, ``sampling_period``,
     ``control_period``, ``strict``, ``fallback``, ``solver``), ``solution_size`` and
-    ``_elapsed`` (the (N,) times (k − 1)Δt), call :meth:`reset` at the end of their
-    ``__init__``, and implement :meth:`update`, :meth:`solve`, :meth:`accept`,
-    :meth:`failed_record` and :meth:`empty_record`.
+    ``_elapsed`` (the (N,) times (k − 1)Δt), call [`reset`][twip.mpc.template.MPCTemplate.reset] at
+    the end of their
+    ``__init__``, and implement [`update`][twip.mpc.template.MPCTemplate.update],
+    [`solve`][twip.mpc.template.MPCTemplate.solve],
+    [`accept`][twip.mpc.template.MPCTemplate.accept],
+    [`failed_record`][twip.mpc.template.MPCTemplate.failed_record] and
+    [`empty_record`][twip.mpc.template.MPCTemplate.empty_record].
     """
 
     #: Short name, e.g. ``"dmd-mpc"``.
@@ -69,7 +78,7 @@ class MPCTemplate:
     formulation: str = "condensed"
     #: Length of the QP's solution vector.
     solution_size: int = 0
-    #: Fallback policy (built by :meth:`reset`).
+    #: Fallback policy (built by [`reset`][twip.mpc.template.MPCTemplate.reset]).
     fallback_policy: FallbackPolicy
     last: Any
     #: Set by the subclass: the robot parameters, its settings record (horizon,
@@ -152,7 +161,7 @@ class MPCTemplate:
         """Solve this tick's QP and return the torques ``[τ_r, τ_l]`` in [N·m] to apply now.
 
         Conventions (docs/conventions.md; a real robot's raw readings are converted by
-        :class:`twip.adapter.RobotAdapter`):
+        [`twip.adapter.RobotAdapter`][twip.adapter.RobotAdapter]):
 
         =====  =========================================  ======  ====================
         name   what it is                                 unit    sign / order
@@ -262,7 +271,7 @@ class MPCTemplate:
         return torque
 
     def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
-        """Controller protocol: sample the reference over the horizon and :meth:`step`."""
+        """Controller protocol: sample the reference over the horizon and `step`."""
         check_control_inputs(observation, reference)
         times = np.add(observation.time, self._elapsed, dtype=np.float64)
         x_ref = reference.body_reference(times, observation.state)
@@ -270,7 +279,7 @@ class MPCTemplate:
 
 
 def check_body_reference_shape(x_ref: ArrayLike, horizon: int) -> FloatArray:
-    """Return ``x_ref`` as an (N, 8) float array (NaN allowed) or raise :class:`ShapeError`."""
+    """Return ``x_ref`` as an (N, 8) float array (NaN allowed) or raise `ShapeError`."""
     try:
         array = np.asarray(x_ref, dtype=np.float64)
     except (TypeError, ValueError):
@@ -282,7 +291,7 @@ def check_body_reference_shape(x_ref: ArrayLike, horizon: int) -> FloatArray:
 
 def raise_non_finite(q: FloatArray, dq: FloatArray, x_ref: FloatArray, yaw: float | None
                      ) -> None:
-    """Raise :class:`ShapeError` naming the first non-finite step argument."""
+    """Raise `ShapeError` naming the first non-finite step argument."""
     for value, name in ((q, "q"), (dq, "dq"), (x_ref, "x_ref"), (yaw, "yaw")):
         if value is not None and not np.all(np.isfinite(value)):
             raise ShapeError(f"{name} holds NaN or inf: {value!r}; expected finite values "

@@ -1,9 +1,10 @@
-"""Plants behind the :class:`twip.simulation.Plant` protocol, by name.
+"""Plants behind the [`twip.simulation.Plant`][twip.simulation.Plant] protocol, by name.
 
-:data:`PLANTS` maps a name to a factory ``factory(params, settings) -> Plant``;
-:func:`build_plant` looks a name up and builds it. ``"builtin"`` is
-:class:`twip.simulation.TWIPPlant`; ``"mujoco"`` is
-:class:`twip.plants.mujoco.MujocoPlant`, imported only when asked for, so that twip
+[`PLANTS`][twip.plants.PLANTS] maps a name to a factory ``factory(params, settings) -> Plant``;
+[`build_plant`][twip.plants.build_plant] looks a name up and builds it. ``"builtin"`` is
+[`twip.simulation.TWIPPlant`][twip.simulation.TWIPPlant]; ``"mujoco"`` is
+[`twip.plants.mujoco.MujocoPlant`][twip.plants.mujoco.plant.MujocoPlant], imported only when asked
+for, so that twip
 works without MuJoCo. ``from twip.plants import MujocoPlant`` imports it on demand.
 """
 
@@ -48,7 +49,7 @@ def build_plant(name: str, params: RobotParams, settings: dict[str, Any] | None 
     """Return a new plant by name.
 
     Args:
-        name: A key of :data:`PLANTS`.
+        name: A key of [`PLANTS`][twip.plants.PLANTS].
         params: Robot parameters of the simulated robot.
         settings: Keyword arguments of the plant's constructor (``method``, ``rtol`` for
             ``"builtin"``; ``timestep``, ``integrator``, ``solref`` for ``"mujoco"``).

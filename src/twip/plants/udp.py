@@ -1,9 +1,12 @@
 r"""A plant on the other side of a UDP socket: the hardware boundary, minimally.
 
-:class:`UDPPlant` implements the :class:`twip.simulation.Plant` protocol by talking to
+[`UDPPlant`][twip.plants.udp.UDPPlant] implements the
+[`twip.simulation.Plant`][twip.simulation.Plant] protocol by talking to
 a device (a robot's motor board, or a simulator standing in for one) over UDP, so
-that :class:`twip.closed_loop.ClosedLoop` with a :class:`twip.realtime.WallClock`
-drives it exactly as it drives the built-in plant. :class:`UDPDevice` is the other
+that [`twip.closed_loop.ClosedLoop`][twip.closed_loop.ClosedLoop] with a
+[`twip.realtime.WallClock`][twip.realtime.WallClock]
+drives it exactly as it drives the built-in plant. [`UDPDevice`][twip.plants.udp.UDPDevice] is the
+other
 side: it serves any twip plant on a socket (a fake device for tests, or a simulator
 on another machine).
 
@@ -18,18 +21,20 @@ step       ``<4sI d 2d`` ``b"STEP"``, seq,       apply ``[τ_r, τ_l]`` [N·m] f
            duration, tau                         [s]
 observe    ``<4sI`` ``b"OBSV"``, seq             report without acting
 reply      ``<4sI d 9d 2d`` ``b"STAT"``, seq,    the device's time [s], state (9,) in the
-           t, state, applied                     order of :class:`twip.model.State`, and
+           t, state, applied                     order of [`twip.model.State`][twip.model.State],
+                                                 and
                                                  the torques it applied [N·m]
 =========  ====================================  ==========================================
 
 Each request carries a sequence number that the reply echoes; replies to older
 requests (late datagrams) are dropped. A request without a reply within ``timeout``
-is sent again up to ``retries`` times, then :class:`DeviceTimeout` is raised (the
-closed loop then ends the run with :attr:`twip.closed_loop.RunLog.error` set).
+is sent again up to ``retries`` times, then [`DeviceTimeout`][twip.plants.udp.DeviceTimeout] is
+raised (the
+closed loop then ends the run with [`twip.closed_loop.RunLog.error`][twip.closed_loop.RunLog] set).
 
 On a real robot the device applies the torques at once and replies with its newest
 measurement; it cannot be pushed (``pushes`` are ignored) and a measurement latency
-belongs to the loop's :class:`~twip.closed_loop.Sensing`.
+belongs to the loop's [`Sensing`][twip.closed_loop.Sensing].
 """
 
 from __future__ import annotations
@@ -150,9 +155,10 @@ class UDPDevice:
     Args:
         plant: The plant that answers the requests.
         host: Address to listen on (``"127.0.0.1"``: this machine only).
-        port: Port to listen on; 0 picks a free one (see :attr:`address`).
+        port: Port to listen on; 0 picks a free one (see [`address`][twip.plants.udp.UDPDevice]).
 
-    Use it as a context manager, or :meth:`start` and :meth:`stop`; it serves in a
+    Use it as a context manager, or [`start`][twip.plants.udp.UDPDevice.start] and
+    [`stop`][twip.plants.udp.UDPDevice.stop]; it serves in a
     background thread.
     """
 

@@ -1,25 +1,32 @@
 r"""The MuJoCo plant: the robot as a rigid multibody with soft wheel–ground contacts.
 
-:class:`MujocoPlant` implements the :class:`twip.simulation.Plant` protocol on a MuJoCo
-model generated from :class:`twip.params.RobotParams` by :func:`build_mjcf`. Unlike the
-built-in :class:`twip.simulation.TWIPPlant`, nothing here assumes rolling without
+[`MujocoPlant`][twip.plants.mujoco.plant.MujocoPlant] implements the
+[`twip.simulation.Plant`][twip.simulation.Plant] protocol on a MuJoCo
+model generated from [`twip.params.RobotParams`][twip.params.RobotParams] by
+[`build_mjcf`][twip.plants.mujoco.model.build_mjcf]. Unlike the
+built-in [`twip.simulation.TWIPPlant`][twip.simulation.TWIPPlant], nothing here assumes rolling
+without
 slipping: the wheels touch the ground through frictional contacts, so the plant can
 slip, lift a wheel and fall over, and it reports the contact forces and slip speeds
 it actually sees.
 
 The package has one module per concern:
 
-* :mod:`twip.plants.mujoco.model`: the MJCF assembly (:func:`build_mjcf`, the contact
+* [`twip.plants.mujoco.model`][twip.plants.mujoco.model]: the MJCF assembly
+  ([`build_mjcf`][twip.plants.mujoco.model.build_mjcf], the contact
   defaults, the names of the elements, the cameras);
-* :mod:`twip.plants.mujoco.plant`: :class:`MujocoPlant`, its stepping loop and its
+* [`twip.plants.mujoco.plant`][twip.plants.mujoco.plant]:
+  [`MujocoPlant`][twip.plants.mujoco.plant.MujocoPlant], its stepping loop and its
   observation;
-* :mod:`twip.plants.mujoco.render`: :class:`VideoRecorder`, :func:`save_video` and the
-  offscreen renderer (:class:`RenderError`).
+* [`twip.plants.mujoco.render`][twip.plants.mujoco.render]:
+  [`VideoRecorder`][twip.plants.mujoco.render.VideoRecorder],
+  [`save_video`][twip.plants.mujoco.render.save_video] and the
+  offscreen renderer ([`RenderError`][twip.plants.mujoco.render.RenderError]).
 
 All public names are re-exported here, so ``from twip.plants.mujoco import MujocoPlant``
 works as before. Without a display, importing this package selects EGL
 (``MUJOCO_GL=egl``) unless ``MUJOCO_GL`` is already set (see
-:mod:`twip.plants.mujoco.render`).
+[`twip.plants.mujoco.render`][twip.plants.mujoco.render]).
 
 This is the only package of twip that imports MuJoCo.
 """

@@ -1,21 +1,23 @@
 r"""The ground of the MuJoCo plant beyond contact: rolling resistance and the incline.
 
 * **Rolling resistance**: the same law as the built-in plant
-  (:meth:`twip.model.TWIPModel.rolling_resistance`): on wheel j a couple
-  :math:`-R F_j` about its axle, :math:`F_j = c_v v_j + C_{rr}(m g\cos\alpha/2)
-  \tanh(v_j/v_\epsilon)`, :math:`v_j = R\dot\theta_j`, applied through
+  ([`twip.model.TWIPModel.rolling_resistance`][twip.model.TWIPModel.rolling_resistance]): on wheel j
+  a couple
+  $-R F_j$ about its axle, $F_j = c_v v_j + C_{rr}(m g\cos\alpha/2)
+  \tanh(v_j/v_\epsilon)$, $v_j = R\dot\theta_j$, applied through
   ``data.xfrc_applied`` of the wheel's body before every substep, so that the world
   (the ground) reacts it, not the robot's body. It acts only while the wheel touches
   the floor (sampled at the start of each interval of a plant step).
 * **Incline**: by default (``slope="floor"``) the floor geom is tilted, rising by α
   along the world's x axis, under vertical gravity: the world frame is
-  :math:`P^\top`-rotated into the floor's frame, :math:`P = R_y(-\alpha)` (columns:
+  $P^\top$-rotated into the floor's frame, $P = R_y(-\alpha)$ (columns:
   uphill, left, the floor's normal), and the plant reads and writes its state in the
   floor's frame. With ``slope="gravity"`` the floor stays MuJoCo's xy plane and
-  gravity is tilted, :math:`g(-\sin\alpha, 0, -\cos\alpha)`: the same physics seen
+  gravity is tilted, $g(-\sin\alpha, 0, -\cos\alpha)$: the same physics seen
   in the floor's frame, a second implementation the tests compare with the first.
   Either way the plant's observation is in the floor's frame (x, y in the plane, ψ
-  from its x axis, φ from its normal), as :class:`twip.simulation.TWIPPlant`'s is.
+  from its x axis, φ from its normal), as [`twip.simulation.TWIPPlant`][twip.simulation.TWIPPlant]'s
+  is.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ FloatArray = NDArray[np.float64]
 
 
 def check_incline(incline: object) -> float:
-    """Return ``incline`` in [rad] as a float, or raise :class:`ParameterError`."""
+    """Return ``incline`` in [rad] as a float, or raise `ParameterError`."""
     if (isinstance(incline, bool) or not isinstance(incline, (int, float))
             or not math.isfinite(incline) or abs(incline) >= 0.5 * math.pi):
         raise ParameterError(
@@ -47,7 +49,7 @@ SLOPE_MODES: tuple[str, ...] = ("floor", "gravity")
 
 
 def check_slope(slope: object) -> str:
-    """Return ``slope`` if it is one of :data:`SLOPE_MODES`, or raise :class:`ParameterError`."""
+    """Return ``slope`` if it is one of `SLOPE_MODES`, or raise `ParameterError`."""
     if slope not in SLOPE_MODES:
         raise ParameterError("slope", slope, f"one of {', '.join(SLOPE_MODES)}")
     return str(slope)
@@ -92,7 +94,8 @@ class RollingResistance:
         self._dofs = hinge_dofs
         self._floor = floor
         self._contact_geoms = contact_geoms or []
-        #: Whether each wheel touches the floor; sampled by :meth:`update_contacts`.
+        #: Whether each wheel touches the floor; sampled by
+        #: [`update_contacts`][twip.plants.mujoco.ground.RollingResistance.update_contacts].
         self.in_contact = [True, True]
 
     def update_contacts(self, data: mujoco.MjData) -> None:
@@ -123,7 +126,8 @@ class RollingResistance:
         """Set the wheels' ``xfrc_applied`` torques to the couples.
 
         Zero for a wheel that was not touching the floor at the last
-        :meth:`update_contacts`. ``lead`` in [s] as in :meth:`forces` (half the coming
+        [`update_contacts`][twip.plants.mujoco.ground.RollingResistance.update_contacts]. ``lead``
+        in [s] as in [`forces`][twip.plants.mujoco.ground.RollingResistance.forces] (half the coming
         substep when stepping).
         """
         axle = data.xmat[self._body].reshape(3, 3)[:, 1]

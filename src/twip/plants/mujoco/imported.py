@@ -1,11 +1,13 @@
 r"""The MuJoCo plant on the user's own robot model file (URDF or MJCF).
 
-:class:`ImportedMujocoPlant` simulates the very model a user gives
+[`ImportedMujocoPlant`][twip.plants.mujoco.imported.ImportedMujocoPlant] simulates the very model a
+user gives
 (``twip run --plant mujoco --model robot.urdf``): its bodies, masses, inertias and
 geometry as MuJoCo compiles them, with every joint but the two wheels' locked at the
-posture of the import (:func:`twip.robot_import.prepare_robot`). A standalone robot
+posture of the import ([`twip.robot_import.prepare_robot`][twip.robot_import.prepare_robot]). A
+standalone robot
 file lacks what the plant needs, so the plant adds, and lists in
-:attr:`ImportedMujocoPlant.added`:
+[`ImportedMujocoPlant.added`][twip.plants.mujoco.imported.ImportedMujocoPlant]:
 
 * a floor (a plane through the world origin) and a free joint on the body (unless the
   model has one);
@@ -19,7 +21,8 @@ file lacks what the plant needs, so the plant adds, and lists in
   cameras ``"track"`` and ``"side"`` for videos.
 
 Observation: the plant reads the body frame's pitch and the wheel encoders as a real
-robot would, and converts them with :class:`twip.adapter.RobotAdapter` (wheel order,
+robot would, and converts them with [`twip.adapter.RobotAdapter`][twip.adapter.RobotAdapter] (wheel
+order,
 per-wheel axis sign, absolute wheel angles, CoM pitch offset); pushes act at points
 given in the CoM-line frame, whose origin is the axle midpoint.
 """
@@ -74,18 +77,20 @@ class ImportedMujocoPlant(MujocoPlant):
             torque and speed limits, friction); the masses, inertias and lengths are
             the model's own. None imports everything from the model.
         model: URDF or MJCF file of the robot.
-        wheels, body, posture: As :func:`twip.robot_import.import_robot`.
-        timestep, integrator, solref, solimp, noslip_iterations, saturate: As
-            :class:`~twip.plants.mujoco.MujocoPlant`.
+        wheels: As in [`import_robot`][twip.robot_import.import_robot] (likewise ``body``
+            and ``posture``).
+        timestep: As in [`MujocoPlant`][twip.plants.mujoco.plant.MujocoPlant] (likewise
+            ``integrator``, ``solref``, ``solimp``, ``noslip_iterations``, ``saturate``).
 
     Attributes:
         params: The robot's parameters as imported from the model (what the plant is).
-        imported: The :class:`~twip.robot_import.ImportedRobot` of the model.
+        imported: The [`ImportedRobot`][twip.robot_import.ImportedRobot] of the model.
         adapter: The raw-readings adapter the plant observes through.
         added: What the plant added to the model file, in words.
 
     Limitations: the floor is flat (no ``incline``) and the plant applies no rolling
-    resistance of its own (the twip-built :class:`~twip.plants.mujoco.MujocoPlant` does);
+    resistance of its own (the twip-built [`MujocoPlant`][twip.plants.mujoco.plant.MujocoPlant]
+    does);
     a condim-6 contact of the user's file still gives MuJoCo's own rolling friction.
     """
 

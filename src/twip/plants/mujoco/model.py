@@ -1,28 +1,28 @@
-r"""MJCF assembly of the MuJoCo plant: :func:`build_mjcf`, its contact defaults and cameras.
+r"""MJCF assembly of the MuJoCo plant: `build_mjcf`, its contact defaults and cameras.
 
 Model (all in the paper's conventions, Section II):
 
 * **Body**: a free joint whose frame origin is the axle midpoint, with x forward,
-  y left (along the axle) and z along the body's long axis; mass :math:`m_b` at
-  :math:`(0, 0, L)` with principal inertia :math:`(I_{xx}, I_{yy}, I_{zz})`.
-* **Wheels**: hinge joints about the body's y axis at :math:`y = \mp W/2` (right,
-  left); mass :math:`m_w`, inertia :math:`I_{wd}` about a diameter and :math:`I_w`
-  about the axle. Each hinge's damping is the motor friction :math:`b`: it acts on the
-  hinge speed :math:`\dot\theta_j - \dot\phi`, :math:`-b(\dot\theta_j - \dot\phi)` on
-  the wheel and :math:`+b(\dot\theta_j - \dot\phi)` on the body, as in eq. (2).
+  y left (along the axle) and z along the body's long axis; mass $m_b$ at
+  $(0, 0, L)$ with principal inertia $(I_{xx}, I_{yy}, I_{zz})$.
+* **Wheels**: hinge joints about the body's y axis at $y = \mp W/2$ (right,
+  left); mass $m_w$, inertia $I_{wd}$ about a diameter and $I_w$
+  about the axle. Each hinge's damping is the motor friction $b$: it acts on the
+  hinge speed $\dot\theta_j - \dot\phi$, $-b(\dot\theta_j - \dot\phi)$ on
+  the wheel and $+b(\dot\theta_j - \dot\phi)$ on the body, as in eq. (2).
 * **Motors**: a motor actuator on each hinge with gear −1, so that the control is the
-  paper's :math:`\tau_j` on the body (the hinge's positive torque acts on the child,
-  the wheel; the wheel receives :math:`-\tau_j`).
+  paper's $\tau_j$ on the body (the hinge's positive torque acts on the child,
+  the wheel; the wheel receives $-\tau_j$).
 * **Contact**: each wheel touches the ground through a sphere of radius R (hidden; a
   cylinder is drawn). A sphere–plane contact is a single point straight below the
   wheel centre, so the rolling radius is R and the robot turns on the spot freely
   (no torsional friction), as the paper's point contacts; a cylinder's line contact
-  would drag when the robot yaws. Sliding friction :math:`\mu_s` on a pyramidal cone.
+  would drag when the robot yaws. Sliding friction $\mu_s$ on a pyramidal cone.
   A stiff contact: time constant 1 ms (``solref``; MuJoCo's default is 20 ms) with
   MuJoCo's default impedance (``solimp`` d = 0.9), so that a wheel sinks 0.7 µm at
   rest; MuJoCo's no-slip solver makes static friction hard (no creep). The plant
   converges to the rolling model as the time constant goes to zero: the open-loop
-  difference from :class:`~twip.simulation.TWIPPlant` is proportional to it (see
+  difference from [`TWIPPlant`][twip.simulation.TWIPPlant] is proportional to it (see
   ``benchmarks/compare_plants_openloop.py``). A wheel that *slides* hops: MuJoCo's soft
   contact lifts a sliding body, more the faster it slides (a sphere sliding at 1 m/s on
   this contact rises 0.33 mm, at 5 m/s 8.4 mm; the cone type, the no-slip iterations,
@@ -30,7 +30,8 @@ Model (all in the paper's conventions, Section II):
   a wheel slips; its impulse, and so the motion, stays right (a spinning sphere set down
   ends rolling at the speed friction gives).
 
-The names of the MJCF elements are the constants below (:data:`BODY_NAME`, ...).
+The names of the MJCF elements are the constants below
+([`BODY_NAME`][twip.plants.mujoco.model.BODY_NAME], ...).
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ from twip.plants.mujoco.ground import gravity_vector
 
 FloatArray = NDArray[np.float64]
 
-#: Integrators accepted by :class:`MujocoPlant` (MuJoCo's names).
+#: Integrators accepted by [`MujocoPlant`][twip.plants.mujoco.plant.MujocoPlant] (MuJoCo's names).
 INTEGRATORS: tuple[str, ...] = ("RK4", "Euler", "implicit", "implicitfast")
 #: Shortest contact time constant in [s] of the default ``solref``: 1 ms (MuJoCo's default
 #: is 20 ms), or two timesteps if longer (MuJoCo's own stability floor).
@@ -60,7 +61,7 @@ DEFAULT_SOLIMP: tuple[float, float, float, float, float] = (0.9, 0.95, 0.001, 0.
 #: Default iterations of MuJoCo's no-slip solver, which makes static friction hard: the
 #: soft friction would otherwise creep at ~1e-4 m/s under the wheels' tangential forces.
 DEFAULT_NOSLIP_ITERATIONS: int = 10
-#: Names of the MJCF elements, for users of :attr:`MujocoPlant.model`.
+#: Names of the MJCF elements, for users of `MujocoPlant.model`.
 BODY_NAME: str = "body"
 WHEEL_NAMES: tuple[str, str] = ("right_wheel", "left_wheel")
 HINGE_NAMES: tuple[str, str] = ("right_hinge", "left_hinge")
@@ -81,7 +82,8 @@ def _fmt(*values: float) -> str:
 def default_solref(timestep: float) -> tuple[float, float]:
     """Return the default contact ``solref`` for ``timestep`` in [s].
 
-    A critically damped contact with the time constant :data:`MIN_TIME_CONSTANT`, or two
+    A critically damped contact with the time constant
+    [`MIN_TIME_CONSTANT`][twip.plants.mujoco.model.MIN_TIME_CONSTANT], or two
     timesteps if that is longer (MuJoCo softens any shorter one to that).
     """
     return (max(MIN_TIME_CONSTANT, 2.0 * timestep), 1.0)
@@ -128,16 +130,16 @@ def build_mjcf(
     Args:
         params: Robot parameters.
         timestep: Integration timestep in [s].
-        integrator: One of :data:`INTEGRATORS`.
+        integrator: One of [`INTEGRATORS`][twip.plants.mujoco.model.INTEGRATORS].
         solref: Contact ``solref``: time constant in [s] and damping ratio; None for
-            :func:`default_solref`.
+            [`default_solref`][twip.plants.mujoco.model.default_solref].
         solimp: Contact ``solimp``: d_min, d_max, width in [m], midpoint, power.
         noslip_iterations: Iterations of MuJoCo's no-slip solver (0 disables it).
         saturate: Give the motors a control range of ``±params.max_torque``.
         incline: Slope of the floor in [rad], rising along +x.
         slope: ``"floor"``: the floor geom is tilted under vertical gravity;
             ``"gravity"``: the floor is flat and gravity is tilted in its frame (see
-            :mod:`twip.plants.mujoco.ground`).
+            [`twip.plants.mujoco.ground`][twip.plants.mujoco.ground]).
     """
     if solref is None:
         solref = default_solref(timestep)

@@ -1,8 +1,11 @@
-r"""The plant loop of the MuJoCo plant: :class:`MujocoPlant`, its stepping and observation.
+r"""The plant loop of the MuJoCo plant: `MujocoPlant`, its stepping and observation.
 
-:class:`MujocoPlant` implements the :class:`twip.simulation.Plant` protocol on a MuJoCo
-model generated from :class:`twip.params.RobotParams` by :func:`build_mjcf`. Unlike the
-built-in :class:`twip.simulation.TWIPPlant`, nothing here assumes rolling without
+[`MujocoPlant`][twip.plants.mujoco.plant.MujocoPlant] implements the
+[`twip.simulation.Plant`][twip.simulation.Plant] protocol on a MuJoCo
+model generated from [`twip.params.RobotParams`][twip.params.RobotParams] by
+[`build_mjcf`][twip.plants.mujoco.model.build_mjcf]. Unlike the
+built-in [`twip.simulation.TWIPPlant`][twip.simulation.TWIPPlant], nothing here assumes rolling
+without
 slipping: the wheels touch the ground through frictional contacts, so the plant can
 slip, lift a wheel and fall over, and it reports the contact forces and slip speeds
 it actually sees.
@@ -13,7 +16,7 @@ it actually sees.
   equal substeps no longer than ``timestep``.
 
 Observation: pitch φ is the rotation of the body about the axle, yaw ψ the heading of
-the axle (the body orientation is :math:`R_z(\psi) R_x(\rho) R_y(\phi)`, with a roll ρ
+the axle (the body orientation is $R_z(\psi) R_x(\rho) R_y(\phi)$, with a roll ρ
 that the soft contacts keep ~0); θ_j = φ + hinge angle; x, y the axle midpoint. The
 ground forces are the wheels' contact forces resolved in the heading frame, and the
 slip is the speed of the wheel's material point at the contact.
@@ -70,9 +73,10 @@ def check_simulation_settings(
 ) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """Validate the MuJoCo plants' simulation settings; return (solref, solimp) as floats.
 
-    Shared by :class:`MujocoPlant` and the plant of a user's model file
-    (:class:`twip.plants.mujoco.imported.ImportedMujocoPlant`). ``solref`` None is
-    :func:`~twip.plants.mujoco.model.default_solref` of the timestep.
+    Shared by [`MujocoPlant`][twip.plants.mujoco.plant.MujocoPlant] and the plant of a user's model
+    file
+    ([`ImportedMujocoPlant`][twip.plants.mujoco.imported.ImportedMujocoPlant]). ``solref`` None is
+    [`default_solref`][twip.plants.mujoco.model.default_solref] of the timestep.
 
     Raises:
         ParameterError: Naming the first invalid setting.
@@ -106,15 +110,17 @@ def check_simulation_settings(
 
 
 class MujocoPlant:
-    """The robot simulated by MuJoCo, behind the :class:`twip.simulation.Plant` protocol.
+    """The robot simulated by MuJoCo, behind the `twip.simulation.Plant` protocol.
 
     Args:
         params: Robot parameters (the defaults if None).
         timestep: Largest integration substep in [s]; a step of the plant is cut into
             equal substeps no longer than this, with push edges on substep boundaries.
-        integrator: MuJoCo integrator, one of :data:`INTEGRATORS`; RK4 by default.
+        integrator: MuJoCo integrator, one of [`INTEGRATORS`][twip.plants.mujoco.model.INTEGRATORS];
+            RK4 by default.
         solref: Contact ``solref`` (time constant in [s], damping ratio); None for
-            :func:`default_solref` (1 ms at the default timestep). A time constant
+            [`default_solref`][twip.plants.mujoco.model.default_solref] (1 ms at the default
+            timestep). A time constant
             must be at least ``2 * timestep`` (MuJoCo would soften it silently).
         solimp: Contact ``solimp`` (d_min, d_max, width in [m], midpoint, power).
         noslip_iterations: Iterations of MuJoCo's no-slip solver, which removes the
@@ -122,18 +128,20 @@ class MujocoPlant:
             is exceeded); 0 disables it.
         saturate: Clip torques to ``±params.max_torque`` as a real motor would.
         incline: Slope of the floor in [rad] (0: flat), rising along +x; the observation
-            is then in the floor's frame (see :mod:`twip.plants.mujoco.ground`).
+            is then in the floor's frame (see
+            [`twip.plants.mujoco.ground`][twip.plants.mujoco.ground]).
         slope: ``"floor"`` (the default: a tilted floor geom under vertical gravity) or
             ``"gravity"`` (a flat floor under tilted gravity; the same physics).
 
     Attributes:
         params: Robot parameters.
-        xml: The MJCF text of the model (see :func:`build_mjcf`).
+        xml: The MJCF text of the model (see [`build_mjcf`][twip.plants.mujoco.model.build_mjcf]).
         model: The ``mujoco.MjModel``.
-        data: The ``mujoco.MjData`` (read it, but change the state through :meth:`reset`).
+        data: The ``mujoco.MjData`` (read it, but change the state through
+            [`reset`][twip.plants.mujoco.plant.MujocoPlant.reset]).
         static_sink: Depth in [m] the wheels sink into the floor at rest upright; the
             plant is reset at that depth so that it starts in equilibrium.
-        recorder: The attached :class:`VideoRecorder`, or None.
+        recorder: The attached [`VideoRecorder`][twip.plants.mujoco.render.VideoRecorder], or None.
     """
 
     def __init__(
@@ -184,7 +192,8 @@ class MujocoPlant:
               contact_geoms: Sequence[str], floor: str) -> None:
         """Take ``model``, find the robot's elements in it by name, and zero the loop state.
 
-        Shared with :class:`twip.plants.mujoco.imported.ImportedMujocoPlant`, whose names
+        Shared with
+        [`ImportedMujocoPlant`][twip.plants.mujoco.imported.ImportedMujocoPlant], whose names
         are the user's. ``hinges`` and ``contact_geoms`` are ordered ``[right, left]``;
         the wheels are the hinges' child bodies.
         """
@@ -220,7 +229,7 @@ class MujocoPlant:
 
         The wheels roll without slipping in the state set (the axle moves at
         v = R(θ̇_r + θ̇_l)/2, turning at ψ̇ = R(θ̇_r − θ̇_l)/W) and sink
-        :attr:`static_sink` into the floor.
+        [`static_sink`][twip.plants.mujoco.plant.MujocoPlant] into the floor.
 
         Raises:
             ShapeError: If ``state`` is not a finite (9,) array.
@@ -341,7 +350,7 @@ class MujocoPlant:
         camera: str = CAMERA_NAME,
         shadows: bool = True,
     ) -> VideoRecorder:
-        """Attach and return a :class:`VideoRecorder` that renders while the plant steps.
+        """Attach and return a `VideoRecorder` that renders while the plant steps.
 
         Args:
             fps: Frames per second of simulated time, in [Hz].
@@ -377,7 +386,7 @@ class MujocoPlant:
     ) -> NDArray[np.uint8]:
         """Return one image (height, width, 3) of ``uint8`` of the current state.
 
-        Arguments as in :meth:`record`.
+        Arguments as in [`record`][twip.plants.mujoco.plant.MujocoPlant.record].
 
         Raises:
             RenderError: If no OpenGL backend is available.
@@ -542,10 +551,11 @@ class MujocoPlant:
         return slip
 
     def _apply_rolling_resistance(self, lead: float = 0.0) -> None:
-        """Set the wheels' rolling-resistance couples (see :mod:`twip.plants.mujoco.ground`).
+        """Set the wheels' rolling-resistance couples (see `twip.plants.mujoco.ground`).
 
         ``lead`` in [s]: evaluate them that far ahead (half the coming substep). Which
-        wheels touch the floor is sampled once per interval of :meth:`step`.
+        wheels touch the floor is sampled once per interval of
+        [`step`][twip.plants.mujoco.plant.MujocoPlant.step].
         """
         if self._rolling.active:
             self._rolling.apply(self.data, lead)

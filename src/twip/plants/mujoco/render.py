@@ -1,9 +1,12 @@
-"""Rendering of the MuJoCo plant: :class:`VideoRecorder`, :func:`save_video`, the renderer.
+"""Rendering of the MuJoCo plant: `VideoRecorder`, `save_video`, the renderer.
 
-The plant's :meth:`MujocoPlant.record` attaches a :class:`VideoRecorder` that renders
-frames offscreen at a chosen rate while the plant steps; :func:`save_video` writes them
+The plant's [`MujocoPlant.record`][twip.plants.mujoco.plant.MujocoPlant.record] attaches a
+[`VideoRecorder`][twip.plants.mujoco.render.VideoRecorder] that renders
+frames offscreen at a chosen rate while the plant steps;
+[`save_video`][twip.plants.mujoco.render.save_video] writes them
 as MP4 (imageio with imageio-ffmpeg) or GIF (Pillow). Offscreen rendering needs an
-OpenGL backend: without a display, the package :mod:`twip.plants.mujoco` selects EGL
+OpenGL backend: without a display, the package [`twip.plants.mujoco`][twip.plants.mujoco] selects
+EGL
 (``MUJOCO_GL=egl``) unless ``MUJOCO_GL`` is already set. MuJoCo reads the variable when
 it is first imported, so a program that imports ``mujoco`` itself before this package
 must set it. On Debian, EGL needs ``libegl1 libegl-mesa0 libgl1-mesa-dri``.
@@ -35,7 +38,7 @@ class RenderError(TwipError, RuntimeError):
 def _make_renderer(
     model: mujoco.MjModel, width: int, height: int, camera: str, shadows: bool
 ) -> mujoco.Renderer:
-    """Return a ``mujoco.Renderer`` or raise :class:`RenderError` naming the fix."""
+    """Return a ``mujoco.Renderer`` or raise `RenderError` naming the fix."""
     for name, value, limit in (("width", width, 1920), ("height", height, 1088)):
         if isinstance(value, bool) or not isinstance(value, int) or not 16 <= value <= limit:
             raise ParameterError(name, value, f"an image {name} of 16 to {limit} pixels")
@@ -58,14 +61,15 @@ def _make_renderer(
 
 
 class VideoRecorder:
-    """Offscreen frames of a :class:`MujocoPlant`, taken at a fixed rate while it steps.
+    """Offscreen frames of a `MujocoPlant`, taken at a fixed rate while it steps.
 
     A frame is taken when the recorder starts (and after each reset of the plant), then
     at the first substep boundary at or after each multiple of ``1/fps`` of simulated
     time; a step longer than the frame period yields one frame, not a burst.
 
     Args:
-        plant: The plant to film; usually made with :meth:`MujocoPlant.record`.
+        plant: The plant to film; usually made with
+            [`MujocoPlant.record`][twip.plants.mujoco.plant.MujocoPlant.record].
         fps: Frames per second of simulated time, in [Hz].
         width: Image width in pixels.
         height: Image height in pixels.
@@ -136,7 +140,7 @@ class VideoRecorder:
         return frame
 
     def save(self, path: str | Path) -> Path:
-        """Write the frames to ``path`` (``.mp4`` or ``.gif``); see :func:`save_video`."""
+        """Write the frames to ``path`` (``.mp4`` or ``.gif``); see `save_video`."""
         return save_video(path, self.frames, self.fps)
 
     def close(self) -> None:
