@@ -3,6 +3,10 @@ site_description: >-
   Model predictive control of two-wheeled inverted pendulum robots by Dynamic Model
   Decomposition (Shen & Hong)
 docs_dir: docs
+# The study's raw JSON lines stay in the repository, out of the built site.
+exclude_docs: |
+  robustness-results/
+  *.jsonl
 strict: true
 theme:
   name: material

@@ -155,3 +155,22 @@ def test_docstrings_have_no_rest_markup(path):
     found = [f"line {text.count(chr(10), 0, match.start()) + 1}: {match.group(0)!r}"
              for match in REST.finditer(text)]
     assert not found, f"{path.relative_to(ROOT)}: {found}"
+
+
+def test_raw_study_data_is_kept_out_of_the_site():
+    """Every data file under docs/ (JSON lines, CSV) matches mkdocs.yml's ``exclude_docs``."""
+    pathspec = pytest.importorskip("pathspec")
+    yaml = pytest.importorskip("yaml")
+
+    class Loader(yaml.SafeLoader):
+        pass
+
+    Loader.add_multi_constructor("tag:yaml.org,2002:python/", lambda *args: None)
+    config = yaml.load((ROOT / "mkdocs.yml").read_text(), Loader=Loader)
+    spec = pathspec.GitIgnoreSpec.from_lines(config["exclude_docs"].splitlines())  # as mkdocs
+    data = [path.relative_to(DOCS).as_posix() for path in DOCS.rglob("*")
+            if path.suffix in (".jsonl", ".csv", ".npz", ".json")]
+    if not data:
+        pytest.skip("no data files under docs/")
+    kept = [name for name in data if not spec.match_file(name)]
+    assert not kept, f"data files that would be copied into the site: {kept}"
