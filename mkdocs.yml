@@ -5,6 +5,7 @@ site_description: >-
 docs_dir: docs
 # The study's raw JSON lines stay in the repository, out of the built site.
 exclude_docs: |
+  *.py
   robustness-results/
   *.jsonl
 strict: true

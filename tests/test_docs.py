@@ -174,3 +174,23 @@ def test_raw_study_data_is_kept_out_of_the_site():
         pytest.skip("no data files under docs/")
     kept = [name for name in data if not spec.match_file(name)]
     assert not kept, f"data files that would be copied into the site: {kept}"
+
+
+# --- generated pages -------------------------------------------------------------------
+
+def test_cli_page_is_generated_from_the_parser():
+    """docs/cli.md lists every command and option: run ``python docs/gen_cli.py`` if not."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("gen_cli", DOCS / "gen_cli.py")
+    assert spec is not None and spec.loader is not None
+    gen_cli = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen_cli)
+    page = (DOCS / "cli.md").read_text()
+    assert gen_cli.updated(page) == page, "docs/cli.md is stale: run python docs/gen_cli.py"
+    from twip.cli import build_parser
+
+    for action in build_parser()._actions:  # the check itself sees every command
+        for name in getattr(action, "choices", None) or ():
+            if isinstance(action.choices, dict):
+                assert f"### twip {name}\n" in page
