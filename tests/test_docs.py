@@ -194,3 +194,14 @@ def test_cli_page_is_generated_from_the_parser():
         for name in getattr(action, "choices", None) or ():
             if isinstance(action.choices, dict):
                 assert f"### twip {name}\n" in page
+
+
+def test_getting_started_lists_every_extra():
+    """Each optional-dependency group of pyproject.toml has a row in the extras table."""
+    import tomllib
+
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"][
+        "optional-dependencies"]
+    page = (DOCS / "getting-started.md").read_text()
+    rows = set(re.findall(r"^\| `([\w-]+)` \|", page, re.M))
+    assert extras and not set(extras) - rows, f"extras missing: {sorted(set(extras) - rows)}"
