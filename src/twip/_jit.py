@@ -59,7 +59,7 @@ def _drop_stale_cache(package: Path) -> bool:
     """Delete numba's cached kernels of ``package`` if any of its sources changed since.
 
     For caches next to the sources (when the per-user cache is not in use): a changed
-    :func:`_kernel_sources_digest` (an edit, an upgrade) clears every ``*.nbi``/``*.nbc``
+    `_kernel_sources_digest` (an edit, an upgrade) clears every ``*.nbi``/``*.nbc``
     under the package's ``__pycache__`` folders. Returns whether it cleared them; a
     read-only install is left alone.
     """
@@ -110,7 +110,7 @@ CACHE_KEEP_DAYS: float = 30.0
 
 
 def _prune_caches(root: Path, keep: Path) -> None:
-    """Delete the folders under ``root`` but ``keep`` not used for :data:`CACHE_KEEP_DAYS`."""
+    """Delete the folders under ``root`` but ``keep`` not used for `CACHE_KEEP_DAYS`."""
     import shutil
     import time
 
@@ -304,7 +304,7 @@ def announce_compilation(*kernels: Any) -> bool:
     cache is warm.
 
     Args:
-        kernels: The kernels (as returned by :func:`jit`) about to run.
+        kernels: The kernels (as returned by `jit`) about to run.
     """
     if not ENABLED:
         return False
@@ -340,7 +340,7 @@ def _matmul_loops(A, B):
 
 
 def _matvec_loops(A, x):
-    """Matrix-vector product by plain loops (see :func:`_matmul_loops`)."""
+    """Matrix-vector product by plain loops (see `_matmul_loops`)."""
     n, k = A.shape
     out = np.zeros(n)
     for i in range(n):

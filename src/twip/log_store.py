@@ -53,7 +53,7 @@ class LogStore:
 
     @property
     def capacity(self) -> int:
-        """Rows allocated in memory (at most ``chunk_rows`` beyond :attr:`rows` in memory)."""
+        """Rows allocated in memory (at most ``chunk_rows`` beyond `rows` in memory)."""
         return len(self._chunks) * self.chunk_rows
 
     @property

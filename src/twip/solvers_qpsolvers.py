@@ -4,9 +4,10 @@ r"""Any QP solver qpsolvers knows, by name: ``solver = "qpsolvers:NAME"``.
 ``solve_problem`` call. This adapter solves the condensed QP of
 [`twip.solvers`][twip.solvers]
 
-.. math::
-    \min_x \tfrac12 x^\top H x + g^\top x \quad \text{s.t.} \quad
-    lb \le x \le ub, \; c_l \le C x \le c_u
+$$
+\min_x \tfrac12 x^\top H x + g^\top x \quad \text{s.t.} \quad
+lb \le x \le ub, \; c_l \le C x \le c_u
+$$
 
 with any of them, in qpsolvers' form (min ½ xᵀPx + qᵀx s.t. Gx ≤ h, Ax = b,
 lb ≤ x ≤ ub): the rows of C with c_l = c_u become equalities, the others one row of G

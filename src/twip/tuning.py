@@ -3,8 +3,8 @@ r"""Tuning from the robot: every controller and observer setting from the robot'
 The paper tunes its controller for one robot (20 kg, L = 0.5 m, R = 0.1 m). Its weights,
 gains, time constants and thresholds have units, so on another robot the same numbers
 mean something else: a speed weight of 10 (m/s)⁻² is a mild one for a robot whose
-natural speed √(gL) is 3 m/s and a tyrannical one at 0.5 m/s. [`default_tuning`][]
-keeps their *meaning* instead: each value is written as the paper's value made
+natural speed √(gL) is 3 m/s and a tyrannical one at 0.5 m/s.
+[`default_tuning`][twip.tuning.default_tuning] keeps their *meaning* instead: each value is written as the paper's value made
 dimensionless by the paper robot's physical scales, then given the units of the robot
 at hand with its own scales. The robot's scales are
 
@@ -46,7 +46,8 @@ times that are the paper's. The rule, value by value (subscript p: the paper's r
 With the cost's weights so scaled, (18) is the paper's cost in the robot's units: a
 state entry x_i enters as (x_i/s_i)² with the paper's dimensionless weight Q_i,p·s_i,p²,
 a torque as (τ/τ_w)² with R_p·τ_w,p². Any value can be overridden (``overrides``, the
-``[tuning]`` table of a robot.toml, see [`read_tuning_overrides`][]).
+``[tuning]`` table of a robot.toml, see
+[`read_tuning_overrides`][twip.tuning.read_tuning_overrides]).
 """
 
 from __future__ import annotations

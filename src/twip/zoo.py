@@ -1,34 +1,37 @@
 r"""A zoo of two-wheeled robots: a generated family written as MJCF, and public models.
 
-The generated family (:func:`generate_family`) draws robots of every size twip should
-balance: body mass :math:`m_b` 0.5–60 kg, axle-to-CoM distance L 0.05–1 m, wheel
+The generated family ([`generate_family`][twip.zoo.generate_family]) draws robots of every size twip
+should
+balance: body mass $m_b$ 0.5–60 kg, axle-to-CoM distance L 0.05–1 m, wheel
 radius R 0.03–0.3 m (each log-uniform), a CoM pitch offset δ within ±0.05 rad, and the
 rest from the sizes by the rules below, then writes each as a standalone MJCF file
-(:meth:`ZooRobot.to_mjcf`) that [`import_robot`][twip.robot_import.import_robot] reads
+([`ZooRobot.to_mjcf`][twip.zoo.ZooRobot.to_mjcf]) that
+[`import_robot`][twip.robot_import.import_robot] reads
 back to the same [`RobotParams`][twip.params.RobotParams] (tested: a round trip).
 
 **Motor law.** Each wheel's motor is sized to the robot, as a designer would:
 
-.. math::
-    \tau_{max} = c_\tau \, \frac{m_b g L}{2}, \qquad
-    \omega_{max} = \mathrm{Fr} \, \frac{\sqrt{g L}}{R}, \qquad
-    b = c_b \, \frac{\tau_{max}}{\omega_{max}},
+$$
+\tau_{max} = c_\tau \, \frac{m_b g L}{2}, \qquad
+\omega_{max} = \mathrm{Fr} \, \frac{\sqrt{g L}}{R}, \qquad
+b = c_b \, \frac{\tau_{max}}{\omega_{max}},
+$$
 
 the two stall torques together hold the body's gravity couple at a lean of
-:math:`\arcsin c_\tau` (:math:`c_\tau` ~ U(0.25, 0.6)); the no-load speed drives the
+$\arcsin c_\tau$ ($c_\tau$ ~ U(0.25, 0.6)); the no-load speed drives the
 robot at a Froude number Fr = v / √(gL) ~ U(1.2, 2.5) of its pendulum; the motor's
-viscous friction b loses a fraction :math:`c_b` ~ U(0, 0.15) of the stall torque at
-the no-load speed. The paper's robot has :math:`c_\tau` = 0.33, Fr = 1.58,
-:math:`c_b` = 0.15.
+viscous friction b loses a fraction $c_b$ ~ U(0, 0.15) of the stall torque at
+the no-load speed. The paper's robot has $c_\tau$ = 0.33, Fr = 1.58,
+$c_b$ = 0.15.
 
 **Bodies and wheels.** The wheels are solid discs of width 0.3 R (1–8 cm) and mass
-:math:`c_w m_b` (:math:`c_w` ~ U(0.05, 0.2); the paper's 0.17), the track
+$c_w m_b$ ($c_w$ ~ U(0.05, 0.2); the paper's 0.17), the track
 W = max(U(0.6, 1.2)·L, 3·width + 2 cm); the body is a box of height U(0.7, 1)·2L, depth
 U(0.3, 0.7) of its height and the width between the wheels, centred on the CoM (its
 inertia is the box's, about the CoM-line frame), and collides with the floor like the
 tyres; wheel–floor friction μ ~ U(0.7, 1); MuJoCo's default contact.
 
-Public models (:data:`PUBLIC_MODELS`) are loaded at run time from their packages
+Public models ([`PUBLIC_MODELS`][twip.zoo.PUBLIC_MODELS]) are loaded at run time from their packages
 on the package index (the ``zoo`` extra); none is copied into twip.
 """
 

@@ -5,8 +5,10 @@ default: [`import_robot`][twip.robot_import.import_robot] on its model file, the
 ``station-keeping`` scenario on the imported MuJoCo plant of that very file (its own
 collision geometry, MuJoCo's default contact), pushes scaled to the robot's weight,
 the import's suggested sampling period. A robot **stands** when it does not fall,
-recovers from every impulsive push within :data:`RECOVERY_LIMIT` of its end
-(|φ| < 0.05 rad, |v| < 0.15 m/s) and moves slower than :data:`HOLD_SPEED` over the
+recovers from every impulsive push within [`RECOVERY_LIMIT`][twip.zoo_bench.RECOVERY_LIMIT] of its
+end
+(|φ| < 0.05 rad, |v| < 0.15 m/s) and moves slower than [`HOLD_SPEED`][twip.zoo_bench.HOLD_SPEED]
+over the
 constant push's last second (issue 20's criteria).
 """
 
@@ -67,7 +69,8 @@ class ZooResult:
     wall_time: float = 0.0
 
 
-#: Simulated time in [s] of the run without pushes (:attr:`ZooResult.balances`).
+#: Simulated time in [s] of the run without pushes
+#: ([`ZooResult.balances`][twip.zoo_bench.ZooResult]).
 BALANCE_DURATION: float = 5.0
 
 

@@ -1,11 +1,11 @@
 """The robot as Gymnasium environments, registered on import.
 
-.. code-block:: python
+```python
+import gymnasium, twip.envs
+env = gymnasium.make("twip/Balance-v0", plant="builtin")   # or plant="mujoco"
+```
 
-    import gymnasium, twip.envs
-    env = gymnasium.make("twip/Balance-v0", plant="builtin")   # or plant="mujoco"
-
-Registered ids (see :mod:`twip.envs.core` for spaces, rewards and endings):
+Registered ids (see [`twip.envs.core`][twip.envs.core] for spaces, rewards and endings):
 
 * ``twip/Balance-v0``: balance in place and recover from random pushes (10 s).
 * ``twip/Tracking-v0``: track random forward-velocity and yaw-rate commands (10 s).
@@ -15,9 +15,10 @@ Both follow the ecosystem's conventions: ``float32`` spaces, actions normalised 
 the torques applied), ``max_episode_steps`` = 1000 on the spec (10 s at 10 ms), and
 Gymnasium's and Stable-Baselines3's env checkers pass without a warning.
 
-Every keyword of :class:`twip.envs.core.TwipEnv` (``plant``, ``robot``,
+Every keyword of [`twip.envs.core.TwipEnv`][twip.envs.core.TwipEnv] (``plant``, ``robot``,
 ``control_period``, ``duration``, ``render_mode``, ...) passes through
-``gymnasium.make``. :class:`ControllerPolicy` lets the DMD-MPC and the baselines drive
+``gymnasium.make``. [`ControllerPolicy`][twip.envs.policy.ControllerPolicy] lets the DMD-MPC and the
+baselines drive
 an environment. Needs the ``gym`` extra: ``pip install 'twip-mpc[gym]'``.
 """
 
@@ -41,9 +42,10 @@ ENV_IDS: dict[str, str] = {
 
 
 def register_envs() -> None:
-    """Register :data:`ENV_IDS` with Gymnasium (once; later calls do nothing).
+    """Register [`ENV_IDS`][twip.envs.ENV_IDS] with Gymnasium (once; later calls do nothing).
 
-    Each spec has ``max_episode_steps`` = :data:`twip.envs.core.MAX_EPISODE_STEPS`.
+    Each spec has ``max_episode_steps`` =
+    [`twip.envs.core.MAX_EPISODE_STEPS`][twip.envs.core.MAX_EPISODE_STEPS].
     """
     for env_id, entry_point in ENV_IDS.items():
         if env_id not in gymnasium.registry:

@@ -1,9 +1,12 @@
 r"""A plant on the other side of a UDP socket: the hardware boundary, minimally.
 
-:class:`UDPPlant` implements the :class:`twip.simulation.Plant` protocol by talking to
+[`UDPPlant`][twip.plants.udp.UDPPlant] implements the
+[`twip.simulation.Plant`][twip.simulation.Plant] protocol by talking to
 a device (a robot's motor board, or a simulator standing in for one) over UDP, so
-that :class:`twip.closed_loop.ClosedLoop` with a :class:`twip.realtime.WallClock`
-drives it exactly as it drives the built-in plant. :class:`UDPDevice` is the other
+that [`twip.closed_loop.ClosedLoop`][twip.closed_loop.ClosedLoop] with a
+[`twip.realtime.WallClock`][twip.realtime.WallClock]
+drives it exactly as it drives the built-in plant. [`UDPDevice`][twip.plants.udp.UDPDevice] is the
+other
 side: it serves any twip plant on a socket (a fake device for tests, or a simulator
 on another machine).
 
@@ -18,7 +21,8 @@ step       ``<4sI d 2d`` ``b"STEP"``, seq,       apply ``[τ_r, τ_l]`` [N·m] f
            duration, tau                         [s]
 observe    ``<4sI`` ``b"OBSV"``, seq             report without acting
 reply      ``<4sI d 9d 2d`` ``b"STAT"``, seq,    the device's time [s], state (9,) in the
-           t, state, applied                     order of :class:`twip.model.State`, and
+           t, state, applied                     order of [`twip.model.State`][twip.model.State],
+                                                 and
                                                  the torques it applied ``[τ_r, τ_l]`` [N·m]
 error      ``<4sI 96s`` ``b"ERRR"``, seq,        the request was refused: why, in UTF-8
            reason                                (NUL-padded); seq 0 if it had no header
@@ -42,7 +46,7 @@ stretch a call beyond ``timeout × (retries + 1)``.
 
 On a real robot the device applies the torques at once and replies with its newest
 measurement; it cannot be pushed (``pushes`` are ignored) and a measurement latency
-belongs to the loop's :class:`~twip.closed_loop.Sensing`.
+belongs to the loop's [`Sensing`][twip.closed_loop.Sensing].
 """
 
 from __future__ import annotations

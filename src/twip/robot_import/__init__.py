@@ -21,19 +21,19 @@ import gives: [`RobotConventions`][twip.robot_import.RobotConventions] and
 Frames (all derived from the model at the locked posture):
 
 * the **axle** runs through the two wheel centres (each wheel's CoM projected on its
-  hinge axis, after the alignment); its direction :math:`a` points from the right wheel
+  hinge axis, after the alignment); its direction $a$ points from the right wheel
   to the left one. ``wheel_distance`` is the **contact track**: the distance along the
   axle between the middles of the two wheels' contact patches (their collision
   geometry's outermost points); the distance between the wheel CoMs is reported beside
   it (`ImportedRobot.wheel_centre_distance`). The right wheel is the one on the body
   frame's −y side (x forward, y left, z up, as ROS REP 103 and twip);
-* the **upright body frame** :math:`(f, a, u)`: :math:`u` is the body frame's z axis
-  made normal to the axle, :math:`f = a \times u` points forward;
+* the **upright body frame** $(f, a, u)$: $u$ is the body frame's z axis
+  made normal to the axle, $f = a \times u$ points forward;
 * the **CoM-line frame** is the upright body frame turned about the axle by the CoM
-  pitch offset :math:`\delta = \operatorname{atan2}(c\cdot f, c\cdot u)`, where
-  :math:`c` is the axle-to-CoM vector of the body (every body but the wheels'
+  pitch offset $\delta = \operatorname{atan2}(c\cdot f, c\cdot u)$, where
+  $c$ is the axle-to-CoM vector of the body (every body but the wheels'
   subtrees, locked joints included); its z axis points from the axle to the CoM, and
-  twip's pitch φ is the lean of that axis. :math:`L = |c_\perp|`.
+  twip's pitch φ is the lean of that axis. $L = |c_\perp|$.
 
 The body inertia is the MuJoCo composite inertia of the body's bodies about their
 common CoM, expressed in the CoM-line frame; its diagonal becomes

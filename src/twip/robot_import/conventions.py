@@ -38,7 +38,8 @@ class RobotConventions:
             ``(0, 1)`` when the file lists the right wheel first, ``(1, 0)`` when left.
         axis_sign: Per wheel ``[right, left]``: +1 when a positive joint angle rolls the
             wheel forward (its hinge axis points left, along the axle), −1 otherwise.
-        com_pitch_offset: δ in [rad], see :attr:`twip.params.RobotParams.com_pitch_offset`.
+        com_pitch_offset: δ in [rad], see
+            [`twip.params.RobotParams.com_pitch_offset`][twip.params.RobotParams].
         posture: Locked joints and the angle [rad] or position [m] they are locked at.
         axle_in_body: Axle midpoint in the body frame in [m] (3,).
         upright_in_body: The upright body frame's axes (forward, left, up) as the
@@ -90,7 +91,7 @@ class RobotConventions:
 
     @classmethod
     def from_dict(cls, mapping: Mapping[str, Any]) -> RobotConventions:
-        """Build the conventions from :meth:`to_dict`'s output."""
+        """Build the conventions from `to_dict`'s output."""
         return cls(
             model=str(mapping["model"]),
             body=str(mapping["body"]),
@@ -162,7 +163,7 @@ class AxleAlignment:
 
 @dataclass
 class ImportedRobot:
-    """The result of :func:`import_robot`.
+    """The result of `import_robot`.
 
     Attributes:
         params: The derived robot parameters (a complete ``[robot]`` table).

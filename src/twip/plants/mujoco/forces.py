@@ -4,20 +4,25 @@ Before every MuJoCo substep the plant writes two kinds of wrench into
 ``data.xfrc_applied`` (world axes; force in [N], torque in [N·m] about the body's CoM):
 
 * **pushes** on the robot's body: each push row ``[force, point]`` of
-  :func:`twip.model.push_array` has its force in the heading frame (forward, left, up:
+  [`twip.model.push_array`][twip.model.push_array] has its force in the heading frame (forward,
+  left, up:
   it turns with the yaw, not with the pitch) and its point in the push frame of the
   body, whose origin is fixed in the body. The wrench at the body's CoM is
-  :math:`(F, (p - c)\times F)`;
-* **rolling resistance** on each wheel touching the floor: the couple :math:`-R F_j`
-  about the axle (:mod:`twip.plants.mujoco.ground`), evaluated at the velocities
+  $(F, (p - c)\times F)$;
+* **rolling resistance** on each wheel touching the floor: the couple $-R F_j$
+  about the axle ([`twip.plants.mujoco.ground`][twip.plants.mujoco.ground]), evaluated at the
+  velocities
   ``lead`` seconds ahead.
 
-One call of :func:`substep_wrenches` does both from MuJoCo's arrays in place, and
-:func:`step_with_wrenches` loops over the substeps of an interval in compiled code,
-calling MuJoCo's C ``mj_step`` itself (:func:`c_mj_step`): the plant's Python work is
+One call of [`substep_wrenches`][twip.plants.mujoco.forces.substep_wrenches] does both from MuJoCo's
+arrays in place, and
+[`step_with_wrenches`][twip.plants.mujoco.forces.step_with_wrenches] loops over the substeps of an
+interval in compiled code,
+calling MuJoCo's C ``mj_step`` itself ([`c_mj_step`][twip.plants.mujoco.forces.c_mj_step]): the
+plant's Python work is
 then one call per interval of a step, not two per substep. The plant-specific
-geometry travels in two small arrays: ``ids`` (:data:`ID_BODY`, ...) and ``geometry``
-(:data:`G_PLANE`, ...).
+geometry travels in two small arrays: ``ids`` (`ID_BODY`, ...) and ``geometry``
+(`G_PLANE`, ...).
 """
 
 from __future__ import annotations
@@ -168,7 +173,7 @@ def rolling_couples(xfrc, xmat, qvel, qacc, geometry, ids, in_contact, lead):
     """Set the wheels' rows of ``xfrc`` to the rolling-resistance couples −R F_j about the axle.
 
     Zero for a wheel with ``in_contact[j] == 0``. ``lead`` in [s] as in
-    :func:`rolling_forces`.
+    [`rolling_forces`][twip.plants.mujoco.forces.rolling_forces].
     """
     forces = rolling_forces(xmat, qvel, qacc, geometry, ids, lead)
     axle = _mat3(xmat[ids[ID_BODY]], 0)[:, 1]
@@ -214,9 +219,10 @@ def step_with_wrenches(mj_step, model, data, count, xfrc, xmat, xpos, xipos, qve
                        geometry, ids, rows, in_contact, lead):
     """Run ``count`` MuJoCo substeps, setting the wrenches before each: the compiled loop.
 
-    ``mj_step`` is MuJoCo's C function (see :func:`c_mj_step`), ``model`` and ``data``
+    ``mj_step`` is MuJoCo's C function (see [`c_mj_step`][twip.plants.mujoco.forces.c_mj_step]),
+    ``model`` and ``data``
     the addresses of the ``MjModel`` and ``MjData`` whose arrays the others are; the
-    rest as :func:`substep_wrenches`.
+    rest as [`substep_wrenches`][twip.plants.mujoco.forces.substep_wrenches].
     """
     for _ in range(count):
         substep_wrenches(xfrc, xmat, xpos, xipos, qvel, qacc, geometry, ids, rows, in_contact,
@@ -231,7 +237,8 @@ def c_mj_step() -> Any:
     """Return MuJoCo's C ``mj_step(const mjModel*, mjData*)`` as a ctypes function, or None.
 
     It is the library the ``mujoco`` package loaded (the file beside its bindings), so
-    that the compiled loop :func:`step_with_wrenches` steps the very model and data the
+    that the compiled loop [`step_with_wrenches`][twip.plants.mujoco.forces.step_with_wrenches]
+    steps the very model and data the
     bindings hold. None when that library cannot be found or loaded (the plant then
     loops over ``mujoco.mj_step`` in Python) or with ``TWIP_NO_NUMBA``.
     """

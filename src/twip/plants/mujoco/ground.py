@@ -1,22 +1,25 @@
 r"""The ground of the MuJoCo plant beyond contact: rolling resistance and the incline.
 
 * **Rolling resistance**: the same law as the built-in plant
-  (:meth:`twip.model.TWIPModel.rolling_resistance`): on wheel j a couple
-  :math:`-R F_j` about its axle, :math:`F_j = c_v v_j + C_{rr}(m g\cos\alpha/2)
-  \tanh(v_j/v_\epsilon)`, :math:`v_j = R\dot\theta_j`, applied through
+  ([`twip.model.TWIPModel.rolling_resistance`][twip.model.TWIPModel.rolling_resistance]): on wheel j
+  a couple
+  $-R F_j$ about its axle, $F_j = c_v v_j + C_{rr}(m g\cos\alpha/2)
+  \tanh(v_j/v_\epsilon)$, $v_j = R\dot\theta_j$, applied through
   ``data.xfrc_applied`` of the wheel's body before every substep (by the compiled
-  :func:`twip.plants.mujoco.forces.substep_wrenches`), so that the world (the ground)
+  [`twip.plants.mujoco.forces.substep_wrenches`][twip.plants.mujoco.forces.substep_wrenches]), so
+  that the world (the ground)
   reacts it, not the robot's body. It acts only while the wheel touches the floor
   (sampled at the start of each interval of a plant step).
 * **Incline**: by default (``slope="floor"``) the floor geom is tilted, rising by α
   along the world's x axis, under vertical gravity: the world frame is
-  :math:`P^\top`-rotated into the floor's frame, :math:`P = R_y(-\alpha)` (columns:
+  $P^\top$-rotated into the floor's frame, $P = R_y(-\alpha)$ (columns:
   uphill, left, the floor's normal), and the plant reads and writes its state in the
   floor's frame. With ``slope="gravity"`` the floor stays MuJoCo's xy plane and
-  gravity is tilted, :math:`g(-\sin\alpha, 0, -\cos\alpha)`: the same physics seen
+  gravity is tilted, $g(-\sin\alpha, 0, -\cos\alpha)$: the same physics seen
   in the floor's frame, a second implementation the tests compare with the first.
   Either way the plant's observation is in the floor's frame (x, y in the plane, ψ
-  from its x axis, φ from its normal), as :class:`twip.simulation.TWIPPlant`'s is.
+  from its x axis, φ from its normal), as [`twip.simulation.TWIPPlant`][twip.simulation.TWIPPlant]'s
+  is.
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ FloatArray = NDArray[np.float64]
 
 
 def check_incline(incline: object) -> float:
-    """Return ``incline`` in [rad] as a float, or raise :class:`ParameterError`."""
+    """Return ``incline`` in [rad] as a float, or raise `ParameterError`."""
     if (isinstance(incline, bool) or not isinstance(incline, (int, float))
             or not math.isfinite(incline) or abs(incline) >= 0.5 * math.pi):
         raise ParameterError(
@@ -49,7 +52,7 @@ SLOPE_MODES: tuple[str, ...] = ("floor", "gravity")
 
 
 def check_slope(slope: object) -> str:
-    """Return ``slope`` if it is one of :data:`SLOPE_MODES`, or raise :class:`ParameterError`."""
+    """Return ``slope`` if it is one of `SLOPE_MODES`, or raise `ParameterError`."""
     if slope not in SLOPE_MODES:
         raise ParameterError("slope", slope, f"one of {', '.join(SLOPE_MODES)}")
     return str(slope)
@@ -69,7 +72,8 @@ def plane_rotation(incline: float) -> FloatArray:
 class RollingResistance:
     """The rolling-resistance couples of the module docstring, on the wheels.
 
-    The law is evaluated by the compiled kernels of :mod:`twip.plants.mujoco.forces`
+    The law is evaluated by the compiled kernels of
+    [`twip.plants.mujoco.forces`][twip.plants.mujoco.forces]
     (which the plant calls once per substep, pushes included); this object holds its
     constants and which wheels touch the floor.
 
@@ -83,7 +87,8 @@ class RollingResistance:
         contact_geoms: MuJoCo ids of the wheels' contact geoms ``[right, left]``.
 
     Attributes:
-        ids: The kernels' ``ids`` (int64, see :data:`twip.plants.mujoco.forces.ID_SIZE`).
+        ids: The kernels' ``ids`` (int64, see
+            [`twip.plants.mujoco.forces.ID_SIZE`][twip.plants.mujoco.forces.ID_SIZE]).
         geometry: The kernels' ``geometry`` with the rolling law's constants (the floor
             and push frames are the identity and zero here; the plant fills them in).
     """
@@ -108,7 +113,7 @@ class RollingResistance:
         self.geometry = kernels.build_geometry(np.eye(3), np.eye(3), np.zeros(3), self.radius,
                                               self.viscous, self.coulomb, self.speed)
         #: Whether each wheel ``[right, left]`` touches the floor (1.0 or 0.0); sampled
-        #: by :meth:`update_contacts`.
+        #: by [`update_contacts`][twip.plants.mujoco.ground.RollingResistance.update_contacts].
         self.in_contact = np.ones(2)
 
     def update_contacts(self, data: mujoco.MjData) -> None:
@@ -130,7 +135,8 @@ class RollingResistance:
         """Set the wheels' ``xfrc_applied`` torques to the couples.
 
         Zero for a wheel that was not touching the floor at the last
-        :meth:`update_contacts`. ``lead`` in [s] as in :meth:`forces` (half the coming
+        [`update_contacts`][twip.plants.mujoco.ground.RollingResistance.update_contacts]. ``lead``
+        in [s] as in [`forces`][twip.plants.mujoco.ground.RollingResistance.forces] (half the coming
         substep when stepping).
         """
         kernels.rolling_couples(data.xfrc_applied, data.xmat, data.qvel, data.qacc,

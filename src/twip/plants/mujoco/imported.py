@@ -1,11 +1,13 @@
 r"""The MuJoCo plant on the user's own robot model file (URDF or MJCF).
 
-:class:`ImportedMujocoPlant` simulates the very model a user gives
+[`ImportedMujocoPlant`][twip.plants.mujoco.imported.ImportedMujocoPlant] simulates the very model a
+user gives
 (``twip run --plant mujoco --model robot.urdf``): its bodies, masses, inertias and
 geometry as MuJoCo compiles them, with every joint but the two wheels' locked at the
-posture of the import (:func:`twip.robot_import.prepare_robot`). A standalone robot
+posture of the import
+([`twip.robot_import.prepare_robot`][twip.robot_import.prepare.prepare_robot]). A standalone robot
 file lacks what the plant needs, so the plant adds, and lists in
-:attr:`ImportedMujocoPlant.added`:
+[`ImportedMujocoPlant.added`][twip.plants.mujoco.imported.ImportedMujocoPlant]:
 
 * a floor (a plane through the world origin) and a free joint on the body (unless the
   model has one);
@@ -30,7 +32,8 @@ bisection on the free joint's vertical acceleration, as the twip-built plant), s
 starts settled on both wheels, at rest, at time 0.
 
 Observation: the plant reads the body frame's pitch and the wheel encoders as a real
-robot would, and converts them with :class:`twip.adapter.RobotAdapter` (wheel order,
+robot would, and converts them with [`twip.adapter.RobotAdapter`][twip.adapter.RobotAdapter] (wheel
+order,
 per-wheel axis sign, absolute wheel angles, CoM pitch offset); pushes act at points
 given in the CoM-line frame, whose origin is the axle midpoint.
 """
@@ -87,23 +90,31 @@ class ImportedMujocoPlant(MujocoPlant):
             torque and speed limits, friction); the masses, inertias and lengths are
             the model's own. None imports everything from the model.
         model: URDF or MJCF file of the robot.
-        wheels, body, posture: As :func:`twip.robot_import.import_robot`.
+        wheels: The two wheel links, as
+            [`twip.robot_import.import_robot`][twip.robot_import.derive.import_robot].
+        body: The body link, as ``import_robot``.
+        posture: The locked joints' angles in [rad] or [m], as ``import_robot``.
         contact: ``"model"`` (the file's collision geometry) or ``"spheres"`` (see above).
-        solref, solimp: Contact softness for the floor and the robot's collision geoms
-            (as [`MujocoPlant`][twip.plants.mujoco.MujocoPlant]); None: the file's own
+        solref: Contact softness for the floor and the robot's collision geoms (as
+            [`MujocoPlant`][twip.plants.mujoco.plant.MujocoPlant]); None: the file's own
             or MuJoCo's defaults with ``contact="model"``, twip's stiff contact with
             ``"spheres"``.
-        timestep, integrator, noslip_iterations, saturate: As
-            :class:`~twip.plants.mujoco.MujocoPlant`.
+        solimp: Contact impedance, as ``solref``.
+        timestep: MuJoCo's timestep in [s], as
+            [`MujocoPlant`][twip.plants.mujoco.plant.MujocoPlant].
+        integrator: MuJoCo's integrator, as ``MujocoPlant``.
+        noslip_iterations: MuJoCo's no-slip iterations, as ``MujocoPlant``.
+        saturate: Clip the torques at the limits, as ``MujocoPlant``.
 
     Attributes:
         params: The robot's parameters as imported from the model (what the plant is).
-        imported: The :class:`~twip.robot_import.ImportedRobot` of the model.
+        imported: The [`ImportedRobot`][twip.robot_import.conventions.ImportedRobot] of the model.
         adapter: The raw-readings adapter the plant observes through.
         added: What the plant added to the model file, in words.
 
     Limitations: the floor is flat (no ``incline``) and the plant applies no rolling
-    resistance of its own (the twip-built :class:`~twip.plants.mujoco.MujocoPlant` does);
+    resistance of its own (the twip-built [`MujocoPlant`][twip.plants.mujoco.plant.MujocoPlant]
+    does);
     a condim-6 contact of the user's file still gives MuJoCo's own rolling friction.
     """
 
