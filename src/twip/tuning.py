@@ -5,8 +5,8 @@ gains, time constants and thresholds have units, so on another robot the same nu
 mean something else: a speed weight of 10 (m/s)⁻² is a mild one for a robot whose
 natural speed √(gL) is 3 m/s and a tyrannical one at 0.5 m/s.
 [`default_tuning`][twip.tuning.default_tuning] keeps their *meaning* instead: each value
-is written as the paper's value made dimensionless by the paper robot's physical scales, then given the units of the robot
-at hand with its own scales. The robot's scales are
+is written as the paper's value made dimensionless by the paper robot's physical
+scales, then given the units of the robot at hand with its own scales. The robot's scales are
 
 - length ℓ = L (axle to CoM, ``axle_to_com``), time T = √(L/g), speed v = √(gL) = ℓ/T,
   rate 1/T, angle 1;
