@@ -17,7 +17,7 @@ from twip.plants import PLANTS
 from twip.scenarios import get_scenario
 
 #: The benchmarks of ``twip bench``.
-BENCHMARKS: tuple[str, ...] = ("step-time", "push-envelope", "realtime", "robustness")
+BENCHMARKS: tuple[str, ...] = ("step-time", "push-envelope", "realtime", "robustness", "zoo")
 
 #: What each benchmark measures and how long it takes (``twip bench --help``).
 BENCH_HELP: dict[str, str] = {
@@ -38,6 +38,11 @@ BENCH_HELP: dict[str, str] = {
                   "runs/bench/robustness/robustness.jsonl. About 12 min for 20 trials of "
                   "every row of one controller (2 workers on 2 cores, 10-15 trials per "
                   "minute): 200 trials x 8 rows x 3 controllers take hours.",
+    "zoo": "every zoo robot (24 generated two-wheeled robots, the example robots, and the "
+           "public upkie and cookie models with the extra zoo) imported and run through "
+           "station keeping on its own MuJoCo model with defaults; a row each: balances "
+           "unpushed, fall time, worst recovery, hold speed, stands. About 7 min on 2 "
+           "cores (extra mujoco).",
 }
 
 
@@ -79,6 +84,14 @@ def command_bench(args: argparse.Namespace) -> int:
     """Run a benchmark and write its report."""
     if args.benchmark == "robustness":
         return command_bench_robustness(args)
+    if args.benchmark == "zoo":
+        from twip.zoo_bench import command_bench_zoo
+
+        build_scenario_plant(get_scenario("station-keeping").replace(plant="mujoco"))
+        args.out = (prepare_out_dir(args.out, overwrite=getattr(args, "overwrite", False))
+                    if args.out is not None
+                    else unique_run_dir(Path("runs") / "bench", "zoo"))
+        return command_bench_zoo(args)
     from twip import bench
 
     runners: dict[str, Callable[[Path], Any]] = {

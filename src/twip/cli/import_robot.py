@@ -60,8 +60,9 @@ def _import_options(args: argparse.Namespace) -> dict[str, Any]:
 
 def command_import(args: argparse.Namespace, out: TextIO) -> int:
     """Import a robot model file, print every value with its source, write the TOML."""
-    from twip.robot_import import import_robot
+    from twip.robot_import import check_output_path, import_robot
 
+    check_output_path(args.out)  # a bad --out is refused before the import's work
     try:
         imported = import_robot(args.model, **_import_options(args))
     except ImportError as exc:

@@ -27,14 +27,16 @@ def apply_robot_options(args: argparse.Namespace, scenario: Scenario, out: TextI
 
     ``--robot FILE`` sets every robot parameter. ``--model MODEL`` makes the MuJoCo plant
     simulate the model file itself; without ``--robot`` the parameters are imported from
-    it (as ``twip import-robot`` would). An imported file's suggested MPC sampling period
-    is used unless the scenario sets one.
+    it (as ``twip import-robot`` would). The controller's and observer's settings follow
+    the robot's scales ([`default_tuning`][twip.tuning.default_tuning]); a robot.toml's
+    ``[tuning]`` table overrides any of them.
 
     Raises:
         ConfigError: If ``--model`` is given without the MuJoCo plant, or a file is bad.
     """
     from twip.params import RobotParams
     from twip.robot_import import RobotConventions, import_robot, read_conventions
+    from twip.tuning import read_tuning_overrides
 
     robot = getattr(args, "robot", None)
     model = getattr(args, "model", None)
@@ -45,6 +47,9 @@ def apply_robot_options(args: argparse.Namespace, scenario: Scenario, out: TextI
         params = RobotParams.from_toml(robot)
         conventions = read_conventions(robot)
         scenario = scenario.replace(robot=params.to_dict())
+        overrides = read_tuning_overrides(robot)
+        if overrides:
+            scenario = scenario.replace(tuning={**scenario.tuning, **overrides})
         out.write(f"robot: {robot} ({params.total_mass:.4g} kg)\n")
     if model is not None:
         if scenario.plant != "mujoco":
@@ -69,18 +74,10 @@ def apply_robot_options(args: argparse.Namespace, scenario: Scenario, out: TextI
             out.write(f"robot: parameters imported from {model} "
                       f"({imported.params.total_mass:.4g} kg; twip import-robot lists them)\n")
         settings.update(wheels=list(conventions.wheel_joints), body=conventions.body)
+        settings.setdefault("contact", conventions.contact)
         if conventions.posture:
             settings["posture"] = dict(conventions.posture)
         plant_settings = {k: dict(v) for k, v in scenario.plant_settings.items()}
         plant_settings["mujoco"] = settings
         scenario = scenario.replace(plant_settings=plant_settings)
-    if conventions is not None and scenario.controller == "dmd-mpc":
-        current = dict(scenario.controller_settings.get("dmd-mpc", {}))
-        if "sampling_period" not in current:
-            current["sampling_period"] = conventions.suggested_sampling_period
-            controller_settings = {k: dict(v) for k, v in scenario.controller_settings.items()}
-            controller_settings["dmd-mpc"] = current
-            scenario = scenario.replace(controller_settings=controller_settings)
-            out.write(f"controller: sampling_period = {conventions.suggested_sampling_period:g} s "
-                      "(suggested by the import: the paper's 0.1 s scaled by sqrt(L/g))\n")
     return scenario
