@@ -424,7 +424,8 @@ def run_trial(controller: str, condition: str | Condition, trial: int,
         controller: Controller name.
         condition: A :class:`Condition` or the name of one in :data:`CONDITIONS`.
         trial: Trial index; seeds the pushes, the parameter draw and the noise.
-        plant: Plant name (``"builtin"`` or ``"mujoco"``).
+        plant: Plant name, a key of [`PLANTS`][twip.plants.PLANTS] (``"builtin"``,
+            ``"mujoco"``, ``"pybullet"``).
         task: The task.
         settings: Controller settings by controller name.
 
@@ -670,4 +671,64 @@ def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
                          f"[{100 * found['low']:.0f}, {100 * found['high']:.0f}] "
                          f"n={found['trials']}, {found['falls']} fell")
         lines.append(f"| {plant} | {condition} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def engine_disagreement(records: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Return how the plants (engines) disagree on the same trials, pair by pair.
+
+    For each (condition, controller) and each pair of plants (a, b) that both ran it:
+    the paired trials (the same trial index on both: the same pushes, parameters and
+    noise), in how many the outcome differs (success on one, failure on the other), in
+    how many exactly one of the two fell, and the median over the pairs where both
+    finished of the constant-push speed's difference b − a in [m/s] (NaN if none).
+
+    Args:
+        records: Trial results (dicts as :func:`read_results` returns them).
+
+    Returns:
+        Rows with the keys ``condition``, ``controller``, ``plants`` (a, b), ``paired``,
+        ``outcome_differs``, ``fall_differs``, ``median_speed_difference``.
+    """
+    by_key: dict[tuple[str, str], dict[str, dict[int, Mapping[str, Any]]]] = {}
+    for r in records:
+        row = by_key.setdefault((r["condition"], r["controller"]), {})
+        row.setdefault(r["plant"], {})[int(r["trial"])] = r
+    order = {name: i for i, name in enumerate(CONDITIONS)}
+    out = []
+    for (condition, controller), plants in sorted(
+            by_key.items(), key=lambda kv: (order.get(kv[0][0], 99), kv[0][1])):
+        names = sorted(plants)
+        for i, a in enumerate(names):
+            for b in names[i + 1:]:
+                trials = sorted(set(plants[a]) & set(plants[b]))
+                if not trials:
+                    continue
+                pairs = [(plants[a][k], plants[b][k]) for k in trials]
+                speeds = [float(rb["constant_push_speed"]) - float(ra["constant_push_speed"])
+                          for ra, rb in pairs
+                          if math.isfinite(float(ra["constant_push_speed"]))
+                          and math.isfinite(float(rb["constant_push_speed"]))]
+                out.append({
+                    "condition": condition, "controller": controller, "plants": (a, b),
+                    "paired": len(pairs),
+                    "outcome_differs": sum(bool(ra["success"]) != bool(rb["success"])
+                                           for ra, rb in pairs),
+                    "fall_differs": sum(bool(ra["fell"]) != bool(rb["fell"])
+                                        for ra, rb in pairs),
+                    "median_speed_difference": float(np.median(speeds)) if speeds else math.nan,
+                })
+    return out
+
+
+def format_disagreement(rows: Sequence[Mapping[str, Any]]) -> str:
+    """Return :func:`engine_disagreement`'s rows as a markdown table."""
+    lines = ["| condition | controller | plants a / b | paired | outcome differs | "
+             "one fell | median Δ constant-push speed b − a [m/s] |",
+             "|---|---|---|---:|---:|---:|---:|"]
+    for r in rows:
+        a, b = r["plants"]
+        lines.append(f"| {r['condition']} | {r['controller']} | {a} / {b} | {r['paired']} | "
+                     f"{r['outcome_differs']} | {r['fall_differs']} | "
+                     f"{r['median_speed_difference']:+.3f} |")
     return "\n".join(lines)

@@ -643,7 +643,8 @@ _INCLINE = Scenario(
         position_reference="absolute",
     ),
     controller_settings={"dmd-mpc": {"friction_feedforward": True}},
-    plant_settings={"builtin": {"incline": INCLINE_SLOPE}, "mujoco": {"incline": INCLINE_SLOPE}},
+    plant_settings={"builtin": {"incline": INCLINE_SLOPE}, "mujoco": {"incline": INCLINE_SLOPE},
+                    "pybullet": {"incline": INCLINE_SLOPE}},
 )
 
 #: The built-in scenarios by name.
@@ -728,13 +729,15 @@ def run_plant_loop(
 
 
 def plant_name(plant: Plant, default: str = DEFAULT_PLANT) -> str:
-    """Return the registered name of ``plant`` (``"builtin"``, ``"mujoco"``), else ``default``."""
+    """Return the registered name of ``plant`` (``"builtin"``, ``"mujoco"``, ...) or ``default``."""
     if isinstance(plant, TWIPPlant):
         return "builtin"
     if type(plant).__name__ == "MujocoPlant" and type(plant).__module__ == "twip.plants.mujoco":
         return "mujoco"
     if type(plant).__name__ == "ImportedMujocoPlant":  # the user's model file (--model)
         return "mujoco"
+    if type(plant).__name__ == "PybulletPlant" and type(plant).__module__ == "twip.plants.pybullet":
+        return "pybullet"
     return default
 
 

@@ -4,7 +4,9 @@
 :func:`build_plant` looks a name up and builds it. ``"builtin"`` is
 :class:`twip.simulation.TWIPPlant`; ``"mujoco"`` is
 :class:`twip.plants.mujoco.MujocoPlant`, imported only when asked for, so that twip
-works without MuJoCo. ``from twip.plants import MujocoPlant`` imports it on demand.
+works without MuJoCo; ``"pybullet"`` is :class:`twip.plants.pybullet.PybulletPlant`,
+likewise imported only when asked for. ``from twip.plants import MujocoPlant`` imports
+it on demand.
 """
 
 from __future__ import annotations
@@ -37,10 +39,17 @@ def _build_mujoco(params: RobotParams, settings: dict[str, Any]) -> Plant:
     return MujocoPlant(params, **settings)
 
 
+def _build_pybullet(params: RobotParams, settings: dict[str, Any]) -> Plant:
+    from twip.plants.pybullet import PybulletPlant  # raises ImportError naming the extra
+
+    return PybulletPlant(params, **settings)
+
+
 #: Registered plants by name.
 PLANTS: dict[str, PlantFactory] = {
     "builtin": _build_builtin,
     "mujoco": _build_mujoco,
+    "pybullet": _build_pybullet,
 }
 
 

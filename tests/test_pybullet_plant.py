@@ -1,0 +1,238 @@
+"""The PyBullet plant: conventions against the built-in plant, pushes, symmetry, energy.
+
+PyBullet integrates with a first-order method, so the plant's difference from the
+built-in plant (RK45 at tight tolerances) shrinks in proportion to the timestep; the
+tests check that convergence rather than a tolerance tuned to one timestep.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+pytest.importorskip("pybullet")
+
+from twip.disturbances import Push
+from twip.exceptions import ParameterError, ShapeError
+from twip.model import DQ_SLICE, Q_SLICE, STATE_SIZE, State, TWIPModel
+from twip.params import RobotParams
+from twip.plants import build_plant
+from twip.plants.pybullet import PybulletPlant
+from twip.scenarios import plant_name
+from twip.simulation import Plant, TWIPPlant, make_state
+
+PERIOD = 0.01  # [s]
+#: The robot without the friction the linearization and the energy leave out.
+FRICTIONLESS = RobotParams().replace(motor_viscous_friction=0.0, rolling_resistance_viscous=0.0,
+                                     rolling_resistance_coefficient=0.0)
+
+
+def trajectory(plant: Plant, state: np.ndarray, torques, pushes=()) -> np.ndarray:
+    """Return the states (n + 1, 9) after reset and after each step of ``PERIOD``."""
+    out = [plant.reset(state).state]
+    for tau in torques:
+        out.append(plant.step(tau, PERIOD, pushes).state)
+    return np.array(out)
+
+
+@pytest.fixture
+def plant():
+    plant = PybulletPlant()
+    yield plant
+    plant.close()
+
+
+def test_satisfies_protocol_and_observation_shapes(plant: PybulletPlant) -> None:
+    assert isinstance(plant, Plant)
+    first = plant.reset(make_state(0.05))
+    assert first.ground is None  # Bullet solves the contact forces only when it steps
+    np.testing.assert_array_equal(first.contact, [1.0, 1.0])
+    obs = plant.step([0.5, -0.2], PERIOD)
+    assert obs.time == pytest.approx(PERIOD)
+    assert obs.state.shape == (STATE_SIZE,) and np.all(np.isfinite(obs.state))
+    for field in (obs.slip, obs.applied_torque, obs.contact, obs.body_velocity,
+                  obs.ground.tangential, obs.ground.normal):
+        assert field.shape == (2,) and np.all(np.isfinite(field))
+    assert math.isfinite(obs.ground.lateral)
+    # the wheels carry the robot's weight
+    p = plant.params
+    assert obs.ground.normal.sum() == pytest.approx(p.total_mass * p.gravity, rel=0.05)
+
+
+def test_reset_state_is_observed_back(plant: PybulletPlant) -> None:
+    state = make_state(0.2, x=0.3, y=-0.4, psi=1.1, theta=(0.5, -0.7), dphi=0.3,
+                       dtheta=(1.5, 1.0))
+    np.testing.assert_allclose(plant.reset(state).state, state, atol=1e-9)
+    v = plant.params.wheel_radius * 0.5 * (1.5 + 1.0)
+    yaw_rate = plant.params.wheel_radius / plant.params.wheel_distance * (1.5 - 1.0)
+    np.testing.assert_allclose(plant.observe().body_velocity, [v, yaw_rate], atol=1e-9)
+
+
+@pytest.mark.parametrize("state", [make_state(0.05), make_state(0.05, psi=0.7,
+                                                                  dtheta=(1.0, -1.0))])
+def test_falling_converges_to_the_builtin_plant(state) -> None:
+    """Open loop, no torque: the difference halves with the timestep (first order)."""
+    builtin = trajectory(TWIPPlant(), state, [[0.0, 0.0]] * 50)
+    errors = []
+    for timestep in (0.001, 0.0005):
+        bullet = PybulletPlant(timestep=timestep)
+        errors.append(np.max(np.abs(trajectory(bullet, state, [[0.0, 0.0]] * 50) - builtin)))
+        bullet.close()
+    assert errors[1] < 0.6 * errors[0]
+    assert errors[1] < 0.01  # against a motion of ~0.7 rad over the 0.5 s
+
+
+def test_torque_pulse_agrees_with_the_linearization() -> None:
+    """A small open-loop pulse: both plants follow the zero-order-hold linear model."""
+    A, B = TWIPModel(FRICTIONLESS).linearize()
+    block = expm(np.block([[A, B], [np.zeros((2, 8))]]) * PERIOD)
+    Ad, Bd = block[:6, :6], block[:6, 6:]
+    torques = [[0.3, 0.3]] * 10 + [[0.0, 0.0]] * 10
+    x, linear = np.zeros(6), [np.zeros(6)]
+    for tau in torques:
+        x = Ad @ x + Bd @ np.array(tau)
+        linear.append(x)
+    expected = np.array(linear)
+    scale = np.max(np.abs(expected), axis=0)
+    for plant in (TWIPPlant(FRICTIONLESS), PybulletPlant(FRICTIONLESS)):
+        states = trajectory(plant, make_state(0.0), torques)
+        got = np.column_stack([states[:, Q_SLICE], states[:, DQ_SLICE]])
+        assert np.all(np.max(np.abs(got - expected), axis=0) < 0.05 * scale)
+
+
+def test_energy_is_conserved_without_friction() -> None:
+    """No torque, no friction: the released pendulum's energy drifts by O(timestep) only."""
+    model = TWIPModel(FRICTIONLESS)
+    drifts = []
+    for timestep in (0.001, 0.0005):
+        plant = PybulletPlant(FRICTIONLESS, timestep=timestep)
+        states = trajectory(plant, make_state(0.1), [[0.0, 0.0]] * 50)
+        energy = np.array([model.energy(s[Q_SLICE], s[DQ_SLICE]) for s in states])
+        drifts.append(float(np.max(np.abs(energy - energy[0]))))
+        plant.close()
+        assert states[-1, State.PHI] > 0.5  # it did fall: kinetic energy ~ potential lost
+    assert drifts[1] < 0.6 * drifts[0]
+    assert drifts[1] < 1e-3 * model.energy([0.1, 0.0, 0.0], [0.0, 0.0, 0.0])
+
+
+def test_equal_torques_do_not_turn(plant: PybulletPlant) -> None:
+    states = trajectory(plant, make_state(0.0), [[2.0, 2.0]] * 30)
+    assert abs(states[-1, State.DTHETA_R]) > 1.0  # it moved
+    assert np.max(np.abs(states[:, [State.Y, State.PSI]])) < 1e-9
+    np.testing.assert_allclose(states[:, State.THETA_R], states[:, State.THETA_L], atol=1e-9)
+
+
+def test_positive_torque_pitches_forward_wheels_backward(plant: PybulletPlant) -> None:
+    states = trajectory(plant, make_state(0.0), [[1.0, 1.0]] * 10)
+    assert states[-1, State.PHI] > 0.0 and states[-1, State.DTHETA_R] < 0.0
+    assert states[-1, State.X] < 0.0
+
+
+def test_faster_right_wheel_turns_left(plant: PybulletPlant) -> None:
+    states = trajectory(plant, make_state(0.0), [[-1.0, 1.0]] * 20)
+    assert states[-1, State.DTHETA_R] > states[-1, State.DTHETA_L]
+    assert states[-1, State.PSI] > 0.0
+
+
+@pytest.mark.parametrize("force, point", [((60.0, 0.0, 0.0), (0.0, 0.0, 0.5)),
+                                          ((-60.0, 0.0, 0.0), (0.0, 0.03, 1.0)),
+                                          ((0.0, 40.0, -20.0), (0.05, 0.0, 1.0))])
+def test_push_matches_the_builtin_plant(force, point) -> None:
+    """A push acts in the heading frame at a body point (also while the robot is turned)."""
+    state = make_state(0.0, psi=0.8)
+    push = Push(force=force, point=point, start=0.05, duration=0.1)
+    builtin = trajectory(TWIPPlant(), state, [[0.0, 0.0]] * 30, (push,))
+    bullet = trajectory(PybulletPlant(), state, [[0.0, 0.0]] * 30, (push,))
+    unpushed = trajectory(PybulletPlant(), state, [[0.0, 0.0]] * 30)
+    effect = np.max(np.abs(builtin - trajectory(TWIPPlant(), state, [[0.0, 0.0]] * 30)))
+    assert effect > 0.05  # the push did something
+    assert np.max(np.abs(bullet - builtin)) < 0.05 * effect
+    assert np.max(np.abs(bullet - unpushed)) > 0.5 * effect
+
+
+def test_forward_push_accelerates_the_body_forward(plant: PybulletPlant) -> None:
+    push = Push(force=(60.0, 0.0, 0.0), point=(0.0, 0.0, 0.5), start=0.0, duration=0.1)
+    plant.reset(make_state(0.0, psi=2.0))
+    obs = plant.step([0.0, 0.0], 0.1, (push,))
+    assert obs.body_velocity[0] > 0.05  # 6 N·s on 20 kg, part of it into the wheels
+    heading = np.array([math.cos(2.0), math.sin(2.0)])
+    assert float(heading @ obs.position) > 0.0
+
+
+def test_push_acts_over_exactly_its_window(plant: PybulletPlant) -> None:
+    """A push cut by step edges gives the same motion as one step over it."""
+    push = Push(force=(50.0, 0.0, 0.0), point=(0.0, 0.0, 1.0), start=0.013, duration=0.021)
+    plant.reset(make_state(0.0))
+    whole = plant.step([0.0, 0.0], 0.05, (push,)).state
+    plant.reset(make_state(0.0))
+    for _ in range(5):
+        parts = plant.step([0.0, 0.0], 0.01, (push,)).state
+    np.testing.assert_allclose(parts, whole, atol=1e-6)
+
+
+def test_incline_matches_the_builtin_plant() -> None:
+    builtin = trajectory(TWIPPlant(incline=0.1), make_state(0.0), [[0.0, 0.0]] * 30)
+    bullet = trajectory(PybulletPlant(incline=0.1), make_state(0.0), [[0.0, 0.0]] * 30)
+    assert builtin[-1, State.X] < -0.01  # rolled downhill
+    assert np.max(np.abs(bullet - builtin)) < 0.05 * np.max(np.abs(builtin))
+
+
+def test_closed_loop_agrees_with_the_builtin_plant() -> None:
+    """The study's controller from its release state, unpushed for 2 s, on both plants."""
+    from twip.closed_loop import run_closed_loop
+    from twip.robustness import STUDY_TASK, build_study_controller, build_study_reference
+
+    params = STUDY_TASK.build_params()
+    phis = []
+    for plant in (TWIPPlant(params), PybulletPlant(params)):
+        log = run_closed_loop(plant, build_study_controller("dmd-mpc-adaptive", params, None),
+                              build_study_reference("dmd-mpc-adaptive", params), 2.0,
+                              pushes=(), initial_state=STUDY_TASK.initial_state())
+        phis.append(np.asarray(log["phi"]))
+    assert np.max(np.abs(phis[0])) > 0.05  # it balanced from 0.1 rad
+    assert np.max(np.abs(phis[1] - phis[0])) < 5e-3 * np.max(np.abs(phis[0]))
+
+
+def test_wheels_slip_on_a_slippery_floor() -> None:
+    plant = PybulletPlant(RobotParams(friction_coefficient=0.05))
+    plant.reset(make_state(0.0))
+    obs = plant.step([10.0, 10.0], 0.1)
+    assert np.all(obs.slip > 0.1)
+    # the floor's force stays in the friction cone
+    assert np.all(np.abs(obs.ground.tangential) <= 0.05 * obs.ground.normal * 1.01 + 1e-9)
+    plant.close()
+
+
+def test_torque_is_saturated(plant: PybulletPlant) -> None:
+    obs = plant.step([50.0, -50.0], PERIOD)
+    limit = plant.params.max_torque
+    np.testing.assert_array_equal(obs.applied_torque, [limit, -limit])
+
+
+@pytest.mark.parametrize("settings, match", [({"timestep": 0.0}, "timestep"),
+                                             ({"solver_iterations": 0}, "solver_iterations"),
+                                             ({"incline": 2.0}, "incline")])
+def test_invalid_settings_raise(settings, match) -> None:
+    with pytest.raises(ParameterError, match=match):
+        PybulletPlant(**settings)
+
+
+def test_invalid_torque_and_duration_raise(plant: PybulletPlant) -> None:
+    with pytest.raises(ShapeError):
+        plant.step([1.0], PERIOD)
+    with pytest.raises(ShapeError):
+        plant.step([math.nan, 0.0], PERIOD)
+    with pytest.raises(ParameterError, match="duration"):
+        plant.step([0.0, 0.0], 0.0)
+
+
+def test_build_plant_by_name_and_close() -> None:
+    plant = build_plant("pybullet", RobotParams(), {"timestep": 0.001})
+    assert isinstance(plant, PybulletPlant) and plant.timestep == 0.001
+    assert plant_name(plant) == "pybullet"
+    plant.close()
+    plant.close()  # idempotent
+    assert plant.client == -1
