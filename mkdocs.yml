@@ -58,6 +58,7 @@ nav:
   - API reference:
       - twip: api/twip.md
       - Model and plants: api/model.md
+      - PyBullet plant: api/pybullet.md
       - Controllers: api/controllers.md
       - Scenarios and runs: api/scenarios.md
       - Sensors, estimation, robustness: api/robustness.md

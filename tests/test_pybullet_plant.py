@@ -100,7 +100,7 @@ def test_torque_pulse_agrees_with_the_linearization() -> None:
     for plant in (TWIPPlant(FRICTIONLESS), PybulletPlant(FRICTIONLESS)):
         states = trajectory(plant, make_state(0.0), torques)
         got = np.column_stack([states[:, Q_SLICE], states[:, DQ_SLICE]])
-        assert np.all(np.max(np.abs(got - expected), axis=0) < 0.05 * scale)
+        assert np.all(np.max(np.abs(got - expected), axis=0) < 0.01 * scale)
 
 
 def test_energy_is_conserved_without_friction() -> None:
@@ -149,7 +149,7 @@ def test_push_matches_the_builtin_plant(force, point) -> None:
     unpushed = trajectory(PybulletPlant(), state, [[0.0, 0.0]] * 30)
     effect = np.max(np.abs(builtin - trajectory(TWIPPlant(), state, [[0.0, 0.0]] * 30)))
     assert effect > 0.05  # the push did something
-    assert np.max(np.abs(bullet - builtin)) < 0.05 * effect
+    assert np.max(np.abs(bullet - builtin)) < 0.01 * effect
     assert np.max(np.abs(bullet - unpushed)) > 0.5 * effect
 
 
@@ -177,7 +177,7 @@ def test_incline_matches_the_builtin_plant() -> None:
     builtin = trajectory(TWIPPlant(incline=0.1), make_state(0.0), [[0.0, 0.0]] * 30)
     bullet = trajectory(PybulletPlant(incline=0.1), make_state(0.0), [[0.0, 0.0]] * 30)
     assert builtin[-1, State.X] < -0.01  # rolled downhill
-    assert np.max(np.abs(bullet - builtin)) < 0.05 * np.max(np.abs(builtin))
+    assert np.max(np.abs(bullet - builtin)) < 0.01 * np.max(np.abs(builtin))
 
 
 def test_closed_loop_agrees_with_the_builtin_plant() -> None:
@@ -236,3 +236,21 @@ def test_build_plant_by_name_and_close() -> None:
     plant.close()
     plant.close()  # idempotent
     assert plant.client == -1
+
+
+def test_engine_disagreement_pairs_trials_by_index() -> None:
+    from twip.robustness import engine_disagreement, format_disagreement
+
+    def record(plant: str, trial: int, success: bool, speed: float, fell: bool = False):
+        return {"plant": plant, "condition": "nominal", "controller": "dmd-mpc", "trial": trial,
+                "success": success, "fell": fell, "constant_push_speed": speed}
+
+    records = [record("builtin", 0, True, 0.10), record("pybullet", 0, False, 0.30),
+               record("builtin", 1, True, 0.05), record("pybullet", 1, True, 0.15),
+               record("builtin", 2, True, 0.05), record("pybullet", 2, False, math.inf, True),
+               record("pybullet", 3, False, 0.5)]  # unpaired: not counted
+    (row,) = engine_disagreement(records)
+    assert row["plants"] == ("builtin", "pybullet") and row["paired"] == 3
+    assert row["outcome_differs"] == 2 and row["fall_differs"] == 1
+    assert row["median_speed_difference"] == pytest.approx(0.15)  # of +0.2 and +0.1
+    assert "builtin / pybullet" in format_disagreement([row])

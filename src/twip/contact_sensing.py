@@ -117,8 +117,8 @@ class ContactAwareSensing:
 
 
 def default_sensing(plant_name: str, params: RobotParams) -> ContactAwareSensing | None:
-    """Return the default sensing of a plant: contact-aware on MuJoCo, else None."""
-    return ContactAwareSensing(params) if plant_name == "mujoco" else None
+    """Return the default sensing of a plant: contact-aware on MuJoCo and PyBullet, else None."""
+    return ContactAwareSensing(params) if plant_name in ("mujoco", "pybullet") else None
 
 
 __all__ = ["ContactAwareSensing", "default_sensing"]
