@@ -207,7 +207,7 @@ def test_compare_plants_command(capsys, tmp_path):
     ("argv", "message"),
     [
         (["run", "station-keeping", "--plant", "gazebo"],
-         "unknown plant 'gazebo'; valid choices are: builtin, mujoco"),
+         "unknown plant 'gazebo'; valid choices are: builtin, mujoco, pybullet"),
         (["run", "station-keeping", "--plant", "mujoco", "--video", "out.avi"],
          "expected a file name ending in .mp4 or .gif"),
         (["run", "station-keeping", "--plant", "mujoco", "--video", "out.gif",

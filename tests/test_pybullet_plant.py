@@ -86,7 +86,7 @@ def test_falling_converges_to_the_builtin_plant(state) -> None:
 
 
 def test_torque_pulse_agrees_with_the_linearization() -> None:
-    """A small open-loop pulse: both plants follow the zero-order-hold linear model."""
+    """A small open-loop pulse: every plant follows the zero-order-hold linear model."""
     A, B = TWIPModel(FRICTIONLESS).linearize()
     block = expm(np.block([[A, B], [np.zeros((2, 8))]]) * PERIOD)
     Ad, Bd = block[:6, :6], block[:6, 6:]
@@ -97,7 +97,14 @@ def test_torque_pulse_agrees_with_the_linearization() -> None:
         linear.append(x)
     expected = np.array(linear)
     scale = np.max(np.abs(expected), axis=0)
-    for plant in (TWIPPlant(FRICTIONLESS), PybulletPlant(FRICTIONLESS)):
+    plants: list[Plant] = [TWIPPlant(FRICTIONLESS), PybulletPlant(FRICTIONLESS)]
+    try:
+        from twip.plants.mujoco import MujocoPlant
+
+        plants.append(MujocoPlant(FRICTIONLESS))
+    except ImportError:  # the third engine is optional here
+        pass
+    for plant in plants:
         states = trajectory(plant, make_state(0.0), torques)
         got = np.column_stack([states[:, Q_SLICE], states[:, DQ_SLICE]])
         assert np.all(np.max(np.abs(got - expected), axis=0) < 0.01 * scale)
