@@ -1,7 +1,7 @@
 r"""The robot as a PyBullet multibody: `build_robot` and its physics settings.
 
 Built from [`RobotParams`][twip.params.RobotParams] in the same conventions as the MuJoCo
-model ([`twip.plants.mujoco.model`][twip.plants.mujoco.model]):
+model (`twip.plants.mujoco.model`):
 
 * **Body**: the multibody's base, whose link frame is the axle midpoint (x forward,
   y left along the axle, z along the body's long axis), mass :math:`m_b` at

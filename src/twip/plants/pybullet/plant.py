@@ -13,7 +13,7 @@ through Bullet's frictional contacts.
   \dot\phi)` (the motor on the body, its viscous friction on the hinge speed), the
   pushes (``applyExternalForce`` in the world frame at the world point) and the
   rolling-resistance couples of the built-in model,
-  [`rolling_forces`][twip.model.rolling_forces], on the wheels about the axle (reacted by the
+  `twip.model.rolling_forces`, on the wheels about the axle (reacted by the
   ground, as on the MuJoCo plant; only on a wheel that touched the floor at the start
   of the interval). Bullet clears external forces after every step.
 
