@@ -73,6 +73,7 @@ nav:
       - MuJoCo plant: api/mujoco.md
       - Robots, adapter, import: api/robots.md
       - DMD-MPC: api/mpc.md
+      - PyBullet plant: api/pybullet.md
       - Controllers: api/controllers.md
       - Scenarios and runs: api/scenarios.md
       - Sensors, estimation, robustness: api/robustness.md

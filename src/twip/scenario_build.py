@@ -38,13 +38,16 @@ from twip.tuning import IMPULSIVE_DURATION, Tuning, default_tuning
 
 
 def plant_name(plant: Plant, default: str = DEFAULT_PLANT) -> str:
-    """Return the registered name of ``plant`` (``"builtin"``, ``"mujoco"``), else ``default``."""
+    """Return the registered name of ``plant`` (``"builtin"``, ``"mujoco"``, ...) or ``default``."""
     if isinstance(plant, TWIPPlant):
         return "builtin"
     if type(plant).__name__ == "MujocoPlant" and type(plant).__module__ == "twip.plants.mujoco":
         return "mujoco"
     if type(plant).__name__ == "ImportedMujocoPlant":  # the user's model file (--model)
         return "mujoco"
+    if (type(plant).__name__ == "PybulletPlant"
+            and type(plant).__module__ == "twip.plants.pybullet"):
+        return "pybullet"
     return default
 
 

@@ -677,7 +677,8 @@ _INCLINE = Scenario(
         position_reference="absolute",
     ),
     controller_settings={"dmd-mpc": {"friction_feedforward": True}},
-    plant_settings={"builtin": {"incline": INCLINE_SLOPE}, "mujoco": {"incline": INCLINE_SLOPE}},
+    plant_settings={"builtin": {"incline": INCLINE_SLOPE}, "mujoco": {"incline": INCLINE_SLOPE},
+                    "pybullet": {"incline": INCLINE_SLOPE}},
 )
 
 #: The built-in scenarios by name.
@@ -742,23 +743,6 @@ def get_scenario(name: str) -> Scenario:
         raise ScenarioError(
             f"unknown scenario {name!r}; valid choices are: {', '.join(SCENARIOS)}"
         ) from None
-
-
-# --- running ---------------------------------------------------------------------------------
-#: The log of a scenario run. The slip speeds, once an extra of this class, are columns
-#: of every [`RunLog`][twip.closed_loop.RunLog]; the name stays for older code.
-PlantLog = RunLog
-
-
-def run_plant_loop(
-    plant: Plant,
-    controller: Controller,
-    reference: ReferenceGenerator,
-    duration: float,
-    **options: Any,
-) -> RunLog:
-    """Run `twip.closed_loop.run_closed_loop` (kept for older code; the same call)."""
-    return run_closed_loop(plant, controller, reference, duration, **options)
 
 
 @dataclass

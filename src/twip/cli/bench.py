@@ -141,7 +141,7 @@ def _add_robustness_arguments(bench: argparse.ArgumentParser) -> None:
     group.add_argument("--conditions", metavar="LIST",
                        help="comma-separated conditions (default: all)")
     group.add_argument("--plants", metavar="LIST", default="builtin",
-                       help="comma-separated plants (default builtin; mujoco too)")
+                       help="comma-separated plants: builtin, mujoco, pybullet (default builtin)")
     group.add_argument("--scheduler", metavar="ADDRESS",
                        help="Dask scheduler address (default: a LocalCluster on 127.0.0.1)")
     group.add_argument("--workers", metavar="N", type=int, default=2,
@@ -185,8 +185,12 @@ def command_bench_robustness(args: argparse.Namespace) -> int:
             if cluster is not None and args.scheduler is None:
                 cluster.close()
     elapsed = time.perf_counter() - start
-    rows = robustness.summarize(robustness.read_results(path))
-    table = robustness.format_table(rows)
+    records = robustness.read_results(path)
+    table = robustness.format_table(robustness.summarize(records))
+    disagreement = robustness.engine_disagreement(records)
+    if disagreement:  # more than one plant ran the same trials: side by side
+        table += ("\n\nWhere the engines disagree on the same trials:\n\n"
+                  + robustness.format_disagreement(disagreement))
     (Path(args.out) / "robustness.md").write_text(table + "\n")
     print(table)
     if new:

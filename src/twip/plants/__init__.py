@@ -5,7 +5,10 @@
 [`twip.simulation.TWIPPlant`][twip.simulation.TWIPPlant]; ``"mujoco"`` is
 [`twip.plants.mujoco.MujocoPlant`][twip.plants.mujoco.plant.MujocoPlant], imported only when asked
 for, so that twip
-works without MuJoCo. ``from twip.plants import MujocoPlant`` imports it on demand.
+works without MuJoCo; ``"pybullet"`` is
+[`twip.plants.pybullet.PybulletPlant`][twip.plants.pybullet.plant.PybulletPlant],
+likewise imported only when asked for. ``from twip.plants import MujocoPlant`` imports
+it on demand.
 """
 
 from __future__ import annotations
@@ -38,10 +41,17 @@ def _build_mujoco(params: RobotParams, settings: dict[str, Any]) -> Plant:
     return MujocoPlant(params, **settings)
 
 
+def _build_pybullet(params: RobotParams, settings: dict[str, Any]) -> Plant:
+    from twip.plants.pybullet import PybulletPlant  # raises ImportError naming the extra
+
+    return PybulletPlant(params, **settings)
+
+
 #: Registered plants by name.
 PLANTS: dict[str, PlantFactory] = {
     "builtin": _build_builtin,
     "mujoco": _build_mujoco,
+    "pybullet": _build_pybullet,
 }
 
 
