@@ -19,7 +19,7 @@ backend is selected, so everything runs headless.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -841,3 +841,33 @@ def save_plant_comparison(
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def plot_step_scaling(horizons: Sequence[int], medians: Mapping[str, Sequence[float]],
+                      path: str | Path | None = None, *, title: str = "") -> Figure:
+    """Plot median per-tick times in [µs] against the horizon N, log–log, one line each.
+
+    Args:
+        horizons: The horizons N (states).
+        medians: Label -> the median times in [µs], one per horizon.
+        path: Where to save the PNG, or None.
+        title: The figure's title.
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    for label, values in medians.items():
+        ax.plot(list(horizons), list(values), "-o", markersize=4, label=label)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xticks(list(horizons))
+    ax.set_xticklabels([str(h) for h in horizons])
+    ax.minorticks_off()
+    ax.set_xlabel("horizon N (states)")
+    ax.set_ylabel("median time per tick [µs]")
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=110)
+    return fig

@@ -14,9 +14,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from twip._jit import announce_compilation
+from twip._jit import ENABLED, announce_compilation
 from twip.decomposition import (
     COORDINATE_COUNT,
     STACKED_INPUT_SIZE,
@@ -29,15 +29,22 @@ from twip.friction_compensation import FrictionFeedforward
 from twip.linearization import PitchLinearization
 from twip.mpc.condensed import CondensedQP
 from twip.mpc.config import MPCConfig
-from twip.mpc.fused import build_workspace, tick_condensed
+from twip.mpc.daqp_c import DaqpCall, daqp_library
+from twip.mpc.fused import (
+    build_workspace,
+    entry_point,
+    snapshot_size,
+    tick_condensed,
+    tick_solve_condensed,
+)
 from twip.mpc.horizon import TickData, fill_tick, pitch_settings
 from twip.mpc.load_split import compute_load_split, fix_condensed_load_split
 from twip.mpc.sparse import SparseQP
-from twip.mpc.template import MPCTemplate
+from twip.mpc.template import MPCTemplate, _clock
 from twip.params import RobotParams
 from twip.references import Body, ReferenceGenerator
 from twip.simulation import Observation
-from twip.solvers import DaqpSolver, QPResult, build_solver, solver_formulation
+from twip.solvers import DAQP_STATUS, DaqpSolver, QPResult, build_solver, solver_formulation
 
 FloatArray = NDArray[np.float64]
 
@@ -51,8 +58,11 @@ class MPCStep:
         status: Solver status in words.
         success: Whether the QP was solved.
         fallback: Whether the torque came from the fallback policy.
-        build_time_us: Time to update the QP in [µs] (tick data, matrices, vectors).
-        solve_time_us: Time in the solver in [µs].
+        build_time_us: Time to update the QP in [µs] (tick data, matrices, vectors). On
+            the compiled tick (the condensed form with DAQP, `DMDMPC.step`): the
+            Python checks before the one compiled call.
+        solve_time_us: Time in the solver in [µs]. On the compiled tick: the one compiled
+            call (tick preparation, QP update, DAQP's solve and the clip).
         iterations: Solver iterations (-1 if unknown).
         pitch_reference: The pitch reference (19) for k = 1..N in [rad].
         inputs: Planned stacked inputs (N−1, 10) ``[h_r, h_l, v_r, v_l, τ_r, τ_l, f_r,
@@ -73,17 +83,64 @@ class MPCStep:
     inputs: FloatArray = field(default_factory=lambda: np.zeros((0, 10)))
     predicted: FloatArray | None = None
     rollout: tuple[StackedModel, float, FloatArray, FloatArray] | None = field(
-        default=None, repr=False)
+        default_factory=lambda: None, repr=False)
 
     def __getattr__(self, name: str) -> object:
-        # the condensed fast path leaves ``inputs`` to be computed when first read, from
-        # the solution ξ and that tick's (N, ū): ū + ξ Nᵀ
-        if name == "inputs" and "_source" in self.__dict__:
-            x, N, u_bar = self.__dict__["_source"]
+        # the condensed fast paths leave ``inputs`` to be computed when first read, from
+        # the solution ξ and that tick's (N, ū): ū + ξ Nᵀ; the compiled tick leaves its
+        # numbers in one snapshot array (tick_solve_condensed) and these fields to be read
+        # from it when first read
+        values = self.__dict__
+        if "_snapshot" in values and name in ("inputs", "pitch_reference", "rollout"):
+            self._unpack_snapshot(name)
+            return values[name]
+        if name == "inputs" and "_source" in values:
+            x, N, u_bar = values["_source"]
             inputs = u_bar + x.reshape(len(u_bar), N.shape[1]) @ N.T
-            self.__dict__["inputs"] = inputs
+            values["inputs"] = inputs
             return inputs
         raise AttributeError(name)
+
+    def _unpack_snapshot(self, name: str) -> None:
+        values = self.__dict__
+        snapshot, shapes, model, phi_c, G_d = values["_snapshot"]
+        n, (rows, free), (steps, inputs), states, horizon = shapes
+        if name == "pitch_reference":  # the last block, read every tick by a logging loop
+            values[name] = snapshot[len(snapshot) - horizon :]
+            return
+        del values["_snapshot"]
+        at = 0
+        x = snapshot[at : at + n]
+        at += n
+        N = snapshot[at : at + rows * free].reshape(rows, free)
+        at += rows * free
+        u_bar = snapshot[at : at + steps * inputs].reshape(steps, inputs)
+        at += steps * inputs
+        state = snapshot[at : at + states]
+        at += states
+        values["pitch_reference"] = snapshot[at : at + horizon]
+        values["rollout"] = (model, phi_c, state, G_d)
+        values["inputs"] = u_bar + x.reshape(steps, free) @ N.T
+
+    @classmethod
+    def compiled(cls, exitflag: int, iterations: int,
+                 snapshot: tuple[Any, ...]) -> MPCStep:
+        """A compiled tick's record; its plan and references read from the snapshot later.
+
+        Args:
+            exitflag: DAQP's exit flag (1 or 2).
+            iterations: DAQP's iterations.
+            snapshot: (array, shapes, model, φ_c, G_d): the array that
+                `twip.mpc.fused.tick_solve_condensed` wrote, the shapes of its blocks
+                ``(n, (10, n_f), (N−1, 10), 20, N)``, and the rollout's model, φ_c in
+                [rad] and constant term.
+        """
+        record = object.__new__(cls)
+        record.__dict__.update(
+            torque=None, status=DAQP_STATUS[exitflag], success=True, fallback=False,
+            build_time_us=0.0, solve_time_us=0.0, iterations=iterations, predicted=None,
+            _snapshot=snapshot)
+        return record
 
     @classmethod
     def solved(cls, status: str, iterations: int, pitch_reference: FloatArray,
@@ -186,7 +243,87 @@ class DMDMPC(MPCTemplate):
         #: The assumed constant external wrench (force [N], torque [N·m]) on the body.
         self.disturbance = (0.0, 0.0)
         self._G_d = self.model.G_d
+        self._daqp_call = self._build_daqp_call()
         self.reset()
+
+    def _build_daqp_call(self) -> DaqpCall | None:
+        """DAQP's C call over the workspace, when the compiled tick applies (else None).
+
+        It applies to the condensed form solved by DAQP whose wheel exports its C API,
+        with numba on; every other configuration ticks through
+        `MPCTemplate.step`.
+        """
+        solver = self.solver
+        if not (self._condensed and type(solver) is DaqpSolver and ENABLED):
+            return None
+        library = daqp_library()
+        if library is None:
+            return None
+        qp, v = self.qp, self._workspace.views
+        call = DaqpCall(qp.H, qp.g, qp.C, v["daqp_upper"], v["daqp_lower"], self._sense,
+                        solver.primal_tol, library)
+        layout = self._workspace.layout
+        self._snapshot_size = snapshot_size(layout)
+        self._snapshot_shapes = (qp.size, qp.N.shape, qp.u_bar.shape, STACKED_STATE_SIZE,
+                                 self.config.horizon)
+        announce_compilation(tick_solve_condensed)
+        rest = np.zeros(3)
+        self._tick_solve = entry_point(
+            tick_solve_condensed, rest, rest, 0.0, True, self._rest_reference(),
+            self._workspace.data, layout, VELOCITY_INDEX, self._sense, call.function,
+            call.structs, call.result, call.x, np.empty(self._snapshot_size),
+            self.params.max_torque)
+        return call
+
+    def step(self, q: ArrayLike, dq: ArrayLike, x_ref: ArrayLike, yaw: float | None = None
+             ) -> FloatArray:
+        """Solve this tick's QP and return the torques ``[τ_r, τ_l]`` in [N·m] to apply now.
+
+        As `MPCTemplate.step` (the conventions, arguments and errors are there). The
+        condensed form with DAQP runs the tick in one compiled call
+        (`twip.mpc.fused.tick_solve_condensed`: preparation, QP update, DAQP's C
+        solve and the clip) and builds its record only when read; a tick that gives no
+        usable plan (a non-finite input, a failed solve) is run again through
+        `MPCTemplate.step`, whose fallback and strict-mode rules then apply.
+        """
+        call = self._daqp_call
+        if call is None:
+            return super().step(q, dq, x_ref, yaw)
+        start = _clock()
+        q, dq, x_ref, yaw = self.check_inputs(q, dq, x_ref, yaw)
+        # the compiled entry takes C-contiguous arrays only (a strided view is copied)
+        if not q.flags.c_contiguous:
+            q = np.ascontiguousarray(q)
+        if not dq.flags.c_contiguous:
+            dq = np.ascontiguousarray(dq)
+        if not x_ref.flags.c_contiguous:
+            x_ref = np.ascontiguousarray(x_ref)
+        if self.config.load_split != "free":  # beyond the paper: twip.mpc.load_split
+            self._fix_load_split(q, dq)
+        W = self._workspace
+        snapshot = np.empty(self._snapshot_size)
+        limit = self.params.max_torque
+        built = _clock()
+        status, phi_c, exitflag, iterations, tau_r, tau_l = self._tick_solve(
+            q, dq, 0.0 if yaw is None else yaw, yaw is not None, x_ref, W.data, W.layout,
+            VELOCITY_INDEX, self._sense, call.function, call.structs, call.result, call.x,
+            snapshot, limit)
+        solved = _clock()
+        if status != 0:  # the template's rules for a tick without a plan
+            return super().step(q, dq, x_ref, yaw)
+        record = MPCStep.compiled(exitflag, iterations, (
+            snapshot, self._snapshot_shapes, self.model, phi_c, self._G_d))
+        policy = self.fallback_policy
+        if policy.needs_plan:
+            policy.store(record.inputs[:, 4:6])
+        torque = np.array((tau_r, tau_l))
+        record.torque = torque
+        record.build_time_us = (built - start) * 1e6
+        record.solve_time_us = (solved - built) * 1e6
+        self.last = record
+        self._applied = torque
+        self.step_count += 1
+        return torque.copy()
 
     def set_disturbance(self, force: float, torque: float) -> None:
         r"""Assume a constant external wrench on the body over the whole horizon.

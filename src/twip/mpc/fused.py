@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 from twip._jit import jit
 from twip.decomposition import fill_acceleration, fill_kinematics, fill_measured_state
 from twip.mpc.condensed import condense_compiled
+from twip.mpc.daqp_c import RESULT_FLAGS_WORD, call_daqp
 from twip.mpc.horizon import fill_body_reference, inputs_finite
 
 FloatArray = NDArray[np.float64]
@@ -150,6 +151,106 @@ def tick_condensed(q, dq, yaw, use_yaw, x_ref, W, layout, velocity_index, sense)
         daqp_upper[i] = min(upper[i], BIG)
         sense[i] = DAQP_EQUALITY if (i < n and lower[i] == upper[i]) else 0
     return 0, phi_c
+
+
+#: Status of `tick_solve_condensed` (0 done; 1, 2 as `tick_condensed`).
+SOLVE_FAILED: int = 3
+#: Status of `tick_solve_condensed`: DAQP's solution or torques are not finite.
+SOLUTION_NOT_FINITE: int = 4
+#: The body reference's pitch column (as ``twip.references.Body.PHI``).
+_PITCH_COLUMN: int = 3
+
+
+def snapshot_size(layout: NDArray[np.int64]) -> int:
+    """Length of the per-tick snapshot of `tick_solve_condensed` for ``layout``.
+
+    ``[ξ (n), N (10 × n_f), ū (N−1 × 10), stacked state (20), pitch reference (N)]``.
+    """
+    sizes = [layout[H, 1], layout[N, 1] * layout[N, 2], layout[U_BAR, 1] * layout[U_BAR, 2],
+             layout[STATE, 1], layout[REFERENCE, 1]]
+    return int(sum(int(v) for v in sizes))
+
+
+@jit
+def tick_solve_condensed(q, dq, yaw, use_yaw, x_ref, W, layout, velocity_index, sense,
+                         function, structs, result, x, snapshot, limit):
+    """`tick_condensed`, DAQP's C solve and the clip, in one call.
+
+    Args:
+        q: ``[φ, θ_r, θ_l]`` in [rad] (as `tick_condensed`).
+        dq: Their rates in [rad/s].
+        yaw: Measured yaw ψ in [rad] (used when ``use_yaw``).
+        use_yaw: Whether to use ``yaw`` (else R/W (θ_r − θ_l)).
+        x_ref: Body reference (N, 8).
+        W: The workspace's data (`TickWorkspace.data`).
+        layout: The workspace's layout.
+        velocity_index: The coordinates' velocity indices (``VELOCITY_INDEX``).
+        sense: (n + m,) int32 DAQP sense flags, written.
+        function: Address of ``daqp_quadprog``.
+        structs: (3,) int64 addresses of its result, problem and settings
+            (`twip.mpc.daqp_c.DaqpCall`).
+        result: The int64 view of the result struct (exit flag and iterations).
+        x: (n,) DAQP's solution buffer.
+        snapshot: Output (`snapshot_size`,): ξ, N, ū, the stacked state and the
+            pitch reference of this tick, for the tick's record.
+        limit: Torque limit τ_max in [N·m].
+
+    Returns:
+        (status, φ_c [rad], DAQP exit flag, iterations, τ_r, τ_l [N·m]): status 0 done
+        (the torques ξ[0:2] clipped to ±limit); 1, 2 as `tick_condensed`;
+        `SOLVE_FAILED` when DAQP reports no solution; `SOLUTION_NOT_FINITE`.
+    """
+    status, phi_c = tick_condensed(q, dq, yaw, use_yaw, x_ref, W, layout, velocity_index,
+                                   sense)
+    if status != 0:
+        return status, phi_c, 0, -1, np.nan, np.nan
+    call_daqp(function, structs[0], structs[1], structs[2])
+    word = result[RESULT_FLAGS_WORD]
+    exitflag = word & 0xFFFFFFFF
+    if exitflag >= 0x80000000:  # a negative int32
+        exitflag -= 0x100000000
+    iterations = (word >> 32) & 0xFFFFFFFF
+    if exitflag != 1 and exitflag != 2:  # 1 optimal, 2 soft-optimal
+        return SOLVE_FAILED, phi_c, exitflag, iterations, np.nan, np.nan
+    total = 0.0
+    for i in range(x.shape[0]):
+        total += x[i] * x[i]
+    if not total - total == 0.0:  # NaN or inf anywhere (as solution_is_usable)
+        return SOLUTION_NOT_FINITE, phi_c, exitflag, iterations, np.nan, np.nan
+    at = 0
+    for i in range(x.shape[0]):
+        snapshot[at + i] = x[i]
+    at += x.shape[0]
+    for block in (N, U_BAR):
+        values = _matrix(W, layout, block)
+        for i in range(values.shape[0]):
+            for j in range(values.shape[1]):
+                snapshot[at] = values[i, j]
+                at += 1
+    state = _vector(W, layout, STATE)
+    for i in range(state.shape[0]):
+        snapshot[at + i] = state[i]
+    at += state.shape[0]
+    reference = _matrix(W, layout, REFERENCE)
+    for k in range(reference.shape[0]):
+        snapshot[at + k] = reference[k, _PITCH_COLUMN]
+    tau_r = min(max(x[0], -limit), limit)
+    tau_l = min(max(x[1], -limit), limit)
+    return 0, phi_c, exitflag, iterations, tau_r, tau_l
+
+
+def entry_point(kernel: Any, *example: Any) -> Any:
+    """Return ``kernel``'s compiled entry for the types of ``example`` (the kernel if not compiled).
+
+    Calling the entry skips numba's dispatch on the argument types (about 0.15 µs an
+    argument); the caller must then pass arguments of exactly those types, layouts
+    (C-contiguous arrays) and dimensions.
+    """
+    if not hasattr(kernel, "compile"):  # numba off: the plain function
+        return kernel
+    import numba
+
+    return kernel.compile(tuple(numba.typeof(value) for value in example))
 
 
 def build_workspace(controller: Any) -> TickWorkspace:

@@ -145,6 +145,8 @@ class MPCTemplate:
         if not (isinstance(x_ref, np.ndarray) and x_ref.dtype == np.float64
                 and x_ref.shape == (horizon, 8)):
             x_ref = np.asarray(check_body_reference_shape(x_ref, horizon))
+        if type(yaw) is float or type(yaw) is np.float64:  # the common case, cheaply
+            return q, dq, x_ref, float(yaw)
         return q, dq, x_ref, as_yaw(yaw)
 
     def step(self, q: ArrayLike, dq: ArrayLike, x_ref: ArrayLike, yaw: float | None = None
