@@ -34,8 +34,12 @@ ratios are of one run on the same load.
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import time
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -71,8 +75,8 @@ ENTRY_TITLES: dict[str, str] = {
     "qpmpc-proxqp": "qpmpc + ProxQP (dense, in place, warm)",
     "qpmpc-proxqp-qpsolvers": "qpmpc + ProxQP via qpsolvers.solve_problem",
 }
-#: The extra's packages.
-PEER_PACKAGES: tuple[str, ...] = ("tinympc", "qpmpc", "proxsuite", "qpsolvers")
+#: The extra's packages (tinympc optional: see the ``peers`` extra in pyproject.toml).
+PEER_PACKAGES: tuple[str, ...] = ("qpmpc", "proxsuite", "qpsolvers")
 
 
 def peer_model(params: RobotParams, sampling_period: float
@@ -250,6 +254,26 @@ class TwipEntries:
         return np.array(out[4:6])
 
 
+@contextmanager
+def quiet_stdout() -> Iterator[None]:
+    """Send the process's standard output (file descriptor 1) to the null device.
+
+    TinyMPC's C++ core prints a line on every solve; the benchmark's own output comes
+    after the timing.
+    """
+    sys.stdout.flush()
+    saved = os.dup(1)
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(null)
+        os.close(saved)
+
+
 def horizon_references(recording: RecordedLoop, horizon: int, sampling_period: float
                        ) -> FloatArray:
     """The recording's body references (T, N, 8) sampled over a horizon of N states."""
@@ -263,7 +287,9 @@ def bench_horizon(recording: RecordedLoop, horizon: int, repeats: int,
     """Time every entry of `ENTRIES` at one horizon on the recorded states.
 
     Each tick runs the entries in turn (interleaved), after one untimed replay.
-    Returns ``{entry: {median_us, p99_us, samples}}`` plus the ratios of medians.
+    Returns ``{entry: {median_us, p99_us, samples}}`` plus the ratios of medians; the
+    peers' entries also give ``max_torque_difference`` in [N·m] from ProxQP's torques on
+    the same problem (the floor's: from twip's step), over the untimed replay.
     """
     dt = MPCConfig().sampling_period
     x_ref = horizon_references(recording, horizon, dt)
@@ -274,24 +300,39 @@ def bench_horizon(recording: RecordedLoop, horizon: int, repeats: int,
     steps: dict[str, Any] = {"floor": twip.floor, "twip": twip.step}
     if peers:
         problem = PeerProblem(RobotParams(), dt, horizon)
-        steps["tinympc"] = TinyPeer(problem).step
+        if importable("tinympc"):  # else the report's row has no TinyMPC entry
+            steps["tinympc"] = TinyPeer(problem).step
         steps["qpmpc-proxqp"] = QpmpcPeer(problem).step
         steps["qpmpc-proxqp-qpsolvers"] = QpmpcPeer(problem, through_qpsolvers=True).step
     times: dict[str, list[float]] = {name: [] for name in steps}
+    torques: dict[str, list[FloatArray]] = {name: [] for name in steps}
     clock = time.perf_counter
-    for repeat in range(repeats + 1):
-        for i in range(len(q)):
-            for name, step in steps.items():
-                start = clock()
-                step(q[i], dq[i], x_ref[i], yaw[i])
-                elapsed = clock() - start
-                if repeat:  # the first replay warms up
-                    times[name].append(elapsed)
+    with quiet_stdout():
+        for repeat in range(repeats + 1):
+            for i in range(len(q)):
+                for name, step in steps.items():
+                    start = clock()
+                    tau = step(q[i], dq[i], x_ref[i], yaw[i])
+                    elapsed = clock() - start
+                    if repeat:  # the first replay warms up
+                        times[name].append(elapsed)
+                    else:
+                        torques[name].append(tau)
     out: dict[str, Any] = {"horizon": horizon}
     for name, values in times.items():
         us = 1e6 * np.array(values)
         out[name] = {"median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99)),
                      "samples": len(us)}
+    # how far each peer's torques are from ProxQP's solution of the same problem
+    if "qpmpc-proxqp" in torques:
+        reference = np.array(torques["qpmpc-proxqp"])
+        for name in ("tinympc", "qpmpc-proxqp-qpsolvers"):
+            if name not in torques:
+                continue
+            out[name]["max_torque_difference"] = float(
+                np.max(np.abs(np.array(torques[name]) - reference)))
+    out["floor"]["max_torque_difference"] = float(
+        np.max(np.abs(np.array(torques["floor"]) - np.array(torques["twip"]))))
     base = out["twip"]["median_us"]
     out["ratios"] = {name: out[name]["median_us"] / base for name in steps}
     return out
@@ -309,6 +350,9 @@ def bench_peers(horizons: tuple[int, ...] = HORIZONS, repeats: int = 3,
         if missing:
             raise SolverError(f"twip bench peers needs {', '.join(missing)}: "
                               "pip install \"twip-mpc[peers]\"")
+    if peers and not importable("tinympc"):
+        print("twip bench peers: tinympc is not installed (pip install --no-deps tinympc); "
+              "timing without it", file=sys.stderr)
     recording = record_closed_loop(duration)
     rows = []
     with single_thread_blas(), warnings.catch_warnings():

@@ -43,7 +43,21 @@ from numpy.typing import NDArray
 
 from twip.control import Controller, ControllerWrapper
 from twip.exceptions import ParameterError
-from twip.model import DQ_SLICE, Q_SLICE, State, TWIPModel, integrate_dopri, push_array
+from twip._jit import jit
+from twip.model import (
+    DQ_SLICE,
+    K_J,
+    K_KXZ,
+    K_MBL,
+    K_MV,
+    K_YAW0,
+    Q_SLICE,
+    State,
+    TWIPModel,
+    integrate_dopri,
+    push_array,
+    push_on_speeds,
+)
 from twip.params import RobotParams
 from twip.references import ReferenceGenerator
 from twip.simulation import Observation
@@ -138,6 +152,72 @@ class LatencyCompensator(ControllerWrapper):
         return tau
 
 
+_PHI, _DQ0 = int(State.PHI), int(State.DPHI)
+
+
+@jit
+def observer_update(k, x0, t0, t1, tau, state, T, units, estimate, settings):
+    """One update of `DisturbanceObserver`'s low-passed fit, in place; return whether done.
+
+    The default observer (no delay, no inertia correction): integrate the model over
+    the tick from ``x0`` under ``tau`` and the current estimate, take the residual
+    generalized force M(φ)(q̇ − q̂̇)/T, fit the two disturbance directions by least
+    squares and low-pass the fit into ``estimate`` = [F [N], M [N·m]], clipped.
+
+    Args:
+        k: The model's constants (`twip.model.TWIPModel.constants`).
+        x0: The last tick's full state (9,).
+        t0: Its time in [s].
+        t1: This tick's time in [s] (> t0).
+        tau: The torques (2,) applied over the tick in [N·m].
+        state: This tick's measured full state (9,).
+        T: The model's (3, 3) speed map.
+        units: (3, 6) push rows of a unit force at the CoM, and of the couple's force
+            at the top and at the axle.
+        estimate: [F, M], updated in place.
+        settings: [L [m], τ_d [s], max |F| [N], max |M| [N·m]].
+    """
+    L = settings[0]
+    force, torque = estimate[0], estimate[1]
+    rows = np.zeros((3 if torque else 1, 6))
+    rows[0, 0], rows[0, 5] = force, L
+    if torque:
+        f = torque / L
+        rows[1, 0], rows[1, 5] = f, 2.0 * L
+        rows[2, 0], rows[2, 5] = -f, L
+    dt = t1 - t0
+    predicted, _, ok = integrate_dopri(k, x0, t0, t1, tau, rows, 1e-6, 1e-8, min(1e-3, dt))
+    total = 0.0
+    for i in range(predicted.shape[0]):
+        total += predicted[i] + state[i]
+    if not ok or not np.isfinite(total):
+        return False
+    phi = state[_PHI]
+    s, c = np.sin(phi), np.cos(phi)
+    a_ = k[K_MBL] * c
+    Mu = np.array([[k[K_MV], 0.0, a_], [0.0, k[K_YAW0] + k[K_KXZ] * s * s, 0.0],
+                   [a_, 0.0, k[K_J]]])
+    M = T.T @ Mu @ T
+    error = state[_DQ0 : _DQ0 + 3] - predicted[_DQ0 : _DQ0 + 3]
+    residual = M @ error
+    residual /= dt
+    force_u = T.T @ push_on_speeds(phi, units[0:1])
+    torque_u = T.T @ (push_on_speeds(phi, units[1:2]) - push_on_speeds(phi, units[2:3]))
+    a = force_u @ force_u
+    b = force_u @ torque_u
+    cc = torque_u @ torque_u
+    r0, r1 = force_u @ residual, torque_u @ residual
+    det = a * cc - b * b
+    if not det > 1e-12 * max(a * cc, 1e-300):
+        return False
+    gain = min(dt / settings[1], 1.0)
+    force = force + gain * ((cc * r0 - b * r1) / det)
+    torque = torque + gain * ((a * r1 - b * r0) / det)
+    estimate[0] = min(max(force, -settings[2]), settings[2])
+    estimate[1] = min(max(torque, -settings[3]), settings[3])
+    return True
+
+
 class DisturbanceObserver(ControllerWrapper):
     r"""Offset-free wrapper: estimate a constant force and pitch torque, tell the controller.
 
@@ -209,6 +289,11 @@ class DisturbanceObserver(ControllerWrapper):
         self._unit_force = push_array([1.0, 0.0, 0.0], [0.0, 0.0, L], L)
         self._unit_couple = (push_array([1.0 / L, 0.0, 0.0], [0.0, 0.0, 2 * L], L),
                              push_array([1.0 / L, 0.0, 0.0], [0.0, 0.0, L], L))
+        # the compiled update's arrays (observer_update)
+        self._units = np.ascontiguousarray(np.vstack([self._unit_force, *self._unit_couple]))
+        self._speed_map = np.ascontiguousarray(self.model.speed_map)
+        self._settings = np.array([L, self.time_constant, self.max_force, self.max_torque])
+        self._fit = np.zeros(2)
         self.reset()
 
     def reset(self) -> None:
@@ -254,6 +339,17 @@ class DisturbanceObserver(ControllerWrapper):
         t0, x0, tau = self._last
         dt = observation.time - t0
         if not dt > 0.0:
+            return
+        if not (self.delay > 0.0 or self.inertia_correction):  # the default: one call
+            state = observation.state
+            if not (isinstance(state, np.ndarray) and state.dtype == np.float64
+                    and state.flags.c_contiguous):
+                state = np.ascontiguousarray(state, dtype=np.float64)
+            estimate = self._fit
+            estimate[0], estimate[1] = self.force, self.torque
+            if observer_update(self.model.constants, x0, t0, observation.time, tau, state,
+                               self._speed_map, self._units, estimate, self._settings):
+                self.force, self.torque = float(estimate[0]), float(estimate[1])
             return
         rows = self._rows(float(x0[State.PHI]))
         if self.delay > 0.0:  # the torques that acted over the tick
@@ -329,7 +425,7 @@ class DisturbanceObserver(ControllerWrapper):
         tau = np.asarray(self.controller.control(observation, reference), dtype=np.float64)
         limit = self.params.max_torque
         self._last = (observation.time, np.array(observation.state, dtype=np.float64),
-                      np.clip(tau, -limit, limit))
+                      np.minimum(np.maximum(tau, -limit), limit))
         if self.delay > 0.0:
             self._commands.append((observation.time + self.delay, self._last[2]))
         return tau

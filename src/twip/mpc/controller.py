@@ -82,7 +82,7 @@ class MPCStep:
     pitch_reference: FloatArray = field(default_factory=lambda: np.zeros(0))
     inputs: FloatArray = field(default_factory=lambda: np.zeros((0, 10)))
     predicted: FloatArray | None = None
-    rollout: tuple[StackedModel, float, FloatArray, FloatArray] | None = field(
+    rollout: tuple[StackedModel, float, FloatArray, tuple[float, float]] | None = field(
         default_factory=lambda: None, repr=False)
 
     def __getattr__(self, name: str) -> object:
@@ -103,7 +103,7 @@ class MPCStep:
 
     def _unpack_snapshot(self, name: str) -> None:
         values = self.__dict__
-        snapshot, shapes, model, phi_c, G_d = values["_snapshot"]
+        snapshot, shapes, model, phi_c, disturbance = values["_snapshot"]
         n, (rows, free), (steps, inputs), states, horizon = shapes
         if name == "pitch_reference":  # the last block, read every tick by a logging loop
             values[name] = snapshot[len(snapshot) - horizon :]
@@ -119,7 +119,7 @@ class MPCStep:
         state = snapshot[at : at + states]
         at += states
         values["pitch_reference"] = snapshot[at : at + horizon]
-        values["rollout"] = (model, phi_c, state, G_d)
+        values["rollout"] = (model, phi_c, state, disturbance)
         values["inputs"] = u_bar + x.reshape(steps, free) @ N.T
 
     @classmethod
@@ -130,10 +130,10 @@ class MPCStep:
         Args:
             exitflag: DAQP's exit flag (1 or 2).
             iterations: DAQP's iterations.
-            snapshot: (array, shapes, model, φ_c, G_d): the array that
+            snapshot: (array, shapes, model, φ_c, disturbance): the array that
                 `twip.mpc.fused.tick_solve_condensed` wrote, the shapes of its blocks
                 ``(n, (10, n_f), (N−1, 10), 20, N)``, and the rollout's model, φ_c in
-                [rad] and constant term.
+                [rad] and assumed disturbance (s̈_b, φ̈) (`constant_term`).
         """
         record = object.__new__(cls)
         record.__dict__.update(
@@ -145,7 +145,8 @@ class MPCStep:
     @classmethod
     def solved(cls, status: str, iterations: int, pitch_reference: FloatArray,
                source: tuple[FloatArray, FloatArray, FloatArray],
-               rollout: tuple[StackedModel, float, FloatArray, FloatArray]) -> MPCStep:
+               rollout: tuple[StackedModel, float, FloatArray, tuple[float, float]]
+               ) -> MPCStep:
         """A successful condensed tick's record, its inputs computed when first read."""
         record = object.__new__(cls)
         record.__dict__.update(
@@ -242,7 +243,8 @@ class DMDMPC(MPCTemplate):
         self._workspace: Any = build_workspace(self) if self._condensed else None
         #: The assumed constant external wrench (force [N], torque [N·m]) on the body.
         self.disturbance = (0.0, 0.0)
-        self._G_d = self.model.G_d
+        #: The assumed disturbance's accelerations (s̈_b [m/s²], φ̈ [rad/s²]) for the rollout.
+        self._disturbance_acc = (0.0, 0.0)
         self._daqp_call = self._build_daqp_call()
         self.reset()
 
@@ -312,7 +314,7 @@ class DMDMPC(MPCTemplate):
         if status != 0:  # the template's rules for a tick without a plan
             return super().step(q, dq, x_ref, yaw)
         record = MPCStep.compiled(exitflag, iterations, (
-            snapshot, self._snapshot_shapes, self.model, phi_c, self._G_d))
+            snapshot, self._snapshot_shapes, self.model, phi_c, self._disturbance_acc))
         policy = self.fallback_policy
         if policy.needs_plan:
             policy.store(record.inputs[:, 4:6])
@@ -349,8 +351,10 @@ class DMDMPC(MPCTemplate):
         """
         values = []
         for name, value in (("force", force), ("torque", torque)):
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or (
-                    not math.isfinite(value)):
+            if type(value) is not float and (  # a float needs only the finiteness check
+                    isinstance(value, bool) or not isinstance(value, (int, float, np.floating))):
+                raise ParameterError(name, value, "a finite number")
+            if not math.isfinite(value):
                 raise ParameterError(name, value, "a finite number")
             values.append(float(value))
         self.disturbance = (values[0], values[1])
@@ -359,13 +363,8 @@ class DMDMPC(MPCTemplate):
                                    if self.config.disturbance_lean else 0.0)
         acc_s, acc_phi = values[0] / p.body_mass, values[1] / p.body_inertia_yy
         self.qp.set_disturbance(acc_s, acc_phi)
-        body = self.model.body
-        G = body.G.copy()
-        G[Body.DS] += acc_s
-        G[Body.DPHI] += acc_phi
-        G_d = self.model.G_d.copy()
-        G_d[: len(G)] = body.gamma @ G
-        self._G_d = G_d
+        # the rollout's constant term follows from these when a record's states are read
+        self._disturbance_acc = (acc_s, acc_phi)
 
     # --- bookkeeping ----------------------------------------------------------------
     def empty_record(self) -> MPCStep:
@@ -450,7 +449,7 @@ class DMDMPC(MPCTemplate):
             record = MPCStep.solved(
                 result.status, result.iterations, b["reference"][:, Body.PHI].copy(),
                 (x, qp.N.copy(), qp.u_bar.copy()),
-                (self.model, float(tick), b["state"].copy(), self._G_d))
+                (self.model, float(tick), b["state"].copy(), self._disturbance_acc))
             return x[:2].copy(), None, record
         record = MPCStep(status=result.status, success=True, iterations=result.iterations,
                          pitch_reference=tick.reference[:, Body.PHI].copy())
@@ -530,12 +529,32 @@ def equilibrium_lean(params: RobotParams, force: float, torque: float) -> float:
     return math.asin(min(max(ratio, -1.0), 1.0)) - alpha
 
 
-def _roll_out(model: StackedModel, phi_c: float, initial: FloatArray, G_d: FloatArray,
-              inputs: FloatArray) -> FloatArray:
+def constant_term(model: StackedModel, acc_s: float, acc_phi: float) -> FloatArray:
+    """The discrete constant term G_d (20,) of gravity and an assumed disturbance.
+
+    Args:
+        model: The stacked model.
+        acc_s: The disturbance's s̈_b in [m/s²] (`DMDMPC.set_disturbance`).
+        acc_phi: Its φ̈ in [rad/s²].
+    """
+    if acc_s == 0.0 and acc_phi == 0.0:
+        return model.G_d
+    body = model.body
+    G = body.G.copy()
+    G[Body.DS] += acc_s
+    G[Body.DPHI] += acc_phi
+    G_d = model.G_d.copy()
+    G_d[: len(G)] = body.gamma @ G
+    return G_d
+
+
+def _roll_out(model: StackedModel, phi_c: float, initial: FloatArray,
+              disturbance: tuple[float, float], inputs: FloatArray) -> FloatArray:
     """Predicted stacked states (N, 20) from the measurement under ``inputs`` (9), (16).
 
-    ``G_d`` is the discrete constant term (gravity and the assumed disturbance).
+    ``disturbance`` is the assumed disturbance's (s̈_b, φ̈) of `constant_term`.
     """
+    G_d = constant_term(model, *disturbance)
     B = model.input_matrix(phi_c)
     states = np.empty((len(inputs) + 1, len(initial)))
     states[0] = initial
