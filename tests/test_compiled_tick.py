@@ -124,3 +124,21 @@ def test_a_non_finite_input_still_falls_back(recording):
     assert np.all(np.isfinite(tau))
     assert controller.last.fallback and not controller.last.success
     assert controller.failure_count == 1
+
+
+@compiled
+def test_wholebody_compiled_tick_equals_the_template(recording):
+    from twip.controllers.wholebody_mpc import WholeBodyMPC
+
+    fast, slow = WholeBodyMPC(), WholeBodyMPC()
+    assert fast._compiled_tick is not None
+    for i in range(0, 300, 7):
+        args = (recording.q[i], recording.dq[i], recording.x_ref[i], recording.yaw[i])
+        tau_fast = fast.step(*args)
+        tau_slow = MPCTemplate.step(slow, *args)
+        slow._previous_torque[:] = tau_slow
+        np.testing.assert_array_equal(tau_fast, tau_slow)
+        a, b = fast.last, slow.last
+        assert (a.status, a.success, a.iterations) == (b.status, b.success, b.iterations)
+        for name in ("pitch_reference", "inputs", "states", "body_states", "torque"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)

@@ -41,9 +41,9 @@ from itertools import pairwise
 import numpy as np
 from numpy.typing import NDArray
 
+from twip._jit import jit
 from twip.control import Controller, ControllerWrapper
 from twip.exceptions import ParameterError
-from twip._jit import jit
 from twip.model import (
     DQ_SLICE,
     K_J,

@@ -53,19 +53,22 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from twip._jit import announce_compilation, jit, matmul, matvec
+from twip._jit import ENABLED, announce_compilation, jit, matmul, matvec
 from twip.config_io import ConfigRecord
 from twip.decomposition import zoh_discretize
 from twip.exceptions import ParameterError
 from twip.mpc.config import check_horizon_settings, check_moved_keys
+from twip.mpc.daqp_c import RESULT_FLAGS_WORD, DaqpCall, call_daqp, daqp_library
+from twip.mpc.fused import entry_point
 from twip.mpc.horizon import fill_body_reference, pitch_settings
-from twip.mpc.template import MPCTemplate
+from twip.mpc.template import MPCTemplate, _clock
 from twip.params import RobotParams
 from twip.references import BODY_STATE_SIZE, Body
-from twip.solvers import SOLVERS, QPResult, build_solver
+from twip.solvers import BIG, DAQP_STATUS, SOLVERS, DaqpSolver, QPResult, build_solver
 
 FloatArray = NDArray[np.float64]
 
+_BIG: float = BIG  # a module global the kernel reads as a constant
 #: TOML table that holds the whole-body MPC settings in a configuration file.
 WHOLEBODY_TABLE: str = "wholebody-mpc"
 
@@ -487,6 +490,56 @@ def condense(x0, u0, reference, yaw, use_yaw, constants, L, dt, weights, H_input
 condense_compiled = jit(condense)
 
 
+@jit
+def tick_solve_wholebody(q, dq, x_ref, yaw, use_yaw, u0, geometry, elapsed, pitch, reference,
+                         x0, constants, dt, weights, H_input, M_motor, motor_speed_limit,
+                         max_motor_speed, A, B, f, block, E, Cy, dy, powers, Gamma, X_free,
+                         H, g, C, lower, upper, daqp_lower, daqp_upper, function, structs,
+                         result, x, limit):
+    """`WholeBodyMPC.update`, DAQP's C solve and the clip in one call.
+
+    Writes ``x0`` (6,), ``reference`` (N, 8) and the QP as `WholeBodyMPC.update_qp`
+    (``geometry`` = [R/2 [m], L [m]]), clamps the bounds to ±1e20 into ``daqp_lower``,
+    ``daqp_upper`` as `twip.solvers.DaqpSolver.solve`, and runs ``daqp_quadprog``
+    (`twip.mpc.daqp_c.DaqpCall`: ``function``, ``structs``, ``result``, solution ``x``).
+
+    Returns:
+        (status, DAQP exit flag, iterations, τ_r, τ_l [N·m]): status 0 done (ξ[0:2]
+        clipped to ±limit); 1 an input is not finite; 3 DAQP found no solution; 4 the
+        solution is not finite.
+    """
+    total = q.dot(q) + dq.dot(dq) + x_ref.sum()
+    if use_yaw:
+        total += yaw
+    if total - total != 0.0:  # NaN or inf somewhere (as WholeBodyMPC.update)
+        return 1, 0, -1, np.nan, np.nan
+    for i in range(3):
+        x0[i] = q[i]
+        x0[3 + i] = dq[i]
+    half, L = geometry[0], geometry[1]
+    s_b = half * (q[1] + q[2]) + L * np.sin(q[0])  # (4c)
+    ds_b = half * (dq[1] + dq[2]) + L * np.cos(q[0]) * dq[0]
+    fill_body_reference(reference, x_ref, s_b, ds_b, elapsed, pitch)  # (19)
+    condense_compiled(x0, u0, reference, yaw, use_yaw, constants, L, dt, weights, H_input,
+                      M_motor, motor_speed_limit, max_motor_speed, A, B, f, block, E, Cy, dy,
+                      powers, Gamma, X_free, H, g, C, lower, upper)
+    for i in range(lower.shape[0]):  # DAQP takes no inf
+        daqp_lower[i] = max(lower[i], -_BIG)
+        daqp_upper[i] = min(upper[i], _BIG)
+    call_daqp(function, structs[0], structs[1], structs[2])
+    word = result[RESULT_FLAGS_WORD]
+    exitflag = word & 0xFFFFFFFF
+    if exitflag >= 0x80000000:  # a negative int32
+        exitflag -= 0x100000000
+    iterations = (word >> 32) & 0xFFFFFFFF
+    if exitflag != 1 and exitflag != 2:  # 1 optimal, 2 soft-optimal
+        return 3, exitflag, iterations, np.nan, np.nan
+    square = x.dot(x)
+    if square - square != 0.0:
+        return 4, exitflag, iterations, np.nan, np.nan
+    return 0, exitflag, iterations, min(max(x[0], -limit), limit), min(max(x[1], -limit), limit)
+
+
 @dataclass
 class WholeBodyStep:
     """The record of the last tick of :class:`WholeBodyMPC`.
@@ -599,7 +652,43 @@ class WholeBodyMPC(MPCTemplate):
         }
         self._kernel = condense_compiled if compiled else condense
         self.solution_size = n
+        self._compiled_tick: Any = self._build_compiled_tick() if compiled else None
         self.reset()
+
+    def _build_compiled_tick(self) -> Any:
+        """The compiled tick's arguments and entry (DAQP with its C API), else None."""
+        if type(self.solver) is not DaqpSolver or not ENABLED:
+            return None
+        library = daqp_library()
+        if library is None:
+            return None
+        m = len(self.lower)
+        self._daqp_bounds = (np.zeros(m), np.zeros(m))
+        self._daqp_sense = np.zeros(m, dtype=np.int32)  # all inequalities, as DaqpSolver
+        self._daqp_call = DaqpCall(self.H, self.g, self.C, self._daqp_bounds[1],
+                                   self._daqp_bounds[0], self._daqp_sense,
+                                   self.solver.primal_tol, library)
+        self._previous_torque = np.zeros(INPUT_SIZE)
+        self._x0 = np.zeros(REDUCED_SIZE)
+        self._reference = np.zeros((self.config.horizon, BODY_STATE_SIZE))
+        p = self.params
+        self._geometry = np.array([0.5 * p.wheel_radius, p.axle_to_com])
+        announce_compilation(tick_solve_wholebody)
+        rest = np.zeros(3)
+        return entry_point(tick_solve_wholebody, *self._tick_arguments(
+            rest, rest, np.zeros((self.config.horizon, BODY_STATE_SIZE)), 0.0, True))
+
+    def _tick_arguments(self, q: FloatArray, dq: FloatArray, x_ref: FloatArray, yaw: float,
+                        use_yaw: bool) -> tuple[Any, ...]:
+        cfg, w, call = self.config, self._work, self._daqp_call
+        return (q, dq, x_ref, yaw, use_yaw, self._previous_torque, self._geometry,
+                self._elapsed, self._pitch_settings, self._reference, self._x0,
+                self.linearization.constants, cfg.sampling_period, self._weights,
+                self.H_input, self.M_motor, cfg.motor_speed_limit,
+                self.params.max_motor_speed, w["A"], w["B"], w["f"], w["block"], w["E"],
+                self._Cy, self._dy, w["powers"], self.Gamma, self.X_free, self.H, self.g,
+                self.C, self.lower, self.upper, *self._daqp_bounds, call.function,
+                call.structs, call.result, call.x, self.params.max_torque)
 
     # --- bookkeeping ----------------------------------------------------------------
     def reset(self) -> None:
@@ -698,10 +787,54 @@ class WholeBodyMPC(MPCTemplate):
         """Solve one whole-body QP and return the torques ``[τ_r, τ_l]`` in [N·m] to apply now.
 
         See :meth:`twip.mpc.template.MPCTemplate.step`. The torques the model is
-        linearized at next are the finite ones applied now.
+        linearized at next are the finite ones applied now. With DAQP the tick (the
+        reference (19), the update and DAQP's C solve) is one compiled call
+        (`tick_solve_wholebody`); a tick without a usable plan runs again through the
+        template, whose fallback and strict-mode rules then apply.
         """
+        if self._compiled_tick is not None:
+            torque = self._compiled_step(q, dq, x_ref, yaw)
+            if torque is not None:
+                self._previous_torque[:] = torque
+                return torque.copy()
         torque = super().step(q, dq, x_ref, yaw)
-        self._previous_torque = torque.copy()
+        self._previous_torque[:] = torque
+        return torque
+
+    def _compiled_step(self, q: ArrayLike, dq: ArrayLike, x_ref: ArrayLike,
+                       yaw: float | None) -> FloatArray | None:
+        """One compiled tick; None when it gives no usable plan."""
+        start = _clock()
+        q, dq, x_ref, yaw = self.check_inputs(q, dq, x_ref, yaw)
+        if not q.flags.c_contiguous:
+            q = np.ascontiguousarray(q)
+        if not dq.flags.c_contiguous:
+            dq = np.ascontiguousarray(dq)
+        if not x_ref.flags.c_contiguous:
+            x_ref = np.ascontiguousarray(x_ref)
+        arguments = self._tick_arguments(q, dq, x_ref, 0.0 if yaw is None else yaw,
+                                         yaw is not None)
+        built = _clock()
+        status, exitflag, iterations, tau_r, tau_l = self._compiled_tick(*arguments)
+        solved = _clock()
+        if status != 0:
+            return None
+        x = self._daqp_call.x.copy()
+        record = object.__new__(WholeBodyStep)  # the predictions are computed when read
+        torque = np.array((tau_r, tau_l))
+        record.__dict__.update(
+            torque=torque, status=DAQP_STATUS[exitflag], success=True, fallback=False,
+            build_time_us=(built - start) * 1e6, solve_time_us=(solved - built) * 1e6,
+            iterations=iterations, pitch_reference=self._reference[:, Body.PHI].copy(),
+            inputs=x.reshape(self.steps, INPUT_SIZE),
+            _source=(x, self._x0.copy(), self.X_free.copy(), self.Gamma.copy(),
+                     self._Cy.copy(), self._dy.copy()))
+        policy = self.fallback_policy
+        if policy.needs_plan:
+            policy.store(record.inputs)
+        self.last = record
+        self._applied = torque
+        self.step_count += 1
         return torque
 
 
