@@ -56,7 +56,7 @@ from twip.bench import (
 )
 from twip.controllers.lqr import LQRConfig, LQRController, discretize_zoh
 from twip.decomposition import VELOCITY_INDEX
-from twip.exceptions import SolverError
+from twip.exceptions import ParameterError, SolverError
 from twip.mpc import DMDMPC, MPCConfig
 from twip.params import RobotParams
 
@@ -75,6 +75,10 @@ ENTRY_TITLES: dict[str, str] = {
     "qpmpc-proxqp": "qpmpc + ProxQP (dense, in place, warm)",
     "qpmpc-proxqp-qpsolvers": "qpmpc + ProxQP via qpsolvers.solve_problem",
 }
+#: ProxQP's iteration limit: qpmpc's condensed QP of the unstable pendulum is badly
+#: conditioned at long horizons (N = 48: about 160 000 iterations, 40 s a solve, at
+#: its default limit), so a solve stops here and is counted as not solved.
+PROXQP_MAX_ITER: int = 1000
 #: The extra's packages (tinympc optional: see the ``peers`` extra in pyproject.toml).
 PEER_PACKAGES: tuple[str, ...] = ("qpmpc", "proxsuite", "qpsolvers")
 
@@ -187,17 +191,22 @@ class QpmpcPeer:
         self.qp = qpmpc.MPCQP(self.mpc)
         self.through_qpsolvers = through_qpsolvers
         self._x: FloatArray | None = None
+        #: Solves that ended without ProxQP's "solved" (within `PROXQP_MAX_ITER`).
+        self.failures = 0
         if not through_qpsolvers:
             import proxsuite
+
+            self._solved = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
 
             n, m = self.qp.P.shape[0], self.qp.G.shape[0]
             self.solver = proxsuite.proxqp.dense.QP(n, 0, m)
             self.solver.settings.eps_abs = 1e-9
+            self.solver.settings.max_iter = PROXQP_MAX_ITER
             self.solver.settings.verbose = False
             self.solver.settings.initial_guess = (
                 proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT)
             self.solver.init(self.qp.P, self.qp.q, None, None, self.qp.G,
-                             np.full(m, -1e20), self.qp.h)
+                             np.full(m, -np.inf), self.qp.h)
 
     def step(self, q: FloatArray, dq: FloatArray, x_ref: FloatArray, yaw: float
              ) -> FloatArray:
@@ -213,14 +222,15 @@ class QpmpcPeer:
             import qpsolvers
 
             solution = qpsolvers.solve_problem(self.qp.problem, solver="proxqp",
-                                               initvals=self._x, eps_abs=1e-9)
-            x = solution.x
-            if x is None:
-                raise SolverError("ProxQP found no solution")
+                                               initvals=self._x, eps_abs=1e-9,
+                                               max_iter=PROXQP_MAX_ITER)
+            self.failures += not solution.found
+            x = solution.x if solution.x is not None else np.zeros(len(self.qp.q))
             self._x = x
         else:
             self.solver.update(None, self.qp.q, None, None, self.qp.G, None, self.qp.h)
             self.solver.solve()
+            self.failures += self.solver.results.info.status != self._solved
             x = self.solver.results.x
         return np.clip(np.asarray(x[:2], dtype=np.float64), -self.limit, self.limit)
 
@@ -302,8 +312,10 @@ def bench_horizon(recording: RecordedLoop, horizon: int, repeats: int,
         problem = PeerProblem(RobotParams(), dt, horizon)
         if importable("tinympc"):  # else the report's row has no TinyMPC entry
             steps["tinympc"] = TinyPeer(problem).step
-        steps["qpmpc-proxqp"] = QpmpcPeer(problem).step
-        steps["qpmpc-proxqp-qpsolvers"] = QpmpcPeer(problem, through_qpsolvers=True).step
+        proxqp = {"qpmpc-proxqp": QpmpcPeer(problem),
+                  "qpmpc-proxqp-qpsolvers": QpmpcPeer(problem, through_qpsolvers=True)}
+        for name, peer in proxqp.items():
+            steps[name] = peer.step
     times: dict[str, list[float]] = {name: [] for name in steps}
     torques: dict[str, list[FloatArray]] = {name: [] for name in steps}
     clock = time.perf_counter
@@ -323,6 +335,8 @@ def bench_horizon(recording: RecordedLoop, horizon: int, repeats: int,
         us = 1e6 * np.array(values)
         out[name] = {"median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99)),
                      "samples": len(us)}
+    for name, peer in (proxqp.items() if peers else ()):
+        out[name]["not_solved"] = peer.failures  # over every replay, the untimed one too
     # how far each peer's torques are from ProxQP's solution of the same problem
     if "qpmpc-proxqp" in torques:
         reference = np.array(torques["qpmpc-proxqp"])
@@ -364,16 +378,24 @@ def bench_peers(horizons: tuple[int, ...] = HORIZONS, repeats: int = 3,
 
 
 def peers_table(report: dict[str, Any]) -> str:
-    """Markdown table of a `bench_peers` report: median / p99 and × twip's median."""
-    lines = ["| N | entry | median [µs] | p99 [µs] | × twip step |", "|---|---|---|---|---|"]
+    """Markdown table of a `bench_peers` report.
+
+    Median and p99, × twip's median, the largest torque difference (a peer's from
+    ProxQP's in place; the floor's from twip's step) and ProxQP's unsolved count.
+    """
+    lines = ["| N | entry | median [µs] | p99 [µs] | × twip step | max Δτ [N·m] | not solved |",
+             "|---|---|---|---|---|---|---|"]
     for row in report["rows"]:
         for name in ENTRIES:
             if name not in row:
                 continue
             entry = row[name]
+            difference = entry.get("max_torque_difference")
             lines.append(f"| {row['horizon']} | {ENTRY_TITLES[name]} | "
                          f"{entry['median_us']:.1f} | {entry['p99_us']:.1f} | "
-                         f"{row['ratios'][name]:.2f} |")
+                         f"{row['ratios'][name]:.2f} | "
+                         f"{'' if difference is None else f'{difference:.2g}'} | "
+                         f"{entry.get('not_solved', '')} |")
     return "\n".join(lines)
 
 
@@ -392,26 +414,37 @@ def plot_peers(report: dict[str, Any], path: str | Path) -> Path:
 
 
 def add_peers_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add the options of ``twip bench peers`` to its (sub)parser."""
-    parser.add_argument("--horizons", type=int, nargs="+", default=list(HORIZONS),
-                        help="horizons N (states) to time (default: 6 12 24 48)")
-    parser.add_argument("--repeats", type=int, default=3,
-                        help="timed replays of the recorded states (default: 3)")
-    parser.add_argument("--duration", type=float, default=10.0,
-                        help="length of the recorded closed loop in [s] (default: 10)")
-    parser.add_argument("--out", default="runs/bench",
-                        help="folder of the JSON, markdown and PNG (default: runs/bench)")
-    parser.add_argument("--no-plots", action="store_true", help="write no PNG")
+    """Add the options of ``twip bench peers`` to the ``twip bench`` parser (a group).
+
+    ``--out`` is the bench parser's own (default here: runs/bench/peers).
+    """
+    group = parser.add_argument_group("peers benchmark (twip bench peers)")
+    group.add_argument("--horizons", metavar="N", type=int, nargs="+", default=list(HORIZONS),
+                       help="horizons N (states) to time (default: 6 12 24 48)")
+    group.add_argument("--repeats", metavar="N", type=int, default=3,
+                       help="timed replays of the recorded states (default 3)")
+    group.add_argument("--duration", metavar="SECONDS", type=float, default=10.0,
+                       help="length of the recorded closed loop in [s] (default 10)")
+    group.add_argument("--no-plots", action="store_true", help="write no PNG")
 
 
 def command_bench_peers(args: argparse.Namespace) -> int:
-    """Run ``twip bench peers``: print the table, write JSON, markdown and the plot."""
+    """Run ``twip bench peers``: print the table, write JSON, markdown and the plot.
+
+    Raises:
+        ParameterError: On a horizon below 2, repeats below 1 or a duration not > 0.
+    """
     for horizon in args.horizons:
         if horizon < 2:
-            raise SolverError(f"--horizons {horizon}: expected horizons N >= 2 (states)")
+            raise ParameterError("--horizons", horizon, "horizons N >= 2 (states)")
+    if args.repeats < 1:
+        raise ParameterError("--repeats", args.repeats, "at least 1 replay")
+    if not args.duration > 0.0:
+        raise ParameterError("--duration", args.duration, "a duration > 0 s")
+    out = Path(args.out) if getattr(args, "out", None) is not None else Path("runs/bench/peers")
     report = bench_peers(tuple(args.horizons), repeats=args.repeats, duration=args.duration)
-    write_report(report, args.out, "peers", peers_table)
+    write_report(report, out, "peers", peers_table)
     print(peers_table(report))
-    if not args.no_plots:
-        print(f"plot: {plot_peers(report, Path(args.out) / 'peers.png')}")
+    if not getattr(args, "no_plots", False):
+        print(f"plot: {plot_peers(report, out / 'peers.png')}")
     return 0
