@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from itertools import pairwise
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -58,6 +59,7 @@ from twip.model import (
     push_array,
     push_on_speeds,
 )
+from twip.mpc.fused import entry_point
 from twip.params import RobotParams
 from twip.references import ReferenceGenerator
 from twip.simulation import Observation
@@ -294,6 +296,7 @@ class DisturbanceObserver(ControllerWrapper):
         self._speed_map = np.ascontiguousarray(self.model.speed_map)
         self._settings = np.array([L, self.time_constant, self.max_force, self.max_torque])
         self._fit = np.zeros(2)
+        self._kernel: Any = None
         self.reset()
 
     def reset(self) -> None:
@@ -347,8 +350,11 @@ class DisturbanceObserver(ControllerWrapper):
                 state = np.ascontiguousarray(state, dtype=np.float64)
             estimate = self._fit
             estimate[0], estimate[1] = self.force, self.torque
-            if observer_update(self.model.constants, x0, t0, observation.time, tau, state,
-                               self._speed_map, self._units, estimate, self._settings):
+            arguments = (self.model.constants, x0, float(t0), float(observation.time), tau,
+                         state, self._speed_map, self._units, estimate, self._settings)
+            if self._kernel is None:  # its compiled entry, for these argument types
+                self._kernel = entry_point(observer_update, *arguments)
+            if self._kernel(*arguments):
                 self.force, self.torque = float(estimate[0]), float(estimate[1])
             return
         rows = self._rows(float(x0[State.PHI]))
@@ -424,8 +430,10 @@ class DisturbanceObserver(ControllerWrapper):
         self._apply()
         tau = np.asarray(self.controller.control(observation, reference), dtype=np.float64)
         limit = self.params.max_torque
-        self._last = (observation.time, np.array(observation.state, dtype=np.float64),
-                      np.minimum(np.maximum(tau, -limit), limit))
+        clipped = np.array((min(max(float(tau[0]), -limit), limit),
+                            min(max(float(tau[1]), -limit), limit))) if tau.shape == (2,) else (
+            np.minimum(np.maximum(tau, -limit), limit))
+        self._last = (observation.time, np.array(observation.state, dtype=np.float64), clipped)
         if self.delay > 0.0:
             self._commands.append((observation.time + self.delay, self._last[2]))
         return tau

@@ -37,6 +37,7 @@ from twip.mpc.horizon import TickData, mismatch_schedule
 from twip.params import RobotParams
 
 FloatArray = NDArray[np.float64]
+_S_B, _PHI = int(Coordinate.S_B), int(Coordinate.PHI)
 
 
 class CondensedQP:
@@ -155,8 +156,8 @@ class CondensedQP:
         """Set the constant s̈_b [m/s²] and φ̈ [rad/s²] that an external wrench adds."""
         acc = self.constant_acceleration
         acc[:] = self.model.gravity
-        acc[Coordinate.S_B] += body_acceleration
-        acc[Coordinate.PHI] += pitch_acceleration
+        acc[_S_B] += body_acceleration  # plain ints: an IntEnum index costs microseconds
+        acc[_PHI] += pitch_acceleration
 
     def update(self, tick: TickData) -> None:
         """Rebuild H, g and the constraints for this tick's φ_c, measurement and reference."""
