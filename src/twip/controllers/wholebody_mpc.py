@@ -58,7 +58,7 @@ from twip.config_io import ConfigRecord
 from twip.decomposition import zoh_discretize
 from twip.exceptions import ParameterError
 from twip.mpc.config import check_horizon_settings, check_moved_keys
-from twip.mpc.daqp_c import RESULT_FLAGS_WORD, DaqpCall, call_daqp, daqp_library
+from twip.mpc.daqp_c import DaqpCall, call_daqp, daqp_library, result_flags
 from twip.mpc.fused import entry_point
 from twip.mpc.horizon import fill_body_reference, pitch_settings
 from twip.mpc.template import MPCTemplate, _clock
@@ -527,11 +527,7 @@ def tick_solve_wholebody(q, dq, x_ref, yaw, use_yaw, u0, geometry, elapsed, pitc
         daqp_lower[i] = max(lower[i], -_BIG)
         daqp_upper[i] = min(upper[i], _BIG)
     call_daqp(function, structs[0], structs[1], structs[2])
-    word = result[RESULT_FLAGS_WORD]
-    exitflag = word & 0xFFFFFFFF
-    if exitflag >= 0x80000000:  # a negative int32
-        exitflag -= 0x100000000
-    iterations = (word >> 32) & 0xFFFFFFFF
+    exitflag, iterations = result_flags(result)
     if exitflag != 1 and exitflag != 2:  # 1 optimal, 2 soft-optimal
         return 3, exitflag, iterations, np.nan, np.nan
     square = x.dot(x)

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from twip._jit import ENABLED
+from twip._jit import ENABLED, jit
 
 FloatArray = NDArray[np.float64]
 
@@ -128,6 +128,16 @@ class DaqpCall:
         prototype = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p)
         prototype(self.function)(*(ctypes.c_void_p(int(a)) for a in self.structs))
         return self.exitflag
+
+
+@jit
+def result_flags(result):
+    """Return (exit flag, iterations) from the int64 view of a ``DAQPResult``."""
+    word = result[RESULT_FLAGS_WORD]
+    exitflag = word & 0xFFFFFFFF
+    if exitflag >= 0x80000000:  # a negative int32
+        exitflag -= 0x100000000
+    return exitflag, (word >> 32) & 0xFFFFFFFF
 
 
 def _call_python(function: int, result: int, problem: int, settings: int) -> None:

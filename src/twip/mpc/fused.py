@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from twip._jit import jit
 from twip.decomposition import fill_acceleration, fill_kinematics, fill_measured_state
 from twip.mpc.condensed import condense_compiled
-from twip.mpc.daqp_c import RESULT_FLAGS_WORD, call_daqp
+from twip.mpc.daqp_c import call_daqp, result_flags
 from twip.mpc.horizon import fill_body_reference, inputs_finite
 
 FloatArray = NDArray[np.float64]
@@ -205,11 +205,7 @@ def tick_solve_condensed(q, dq, yaw, use_yaw, x_ref, W, layout, velocity_index, 
     if status != 0:
         return status, phi_c, 0, -1, np.nan, np.nan
     call_daqp(function, structs[0], structs[1], structs[2])
-    word = result[RESULT_FLAGS_WORD]
-    exitflag = word & 0xFFFFFFFF
-    if exitflag >= 0x80000000:  # a negative int32
-        exitflag -= 0x100000000
-    iterations = (word >> 32) & 0xFFFFFFFF
+    exitflag, iterations = result_flags(result)
     if exitflag != 1 and exitflag != 2:  # 1 optimal, 2 soft-optimal
         return SOLVE_FAILED, phi_c, exitflag, iterations, np.nan, np.nan
     total = 0.0
