@@ -543,7 +543,7 @@ def main_push_envelope(out: str | Path = "runs/bench", *, plot: bool = True,
 
     folder = write_report(report, out, "push-envelope", table)
     if plot:
-        from twip.plots import plot_push_envelope
+        from twip.plots_bench import plot_push_envelope
 
         plot_push_envelope(report, folder / "push-envelope.png")
     print(table(report))

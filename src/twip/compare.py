@@ -9,7 +9,7 @@ largest and RMS differences of each compared column, tick by tick, over the tick
 runs cover (a run that falls ends early). [`write_comparison`][twip.compare.write_comparison] writes
 the
 differences as JSON, both logs, the scenario, and the overlay figure of
-[`twip.plots.plot_plant_comparison`][twip.plots.plot_plant_comparison].
+[`twip.plots_bench.plot_plant_comparison`][twip.plots_bench.plot_plant_comparison].
 
 The built-in plant rolls without slipping on rigid contacts; the MuJoCo plant has soft
 frictional contacts that can slip, and integrates its own multibody model. Over a
@@ -300,7 +300,8 @@ def save_comparison_figure(comparison: PlantComparison, path: str | Path) -> Pat
     Raises:
         ImportError: Without matplotlib (the message names the extra).
     """
-    from twip.plots import save_plant_comparison, yaw_panel
+    from twip.plots import yaw_panel
+    from twip.plots_bench import save_plant_comparison
 
     differences = comparison.differences
     yaw = yaw_panel(comparison.scenario)

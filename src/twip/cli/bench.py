@@ -17,7 +17,8 @@ from twip.plants import PLANTS
 from twip.scenarios import get_scenario
 
 #: The benchmarks of ``twip bench``.
-BENCHMARKS: tuple[str, ...] = ("step-time", "push-envelope", "realtime", "robustness", "zoo")
+BENCHMARKS: tuple[str, ...] = ("step-time", "push-envelope", "realtime", "robustness", "zoo",
+                               "peers")
 
 #: What each benchmark measures and how long it takes (``twip bench --help``).
 BENCH_HELP: dict[str, str] = {
@@ -43,6 +44,10 @@ BENCH_HELP: dict[str, str] = {
            "station keeping on its own MuJoCo model with defaults; a row each: balances "
            "unpushed, fall time, worst recovery, hold speed, stands. About 7 min on 2 "
            "cores (extra mujoco).",
+    "peers": "twip's DMD-MPC step and the compiled floor (kernel + DAQP's C solve in one "
+             "call) beside TinyMPC and qpmpc + ProxQP on the same robot, limits and states, "
+             "N = 6, 12, 24, 48; table, JSON and a figure (extra peers). Minutes; the "
+             "peers' N = 48 solves are slow.",
 }
 
 
@@ -64,6 +69,9 @@ def add_bench_parser(commands: Any) -> argparse.ArgumentParser:
     bench.add_argument("--overwrite", action="store_true",
                        help="write into an existing, non-empty --out folder")
     _add_robustness_arguments(bench)
+    from twip.bench_peers import add_peers_arguments
+
+    add_peers_arguments(bench)
     return bench
 
 
@@ -84,6 +92,13 @@ def command_bench(args: argparse.Namespace) -> int:
     """Run a benchmark and write its report."""
     if args.benchmark == "robustness":
         return command_bench_robustness(args)
+    if args.benchmark == "peers":
+        from twip.bench_peers import command_bench_peers
+
+        args.out = (prepare_out_dir(args.out, overwrite=getattr(args, "overwrite", False))
+                    if args.out is not None
+                    else unique_run_dir(Path("runs") / "bench", "peers"))
+        return command_bench_peers(args)
     if args.benchmark == "zoo":
         from twip.zoo_bench import command_bench_zoo
 
