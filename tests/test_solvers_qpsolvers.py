@@ -29,7 +29,7 @@ TOLERANCES: dict[str, float] = {"quadprog": 1e-10, "clarabel": 1e-6, "piqp": 1e-
 def condensed_qps() -> list[tuple[np.ndarray, ...]]:
     """Return the condensed QPs of three DMD-MPC ticks (at rest, pushed, leaning, rolling)."""
     controller = DMDMPC(PARAMS, MPCConfig(solver="daqp"))
-    reference = CommandReference(com_height=PARAMS.axle_to_com)
+    reference = CommandReference.for_robot(PARAMS)
     plant = TWIPPlant(PARAMS)
     out = []
     for pitch, pitch_rate in ((0.0, 0.0), (0.1, 0.5), (0.25, -2.0)):
@@ -60,7 +60,7 @@ def test_mpc_with_a_qpsolvers_backend_applies_the_daqp_torques() -> None:
     """DMDMPC(solver="qpsolvers:quadprog") applies DAQP's torques (condensed form) to 1e-8."""
     if "quadprog" not in qpsolvers_names():
         pytest.skip("qpsolvers has no quadprog here")
-    reference = CommandReference(com_height=PARAMS.axle_to_com)
+    reference = CommandReference.for_robot(PARAMS)
     plant = TWIPPlant(PARAMS)
     direct = DMDMPC(PARAMS, MPCConfig(solver="daqp"))
     backend = DMDMPC(PARAMS, MPCConfig(solver="qpsolvers:quadprog"))

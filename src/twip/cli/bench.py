@@ -46,8 +46,8 @@ BENCH_HELP: dict[str, str] = {
            "cores (extra mujoco).",
     "peers": "twip's DMD-MPC step and the compiled floor (kernel + DAQP's C solve in one "
              "call) beside TinyMPC and qpmpc + ProxQP on the same robot, limits and states, "
-             "N = 6, 12, 24, 48; table, JSON and a figure (extra peers). Minutes; the "
-             "peers' N = 48 solves are slow.",
+             "N = 6, 12, 24, 48; table, JSON and a figure (extra peers). About 10 min on 2 "
+             "cores, most of it the peers' N = 48 solves.",
 }
 
 

@@ -80,4 +80,11 @@ def apply_robot_options(args: argparse.Namespace, scenario: Scenario, out: TextI
         plant_settings = {k: dict(v) for k, v in scenario.plant_settings.items()}
         plant_settings["mujoco"] = settings
         scenario = scenario.replace(plant_settings=plant_settings)
+    if conventions is not None and scenario.controller == "dmd-mpc":
+        from twip.tuning import default_tuning
+
+        tuning = default_tuning(scenario.build_params(), scenario.tuning)
+        out.write(f"controller: sampling_period = {tuning.sampling_period:g} s, horizon = "
+                  f"{tuning.horizon} (from the robot's scales: the paper's 0.1 s and N = 6 "
+                  "scaled by sqrt(L/g); twip.tuning)\n")
     return scenario

@@ -676,6 +676,8 @@ class WholeBodyMPC(MPCTemplate):
         self._kernel = condense_compiled if compiled else condense
         self.solution_size = n
         self._compiled_tick: Any = self._build_compiled_tick() if compiled else None
+        #: The solver the compiled tick was built over (another one ticks through the template).
+        self._compiled_solver = self.solver
         self.reset()
 
     def _build_compiled_tick(self) -> Any:
@@ -824,7 +826,7 @@ class WholeBodyMPC(MPCTemplate):
         """
         for value, name in ((q, "q"), (dq, "dq"), (x_ref, "x_ref")):
             check_magnitude(value, name)
-        if self._compiled_tick is not None:
+        if self._compiled_tick is not None and self.solver is self._compiled_solver:
             torque = self._compiled_step(q, dq, x_ref, yaw)
             if torque is not None:
                 self._previous_torque[:] = torque

@@ -248,6 +248,9 @@ class DMDMPC(MPCTemplate):
         #: The assumed disturbance's accelerations (s̈_b [m/s²], φ̈ [rad/s²]) for the rollout.
         self._disturbance_acc = (0.0, 0.0)
         self._daqp_call = self._build_daqp_call()
+        #: The solver the compiled call was built over: a solver put in its place later
+        #: (a wrapper, another solver) ticks through the template instead.
+        self._compiled_solver = self.solver
         self.reset()
 
     def _build_daqp_call(self) -> DaqpCall | None:
@@ -291,7 +294,7 @@ class DMDMPC(MPCTemplate):
         `MPCTemplate.step`, whose fallback and strict-mode rules then apply.
         """
         call = self._daqp_call
-        if call is None:
+        if call is None or self.solver is not self._compiled_solver:
             return super().step(q, dq, x_ref, yaw)
         start = _clock()
         q, dq, x_ref, yaw = self.check_inputs(q, dq, x_ref, yaw)
