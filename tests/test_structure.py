@@ -11,7 +11,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "src" / "twip"
 MAX_FUNCTION_LINES: int = 120
 MAX_MODULE_LINES: int = 900
 #: Files still being split (issue 23): their functions are not yet held to the rule.
-FUNCTIONS_BEING_SPLIT: frozenset[str] = frozenset({"mpc/sparse.py"})
+FUNCTIONS_BEING_SPLIT: frozenset[str] = frozenset()
 
 
 def modules() -> dict[str, Path]:

@@ -57,6 +57,24 @@ class _Triplets:
         return self.add(row0 + r, col0 + c, block[r, c])
 
 
+class _Rows:
+    """The constraint rows of the sparse QP while they are built: triplets and bounds."""
+
+    def __init__(self) -> None:
+        self.trip = _Triplets()
+        self.lower: list[FloatArray] = []
+        self.upper: list[FloatArray] = []
+        self.equality: list[NDArray[np.bool_]] = []
+        self.row = 0
+
+    def close(self, lower: FloatArray, upper: FloatArray, equality: bool) -> None:
+        """End a block of ``len(lower)`` rows with these bounds (equal: an equality)."""
+        self.lower.append(lower)
+        self.upper.append(upper)
+        self.equality.append(np.full(len(lower), equality, bool))
+        self.row += len(lower)
+
+
 class SparseQP:
     """The sparse QP (24), built once with a fixed pattern and updated each tick.
 
@@ -75,105 +93,15 @@ class SparseQP:
         self.state_count = nx * N
         self.size = nx * N + nu * (N - 1)
         self.position_form = config.kinematics_form == "position"
-        kin_cols = POSITION_INDEX if self.position_form else VELOCITY_INDEX
-
-        def x(k: int) -> int:  # first column of X_k, k = 1..N
-            return nx * (k - 1)
-
-        def u(k: int) -> int:  # first column of U_k, k = 1..N-1
-            return nx * N + nu * (k - 1)
-
-        generic_B = model.input_matrix(0.3)
-        self._B_mask = generic_B != 0.0
-        generic_K = model.kinematics(-0.1, 0.4)
-        self._K_mask = generic_K != 0.0
-        m = generic_K.shape[0]
-        trip = _Triplets()
-        lower: list[FloatArray] = []
-        upper: list[FloatArray] = []
-        equality: list[NDArray[np.bool_]] = []
-        row = 0
-        # (20) initial condition
-        eye = np.arange(nx)
-        trip.add(row + eye, x(1) + eye, 1.0)
-        self._initial_rows = slice(row, row + nx)
-        lower.append(np.zeros(nx))
-        upper.append(np.zeros(nx))
-        equality.append(np.ones(nx, bool))
-        row += nx
-        # (21) dynamics
-        self._B_slots = []
-        self._dynamics_rows = slice(row, row + nx * (N - 1))
-        A_mask = model.A_d != 0.0
-        for k in range(1, N):
-            trip.add(row + eye, x(k + 1) + eye, 1.0)
-            trip.add_dense(row, x(k), -model.A_d, A_mask)
-            self._B_slots.append(trip.add_dense(row, u(k), -generic_B, self._B_mask))
-            lower.append(model.G_d.copy())
-            upper.append(model.G_d.copy())
-            equality.append(np.ones(nx, bool))
-            row += nx
-        # (22) kinematics, k = 2..N
-        self._K_slots = []
-        self._kin_rows = slice(row, row + m * (N - 1))
-        wide = np.zeros((m, nx))
-        wide_mask = np.zeros((m, nx), bool)
-        wide_mask[:, kin_cols] = self._K_mask
-        for k in range(2, N + 1):
-            self._K_slots.append(trip.add_dense(row, x(k), wide, wide_mask))
-            lower.append(np.zeros(m))
-            upper.append(np.zeros(m))
-            equality.append(np.ones(m, bool))
-            row += m
-        self._kin_cols = kin_cols
-        # (23b) friction cone
-        mu = params.friction_coefficient
-        if config.friction_cone:
-            for k in range(1, N):
-                for r, (f, n) in enumerate(((StackedInput.F_R, StackedInput.N_R),
-                                            (StackedInput.F_L, StackedInput.N_L))):
-                    base = row + 2 * r
-                    trip.add(np.array([base, base, base + 1, base + 1]),
-                             u(k) + np.array([f, n, f, n]), np.array([1.0, -mu, -1.0, -mu]))
-                lower.append(np.full(4, -np.inf))
-                upper.append(np.zeros(4))
-                equality.append(np.zeros(4, bool))
-                row += 4
-        # (23c) torque limits
-        tmax = params.max_torque
-        self._torque_cols = np.array(
-            [u(k) + j for k in range(1, N) for j in (StackedInput.TAU_R, StackedInput.TAU_L)]
-        )
-        trip.add(row + np.arange(len(self._torque_cols)), self._torque_cols, 1.0)
-        lower.append(np.full(len(self._torque_cols), -tmax))
-        upper.append(np.full(len(self._torque_cols), tmax))
-        equality.append(np.zeros(len(self._torque_cols), bool))
-        row += len(self._torque_cols)
-        # (23d) motor speed, k = 2..N
-        if config.motor_speed_limit:
-            wmax = params.max_motor_speed
-            phi_rate = VELOCITY_INDEX[Coordinate.PHI]
-            for k in range(2, N + 1):
-                for r, theta in enumerate((Coordinate.THETA_R, Coordinate.THETA_L)):
-                    trip.add(np.array([row + r, row + r]),
-                             x(k) + np.array([VELOCITY_INDEX[theta], phi_rate]),
-                             np.array([1.0, -1.0]))
-                lower.append(np.full(2, -wmax))
-                upper.append(np.full(2, wmax))
-                equality.append(np.zeros(2, bool))
-                row += 2
-        # beyond the paper: v_r − v_l fixed each tick (twip.mpc.load_split), k = 1..N-1
-        self._load_split_rows = slice(row, row)
-        if getattr(config, "load_split", "free") != "free":
-            for k in range(1, N):
-                trip.add(np.array([row, row]), u(k) + np.array([StackedInput.V_R,
-                                                                StackedInput.V_L]),
-                         np.array([1.0, -1.0]))
-                row += 1
-            self._load_split_rows = slice(row - (N - 1), row)
-            lower.append(np.zeros(N - 1))
-            upper.append(np.zeros(N - 1))
-            equality.append(np.ones(N - 1, bool))
+        self._kin_cols = POSITION_INDEX if self.position_form else VELOCITY_INDEX
+        rows = _Rows()
+        self._add_initial_and_dynamics(rows)  # (20), (21)
+        self._add_kinematics(rows)  # (22)
+        self._add_limits(rows, params)  # (23b)-(23d)
+        self._add_load_split(rows)  # beyond the paper
+        trip, lower, upper, equality, row = (rows.trip, rows.lower, rows.upper, rows.equality,
+                                             rows.row)
+        x, u = self._x, self._u
         self.rows = row
         self.l = np.concatenate(lower)
         self.u = np.concatenate(upper)
@@ -209,6 +137,90 @@ class SparseQP:
             [np.arange(x(k), x(k) + BODY_STATE_SIZE) for k in range(1, N + 1)]
         )
         self.q = np.zeros(self.size)
+
+
+    def _x(self, k: int) -> int:
+        """First column of X_k, k = 1..N."""
+        return STACKED_STATE_SIZE * (k - 1)
+
+    def _u(self, k: int) -> int:
+        """First column of U_k, k = 1..N-1."""
+        return STACKED_STATE_SIZE * self.horizon + STACKED_INPUT_SIZE * (k - 1)
+
+    def _add_initial_and_dynamics(self, rows: _Rows) -> None:
+        """Add the initial condition (20) and the dynamics (21), k = 1..N-1."""
+        model, nx, N, x, u = self.model, STACKED_STATE_SIZE, self.horizon, self._x, self._u
+        generic_B = model.input_matrix(0.3)
+        self._B_mask = generic_B != 0.0
+        eye = np.arange(nx)
+        rows.trip.add(rows.row + eye, x(1) + eye, 1.0)
+        self._initial_rows = slice(rows.row, rows.row + nx)
+        rows.close(np.zeros(nx), np.zeros(nx), True)
+        self._B_slots = []
+        self._dynamics_rows = slice(rows.row, rows.row + nx * (N - 1))
+        A_mask = model.A_d != 0.0
+        for k in range(1, N):
+            rows.trip.add(rows.row + eye, x(k + 1) + eye, 1.0)
+            rows.trip.add_dense(rows.row, x(k), -model.A_d, A_mask)
+            self._B_slots.append(rows.trip.add_dense(rows.row, u(k), -generic_B, self._B_mask))
+            rows.close(model.G_d.copy(), model.G_d.copy(), True)
+
+    def _add_kinematics(self, rows: _Rows) -> None:
+        """Add the kinematics (22), k = 2..N, on the position or the velocity columns."""
+        generic_K = self.model.kinematics(-0.1, 0.4)
+        self._K_mask = generic_K != 0.0
+        m, N = generic_K.shape[0], self.horizon
+        self._K_slots = []
+        self._kin_rows = slice(rows.row, rows.row + m * (N - 1))
+        wide = np.zeros((m, STACKED_STATE_SIZE))
+        wide_mask = np.zeros((m, STACKED_STATE_SIZE), bool)
+        wide_mask[:, self._kin_cols] = self._K_mask
+        for k in range(2, N + 1):
+            self._K_slots.append(rows.trip.add_dense(rows.row, self._x(k), wide, wide_mask))
+            rows.close(np.zeros(m), np.zeros(m), True)
+
+    def _add_limits(self, rows: _Rows, params: RobotParams) -> None:
+        """Add the friction cone (23b), the torque (23c) and the motor-speed (23d) limits."""
+        config, N, x, u = self.config, self.horizon, self._x, self._u
+        mu = params.friction_coefficient
+        if config.friction_cone:
+            for k in range(1, N):
+                for r, (f, n) in enumerate(((StackedInput.F_R, StackedInput.N_R),
+                                            (StackedInput.F_L, StackedInput.N_L))):
+                    base = rows.row + 2 * r
+                    rows.trip.add(np.array([base, base, base + 1, base + 1]),
+                                  u(k) + np.array([f, n, f, n]), np.array([1.0, -mu, -1.0, -mu]))
+                rows.close(np.full(4, -np.inf), np.zeros(4), False)
+        tmax = params.max_torque
+        self._torque_cols = np.array(
+            [u(k) + j for k in range(1, N) for j in (StackedInput.TAU_R, StackedInput.TAU_L)]
+        )
+        count = len(self._torque_cols)
+        rows.trip.add(rows.row + np.arange(count), self._torque_cols, 1.0)
+        rows.close(np.full(count, -tmax), np.full(count, tmax), False)
+        if config.motor_speed_limit:
+            wmax = params.max_motor_speed
+            phi_rate = VELOCITY_INDEX[Coordinate.PHI]
+            for k in range(2, N + 1):
+                for r, theta in enumerate((Coordinate.THETA_R, Coordinate.THETA_L)):
+                    rows.trip.add(np.array([rows.row + r, rows.row + r]),
+                                  x(k) + np.array([VELOCITY_INDEX[theta], phi_rate]),
+                                  np.array([1.0, -1.0]))
+                rows.close(np.full(2, -wmax), np.full(2, wmax), False)
+
+    def _add_load_split(self, rows: _Rows) -> None:
+        """Beyond the paper: v_r − v_l fixed each tick (`twip.mpc.load_split`), k = 1..N-1."""
+        N = self.horizon
+        self._load_split_rows = slice(rows.row, rows.row)
+        if getattr(self.config, "load_split", "free") == "free":
+            return
+        first = rows.row
+        for k in range(1, N):
+            rows.trip.add(np.array([first + k - 1, first + k - 1]),
+                          self._u(k) + np.array([StackedInput.V_R, StackedInput.V_L]),
+                          np.array([1.0, -1.0]))
+        self._load_split_rows = slice(first, first + N - 1)
+        rows.close(np.zeros(N - 1), np.zeros(N - 1), True)
 
     def set_disturbance(self, body_acceleration: float, pitch_acceleration: float) -> None:
         r"""Set the constant s̈_b [m/s²] and φ̈ [rad/s²] that an external wrench adds.
