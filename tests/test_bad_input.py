@@ -238,6 +238,23 @@ def test_plant_step_refuses_a_non_finite_duration(duration: object) -> None:
     assert plant.time == 0.0
 
 
+@pytest.mark.parametrize("name", ["mujoco", "pybullet"])
+@pytest.mark.parametrize("duration", [math.inf, math.nan, 0.0, "0.01"])
+def test_engine_plants_refuse_what_the_builtin_plant_refuses(name: str, duration: object
+                                                             ) -> None:
+    """MuJoCo's and PyBullet's step share the built-in plant's check (inf used to pass)."""
+    pytest.importorskip(name)
+    from twip.plants import build_plant
+
+    plant = build_plant(name, PARAMS, {})
+    plant.reset(np.zeros(9))
+    with pytest.raises(ParameterError, match=r"^duration = .* a step duration > 0 s \(finite\)"):
+        plant.step([0.0, 0.0], duration)  # type: ignore[arg-type]
+    with pytest.raises(ShapeError, match=r"expected 2 numbers \[tau_r, tau_l\]"):
+        plant.step(["a", "b"], 0.01)  # type: ignore[list-item]
+    assert plant.time == 0.0
+
+
 @settings(max_examples=50, deadline=None)
 @given(value=st.floats(allow_nan=False, allow_infinity=False))
 def test_as_time_accepts_every_finite_time(value: float) -> None:

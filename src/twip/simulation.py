@@ -37,7 +37,7 @@ from twip.model import (
     ground_forces_of,
 )
 from twip.params import RobotParams
-from twip.validation import as_time
+from twip.validation import as_time, plant_step_inputs
 
 FloatArray = NDArray[np.float64]
 
@@ -262,19 +262,8 @@ class TWIPPlant:
             ParameterError: If ``duration`` is not a finite number > 0.
             IntegrationError: If the integrator fails.
         """
-        try:
-            torque = np.array(tau, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ShapeError(f"torques {tau!r}: expected 2 numbers [tau_r, tau_l] in N·m") from None
-        if torque.shape != (2,) or not np.all(np.isfinite(torque)):
-            raise ShapeError(
-                f"torques {torque!r}: expected 2 finite numbers [tau_r, tau_l] in N·m"
-            )
-        duration = as_time(duration, "duration", duration=True)
-        if self.saturate:
-            limit = self.params.max_torque
-            torque = np.minimum(np.maximum(torque, -limit), limit)
-        tau = torque
+        tau, duration = plant_step_inputs(tau, duration,
+                                          self.params.max_torque if self.saturate else None)
         t0, t1 = self._time, self._time + duration
         if self.method == "RK45-compiled":  # one compiled call: the pieces and the ground forces
             state, step, ok, a, b, ground = advance_plant(

@@ -101,6 +101,37 @@ def as_vector(value: ArrayLike, size: int, name: str, *, finite: bool = True) ->
     return array
 
 
+def plant_step_inputs(tau: ArrayLike, duration: object, max_torque: float | None
+                      ) -> tuple[FloatArray, float]:
+    """Validate a plant step's torques and duration; clip the torques when asked.
+
+    The one check of every plant's ``step(tau, duration, pushes)``.
+
+    Args:
+        tau: Motor torques ``[τ_r, τ_l]`` in [N·m] (right wheel first).
+        duration: The step's length in [s], finite and > 0.
+        max_torque: Clip the torques to ±``max_torque`` in [N·m] (a saturating plant);
+            None: keep them.
+
+    Returns:
+        The torques as a (2,) float array and the duration as a float.
+
+    Raises:
+        ShapeError: If ``tau`` is not two finite numbers.
+        ParameterError: If ``duration`` is not a finite number > 0.
+    """
+    try:
+        torque = np.array(tau, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ShapeError(f"torques {tau!r}: expected 2 numbers [tau_r, tau_l] in N·m") from None
+    if torque.shape != (2,) or not (math.isfinite(torque[0]) and math.isfinite(torque[1])):
+        raise ShapeError(f"torques {torque!r}: expected 2 finite numbers [tau_r, tau_l] in N·m")
+    seconds = as_time(duration, "duration", duration=True)
+    if max_torque is not None:
+        torque = np.minimum(np.maximum(torque, -max_torque), max_torque)
+    return torque, seconds
+
+
 def controller_inputs(q: ArrayLike, dq: ArrayLike, x_ref: ArrayLike, yaw: float | None,
                       horizon: int) -> tuple[FloatArray, FloatArray, FloatArray, float | None]:
     """Validate a controller step's ``q`` (3,), ``dq`` (3,), ``x_ref`` (N, 8) and ``yaw``."""

@@ -839,13 +839,7 @@ class WholeBodyMPC(MPCTemplate):
                        yaw: float | None) -> FloatArray | None:
         """One compiled tick; None when it gives no usable plan."""
         start = _clock()
-        q, dq, x_ref, yaw = self.check_inputs(q, dq, x_ref, yaw)
-        if not q.flags.c_contiguous:
-            q = np.ascontiguousarray(q)
-        if not dq.flags.c_contiguous:
-            dq = np.ascontiguousarray(dq)
-        if not x_ref.flags.c_contiguous:
-            x_ref = np.ascontiguousarray(x_ref)
+        q, dq, x_ref, yaw = self.check_compiled_inputs(q, dq, x_ref, yaw)
         arguments = self._tick_arguments(q, dq, x_ref, 0.0 if yaw is None else yaw,
                                          yaw is not None)
         built = _clock()

@@ -297,14 +297,7 @@ class DMDMPC(MPCTemplate):
         if call is None or self.solver is not self._compiled_solver:
             return super().step(q, dq, x_ref, yaw)
         start = _clock()
-        q, dq, x_ref, yaw = self.check_inputs(q, dq, x_ref, yaw)
-        # the compiled entry takes C-contiguous arrays only (a strided view is copied)
-        if not q.flags.c_contiguous:
-            q = np.ascontiguousarray(q)
-        if not dq.flags.c_contiguous:
-            dq = np.ascontiguousarray(dq)
-        if not x_ref.flags.c_contiguous:
-            x_ref = np.ascontiguousarray(x_ref)
+        q, dq, x_ref, yaw = self.check_compiled_inputs(q, dq, x_ref, yaw)
         if self.config.load_split != "free":  # beyond the paper: twip.mpc.load_split
             self._fix_load_split(q, dq)
         W = self._workspace

@@ -158,6 +158,21 @@ class MPCTemplate:
             return q, dq, x_ref, float(yaw)
         return q, dq, x_ref, as_yaw(yaw)
 
+    def check_compiled_inputs(self, q: ArrayLike, dq: ArrayLike, x_ref: ArrayLike, yaw: Any
+                              ) -> tuple[FloatArray, FloatArray, FloatArray, float | None]:
+        """As [`check_inputs`][twip.mpc.template.MPCTemplate.check_inputs], C-contiguous.
+
+        A compiled tick's entry takes C-contiguous arrays only: a strided view is copied.
+        """
+        q, dq, x_ref, yaw = self.check_inputs(q, dq, x_ref, yaw)
+        if not q.flags.c_contiguous:
+            q = np.ascontiguousarray(q)
+        if not dq.flags.c_contiguous:
+            dq = np.ascontiguousarray(dq)
+        if not x_ref.flags.c_contiguous:
+            x_ref = np.ascontiguousarray(x_ref)
+        return q, dq, x_ref, yaw
+
     def step(self, q: ArrayLike, dq: ArrayLike, x_ref: ArrayLike, yaw: float | None = None
              ) -> FloatArray:
         """Solve this tick's QP and return the torques ``[τ_r, τ_l]`` in [N·m] to apply now.

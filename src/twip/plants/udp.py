@@ -62,10 +62,11 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from twip.disturbances import Push
-from twip.exceptions import ParameterError, ShapeError, TwipError
+from twip.exceptions import ParameterError, TwipError
 from twip.model import STATE_SIZE
 from twip.params import RobotParams
 from twip.simulation import Observation, Plant, check_state
+from twip.validation import plant_step_inputs
 
 RESET = struct.Struct("<4sId9d")
 STEP = struct.Struct("<4sId2d")
@@ -286,13 +287,9 @@ class UDPPlant:
         ``pushes`` are ignored: a device cannot be pushed by software.
         """
         del pushes
-        torque = np.asarray(tau, dtype=np.float64)
-        if torque.shape != (2,) or not np.all(np.isfinite(torque)):
-            raise ShapeError(f"torques {torque!r}: expected 2 finite numbers [tau_r, tau_l] in N·m")
-        if not duration > 0 or not math.isfinite(duration):
-            raise ParameterError("duration", duration, "a finite step duration > 0 s")
+        torque, seconds = plant_step_inputs(tau, duration, None)  # the device saturates
         sequence = self._next()
-        return self._request(STEP.pack(b"STEP", sequence, float(duration), *torque), sequence,
+        return self._request(STEP.pack(b"STEP", sequence, seconds, *torque), sequence,
                              self._after())
 
     def observe(self) -> Observation:

@@ -34,7 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from twip._jit import announce_compilation
 from twip.disturbances import Push, breakpoints, push_rows
-from twip.exceptions import ParameterError, ShapeError
+from twip.exceptions import ParameterError
 from twip.model import STATE_SIZE, GroundForces, State
 from twip.params import RobotParams
 from twip.plants.mujoco.forces import (
@@ -64,6 +64,7 @@ from twip.plants.mujoco.model import (
 )
 from twip.plants.mujoco.render import VideoRecorder, _make_renderer
 from twip.simulation import IntegrationError, Observation, check_state
+from twip.validation import plant_step_inputs
 
 FloatArray = NDArray[np.float64]
 
@@ -305,17 +306,11 @@ class MujocoPlant:
 
         Raises:
             ShapeError: If ``tau`` is not two finite numbers.
-            ParameterError: If ``duration`` is not positive.
+            ParameterError: If ``duration`` is not a finite number > 0.
             IntegrationError: If MuJoCo's integration diverged.
         """
-        torque = np.array(tau, dtype=np.float64)
-        if torque.shape != (2,) or not (math.isfinite(torque[0]) and math.isfinite(torque[1])):
-            raise ShapeError(f"torques {torque!r}: expected 2 finite numbers [tau_r, tau_l] in N·m")
-        if not duration > 0:
-            raise ParameterError("duration", duration, "a step duration > 0 s")
-        if self.saturate:
-            limit = self.params.max_torque
-            torque = np.minimum(np.maximum(torque, -limit), limit)
+        torque, duration = plant_step_inputs(tau, duration,
+                                             self.params.max_torque if self.saturate else None)
         m, d = self.model, self.data
         if int(d._address) != self._addresses[1]:  # a copied plant: bind its own data's arrays
             self._bind_forces(self._push_frame, self._push_origin)

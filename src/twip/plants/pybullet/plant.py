@@ -38,7 +38,7 @@ import pybullet
 from numpy.typing import ArrayLike, NDArray
 
 from twip.disturbances import Push, breakpoints, push_rows
-from twip.exceptions import ParameterError, ShapeError
+from twip.exceptions import ParameterError
 from twip.model import STATE_SIZE, GroundForces, State, TWIPModel, rolling_forces
 from twip.params import RobotParams
 from twip.plants.pybullet.model import (
@@ -49,6 +49,7 @@ from twip.plants.pybullet.model import (
     build_robot,
 )
 from twip.simulation import IntegrationError, Observation, check_state
+from twip.validation import plant_step_inputs
 
 FloatArray = NDArray[np.float64]
 _UP: FloatArray = np.array([0.0, 0.0, 1.0])
@@ -198,19 +199,11 @@ class PybulletPlant:
 
         Raises:
             ShapeError: If ``tau`` is not two finite numbers.
-            ParameterError: If ``duration`` is not positive.
+            ParameterError: If ``duration`` is not a finite number > 0.
             IntegrationError: If the simulation produced a non-finite state.
         """
-        try:
-            torque = np.array(tau, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ShapeError(f"torques {tau!r}: expected 2 numbers [tau_r, tau_l] in N·m") from None
-        if torque.shape != (2,) or not np.all(np.isfinite(torque)):
-            raise ShapeError(f"torques {torque!r}: expected 2 finite numbers [tau_r, tau_l] in N·m")
-        if not duration > 0:
-            raise ParameterError("duration", duration, "a step duration > 0 s")
-        if self.saturate:
-            torque = np.clip(torque, -self.params.max_torque, self.params.max_torque)
+        torque, duration = plant_step_inputs(tau, duration,
+                                             self.params.max_torque if self.saturate else None)
         t0, t1 = self._time, self._time + float(duration)
         for a, b in itertools.pairwise(breakpoints(pushes, t0, t1)):
             rows = push_rows(pushes, 0.5 * (a + b))
