@@ -46,24 +46,24 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from twip._jit import jit
 from twip.control import Controller, ControllerWrapper
 from twip.exceptions import ParameterError
 from twip.model import (
     DQ_SLICE,
-    K_J,
-    K_KXZ,
-    K_MBL,
-    K_MV,
-    K_YAW0,
     Q_SLICE,
     State,
     TWIPModel,
     integrate_dopri,
     push_array,
-    push_on_speeds,
 )
 from twip.mpc.fused import entry_point
+from twip.mpc.fused_observer import (
+    OBSERVER_BLOCKS,
+    OBSERVER_OFFSETS,
+    OBSERVER_SIZE,
+    observer_update,
+    tick_solve_offset_free,
+)
 from twip.params import RobotParams
 from twip.references import ReferenceGenerator
 from twip.simulation import Observation
@@ -160,70 +160,13 @@ class LatencyCompensator(ControllerWrapper):
         return tau
 
 
-_PHI, _DQ0 = int(State.PHI), int(State.DPHI)
-
-
-@jit
-def observer_update(k, x0, t0, t1, tau, state, T, units, estimate, settings):
-    """One update of `DisturbanceObserver`'s low-passed fit, in place; return whether done.
-
-    The default observer (no delay, no inertia correction): integrate the model over
-    the tick from ``x0`` under ``tau`` and the current estimate, take the residual
-    generalized force M(φ)(q̇ − q̂̇)/T, fit the two disturbance directions by least
-    squares and low-pass the fit into ``estimate`` = [F [N], M [N·m]], clipped.
-
-    Args:
-        k: The model's constants (`twip.model.TWIPModel.constants`).
-        x0: The last tick's full state (9,).
-        t0: Its time in [s].
-        t1: This tick's time in [s] (> t0).
-        tau: The torques (2,) applied over the tick in [N·m].
-        state: This tick's measured full state (9,).
-        T: The model's (3, 3) speed map.
-        units: (3, 6) push rows of a unit force at the CoM, and of the couple's force
-            at the top and at the axle.
-        estimate: [F, M], updated in place.
-        settings: [L [m], τ_d [s], max |F| [N], max |M| [N·m]].
-    """
-    L = settings[0]
-    force, torque = estimate[0], estimate[1]
-    rows = np.zeros((3 if torque else 1, 6))
-    rows[0, 0], rows[0, 5] = force, L
-    if torque:
-        f = torque / L
-        rows[1, 0], rows[1, 5] = f, 2.0 * L
-        rows[2, 0], rows[2, 5] = -f, L
-    dt = t1 - t0
-    predicted, _, ok = integrate_dopri(k, x0, t0, t1, tau, rows, 1e-6, 1e-8, min(1e-3, dt))
-    total = 0.0
-    for i in range(predicted.shape[0]):
-        total += predicted[i] + state[i]
-    if not ok or not np.isfinite(total):
-        return False
-    phi = state[_PHI]
-    s, c = np.sin(phi), np.cos(phi)
-    a_ = k[K_MBL] * c
-    Mu = np.array([[k[K_MV], 0.0, a_], [0.0, k[K_YAW0] + k[K_KXZ] * s * s, 0.0],
-                   [a_, 0.0, k[K_J]]])
-    M = T.T @ Mu @ T
-    error = state[_DQ0 : _DQ0 + 3] - predicted[_DQ0 : _DQ0 + 3]
-    residual = M @ error
-    residual /= dt
-    force_u = T.T @ push_on_speeds(phi, units[0:1])
-    torque_u = T.T @ (push_on_speeds(phi, units[1:2]) - push_on_speeds(phi, units[2:3]))
-    a = force_u @ force_u
-    b = force_u @ torque_u
-    cc = torque_u @ torque_u
-    r0, r1 = force_u @ residual, torque_u @ residual
-    det = a * cc - b * b
-    if not det > 1e-12 * max(a * cc, 1e-300):
-        return False
-    gain = min(dt / settings[1], 1.0)
-    force = force + gain * ((cc * r0 - b * r1) / det)
-    torque = torque + gain * ((a * r1 - b * r0) / det)
-    estimate[0] = min(max(force, -settings[2]), settings[2])
-    estimate[1] = min(max(torque, -settings[3]), settings[3])
-    return True
+_OBSERVER_BLOCKS = OBSERVER_BLOCKS
+_T0, _T1, _PENDING, _FROZEN, _HAS_LAST, _ESTIMATE = (
+    OBSERVER_OFFSETS[name] for name in ("t0", "t1", "pending", "frozen", "has_last", "estimate"))
+_STATE_SHAPE = (len(State),)
+#: First step in [s] of the default observer's prediction over a tick (adaptive
+#: Dormand–Prince, rtol 1e-6, atol 1e-8; min(this, the tick)).
+PREDICTION_FIRST_STEP: float = 1e-3
 
 
 class DisturbanceObserver(ControllerWrapper):
@@ -260,6 +203,18 @@ class DisturbanceObserver(ControllerWrapper):
             state, the actuation delay plus the measurement latency: the prediction then
             integrates with the torques that acted over the tick, not the last one sent
             (as [`LatencyCompensator`][twip.compensation.LatencyCompensator] does).
+
+    Attributes:
+        frozen: While True the estimate holds: no update, but each tick's state and time
+            are still kept, so that the first update after it spans one tick only (set
+            by a slip or lift-off detector: the model's prediction does not hold then).
+        force: The estimated force F in [N] (forward +, at the body's CoM).
+        torque: The estimated pitch torque M in [N·m] (+ leans forward).
+
+    The default observer (no ``delay``, no ``inertia_correction``) around a condensed
+    [`DMDMPC`][twip.mpc.DMDMPC] with a compiled tick runs its update inside that tick's
+    compiled call ([`twip.mpc.fused_observer`][twip.mpc.fused_observer]); around any other
+    controller the same compiled update runs before the controller's ``control``.
     """
 
     def __init__(self, controller: Controller, params: RobotParams, *,
@@ -297,13 +252,47 @@ class DisturbanceObserver(ControllerWrapper):
         self._unit_force = push_array([1.0, 0.0, 0.0], [0.0, 0.0, L], L)
         self._unit_couple = (push_array([1.0 / L, 0.0, 0.0], [0.0, 0.0, 2 * L], L),
                              push_array([1.0 / L, 0.0, 0.0], [0.0, 0.0, L], L))
-        # the compiled update's arrays (observer_update)
-        self._units = np.ascontiguousarray(np.vstack([self._unit_force, *self._unit_couple]))
-        self._speed_map = np.ascontiguousarray(self.model.speed_map)
-        self._settings = np.array([L, self.time_constant, self.max_force, self.max_torque])
-        self._fit = np.zeros(2)
+        self.frozen = False
+        # the compiled update's numbers, in one array (twip.mpc.fused_observer.OBSERVER_BLOCKS)
+        self._data = data = np.zeros(OBSERVER_SIZE)
+        views = {name: data[at : at + size] for (name, size), at in
+                 zip(_OBSERVER_BLOCKS, OBSERVER_OFFSETS.values(), strict=True)}
+        self._x0, self._tau = views["x0"], views["tau"]
+        self._measured, self._fit = views["measured"], views["estimate"]
+        self._speed_map = views["speed_map"].reshape(3, 3)
+        self._speed_map[...] = self.model.speed_map
+        self._units = views["units"].reshape(3, 6)
+        self._units[...] = np.vstack([self._unit_force, *self._unit_couple])
+        self._settings = views["settings"]
+        self._settings[...] = (L, self.time_constant, self.max_force, self.max_torque,
+                               PREDICTION_FIRST_STEP)
         self._kernel: Any = None
+        self._limit = float(params.max_torque)
+        self._default = not (self.delay > 0.0 or self.inertia_correction)
+        # the update inside the controller's compiled tick (twip.mpc.DMDMPC.fuse_tick), when
+        # it is the controller itself (a wrapper in between would forward the call)
+        self._fused = bool(self._default and callable(getattr(type(controller), "fuse_tick", None))
+                           and controller.fuse_tick(  # type: ignore[attr-defined]
+                               tick_solve_offset_free, data, self.model.constants))
         self.reset()
+
+    @property
+    def force(self) -> float:
+        """The estimated force F in [N], forward +, at the body's CoM."""
+        return float(self._data[_ESTIMATE])
+
+    @force.setter
+    def force(self, value: float) -> None:
+        self._data[_ESTIMATE] = value
+
+    @property
+    def torque(self) -> float:
+        """The estimated pitch torque M in [N·m], + leans forward."""
+        return float(self._data[_ESTIMATE + 1])
+
+    @torque.setter
+    def torque(self, value: float) -> None:
+        self._data[_ESTIMATE + 1] = value
 
     def reset(self) -> None:
         """Reset the wrapped controller and the estimate."""
@@ -314,7 +303,7 @@ class DisturbanceObserver(ControllerWrapper):
         self.correction = np.zeros(3)
         self._estimate = np.zeros(5)  # [F, M, Δ] of the Kalman filter, unclipped
         self._covariance = np.diag([1e2, 1e2, *[self.correction_sigma**2] * 3])
-        self._last: tuple[float, FloatArray, FloatArray] | None = None
+        self._data[_HAS_LAST] = self._data[_PENDING] = 0.0  # no tick recorded yet
         self._commands: deque[tuple[float, FloatArray]] = deque()
         self._apply()
 
@@ -343,25 +332,23 @@ class DisturbanceObserver(ControllerWrapper):
         return np.column_stack([force, torque])
 
     def _update(self, observation: Observation) -> None:
-        if self._last is None:
+        """Update the estimate from the last tick (not the fused path's; nor while frozen)."""
+        if self._data[_HAS_LAST] < 0.5 or self.frozen:
             return
-        t0, x0, tau = self._last
+        t0, x0, tau = float(self._data[_T0]), self._x0, self._tau
         dt = observation.time - t0
         if not dt > 0.0:
             return
-        if not (self.delay > 0.0 or self.inertia_correction):  # the default: one call
+        if self._default:  # one compiled call
             state = observation.state
             if not (isinstance(state, np.ndarray) and state.dtype == np.float64
                     and state.flags.c_contiguous):
                 state = np.ascontiguousarray(state, dtype=np.float64)
-            estimate = self._fit
-            estimate[0], estimate[1] = self.force, self.torque
-            arguments = (self.model.constants, x0, float(t0), float(observation.time), tau,
-                         state, self._speed_map, self._units, estimate, self._settings)
+            arguments = (self.model.constants, x0, t0, float(observation.time), tau,
+                         state, self._speed_map, self._units, self._fit, self._settings)
             if self._kernel is None:  # its compiled entry, for these argument types
                 self._kernel = entry_point(observer_update, *arguments)
-            if self._kernel(*arguments):
-                self.force, self.torque = float(estimate[0]), float(estimate[1])
+            self._kernel(*arguments)
             return
         rows = self._rows(float(x0[State.PHI]))
         if self.delay > 0.0:  # the torques that acted over the tick
@@ -431,17 +418,42 @@ class DisturbanceObserver(ControllerWrapper):
         self.torque = min(max(float(p[1]), -self.max_torque), self.max_torque)
 
     def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
-        """Update the estimate from the last tick's prediction error, then control."""
+        """Update the estimate from the last tick's prediction error, then control.
+
+        The torques returned are the wrapped controller's; clipped to ±τ_max they are
+        the ones the next update assumes acted over the tick.
+        """
+        data, state, time = self._data, observation.state, observation.time
+        if (self._fused and type(time) is float and type(state) is np.ndarray
+                and state.shape == _STATE_SHAPE
+                and self.controller.compiled_tick):  # type: ignore[attr-defined]
+            # the update, the wrench and the tick in the controller's one compiled call
+            self._measured[:] = state
+            data[_T1] = time
+            data[_FROZEN] = 1.0 if self.frozen else 0.0
+            data[_PENDING] = 1.0
+            try:
+                tau = self.controller.control(observation, reference)
+            finally:
+                data[_PENDING] = 0.0
+            self._tau[:] = tau  # the DMD-MPC's torques are within ±τ_max already
+            return tau
         self._update(observation)
         self._apply()
-        tau = np.asarray(self.controller.control(observation, reference), dtype=np.float64)
-        limit = self.params.max_torque
-        clipped = np.array((min(max(float(tau[0]), -limit), limit),
-                            min(max(float(tau[1]), -limit), limit))) if tau.shape == (2,) else (
-            np.minimum(np.maximum(tau, -limit), limit))
-        self._last = (observation.time, np.array(observation.state, dtype=np.float64), clipped)
+        tau = self.controller.control(observation, reference)
+        self._x0[:] = state
+        data[_T0] = time
+        data[_HAS_LAST] = 1.0
+        if type(tau) is not np.ndarray or tau.dtype != np.float64:
+            tau = np.asarray(tau, dtype=np.float64)
+        limit = self._limit
+        if tau.shape == (2,):
+            self._tau[0] = min(max(tau[0], -limit), limit)
+            self._tau[1] = min(max(tau[1], -limit), limit)
+        else:
+            self._tau[:] = np.minimum(np.maximum(tau, -limit), limit)
         if self.delay > 0.0:
-            self._commands.append((observation.time + self.delay, self._last[2]))
+            self._commands.append((time + self.delay, self._tau.copy()))
         return tau
 
 

@@ -129,6 +129,12 @@ class WheelRadiusEstimator:
         memory: Forgetting time constant in [s] (inf: never forget).
         prior: w_0 in [m²/s³] (a band-passed acceleration of 1 m/s² for w_0 seconds).
         bounds: Range of ρ̂.
+
+    Attributes:
+        frozen: While True the estimate holds: `update` changes neither ρ̂ nor its
+            filters, but still keeps each tick's speed and acceleration, so that the
+            first update after it differences one tick only (set by a slip or lift-off
+            detector: a slipping wheel's encoder speed is not the axle's).
     """
 
     def __init__(self, nominal_radius: float, *, fast: float = 0.05, slow: float = 1.0,
@@ -145,6 +151,7 @@ class WheelRadiusEstimator:
         self.nominal_radius = float(nominal_radius)
         self.fast, self.slow, self.memory, self.prior = fast, slow, memory, prior
         self.bounds = (float(bounds[0]), float(bounds[1]))
+        self.frozen = False
         self.reset()
 
     def reset(self) -> None:
@@ -176,7 +183,7 @@ class WheelRadiusEstimator:
             return self.ratio
         previous, self._speed = self._speed, speed
         earlier, self._acceleration = self._acceleration, acceleration
-        if previous is None or earlier is None:
+        if previous is None or earlier is None or self.frozen:
             return self.ratio
         encoder = (speed - previous) / dt
         # the speeds are means over their ticks, so their difference is centred a tick

@@ -319,6 +319,8 @@ def fill_command_reference(out, times, velocity, yaw_rate, settings, state):
     """Write the body reference of `CommandReference` at ``times`` into ``out``.
 
     ``settings`` is ``[initial yaw, L, R, relative (0/1)]``; ``state`` the full state.
+    Returns nothing: a compiled kernel that returns an array boxes it anew on each call
+    (numba's unpickler, a few µs), which was most of this call's cost.
     """
     for k in range(times.shape[0]):
         v, s = _profile_at(velocity, times[k])
@@ -337,7 +339,6 @@ def fill_command_reference(out, times, velocity, yaw_rate, settings, state):
         shift = s_b - out[0, 0]
         for k in range(times.shape[0]):
             out[k, 0] += shift
-    return out
 
 
 class RelativePositions:

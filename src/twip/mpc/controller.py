@@ -37,6 +37,7 @@ from twip.mpc.fused import (
     tick_condensed,
     tick_solve_condensed,
 )
+from twip.mpc.fused_observer import WRENCH_OFFSETS, balancing_lean, build_wrench
 from twip.mpc.horizon import TickData, fill_tick, pitch_settings
 from twip.mpc.load_split import compute_load_split, fix_condensed_load_split
 from twip.mpc.sparse import SparseQP
@@ -243,10 +244,11 @@ class DMDMPC(MPCTemplate):
         self.solution_size = self.qp.size
         self._sense = np.zeros(len(self.qp.lower) if self._condensed else 0, dtype=np.int32)
         self._workspace: Any = build_workspace(self) if self._condensed else None
-        #: The assumed constant external wrench (force [N], torque [N·m]) on the body.
-        self.disturbance = (0.0, 0.0)
-        #: The assumed disturbance's accelerations (s̈_b [m/s²], φ̈ [rad/s²]) for the rollout.
-        self._disturbance_acc = (0.0, 0.0)
+        p = self.params
+        # the assumed wrench, as twip.mpc.fused_observer.WRENCH_BLOCKS (set_disturbance)
+        self._wrench = build_wrench(p.body_mass, p.body_inertia_yy, p.gravity, p.wheel_radius,
+                                    p.axle_to_com, cfg.disturbance_lean, self.model.gravity)
+        self._tick_prefix: tuple[Any, ...] = ()
         self._daqp_call = self._build_daqp_call()
         #: The solver the compiled call was built over: a solver put in its place later
         #: (a wrapper, another solver) ticks through the template instead.
@@ -275,12 +277,51 @@ class DMDMPC(MPCTemplate):
                                  self.config.horizon)
         announce_compilation(tick_solve_condensed)
         rest = np.zeros(3)
-        self._tick_solve = entry_point(
-            tick_solve_condensed, rest, rest, 0.0, True, self._rest_reference(),
-            self._workspace.data, layout, VELOCITY_INDEX, self._sense, call.function,
-            call.structs, call.result, call.x, np.empty(self._snapshot_size),
-            self.params.max_torque)
+        self._tick_example = (
+            rest, rest, 0.0, True, self._rest_reference(), self._workspace.data, layout,
+            VELOCITY_INDEX, self._sense, call.function, call.structs, call.result, call.x,
+            np.empty(self._snapshot_size), self.params.max_torque)
+        self._tick_solve = entry_point(tick_solve_condensed, *self._tick_example)
         return call
+
+    @property
+    def compiled_tick(self) -> bool:
+        """Whether `step` runs the tick in one compiled call (else through the template)."""
+        return self._daqp_call is not None and self.solver is self._compiled_solver
+
+    def fuse_tick(self, kernel: Any, *prefix: Any) -> bool:
+        """Run ``kernel`` in place of the tick's compiled call, with arguments of its own.
+
+        ``kernel(*prefix, wrench, <the arguments of tick_solve_condensed>)`` must return
+        what `twip.mpc.fused.tick_solve_condensed` returns, after that tick's work;
+        ``wrench`` is this controller's assumed wrench
+        (`twip.mpc.fused_observer.WRENCH_BLOCKS`), which it may set as
+        `set_disturbance` does (`twip.mpc.fused_observer.write_wrench`). The
+        offset-free design fuses its observer so
+        (`twip.mpc.fused_observer.tick_solve_offset_free`).
+
+        Returns:
+            Whether the kernel is in place: False (and nothing changed) when this
+            controller has no compiled tick.
+        """
+        if self._daqp_call is None:
+            return False
+        announce_compilation(kernel)
+        self._tick_solve = entry_point(kernel, *prefix, self._wrench, *self._tick_example)
+        self._tick_prefix = (*prefix, self._wrench)
+        return True
+
+    @property
+    def disturbance(self) -> tuple[float, float]:
+        """The assumed constant external wrench (force [N], torque [N·m]) on the body."""
+        w, at = self._wrench, WRENCH_OFFSETS["force"]
+        return float(w[at]), float(w[at + 1])
+
+    @property
+    def _disturbance_acc(self) -> tuple[float, float]:
+        """The assumed wrench's accelerations (s̈_b [m/s²], φ̈ [rad/s²]) for the rollout."""
+        w, at = self._wrench, WRENCH_OFFSETS["acceleration"]
+        return float(w[at]), float(w[at + 1])
 
     def step(self, q: ArrayLike, dq: ArrayLike, x_ref: ArrayLike, yaw: float | None = None
              ) -> FloatArray:
@@ -305,9 +346,9 @@ class DMDMPC(MPCTemplate):
         limit = self.params.max_torque
         built = _clock()
         status, phi_c, exitflag, iterations, tau_r, tau_l = self._tick_solve(
-            q, dq, 0.0 if yaw is None else yaw, yaw is not None, x_ref, W.data, W.layout,
-            VELOCITY_INDEX, self._sense, call.function, call.structs, call.result, call.x,
-            snapshot, limit)
+            *self._tick_prefix, q, dq, 0.0 if yaw is None else yaw, yaw is not None, x_ref,
+            W.data, W.layout, VELOCITY_INDEX, self._sense, call.function, call.structs,
+            call.result, call.x, snapshot, limit)
         solved = _clock()
         if status != 0:  # the template's rules for a tick without a plan
             return super().step(q, dq, x_ref, yaw)
@@ -357,14 +398,16 @@ class DMDMPC(MPCTemplate):
             if not math.isfinite(value):
                 raise ParameterError(name, value, "a finite number")
             values.append(float(value))
-        self.disturbance = (values[0], values[1])
         p = self.params
         self._pitch_settings[5] = (equilibrium_lean(p, values[0], values[1])
                                    if self.config.disturbance_lean else 0.0)
         acc_s, acc_phi = values[0] / p.body_mass, values[1] / p.body_inertia_yy
         self.qp.set_disturbance(acc_s, acc_phi)
         # the rollout's constant term follows from these when a record's states are read
-        self._disturbance_acc = (acc_s, acc_phi)
+        w = self._wrench
+        w[WRENCH_OFFSETS["force"]], w[WRENCH_OFFSETS["torque"]] = values
+        at = WRENCH_OFFSETS["acceleration"]
+        w[at], w[at + 1] = acc_s, acc_phi
 
     # --- bookkeeping ----------------------------------------------------------------
     def empty_record(self) -> MPCStep:
@@ -525,12 +568,9 @@ def equilibrium_lean(params: RobotParams, force: float, torque: float) -> float:
     Where no lean balances the wrench (|F R + T| > r) the lean of largest balancing
     moment is returned (±π/2 − α).
     """
-    p = params
-    weight = p.body_mass * p.gravity
-    r = p.axle_to_com * math.hypot(weight, force)
-    alpha = math.atan2(force, weight)
-    ratio = -(force * p.wheel_radius + torque) / r
-    return math.asin(min(max(ratio, -1.0), 1.0)) - alpha
+    p = params  # the formula is twip.mpc.fused_observer.balancing_lean's, compiled
+    return float(balancing_lean(p.body_mass * p.gravity, p.axle_to_com, p.wheel_radius,
+                                float(force), float(torque)))
 
 
 def constant_term(model: StackedModel, acc_s: float, acc_phi: float) -> FloatArray:
