@@ -392,48 +392,62 @@ class SensorEstimator:
         the filter's angle is re-based on it. `encoder_fault` flags the wheels
         ``[right, left]``; `encoder_fault_ticks` counts their faulty ticks.
         """
-        angle = np.array(r.encoder_angle, dtype=np.float64)
-        if not (np.all(np.isfinite(r.gyro)) and math.isfinite(self.phi)):
+        gyro = _floats(r.gyro)
+        if not (all(math.isfinite(g) for g in gyro) and math.isfinite(self.phi)):
             return r  # no yaw rate to bridge with: the plausibility check decides
+        # per wheel in Python floats (the same operations as numpy's on the (2,) arrays,
+        # a fraction of their cost)
         W, R = self.params.wheel_distance, self.wheel_radius
-        dpsi = -float(r.gyro[0]) * math.sin(self.phi) + float(r.gyro[2]) * math.cos(self.phi)
+        dpsi = -gyro[0] * math.sin(self.phi) + gyro[2] * math.cos(self.phi)
         turn = W / R * dpsi * dt  # alpha_r - alpha_l gained over the tick
-        finite = np.isfinite(angle)
-        step = np.where(finite, angle - self._encoder_reading, np.nan)
+        angle = _floats(r.encoder_angle)
+        reading, unseen = _floats(self._encoder_reading), _floats(self._unseen_motion)
+        before = self.encoder_fault.tolist()
+        finite = [math.isfinite(a) for a in angle]
+        step = [a - b if ok else math.nan for a, b, ok in zip(angle, reading, finite, strict=True)]
         resolution = self.settings.encoder_resolution
-        expected = np.empty(2)
+        expected = [0.0, 0.0]
         for j, sign in ((0, 1.0), (1, -1.0)):
             other = 1 - j
-            good_other = finite[other] and not self.encoder_fault[other]
-            expected[j] = (step[other] + sign * turn if good_other
+            expected[j] = (step[other] + sign * turn if finite[other] and not before[other]
                            else float(self.dalpha[j]) * dt)
-        moved = finite & (np.abs(np.nan_to_num(step)) > 0.5 * resolution)
-        self._unseen_motion = np.where(moved, 0.0, self._unseen_motion + np.abs(expected))
-        stuck = finite & ~moved & (self._unseen_motion > STUCK_COUNTS * resolution)
-        resumed = self.encoder_fault & moved
-        self.alpha = np.where(resumed, angle, self.alpha)  # re-based on the moving reading
-        fault = ~finite | stuck
-        self.encoder_fault = fault
-        self.encoder_fault_ticks += fault
-        self._encoder_reading = np.where(finite, angle, self._encoder_reading)
-        rate = np.asarray(r.encoder_rate, dtype=np.float64)
-        if not np.any(fault) and np.all(np.isfinite(rate)):
+        moved = [ok and abs(d) > 0.5 * resolution for ok, d in zip(finite, step, strict=True)]
+        unseen = [0.0 if m else u + abs(e) for m, u, e in zip(moved, unseen, expected,
+                                                               strict=True)]
+        self._unseen_motion = np.array(unseen)
+        fault = [not ok or (not m and u > STUCK_COUNTS * resolution)
+                 for ok, m, u in zip(finite, moved, unseen, strict=True)]
+        if (before[0] and moved[0]) or (before[1] and moved[1]):  # re-based on the reading
+            self.alpha = np.where(np.array(before) & np.array(moved), np.array(angle),
+                                  self.alpha)
+        self.encoder_fault = np.array(fault)
+        self.encoder_fault_ticks += self.encoder_fault
+        self._encoder_reading = np.array([a if ok else b for a, b, ok in zip(angle, reading,
+                                                                             finite, strict=True)])
+        rate = _floats(r.encoder_rate)
+        if not (fault[0] or fault[1]) and math.isfinite(rate[0]) and math.isfinite(rate[1]):
             return r
         # a finite angle with a failed rate: the rate from the angle's step
-        rate = np.where(np.isfinite(rate), rate, np.nan_to_num(step) / dt)
-        angle = np.where(fault, self.alpha + expected, angle)
-        rate = np.where(fault, expected / dt, rate)
-        return dataclasses.replace(r, encoder_angle=angle, encoder_rate=rate)
+        stepped = np.nan_to_num(np.array(step))
+        faulty = self.encoder_fault
+        bridged = np.array(expected)
+        rates = np.where(np.isfinite(rate), rate, stepped / dt)
+        angles = np.where(faulty, self.alpha + bridged, np.array(angle))
+        rates = np.where(faulty, bridged / dt, rates)
+        return dataclasses.replace(r, encoder_angle=angles, encoder_rate=rates)
 
     def _plausible(self, r: SensorReadings, dt: float) -> bool:
         s = self.settings
-        values = (r.gyro, r.accel, r.encoder_angle, r.encoder_rate)
-        if not all(np.all(np.isfinite(v)) for v in values):
+        gyro, accel = _floats(r.gyro), _floats(r.accel)
+        angle, rate = _floats(r.encoder_angle), _floats(r.encoder_rate)
+        if not all(math.isfinite(v) for v in (*gyro, *accel, *angle, *rate)):
             return False
-        if np.any(np.abs(r.gyro) > s.gyro_range) or np.any(np.abs(r.accel) > s.accel_range):
+        if any(abs(g) > s.gyro_range for g in gyro) or any(abs(a) > s.accel_range
+                                                          for a in accel):
             return False
         limit = 3.0 * self.params.max_motor_speed * dt + 2.0 * s.encoder_resolution
-        return not np.any(np.abs(r.encoder_angle - self.alpha) > limit + np.abs(self.dalpha) * dt)
+        return not any(abs(a - b) > limit + abs(d) * dt for a, b, d in
+                       zip(angle, _floats(self.alpha), _floats(self.dalpha), strict=True))
 
     def _predict(self, dt: float) -> None:
         self.phi += self.dphi * dt
@@ -534,6 +548,13 @@ class SensorEstimator:
         if not np.all(np.isfinite(state)):  # never hand a non-finite state on
             state = np.where(np.isfinite(state), state, self.estimate)
         return state
+
+
+def _floats(values: object) -> list[float]:
+    """The entries of a reading (an array or a sequence) as Python floats."""
+    if isinstance(values, np.ndarray):
+        return values.astype(np.float64, copy=False).ravel().tolist()  # type: ignore[no-any-return]
+    return [float(v) for v in values]  # type: ignore[attr-defined]
 
 
 def build_sensing(settings: SensorSettings, plant_params: RobotParams,

@@ -262,11 +262,18 @@ def point_acceleration(height: float, phi: float, dphi: float, ddphi: float, v: 
     Returns:
         ``[forward, left, up]`` in [m/s²].
     """
-    r = height * np.array([math.sin(phi), 0.0, math.cos(phi)])
-    omega = np.array([0.0, dphi, dpsi])
-    alpha = np.array([-dphi * dpsi, ddphi, ddpsi])
-    return (np.array([dv, v * dpsi, 0.0]) + np.cross(alpha, r)
-            + np.cross(omega, np.cross(omega, r)))
+    # a + α × r + ω × (ω × r) with r = h [sin φ, 0, cos φ], ω = [0, φ̇, ψ̇],
+    # α = [−φ̇ ψ̇, φ̈, ψ̈], in scalars (the same operations as numpy.cross, in order; a
+    # tenth of its cost, which was most of a sensed tick's)
+    r0, r1, r2 = height * math.sin(phi), height * 0.0, height * math.cos(phi)
+    o0, o1, o2 = 0.0, dphi, dpsi
+    a0, a1, a2 = -dphi * dpsi, ddphi, ddpsi
+    w0, w1, w2 = o1 * r2 - o2 * r1, o2 * r0 - o0 * r2, o0 * r1 - o1 * r0  # ω × r
+    return np.array([
+        (dv + (a1 * r2 - a2 * r1)) + (o1 * w2 - o2 * w1),
+        (v * dpsi + (a2 * r0 - a0 * r2)) + (o2 * w0 - o0 * w2),
+        (0.0 + (a0 * r1 - a1 * r0)) + (o0 * w1 - o1 * w0),
+    ])
 
 
 def specific_force(acceleration: FloatArray, phi: float, gravity: float) -> FloatArray:
