@@ -248,7 +248,9 @@ class DMDMPC(MPCTemplate):
         # the assumed wrench, as twip.mpc.fused_observer.WRENCH_BLOCKS (set_disturbance)
         self._wrench = build_wrench(p.body_mass, p.body_inertia_yy, p.gravity, p.wheel_radius,
                                     p.axle_to_com, cfg.disturbance_lean, self.model.gravity)
-        self._tick_prefix: tuple[Any, ...] = ()
+        #: The assumed wrench's accelerations (s̈_b [m/s²], φ̈ [rad/s²]) for the rollout.
+        self._disturbance_acc = (0.0, 0.0)
+        self._fused_tick: tuple[Any, Any, FloatArray] | None = None
         self._daqp_call = self._build_daqp_call()
         #: The solver the compiled call was built over: a solver put in its place later
         #: (a wrapper, another solver) ticks through the template instead.
@@ -289,11 +291,11 @@ class DMDMPC(MPCTemplate):
         """Whether `step` runs the tick in one compiled call (else through the template)."""
         return self._daqp_call is not None and self.solver is self._compiled_solver
 
-    def fuse_tick(self, kernel: Any, *prefix: Any) -> bool:
+    def fuse_tick(self, kernel: Any, data: Any, constants: Any) -> bool:
         """Run ``kernel`` in place of the tick's compiled call, with arguments of its own.
 
-        ``kernel(*prefix, wrench, <the arguments of tick_solve_condensed>)`` must return
-        what `twip.mpc.fused.tick_solve_condensed` returns, after that tick's work;
+        ``kernel(data, constants, wrench, <the arguments of tick_solve_condensed>)`` must
+        return what `twip.mpc.fused.tick_solve_condensed` returns, after that tick's work;
         ``wrench`` is this controller's assumed wrench
         (`twip.mpc.fused_observer.WRENCH_BLOCKS`), which it may set as
         `set_disturbance` does (`twip.mpc.fused_observer.write_wrench`). The
@@ -307,20 +309,15 @@ class DMDMPC(MPCTemplate):
         if self._daqp_call is None:
             return False
         announce_compilation(kernel)
-        self._tick_solve = entry_point(kernel, *prefix, self._wrench, *self._tick_example)
-        self._tick_prefix = (*prefix, self._wrench)
+        self._tick_solve = entry_point(kernel, data, constants, self._wrench,
+                                       *self._tick_example)
+        self._fused_tick = (data, constants, self._wrench)
         return True
 
     @property
     def disturbance(self) -> tuple[float, float]:
         """The assumed constant external wrench (force [N], torque [N·m]) on the body."""
         w, at = self._wrench, WRENCH_OFFSETS["force"]
-        return float(w[at]), float(w[at + 1])
-
-    @property
-    def _disturbance_acc(self) -> tuple[float, float]:
-        """The assumed wrench's accelerations (s̈_b [m/s²], φ̈ [rad/s²]) for the rollout."""
-        w, at = self._wrench, WRENCH_OFFSETS["acceleration"]
         return float(w[at]), float(w[at + 1])
 
     def step(self, q: ArrayLike, dq: ArrayLike, x_ref: ArrayLike, yaw: float | None = None
@@ -345,10 +342,20 @@ class DMDMPC(MPCTemplate):
         snapshot = np.empty(self._snapshot_size)
         limit = self.params.max_torque
         built = _clock()
-        status, phi_c, exitflag, iterations, tau_r, tau_l = self._tick_solve(
-            *self._tick_prefix, q, dq, 0.0 if yaw is None else yaw, yaw is not None, x_ref,
-            W.data, W.layout, VELOCITY_INDEX, self._sense, call.function, call.structs,
-            call.result, call.x, snapshot, limit)
+        yaw_value, use_yaw = (0.0, False) if yaw is None else (yaw, True)
+        fused = self._fused_tick
+        if fused is None:
+            status, phi_c, exitflag, iterations, tau_r, tau_l = self._tick_solve(
+                q, dq, yaw_value, use_yaw, x_ref, W.data, W.layout, VELOCITY_INDEX, self._sense,
+                call.function, call.structs, call.result, call.x, snapshot, limit)
+        else:  # a kernel fused in (fuse_tick): its own arguments first; it may set the wrench
+            data, constants, wrench = fused
+            status, phi_c, exitflag, iterations, tau_r, tau_l = self._tick_solve(
+                data, constants, wrench, q, dq, yaw_value, use_yaw, x_ref, W.data, W.layout,
+                VELOCITY_INDEX, self._sense, call.function, call.structs, call.result, call.x,
+                snapshot, limit)
+            at = WRENCH_OFFSETS["acceleration"]
+            self._disturbance_acc = (float(wrench[at]), float(wrench[at + 1]))
         solved = _clock()
         if status != 0:  # the template's rules for a tick without a plan
             return super().step(q, dq, x_ref, yaw)
@@ -408,6 +415,7 @@ class DMDMPC(MPCTemplate):
         w[WRENCH_OFFSETS["force"]], w[WRENCH_OFFSETS["torque"]] = values
         at = WRENCH_OFFSETS["acceleration"]
         w[at], w[at + 1] = acc_s, acc_phi
+        self._disturbance_acc = (acc_s, acc_phi)
 
     # --- bookkeeping ----------------------------------------------------------------
     def empty_record(self) -> MPCStep:
