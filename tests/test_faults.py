@@ -1,4 +1,11 @@
-"""Faults on the controller side: failed solvers and non-finite inputs never give a NaN torque."""
+"""Faults survived: failed solvers, non-finite inputs, bad sensors, a weak actuator.
+
+Issue 21's list, each run asserting that it survives and recovers: an encoder stuck for
+0.3 s during a push, one stuck or dropped for good (flagged), a +0.2 rad/s gyro bias
+step (with the opt-in ``bias_step_gate``), a motor at 50 % of its torque (estimated and
+compensated, [`twip.actuator_health`][twip.actuator_health]), a plant that saturates
+below the command (the applied torque logged beside it), a NaN pitch (bridged).
+"""
 
 from __future__ import annotations
 
@@ -212,6 +219,8 @@ def test_applied_torque_is_logged_beside_the_command() -> None:
 
     weak = TWIPPlant(dataclasses.replace(PARAMS, max_torque=9.0), method="RK45-compiled")
     log = _push_run(weak)
+    assert not log.fell and log.error is None  # survived,
+    assert np.max(np.abs(log["phi"][-50:])) < 0.05  # and recovered
     command = np.abs(log["tau_r"])
     applied = np.abs(log["applied_tau_r"])
     assert np.max(command) > 9.5  # the push drives the command beyond the plant's limit
@@ -329,6 +338,7 @@ def test_a_gyro_bias_step_is_tracked_with_the_bias_step_gate() -> None:
     assert not log.fell and log.error is None
     assert estimator.bias == pytest.approx(0.2, rel=0.15)
     error = log["meas_phi"] - log["phi"]
+    assert np.max(np.abs(log["phi"][-50:])) < 0.05  # recovered from both pushes
     assert np.sqrt(np.mean(error[log["t"] > 4.0] ** 2)) < 0.02  # after the step is learnt
     assert np.max(np.abs(error)) < 0.2
     _, ungated = _bias_step_run(None, 0.2)
@@ -342,3 +352,98 @@ def test_the_bias_step_gate_changes_nothing_without_a_bias_step() -> None:
     assert not estimator.bias_step
     np.testing.assert_array_equal(gated["meas_phi"], plain["meas_phi"])
     np.testing.assert_array_equal(gated["tau_r"], plain["tau_r"])
+
+
+# --- an actuator that delivers less torque than commanded ------------------------------------
+
+
+class WeakActuator(FaultyPlant):
+    """Wraps a plant; wheel ``wheel`` delivers half its torque from ``start`` in [s] on."""
+
+    def __init__(self, inner, wheel: int, start: float = 0.0, gain: float = 0.5) -> None:
+        super().__init__(inner, lambda observation, k: observation)
+        self.gain = np.ones(2)
+        self.gain[wheel] = gain
+        self.start = start
+
+    def step(self, tau, duration, pushes=()):
+        """Step the inner plant with the torques the motors deliver."""
+        gain = self.gain if self.inner.time >= self.start - 1e-12 else np.ones(2)
+        return super().step(np.asarray(tau) * gain, duration, pushes)
+
+
+def _station_keeping(monkeypatch, health: bool, plant_of, sensing=None):
+    """Run station keeping (DMD-MPC, its pushes) with ActuatorHealth outermost or not.
+
+    Returns the run's log and the ActuatorHealth's (e_r, e_l) per tick ((0, 2) without).
+    """
+    import functools
+
+    import twip.scenarios
+    from twip.scenario_build import wrap_run_controller
+    from twip.scenarios import SCENARIOS, run_scenario
+
+    monkeypatch.setattr(twip.scenarios, "wrap_run_controller",
+                        functools.partial(wrap_run_controller, actuator_health=health))
+    scenario = SCENARIOS["station-keeping"]
+    if sensing:
+        scenario = scenario.replace(sensing=sensing)
+    trace = []
+
+    def record(loop, k):
+        if health:
+            trace.append(np.array(loop.controller.effectiveness))
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        run = run_scenario(scenario, plant=plant_of(scenario.build_params()),
+                           observers=[record])
+    return run.log, np.array(trace).reshape(-1, 2)
+
+
+def _recovered(log) -> bool:
+    """Standing at the end: |φ| < 0.05 rad and |v| < 0.1 m/s over the last second."""
+    last = log["t"] > log["t"][-1] - 1.0
+    return bool(np.max(np.abs(log["phi"][last])) < 0.05
+                and np.max(np.abs(log["v"][last])) < 0.1)
+
+
+@pytest.mark.parametrize("wheel", [0, 1])
+@pytest.mark.parametrize("sensing", [None, {"estimator": "complementary"}])
+def test_a_half_torque_actuator_is_estimated_and_compensated(monkeypatch, wheel, sensing) -> None:
+    """One motor at 50 %: the DMD-MPC falls in station keeping without the estimate, stands with it.
+
+    Without it the right wheel's fault ends the run at 6.07 s, the left's at 5.18 s. The
+    estimate reads the weak wheel within 0.05 of 0.5 and the other at exactly 1; the MPC
+    is told the weak wheel's limit and the command is divided by the estimate.
+    """
+    def weak(params):
+        return WeakActuator(TWIPPlant(params, method="RK45-compiled"), wheel)
+
+    plain, _ = _station_keeping(monkeypatch, False, weak, sensing)
+    assert plain.fell and plain.fall_time < 7.0
+    log, effectiveness = _station_keeping(monkeypatch, True, weak, sensing)
+    assert not log.fell and log.error is None and _recovered(log)
+    assert effectiveness[-1, wheel] == pytest.approx(0.5, abs=0.05)
+    assert np.all(effectiveness[:, 1 - wheel] == 1.0)
+    assert np.all(np.abs(log["applied_tau_r" if wheel == 0 else "applied_tau_l"])
+                  <= 0.5 * PARAMS.max_torque + 1e-9)  # the plant's torque, logged as it acted
+
+
+@pytest.mark.parametrize("sensing", [None, {"estimator": "complementary"}])
+def test_the_actuator_estimate_does_not_trigger_in_station_keeping(monkeypatch, sensing) -> None:
+    """No fault: the estimate stays within its dead band; the run is the one without it exactly.
+
+    Station keeping's six 120 N pushes (off-centre: yaw moments) and the 25 N push.
+    """
+    from twip.actuator_health import ActuatorHealth
+
+    def nominal(params):
+        return TWIPPlant(params, method="RK45-compiled")
+
+    plain, _ = _station_keeping(monkeypatch, False, nominal, sensing)
+    log, effectiveness = _station_keeping(monkeypatch, True, nominal, sensing)
+    dead_band = ActuatorHealth.for_robot(DMDMPC(PARAMS), PARAMS).dead_band
+    assert not log.fell and np.min(effectiveness) > 1.0 - dead_band
+    np.testing.assert_array_equal(log["tau_r"], plain["tau_r"])
+    np.testing.assert_array_equal(log["tau_l"], plain["tau_l"])

@@ -8,6 +8,7 @@ tests check that convergence rather than a tolerance tuned to one timestep.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -261,3 +262,142 @@ def test_engine_disagreement_pairs_trials_by_index() -> None:
     assert row["outcome_differs"] == 2 and row["fall_differs"] == 1
     assert row["median_speed_difference"] == pytest.approx(0.15)  # of +0.2 and +0.1
     assert "builtin / pybullet" in format_disagreement([row])
+
+
+# --- the user's URDF (twip run --plant pybullet --model FILE.urdf) ---------------------------
+
+
+def write_urdf(path, params: RobotParams, wheel: str = "sphere", tail: float = 0.0):
+    """Write ``params`` as a URDF: a body link, two continuous wheel joints, a locked tail.
+
+    The wheels touch through a sphere (the twip-built plant's contact) or a cylinder of
+    radius R; ``tail`` in [kg] hangs on a revolute "tail" joint on the body's long axis
+    (at the axle: it adds mass but moves neither the CoM line nor the products of inertia;
+    the importer locks it, as the plant must). Returns ``path``.
+    """
+    p, L, R, W = params, params.axle_to_com, params.wheel_radius, params.wheel_distance
+    geometry = (f'<sphere radius="{R!r}"/>' if wheel == "sphere"
+                else f'<cylinder radius="{R!r}" length="0.02"/>')
+    turn = "" if wheel == "sphere" else ' rpy="1.5707963267948966 0 0"'
+
+    def wheel_link(side: str, y: float) -> str:
+        return f"""
+  <link name="{side}_wheel"><inertial><mass value="{p.wheel_mass!r}"/>
+    <inertia ixx="{p.wheel_diametral_inertia!r}" iyy="{p.wheel_inertia!r}"
+      izz="{p.wheel_diametral_inertia!r}" ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><origin{turn}/><geometry>{geometry}</geometry></collision></link>
+  <joint name="{side}_wheel_joint" type="continuous">
+    <parent link="body"/><child link="{side}_wheel"/><origin xyz="0 {y!r} 0"/>
+    <axis xyz="0 1 0"/><limit effort="{p.max_torque!r}" velocity="{p.max_motor_speed!r}"/>
+    <dynamics damping="{p.motor_viscous_friction!r}"/></joint>"""
+
+    tail_links = "" if not tail else f"""
+  <link name="tail"><inertial><mass value="{tail!r}"/>
+    <inertia ixx="0.001" iyy="0.001" izz="0.001" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="tail_joint" type="revolute"><parent link="body"/><child link="tail"/>
+    <origin xyz="0 0 0"/><axis xyz="0 1 0"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>"""
+    path.write_text(f"""<?xml version="1.0"?>
+<robot name="round-trip">
+  <link name="body"><inertial><origin xyz="0 0 {L!r}"/><mass value="{p.body_mass!r}"/>
+    <inertia ixx="{p.body_inertia_xx!r}" iyy="{p.body_inertia_yy!r}"
+      izz="{p.body_inertia_zz!r}" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  {wheel_link("right", -W / 2)}{wheel_link("left", W / 2)}{tail_links}
+</robot>
+""")
+    return path
+
+
+def _lqr_push_run(plant, params, duration: float = 3.0):
+    """The LQR from 0.1 rad, a 60 N push at 1 s (scaled to the robot): pitch, yaw (n,)."""
+    from twip.closed_loop import run_closed_loop
+    from twip.controllers import build_controller
+    from twip.references import CommandReference
+
+    scale = params.total_mass / RobotParams().total_mass
+    push = Push((60.0 * scale, 0.0, 0.0), (0.0, 0.02, 2.0 * params.axle_to_com), 1.0, 0.1)
+    log = run_closed_loop(plant, build_controller("lqr", params),
+                          CommandReference.for_robot(params), duration, pushes=(push,),
+                          initial_state=make_state(0.1))
+    assert not log.fell and log.error is None
+    return np.asarray(log["phi"]), np.asarray(log["psi"])
+
+
+@pytest.mark.parametrize("wheel", ["sphere", "cylinder"])
+def test_a_urdf_written_from_params_runs_as_the_params_built_plant(tmp_path, wheel) -> None:
+    """Round trip: params → URDF → import → PyBullet from the URDF = PyBullet from the params.
+
+    The imported wheel values are the written ones; the tail joint is locked; the LQR's
+    release and push agree in pitch and yaw (the push is off-centre) within 1e-5 of the
+    pitch's range (measured 2.4e-7 rad of 0.18 rad: the locked tail is a link of its own
+    in Bullet's multibody). The file's cylinder wheels touch through the plant's spheres
+    (``contact="spheres"``), so both files give the same run.
+    """
+    from twip.plants.pybullet.imported import ImportedPybulletPlant
+
+    params = RobotParams()
+    path = write_urdf(tmp_path / "robot.urdf", params, wheel, tail=1.0)
+    given = params.replace(friction_coefficient=0.8)  # a URDF has no friction
+    plant = ImportedPybulletPlant(given, model=path)
+    imported = plant.params
+    assert plant.locked == ["tail_joint"] and plant_name(plant) == "pybullet"
+    for field in ("wheel_mass", "wheel_inertia", "wheel_diametral_inertia", "wheel_distance",
+                  "wheel_radius", "max_torque", "motor_viscous_friction"):
+        assert getattr(imported, field) == pytest.approx(getattr(params, field), rel=1e-9)
+    assert imported.body_mass == pytest.approx(params.body_mass + 1.0)
+    built = PybulletPlant(imported)
+    phi_urdf, psi_urdf = _lqr_push_run(plant, imported)
+    phi_params, psi_params = _lqr_push_run(built, imported)
+    plant.close()
+    built.close()
+    scale = np.max(np.abs(phi_params))
+    assert scale > 0.05 and np.max(np.abs(psi_params)) > 1e-3  # it balanced and turned
+    assert np.max(np.abs(phi_urdf - phi_params)) < 1e-5 * scale
+    assert np.max(np.abs(psi_urdf - psi_params)) < 1e-5 * scale
+
+
+def test_the_example_urdf_with_locked_knees_balances_on_pybullet(tmp_path) -> None:
+    """The wheeled biped's conventions hold on PyBullet, and it runs as its imported parameters.
+
+    Left wheel first, a mirrored motor, the CoM behind the axle: the same LQR run agrees
+    with the twip-built PyBullet plant of its imported parameters within 5 % of the
+    pitch's range (the locked legs' products of inertia are dropped by the import).
+    """
+    from twip.plants.pybullet.imported import ImportedPybulletPlant
+
+    model = Path(__file__).resolve().parents[1] / "examples" / "robots" / "wheeled-biped.urdf"
+    plant = ImportedPybulletPlant(model=model)
+    assert sorted(plant.locked) == ["left_knee", "right_knee"]
+    first = plant.reset(make_state(0.0))
+    np.testing.assert_array_equal(first.contact, [1.0, 1.0])
+    np.testing.assert_allclose(first.state, make_state(0.0), atol=1e-7)
+    # a positive torque on the body pitches it forward and rolls both wheels backward
+    after = trajectory(plant, make_state(0.0), [[0.5, 0.5]] * 10)[-1]
+    assert after[State.PHI] > 0.0 and after[State.DTHETA_R] < 0.0 and after[State.DTHETA_L] < 0.0
+    assert abs(after[State.DTHETA_R] - after[State.DTHETA_L]) < 1e-3 * abs(after[State.DTHETA_R])
+    built = PybulletPlant(plant.params)
+    phi_urdf, _ = _lqr_push_run(plant, plant.params)
+    phi_params, _ = _lqr_push_run(built, plant.params)
+    plant.close()
+    built.close()
+    assert np.max(np.abs(phi_urdf - phi_params)) < 0.05 * np.max(np.abs(phi_params))
+
+
+def test_twip_run_on_pybullet_from_the_users_urdf(tmp_path, capsys) -> None:
+    """`twip run station-keeping --robot robot.toml --plant pybullet --model FILE.urdf` runs."""
+    import json
+
+    from twip.cli import main
+
+    model = Path(__file__).resolve().parents[1] / "examples" / "robots" / "wheeled-biped.urdf"
+    robot = tmp_path / "robot.toml"
+    assert main(["import-robot", str(model), "--out", str(robot)]) == 0
+    out = tmp_path / "run"
+    code = main(["run", "station-keeping", "--robot", str(robot), "--plant", "pybullet",
+                 "--model", str(model), "--duration", "2.5", "--no-plots", "--quiet",
+                 "--out", str(out)])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["robot_model"] == str(model) and summary["plant"] == "pybullet"
+    assert not summary["metrics"]["fell"]

@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+from twip.actuator_health import ActuatorHealth
 from twip.compensation import LatencyCompensator, wrap_model_error
 from twip.control import Controller
 from twip.disturbances import Push
@@ -47,6 +48,8 @@ def plant_name(plant: Plant, default: str = DEFAULT_PLANT) -> str:
         return "mujoco"
     if (type(plant).__name__ == "PybulletPlant"
             and type(plant).__module__ == "twip.plants.pybullet"):
+        return "pybullet"
+    if type(plant).__name__ == "ImportedPybulletPlant":  # the user's URDF (--model)
         return "pybullet"
     return default
 
@@ -137,7 +140,8 @@ def build_loop_sensing(settings: SensorSettings | None, plant_params: RobotParam
 
 def wrap_run_controller(controller: Controller, params: RobotParams, *, observer: bool,
                         inertia_correction: bool, sensing: Any,
-                        tuning: Tuning | None = None) -> Controller:
+                        tuning: Tuning | None = None,
+                        actuator_health: bool = False) -> Controller:
     """Return the controller in the model-error wrappers of a run.
 
     Offset-free on the controller's view: a controller that cannot take the estimate
@@ -153,8 +157,16 @@ def wrap_run_controller(controller: Controller, params: RobotParams, *, observer
         sensing: The loop's sensing, or None.
         tuning: The controller's robot's tuning (the observer's settings); None: derived
             from its parameters.
+        actuator_health: Wrap the result in
+            [`ActuatorHealth`][twip.actuator_health.ActuatorHealth] (outermost: the
+            observer then sees the torques that act), each wheel's effectiveness
+            estimated and compensated.
     """
-    return wrap_model_error(
-        controller, getattr(controller, "params", params),
+    nominal = getattr(controller, "params", params)
+    wrapped = wrap_model_error(
+        controller, nominal,
         observer=observer and callable(getattr(controller, "set_disturbance", None)),
         inertia_correction=inertia_correction, sensing=sensing, tuning=tuning)
+    if actuator_health:
+        wrapped = ActuatorHealth.for_robot(wrapped, nominal, tuning)
+    return wrapped

@@ -16,7 +16,8 @@ def add_robot_arguments(run: argparse.ArgumentParser) -> None:
                      help="robot parameters: a TOML file with a [robot] table, e.g. written "
                           "by twip import-robot")
     run.add_argument("--model", metavar="MODEL", type=Path,
-                     help="simulate this URDF or MJCF robot model itself (needs --plant mujoco)")
+                     help="simulate this URDF or MJCF robot model itself (needs --plant mujoco, "
+                          "or --plant pybullet for a URDF)")
     run.add_argument("--no-push-scaling", action="store_true",
                      help="keep the scenario's push forces (by default they are scaled by the "
                           "robot's weight over the paper's robot's)")
@@ -26,13 +27,15 @@ def apply_robot_options(args: argparse.Namespace, scenario: Scenario, out: TextI
     """Return the scenario with ``--robot``, ``--model`` and ``--no-push-scaling`` applied.
 
     ``--robot FILE`` sets every robot parameter. ``--model MODEL`` makes the MuJoCo plant
-    simulate the model file itself; without ``--robot`` the parameters are imported from
-    it (as ``twip import-robot`` would). The controller's and observer's settings follow
-    the robot's scales ([`default_tuning`][twip.tuning.default_tuning]); a robot.toml's
-    ``[tuning]`` table overrides any of them.
+    (or, for a URDF, the PyBullet plant) simulate the model file itself; without
+    ``--robot`` the parameters are imported from it (as ``twip import-robot`` would). The
+    controller's and observer's settings follow the robot's scales
+    ([`default_tuning`][twip.tuning.default_tuning]); a robot.toml's ``[tuning]`` table
+    overrides any of them.
 
     Raises:
-        ConfigError: If ``--model`` is given without the MuJoCo plant, or a file is bad.
+        ConfigError: If ``--model`` is given without the MuJoCo or PyBullet plant, or a file
+            is bad.
     """
     from twip.params import RobotParams
     from twip.robot_import import RobotConventions, import_robot, read_conventions
@@ -52,12 +55,12 @@ def apply_robot_options(args: argparse.Namespace, scenario: Scenario, out: TextI
             scenario = scenario.replace(tuning={**scenario.tuning, **overrides})
         out.write(f"robot: {robot} ({params.total_mass:.4g} kg)\n")
     if model is not None:
-        if scenario.plant != "mujoco":
+        if scenario.plant not in ("mujoco", "pybullet"):
             raise ConfigError(
-                f"--model {str(model)!r} is simulated by MuJoCo, but the plant is "
-                f"{scenario.plant!r}: add --plant mujoco"
+                f"--model {str(model)!r} is simulated by MuJoCo or PyBullet, but the plant is "
+                f"{scenario.plant!r}: add --plant mujoco (or --plant pybullet for a URDF)"
             )
-        settings = dict(scenario.plant_settings.get("mujoco", {}))
+        settings = dict(scenario.plant_settings.get(scenario.plant, {}))
         settings["model"] = str(model)
         if conventions is None:
             try:
@@ -74,11 +77,12 @@ def apply_robot_options(args: argparse.Namespace, scenario: Scenario, out: TextI
             out.write(f"robot: parameters imported from {model} "
                       f"({imported.params.total_mass:.4g} kg; twip import-robot lists them)\n")
         settings.update(wheels=list(conventions.wheel_joints), body=conventions.body)
-        settings.setdefault("contact", conventions.contact)
+        if scenario.plant == "mujoco":  # PyBullet always uses the file's collision geometry
+            settings.setdefault("contact", conventions.contact)
         if conventions.posture:
             settings["posture"] = dict(conventions.posture)
         plant_settings = {k: dict(v) for k, v in scenario.plant_settings.items()}
-        plant_settings["mujoco"] = settings
+        plant_settings[scenario.plant] = settings
         scenario = scenario.replace(plant_settings=plant_settings)
     if conventions is not None and scenario.controller == "dmd-mpc":
         from twip.tuning import default_tuning

@@ -44,6 +44,10 @@ def _build_mujoco(params: RobotParams, settings: dict[str, Any]) -> Plant:
 def _build_pybullet(params: RobotParams, settings: dict[str, Any]) -> Plant:
     from twip.plants.pybullet import PybulletPlant  # raises ImportError naming the extra
 
+    if "model" in settings:  # the user's URDF (twip run --plant pybullet --model)
+        from twip.plants.pybullet.imported import ImportedPybulletPlant
+
+        return ImportedPybulletPlant(params, **settings)
     return PybulletPlant(params, **settings)
 
 

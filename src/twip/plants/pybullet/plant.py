@@ -46,6 +46,7 @@ from twip.plants.pybullet.model import (
     DEFAULT_SOLVER_ITERATIONS,
     DEFAULT_TIMESTEP,
     WHEEL_LINKS,
+    RobotHandles,
     build_robot,
 )
 from twip.simulation import IntegrationError, Observation, check_state
@@ -71,6 +72,21 @@ def _yaw_pitch_quaternion(psi: float, phi: float) -> list[float]:
     cp, sp = math.cos(phi / 2.0), math.sin(phi / 2.0)
     # (cy + sy k)(cp + sp j) = cy cp + cy sp j + sy cp k + sy sp (k j = -i)
     return [-sy * sp, cy * sp, sy * cp, cy * cp]
+
+
+def check_engine_settings(timestep: float, solver_iterations: int) -> None:
+    """Refuse a substep that is not a number > 0 s or an iteration count that is not >= 1.
+
+    Raises:
+        ParameterError: Naming the setting, the value got and what is expected.
+    """
+    if isinstance(timestep, bool) or not (
+        isinstance(timestep, (int, float)) and math.isfinite(timestep) and timestep > 0
+    ):
+        raise ParameterError("timestep", timestep, "a substep > 0 s (0.001 s recommended)")
+    if (isinstance(solver_iterations, bool) or not isinstance(solver_iterations, int)
+            or solver_iterations < 1):
+        raise ParameterError("solver_iterations", solver_iterations, "an integer >= 1")
 
 
 class PybulletPlant:
@@ -104,13 +120,7 @@ class PybulletPlant:
         incline: float = 0.0,
     ) -> None:
         self.params = params if params is not None else RobotParams()
-        if isinstance(timestep, bool) or not (
-            isinstance(timestep, (int, float)) and math.isfinite(timestep) and timestep > 0
-        ):
-            raise ParameterError("timestep", timestep, "a substep > 0 s (0.001 s recommended)")
-        if (isinstance(solver_iterations, bool) or not isinstance(solver_iterations, int)
-                or solver_iterations < 1):
-            raise ParameterError("solver_iterations", solver_iterations, "an integer >= 1")
+        check_engine_settings(timestep, solver_iterations)
         # validates the incline; its constants give the rolling resistance
         self._model = TWIPModel(self.params, incline=incline)
         self.incline = self._model.incline
@@ -120,8 +130,16 @@ class PybulletPlant:
         self.client = -1
         handles = build_robot(self.params, timestep=self.timestep,
                               solver_iterations=solver_iterations, incline=self.incline)
+        self._attach(handles, WHEEL_LINKS)
+        self.reset(np.zeros(STATE_SIZE))
+
+    def _attach(self, handles: RobotHandles, wheel_links: Sequence[int]) -> None:
+        """Take the client, robot and floor of ``handles``; ``wheel_links`` ``[right, left]``."""
         self.client, self.robot, self.floor = handles.client, handles.robot, handles.floor
         self._kw = {"physicsClientId": self.client}
+        self._wheel_links = [int(link) for link in wheel_links]
+        #: Joint torque per unit τ_j of wheel j: −1, the joint's positive torque on the wheel.
+        self._joint_gears = [-1.0, -1.0]
         self._rolling_active = (self.params.rolling_resistance_viscous > 0.0
                                 or self.params.rolling_resistance_coefficient > 0.0)
         self._time = 0.0
@@ -129,7 +147,6 @@ class PybulletPlant:
         self._psi = 0.0
         self._applied = np.zeros(2)
         self._stepped = False
-        self.reset(np.zeros(STATE_SIZE))
 
     # --- lifetime --------------------------------------------------------------------------
     def close(self) -> None:
@@ -179,7 +196,7 @@ class PybulletPlant:
         pybullet.resetBasePositionAndOrientation(self.robot, list(axle + arm), quaternion,
                                                  **self._kw)
         pybullet.resetBaseVelocity(self.robot, list(velocity), list(omega), **self._kw)
-        for j, link in enumerate(WHEEL_LINKS):
+        for j, link in enumerate(self._wheel_links):
             pybullet.resetJointState(self.robot, link, float(theta[j] - phi),
                                      float(dtheta[j] - dphi), **self._kw)
         pybullet.performCollisionDetection(**self._kw)  # the contacts, without forces yet
@@ -253,16 +270,8 @@ class PybulletPlant:
         arm = rotation @ np.array([0.0, 0.0, self.params.axle_to_com])
         axle_point = com - arm
         axle_velocity = com_velocity - np.cross(omega, arm)
-        axle = rotation[:, 1]
-        psi = self._psi + _wrap(math.atan2(-axle[0], axle[1]) - self._psi)
-        c, s = math.cos(psi), math.sin(psi)
-        forward, left = np.array([c, s, 0.0]), np.array([-s, c, 0.0])
-        top = forward @ rotation  # first row of R_z(ψ)ᵀR = (cos φ, 0, sin φ)
-        phi = self._phi + _wrap(math.atan2(top[2], top[0]) - self._phi)
-        self._phi, self._psi = phi, psi
-        roll_cos = math.sqrt(max(1.0 - axle[2] ** 2, 1e-12))
-        dphi = float(omega @ left) / roll_cos
-        joints = pybullet.getJointStates(self.robot, list(WHEEL_LINKS), **self._kw)
+        psi, phi, dphi, heading = self._attitude(rotation, omega)
+        joints = pybullet.getJointStates(self.robot, self._wheel_links, **self._kw)
         state = np.zeros(STATE_SIZE)
         state[State.X], state[State.Y] = axle_point[0], axle_point[1]
         state[State.PSI], state[State.PHI], state[State.DPHI] = psi, phi, dphi
@@ -270,44 +279,76 @@ class PybulletPlant:
         state[State.THETA_L] = phi + joints[1][0]
         state[State.DTHETA_R] = dphi + joints[0][1]
         state[State.DTHETA_L] = dphi + joints[1][1]
-        return state, np.column_stack([forward, left, _UP]), axle_velocity, omega
+        return state, heading, axle_velocity, omega
+
+    def _attitude(self, upright: FloatArray, omega: FloatArray
+                  ) -> tuple[float, float, float, FloatArray]:
+        """Return (ψ, pitch, pitch rate, heading rotation) of a frame upright at zero pitch.
+
+        Args:
+            upright: The frame's axes (forward, left along the axle, up) as columns, in
+                the world (the floor's) frame.
+            omega: The body's angular velocity in the world frame in [rad/s].
+
+        ψ and the pitch are unwrapped against the last reading; the heading rotation has
+        the columns forward, left, up.
+        """
+        axle = upright[:, 1]
+        psi = self._psi + _wrap(math.atan2(-axle[0], axle[1]) - self._psi)
+        c, s = math.cos(psi), math.sin(psi)
+        forward, left = np.array([c, s, 0.0]), np.array([-s, c, 0.0])
+        top = forward @ upright  # first row of R_z(ψ)ᵀR = (cos φ, 0, sin φ)
+        phi = self._phi + _wrap(math.atan2(top[2], top[0]) - self._phi)
+        self._phi, self._psi = phi, psi
+        roll_cos = math.sqrt(max(1.0 - axle[2] ** 2, 1e-12))
+        return psi, phi, float(omega @ left) / roll_cos, np.column_stack([forward, left, _UP])
 
     def _apply_loads(self, torque: FloatArray, rows: FloatArray, touching: list[bool]) -> None:
         """Set the joint torques, the pushes and the rolling resistance for one substep."""
         kw = self._kw
-        joints = pybullet.getJointStates(self.robot, list(WHEEL_LINKS), **kw)
+        joints = pybullet.getJointStates(self.robot, self._wheel_links, **kw)
         b = self.params.motor_viscous_friction
-        # the motor's τ_j acts on the body, −τ_j on the wheel; friction on the hinge speed
+        gear = self._joint_gears
+        # the motor's τ_j acts on the body (joint torque gear_j τ_j); friction on the hinge
         pybullet.setJointMotorControlArray(
-            self.robot, list(WHEEL_LINKS), pybullet.TORQUE_CONTROL,
-            forces=[-float(torque[j]) - b * joints[j][1] for j in range(2)], **kw)
+            self.robot, self._wheel_links, pybullet.TORQUE_CONTROL,
+            forces=[gear[j] * float(torque[j]) - b * joints[j][1] for j in range(2)], **kw)
         if len(rows) == 0 and not (self._rolling_active and any(touching)):
             return
         rotation, com, _, omega = self._base()
-        axle = rotation[:, 1]
         if len(rows):
-            origin = com - rotation @ np.array([0.0, 0.0, self.params.axle_to_com])
-            ahead = np.cross(axle, _UP)  # the heading's forward axis (unit at zero roll)
+            origin, frame = self._push_frame(rotation, com)
+            ahead = np.cross(frame[:, 1], _UP)  # the heading's forward axis (unit at zero roll)
             forward = ahead / max(float(np.linalg.norm(ahead)), 1e-12)
             heading = np.column_stack([forward, np.cross(_UP, forward), _UP])
             for row in rows:
                 pybullet.applyExternalForce(
                     self.robot, BASE_LINK, list(heading @ row[:3]),
-                    list(origin + rotation @ row[3:]), pybullet.WORLD_FRAME, **kw)
+                    list(origin + frame @ row[3:]), pybullet.WORLD_FRAME, **kw)
         if self._rolling_active:
+            axle = rotation[:, 1]
             pitch_rate = float(omega @ axle)
             forces = rolling_forces(self._model.constants, pitch_rate + joints[0][1],
                                     pitch_rate + joints[1][1])
-            for j, link in enumerate(WHEEL_LINKS):
+            for j, link in enumerate(self._wheel_links):
                 if touching[j]:
                     couple = -self.params.wheel_radius * float(forces[j]) * axle
                     pybullet.applyExternalTorque(self.robot, link, list(couple),
                                                  pybullet.WORLD_FRAME, **kw)
 
+    def _push_frame(self, rotation: FloatArray, com: FloatArray
+                    ) -> tuple[FloatArray, FloatArray]:
+        """Return the origin (3,) and axes (3, 3) of the frame push points are given in.
+
+        Here the body frame at the axle midpoint (its z axis is the CoM line), from the
+        base's rotation and CoM position in the world frame.
+        """
+        return com - rotation @ np.array([0.0, 0.0, self.params.axle_to_com]), rotation
+
     def _contacts(self) -> list[list[tuple]]:  # type: ignore[type-arg]
         """Return, per wheel ``[right, left]``, its contact points with the floor."""
         points = pybullet.getContactPoints(bodyA=self.robot, bodyB=self.floor, **self._kw)
-        return [[c for c in points if c[3] == link] for link in WHEEL_LINKS]
+        return [[c for c in points if c[3] == link] for link in self._wheel_links]
 
     def _wheel_touching(self) -> list[bool]:
         """Return whether each wheel touches the floor now."""
@@ -332,12 +373,13 @@ class PybulletPlant:
     def _slip_speeds(self, contacts: list[list[tuple]]) -> FloatArray:  # type: ignore[type-arg]
         """Return the tangential speed in [m/s] of each wheel's material at its contact."""
         slip = np.zeros(2)
-        links = pybullet.getLinkStates(self.robot, list(WHEEL_LINKS), computeLinkVelocity=1,
+        links = pybullet.getLinkStates(self.robot, self._wheel_links, computeLinkVelocity=1,
                                        **self._kw)
         for j, points in enumerate(contacts):
             if not points:
                 continue
-            centre, velocity, omega = (np.array(links[j][4]), np.array(links[j][6]),
+            # the wheel's CoM, its velocity and angular velocity
+            centre, velocity, omega = (np.array(links[j][0]), np.array(links[j][6]),
                                        np.array(links[j][7]))
             point = np.array(points[0][5])
             material = velocity + np.cross(omega, point - centre)
