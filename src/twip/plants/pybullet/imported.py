@@ -73,7 +73,7 @@ def _rot_z(angle: float) -> FloatArray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def _rpy_matrix(rpy: Sequence[float]) -> FloatArray:
+def _rpy_matrix(rpy: Sequence[float] | FloatArray) -> FloatArray:
     """URDF's fixed-axis roll-pitch-yaw: R = R_z(yaw) R_y(pitch) R_x(roll)."""
     roll, pitch, yaw = (float(v) for v in rpy)
     c, s = math.cos(roll), math.sin(roll)
