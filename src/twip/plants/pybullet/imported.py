@@ -9,7 +9,8 @@ the imported MuJoCo plant, [`twip.plants.mujoco.imported`][twip.plants.mujoco.im
   of the file, at the import's posture (the file's zero posture unless told): the
   joint's origin is composed with its rotation (revolute) or translation (prismatic)
   by the posture's value, so that the locked limbs sit where the importer locked
-  them. Relative mesh paths of the copy point back to the file's directory.
+  them. The copy's mesh paths point back to the file's directory (``package://NAME/``
+  to the folder NAME above it); its visual elements are dropped.
 * **Body and wheels**: the body must be the file's root link (PyBullet's base); the
   wheels ``[right, left]`` are the importer's wheel joints, their torque the
   adapter's map (joint torque $-s_j \tau_j$ for twip's $\tau_j$ on the body, with
@@ -159,11 +160,30 @@ def lock_joints(urdf: str, wheels: Sequence[str], posture: Mapping[str, float],
              if link.get("name") not in children]
     if len(roots) != 1:
         raise ParameterError("model", roots, "a URDF with exactly one root link")
+    for link in root.iter("link"):  # the plant draws nothing: no visual meshes to find
+        for visual in link.findall("visual"):
+            link.remove(visual)
     for mesh in root.iter("mesh"):
-        filename = mesh.get("filename", "")
-        if filename and "://" not in filename and not Path(filename).is_absolute():
-            mesh.set("filename", str((directory / filename).resolve()))
+        mesh.set("filename", _mesh_path(mesh.get("filename", ""), directory))
     return ElementTree.tostring(root, encoding="unicode"), locked, roots[0]
+
+
+def _mesh_path(filename: str, directory: Path) -> str:
+    """Return a mesh's path for a copy of the URDF written elsewhere.
+
+    A relative path is made absolute in the file's ``directory``; ``package://NAME/rest``
+    is ``rest`` under the nearest folder NAME that holds the file (a ROS package's
+    layout, ``NAME/urdf/robot.urdf``), else left as it is; other URIs are kept.
+    """
+    if filename.startswith("package://"):
+        package, _, rest = filename[len("package://"):].partition("/")
+        for folder in (directory, *directory.parents):
+            if folder.name == package and (folder / rest).exists():
+                return str(folder / rest)
+        return filename
+    if filename and "://" not in filename and not Path(filename).is_absolute():
+        return str((directory / filename).resolve())
+    return filename
 
 
 def _sphere_wheel(root: ElementTree.Element, joint: ElementTree.Element, link_name: str,
