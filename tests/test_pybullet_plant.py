@@ -359,9 +359,10 @@ def test_a_urdf_written_from_params_runs_as_the_params_built_plant(tmp_path, whe
 def test_the_example_urdf_with_locked_knees_balances_on_pybullet(tmp_path) -> None:
     """The wheeled biped's conventions hold on PyBullet, and it runs as its imported parameters.
 
-    Left wheel first, a mirrored motor, the CoM behind the axle: the same LQR run agrees
-    with the twip-built PyBullet plant of its imported parameters within 5 % of the
-    pitch's range (the locked legs' products of inertia are dropped by the import).
+    Left wheel first, a mirrored motor, the CoM behind the axle, locked knees: the same
+    LQR run agrees with the twip-built PyBullet plant of its imported parameters within
+    1e-4 of the pitch's range (measured 1.9e-6 rad of 0.20 rad; the import drops the
+    torso's small product of inertia).
     """
     from twip.plants.pybullet.imported import ImportedPybulletPlant
 
@@ -380,7 +381,7 @@ def test_the_example_urdf_with_locked_knees_balances_on_pybullet(tmp_path) -> No
     phi_params, _ = _lqr_push_run(built, plant.params)
     plant.close()
     built.close()
-    assert np.max(np.abs(phi_urdf - phi_params)) < 0.05 * np.max(np.abs(phi_params))
+    assert np.max(np.abs(phi_urdf - phi_params)) < 1e-4 * np.max(np.abs(phi_params))
 
 
 def test_twip_run_on_pybullet_from_the_users_urdf(tmp_path, capsys) -> None:
@@ -401,3 +402,12 @@ def test_twip_run_on_pybullet_from_the_users_urdf(tmp_path, capsys) -> None:
     summary = json.loads((out / "summary.json").read_text())
     assert summary["robot_model"] == str(model) and summary["plant"] == "pybullet"
     assert not summary["metrics"]["fell"]
+
+
+def test_an_mjcf_model_is_refused_naming_the_mujoco_plant() -> None:
+    """PyBullet runs URDF files only: an MJCF model gets a ParameterError naming --plant mujoco."""
+    from twip.plants.pybullet.imported import ImportedPybulletPlant
+
+    model = Path(__file__).resolve().parents[1] / "examples" / "robots" / "balance-bot.xml"
+    with pytest.raises(ParameterError, match=r"model = '<mujoco>' is invalid: .*--plant mujoco"):
+        ImportedPybulletPlant(RobotParams(), model=model)

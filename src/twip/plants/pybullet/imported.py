@@ -127,7 +127,9 @@ def lock_joints(urdf: str, wheels: Sequence[str], posture: Mapping[str, float],
     except ElementTree.ParseError as exc:
         raise ParameterError("model", urdf[:40], f"a URDF file ({exc})") from None
     if root.tag != "robot":
-        raise ParameterError("model", root.tag, "a URDF file (a <robot> element)")
+        raise ParameterError("model", f"<{root.tag}>",
+                             "a URDF file, whose root is <robot> (an MJCF model runs on "
+                             "the MuJoCo plant: --plant mujoco)")
     locked = []
     children = set()
     for joint in root.iter("joint"):
