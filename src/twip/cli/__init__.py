@@ -10,6 +10,7 @@ twip compare-plants [SCENARIO] [--out DIR] [--config FILE] [--controller NAME]
 twip bench BENCHMARK [--out DIR]
 twip plot RUN_DIR [--out DIR] [--animate]
 twip import-robot MODEL [--out FILE] [--wheels RIGHT,LEFT] ...
+twip tune ROBOT [--model FILE] [--plant NAME] [--budget N] [--workers N] [--scheduler ADDR]
 ```
 
 ``twip run`` writes into DIR (default ``runs/<scenario>-<timestamp>/``): ``log.csv``
@@ -29,7 +30,7 @@ including the ``--out`` folder); 3 when the robot fell and ``--fail-on-fall`` wa
 command prints this help.
 
 The package holds one module per command (`run`, `compare_plants`, `bench`, `listing`,
-`plot`, `import_robot`), the parser that gathers them (`build_parser`), `main`, and the
+`plot`, `import_robot`, `tune`), the parser that gathers them (`build_parser`), `main`, and the
 small pieces the commands share: the scenario of the arguments (`scenario_args`), the
 output folders (`folders`), the progress bar (`progress`), the written files
 (`outputs`), the summary table (`summary`), the video (`video`), the live view and wall

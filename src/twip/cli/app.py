@@ -15,6 +15,7 @@ from twip.cli.listing import command_list
 from twip.cli.parser import build_parsers
 from twip.cli.plot import command_plot
 from twip.cli.run import command_run
+from twip.cli.tune import command_tune
 from twip.exceptions import TwipError
 
 #: Exit status when the reader of the output went away (128 + SIGPIPE, as a shell reports).
@@ -70,6 +71,8 @@ def _main(argv: list[str]) -> int:
                 return command_bench(args)
             if args.command == "compare-plants":
                 return command_compare(args, sys.stdout, sys.stderr)
+            if args.command == "tune":
+                return command_tune(args, sys.stdout, sys.stderr)
             if args.command == "plot":
                 return command_plot(args, sys.stdout)
             return command_run(args, sys.stdout, sys.stderr)

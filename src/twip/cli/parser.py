@@ -11,6 +11,7 @@ from twip.cli.import_robot import add_import_parser
 from twip.cli.listing import add_list_parser
 from twip.cli.plot import add_plot_parser
 from twip.cli.run import add_run_parser
+from twip.cli.tune import add_tune_parser
 
 
 def version_text() -> str:
@@ -37,4 +38,5 @@ def build_parsers() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argumen
     return parser, {"list": add_list_parser(commands), "run": add_run_parser(commands),
                     "compare-plants": add_compare_parser(commands),
                     "bench": add_bench_parser(commands), "plot": add_plot_parser(commands),
-                    "import-robot": add_import_parser(commands)}
+                    "import-robot": add_import_parser(commands),
+                    "tune": add_tune_parser(commands)}
