@@ -46,6 +46,39 @@ def _log_axis(ax: Axes, axis: str, bounds: tuple[float, float]) -> None:
     target.set_major_formatter(lambda value, _: f"{value:g}")
 
 
+def _panels(count: int, columns: int, size: tuple[float, float], **options: Any
+            ) -> tuple[Figure, list[Axes]]:
+    """A figure of ``count`` panels in rows of ``columns`` (the unused ones hidden)."""
+    plt = _pyplot()
+    columns = min(count, columns)
+    rows = -(-count // columns)
+    fig, grid = plt.subplots(rows, columns, figsize=(size[0] * columns, size[1] * rows),
+                             squeeze=False, **options)
+    axes = [ax for row in grid for ax in row]
+    for ax in axes[count:]:
+        ax.set_visible(False)
+    return fig, axes[:count]
+
+
+def _scatter_verdicts(ax: Axes, records: Sequence[Mapping[str, Any]], x: Any, y: Any,
+                      labels: tuple[str, str]) -> None:
+    """Scatter ``(x(r), y(r))``: green dots where station keeping passed, red crosses not."""
+    for passes, color, marker, label in ((True, PASS_COLOR, "o", labels[0]),
+                                         (False, FAIL_COLOR, "x", labels[1])):
+        group = [r for r in records if bool(r["passes"]) is passes]
+        ax.scatter([x(r) for r in group], [y(r) for r in group], c=color, marker=marker, s=26,
+                   label=label)
+
+
+def _finish(fig: Figure, axes: Sequence[Axes], title: str, path: str | Path | None) -> Figure:
+    axes[0].legend(fontsize=7, loc="best")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    if path is not None:
+        _write(fig, Path(path))
+    return fig
+
+
 def plot_envelope_vs_weights(records: Sequence[Mapping[str, Any]],
                              weights: Sequence[tuple[str, float, float]],
                              chosen: Mapping[str, Any] | None, title: str,
@@ -59,39 +92,22 @@ def plot_envelope_vs_weights(records: Sequence[Mapping[str, Any]],
         title: The figure's title.
         path: Write the figure there as PNG if given (and close it).
     """
-    plt = _pyplot()
-    names = [w[0] for w in weights]
-    bounds = {w[0]: (w[1], w[2]) for w in weights}
-    columns = min(len(names), 3)
-    rows = -(-len(names) // columns)
-    fig, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 3.4 * rows), squeeze=False,
-                             sharey=True)
-    for k, name in enumerate(names):
-        ax = axes[k // columns][k % columns]
-        for passes, color, marker in ((True, PASS_COLOR, "o"), (False, FAIL_COLOR, "x")):
-            group = [r for r in records if bool(r["passes"]) is passes]
-            ax.scatter([r["multipliers"][name] for r in group], [r["objective"] for r in group],
-                       c=color, marker=marker, s=28,
-                       label="station keeping passes" if passes else "station keeping fails")
-        default = next((r for r in records if r["index"] == 0), None)
-        if default is not None:
-            _mark(ax, default["multipliers"][name], default["objective"], "default", "black",
-                  260)
-        if chosen is not None:
-            _mark(ax, chosen["multipliers"][name], chosen["objective"], "chosen", "tab:blue")
-        _log_axis(ax, "x", bounds[name])
+    fig, axes = _panels(len(weights), 3, (4.2, 3.4), sharey=True)
+    default = next((r for r in records if r["index"] == 0), None)
+    for k, ((name, low, high), ax) in enumerate(zip(weights, axes, strict=True)):
+        _scatter_verdicts(ax, records, lambda r, n=name: r["multipliers"][n],
+                          lambda r: r["objective"],
+                          ("station keeping passes", "station keeping fails"))
+        for r, label, color, size in ((default, "default", "black", 260),
+                                      (chosen, "chosen", "tab:blue", 150)):
+            if r is not None:
+                _mark(ax, r["multipliers"][name], r["objective"], label, color, size)
+        _log_axis(ax, "x", (low, high))
         ax.set_xlabel(f"{name} (x derived)")
         ax.grid(True, alpha=0.3)
-        if k % columns == 0:
+        if k % 3 == 0:
             ax.set_ylabel("envelope min(fwd, bwd) [N]")
-    for k in range(len(names), rows * columns):
-        axes[k // columns][k % columns].set_visible(False)
-    axes[0][0].legend(fontsize=7, loc="best")
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    if path is not None:
-        _write(fig, Path(path))
-    return fig
+    return _finish(fig, axes, title, path)
 
 
 def plot_station_map(records: Sequence[Mapping[str, Any]],
@@ -107,24 +123,18 @@ def plot_station_map(records: Sequence[Mapping[str, Any]],
         title: The figure's title.
         path: Write the figure there as PNG if given (and close it).
     """
-    plt = _pyplot()
-    names = [w[0] for w in weights]
     bounds = {w[0]: (w[1], w[2]) for w in weights}
-    pairs = ([(a, b) for i, a in enumerate(names) for b in names[i + 1:]]
-             if len(names) > 1 else [(names[0], None)])
-    columns = min(len(pairs), 4)
-    rows = -(-len(pairs) // columns)
-    fig, axes = plt.subplots(rows, columns, figsize=(3.4 * columns, 3.2 * rows), squeeze=False)
-    for k, (a, b) in enumerate(pairs):
-        ax = axes[k // columns][k % columns]
-
+    names = list(bounds)
+    pairs: list[tuple[str, str | None]] = (
+        [(a, b) for i, a in enumerate(names) for b in names[i + 1:]]
+        if len(names) > 1 else [(names[0], None)])
+    fig, axes = _panels(len(pairs), 4, (3.4, 3.2))
+    for (a, b), ax in zip(pairs, axes, strict=True):
         def y_of(r: Mapping[str, Any], b: str | None = b) -> float:
             return float(r["multipliers"][b]) if b is not None else 1.0
 
-        for passes, color, marker in ((True, PASS_COLOR, "o"), (False, FAIL_COLOR, "x")):
-            group = [r for r in records if bool(r["passes"]) is passes]
-            ax.scatter([r["multipliers"][a] for r in group], [y_of(r) for r in group], c=color,
-                       marker=marker, s=26, label="passes" if passes else "fails")
+        _scatter_verdicts(ax, records, lambda r, a=a: r["multipliers"][a], y_of,
+                          ("passes", "fails"))
         if chosen is not None:
             _mark(ax, chosen["multipliers"][a], y_of(chosen), "chosen", "tab:blue")
         _mark(ax, 1.0, 1.0, "default", "black", 260)
@@ -136,14 +146,7 @@ def plot_station_map(records: Sequence[Mapping[str, Any]],
         else:
             ax.set_yticks([])
         ax.grid(True, alpha=0.3)
-    for k in range(len(pairs), rows * columns):
-        axes[k // columns][k % columns].set_visible(False)
-    axes[0][0].legend(fontsize=7, loc="best")
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    if path is not None:
-        _write(fig, Path(path))
-    return fig
+    return _finish(fig, axes, title, path)
 
 
 __all__ = ["plot_envelope_vs_weights", "plot_station_map"]
