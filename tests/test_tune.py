@@ -328,3 +328,23 @@ def test_bad_weights_are_twip_errors():
         parse_weights("torque_weight,torque_weight")
     with pytest.raises(TwipError, match=r"expected an integer in 1\.\.20"):
         SearchSettings(envelope_steps=0)
+
+
+def test_the_model_file_counts_by_its_content_not_its_path(tmp_path):
+    """The same model file by another path is the same search; another content is not."""
+    from twip.tune_search import search_space
+
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    for folder, text in (("a", "<mujoco/>"), ("b", "<mujoco/>")):
+        (tmp_path / folder / "m.xml").write_text(text)
+    scenario = get_scenario("station-keeping").replace(plant="mujoco")
+
+    def space(path):
+        return search_space(scenario.replace(plant_settings={"mujoco": {"model": str(path),
+                                                                        "body": "base"}}),
+                            WEIGHTS_2, 0, SHORT)
+
+    assert space(tmp_path / "a" / "m.xml") == space(tmp_path / "b" / "m.xml")
+    (tmp_path / "b" / "m.xml").write_text("<mujoco model='other'/>")
+    assert space(tmp_path / "a" / "m.xml") != space(tmp_path / "b" / "m.xml")

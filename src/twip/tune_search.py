@@ -391,7 +391,9 @@ def search_space(scenario: Scenario, weights: Sequence[Weight], seed: int,
     model = plant_settings.get(scenario.plant, {}).get("model")
     return {"scenario": scenario.name, "robot": scenario.build_params().to_dict(),
             "fixed_tuning": dict(scenario.tuning), "plant": scenario.plant,
-            "plant_settings": plant_settings.get(scenario.plant, {}),
+            # the model file by its content (the same file by another path is the same)
+            "plant_settings": {k: v for k, v in plant_settings.get(scenario.plant, {}).items()
+                               if k != "model"},
             "model_sha256": file_digest(model) if model else None,
             "weights": [[w.name, w.low, w.high] for w in weights], "seed": int(seed),
             "settings": {k: (list(v) if isinstance(v, tuple) else v)
