@@ -76,10 +76,18 @@ ENTRY_TITLES: dict[str, str] = {
     "qpmpc-proxqp": "qpmpc + ProxQP (dense, in place, warm)",
     "qpmpc-proxqp-qpsolvers": "qpmpc + ProxQP via qpsolvers.solve_problem",
 }
-#: ProxQP's iteration limit: qpmpc's condensed QP of the unstable pendulum is badly
-#: conditioned at long horizons (N = 48: about 160 000 iterations, 40 s a solve, at
-#: its default limit), so a solve stops here and is counted as not solved.
+#: ProxQP's limit on its outer iterations (``max_iter``; each runs up to
+#: ``max_iter_in`` = 1500 inner ones, which ProxQP reports as its iterations): qpmpc's
+#: condensed QP of the unstable pendulum is badly conditioned at long horizons (N = 24:
+#: cond(P) = 2e7, a cold solve about 1000 iterations), so a solve stops here and is
+#: counted as not solved.
 PROXQP_MAX_ITER: int = 1000
+#: Above this condition number of qpmpc's condensed Hessian the qpmpc + ProxQP entries
+#: are not timed: the Hessian is singular in double precision (N = 48: eigenvalues from
+#: 3e16 down to a computed −6), ProxQP's dual residual stalls at 1e2–1e4, and a solve
+#: runs 80–140 s into its iteration limit (1000 outer × 1500 inner iterations), or is
+#: declared infeasible with smaller limits.
+PROXQP_CONDITION_LIMIT: float = 1.0e12
 #: The extra's packages (tinympc optional: see the ``peers`` extra in pyproject.toml).
 PEER_PACKAGES: tuple[str, ...] = ("qpmpc", "proxsuite", "qpsolvers")
 
@@ -261,7 +269,8 @@ class TwipEntries:
         W = c._workspace
         out = self._floor(q, dq, yaw, True, x_ref, W.data, W.layout, VELOCITY_INDEX,
                           c._sense, call.function, call.structs, call.result, call.x,
-                          self._snapshot, c.params.max_torque)
+                          self._snapshot, c.params.max_torque, c._reduced_data,
+                          c._reduced_plan)
         return np.array(out[4:6])
 
 
@@ -293,11 +302,20 @@ def horizon_references(recording: RecordedLoop, horizon: int, sampling_period: f
                      for i, t in enumerate(recording.time)])
 
 
+def hessian_condition(P: FloatArray) -> float:
+    """Condition number of a symmetric Hessian (inf when not numerically positive definite)."""
+    eigenvalues = np.linalg.eigvalsh(P)
+    if not eigenvalues[0] > 0.0:
+        return float("inf")
+    return float(eigenvalues[-1] / eigenvalues[0])
+
+
 def bench_horizon(recording: RecordedLoop, horizon: int, repeats: int,
                   peers: bool = True) -> dict[str, Any]:
     """Time every entry of `ENTRIES` at one horizon on the recorded states.
 
-    Each tick runs the entries in turn (interleaved), after one untimed replay.
+    Each tick runs the entries in turn (interleaved; the order rotates from tick to
+    tick), after one untimed replay.
     Returns ``{entry: {median_us, p99_us, samples}}`` plus the ratios of medians; the
     peers' entries also give ``max_torque_difference`` in [N·m] from ProxQP's torques on
     the same problem (the floor's: from twip's step), over the untimed replay.
@@ -315,15 +333,23 @@ def bench_horizon(recording: RecordedLoop, horizon: int, repeats: int,
             steps["tinympc"] = TinyPeer(problem).step
         proxqp = {"qpmpc-proxqp": QpmpcPeer(problem),
                   "qpmpc-proxqp-qpsolvers": QpmpcPeer(problem, through_qpsolvers=True)}
+        condition = hessian_condition(proxqp["qpmpc-proxqp"].qp.P)
+        if condition > PROXQP_CONDITION_LIMIT:
+            proxqp = {}  # not timed: see PROXQP_CONDITION_LIMIT
         for name, peer in proxqp.items():
             steps[name] = peer.step
     times: dict[str, list[float]] = {name: [] for name in steps}
     torques: dict[str, list[FloatArray]] = {name: [] for name in steps}
     clock = time.perf_counter
+    names = list(steps)
     with quiet_stdout():
         for repeat in range(repeats + 1):
             for i in range(len(q)):
-                for name, step in steps.items():
+                # the order rotates from tick to tick: an entry that always ran right
+                # after another would find (or miss) its data in the caches every time
+                turn = i % len(names)
+                for name in names[turn:] + names[:turn]:
+                    step = steps[name]
                     start = clock()
                     tau = step(q[i], dq[i], x_ref[i], yaw[i])
                     elapsed = clock() - start
@@ -332,6 +358,8 @@ def bench_horizon(recording: RecordedLoop, horizon: int, repeats: int,
                     else:
                         torques[name].append(tau)
     out: dict[str, Any] = {"horizon": horizon}
+    if peers:
+        out["qpmpc_hessian_condition"] = condition
     for name, values in times.items():
         us = 1e6 * np.array(values)
         out[name] = {"median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99)),
@@ -382,13 +410,19 @@ def peers_table(report: dict[str, Any]) -> str:
     """Markdown table of a `bench_peers` report.
 
     Median and p99, × twip's median, the largest torque difference (a peer's from
-    ProxQP's in place; the floor's from twip's step) and ProxQP's unsolved count.
+    ProxQP's in place; the floor's from twip's step) and ProxQP's unsolved count; a
+    qpmpc entry not timed (`PROXQP_CONDITION_LIMIT`) says so with its cond(P).
     """
     lines = ["| N | entry | median [µs] | p99 [µs] | × twip step | max Δτ [N·m] | not solved |",
              "|---|---|---|---|---|---|---|"]
     for row in report["rows"]:
         for name in ENTRIES:
             if name not in row:
+                condition = row.get("qpmpc_hessian_condition", 0.0)
+                if name.startswith("qpmpc") and condition > PROXQP_CONDITION_LIMIT:
+                    lines.append(f"| {row['horizon']} | {ENTRY_TITLES[name]} | not timed: "
+                                 f"cond(P) = {condition:.2g} (singular in double "
+                                 "precision) | | | | |")
                 continue
             entry = row[name]
             difference = entry.get("max_torque_difference")
@@ -405,8 +439,9 @@ def plot_peers(report: dict[str, Any], path: str | Path) -> Path:
     from twip.plots_bench import plot_step_scaling
 
     horizons = [row["horizon"] for row in report["rows"]]
-    medians = {ENTRY_TITLES[name]: [row[name]["median_us"] for row in report["rows"]]
-               for name in ENTRIES if name in report["rows"][0]}
+    medians = {ENTRY_TITLES[name]: [row[name]["median_us"] if name in row else np.nan
+                                    for row in report["rows"]]
+               for name in ENTRIES if any(name in row for row in report["rows"])}
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     plot_step_scaling(horizons, medians, path,

@@ -213,7 +213,7 @@ def plot_step_scaling(horizons: Sequence[int], medians: Mapping[str, Sequence[fl
         title: The figure's title.
     """
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    fig, ax = plt.subplots(figsize=(6.4, 5.2))
     for label, values in medians.items():
         ax.plot(list(horizons), list(values), "-o", markersize=4, label=label)
     ax.set_xscale("log")
@@ -221,12 +221,18 @@ def plot_step_scaling(horizons: Sequence[int], medians: Mapping[str, Sequence[fl
     ax.set_xticks(list(horizons))
     ax.set_xticklabels([str(h) for h in horizons])
     ax.minorticks_off()
+    from matplotlib.ticker import LogLocator, ScalarFormatter
+
+    ax.yaxis.set_major_locator(LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
+    ax.yaxis.set_major_formatter(ScalarFormatter())
     ax.set_xlabel("horizon N (states)")
     ax.set_ylabel("median time per tick [µs]")
     ax.set_title(title, fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
+    # below the axes: inside, it covered the top line
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2,
+              frameon=False)
     fig.tight_layout()
     if path is not None:
-        fig.savefig(path, dpi=110)
+        fig.savefig(path, dpi=110, bbox_inches="tight")
     return fig

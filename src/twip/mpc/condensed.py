@@ -182,6 +182,62 @@ class CondensedQP:
 
 
 
+@jit
+def fill_constraint_rows(a_N, a_bar, N, u_bar, velocities, S_v, G_friction, M_motor,
+                         friction_cone, motor_speed_limit, max_motor_speed, C, cl, cu):
+    """Fill the rows of C and their bounds: friction cone (23b), then motor speed (23d).
+
+    Part of [`condense`][twip.mpc.condensed.condense] (its arguments of the same names;
+    ``a_N`` (10, n_f) and ``a_bar`` (N−1, 10) are the accelerations' free and constant
+    parts, ``velocities`` the measured coordinates' rates).
+    """
+    nf = N.shape[1]
+    nu = N.shape[0]
+    steps = u_bar.shape[0]
+    # the rows of C: block-diagonal friction rows, lower block-triangular speed rows
+    rows_f = 0
+    if friction_cone:
+        GN = matmul(G_friction, N)
+        nr = G_friction.shape[0]
+        for k in range(steps):
+            for r in range(nr):
+                for c in range(nf):
+                    C[k * nr + r, k * nf + c] = GN[r, c]
+                total = 0.0  # (ū_k Gᵀ)_r
+                for p in range(nu):
+                    if u_bar[k, p] != 0.0:
+                        total += u_bar[k, p] * G_friction[r, p]
+                cu[k * nr + r] = -total
+        rows_f = nr * steps
+    if motor_speed_limit:
+        MA = matmul(M_motor, a_N)
+        nr = M_motor.shape[0]
+        for j in range(steps):
+            for i in range(j + 1):
+                for r in range(nr):
+                    for c in range(nf):
+                        C[rows_f + j * nr + r, i * nf + c] = S_v[j, i] * MA[r, c]
+        w1 = matvec(M_motor, velocities)
+        motor = np.empty((steps, nr))  # ā M_motorᵀ
+        for k in range(steps):
+            for r in range(nr):
+                total = 0.0
+                for p in range(a_bar.shape[1]):
+                    if a_bar[k, p] != 0.0:
+                        total += a_bar[k, p] * M_motor[r, p]
+                motor[k, r] = total
+        for k in range(steps):
+            for r in range(nr):
+                total = 0.0
+                for i in range(steps):
+                    if S_v[k, i] != 0.0:
+                        total += S_v[k, i] * motor[i, r]
+                offset = total + w1[r]
+                cu[rows_f + k * nr + r] = max_motor_speed - offset
+                cl[rows_f + k * nr + r] = -max_motor_speed - offset
+    return 0
+
+
 def condense(acc, K, x1, reference, F_free, F_rest, F_all, gravity, velocity_index, gamma,
              elapsed, S_p, S_v, q_pos, q_vel, SpTSp, SvTSv, H_input, G_friction, M_motor,
              friction_cone, motor_speed_limit, max_motor_speed, dt,
@@ -221,14 +277,26 @@ def condense(acc, K, x1, reference, F_free, F_rest, F_all, gravity, velocity_ind
     a_bar = np.empty((steps, acc.shape[0]))
     for k in range(steps):
         a_bar[k, :] = AN[:, nf] + gravity + gamma[k] * AN[:, nf + 1]
-    # body cost, eq. (18), k = 2..N
+    # body cost, eq. (18), k = 2..N. The products below are written as loops, in the
+    # order of `matmul` (terms with a zero left factor skipped), without temporaries:
+    # a tick then allocates only N-independent arrays
     M_b = np.ascontiguousarray(a_N[:4])
-    a_body = np.ascontiguousarray(a_bar[:, :4])
-    Cp = matmul(S_p, a_body) - reference[1:, :4]
-    Cv = matmul(S_v, a_body) - reference[1:, 4:]
+    Cp = np.empty((steps, 4))
+    Cv = np.empty((steps, 4))
     for k in range(steps):
-        Cp[k, :] += x1[0:4] + elapsed[k] * x1[4:8]
-        Cv[k, :] += x1[4:8]
+        for r in range(4):
+            position = 0.0
+            velocity = 0.0
+            for i in range(steps):
+                a = a_bar[i, r]
+                weight = S_p[k, i]
+                if weight != 0.0:
+                    position += weight * a
+                weight = S_v[k, i]
+                if weight != 0.0:
+                    velocity += weight * a
+            Cp[k, r] = (position - reference[k + 1, r]) + (x1[r] + elapsed[k] * x1[4 + r])
+            Cv[k, r] = (velocity - reference[k + 1, 4 + r]) + x1[4 + r]
     Wp = np.empty_like(M_b)
     Wv = np.empty_like(M_b)
     for r in range(4):
@@ -236,43 +304,39 @@ def condense(acc, K, x1, reference, F_free, F_rest, F_all, gravity, velocity_ind
         Wv[r, :] = q_vel[r] * M_b[r, :]
     Hp = matmul(M_b.T, Wp)
     Hv = matmul(M_b.T, Wv)
-    # H = 2 (S_pᵀS_p ⊗ H_p + S_vᵀS_v ⊗ H_v) + H_input, filled block by block
+    # H = 2 (S_pᵀS_p ⊗ H_p + S_vᵀS_v ⊗ H_v) + H_input, filled block by block: the
+    # blocks on and above the diagonal, each mirrored below it (S_pᵀS_p, S_vᵀS_v symmetric)
     for i in range(steps):
-        for j in range(steps):
+        for j in range(i, steps):
+            sp, sv = SpTSp[i, j], SvTSv[i, j]
             for a in range(nf):
                 for b in range(nf):
-                    H[i * nf + a, j * nf + b] = 2.0 * (
-                        SpTSp[i, j] * Hp[a, b] + SvTSv[i, j] * Hv[a, b]
-                    ) + H_input[i * nf + a, j * nf + b]
-    grad = matmul(S_p.T, Cp * q_pos) + matmul(S_v.T, Cv * q_vel)
-    g[:] = 2.0 * matmul(grad, M_b).ravel()
-    # constraints: friction cone (23b) and motor speed (23d)
-    # the rows of C: block-diagonal friction rows, lower block-triangular speed rows
-    rows_f = 0
-    if friction_cone:
-        GN = matmul(G_friction, N)
-        nr = G_friction.shape[0]
-        for k in range(steps):
-            for r in range(nr):
-                for c in range(nf):
-                    C[k * nr + r, k * nf + c] = GN[r, c]
-        rows_f = nr * steps
-        cu[:rows_f] = -matmul(u_bar, G_friction.T).ravel()
-    if motor_speed_limit:
-        MA = matmul(M_motor, a_N)
-        nr = M_motor.shape[0]
-        for j in range(steps):
-            for i in range(j + 1):
-                for r in range(nr):
-                    for c in range(nf):
-                        C[rows_f + j * nr + r, i * nf + c] = S_v[j, i] * MA[r, c]
-        w1 = matvec(M_motor, velocities)
-        offset = matmul(S_v, matmul(a_bar, M_motor.T))
-        for k in range(steps):
-            offset[k, :] += w1
-        flat = offset.ravel()
-        cu[rows_f:] = max_motor_speed - flat
-        cl[rows_f:] = -max_motor_speed - flat
+                    value = 2.0 * (sp * Hp[a, b] + sv * Hv[a, b])
+                    H[i * nf + a, j * nf + b] = value + H_input[i * nf + a, j * nf + b]
+                    if j > i:
+                        H[j * nf + b, i * nf + a] = value + H_input[j * nf + b, i * nf + a]
+    # g = 2 (S_pᵀ (C_p Q_p) + S_vᵀ (C_v Q_v)) M_b, step by step
+    grad = np.empty(4)
+    for i in range(steps):
+        for r in range(4):
+            position = 0.0
+            velocity = 0.0
+            for p in range(steps):
+                weight = S_p[p, i]
+                if weight != 0.0:
+                    position += weight * (Cp[p, r] * q_pos[r])
+                weight = S_v[p, i]
+                if weight != 0.0:
+                    velocity += weight * (Cv[p, r] * q_vel[r])
+            grad[r] = position + velocity
+        for c in range(nf):
+            total = 0.0
+            for r in range(4):
+                if grad[r] != 0.0:
+                    total += grad[r] * M_b[r, c]
+            g[i * nf + c] = 2.0 * total
+    fill_constraint_rows(a_N, a_bar, N, u_bar, velocities, S_v, G_friction, M_motor,
+                         friction_cone, motor_speed_limit, max_motor_speed, C, cl, cu)
     return 0
 
 

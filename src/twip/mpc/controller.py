@@ -39,6 +39,7 @@ from twip.mpc.fused import (
 )
 from twip.mpc.horizon import TickData, fill_tick, pitch_settings
 from twip.mpc.load_split import compute_load_split, fix_condensed_load_split
+from twip.mpc.reduced import ReducedQP
 from twip.mpc.sparse import SparseQP
 from twip.mpc.template import MPCTemplate, _clock
 from twip.params import RobotParams
@@ -247,11 +248,21 @@ class DMDMPC(MPCTemplate):
         self.disturbance = (0.0, 0.0)
         #: The assumed disturbance's accelerations (s̈_b [m/s²], φ̈ [rad/s²]) for the rollout.
         self._disturbance_acc = (0.0, 0.0)
+        self._reduced = self._build_reduced()
         self._daqp_call = self._build_daqp_call()
         #: The solver the compiled call was built over: a solver put in its place later
         #: (a wrapper, another solver) ticks through the template instead.
         self._compiled_solver = self.solver
         self.reset()
+
+    def _build_reduced(self) -> ReducedQP | None:
+        """The reduced QP (`twip.mpc.reduced`) of the condensed form solved by DAQP, else None."""
+        if not (self._condensed and type(self.solver) is DaqpSolver):
+            return None
+        qp = self.qp
+        friction_rows = 4 * qp.steps if self.config.friction_cone else 0
+        return ReducedQP(qp.size, qp.free_count, qp.C.shape[0], friction_rows,
+                         self.solver.primal_tol, daqp_library() if ENABLED else None)
 
     def _build_daqp_call(self) -> DaqpCall | None:
         """DAQP's C call over the workspace, when the compiled tick applies (else None).
@@ -264,7 +275,7 @@ class DMDMPC(MPCTemplate):
         if not (self._condensed and type(solver) is DaqpSolver and ENABLED):
             return None
         library = daqp_library()
-        if library is None:
+        if library is None or self._reduced is None or self._reduced.call is None:
             return None
         qp, v = self.qp, self._workspace.views
         call = DaqpCall(qp.H, qp.g, qp.C, v["daqp_upper"], v["daqp_lower"], self._sense,
@@ -274,12 +285,13 @@ class DMDMPC(MPCTemplate):
         self._snapshot_shapes = (qp.size, qp.N.shape, qp.u_bar.shape, STACKED_STATE_SIZE,
                                  self.config.horizon)
         announce_compilation(tick_solve_condensed)
+        self._reduced_data, self._reduced_plan = self._reduced.data, self._reduced.plan
         rest = np.zeros(3)
         self._tick_solve = entry_point(
             tick_solve_condensed, rest, rest, 0.0, True, self._rest_reference(),
             self._workspace.data, layout, VELOCITY_INDEX, self._sense, call.function,
             call.structs, call.result, call.x, np.empty(self._snapshot_size),
-            self.params.max_torque)
+            self.params.max_torque, self._reduced.data, self._reduced.plan)
         return call
 
     def step(self, q: ArrayLike, dq: ArrayLike, x_ref: ArrayLike, yaw: float | None = None
@@ -307,7 +319,7 @@ class DMDMPC(MPCTemplate):
         status, phi_c, exitflag, iterations, tau_r, tau_l = self._tick_solve(
             q, dq, 0.0 if yaw is None else yaw, yaw is not None, x_ref, W.data, W.layout,
             VELOCITY_INDEX, self._sense, call.function, call.structs, call.result, call.x,
-            snapshot, limit)
+            snapshot, limit, self._reduced_data, self._reduced_plan)
         solved = _clock()
         if status != 0:  # the template's rules for a tick without a plan
             return super().step(q, dq, x_ref, yaw)
@@ -432,6 +444,9 @@ class DMDMPC(MPCTemplate):
             solver = self.solver
             if type(solver) is DaqpSolver:
                 v = self._workspace.views
+                if self._reduced is not None:  # the reduced QP first (twip.mpc.reduced)
+                    return self._reduced.solve_with(solver, qp.H, qp.g, qp.C, v["daqp_upper"],
+                                                    v["daqp_lower"], self._sense)
                 return solver.solve_finite(qp.H, qp.g, qp.C, v["daqp_upper"], v["daqp_lower"],
                                            self._sense)
             return solver.solve(qp.H, qp.g, qp.C, qp.lower, qp.upper)

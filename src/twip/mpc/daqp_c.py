@@ -75,6 +75,10 @@ class DaqpCall:
         sense: (m,) int32 sense flags (0 inequality, 5 equality).
         primal_tol: DAQP's primal feasibility tolerance.
         library: The library of `daqp_library`.
+        solution: Optional (n,) C-contiguous float64 buffer for the solution (default:
+            a new one), e.g. a view into an array a compiled kernel reads.
+        result: Optional C-contiguous int64 buffer of `STRUCT_BYTES` // 8 words for
+            the result struct (default: a new one), likewise.
 
     Attributes:
         x: (n,) the solution DAQP writes.
@@ -85,7 +89,8 @@ class DaqpCall:
 
     def __init__(self, H: FloatArray, f: FloatArray, A: FloatArray, upper: FloatArray,
                  lower: FloatArray, sense: NDArray[np.int32], primal_tol: float,
-                 library: ctypes.CDLL) -> None:
+                 library: ctypes.CDLL, solution: FloatArray | None = None,
+                 result: NDArray[np.int64] | None = None) -> None:
         arrays = (H, f, A, upper, lower)
         if not all(a.dtype == np.float64 and a.flags.c_contiguous for a in arrays):
             raise ValueError("DAQP's arrays must be C-contiguous float64")
@@ -95,15 +100,24 @@ class DaqpCall:
         if H.shape != (n, n) or A.shape != (m - n, n) or lower.shape != (m,) or (
                 sense.shape != (m,)):
             raise ValueError("DAQP's arrays do not agree in size")
+        if solution is not None and not (solution.shape == (n,) and solution.dtype == np.float64
+                                         and solution.flags.c_contiguous):
+            raise ValueError("DAQP's solution buffer must be a C-contiguous float64 (n,)")
+        if result is not None and not (result.shape == (STRUCT_BYTES // 8,)
+                                       and result.dtype == np.int64
+                                       and result.flags.c_contiguous):
+            raise ValueError(f"DAQP's result buffer must be {STRUCT_BYTES // 8} C-contiguous "
+                             "int64 words")
         self._keep = (H, f, A, upper, lower, sense)  # the struct points into them
-        self.x = np.zeros(n)
+        self.x = np.zeros(n) if solution is None else solution
         self.lam = np.zeros(m)
         self.problem = np.zeros(STRUCT_BYTES // 8, dtype=np.int64)
         ints = self.problem.view(np.int32)
         ints[0], ints[1], ints[2] = n, m, n  # n, m, ms
         self.problem[2:8] = [_address(a) for a in (*arrays, sense)]  # H, f, A, bu, bl, sense
         # break_points NULL, nh 0, problem_type 0 (a QP): left zero
-        self.result = np.zeros(STRUCT_BYTES // 8, dtype=np.int64)
+        self.result = np.zeros(STRUCT_BYTES // 8, dtype=np.int64) if result is None else result
+        self.result[:] = 0
         self.result[0] = _address(self.x)
         self.result[1] = _address(self.lam)
         self.settings = np.zeros(STRUCT_BYTES // 8, dtype=np.int64)

@@ -27,8 +27,8 @@ from numpy.typing import NDArray
 from twip._jit import jit
 from twip.decomposition import fill_acceleration, fill_kinematics, fill_measured_state
 from twip.mpc.condensed import condense_compiled
-from twip.mpc.daqp_c import call_daqp, result_flags
 from twip.mpc.horizon import fill_body_reference, inputs_finite
+from twip.mpc.reduced import solve_condensed_qp
 
 FloatArray = NDArray[np.float64]
 
@@ -179,7 +179,7 @@ def snapshot_size(layout: NDArray[np.int64]) -> int:
 
 @jit
 def tick_solve_condensed(q, dq, yaw, use_yaw, x_ref, W, layout, velocity_index, sense,
-                         function, structs, result, x, snapshot, limit):
+                         function, structs, result, x, snapshot, limit, reduced, plan):
     """`tick_condensed`, DAQP's C solve and the clip, in one call.
 
     Args:
@@ -200,6 +200,9 @@ def tick_solve_condensed(q, dq, yaw, use_yaw, x_ref, W, layout, velocity_index, 
         snapshot: Output (`snapshot_size`,): ξ, N, ū, the stacked state and the
             pitch reference of this tick, for the tick's record.
         limit: Torque limit τ_max in [N·m].
+        reduced: The reduced QP's arrays (`twip.mpc.reduced.ReducedQP.data`).
+        plan: Its plan (`twip.mpc.reduced.ReducedQP.plan`): the QP is solved by
+            `twip.mpc.reduced.solve_condensed_qp`, the reduced QP first.
 
     Returns:
         (status, φ_c [rad], DAQP exit flag, iterations, τ_r, τ_l [N·m]): status 0 done
@@ -210,8 +213,10 @@ def tick_solve_condensed(q, dq, yaw, use_yaw, x_ref, W, layout, velocity_index, 
                                    sense)
     if status != 0:
         return status, phi_c, 0, -1, np.nan, np.nan
-    call_daqp(function, structs[0], structs[1], structs[2])
-    exitflag, iterations = result_flags(result)
+    exitflag, iterations = solve_condensed_qp(
+        _matrix(W, layout, H), _vector(W, layout, G), _matrix(W, layout, C),
+        _vector(W, layout, DAQP_UPPER), _vector(W, layout, DAQP_LOWER), sense, function,
+        structs, result, x, reduced, plan)
     if exitflag != 1 and exitflag != 2:  # 1 optimal, 2 soft-optimal
         return SOLVE_FAILED, phi_c, exitflag, iterations, np.nan, np.nan
     total = 0.0

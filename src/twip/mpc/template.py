@@ -46,6 +46,10 @@ from twip.validation import as_vector, as_yaw, check_control_inputs
 FloatArray = NDArray[np.float64]
 
 _clock = time.perf_counter
+#: The float64 dtype, and the strides of C-contiguous float64 (3,) and (N, 8) arrays.
+_FLOAT64 = np.dtype(np.float64)
+_VECTOR_STRIDES: tuple[int] = (8,)
+_REFERENCE_STRIDES: tuple[int, int] = (64, 8)
 
 
 def solution_is_usable(x: Any, size: int) -> bool:
@@ -163,7 +167,17 @@ class MPCTemplate:
         """As [`check_inputs`][twip.mpc.template.MPCTemplate.check_inputs], C-contiguous.
 
         A compiled tick's entry takes C-contiguous arrays only: a strided view is copied.
+        The common case (contiguous float64 arrays of the right shapes, a float yaw) is
+        recognized by a few identity and tuple comparisons.
         """
+        if (type(q) is np.ndarray and type(dq) is np.ndarray and type(x_ref) is np.ndarray
+                and q.dtype is _FLOAT64 and dq.dtype is _FLOAT64 and x_ref.dtype is _FLOAT64
+                and q.shape == (3,) and dq.shape == (3,) and q.strides == _VECTOR_STRIDES
+                and dq.strides == _VECTOR_STRIDES
+                and x_ref.shape == (self.config.horizon, 8)
+                and x_ref.strides == _REFERENCE_STRIDES
+                and (type(yaw) is float or type(yaw) is np.float64)):
+            return q, dq, x_ref, float(yaw)
         q, dq, x_ref, yaw = self.check_inputs(q, dq, x_ref, yaw)
         if not q.flags.c_contiguous:
             q = np.ascontiguousarray(q)
