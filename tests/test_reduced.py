@@ -7,6 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
+from twip._jit import ENABLED
 from twip.mpc import DMDMPC, MPCConfig
 from twip.mpc.reduced import expand_reduced, fill_reduced, friction_rows_hold
 from twip.params import RobotParams
@@ -14,6 +15,7 @@ from twip.references import command_reference_horizon
 from twip.solvers import DaqpSolver
 
 PARAMS = RobotParams()
+pytestmark = pytest.mark.skipif(not ENABLED, reason="the reduction is taken with numba only")
 
 
 def cases(seed: int, count: int, horizon: int = 6):

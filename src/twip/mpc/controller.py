@@ -256,13 +256,17 @@ class DMDMPC(MPCTemplate):
         self.reset()
 
     def _build_reduced(self) -> ReducedQP | None:
-        """The reduced QP (`twip.mpc.reduced`) of the condensed form solved by DAQP, else None."""
-        if not (self._condensed and type(self.solver) is DaqpSolver):
+        """The reduced QP (`twip.mpc.reduced`) of the condensed form solved by DAQP, else None.
+
+        None also with numba off (plain numpy, e.g. a first run on a cold cache): there
+        the reduction's loops cost more than they save, and the full QP goes to DAQP.
+        """
+        if not (ENABLED and self._condensed and type(self.solver) is DaqpSolver):
             return None
         qp = self.qp
         friction_rows = 4 * qp.steps if self.config.friction_cone else 0
         return ReducedQP(qp.size, qp.free_count, qp.C.shape[0], friction_rows,
-                         self.solver.primal_tol, daqp_library() if ENABLED else None)
+                         self.solver.primal_tol, daqp_library())
 
     def _build_daqp_call(self) -> DaqpCall | None:
         """DAQP's C call over the workspace, when the compiled tick applies (else None).
