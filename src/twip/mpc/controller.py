@@ -40,6 +40,7 @@ from twip.mpc.fused import (
 from twip.mpc.fused_observer import WRENCH_OFFSETS, balancing_lean, build_wrench
 from twip.mpc.horizon import TickData, fill_tick, pitch_settings
 from twip.mpc.load_split import compute_load_split, fix_condensed_load_split
+from twip.mpc.reduced import ReducedQP
 from twip.mpc.sparse import SparseQP
 from twip.mpc.template import MPCTemplate, _clock
 from twip.params import RobotParams
@@ -251,11 +252,25 @@ class DMDMPC(MPCTemplate):
         #: The assumed wrench's accelerations (s̈_b [m/s²], φ̈ [rad/s²]) for the rollout.
         self._disturbance_acc = (0.0, 0.0)
         self._fused_tick: tuple[Any, Any, FloatArray] | None = None
+        self._reduced = self._build_reduced()
         self._daqp_call = self._build_daqp_call()
         #: The solver the compiled call was built over: a solver put in its place later
         #: (a wrapper, another solver) ticks through the template instead.
         self._compiled_solver = self.solver
         self.reset()
+
+    def _build_reduced(self) -> ReducedQP | None:
+        """The reduced QP (`twip.mpc.reduced`) of the condensed form solved by DAQP, else None.
+
+        None also with numba off (plain numpy, e.g. a first run on a cold cache): there
+        the reduction's loops cost more than they save, and the full QP goes to DAQP.
+        """
+        if not (ENABLED and self._condensed and type(self.solver) is DaqpSolver):
+            return None
+        qp = self.qp
+        friction_rows = 4 * qp.steps if self.config.friction_cone else 0
+        return ReducedQP(qp.size, qp.free_count, qp.C.shape[0], friction_rows,
+                         self.solver.primal_tol, daqp_library())
 
     def _build_daqp_call(self) -> DaqpCall | None:
         """DAQP's C call over the workspace, when the compiled tick applies (else None).
@@ -268,7 +283,7 @@ class DMDMPC(MPCTemplate):
         if not (self._condensed and type(solver) is DaqpSolver and ENABLED):
             return None
         library = daqp_library()
-        if library is None:
+        if library is None or self._reduced is None or self._reduced.call is None:
             return None
         qp, v = self.qp, self._workspace.views
         call = DaqpCall(qp.H, qp.g, qp.C, v["daqp_upper"], v["daqp_lower"], self._sense,
@@ -278,11 +293,13 @@ class DMDMPC(MPCTemplate):
         self._snapshot_shapes = (qp.size, qp.N.shape, qp.u_bar.shape, STACKED_STATE_SIZE,
                                  self.config.horizon)
         announce_compilation(tick_solve_condensed)
+        self._reduced_data, self._reduced_plan = self._reduced.data, self._reduced.plan
         rest = np.zeros(3)
         self._tick_example = (
             rest, rest, 0.0, True, self._rest_reference(), self._workspace.data, layout,
             VELOCITY_INDEX, self._sense, call.function, call.structs, call.result, call.x,
-            np.empty(self._snapshot_size), self.params.max_torque)
+            np.empty(self._snapshot_size), self.params.max_torque, self._reduced.data,
+            self._reduced.plan)
         self._tick_solve = entry_point(tick_solve_condensed, *self._tick_example)
         return call
 
@@ -347,13 +364,14 @@ class DMDMPC(MPCTemplate):
         if fused is None:
             status, phi_c, exitflag, iterations, tau_r, tau_l = self._tick_solve(
                 q, dq, yaw_value, use_yaw, x_ref, W.data, W.layout, VELOCITY_INDEX, self._sense,
-                call.function, call.structs, call.result, call.x, snapshot, limit)
+                call.function, call.structs, call.result, call.x, snapshot, limit,
+                self._reduced_data, self._reduced_plan)
         else:  # a kernel fused in (fuse_tick): its own arguments first; it may set the wrench
             data, constants, wrench = fused
             status, phi_c, exitflag, iterations, tau_r, tau_l = self._tick_solve(
                 data, constants, wrench, q, dq, yaw_value, use_yaw, x_ref, W.data, W.layout,
                 VELOCITY_INDEX, self._sense, call.function, call.structs, call.result, call.x,
-                snapshot, limit)
+                snapshot, limit, self._reduced_data, self._reduced_plan)
             at = WRENCH_OFFSETS["acceleration"]
             self._disturbance_acc = (float(wrench[at]), float(wrench[at + 1]))
         solved = _clock()
@@ -483,6 +501,9 @@ class DMDMPC(MPCTemplate):
             solver = self.solver
             if type(solver) is DaqpSolver:
                 v = self._workspace.views
+                if self._reduced is not None:  # the reduced QP first (twip.mpc.reduced)
+                    return self._reduced.solve_with(solver, qp.H, qp.g, qp.C, v["daqp_upper"],
+                                                    v["daqp_lower"], self._sense)
                 return solver.solve_finite(qp.H, qp.g, qp.C, v["daqp_upper"], v["daqp_lower"],
                                            self._sense)
             return solver.solve(qp.H, qp.g, qp.C, qp.lower, qp.upper)

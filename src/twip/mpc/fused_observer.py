@@ -248,7 +248,7 @@ def observer_tick(data, k):
 @jit
 def tick_solve_offset_free(data, k, wrench, q, dq, yaw, use_yaw, x_ref, W, layout,
                            velocity_index, sense, function, structs, result, x, snapshot,
-                           limit):
+                           limit, reduced, plan):
     """The observer's tick, its estimate assumed, then `tick_solve_condensed`, in one call.
 
     When ``data``'s ``pending`` is set (the observer's
@@ -275,10 +275,12 @@ def tick_solve_offset_free(data, k, wrench, q, dq, yaw, use_yaw, x_ref, W, layou
         x: As `tick_solve_condensed`.
         snapshot: As `tick_solve_condensed`.
         limit: As `tick_solve_condensed`.
+        reduced: As `tick_solve_condensed`.
+        plan: As `tick_solve_condensed`.
     """
     if data[_PENDING] > 0.5:
         data[_PENDING] = 0.0
         observer_tick(data, k)
         write_wrench(wrench, data[_ESTIMATE], data[_ESTIMATE + 1], W, layout)
     return tick_solve_condensed(q, dq, yaw, use_yaw, x_ref, W, layout, velocity_index, sense,
-                                function, structs, result, x, snapshot, limit)
+                                function, structs, result, x, snapshot, limit, reduced, plan)
