@@ -9,9 +9,12 @@ Run ``python benchmarks/bench_plants.py [builtin|mujoco|integrators] [--repeat N
   and p99 of one plant step.
 * ``mujoco``: the same on the MuJoCo plant, then, in the same process, MuJoCo's own
   ``mj_step`` over the same steps on the same model: each step replayed from MuJoCo's
-  state just before it, one ``mj_step(model, data, nstep=k)`` call (the wrenches held
-  from the snapshot, no observation). The ratios (run wall over mj_step, plant steps
-  over mj_step) are of medians over ``--repeat`` repetitions.
+  state just before it, one ``mj_step(model, data, nstep=k)`` call over the step's k
+  substeps (the wrenches held from the snapshot, no observation). Each repetition
+  runs the scenario twice: as ``twip run`` does (the run's wall time, nothing timed
+  inside it), then with the plant, the sensing and the controller timed and MuJoCo's
+  state kept before each step (the split per tick, and the states to replay). The
+  ratio (run wall over mj_step) is of medians over ``--repeat`` repetitions.
 * ``integrators``: MuJoCo's integrator and timestep against a fine reference (RK4 at
   0.1 ms): the first ``--seconds`` of station keeping in closed loop on each, the
   largest difference in pitch [rad] and position [m] from the reference, and the
@@ -33,6 +36,7 @@ import mujoco
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from twip import scenarios
 from twip.scenarios import SCENARIOS, Scenario, run_scenario
 from twip.simulation import Observation
 
@@ -60,6 +64,7 @@ class TimedPlant:
         self.times: list[float] = []
         self.snapshots: list[tuple[np.ndarray, np.ndarray, float]] | None = (
             [] if snapshots else None)
+        self.snapshot_seconds = 0.0  # the time the snapshots took (not the plant's)
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.plant, name)
@@ -67,10 +72,12 @@ class TimedPlant:
     def step(self, tau: Any, duration: float, pushes: Any = ()) -> Observation:
         """Step the plant, timed (and snapshot MuJoCo's state before it)."""
         if self.snapshots is not None:
+            begin = time.perf_counter()
             m, d = self.plant.model, self.plant.data
             state = np.empty(mujoco.mj_stateSize(m, STATE_SPEC))
             mujoco.mj_getState(m, d, state, STATE_SPEC)
             self.snapshots.append((state, np.array(tau, dtype=np.float64), float(duration)))
+            self.snapshot_seconds += time.perf_counter() - begin
         start = time.perf_counter()
         observation = self.plant.step(tau, duration, pushes)
         self.times.append(time.perf_counter() - start)
@@ -91,7 +98,7 @@ def on_plant(scenario: Scenario, plant: str, **settings: Any) -> Scenario:
 
 def warm_up(scenario: Scenario) -> None:
     """Compile (or load) every kernel the run needs: a short run of the scenario."""
-    run_scenario(dataclasses.replace(scenario, duration=0.05))
+    run_scenario(dataclasses.replace(scenario, duration=2.2))  # past the first push (2 s)
 
 
 def timed_run(scenario: Scenario, snapshots: bool = False) -> tuple[Any, TimedPlant]:
@@ -101,8 +108,10 @@ def timed_run(scenario: Scenario, snapshots: bool = False) -> tuple[Any, TimedPl
     return run, plant
 
 
-def replay_mj_step(plant: TimedPlant) -> float:
+def replay_mj_step(plant: TimedPlant, cpu: list[float] | None = None) -> float:
     """Return the wall time in [s] of MuJoCo's own mj_step over the run's steps.
+
+    With ``cpu`` a list, the CPU time of the process over the same calls is appended to it.
 
     Each plant step of the run is replayed from MuJoCo's state just before it (so the
     contacts are the run's): the state restored, the step's torques set (clipped as the
@@ -114,16 +123,19 @@ def replay_mj_step(plant: TimedPlant) -> float:
     mj = plant.plant
     m, d = mj.model, mj.data
     limit = mj.params.max_torque
-    elapsed = 0.0
+    elapsed = used = 0.0
     for state, tau, duration in plant.snapshots:
         mujoco.mj_setState(m, d, state, STATE_SPEC)
         d.ctrl[:] = np.clip(tau, -limit, limit) if mj.saturate else tau
         count = max(1, math.ceil(duration / mj.timestep - 1e-9))
         m.opt.timestep = duration / count
-        start = time.perf_counter()
+        start, begin = time.perf_counter(), time.process_time()
         mujoco.mj_step(m, d, nstep=count)
         elapsed += time.perf_counter() - start
+        used += time.process_time() - begin
     m.opt.timestep = mj.timestep
+    if cpu is not None:
+        cpu.append(used)
     return elapsed
 
 
@@ -145,26 +157,104 @@ def bench_builtin(repeat: int) -> None:
     print(f"  one plant step: median / p99          {1e6 * median:8.1f} / {1e6 * p99:.1f} µs")
 
 
+class Timed:
+    """A controller or sensing whose ``control`` / ``measure`` calls are timed."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.seconds = 0.0
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)
+
+    def control(self, *args: Any) -> Any:
+        """The controller's control, timed."""
+        start = time.perf_counter()
+        out = self.inner.control(*args)
+        self.seconds += time.perf_counter() - start
+        return out
+
+    def measure(self, *args: Any) -> Any:
+        """The sensing's measure, timed."""
+        start = time.perf_counter()
+        out = self.inner.measure(*args)
+        self.seconds += time.perf_counter() - start
+        return out
+
+    def reset(self, *args: Any) -> Any:
+        """The inner reset."""
+        return self.inner.reset(*args)
+
+
+def split_run(scenario: Scenario) -> tuple[Any, TimedPlant, Timed, Timed]:
+    """Run ``scenario`` with the plant, the controller and the sensing timed.
+
+    The controller the loop calls (the offset-free wrapper included) and the sensing
+    are timed by wrapping them where `twip.scenarios` hands them to the loop.
+    """
+    plant = TimedPlant(scenario.build_plant(), snapshots=True)
+    timers: list[Timed] = []
+    real = scenarios.run_closed_loop
+
+    def timed_loop(plant_: Any, controller: Any, reference: Any, duration: float,
+                   **options: Any) -> Any:
+        timers.extend([Timed(controller), Timed(options["sensing"])])
+        options["sensing"] = timers[1]
+        return real(plant_, timers[0], reference, duration, **options)
+
+    scenarios.run_closed_loop = timed_loop  # type: ignore[assignment]
+    try:
+        run = run_scenario(scenario, plant=plant)
+    finally:
+        scenarios.run_closed_loop = real
+    return run, plant, timers[0], timers[1]
+
+
+def cpu_marks() -> tuple[list[float], Any]:
+    """Return a list and a progress callback that appends the process's CPU time to it."""
+    marks: list[float] = []
+
+    def mark(*_: Any) -> None:
+        marks.append(time.process_time())
+
+    return marks, mark
+
+
 def bench_mujoco(repeat: int) -> None:
     """Print MuJoCo's station keeping beside MuJoCo's own mj_step on the same steps."""
     scenario = on_plant(SCENARIOS["station-keeping"], "mujoco")
     warm_up(scenario)
     rows = []
     for _ in range(repeat):
-        run, plant = timed_run(scenario, snapshots=True)
-        stepping = replay_mj_step(plant)
-        rows.append((run.log.wall_time, sum(plant.times), stepping,
-                     run.log.simulated_time / run.log.wall_time))
-    wall, plant_time, stepping, rtf = np.median(np.array(rows), axis=0)
+        marks, mark = cpu_marks()
+        log = run_scenario(scenario, progress=mark).log
+        wall = log.wall_time  # as twip run: nothing timed inside
+        run, plant, controller, sensing = split_run(scenario)
+        cpu: list[float] = []
+        stepping = replay_mj_step(plant, cpu)
+        # CPU time per tick, the loop's (ticks 2 to n) and mj_step's (all n ticks)
+        cpu_ratio = ((marks[-1] - marks[0]) / (len(marks) - 1)) / (cpu[0] / len(plant.times))
+        rows.append((wall, run.log.wall_time, sum(plant.times), stepping, controller.seconds,
+                     sensing.seconds, plant.snapshot_seconds, len(run.log), cpu_ratio))
+    wall, split_wall, plant_time, stepping, control, sense, snapshot, ticks, cpu_ratio = (
+        np.median(np.array(rows), axis=0))
     timestep, integrator = plant.plant.timestep, plant.plant.integrator
+    per_tick = 1e6 / ticks
     print(f"\nMuJoCo plant ({integrator}, {1e3 * timestep:g} ms), station keeping 20 s, "
           f"logging on ({repeat} runs, medians)")
-    print(f"  wall time of the run                  {wall:8.3f} s  ({rtf:.2f} x real time)")
-    print(f"  of which MujocoPlant.step             {plant_time:8.3f} s")
+    print(f"  wall time of the run                  {wall:8.3f} s  "
+          f"({run.log.simulated_time / wall:.2f} x real time)")
     print(f"  mj_step alone, same steps, same model {stepping:8.3f} s")
     print(f"  run / mj_step                         {wall / stepping:8.2f}")
-    print(f"  plant steps / mj_step                 {plant_time / stepping:8.2f}")
-    print(f"  controller, sensing and loop          {wall - plant_time:8.3f} s")
+    print(f"  the same in CPU time per tick         {cpu_ratio:8.2f}  (less sensitive to load)")
+    print(f"  per tick ({ticks:.0f} ticks), of the timed run ({split_wall:.3f} s, of which "
+          f"{per_tick * snapshot:.1f} µs/tick the benchmark's snapshots):")
+    print(f"    mj_step alone                       {per_tick * stepping:8.1f} µs")
+    print(f"    the plant's own (step - mj_step)    {per_tick * (plant_time - stepping):8.1f} µs")
+    print(f"    controller (control)                {per_tick * control:8.1f} µs")
+    print(f"    sensing (measure)                   {per_tick * sense:8.1f} µs")
+    rest = split_wall - plant_time - control - sense - snapshot
+    print(f"    the loop's own (log row, reference) {per_tick * rest:8.1f} µs")
 
 
 def bench_integrators(seconds: float) -> None:

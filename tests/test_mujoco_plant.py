@@ -470,7 +470,11 @@ def test_pushes_and_rolling_resistance_follow_the_recorded_per_substep_python_pa
 
 
 def test_compiled_substep_loop_equals_the_python_loop() -> None:
-    """The substeps looped in compiled code (C mj_step) equal mujoco.mj_step from Python."""
+    """The compiled plant step (C mj_step, mj_forward, the compiled observation) is Python's.
+
+    The same C integration either way; the observations differ only by the order of
+    a few sums (see the next test), so the closed loops agree to rounding.
+    """
     compiled = MujocoPlant()
     if not compiled._compiled_loop:
         pytest.skip("MuJoCo's C library was not found (or TWIP_NO_NUMBA): no compiled loop")
@@ -478,7 +482,53 @@ def test_compiled_substep_loop_equals_the_python_loop() -> None:
     python._compiled_loop = False
     a = _recorded_loop(compiled, _recorded_pushes(), 20)
     b = _recorded_loop(python, _recorded_pushes(), 20)
-    np.testing.assert_array_equal(a, b)
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-10)
+    assert np.any(a != 0.0)
+
+
+def _observations(plant) -> tuple:
+    """Return the plant's observation by the compiled path and by the Python path."""
+    compiled = plant.observe()
+    plant._compiled_loop = False
+    try:
+        python = plant.observe()
+    finally:
+        plant._compiled_loop = True
+    return compiled, python
+
+
+@pytest.mark.parametrize("incline", [0.0, 0.08])
+def test_compiled_observation_equals_the_python_observation(incline: float) -> None:
+    """Every field of the compiled observation equals the Python methods' to rounding.
+
+    Along a pushed, turning run on a flat and a sloped floor (both wheels touching,
+    then sliding and lifting under the 120 N push), at each tick.
+    """
+    plant = MujocoPlant(incline=incline)
+    if not plant._compiled_loop:
+        pytest.skip("MuJoCo's C library was not found (or TWIP_NO_NUMBA)")
+    observation = plant.reset(make_state(0.1, psi=0.3, dtheta=(2.0, -1.0)))
+    pushes = _recorded_pushes()
+    touching = 0
+    for _ in range(25):
+        s = observation.state
+        tau = np.clip((30.0 * s[3] + 3.0 * s[6]) * np.ones(2) + np.array([0.5, -0.5]) * s[2],
+                      -12, 12)
+        plant.step(tau, 0.01, pushes)
+        compiled, python = _observations(plant)
+        for name in ("state", "slip", "contact", "body_velocity", "applied_torque"):
+            np.testing.assert_allclose(getattr(compiled, name), getattr(python, name),
+                                       rtol=1e-12, atol=1e-12, err_msg=name)
+        for name in ("tangential", "normal"):
+            np.testing.assert_allclose(getattr(compiled.ground, name),
+                                       getattr(python.ground, name), rtol=1e-12, atol=1e-9,
+                                       err_msg=name)
+        assert compiled.ground.lateral == pytest.approx(python.ground.lateral, rel=1e-12,
+                                                        abs=1e-9)
+        assert compiled.time == python.time
+        touching += int(np.all(python.contact == 1.0) and np.all(python.ground.normal > 1.0))
+        observation = compiled
+    assert touching >= 5  # the forces compared were real contact forces
 
 
 def test_a_deep_copied_plant_steps_its_own_data() -> None:

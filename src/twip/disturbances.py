@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import bisect
 import math
 import numbers
 from collections.abc import Iterable, Sequence
@@ -113,6 +114,7 @@ class PushSchedule(tuple[Push, ...]):
     _ends: NDArray[np.float64]
     _rows: NDArray[np.float64]
     _edges: NDArray[np.float64]
+    _edge_list: list[float]
     _interval_rows: list[NDArray[np.float64]]
     _interval_force: list[NDArray[np.float64]]
 
@@ -125,6 +127,7 @@ class PushSchedule(tuple[Push, ...]):
                       else np.empty((0, 6)))
         edges = sorted({*self._starts.tolist(), *self._ends.tolist()})
         self._edges = np.array(edges, dtype=np.float64)
+        self._edge_list = [float(e) for e in self._edges]  # bisect: no numpy call per query
         # rows and total force on each interval [edges[i], edges[i+1]) (index 0: before all)
         self._interval_rows = [np.empty((0, 6))]
         self._interval_force = [np.zeros(3)]
@@ -136,7 +139,7 @@ class PushSchedule(tuple[Push, ...]):
         return self
 
     def _interval(self, t: float) -> int:
-        return int(np.searchsorted(self._edges, t, side="right"))
+        return bisect.bisect_right(self._edge_list, t)
 
     def rows_at(self, t: float) -> NDArray[np.float64]:
         """Return the (k, 6) rows of the pushes active at ``t`` in [s] (do not modify)."""
@@ -149,9 +152,9 @@ class PushSchedule(tuple[Push, ...]):
     def edges_within(self, t0: float, t1: float) -> list[float]:
         """Return the push edges strictly inside (t0, t1), with the tolerance of breakpoints."""
         tol = 1e-12 * max(1.0, abs(t1))
-        lo = np.searchsorted(self._edges, t0 + tol, side="right")
-        hi = np.searchsorted(self._edges, t1 - tol, side="left")
-        return self._edges[lo:hi].tolist()
+        lo = bisect.bisect_right(self._edge_list, t0 + tol)
+        hi = bisect.bisect_left(self._edge_list, t1 - tol)
+        return self._edge_list[lo:hi]
 
 
 def push_rows(pushes: Iterable[Push], t: float) -> NDArray[np.float64]:

@@ -18,6 +18,10 @@ The package has one module per concern:
 * [`twip.plants.mujoco.plant`][twip.plants.mujoco.plant]:
   [`MujocoPlant`][twip.plants.mujoco.plant.MujocoPlant], its stepping loop and its
   observation;
+* [`twip.plants.mujoco.forces`][twip.plants.mujoco.forces] and
+  [`twip.plants.mujoco.observation`][twip.plants.mujoco.observation]: the compiled
+  kernels of a step (the wrenches of each substep, MuJoCo's C functions) and of the
+  observation;
 * [`twip.plants.mujoco.render`][twip.plants.mujoco.render]:
   [`VideoRecorder`][twip.plants.mujoco.render.VideoRecorder],
   [`save_video`][twip.plants.mujoco.render.save_video] and the

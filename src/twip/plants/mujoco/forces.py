@@ -76,34 +76,31 @@ def build_geometry(plane: FloatArray, frame: FloatArray, origin: FloatArray, rad
 
 
 @jit
-def _mat3(flat, offset):
-    """The 3×3 matrix stored row-major in ``flat[offset:offset + 9]``."""
-    out = np.empty((3, 3))
+def _product(a, ao, b, bo, out, oo):
+    """``out[oo:oo + 9]`` = A B of the 3×3 row-major A = ``a[ao:ao + 9]``, B = ``b[bo:bo + 9]``.
+
+    By loops into a caller's array: no BLAS call and no allocation on such small arrays.
+    """
     for i in range(3):
         for j in range(3):
-            out[i, j] = flat[offset + 3 * i + j]
-    return out
-
-
-@jit
-def _times(A, B):
-    """A B of two 3×3 matrices, by loops (no BLAS call on such small arrays)."""
-    out = np.zeros((3, 3))
-    for i in range(3):
-        for j in range(3):
+            acc = 0.0
             for k in range(3):
-                out[i, j] += A[i, k] * B[k, j]
-    return out
+                acc += a[ao + 3 * i + k] * b[bo + 3 * k + j]
+            out[oo + 3 * i + j] = acc
 
 
 @jit
-def _apply(A, x):
-    """A x of a 3×3 matrix and a 3-vector, by loops."""
-    out = np.zeros(3)
+def _product_vector(a, ao, x, xo, out, oo):
+    """``out[oo:oo + 3]`` = A x of the 3×3 row-major A = ``a[ao:ao + 9]``, x = ``x[xo:xo + 3]``."""
     for i in range(3):
+        acc = 0.0
         for k in range(3):
-            out[i] += A[i, k] * x[k]
-    return out
+            acc += a[ao + 3 * i + k] * x[xo + k]
+        out[oo + i] = acc
+
+
+#: Where `push_wrench` keeps its 3×3 matrices and 3-vectors in its one scratch array.
+_W_FRAME, _W_YAW, _W_HEADING, _W_OFFSET, _W_FORCE, _W_POINT, _W_SIZE = 0, 9, 18, 27, 30, 33, 36
 
 
 @jit
@@ -119,27 +116,54 @@ def push_wrench(xfrc, xmat, xpos, xipos, geometry, ids, rows):
         xfrc[body, i] = 0.0
     if rows.shape[0] == 0:
         return
-    rotation = _mat3(xmat[body], 0)
-    plane = _mat3(geometry, G_PLANE.start)
-    frame = _times(rotation, _mat3(geometry, G_FRAME.start))
-    axle = _apply(plane.T, frame[:, 1])
-    psi = np.arctan2(-axle[0], axle[1])
+    rotation = xmat[body]
+    w = np.empty(_W_SIZE)
+    _product(rotation, 0, geometry, G_FRAME.start, w, _W_FRAME)  # the push frame R F
+    axle_x, axle_y = 0.0, 0.0  # Pᵀ times the frame's y axis
+    for k in range(3):
+        axle_x += geometry[G_PLANE.start + 3 * k] * w[_W_FRAME + 3 * k + 1]
+        axle_y += geometry[G_PLANE.start + 3 * k + 1] * w[_W_FRAME + 3 * k + 1]
+    psi = np.arctan2(-axle_x, axle_y)
     c, s = np.cos(psi), np.sin(psi)
-    yaw = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    heading = _times(plane, yaw)
-    offset = _apply(rotation, geometry[G_ORIGIN])
-    arm = np.empty(3)
+    for i in range(9):
+        w[_W_YAW + i] = 0.0
+    w[_W_YAW], w[_W_YAW + 1], w[_W_YAW + 3], w[_W_YAW + 4] = c, -s, s, c
+    w[_W_YAW + 8] = 1.0
+    _product(geometry, G_PLANE.start, w, _W_YAW, w, _W_HEADING)  # the heading frame P R_z(ψ)
+    _product_vector(rotation, 0, geometry, G_ORIGIN.start, w, _W_OFFSET)
     for k in range(rows.shape[0]):
-        force = _apply(heading, rows[k, 0:3])
-        point = _apply(frame, rows[k, 3:6])
-        for i in range(3):  # element by element: no broadcasting to compile
-            arm[i] = (xpos[body, i] + offset[i]) + point[i] - xipos[body, i]
-        xfrc[body, 0] += force[0]
-        xfrc[body, 1] += force[1]
-        xfrc[body, 2] += force[2]
-        xfrc[body, 3] += arm[1] * force[2] - arm[2] * force[1]
-        xfrc[body, 4] += arm[2] * force[0] - arm[0] * force[2]
-        xfrc[body, 5] += arm[0] * force[1] - arm[1] * force[0]
+        row = rows[k]
+        _product_vector(w, _W_HEADING, row, 0, w, _W_FORCE)
+        _product_vector(w, _W_FRAME, row, 3, w, _W_POINT)
+        arm0 = (xpos[body, 0] + w[_W_OFFSET]) + w[_W_POINT] - xipos[body, 0]
+        arm1 = (xpos[body, 1] + w[_W_OFFSET + 1]) + w[_W_POINT + 1] - xipos[body, 1]
+        arm2 = (xpos[body, 2] + w[_W_OFFSET + 2]) + w[_W_POINT + 2] - xipos[body, 2]
+        f0, f1, f2 = w[_W_FORCE], w[_W_FORCE + 1], w[_W_FORCE + 2]
+        xfrc[body, 0] += f0
+        xfrc[body, 1] += f1
+        xfrc[body, 2] += f2
+        xfrc[body, 3] += arm1 * f2 - arm2 * f1
+        xfrc[body, 4] += arm2 * f0 - arm0 * f2
+        xfrc[body, 5] += arm0 * f1 - arm1 * f0
+
+
+@jit
+def _rolling_pair(xmat, qvel, qacc, geometry, ids, lead):
+    """Return ``(F_r, F_l)`` of [`rolling_forces`][twip.plants.mujoco.forces.rolling_forces]."""
+    r = xmat[ids[ID_BODY]]  # the body's rotation, row-major; its axle is the column 1
+    rate0 = qvel[3] + lead * qacc[3]
+    rate1 = qvel[4] + lead * qacc[4]
+    rate2 = qvel[5] + lead * qacc[5]
+    omega0 = r[0] * rate0 + r[1] * rate1 + r[2] * rate2
+    omega1 = r[3] * rate0 + r[4] * rate1 + r[5] * rate2
+    omega2 = r[6] * rate0 + r[7] * rate1 + r[8] * rate2
+    body_rate = r[1] * omega0 + r[4] * omega1 + r[7] * omega2
+    radius, viscous = geometry[G_RADIUS], geometry[G_VISCOUS]
+    coulomb, speed = geometry[G_COULOMB], geometry[G_SPEED]
+    v_r = radius * (body_rate + (qvel[ids[ID_DOF_R]] + lead * qacc[ids[ID_DOF_R]]))
+    v_l = radius * (body_rate + (qvel[ids[ID_DOF_L]] + lead * qacc[ids[ID_DOF_L]]))
+    return (viscous * v_r + coulomb * np.tanh(v_r / speed),
+            viscous * v_l + coulomb * np.tanh(v_l / speed))
 
 
 @jit
@@ -150,21 +174,9 @@ def rolling_forces(xmat, qvel, qacc, geometry, ids, lead):
     rate about its y axis (the free joint's local angular velocity in ``qvel[3:6]``)
     plus the hinge's rate.
     """
-    body = ids[ID_BODY]
-    rotation = _mat3(xmat[body], 0)
-    axle = rotation[:, 1]
-    rates = np.empty(3)
-    for i in range(3):
-        rates[i] = qvel[3 + i] + lead * qacc[3 + i]
-    omega = _apply(rotation, rates)
-    body_rate = axle[0] * omega[0] + axle[1] * omega[1] + axle[2] * omega[2]
-    radius, viscous = geometry[G_RADIUS], geometry[G_VISCOUS]
-    coulomb, speed = geometry[G_COULOMB], geometry[G_SPEED]
+    force_r, force_l = _rolling_pair(xmat, qvel, qacc, geometry, ids, lead)
     out = np.empty(2)
-    for j in range(2):
-        dof = ids[ID_DOF_R + j]
-        v = radius * (body_rate + (qvel[dof] + lead * qacc[dof]))
-        out[j] = viscous * v + coulomb * np.tanh(v / speed)
+    out[0], out[1] = force_r, force_l
     return out
 
 
@@ -175,16 +187,17 @@ def rolling_couples(xfrc, xmat, qvel, qacc, geometry, ids, in_contact, lead):
     Zero for a wheel with ``in_contact[j] == 0``. ``lead`` in [s] as in
     [`rolling_forces`][twip.plants.mujoco.forces.rolling_forces].
     """
-    forces = rolling_forces(xmat, qvel, qacc, geometry, ids, lead)
-    axle = _mat3(xmat[ids[ID_BODY]], 0)[:, 1]
+    force_r, force_l = _rolling_pair(xmat, qvel, qacc, geometry, ids, lead)
+    r = xmat[ids[ID_BODY]]
     radius = geometry[G_RADIUS]
     for j in range(2):
         wheel = ids[ID_WHEEL_R + j]
         for i in range(6):
             xfrc[wheel, i] = 0.0
         if in_contact[j] != 0.0:
+            force = force_r if j == 0 else force_l
             for i in range(3):
-                xfrc[wheel, 3 + i] = -radius * forces[j] * axle[i]
+                xfrc[wheel, 3 + i] = -radius * force * r[3 * i + 1]
 
 
 @jit
@@ -230,33 +243,73 @@ def step_with_wrenches(mj_step, model, data, count, xfrc, xmat, xpos, xipos, qve
         mj_step(model, data)
 
 
-_C_MJ_STEP: list[Any] = []
+@jit
+def forward_with_wrenches(mj_forward, model, data, xfrc, xmat, xpos, xipos, qvel, qacc,
+                          warmstart, scratch, geometry, ids, rows, in_contact):
+    """Set the wrenches of the pushes ``rows`` (no lead), then MuJoCo's C ``mj_forward``.
+
+    The end of a plant step: the forward dynamics at the step's end under the pushes
+    acting from then on, for the observation. ``warmstart`` (MuJoCo's
+    ``qacc_warmstart``) is kept over the call (``scratch`` of its size holds it), so that
+    the next substep starts from the last substep's accelerations, as without the call.
+    The rest as [`step_with_wrenches`][twip.plants.mujoco.forces.step_with_wrenches].
+    """
+    substep_wrenches(xfrc, xmat, xpos, xipos, qvel, qacc, geometry, ids, rows, in_contact, 0.0)
+    scratch[:] = warmstart
+    mj_forward(model, data)
+    warmstart[:] = scratch
+
+
+#: The C functions of MuJoCo the compiled kernels call, with their argument types
+#: (pointers as ``size_t``): ``mj_step(m, d)``, ``mj_forward(m, d)``,
+#: ``mj_contactForce(m, d, id, result)``.
+_C_SIGNATURES: dict[str, list[Any]] = {
+    "mj_step": [ctypes.c_size_t, ctypes.c_size_t],
+    "mj_forward": [ctypes.c_size_t, ctypes.c_size_t],
+    "mj_contactForce": [ctypes.c_size_t, ctypes.c_size_t, ctypes.c_int, ctypes.c_size_t],
+}
+_C_FUNCTIONS: dict[str, Any] = {}
+
+
+def _mujoco_library() -> Any:
+    """Return the C library the ``mujoco`` package loaded, as a ``ctypes.CDLL``, or None."""
+    import mujoco
+
+    folder = Path(mujoco.__file__).parent
+    candidates = sorted([*folder.glob("libmujoco.so*"), *folder.glob("libmujoco*.dylib"),
+                         *folder.glob("mujoco.dll")])
+    for candidate in candidates:
+        try:
+            library = ctypes.CDLL(str(candidate))
+            library.mj_step  # noqa: B018 - a library without it is not MuJoCo's
+        except (OSError, AttributeError):
+            continue
+        return library
+    return None
+
+
+def c_function(name: str) -> Any:
+    """Return MuJoCo's C function ``name`` (a key of ``_C_SIGNATURES``) via ctypes, or None.
+
+    It is from the library the ``mujoco`` package loaded (the file beside its bindings),
+    so that the compiled kernels step and read the very model and data the bindings
+    hold. None when that library cannot be found or loaded (the plant then works
+    through the Python bindings) or with ``TWIP_NO_NUMBA``.
+    """
+    if name not in _C_FUNCTIONS:
+        library = _mujoco_library() if ENABLED else None
+        function = None if library is None else getattr(library, name)
+        if function is not None:
+            function.argtypes = _C_SIGNATURES[name]
+            function.restype = None
+        _C_FUNCTIONS[name] = function
+    return _C_FUNCTIONS[name]
 
 
 def c_mj_step() -> Any:
     """Return MuJoCo's C ``mj_step(const mjModel*, mjData*)`` as a ctypes function, or None.
 
-    It is the library the ``mujoco`` package loaded (the file beside its bindings), so
-    that the compiled loop [`step_with_wrenches`][twip.plants.mujoco.forces.step_with_wrenches]
-    steps the very model and data the
-    bindings hold. None when that library cannot be found or loaded (the plant then
-    loops over ``mujoco.mj_step`` in Python) or with ``TWIP_NO_NUMBA``.
+    See [`c_function`][twip.plants.mujoco.forces.c_function]; the compiled loop
+    [`step_with_wrenches`][twip.plants.mujoco.forces.step_with_wrenches] calls it.
     """
-    if not _C_MJ_STEP:
-        function = None
-        if ENABLED:
-            import mujoco
-
-            folder = Path(mujoco.__file__).parent
-            candidates = sorted([*folder.glob("libmujoco.so*"), *folder.glob("libmujoco*.dylib"),
-                                 *folder.glob("mujoco.dll")])
-            for candidate in candidates:
-                try:
-                    function = ctypes.CDLL(str(candidate)).mj_step
-                except (OSError, AttributeError):
-                    continue
-                function.argtypes = [ctypes.c_size_t, ctypes.c_size_t]  # the two pointers
-                function.restype = None
-                break
-        _C_MJ_STEP.append(function)
-    return _C_MJ_STEP[0]
+    return c_function("mj_step")

@@ -118,6 +118,8 @@ class ImportedMujocoPlant(MujocoPlant):
     a condim-6 contact of the user's file still gives MuJoCo's own rolling friction.
     """
 
+    _compiled_observation = False  # observed through the adapter, in Python
+
     def __init__(
         self,
         params: RobotParams | None = None,

@@ -39,7 +39,8 @@ from twip.model import STATE_SIZE, GroundForces, State
 from twip.params import RobotParams
 from twip.plants.mujoco.forces import (
     build_geometry,
-    c_mj_step,
+    c_function,
+    forward_with_wrenches,
     step_with_wrenches,
     substep_wrenches,
 )
@@ -61,6 +62,18 @@ from twip.plants.mujoco.model import (
     INTEGRATORS,
     build_mjcf,
     default_solref,
+)
+from twip.plants.mujoco.observation import (
+    O_BODY_VELOCITY,
+    O_CONTACT,
+    O_LATERAL,
+    O_NORMAL,
+    O_SLIP,
+    O_STATE,
+    O_TANGENTIAL,
+    OBSERVATION_SIZE,
+    OBSERVE_ID_SIZE,
+    observe_arrays,
 )
 from twip.plants.mujoco.render import VideoRecorder, _make_renderer
 from twip.simulation import IntegrationError, Observation, check_state
@@ -158,6 +171,10 @@ class MujocoPlant:
         recorder: The attached [`VideoRecorder`][twip.plants.mujoco.render.VideoRecorder], or None.
     """
 
+    #: Whether [`observe`][twip.plants.mujoco.plant.MujocoPlant.observe] may take the compiled
+    #: path of `twip.plants.mujoco.observation` (twip's own model; not a user's file).
+    _compiled_observation: bool = True
+
     def __init__(
         self,
         params: RobotParams | None = None,
@@ -224,6 +241,10 @@ class MujocoPlant:
             mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in contact_geoms
         ]
         self._floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, floor)
+        self._observe_ids = np.array(
+            [self._body, *self._wheels, *self._hinge_qpos, *self._hinge_dof, self._floor,
+             *self._contact_geoms, int(m.body_rootid[self._body])], dtype=np.int64)[
+                 :OBSERVE_ID_SIZE]
         self._jacp = np.zeros((3, m.nv))
         self._jacr = np.zeros((3, m.nv))
         self._force6 = np.zeros(6)
@@ -248,14 +269,20 @@ class MujocoPlant:
         self._ids = rolling.ids.copy()
         self._geometry = build_geometry(self.plane, frame, origin, rolling.radius,
                                         rolling.viscous, rolling.coulomb, rolling.speed)
-        d = self.data  # MuJoCo's arrays keep their memory for the data's life: bind them once
+        m, d = self.model, self.data  # MuJoCo's arrays keep their memory for the data's life
         self._arrays = (d.xfrc_applied, d.xmat, d.xpos, d.xipos, d.qvel, d.qacc)
+        self._warmstart = (d.qacc_warmstart, np.zeros(m.nv))  # MuJoCo's, and a scratch copy
+        #: What the compiled observation reads (see twip.plants.mujoco.observation).
+        self._observed = (d.qpos, d.qvel, d.xmat, d.xpos, d.cvel, d.subtree_com)
         self._warning_numbers = d.warning.number  # a live view of MuJoCo's warning counts
-        self._addresses = (int(self.model._address), int(d._address))
-        #: Whether the substeps loop in compiled code (MuJoCo's C mj_step found).
-        self._compiled_loop = c_mj_step() is not None
+        self._addresses = (int(m._address), int(d._address))
+        #: Whether the substeps loop in compiled code (MuJoCo's C functions found; they are
+        #: looked up on each use, as ctypes objects do not copy with the plant).
+        self._compiled_loop = all(c_function(name) is not None
+                                  for name in ("mj_step", "mj_forward", "mj_contactForce"))
         if self._compiled_loop:
-            announce_compilation(step_with_wrenches)
+            announce_compilation(step_with_wrenches, forward_with_wrenches,
+                                 *((observe_arrays,) if self._compiled_observation else ()))
 
     def _apply_wrenches(self, rows: FloatArray, lead: float = 0.0) -> None:
         """Set ``data.xfrc_applied``: the pushes ``rows`` (k, 6) and the rolling couples.
@@ -312,8 +339,7 @@ class MujocoPlant:
         torque, duration = plant_step_inputs(tau, duration,
                                              self.params.max_torque if self.saturate else None)
         m, d = self.model, self.data
-        if int(d._address) != self._addresses[1]:  # a copied plant: bind its own data's arrays
-            self._bind_forces(self._push_frame, self._push_origin)
+        self._check_bound()
         d.ctrl[:] = torque
         warnings_before = self._instability_warnings()
         t0, t1 = self._time, self._time + float(duration)
@@ -328,18 +354,11 @@ class MujocoPlant:
                 d.xfrc_applied[:] = 0.0
                 mujoco.mj_step(m, d, nstep=count)
             elif self.recorder is None and self._compiled_loop:  # compiled substeps
-                step_with_wrenches(c_mj_step(), self._addresses[0], self._addresses[1], count,
-                                   *self._arrays, self._geometry, self._ids, rows,
-                                   self._rolling.in_contact, 0.5 * m.opt.timestep)
+                step_with_wrenches(c_function("mj_step"), *self._addresses, count, *self._arrays,
+                                   self._geometry, self._ids, rows, self._rolling.in_contact,
+                                   0.5 * m.opt.timestep)
             else:  # the wrenches change with the state: set them before every substep
-                lead = 0.5 * m.opt.timestep
-                arrays, geometry, ids = self._arrays, self._geometry, self._ids
-                in_contact = self._rolling.in_contact
-                for k in range(count):
-                    substep_wrenches(*arrays, geometry, ids, rows, in_contact, lead)
-                    mujoco.mj_step(m, d)
-                    if self.recorder is not None:
-                        self.recorder.update(a + (k + 1) * (b - a) / count)
+                self._python_substeps(rows, count, a, b)
         m.opt.timestep = self.timestep
         # on bad accelerations MuJoCo warns and resets the data (which also rewinds d.time)
         warned = self._instability_warnings() > warnings_before
@@ -355,14 +374,39 @@ class MujocoPlant:
         # observe under the pushes that act from t1 on, as TWIPPlant does
         if self._rolling.active:
             self._rolling.update_contacts(d)
-        self._apply_wrenches(push_rows(pushes, t1))
-        warmstart = d.qacc_warmstart.copy()
-        mujoco.mj_forward(m, d)
-        d.qacc_warmstart[:] = warmstart
+        rows = push_rows(pushes, t1)
+        if self._compiled_loop:
+            forward_with_wrenches(c_function("mj_forward"), *self._addresses, *self._arrays,
+                                  *self._warmstart, self._geometry, self._ids, rows,
+                                  self._rolling.in_contact)
+        else:
+            self._apply_wrenches(rows)
+            warmstart = d.qacc_warmstart.copy()
+            mujoco.mj_forward(m, d)
+            d.qacc_warmstart[:] = warmstart
         return self.observe()
+
+    def _check_bound(self) -> None:
+        """Bind the arrays of a copied plant's own data (the kernels hold raw addresses)."""
+        if int(self.data._address) != self._addresses[1]:
+            self._bind_forces(self._push_frame, self._push_origin)
+
+    def _python_substeps(self, rows: FloatArray, count: int, a: float, b: float) -> None:
+        """Run ``count`` substeps over [a, b] in [s] from Python, wrenches set before each."""
+        m, d = self.model, self.data
+        lead = 0.5 * m.opt.timestep
+        arrays, geometry, ids = self._arrays, self._geometry, self._ids
+        in_contact = self._rolling.in_contact
+        for k in range(count):
+            substep_wrenches(*arrays, geometry, ids, rows, in_contact, lead)
+            mujoco.mj_step(m, d)
+            if self.recorder is not None:
+                self.recorder.update(a + (k + 1) * (b - a) / count)
 
     def observe(self) -> Observation:
         """Return the current observation in the paper's conventions."""
+        if self._compiled_loop and self._compiled_observation:
+            return self._observe_compiled()
         state, heading = self._read_state()
         contacts = self._wheel_contacts()  # once for the ground forces, the slip, the contact
         return Observation(
@@ -373,6 +417,29 @@ class MujocoPlant:
             applied_torque=self._applied.copy(),
             contact=np.array([1.0 if found else 0.0 for found in contacts]),
             body_velocity=self._body_velocity(heading),
+        )
+
+    def _observe_compiled(self) -> Observation:
+        """`observe` in one compiled call (`twip.plants.mujoco.observation`); the same answer.
+
+        The fields are views of one fresh array (each observation has its own).
+        """
+        self._check_bound()
+        contact = self.data.contact
+        out = np.empty(OBSERVATION_SIZE)
+        observe_arrays(c_function("mj_contactForce"), *self._addresses, *self._observed,
+                       contact.geom, contact.pos, contact.frame, self.plane, self._observe_ids,
+                       self._phi, self._psi, self._force6, out)
+        self._phi, self._psi = float(out[State.PHI]), float(out[State.PSI])
+        return Observation(
+            time=self._time,
+            state=out[O_STATE],
+            ground=GroundForces(tangential=out[O_TANGENTIAL], normal=out[O_NORMAL],
+                                lateral=float(out[O_LATERAL])),
+            slip=out[O_SLIP],
+            applied_torque=self._applied.copy(),
+            contact=out[O_CONTACT],
+            body_velocity=out[O_BODY_VELOCITY],
         )
 
     def _axle_point(self) -> FloatArray:
