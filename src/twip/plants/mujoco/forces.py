@@ -39,10 +39,13 @@ from twip._jit import ENABLED, jit
 FloatArray = NDArray[np.float64]
 
 #: Indices into ``ids`` (int64): the body, the wheel bodies [right, left], the hinges'
-#: DoF addresses [right, left], and whether rolling resistance is on (1) or off (0).
-ID_BODY, ID_WHEEL_R, ID_WHEEL_L, ID_DOF_R, ID_DOF_L, ID_ROLLING = range(6)
+#: DoF addresses [right, left], whether rolling resistance is on (1) or off (0), the
+#: floor geom and the wheels' contact geoms [right, left] (whose floor contacts switch
+#: a wheel's rolling couple on).
+ID_BODY, ID_WHEEL_R, ID_WHEEL_L, ID_DOF_R, ID_DOF_L, ID_ROLLING, ID_FLOOR, ID_GEOM_R, ID_GEOM_L = (
+    range(9))
 #: Length of ``ids``.
-ID_SIZE: int = 6
+ID_SIZE: int = 9
 #: Slices of ``geometry`` (float64): P, the floor's axes as world columns (9, row-major);
 #: F, the push frame's axes in the body frame (9, row-major; identity on twip's model);
 #: o, the push frame's origin in the body frame in [m] (3); then the wheel radius R in
@@ -73,6 +76,67 @@ def build_geometry(plane: FloatArray, frame: FloatArray, origin: FloatArray, rad
     geometry[G_RADIUS], geometry[G_VISCOUS] = radius, viscous
     geometry[G_COULOMB], geometry[G_SPEED] = coulomb, speed
     return geometry
+
+
+def _call_model_data_python(function: int, model: int, data: int) -> None:
+    prototype = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)
+    prototype(function)(ctypes.c_void_p(model), ctypes.c_void_p(data))
+
+
+def _call_contact_force_python(function: int, model: int, data: int, index: int,
+                               result: int) -> None:
+    prototype = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int,
+                                 ctypes.c_void_p)
+    prototype(function)(ctypes.c_void_p(model), ctypes.c_void_p(data), int(index),
+                        ctypes.c_void_p(result))
+
+
+def _build_callers() -> tuple[Any, Any]:
+    """Numba intrinsics: call ``void f(m, d)`` and ``void f(m, d, int, result)`` at an address."""
+    from llvmlite import ir
+    from numba import types
+    from numba.extending import intrinsic
+
+    pointer = ir.IntType(8).as_pointer()
+
+    @intrinsic
+    def call_model_data(typingctx, function, model, data):  # type: ignore[no-untyped-def]
+        signature = types.void(types.int64, types.int64, types.int64)
+
+        def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
+            prototype = ir.FunctionType(ir.VoidType(), [pointer, pointer])
+            target = builder.inttoptr(args[0], prototype.as_pointer())
+            builder.call(target, [builder.inttoptr(value, pointer) for value in args[1:]])
+            return context.get_dummy_value()
+
+        return signature, codegen
+
+    @intrinsic
+    def call_contact_force(typingctx, function, model, data, index,  # type: ignore[no-untyped-def]
+                           result):
+        signature = types.void(types.int64, types.int64, types.int64, types.int64, types.int64)
+
+        def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
+            prototype = ir.FunctionType(ir.VoidType(),
+                                        [pointer, pointer, ir.IntType(32), pointer])
+            target = builder.inttoptr(args[0], prototype.as_pointer())
+            builder.call(target, [builder.inttoptr(args[1], pointer),
+                                  builder.inttoptr(args[2], pointer),
+                                  builder.trunc(args[3], ir.IntType(32)),
+                                  builder.inttoptr(args[4], pointer)])
+            return context.get_dummy_value()
+
+        return signature, codegen
+
+    return call_model_data, call_contact_force
+
+
+#: ``call_model_data(function, model, data)``: call MuJoCo's ``mj_step`` or ``mj_forward``
+#: at the address ``function`` on the model and data at those addresses, and
+#: ``call_contact_force(function, model, data, index, result)`` its ``mj_contactForce``
+#: (callable from compiled kernels; plain ctypes when numba is off).
+call_model_data, call_contact_force = (
+    _build_callers() if ENABLED else (_call_model_data_python, _call_contact_force_python))
 
 
 @jit
@@ -228,24 +292,44 @@ def floor_contacts(pairs, floor, contact_r, contact_l):
 
 
 @jit
+def update_contacts(pairs, ids, in_contact):
+    """Set ``in_contact`` in place to [`floor_contacts`][twip.plants.mujoco.forces.floor_contacts].
+
+    Only with rolling resistance on (the flags switch nothing else); ``pairs`` is
+    ``data.contact.geom``.
+    """
+    if ids[ID_ROLLING] != 0:
+        found = floor_contacts(pairs, ids[ID_FLOOR], ids[ID_GEOM_R], ids[ID_GEOM_L])
+        in_contact[0], in_contact[1] = found[0], found[1]
+
+
+@jit
 def step_with_wrenches(mj_step, model, data, count, xfrc, xmat, xpos, xipos, qvel, qacc,
-                       geometry, ids, rows, in_contact, lead):
+                       geometry, ids, rows, in_contact, pairs, lead):
     """Run ``count`` MuJoCo substeps, setting the wrenches before each: the compiled loop.
 
-    ``mj_step`` is MuJoCo's C function (see [`c_mj_step`][twip.plants.mujoco.forces.c_mj_step]),
-    ``model`` and ``data``
-    the addresses of the ``MjModel`` and ``MjData`` whose arrays the others are; the
-    rest as [`substep_wrenches`][twip.plants.mujoco.forces.substep_wrenches].
+    ``mj_step`` is the address of MuJoCo's C function (see
+    [`c_address`][twip.plants.mujoco.forces.c_address]), ``model`` and ``data`` the
+    addresses of the ``MjModel`` and ``MjData`` whose arrays the others are; which
+    wheels touch the floor is sampled first from ``pairs`` (``data.contact.geom``, see
+    [`update_contacts`][twip.plants.mujoco.forces.update_contacts]); the rest as
+    [`substep_wrenches`][twip.plants.mujoco.forces.substep_wrenches]. Returns the sum
+    of ``qvel`` at the end (not finite: the integration diverged).
     """
+    update_contacts(pairs, ids, in_contact)
     for _ in range(count):
         substep_wrenches(xfrc, xmat, xpos, xipos, qvel, qacc, geometry, ids, rows, in_contact,
                          lead)
-        mj_step(model, data)
+        call_model_data(mj_step, model, data)
+    total = 0.0
+    for i in range(qvel.shape[0]):
+        total += qvel[i]
+    return total
 
 
 @jit
 def forward_with_wrenches(mj_forward, model, data, xfrc, xmat, xpos, xipos, qvel, qacc,
-                          warmstart, scratch, geometry, ids, rows, in_contact):
+                          warmstart, scratch, geometry, ids, rows, in_contact, pairs):
     """Set the wrenches of the pushes ``rows`` (no lead), then MuJoCo's C ``mj_forward``.
 
     The end of a plant step: the forward dynamics at the step's end under the pushes
@@ -254,9 +338,10 @@ def forward_with_wrenches(mj_forward, model, data, xfrc, xmat, xpos, xipos, qvel
     the next substep starts from the last substep's accelerations, as without the call.
     The rest as [`step_with_wrenches`][twip.plants.mujoco.forces.step_with_wrenches].
     """
+    update_contacts(pairs, ids, in_contact)
     substep_wrenches(xfrc, xmat, xpos, xipos, qvel, qacc, geometry, ids, rows, in_contact, 0.0)
     scratch[:] = warmstart
-    mj_forward(model, data)
+    call_model_data(mj_forward, model, data)
     warmstart[:] = scratch
 
 
@@ -269,6 +354,8 @@ _C_SIGNATURES: dict[str, list[Any]] = {
     "mj_contactForce": [ctypes.c_size_t, ctypes.c_size_t, ctypes.c_int, ctypes.c_size_t],
 }
 _C_FUNCTIONS: dict[str, Any] = {}
+#: The functions' addresses (ints), or None: what the kernels take (see `c_address`).
+C_ADDRESSES: dict[str, int | None] = {}
 
 
 def _mujoco_library() -> Any:
@@ -303,13 +390,27 @@ def c_function(name: str) -> Any:
             function.argtypes = _C_SIGNATURES[name]
             function.restype = None
         _C_FUNCTIONS[name] = function
+        C_ADDRESSES[name] = (None if function is None
+                             else ctypes.cast(function, ctypes.c_void_p).value)
     return _C_FUNCTIONS[name]
+
+
+def c_address(name: str) -> int | None:
+    """Return the address of MuJoCo's C function ``name`` (see `c_function`), or None.
+
+    The compiled kernels take the address as an integer and call it through
+    `call_model_data` / `call_contact_force` (a ctypes object as a kernel argument
+    costs a few µs per call to type; an integer nothing). It is valid in this process
+    only: the plants look it up on each use, never keep it.
+    """
+    if name not in C_ADDRESSES:
+        c_function(name)
+    return C_ADDRESSES[name]
 
 
 def c_mj_step() -> Any:
     """Return MuJoCo's C ``mj_step(const mjModel*, mjData*)`` as a ctypes function, or None.
 
-    See [`c_function`][twip.plants.mujoco.forces.c_function]; the compiled loop
-    [`step_with_wrenches`][twip.plants.mujoco.forces.step_with_wrenches] calls it.
+    See [`c_function`][twip.plants.mujoco.forces.c_function].
     """
     return c_function("mj_step")

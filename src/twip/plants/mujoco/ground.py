@@ -110,16 +110,19 @@ class RollingResistance:
         self.ids[kernels.ID_WHEEL_R], self.ids[kernels.ID_WHEEL_L] = wheels
         self.ids[kernels.ID_DOF_R], self.ids[kernels.ID_DOF_L] = hinge_dofs
         self.ids[kernels.ID_ROLLING] = int(self.active)
+        self.ids[kernels.ID_FLOOR] = floor
+        self.ids[kernels.ID_GEOM_R], self.ids[kernels.ID_GEOM_L] = self._contact_geoms
         self.geometry = kernels.build_geometry(np.eye(3), np.eye(3), np.zeros(3), self.radius,
                                               self.viscous, self.coulomb, self.speed)
         #: Whether each wheel ``[right, left]`` touches the floor (1.0 or 0.0); sampled
-        #: by [`update_contacts`][twip.plants.mujoco.ground.RollingResistance.update_contacts].
+        #: by [`update_contacts`][twip.plants.mujoco.ground.RollingResistance.update_contacts]
+        #: (or by the compiled step), in place.
         self.in_contact = np.ones(2)
 
     def update_contacts(self, data: mujoco.MjData) -> None:
         """Sample whether each wheel's contact geom touches the floor now."""
-        self.in_contact = kernels.floor_contacts(data.contact.geom, self._floor,
-                                                *self._contact_geoms)
+        self.in_contact[:] = kernels.floor_contacts(data.contact.geom, self._floor,
+                                                   *self._contact_geoms)
 
     def forces(self, data: mujoco.MjData, lead: float = 0.0) -> FloatArray:
         """Return ``[F_r, F_l]`` in [N] at the velocities ``lead`` [s] ahead (in contact or not).

@@ -29,6 +29,7 @@ import numpy as np
 
 from twip._jit import jit
 from twip.model import State
+from twip.plants.mujoco.forces import call_contact_force
 
 #: Layout of the output of [`observe_arrays`][twip.plants.mujoco.observation.observe_arrays]: the
 #: state (9, [`twip.model.State`][twip.model.State] order), the tangential and normal ground forces
@@ -98,7 +99,7 @@ def _attitude(plane, xmat, qvel, body, phi_last, psi_last, out):
 
 
 @jit
-def _ground(contact_force, model, data, pairs, frames, plane, ids, c, s, force6, out):
+def _ground(contact_force, model, data, pairs, frames, plane, ids, c, s, force6, result, out):
     """Write the floor's forces on the wheels (heading frame) and the contact flags."""
     floor = ids[I_FLOOR]
     # to_heading = Hᵀ Pᵀ, H = [forward, left, up] = R_z(ψ)
@@ -118,7 +119,7 @@ def _ground(contact_force, model, data, pairs, frames, plane, ids, c, s, force6,
             if (a != floor and b != floor) or (a != geom and b != geom):
                 continue
             touching = 1.0
-            contact_force(model, data, i, force6.ctypes.data)
+            call_contact_force(contact_force, model, data, i, result)  # into force6
             sign = 1.0 if a == floor else -1.0  # the floor's force on the wheel
             for k in range(3):  # frame rows: normal, tangent 1, tangent 2
                 force[k] = sign * (frames[i, k] * force6[0] + frames[i, 3 + k] * force6[1]
@@ -138,12 +139,12 @@ def _ground(contact_force, model, data, pairs, frames, plane, ids, c, s, force6,
 
 @jit
 def observe_arrays(contact_force, model, data, qpos, qvel, xmat, xpos, cvel, subtree_com, pairs,
-                   positions, frames, plane, ids, phi_last, psi_last, force6, out):
+                   positions, frames, plane, ids, phi_last, psi_last, force6, result, out):
     """Fill ``out`` (`OBSERVATION_SIZE`,) with the observation (see the module docstring).
 
     Args:
-        contact_force: MuJoCo's C ``mj_contactForce`` (see
-            [`c_function`][twip.plants.mujoco.forces.c_function]).
+        contact_force: Address of MuJoCo's C ``mj_contactForce`` (see
+            [`c_address`][twip.plants.mujoco.forces.c_address]).
         model: Address of the ``mjModel``.
         data: Address of the ``mjData`` the arrays are views of.
         qpos: MuJoCo's ``data.qpos`` (nq,), after ``mj_forward`` as all of these.
@@ -160,6 +161,7 @@ def observe_arrays(contact_force, model, data, qpos, qvel, xmat, xpos, cvel, sub
         phi_last: The last pitch read in [rad] (φ is unwrapped against it).
         psi_last: The last yaw read in [rad].
         force6: Scratch (6,) for ``mj_contactForce``.
+        result: The address of ``force6``'s data.
         out: The output (`OBSERVATION_SIZE`,), overwritten.
     """
     body, root = ids[I_BODY], ids[I_ROOT]
@@ -170,7 +172,7 @@ def observe_arrays(contact_force, model, data, qpos, qvel, xmat, xpos, cvel, sub
     for wheel in range(2):
         out[_THETA[wheel]] = phi + qpos[ids[I_QPOS_R + wheel]]
         out[_DTHETA[wheel]] = dphi + qvel[ids[I_DOF_R + wheel]]
-    _ground(contact_force, model, data, pairs, frames, plane, ids, c, s, force6, out)
+    _ground(contact_force, model, data, pairs, frames, plane, ids, c, s, force6, result, out)
     floor = ids[I_FLOOR]
     for wheel in range(2):  # the slip at each wheel's first contact with the floor
         geom = ids[I_GEOM_R + wheel]

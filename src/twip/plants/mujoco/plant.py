@@ -39,7 +39,7 @@ from twip.model import STATE_SIZE, GroundForces, State
 from twip.params import RobotParams
 from twip.plants.mujoco.forces import (
     build_geometry,
-    c_function,
+    c_address,
     forward_with_wrenches,
     step_with_wrenches,
     substep_wrenches,
@@ -278,8 +278,10 @@ class MujocoPlant:
         self._addresses = (int(m._address), int(d._address))
         #: Whether the substeps loop in compiled code (MuJoCo's C functions found; they are
         #: looked up on each use, as ctypes objects do not copy with the plant).
-        self._compiled_loop = all(c_function(name) is not None
+        self._compiled_loop = all(c_address(name) is not None
                                   for name in ("mj_step", "mj_forward", "mj_contactForce"))
+        self._force6_address = int(self._force6.ctypes.data)
+        self._ctrl = d.ctrl
         if self._compiled_loop:
             announce_compilation(step_with_wrenches, forward_with_wrenches,
                                  *((observe_arrays,) if self._compiled_observation else ()))
@@ -340,29 +342,33 @@ class MujocoPlant:
                                              self.params.max_torque if self.saturate else None)
         m, d = self.model, self.data
         self._check_bound()
-        d.ctrl[:] = torque
+        self._ctrl[:] = torque
         warnings_before = self._instability_warnings()
         t0, t1 = self._time, self._time + float(duration)
-        edges = breakpoints(pushes, t0, t1)
-        for a, b in itertools.pairwise(edges):
+        rolling = self._rolling
+        total = 0.0
+        for a, b in itertools.pairwise(breakpoints(pushes, t0, t1)):
             rows = push_rows(pushes, 0.5 * (a + b))
-            if self._rolling.active:
-                self._rolling.update_contacts(d)
             count = max(1, math.ceil((b - a) / self.timestep - 1e-9))
-            m.opt.timestep = (b - a) / count
-            if len(rows) == 0 and self.recorder is None and not self._rolling.active:
+            substep = (b - a) / count
+            m.opt.timestep = substep
+            if len(rows) == 0 and self.recorder is None and not rolling.active:
                 d.xfrc_applied[:] = 0.0
                 mujoco.mj_step(m, d, nstep=count)
             elif self.recorder is None and self._compiled_loop:  # compiled substeps
-                step_with_wrenches(c_function("mj_step"), *self._addresses, count, *self._arrays,
-                                   self._geometry, self._ids, rows, self._rolling.in_contact,
-                                   0.5 * m.opt.timestep)
+                total = step_with_wrenches(c_address("mj_step"), *self._addresses, count,
+                                           *self._arrays, self._geometry, self._ids, rows,
+                                           rolling.in_contact, d.contact.geom, 0.5 * substep)
+                continue
             else:  # the wrenches change with the state: set them before every substep
+                if rolling.active:
+                    rolling.update_contacts(d)
                 self._python_substeps(rows, count, a, b)
+            total = float(d.qvel.sum())
         m.opt.timestep = self.timestep
         # on bad accelerations MuJoCo warns and resets the data (which also rewinds d.time)
         warned = self._instability_warnings() > warnings_before
-        if warned or abs(d.time - t1) > 1e-6 or not math.isfinite(float(d.qvel.sum())):
+        if warned or abs(d.time - t1) > 1e-6 or not math.isfinite(total):
             raise IntegrationError(
                 f"MuJoCo's integration diverged on [{t0}, {t1}] s (bad positions, velocities or "
                 "accelerations; MuJoCo reset the data): lower the timestep or soften the "
@@ -372,14 +378,14 @@ class MujocoPlant:
         d.time = t1
         self._applied = torque
         # observe under the pushes that act from t1 on, as TWIPPlant does
-        if self._rolling.active:
-            self._rolling.update_contacts(d)
         rows = push_rows(pushes, t1)
         if self._compiled_loop:
-            forward_with_wrenches(c_function("mj_forward"), *self._addresses, *self._arrays,
+            forward_with_wrenches(c_address("mj_forward"), *self._addresses, *self._arrays,
                                   *self._warmstart, self._geometry, self._ids, rows,
-                                  self._rolling.in_contact)
+                                  rolling.in_contact, d.contact.geom)
         else:
+            if rolling.active:
+                rolling.update_contacts(d)
             self._apply_wrenches(rows)
             warmstart = d.qacc_warmstart.copy()
             mujoco.mj_forward(m, d)
@@ -427,9 +433,9 @@ class MujocoPlant:
         self._check_bound()
         contact = self.data.contact
         out = np.empty(OBSERVATION_SIZE)
-        observe_arrays(c_function("mj_contactForce"), *self._addresses, *self._observed,
+        observe_arrays(c_address("mj_contactForce"), *self._addresses, *self._observed,
                        contact.geom, contact.pos, contact.frame, self.plane, self._observe_ids,
-                       self._phi, self._psi, self._force6, out)
+                       self._phi, self._psi, self._force6, self._force6_address, out)
         self._phi, self._psi = float(out[State.PHI]), float(out[State.PSI])
         return Observation(
             time=self._time,
