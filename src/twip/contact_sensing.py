@@ -26,6 +26,7 @@ unknown (NaN) a wheel counts as touching while its normal force is above
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -33,8 +34,8 @@ from twip.model import State
 from twip.params import RobotParams
 from twip.simulation import Observation
 
-_WHEELS = [State.THETA_R, State.THETA_L]
-_RATES = [State.DTHETA_R, State.DTHETA_L]
+_WHEELS = slice(State.THETA_R, State.THETA_L + 1)  # [θ_r, θ_l], adjacent in the state
+_RATES = slice(State.DTHETA_R, State.DTHETA_L + 1)  # [θ̇_r, θ̇_l]
 
 
 class ContactAwareSensing:
@@ -74,7 +75,12 @@ class ContactAwareSensing:
 
     def grounded(self, observation: Observation) -> bool:
         """Return whether both wheels touch the ground in ``observation``."""
-        contact = np.asarray(getattr(observation, "contact", np.full(2, np.nan)), float)
+        contact = getattr(observation, "contact", None)
+        if isinstance(contact, np.ndarray) and contact.shape == (2,):  # the plants' (2,) flags
+            right, left = float(contact[0]), float(contact[1])
+            if math.isfinite(right) and math.isfinite(left):
+                return right > 0.5 and left > 0.5
+        contact = np.asarray(np.full(2, np.nan) if contact is None else contact, float)
         if np.all(np.isfinite(contact)):
             return bool(np.all(contact > 0.5))
         ground = observation.ground
@@ -95,7 +101,7 @@ class ContactAwareSensing:
             # rolling: the absolute wheel rates give the body's speed and yaw rate
             self._held_rates = state[_RATES].copy()
             self._angles = state[_WHEELS] + self._offset
-            if not np.any(self._offset):
+            if self._offset[0] == 0.0 and self._offset[1] == 0.0:
                 return observation
             seen = state.copy()
             seen[_WHEELS] = self._angles
