@@ -18,8 +18,8 @@ Run ``python benchmarks/bench_plants.py [builtin|mujoco|integrators] [--repeat N
 * ``integrators``: MuJoCo's integrator and timestep against a fine reference (RK4 at
   0.1 ms): the first ``--seconds`` of station keeping in closed loop on each, the
   largest difference in pitch [rad] and position [m] from the reference, and the
-  mj_step time per simulated second (the contact's time constant follows the timestep,
-  ``default_solref``: it is part of what a coarse timestep costs).
+  mj_step time per simulated second (least of 5 replays; the contact's time constant
+  follows the timestep, ``default_solref``: it is part of what a coarse timestep costs).
 """
 
 from __future__ import annotations
@@ -108,10 +108,12 @@ def timed_run(scenario: Scenario, snapshots: bool = False) -> tuple[Any, TimedPl
     return run, plant
 
 
-def replay_mj_step(plant: TimedPlant, cpu: list[float] | None = None) -> float:
+def replay_mj_step(plant: TimedPlant, cpu: list[float] | None = None,
+                   per_step: list[float] | None = None) -> float:
     """Return the wall time in [s] of MuJoCo's own mj_step over the run's steps.
 
-    With ``cpu`` a list, the CPU time of the process over the same calls is appended to it.
+    With ``cpu`` a list, the CPU time of the process over the same calls is appended to
+    it; with ``per_step`` a list, each step's wall time in [s].
 
     Each plant step of the run is replayed from MuJoCo's state just before it (so the
     contacts are the run's): the state restored, the step's torques set (clipped as the
@@ -131,8 +133,11 @@ def replay_mj_step(plant: TimedPlant, cpu: list[float] | None = None) -> float:
         m.opt.timestep = duration / count
         start, begin = time.perf_counter(), time.process_time()
         mujoco.mj_step(m, d, nstep=count)
-        elapsed += time.perf_counter() - start
+        took = time.perf_counter() - start
+        elapsed += took
         used += time.process_time() - begin
+        if per_step is not None:
+            per_step.append(took)
     m.opt.timestep = mj.timestep
     if cpu is not None:
         cpu.append(used)
@@ -163,6 +168,7 @@ class Timed:
     def __init__(self, inner: Any) -> None:
         self.inner = inner
         self.seconds = 0.0
+        self.times: list[float] = []  # of each call
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.inner, name)
@@ -171,14 +177,16 @@ class Timed:
         """The controller's control, timed."""
         start = time.perf_counter()
         out = self.inner.control(*args)
-        self.seconds += time.perf_counter() - start
+        self.times.append(time.perf_counter() - start)
+        self.seconds += self.times[-1]
         return out
 
     def measure(self, *args: Any) -> Any:
         """The sensing's measure, timed."""
         start = time.perf_counter()
         out = self.inner.measure(*args)
-        self.seconds += time.perf_counter() - start
+        self.times.append(time.perf_counter() - start)
+        self.seconds += self.times[-1]
         return out
 
     def reset(self, *args: Any) -> Any:
@@ -210,34 +218,51 @@ def split_run(scenario: Scenario) -> tuple[Any, TimedPlant, Timed, Timed]:
     return run, plant, timers[0], timers[1]
 
 
-def cpu_marks() -> tuple[list[float], Any]:
-    """Return a list and a progress callback that appends the process's CPU time to it."""
-    marks: list[float] = []
+def tick_marks() -> tuple[list[tuple[float, float]], Any]:
+    """Return a list and a progress callback appending (wall, CPU time) at each tick's end."""
+    marks: list[tuple[float, float]] = []
 
     def mark(*_: Any) -> None:
-        marks.append(time.process_time())
+        marks.append((time.perf_counter(), time.process_time()))
 
     return marks, mark
 
 
 def bench_mujoco(repeat: int) -> None:
-    """Print MuJoCo's station keeping beside MuJoCo's own mj_step on the same steps."""
+    """Print MuJoCo's station keeping beside MuJoCo's own mj_step on the same steps.
+
+    Three ratios of the run to mj_step: of the medians of the runs' wall times (the
+    target's figure), of CPU time, and of the per-tick minimum over the repetitions
+    (each tick's and each replayed step's least time over the runs, summed over ticks
+    2 to n: what a preempted tick costs drops out, so it estimates the ratio on an idle
+    core when the machine is shared).
+    """
     scenario = on_plant(SCENARIOS["station-keeping"], "mujoco")
     warm_up(scenario)
-    rows = []
+    rows, run_ticks, step_ticks, parts = [], [], [], []
     for _ in range(repeat):
-        marks, mark = cpu_marks()
+        marks, mark = tick_marks()
         log = run_scenario(scenario, progress=mark).log
         wall = log.wall_time  # as twip run: nothing timed inside
         run, plant, controller, sensing = split_run(scenario)
         cpu: list[float] = []
-        stepping = replay_mj_step(plant, cpu)
+        per_step: list[float] = []
+        stepping = replay_mj_step(plant, cpu, per_step)
+        walls, cpus = np.array(marks).T
+        run_ticks.append(np.diff(walls))  # ticks 2 to n
+        step_ticks.append(np.array(per_step[1:]))
+        n = len(per_step)  # each part's time per tick, ticks 2 to n
+        parts.append(np.array([plant.times[1:n], controller.times[1:n], sensing.times[1:n]]))
         # CPU time per tick, the loop's (ticks 2 to n) and mj_step's (all n ticks)
-        cpu_ratio = ((marks[-1] - marks[0]) / (len(marks) - 1)) / (cpu[0] / len(plant.times))
+        cpu_ratio = ((cpus[-1] - cpus[0]) / (len(cpus) - 1)) / (cpu[0] / len(per_step))
         rows.append((wall, run.log.wall_time, sum(plant.times), stepping, controller.seconds,
                      sensing.seconds, plant.snapshot_seconds, len(run.log), cpu_ratio))
     wall, split_wall, plant_time, stepping, control, sense, snapshot, ticks, cpu_ratio = (
         np.median(np.array(rows), axis=0))
+    least_run = np.min(np.array(run_ticks), axis=0).sum()
+    least_step = np.min(np.array(step_ticks), axis=0).sum()
+    least_plant, least_control, least_sense = np.min(np.array(parts), axis=0).sum(axis=1)
+    between = 1e6 / (ticks - 1)
     timestep, integrator = plant.plant.timestep, plant.plant.integrator
     per_tick = 1e6 / ticks
     print(f"\nMuJoCo plant ({integrator}, {1e3 * timestep:g} ms), station keeping 20 s, "
@@ -246,7 +271,9 @@ def bench_mujoco(repeat: int) -> None:
           f"({run.log.simulated_time / wall:.2f} x real time)")
     print(f"  mj_step alone, same steps, same model {stepping:8.3f} s")
     print(f"  run / mj_step                         {wall / stepping:8.2f}")
-    print(f"  the same in CPU time per tick         {cpu_ratio:8.2f}  (less sensitive to load)")
+    print(f"  the same in CPU time per tick         {cpu_ratio:8.2f}")
+    print(f"  the same of per-tick minima           {least_run / least_step:8.2f}  "
+          f"({least_run:.3f} / {least_step:.3f} s over ticks 2 to n)")
     print(f"  per tick ({ticks:.0f} ticks), of the timed run ({split_wall:.3f} s, of which "
           f"{per_tick * snapshot:.1f} µs/tick the benchmark's snapshots):")
     print(f"    mj_step alone                       {per_tick * stepping:8.1f} µs")
@@ -255,6 +282,14 @@ def bench_mujoco(repeat: int) -> None:
     print(f"    sensing (measure)                   {per_tick * sense:8.1f} µs")
     rest = split_wall - plant_time - control - sense - snapshot
     print(f"    the loop's own (log row, reference) {per_tick * rest:8.1f} µs")
+    print("  per tick, of the per-tick minima (ticks 2 to n):")
+    print(f"    mj_step alone                       {between * least_step:8.1f} µs")
+    print(f"    the plant's own (step - mj_step)    {between * (least_plant - least_step):8.1f} µs")
+    print(f"    controller (control)                {between * least_control:8.1f} µs")
+    print(f"    sensing (measure)                   {between * least_sense:8.1f} µs")
+    rest = least_run - least_plant - least_control - least_sense
+    print(f"    the rest (loop, reference; the plain run's tick minus the parts) "
+          f"{between * rest:8.1f} µs")
 
 
 def bench_integrators(seconds: float) -> None:
@@ -276,7 +311,10 @@ def bench_integrators(seconds: float) -> None:
             dphi = np.max(np.abs(log["phi"][:rows] - fine["phi"][:rows]))
             dx = np.max(np.hypot(log["x"][:rows] - fine["x"][:rows],
                                  log["y"][:rows] - fine["y"][:rows]))
-            stepping = replay_mj_step(plant) / log.simulated_time
+            # the replay is pure C and short: the least of 5 replays (on a shared machine a
+            # replay's time is its own plus the preemptions it suffered)
+            stepping = min(replay_mj_step(plant) for _ in range(5))
+            stepping /= log.simulated_time
             print(f"  {integrator:<13}{1e3 * timestep:>7g} ms{dphi:>12.2e}{dx:>11.2e}"
                   f"{1e3 * stepping:>12.1f} ms{'yes' if log.fell else 'no':>6}")
 

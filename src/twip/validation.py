@@ -34,10 +34,13 @@ def as_time(value: object, name: str, *, duration: bool = False) -> float:
         ParameterError: Naming ``name``, the value and what is accepted.
     """
     expected = "a step duration > 0 s (finite)" if duration else "a finite time in [s]"
-    if (isinstance(value, (bool, str, bytes)) or not isinstance(value, (int, float, np.number))
+    if type(value) is float:  # the common case, checked without a numpy call
+        number = value
+    elif (isinstance(value, (bool, str, bytes)) or not isinstance(value, (int, float, np.number))
             or np.iscomplexobj(value)):
         raise ParameterError(name, value, expected)
-    number = float(value)  # type: ignore[arg-type]
+    else:
+        number = float(value)  # type: ignore[arg-type]
     if not math.isfinite(number) or (duration and not number > 0.0):
         raise ParameterError(name, value, expected)
     return number

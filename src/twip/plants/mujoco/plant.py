@@ -88,6 +88,10 @@ _BADQPOS, _BADQVEL, _BADQACC = (int(mujoco.mjtWarning.mjWARN_BADQPOS),
                                 int(mujoco.mjtWarning.mjWARN_BADQACC))
 
 
+#: The state's pitch and yaw indices as plain ints (faster to index with than the enum).
+_PHI, _PSI = int(State.PHI), int(State.PSI)
+
+
 def _wrap(angle: float) -> float:
     """Return ``angle`` in [rad] wrapped to [-π, π)."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
@@ -436,7 +440,7 @@ class MujocoPlant:
         observe_arrays(c_address("mj_contactForce"), *self._addresses, *self._observed,
                        contact.geom, contact.pos, contact.frame, self.plane, self._observe_ids,
                        self._phi, self._psi, self._force6, self._force6_address, out)
-        self._phi, self._psi = float(out[State.PHI]), float(out[State.PSI])
+        self._phi, self._psi = float(out[_PHI]), float(out[_PSI])
         return Observation(
             time=self._time,
             state=out[O_STATE],
