@@ -14,12 +14,15 @@ Run ``python benchmarks/bench_plants.py [builtin|mujoco|integrators] [--repeat N
   runs the scenario twice: as ``twip run`` does (the run's wall time, nothing timed
   inside it), then with the plant, the sensing and the controller timed and MuJoCo's
   state kept before each step (the split per tick, and the states to replay). The
-  ratio (run wall over mj_step) is of medians over ``--repeat`` repetitions.
+  ratio run wall over mj_step is of medians over ``--repeat`` repetitions; beside it
+  the ratio in CPU time and of per-tick minima (see `bench_mujoco`), the figures that
+  compare on a shared machine.
 * ``integrators``: MuJoCo's integrator and timestep against a fine reference (RK4 at
   0.1 ms): the first ``--seconds`` of station keeping in closed loop on each, the
   largest difference in pitch [rad] and position [m] from the reference, and the
-  mj_step time per simulated second (least of 5 replays; the contact's time constant
-  follows the timestep, ``default_solref``: it is part of what a coarse timestep costs).
+  mj_step time per simulated second (each step's least time over 5 replays; the
+  contact's time constant follows the timestep, ``default_solref``: it is part of what
+  a coarse timestep costs).
 """
 
 from __future__ import annotations
@@ -311,9 +314,12 @@ def bench_integrators(seconds: float) -> None:
             dphi = np.max(np.abs(log["phi"][:rows] - fine["phi"][:rows]))
             dx = np.max(np.hypot(log["x"][:rows] - fine["x"][:rows],
                                  log["y"][:rows] - fine["y"][:rows]))
-            # the replay is pure C and short: the least of 5 replays (on a shared machine a
-            # replay's time is its own plus the preemptions it suffered)
-            stepping = min(replay_mj_step(plant) for _ in range(5))
+            # each step's least time over 5 replays (on a shared machine a replay's time
+            # is its own plus the preemptions it suffered), summed over the steps
+            replays: list[list[float]] = [[] for _ in range(5)]
+            for per_step in replays:
+                replay_mj_step(plant, per_step=per_step)
+            stepping = float(np.min(np.array(replays), axis=0).sum())
             stepping /= log.simulated_time
             print(f"  {integrator:<13}{1e3 * timestep:>7g} ms{dphi:>12.2e}{dx:>11.2e}"
                   f"{1e3 * stepping:>12.1f} ms{'yes' if log.fell else 'no':>6}")
