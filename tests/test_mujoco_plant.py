@@ -542,3 +542,29 @@ def test_a_deep_copied_plant_steps_its_own_data() -> None:
     b = twin.step([0.2, 0.1], 0.01, _recorded_pushes())
     np.testing.assert_array_equal(a.state, b.state)
     assert twin.data.time == pytest.approx(0.01) and plant.data.time == pytest.approx(0.01)
+
+
+def test_the_compiled_kernels_compile_once_whatever_the_contacts() -> None:
+    """Two, one and no wheel contacts give the kernels one argument layout, not three.
+
+    MuJoCo's contact views are strided with two contacts and contiguous with one or
+    none; passed as they are, a kernel would compile again when the wheels leave the
+    floor (mid-run, for seconds on a cold cache).
+    """
+    from twip.plants.mujoco import forces, observation
+
+    plant = MujocoPlant()
+    if not plant._compiled_loop:
+        pytest.skip("MuJoCo's C library was not found (or TWIP_NO_NUMBA)")
+    counts = set()
+    observation_ = plant.reset(make_state(0.1, psi=0.3))
+    for _ in range(45):  # the recorded loop falls over: both wheels leave the floor
+        s = observation_.state
+        tau = np.clip((30.0 * s[3] + 3.0 * s[6]) * np.ones(2) + np.array([0.5, -0.5]) * s[2],
+                      -12, 12)
+        observation_ = plant.step(tau, 0.01, _recorded_pushes())
+        counts.add(int(plant.data.ncon))
+    assert {0, 2} <= counts  # the layouts that differ were both met
+    for kernel in (forces.step_with_wrenches, forces.forward_with_wrenches,
+                   observation.observe_arrays):
+        assert len(kernel.signatures) == 1, kernel.signatures

@@ -92,6 +92,16 @@ _BADQPOS, _BADQVEL, _BADQACC = (int(mujoco.mjtWarning.mjWARN_BADQPOS),
 _PHI, _PSI = int(State.PHI), int(State.PSI)
 
 
+def _contiguous(view: np.ndarray) -> np.ndarray:
+    """Return a C-contiguous copy of a view of MuJoCo's contact array (the view itself if it is).
+
+    The views of ``data.contact`` are strided with two or more contacts and contiguous
+    with none or one: passed as they are, each kernel would be compiled twice (once per
+    layout), the second time mid-run when the wheels first leave the floor.
+    """
+    return np.ascontiguousarray(view)
+
+
 def _wrap(angle: float) -> float:
     """Return ``angle`` in [rad] wrapped to [-π, π)."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
@@ -362,7 +372,8 @@ class MujocoPlant:
             elif self.recorder is None and self._compiled_loop:  # compiled substeps
                 total = step_with_wrenches(c_address("mj_step"), *self._addresses, count,
                                            *self._arrays, self._geometry, self._ids, rows,
-                                           rolling.in_contact, d.contact.geom, 0.5 * substep)
+                                           rolling.in_contact, _contiguous(d.contact.geom),
+                                           0.5 * substep)
                 continue
             else:  # the wrenches change with the state: set them before every substep
                 if rolling.active:
@@ -386,7 +397,7 @@ class MujocoPlant:
         if self._compiled_loop:
             forward_with_wrenches(c_address("mj_forward"), *self._addresses, *self._arrays,
                                   *self._warmstart, self._geometry, self._ids, rows,
-                                  rolling.in_contact, d.contact.geom)
+                                  rolling.in_contact, _contiguous(d.contact.geom))
         else:
             if rolling.active:
                 rolling.update_contacts(d)
@@ -438,7 +449,8 @@ class MujocoPlant:
         contact = self.data.contact
         out = np.empty(OBSERVATION_SIZE)
         observe_arrays(c_address("mj_contactForce"), *self._addresses, *self._observed,
-                       contact.geom, contact.pos, contact.frame, self.plane, self._observe_ids,
+                       _contiguous(contact.geom), _contiguous(contact.pos),
+                       _contiguous(contact.frame), self.plane, self._observe_ids,
                        self._phi, self._psi, self._force6, self._force6_address, out)
         self._phi, self._psi = float(out[_PHI]), float(out[_PSI])
         return Observation(
