@@ -39,7 +39,8 @@ from twip.model import STATE_SIZE, GroundForces, State
 from twip.params import RobotParams
 from twip.plants.mujoco.forces import (
     build_geometry,
-    c_mj_step,
+    c_address,
+    forward_with_wrenches,
     step_with_wrenches,
     substep_wrenches,
 )
@@ -62,6 +63,18 @@ from twip.plants.mujoco.model import (
     build_mjcf,
     default_solref,
 )
+from twip.plants.mujoco.observation import (
+    O_BODY_VELOCITY,
+    O_CONTACT,
+    O_LATERAL,
+    O_NORMAL,
+    O_SLIP,
+    O_STATE,
+    O_TANGENTIAL,
+    OBSERVATION_SIZE,
+    OBSERVE_ID_SIZE,
+    observe_arrays,
+)
 from twip.plants.mujoco.render import VideoRecorder, _make_renderer
 from twip.simulation import IntegrationError, Observation, check_state
 from twip.validation import plant_step_inputs
@@ -73,6 +86,20 @@ FloatArray = NDArray[np.float64]
 _BADQPOS, _BADQVEL, _BADQACC = (int(mujoco.mjtWarning.mjWARN_BADQPOS),
                                 int(mujoco.mjtWarning.mjWARN_BADQVEL),
                                 int(mujoco.mjtWarning.mjWARN_BADQACC))
+
+
+#: The state's pitch and yaw indices as plain ints (faster to index with than the enum).
+_PHI, _PSI = int(State.PHI), int(State.PSI)
+
+
+def _contiguous(view: np.ndarray) -> np.ndarray:
+    """Return a C-contiguous copy of a view of MuJoCo's contact array (the view itself if it is).
+
+    The views of ``data.contact`` are strided with two or more contacts and contiguous
+    with none or one: passed as they are, each kernel would be compiled twice (once per
+    layout), the second time mid-run when the wheels first leave the floor.
+    """
+    return np.ascontiguousarray(view)
 
 
 def _wrap(angle: float) -> float:
@@ -158,6 +185,10 @@ class MujocoPlant:
         recorder: The attached [`VideoRecorder`][twip.plants.mujoco.render.VideoRecorder], or None.
     """
 
+    #: Whether [`observe`][twip.plants.mujoco.plant.MujocoPlant.observe] may take the compiled
+    #: path of `twip.plants.mujoco.observation` (twip's own model; not a user's file).
+    _compiled_observation: bool = True
+
     def __init__(
         self,
         params: RobotParams | None = None,
@@ -224,6 +255,10 @@ class MujocoPlant:
             mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in contact_geoms
         ]
         self._floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, floor)
+        self._observe_ids = np.array(
+            [self._body, *self._wheels, *self._hinge_qpos, *self._hinge_dof, self._floor,
+             *self._contact_geoms, int(m.body_rootid[self._body])], dtype=np.int64)[
+                 :OBSERVE_ID_SIZE]
         self._jacp = np.zeros((3, m.nv))
         self._jacr = np.zeros((3, m.nv))
         self._force6 = np.zeros(6)
@@ -248,14 +283,22 @@ class MujocoPlant:
         self._ids = rolling.ids.copy()
         self._geometry = build_geometry(self.plane, frame, origin, rolling.radius,
                                         rolling.viscous, rolling.coulomb, rolling.speed)
-        d = self.data  # MuJoCo's arrays keep their memory for the data's life: bind them once
+        m, d = self.model, self.data  # MuJoCo's arrays keep their memory for the data's life
         self._arrays = (d.xfrc_applied, d.xmat, d.xpos, d.xipos, d.qvel, d.qacc)
+        self._warmstart = (d.qacc_warmstart, np.zeros(m.nv))  # MuJoCo's, and a scratch copy
+        #: What the compiled observation reads (see twip.plants.mujoco.observation).
+        self._observed = (d.qpos, d.qvel, d.xmat, d.xpos, d.cvel, d.subtree_com)
         self._warning_numbers = d.warning.number  # a live view of MuJoCo's warning counts
-        self._addresses = (int(self.model._address), int(d._address))
-        #: Whether the substeps loop in compiled code (MuJoCo's C mj_step found).
-        self._compiled_loop = c_mj_step() is not None
+        self._addresses = (int(m._address), int(d._address))
+        #: Whether the substeps loop in compiled code (MuJoCo's C functions found; they are
+        #: looked up on each use, as ctypes objects do not copy with the plant).
+        self._compiled_loop = all(c_address(name) is not None
+                                  for name in ("mj_step", "mj_forward", "mj_contactForce"))
+        self._force6_address = int(self._force6.ctypes.data)
+        self._ctrl = d.ctrl
         if self._compiled_loop:
-            announce_compilation(step_with_wrenches)
+            announce_compilation(step_with_wrenches, forward_with_wrenches,
+                                 *((observe_arrays,) if self._compiled_observation else ()))
 
     def _apply_wrenches(self, rows: FloatArray, lead: float = 0.0) -> None:
         """Set ``data.xfrc_applied``: the pushes ``rows`` (k, 6) and the rolling couples.
@@ -312,38 +355,35 @@ class MujocoPlant:
         torque, duration = plant_step_inputs(tau, duration,
                                              self.params.max_torque if self.saturate else None)
         m, d = self.model, self.data
-        if int(d._address) != self._addresses[1]:  # a copied plant: bind its own data's arrays
-            self._bind_forces(self._push_frame, self._push_origin)
-        d.ctrl[:] = torque
+        self._check_bound()
+        self._ctrl[:] = torque
         warnings_before = self._instability_warnings()
         t0, t1 = self._time, self._time + float(duration)
-        edges = breakpoints(pushes, t0, t1)
-        for a, b in itertools.pairwise(edges):
+        rolling = self._rolling
+        total = 0.0
+        for a, b in itertools.pairwise(breakpoints(pushes, t0, t1)):
             rows = push_rows(pushes, 0.5 * (a + b))
-            if self._rolling.active:
-                self._rolling.update_contacts(d)
             count = max(1, math.ceil((b - a) / self.timestep - 1e-9))
-            m.opt.timestep = (b - a) / count
-            if len(rows) == 0 and self.recorder is None and not self._rolling.active:
+            substep = (b - a) / count
+            m.opt.timestep = substep
+            if len(rows) == 0 and self.recorder is None and not rolling.active:
                 d.xfrc_applied[:] = 0.0
                 mujoco.mj_step(m, d, nstep=count)
             elif self.recorder is None and self._compiled_loop:  # compiled substeps
-                step_with_wrenches(c_mj_step(), self._addresses[0], self._addresses[1], count,
-                                   *self._arrays, self._geometry, self._ids, rows,
-                                   self._rolling.in_contact, 0.5 * m.opt.timestep)
+                total = step_with_wrenches(c_address("mj_step"), *self._addresses, count,
+                                           *self._arrays, self._geometry, self._ids, rows,
+                                           rolling.in_contact, _contiguous(d.contact.geom),
+                                           0.5 * substep)
+                continue
             else:  # the wrenches change with the state: set them before every substep
-                lead = 0.5 * m.opt.timestep
-                arrays, geometry, ids = self._arrays, self._geometry, self._ids
-                in_contact = self._rolling.in_contact
-                for k in range(count):
-                    substep_wrenches(*arrays, geometry, ids, rows, in_contact, lead)
-                    mujoco.mj_step(m, d)
-                    if self.recorder is not None:
-                        self.recorder.update(a + (k + 1) * (b - a) / count)
+                if rolling.active:
+                    rolling.update_contacts(d)
+                self._python_substeps(rows, count, a, b)
+            total = float(d.qvel.sum())
         m.opt.timestep = self.timestep
         # on bad accelerations MuJoCo warns and resets the data (which also rewinds d.time)
         warned = self._instability_warnings() > warnings_before
-        if warned or abs(d.time - t1) > 1e-6 or not math.isfinite(float(d.qvel.sum())):
+        if warned or abs(d.time - t1) > 1e-6 or not math.isfinite(total):
             raise IntegrationError(
                 f"MuJoCo's integration diverged on [{t0}, {t1}] s (bad positions, velocities or "
                 "accelerations; MuJoCo reset the data): lower the timestep or soften the "
@@ -353,16 +393,41 @@ class MujocoPlant:
         d.time = t1
         self._applied = torque
         # observe under the pushes that act from t1 on, as TWIPPlant does
-        if self._rolling.active:
-            self._rolling.update_contacts(d)
-        self._apply_wrenches(push_rows(pushes, t1))
-        warmstart = d.qacc_warmstart.copy()
-        mujoco.mj_forward(m, d)
-        d.qacc_warmstart[:] = warmstart
+        rows = push_rows(pushes, t1)
+        if self._compiled_loop:
+            forward_with_wrenches(c_address("mj_forward"), *self._addresses, *self._arrays,
+                                  *self._warmstart, self._geometry, self._ids, rows,
+                                  rolling.in_contact, _contiguous(d.contact.geom))
+        else:
+            if rolling.active:
+                rolling.update_contacts(d)
+            self._apply_wrenches(rows)
+            warmstart = d.qacc_warmstart.copy()
+            mujoco.mj_forward(m, d)
+            d.qacc_warmstart[:] = warmstart
         return self.observe()
+
+    def _check_bound(self) -> None:
+        """Bind the arrays of a copied plant's own data (the kernels hold raw addresses)."""
+        if int(self.data._address) != self._addresses[1]:
+            self._bind_forces(self._push_frame, self._push_origin)
+
+    def _python_substeps(self, rows: FloatArray, count: int, a: float, b: float) -> None:
+        """Run ``count`` substeps over [a, b] in [s] from Python, wrenches set before each."""
+        m, d = self.model, self.data
+        lead = 0.5 * m.opt.timestep
+        arrays, geometry, ids = self._arrays, self._geometry, self._ids
+        in_contact = self._rolling.in_contact
+        for k in range(count):
+            substep_wrenches(*arrays, geometry, ids, rows, in_contact, lead)
+            mujoco.mj_step(m, d)
+            if self.recorder is not None:
+                self.recorder.update(a + (k + 1) * (b - a) / count)
 
     def observe(self) -> Observation:
         """Return the current observation in the paper's conventions."""
+        if self._compiled_loop and self._compiled_observation:
+            return self._observe_compiled()
         state, heading = self._read_state()
         contacts = self._wheel_contacts()  # once for the ground forces, the slip, the contact
         return Observation(
@@ -373,6 +438,30 @@ class MujocoPlant:
             applied_torque=self._applied.copy(),
             contact=np.array([1.0 if found else 0.0 for found in contacts]),
             body_velocity=self._body_velocity(heading),
+        )
+
+    def _observe_compiled(self) -> Observation:
+        """`observe` in one compiled call (`twip.plants.mujoco.observation`); the same answer.
+
+        The fields are views of one fresh array (each observation has its own).
+        """
+        self._check_bound()
+        contact = self.data.contact
+        out = np.empty(OBSERVATION_SIZE)
+        observe_arrays(c_address("mj_contactForce"), *self._addresses, *self._observed,
+                       _contiguous(contact.geom), _contiguous(contact.pos),
+                       _contiguous(contact.frame), self.plane, self._observe_ids,
+                       self._phi, self._psi, self._force6, self._force6_address, out)
+        self._phi, self._psi = float(out[_PHI]), float(out[_PSI])
+        return Observation(
+            time=self._time,
+            state=out[O_STATE],
+            ground=GroundForces(tangential=out[O_TANGENTIAL], normal=out[O_NORMAL],
+                                lateral=float(out[O_LATERAL])),
+            slip=out[O_SLIP],
+            applied_torque=self._applied.copy(),
+            contact=out[O_CONTACT],
+            body_velocity=out[O_BODY_VELOCITY],
         )
 
     def _axle_point(self) -> FloatArray:
