@@ -115,7 +115,7 @@ def test_only_a_twip_run_command_may_start_uncompiled(argv: list[str], expected:
 def test_a_folder_is_warm_by_its_stamp_or_the_default_runs_kernels(tmp_path: Path) -> None:
     """Empty: cold; the plant's kernel alone: cold; with the MPC tick too, or the stamp: warm."""
     assert not _is_warm(tmp_path)
-    (tmp_path / "model.advance_plant-801.py311.nbi").write_bytes(b"")
+    (tmp_path / "logged_step.logged_step-801.py311.nbi").write_bytes(b"")
     assert not _is_warm(tmp_path)
     (tmp_path / "mpc").mkdir()
     (tmp_path / "mpc" / "fused.tick_condensed-101.py311.nbi").write_bytes(b"")

@@ -173,7 +173,7 @@ WARM_STAMP: str = "warm"
 #: numba's index files of the top-level kernels of a default run (the built-in plant's
 #: step, the DMD-MPC tick), relative to the cache folder: a folder holding them all is
 #: warm too (filled by the library or the tests rather than by `twip._warmup.warm_cache`).
-DEFAULT_RUN_KERNELS: tuple[str, ...] = ("model.advance_plant-*.nbi",
+DEFAULT_RUN_KERNELS: tuple[str, ...] = ("logged_step.logged_step-*.nbi",
                                         "mpc/fused.tick_condensed-*.nbi")
 
 

@@ -33,6 +33,7 @@ happened. The summary statistics are in [`twip.metrics`][twip.metrics].
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import time
@@ -49,10 +50,11 @@ from twip.control import Controller
 from twip.disturbances import Push, PushSchedule, total_force
 from twip.exceptions import ConfigError, ParameterError
 from twip.log_store import LogStore
+from twip.logged_step import FLAG_FINITE, FLAG_MAYBE_FALLEN, LoggedColumns
 from twip.model import State
 from twip.paths import ArcPath
-from twip.references import Body, ReferenceGenerator
-from twip.simulation import Observation, Plant
+from twip.references import Body, CommandReference, ReferenceGenerator
+from twip.simulation import Observation, Plant, TWIPPlant
 
 FloatArray = NDArray[np.float64]
 
@@ -154,6 +156,14 @@ for _group in _CONTIGUOUS:  # the loop's slice writes rely on this layout
     if [COLUMN[name] for name in _group] != list(range(COLUMN[_group[0]],
                                                        COLUMN[_group[0]] + len(_group))):
         raise ImportError(f"LOG_SCHEMA must keep {_group} contiguous")
+# the columns the built-in plant's compiled step writes (twip.logged_step.LoggedColumns order)
+_LOGGED_LAYOUT = np.zeros(len(LoggedColumns), dtype=np.int64)
+for _entry, _column in ((LoggedColumns.TIME, _T), (LoggedColumns.STATE, _X),
+                        (LoggedColumns.SPEED, _V), (LoggedColumns.YAW_RATE, _DPSI),
+                        (LoggedColumns.GROUND, _F), (LoggedColumns.CONTACT, _CONTACT),
+                        (LoggedColumns.SLIP, _SLIP), (LoggedColumns.PUSH, _PUSH),
+                        (LoggedColumns.MEASURED, _MEAS), (LoggedColumns.APPLIED, _APPLIED)):
+    _LOGGED_LAYOUT[_entry] = _column
 
 
 @dataclass
@@ -248,8 +258,16 @@ class RunLog:
         with path.open("w", newline="") as handle:
             writer = csv.writer(handle)
             writer.writerow(self.columns)
+            # one %-format per row (the numbers never need quoting), the text as csv quotes it
+            numbers = ",".join(["%.10g"] * self.data.shape[1]) + ","
+            quoted: dict[str, str] = {}
+            lines: list[str] = []
             for row, status in zip(self.data.tolist(), self.qp_status.tolist(), strict=True):
-                writer.writerow([*(f"{v:.10g}" for v in row), status])
+                text = quoted.get(status)
+                if text is None:
+                    text = quoted[status] = _csv_field(status)
+                lines.append(numbers % tuple(row) + text)
+            handle.write("".join(lines))
         schema = schema_path(path)
         schema.write_text(json.dumps(log_schema(), indent=2) + "\n")
         return schema
@@ -285,6 +303,13 @@ class RunLog:
         t = data[:, COLUMN["t"]]
         period = control_period if control_period else (float(t[1] - t[0]) if len(t) > 1 else 0.01)
         return cls(data=data, qp_status=status, control_period=period, duration=len(t) * period)
+
+
+def _csv_field(text: str) -> str:
+    """Return ``text`` as the last field of a line, as `csv.writer` writes it (line end too)."""
+    buffer = io.StringIO()
+    csv.writer(buffer).writerow(["", text])
+    return buffer.getvalue()[1:]
 
 
 def schema_path(csv_path: str | Path) -> Path:
@@ -452,6 +477,13 @@ class ClosedLoop:
         self._commands: list[tuple[float, FloatArray]] = []
         self._started = False
         self._start = 0.0
+        self._tick_status = ""
+        self._compiled = False
+        self._flags: int | None = None
+        self._pending = np.full(len(LOG_COLUMNS), np.nan)
+        self._defer_reference = False
+        self._reference_rows = 0
+        self._references_filled = 0
 
     # --- the run ----------------------------------------------------------------------------
     def reset(self, initial_state: ArrayLike) -> Observation:
@@ -473,6 +505,22 @@ class ClosedLoop:
         self.error = None
         self.wall_time = 0.0
         self._started = False
+        # the compiled path: nothing between the plant and the controller needs Python
+        # (a subclass that overrides the plant's step or observe takes the Python path)
+        plant_type = type(self.plant)
+        self._compiled = (isinstance(self.plant, TWIPPlant) and self.plant.method == "RK45-compiled"
+                          and plant_type.step is TWIPPlant.step
+                          and plant_type.observe is TWIPPlant.observe
+                          and type(self.sensing) is PerfectSensing
+                          and type(self.clock) is SimulatedClock and not self.observers
+                          and self.actuation_delay == 0.0)
+        self._flags = None
+        self._pending = np.full(len(LOG_COLUMNS), np.nan)
+        # a command reference depends on time only: its columns are filled at the end
+        self._defer_reference = (self._compiled and type(self.reference) is CommandReference
+                                 and self.log_file is None)
+        self._reference_rows = 0
+        self._references_filled = 0
         return observation
 
     def _row(self) -> FloatArray:
@@ -497,14 +545,43 @@ class ClosedLoop:
             self.clock.start()
             self._started = True
             self._start = wall
-        observation = self._observation
-        state = observation.state
-        t = observation.time
+        t = self._observation.time
         k = self.rows
         row = self._row()
         self.rows += 1
-        status = ""
+        self._tick_status = ""
         try:
+            measured = self._observe(row)
+            if measured is None:
+                return False
+            return self._control(row, k, measured, t)
+        except (Exception, KeyboardInterrupt) as exc:
+            self.error = ("interrupted" if isinstance(exc, KeyboardInterrupt)
+                          else f"{type(exc).__name__}: {exc}")
+            self._tick_status = self._tick_status or "error"
+            self.ended = True
+            if not isinstance(exc, KeyboardInterrupt):
+                warnings.warn(f"closed loop ended at t = {t:.3f} s by {self.error}",
+                              RuntimeWarning, stacklevel=2)
+            return False
+        finally:
+            self._status.append(self._tick_status)
+            self.wall_time += time.perf_counter() - wall
+
+    def _observe(self, row: FloatArray) -> Observation | None:
+        """Write the observation's, the sensing's and the reference's columns of ``row``.
+
+        Returns the controller's view of the observation, or None if the robot fell.
+        On the compiled path the true and measured columns are already in
+        ``self._pending`` (written by the last plant step) and the reference's are
+        filled at the end (`_fill_references`).
+        """
+        observation = self._observation
+        assert observation is not None
+        state = observation.state
+        t = observation.time
+        flags = self._flags
+        if flags is None:  # the Python path, or the compiled path's first row
             row[_T] = t
             row[_X : _X + 9] = state  # x .. dtheta_l are the State order
             R, W = self._R, self._W
@@ -518,52 +595,81 @@ class ClosedLoop:
             row[_CONTACT : _CONTACT + 2] = observation.contact
             row[_SLIP : _SLIP + 2] = observation.slip
             row[_PUSH : _PUSH + 3] = total_force(self.pushes, t)
-            if self.path is not None:
-                s_c, x_c, y_c, distance = self.path.closest_point(state[State.X], state[State.Y])
-                row[_PATH : _PATH + 3] = (x_c, y_c, distance)
-                row[_PATH + 3] = float(self.path.pose(s_c)[2])
+            flags = FLAG_MAYBE_FALLEN  # judged below
+        else:
+            row[:] = self._pending
+        if self.path is not None:
+            s_c, x_c, y_c, distance = self.path.closest_point(state[State.X], state[State.Y])
+            row[_PATH : _PATH + 3] = (x_c, y_c, distance)
+            row[_PATH + 3] = float(self.path.pose(s_c)[2])
+        if flags & FLAG_MAYBE_FALLEN:
             phi = float(state[State.PHI])
+            ground = observation.ground
             # a non-finite pitch is a failed reading, not a fall: the measurement is
             # rejected and bridged below, like a non-finite value of any other channel
             reason = fall_reason(phi if math.isfinite(phi) else 0.0,
                                  None if ground is None else ground.normal)
             if reason is not None:
                 self.fell, self.fall_time, self.fall_reason = True, t, reason
-                status = "fallen"
+                self._tick_status = "fallen"
+                row[_MEAS : _MEAS + 8] = math.nan  # not measured: the run stops here
                 self.ended = True
-                return False
+                return None
+        if self._flags is not None and flags & FLAG_FINITE:  # perfect sensing, columns written
+            measured = self._measured = observation
+        else:
             measured = self._measure(observation, row)
+        if self._defer_reference:
+            self._reference_rows += 1
+        else:
             ref_row = self.reference.body_reference(np.array([t]), measured.state)[0]
             row[_REF] = ref_row[Body.DS]
             row[_REF + 1] = ref_row[Body.DPSI]
             row[_REF + 2] = ref_row[Body.PSI]
+        if self._compiled:
+            row[_LATENESS] = 0.0  # a simulated clock: never waits, never late
+        else:
             row[_LATENESS] = 1e6 * self.clock.wait(t)
-            tau = np.asarray(self.controller.control(measured, self.reference), dtype=np.float64)
-            info = self.controller.info
-            row[_TAU : _TAU + 2] = tau
-            row[_REF + 3] = getattr(self.controller, "last_pitch_reference", math.nan)
-            row[_QP] = info.success
-            row[_QP + 1] = info.fallback
-            row[_QP + 2] = info.build_time_us
-            row[_QP + 3] = info.solve_time_us
-            status = info.status
-            for observer in self.observers:
-                observer(self, k)
-            self._observation = self._actuate(tau, t)
-            row[_APPLIED : _APPLIED + 2] = self._observation.applied_torque
+        return measured
+
+    def _control(self, row: FloatArray, k: int, measured: Observation, t: float) -> bool:
+        """Ask the controller for the torques, write them and its report, step the plant."""
+        tau = np.asarray(self.controller.control(measured, self.reference), dtype=np.float64)
+        info = self.controller.info
+        row[_TAU : _TAU + 2] = tau
+        row[_REF + 3] = getattr(self.controller, "last_pitch_reference", math.nan)
+        row[_QP : _QP + 4] = (info.success, info.fallback, info.build_time_us,
+                              info.solve_time_us)
+        self._tick_status = info.status
+        for observer in self.observers:
+            observer(self, k)
+        if self._compiled:  # one compiled call: the step and the next row's columns
+            self._observation, self._flags = self.plant.step_logged(  # type: ignore[attr-defined]
+                tau, self.control_period, self.pushes, _LOGGED_LAYOUT, row, self._pending,
+                FALL_PITCH)
             return True
-        except (Exception, KeyboardInterrupt) as exc:
-            self.error = ("interrupted" if isinstance(exc, KeyboardInterrupt)
-                          else f"{type(exc).__name__}: {exc}")
-            status = status or "error"
-            self.ended = True
-            if not isinstance(exc, KeyboardInterrupt):
-                warnings.warn(f"closed loop ended at t = {t:.3f} s by {self.error}",
-                              RuntimeWarning, stacklevel=2)
-            return False
-        finally:
-            self._status.append(status)
-            self.wall_time += time.perf_counter() - wall
+        self._observation = self._actuate(tau, t)
+        row[_APPLIED : _APPLIED + 2] = self._observation.applied_torque
+        return True
+
+    def _fill_references(self) -> None:
+        """Write the deferred reference columns (``v_ref``, ``dpsi_ref``, ``psi_ref``).
+
+        On the compiled path with a [`CommandReference`][twip.references.CommandReference]
+        they depend on time only: one vectorised call per chunk of rows replaces a call
+        per tick (the same kernel at the same times: the same numbers).
+        """
+        start, stop = self._references_filled, self._reference_rows
+        if stop <= start:
+            return
+        for first, block in self._store.blocks(start, stop):
+            del first
+            reference = self.reference.body_reference(block[:, _T].copy(),
+                                                      block[0, _X : _X + 9].copy())
+            block[:, _REF] = reference[:, Body.DS]
+            block[:, _REF + 1] = reference[:, Body.DPSI]
+            block[:, _REF + 2] = reference[:, Body.PSI]
+        self._references_filled = stop
 
     def _measure(self, observation: Observation, row: FloatArray) -> Observation:
         """Return the controller's view of ``observation``; hold the last good one if not finite."""
@@ -642,6 +748,7 @@ class ClosedLoop:
     @property
     def log(self) -> RunLog:
         """The log of the ticks so far."""
+        self._fill_references()
         return RunLog(
             data=self._store.array(),
             qp_status=np.array(self._status[: self.rows], dtype=str),
@@ -662,6 +769,7 @@ class ClosedLoop:
         ``data[k]`` is row k (a view while in memory), ``data[k, j]`` its column j,
         ``data.array()`` all of them as one (rows, len(LOG_COLUMNS)) array.
         """
+        self._fill_references()
         return self._store
 
 

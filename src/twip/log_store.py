@@ -11,6 +11,7 @@ maps it back read-only.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -75,6 +76,22 @@ class LogStore:
         chunk, index = divmod(offset, self.chunk_rows)
         self.rows += 1
         return self._chunks[chunk][index]
+
+    def blocks(self, start: int, stop: int) -> Iterator[tuple[int, FloatArray]]:
+        """Yield ``(first row, view)`` of rows ``[start, stop)``, one writable view per chunk.
+
+        Raises:
+            IndexError: If the range is not within the rows held in memory.
+        """
+        if not self._spooled_rows <= start <= stop <= self.rows:
+            raise IndexError(f"log rows [{start}, {stop}) are not all in memory: rows "
+                             f"[{self._spooled_rows}, {self.rows}) are")
+        k = start
+        while k < stop:
+            chunk, index = divmod(k - self._spooled_rows, self.chunk_rows)
+            count = min(stop - k, self.chunk_rows - index)
+            yield k, self._chunks[chunk][index : index + count]
+            k += count
 
     def _write(self, rows: FloatArray, start: int) -> None:
         assert self.spool is not None

@@ -13,6 +13,7 @@ push start and end on an integration boundary so that a 100 ms push lasts exactl
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from itertools import pairwise
@@ -25,6 +26,7 @@ from scipy.integrate import solve_ivp
 from twip._jit import announce_compilation
 from twip.disturbances import Push, breakpoints, push_rows
 from twip.exceptions import ParameterError, ShapeError, TwipError
+from twip.logged_step import logged_step
 from twip.model import (
     DQ_SLICE,
     PUSH_TABLE_WIDTH,
@@ -33,13 +35,17 @@ from twip.model import (
     GroundForces,
     State,
     TWIPModel,
-    advance_plant,
     ground_forces_of,
 )
 from twip.params import RobotParams
 from twip.validation import as_time, plant_step_inputs
 
 FloatArray = NDArray[np.float64]
+
+
+# the defaults of Observation's pairs, copied (np.full costs ten times a copy per tick)
+_ZERO_PAIR: FloatArray = np.zeros(2)
+_UNKNOWN_PAIR: FloatArray = np.full(2, np.nan)
 
 
 @dataclass(frozen=True)
@@ -66,9 +72,9 @@ class Observation:
     time: float
     state: FloatArray
     ground: GroundForces | None = None
-    slip: FloatArray = field(default_factory=lambda: np.zeros(2))
-    applied_torque: FloatArray = field(default_factory=lambda: np.zeros(2))
-    contact: FloatArray = field(default_factory=lambda: np.full(2, np.nan))
+    slip: FloatArray = field(default_factory=lambda: _ZERO_PAIR.copy())
+    applied_torque: FloatArray = field(default_factory=lambda: _ZERO_PAIR.copy())
+    contact: FloatArray = field(default_factory=lambda: _UNKNOWN_PAIR.copy())
     body_velocity: FloatArray | None = None
 
     @property
@@ -163,6 +169,13 @@ def check_state(state: ArrayLike) -> FloatArray:
 METHODS: tuple[str, ...] = ("RK45", "RK45-compiled", "DOP853", "RK23", "Radau", "BDF", "LSODA")
 
 
+#: Where `TWIPPlant.step` has [`logged_step`][twip.logged_step.logged_step] write its log
+#: numbers: columns of a scratch row of `_SCRATCH_SIZE` (nothing reads them).
+_SCRATCH_LAYOUT: NDArray[np.int64] = np.array([0, 1, 10, 11, 12, 16, 18, 20, 23, 31],
+                                              dtype=np.int64)
+_SCRATCH_SIZE: int = 33
+
+
 class IntegrationError(TwipError, RuntimeError):
     """The plant's ODE integration failed."""
 
@@ -196,7 +209,7 @@ class TWIPPlant:
         incline: float = 0.0,
     ) -> None:
         if method == "RK45-compiled":
-            announce_compilation(advance_plant)  # before anything compiles
+            announce_compilation(logged_step)  # before anything compiles
         self.params = params if params is not None else RobotParams()
         self.model = TWIPModel(self.params, incline=incline)
         for name, tolerance in (("rtol", rtol), ("atol", atol)):
@@ -215,6 +228,7 @@ class TWIPPlant:
         self._applied = np.zeros(2)
         self._table_of: Sequence[Push] | None = None
         self._table = np.empty((0, PUSH_TABLE_WIDTH))
+        self._scratch = np.zeros(_SCRATCH_SIZE)
         self.reset(self._state)
 
     @property
@@ -244,8 +258,11 @@ class TWIPPlant:
         """Return the current observation."""
         ground = self._ground
         # the rolling model keeps both wheels on the ground while the normal force is > 0
-        contact = (np.full(2, np.nan) if ground is None
-                   else (ground.normal > 0.0).astype(np.float64))
+        if ground is None:
+            contact = _UNKNOWN_PAIR.copy()
+        else:
+            n_r, n_l = ground.normal.tolist()
+            contact = np.array((1.0 if n_r > 0.0 else 0.0, 1.0 if n_l > 0.0 else 0.0))
         return Observation(
             time=self._time,
             state=self._state.copy(),
@@ -266,17 +283,9 @@ class TWIPPlant:
                                           self.params.max_torque if self.saturate else None)
         t0, t1 = self._time, self._time + duration
         if self.method == "RK45-compiled":  # one compiled call: the pieces and the ground forces
-            state, step, ok, a, b, ground = advance_plant(
-                self.model.constants, self._state, t0, t1, tau, self._push_table(pushes),
-                self.rtol, self.atol, self._step_size or 0.0)
-            if not ok:
-                raise IntegrationError(f"integration failed on [{a}, {b}] s")
-            self._step_size = float(step)
-            self._state = state
-            self._time = t1
-            self._applied = tau
-            self._ground = ground_forces_of(ground)
-            return self.observe()
+            # the loop's kernel, its log numbers written to a scratch row: one kernel to compile
+            return self.step_logged(tau, duration, pushes, _SCRATCH_LAYOUT, self._scratch,
+                                    self._scratch, math.inf)[0]
         state = self._state
         edges = breakpoints(pushes, t0, t1)
         for a, b in pairwise(edges):
@@ -306,6 +315,64 @@ class TWIPPlant:
             state[Q_SLICE], state[DQ_SLICE], tau, push_rows(pushes, t1), float(state[State.PSI])
         )
         return self.observe()
+
+    def _stepped(self, state: FloatArray, t1: float, tau: FloatArray, ground: FloatArray,
+                 step: float, ok: bool, a: float, b: float) -> Observation:
+        """Take the result of a compiled step over [.., t1] and return the observation.
+
+        Raises:
+            IntegrationError: If the step failed (``ok`` False) on the piece [a, b] in [s].
+        """
+        if not ok:
+            raise IntegrationError(f"integration failed on [{a}, {b}] s")
+        self._step_size = float(step)
+        self._state = state
+        self._time = t1
+        self._applied = tau
+        self._ground = ground_forces_of(ground)
+        return self.observe()
+
+    def step_logged(self, tau: FloatArray, duration: float, pushes: Sequence[Push],
+                    layout: NDArray[np.int64], row: FloatArray, next_row: FloatArray,
+                    fall_pitch: float) -> tuple[Observation, int]:
+        """`step` and the numbers of the closed loop's log rows in one compiled call.
+
+        The closed loop's tick on this plant
+        ([`twip.logged_step.logged_step`][twip.logged_step.logged_step]): the same state,
+        ground forces and observation as `step`; besides, the applied torques are
+        written into ``row`` and the new observation's columns into ``next_row`` at the
+        columns of ``layout``. Only for the compiled method (``"RK45-compiled"``).
+
+        Args:
+            tau: Commanded torques ``[τ_r, τ_l]`` in [N·m] (checked as by `step`).
+            duration: The step's length in [s], finite and > 0 (checked by the caller,
+                once).
+            pushes: The pushes (a tuple: its table is cached).
+            layout: Columns of [`LoggedColumns`][twip.logged_step.LoggedColumns] (int64).
+            row: The tick's log row.
+            next_row: The next tick's log row (NaN where nothing is written).
+            fall_pitch: Pitch in [rad] beyond which the next row is flagged as a
+                possible fall.
+
+        Returns:
+            The observation at the end of the step and the flags of
+            [`logged_step`][twip.logged_step.logged_step].
+
+        Raises:
+            ShapeError: If ``tau`` is not two finite numbers.
+            IntegrationError: If the integrator fails.
+        """
+        if not (tau.shape == (2,) and math.isfinite(tau[0]) and math.isfinite(tau[1])):
+            plant_step_inputs(tau, duration, None)  # raises the plant's own error
+        if not (tau.dtype == np.float64 and tau.flags.c_contiguous and tau.flags.writeable):
+            tau = np.array(tau, dtype=np.float64)  # the kernel's one compiled signature
+        t1 = self._time + duration
+        state, step, ok, a, b, ground, applied, flags = logged_step(
+            self.model.constants, self._state, self._time, t1, tau,
+            self.params.max_torque if self.saturate else math.inf, self._push_table(pushes),
+            self.rtol, self.atol, self._step_size or 0.0, self.params.wheel_radius,
+            self.params.wheel_distance, fall_pitch, layout, row, next_row)
+        return self._stepped(state, t1, applied, ground, step, ok, a, b), int(flags)
 
     def _push_table(self, pushes: Sequence[Push]) -> FloatArray:
         """Return ``pushes`` as the (n, 8) table of `twip.model.advance_plant`.
