@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from bench_model import cpu_model  # this folder is on the path of a script run
 from twip.closed_loop import run_closed_loop
 from twip.config_io import write_toml
 from twip.control import StepInfo
@@ -38,17 +39,6 @@ from twip.scenarios import SCENARIOS, build_run_config, run_scenario
 from twip.simulation import Observation
 
 STATE_COLUMNS = ("x", "y", "psi", "phi", "theta_r", "theta_l", "dphi", "dtheta_r", "dtheta_l")
-
-
-def cpu_model() -> str:
-    """Return the CPU model name from /proc/cpuinfo, or the platform's guess."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 class Replay:

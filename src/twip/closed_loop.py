@@ -28,6 +28,15 @@ exception from the
 controller or the plant, or an interrupt) keeps its rows: [`RunLog.error`][twip.closed_loop.RunLog]
 says what
 happened. The summary statistics are in [`twip.metrics`][twip.metrics].
+
+On the built-in plant with nothing between it and the controller that needs Python
+per tick (its compiled integrator, perfect sensing, the simulated clock, no actuation
+delay, no tick observers) step 6 and the observation's and measurement's columns of
+the next row are one compiled call
+([`TWIPPlant.step_logged`][twip.simulation.TWIPPlant.step_logged]), and the columns of
+a [`CommandReference`][twip.references.CommandReference] (time only) are filled in one
+vectorised call per chunk when the log is read: the same numbers to the last bit
+(tested), without the per-tick Python.
 """
 
 from __future__ import annotations
