@@ -35,6 +35,7 @@ from twip.model import (
     GroundForces,
     State,
     TWIPModel,
+    advance_plant,
     ground_forces_of,
 )
 from twip.params import RobotParams
@@ -169,13 +170,6 @@ def check_state(state: ArrayLike) -> FloatArray:
 METHODS: tuple[str, ...] = ("RK45", "RK45-compiled", "DOP853", "RK23", "Radau", "BDF", "LSODA")
 
 
-#: Where `TWIPPlant.step` has [`logged_step`][twip.logged_step.logged_step] write its log
-#: numbers: columns of a scratch row of `_SCRATCH_SIZE` (nothing reads them).
-_SCRATCH_LAYOUT: NDArray[np.int64] = np.array([0, 1, 10, 11, 12, 16, 18, 20, 23, 31],
-                                              dtype=np.int64)
-_SCRATCH_SIZE: int = 33
-
-
 class IntegrationError(TwipError, RuntimeError):
     """The plant's ODE integration failed."""
 
@@ -209,7 +203,7 @@ class TWIPPlant:
         incline: float = 0.0,
     ) -> None:
         if method == "RK45-compiled":
-            announce_compilation(logged_step)  # before anything compiles
+            announce_compilation(logged_step)  # the closed loop's step, before it compiles
         self.params = params if params is not None else RobotParams()
         self.model = TWIPModel(self.params, incline=incline)
         for name, tolerance in (("rtol", rtol), ("atol", atol)):
@@ -228,7 +222,7 @@ class TWIPPlant:
         self._applied = np.zeros(2)
         self._table_of: Sequence[Push] | None = None
         self._table = np.empty((0, PUSH_TABLE_WIDTH))
-        self._scratch = np.zeros(_SCRATCH_SIZE)
+        self._announced = False
         self.reset(self._state)
 
     @property
@@ -283,9 +277,13 @@ class TWIPPlant:
                                           self.params.max_torque if self.saturate else None)
         t0, t1 = self._time, self._time + duration
         if self.method == "RK45-compiled":  # one compiled call: the pieces and the ground forces
-            # the loop's kernel, its log numbers written to a scratch row: one kernel to compile
-            return self.step_logged(tau, duration, pushes, _SCRATCH_LAYOUT, self._scratch,
-                                    self._scratch, math.inf)[0]
+            if not self._announced:  # the closed loop's compiled path uses step_logged instead
+                announce_compilation(advance_plant)
+                self._announced = True
+            state, step, ok, a, b, ground = advance_plant(
+                self.model.constants, self._state, t0, t1, tau, self._push_table(pushes),
+                self.rtol, self.atol, self._step_size or 0.0)
+            return self._stepped(state, t1, tau, ground, step, ok, a, b)
         state = self._state
         edges = breakpoints(pushes, t0, t1)
         for a, b in pairwise(edges):

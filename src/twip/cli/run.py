@@ -31,6 +31,7 @@ from twip.cli.scenario_args import (
 )
 from twip.cli.summary import format_summary, write_robot_lines
 from twip.cli.video import VIDEO_FPS, VIDEO_SIZE, resolve_video, write_video
+from twip.closed_loop import ClosedLoop
 from twip.controllers import CONTROLLERS
 from twip.plants import PLANTS
 from twip.scenarios import Scenario, run_scenario
@@ -83,15 +84,19 @@ def _warm_up(scenario: Scenario, plant: Any, controller: Any, err: TextIO, *,
              quiet: bool) -> None:
     """One untimed tick, so that the run's wall time excludes the one-off numba compilation.
 
-    The run resets the plant and the controller, so this leaves no trace in the results.
+    On the built-in plant a tick of the closed loop (its compiled step, as the run takes
+    it); on others the controller's step alone. The run resets the plant and the
+    controller, so this leaves no trace in the results.
     """
     start = time.perf_counter()
-    observation = Observation(time=0.0, state=scenario.initial_state())
-    tau = controller.control(observation, scenario.build_reference(scenario.build_params()))
+    reference = scenario.build_reference(scenario.build_params())
+    if isinstance(plant, TWIPPlant):  # its step is compiled too
+        loop = ClosedLoop(plant, controller, reference)
+        loop.reset(scenario.initial_state())
+        loop.tick()
+    else:
+        controller.control(Observation(time=0.0, state=scenario.initial_state()), reference)
     controller.reset()
-    if isinstance(plant, TWIPPlant):  # its right-hand side is compiled too
-        plant.reset(observation.state)
-        plant.step(tau, controller.control_period)
     if not quiet and time.perf_counter() - start > 2.0:
         err.write("twip: compiled the numba kernels (first run only; cached on disk)\n")
 
