@@ -62,13 +62,13 @@ FLAG_MAYBE_FALLEN: int = 2
 
 
 @jit
-def logged_step(k, y0, t0, t1, tau, max_torque, table, rtol, atol, step_size, R, W,
-                fall_pitch, layout, row, next_row):
+def logged_step(k, y, t0, t1, tau, max_torque, table, rtol, atol, step_size, R, W,
+                fall_pitch, layout, row, next_row, ground, applied):
     """Step the built-in plant over [t0, t1] and write the log's numbers (see the module).
 
     Args:
         k: [`TWIPModel.constants`][twip.model.TWIPModel].
-        y0: Full state (9,) at t0.
+        y: Full state (9,) at t0; overwritten by the state at t1 on success.
         t0: Start time in [s].
         t1: End time in [s].
         tau: Commanded torques (2,) in [N·m], finite.
@@ -83,22 +83,29 @@ def logged_step(k, y0, t0, t1, tau, max_torque, table, rtol, atol, step_size, R,
         layout: Column (int64) of each [`LoggedColumns`][twip.logged_step.LoggedColumns] entry.
         row: The tick's log row (the applied torques go there).
         next_row: The next row (the observation at t1 goes there).
+        ground: Out: the ground forces (5,) at t1, as
+            [`ground_reaction`][twip.model.ground_reaction].
+        applied: Out: the applied (clipped) torques (2,) in [N·m].
 
-    Neither row is written when the integration fails.
+    Neither row nor ``y`` is written when the integration fails. The results go to
+    the caller's arrays, not to new ones: numba boxes each array a kernel returns at a
+    cost (a call of its unpickler), about a microsecond apiece.
 
     Returns:
-        (state at t1, last accepted step size, success, start and end in [s] of the
-        piece that failed, ground forces (5,), applied torques (2,), flags:
-        [`FLAG_FINITE`][twip.logged_step.FLAG_FINITE] |
+        (last accepted step size, success, start and end in [s] of the piece that
+        failed, flags: [`FLAG_FINITE`][twip.logged_step.FLAG_FINITE] |
         [`FLAG_MAYBE_FALLEN`][twip.logged_step.FLAG_MAYBE_FALLEN]).
     """
-    applied = np.empty(2)
     for i in range(2):  # as numpy's minimum(maximum(tau, -limit), limit)
         applied[i] = min(max(tau[i], -max_torque), max_torque)
-    y, step, ok, a, b, ground = advance_plant(k, y0, t0, t1, applied, table, rtol, atol,
-                                              step_size)
+    end, step, ok, a, b, forces = advance_plant(k, y, t0, t1, applied, table, rtol, atol,
+                                                step_size)
     if not ok:
-        return y, step, ok, a, b, ground, applied, 0
+        return step, ok, a, b, 0
+    for i in range(9):
+        y[i] = end[i]
+    for i in range(5):
+        ground[i] = forces[i]
     column = layout[9]
     row[column] = applied[0]
     row[column + 1] = applied[1]
@@ -144,4 +151,4 @@ def logged_step(k, y0, t0, t1, tau, max_torque, table, rtol, atol, step_size, R,
     flags = FLAG_FINITE if finite else 0
     if not abs(y[3]) <= fall_pitch or ground[2] < 0.0 or ground[3] < 0.0:
         flags |= FLAG_MAYBE_FALLEN
-    return y, step, ok, a, b, ground, applied, flags
+    return step, ok, a, b, flags

@@ -223,6 +223,7 @@ class TWIPPlant:
         self._table_of: Sequence[Push] | None = None
         self._table = np.empty((0, PUSH_TABLE_WIDTH))
         self._announced = False
+        self._ground_values = np.empty(5)  # step_logged's ground forces (copied out)
         self.reset(self._state)
 
     @property
@@ -365,11 +366,12 @@ class TWIPPlant:
         if not (tau.dtype == np.float64 and tau.flags.c_contiguous and tau.flags.writeable):
             tau = np.array(tau, dtype=np.float64)  # the kernel's one compiled signature
         t1 = self._time + duration
-        state, step, ok, a, b, ground, applied, flags = logged_step(
-            self.model.constants, self._state, self._time, t1, tau,
+        state, ground, applied = self._state.copy(), self._ground_values, np.empty(2)
+        step, ok, a, b, flags = logged_step(
+            self.model.constants, state, self._time, t1, tau,
             self.params.max_torque if self.saturate else math.inf, self._push_table(pushes),
             self.rtol, self.atol, self._step_size or 0.0, self.params.wheel_radius,
-            self.params.wheel_distance, fall_pitch, layout, row, next_row)
+            self.params.wheel_distance, fall_pitch, layout, row, next_row, ground, applied)
         return self._stepped(state, t1, applied, ground, step, ok, a, b), int(flags)
 
     def _push_table(self, pushes: Sequence[Push]) -> FloatArray:
