@@ -16,6 +16,8 @@ import time
 from pathlib import Path
 from typing import Any, TextIO
 
+import numpy as np
+
 from twip.cli.folders import default_out_dir, prepare_out_dir
 from twip.cli.live_options import add_live_arguments, build_live_options
 from twip.cli.outputs import write_outputs, write_predictions
@@ -31,7 +33,6 @@ from twip.cli.scenario_args import (
 )
 from twip.cli.summary import format_summary, write_robot_lines
 from twip.cli.video import VIDEO_FPS, VIDEO_SIZE, resolve_video, write_video
-from twip.closed_loop import ClosedLoop
 from twip.controllers import CONTROLLERS
 from twip.plants import PLANTS
 from twip.scenarios import Scenario, run_scenario
@@ -81,21 +82,30 @@ def add_run_parser(commands: Any) -> argparse.ArgumentParser:
 
 
 def _warm_up(scenario: Scenario, plant: Any, controller: Any, err: TextIO, *,
-             quiet: bool) -> None:
-    """One untimed tick, so that the run's wall time excludes the one-off numba compilation.
+             quiet: bool, python_path: bool = False) -> None:
+    """Two untimed ticks of the run's own path: its wall time then excludes the kernels' load.
 
-    On the built-in plant a tick of the closed loop (its compiled step, as the run takes
-    it); on others the controller's step alone. The run resets the plant and the
-    controller, so this leaves no trace in the results.
+    The kernels are compiled, or loaded from the cache, on their first call. On the
+    built-in plant the scenario runs for two control periods on the same plant and
+    controller ([`run_scenario`][twip.scenarios.run_scenario]: the controller in its
+    wrappers, the disturbance observer's first update on the second tick, the plant's
+    compiled step).
+    With ``python_path`` (a real-time or live run, whose loop steps the built-in plant
+    in Python) the plant's own step is warmed too. On another plant only the
+    controller's step runs. The run resets the plant and the controller, so this leaves
+    no trace in the results.
     """
     start = time.perf_counter()
-    reference = scenario.build_reference(scenario.build_params())
-    if isinstance(plant, TWIPPlant):  # its step is compiled too
-        loop = ClosedLoop(plant, controller, reference)
-        loop.reset(scenario.initial_state())
-        loop.tick()
-    else:
-        controller.control(Observation(time=0.0, state=scenario.initial_state()), reference)
+    period = float(controller.control_period)
+    if isinstance(plant, TWIPPlant):
+        run_scenario(scenario.replace(duration=2.0 * period), plant=plant, controller=controller)
+        if python_path:
+            plant.reset(scenario.initial_state())
+            plant.step(np.zeros(2), period)
+    else:  # another engine keeps its state (a video's frames): the controller's step alone
+        state = scenario.initial_state()
+        controller.control(Observation(time=0.0, state=state),
+                           scenario.build_reference(scenario.build_params()))
     controller.reset()
     if not quiet and time.perf_counter() - start > 2.0:
         err.write("twip: compiled the numba kernels (first run only; cached on disk)\n")
@@ -112,7 +122,8 @@ def command_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     # the output folder is checked (and claimed) before the simulation, not after it
     out_dir = (prepare_out_dir(args.out, overwrite=getattr(args, "overwrite", False))
                if args.out is not None else default_out_dir(scenario))
-    _warm_up(scenario, plant, controller, err, quiet=args.quiet)
+    live_run = bool(getattr(args, "realtime", False) or getattr(args, "show", False))
+    _warm_up(scenario, plant, controller, err, quiet=args.quiet, python_path=live_run)
     recorder = None
     if video is not None and scenario.plant == "mujoco":
         _, fps, width, height = video
