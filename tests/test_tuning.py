@@ -164,3 +164,35 @@ def test_impulsive_pushes_scale_their_duration_steady_ones_keep_it():
     assert a.force[0] == pytest.approx(60.0) and a.point[1] == pytest.approx(0.012)
     assert b.duration == 4.0 and b.force[0] == pytest.approx(12.5)
     assert math.isclose(a.point[2], 1.0)
+
+
+def test_every_controller_built_directly_takes_the_robots_tuning():
+    """DMDMPC(params), WholeBodyMPC(params) and the cvxpy MPC: the robot's tuning by default.
+
+    The paper's robot keeps the paper's values exactly; another robot gets the same values
+    as through the registry (build_controller), i.e. its own scales, not the paper's.
+    """
+    from twip.controllers.wholebody_mpc import WholeBodyMPC, WholeBodyMPCConfig
+    from twip.mpc import DMDMPC
+    from twip.tuning import WHOLEBODY_FIELDS, mpc_defaults, wholebody_defaults
+
+    assert DMDMPC().config == MPCConfig() == DMDMPC(RobotParams()).config
+    assert WholeBodyMPC().config == WholeBodyMPCConfig()
+    small = DMDMPC(SMALL).config
+    assert small == build_controller("dmd-mpc", SMALL).config
+    assert small.to_dict() == MPCConfig.from_dict(mpc_defaults(SMALL)).to_dict()
+    assert small.state_weights != MPCConfig().state_weights
+    assert small.sampling_period == suggested_sampling_period(SMALL) < 0.1
+    body = WholeBodyMPC(SMALL).config
+    assert body == build_controller("wholebody-mpc", SMALL).config
+    for name in WHOLEBODY_FIELDS:
+        assert getattr(body, name) == wholebody_defaults(SMALL)[name] == getattr(small, name)
+    # an explicit setting still wins through the registry
+    assert build_controller("wholebody-mpc", SMALL, {"horizon": 9}).config.horizon == 9
+    pytest.importorskip("cvxpy", reason="needs cvxpy: pip install 'twip-mpc[cvxpy]'")
+    from twip.controllers.cvxpy_dmd import CvxpyDMDMPC
+
+    cvx = CvxpyDMDMPC(SMALL).config
+    assert cvx.state_weights == small.state_weights and cvx.horizon == small.horizon
+    assert build_controller("dmd-mpc-cvxpy", SMALL).config.torque_weight == small.torque_weight
+    assert CvxpyDMDMPC().config.state_weights == MPCConfig().state_weights

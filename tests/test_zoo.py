@@ -8,14 +8,19 @@ from pathlib import Path
 import pytest
 
 from twip.exceptions import ParameterError
+from twip.params import RobotParams
+from twip.tuning import default_tuning
 from twip.zoo import (
     BODY_MASS_RANGE,
     COM_HEIGHT_RANGE,
     FAMILY_SIZE,
     PUBLIC_MODELS,
+    WHEEL_FORCE_RANGE,
     WHEEL_RADIUS_RANGE,
     generate_family,
+    load_balancer,
 )
+from twip.zoo_envelope import envelope_ratio, largest_push
 
 mujoco = pytest.importorskip("mujoco", reason="needs MuJoCo: pip install 'twip-mpc[mujoco]'")
 
@@ -47,13 +52,35 @@ def test_the_family_spans_the_ranges_and_follows_the_motor_law() -> None:
         assert low <= min(values) and max(values) <= high
         # log-uniform: both ends of the range are reached within a factor of 2
         assert min(values) < 2.0 * low and max(values) > 0.5 * high
+    forces = []
     for robot in family:
         p = robot.params
-        hold = 2.0 * p.max_torque / (p.body_mass * p.gravity * p.axle_to_com)
+        force = 2.0 * p.max_torque / (p.wheel_radius * p.total_mass * p.gravity)
         froude = p.max_motor_speed * p.wheel_radius / math.sqrt(p.gravity * p.axle_to_com)
-        assert 0.25 <= hold <= 0.6 and 1.2 <= froude <= 2.5
+        assert WHEEL_FORCE_RANGE[0] <= force <= WHEEL_FORCE_RANGE[1] and 1.2 <= froude <= 2.5
+        forces.append(force)
         assert p.rolling_resistance_coefficient == 0.0
         assert p.wheel_distance > 2.0 * robot.wheel_width
+    # uniform: both ends of the range are approached
+    assert min(forces) < WHEEL_FORCE_RANGE[0] + 0.2 and max(forces) > WHEEL_FORCE_RANGE[1] - 0.2
+
+
+def test_every_generated_robot_can_push_back_harder_than_its_push() -> None:
+    """The motors' ground force 2τ_max/R exceeds the scaled scenario push (in weights).
+
+    The scenario's impulsive push on the paper's robot is 120 N on 20 kg: 0.61 weights,
+    and every robot's push is that fraction of its own weight (push_force_scale).
+    """
+    paper = RobotParams()
+    push = 120.0 / (paper.total_mass * paper.gravity)
+    assert 2.0 * paper.max_torque / paper.wheel_radius / (paper.total_mass * paper.gravity) \
+        == pytest.approx(1.2232, abs=1e-4)
+    assert WHEEL_FORCE_RANGE[0] <= 1.2232 <= WHEEL_FORCE_RANGE[1]
+    for robot in generate_family():
+        p = robot.params
+        scaled = 120.0 * default_tuning(p).push_force_scale
+        assert scaled / (p.total_mass * p.gravity) == pytest.approx(push)
+        assert 2.0 * p.max_torque / p.wheel_radius > 1.2 * scaled
 
 
 def test_the_family_is_seeded() -> None:
@@ -80,6 +107,28 @@ def test_a_zoo_robot_runs_station_keeping(tmp_path: Path) -> None:
     assert f"| {robot.name} |" in table and "1 of 3 stand" in table
 
 
+def test_the_bisection_finds_the_threshold(monkeypatch: pytest.MonkeyPatch) -> None:
+    """largest_push brackets a survival threshold to its resolution; 0 and high at the ends."""
+    import twip.zoo_envelope as zoo_envelope
+
+    for threshold in (0.0, 3.0, 119.0, 250.0, 479.0, 480.0, 1000.0):
+        tried: list[float] = []
+
+        def survived(scenario, force, direction, design="default", controller=None,
+                     limit=threshold, tried=tried):
+            tried.append(force)
+            return force <= limit
+
+        monkeypatch.setattr(zoo_envelope, "push_survived", survived)
+        got = largest_push(None, "forward", resolution=7.5)  # type: ignore[arg-type]
+        assert got <= min(threshold, 480.0) and got > min(threshold, 480.0) - 7.5
+        assert len(tried) <= 8
+    ratio = envelope_ratio({"plain": {"forward": 100.0, "backward": 80.0},
+                            "default": {"forward": 95.0, "backward": 60.0}})
+    assert ratio == pytest.approx(0.75)
+    assert math.isnan(envelope_ratio({"own": {"forward": 1.0, "backward": 1.0}}))
+
+
 def test_the_public_models_import_with_their_contact_track() -> None:
     """Each installed public model imports; its track is its tyres', beside the CoMs'."""
     paths = [(m, m.path()) for m in PUBLIC_MODELS]
@@ -91,3 +140,35 @@ def test_the_public_models_import_with_their_contact_track() -> None:
         assert imported.params.wheel_distance > 0.0
         assert "contact patches" in imported.sources["wheel_distance"]
         assert imported.wheel_centre_distance > 0.0
+
+
+def test_upkies_own_balancer_reads_the_spine_and_balances_upkie() -> None:
+    """The adapted interface: the spine's pitch, odometry and contact; upkie stands on it."""
+    model = next(m for m in PUBLIC_MODELS if m.name == "upkie")
+    factory = load_balancer(model.balancer)
+    if factory is None or model.path() is None:
+        pytest.skip("needs upkie and upkie_description: pip install 'twip-mpc[peers,zoo]'")
+    import numpy as np
+
+    from twip.simulation import Observation
+
+    params = import_robot(model.path()).params
+    balancer = factory(params)
+    state = np.zeros(9)
+    state[3], state[4], state[5] = 0.1, 2.0, 3.0  # φ, θ_r, θ_l
+    state[6], state[7], state[8] = 0.5, 1.5, 2.5  # φ̇, θ̇_r, θ̇_l
+    spine = balancer.spine_observation(Observation(0.0, state,
+                                                   contact=np.array([1.0, 0.0])))
+    body = 0.1 - params.com_pitch_offset
+    assert spine["base_orientation"]["pitch"] == 0.1
+    assert spine["wheel_odometry"]["position"] == pytest.approx(
+        params.wheel_radius * (2.5 - body))
+    assert spine["wheel_odometry"]["velocity"] == pytest.approx(params.wheel_radius * 1.5)
+    assert spine["floor_contact"]["contact"] is False
+    result = run_zoo_robot("upkie", model.path(), dict(model.options), duration=1.0)
+    assert result.balances
+    from twip.zoo_bench import _scenario
+    from twip.zoo_envelope import push_survived
+
+    scenario = _scenario(model.path(), dict(model.options), ZooResult("upkie"))
+    assert push_survived(scenario, 40.0, "forward", controller=factory)

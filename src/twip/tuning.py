@@ -89,6 +89,11 @@ IMPULSIVE_DURATION: float = 0.2
 MPC_FIELDS: tuple[str, ...] = ("sampling_period", "horizon", "state_weights", "torque_weight",
                                "load_split_weight", "pitch_gain_p", "pitch_gain_d")
 
+#: Fields of [`Tuning`][twip.tuning.Tuning] that are settings of the whole-body MPC
+#: ([`WholeBodyMPCConfig`][twip.controllers.wholebody_mpc.WholeBodyMPCConfig]).
+WHOLEBODY_FIELDS: tuple[str, ...] = ("sampling_period", "horizon", "state_weights",
+                                     "torque_weight", "pitch_gain_p", "pitch_gain_d")
+
 #: Which scale each state weight's entry is in, for [s_b, z_b, ψ, φ, ṡ_b, ż_b, ψ̇, φ̇].
 _STATE_UNITS: tuple[str, ...] = ("length", "length", "angle", "angle",
                                  "speed", "speed", "rate", "rate")
@@ -303,10 +308,18 @@ def mpc_defaults(params: RobotParams, overrides: Mapping[str, Any] | None = None
     return default_tuning(params, overrides).mpc_settings()
 
 
+def wholebody_defaults(params: RobotParams, overrides: Mapping[str, Any] | None = None
+                       ) -> dict[str, Any]:
+    """Return the whole-body MPC's settings the tuning of ``params`` gives."""
+    tuning = default_tuning(params, overrides)
+    return {name: getattr(tuning, name) for name in WHOLEBODY_FIELDS}
+
+
 __all__ = [
     "IMPULSIVE_DURATION",
     "MPC_FIELDS",
     "TUNING_TABLE",
+    "WHOLEBODY_FIELDS",
     "Scales",
     "Tuning",
     "check_tuning_keys",
@@ -314,4 +327,5 @@ __all__ = [
     "default_tuning",
     "mpc_defaults",
     "read_tuning_overrides",
+    "wholebody_defaults",
 ]

@@ -9,20 +9,28 @@ rest from the sizes by the rules below, then writes each as a standalone MJCF fi
 [`import_robot`][twip.robot_import.import_robot] reads
 back to the same [`RobotParams`][twip.params.RobotParams] (tested: a round trip).
 
-**Motor law.** Each wheel's motor is sized to the robot, as a designer would:
+**Motor law.** Each wheel's motor is sized to the robot, as a designer would: the two
+wheels together must push the ground hard enough to accelerate the whole robot, since a
+wheeled pendulum rights itself by driving its wheels under its centre of mass (holding
+a lean θ takes an acceleration g tan θ, a ground force m g tan θ):
 
 $$
-\tau_{max} = c_\tau \, \frac{m_b g L}{2}, \qquad
+\tau_{max} = c_F \, \frac{m g R}{2}, \qquad
 \omega_{max} = \mathrm{Fr} \, \frac{\sqrt{g L}}{R}, \qquad
 b = c_b \, \frac{\tau_{max}}{\omega_{max}},
 $$
 
-the two stall torques together hold the body's gravity couple at a lean of
-$\arcsin c_\tau$ ($c_\tau$ ~ U(0.25, 0.6)); the no-load speed drives the
+with m the total mass: the stall torques' ground force $2\tau_{max}/R$ is
+$c_F$ ~ U(0.75, 2.6) weights, the range of the real robots (the paper's robot 1.22,
+upkie 1.30, cookie 0.75, the example balance bot 2.55 and wheeled biped 2.04; their
+ratio of stall torque to the body's gravity couple, $2\tau_{max}/(m_b g L)$, spreads
+over 0.17–1.5 and says nothing of what they resist); the no-load speed drives the
 robot at a Froude number Fr = v / √(gL) ~ U(1.2, 2.5) of its pendulum; the motor's
 viscous friction b loses a fraction $c_b$ ~ U(0, 0.15) of the stall torque at
-the no-load speed. The paper's robot has $c_\tau$ = 0.33, Fr = 1.58,
-$c_b$ = 0.15.
+the no-load speed. The paper's robot has $c_F$ = 1.22, Fr = 1.58, $c_b$ = 0.15.
+(The previous law, $\tau_{max} = c_\tau m_b g L / 2$ with $c_\tau$ ~ U(0.25, 0.6), sized
+the motor by the gravity couple and left robots with big wheels under a short body
+0.06–0.26 weights of ground force: less than the pushes they were asked to resist.)
 
 **Bodies and wheels.** The wheels are solid discs of width 0.3 R (1–8 cm) and mass
 $c_w m_b$ ($c_w$ ~ U(0.05, 0.2); the paper's 0.17), the track
@@ -53,6 +61,8 @@ from twip.params import RobotParams
 BODY_MASS_RANGE: tuple[float, float] = (0.5, 60.0)
 COM_HEIGHT_RANGE: tuple[float, float] = (0.05, 1.0)
 WHEEL_RADIUS_RANGE: tuple[float, float] = (0.03, 0.3)
+#: Range of c_F = 2 τ_max / (R m g), the stall torques' ground force in weights (uniform).
+WHEEL_FORCE_RANGE: tuple[float, float] = (0.75, 2.6)
 #: Number of robots in the generated family of ``twip bench zoo``.
 FAMILY_SIZE: int = 24
 
@@ -147,7 +157,8 @@ def generate_robot(rng: np.random.Generator, name: str, gravity: float = 9.81) -
     height = float(rng.uniform(0.7, 1.0)) * 2.0 * L
     depth = float(rng.uniform(0.3, 0.7)) * height
     body_width = track - width - 0.01
-    max_torque = float(rng.uniform(0.25, 0.6)) * m_b * gravity * L / 2.0
+    mass = m_b + 2.0 * m_w
+    max_torque = float(rng.uniform(*WHEEL_FORCE_RANGE)) * mass * gravity * R / 2.0
     max_speed = float(rng.uniform(1.2, 2.5)) * math.sqrt(gravity * L) / R
     params = RobotParams(
         body_mass=m_b,
@@ -197,6 +208,9 @@ class PublicModel:
         attribute: Name of the module's attribute holding the model file's path.
         license: The model's license, as the package states it.
         options: Keyword arguments of the import (wheels, posture, ...).
+        balancer: The robot's own open-source balancer, ``"module:factory"`` (a
+            factory of a [`Controller`][twip.control.Controller] from the robot's
+            [`RobotParams`][twip.params.RobotParams]), or empty.
     """
 
     name: str
@@ -205,6 +219,7 @@ class PublicModel:
     attribute: str
     license: str
     options: tuple[tuple[str, Any], ...] = ()
+    balancer: str = ""
 
     def path(self) -> Path | None:
         """Return the model file's path, or None if the package is not installed."""
@@ -216,11 +231,26 @@ class PublicModel:
 
 
 #: Public wheeled robots loaded from the package index (legs locked at the zero posture).
+#: upkie and cookie run upkie's own balancer beside twip (``twip.zoo_upkie``: the
+#: ``upkie`` package, whose ``cookie`` extra is cookie's).
 PUBLIC_MODELS: tuple[PublicModel, ...] = (
-    PublicModel("upkie", "upkie_description", "upkie_description", "URDF_PATH", "Apache-2.0"),
+    PublicModel("upkie", "upkie_description", "upkie_description", "URDF_PATH", "Apache-2.0",
+                balancer="twip.zoo_upkie:UpkieBalancer"),
     PublicModel("cookie", "cookie_description", "cookie_description", "URDF_PATH",
-                "Apache-2.0"),
+                "Apache-2.0", balancer="twip.zoo_upkie:UpkieBalancer"),
 )
+
+
+def load_balancer(path: str) -> Any:
+    """Return the factory ``"module:name"`` names, or None if its package is missing."""
+    module, _, name = path.partition(":")
+    try:
+        found = getattr(importlib.import_module(module), name)
+        if getattr(found, "requires", ""):  # the balancer's own package
+            importlib.import_module(found.requires)
+    except ImportError:
+        return None
+    return found
 
 
 def zoo_entries(count: int = FAMILY_SIZE, seed: int = 0, directory: str | Path = ".",

@@ -5,11 +5,14 @@ default: [`import_robot`][twip.robot_import.import_robot] on its model file, the
 ``station-keeping`` scenario on the imported MuJoCo plant of that very file (its own
 collision geometry, MuJoCo's default contact), pushes scaled to the robot's weight,
 the import's suggested sampling period. A robot **stands** when it does not fall,
-recovers from every impulsive push within [`RECOVERY_LIMIT`][twip.zoo_bench.RECOVERY_LIMIT] of its
-end
-(|φ| < 0.05 rad, |v| < 0.15 m/s) and moves slower than [`HOLD_SPEED`][twip.zoo_bench.HOLD_SPEED]
-over the
-constant push's last second (issue 20's criteria).
+recovers from every impulsive push within
+[`RECOVERY_LIMIT`][twip.zoo_envelope.RECOVERY_LIMIT] of its end (|φ| < 0.05 rad,
+|v| < 0.15 m/s) and moves slower than [`HOLD_SPEED`][twip.zoo_bench.HOLD_SPEED] over
+the constant push's last second (issue 20's criteria). Beside it, each robot's push envelope
+([`twip.zoo_envelope`][twip.zoo_envelope]): the largest single push survived by the plain
+DMD-MPC and by the default (offset-free) design, forward and backward, and by the
+robot's own balancer where its package ships one
+([`PublicModel.balancer`][twip.zoo.PublicModel]).
 """
 
 from __future__ import annotations
@@ -20,17 +23,17 @@ import math
 import time
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from twip.exceptions import TwipError
-from twip.zoo import FAMILY_SIZE, zoo_entries
+from twip.zoo import FAMILY_SIZE, PUBLIC_MODELS, load_balancer, zoo_entries
+from twip.zoo_envelope import RECOVERY_LIMIT, ControllerFactory, envelope, envelope_ratio
 
-#: Longest recovery in [s] after an impulsive push's end for a robot to stand.
-RECOVERY_LIMIT: float = 2.0
 #: Largest |v| in [m/s] over the constant push's last second for a robot to stand.
 HOLD_SPEED: float = 0.2
 
@@ -50,6 +53,12 @@ class ZooResult:
             not recovered).
         hold_speed: Largest |v| in [m/s] over the constant push's last second.
         stands: Whether all of issue 20's criteria hold.
+        recoveries: Each impulsive push's recovery time in [s] (None: not recovered).
+        envelope: Largest survived push per design and direction, in paper-equivalent
+            [N]: ``{"plain": {"forward": .., "backward": ..}, "default": {...}}``, and
+            ``"own"`` for the robot's own balancer (empty when not measured).
+        envelope_ratio: min over directions of default / plain (nan: not measured).
+        balancer: The robot's own balancer's name, or empty.
         error: Why the robot could not be run (import or build), else empty.
         wall_time: Wall time of the run in [s].
     """
@@ -65,9 +74,16 @@ class ZooResult:
     worst_recovery: float | None = None
     hold_speed: float | None = None
     stands: bool = False
+    recoveries: list[float | None] = field(default_factory=list)
+    envelope: dict[str, dict[str, float]] = field(default_factory=dict)
+    envelope_ratio: float = math.nan
+    balancer: str = ""
     error: str = ""
     wall_time: float = 0.0
 
+
+#: The envelope rule of issue 20: default design's envelope over the plain one's, at least.
+ENVELOPE_RULE: float = 0.9
 
 #: Simulated time in [s] of the run without pushes
 #: ([`ZooResult.balances`][twip.zoo_bench.ZooResult]).
@@ -103,6 +119,7 @@ def _judge(run: Any, result: ZooResult) -> None:
     impulsive = [push for push in run.pushes if push.duration <= 0.2]
     steady = [push for push in run.pushes if push.duration > 0.2]
     recoveries = recovery_times(log, impulsive)
+    result.recoveries = list(recoveries)
     if recoveries and all(r is not None for r in recoveries):
         result.worst_recovery = max(r for r in recoveries if r is not None)
     if steady and not log.fell:
@@ -117,7 +134,8 @@ def _judge(run: Any, result: ZooResult) -> None:
 
 
 def run_zoo_robot(name: str, model: Path, options: Mapping[str, Any],
-                  duration: float | None = None) -> ZooResult:
+                  duration: float | None = None, *, push_envelope: bool = False,
+                  balancer: ControllerFactory | None = None) -> ZooResult:
     """Import ``model``, run it without pushes, then station keeping; return the verdict.
 
     Args:
@@ -126,6 +144,10 @@ def run_zoo_robot(name: str, model: Path, options: Mapping[str, Any],
         options: Keyword arguments of the import (``max_motor_speed``, ...).
         duration: Simulated time of the station keeping in [s]; the scenario's 20 s if
             None.
+        push_envelope: Also measure the push envelope of the plain and default designs
+            (and of ``balancer``).
+        balancer: The robot's own balancer, a factory of a controller from the robot's
+            parameters.
     """
     from twip.scenarios import run_scenario
 
@@ -139,14 +161,17 @@ def run_zoo_robot(name: str, model: Path, options: Mapping[str, Any],
                                                  duration=min(BALANCE_DURATION,
                                                               duration or BALANCE_DURATION)))
             result.balances = not calm.log.fell
-            if duration is not None:
-                scenario = scenario.replace(duration=duration)
-            run = run_scenario(scenario)
+            run = run_scenario(scenario if duration is None
+                               else scenario.replace(duration=duration))
+        _judge(run, result)
+        if push_envelope:
+            result.envelope = envelope(scenario)
+            result.envelope_ratio = envelope_ratio(result.envelope)
+            if balancer is not None:
+                result.balancer = getattr(balancer, "name", type(balancer).__name__)
+                result.envelope.update(envelope(scenario, controller=balancer))
     except (TwipError, ValueError) as exc:
         result.error = f"{type(exc).__name__}: {exc}"
-        result.wall_time = time.perf_counter() - started
-        return result
-    _judge(run, result)
     result.wall_time = time.perf_counter() - started
     return result
 
@@ -156,25 +181,72 @@ def _cell(value: float | None, digits: str = ".3g") -> str:
         format(value, digits))
 
 
+def _pair(result: ZooResult, design: str) -> str:
+    got = result.envelope.get(design)
+    return "-" if not got else f"{got['forward']:.0f} / {got['backward']:.0f}"
+
+
+def envelope_rule(result: ZooResult) -> bool | None:
+    """Return whether default ≥ 0.9 × plain in both directions (None: not measured)."""
+    if math.isnan(result.envelope_ratio):
+        return None
+    return result.envelope_ratio >= ENVELOPE_RULE
+
+
+def beats_own(result: ZooResult) -> bool | None:
+    """Return whether the default design beats the robot's own balancer.
+
+    True when it survives larger pushes in both directions; None without an own
+    balancer.
+    """
+    own, default = result.envelope.get("own"), result.envelope.get("default")
+    if not own or not default:
+        return None
+    return all(default[d] > own[d] for d in ("forward", "backward"))
+
+
+def _flag(value: bool | None) -> str:
+    return "-" if value is None else ("yes" if value else "**no**")
+
+
 def format_zoo_table(results: Sequence[ZooResult]) -> str:
-    """Return the results as a markdown table, a row per robot, and the count that stand."""
-    lines = ["| robot | mass [kg] | L [m] | R [m] | balances | push scale | fell at [s] | "
-             "worst recovery [s] | hold speed [m/s] | stands |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    """Return the results as a markdown table, a row per robot, and the counts."""
+    lines = ["| robot | mass [kg] | L [m] | R [m] | push scale | fell at [s] | "
+             "worst recovery [s] | hold speed [m/s] | stands | plain fwd / bwd [N] | "
+             "default fwd / bwd [N] | default / plain | own fwd / bwd [N] |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         verdict = "yes" if r.stands else ("error: " + r.error[:80] if r.error else "no")
+        if not r.balances and not r.error:
+            verdict += " (falls unpushed)"
+        own = _pair(r, "own") + (f" ({'beaten' if beats_own(r) else 'not beaten'})"
+                                 if beats_own(r) is not None else "")
         lines.append(f"| {r.name} | {_cell(r.total_mass)} | {_cell(r.axle_to_com)} | "
-                     f"{_cell(r.wheel_radius)} | {'yes' if r.balances else 'no'} | "
-                     f"{_cell(r.push_scale)} | {_cell(r.fall_time)} | "
-                     f"{_cell(r.worst_recovery)} | {_cell(r.hold_speed)} | {verdict} |")
+                     f"{_cell(r.wheel_radius)} | {_cell(r.push_scale)} | "
+                     f"{_cell(r.fall_time)} | {_cell(r.worst_recovery)} | "
+                     f"{_cell(r.hold_speed)} | {verdict} | {_pair(r, 'plain')} | "
+                     f"{_pair(r, 'default')} | {_cell(r.envelope_ratio, '.2f')} "
+                     f"{'' if envelope_rule(r) is None else '(' + _flag(envelope_rule(r)) + ')'}"
+                     f" | {own} |")
     standing = sum(r.stands for r in results)
     balancing = sum(r.balances for r in results)
+    rule = [bool(envelope_rule(r)) for r in results if envelope_rule(r) is not None]
     lines.append("")
     lines.append(f"{balancing} of {len(results)} robots balance without pushes (released "
                  f"at 0.1 rad, {BALANCE_DURATION:g} s); {standing} of {len(results)} stand "
                  f"(no fall, every impulsive push recovered within {RECOVERY_LIMIT:g} s, "
                  f"|v| < {HOLD_SPEED:g} m/s over the constant push's last second)")
+    if rule:
+        lines.append(f"envelope rule (default >= {ENVELOPE_RULE:g} x plain, both "
+                     f"directions): {sum(rule)} of {len(rule)}; pushes in paper-equivalent "
+                     "newtons (120 N is the scenario's)")
     return "\n".join(lines)
+
+
+def _run_entry(job: tuple[str, Path, dict[str, Any], float | None, bool, str]) -> ZooResult:
+    name, path, options, duration, push_envelope, balancer = job
+    return run_zoo_robot(name, path, options, duration, push_envelope=push_envelope,
+                         balancer=load_balancer(balancer) if balancer else None)
 
 
 def command_bench_zoo(args: argparse.Namespace) -> int:
@@ -183,7 +255,9 @@ def command_bench_zoo(args: argparse.Namespace) -> int:
     Reads from ``args`` (all optional): ``out`` (directory, default
     ``runs/bench/zoo``), ``count`` (generated robots, default
     [`FAMILY_SIZE`][twip.zoo.FAMILY_SIZE]), ``seed`` (0), ``duration`` (s, the
-    scenario's if None), ``models`` (further URDF/MJCF files) and ``only`` (robot names).
+    scenario's if None), ``models`` (further URDF/MJCF files), ``only`` (robot names),
+    ``envelope`` (measure the push envelopes, default True) and ``workers`` (processes,
+    default 1).
     """
     out = Path(getattr(args, "out", None) or Path("runs") / "bench" / "zoo")
     models_dir = out / "models"
@@ -192,18 +266,35 @@ def command_bench_zoo(args: argparse.Namespace) -> int:
                           int(getattr(args, "seed", None) or 0), models_dir,
                           getattr(args, "models", None) or ())
     only = set(getattr(args, "only", None) or ())
+    balancers = {m.name: m.balancer for m in PUBLIC_MODELS}
+    push_envelope = bool(getattr(args, "envelope", True))
+    jobs = [(name, path, options, getattr(args, "duration", None), push_envelope,
+             balancers.get(name, "")) for name, path, options in entries
+            if not only or name in only]
+    workers = max(1, int(getattr(args, "workers", None) or 1))
     results = []
-    for name, path, options in entries:
-        if only and name not in only:
-            continue
-        result = run_zoo_robot(name, path, options, getattr(args, "duration", None))
-        results.append(result)
-        print(f"{name}: {'stands' if result.stands else 'does not stand'} "
-              f"({result.wall_time:.0f} s){' ' + result.error if result.error else ''}",
-              flush=True)
+    with ProcessPoolExecutor(max_workers=workers) if workers > 1 else _Serial() as pool:
+        for result in pool.map(_run_entry, jobs):
+            results.append(result)
+            print(f"{result.name}: {'stands' if result.stands else 'does not stand'} "
+                  f"({result.wall_time:.0f} s){' ' + result.error if result.error else ''}",
+                  flush=True)
     table = format_zoo_table(results)
     (out / "zoo.json").write_text(json.dumps([asdict(r) for r in results], indent=2) + "\n")
     (out / "zoo.md").write_text(table + "\n")
     print(table)
     print(f"results in {out}")
     return 0
+
+
+class _Serial:
+    """A stand-in for a process pool that maps in this process."""
+
+    def __enter__(self) -> _Serial:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def map(self, function: Any, jobs: Sequence[Any]) -> Any:
+        return map(function, jobs)

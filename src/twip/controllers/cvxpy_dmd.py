@@ -52,6 +52,7 @@ from twip.mpc.horizon import TickData
 from twip.mpc.sparse import SparseQP
 from twip.params import RobotParams
 from twip.solvers import QPResult
+from twip.tuning import mpc_defaults
 
 FloatArray = NDArray[np.float64]
 
@@ -167,7 +168,9 @@ class CvxpyDMDMPC(DMDMPC):
     def __init__(self, params: RobotParams | None = None,
                  config: CvxpyMPCConfig | None = None) -> None:
         self._cp = _import_cvxpy()
-        config = config if config is not None else CvxpyMPCConfig()
+        # without a config: the robot's tuning (twip.tuning; the paper's on its robot)
+        config = config if config is not None else CvxpyMPCConfig.from_dict(
+            mpc_defaults(params if params is not None else RobotParams()))
         if not isinstance(config, CvxpyMPCConfig):
             raise ParameterError(
                 "config", type(config).__name__,
@@ -345,6 +348,6 @@ def build_cvxpy_dmd_mpc(params: RobotParams, settings: dict[str, Any]) -> CvxpyD
         ParameterError: On an invalid value.
         SolverError: If cvxpy is not installed.
     """
-    return CvxpyDMDMPC(params, CvxpyMPCConfig.from_dict(settings))
+    return CvxpyDMDMPC(params, CvxpyMPCConfig.from_dict({**mpc_defaults(params), **settings}))
 
 

@@ -74,6 +74,7 @@ from twip.mpc.template import MPCTemplate, _clock
 from twip.params import RobotParams
 from twip.references import BODY_STATE_SIZE, Body
 from twip.solvers import BIG, DAQP_STATUS, SOLVERS, DaqpSolver, QPResult, build_solver
+from twip.tuning import wholebody_defaults
 from twip.validation import check_magnitude
 
 FloatArray = NDArray[np.float64]
@@ -634,7 +635,9 @@ class WholeBodyMPC(MPCTemplate):
     def __init__(self, params: RobotParams | None = None,
                  config: WholeBodyMPCConfig | None = None, compiled: bool = True) -> None:
         self.params = params if params is not None else RobotParams()
-        self.config = config if config is not None else WholeBodyMPCConfig()
+        # without a config: the robot's tuning (twip.tuning; the paper's on its robot)
+        self.config = config if config is not None else WholeBodyMPCConfig.from_dict(
+            wholebody_defaults(self.params))
         cfg = self.config
         if compiled:  # before anything compiles (the fallback announces its own kernel)
             announce_compilation(condense_compiled, fill_body_reference)
@@ -873,6 +876,7 @@ def build_wholebody_mpc(params: RobotParams, settings: dict[str, Any]) -> WholeB
         ConfigError: On an unknown key.
         ParameterError: On an invalid value.
     """
-    return WholeBodyMPC(params, WholeBodyMPCConfig.from_dict(settings))
+    return WholeBodyMPC(params, WholeBodyMPCConfig.from_dict(
+        {**wholebody_defaults(params), **settings}))
 
 

@@ -45,6 +45,7 @@ from twip.params import RobotParams
 from twip.references import Body, ReferenceGenerator
 from twip.simulation import Observation
 from twip.solvers import DAQP_STATUS, DaqpSolver, QPResult, build_solver, solver_formulation
+from twip.tuning import mpc_defaults
 
 FloatArray = NDArray[np.float64]
 
@@ -197,7 +198,10 @@ class DMDMPC(MPCTemplate):
 
     def __init__(self, params: RobotParams | None = None, config: MPCConfig | None = None) -> None:
         self.params = params if params is not None else RobotParams()
-        self.config = config if config is not None else MPCConfig()
+        # without a config: the robot's tuning (twip.tuning; the paper's values on the
+        # paper's robot, bit for bit)
+        self.config = config if config is not None else MPCConfig.from_dict(
+            mpc_defaults(self.params))
         cfg = self.config
         # before anything compiles: the tick (the fallback announces its own kernel)
         announce_compilation(tick_condensed if solver_formulation(cfg.solver) == "condensed"
