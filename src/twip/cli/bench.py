@@ -41,9 +41,10 @@ BENCH_HELP: dict[str, str] = {
                   "minute): 200 trials x 8 rows x 3 controllers take hours.",
     "zoo": "every zoo robot (24 generated two-wheeled robots, the example robots, and the "
            "public upkie and cookie models with the extra zoo) imported and run through "
-           "station keeping on its own MuJoCo model with defaults; a row each: balances "
-           "unpushed, fall time, worst recovery, hold speed, stands. About 7 min on 2 "
-           "cores (extra mujoco).",
+           "station keeping on its own MuJoCo model with defaults, then its push "
+           "envelope (plain and default design; upkie's own balancer on upkie and "
+           "cookie); a row each: fall time, worst recovery, hold speed, stands, "
+           "envelopes. About an hour on 2 busy cores with --workers 2 (extra mujoco).",
     "peers": "twip's DMD-MPC step and the compiled floor (kernel + DAQP's C solve in one "
              "call) beside TinyMPC and qpmpc + ProxQP on the same robot, limits and states, "
              "N = 6, 12, 24, 48; table, JSON and a figure (extra peers). About 10 min on 2 "
