@@ -135,6 +135,8 @@ NEEDS_EXTRA: dict[str, str] = {
     "compare_plants_openloop": "mujoco",
     "--video": "video",
     "bench robustness": "study",
+    "twip tune": "study",
+    "--plant pybullet": "pybullet",
     "import twip.envs": "gym",
     "mkdocs serve": "docs",
     "python -m build": "release",

@@ -245,7 +245,7 @@ def station_keeping(scenario: Scenario, settings: SearchSettings) -> dict[str, A
         ``worst_recovery`` [s] (None: a push not recovered), ``hold_speed`` [m/s],
         ``stands``.
     """
-    from twip.zoo_bench import ZooResult, _judge
+    from twip.zoo_bench import ZooResult, judge_station_keeping
 
     runs: list[dict[str, Any]] = []
     for seed in settings.station_seeds:
@@ -259,7 +259,7 @@ def station_keeping(scenario: Scenario, settings: SearchSettings) -> dict[str, A
             runs.append({"seed": seed, "fell": True, "worst_recovery": None,
                          "hold_speed": None, "stands": False, "error": str(exc)})
             continue
-        _judge(run, verdict)
+        judge_station_keeping(run, verdict)
         stands = verdict.stands and run.log.error is None
         runs.append({"seed": seed, "fell": verdict.fell, "worst_recovery": verdict.worst_recovery,
                      "hold_speed": verdict.hold_speed, "stands": bool(stands)})

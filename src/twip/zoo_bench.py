@@ -108,7 +108,7 @@ def _scenario(model: Path, options: Mapping[str, Any], result: ZooResult) -> Any
         controller_settings={"dmd-mpc": {"sampling_period": c.suggested_sampling_period}})
 
 
-def _judge(run: Any, result: ZooResult) -> None:
+def judge_station_keeping(run: Any, result: ZooResult) -> None:
     """Fill ``result`` from a station-keeping run: fall, recoveries, hold speed, verdict."""
     from twip.metrics import recovery_times
 
@@ -163,7 +163,7 @@ def run_zoo_robot(name: str, model: Path, options: Mapping[str, Any],
             result.balances = not calm.log.fell
             run = run_scenario(scenario if duration is None
                                else scenario.replace(duration=duration))
-        _judge(run, result)
+        judge_station_keeping(run, result)
         if push_envelope:
             result.envelope = envelope(scenario)
             result.envelope_ratio = envelope_ratio(result.envelope)
