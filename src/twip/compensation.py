@@ -303,6 +303,8 @@ class DisturbanceObserver(ControllerWrapper):
         self._settings = np.array([L, self.time_constant, self.max_force, self.max_torque])
         self._fit = np.zeros(2)
         self._kernel: Any = None
+        #: While True, the estimate is held (a wheel slides or is off the ground).
+        self.frozen = False
         self.reset()
 
     def reset(self) -> None:
@@ -343,7 +345,7 @@ class DisturbanceObserver(ControllerWrapper):
         return np.column_stack([force, torque])
 
     def _update(self, observation: Observation) -> None:
-        if self._last is None:
+        if self.frozen or self._last is None:  # held: control() records the last state
             return
         t0, x0, tau = self._last
         dt = observation.time - t0

@@ -145,6 +145,8 @@ class WheelRadiusEstimator:
         self.nominal_radius = float(nominal_radius)
         self.fast, self.slow, self.memory, self.prior = fast, slow, memory, prior
         self.bounds = (float(bounds[0]), float(bounds[1]))
+        #: While True, `update` records its inputs and keeps the estimate (a wheel slides).
+        self.frozen = False
         self.reset()
 
     def reset(self) -> None:
@@ -173,6 +175,9 @@ class WheelRadiusEstimator:
             dt: Time since the last update in [s].
         """
         if not (dt > 0.0 and math.isfinite(acceleration) and math.isfinite(speed)):
+            return self.ratio
+        if self.frozen:
+            self._speed, self._acceleration = speed, acceleration
             return self.ratio
         previous, self._speed = self._speed, speed
         earlier, self._acceleration = self._acceleration, acceleration

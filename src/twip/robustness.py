@@ -48,6 +48,12 @@ from twip.controllers import build_controller
 from twip.disturbances import Push
 from twip.estimation import build_sensing
 from twip.exceptions import ConfigError, ParameterError, TwipError
+from twip.ground_aware import (
+    GroundAwareController,
+    GroundAwareEstimator,
+    SlipDetector,
+    build_ground_sensing,
+)
 from twip.model import State
 from twip.params import RobotParams
 from twip.plants import build_plant
@@ -171,15 +177,31 @@ VARIANTS: dict[str, tuple[str, dict[str, Any], dict[str, Any]]] = {
     # encoders and the controller rescaled by it (twip.estimation.WheelRadiusEstimator,
     # twip.compensation.WheelRadiusCorrection)
     "dmd-mpc-adaptive": ("dmd-mpc", {}, {}),
+    # adaptive, and where the robot has sensors, aware of the ground (twip.ground_aware):
+    # slip and lift-off detected from the IMU against the encoders; while a wheel slides
+    # the observer and the wheel-radius estimate hold, the yaw loop holds while one
+    # wheel carries the robot
+    "dmd-mpc-ground": ("dmd-mpc", {}, {}),
 }
 
 #: Variants that wrap the [`DisturbanceObserver`][twip.compensation.DisturbanceObserver] in every
 #: row.
-OFFSET_FREE_VARIANTS: frozenset[str] = frozenset({"dmd-mpc-offset-free", "dmd-mpc-adaptive"})
+OFFSET_FREE_VARIANTS: frozenset[str] = frozenset({"dmd-mpc-offset-free", "dmd-mpc-adaptive",
+                                                  "dmd-mpc-ground"})
 #: Variants that estimate the wheel radius in the rows with sensors.
-WHEEL_RADIUS_VARIANTS: frozenset[str] = frozenset({"dmd-mpc-adaptive"})
+WHEEL_RADIUS_VARIANTS: frozenset[str] = frozenset({"dmd-mpc-adaptive", "dmd-mpc-ground"})
 #: Variants whose disturbance observer carries the mass-matrix corrections.
-INERTIA_VARIANTS: frozenset[str] = frozenset({"dmd-mpc-adaptive"})
+INERTIA_VARIANTS: frozenset[str] = frozenset({"dmd-mpc-adaptive", "dmd-mpc-ground"})
+#: Variants aware of the ground in the rows with sensors
+#: ([`twip.ground_aware`][twip.ground_aware]).
+GROUND_VARIANTS: frozenset[str] = frozenset({"dmd-mpc-ground"})
+#: The ground-aware variants' settings, the same on every engine: the
+#: [`SlipDetector`][twip.ground_aware.SlipDetector]'s and the estimator's ``hold_speed``.
+GROUND_SETTINGS: dict[str, Any] = {
+    "slip_speed": 0.25, "time_constant": 0.3, "hold": 0.1, "max_slide": 0.4,
+    "hold_speed": False, "radius_hold": 1.0, "traction": False, "hold_observer": True,
+    "hold_yaw": True, "grip_limit": True, "grip_in_plan": True, "rollback": 3,
+}
 
 #: Controllers of the study (today's settings), then the variants.
 STUDY_CONTROLLERS: tuple[str, ...] = ("dmd-mpc", "lqr", "wholebody-mpc", "dmd-mpc-absolute",
@@ -403,20 +425,40 @@ def _trial_seed(trial: int) -> np.random.SeedSequence:
     return np.random.SeedSequence([11, trial])
 
 
-def run_trial(controller: str, condition: str | Condition, trial: int,
-              plant: str = "builtin", *, task: Scenario = STUDY_TASK,
-              settings: Mapping[str, Mapping[str, Any]] | None = None) -> TrialResult:
-    """Run one trial and judge it (the unit of work of the study).
+@dataclass
+class TrialSetup:
+    """The parts of one trial's closed loop, built from its seed (see `build_trial`).
 
-    Args:
-        controller: Controller name.
-        condition: A [`Condition`][twip.robustness.Condition] or the name of one in
-            [`CONDITIONS`][twip.robustness.CONDITIONS].
-        trial: Trial index; seeds the pushes, the parameter draw and the noise.
-        plant: Plant name, a key of [`PLANTS`][twip.plants.PLANTS] (``"builtin"``,
-            ``"mujoco"``, ``"pybullet"``).
-        task: The task.
-        settings: Controller settings by controller name.
+    Attributes:
+        condition: The row.
+        plant: The plant the loop steps (wrapped in a `DelayedPlant` where the loop has no
+            ``actuation_delay``).
+        controller: The controller the loop calls (all wrappers applied).
+        reference: The station-keeping reference.
+        pushes: The trial's pushes.
+        options: Further keyword arguments of
+            [`run_closed_loop`][twip.closed_loop.run_closed_loop] (``sensing``,
+            ``actuation_delay``).
+        sensing: The loop's sensing (None for the true state).
+        plant_params: The plant's (possibly spread) parameters.
+        factors: The spread's factors per parameter (empty without spread).
+    """
+
+    condition: Condition
+    plant: Plant
+    controller: Any
+    reference: CommandReference
+    pushes: tuple[Push, ...]
+    options: dict[str, Any]
+    sensing: Any
+    plant_params: RobotParams
+    factors: dict[str, float]
+
+
+def build_trial(controller: str, condition: str | Condition, trial: int,
+                plant: str = "builtin", *, task: Scenario = STUDY_TASK,
+                settings: Mapping[str, Mapping[str, Any]] | None = None) -> TrialSetup:
+    """Build one trial's loop (arguments as [`run_trial`][twip.robustness.run_trial]).
 
     Raises:
         ConfigError: If the condition is unknown.
@@ -438,10 +480,21 @@ def run_trial(controller: str, condition: str | Condition, trial: int,
     ctrl = build_study_controller(controller, nominal, settings)
     sensing: Any = None
     latency = 0.0
+    ground_control: dict[str, Any] = {}
     if cond.sensing is not None:
         sensor_settings = cond.sensing.replace(
             seed=noise_seed, estimate_wheel_radius=controller in WHEEL_RADIUS_VARIANTS)
-        sensing = build_sensing(sensor_settings, plant_params, nominal)
+        if controller in GROUND_VARIANTS:
+            ground = dict(GROUND_SETTINGS)
+            held = {"hold_speed": bool(ground.pop("hold_speed")),
+                    "radius_hold": float(ground.pop("radius_hold"))}
+            for name in ("traction", "hold_observer", "hold_yaw", "grip_limit", "grip_in_plan"):
+                ground_control[name] = bool(ground.pop(name))
+            ground_control["rollback"] = int(ground.pop("rollback"))
+            sensing = build_ground_sensing(sensor_settings, plant_params, nominal,
+                                           detector=SlipDetector(nominal, **ground), **held)
+        else:
+            sensing = build_sensing(sensor_settings, plant_params, nominal)
         latency = cond.sensing.latency
     elif cond.noise is not None:
         sensing = GaussianNoise(*cond.noise, seed=noise_seed)
@@ -453,6 +506,8 @@ def run_trial(controller: str, condition: str | Condition, trial: int,
                             observer=cond.offset_free or controller in OFFSET_FREE_VARIANTS,
                             inertia_correction=controller in INERTIA_VARIANTS,
                             sensing=sensing)
+    if isinstance(sensing, GroundAwareEstimator):
+        ctrl = GroundAwareController(ctrl, sensing, nominal, **ground_control)
     the_plant: Plant = build_plant(plant, plant_params, dict(PLANT_SETTINGS.get(plant, {})))
     options: dict[str, Any] = {}
     loop_plant: Plant = the_plant
@@ -467,19 +522,43 @@ def run_trial(controller: str, condition: str | Condition, trial: int,
             options["actuation_delay"] = cond.actuation_delay
         else:
             loop_plant = DelayedPlant(the_plant, cond.actuation_delay)
-    reference = build_study_reference(controller, nominal)
+    return TrialSetup(cond, loop_plant, loop_controller, build_study_reference(controller, nominal),
+                      pushes, options, sensing, plant_params, factors)
+
+
+def run_trial(controller: str, condition: str | Condition, trial: int,
+              plant: str = "builtin", *, task: Scenario = STUDY_TASK,
+              settings: Mapping[str, Mapping[str, Any]] | None = None) -> TrialResult:
+    """Run one trial and judge it (the unit of work of the study).
+
+    Args:
+        controller: Controller name.
+        condition: A [`Condition`][twip.robustness.Condition] or the name of one in
+            [`CONDITIONS`][twip.robustness.CONDITIONS].
+        trial: Trial index; seeds the pushes, the parameter draw and the noise.
+        plant: Plant name, a key of [`PLANTS`][twip.plants.PLANTS] (``"builtin"``,
+            ``"mujoco"``, ``"pybullet"``).
+        task: The task.
+        settings: Controller settings by controller name.
+
+    Raises:
+        ConfigError: If the condition is unknown.
+    """
+    setup = build_trial(controller, condition, trial, plant, task=task, settings=settings)
+    cond, pushes, factors, sensing = setup.condition, setup.pushes, setup.factors, setup.sensing
     start = time.perf_counter()
     error = None
     try:
-        log = run_closed_loop(loop_plant, loop_controller, reference, task.duration,
-                              pushes=pushes, initial_state=task.initial_state(), **options)
+        log = run_closed_loop(setup.plant, setup.controller, setup.reference, task.duration,
+                              pushes=pushes, initial_state=task.initial_state(),
+                              **setup.options)
     except TwipError as exc:  # the run ended badly: a failure of this trial
         return TrialResult(controller, cond.name, plant, trial, False, False, None, [], math.inf,
                            error=f"{type(exc).__name__}: {exc}", factors=factors,
                            wall_time=time.perf_counter() - start)
     wall = time.perf_counter() - start
     error = getattr(log, "error", None)
-    R = plant_params.wheel_radius
+    R = setup.plant_params.wheel_radius
     v = 0.5 * R * (log["dtheta_r"] + log["dtheta_l"])
     fell = bool(log.fell) or error is not None
     success, recovered, speed = judge(log["t"], log["phi"], v, pushes, fell)

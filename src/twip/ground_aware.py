@@ -1,0 +1,483 @@
+r"""Control that knows the ground: wheel slip and lift-off from the sensors, and what holds.
+
+The paper's model rolls without slipping: the body's speed is read from the wheels,
+$v = R(\dot\theta_r + \dot\theta_l)/2$, and every prediction error is a force on the
+body. On a plant whose wheels can slide or leave the floor (MuJoCo, PyBullet, a real
+robot), a hard push or brake makes a wheel spin against the ground; the encoders then
+report a speed the body does not have, the disturbance observer takes the spin for a
+push, the wheel-radius estimate takes it for a larger wheel, and a torque beyond what
+the ground force can carry only spins the wheel further.
+
+[`SlipDetector`][twip.ground_aware.SlipDetector] tells a gripping wheel from a sliding or
+airborne one **from the sensors alone** (never the plant's contact or slip). It keeps
+the axle's speed $\hat v$ from the accelerometer (its specific force in the heading
+frame minus the IMU point's acceleration about the axle, integrated) and, with the
+gyroscope's yaw rate, each wheel's contact-point speed
+$\hat v_j = \hat v \pm \tfrac{W}{2}\dot\psi$ (right +, left −); $\hat v$ is pulled
+towards the encoders with time constant τ by the gripping wheels only:
+
+$$
+\hat v \leftarrow \hat v + a\,\Delta t
+    + \tfrac{\Delta t}{\tau}\,\overline{(R\dot\theta_j - \hat v_j)}_\text{gripping}.
+$$
+
+A wheel slides while $|R\dot\theta_j - \hat v_j|$ exceeds ``slip_speed``, and counts as
+sliding for ``hold`` seconds after (the touch-down's transients pass); a slide of both
+wheels longer than ``max_slide`` re-bases $\hat v$ on the encoders (a pitch error δ leaks
+g·δ into the integral). The simulated IMU sees no vertical motion of the axle, so a wheel
+off the ground is seen as one that slides (it spins freely under its motor), which is
+what matters here.
+
+[`GroundAwareEstimator`][twip.ground_aware.GroundAwareEstimator] is the sensors-plus-
+estimator of [`twip.estimation`][twip.estimation] with the detector inside: while a wheel
+slides, and ``radius_hold`` after, the wheel-radius estimate holds (``frozen``); it
+estimates the normal load on both wheels from the IMU each tick
+([`normal_load`][twip.ground_aware.normal_load]).
+
+[`GroundAwareController`][twip.ground_aware.GroundAwareController] wraps the controller
+chain: each wheel's torque is limited to what its share of that load carries,
+$\mu_s \hat n_j R$, in the MPC's plan (its QP's torque bounds, set each tick) and on
+the command; while a wheel slides the
+[`DisturbanceObserver`][twip.compensation.DisturbanceObserver] is put back to its estimate
+of a few ticks before and held (``frozen``); while one wheel alone grips (it carries the
+robot) the yaw loop holds: both wheels get the mean of the two torques.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from twip.compensation import DisturbanceObserver
+from twip.control import Controller, ControllerWrapper
+from twip.estimation import SensorEstimator
+from twip.exceptions import ParameterError
+from twip.model import State
+from twip.params import RobotParams
+from twip.references import ReferenceGenerator
+from twip.sensors import SensorReadings, SensorSettings, point_acceleration
+from twip.simulation import Observation
+
+FloatArray = NDArray[np.float64]
+
+_RATES = [State.DTHETA_R, State.DTHETA_L]
+
+
+def axle_acceleration(accel: FloatArray, imu_height: float, phi: float, dphi: float,
+                      ddphi: float, dpsi: float, ddpsi: float) -> float:
+    """Return the axle midpoint's forward acceleration in [m/s²] from the accelerometer.
+
+    Args:
+        accel: Specific force (3,) in the body frame (forward, left, long axis) in [m/s²].
+        imu_height: The IMU's distance above the axle along the body's long axis in [m].
+        phi: Pitch in [rad].
+        dphi: Pitch rate in [rad/s].
+        ddphi: Pitch acceleration in [rad/s²].
+        dpsi: Yaw rate in [rad/s].
+        ddpsi: Yaw acceleration in [rad/s²].
+    """
+    forward = math.cos(phi) * float(accel[0]) + math.sin(phi) * float(accel[2])
+    about_axle = point_acceleration(imu_height, phi, dphi, ddphi, 0.0, 0.0, dpsi, ddpsi)[0]
+    return forward - float(about_axle)
+
+
+def normal_load(params: RobotParams, phi: float, dphi: float, ddphi: float,
+                vertical_force: float = 0.0) -> float:
+    r"""Return the normal load on both wheels together in [N], + pushes up.
+
+    The vertical momentum balance with the axle at the wheels' height (the simulated and
+    the real IMU see no vertical motion of the axle): the body's CoM, L above the axle,
+    accelerates vertically by $-L(\ddot\phi\sin\phi + \dot\phi^2\cos\phi)$, so
+
+    $$ n_r + n_l = (m_b + 2m_w)\,g - m_b L(\ddot\phi\sin\phi + \dot\phi^2\cos\phi) - F_z, $$
+
+    $F_z$ the vertical part of a push (up positive), which no inertial sensor sees when it
+    does not move the robot: known to the caller or 0.
+
+    Args:
+        params: Robot parameters (masses, L, g).
+        phi: Pitch in [rad].
+        dphi: Pitch rate in [rad/s].
+        ddphi: Pitch acceleration in [rad/s²].
+        vertical_force: F_z in [N].
+    """
+    p = params
+    lift = p.body_mass * p.axle_to_com * (ddphi * math.sin(phi) + dphi * dphi * math.cos(phi))
+    return (p.body_mass + 2.0 * p.wheel_mass) * p.gravity - lift - vertical_force
+
+
+class SlipDetector:
+    """Which wheels slide (or are off the ground), from the IMU against the encoders.
+
+    Args:
+        params: The controller's (nominal) robot parameters (track W).
+        slip_speed: Contact-point speed in [m/s] of a wheel against the IMU's above which
+            it slides.
+        time_constant: τ in [s] of the IMU speed's pull towards the encoders while gripping.
+        hold: Time in [s] a wheel still counts as sliding after it grips again.
+        max_slide: Longest slide in [s]: when every wheel has slid this long the IMU's
+            speed, integrated alone that long, has drifted (a pitch error of δ leaks
+            g·δ into it), and is re-based on the encoders (the wheels grip again).
+
+    Attributes:
+        sliding: Per wheel ``[right, left]``: whether it slides now (held for ``hold``).
+        slip: Per wheel, the encoder speed minus the IMU's in [m/s].
+        speed: The IMU's speed of each wheel's contact point ``[right, left]`` in [m/s].
+        axle_speed: The IMU's forward speed of the axle midpoint in [m/s].
+        since_slide: Time in [s] since a wheel last slid (inf: never).
+        events: Number of times a wheel started to slide.
+        sliding_ticks: Ticks with at least one wheel sliding.
+    """
+
+    def __init__(self, params: RobotParams, *, slip_speed: float = 0.25,
+                 time_constant: float = 0.3, hold: float = 0.1, max_slide: float = 0.4) -> None:
+        for name, value in (("slip_speed", slip_speed), ("time_constant", time_constant),
+                            ("max_slide", max_slide)):
+            if not (math.isfinite(value) and value > 0.0):
+                raise ParameterError(f"ground.{name}", value, "a number > 0")
+        if not (math.isfinite(hold) and hold >= 0.0):
+            raise ParameterError("ground.hold", hold, "a time >= 0 s")
+        self.params = params
+        self.slip_speed = float(slip_speed)
+        self.time_constant = float(time_constant)
+        self.hold = float(hold)
+        self.max_slide = float(max_slide)
+        self.reset()
+
+    def reset(self, speed: FloatArray | None = None) -> None:
+        """Start gripping, at contact-point speeds ``speed`` [right, left] in [m/s] (0)."""
+        self.speed = np.zeros(2) if speed is None else np.asarray(speed, float).copy()
+        self.axle_speed = float(np.mean(self.speed))
+        self.slip = np.zeros(2)
+        self.sliding = np.zeros(2, dtype=bool)
+        self._release = np.zeros(2)  # time left until a wheel counts as gripping again
+        self._all_sliding = 0.0  # how long every wheel has slid
+        self.since_slide = math.inf
+        self.events = 0
+        self.sliding_ticks = 0
+
+    @property
+    def any_sliding(self) -> bool:
+        """Whether a wheel slides (or is off the ground)."""
+        return bool(np.any(self.sliding))
+
+    @property
+    def single_support(self) -> bool:
+        """Whether exactly one wheel grips (that wheel carries the robot)."""
+        return bool(self.sliding[0] != self.sliding[1])
+
+    def update(self, acceleration: float, yaw_rate: float, encoder_speed: FloatArray,
+               dt: float) -> FloatArray:
+        """Take one tick; return `sliding`.
+
+        Args:
+            acceleration: The axle's forward acceleration from the IMU in [m/s²].
+            yaw_rate: The yaw rate from the gyroscope in [rad/s].
+            encoder_speed: Each wheel's contact-point speed from the encoders, R θ̇_j
+                ``[right, left]``, in [m/s].
+            dt: Time since the last update in [s].
+        """
+        encoder = np.asarray(encoder_speed, dtype=np.float64)
+        if not (dt > 0.0 and math.isfinite(acceleration) and math.isfinite(yaw_rate)
+                and np.all(np.isfinite(encoder))):
+            return self.sliding
+        self.axle_speed += dt * acceleration
+        half = 0.5 * self.params.wheel_distance * yaw_rate
+        self.speed = self.axle_speed + np.array([half, -half])
+        self.slip = encoder - self.speed
+        now = np.abs(self.slip) > self.slip_speed
+        if np.any(now & ~self.sliding):
+            self.events += 1
+        self._release = np.where(now, self.hold, np.maximum(self._release - dt, 0.0))
+        self.sliding = now | (self._release > 0.0)
+        self.since_slide = 0.0 if np.any(self.sliding) else self.since_slide + dt
+        self._all_sliding = self._all_sliding + dt if np.all(self.sliding) else 0.0
+        if self._all_sliding > self.max_slide:  # drifted: re-based on the encoders
+            self.axle_speed = float(np.mean(encoder - self.speed)) + self.axle_speed
+            self.sliding[:] = False
+            self._release[:] = 0.0
+            self._all_sliding = 0.0
+            self.slip = np.zeros(2)
+            self.speed = self.axle_speed + np.array([half, -half])
+            return self.sliding
+        # gripping wheels pull the IMU's axle speed to the encoders' (a sliding wheel's
+        # reading says nothing about the body's speed)
+        grip = ~self.sliding
+        if np.any(grip):
+            gain = min(dt / self.time_constant, 1.0)
+            self.axle_speed += gain * float(np.mean(self.slip[grip]))
+        if np.any(self.sliding):
+            self.sliding_ticks += 1
+        return self.sliding
+
+
+class GroundAwareEstimator(SensorEstimator):
+    """The sensors and estimator of [`twip.estimation`][twip.estimation], aware of slip.
+
+    Args:
+        settings, plant_params, model_params: As
+            [`SensorEstimator`][twip.estimation.SensorEstimator].
+        method: The estimator (``"complementary"`` or ``"kalman"``).
+        detector: The slip detector; None: a [`SlipDetector`][twip.ground_aware.SlipDetector]
+            with its defaults on the model parameters.
+        hold_speed: While a wheel slides, hand on the IMU's body speed (the detector's
+            ``axle_speed``) and the gyroscope's yaw rate as the wheel rates, instead of
+            the encoders'.
+        radius_hold: Time in [s] after a slide during which the wheel-radius estimate
+            still holds (its band-pass still carries the slide's transient).
+        **options: Further [`SensorEstimator`][twip.estimation.SensorEstimator] options.
+
+    Attributes:
+        ground: The [`SlipDetector`][twip.ground_aware.SlipDetector].
+        load: The normal load on both wheels in [N] (`normal_load`), last tick.
+    """
+
+    def __init__(self, settings: SensorSettings | None = None,
+                 plant_params: RobotParams | None = None,
+                 model_params: RobotParams | None = None, *, method: str = "complementary",
+                 detector: SlipDetector | None = None, hold_speed: bool = False,
+                 radius_hold: float = 1.0, **options: Any) -> None:
+        super().__init__(settings, plant_params, model_params, method=method, **options)
+        self.ground = detector if detector is not None else SlipDetector(self.params)
+        self.hold_speed = bool(hold_speed)
+        if not (math.isfinite(radius_hold) and radius_hold >= 0.0):
+            raise ParameterError("ground.radius_hold", radius_hold, "a time >= 0 s")
+        self.radius_hold = float(radius_hold)
+        self.load = normal_load(self.params, 0.0, 0.0, 0.0)
+
+    def reset(self, observation: Observation) -> None:
+        """Start over (the estimator's reset), all wheels gripping."""
+        super().reset(observation)
+        self.ground.reset(self.wheel_radius * self.estimate[_RATES])
+        self.load = normal_load(self.params, self.phi, self.dphi, 0.0)
+
+    def _update(self, r: SensorReadings, dt: float) -> None:
+        """Detect slip on this tick's readings, hold the radius estimate, then update."""
+        phi, dphi = self.phi, self.dphi
+        dpsi_gyro = -float(r.gyro[0]) * math.sin(phi) + float(r.gyro[2]) * math.cos(phi)
+        acceleration = axle_acceleration(r.accel, self.settings.imu_height, phi, dphi,
+                                         self._ddphi, self._dpsi, self._ddpsi)
+        rates = np.asarray(r.encoder_rate, dtype=np.float64) + dphi
+        sliding = self.ground.update(acceleration, dpsi_gyro, self.wheel_radius * rates, dt)
+        if self.radius_estimator is not None:
+            self.radius_estimator.frozen = self.ground.since_slide < self.radius_hold
+        super()._update(r, dt)
+        self.load = normal_load(self.params, self.phi, self.dphi, self._ddphi)
+        if self.hold_speed and np.any(sliding):
+            # the body's speed from the IMU; the yaw rate from the gyroscope
+            v = self.ground.axle_speed
+            R, W = self.wheel_radius, self.params.wheel_distance
+            half = 0.5 * W * dpsi_gyro
+            self.dalpha = np.array([(v + half) / R, (v - half) / R]) - self.dphi
+            self._v, self._dpsi = v, dpsi_gyro
+
+    def summary(self) -> dict[str, float | int]:
+        """Return the slip counts (for ``summary.json``)."""
+        return {"slip_events": int(self.ground.events),
+                "sliding_ticks": int(self.ground.sliding_ticks)}
+
+
+def find_wrapped(controller: Any, kind: type) -> Any:
+    """Return the first controller of type ``kind`` in a chain of wrappers, or None."""
+    seen = 0
+    while controller is not None and seen < 64:
+        if isinstance(controller, kind):
+            return controller
+        controller = controller.__dict__.get("controller") if hasattr(controller,
+                                                                      "__dict__") else None
+        seen += 1
+    return None
+
+
+class GroundAwareController(ControllerWrapper):
+    r"""Traction control, and hold what a slide corrupts.
+
+    The outermost wrapper of a controller chain. Each tick it reads the estimator's
+    [`SlipDetector`][twip.ground_aware.SlipDetector] (the sensing of the loop, updated on
+    this tick's readings before the controller is called):
+
+    - **traction**: a sliding wheel j whose torque feeds its slide (the wheel's torque
+      $-\tau_j$ along the slip, $\tau_j s_j < 0$; ``tau`` is the torque on the body)
+      gets at most the torque its ground force can carry, $\mu_s \hat n_j R$, with
+      $\hat n_j$ half the estimated normal load
+      ([`GroundAwareEstimator.load`][twip.ground_aware.GroundAwareEstimator]) and R the
+      wheel radius the estimator uses;
+    - with ``hold_observer``, the chain's
+      [`DisturbanceObserver`][twip.compensation.DisturbanceObserver], if any, is
+      ``frozen`` while a wheel slides;
+    - with ``hold_yaw``, while one wheel alone grips (it carries the robot) both wheels
+      get the mean of the two torques (a torque difference would only spin the free
+      wheel).
+
+    Args:
+        controller: The controller chain.
+        sensing: The loop's sensing, a
+            [`GroundAwareEstimator`][twip.ground_aware.GroundAwareEstimator].
+        params: The controller's (nominal) parameters (μ_s).
+        traction: Whether to limit a sliding wheel's torque.
+        hold_observer: Whether to hold the observer while a wheel slides.
+        hold_yaw: Whether to hold the yaw loop in single support.
+        grip_limit: Whether to limit every wheel's torque to μ_s n̂_j R on every tick,
+            sliding or not (the slide is prevented, not answered).
+        grip_in_plan: Whether the MPC's plan knows that limit: the torque bounds of its
+            condensed QP are set to it each tick (through the bounds the QP reads at
+            every solve, as its fixed load split is).
+        rollback: With ``hold_observer``: on a slide's first tick the observer's estimate
+            is put back to what it was this many ticks before (before the update of the
+            tick ``rollback`` ticks earlier; 0: held as it is) (the detector flags a
+            slide a tick or two after it starts; the estimate has taken those ticks'
+            residual in already), then held.
+
+    Raises:
+        ParameterError: If ``sensing`` has no ``ground`` detector.
+    """
+
+    def __init__(self, controller: Controller, sensing: Any, params: RobotParams, *,
+                 traction: bool = True, hold_observer: bool = True,
+                 hold_yaw: bool = True, grip_limit: bool = False,
+                 grip_in_plan: bool = False, rollback: int = 0) -> None:
+        if not isinstance(getattr(sensing, "ground", None), SlipDetector):
+            raise ParameterError("sensing", type(sensing).__name__,
+                                 "a sensing with a SlipDetector as its ground attribute")
+        super().__init__(controller)
+        self.sensing = sensing
+        self.params = params
+        self.traction = bool(traction)
+        self.hold_observer = bool(hold_observer)
+        self.hold_yaw = bool(hold_yaw)
+        self.grip_limit = bool(grip_limit)
+        self.observer = find_wrapped(controller, DisturbanceObserver)
+        self.grip_in_plan = bool(grip_in_plan)
+        self._plan = _TorqueBounds.find(controller) if grip_in_plan else None
+        self.rollback = int(rollback)
+        if self.rollback < 0:
+            raise ParameterError("rollback", rollback, "a number of ticks >= 0")
+        self._history: deque[dict[str, Any]] = deque(maxlen=max(self.rollback, 1))
+        self._was_sliding = False
+        #: Ticks with the observer held, with the yaw loop held, with a torque limited.
+        self.held_ticks = self.yaw_held_ticks = self.traction_ticks = 0
+
+    def reset(self) -> None:
+        """Reset the chain and the counts."""
+        super().reset()
+        self.held_ticks = self.yaw_held_ticks = self.traction_ticks = 0
+        self._history.clear()
+        self._was_sliding = False
+        if self.observer is not None:
+            self.observer.frozen = False
+
+    def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
+        """Hold what slip corrupts, control, then limit the torques of sliding wheels."""
+        ground: SlipDetector = self.sensing.ground
+        sliding = ground.any_sliding
+        if self.observer is not None and self.hold_observer:
+            self._hold(sliding)
+        if self._plan is not None:
+            self._plan.set(min(self._grip(), self.params.max_torque))
+        tau = np.asarray(self.controller.control(observation, reference), dtype=np.float64)
+        if self.grip_limit and tau.shape == (2,):
+            grip = self._grip()
+            if np.any(np.abs(tau) > grip):
+                self.traction_ticks += 1
+                tau = np.clip(tau, -grip, grip)
+        if not (sliding and tau.shape == (2,)):
+            return tau
+        if self.hold_yaw and ground.single_support:
+            self.yaw_held_ticks += 1
+            tau = np.full(2, 0.5 * float(tau[0] + tau[1]))
+        if self.traction:
+            grip = self._grip()
+            feeds = ground.sliding & (tau * ground.slip < 0.0) & (np.abs(tau) > grip)
+            if np.any(feeds):
+                self.traction_ticks += 1
+                tau = np.where(feeds, np.sign(tau) * grip, tau)
+        return tau
+
+    def _hold(self, sliding: bool) -> None:
+        """Hold the observer while sliding; on the slide's first tick, roll it back."""
+        observer = self.observer
+        assert observer is not None
+        if sliding and not self._was_sliding and self.rollback > 0 and self._history:
+            _restore(observer, self._history[0])
+        if not sliding:
+            self._history.append(_snapshot(observer))
+        observer.frozen = sliding
+        self.held_ticks += sliding
+        self._was_sliding = sliding
+
+    def _grip(self) -> float:
+        """The torque in [N·m] a wheel's ground force carries: μ_s n̂/2 R."""
+        load = float(getattr(self.sensing, "load", normal_load(self.params, 0.0, 0.0, 0.0)))
+        radius = float(getattr(self.sensing, "wheel_radius", self.params.wheel_radius))
+        return self.params.friction_coefficient * max(0.5 * load, 0.0) * radius
+
+
+#: The observer's attributes that make up its estimate (for the roll-back).
+_OBSERVER_STATE: tuple[str, ...] = ("force", "torque", "correction", "_estimate", "_covariance",
+                                    "_fit")
+
+
+def _snapshot(observer: Any) -> dict[str, Any]:
+    """Copy the observer's estimate (the attributes of `_OBSERVER_STATE` it has)."""
+    return {name: np.copy(value) if isinstance(value, np.ndarray) else value
+            for name in _OBSERVER_STATE if (value := observer.__dict__.get(name)) is not None}
+
+
+def _restore(observer: Any, snapshot: dict[str, Any]) -> None:
+    """Put a `_snapshot` back."""
+    for name, value in snapshot.items():
+        setattr(observer, name, np.copy(value) if isinstance(value, np.ndarray) else value)
+
+
+class _TorqueBounds:
+    """The torque bounds of a DMD-MPC's condensed QP in a chain, in the MPC's own units."""
+
+    def __init__(self, qp: Any, scale: Any) -> None:
+        self.qp, self.scale = qp, scale
+        nf = int(qp.free_count)
+        self._index = np.concatenate([np.arange(qp.steps) * nf, np.arange(qp.steps) * nf + 1])
+
+    @classmethod
+    def find(cls, controller: Any) -> _TorqueBounds | None:
+        """Return the bounds of the first controller in the chain with a condensed QP."""
+        from twip.compensation import WheelRadiusCorrection
+        from twip.mpc.condensed import CondensedQP
+
+        scale = find_wrapped(controller, WheelRadiusCorrection)
+        node, seen = controller, 0
+        while node is not None and seen < 64:
+            qp = node.__dict__.get("qp") if hasattr(node, "__dict__") else None
+            if isinstance(qp, CondensedQP):
+                return cls(qp, scale)
+            node = node.__dict__.get("controller") if hasattr(node, "__dict__") else None
+            seen += 1
+        return None
+
+    def set(self, limit: float) -> None:
+        """Bound both torques of every step by ±``limit`` in [N·m] (the plant's units)."""
+        rho = float(getattr(self.scale, "ratio", 1.0)) if self.scale is not None else 1.0
+        bound = limit / rho if rho > 0.0 else limit
+        self.qp.lower[self._index] = -bound
+        self.qp.upper[self._index] = bound
+
+
+def build_ground_sensing(settings: SensorSettings, plant_params: RobotParams,
+                         model_params: RobotParams, **options: Any) -> GroundAwareEstimator:
+    """Return the slip-aware estimator of ``settings`` (``settings.estimator`` its method).
+
+    Raises:
+        ParameterError: If ``settings.estimator`` is ``"perfect"`` (no sensors to read).
+    """
+    if settings.estimator == "perfect":
+        raise ParameterError("sensing.estimator", settings.estimator,
+                             "an estimator that reads the sensors (complementary, kalman)")
+    return GroundAwareEstimator(settings, plant_params, model_params, method=settings.estimator,
+                                estimate_wheel_radius=settings.estimate_wheel_radius, **options)
+
+
+__all__ = ["GroundAwareController", "GroundAwareEstimator", "SlipDetector", "axle_acceleration",
+           "build_ground_sensing", "find_wrapped", "normal_load"]
