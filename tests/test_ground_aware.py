@@ -212,9 +212,55 @@ def test_estimator_sees_no_slip_on_the_rolling_plant() -> None:
     assert not log.fell
     assert setup.sensing.ground.sliding_ticks == 0
     assert setup.sensing.summary()["slip_events"] == 0
-    assert setup.controller.traction_ticks == 0
+    assert setup.controller.held_ticks == 0 and setup.controller.yaw_held_ticks == 0
 
 
 def test_build_ground_sensing_refuses_the_true_state() -> None:
     with pytest.raises(ParameterError, match="estimator"):
         build_ground_sensing(SensorSettings(), RobotParams(), RobotParams())
+
+
+def test_the_observer_is_rolled_back_to_before_the_slide() -> None:
+    """On a slide's first tick the estimate of `rollback` ticks before comes back, held."""
+    p = RobotParams()
+    observer = DisturbanceObserver(_Recorder([0.0, 0.0]), p)
+    sensing = _Sensing(p)
+    ctrl = GroundAwareController(observer, sensing, p, hold_observer=True, rollback=2)
+    for k, force in enumerate([1.0, 2.0, 3.0]):
+        observer.force = force
+        ctrl.control(_observation(k * DT), None)
+    sensing.ground.update(0.0, 0.0, np.array([-1.0, -1.0]), DT)  # both wheels slide
+    observer.force = 30.0  # what the slide's first ticks put in
+    ctrl.control(_observation(3 * DT), None)
+    assert observer.frozen and observer.force == 2.0
+    ctrl.control(_observation(4 * DT), None)
+    assert observer.force == 2.0
+
+
+def test_the_plan_knows_the_grip_limit() -> None:
+    """dmd-mpc-ground's MPC plans within mu n R per wheel (its QP's torque bounds)."""
+    from twip import robustness
+    from twip.closed_loop import run_closed_loop
+
+    task = robustness.STUDY_TASK.replace(duration=0.05)
+    setup = robustness.build_trial("dmd-mpc-ground", "sensed-combined", 1, "builtin", task=task)
+    ctrl = setup.controller
+    assert ctrl.grip_in_plan and ctrl._plan is not None
+    run_closed_loop(setup.plant, ctrl, setup.reference, task.duration, pushes=(),
+                    initial_state=task.initial_state(), **setup.options)
+    nominal = task.build_params()
+    grip = nominal.friction_coefficient * 0.5 * setup.sensing.load * setup.sensing.wheel_radius
+    assert grip < nominal.max_torque
+    plan = ctrl._plan
+    qp = plan.qp
+    nf = qp.free_count
+    # the last tick's limit: the grip of that tick's load (the loop measures once more
+    # after the last control, so today's estimate is a step further)
+    assert plan.limit == pytest.approx(grip, rel=0.02)
+    # in the MPC's units: over the radius ratio the correction applied the tick before
+    # (the early estimate moves by under 1 % a tick)
+    assert plan.bound == plan.limit / plan.ratio
+    assert abs(plan.ratio - plan.scale.ratio) < 0.01
+    np.testing.assert_array_equal(qp.upper[0:qp.size:nf], plan.bound)
+    np.testing.assert_array_equal(qp.lower[1:qp.size:nf], -plan.bound)
+    assert np.all(qp.upper[2:qp.size:nf] == np.inf)  # the load split is left free

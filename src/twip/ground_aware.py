@@ -358,13 +358,14 @@ class GroundAwareController(ControllerWrapper):
             raise ParameterError("rollback", rollback, "a number of ticks >= 0")
         self._history: deque[dict[str, Any]] = deque(maxlen=max(self.rollback, 1))
         self._was_sliding = False
-        #: Ticks with the observer held, with the yaw loop held, with a torque limited.
-        self.held_ticks = self.yaw_held_ticks = self.traction_ticks = 0
+        #: Ticks with the observer held, with the yaw loop held, with a sliding wheel's
+        #: torque limited (traction), with a command over the grip limit.
+        self.held_ticks = self.yaw_held_ticks = self.traction_ticks = self.grip_ticks = 0
 
     def reset(self) -> None:
         """Reset the chain and the counts."""
         super().reset()
-        self.held_ticks = self.yaw_held_ticks = self.traction_ticks = 0
+        self.held_ticks = self.yaw_held_ticks = self.traction_ticks = self.grip_ticks = 0
         self._history.clear()
         self._was_sliding = False
         if self.observer is not None:
@@ -382,7 +383,7 @@ class GroundAwareController(ControllerWrapper):
         if self.grip_limit and tau.shape == (2,):
             grip = self._grip()
             if np.any(np.abs(tau) > grip):
-                self.traction_ticks += 1
+                self.grip_ticks += 1
                 tau = np.clip(tau, -grip, grip)
         if not (sliding and tau.shape == (2,)):
             return tau
@@ -438,6 +439,9 @@ class _TorqueBounds:
 
     def __init__(self, qp: Any, scale: Any) -> None:
         self.qp, self.scale = qp, scale
+        # the last limit set in the plant's units, in the MPC's, and the ratio between
+        self.limit = self.bound = math.inf
+        self.ratio = 1.0
         nf = int(qp.free_count)
         self._index = np.concatenate([np.arange(qp.steps) * nf, np.arange(qp.steps) * nf + 1])
 
@@ -459,8 +463,11 @@ class _TorqueBounds:
 
     def set(self, limit: float) -> None:
         """Bound both torques of every step by ±``limit`` in [N·m] (the plant's units)."""
+        # the radius ratio the correction applied on the last tick (it is read again,
+        # from the estimate of this tick, after this bound is set: one tick of lag)
         rho = float(getattr(self.scale, "ratio", 1.0)) if self.scale is not None else 1.0
         bound = limit / rho if rho > 0.0 else limit
+        self.limit, self.bound, self.ratio = float(limit), float(bound), rho
         self.qp.lower[self._index] = -bound
         self.qp.upper[self._index] = bound
 
