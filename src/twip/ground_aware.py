@@ -219,8 +219,10 @@ class GroundAwareEstimator(SensorEstimator):
     """The sensors and estimator of [`twip.estimation`][twip.estimation], aware of slip.
 
     Args:
-        settings, plant_params, model_params: As
+        settings: Sensor settings, as
             [`SensorEstimator`][twip.estimation.SensorEstimator].
+        plant_params: The plant's parameters (where the sensors sit).
+        model_params: The parameters the estimator and the detector assume (nominal).
         method: The estimator (``"complementary"`` or ``"kalman"``).
         detector: The slip detector; None: a [`SlipDetector`][twip.ground_aware.SlipDetector]
             with its defaults on the model parameters.
