@@ -264,3 +264,23 @@ def test_the_plan_knows_the_grip_limit() -> None:
     np.testing.assert_array_equal(qp.upper[0:qp.size:nf], plan.bound)
     np.testing.assert_array_equal(qp.lower[1:qp.size:nf], -plan.bound)
     assert np.all(qp.upper[2:qp.size:nf] == np.inf)  # the load split is left free
+
+
+@pytest.mark.parametrize("option,value", [("grip_margin", 0.0), ("rollback", -1)])
+def test_bad_controller_settings_are_refused(option: str, value: float) -> None:
+    with pytest.raises(ParameterError, match=option):
+        GroundAwareController(_Recorder([0.0, 0.0]), _Sensing(RobotParams()), RobotParams(),
+                              **{option: value})
+
+
+def test_the_grip_margin_scales_the_limit() -> None:
+    p = RobotParams()
+    sensing = _Sensing(p)
+    one = GroundAwareController(_Recorder([12.0, -12.0]), sensing, p, grip_limit=True)
+    two = GroundAwareController(_Recorder([12.0, -12.0]), sensing, p, grip_limit=True,
+                                grip_margin=1.5)
+    grip = p.friction_coefficient * 0.5 * sensing.load * p.wheel_radius
+    np.testing.assert_allclose(one.control(_observation(0.0), None), [grip, -grip])
+    np.testing.assert_allclose(two.control(_observation(0.0), None),
+                               np.clip([12.0, -12.0], -1.5 * grip, 1.5 * grip))
+    assert one.grip_ticks == two.grip_ticks == 1

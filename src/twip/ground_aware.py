@@ -333,6 +333,7 @@ class GroundAwareController(ControllerWrapper):
             tick ``rollback`` ticks earlier; 0: held as it is) (the detector flags a
             slide a tick or two after it starts; the estimate has taken those ticks'
             residual in already), then held.
+        grip_margin: Factor on the grip limit μ_s n̂/2 R (1: the limit itself).
 
     Raises:
         ParameterError: If ``sensing`` has no ``ground`` detector.
@@ -341,7 +342,8 @@ class GroundAwareController(ControllerWrapper):
     def __init__(self, controller: Controller, sensing: Any, params: RobotParams, *,
                  traction: bool = True, hold_observer: bool = True,
                  hold_yaw: bool = True, grip_limit: bool = False,
-                 grip_in_plan: bool = False, rollback: int = 0) -> None:
+                 grip_in_plan: bool = False, rollback: int = 0,
+                 grip_margin: float = 1.0) -> None:
         if not isinstance(getattr(sensing, "ground", None), SlipDetector):
             raise ParameterError("sensing", type(sensing).__name__,
                                  "a sensing with a SlipDetector as its ground attribute")
@@ -355,6 +357,9 @@ class GroundAwareController(ControllerWrapper):
         self.observer = find_wrapped(controller, DisturbanceObserver)
         self.grip_in_plan = bool(grip_in_plan)
         self._plan = _TorqueBounds.find(controller) if grip_in_plan else None
+        if not (math.isfinite(grip_margin) and grip_margin > 0.0):
+            raise ParameterError("grip_margin", grip_margin, "a factor > 0")
+        self.grip_margin = float(grip_margin)
         self.rollback = int(rollback)
         if self.rollback < 0:
             raise ParameterError("rollback", rollback, "a number of ticks >= 0")
@@ -416,7 +421,8 @@ class GroundAwareController(ControllerWrapper):
         """The torque in [N·m] a wheel's ground force carries: μ_s n̂/2 R."""
         load = float(getattr(self.sensing, "load", normal_load(self.params, 0.0, 0.0, 0.0)))
         radius = float(getattr(self.sensing, "wheel_radius", self.params.wheel_radius))
-        return self.params.friction_coefficient * max(0.5 * load, 0.0) * radius
+        return (self.grip_margin * self.params.friction_coefficient * max(0.5 * load, 0.0)
+                * radius)
 
 
 #: The observer's attributes that make up its estimate (for the roll-back).

@@ -201,6 +201,7 @@ GROUND_SETTINGS: dict[str, Any] = {
     "slip_speed": 0.25, "time_constant": 0.3, "hold": 0.1, "max_slide": 0.4,
     "hold_speed": False, "radius_hold": 1.0, "traction": False, "hold_observer": True,
     "hold_yaw": True, "grip_limit": True, "grip_in_plan": True, "rollback": 3,
+    "grip_margin": 1.0,
 }
 
 #: Controllers of the study (today's settings), then the variants.
@@ -491,6 +492,7 @@ def build_trial(controller: str, condition: str | Condition, trial: int,
             for name in ("traction", "hold_observer", "hold_yaw", "grip_limit", "grip_in_plan"):
                 ground_control[name] = bool(ground.pop(name))
             ground_control["rollback"] = int(ground.pop("rollback"))
+            ground_control["grip_margin"] = float(ground.pop("grip_margin"))
             sensing = build_ground_sensing(sensor_settings, plant_params, nominal,
                                            detector=SlipDetector(nominal, **ground), **held)
         else:
