@@ -151,6 +151,7 @@ class WheelRadiusEstimator:
         self.nominal_radius = float(nominal_radius)
         self.fast, self.slow, self.memory, self.prior = fast, slow, memory, prior
         self.bounds = (float(bounds[0]), float(bounds[1]))
+        #: While True, `update` records its inputs and keeps the estimate (a wheel slides).
         self.frozen = False
         self.reset()
 
