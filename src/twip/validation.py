@@ -163,6 +163,9 @@ def as_yaw(yaw: object) -> float | None:
         raise ShapeError(f"yaw = {yaw!r} is not a real number; expected the yaw in [rad]") from None
 
 
+_OBSERVED_SHAPE = (OBSERVED_STATE_SIZE,)
+
+
 def check_control_inputs(observation: Any, reference: Any) -> None:
     """Check the arguments of ``Controller.control(observation, reference)``.
 
@@ -179,6 +182,12 @@ def check_control_inputs(observation: Any, reference: Any) -> None:
             finite real number.
         ShapeError: If ``observation.state`` is not of shape (9,).
     """
+    state = getattr(observation, "state", None)
+    time = getattr(observation, "time", None)
+    if (isinstance(time, float) and math.isfinite(time) and type(state) is np.ndarray
+            and state.shape == _OBSERVED_SHAPE and callable(getattr(reference, "body_reference",
+                                                                     None))):
+        return  # the common case, a plant's own observation: nothing more to check
     if not callable(getattr(reference, "body_reference", None)):
         raise ParameterError(
             "reference", reference,
