@@ -634,7 +634,7 @@ def start_client(scheduler: str | None = None, workers: int = 2) -> Any:
     if scheduler:
         return Client(scheduler)
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, host="127.0.0.1",
-                           dashboard_address=None, processes=True)
+                           dashboard_address="127.0.0.1:0", processes=True)
     return Client(cluster)
 
 
