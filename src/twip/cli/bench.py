@@ -44,7 +44,8 @@ BENCH_HELP: dict[str, str] = {
            "station keeping on its own MuJoCo model with defaults, then its push "
            "envelope (plain and default design; upkie's own balancer on upkie and "
            "cookie); a row each: fall time, worst recovery, hold speed, stands, "
-           "envelopes. About an hour on 2 busy cores with --workers 2 (extra mujoco).",
+           "envelopes. About 20 min on 2 cores with --workers 2, an hour when they are "
+           "busy (extra mujoco).",
     "peers": "twip's DMD-MPC step and the compiled floor (kernel + DAQP's C solve in one "
              "call) beside TinyMPC and qpmpc + ProxQP on the same robot, limits and states, "
              "N = 6, 12, 24, 48; table, JSON and a figure (extra peers). About 10 min on 2 "
