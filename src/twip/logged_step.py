@@ -93,8 +93,8 @@ def logged_step(k, y, t0, t1, tau, max_torque, table, rtol, atol, step_size, R, 
 
     Returns:
         (last accepted step size, success, start and end in [s] of the piece that
-        failed, flags: [`FLAG_FINITE`][twip.logged_step.FLAG_FINITE] |
-        [`FLAG_MAYBE_FALLEN`][twip.logged_step.FLAG_MAYBE_FALLEN]).
+        failed, flags: `FLAG_FINITE` |
+        `FLAG_MAYBE_FALLEN`).
     """
     for i in range(2):  # as numpy's minimum(maximum(tau, -limit), limit)
         applied[i] = min(max(tau[i], -max_torque), max_torque)
