@@ -100,6 +100,10 @@ def test_twips_kernels_are_cached_in_the_per_user_folder() -> None:
 
 @pytest.mark.parametrize(("argv", "expected"), [
     (["/usr/bin/twip", "run", "station-keeping"], True),
+    # what sys.orig_argv holds when the console script runs by its shebang
+    (["/venv/bin/python", "/venv/bin/twip", "run", "station-keeping"], True),
+    (["/venv/bin/python", "/venv/bin/twip", "bench", "step-time"], False),
+    (["/venv/bin/python", "-c", "import twip"], False),
     (["python", "-m", "twip", "run", "x"], True),
     (["python", "-X", "dev", "-m", "twip", "run"], True),
     (["/usr/bin/twip", "bench"], False),

@@ -186,12 +186,16 @@ def _is_warm(folder: Path) -> bool:
 def _is_cli_run(argv: Sequence[str]) -> bool:
     """Whether ``argv`` (the interpreter's, ``sys.orig_argv``) is ``twip run ...``.
 
-    The console script ``twip run`` or ``python -m twip run``; a library import, the
-    tests and the other commands (``twip bench`` times the compiled kernels) are not.
+    The console script ``twip run`` (as typed, or as its shebang runs it:
+    ``[python, /path/bin/twip, run, ...]``) or ``python -m twip run``; a library import,
+    the tests and the other commands (``twip bench`` times the compiled kernels) are not.
     """
     args = list(argv)
-    if len(args) >= 2 and Path(args[0]).name == "twip":
-        return args[1] == "run"
+    # the console script: ``twip run`` as the shell saw it, or as the interpreter saw it
+    # (``sys.orig_argv`` of a script run by its shebang: [python, /path/bin/twip, run])
+    for i in (0, 1):
+        if len(args) > i + 1 and Path(args[i]).name in ("twip", "twip.exe", "twip-script.py"):
+            return args[i + 1] == "run"
     for i in range(len(args) - 2):
         if args[i] == "-m" and args[i + 1] == "twip":
             return args[i + 2] == "run"
