@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from twip.actuator_health import TorqueBounds, find_torque_bounds, update_torque_bounds
 from twip.compensation import DisturbanceObserver
 from twip.control import Controller, ControllerWrapper
 from twip.estimation import SensorEstimator
@@ -449,31 +450,32 @@ def _restore(observer: Any, snapshot: dict[str, Any]) -> None:
 
 
 class _TorqueBounds:
-    """The torque bounds of a DMD-MPC's condensed QP in a chain, in the MPC's own units."""
+    """The torque bounds of a DMD-MPC's condensed QP in a chain, in the MPC's own units.
 
-    def __init__(self, qp: Any, scale: Any) -> None:
+    Found and written by the same helpers the actuator-health wrapper uses
+    ([`find_torque_bounds`][twip.actuator_health.find_torque_bounds],
+    [`update_torque_bounds`][twip.actuator_health.update_torque_bounds]).
+    """
+
+    def __init__(self, qp: Any, bounds: TorqueBounds, scale: Any) -> None:
         self.qp, self.scale = qp, scale
+        self._bounds = bounds
         # the last limit set in the plant's units, in the MPC's, and the ratio between
         self.limit = self.bound = math.inf
         self.ratio = 1.0
-        nf = int(qp.free_count)
-        self._index = np.concatenate([np.arange(qp.steps) * nf, np.arange(qp.steps) * nf + 1])
 
     @classmethod
     def find(cls, controller: Any) -> _TorqueBounds | None:
         """Return the bounds of the first controller in the chain with a condensed QP."""
         from twip.compensation import WheelRadiusCorrection
         from twip.mpc.condensed import CondensedQP
+        from twip.mpc.controller import DMDMPC
 
-        scale = find_wrapped(controller, WheelRadiusCorrection)
-        node, seen = controller, 0
-        while node is not None and seen < 64:
-            qp = node.__dict__.get("qp") if hasattr(node, "__dict__") else None
-            if isinstance(qp, CondensedQP):
-                return cls(qp, scale)
-            node = node.__dict__.get("controller") if hasattr(node, "__dict__") else None
-            seen += 1
-        return None
+        bounds = find_torque_bounds(controller)
+        qp = getattr(find_wrapped(controller, DMDMPC), "qp", None)
+        if bounds is None or not isinstance(qp, CondensedQP):
+            return None
+        return cls(qp, bounds, find_wrapped(controller, WheelRadiusCorrection))
 
     def set(self, limit: float) -> None:
         """Bound both torques of every step by ±``limit`` in [N·m] (the plant's units)."""
@@ -482,8 +484,7 @@ class _TorqueBounds:
         rho = float(getattr(self.scale, "ratio", 1.0)) if self.scale is not None else 1.0
         bound = limit / rho if rho > 0.0 else limit
         self.limit, self.bound, self.ratio = float(limit), float(bound), rho
-        self.qp.lower[self._index] = -bound
-        self.qp.upper[self._index] = bound
+        update_torque_bounds(self._bounds, np.array((bound, bound)))
 
 
 def build_ground_sensing(settings: SensorSettings, plant_params: RobotParams,
