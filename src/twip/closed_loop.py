@@ -525,9 +525,12 @@ class ClosedLoop:
                           and self.actuation_delay == 0.0)
         self._flags = None
         self._pending = np.full(len(LOG_COLUMNS), np.nan)
+        self._pending[_LATENESS] = 0.0  # a simulated clock: never waits, never late
         # a command reference depends on time only: its columns are filled at the end
         self._defer_reference = (self._compiled and type(self.reference) is CommandReference
                                  and self.log_file is None)
+        # then a tick with a finite state and no possible fall only copies the next row
+        self._steady = self._defer_reference and self.path is None
         self._reference_rows = 0
         self._references_filled = 0
         return observation
@@ -554,15 +557,22 @@ class ClosedLoop:
             self.clock.start()
             self._started = True
             self._start = wall
-        t = self._observation.time
+        observation = self._observation
+        t = observation.time
         k = self.rows
         row = self._row()
         self.rows += 1
         self._tick_status = ""
         try:
-            measured = self._observe(row)
-            if measured is None:
-                return False
+            if self._flags == FLAG_FINITE and self._steady:  # the compiled path's common tick
+                row[:] = self._pending  # its lateness column is 0 there already
+                self._reference_rows += 1
+                self._measured = measured = observation
+            else:
+                observed = self._observe(row)
+                if observed is None:
+                    return False
+                measured = observed
             return self._control(row, k, measured, t)
         except (Exception, KeyboardInterrupt) as exc:
             self.error = ("interrupted" if isinstance(exc, KeyboardInterrupt)
@@ -587,9 +597,9 @@ class ClosedLoop:
         """
         observation = self._observation
         assert observation is not None
+        flags = self._flags
         state = observation.state
         t = observation.time
-        flags = self._flags
         if flags is None:  # the Python path, or the compiled path's first row
             row[_T] = t
             row[_X : _X + 9] = state  # x .. dtheta_l are the State order
@@ -643,12 +653,15 @@ class ClosedLoop:
 
     def _control(self, row: FloatArray, k: int, measured: Observation, t: float) -> bool:
         """Ask the controller for the torques, write them and its report, step the plant."""
-        tau = np.asarray(self.controller.control(measured, self.reference), dtype=np.float64)
-        info = self.controller.info
+        controller = self.controller
+        tau = np.asarray(controller.control(measured, self.reference), dtype=np.float64)
+        info = controller.info
         row[_TAU : _TAU + 2] = tau
-        row[_REF + 3] = getattr(self.controller, "last_pitch_reference", math.nan)
-        row[_QP : _QP + 4] = (info.success, info.fallback, info.build_time_us,
-                              info.solve_time_us)
+        row[_REF + 3] = getattr(controller, "last_pitch_reference", math.nan)
+        row[_QP] = info.success
+        row[_QP + 1] = info.fallback
+        row[_QP + 2] = info.build_time_us
+        row[_QP + 3] = info.solve_time_us
         self._tick_status = info.status
         for observer in self.observers:
             observer(self, k)

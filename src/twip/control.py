@@ -84,6 +84,15 @@ class ControllerWrapper:
         """The wrapped controller's report."""
         return self.controller.info
 
+    @property
+    def last_pitch_reference(self) -> float:
+        """The wrapped controller's ``last_pitch_reference`` (AttributeError if it has none).
+
+        Forwarded as `__getattr__` would, without its failed lookup first: the loop reads
+        it every tick.
+        """
+        return self.controller.last_pitch_reference  # type: ignore[attr-defined, no-any-return]
+
     def __getattr__(self, name: str) -> Any:
         inner = self.__dict__.get("controller")
         if inner is None:

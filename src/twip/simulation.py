@@ -17,7 +17,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from itertools import pairwise
-from typing import Protocol, runtime_checkable
+from typing import Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -42,6 +42,7 @@ from twip.params import RobotParams
 from twip.validation import as_time, plant_step_inputs
 
 FloatArray = NDArray[np.float64]
+_Record = TypeVar("_Record")
 
 
 # the defaults of Observation's pairs, copied (np.full costs ten times a copy per tick)
@@ -164,6 +165,18 @@ def check_state(state: ArrayLike) -> FloatArray:
     return array
 
 
+def _new_record(cls: type[_Record], **fields: object) -> _Record:
+    """Return a dataclass record of ``fields`` (all of them) without its ``__init__``.
+
+    For the plant's hot path: a frozen dataclass's ``__init__`` sets each field through
+    ``object.__setattr__``, three times the cost of filling its ``__dict__`` at once.
+    The caller passes every field, of the right type, already checked.
+    """
+    record = object.__new__(cls)
+    record.__dict__.update(fields)
+    return record
+
+
 #: Integration methods the plant accepts: ``solve_ivp``'s, and ``"RK45-compiled"``, the
 #: same Dormand–Prince 5(4) method and step control as ``RK45``, compiled (about ten
 #: times faster; agrees with ``solve_ivp`` to the integration tolerance).
@@ -223,7 +236,6 @@ class TWIPPlant:
         self._table_of: Sequence[Push] | None = None
         self._table = np.empty((0, PUSH_TABLE_WIDTH))
         self._announced = False
-        self._ground_values = np.empty(5)  # step_logged's ground forces (copied out)
         self.reset(self._state)
 
     @property
@@ -338,9 +350,10 @@ class TWIPPlant:
 
         The closed loop's tick on this plant
         ([`twip.logged_step.logged_step`][twip.logged_step.logged_step]): the same state,
-        ground forces and observation as `step`; besides, the applied torques are
-        written into ``row`` and the new observation's columns into ``next_row`` at the
-        columns of ``layout``. Only for the compiled method (``"RK45-compiled"``).
+        ground forces and observation as `step`; besides, the commanded and the applied
+        torques are written into ``row`` and the new observation's columns into
+        ``next_row`` at the columns of ``layout``. Only for the compiled method
+        (``"RK45-compiled"``).
 
         Args:
             tau: Commanded torques ``[τ_r, τ_l]`` in [N·m] (checked as by `step`).
@@ -363,16 +376,32 @@ class TWIPPlant:
         """
         if not (tau.shape == (2,) and math.isfinite(tau[0]) and math.isfinite(tau[1])):
             plant_step_inputs(tau, duration, None)  # raises the plant's own error
-        if not (tau.dtype == np.float64 and tau.flags.c_contiguous and tau.flags.writeable):
+        flags = tau.flags
+        if not (tau.dtype == np.float64 and flags.c_contiguous and flags.writeable):
             tau = np.array(tau, dtype=np.float64)  # the kernel's one compiled signature
-        t1 = self._time + duration
-        state, ground, applied = self._state.copy(), self._ground_values, np.empty(2)
-        step, ok, a, b, flags = logged_step(
-            self.model.constants, state, self._time, t1, tau,
+        t0 = self._time
+        t1 = t0 + duration
+        # the kernel's outputs go to arrays of this tick, which the observation then holds
+        state, ground, applied = self._state.copy(), np.empty(5), np.empty(2)
+        step, ok, a, b, written = logged_step(
+            self.model.constants, state, t0, t1, tau,
             self.params.max_torque if self.saturate else math.inf, self._push_table(pushes),
             self.rtol, self.atol, self._step_size or 0.0, self.params.wheel_radius,
             self.params.wheel_distance, fall_pitch, layout, row, next_row, ground, applied)
-        return self._stepped(state, t1, applied, ground, step, ok, a, b), int(flags)
+        if not ok:
+            raise IntegrationError(f"integration failed on [{a}, {b}] s")
+        self._step_size = float(step)
+        self._state = state
+        self._time = t1
+        self._applied = applied
+        # as ground_forces_of and observe(), without their copies: these arrays are new
+        forces = self._ground = _new_record(GroundForces, tangential=ground[0:2],
+                                            normal=ground[2:4], lateral=float(ground[4]))
+        contact = np.array((1.0 if ground[2] > 0.0 else 0.0, 1.0 if ground[3] > 0.0 else 0.0))
+        observation = _new_record(Observation, time=t1, state=state.copy(), ground=forces,
+                                  slip=_ZERO_PAIR.copy(), applied_torque=applied.copy(),
+                                  contact=contact, body_velocity=None)
+        return observation, int(written)
 
     def _push_table(self, pushes: Sequence[Push]) -> FloatArray:
         """Return ``pushes`` as the (n, 8) table of `twip.model.advance_plant`.

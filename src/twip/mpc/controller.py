@@ -27,6 +27,7 @@ from twip.decomposition import (
 from twip.exceptions import ConfigError, ParameterError
 from twip.friction_compensation import FrictionFeedforward
 from twip.linearization import PitchLinearization
+from twip.model import DQ_SLICE, Q_SLICE, State
 from twip.mpc.condensed import CondensedQP
 from twip.mpc.config import MPCConfig
 from twip.mpc.daqp_c import DaqpCall, daqp_library
@@ -42,7 +43,13 @@ from twip.mpc.horizon import TickData, fill_tick, pitch_settings
 from twip.mpc.load_split import compute_load_split, fix_condensed_load_split
 from twip.mpc.reduced import ReducedQP
 from twip.mpc.sparse import SparseQP
-from twip.mpc.template import MPCTemplate, _clock
+from twip.mpc.template import (
+    _FLOAT64,
+    _REFERENCE_STRIDES,
+    _VECTOR_STRIDES,
+    MPCTemplate,
+    _clock,
+)
 from twip.params import RobotParams
 from twip.references import Body, ReferenceGenerator
 from twip.simulation import Observation
@@ -50,6 +57,9 @@ from twip.solvers import DAQP_STATUS, DaqpSolver, QPResult, build_solver, solver
 from twip.tuning import mpc_defaults
 
 FloatArray = NDArray[np.float64]
+_ACCELERATION: int = WRENCH_OFFSETS["acceleration"]
+#: The shape of a full state (`twip.model.State`).
+_STATE_SHAPE: tuple[int] = (9,)
 
 
 @dataclass
@@ -126,8 +136,8 @@ class MPCStep:
         values["inputs"] = u_bar + x.reshape(steps, free) @ N.T
 
     @classmethod
-    def compiled(cls, exitflag: int, iterations: int,
-                 snapshot: tuple[Any, ...]) -> MPCStep:
+    def compiled(cls, exitflag: int, iterations: int, snapshot: tuple[Any, ...],
+                 torque: FloatArray, build_time_us: float, solve_time_us: float) -> MPCStep:
         """A compiled tick's record; its plan and references read from the snapshot later.
 
         Args:
@@ -137,12 +147,15 @@ class MPCStep:
                 `twip.mpc.fused.tick_solve_condensed` wrote, the shapes of its blocks
                 ``(n, (10, n_f), (N−1, 10), 20, N)``, and the rollout's model, φ_c in
                 [rad] and assumed disturbance (s̈_b, φ̈) (`constant_term`).
+            torque: The applied torques (2,) in [N·m] (the record keeps this array).
+            build_time_us: The tick's build time in [µs].
+            solve_time_us: The compiled call's time in [µs].
         """
         record = object.__new__(cls)
-        record.__dict__.update(
-            torque=None, status=DAQP_STATUS[exitflag], success=True, fallback=False,
-            build_time_us=0.0, solve_time_us=0.0, iterations=iterations, predicted=None,
-            _snapshot=snapshot)
+        record.__dict__ = {
+            "torque": torque, "status": DAQP_STATUS[exitflag], "success": True,
+            "fallback": False, "build_time_us": build_time_us, "solve_time_us": solve_time_us,
+            "iterations": iterations, "predicted": None, "_snapshot": snapshot}
         return record
 
     @classmethod
@@ -261,6 +274,10 @@ class DMDMPC(MPCTemplate):
         #: The solver the compiled call was built over: a solver put in its place later
         #: (a wrapper, another solver) ticks through the template instead.
         self._compiled_solver = self.solver
+        #: Whether `control` may call the compiled tick directly (not when a subclass
+        #: overrides `step`).
+        self._compiled_control = self._daqp_call is not None and type(self).step is DMDMPC.step
+        self._reference_shape = (cfg.horizon, 8)
         self.reset()
 
     def _build_reduced(self) -> ReducedQP | None:
@@ -305,6 +322,8 @@ class DMDMPC(MPCTemplate):
             np.empty(self._snapshot_size), self.params.max_torque, self._reduced.data,
             self._reduced.plan)
         self._tick_solve = entry_point(tick_solve_condensed, *self._tick_example)
+        # the arguments of every tick between x_ref and the snapshot, and after it
+        self._tick_arguments = (self._tick_example[5:13], self._tick_example[14:])
         return call
 
     @property
@@ -336,6 +355,19 @@ class DMDMPC(MPCTemplate):
         return True
 
     @property
+    def last_pitch_reference(self) -> float:
+        """The pitch reference (19) at k = 1 of the last tick, in [rad].
+
+        A compiled tick's record still holds its snapshot: the number is read from there
+        (the first entry of its last block) without unpacking the record.
+        """
+        packed = self.last.__dict__.get("_snapshot")
+        if packed is None:
+            return super().last_pitch_reference
+        snapshot = packed[0]
+        return float(snapshot[len(snapshot) - self.config.horizon])
+
+    @property
     def disturbance(self) -> tuple[float, float]:
         """The assumed constant external wrench (force [N], torque [N·m]) on the body."""
         w, at = self._wrench, WRENCH_OFFSETS["force"]
@@ -352,44 +384,45 @@ class DMDMPC(MPCTemplate):
         usable plan (a non-finite input, a failed solve) is run again through
         `MPCTemplate.step`, whose fallback and strict-mode rules then apply.
         """
-        call = self._daqp_call
-        if call is None or self.solver is not self._compiled_solver:
+        if self._daqp_call is None or self.solver is not self._compiled_solver:
             return super().step(q, dq, x_ref, yaw)
         start = _clock()
         q, dq, x_ref, yaw = self.check_compiled_inputs(q, dq, x_ref, yaw)
+        return self._compiled_step(q, dq, x_ref, yaw, start)
+
+    def _compiled_step(self, q: FloatArray, dq: FloatArray, x_ref: FloatArray,
+                       yaw: float | None, start: float) -> FloatArray:
+        """The compiled tick of `step` on checked, C-contiguous arguments.
+
+        ``start`` is the tick's start on the template's clock in [s] (its build time
+        runs from there to the compiled call).
+        """
         if self.config.load_split != "free":  # beyond the paper: twip.mpc.load_split
             self._fix_load_split(q, dq)
-        W = self._workspace
         snapshot = np.empty(self._snapshot_size)
-        limit = self.params.max_torque
-        built = _clock()
+        middle, last = self._tick_arguments
         yaw_value, use_yaw = (0.0, False) if yaw is None else (yaw, True)
         fused = self._fused_tick
+        built = _clock()
         if fused is None:
             status, phi_c, exitflag, iterations, tau_r, tau_l = self._tick_solve(
-                q, dq, yaw_value, use_yaw, x_ref, W.data, W.layout, VELOCITY_INDEX, self._sense,
-                call.function, call.structs, call.result, call.x, snapshot, limit,
-                self._reduced_data, self._reduced_plan)
+                q, dq, yaw_value, use_yaw, x_ref, *middle, snapshot, *last)
         else:  # a kernel fused in (fuse_tick): its own arguments first; it may set the wrench
-            data, constants, wrench = fused
+            wrench = fused[2]
             status, phi_c, exitflag, iterations, tau_r, tau_l = self._tick_solve(
-                data, constants, wrench, q, dq, yaw_value, use_yaw, x_ref, W.data, W.layout,
-                VELOCITY_INDEX, self._sense, call.function, call.structs, call.result, call.x,
-                snapshot, limit, self._reduced_data, self._reduced_plan)
-            at = WRENCH_OFFSETS["acceleration"]
+                *fused, q, dq, yaw_value, use_yaw, x_ref, *middle, snapshot, *last)
+            at = _ACCELERATION
             self._disturbance_acc = (float(wrench[at]), float(wrench[at + 1]))
         solved = _clock()
         if status != 0:  # the template's rules for a tick without a plan
             return super().step(q, dq, x_ref, yaw)
+        torque = np.array((tau_r, tau_l))
         record = MPCStep.compiled(exitflag, iterations, (
-            snapshot, self._snapshot_shapes, self.model, phi_c, self._disturbance_acc))
+            snapshot, self._snapshot_shapes, self.model, phi_c, self._disturbance_acc),
+            torque, (built - start) * 1e6, (solved - built) * 1e6)
         policy = self.fallback_policy
         if policy.needs_plan:
             policy.store(record.inputs[:, 4:6])
-        torque = np.array((tau_r, tau_l))
-        record.torque = torque
-        record.build_time_us = (built - start) * 1e6
-        record.solve_time_us = (solved - built) * 1e6
         self.last = record
         self._applied = torque
         self.step_count += 1
@@ -576,7 +609,26 @@ class DMDMPC(MPCTemplate):
         the known motor friction and rolling resistance (beyond the paper;
         [`twip.friction_compensation`][twip.friction_compensation]), clipped to ±τ_max again.
         """
-        torque = super().control(observation, reference)
+        state, time = ((observation.state, observation.time) if type(observation) is Observation
+                       else (None, None))
+        if (type(state) is np.ndarray and type(time) is float and time - time == 0.0
+                and state.dtype is _FLOAT64 and state.shape == _STATE_SHAPE
+                and state.strides == _VECTOR_STRIDES and self._compiled_control
+                and self.solver is self._compiled_solver
+                and callable(body_reference := getattr(reference, "body_reference", None))):
+            # a plant's own observation, the compiled tick: the checks of the template's
+            # `control` and `step` hold by the types above (q, dq are views of the state)
+            start = _clock()
+            x_ref = body_reference(self._elapsed + time, state)
+            q, dq = state[Q_SLICE], state[DQ_SLICE]
+            if (type(x_ref) is np.ndarray and x_ref.dtype is _FLOAT64
+                    and x_ref.shape == self._reference_shape
+                    and x_ref.strides == _REFERENCE_STRIDES):
+                torque = self._compiled_step(q, dq, x_ref, float(state[State.PSI]), start)
+            else:  # the reference's own layout: the full checks
+                torque = self.step(q, dq, x_ref, yaw=float(state[State.PSI]))
+        else:
+            torque = super().control(observation, reference)
         if self.config.friction_feedforward:
             torque = self._feedforward.apply(torque, observation.dq)
         return torque

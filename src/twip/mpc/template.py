@@ -133,8 +133,11 @@ class MPCTemplate:
     def info(self) -> StepInfo:
         """The last tick's report, in the controller-protocol form."""
         last = self.last
-        return StepInfo(status=last.status, success=last.success, fallback=last.fallback,
-                        build_time_us=last.build_time_us, solve_time_us=last.solve_time_us)
+        info = object.__new__(StepInfo)  # read once a tick by the loop: without __init__
+        info.__dict__ = {"status": last.status, "success": last.success,
+                         "fallback": last.fallback, "build_time_us": last.build_time_us,
+                         "solve_time_us": last.solve_time_us}
+        return info
 
     @property
     def last_pitch_reference(self) -> float:
