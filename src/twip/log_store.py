@@ -49,6 +49,9 @@ class LogStore:
         self.rows = 0
         self._chunks: list[FloatArray] = []  # in memory: all chunks, or the last one spooled
         self._spooled_rows = 0  # rows in the file
+        # the chunk that next_row hands rows from, its next row and its end
+        self._current: FloatArray = np.empty((0, self.columns))
+        self._next_index = self._chunk_end = 0
         if self.spool is not None:
             self.spool.write_bytes(b"")
 
@@ -64,6 +67,11 @@ class LogStore:
 
     def next_row(self) -> FloatArray:
         """Return the next row (NaN-filled, a view to write into) and count it."""
+        index = self._next_index
+        if index < self._chunk_end:  # within the last chunk: the loop's common case
+            self._next_index = index + 1
+            self.rows += 1
+            return self._current[index]
         offset = self.rows - self._spooled_rows
         if offset == self.capacity:
             if self.spool is not None and self._chunks:  # to disk; reuse the chunk
@@ -75,7 +83,9 @@ class LogStore:
                 self._chunks.append(np.full((self.chunk_rows, self.columns), np.nan))
         chunk, index = divmod(offset, self.chunk_rows)
         self.rows += 1
-        return self._chunks[chunk][index]
+        self._current = self._chunks[chunk]
+        self._next_index, self._chunk_end = index + 1, self.chunk_rows
+        return self._current[index]
 
     def blocks(self, start: int, stop: int) -> Iterator[tuple[int, FloatArray]]:
         """Yield ``(first row, view)`` of rows ``[start, stop)``, one writable view per chunk.

@@ -54,6 +54,15 @@ class LoggedColumns(IntEnum):
     APPLIED = 9
 
 
+#: Entries of the ``observed`` array of [`logged_step`][twip.logged_step.logged_step], the
+#: observation at t1: the state (9, [`twip.model.State`][twip.model.State] order), the
+#: ground forces (5, ``[f_r, f_l, n_r, n_l, lateral]`` in [N]), the applied torques (2,
+#: in [N·m]), the contact flags (2) and the slip speeds (2, 0.0 in [m/s]).
+OBSERVED_STATE, OBSERVED_GROUND, OBSERVED_APPLIED, OBSERVED_CONTACT, OBSERVED_SLIP = (
+    0, 9, 14, 16, 18)
+#: Length of the ``observed`` array.
+OBSERVED_SIZE: int = 20
+
 #: Flags returned by [`logged_step`][twip.logged_step.logged_step]: the next state is finite;
 #: the next row might show a fall (|φ| beyond the limit, a normal force < 0, or φ not
 #: finite: the loop's `twip.closed_loop.fall_reason` decides).
@@ -63,7 +72,7 @@ FLAG_MAYBE_FALLEN: int = 2
 
 @jit
 def logged_step(k, y, t0, t1, tau, max_torque, table, rtol, atol, step_size, R, W,
-                fall_pitch, layout, row, next_row, ground, applied):
+                fall_pitch, layout, row, next_row, observed, applied):
     """Step the built-in plant over [t0, t1] and write the log's numbers (see the module).
 
     Args:
@@ -83,29 +92,39 @@ def logged_step(k, y, t0, t1, tau, max_torque, table, rtol, atol, step_size, R, 
         layout: Column (int64) of each [`LoggedColumns`][twip.logged_step.LoggedColumns] entry.
         row: The tick's log row (the applied torques go there).
         next_row: The next row (the observation at t1 goes there).
-        ground: Out: the ground forces (5,) at t1, as
+        observed: Out: the observation at t1 (`OBSERVED_SIZE`,), at the `OBSERVED_STATE`
+            ... `OBSERVED_SLIP` entries; the ground forces as
             [`ground_reaction`][twip.model.ground_reaction].
-        applied: Out: the applied (clipped) torques (2,) in [N·m].
+        applied: Out: the applied (clipped) torques (2,) in [N·m], on success.
 
-    Neither row nor ``y`` is written when the integration fails. The results go to
-    the caller's arrays, not to new ones: numba boxes each array a kernel returns at a
-    cost (a call of its unpickler), about a microsecond apiece.
+    Neither the rows, ``y`` nor ``applied`` is written when the integration fails. The
+    results go to the caller's arrays, not to new ones: numba boxes each array a kernel
+    returns at a cost (a call of its unpickler), about a microsecond apiece.
 
     Returns:
         (last accepted step size, success, start and end in [s] of the piece that
         failed, flags: `FLAG_FINITE` |
         `FLAG_MAYBE_FALLEN`).
     """
+    clipped = observed[OBSERVED_APPLIED : OBSERVED_APPLIED + 2]
     for i in range(2):  # as numpy's minimum(maximum(tau, -limit), limit)
-        applied[i] = min(max(tau[i], -max_torque), max_torque)
-    end, step, ok, a, b, forces = advance_plant(k, y, t0, t1, applied, table, rtol, atol,
+        clipped[i] = min(max(tau[i], -max_torque), max_torque)
+    end, step, ok, a, b, forces = advance_plant(k, y, t0, t1, clipped, table, rtol, atol,
                                                 step_size)
     if not ok:
         return step, ok, a, b, 0
     for i in range(9):
         y[i] = end[i]
+        observed[OBSERVED_STATE + i] = end[i]
     for i in range(5):
-        ground[i] = forces[i]
+        observed[OBSERVED_GROUND + i] = forces[i]
+    ground = observed[OBSERVED_GROUND : OBSERVED_GROUND + 5]
+    applied[0] = clipped[0]
+    applied[1] = clipped[1]
+    observed[OBSERVED_CONTACT] = 1.0 if ground[2] > 0.0 else 0.0
+    observed[OBSERVED_CONTACT + 1] = 1.0 if ground[3] > 0.0 else 0.0
+    observed[OBSERVED_SLIP] = 0.0
+    observed[OBSERVED_SLIP + 1] = 0.0
     column = layout[9]
     row[column] = applied[0]
     row[column + 1] = applied[1]
@@ -122,8 +141,8 @@ def logged_step(k, y, t0, t1, tau, max_torque, table, rtol, atol, step_size, R, 
     column = layout[4]
     for i in range(4):
         next_row[column + i] = ground[i]
-    next_row[layout[5]] = 1.0 if ground[2] > 0.0 else 0.0
-    next_row[layout[5] + 1] = 1.0 if ground[3] > 0.0 else 0.0
+    next_row[layout[5]] = observed[OBSERVED_CONTACT]
+    next_row[layout[5] + 1] = observed[OBSERVED_CONTACT + 1]
     next_row[layout[6]] = 0.0
     next_row[layout[6] + 1] = 0.0
     column = layout[7]

@@ -26,7 +26,15 @@ from scipy.integrate import solve_ivp
 from twip._jit import announce_compilation
 from twip.disturbances import Push, breakpoints, push_rows
 from twip.exceptions import ParameterError, ShapeError, TwipError
-from twip.logged_step import logged_step
+from twip.logged_step import (
+    OBSERVED_APPLIED,
+    OBSERVED_CONTACT,
+    OBSERVED_GROUND,
+    OBSERVED_SIZE,
+    OBSERVED_SLIP,
+    OBSERVED_STATE,
+    logged_step,
+)
 from twip.model import (
     DQ_SLICE,
     PUSH_TABLE_WIDTH,
@@ -48,6 +56,7 @@ _Record = TypeVar("_Record")
 # the defaults of Observation's pairs, copied (np.full costs ten times a copy per tick)
 _ZERO_PAIR: FloatArray = np.zeros(2)
 _UNKNOWN_PAIR: FloatArray = np.full(2, np.nan)
+_STATE, _GROUND, _APPLIED = OBSERVED_STATE, OBSERVED_GROUND, OBSERVED_APPLIED
 
 
 @dataclass(frozen=True)
@@ -236,6 +245,9 @@ class TWIPPlant:
         self._table_of: Sequence[Push] | None = None
         self._table = np.empty((0, PUSH_TABLE_WIDTH))
         self._announced = False
+        # step_logged's own state and applied torques, written in place by its kernel
+        self._logged_state: FloatArray | None = None
+        self._logged_applied = np.zeros(2)
         self.reset(self._state)
 
     @property
@@ -381,26 +393,30 @@ class TWIPPlant:
             tau = np.array(tau, dtype=np.float64)  # the kernel's one compiled signature
         t0 = self._time
         t1 = t0 + duration
-        # the kernel's outputs go to arrays of this tick, which the observation then holds
-        state, ground, applied = self._state.copy(), np.empty(5), np.empty(2)
+        state = self._state  # written in place on success: the plant's own array
+        if state is not self._logged_state:
+            state = self._logged_state = state.copy()
+        observed = np.empty(OBSERVED_SIZE)  # the observation's arrays are views of it
         step, ok, a, b, written = logged_step(
             self.model.constants, state, t0, t1, tau,
             self.params.max_torque if self.saturate else math.inf, self._push_table(pushes),
             self.rtol, self.atol, self._step_size or 0.0, self.params.wheel_radius,
-            self.params.wheel_distance, fall_pitch, layout, row, next_row, ground, applied)
+            self.params.wheel_distance, fall_pitch, layout, row, next_row, observed,
+            self._logged_applied)
         if not ok:
             raise IntegrationError(f"integration failed on [{a}, {b}] s")
         self._step_size = float(step)
         self._state = state
         self._time = t1
-        self._applied = applied
-        # as ground_forces_of and observe(), without their copies: these arrays are new
-        forces = self._ground = _new_record(GroundForces, tangential=ground[0:2],
-                                            normal=ground[2:4], lateral=float(ground[4]))
-        contact = np.array((1.0 if ground[2] > 0.0 else 0.0, 1.0 if ground[3] > 0.0 else 0.0))
-        observation = _new_record(Observation, time=t1, state=state.copy(), ground=forces,
-                                  slip=_ZERO_PAIR.copy(), applied_torque=applied.copy(),
-                                  contact=contact, body_velocity=None)
+        self._applied = self._logged_applied
+        # as `_stepped` and `observe`, without their copies: ``observed`` is this tick's
+        forces = self._ground = _new_record(
+            GroundForces, tangential=observed[_GROUND : _GROUND + 2],
+            normal=observed[_GROUND + 2 : _GROUND + 4], lateral=float(observed[_GROUND + 4]))
+        observation = _new_record(
+            Observation, time=t1, state=observed[_STATE : _STATE + STATE_SIZE], ground=forces,
+            slip=observed[OBSERVED_SLIP:], applied_torque=observed[_APPLIED : _APPLIED + 2],
+            contact=observed[OBSERVED_CONTACT : OBSERVED_CONTACT + 2], body_velocity=None)
         return observation, int(written)
 
     def _push_table(self, pushes: Sequence[Push]) -> FloatArray:
