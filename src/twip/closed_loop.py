@@ -33,10 +33,10 @@ On the built-in plant with nothing between it and the controller that needs Pyth
 per tick (its compiled integrator, perfect sensing, the simulated clock, no actuation
 delay, no tick observers) step 6 and the observation's and measurement's columns of
 the next row are one compiled call
-([`TWIPPlant.step_logged`][twip.simulation.TWIPPlant.step_logged]), and the columns of
-a [`CommandReference`][twip.references.CommandReference] (time only) are filled in one
-vectorised call per chunk when the log is read: the same numbers to the last bit
-(tested), without the per-tick Python.
+([`TWIPPlant.step_logged`][twip.simulation.TWIPPlant.step_logged]). On every plant the
+columns of a [`CommandReference`][twip.references.CommandReference] (time only) are
+filled in one vectorised call per chunk when the log is read (unless the log is spooled
+to a file): the same numbers to the last bit (tested), without the per-tick Python.
 """
 
 from __future__ import annotations
@@ -526,11 +526,12 @@ class ClosedLoop:
         self._flags = None
         self._pending = np.full(len(LOG_COLUMNS), np.nan)
         self._pending[_LATENESS] = 0.0  # a simulated clock: never waits, never late
-        # a command reference depends on time only: its columns are filled at the end
-        self._defer_reference = (self._compiled and type(self.reference) is CommandReference
+        # a command reference's logged columns depend on time only: they are filled when
+        # the log is read (not with a spool file, whose rows must be complete when written)
+        self._defer_reference = (type(self.reference) is CommandReference
                                  and self.log_file is None)
         # then a tick with a finite state and no possible fall only copies the next row
-        self._steady = self._defer_reference and self.path is None
+        self._steady = self._compiled and self._defer_reference and self.path is None
         self._reference_rows = 0
         self._references_filled = 0
         return observation
