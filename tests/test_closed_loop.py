@@ -8,7 +8,7 @@ from twip.closed_loop import FALL_PITCH, LOG_COLUMNS, RunLog, fall_reason, run_c
 from twip.control import StepInfo
 from twip.controllers import LQRController
 from twip.paths import ArcPath, build_yaw_rate_reference
-from twip.references import CommandReference
+from twip.references import CommandReference, Profile
 
 #: Stand still, on the paper's robot (the plants below use its L and R).
 STILL = CommandReference.for_robot(RobotParams())
@@ -351,3 +351,24 @@ def test_push_schedule_answers_like_the_plain_pushes():
         np.testing.assert_allclose(total_force(schedule, t), total_force(pushes, t), atol=1e-12)
         t1 = t + float(rng.uniform(0.0, 0.7))
         assert breakpoints(schedule, t, t1) == breakpoints(pushes, t, t1)
+
+
+@pytest.mark.parametrize("spool", [False, True])
+def test_reference_columns_on_the_python_path_are_the_reference_at_each_tick(spool, tmp_path):
+    """Off the compiled path (a sensing in between) the reference's columns are its values.
+
+    Filled when the log is read (in memory) or at each tick (spooled), they are the
+    reference's own numbers at each row's time, bit for bit.
+    """
+    reference = CommandReference.for_robot(
+        RobotParams(), forward_velocity=Profile(times=(0.0, 0.3, 0.3), values=(0.0, 0.0, 0.5)),
+        yaw_rate=Profile(times=(0.0, 0.6), values=(0.0, -0.4)))
+    log = run_closed_loop(TWIPPlant(), LQRController(), reference, 1.0,
+                          initial_state=make_state(0.02), sensing=Biased(0.0),
+                          log_file=tmp_path / "log.bin" if spool else None)
+    assert len(log) == 100
+    for k in (0, 1, 29, 30, 31, 60, 99):
+        expected = reference.body_reference(np.array([log["t"][k]]), make_state())[0]
+        assert log["v_ref"][k] == expected[4]
+        assert log["dpsi_ref"][k] == expected[6]
+        assert log["psi_ref"][k] == expected[2]

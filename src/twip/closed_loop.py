@@ -345,7 +345,8 @@ def fall_reason(phi: float, normal: ArrayLike | None) -> str | None:
     if not math.isfinite(phi) or abs(phi) > FALL_PITCH:
         return f"|phi| = {abs(phi):.3g} rad > {FALL_PITCH} rad"
     if normal is not None:
-        lowest = float(np.min(normal))
+        # the array's own reduction (as np.min, NaN included), without numpy's dispatch
+        lowest = float(normal.min() if isinstance(normal, np.ndarray) else np.min(normal))
         if lowest < 0.0:
             return f"normal force {lowest:.3g} N < 0 (a wheel lifts off)"
     return None
@@ -697,7 +698,9 @@ class ClosedLoop:
     def _measure(self, observation: Observation, row: FloatArray) -> Observation:
         """Return the controller's view of ``observation``; hold the last good one if not finite."""
         measured = self.sensing.measure(observation)
-        rejected = not math.isfinite(float(np.sum(measured.state)))  # NaN or inf anywhere
+        state = measured.state
+        total = float(state.sum() if isinstance(state, np.ndarray) else np.sum(state))
+        rejected = not math.isfinite(total)  # NaN or inf anywhere
         if rejected:
             if self._measured is None:
                 raise ConfigError("the sensing gave a non-finite first measurement: "
