@@ -55,6 +55,7 @@ _Record = TypeVar("_Record")
 
 # the defaults of Observation's pairs, copied (np.full costs ten times a copy per tick)
 _ZERO_PAIR: FloatArray = np.zeros(2)
+_FLOAT64 = np.dtype(np.float64)
 _UNKNOWN_PAIR: FloatArray = np.full(2, np.nan)
 _STATE, _GROUND, _APPLIED = OBSERVED_STATE, OBSERVED_GROUND, OBSERVED_APPLIED
 
@@ -389,7 +390,7 @@ class TWIPPlant:
         if not (tau.shape == (2,) and math.isfinite(tau[0]) and math.isfinite(tau[1])):
             plant_step_inputs(tau, duration, None)  # raises the plant's own error
         flags = tau.flags
-        if not (tau.dtype == np.float64 and flags.c_contiguous and flags.writeable):
+        if not (tau.dtype is _FLOAT64 and flags.c_contiguous and flags.writeable):
             tau = np.array(tau, dtype=np.float64)  # the kernel's one compiled signature
         t0 = self._time
         t1 = t0 + duration
@@ -397,11 +398,13 @@ class TWIPPlant:
         if state is not self._logged_state:
             state = self._logged_state = state.copy()
         observed = np.empty(OBSERVED_SIZE)  # the observation's arrays are views of it
+        params = self.params
         step, ok, a, b, written = logged_step(
             self.model.constants, state, t0, t1, tau,
-            self.params.max_torque if self.saturate else math.inf, self._push_table(pushes),
-            self.rtol, self.atol, self._step_size or 0.0, self.params.wheel_radius,
-            self.params.wheel_distance, fall_pitch, layout, row, next_row, observed,
+            params.max_torque if self.saturate else math.inf,
+            self._table if pushes is self._table_of else self._push_table(pushes),
+            self.rtol, self.atol, self._step_size or 0.0, params.wheel_radius,
+            params.wheel_distance, fall_pitch, layout, row, next_row, observed,
             self._logged_applied)
         if not ok:
             raise IntegrationError(f"integration failed on [{a}, {b}] s")
