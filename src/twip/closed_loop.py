@@ -33,10 +33,10 @@ On the built-in plant with nothing between it and the controller that needs Pyth
 per tick (its compiled integrator, perfect sensing, the simulated clock, no actuation
 delay, no tick observers) step 6 and the observation's and measurement's columns of
 the next row are one compiled call
-([`TWIPPlant.step_logged`][twip.simulation.TWIPPlant.step_logged]), and the columns of
-a [`CommandReference`][twip.references.CommandReference] (time only) are filled in one
-vectorised call per chunk when the log is read: the same numbers to the last bit
-(tested), without the per-tick Python.
+([`TWIPPlant.step_logged`][twip.simulation.TWIPPlant.step_logged]). On every plant the
+columns of a [`CommandReference`][twip.references.CommandReference] (time only) are
+filled in one vectorised call per chunk when the log is read (unless the log is spooled
+to a file): the same numbers to the last bit (tested), without the per-tick Python.
 """
 
 from __future__ import annotations
@@ -345,7 +345,8 @@ def fall_reason(phi: float, normal: ArrayLike | None) -> str | None:
     if not math.isfinite(phi) or abs(phi) > FALL_PITCH:
         return f"|phi| = {abs(phi):.3g} rad > {FALL_PITCH} rad"
     if normal is not None:
-        lowest = float(np.min(normal))
+        # the array's own reduction (as np.min, NaN included), without numpy's dispatch
+        lowest = float(normal.min() if isinstance(normal, np.ndarray) else np.min(normal))
         if lowest < 0.0:
             return f"normal force {lowest:.3g} N < 0 (a wheel lifts off)"
     return None
@@ -525,9 +526,13 @@ class ClosedLoop:
                           and self.actuation_delay == 0.0)
         self._flags = None
         self._pending = np.full(len(LOG_COLUMNS), np.nan)
-        # a command reference depends on time only: its columns are filled at the end
-        self._defer_reference = (self._compiled and type(self.reference) is CommandReference
+        self._pending[_LATENESS] = 0.0  # a simulated clock: never waits, never late
+        # a command reference's logged columns depend on time only: they are filled when
+        # the log is read (not with a spool file, whose rows must be complete when written)
+        self._defer_reference = (type(self.reference) is CommandReference
                                  and self.log_file is None)
+        # then a tick with a finite state and no possible fall only copies the next row
+        self._steady = self._compiled and self._defer_reference and self.path is None
         self._reference_rows = 0
         self._references_filled = 0
         return observation
@@ -554,15 +559,22 @@ class ClosedLoop:
             self.clock.start()
             self._started = True
             self._start = wall
-        t = self._observation.time
+        observation = self._observation
+        t = observation.time
         k = self.rows
         row = self._row()
         self.rows += 1
         self._tick_status = ""
         try:
-            measured = self._observe(row)
-            if measured is None:
-                return False
+            if self._flags == FLAG_FINITE and self._steady:  # the compiled path's common tick
+                row[:] = self._pending  # its lateness column is 0 there already
+                self._reference_rows += 1
+                self._measured = measured = observation
+            else:
+                observed = self._observe(row)
+                if observed is None:
+                    return False
+                measured = observed
             return self._control(row, k, measured, t)
         except (Exception, KeyboardInterrupt) as exc:
             self.error = ("interrupted" if isinstance(exc, KeyboardInterrupt)
@@ -587,9 +599,9 @@ class ClosedLoop:
         """
         observation = self._observation
         assert observation is not None
+        flags = self._flags
         state = observation.state
         t = observation.time
-        flags = self._flags
         if flags is None:  # the Python path, or the compiled path's first row
             row[_T] = t
             row[_X : _X + 9] = state  # x .. dtheta_l are the State order
@@ -643,12 +655,15 @@ class ClosedLoop:
 
     def _control(self, row: FloatArray, k: int, measured: Observation, t: float) -> bool:
         """Ask the controller for the torques, write them and its report, step the plant."""
-        tau = np.asarray(self.controller.control(measured, self.reference), dtype=np.float64)
-        info = self.controller.info
+        controller = self.controller
+        tau = np.asarray(controller.control(measured, self.reference), dtype=np.float64)
+        info = controller.info
         row[_TAU : _TAU + 2] = tau
-        row[_REF + 3] = getattr(self.controller, "last_pitch_reference", math.nan)
-        row[_QP : _QP + 4] = (info.success, info.fallback, info.build_time_us,
-                              info.solve_time_us)
+        row[_REF + 3] = getattr(controller, "last_pitch_reference", math.nan)
+        row[_QP] = info.success
+        row[_QP + 1] = info.fallback
+        row[_QP + 2] = info.build_time_us
+        row[_QP + 3] = info.solve_time_us
         self._tick_status = info.status
         for observer in self.observers:
             observer(self, k)
@@ -683,7 +698,9 @@ class ClosedLoop:
     def _measure(self, observation: Observation, row: FloatArray) -> Observation:
         """Return the controller's view of ``observation``; hold the last good one if not finite."""
         measured = self.sensing.measure(observation)
-        rejected = not math.isfinite(float(np.sum(measured.state)))  # NaN or inf anywhere
+        state = measured.state
+        total = float(state.sum() if isinstance(state, np.ndarray) else np.sum(state))
+        rejected = not math.isfinite(total)  # NaN or inf anywhere
         if rejected:
             if self._measured is None:
                 raise ConfigError("the sensing gave a non-finite first measurement: "

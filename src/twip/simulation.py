@@ -17,7 +17,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from itertools import pairwise
-from typing import Protocol, runtime_checkable
+from typing import Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -26,7 +26,15 @@ from scipy.integrate import solve_ivp
 from twip._jit import announce_compilation
 from twip.disturbances import Push, breakpoints, push_rows
 from twip.exceptions import ParameterError, ShapeError, TwipError
-from twip.logged_step import logged_step
+from twip.logged_step import (
+    OBSERVED_APPLIED,
+    OBSERVED_CONTACT,
+    OBSERVED_GROUND,
+    OBSERVED_SIZE,
+    OBSERVED_SLIP,
+    OBSERVED_STATE,
+    logged_step,
+)
 from twip.model import (
     DQ_SLICE,
     PUSH_TABLE_WIDTH,
@@ -42,11 +50,14 @@ from twip.params import RobotParams
 from twip.validation import as_time, plant_step_inputs
 
 FloatArray = NDArray[np.float64]
+_Record = TypeVar("_Record")
 
 
 # the defaults of Observation's pairs, copied (np.full costs ten times a copy per tick)
 _ZERO_PAIR: FloatArray = np.zeros(2)
+_FLOAT64 = np.dtype(np.float64)
 _UNKNOWN_PAIR: FloatArray = np.full(2, np.nan)
+_STATE, _GROUND, _APPLIED = OBSERVED_STATE, OBSERVED_GROUND, OBSERVED_APPLIED
 
 
 @dataclass(frozen=True)
@@ -164,6 +175,18 @@ def check_state(state: ArrayLike) -> FloatArray:
     return array
 
 
+def _new_record(cls: type[_Record], **fields: object) -> _Record:
+    """Return a dataclass record of ``fields`` (all of them) without its ``__init__``.
+
+    For the plant's hot path: a frozen dataclass's ``__init__`` sets each field through
+    ``object.__setattr__``, three times the cost of filling its ``__dict__`` at once.
+    The caller passes every field, of the right type, already checked.
+    """
+    record = object.__new__(cls)
+    record.__dict__.update(fields)
+    return record
+
+
 #: Integration methods the plant accepts: ``solve_ivp``'s, and ``"RK45-compiled"``, the
 #: same Dormand–Prince 5(4) method and step control as ``RK45``, compiled (about ten
 #: times faster; agrees with ``solve_ivp`` to the integration tolerance).
@@ -223,7 +246,9 @@ class TWIPPlant:
         self._table_of: Sequence[Push] | None = None
         self._table = np.empty((0, PUSH_TABLE_WIDTH))
         self._announced = False
-        self._ground_values = np.empty(5)  # step_logged's ground forces (copied out)
+        # step_logged's own state and applied torques, written in place by its kernel
+        self._logged_state: FloatArray | None = None
+        self._logged_applied = np.zeros(2)
         self.reset(self._state)
 
     @property
@@ -338,9 +363,10 @@ class TWIPPlant:
 
         The closed loop's tick on this plant
         ([`twip.logged_step.logged_step`][twip.logged_step.logged_step]): the same state,
-        ground forces and observation as `step`; besides, the applied torques are
-        written into ``row`` and the new observation's columns into ``next_row`` at the
-        columns of ``layout``. Only for the compiled method (``"RK45-compiled"``).
+        ground forces and observation as `step`; besides, the commanded and the applied
+        torques are written into ``row`` and the new observation's columns into
+        ``next_row`` at the columns of ``layout``. Only for the compiled method
+        (``"RK45-compiled"``).
 
         Args:
             tau: Commanded torques ``[τ_r, τ_l]`` in [N·m] (checked as by `step`).
@@ -363,16 +389,38 @@ class TWIPPlant:
         """
         if not (tau.shape == (2,) and math.isfinite(tau[0]) and math.isfinite(tau[1])):
             plant_step_inputs(tau, duration, None)  # raises the plant's own error
-        if not (tau.dtype == np.float64 and tau.flags.c_contiguous and tau.flags.writeable):
+        flags = tau.flags
+        if not (tau.dtype is _FLOAT64 and flags.c_contiguous and flags.writeable):
             tau = np.array(tau, dtype=np.float64)  # the kernel's one compiled signature
-        t1 = self._time + duration
-        state, ground, applied = self._state.copy(), self._ground_values, np.empty(2)
-        step, ok, a, b, flags = logged_step(
-            self.model.constants, state, self._time, t1, tau,
-            self.params.max_torque if self.saturate else math.inf, self._push_table(pushes),
-            self.rtol, self.atol, self._step_size or 0.0, self.params.wheel_radius,
-            self.params.wheel_distance, fall_pitch, layout, row, next_row, ground, applied)
-        return self._stepped(state, t1, applied, ground, step, ok, a, b), int(flags)
+        t0 = self._time
+        t1 = t0 + duration
+        state = self._state  # written in place on success: the plant's own array
+        if state is not self._logged_state:
+            state = self._logged_state = state.copy()
+        observed = np.empty(OBSERVED_SIZE)  # the observation's arrays are views of it
+        params = self.params
+        step, ok, a, b, written = logged_step(
+            self.model.constants, state, t0, t1, tau,
+            params.max_torque if self.saturate else math.inf,
+            self._table if pushes is self._table_of else self._push_table(pushes),
+            self.rtol, self.atol, self._step_size or 0.0, params.wheel_radius,
+            params.wheel_distance, fall_pitch, layout, row, next_row, observed,
+            self._logged_applied)
+        if not ok:
+            raise IntegrationError(f"integration failed on [{a}, {b}] s")
+        self._step_size = float(step)
+        self._state = state
+        self._time = t1
+        self._applied = self._logged_applied
+        # as `_stepped` and `observe`, without their copies: ``observed`` is this tick's
+        forces = self._ground = _new_record(
+            GroundForces, tangential=observed[_GROUND : _GROUND + 2],
+            normal=observed[_GROUND + 2 : _GROUND + 4], lateral=float(observed[_GROUND + 4]))
+        observation = _new_record(
+            Observation, time=t1, state=observed[_STATE : _STATE + STATE_SIZE], ground=forces,
+            slip=observed[OBSERVED_SLIP:], applied_torque=observed[_APPLIED : _APPLIED + 2],
+            contact=observed[OBSERVED_CONTACT : OBSERVED_CONTACT + 2], body_velocity=None)
+        return observation, int(written)
 
     def _push_table(self, pushes: Sequence[Push]) -> FloatArray:
         """Return ``pushes`` as the (n, 8) table of `twip.model.advance_plant`.
