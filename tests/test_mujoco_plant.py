@@ -551,7 +551,7 @@ def test_the_compiled_kernels_compile_once_whatever_the_contacts() -> None:
     none; passed as they are, a kernel would compile again when the wheels leave the
     floor (mid-run, for seconds on a cold cache).
     """
-    from twip.plants.mujoco import forces, observation
+    from twip.plants.mujoco import forces, observation, tick
 
     plant = MujocoPlant()
     if not plant._compiled_loop:
@@ -566,5 +566,96 @@ def test_the_compiled_kernels_compile_once_whatever_the_contacts() -> None:
         counts.add(int(plant.data.ncon))
     assert {0, 2} <= counts  # the layouts that differ were both met
     for kernel in (forces.step_with_wrenches, forces.forward_with_wrenches,
-                   observation.observe_arrays):
+                   observation.observe_arrays, tick.tick_arrays):
         assert len(kernel.signatures) == 1, kernel.signatures
+
+
+def _fused_and_interval_loops(ticks: int, incline: float = 0.0, capacity: int = 64
+                              ) -> tuple[list, list, MujocoPlant]:
+    """Run the recorded feedback law on a plant stepping fused and on one stepping by intervals.
+
+    ``capacity``: the contacts the fused step's scratch holds (fewer than MuJoCo finds
+    send the step, or its end, back to Python).
+    """
+    fused, intervals = MujocoPlant(incline=incline), MujocoPlant(incline=incline)
+    if not fused._fused:
+        pytest.skip("MuJoCo's C library was not found (or TWIP_NO_NUMBA): no fused step")
+    intervals._fused = False
+    fused._contact_scratch = tuple(a[:capacity] for a in fused._contact_scratch)
+    runs: list[list] = []
+    for plant in (fused, intervals):
+        observation = plant.reset(make_state(0.1, psi=0.3, dtheta=(2.0, -1.0)))
+        seen = []
+        for _ in range(ticks):
+            s = observation.state
+            tau = np.clip((30.0 * s[3] + 3.0 * s[6]) * np.ones(2)
+                          + np.array([0.5, -0.5]) * s[2], -12, 12)
+            observation = plant.step(tau, 0.01, _recorded_pushes())
+            seen.append(observation)
+        runs.append(seen)
+    return runs[0], runs[1], fused
+
+
+@pytest.mark.parametrize(("incline", "capacity"), [(0.0, 64), (0.08, 64), (0.0, 1)])
+def test_the_fused_step_equals_the_step_by_intervals(incline: float, capacity: int) -> None:
+    """One compiled call per step gives exactly the numbers of the three calls from Python.
+
+    The same kernels on the same arrays in the same order: every field of every
+    observation is equal, along a pushed run whose wheels slide, lift and fall (ticks with
+    a push edge inside take the interval path in both plants). With room for one
+    contact only, the steps with two go back to Python, before, during or after.
+    """
+    fused_run, interval_run, fused = _fused_and_interval_loops(45, incline, capacity)
+    assert fused._layout is not None  # the fused step ran
+    contacts = set()
+    for a, b in zip(fused_run, interval_run, strict=True):
+        assert a.time == b.time
+        for name in ("state", "slip", "contact", "body_velocity", "applied_torque"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+        for name in ("tangential", "normal"):
+            np.testing.assert_array_equal(getattr(a.ground, name), getattr(b.ground, name))
+        assert a.ground.lateral == b.ground.lateral
+        contacts.add(int(a.contact.sum()))
+    assert {0, 2} <= contacts  # grounded and airborne ticks were both compared
+
+
+def test_the_fused_steps_layout_reads_what_the_bindings_read() -> None:
+    """The probed addresses hold MuJoCo's ncon, time, contact array and timestep."""
+    import ctypes
+
+    from twip.plants.mujoco import tick
+
+    _, _, plant = _fused_and_interval_loops(30)
+    layout = plant._layout
+    assert layout is not None
+    m, d = plant.model, plant.data
+    for _ in range(3):
+        assert ctypes.c_int.from_address(int(layout[tick.L_NCON])).value == d.ncon
+        assert ctypes.c_double.from_address(int(layout[tick.L_TIME])).value == d.time
+        assert ctypes.c_double.from_address(int(layout[tick.L_TIMESTEP])).value == m.opt.timestep
+        if d.ncon:
+            pointer = ctypes.c_uint64.from_address(int(layout[tick.L_CONTACT])).value
+            assert pointer == d.contact.dist.ctypes.data
+        plant.step([3.0, -3.0], 0.01)
+    pairs, positions, frames = (np.zeros((64, 2), dtype=np.int32), np.zeros((64, 3)),
+                                np.zeros((64, 9)))
+    count = tick.read_contacts(layout, pairs, positions, frames)
+    assert count == d.ncon
+    np.testing.assert_array_equal(pairs[:count], d.contact.geom)
+    np.testing.assert_array_equal(frames[:count], d.contact.frame)
+
+
+def test_a_pickled_plant_finds_its_own_layout() -> None:
+    """A copy drops the fused step's raw addresses and steps its own data as the original."""
+    import pickle
+
+    plant = MujocoPlant()
+    plant.reset(make_state(0.05))
+    plant.step([0.2, 0.1], 0.01)
+    twin = pickle.loads(pickle.dumps(plant))
+    a = plant.step([0.2, 0.1], 0.01)
+    b = twin.step([0.2, 0.1], 0.01)
+    np.testing.assert_array_equal(a.state, b.state)
+    if plant._layout is not None:
+        assert twin._layout is not None and int(twin._layout[0]) == int(twin.model._address)
+        assert int(twin._layout[1]) == int(twin.data._address)

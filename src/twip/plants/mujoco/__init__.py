@@ -22,6 +22,8 @@ The package has one module per concern:
   [`twip.plants.mujoco.observation`][twip.plants.mujoco.observation]: the compiled
   kernels of a step (the wrenches of each substep, MuJoCo's C functions) and of the
   observation;
+* [`twip.plants.mujoco.tick`][twip.plants.mujoco.tick]: a whole step in one compiled
+  call (the substeps, the end-of-step forward and the observation);
 * [`twip.plants.mujoco.render`][twip.plants.mujoco.render]:
   [`VideoRecorder`][twip.plants.mujoco.render.VideoRecorder],
   [`save_video`][twip.plants.mujoco.render.save_video] and the

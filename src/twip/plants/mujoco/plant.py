@@ -76,6 +76,22 @@ from twip.plants.mujoco.observation import (
     observe_arrays,
 )
 from twip.plants.mujoco.render import VideoRecorder, _make_renderer
+from twip.plants.mujoco.tick import (
+    CONTACT_CAPACITY,
+    TICK_DIVERGED,
+    TICK_FORWARD,
+    TICK_OBSERVE,
+    TICK_SKIPPED,
+    V_PHI,
+    V_PSI,
+    V_TAU_R,
+    V_TIMESTEP,
+    VALUES_SIZE,
+    data_layout,
+    function_addresses,
+    layout_settled,
+    tick_arrays,
+)
 from twip.simulation import IntegrationError, Observation, check_state
 from twip.validation import plant_step_inputs
 
@@ -100,6 +116,15 @@ def _contiguous(view: np.ndarray) -> np.ndarray:
     layout), the second time mid-run when the wheels first leave the floor.
     """
     return np.ascontiguousarray(view)
+
+
+def _diverged(t0: float, t1: float) -> IntegrationError:
+    """The error of a step over [t0, t1] in [s] on which MuJoCo's integration diverged."""
+    return IntegrationError(
+        f"MuJoCo's integration diverged on [{t0}, {t1}] s (bad positions, velocities or "
+        "accelerations; MuJoCo reset the data): lower the timestep or soften the "
+        "contact (solref)"
+    )
 
 
 def _wrap(angle: float) -> float:
@@ -263,8 +288,9 @@ class MujocoPlant:
         self._jacr = np.zeros((3, m.nv))
         self._force6 = np.zeros(6)
         self._time = 0.0
-        self._phi = 0.0
-        self._psi = 0.0
+        #: The fused step's values (see twip.plants.mujoco.tick), which hold the last
+        #: pitch and yaw read (`_phi`, `_psi`).
+        self._values = np.zeros(VALUES_SIZE)
         self._applied = np.zeros(2)
         self.recorder: VideoRecorder | None = None
 
@@ -296,9 +322,21 @@ class MujocoPlant:
                                   for name in ("mj_step", "mj_forward", "mj_contactForce"))
         self._force6_address = int(self._force6.ctypes.data)
         self._ctrl = d.ctrl
+        #: The fused step's ``layout`` (see twip.plants.mujoco.tick): found at the first
+        #: step that can probe it; raw addresses of this data, never copied with the plant.
+        self._layout: NDArray[np.int64] | None = None
+        self._fused = self._compiled_loop and self._compiled_observation
+        self._contact_scratch = (np.zeros((CONTACT_CAPACITY, 2), dtype=np.int32),
+                                 np.zeros((CONTACT_CAPACITY, 3)), np.zeros((CONTACT_CAPACITY, 9)))
         if self._compiled_loop:
-            announce_compilation(step_with_wrenches, forward_with_wrenches,
-                                 *((observe_arrays,) if self._compiled_observation else ()))
+            announce_compilation(*((tick_arrays,) if self._fused else
+                                   (step_with_wrenches, forward_with_wrenches)))
+
+    def __getstate__(self) -> dict[str, object]:
+        """The plant's state for a copy or a pickle, without the fused step's raw addresses."""
+        state = self.__dict__.copy()
+        state["_layout"] = None
+        return state
 
     def _apply_wrenches(self, rows: FloatArray, lead: float = 0.0) -> None:
         """Set ``data.xfrc_applied``: the pushes ``rows`` (k, 6) and the rolling couples.
@@ -311,6 +349,24 @@ class MujocoPlant:
         """
         substep_wrenches(*self._arrays, self._geometry, self._ids, rows,
                          self._rolling.in_contact, lead)
+
+    @property
+    def _phi(self) -> float:
+        """The last pitch read in [rad] (the next is unwrapped against it)."""
+        return float(self._values[V_PHI])
+
+    @_phi.setter
+    def _phi(self, value: float) -> None:
+        self._values[V_PHI] = value
+
+    @property
+    def _psi(self) -> float:
+        """The last yaw read in [rad] (the next is unwrapped against it)."""
+        return float(self._values[V_PSI])
+
+    @_psi.setter
+    def _psi(self, value: float) -> None:
+        self._values[V_PSI] = value
 
     # --- protocol -------------------------------------------------------------------------
     @property
@@ -354,8 +410,56 @@ class MujocoPlant:
         """
         torque, duration = plant_step_inputs(tau, duration,
                                              self.params.max_torque if self.saturate else None)
-        m, d = self.model, self.data
         self._check_bound()
+        if self._fused and self._compiled_loop and self.recorder is None:
+            observation = self._step_fused(torque, duration, pushes)
+            if observation is not None:
+                return observation
+        return self._step_intervals(torque, duration, pushes)
+
+    def _step_fused(self, torque: FloatArray, duration: float, pushes: Sequence[Push]
+                    ) -> Observation | None:
+        """`step` in one compiled call (`twip.plants.mujoco.tick`), or None to step otherwise.
+
+        Only for a step of one interval (no push edge inside it) on which `_step_intervals`
+        would run the compiled substeps: the same kernels in the same order, so the same
+        numbers. None (nothing done) on any other step, or until the layout is found.
+        """
+        t0 = self._time
+        t1 = t0 + float(duration)
+        if len(breakpoints(pushes, t0, t1)) != 2:
+            return None
+        rows = push_rows(pushes, 0.5 * (t0 + t1))
+        if len(rows) == 0 and not self._rolling.active:
+            return None
+        layout = self._layout
+        if layout is None:
+            layout = self._layout = data_layout(self.model, self.data, self._force6)
+            if layout is None:
+                self._fused = not layout_settled()  # retry until the probe has decided
+                return None
+        self._values[V_TAU_R:V_TIMESTEP + 1] = (torque[0], torque[1], t0, t1, self.timestep)
+        out = np.empty(OBSERVATION_SIZE)
+        code = tick_arrays(function_addresses(), layout, self._ids, self._observe_ids,
+                           self._geometry, self.plane, self._rolling.in_contact, rows,
+                           push_rows(pushes, t1), self._values, self._force6, self._warmstart[1],
+                           *self._contact_scratch, out)
+        if code == TICK_SKIPPED:
+            return None
+        if code == TICK_DIVERGED:
+            raise _diverged(t0, t1)
+        self._time = t1
+        self._applied = torque
+        if code == TICK_FORWARD:
+            return self._end_step(t1, pushes)
+        if code == TICK_OBSERVE:
+            return self.observe()
+        return self._observation_from(out)
+
+    def _step_intervals(self, torque: FloatArray, duration: float, pushes: Sequence[Push]
+                        ) -> Observation:
+        """`step` interval by interval between the push edges (each a substep loop)."""
+        m, d = self.model, self.data
         self._ctrl[:] = torque
         warnings_before = self._instability_warnings()
         t0, t1 = self._time, self._time + float(duration)
@@ -384,14 +488,15 @@ class MujocoPlant:
         # on bad accelerations MuJoCo warns and resets the data (which also rewinds d.time)
         warned = self._instability_warnings() > warnings_before
         if warned or abs(d.time - t1) > 1e-6 or not math.isfinite(total):
-            raise IntegrationError(
-                f"MuJoCo's integration diverged on [{t0}, {t1}] s (bad positions, velocities or "
-                "accelerations; MuJoCo reset the data): lower the timestep or soften the "
-                "contact (solref)"
-            )
+            raise _diverged(t0, t1)
         self._time = t1
         d.time = t1
         self._applied = torque
+        return self._end_step(t1, pushes)
+
+    def _end_step(self, t1: float, pushes: Sequence[Push]) -> Observation:
+        """Forward the dynamics at the step's end ``t1`` in [s] and observe (see `step`)."""
+        m, d, rolling = self.model, self.data, self._rolling
         # observe under the pushes that act from t1 on, as TWIPPlant does
         rows = push_rows(pushes, t1)
         if self._compiled_loop:
@@ -453,6 +558,10 @@ class MujocoPlant:
                        _contiguous(contact.frame), self.plane, self._observe_ids,
                        self._phi, self._psi, self._force6, self._force6_address, out)
         self._phi, self._psi = float(out[_PHI]), float(out[_PSI])
+        return self._observation_from(out)
+
+    def _observation_from(self, out: FloatArray) -> Observation:
+        """The observation of the compiled kernels' ``out``, its fields views of it."""
         return Observation(
             time=self._time,
             state=out[O_STATE],
