@@ -104,3 +104,22 @@ def test_scenario_scales_pushes_for_another_robot_and_can_switch_off() -> None:
     assert kept.push_scale == 1.0 and abs(kept.pushes[0].force[0]) == 120.0
     assert scenario.replace(scale_pushes=False).to_dict()["scale_pushes"] is False
     assert "scale_pushes" not in scenario.to_dict()
+
+
+def test_a_replaced_state_keeps_every_other_field() -> None:
+    """The measured observation differs from the true one in its state only, field by field."""
+    import dataclasses
+
+    from twip.contact_sensing import _with_state
+
+    true = Observation(time=0.3, state=np.arange(9.0),
+                       ground=GroundForces(tangential=np.ones(2), normal=np.full(2, 9.0),
+                                           lateral=0.5),
+                       slip=np.array([0.1, 0.2]), applied_torque=np.array([1.0, -1.0]),
+                       contact=np.array([1.0, 0.0]), body_velocity=np.array([0.4, 0.1]))
+    state = -np.arange(9.0)
+    seen = _with_state(true, state)
+    assert seen.state is state
+    for field in dataclasses.fields(Observation):
+        if field.name != "state":
+            assert getattr(seen, field.name) is getattr(true, field.name), field.name

@@ -38,6 +38,20 @@ _WHEELS = slice(State.THETA_R, State.THETA_L + 1)  # [θ_r, θ_l], adjacent in t
 _RATES = slice(State.DTHETA_R, State.DTHETA_L + 1)  # [θ̇_r, θ̇_l]
 
 
+def _with_state(observation: Observation, state: np.ndarray) -> Observation:
+    """Return ``observation`` with ``state`` (9,) in place of its state.
+
+    As ``dataclasses.replace``, whose per-field pass costs about three times the
+    constructor's on every tick after the first touch-down; it stays the way for a
+    subclass (whose fields the constructor below would not know).
+    """
+    if type(observation) is not Observation:
+        return dataclasses.replace(observation, state=state)
+    return Observation(time=observation.time, state=state, ground=observation.ground,
+                       slip=observation.slip, applied_torque=observation.applied_torque,
+                       contact=observation.contact, body_velocity=observation.body_velocity)
+
+
 class ContactAwareSensing:
     """Hold the last grounded body speed while a wheel is off the ground.
 
@@ -105,7 +119,7 @@ class ContactAwareSensing:
                 return observation
             seen = state.copy()
             seen[_WHEELS] = self._angles
-            return dataclasses.replace(observation, state=seen)
+            return _with_state(observation, seen)
         if self._airborne_since is None:
             self.events += 1
             self._airborne_since = t
@@ -115,7 +129,7 @@ class ContactAwareSensing:
         seen = state.copy()
         seen[_RATES] = self._held_rates
         seen[_WHEELS] = self._angles
-        return dataclasses.replace(observation, state=seen)
+        return _with_state(observation, seen)
 
     def summary(self) -> dict[str, float | int]:
         """Return the lift-off counts for ``summary.json``."""
