@@ -585,12 +585,13 @@ def _fused_and_interval_loops(ticks: int, incline: float = 0.0, capacity: int = 
     runs: list[list] = []
     for plant in (fused, intervals):
         observation = plant.reset(make_state(0.1, psi=0.3, dtheta=(2.0, -1.0)))
+        pushes = _recorded_pushes()  # one schedule for the run, as the closed loop passes
         seen = []
         for _ in range(ticks):
             s = observation.state
             tau = np.clip((30.0 * s[3] + 3.0 * s[6]) * np.ones(2)
                           + np.array([0.5, -0.5]) * s[2], -12, 12)
-            observation = plant.step(tau, 0.01, _recorded_pushes())
+            observation = plant.step(tau, 0.01, pushes)
             seen.append(observation)
         runs.append(seen)
     return runs[0], runs[1], fused
@@ -659,3 +660,30 @@ def test_a_pickled_plant_finds_its_own_layout() -> None:
     if plant._layout is not None:
         assert twin._layout is not None and int(twin._layout[0]) == int(twin.model._address)
         assert int(twin._layout[1]) == int(twin.data._address)
+
+
+def test_steady_push_rows_are_the_rows_at_every_time_of_the_step() -> None:
+    """Between two push edges the cached rows are push_rows' at the step's start, middle, end.
+
+    A step with an edge in (t0, t1] gets None (the plant then cuts it at the edges).
+    """
+    from twip.disturbances import push_rows
+
+    plant = MujocoPlant()
+    pushes = _recorded_pushes()
+    edges = sorted({e for p in pushes for e in (p.start, p.end)})
+    rng = np.random.default_rng(3)
+    starts = np.concatenate([rng.uniform(-0.05, 0.3, 300), np.array(edges) - 0.01,
+                             np.array(edges)])
+    found = 0
+    for t0 in np.round(starts, 4):
+        t1 = t0 + 0.01
+        rows = plant._steady_rows(pushes, float(t0), float(t1))
+        inside = any(t0 < e <= t1 for e in edges)
+        assert (rows is None) == inside, (t0, t1)
+        if rows is not None:
+            found += 1
+            for t in (t0, 0.5 * (t0 + t1), t1):
+                np.testing.assert_array_equal(rows, push_rows(pushes, t))
+    assert found > 200
+    assert plant._steady_rows(list(pushes), 0.2, 0.21) is None  # a list may change

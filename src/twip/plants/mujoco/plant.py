@@ -326,6 +326,9 @@ class MujocoPlant:
         #: step that can probe it; raw addresses of this data, never copied with the plant.
         self._layout: NDArray[np.int64] | None = None
         self._fused = self._compiled_loop and self._compiled_observation
+        #: The pushes, the window [before, after) in [s] between their edges and their rows
+        #: over it, of the last steady step (see `_steady_rows`).
+        self._push_window: tuple[Sequence[Push], float, float, FloatArray] | None = None
         self._contact_scratch = (np.zeros((CONTACT_CAPACITY, 2), dtype=np.int32),
                                  np.zeros((CONTACT_CAPACITY, 3)), np.zeros((CONTACT_CAPACITY, 9)))
         if self._compiled_loop:
@@ -427,9 +430,11 @@ class MujocoPlant:
         """
         t0 = self._time
         t1 = t0 + float(duration)
-        if len(breakpoints(pushes, t0, t1)) != 2:
-            return None
-        rows = push_rows(pushes, 0.5 * (t0 + t1))
+        rows = end_rows = self._steady_rows(pushes, t0, t1)
+        if rows is None:  # a push starts or ends in (t0, t1]
+            if len(breakpoints(pushes, t0, t1)) != 2:
+                return None
+            rows, end_rows = push_rows(pushes, 0.5 * (t0 + t1)), push_rows(pushes, t1)
         if len(rows) == 0 and not self._rolling.active:
             return None
         layout = self._layout
@@ -442,7 +447,7 @@ class MujocoPlant:
         out = np.empty(OBSERVATION_SIZE)
         code = tick_arrays(function_addresses(), layout, self._ids, self._observe_ids,
                            self._geometry, self.plane, self._rolling.in_contact, rows,
-                           push_rows(pushes, t1), self._values, self._force6, self._warmstart[1],
+                           end_rows, self._values, self._force6, self._warmstart[1],
                            *self._contact_scratch, out)
         if code == TICK_SKIPPED:
             return None
@@ -455,6 +460,28 @@ class MujocoPlant:
         if code == TICK_OBSERVE:
             return self.observe()
         return self._observation_from(out)
+
+    def _steady_rows(self, pushes: Sequence[Push], t0: float, t1: float) -> FloatArray | None:
+        """Return the push rows (k, 6) acting over [t0, t1] in [s], or None if they change.
+
+        None when a push starts or ends in (t0, t1] (or ``pushes`` is not a tuple, whose
+        pushes cannot change); then the rows are constant over the step and equal to
+        ``push_rows`` at any time of it. Kept with the window between the edges around
+        it, so that a run's steps between two edges find them with two comparisons.
+        """
+        window = self._push_window
+        if window is not None and window[0] is pushes and window[1] <= t0 and t1 < window[2]:
+            return window[3]
+        if not isinstance(pushes, tuple):
+            return None
+        edges = [edge for push in pushes for edge in (push.start, push.end)]
+        after = min((edge for edge in edges if edge > t0), default=math.inf)
+        if after <= t1:
+            return None
+        before = max((edge for edge in edges if edge <= t0), default=-math.inf)
+        rows = push_rows(pushes, t0)
+        self._push_window = (pushes, before, after, rows)
+        return rows
 
     def _step_intervals(self, torque: FloatArray, duration: float, pushes: Sequence[Push]
                         ) -> Observation:
