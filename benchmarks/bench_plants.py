@@ -16,7 +16,12 @@ Run ``python benchmarks/bench_plants.py [builtin|mujoco|integrators] [--repeat N
   state kept before each step (the split per tick, and the states to replay). The
   ratio run wall over mj_step is of medians over ``--repeat`` repetitions; beside it
   the ratio in CPU time and of per-tick minima (see `bench_mujoco`), the figures that
-  compare on a shared machine.
+  compare on a shared machine. The replay is MuJoCo's work of the run's steps (the
+  same model and substeps, ``nstep`` of them per call; the few steps the plant cuts
+  at a push edge are replayed uncut), back to back: nothing runs between two replayed
+  steps, so it is a floor that the loop, which runs the controller between them, can
+  approach but not reach. The end-of-step ``mj_forward`` of the plant's observation is
+  not in it; the split shows one replayed after each step.
 * ``integrators``: MuJoCo's integrator and timestep against a fine reference (RK4 at
   0.1 ms): the first ``--seconds`` of station keeping in closed loop on each, the
   largest difference in pitch [rad] and position [m] from the reference, and the
@@ -112,11 +117,14 @@ def timed_run(scenario: Scenario, snapshots: bool = False) -> tuple[Any, TimedPl
 
 
 def replay_mj_step(plant: TimedPlant, cpu: list[float] | None = None,
-                   per_step: list[float] | None = None) -> float:
+                   per_step: list[float] | None = None,
+                   forward: list[float] | None = None) -> float:
     """Return the wall time in [s] of MuJoCo's own mj_step over the run's steps.
 
     With ``cpu`` a list, the CPU time of the process over the same calls is appended to
-    it; with ``per_step`` a list, each step's wall time in [s].
+    it; with ``per_step`` a list, each step's wall time in [s]; with ``forward`` a list,
+    the wall time in [s] of one ``mj_forward`` after each replayed step (what the plant
+    adds at each step's end for its observation; not in the returned time).
 
     Each plant step of the run is replayed from MuJoCo's state just before it (so the
     contacts are the run's): the state restored, the step's torques set (clipped as the
@@ -141,6 +149,10 @@ def replay_mj_step(plant: TimedPlant, cpu: list[float] | None = None,
         used += time.process_time() - begin
         if per_step is not None:
             per_step.append(took)
+        if forward is not None:
+            start = time.perf_counter()
+            mujoco.mj_forward(m, d)
+            forward.append(time.perf_counter() - start)
     m.opt.timestep = mj.timestep
     if cpu is not None:
         cpu.append(used)
@@ -242,7 +254,7 @@ def bench_mujoco(repeat: int) -> None:
     """
     scenario = on_plant(SCENARIOS["station-keeping"], "mujoco")
     warm_up(scenario)
-    rows, run_ticks, step_ticks, parts = [], [], [], []
+    rows, run_ticks, step_ticks, parts, forward_ticks = [], [], [], [], []
     for _ in range(repeat):
         marks, mark = tick_marks()
         log = run_scenario(scenario, progress=mark).log
@@ -250,7 +262,9 @@ def bench_mujoco(repeat: int) -> None:
         run, plant, controller, sensing = split_run(scenario)
         cpu: list[float] = []
         per_step: list[float] = []
-        stepping = replay_mj_step(plant, cpu, per_step)
+        forward: list[float] = []
+        stepping = replay_mj_step(plant, cpu, per_step, forward)
+        forward_ticks.append(np.array(forward[1:]))
         walls, cpus = np.array(marks).T
         run_ticks.append(np.diff(walls))  # ticks 2 to n
         step_ticks.append(np.array(per_step[1:]))
@@ -265,6 +279,7 @@ def bench_mujoco(repeat: int) -> None:
     least_run = np.min(np.array(run_ticks), axis=0).sum()
     least_step = np.min(np.array(step_ticks), axis=0).sum()
     least_plant, least_control, least_sense = np.min(np.array(parts), axis=0).sum(axis=1)
+    least_forward = np.min(np.array(forward_ticks), axis=0).sum()
     between = 1e6 / (ticks - 1)
     timestep, integrator = plant.plant.timestep, plant.plant.integrator
     per_tick = 1e6 / ticks
@@ -288,6 +303,7 @@ def bench_mujoco(repeat: int) -> None:
     print("  per tick, of the per-tick minima (ticks 2 to n):")
     print(f"    mj_step alone                       {between * least_step:8.1f} µs")
     print(f"    the plant's own (step - mj_step)    {between * (least_plant - least_step):8.1f} µs")
+    print(f"      of which one mj_forward replayed  {between * least_forward:8.1f} µs")
     print(f"    controller (control)                {between * least_control:8.1f} µs")
     print(f"    sensing (measure)                   {between * least_sense:8.1f} µs")
     rest = least_run - least_plant - least_control - least_sense
