@@ -123,8 +123,9 @@ def replay_mj_step(plant: TimedPlant, cpu: list[float] | None = None,
 
     With ``cpu`` a list, the CPU time of the process over the same calls is appended to
     it; with ``per_step`` a list, each step's wall time in [s]; with ``forward`` a list,
-    the wall time in [s] of one ``mj_forward`` after each replayed step (what the plant
-    adds at each step's end for its observation; not in the returned time).
+    the wall time in [s] of one ``mj_forward`` after each step, replayed again in a pass
+    of its own (what the plant adds at each step's end for its observation; not in the
+    returned time).
 
     Each plant step of the run is replayed from MuJoCo's state just before it (so the
     contacts are the run's): the state restored, the step's torques set (clipped as the
@@ -149,7 +150,14 @@ def replay_mj_step(plant: TimedPlant, cpu: list[float] | None = None,
         used += time.process_time() - begin
         if per_step is not None:
             per_step.append(took)
-        if forward is not None:
+    if forward is not None:  # a pass of its own: the replay above is unchanged by it
+        for state, tau, duration in plant.snapshots:
+            mujoco.mj_setState(m, d, state, STATE_SPEC)
+            d.ctrl[:] = np.clip(tau, -limit, limit) if mj.saturate else tau
+            count = max(1, math.ceil(duration / mj.timestep - 1e-9))
+            m.opt.timestep = duration / count
+            mujoco.mj_step(m, d, nstep=count)
+            m.opt.timestep = mj.timestep
             start = time.perf_counter()
             mujoco.mj_forward(m, d)
             forward.append(time.perf_counter() - start)
