@@ -315,3 +315,17 @@ def test_mpc_config_refuses_unknown_solvers_listing_the_valid_ones(solver: str) 
     with pytest.raises(ConfigError, match=re.escape(f"solver = {solver!r} is invalid: ")) as info:
         MPCConfig(solver=solver)
     assert "daqp" in str(info.value)
+
+
+@pytest.mark.parametrize("tau", [(0.5, -3.0), (12.0, -12.0), (12.5, 0.0), (-40.0, 40.0),
+                                 (0.0, -0.0), (11.999999, -12.000001)])
+def test_plant_step_torques_are_clipped_as_numpy_clips_them(tau: tuple[float, float]) -> None:
+    """plant_step_inputs returns a fresh copy of the torques, clipped to ±max only if beyond."""
+    from twip.validation import plant_step_inputs
+
+    given = np.array(tau)
+    torque, seconds = plant_step_inputs(given, 0.01, 12.0)
+    np.testing.assert_array_equal(torque, np.clip(given, -12.0, 12.0))
+    assert torque is not given and seconds == 0.01
+    unclipped, _ = plant_step_inputs(tau, 0.01, None)
+    np.testing.assert_array_equal(unclipped, given)

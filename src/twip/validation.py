@@ -130,8 +130,9 @@ def plant_step_inputs(tau: ArrayLike, duration: object, max_torque: float | None
     if torque.shape != (2,) or not (math.isfinite(torque[0]) and math.isfinite(torque[1])):
         raise ShapeError(f"torques {torque!r}: expected 2 finite numbers [tau_r, tau_l] in N·m")
     seconds = as_time(duration, "duration", duration=True)
-    if max_torque is not None:
-        torque = np.minimum(np.maximum(torque, -max_torque), max_torque)
+    if max_torque is not None and not (-max_torque <= torque[0] <= max_torque
+                                       and -max_torque <= torque[1] <= max_torque):
+        torque = np.minimum(np.maximum(torque, -max_torque), max_torque)  # else unchanged
     return torque, seconds
 
 
