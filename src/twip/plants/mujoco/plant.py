@@ -464,10 +464,11 @@ class MujocoPlant:
     def _steady_rows(self, pushes: Sequence[Push], t0: float, t1: float) -> FloatArray | None:
         """Return the push rows (k, 6) acting over [t0, t1] in [s], or None if they change.
 
-        None when a push starts or ends in (t0, t1] (or ``pushes`` is not a tuple, whose
-        pushes cannot change); then the rows are constant over the step and equal to
-        ``push_rows`` at any time of it. Kept with the window between the edges around
-        it, so that a run's steps between two edges find them with two comparisons.
+        None when a push starts or ends in (t0, t1], or when ``pushes`` is not a tuple (a
+        list may change between steps). Otherwise the rows are constant over the step
+        and equal to ``push_rows`` at any time of it; they are kept with the window
+        between the edges around it, so that a run's steps between two edges find them
+        with two comparisons.
         """
         window = self._push_window
         if window is not None and window[0] is pushes and window[1] <= t0 and t1 < window[2]:
