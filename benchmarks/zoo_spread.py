@@ -91,10 +91,13 @@ def run_trials(out: Path, robots: list[str], trials: int) -> None:
 
 
 def _impulsive(record: dict) -> bool:
-    """No fall and every impulsive push recovered (the constant push's speed not judged)."""
-    recovered = record["recovered"][:-1]  # the last push is the constant one
+    """No fall and every impulsive push recovered (the constant push's speed not judged).
+
+    ``recovered`` holds one flag per impulsive push (`twip.robustness.judge`; the
+    constant push is judged by its speed alone).
+    """
     return (not record["fell"] and not record.get("error")
-            and all(r is not None for r in recovered))
+            and all(bool(r) for r in record["recovered"]))
 
 
 def summarize(out: Path, robots: list[str]) -> None:

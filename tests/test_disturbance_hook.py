@@ -76,7 +76,8 @@ def hold_a_constant_push(force: float, assumed: float) -> tuple[float, float, fl
     predicted pitch over the horizon [rad]).
     """
     ctrl = DMDMPC(PARAMS)
-    ctrl.set_disturbance(assumed, 0.0)
+    if assumed:  # not told (assumed 0): the plain design, (19) with no lean offset
+        ctrl.set_disturbance(assumed, 0.0)
     plant = TWIPPlant(PARAMS, method="RK45-compiled")
     reference = CommandReference(com_height=L, wheel_radius=PARAMS.wheel_radius,
                                  position_reference="absolute")

@@ -31,6 +31,14 @@ times that are the paper's. The rule, value by value (subscript p: the paper's r
 - ``load_split_weight`` (10⁻⁴ N⁻²): × (F_p/F)²;
 - ``pitch_gain_p`` k_p of (19) (0.3 rad/m): × ℓ_p/ℓ;
 - ``pitch_gain_d`` k_d of (19) (0.3 rad·s/m): × v_p/v;
+- ``feedback_lean_limit`` B (0.1 rad, beyond the paper): an angle, × 1, the same on
+  every robot: the bound on (19)'s feedback part k_p e + k_d e_v around the disturbance
+  lean φ_d of the offset-free design (``feedback_lean_limit`` of
+  [`MPCConfig`][twip.mpc.MPCConfig]; the plain design, which has no φ_d, keeps (19)
+  unbounded). The steady push's lean comes from φ_d; the feedback may add at most B to
+  it, so a pushed robot's speed cannot drive (19) into the lean-back that unloads its
+  wheels (docs/robots.md, "Why upkie's balancer wins"). 0.1 rad was chosen on upkie,
+  cookie and the even-numbered zoo robots;
 - ``observer_time_constant`` τ_d (0.5 s): × T/T_p;
 - ``observer_max_force`` (60 N): × F/F_p; ``observer_max_torque`` (20 N·m): × τ_b/τ_b,p;
 - ``push_force_scale`` (1): F/F_p, a push's force in units of the weight is the paper's;
@@ -79,6 +87,9 @@ PAPER_OBSERVER_MAX_TORQUE: float = 20.0
 PAPER_RECOVERY_PITCH: float = 0.05
 PAPER_RECOVERY_SPEED: float = 0.15
 PAPER_RECOVERY_HOLD: float = 0.5
+#: Bound in [rad] on the feedback part of (19) around the disturbance lean (an angle:
+#: the same on every robot; see ``feedback_lean_limit`` of [`MPCConfig`][twip.mpc.MPCConfig]).
+FEEDBACK_LEAN_LIMIT: float = 0.1
 
 #: Pushes of the scenarios this long or shorter, in [s], are impulsive: their
 #: duration scales with the robot's time scale (``push_duration_scale``).
@@ -87,7 +98,8 @@ IMPULSIVE_DURATION: float = 0.2
 #: Fields of [`Tuning`][twip.tuning.Tuning] that are settings of the DMD-MPC
 #: ([`MPCConfig`][twip.mpc.MPCConfig]), under the same names.
 MPC_FIELDS: tuple[str, ...] = ("sampling_period", "horizon", "state_weights", "torque_weight",
-                               "load_split_weight", "pitch_gain_p", "pitch_gain_d")
+                               "load_split_weight", "pitch_gain_p", "pitch_gain_d",
+                               "feedback_lean_limit")
 
 #: Fields of [`Tuning`][twip.tuning.Tuning] that are settings of the whole-body MPC
 #: ([`WholeBodyMPCConfig`][twip.controllers.wholebody_mpc.WholeBodyMPCConfig]).
@@ -140,6 +152,8 @@ class Tuning(ConfigRecord):
         torque_weight: R in (18) in [1/(N·m)²].
         load_split_weight: Weight on (v_r − v_l)² in [1/N²].
         pitch_gain_p: k_p of (19) in [rad/m]. pitch_gain_d: k_d of (19) in [rad·s/m].
+        feedback_lean_limit: Bound in [rad] on (19)'s feedback part k_p e + k_d e_v
+            around the disturbance lean (> 0; inf: no bound).
         observer_time_constant: τ_d of the disturbance observer's low-pass in [s].
         observer_max_force: Bound on the observer's force estimate in [N].
         observer_max_torque: Bound on its pitch-torque estimate in [N·m].
@@ -158,6 +172,7 @@ class Tuning(ConfigRecord):
     load_split_weight: float = PAPER_LOAD_SPLIT_WEIGHT
     pitch_gain_p: float = PAPER_PITCH_GAIN_P
     pitch_gain_d: float = PAPER_PITCH_GAIN_D
+    feedback_lean_limit: float = FEEDBACK_LEAN_LIMIT
     observer_time_constant: float = PAPER_OBSERVER_TIME_CONSTANT
     observer_max_force: float = PAPER_OBSERVER_MAX_FORCE
     observer_max_torque: float = PAPER_OBSERVER_MAX_TORQUE
@@ -188,10 +203,13 @@ class Tuning(ConfigRecord):
                 continue
             value = getattr(self, f.name)
             positive = f.name not in ("pitch_gain_p", "pitch_gain_d")
+            unbounded = f.name == "feedback_lean_limit"  # inf: no bound
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
-                    math.isfinite(value) and (value > 0 if positive else value >= 0)):
-                raise ParameterError(f"tuning.{f.name}", value,
-                                     f"a finite number {'> 0' if positive else '>= 0'}")
+                    (math.isfinite(value) or (unbounded and value == math.inf))
+                    and (value > 0 if positive else value >= 0)):
+                expected = "a lean > 0 in rad, or inf" if unbounded else (
+                    f"a finite number {'> 0' if positive else '>= 0'}")
+                raise ParameterError(f"tuning.{f.name}", value, expected)
             object.__setattr__(self, f.name, float(value))
 
     def mpc_settings(self) -> dict[str, Any]:
@@ -246,6 +264,7 @@ def default_tuning(params: RobotParams,
         load_split_weight=PAPER_LOAD_SPLIT_WEIGHT * (paper.force / robot.force) ** 2,
         pitch_gain_p=PAPER_PITCH_GAIN_P * (paper.length / robot.length),
         pitch_gain_d=PAPER_PITCH_GAIN_D * (paper.speed / robot.speed),
+        feedback_lean_limit=FEEDBACK_LEAN_LIMIT,
         observer_time_constant=PAPER_OBSERVER_TIME_CONSTANT * time,
         observer_max_force=PAPER_OBSERVER_MAX_FORCE * (robot.force / paper.force),
         observer_max_torque=PAPER_OBSERVER_MAX_TORQUE * (robot.body_torque / paper.body_torque),
@@ -316,6 +335,7 @@ def wholebody_defaults(params: RobotParams, overrides: Mapping[str, Any] | None 
 
 
 __all__ = [
+    "FEEDBACK_LEAN_LIMIT",
     "IMPULSIVE_DURATION",
     "MPC_FIELDS",
     "TUNING_TABLE",

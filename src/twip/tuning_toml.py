@@ -30,14 +30,19 @@ _ARRAY_OF_TABLES = re.compile(r"^\s*\[\[")
 
 
 def format_value(value: Any) -> str:
-    """Return ``value`` (a finite number, an integer, or a list of numbers) as TOML."""
+    """Return ``value`` (a number, an integer, or a list of numbers) as TOML.
+
+    A number is finite, or +inf (TOML's ``inf``: ``feedback_lean_limit``'s "no bound").
+    """
     if isinstance(value, bool):
         raise ConfigError(f"tuning value {value!r}: expected a number")
     if isinstance(value, int):
         return str(value)
     if isinstance(value, float):
+        if value == math.inf:
+            return "inf"
         if not math.isfinite(value):
-            raise ConfigError(f"tuning value {value!r}: expected a finite number")
+            raise ConfigError(f"tuning value {value!r}: expected a finite number or inf")
         return repr(value)
     if isinstance(value, Sequence) and not isinstance(value, str):
         return "[" + ", ".join(format_value(float(v)) for v in value) + "]"

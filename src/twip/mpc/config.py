@@ -10,6 +10,7 @@ from typing import Any
 
 from twip.config_io import ConfigRecord
 from twip.exceptions import ConfigError, ParameterError, TwipWarning
+from twip.tuning import FEEDBACK_LEAN_LIMIT
 
 #: TOML table that holds the controller settings in a configuration file.
 CONTROLLER_TABLE: str = "controller"
@@ -50,6 +51,13 @@ class MPCConfig(ConfigRecord):
             paper) for no clipping. With an absolute position reference it bounds the
             lean that a far station asks for after a push (k_p × limit), and with it the
             speed of the way back (about k_p/k_d × limit); not in the paper.
+        feedback_lean_limit: Bound B in [rad] on the feedback part of the pitch reference
+            (19), k_p e + k_d (ṡ_ref − ṡ_b), around the lean offset φ_d (the
+            disturbance lean, see ``disturbance_lean``): φ_ref = φ_d + clip(k_p e +
+            k_d (ṡ_ref − ṡ_b), ±B). ``None`` (or inf) for no bound, (19) as printed.
+            It bounds the lean a push's speed asks for, not the lean that holds a
+            steady force (that comes from φ_d); not in the paper
+            ([`twip.tuning`][twip.tuning] derives it, the same angle on every robot).
         disturbance_lean: With an assumed disturbance
             ([`DMDMPC.set_disturbance`][twip.mpc.controller.DMDMPC.set_disturbance]),
             add to (19) the lean that balances it at rest, so that the robot holds a
@@ -103,6 +111,7 @@ class MPCConfig(ConfigRecord):
     pitch_reference: bool = True
     pitch_reference_limit: float | str | None = None
     position_error_limit: float | None = None
+    feedback_lean_limit: float | None = FEEDBACK_LEAN_LIMIT
     disturbance_lean: bool = True
     linearization: str = "olqp"
     linearization_radius: float = 0.2
@@ -272,6 +281,13 @@ def check_horizon_settings(record: Any) -> None:
             raise ParameterError("position_error_limit", position_limit,
                                  "a distance > 0 in m, or unset")
         object.__setattr__(record, "position_error_limit", float(position_limit))
+    feedback_limit = getattr(record, "feedback_lean_limit", None)
+    if feedback_limit is not None:
+        if isinstance(feedback_limit, bool) or not isinstance(feedback_limit, (int, float)) or (
+                math.isnan(feedback_limit) or feedback_limit <= 0):
+            raise ParameterError("feedback_lean_limit", feedback_limit,
+                                 "a lean > 0 in rad (inf for no bound), or unset")
+        object.__setattr__(record, "feedback_lean_limit", float(feedback_limit))
     try:
         weights = tuple(float(w) for w in record.state_weights)
     except (TypeError, ValueError):

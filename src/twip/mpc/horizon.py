@@ -56,10 +56,13 @@ def mismatch_schedule(form: str, steps: int) -> FloatArray:
 def pitch_settings(config: Any, params: RobotParams) -> FloatArray:
     """Return the settings array of `fill_body_reference` for an MPC config.
 
-    ``[use (19) (0/1), k_p, k_d, lean limit, position-error limit, lean offset]``; the
-    lean limit is inf when unset and atan(μ_s) for ``"friction"``, the position-error
-    limit inf when unset, and the lean offset (the equilibrium lean against an assumed
-    disturbance, [`twip.mpc.DMDMPC.set_disturbance`][twip.mpc.controller.DMDMPC.set_disturbance])
+    ``[use (19) (0/1), k_p, k_d, lean limit, position-error limit, lean offset,
+    feedback-lean limit]``; the lean limit is inf when unset and atan(μ_s) for
+    ``"friction"``, the position-error limit inf when unset, the feedback-lean limit
+    inf until a lean offset is taken
+    ([`feedback_lean_bound`][twip.mpc.horizon.feedback_lean_bound]), and the lean offset
+    (the equilibrium lean against an assumed disturbance,
+    [`twip.mpc.DMDMPC.set_disturbance`][twip.mpc.controller.DMDMPC.set_disturbance])
     starts at 0. (Whether positions
     are relative is the reference generator's business:
     [`twip.references.CommandReference.position_reference`][twip.references.CommandReference].)
@@ -72,7 +75,22 @@ def pitch_settings(config: Any, params: RobotParams) -> FloatArray:
     position_limit = config.position_error_limit
     return np.array([float(config.pitch_reference), config.pitch_gain_p, config.pitch_gain_d,
                      float(limit), math.inf if position_limit is None else float(position_limit),
-                     0.0])
+                     0.0, math.inf])
+
+
+def feedback_lean_bound(config: Any) -> float:
+    """Return the bound B in [rad] on (19)'s feedback part around the lean offset (inf: none).
+
+    It is ``config.feedback_lean_limit`` (inf when unset, or for a config without the
+    field). [`pitch_settings`][twip.mpc.horizon.pitch_settings] starts it at inf: it
+    bounds the feedback only around a lean offset, so a controller puts it in the
+    settings when it takes one
+    ([`DMDMPC.set_disturbance`][twip.mpc.controller.DMDMPC.set_disturbance]). Without
+    an offset the feedback part is the whole lean, the one that holds a steady force,
+    and stays as (19) prints it.
+    """
+    limit = getattr(config, "feedback_lean_limit", None)
+    return math.inf if limit is None else float(limit)
 
 
 @jit
@@ -80,9 +98,10 @@ def fill_body_reference(reference, x_ref, s_b, ds_b, elapsed, pitch):
     """Write the tick's body reference into ``reference`` (N, 8).
 
     The position column is used as given; with (19) on, the pitch column becomes
-    φ_d + k_p e[k] + k_d (ṡ_ref[k] − ṡ_b), clipped at the lean limit, where
-    e[k] = s_ref[k] − s_b − ṡ_b (k − 1)Δt is clipped at the position-error limit and φ_d
-    is the lean offset (both beyond the paper; inf and 0 give (19) as printed).
+    φ_d + clip(k_p e[k] + k_d (ṡ_ref[k] − ṡ_b), ±B), clipped at the lean limit, where
+    e[k] = s_ref[k] − s_b − ṡ_b (k − 1)Δt is clipped at the position-error limit, φ_d
+    is the lean offset and B the feedback-lean limit (all beyond the paper; inf, 0 and
+    inf give (19) as printed, and B = inf the sum unclipped, operation for operation).
 
     Args:
         reference: Output (N, 8).
@@ -95,10 +114,15 @@ def fill_body_reference(reference, x_ref, s_b, ds_b, elapsed, pitch):
     reference[:, :] = x_ref
     if pitch[0] > 0.5:  # eq. (19)
         limit, position_limit, offset = pitch[3], pitch[4], pitch[5]
+        feedback_limit = pitch[6]
         for k in range(reference.shape[0]):
             error = reference[k, 0] - s_b - ds_b * elapsed[k]
             error = min(max(error, -position_limit), position_limit)
-            value = offset + pitch[1] * error + pitch[2] * (reference[k, 4] - ds_b)
+            if feedback_limit < np.inf:  # bound the feedback part around the offset
+                feedback = pitch[1] * error + pitch[2] * (reference[k, 4] - ds_b)
+                value = offset + min(max(feedback, -feedback_limit), feedback_limit)
+            else:  # (19) as before, summed in the same order
+                value = offset + pitch[1] * error + pitch[2] * (reference[k, 4] - ds_b)
             reference[k, 3] = min(max(value, -limit), limit)
     return reference
 
@@ -131,7 +155,7 @@ def fill_tick(q, dq, yaw, use_yaw, x_ref, geometry, pitch, elapsed, acc_template
         use_yaw: Take ``yaw`` rather than R/W (θ_r − θ_l).
         x_ref: Body reference (N, 8) as given.
         geometry: ``[R, W, L, I_yy, I_xx, I_zz, κ]`` (κ the OLQP shrink factor).
-        pitch: ``[use (19) (0/1), k_p, k_d, lean limit]``.
+        pitch: Settings from [`pitch_settings`][twip.mpc.horizon.pitch_settings].
         elapsed: (N,) times (k − 1)Δt in [s].
         acc_template: Constant entries of the acceleration map.
         kinematics_template: Gain-independent entries of the kinematic relations.
