@@ -38,7 +38,7 @@ from twip.mpc.fused import (
     tick_solve_condensed,
 )
 from twip.mpc.fused_observer import WRENCH_OFFSETS, balancing_lean, build_wrench
-from twip.mpc.horizon import TickData, fill_tick, pitch_settings
+from twip.mpc.horizon import TickData, feedback_lean_bound, fill_tick, pitch_settings
 from twip.mpc.load_split import compute_load_split, fix_condensed_load_split
 from twip.mpc.reduced import ReducedQP
 from twip.mpc.sparse import SparseQP
@@ -408,7 +408,10 @@ class DMDMPC(MPCTemplate):
         With ``config.disturbance_lean`` (the default) the pitch reference (19) also gains
         the lean that balances this wrench at rest
         ([`equilibrium_lean`][twip.mpc.controller.equilibrium_lean]), so that the
-        robot leans against a known push where it stands.
+        robot leans against a known push where it stands, and from then on the feedback
+        part of (19) is bounded around that lean by ``config.feedback_lean_limit``
+        ([`fill_body_reference`][twip.mpc.horizon.fill_body_reference]); a controller
+        never given a wrench keeps (19) unbounded, as printed.
 
         Args:
             force: Horizontal force F on the body along the heading in [N], forward +.
@@ -430,6 +433,8 @@ class DMDMPC(MPCTemplate):
         p = self.params
         self._pitch_settings[5] = (equilibrium_lean(p, values[0], values[1])
                                    if self.config.disturbance_lean else 0.0)
+        if self.config.disturbance_lean:  # the feedback of (19) is bounded around that lean
+            self._pitch_settings[6] = feedback_lean_bound(self.config)
         acc_s, acc_phi = values[0] / p.body_mass, values[1] / p.body_inertia_yy
         self.qp.set_disturbance(acc_s, acc_phi)
         # the rollout's constant term follows from these when a record's states are read
