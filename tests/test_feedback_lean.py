@@ -47,17 +47,25 @@ def test_an_infinite_bound_gives_19_as_before_bit_for_bit(ds_b) -> None:
 
 
 @pytest.mark.parametrize("offset", [-0.4, 0.0, 0.3])
-def test_the_bound_clips_only_the_feedback_part_around_the_offset(offset) -> None:
-    """φ_ref stays within φ_d ± B however fast the robot goes; small feedback is untouched."""
+def test_the_bound_clips_only_the_feedback_that_adds_to_the_offset(offset) -> None:
+    """Feedback leaning further the offset's way is bounded to B; against it, it is free.
+
+    So φ_ref stays within φ_d ± B on the offset's side however fast the robot goes,
+    while the feedback that brakes against a stale offset (the push has ended) is (19)'s
+    own; small feedback is untouched.
+    """
     pitch = pitch_settings(MPCConfig(), PARAMS)
     pitch[5], pitch[6] = offset, 0.1
     for ds_b in (-5.0, 5.0):
         column = reference_of(pitch, 0.0, ds_b)
         unbounded = printed_19(pitch, 0.0, ds_b)
-        assert np.all(np.abs(column - offset) <= 0.1 + 1e-15)
-        assert np.all(np.abs(unbounded - offset) > 0.1)  # it did bind
-        np.testing.assert_allclose(column, offset + np.sign(unbounded - offset) * 0.1,
-                                   rtol=0, atol=1e-15)
+        feedback = unbounded - offset
+        assert np.all(np.abs(feedback) > 0.1)  # large enough to bind
+        if feedback[0] * offset >= 0.0:  # the offset's way (or no offset): bounded
+            np.testing.assert_allclose(column, offset + np.sign(feedback) * 0.1,
+                                       rtol=0, atol=1e-15)
+        else:  # against the offset: (19) as printed
+            np.testing.assert_allclose(column, unbounded, rtol=0, atol=1e-15)
     calm = reference_of(pitch, 0.0, 0.39, speed=0.4)  # feedback k_d × 0.01 + k_p e: small
     np.testing.assert_allclose(calm, printed_19(pitch, 0.0, 0.39, speed=0.4), rtol=0, atol=1e-15)
 

@@ -98,10 +98,13 @@ def fill_body_reference(reference, x_ref, s_b, ds_b, elapsed, pitch):
     """Write the tick's body reference into ``reference`` (N, 8).
 
     The position column is used as given; with (19) on, the pitch column becomes
-    φ_d + clip(k_p e[k] + k_d (ṡ_ref[k] − ṡ_b), ±B), clipped at the lean limit, where
-    e[k] = s_ref[k] − s_b − ṡ_b (k − 1)Δt is clipped at the position-error limit, φ_d
-    is the lean offset and B the feedback-lean limit (all beyond the paper; inf, 0 and
-    inf give (19) as printed, and B = inf the sum unclipped, operation for operation).
+    φ_d + f[k], clipped at the lean limit, with the feedback
+    f[k] = k_p e[k] + k_d (ṡ_ref[k] − ṡ_b) clipped at ±B where it leans the offset's way
+    (f φ_d ≥ 0) and left as it is where it leans against it (it brakes against an offset
+    that outlived its push); e[k] = s_ref[k] − s_b − ṡ_b (k − 1)Δt is clipped at the
+    position-error limit, φ_d is the lean offset and B the feedback-lean limit (all
+    beyond the paper; inf, 0 and inf give (19) as printed, and B = inf the sum
+    unclipped, operation for operation).
 
     Args:
         reference: Output (N, 8).
@@ -120,7 +123,9 @@ def fill_body_reference(reference, x_ref, s_b, ds_b, elapsed, pitch):
             error = min(max(error, -position_limit), position_limit)
             if feedback_limit < np.inf:  # bound the feedback part around the offset
                 feedback = pitch[1] * error + pitch[2] * (reference[k, 4] - ds_b)
-                value = offset + min(max(feedback, -feedback_limit), feedback_limit)
+                if feedback * offset >= 0.0:  # adding to the offset's lean: bounded
+                    feedback = min(max(feedback, -feedback_limit), feedback_limit)
+                value = offset + feedback
             else:  # (19) as before, summed in the same order
                 value = offset + pitch[1] * error + pitch[2] * (reference[k, 4] - ds_b)
             reference[k, 3] = min(max(value, -limit), limit)
