@@ -32,13 +32,14 @@ times that are the paper's. The rule, value by value (subscript p: the paper's r
 - ``pitch_gain_p`` k_p of (19) (0.3 rad/m): × ℓ_p/ℓ;
 - ``pitch_gain_d`` k_d of (19) (0.3 rad·s/m): × v_p/v;
 - ``feedback_lean_limit`` B (0.1 rad, beyond the paper): an angle, × 1, the same on
-  every robot: the bound on (19)'s feedback part k_p e + k_d e_v around the disturbance
-  lean φ_d of the offset-free design (``feedback_lean_limit`` of
+  every robot: the bound on (19)'s feedback part k_p e + k_d e_v where it leans the
+  way of the disturbance lean φ_d of the offset-free design (``feedback_lean_limit`` of
   [`MPCConfig`][twip.mpc.MPCConfig]; the plain design, which has no φ_d, keeps (19)
   unbounded). The steady push's lean comes from φ_d; the feedback may add at most B to
   it, so a pushed robot's speed cannot drive (19) into the lean-back that unloads its
   wheels (docs/robots.md, "Why upkie's balancer wins"). 0.1 rad was chosen on upkie,
-  cookie and the even-numbered zoo robots;
+  cookie, the paper's robot and the even-numbered tall zoo robots; it costs the
+  steady push's hold under model error (docs/robots.md gives the figures);
 - ``observer_time_constant`` τ_d (0.5 s): × T/T_p;
 - ``observer_max_force`` (60 N): × F/F_p; ``observer_max_torque`` (20 N·m): × τ_b/τ_b,p;
 - ``push_force_scale`` (1): F/F_p, a push's force in units of the weight is the paper's;

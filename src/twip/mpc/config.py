@@ -52,12 +52,14 @@ class MPCConfig(ConfigRecord):
             lean that a far station asks for after a push (k_p × limit), and with it the
             speed of the way back (about k_p/k_d × limit); not in the paper.
         feedback_lean_limit: Bound B in [rad] on the feedback part of the pitch reference
-            (19), k_p e + k_d (ṡ_ref − ṡ_b), around the lean offset φ_d (the
-            disturbance lean, see ``disturbance_lean``): φ_ref = φ_d + clip(k_p e +
-            k_d (ṡ_ref − ṡ_b), ±B). ``None`` (or inf) for no bound, (19) as printed.
-            It bounds the lean a push's speed asks for, not the lean that holds a
-            steady force (that comes from φ_d); not in the paper
-            ([`twip.tuning`][twip.tuning] derives it, the same angle on every robot).
+            (19), f = k_p e + k_d (ṡ_ref − ṡ_b), around the lean offset φ_d (the
+            disturbance lean, see ``disturbance_lean``): φ_ref = φ_d + clip(f, ±B)
+            where f leans φ_d's way (f φ_d ≥ 0), φ_d + f where it leans against it.
+            ``None`` (or inf) for no bound, (19) as printed. It bounds the lean a
+            push's speed asks for, not the lean that holds a steady force (that comes
+            from φ_d), and only once a wrench is assumed (`set_disturbance`); not in
+            the paper ([`twip.tuning`][twip.tuning] derives it, the same angle on
+            every robot).
         disturbance_lean: With an assumed disturbance
             ([`DMDMPC.set_disturbance`][twip.mpc.controller.DMDMPC.set_disturbance]),
             add to (19) the lean that balances it at rest, so that the robot holds a
