@@ -372,10 +372,11 @@ class WeakActuator(FaultyPlant):
         return super().step(np.asarray(tau) * gain, duration, pushes)
 
 
-def _station_keeping(monkeypatch, health: bool, plant_of, sensing=None):
+def _station_keeping(monkeypatch, health: bool, plant_of, sensing=None, tuning=None):
     """Run station keeping (DMD-MPC, its pushes) with ActuatorHealth outermost or not.
 
-    Returns the run's log and the ActuatorHealth's (e_r, e_l) per tick ((0, 2) without).
+    ``tuning``: the scenario's tuning overrides. Returns the run's log and the
+    ActuatorHealth's (e_r, e_l) per tick ((0, 2) without).
     """
     import functools
 
@@ -388,6 +389,8 @@ def _station_keeping(monkeypatch, health: bool, plant_of, sensing=None):
     scenario = SCENARIOS["station-keeping"]
     if sensing:
         scenario = scenario.replace(sensing=sensing)
+    if tuning:
+        scenario = scenario.replace(tuning=tuning)
     trace = []
 
     def record(loop, k):
@@ -422,19 +425,24 @@ def test_a_half_torque_actuator_is_estimated_and_compensated(monkeypatch, wheel,
     estimate reads the weak wheel within 0.05 of 0.5 and the other at exactly 1; the MPC
     is told the weak wheel's limit and the command is divided by the estimate. (With the
     complementary filter the left wheel's fault still ends the run, at 10.37 s: see
-    docs/robustness.md, Faults.)
+    docs/robustness.md, Faults.) Measured with (19)'s feedback unbounded
+    (``feedback_lean_limit = inf``), as it was designed; with the default bound the
+    offset-free design stands on the weak motor even without the estimate (checked last).
     """
     def weak(params):
         return WeakActuator(TWIPPlant(params, method="RK45-compiled"), wheel)
 
-    plain, _ = _station_keeping(monkeypatch, False, weak, sensing)
+    unbounded = {"feedback_lean_limit": math.inf}
+    plain, _ = _station_keeping(monkeypatch, False, weak, sensing, unbounded)
     assert plain.fell and plain.fall_time < 7.0
-    log, effectiveness = _station_keeping(monkeypatch, True, weak, sensing)
+    log, effectiveness = _station_keeping(monkeypatch, True, weak, sensing, unbounded)
     assert not log.fell and log.error is None and _recovered(log)
     assert effectiveness[-1, wheel] == pytest.approx(0.5, abs=0.05)
     assert np.all(effectiveness[:, 1 - wheel] == 1.0)
     assert np.all(np.abs(log["applied_tau_r" if wheel == 0 else "applied_tau_l"])
                   <= 0.5 * PARAMS.max_torque + 1e-9)  # the plant's torque, logged as it acted
+    bounded, _ = _station_keeping(monkeypatch, False, weak, sensing)
+    assert not bounded.fell and _recovered(bounded)
 
 
 @pytest.mark.parametrize("sensing", [None, {"estimator": "complementary"}])

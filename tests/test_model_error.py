@@ -189,7 +189,9 @@ def test_inertia_correction_keeps_the_offset_free_loop_stable():
 
     The plain observer reads the robot's own acceleration as a push, and the lean target
     drives it into an oscillation at > 1 m/s; with the mass-matrix corrections it holds
-    the push still.
+    the push still. (With (19)'s feedback unbounded, ``feedback_lean_limit = inf``, as the
+    corrections were designed; the default bound keeps the uncorrected oscillation to
+    about 0.67 m/s.)
     """
     nominal = RobotParams()
     plant_params = nominal.replace(body_mass=0.8 * nominal.body_mass,
@@ -199,8 +201,9 @@ def test_inertia_correction_keeps_the_offset_free_loop_stable():
               Push(force=(25.0, 0.0, 0.0), point=top, start=4.0, duration=3.0))
     speeds = {}
     for correct in (False, True):
-        observer = DisturbanceObserver(build_controller("dmd-mpc", nominal), nominal,
-                                       inertia_correction=correct)
+        observer = DisturbanceObserver(
+            build_controller("dmd-mpc", nominal, {"feedback_lean_limit": math.inf}), nominal,
+            inertia_correction=correct)
         log = run_closed_loop(TWIPPlant(plant_params, method="RK45-compiled"), observer,
                               CommandReference.for_robot(nominal), 7.0,
                               pushes=pushes, initial_state=make_state(0.1))
