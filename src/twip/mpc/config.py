@@ -86,6 +86,11 @@ class MPCConfig(ConfigRecord):
             tick from the roll-moment balance at the measured speed and yaw rate, so
             that each wheel's cone is imposed on its own normal force (not in the
             paper; see [`twip.mpc.load_split`][twip.mpc.load_split]).
+        friction_load: The normal force each wheel's cone (23b) bounds its tangential
+            force by: ``"plan"`` (the paper: the plan's own n_j) or ``"measured"``: a
+            load set each tick from outside
+            ([`CondensedQP.set_cone_load`][twip.mpc.condensed.CondensedQP.set_cone_load];
+            the condensed form only; not in the paper).
         fallback: What a failed tick applies
             ([`twip.controllers.fallback`][twip.controllers.fallback]):
             ``"lqr"`` (the default: the LQR on the same robot parameters, feedback on
@@ -116,6 +121,7 @@ class MPCConfig(ConfigRecord):
     strict: bool = False
     friction_feedforward: bool = False
     load_split: str = "free"
+    friction_load: str = "plan"
     fallback: str = "lqr"
 
     TABLE = CONTROLLER_TABLE
@@ -184,6 +190,8 @@ def check_added_settings(config: MPCConfig) -> None:
         raise ParameterError("friction_feedforward", config.friction_feedforward, "true or false")
     if config.load_split not in ("free", "centripetal"):
         raise ParameterError("load_split", config.load_split, "one of free, centripetal")
+    if config.friction_load not in ("plan", "measured"):
+        raise ParameterError("friction_load", config.friction_load, "one of plan, measured")
 
 
 
