@@ -314,15 +314,23 @@ def compensated_delay(controller: Controller) -> float:
 class TorqueBounds:
     """The per-step torque bounds of an MPC's QP, written in place each tick.
 
+    Several writers (this module's wrapper, [`twip.ground_aware`][twip.ground_aware]'s)
+    may bound the same QP: each writes its own limits under its own name, and the
+    bounds are the smallest of them, wheel by wheel
+    ([`update_torque_bounds`][twip.actuator_health.update_torque_bounds]).
+
     Args:
         lower: The QP's lower-bound array (written in place).
         upper: The QP's upper-bound array.
         right: Indices of the right wheel's torque in every step; left: the left's.
+        limits: The writers' limits ``[right, left]`` in [N·m] by writer, shared by every
+            `TorqueBounds` of the same QP (None: a new, empty one).
     """
 
     def __init__(self, lower: FloatArray, upper: FloatArray, right: NDArray[np.intp],
-                 left: NDArray[np.intp]) -> None:
+                 left: NDArray[np.intp], limits: dict[str, FloatArray] | None = None) -> None:
         self.lower, self.upper, self.right, self.left = lower, upper, right, left
+        self.limits: dict[str, FloatArray] = {} if limits is None else limits
 
 
 def find_torque_bounds(controller: Controller) -> TorqueBounds | None:
@@ -341,18 +349,31 @@ def find_torque_bounds(controller: Controller) -> TorqueBounds | None:
         qp = getattr(inner, "__dict__", {}).get("qp")
         if isinstance(qp, CondensedQP):
             steps = np.arange(qp.steps) * qp.free_count
-            return TorqueBounds(qp.lower, qp.upper, steps, steps + 1)
+            return TorqueBounds(qp.lower, qp.upper, steps, steps + 1, _writers(qp))
         if isinstance(inner, WholeBodyMPC):
             n = len(inner.g)
             return TorqueBounds(inner.lower, inner.upper, np.arange(0, n, 2),
-                                np.arange(1, n, 2))
+                                np.arange(1, n, 2), _writers(inner))
         inner = getattr(inner, "__dict__", {}).get("controller")
     return None
 
 
-def update_torque_bounds(bounds: TorqueBounds, limits: FloatArray) -> None:
-    """Write the wheels' torque limits ``[right, left]`` in [N·m] into the QP's bounds."""
-    for index, limit in ((bounds.right, float(limits[0])), (bounds.left, float(limits[1]))):
+def _writers(owner: Any) -> dict[str, FloatArray]:
+    """The limits by writer of the QP ``owner`` holds (kept on it: one for every finder)."""
+    limits: dict[str, FloatArray] = owner.__dict__.setdefault("_torque_limits", {})
+    return limits
+
+
+def update_torque_bounds(bounds: TorqueBounds, limits: FloatArray,
+                         writer: str = "actuator_health") -> None:
+    """Set ``writer``'s torque limits ``[right, left]`` in [N·m]; write the QP's bounds.
+
+    The bounds written are the smallest limits of all writers of the QP, wheel by wheel
+    (each writer's last ones): a writer does not undo a tighter limit of another.
+    """
+    bounds.limits[writer] = np.array((float(limits[0]), float(limits[1])))
+    least = np.min(np.array(list(bounds.limits.values())), axis=0)
+    for index, limit in ((bounds.right, float(least[0])), (bounds.left, float(least[1]))):
         bounds.lower[index] = -limit
         bounds.upper[index] = limit
 

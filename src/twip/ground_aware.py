@@ -335,6 +335,11 @@ class GroundAwareController(ControllerWrapper):
             slide a tick or two after it starts; the estimate has taken those ticks'
             residual in already), then held.
         grip_margin: Factor on the grip limit μ_s n̂/2 R (1: the limit itself).
+        cone_in_plan: Whether the friction cone (23b) of the MPC's QP bounds each
+            wheel's ground force by μ_s n̂_j, the measured load's share (its condensed QP
+            built with ``friction_load="measured"``; set each tick), so that the plan's
+            torque may carry the wheel's own inertia on top.
+        cone_margin: Factor on the cone's load n̂_j (1: the load itself).
 
     Raises:
         ParameterError: If ``sensing`` has no ``ground`` detector.
@@ -344,7 +349,8 @@ class GroundAwareController(ControllerWrapper):
                  traction: bool = True, hold_observer: bool = True,
                  hold_yaw: bool = True, grip_limit: bool = False,
                  grip_in_plan: bool = False, rollback: int = 0,
-                 grip_margin: float = 1.0) -> None:
+                 grip_margin: float = 1.0, cone_in_plan: bool = False,
+                 cone_margin: float = 1.0) -> None:
         if not isinstance(getattr(sensing, "ground", None), SlipDetector):
             raise ParameterError("sensing", type(sensing).__name__,
                                  "a sensing with a SlipDetector as its ground attribute")
@@ -361,6 +367,13 @@ class GroundAwareController(ControllerWrapper):
         if not (math.isfinite(grip_margin) and grip_margin > 0.0):
             raise ParameterError("grip_margin", grip_margin, "a factor > 0")
         self.grip_margin = float(grip_margin)
+        if not (math.isfinite(cone_margin) and cone_margin > 0.0):
+            raise ParameterError("cone_margin", cone_margin, "a factor > 0")
+        self.cone_margin = float(cone_margin)
+        self._cone = find_measured_cone(controller) if cone_in_plan else None
+        if cone_in_plan and self._cone is None:
+            raise ParameterError("cone_in_plan", True, "a DMD-MPC whose condensed QP has "
+                                 "friction_load='measured' in the chain")
         self.rollback = int(rollback)
         if self.rollback < 0:
             raise ParameterError("rollback", rollback, "a number of ticks >= 0")
@@ -387,6 +400,9 @@ class GroundAwareController(ControllerWrapper):
             self._hold(sliding)
         if self._plan is not None:
             self._plan.set(min(self._grip(), self.params.max_torque))
+        if self._cone is not None:
+            share = self.cone_margin * 0.5 * float(getattr(self.sensing, "load", 0.0))
+            self._cone.set_cone_load(np.array((share, share)))
         tau = np.asarray(self.controller.control(observation, reference), dtype=np.float64)
         if self.grip_limit and tau.shape == (2,):
             grip = self._grip()
@@ -484,7 +500,18 @@ class _TorqueBounds:
         rho = float(getattr(self.scale, "ratio", 1.0)) if self.scale is not None else 1.0
         bound = limit / rho if rho > 0.0 else limit
         self.limit, self.bound, self.ratio = float(limit), float(bound), rho
-        update_torque_bounds(self._bounds, np.array((bound, bound)))
+        update_torque_bounds(self._bounds, np.array((bound, bound)), writer="ground_aware")
+
+
+def find_measured_cone(controller: Any) -> Any:
+    """Return the condensed QP with a measured-load cone of the chain's DMD-MPC, or None."""
+    from twip.mpc.condensed import CondensedQP
+    from twip.mpc.controller import DMDMPC
+
+    qp = getattr(find_wrapped(controller, DMDMPC), "qp", None)
+    if isinstance(qp, CondensedQP) and qp.measured_load and qp.config.friction_cone:
+        return qp
+    return None
 
 
 def build_ground_sensing(settings: SensorSettings, plant_params: RobotParams,

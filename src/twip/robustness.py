@@ -201,7 +201,7 @@ GROUND_SETTINGS: dict[str, Any] = {
     "slip_speed": 0.25, "time_constant": 0.3, "hold": 0.1, "max_slide": 0.4,
     "hold_speed": False, "radius_hold": 1.0, "traction": False, "hold_observer": True,
     "hold_yaw": True, "grip_limit": True, "grip_in_plan": True, "rollback": 3,
-    "grip_margin": 1.0,
+    "grip_margin": 1.0, "cone_in_plan": False, "cone_margin": 1.0,
 }
 
 #: Controllers of the study (today's settings), then the variants.
@@ -478,6 +478,11 @@ def build_trial(controller: str, condition: str | Condition, trial: int,
     scenario = task.replace(seed=int(seeds[1].generate_state(1)[0]))
     pushes = tuple(p for p in scenario.build_pushes(nominal) if p.start < task.duration)
     noise_seed = int(seeds[2].generate_state(1)[0])
+    if (cond.sensing is not None and controller in GROUND_VARIANTS
+            and GROUND_SETTINGS["cone_in_plan"]):
+        # the cone on the measured load (set each tick by GroundAwareController)
+        own = {**dict((settings or {}).get(controller, {})), "friction_load": "measured"}
+        settings = {**dict(settings or {}), controller: own}
     ctrl = build_study_controller(controller, nominal, settings)
     sensing: Any = None
     latency = 0.0
@@ -492,7 +497,9 @@ def build_trial(controller: str, condition: str | Condition, trial: int,
             for name in ("traction", "hold_observer", "hold_yaw", "grip_limit", "grip_in_plan"):
                 ground_control[name] = bool(ground.pop(name))
             ground_control["rollback"] = int(ground.pop("rollback"))
-            ground_control["grip_margin"] = float(ground.pop("grip_margin"))
+            for name in ("grip_margin", "cone_margin"):
+                ground_control[name] = float(ground.pop(name))
+            ground_control["cone_in_plan"] = bool(ground.pop("cone_in_plan"))
             sensing = build_ground_sensing(sensor_settings, plant_params, nominal,
                                            detector=SlipDetector(nominal, **ground), **held)
         else:

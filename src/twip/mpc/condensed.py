@@ -105,14 +105,21 @@ class CondensedQP:
         lb[:2], ub[:2] = -tmax, tmax
         simple_lb = np.tile(lb, steps)
         simple_ub = np.tile(ub, steps)
-        # friction cone (23b) rows on the stacked input
+        # friction cone (23b) rows on the stacked input; on a measured load
+        # (config.friction_load) the rows bound f_j alone, and a last column holds
+        # μ_s n̂_j, the rows' constant bound (set_cone_load)
         mu = params.friction_coefficient
-        G = np.zeros((4, STACKED_INPUT_SIZE))
+        self.friction_coefficient = mu
+        self.measured_load = getattr(config, "friction_load", "plan") == "measured"
+        G = np.zeros((4, STACKED_INPUT_SIZE + (1 if self.measured_load else 0)))
         G[0, [StackedInput.F_R, StackedInput.N_R]] = [1.0, -mu]
         G[1, [StackedInput.F_R, StackedInput.N_R]] = [-1.0, -mu]
         G[2, [StackedInput.F_L, StackedInput.N_L]] = [1.0, -mu]
         G[3, [StackedInput.F_L, StackedInput.N_L]] = [-1.0, -mu]
         self.G_friction = G
+        if self.measured_load:
+            G[:, [StackedInput.N_R, StackedInput.N_L]] = 0.0
+            self.set_cone_load(np.full(2, 0.5 * params.total_mass * params.gravity))
         # motor speed (23d): rates of θ_j − φ
         Mm = np.zeros((2, COORDINATE_COUNT))
         Mm[0, [Coordinate.THETA_R, Coordinate.PHI]] = [1.0, -1.0]
@@ -162,6 +169,28 @@ class CondensedQP:
         acc[_S_B] += body_acceleration  # plain ints: an IntEnum index costs microseconds
         acc[_PHI] += pitch_acceleration
 
+    def set_cone_load(self, load: FloatArray) -> None:
+        r"""Bound each wheel's ground force by μ_s times ``load`` from the next solve on.
+
+        The friction rows (23b) become $|f_j| \le \mu_s \hat n_j$ at every step of the
+        horizon, $\hat n_j$ the given normal force (not the plan's); the torque then
+        carries the wheel's own inertia on top ($\tau_j = f_j R + I_w \ddot\theta_j$).
+
+        Args:
+            load: The normal forces ``[n_r, n_l]`` in [N] on the wheels (negative is
+                read as 0: a wheel off the ground carries no tangential force).
+
+        Raises:
+            ParameterError: If the QP was not built with ``friction_load="measured"``.
+        """
+        if not self.measured_load:
+            raise ParameterError("friction_load", "plan",
+                                 "measured, to set the cone's load from outside")
+        n = np.maximum(np.asarray(load, dtype=np.float64), 0.0)
+        column = self.G_friction[:, -1]
+        column[:2] = self.friction_coefficient * n[0]
+        column[2:] = self.friction_coefficient * n[1]
+
     def update(self, tick: TickData) -> None:
         """Rebuild H, g and the constraints for this tick's φ_c, measurement and reference."""
         status = self._kernel(
@@ -197,8 +226,19 @@ def fill_constraint_rows(a_N, a_bar, N, u_bar, velocities, S_v, G_friction, M_mo
     # the rows of C: block-diagonal friction rows, lower block-triangular speed rows
     rows_f = 0
     if friction_cone:
-        GN = matmul(G_friction, N)
         nr = G_friction.shape[0]
+        # a column beyond the stacked input: the rows' constant bound μ_s n̂_j (a
+        # measured load, CondensedQP.set_cone_load); else the plan's n_j is in G
+        measured = G_friction.shape[1] > nu
+        if measured:
+            GN = np.zeros((nr, nf))
+            for r in range(nr):
+                for p in range(nu):
+                    if G_friction[r, p] != 0.0:
+                        for c in range(nf):
+                            GN[r, c] += G_friction[r, p] * N[p, c]
+        else:
+            GN = matmul(G_friction, N)
         for k in range(steps):
             for r in range(nr):
                 for c in range(nf):
@@ -207,7 +247,10 @@ def fill_constraint_rows(a_N, a_bar, N, u_bar, velocities, S_v, G_friction, M_mo
                 for p in range(nu):
                     if u_bar[k, p] != 0.0:
                         total += u_bar[k, p] * G_friction[r, p]
-                cu[k * nr + r] = -total
+                if measured:
+                    cu[k * nr + r] = G_friction[r, nu] - total
+                else:
+                    cu[k * nr + r] = -total
         rows_f = nr * steps
     if motor_speed_limit:
         MA = matmul(M_motor, a_N)

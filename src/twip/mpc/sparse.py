@@ -24,6 +24,7 @@ from twip.decomposition import (
     StackedInput,
     StackedModel,
 )
+from twip.exceptions import ParameterError
 from twip.mpc.config import MPCConfig
 from twip.mpc.horizon import TickData
 from twip.params import RobotParams
@@ -183,6 +184,9 @@ class SparseQP:
         """Add the friction cone (23b), the torque (23c) and the motor-speed (23d) limits."""
         config, N, x, u = self.config, self.horizon, self._x, self._u
         mu = params.friction_coefficient
+        if config.friction_cone and config.friction_load != "plan":
+            raise ParameterError("friction_load", config.friction_load,
+                                 "plan in the sparse form (a measured load: the condensed form)")
         if config.friction_cone:
             for k in range(1, N):
                 for r, (f, n) in enumerate(((StackedInput.F_R, StackedInput.N_R),
