@@ -237,10 +237,13 @@ def test_the_observer_is_rolled_back_to_before_the_slide() -> None:
     assert observer.force == 2.0
 
 
-def test_the_plan_knows_the_grip_limit() -> None:
-    """dmd-mpc-ground's MPC plans within mu n R per wheel (its QP's torque bounds)."""
+def test_the_plan_knows_the_grip_limit(monkeypatch: pytest.MonkeyPatch) -> None:
+    """With grip_in_plan the MPC plans within mu n R per wheel (its QP's torque bounds)."""
     from twip import robustness
     from twip.closed_loop import run_closed_loop
+
+    for name, value in (("grip_in_plan", True), ("grip_limit", True), ("cone_in_plan", False)):
+        monkeypatch.setitem(robustness.GROUND_SETTINGS, name, value)
 
     task = robustness.STUDY_TASK.replace(duration=0.05)
     setup = robustness.build_trial("dmd-mpc-ground", "sensed-combined", 1, "builtin", task=task)

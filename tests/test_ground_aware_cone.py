@@ -133,3 +133,32 @@ def test_the_actuator_health_reset_keeps_the_grip_limit() -> None:
 def test_the_sparse_form_refuses_a_measured_load() -> None:
     with pytest.raises(ParameterError, match="friction_load"):
         _mpc(friction_load="measured", solver="osqp")
+
+
+def test_the_study_sets_the_measured_cone_in_the_sensed_rows_only(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """With cone_in_plan the sensed row's QP bounds f_j by mu n_j of the estimate.
+
+    The rows without sensors build the adaptive design's MPC (the plan's own cone).
+    """
+    from twip import robustness
+    from twip.closed_loop import run_closed_loop
+    from twip.ground_aware import find_wrapped
+
+    monkeypatch.setitem(robustness.GROUND_SETTINGS, "cone_in_plan", True)
+    task = robustness.STUDY_TASK.replace(duration=0.05)
+    setup = robustness.build_trial("dmd-mpc-ground", "sensed-combined", 1, "builtin", task=task)
+    ctrl = setup.controller
+    qp = ctrl._cone
+    assert qp is not None and qp.measured_load
+    run_closed_loop(setup.plant, ctrl, setup.reference, task.duration, pushes=(),
+                    initial_state=task.initial_state(), **setup.options)
+    mu = task.build_params().friction_coefficient
+    # the last tick's load (the loop measures once more after the last control)
+    np.testing.assert_allclose(qp.G_friction[:, -1], mu * ctrl.cone_margin * 0.5
+                               * setup.sensing.load, rtol=0.02)
+    for condition in ("nominal", "noise", "delay"):
+        for name in ("dmd-mpc-ground", "dmd-mpc-adaptive"):
+            built = robustness.build_trial(name, condition, 1, "builtin", task=task)
+            mpc = find_wrapped(built.controller, DMDMPC)
+            assert mpc.config.friction_load == "plan" and not mpc.qp.measured_load
