@@ -35,9 +35,11 @@ estimates the normal load on both wheels from the IMU each tick
 ([`normal_load`][twip.ground_aware.normal_load]).
 
 [`GroundAwareController`][twip.ground_aware.GroundAwareController] wraps the controller
-chain: each wheel's torque is limited to what its share of that load carries,
-$\mu_s \hat n_j R$, in the MPC's plan (its QP's torque bounds, set each tick) and on
-the command; while a wheel slides the
+chain: each wheel's ground force is limited to what its share of that load carries,
+$|f_j| \le \mu_s \hat n_j$, by the friction cone (23b) of the MPC's plan on the measured
+load (``cone_in_plan``: its condensed QP built with ``friction_load="measured"``, the
+cone's bound set each tick), or its torque to $\mu_s \hat n_j R$ in the plan's torque
+bounds (``grip_in_plan``) and on the command (``grip_limit``); while a wheel slides the
 [`DisturbanceObserver`][twip.compensation.DisturbanceObserver] is put back to its estimate
 of a few ticks before and held (``frozen``); while one wheel alone grips (it carries the
 robot) the yaw loop holds: both wheels get the mean of the two torques.
