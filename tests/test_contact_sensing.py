@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -104,3 +106,51 @@ def test_scenario_scales_pushes_for_another_robot_and_can_switch_off() -> None:
     assert kept.push_scale == 1.0 and abs(kept.pushes[0].force[0]) == 120.0
     assert scenario.replace(scale_pushes=False).to_dict()["scale_pushes"] is False
     assert "scale_pushes" not in scenario.to_dict()
+
+
+def _moving(t: float, rates: tuple[float, float], contact: tuple[float, float],
+            body: tuple[float, float]) -> Observation:
+    """An observation of a plant that reports the body's motion ``[v, ψ̇]``."""
+    observation = _observation(t, rates, (0.0, 0.0), contact)
+    return dataclasses.replace(observation, body_velocity=np.array(body, dtype=float))
+
+
+def _seen_speed_and_yaw_rate(seen: Observation) -> tuple[float, float]:
+    right, left = seen.state[State.DTHETA_R], seen.state[State.DTHETA_L]
+    R, W = PARAMS.wheel_radius, PARAMS.wheel_distance
+    return 0.5 * R * (right + left), R * (right - left) / W
+
+
+def test_slipping_wheels_give_the_gyroscopes_yaw_rate_and_their_own_speed() -> None:
+    """On the ground the yaw rate seen is the body's (the gyro's), the speed the wheels'.
+
+    The slipping wheels' difference reads 4 rad/s; the body turns at -0.3 rad/s.
+    """
+    sensing = ContactAwareSensing(PARAMS)
+    sensing.reset(_observation(0.0, (0.0, 0.0), (0.0, 0.0), (1.0, 1.0)))
+    R, W = PARAMS.wheel_radius, PARAMS.wheel_distance
+    spread = 4.0 * W / R  # the wheels' difference of a 4 rad/s yaw rate
+    observation = _moving(0.01, (-10.0 + spread / 2, -10.0 - spread / 2), (1.0, 1.0),
+                          (-0.9, -0.3))
+    true_rates = observation.state[[State.DTHETA_R, State.DTHETA_L]].copy()
+    seen = sensing.measure(observation)
+    speed, yaw_rate = _seen_speed_and_yaw_rate(seen)
+    assert speed == pytest.approx(-10.0 * R) and yaw_rate == pytest.approx(-0.3)
+    assert np.array_equal(observation.state[[State.DTHETA_R, State.DTHETA_L]], true_rates)
+    off = ContactAwareSensing(PARAMS, gyro_yaw_rate=False)
+    off.reset(_observation(0.0, (0.0, 0.0), (0.0, 0.0), (1.0, 1.0)))
+    assert off.measure(observation) is observation
+
+
+def test_in_the_air_the_speed_is_held_and_the_yaw_rate_is_the_gyroscopes() -> None:
+    """Airborne: the last grounded speed, the gyro's live yaw rate (not a held one)."""
+    sensing = ContactAwareSensing(PARAMS)
+    sensing.reset(_observation(0.0, (3.0, 3.0), (0.0, 0.0), (1.0, 1.0)))
+    sensing.measure(_moving(0.01, (3.0, 3.0), (1.0, 1.0), (0.3, 0.0)))
+    seen = sensing.measure(_moving(0.02, (40.0, 20.0), (0.0, 1.0), (0.3, 0.5)))
+    speed, yaw_rate = _seen_speed_and_yaw_rate(seen)
+    assert speed == pytest.approx(3.0 * PARAMS.wheel_radius)
+    assert yaw_rate == pytest.approx(0.5)
+    seen = sensing.measure(_moving(0.03, (45.0, 15.0), (0.0, 1.0), (0.3, -0.2)))
+    assert _seen_speed_and_yaw_rate(seen)[1] == pytest.approx(-0.2)
+    assert sensing.summary()["airborne_ticks"] == 2

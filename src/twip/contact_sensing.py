@@ -15,6 +15,19 @@ what the robot keeps), and the wheel angles by their integral, so that the
 odometry continues smoothly on touch-down. Pitch and pitch rate (the IMU's) are
 always passed through.
 
+The yaw rate is the gyroscope's where the plant reports the body's motion
+([`Observation.body_velocity`][twip.simulation.Observation]: MuJoCo, PyBullet), the same
+IMU that gives the pitch rate: the wheel rates the controller sees keep their mean (the
+odometry's speed) and their difference becomes $W\dot\psi/R$, so that the
+controller's $R(\dot\theta_r - \dot\theta_l)/W$ is the body's yaw rate. The wheels'
+difference is the yaw rate only while both roll: when a braking push saturates the
+friction, one wheel slips more than the other and the difference reads a yaw rate the
+body does not have (4.3 rad/s against the body's −0.3 rad/s on zoo-14 of
+[`twip.zoo`][twip.zoo], and held at that value while a wheel then lifts); the yaw loop
+answers it with a torque difference (20.6 against 4.8 N·m) that lifts a wheel and spins
+the robot over. With the gyroscope's rate the zoo's zoo-03, zoo-14 and zoo-21 stand
+(docs/robots.md). ``gyro_yaw_rate=False`` gives the wheels' difference as before.
+
 Contact comes from [`Observation.contact`][twip.simulation.Observation] (1 touching, 0 airborne);
 where it is
 unknown (NaN) a wheel counts as touching while its normal force is above
@@ -29,6 +42,7 @@ import dataclasses
 import math
 
 import numpy as np
+from numpy.typing import NDArray
 
 from twip.model import State
 from twip.params import RobotParams
@@ -36,6 +50,7 @@ from twip.simulation import Observation
 
 _WHEELS = slice(State.THETA_R, State.THETA_L + 1)  # [θ_r, θ_l], adjacent in the state
 _RATES = slice(State.DTHETA_R, State.DTHETA_L + 1)  # [θ̇_r, θ̇_l]
+FloatArray = NDArray[np.float64]
 
 
 class ContactAwareSensing:
@@ -46,6 +61,8 @@ class ContactAwareSensing:
             to wheel rates).
         min_normal_force: Normal force in [N] at or below which a wheel counts as
             airborne when the observation does not say (its contact is NaN).
+        gyro_yaw_rate: Give the controller the gyroscope's yaw rate (the plant's
+            ``body_velocity[1]``, where it reports one) in the wheel rates' difference.
 
     Attributes:
         events: Number of lift-offs (ticks at which a wheel left the ground).
@@ -53,9 +70,13 @@ class ContactAwareSensing:
         longest_airborne: Longest time in [s] with a wheel off the ground.
     """
 
-    def __init__(self, params: RobotParams, min_normal_force: float = 0.0) -> None:
+    def __init__(self, params: RobotParams, min_normal_force: float = 0.0,
+                 gyro_yaw_rate: bool = True) -> None:
         self.params = params
         self.min_normal_force = float(min_normal_force)
+        self.gyro_yaw_rate = bool(gyro_yaw_rate)
+        #: W / (2R): half the wheel rates' difference per yaw rate in [rad/s per rad/s].
+        self._half_rate_per_yaw_rate = 0.5 * params.wheel_distance / params.wheel_radius
         self.reset(None)
 
     def reset(self, observation: Observation | None) -> None:
@@ -88,9 +109,31 @@ class ContactAwareSensing:
             return True
         return bool(np.all(np.asarray(ground.normal) > self.min_normal_force))
 
+    def _gyro_state(self, observation: Observation,
+                    rates: FloatArray | None = None) -> FloatArray | None:
+        """A copy of the state whose wheel rates' difference is the gyroscope's yaw rate.
+
+        The rates' mean is that of ``rates`` (default: the state's). None when the plant
+        reports no body motion or ``gyro_yaw_rate`` is off.
+        """
+        body = observation.body_velocity
+        if body is None or not self.gyro_yaw_rate:
+            return None
+        state = observation.state.copy()
+        pair = state[_RATES] if rates is None else rates  # [θ̇_r, θ̇_l] in [rad/s]
+        mean = 0.5 * (float(pair[0]) + float(pair[1]))
+        half = self._half_rate_per_yaw_rate * float(body[1])
+        state[State.DTHETA_R], state[State.DTHETA_L] = mean + half, mean - half
+        return state
+
     def measure(self, observation: Observation) -> Observation:
-        """Return the observation, with held wheel rates while a wheel is airborne."""
-        state = observation.state
+        """Return the observation, with held wheel rates while a wheel is airborne.
+
+        The yaw rate in the wheel rates is the gyroscope's where the plant reports it
+        (see the module).
+        """
+        gyro = self._gyro_state(observation)
+        state = observation.state if gyro is None else gyro
         t = observation.time
         dt = 0.0 if self._last_time is None else max(0.0, t - self._last_time)
         self._last_time = t
@@ -98,12 +141,14 @@ class ContactAwareSensing:
             if self._airborne_since is not None:  # touch-down: keep the odometry continuous
                 self._offset = self._angles + dt * self._held_rates - state[_WHEELS]
                 self._airborne_since = None
-            # rolling: the absolute wheel rates give the body's speed and yaw rate
+            # rolling: the absolute wheel rates give the body's speed (and, without
+            # the gyroscope, its yaw rate)
             self._held_rates = state[_RATES].copy()
             self._angles = state[_WHEELS] + self._offset
             if self._offset[0] == 0.0 and self._offset[1] == 0.0:
-                return observation
-            seen = state.copy()
+                return (observation if gyro is None
+                        else dataclasses.replace(observation, state=gyro))
+            seen = state.copy() if gyro is None else gyro
             seen[_WHEELS] = self._angles
             return dataclasses.replace(observation, state=seen)
         if self._airborne_since is None:
@@ -112,10 +157,13 @@ class ContactAwareSensing:
         self.airborne_ticks += 1
         self.longest_airborne = max(self.longest_airborne, t - self._airborne_since)
         self._angles = self._angles + dt * self._held_rates
-        seen = state.copy()
-        seen[_RATES] = self._held_rates
-        seen[_WHEELS] = self._angles
-        return dataclasses.replace(observation, state=seen)
+        # in the air the gyroscope still measures the body's yaw; the speed is held
+        airborne = self._gyro_state(observation, self._held_rates)
+        if airborne is None:
+            airborne = state.copy()
+            airborne[_RATES] = self._held_rates
+        airborne[_WHEELS] = self._angles
+        return dataclasses.replace(observation, state=airborne)
 
     def summary(self) -> dict[str, float | int]:
         """Return the lift-off counts for ``summary.json``."""
