@@ -24,8 +24,12 @@ from twip.zoo_envelope import envelope_ratio, largest_push
 
 mujoco = pytest.importorskip("mujoco", reason="needs MuJoCo: pip install 'twip-mpc[mujoco]'")
 
+import twip.scenarios as scenarios  # noqa: E402
+from twip.contact_sensing import ContactAwareSensing  # noqa: E402
 from twip.robot_import import import_robot  # noqa: E402
+from twip.scenarios import run_scenario  # noqa: E402
 from twip.zoo_bench import ZooResult, format_zoo_table, run_zoo_robot  # noqa: E402
+from twip.zoo_bench import _scenario as zoo_scenario  # noqa: E402
 
 
 def test_the_family_round_trips_through_its_mjcf(tmp_path: Path) -> None:
@@ -172,3 +176,23 @@ def test_upkies_own_balancer_reads_the_spine_and_balances_upkie() -> None:
 
     scenario = _scenario(model.path(), dict(model.options), ZooResult("upkie"))
     assert push_survived(scenario, 40.0, "forward", controller=factory)
+
+
+def test_zoo14_holds_its_first_push_with_the_gyroscopes_yaw_rate(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """zoo-14's first push (backward, offset sideways) saturates the friction in braking.
+
+    The wheels slip unequally; read from their difference, the yaw rate jumps to a value
+    the body does not have, the yaw loop lifts a wheel and the robot falls. With the
+    gyroscope's yaw rate (the default sensing) it recovers.
+    """
+    robot = generate_family(15)[14]
+    scenario = zoo_scenario(robot.write(tmp_path), {"max_motor_speed": robot.max_motor_speed},
+                         ZooResult(robot.name)).replace(duration=3.6)
+    held = run_scenario(scenario)
+    assert not held.log.fell
+    monkeypatch.setattr(scenarios, "default_sensing", lambda plant, params: (
+        ContactAwareSensing(params, gyro_yaw_rate=False)))
+    wheels = run_scenario(scenario)
+    assert wheels.log.fell and wheels.log.fall_time is not None
+    assert 2.0 < wheels.log.fall_time < 3.6
