@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
+from twip.closed_loop import COLUMN, LOG_COLUMNS, RunLog
+from twip.disturbances import Push
 from twip.exceptions import ParameterError
 from twip.params import RobotParams
 from twip.tuning import default_tuning
@@ -28,7 +32,12 @@ import twip.scenarios as scenarios  # noqa: E402
 from twip.contact_sensing import ContactAwareSensing  # noqa: E402
 from twip.robot_import import import_robot  # noqa: E402
 from twip.scenarios import run_scenario  # noqa: E402
-from twip.zoo_bench import ZooResult, format_zoo_table, run_zoo_robot  # noqa: E402
+from twip.zoo_bench import (  # noqa: E402
+    ZooResult,
+    format_zoo_table,
+    judge_station_keeping,
+    run_zoo_robot,
+)
 from twip.zoo_bench import _scenario as zoo_scenario  # noqa: E402
 
 
@@ -196,3 +205,31 @@ def test_zoo14_holds_its_first_push_with_the_gyroscopes_yaw_rate(
     wheels = run_scenario(scenario)
     assert wheels.log.fell and wheels.log.fall_time is not None
     assert 2.0 < wheels.log.fall_time < 3.6
+
+
+def test_the_last_impulsive_push_is_judged_up_to_the_constant_push() -> None:
+    """The sixth push's recovery is looked for up to the constant push, as the others'.
+
+    The robot settles 1.6 s after each impulsive push's end and 0.3 s before the next
+    push (the hold cut short by it counts, as for the first five); the constant push then
+    moves it. Judged across the constant push, the last one would read as recovered only
+    after it (before: zoo-21's 7.3 s).
+    """
+    t = np.arange(0.0, 20.0, 0.01)
+    data = np.zeros((len(t), len(LOG_COLUMNS)))
+    data[:, COLUMN["t"]] = t
+    impulsive = [Push((120.0, 0.0, 0.0), (0.0, 0.0, 1.0), start, 0.1)
+                 for start in (2.0, 4.0, 6.0, 8.0, 10.0, 12.0)]
+    steady = Push((25.0, 0.0, 0.0), (0.0, 0.0, 1.0), 14.0, 4.0)
+    v = np.zeros(len(t))
+    for push in impulsive:  # moving from the tick after its start to 1.6 s after its end
+        v[(t > push.start + 0.005) & (t < push.end + 1.6)] = 0.5
+    v[(t > 14.005) & (t < 14.5)] = 0.5  # the constant push moves it, then it holds
+    data[:, COLUMN["v"]] = v
+    log = RunLog(data, np.full(len(t), "solved"), 0.01, 20.0)
+    result = ZooResult("synthetic")
+    judge_station_keeping(SimpleNamespace(log=log, push_scale=1.0,
+                                          pushes=(*impulsive, steady)), result)
+    assert result.recoveries == pytest.approx([1.6] * 6, abs=0.011)
+    assert result.worst_recovery == pytest.approx(1.6, abs=0.011)
+    assert result.hold_speed == 0.0 and result.stands

@@ -109,16 +109,28 @@ def _scenario(model: Path, options: Mapping[str, Any], result: ZooResult) -> Any
 
 
 def judge_station_keeping(run: Any, result: ZooResult) -> None:
-    """Fill ``result`` from a station-keeping run: fall, recoveries, hold speed, verdict."""
+    """Fill ``result`` from a station-keeping run: fall, recoveries, hold speed, verdict.
+
+    Each impulsive push's recovery is looked for from its end up to the start of the
+    next push, the constant one included ([`recovery_times`][twip.metrics.recovery_times],
+    as the run's summary does): the last impulsive push is judged like the others, not
+    across the constant push (before, zoo-21's sixth push "recovered" 7.3 s late, after
+    the constant push, where it was still settling when that push began).
+    """
     from twip.metrics import recovery_times
 
     log = run.log
     result.push_scale = run.push_scale
     result.fell = bool(log.fell)
     result.fall_time = float(log["t"][-1]) if log.fell else None
-    impulsive = [push for push in run.pushes if push.duration <= 0.2]
-    steady = [push for push in run.pushes if push.duration > 0.2]
-    recoveries = recovery_times(log, impulsive)
+    pushes = list(run.pushes)
+    impulsive = [push for push in pushes if push.duration <= 0.2]
+    steady = [push for push in pushes if push.duration > 0.2]
+    # every push bounds the search of the one before (as twip.metrics.build_summary):
+    # the last impulsive push's recovery is looked for up to the constant push, like
+    # each other's up to the next impulsive one
+    recoveries = [r for push, r in zip(pushes, recovery_times(log, pushes), strict=True)
+                  if push.duration <= 0.2]
     result.recoveries = list(recoveries)
     if recoveries and all(r is not None for r in recoveries):
         result.worst_recovery = max(r for r in recoveries if r is not None)
