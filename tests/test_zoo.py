@@ -193,11 +193,14 @@ def test_zoo14_holds_its_first_push_with_the_gyroscopes_yaw_rate(
 
     The wheels slip unequally; read from their difference, the yaw rate jumps to a value
     the body does not have, the yaw loop lifts a wheel and the robot falls. With the
-    gyroscope's yaw rate (the default sensing) it recovers.
+    gyroscope's yaw rate (the default sensing) it recovers. (19) is left unbounded
+    (``feedback_lean_limit = inf``), as when this was measured: the bound of (19)'s
+    feedback also keeps it up after the wheel lifts, and would hide the sensing's part.
     """
     robot = generate_family(15)[14]
     scenario = zoo_scenario(robot.write(tmp_path), {"max_motor_speed": robot.max_motor_speed},
-                         ZooResult(robot.name)).replace(duration=3.6)
+                         ZooResult(robot.name)).replace(
+        duration=3.6, tuning={"feedback_lean_limit": math.inf})
     held = run_scenario(scenario)
     assert not held.log.fell
     monkeypatch.setattr(scenarios, "default_sensing", lambda plant, params: (
