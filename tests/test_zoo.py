@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
+from twip.closed_loop import COLUMN, LOG_COLUMNS, RunLog
+from twip.disturbances import Push
 from twip.exceptions import ParameterError
 from twip.params import RobotParams
 from twip.tuning import default_tuning
@@ -24,8 +28,17 @@ from twip.zoo_envelope import envelope_ratio, largest_push
 
 mujoco = pytest.importorskip("mujoco", reason="needs MuJoCo: pip install 'twip-mpc[mujoco]'")
 
+import twip.scenarios as scenarios  # noqa: E402
+from twip.contact_sensing import ContactAwareSensing  # noqa: E402
 from twip.robot_import import import_robot  # noqa: E402
-from twip.zoo_bench import ZooResult, format_zoo_table, run_zoo_robot  # noqa: E402
+from twip.scenarios import run_scenario  # noqa: E402
+from twip.zoo_bench import (  # noqa: E402
+    ZooResult,
+    format_zoo_table,
+    judge_station_keeping,
+    run_zoo_robot,
+)
+from twip.zoo_bench import _scenario as zoo_scenario  # noqa: E402
 
 
 def test_the_family_round_trips_through_its_mjcf(tmp_path: Path) -> None:
@@ -172,3 +185,54 @@ def test_upkies_own_balancer_reads_the_spine_and_balances_upkie() -> None:
 
     scenario = _scenario(model.path(), dict(model.options), ZooResult("upkie"))
     assert push_survived(scenario, 40.0, "forward", controller=factory)
+
+
+def test_zoo14_holds_its_first_push_with_the_gyroscopes_yaw_rate(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """zoo-14's first push (backward, offset sideways) saturates the friction in braking.
+
+    The wheels slip unequally; read from their difference, the yaw rate jumps to a value
+    the body does not have, the yaw loop lifts a wheel and the robot falls. With the
+    gyroscope's yaw rate (the default sensing) it recovers. (19) is left unbounded
+    (``feedback_lean_limit = inf``), as when this was measured: the bound of (19)'s
+    feedback also keeps it up after the wheel lifts, and would hide the sensing's part.
+    """
+    robot = generate_family(15)[14]
+    scenario = zoo_scenario(robot.write(tmp_path), {"max_motor_speed": robot.max_motor_speed},
+                         ZooResult(robot.name)).replace(
+        duration=3.6, tuning={"feedback_lean_limit": math.inf})
+    held = run_scenario(scenario)
+    assert not held.log.fell
+    monkeypatch.setattr(scenarios, "default_sensing", lambda plant, params: (
+        ContactAwareSensing(params, gyro_yaw_rate=False)))
+    wheels = run_scenario(scenario)
+    assert wheels.log.fell and wheels.log.fall_time is not None
+    assert 2.0 < wheels.log.fall_time < 3.6
+
+
+def test_the_last_impulsive_push_is_judged_up_to_the_constant_push() -> None:
+    """The sixth push's recovery is looked for up to the constant push, as the others'.
+
+    The robot settles 1.6 s after each impulsive push's end and 0.3 s before the next
+    push (the hold cut short by it counts, as for the first five); the constant push then
+    moves it. Judged across the constant push, the last one would read as recovered only
+    after it (before: zoo-21's 7.3 s).
+    """
+    t = np.arange(0.0, 20.0, 0.01)
+    data = np.zeros((len(t), len(LOG_COLUMNS)))
+    data[:, COLUMN["t"]] = t
+    impulsive = [Push((120.0, 0.0, 0.0), (0.0, 0.0, 1.0), start, 0.1)
+                 for start in (2.0, 4.0, 6.0, 8.0, 10.0, 12.0)]
+    steady = Push((25.0, 0.0, 0.0), (0.0, 0.0, 1.0), 14.0, 4.0)
+    v = np.zeros(len(t))
+    for push in impulsive:  # moving from the tick after its start to 1.6 s after its end
+        v[(t > push.start + 0.005) & (t < push.end + 1.6)] = 0.5
+    v[(t > 14.005) & (t < 14.5)] = 0.5  # the constant push moves it, then it holds
+    data[:, COLUMN["v"]] = v
+    log = RunLog(data, np.full(len(t), "solved"), 0.01, 20.0)
+    result = ZooResult("synthetic")
+    judge_station_keeping(SimpleNamespace(log=log, push_scale=1.0,
+                                          pushes=(*impulsive, steady)), result)
+    assert result.recoveries == pytest.approx([1.6] * 6, abs=0.011)
+    assert result.worst_recovery == pytest.approx(1.6, abs=0.011)
+    assert result.hold_speed == 0.0 and result.stands
