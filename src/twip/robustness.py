@@ -175,13 +175,15 @@ VARIANTS: dict[str, tuple[str, dict[str, Any], dict[str, Any]]] = {
     # offset-free with the observer's mass-matrix corrections (inertia_correction), and
     # where the robot has sensors, the wheel radius estimated online from the IMU and the
     # encoders and the controller rescaled by it (twip.estimation.WheelRadiusEstimator,
-    # twip.compensation.WheelRadiusCorrection)
-    "dmd-mpc-adaptive": ("dmd-mpc", {}, {}),
+    # twip.compensation.WheelRadiusCorrection); (19) unbounded (feedback_lean_limit = inf):
+    # the bound of the default design costs the steady push under parameter spread
+    # (docs/robots.md), and these designs are the ones for model error
+    "dmd-mpc-adaptive": ("dmd-mpc", {"feedback_lean_limit": math.inf}, {}),
     # adaptive, and where the robot has sensors, aware of the ground (twip.ground_aware):
     # slip and lift-off detected from the IMU against the encoders; while a wheel slides
     # the observer and the wheel-radius estimate hold, the yaw loop holds while one
-    # wheel carries the robot
-    "dmd-mpc-ground": ("dmd-mpc", {}, {}),
+    # wheel carries the robot; (19) unbounded, as the adaptive design
+    "dmd-mpc-ground": ("dmd-mpc", {"feedback_lean_limit": math.inf}, {}),
 }
 
 #: Variants that wrap the [`DisturbanceObserver`][twip.compensation.DisturbanceObserver] in every
