@@ -162,3 +162,13 @@ def test_the_study_sets_the_measured_cone_in_the_sensed_rows_only(
             built = robustness.build_trial(name, condition, 1, "builtin", task=task)
             mpc = find_wrapped(built.controller, DMDMPC)
             assert mpc.config.friction_load == "plan" and not mpc.qp.measured_load
+
+
+def test_a_cone_load_that_is_not_two_finite_forces_is_refused() -> None:
+    """`set_cone_load` names the field for a NaN, an infinite or a mis-shaped load."""
+    mpc = DMDMPC(RobotParams(), MPCConfig(friction_load="measured"))
+    qp = mpc.qp
+    qp.set_cone_load(np.array([40.0, 60.0]))  # accepted
+    for bad in (np.array([np.nan, 50.0]), np.array([np.inf, 50.0]), np.array([50.0])):
+        with pytest.raises(ParameterError, match="load"):
+            qp.set_cone_load(bad)

@@ -403,7 +403,8 @@ class GroundAwareController(ControllerWrapper):
         if self._plan is not None:
             self._plan.set(min(self._grip(), self.params.max_torque))
         if self._cone is not None:
-            share = self.cone_margin * 0.5 * float(getattr(self.sensing, "load", 0.0))
+            load = getattr(self.sensing, "load", normal_load(self.params, 0.0, 0.0, 0.0))
+            share = self.cone_margin * 0.5 * float(load)  # the grip limit's fallback too
             self._cone.set_cone_load(np.array((share, share)))
         tau = np.asarray(self.controller.control(observation, reference), dtype=np.float64)
         if self.grip_limit and tau.shape == (2,):

@@ -181,12 +181,16 @@ class CondensedQP:
                 read as 0: a wheel off the ground carries no tangential force).
 
         Raises:
-            ParameterError: If the QP was not built with ``friction_load="measured"``.
+            ParameterError: If the QP was not built with ``friction_load="measured"``, or
+                ``load`` is not two finite numbers.
         """
         if not self.measured_load:
             raise ParameterError("friction_load", "plan",
                                  "measured, to set the cone's load from outside")
-        n = np.maximum(np.asarray(load, dtype=np.float64), 0.0)
+        n = np.asarray(load, dtype=np.float64)
+        if n.shape != (2,) or not np.all(np.isfinite(n)):
+            raise ParameterError("load", load, "two finite normal forces [n_r, n_l] in N")
+        n = np.maximum(n, 0.0)
         column = self.G_friction[:, -1]
         column[:2] = self.friction_coefficient * n[0]
         column[2:] = self.friction_coefficient * n[1]

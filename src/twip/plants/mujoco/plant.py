@@ -339,6 +339,7 @@ class MujocoPlant:
         """The plant's state for a copy or a pickle, without the fused step's raw addresses."""
         state = self.__dict__.copy()
         state["_layout"] = None
+        state["_addresses"] = (0, 0)  # a copy rebinds its own data's arrays on first use
         return state
 
     def _apply_wrenches(self, rows: FloatArray, lead: float = 0.0) -> None:
