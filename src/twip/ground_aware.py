@@ -359,6 +359,8 @@ class GroundAwareController(ControllerWrapper):
         super().__init__(controller)
         self.sensing = sensing
         self.params = params
+        #: The load in [N] at rest, where the sensing gives no estimate (``load``).
+        self._static_load = float(normal_load(params, 0.0, 0.0, 0.0))
         self.traction = bool(traction)
         self.hold_observer = bool(hold_observer)
         self.hold_yaw = bool(hold_yaw)
@@ -400,15 +402,15 @@ class GroundAwareController(ControllerWrapper):
         sliding = ground.any_sliding
         if self.observer is not None and self.hold_observer:
             self._hold(sliding)
+        load = self._load()
+        grip = self._grip(load)  # the sensing's estimate is this tick's throughout
         if self._plan is not None:
-            self._plan.set(min(self._grip(), self.params.max_torque))
+            self._plan.set(min(grip, self.params.max_torque))
         if self._cone is not None:
-            load = getattr(self.sensing, "load", normal_load(self.params, 0.0, 0.0, 0.0))
-            share = self.cone_margin * 0.5 * float(load)  # the grip limit's fallback too
+            share = self.cone_margin * 0.5 * load
             self._cone.set_cone_load(np.array((share, share)))
         tau = np.asarray(self.controller.control(observation, reference), dtype=np.float64)
         if self.grip_limit and tau.shape == (2,):
-            grip = self._grip()
             if np.any(np.abs(tau) > grip):
                 self.grip_ticks += 1
                 tau = np.clip(tau, -grip, grip)
@@ -418,7 +420,6 @@ class GroundAwareController(ControllerWrapper):
             self.yaw_held_ticks += 1
             tau = np.full(2, 0.5 * float(tau[0] + tau[1]))
         if self.traction:
-            grip = self._grip()
             feeds = ground.sliding & (tau * ground.slip < 0.0) & (np.abs(tau) > grip)
             if np.any(feeds):
                 self.traction_ticks += 1
@@ -437,9 +438,12 @@ class GroundAwareController(ControllerWrapper):
         self.held_ticks += sliding
         self._was_sliding = sliding
 
-    def _grip(self) -> float:
+    def _load(self) -> float:
+        """The normal load n̂ in [N] on both wheels: the sensing's estimate, else at rest."""
+        return float(getattr(self.sensing, "load", self._static_load))
+
+    def _grip(self, load: float) -> float:
         """The torque in [N·m] a wheel's ground force carries: μ_s n̂/2 R."""
-        load = float(getattr(self.sensing, "load", normal_load(self.params, 0.0, 0.0, 0.0)))
         radius = float(getattr(self.sensing, "wheel_radius", self.params.wheel_radius))
         return (self.grip_margin * self.params.friction_coefficient * max(0.5 * load, 0.0)
                 * radius)
