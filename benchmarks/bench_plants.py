@@ -37,27 +37,16 @@ import dataclasses
 import math
 import platform
 import time
-from pathlib import Path
 from typing import Any
 
 import mujoco
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from bench_model import cpu_model  # this folder is on the path of a script run
 from twip import scenarios
 from twip.scenarios import SCENARIOS, Scenario, run_scenario
 from twip.simulation import Observation
-
-
-def cpu_model() -> str:
-    """Return the CPU model name from /proc/cpuinfo, or the platform's guess."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 class TimedPlant:

@@ -51,6 +51,7 @@ from twip.adapter import RobotAdapter
 from twip.exceptions import ParameterError
 from twip.model import STATE_SIZE, State
 from twip.params import RobotParams
+from twip.plants._importing import import_plant_model
 from twip.plants.mujoco.ground import RollingResistance
 from twip.plants.mujoco.model import (
     _UP,
@@ -60,7 +61,7 @@ from twip.plants.mujoco.model import (
     SIDE_CAMERA_NAME,
 )
 from twip.plants.mujoco.plant import FloatArray, MujocoPlant, check_simulation_settings
-from twip.robot_import import CONTACT_MODES, ImportedRobot, import_robot, prepare_robot
+from twip.robot_import import CONTACT_MODES, ImportedRobot, prepare_robot
 from twip.robot_import.geometry import collision_geoms, read_wheel, wheel_contact
 from twip.robot_import.loading import subtree
 
@@ -144,18 +145,9 @@ class ImportedMujocoPlant(MujocoPlant):
         solref, solimp = check_simulation_settings(
             timestep, integrator, solref, DEFAULT_SOLIMP if solimp is None else solimp,
             noslip_iterations)
-        given = {}
-        if params is not None:
-            given = dict(
-                wheel_radius=params.wheel_radius,
-                max_torque=params.max_torque,
-                max_motor_speed=params.max_motor_speed,
-                friction_coefficient=params.friction_coefficient,
-            )
         self.model_path = Path(model)
-        self.imported: ImportedRobot = import_robot(
-            self.model_path, wheels=wheels, body=body, posture=posture, **given
-        )
+        self.imported: ImportedRobot = import_plant_model(
+            self.model_path, params, wheels=wheels, body=body, posture=posture)
         conventions = self.imported.conventions
         self.params = self.imported.params
         self.adapter = RobotAdapter.from_conventions(conventions)

@@ -46,6 +46,7 @@ from twip.adapter import RobotAdapter
 from twip.exceptions import ParameterError
 from twip.model import STATE_SIZE, State, TWIPModel
 from twip.params import RobotParams
+from twip.plants._importing import import_plant_model
 from twip.plants.pybullet.model import (
     BASE_LINK,
     DEFAULT_SOLVER_ITERATIONS,
@@ -58,7 +59,7 @@ from twip.plants.pybullet.plant import (
     _rotation,
     check_engine_settings,
 )
-from twip.robot_import import ImportedRobot, import_robot
+from twip.robot_import import ImportedRobot
 from twip.simulation import Observation, check_state
 
 _MOVABLE = ("revolute", "continuous", "prismatic")
@@ -261,14 +262,9 @@ class ImportedPybulletPlant(PybulletPlant):
             raise ParameterError("contact", contact,
                                  f"one of {', '.join(PYBULLET_CONTACT_MODES)}")
         self.contact = contact
-        given = {}
-        if params is not None:
-            given = {"wheel_radius": params.wheel_radius, "max_torque": params.max_torque,
-                     "max_motor_speed": params.max_motor_speed,
-                     "friction_coefficient": params.friction_coefficient}
         self.model_path = Path(model)
-        self.imported: ImportedRobot = import_robot(self.model_path, wheels=wheels, body=body,
-                                                    posture=posture, **given)
+        self.imported: ImportedRobot = import_plant_model(
+            self.model_path, params, wheels=wheels, body=body, posture=posture)
         conventions = self.imported.conventions
         self.params = self.imported.params
         self.adapter = RobotAdapter.from_conventions(conventions)
