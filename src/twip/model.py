@@ -610,6 +610,14 @@ def speed_accelerations(k, phi, dphi, dth_r, dth_l, tau_r, tau_l, push_v, push_w
 @jit
 def state_rate(k, state, tau, pushes):
     """Time derivative (9,) of the full state (see `TWIPModel.state_derivative`)."""
+    out = np.empty(9)
+    fill_state_rate(k, state, tau, pushes, out)
+    return out
+
+
+@jit
+def fill_state_rate(k, state, tau, pushes, out):
+    """Write the time derivative (9,) of the full state into ``out`` (`state_rate`)."""
     R, W = k[0], k[1]
     psi, phi = state[2], state[3]
     dphi, dth_r, dth_l = state[6], state[7], state[8]
@@ -620,7 +628,6 @@ def state_rate(k, state, tau, pushes):
                                         push[2] + slope_p)
     v = 0.5 * R * (dth_r + dth_l)
     half = 0.5 * W * dw
-    out = np.empty(9)
     out[0] = v * np.cos(psi)
     out[1] = v * np.sin(psi)
     out[2] = R / W * (dth_r - dth_l)
@@ -630,7 +637,6 @@ def state_rate(k, state, tau, pushes):
     out[6] = ddphi
     out[7] = (dv + half) / R
     out[8] = (dv - half) / R
-    return out
 
 
 #: Order of the (5,) array of [`ground_reaction`][twip.model.ground_reaction]: ``[f_r, f_l, n_r,
@@ -736,10 +742,14 @@ def integrate_dopri(k, y0, t0, t1, tau, pushes, rtol, atol, first_step):
     """
     n = y0.shape[0]
     y = y0.copy()
+    # the stage and the candidate step in preallocated buffers, the rates written in
+    # place (`fill_state_rate`): the arithmetic of one allocation per stage, without them
+    stage = np.empty(n)
+    y_new = np.empty(n)
     t = t0
     h = min(first_step, t1 - t0)
     K = np.empty((7, n))
-    K[0] = state_rate(k, y, tau, pushes)
+    fill_state_rate(k, y, tau, pushes, K[0])
     last = h
     for _ in range(100000):
         if t >= t1:
@@ -749,18 +759,20 @@ def integrate_dopri(k, y0, t0, t1, tau, pushes, rtol, atol, first_step):
         while True:
             # element by element (array expressions compile numba's broadcasting machinery)
             for s in range(1, 6):
-                stage = y.copy()
+                for i in range(n):
+                    stage[i] = y[i]
                 for j in range(s):
                     weight = h * _DP_A[s, j]
                     for i in range(n):
                         stage[i] += weight * K[j, i]
-                K[s] = state_rate(k, stage, tau, pushes)
-            y_new = y.copy()
+                fill_state_rate(k, stage, tau, pushes, K[s])
+            for i in range(n):
+                y_new[i] = y[i]
             for s in range(6):
                 weight = h * _DP_B[s]
                 for i in range(n):
                     y_new[i] += weight * K[s, i]
-            K[6] = state_rate(k, y_new, tau, pushes)
+            fill_state_rate(k, y_new, tau, pushes, K[6])
             total = 0.0
             for i in range(n):
                 e = 0.0
@@ -775,8 +787,9 @@ def integrate_dopri(k, y0, t0, t1, tau, pushes, rtol, atol, first_step):
                     factor = min(1.0, factor)
                 t = t + h
                 last = h
-                y = y_new
-                K[0] = K[6]
+                y, y_new = y_new, y  # the accepted step; the old buffer is the next candidate
+                for i in range(n):
+                    K[0, i] = K[6, i]
                 h = h * factor
                 break
             h = h * max(0.2, 0.9 * norm ** -0.2)
