@@ -61,6 +61,7 @@ from twip.mpc.fused_observer import (
     OBSERVER_BLOCKS,
     OBSERVER_OFFSETS,
     OBSERVER_SIZE,
+    TAU_WRITTEN,
     observer_update,
     tick_solve_offset_free,
 )
@@ -208,9 +209,7 @@ class DisturbanceObserver(ControllerWrapper):
             (as [`LatencyCompensator`][twip.compensation.LatencyCompensator] does).
 
     Attributes:
-        frozen: While True the estimate holds: no update, but each tick's state and time
-            are still kept, so that the first update after it spans one tick only (set
-            by a slip or lift-off detector: the model's prediction does not hold then).
+        frozen: While True the estimate holds (`frozen`).
         force: The estimated force F in [N] (forward +, at the body's CoM).
         torque: The estimated pitch torque M in [N·m] (+ leans forward).
 
@@ -255,9 +254,9 @@ class DisturbanceObserver(ControllerWrapper):
         self._unit_force = push_array([1.0, 0.0, 0.0], [0.0, 0.0, L], L)
         self._unit_couple = (push_array([1.0 / L, 0.0, 0.0], [0.0, 0.0, 2 * L], L),
                              push_array([1.0 / L, 0.0, 0.0], [0.0, 0.0, L], L))
-        self.frozen = False
         # the compiled update's numbers, in one array (twip.mpc.fused_observer.OBSERVER_BLOCKS)
         self._data = data = np.zeros(OBSERVER_SIZE)
+        self.frozen = False
         views = {name: data[at : at + size] for (name, size), at in
                  zip(_OBSERVER_BLOCKS, OBSERVER_OFFSETS.values(), strict=True)}
         self._x0, self._tau = views["x0"], views["tau"]
@@ -269,6 +268,7 @@ class DisturbanceObserver(ControllerWrapper):
         self._settings = views["settings"]
         self._settings[...] = (L, self.time_constant, self.max_force, self.max_torque,
                                PREDICTION_FIRST_STEP)
+        views["model"][...] = self.model.constants
         self._kernel: Any = None
         self._limit = float(params.max_torque)
         self._default = not (self.delay > 0.0 or self.inertia_correction)
@@ -276,8 +276,25 @@ class DisturbanceObserver(ControllerWrapper):
         # it is the controller itself (a wrapper in between would forward the call)
         self._fused = bool(self._default and callable(getattr(type(controller), "fuse_tick", None))
                            and controller.fuse_tick(  # type: ignore[attr-defined]
-                               tick_solve_offset_free, data, self.model.constants))
+                               tick_solve_offset_free, data))
+        # with the friction feedforward the torques returned are not the compiled tick's
+        config = getattr(controller, "config", None)
+        self._tau_from_tick = not getattr(config, "friction_feedforward", True)
         self.reset()
+
+    @property
+    def frozen(self) -> bool:
+        """While True the estimate holds.
+
+        No update, but each tick's state and time are still kept, so that the first
+        update after it spans one tick only (set by a slip or lift-off detector: the
+        model's prediction does not hold then). Kept in the compiled update's data.
+        """
+        return bool(self._data[_FROZEN] > 0.5)
+
+    @frozen.setter
+    def frozen(self, value: bool) -> None:
+        self._data[_FROZEN] = 1.0 if value else 0.0
 
     @property
     def force(self) -> float:
@@ -430,16 +447,19 @@ class DisturbanceObserver(ControllerWrapper):
         if (self._fused and type(time) is float and type(state) is np.ndarray
                 and state.shape == _STATE_SHAPE
                 and self.controller.compiled_tick):  # type: ignore[attr-defined]
-            # the update, the wrench and the tick in the controller's one compiled call
+            # the update, the wrench and the tick in the controller's one compiled call,
+            # which also keeps the tick's torques when it gives them (TAU_WRITTEN)
             self._measured[:] = state
             data[_T1] = time
-            data[_FROZEN] = 1.0 if self.frozen else 0.0
             data[_PENDING] = 1.0
             try:
                 tau = self.controller.control(observation, reference)
-            finally:
+            except BaseException:
                 data[_PENDING] = 0.0
-            self._tau[:] = tau  # the DMD-MPC's torques are within ±τ_max already
+                raise
+            if data[_PENDING] != TAU_WRITTEN or not self._tau_from_tick:
+                self._tau[:] = tau  # the DMD-MPC's torques are within ±τ_max already
+            data[_PENDING] = 0.0
             return tau
         self._update(observation)
         self._apply()

@@ -268,7 +268,7 @@ class DMDMPC(MPCTemplate):
                                     p.axle_to_com, cfg.disturbance_lean, self.model.gravity)
         #: The assumed wrench's accelerations (s̈_b [m/s²], φ̈ [rad/s²]) for the rollout.
         self._disturbance_acc = (0.0, 0.0)
-        self._fused_tick: tuple[Any, Any, FloatArray] | None = None
+        self._fused_tick: tuple[Any, FloatArray] | None = None
         self._reduced = self._build_reduced()
         self._daqp_call = self._build_daqp_call()
         #: The solver the compiled call was built over: a solver put in its place later
@@ -331,10 +331,10 @@ class DMDMPC(MPCTemplate):
         """Whether `step` runs the tick in one compiled call (else through the template)."""
         return self._daqp_call is not None and self.solver is self._compiled_solver
 
-    def fuse_tick(self, kernel: Any, data: Any, constants: Any) -> bool:
+    def fuse_tick(self, kernel: Any, data: Any) -> bool:
         """Run ``kernel`` in place of the tick's compiled call, with arguments of its own.
 
-        ``kernel(data, constants, wrench, <the arguments of tick_solve_condensed>)`` must
+        ``kernel(data, wrench, <the arguments of tick_solve_condensed>)`` must
         return what `twip.mpc.fused.tick_solve_condensed` returns, after that tick's work;
         ``wrench`` is this controller's assumed wrench
         (`twip.mpc.fused_observer.WRENCH_BLOCKS`), which it may set as
@@ -349,9 +349,8 @@ class DMDMPC(MPCTemplate):
         if self._daqp_call is None:
             return False
         announce_compilation(kernel)
-        self._tick_solve = entry_point(kernel, data, constants, self._wrench,
-                                       *self._tick_example)
-        self._fused_tick = (data, constants, self._wrench)
+        self._tick_solve = entry_point(kernel, data, self._wrench, *self._tick_example)
+        self._fused_tick = (data, self._wrench)
         return True
 
     @property
@@ -408,9 +407,9 @@ class DMDMPC(MPCTemplate):
             status, phi_c, exitflag, iterations, tau_r, tau_l = self._tick_solve(
                 q, dq, yaw_value, use_yaw, x_ref, *middle, snapshot, *last)
         else:  # a kernel fused in (fuse_tick): its own arguments first; it may set the wrench
-            wrench = fused[2]
+            data, wrench = fused
             status, phi_c, exitflag, iterations, tau_r, tau_l = self._tick_solve(
-                *fused, q, dq, yaw_value, use_yaw, x_ref, *middle, snapshot, *last)
+                data, wrench, q, dq, yaw_value, use_yaw, x_ref, *middle, snapshot, *last)
             at = _ACCELERATION
             self._disturbance_acc = (float(wrench[at]), float(wrench[at + 1]))
         solved = _clock()

@@ -31,7 +31,17 @@ from numpy.typing import NDArray
 
 from twip._jit import jit
 from twip.decomposition import Coordinate
-from twip.model import K_J, K_KXZ, K_MBL, K_MV, K_YAW0, State, integrate_dopri, push_on_speeds
+from twip.model import (
+    K_J,
+    K_KXZ,
+    K_MBL,
+    K_MV,
+    K_NORMAL_WEIGHT,
+    K_YAW0,
+    State,
+    integrate_dopri,
+    push_on_speeds,
+)
 from twip.mpc.fused import CONSTANT_ACCELERATION, PITCH, _vector, tick_solve_condensed
 
 FloatArray = NDArray[np.float64]
@@ -58,16 +68,21 @@ def _offsets(blocks: tuple[tuple[str, int], ...]) -> dict[str, int]:
 #: once a tick was recorded; ``estimate`` [F [N], M [N·m]]; ``settings`` [L [m], τ_d [s],
 #: max |F| [N], max |M| [N·m], the prediction's first step [s]]; ``speed_map`` the
 #: model's (3, 3) speed map and ``units`` the (3, 6) unit push rows of `observer_update`,
-#: row-major.
+#: row-major; ``model`` the observer model's constants (`twip.model.TWIPModel.constants`).
 OBSERVER_BLOCKS: tuple[tuple[str, int], ...] = (
     ("t0", 1), ("t1", 1), ("pending", 1), ("frozen", 1), ("has_last", 1), ("x0", 9),
     ("tau", 2), ("measured", 9), ("estimate", 2), ("settings", 5), ("speed_map", 9),
-    ("units", 18),
+    ("units", 18), ("model", K_NORMAL_WEIGHT + 1),
 )
 OBSERVER_OFFSETS: dict[str, int] = _offsets(OBSERVER_BLOCKS)
 OBSERVER_SIZE: int = sum(size for _, size in OBSERVER_BLOCKS)
 (_T0, _T1, _PENDING, _FROZEN, _HAS_LAST, _X0, _TAU, _MEASURED, _ESTIMATE, _SETTINGS, _SPEED_MAP,
- _UNITS) = (OBSERVER_OFFSETS[name] for name, _ in OBSERVER_BLOCKS)
+ _UNITS, _MODEL) = (OBSERVER_OFFSETS[name] for name, _ in OBSERVER_BLOCKS)
+_MODEL_SIZE: int = K_NORMAL_WEIGHT + 1
+#: ``pending`` after `tick_solve_offset_free` ran the observer's tick and its DMD-MPC
+#: tick succeeded: the tick's torques are in ``tau`` already (1 while the tick waits, 0
+#: otherwise).
+TAU_WRITTEN: float = -1.0
 
 #: A controller's assumed wrench, in order: (name, length). ``force`` F [N] and
 #: ``torque`` M [N·m] (`DMDMPC.set_disturbance`); ``acceleration`` their s̈_b = F/m_b
@@ -221,13 +236,15 @@ def observer_update(k, x0, t0, t1, tau, state, T, units, estimate, settings):
 
 
 @jit
-def observer_tick(data, k):
+def observer_tick(data):
     """The observer's tick on its data (`OBSERVER_BLOCKS`): update, then keep this tick.
 
-    The update (`observer_update`) runs when a tick was recorded before, the time
-    advanced and the observer is not ``frozen``; the measured state and time are then
-    kept as the next update's start. Returns whether the estimate was updated.
+    The update (`observer_update`, with the model's constants of the ``model`` block)
+    runs when a tick was recorded before, the time advanced and the observer is not
+    ``frozen``; the measured state and time are then kept as the next update's start.
+    Returns whether the estimate was updated.
     """
+    k = data[_MODEL : _MODEL + _MODEL_SIZE]
     t1 = data[_T1]
     measured = data[_MEASURED : _MEASURED + 9]
     x0 = data[_X0 : _X0 + 9]
@@ -246,7 +263,7 @@ def observer_tick(data, k):
 
 
 @jit
-def tick_solve_offset_free(data, k, wrench, q, dq, yaw, use_yaw, x_ref, W, layout,
+def tick_solve_offset_free(data, wrench, q, dq, yaw, use_yaw, x_ref, W, layout,
                            velocity_index, sense, function, structs, result, x, snapshot,
                            limit, reduced, plan):
     """The observer's tick, its estimate assumed, then `tick_solve_condensed`, in one call.
@@ -255,10 +272,12 @@ def tick_solve_offset_free(data, k, wrench, q, dq, yaw, use_yaw, x_ref, W, layou
     [`control`][twip.compensation.DisturbanceObserver.control] set it for this tick) it
     is cleared, `observer_tick` runs and the estimate is written by `write_wrench`;
     otherwise (the controller ticked on its own) nothing but the DMD-MPC's tick runs.
+    When the observer's tick ran and the DMD-MPC's tick succeeded (status 0), its
+    torques are written into ``data``'s ``tau`` (the ones the next update assumes) and
+    ``pending`` is set to `TAU_WRITTEN`.
 
     Args:
         data: The observer's data (`OBSERVER_BLOCKS`).
-        k: The observer model's constants (`twip.model.TWIPModel.constants`).
         wrench: The controller's assumed wrench (`WRENCH_BLOCKS`).
         q: Then the arguments of `twip.mpc.fused.tick_solve_condensed`, and its returns.
         dq: As `tick_solve_condensed`.
@@ -278,9 +297,15 @@ def tick_solve_offset_free(data, k, wrench, q, dq, yaw, use_yaw, x_ref, W, layou
         reduced: As `tick_solve_condensed`.
         plan: As `tick_solve_condensed`.
     """
-    if data[_PENDING] > 0.5:
+    observed = data[_PENDING] > 0.5
+    if observed:
         data[_PENDING] = 0.0
-        observer_tick(data, k)
+        observer_tick(data)
         write_wrench(wrench, data[_ESTIMATE], data[_ESTIMATE + 1], W, layout)
-    return tick_solve_condensed(q, dq, yaw, use_yaw, x_ref, W, layout, velocity_index, sense,
-                                function, structs, result, x, snapshot, limit, reduced, plan)
+    status, phi_c, exitflag, iterations, tau_r, tau_l = tick_solve_condensed(
+        q, dq, yaw, use_yaw, x_ref, W, layout, velocity_index, sense, function, structs,
+        result, x, snapshot, limit, reduced, plan)
+    if observed and status == 0:
+        data[_TAU], data[_TAU + 1] = tau_r, tau_l
+        data[_PENDING] = TAU_WRITTEN
+    return status, phi_c, exitflag, iterations, tau_r, tau_l
