@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from pathlib import Path
 
@@ -13,8 +14,9 @@ from twip.bench_tick import recording_from_arrays
 from twip.compensation import PREDICTION_FIRST_STEP, DisturbanceObserver
 from twip.control import ControllerWrapper
 from twip.estimation import WheelRadiusEstimator
+from twip.model import State
 from twip.mpc import DMDMPC
-from twip.mpc.fused_observer import observer_update
+from twip.mpc.fused_observer import OBSERVER_OFFSETS, observer_update
 from twip.params import RobotParams
 
 RECORDING = Path(__file__).resolve().parents[1] / "benchmarks" / "data" / (
@@ -135,3 +137,37 @@ def test_a_frozen_wheel_radius_estimate_holds_and_then_spans_one_tick():
     assert estimator.update(acceleration[400], speed[400], dt) == reference.update(
         acceleration[400], speed[400], dt)
     assert estimator._sxy == reference._sxy
+
+
+@compiled
+@pytest.mark.parametrize("feedforward", [False, True], ids=["plain", "friction-feedforward"])
+def test_the_fused_tick_keeps_the_torques_it_returns(recording, feedforward):
+    """The torques the next update assumes are the ones returned (feedforward included)."""
+    p = RobotParams()
+    config = dataclasses.replace(DMDMPC(p).config, friction_feedforward=feedforward)
+    observer = DisturbanceObserver(DMDMPC(p, config), p)
+    assert observer._fused
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for i in range(210):
+            tau = observer.control(recording.observation(i), recording.reference)
+            np.testing.assert_array_equal(observer._tau, np.clip(tau, -p.max_torque,
+                                                                 p.max_torque))
+            assert observer._data[OBSERVER_OFFSETS["pending"]] == 0.0
+
+
+@compiled
+def test_the_fused_tick_keeps_a_fallback_torque(recording):
+    """A tick without a plan (a NaN in the state): the fallback's torques are the ones kept."""
+    p = RobotParams()
+    observer = DisturbanceObserver(DMDMPC(p), p)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for i in range(20):
+            observer.control(recording.observation(i), recording.reference)
+        observer._tau[:] = np.nan  # anything but the fallback's torques
+        observation = recording.observation(20)
+        observation.state[State.DPHI] = np.nan
+        tau = observer.control(observation, recording.reference)
+    assert observer.controller.last.fallback
+    np.testing.assert_array_equal(observer._tau, tau)

@@ -57,7 +57,6 @@ from twip.solvers import DAQP_STATUS, DaqpSolver, QPResult, build_solver, solver
 from twip.tuning import mpc_defaults
 
 FloatArray = NDArray[np.float64]
-_ACCELERATION: int = WRENCH_OFFSETS["acceleration"]
 #: The shape of a full state (`twip.model.State`).
 _STATE_SHAPE: tuple[int] = (9,)
 
@@ -261,14 +260,15 @@ class DMDMPC(MPCTemplate):
         self._condensed = isinstance(self.qp, CondensedQP)
         self.solution_size = self.qp.size
         self._sense = np.zeros(len(self.qp.lower) if self._condensed else 0, dtype=np.int32)
-        self._workspace: Any = build_workspace(self) if self._condensed else None
         p = self.params
-        # the assumed wrench, as twip.mpc.fused_observer.WRENCH_BLOCKS (set_disturbance)
+        # the assumed wrench, as twip.mpc.fused_observer.WRENCH_BLOCKS (set_disturbance); a
+        # block of the condensed form's workspace (build_workspace)
         self._wrench = build_wrench(p.body_mass, p.body_inertia_yy, p.gravity, p.wheel_radius,
                                     p.axle_to_com, cfg.disturbance_lean, self.model.gravity)
+        self._workspace: Any = build_workspace(self) if self._condensed else None
         #: The assumed wrench's accelerations (s̈_b [m/s²], φ̈ [rad/s²]) for the rollout.
         self._disturbance_acc = (0.0, 0.0)
-        self._fused_tick: tuple[Any, FloatArray] | None = None
+        self._fused_tick: Any = None
         self._reduced = self._build_reduced()
         self._daqp_call = self._build_daqp_call()
         #: The solver the compiled call was built over: a solver put in its place later
@@ -334,10 +334,10 @@ class DMDMPC(MPCTemplate):
     def fuse_tick(self, kernel: Any, data: Any) -> bool:
         """Run ``kernel`` in place of the tick's compiled call, with arguments of its own.
 
-        ``kernel(data, wrench, <the arguments of tick_solve_condensed>)`` must
-        return what `twip.mpc.fused.tick_solve_condensed` returns, after that tick's work;
-        ``wrench`` is this controller's assumed wrench
-        (`twip.mpc.fused_observer.WRENCH_BLOCKS`), which it may set as
+        ``kernel(data, <the arguments of tick_solve_condensed>)`` must return what
+        `twip.mpc.fused.tick_solve_condensed` returns, after that tick's work, then the
+        assumed wrench's accelerations (s̈_b [m/s²], φ̈ [rad/s²]); it may set the wrench
+        (the workspace's ``wrench`` block, `twip.mpc.fused_observer.WRENCH_BLOCKS`) as
         `set_disturbance` does (`twip.mpc.fused_observer.write_wrench`). The
         offset-free design fuses its observer so
         (`twip.mpc.fused_observer.tick_solve_offset_free`).
@@ -349,8 +349,8 @@ class DMDMPC(MPCTemplate):
         if self._daqp_call is None:
             return False
         announce_compilation(kernel)
-        self._tick_solve = entry_point(kernel, data, self._wrench, *self._tick_example)
-        self._fused_tick = (data, self._wrench)
+        self._tick_solve = entry_point(kernel, data, *self._tick_example)
+        self._fused_tick = data
         return True
 
     @property
@@ -406,12 +406,11 @@ class DMDMPC(MPCTemplate):
         if fused is None:
             status, phi_c, exitflag, iterations, tau_r, tau_l = self._tick_solve(
                 q, dq, yaw_value, use_yaw, x_ref, *middle, snapshot, *last)
-        else:  # a kernel fused in (fuse_tick): its own arguments first; it may set the wrench
-            data, wrench = fused
-            status, phi_c, exitflag, iterations, tau_r, tau_l = self._tick_solve(
-                data, wrench, q, dq, yaw_value, use_yaw, x_ref, *middle, snapshot, *last)
-            at = _ACCELERATION
-            self._disturbance_acc = (float(wrench[at]), float(wrench[at + 1]))
+        else:  # a kernel fused in (fuse_tick): its data first; it may set the wrench
+            status, phi_c, exitflag, iterations, tau_r, tau_l, acc_s, acc_phi = (
+                self._tick_solve(fused, q, dq, yaw_value, use_yaw, x_ref, *middle, snapshot,
+                                 *last))
+            self._disturbance_acc = (acc_s, acc_phi)
         solved = _clock()
         if status != 0:  # the template's rules for a tick without a plan
             return super().step(q, dq, x_ref, yaw)

@@ -48,11 +48,13 @@ BLOCKS: tuple[str, ...] = (
     "H", "g", "C", "N", "u_bar", "lower", "upper",
     # what DAQP is handed
     "daqp_lower", "daqp_upper",
+    # the assumed wrench (twip.mpc.fused_observer.WRENCH_BLOCKS), which a fused kernel sets
+    "wrench",
 )
 (GEOMETRY, PITCH, ELAPSED, ACC_TEMPLATE, KIN_TEMPLATE, STATE, REFERENCE, ACCELERATION,
  KINEMATICS, F_FREE, F_REST, F_ALL, CONSTANT_ACCELERATION, GAMMA, ELAPSED_STEPS, S_P, S_V,
  Q_POS, Q_VEL, SPTSP, SVTSV, H_INPUT, G_FRICTION, M_MOTOR, SCALARS, H, G, C, N, U_BAR, LOWER,
- UPPER, DAQP_LOWER, DAQP_UPPER) = range(len(BLOCKS))
+ UPPER, DAQP_LOWER, DAQP_UPPER, WRENCH) = range(len(BLOCKS))
 
 
 class TickWorkspace:
@@ -285,12 +287,13 @@ def build_workspace(controller: Any) -> TickWorkspace:
         "H": qp.H, "g": qp.g, "C": qp.C, "N": qp.N, "u_bar": qp.u_bar,
         "lower": qp.lower, "upper": qp.upper,
         "daqp_lower": np.maximum(qp.lower, -BIG), "daqp_upper": np.minimum(qp.upper, BIG),
+        "wrench": controller._wrench,
     }
     workspace = TickWorkspace(arrays)
     v = workspace.views
     for name in ("state", "reference", "acceleration", "kinematics"):
         b[name] = v[name]
     controller._geometry, controller._pitch_settings = v["geometry"], v["pitch"]
-    controller._elapsed = v["elapsed"]
+    controller._elapsed, controller._wrench = v["elapsed"], v["wrench"]
     qp.bind(v)
     return workspace

@@ -42,7 +42,7 @@ from twip.model import (
     integrate_dopri,
     push_on_speeds,
 )
-from twip.mpc.fused import CONSTANT_ACCELERATION, PITCH, _vector, tick_solve_condensed
+from twip.mpc.fused import CONSTANT_ACCELERATION, PITCH, WRENCH, _vector, tick_solve_condensed
 
 FloatArray = NDArray[np.float64]
 
@@ -263,9 +263,8 @@ def observer_tick(data):
 
 
 @jit
-def tick_solve_offset_free(data, wrench, q, dq, yaw, use_yaw, x_ref, W, layout,
-                           velocity_index, sense, function, structs, result, x, snapshot,
-                           limit, reduced, plan):
+def tick_solve_offset_free(data, q, dq, yaw, use_yaw, x_ref, W, layout, velocity_index, sense,
+                           function, structs, result, x, snapshot, limit, reduced, plan):
     """The observer's tick, its estimate assumed, then `tick_solve_condensed`, in one call.
 
     When ``data``'s ``pending`` is set (the observer's
@@ -274,11 +273,11 @@ def tick_solve_offset_free(data, wrench, q, dq, yaw, use_yaw, x_ref, W, layout,
     otherwise (the controller ticked on its own) nothing but the DMD-MPC's tick runs.
     When the observer's tick ran and the DMD-MPC's tick succeeded (status 0), its
     torques are written into ``data``'s ``tau`` (the ones the next update assumes) and
-    ``pending`` is set to `TAU_WRITTEN`.
+    ``pending`` is set to `TAU_WRITTEN`. The controller's assumed wrench is the
+    workspace's ``wrench`` block (`WRENCH_BLOCKS`).
 
     Args:
         data: The observer's data (`OBSERVER_BLOCKS`).
-        wrench: The controller's assumed wrench (`WRENCH_BLOCKS`).
         q: Then the arguments of `twip.mpc.fused.tick_solve_condensed`, and its returns.
         dq: As `tick_solve_condensed`.
         yaw: As `tick_solve_condensed`.
@@ -296,7 +295,12 @@ def tick_solve_offset_free(data, wrench, q, dq, yaw, use_yaw, x_ref, W, layout,
         limit: As `tick_solve_condensed`.
         reduced: As `tick_solve_condensed`.
         plan: As `tick_solve_condensed`.
+
+    Returns:
+        What `tick_solve_condensed` returns, then the assumed wrench's accelerations
+        (s̈_b [m/s²], φ̈ [rad/s²]).
     """
+    wrench = _vector(W, layout, WRENCH)
     observed = data[_PENDING] > 0.5
     if observed:
         data[_PENDING] = 0.0
@@ -308,4 +312,5 @@ def tick_solve_offset_free(data, wrench, q, dq, yaw, use_yaw, x_ref, W, layout,
     if observed and status == 0:
         data[_TAU], data[_TAU + 1] = tau_r, tau_l
         data[_PENDING] = TAU_WRITTEN
-    return status, phi_c, exitflag, iterations, tau_r, tau_l
+    return (status, phi_c, exitflag, iterations, tau_r, tau_l, wrench[_W_ACC],
+            wrench[_W_ACC + 1])
