@@ -164,7 +164,6 @@ class LatencyCompensator(ControllerWrapper):
 _OBSERVER_BLOCKS = OBSERVER_BLOCKS
 _T0, _T1, _PENDING, _FROZEN, _HAS_LAST, _ESTIMATE = (
     OBSERVER_OFFSETS[name] for name in ("t0", "t1", "pending", "frozen", "has_last", "estimate"))
-_STATE_SHAPE = (len(State),)
 #: First step in [s] of the default observer's prediction over a tick (adaptive
 #: Dormand–Prince, rtol 1e-6, atol 1e-8; min(this, the tick)): inf, the tick itself,
 #: whose one step (7 evaluations) the error estimate accepts where 1e-3 s took two (13);
@@ -260,7 +259,7 @@ class DisturbanceObserver(ControllerWrapper):
         views = {name: data[at : at + size] for (name, size), at in
                  zip(_OBSERVER_BLOCKS, OBSERVER_OFFSETS.values(), strict=True)}
         self._x0, self._tau = views["x0"], views["tau"]
-        self._measured, self._fit = views["measured"], views["estimate"]
+        self._fit = views["estimate"]
         self._speed_map = views["speed_map"].reshape(3, 3)
         self._speed_map[...] = self.model.speed_map
         self._units = views["units"].reshape(3, 6)
@@ -443,17 +442,17 @@ class DisturbanceObserver(ControllerWrapper):
         The torques returned are the wrapped controller's; clipped to ±τ_max they are
         the ones the next update assumes acted over the tick.
         """
-        data, state, time = self._data, observation.state, observation.time
-        if (self._fused and type(time) is float and type(state) is np.ndarray
-                and state.shape == _STATE_SHAPE
-                and self.controller.compiled_tick):  # type: ignore[attr-defined]
-            # the update, the wrench and the tick in the controller's one compiled call,
-            # which also keeps the tick's torques when it gives them (TAU_WRITTEN)
-            self._measured[:] = state
-            data[_T1] = time
+        data = self._data
+        arguments = (self.controller.compiled_arguments(  # type: ignore[attr-defined]
+            observation, reference) if self._fused else None)
+        if arguments is not None:
+            # the update (on the measured state the controller hands its kernel), the
+            # wrench and the tick in the controller's one compiled call, which also keeps
+            # the tick's torques when it gives them (TAU_WRITTEN)
+            data[_T1] = arguments[1]
             data[_PENDING] = 1.0
             try:
-                tau = self.controller.control(observation, reference)
+                tau = self.controller.compiled_control(*arguments)  # type: ignore[attr-defined]
             except BaseException:
                 data[_PENDING] = 0.0
                 raise
@@ -461,6 +460,7 @@ class DisturbanceObserver(ControllerWrapper):
                 self._tau[:] = tau  # the DMD-MPC's torques are within ±τ_max already
             data[_PENDING] = 0.0
             return tau
+        state, time = observation.state, observation.time
         self._update(observation)
         self._apply()
         tau = self.controller.control(observation, reference)

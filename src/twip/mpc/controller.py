@@ -59,6 +59,8 @@ from twip.tuning import mpc_defaults
 FloatArray = NDArray[np.float64]
 #: The shape of a full state (`twip.model.State`).
 _STATE_SHAPE: tuple[int] = (9,)
+#: A fused kernel's measured state on a tick without one (`DMDMPC.step`); never written.
+_NO_STATE: FloatArray = np.full(9, np.nan)
 
 
 @dataclass
@@ -334,13 +336,15 @@ class DMDMPC(MPCTemplate):
     def fuse_tick(self, kernel: Any, data: Any) -> bool:
         """Run ``kernel`` in place of the tick's compiled call, with arguments of its own.
 
-        ``kernel(data, <the arguments of tick_solve_condensed>)`` must return what
+        ``kernel(data, state, <the arguments of tick_solve_condensed>)`` must return what
         `twip.mpc.fused.tick_solve_condensed` returns, after that tick's work, then the
         assumed wrench's accelerations (s̈_b [m/s²], φ̈ [rad/s²]); it may set the wrench
         (the workspace's ``wrench`` block, `twip.mpc.fused_observer.WRENCH_BLOCKS`) as
         `set_disturbance` does (`twip.mpc.fused_observer.write_wrench`). The
         offset-free design fuses its observer so
-        (`twip.mpc.fused_observer.tick_solve_offset_free`).
+        (`twip.mpc.fused_observer.tick_solve_offset_free`). ``state`` is the tick's
+        measured full state (9,) from `compiled_control`, NaN when the tick came through
+        `step`, which has none.
 
         Returns:
             Whether the kernel is in place: False (and nothing changed) when this
@@ -349,7 +353,7 @@ class DMDMPC(MPCTemplate):
         if self._daqp_call is None:
             return False
         announce_compilation(kernel)
-        self._tick_solve = entry_point(kernel, data, *self._tick_example)
+        self._tick_solve = entry_point(kernel, data, _NO_STATE, *self._tick_example)
         self._fused_tick = data
         return True
 
@@ -390,11 +394,13 @@ class DMDMPC(MPCTemplate):
         return self._compiled_step(q, dq, x_ref, yaw, start)
 
     def _compiled_step(self, q: FloatArray, dq: FloatArray, x_ref: FloatArray,
-                       yaw: float | None, start: float) -> FloatArray:
+                       yaw: float | None, start: float, state: FloatArray | None = None
+                       ) -> FloatArray:
         """The compiled tick of `step` on checked, C-contiguous arguments.
 
         ``start`` is the tick's start on the template's clock in [s] (its build time
-        runs from there to the compiled call).
+        runs from there to the compiled call); ``state`` the measured full state (9,)
+        when known (`compiled_control`), which a fused kernel is handed.
         """
         if self.config.load_split != "free":  # beyond the paper: twip.mpc.load_split
             self._fix_load_split(q, dq)
@@ -408,8 +414,8 @@ class DMDMPC(MPCTemplate):
                 q, dq, yaw_value, use_yaw, x_ref, *middle, snapshot, *last)
         else:  # a kernel fused in (fuse_tick): its data first; it may set the wrench
             status, phi_c, exitflag, iterations, tau_r, tau_l, acc_s, acc_phi = (
-                self._tick_solve(fused, q, dq, yaw_value, use_yaw, x_ref, *middle, snapshot,
-                                 *last))
+                self._tick_solve(fused, _NO_STATE if state is None else state, q, dq,
+                                 yaw_value, use_yaw, x_ref, *middle, snapshot, *last))
             self._disturbance_acc = (acc_s, acc_phi)
         solved = _clock()
         if status != 0:  # the template's rules for a tick without a plan
@@ -605,33 +611,60 @@ class DMDMPC(MPCTemplate):
             fix_condensed_load_split(qp.lower, qp.upper, qp.free_count, qp.steps,
                                      self._load_split)
 
+    def compiled_arguments(self, observation: Observation, reference: ReferenceGenerator
+                           ) -> tuple[FloatArray, float, Any] | None:
+        """``(state, time, body_reference)`` where `control` runs the compiled tick, else None.
+
+        That is a plant's own observation (its state a C-contiguous float64 (9,) array,
+        its time a finite float), a reference with a ``body_reference`` method and this
+        controller's compiled tick in place: the checks of the template's ``control`` and
+        ``step`` then hold by these types (``q`` and ``dq`` are views of the state).
+        """
+        if type(observation) is not Observation:
+            return None
+        state, time = observation.state, observation.time
+        if (type(state) is np.ndarray and type(time) is float and time - time == 0.0
+                and state.dtype is _FLOAT64 and state.shape == _STATE_SHAPE
+                and state.strides == _VECTOR_STRIDES and self._compiled_control
+                and self.solver is self._compiled_solver
+                and callable(body_reference := getattr(reference, "body_reference", None))):
+            return state, time, body_reference
+        return None
+
+    def compiled_control(self, state: FloatArray, time: float, body_reference: Any
+                         ) -> FloatArray:
+        """`control`'s compiled tick on the arguments `compiled_arguments` returned.
+
+        The body reference is ``body_reference(times, state)`` at the horizon's times
+        from ``time`` in [s]; a reference of another layout than the C-contiguous (N, 8)
+        float64 array gets the template's full checks. A fused kernel (`fuse_tick`) is
+        handed ``state`` as the tick's measured full state.
+        """
+        start = _clock()
+        x_ref = body_reference(self._elapsed + time, state)
+        q, dq = state[Q_SLICE], state[DQ_SLICE]
+        yaw: float | None = float(state[State.PSI])
+        if not (type(x_ref) is np.ndarray and x_ref.dtype is _FLOAT64
+                and x_ref.shape == self._reference_shape and x_ref.strides == _REFERENCE_STRIDES):
+            q, dq, x_ref, yaw = self.check_compiled_inputs(q, dq, x_ref, yaw)
+        torque = self._compiled_step(q, dq, x_ref, yaw, start, state)
+        if self.config.friction_feedforward:
+            torque = self._feedforward.apply(torque, state[DQ_SLICE])
+        return torque
+
     def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
         """Controller protocol: `MPCTemplate.control`, then the friction feedforward.
 
         With ``config.friction_feedforward`` the torques gain the feedforward that cancels
         the known motor friction and rolling resistance (beyond the paper;
         [`twip.friction_compensation`][twip.friction_compensation]), clipped to ±τ_max again.
+        A plant's own observation runs the compiled tick directly (`compiled_arguments`,
+        `compiled_control`).
         """
-        state, time = ((observation.state, observation.time) if type(observation) is Observation
-                       else (None, None))
-        if (type(state) is np.ndarray and type(time) is float and time - time == 0.0
-                and state.dtype is _FLOAT64 and state.shape == _STATE_SHAPE
-                and state.strides == _VECTOR_STRIDES and self._compiled_control
-                and self.solver is self._compiled_solver
-                and callable(body_reference := getattr(reference, "body_reference", None))):
-            # a plant's own observation, the compiled tick: the checks of the template's
-            # `control` and `step` hold by the types above (q, dq are views of the state)
-            start = _clock()
-            x_ref = body_reference(self._elapsed + time, state)
-            q, dq = state[Q_SLICE], state[DQ_SLICE]
-            if (type(x_ref) is np.ndarray and x_ref.dtype is _FLOAT64
-                    and x_ref.shape == self._reference_shape
-                    and x_ref.strides == _REFERENCE_STRIDES):
-                torque = self._compiled_step(q, dq, x_ref, float(state[State.PSI]), start)
-            else:  # the reference's own layout: the full checks
-                torque = self.step(q, dq, x_ref, yaw=float(state[State.PSI]))
-        else:
-            torque = super().control(observation, reference)
+        arguments = self.compiled_arguments(observation, reference)
+        if arguments is not None:
+            return self.compiled_control(*arguments)
+        torque = super().control(observation, reference)
         if self.config.friction_feedforward:
             torque = self._feedforward.apply(torque, observation.dq)
         return torque

@@ -263,13 +263,14 @@ def observer_tick(data):
 
 
 @jit
-def tick_solve_offset_free(data, q, dq, yaw, use_yaw, x_ref, W, layout, velocity_index, sense,
-                           function, structs, result, x, snapshot, limit, reduced, plan):
+def tick_solve_offset_free(data, state, q, dq, yaw, use_yaw, x_ref, W, layout, velocity_index,
+                           sense, function, structs, result, x, snapshot, limit, reduced, plan):
     """The observer's tick, its estimate assumed, then `tick_solve_condensed`, in one call.
 
     When ``data``'s ``pending`` is set (the observer's
     [`control`][twip.compensation.DisturbanceObserver.control] set it for this tick) it
-    is cleared, `observer_tick` runs and the estimate is written by `write_wrench`;
+    is cleared, ``state`` is kept as the tick's measured state, `observer_tick` runs and
+    the estimate is written by `write_wrench`;
     otherwise (the controller ticked on its own) nothing but the DMD-MPC's tick runs.
     When the observer's tick ran and the DMD-MPC's tick succeeded (status 0), its
     torques are written into ``data``'s ``tau`` (the ones the next update assumes) and
@@ -278,6 +279,7 @@ def tick_solve_offset_free(data, q, dq, yaw, use_yaw, x_ref, W, layout, velocity
 
     Args:
         data: The observer's data (`OBSERVER_BLOCKS`).
+        state: The tick's measured full state (9,) (read only when ``pending``).
         q: Then the arguments of `twip.mpc.fused.tick_solve_condensed`, and its returns.
         dq: As `tick_solve_condensed`.
         yaw: As `tick_solve_condensed`.
@@ -304,6 +306,8 @@ def tick_solve_offset_free(data, q, dq, yaw, use_yaw, x_ref, W, layout, velocity
     observed = data[_PENDING] > 0.5
     if observed:
         data[_PENDING] = 0.0
+        for i in range(9):
+            data[_MEASURED + i] = state[i]
         observer_tick(data)
         write_wrench(wrench, data[_ESTIMATE], data[_ESTIMATE + 1], W, layout)
     status, phi_c, exitflag, iterations, tau_r, tau_l = tick_solve_condensed(
