@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from twip._jit import ENABLED
-from twip.bench_tick import recording_from_arrays, replay_controllers
+from twip.bench_tick import recording_from_arrays, replay_controllers, step_tail
 from twip.mpc import DMDMPC, MPCConfig
 from twip.mpc.template import MPCTemplate
 
@@ -142,3 +142,19 @@ def test_wholebody_compiled_tick_equals_the_template(recording):
         assert (a.status, a.success, a.iterations) == (b.status, b.success, b.iterations)
         for name in ("pitch_reference", "inputs", "states", "body_states", "torque"):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def test_step_tail_reads_the_tail_from_the_ticks():
+    """The tail's figures: per-tick minima over replays, and the tail's share of QP work."""
+    rng = np.random.default_rng(3)
+    ticks, repeats = 200, 3
+    iterations = np.ones(ticks, dtype=np.int64)
+    iterations[::40] = 7  # five ticks of real QP work
+    work = np.where(iterations > 1, 50e-6, 20e-6)
+    seconds = np.concatenate([work + rng.uniform(0.0, 1e-6, ticks) for _ in range(repeats)])
+    seconds[5] = 5e-3  # one preemption in the first replay
+    tail = step_tail(seconds, np.tile(iterations, repeats), repeats, {"step": 0, "lqr": 1})
+    assert tail["p99_over_median_of_tick_minima"] == pytest.approx(2.5, rel=0.05)
+    assert tail["share_above_one_iteration"] == pytest.approx(5 / ticks)
+    assert tail["tail_share_above_one_iteration"] > 0.5  # the preempted tick is the rest
+    assert tail["gc_passes"] == {"step": 0, "lqr": 1}

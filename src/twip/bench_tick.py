@@ -15,6 +15,7 @@ medians, p99 and the ratios of the issue's targets.
 
 from __future__ import annotations
 
+import gc
 import time
 import warnings
 from typing import Any
@@ -101,19 +102,35 @@ def bench_compiled_tick(recording: RecordedLoop | None = None, repeats: int = 3
         "lqr": lambda i: lqr.control(observations[i], reference),
     }
     times: dict[str, list[float]] = {name: [] for name in entries}
+    iterations: list[int] = []  # the step's DAQP iterations, tick by tick (the tail's cause)
+    passes = {name: 0 for name in entries}  # GC passes that started inside a timed call
+    current: list[str | None] = [None]
+
+    def count_pass(phase: str, info: dict[str, Any]) -> None:
+        if phase == "start" and current[0] is not None:
+            passes[current[0]] += 1
+
     clock = time.perf_counter
-    with single_thread_blas(), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        for repeat in range(repeats + 1):
-            for controller in (twip.controller, plain, offset_free, wholebody, lqr):
-                controller.reset()
-            for i in range(len(q)):
-                for name, step in entries.items():
-                    start = clock()
-                    step(i)
-                    elapsed = clock() - start
-                    if repeat:  # the first replay warms up
-                        times[name].append(elapsed)
+    gc.callbacks.append(count_pass)
+    try:
+        with single_thread_blas(), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            for repeat in range(repeats + 1):
+                for controller in (twip.controller, plain, offset_free, wholebody, lqr):
+                    controller.reset()
+                for i in range(len(q)):
+                    for name, step in entries.items():
+                        current[0] = name
+                        start = clock()
+                        step(i)
+                        elapsed = clock() - start
+                        current[0] = None
+                        if repeat:  # the first replay warms up
+                            times[name].append(elapsed)
+                            if name == "step":
+                                iterations.append(twip.controller.last.iterations)
+    finally:
+        gc.callbacks.remove(count_pass)
     stats = {}
     for name, values in times.items():
         us = 1e6 * np.array(values)
@@ -128,7 +145,37 @@ def bench_compiled_tick(recording: RecordedLoop | None = None, repeats: int = 3
         "lqr / step": med["lqr"] / med["step"],
     }
     return {"benchmark": "compiled-tick", "machine": machine_description(),
-            "ticks": len(q), "repeats": repeats, "entries": stats, "ratios": ratios}
+            "ticks": len(q), "repeats": repeats, "entries": stats, "ratios": ratios,
+            "step_tail": step_tail(np.array(times["step"]), np.array(iterations), repeats,
+                                   passes)}
+
+
+def step_tail(seconds: FloatArray, iterations: NDArray[np.int64], repeats: int,
+              passes: dict[str, int]) -> dict[str, Any]:
+    """Where the step's p99 comes from: the QP's work, the host, or the garbage collector.
+
+    Args:
+        seconds: The step's times (repeats × ticks,) in [s], replay by replay.
+        iterations: DAQP's iterations of each of those ticks.
+        repeats: The timed replays.
+        passes: Per entry, the GC passes that started inside its timed calls.
+
+    Returns:
+        ``p99_over_median_of_tick_minima``: the p99 / median of each tick's fastest time
+        over the replays (the tail that the ticks' own work makes, the host's noise
+        mostly removed); ``tail_share_above_one_iteration``: the share of the ticks at or
+        above the p99 whose QP took more than one DAQP iteration (against
+        ``share_above_one_iteration`` of all ticks); ``gc_passes``: ``passes``.
+    """
+    us = 1e6 * seconds
+    minima = us.reshape(repeats, -1).min(axis=0)
+    tail = us >= np.percentile(us, 99)
+    return {
+        "p99_over_median_of_tick_minima": float(np.percentile(minima, 99) / np.median(minima)),
+        "tail_share_above_one_iteration": float(np.mean(iterations[tail] > 1)),
+        "share_above_one_iteration": float(np.mean(iterations > 1)),
+        "gc_passes": dict(passes),
+    }
 
 
 def compiled_tick_table(report: dict[str, Any]) -> str:
@@ -138,4 +185,14 @@ def compiled_tick_table(report: dict[str, Any]) -> str:
         lines.append(f"| {name} | {value['median_us']:.1f} | {value['p99_us']:.1f} |")
     lines += ["", "| ratio | value |", "|---|---|"]
     lines += [f"| {name} | {value:.2f} |" for name, value in report["ratios"].items()]
+    tail = report.get("step_tail")
+    if tail is not None:
+        passes = sum(tail["gc_passes"].values())
+        lines += ["", "| step's tail | value |", "|---|---|",
+                  f"| p99 / median of each tick's fastest replay | "
+                  f"{tail['p99_over_median_of_tick_minima']:.2f} |",
+                  f"| ticks >= p99 with > 1 DAQP iteration | "
+                  f"{100 * tail['tail_share_above_one_iteration']:.0f} % "
+                  f"(all ticks: {100 * tail['share_above_one_iteration']:.0f} %) |",
+                  f"| GC passes inside timed calls (all entries) | {passes} |"]
     return "\n".join(lines)
