@@ -442,25 +442,26 @@ class DisturbanceObserver(ControllerWrapper):
         The torques returned are the wrapped controller's; clipped to ±τ_max they are
         the ones the next update assumes acted over the tick.
         """
-        data = self._data
-        arguments = (self.controller.compiled_arguments(  # type: ignore[attr-defined]
-            observation, reference) if self._fused else None)
-        if arguments is not None:
+        data, state, time = self._data, observation.state, observation.time
+        if self._fused and type(time) is float:
             # the update (on the measured state the controller hands its kernel), the
             # wrench and the tick in the controller's one compiled call, which also keeps
-            # the tick's torques when it gives them (TAU_WRITTEN)
-            data[_T1] = arguments[1]
+            # the tick's torques when it gives them (TAU_WRITTEN); None: not a plant's
+            # own observation, nothing done
+            data[_T1] = time
             data[_PENDING] = 1.0
             try:
-                tau = self.controller.compiled_control(*arguments)  # type: ignore[attr-defined]
+                tau = self.controller.compiled_control(  # type: ignore[attr-defined]
+                    observation, reference)
             except BaseException:
                 data[_PENDING] = 0.0
                 raise
-            if data[_PENDING] != TAU_WRITTEN or not self._tau_from_tick:
-                self._tau[:] = tau  # the DMD-MPC's torques are within ±τ_max already
+            if tau is not None:
+                if data[_PENDING] != TAU_WRITTEN or not self._tau_from_tick:
+                    self._tau[:] = tau  # the DMD-MPC's torques are within ±τ_max already
+                data[_PENDING] = 0.0
+                return tau  # type: ignore[no-any-return]
             data[_PENDING] = 0.0
-            return tau
-        state, time = observation.state, observation.time
         self._update(observation)
         self._apply()
         tau = self.controller.control(observation, reference)

@@ -611,35 +611,29 @@ class DMDMPC(MPCTemplate):
             fix_condensed_load_split(qp.lower, qp.upper, qp.free_count, qp.steps,
                                      self._load_split)
 
-    def compiled_arguments(self, observation: Observation, reference: ReferenceGenerator
-                           ) -> tuple[FloatArray, float, Any] | None:
-        """``(state, time, body_reference)`` where `control` runs the compiled tick, else None.
+    def compiled_control(self, observation: Observation, reference: ReferenceGenerator
+                         ) -> FloatArray | None:
+        """`control`'s compiled tick on a plant's own observation; None for anything else.
 
-        That is a plant's own observation (its state a C-contiguous float64 (9,) array,
-        its time a finite float), a reference with a ``body_reference`` method and this
-        controller's compiled tick in place: the checks of the template's ``control`` and
-        ``step`` then hold by these types (``q`` and ``dq`` are views of the state).
+        A plant's own observation: its state a C-contiguous float64 (9,) array, its time
+        a finite float; with a reference that has a ``body_reference`` method and this
+        controller's compiled tick in place, the checks of the template's ``control`` and
+        ``step`` hold by these types (``q`` and ``dq`` are views of the state). The body
+        reference is ``body_reference(times, state)`` at the horizon's times; one of
+        another layout than the C-contiguous (N, 8) float64 array gets the template's
+        full checks. A fused kernel (`fuse_tick`) is handed the state as the tick's
+        measured full state. Returns the torques (with the friction feedforward), or
+        None (nothing done) where the observation or reference is not of that kind.
         """
         if type(observation) is not Observation:
             return None
         state, time = observation.state, observation.time
-        if (type(state) is np.ndarray and type(time) is float and time - time == 0.0
+        if not (type(state) is np.ndarray and type(time) is float and time - time == 0.0
                 and state.dtype is _FLOAT64 and state.shape == _STATE_SHAPE
                 and state.strides == _VECTOR_STRIDES and self._compiled_control
                 and self.solver is self._compiled_solver
                 and callable(body_reference := getattr(reference, "body_reference", None))):
-            return state, time, body_reference
-        return None
-
-    def compiled_control(self, state: FloatArray, time: float, body_reference: Any
-                         ) -> FloatArray:
-        """`control`'s compiled tick on the arguments `compiled_arguments` returned.
-
-        The body reference is ``body_reference(times, state)`` at the horizon's times
-        from ``time`` in [s]; a reference of another layout than the C-contiguous (N, 8)
-        float64 array gets the template's full checks. A fused kernel (`fuse_tick`) is
-        handed ``state`` as the tick's measured full state.
-        """
+            return None
         start = _clock()
         x_ref = body_reference(self._elapsed + time, state)
         q, dq = state[Q_SLICE], state[DQ_SLICE]
@@ -658,12 +652,11 @@ class DMDMPC(MPCTemplate):
         With ``config.friction_feedforward`` the torques gain the feedforward that cancels
         the known motor friction and rolling resistance (beyond the paper;
         [`twip.friction_compensation`][twip.friction_compensation]), clipped to ±τ_max again.
-        A plant's own observation runs the compiled tick directly (`compiled_arguments`,
-        `compiled_control`).
+        A plant's own observation runs the compiled tick directly (`compiled_control`).
         """
-        arguments = self.compiled_arguments(observation, reference)
-        if arguments is not None:
-            return self.compiled_control(*arguments)
+        torque = self.compiled_control(observation, reference)
+        if torque is not None:
+            return torque
         torque = super().control(observation, reference)
         if self.config.friction_feedforward:
             torque = self._feedforward.apply(torque, observation.dq)
