@@ -61,6 +61,7 @@ from twip.mpc.fused_observer import (
     OBSERVER_BLOCKS,
     OBSERVER_OFFSETS,
     OBSERVER_SIZE,
+    TAU_WRITTEN,
     observer_update,
     tick_solve_offset_free,
 )
@@ -163,7 +164,6 @@ class LatencyCompensator(ControllerWrapper):
 _OBSERVER_BLOCKS = OBSERVER_BLOCKS
 _T0, _T1, _PENDING, _FROZEN, _HAS_LAST, _ESTIMATE = (
     OBSERVER_OFFSETS[name] for name in ("t0", "t1", "pending", "frozen", "has_last", "estimate"))
-_STATE_SHAPE = (len(State),)
 #: First step in [s] of the default observer's prediction over a tick (adaptive
 #: Dormand–Prince, rtol 1e-6, atol 1e-8; min(this, the tick)): inf, the tick itself,
 #: whose one step (7 evaluations) the error estimate accepts where 1e-3 s took two (13);
@@ -208,9 +208,7 @@ class DisturbanceObserver(ControllerWrapper):
             (as [`LatencyCompensator`][twip.compensation.LatencyCompensator] does).
 
     Attributes:
-        frozen: While True the estimate holds: no update, but each tick's state and time
-            are still kept, so that the first update after it spans one tick only (set
-            by a slip or lift-off detector: the model's prediction does not hold then).
+        frozen: While True the estimate holds (`frozen`).
         force: The estimated force F in [N] (forward +, at the body's CoM).
         torque: The estimated pitch torque M in [N·m] (+ leans forward).
 
@@ -255,13 +253,13 @@ class DisturbanceObserver(ControllerWrapper):
         self._unit_force = push_array([1.0, 0.0, 0.0], [0.0, 0.0, L], L)
         self._unit_couple = (push_array([1.0 / L, 0.0, 0.0], [0.0, 0.0, 2 * L], L),
                              push_array([1.0 / L, 0.0, 0.0], [0.0, 0.0, L], L))
-        self.frozen = False
         # the compiled update's numbers, in one array (twip.mpc.fused_observer.OBSERVER_BLOCKS)
         self._data = data = np.zeros(OBSERVER_SIZE)
+        self.frozen = False
         views = {name: data[at : at + size] for (name, size), at in
                  zip(_OBSERVER_BLOCKS, OBSERVER_OFFSETS.values(), strict=True)}
         self._x0, self._tau = views["x0"], views["tau"]
-        self._measured, self._fit = views["measured"], views["estimate"]
+        self._fit = views["estimate"]
         self._speed_map = views["speed_map"].reshape(3, 3)
         self._speed_map[...] = self.model.speed_map
         self._units = views["units"].reshape(3, 6)
@@ -269,6 +267,7 @@ class DisturbanceObserver(ControllerWrapper):
         self._settings = views["settings"]
         self._settings[...] = (L, self.time_constant, self.max_force, self.max_torque,
                                PREDICTION_FIRST_STEP)
+        views["model"][...] = self.model.constants
         self._kernel: Any = None
         self._limit = float(params.max_torque)
         self._default = not (self.delay > 0.0 or self.inertia_correction)
@@ -276,8 +275,25 @@ class DisturbanceObserver(ControllerWrapper):
         # it is the controller itself (a wrapper in between would forward the call)
         self._fused = bool(self._default and callable(getattr(type(controller), "fuse_tick", None))
                            and controller.fuse_tick(  # type: ignore[attr-defined]
-                               tick_solve_offset_free, data, self.model.constants))
+                               tick_solve_offset_free, data))
+        # with the friction feedforward the torques returned are not the compiled tick's
+        config = getattr(controller, "config", None)
+        self._tau_from_tick = not getattr(config, "friction_feedforward", True)
         self.reset()
+
+    @property
+    def frozen(self) -> bool:
+        """While True the estimate holds.
+
+        No update, but each tick's state and time are still kept, so that the first
+        update after it spans one tick only (set by a slip or lift-off detector: the
+        model's prediction does not hold then). Kept in the compiled update's data.
+        """
+        return bool(self._data[_FROZEN] > 0.5)
+
+    @frozen.setter
+    def frozen(self, value: bool) -> None:
+        self._data[_FROZEN] = 1.0 if value else 0.0
 
     @property
     def force(self) -> float:
@@ -427,20 +443,25 @@ class DisturbanceObserver(ControllerWrapper):
         the ones the next update assumes acted over the tick.
         """
         data, state, time = self._data, observation.state, observation.time
-        if (self._fused and type(time) is float and type(state) is np.ndarray
-                and state.shape == _STATE_SHAPE
-                and self.controller.compiled_tick):  # type: ignore[attr-defined]
-            # the update, the wrench and the tick in the controller's one compiled call
-            self._measured[:] = state
+        if self._fused and type(time) is float:
+            # the update (on the measured state the controller hands its kernel), the
+            # wrench and the tick in the controller's one compiled call, which also keeps
+            # the tick's torques when it gives them (TAU_WRITTEN); None: not a plant's
+            # own observation, nothing done
             data[_T1] = time
-            data[_FROZEN] = 1.0 if self.frozen else 0.0
             data[_PENDING] = 1.0
             try:
-                tau = self.controller.control(observation, reference)
-            finally:
+                tau = self.controller.compiled_control(  # type: ignore[attr-defined]
+                    observation, reference)
+            except BaseException:
                 data[_PENDING] = 0.0
-            self._tau[:] = tau  # the DMD-MPC's torques are within ±τ_max already
-            return tau
+                raise
+            if tau is not None:
+                if data[_PENDING] != TAU_WRITTEN or not self._tau_from_tick:
+                    self._tau[:] = tau  # the DMD-MPC's torques are within ±τ_max already
+                data[_PENDING] = 0.0
+                return tau  # type: ignore[no-any-return]
+            data[_PENDING] = 0.0
         self._update(observation)
         self._apply()
         tau = self.controller.control(observation, reference)

@@ -57,9 +57,10 @@ from twip.solvers import DAQP_STATUS, DaqpSolver, QPResult, build_solver, solver
 from twip.tuning import mpc_defaults
 
 FloatArray = NDArray[np.float64]
-_ACCELERATION: int = WRENCH_OFFSETS["acceleration"]
 #: The shape of a full state (`twip.model.State`).
 _STATE_SHAPE: tuple[int] = (9,)
+#: A fused kernel's measured state on a tick without one (`DMDMPC.step`); never written.
+_NO_STATE: FloatArray = np.full(9, np.nan)
 
 
 @dataclass
@@ -261,14 +262,15 @@ class DMDMPC(MPCTemplate):
         self._condensed = isinstance(self.qp, CondensedQP)
         self.solution_size = self.qp.size
         self._sense = np.zeros(len(self.qp.lower) if self._condensed else 0, dtype=np.int32)
-        self._workspace: Any = build_workspace(self) if self._condensed else None
         p = self.params
-        # the assumed wrench, as twip.mpc.fused_observer.WRENCH_BLOCKS (set_disturbance)
+        # the assumed wrench, as twip.mpc.fused_observer.WRENCH_BLOCKS (set_disturbance); a
+        # block of the condensed form's workspace (build_workspace)
         self._wrench = build_wrench(p.body_mass, p.body_inertia_yy, p.gravity, p.wheel_radius,
                                     p.axle_to_com, cfg.disturbance_lean, self.model.gravity)
+        self._workspace: Any = build_workspace(self) if self._condensed else None
         #: The assumed wrench's accelerations (s̈_b [m/s²], φ̈ [rad/s²]) for the rollout.
         self._disturbance_acc = (0.0, 0.0)
-        self._fused_tick: tuple[Any, Any, FloatArray] | None = None
+        self._fused_tick: Any = None
         self._reduced = self._build_reduced()
         self._daqp_call = self._build_daqp_call()
         #: The solver the compiled call was built over: a solver put in its place later
@@ -331,16 +333,18 @@ class DMDMPC(MPCTemplate):
         """Whether `step` runs the tick in one compiled call (else through the template)."""
         return self._daqp_call is not None and self.solver is self._compiled_solver
 
-    def fuse_tick(self, kernel: Any, data: Any, constants: Any) -> bool:
+    def fuse_tick(self, kernel: Any, data: Any) -> bool:
         """Run ``kernel`` in place of the tick's compiled call, with arguments of its own.
 
-        ``kernel(data, constants, wrench, <the arguments of tick_solve_condensed>)`` must
-        return what `twip.mpc.fused.tick_solve_condensed` returns, after that tick's work;
-        ``wrench`` is this controller's assumed wrench
-        (`twip.mpc.fused_observer.WRENCH_BLOCKS`), which it may set as
+        ``kernel(data, state, <the arguments of tick_solve_condensed>)`` must return what
+        `twip.mpc.fused.tick_solve_condensed` returns, after that tick's work, then the
+        assumed wrench's accelerations (s̈_b [m/s²], φ̈ [rad/s²]); it may set the wrench
+        (the workspace's ``wrench`` block, `twip.mpc.fused_observer.WRENCH_BLOCKS`) as
         `set_disturbance` does (`twip.mpc.fused_observer.write_wrench`). The
         offset-free design fuses its observer so
-        (`twip.mpc.fused_observer.tick_solve_offset_free`).
+        (`twip.mpc.fused_observer.tick_solve_offset_free`). ``state`` is the tick's
+        measured full state (9,) from `compiled_control`, NaN when the tick came through
+        `step`, which has none.
 
         Returns:
             Whether the kernel is in place: False (and nothing changed) when this
@@ -349,9 +353,8 @@ class DMDMPC(MPCTemplate):
         if self._daqp_call is None:
             return False
         announce_compilation(kernel)
-        self._tick_solve = entry_point(kernel, data, constants, self._wrench,
-                                       *self._tick_example)
-        self._fused_tick = (data, constants, self._wrench)
+        self._tick_solve = entry_point(kernel, data, _NO_STATE, *self._tick_example)
+        self._fused_tick = data
         return True
 
     @property
@@ -391,11 +394,13 @@ class DMDMPC(MPCTemplate):
         return self._compiled_step(q, dq, x_ref, yaw, start)
 
     def _compiled_step(self, q: FloatArray, dq: FloatArray, x_ref: FloatArray,
-                       yaw: float | None, start: float) -> FloatArray:
+                       yaw: float | None, start: float, state: FloatArray | None = None
+                       ) -> FloatArray:
         """The compiled tick of `step` on checked, C-contiguous arguments.
 
         ``start`` is the tick's start on the template's clock in [s] (its build time
-        runs from there to the compiled call).
+        runs from there to the compiled call); ``state`` the measured full state (9,)
+        when known (`compiled_control`), which a fused kernel is handed.
         """
         if self.config.load_split != "free":  # beyond the paper: twip.mpc.load_split
             self._fix_load_split(q, dq)
@@ -407,12 +412,11 @@ class DMDMPC(MPCTemplate):
         if fused is None:
             status, phi_c, exitflag, iterations, tau_r, tau_l = self._tick_solve(
                 q, dq, yaw_value, use_yaw, x_ref, *middle, snapshot, *last)
-        else:  # a kernel fused in (fuse_tick): its own arguments first; it may set the wrench
-            wrench = fused[2]
-            status, phi_c, exitflag, iterations, tau_r, tau_l = self._tick_solve(
-                *fused, q, dq, yaw_value, use_yaw, x_ref, *middle, snapshot, *last)
-            at = _ACCELERATION
-            self._disturbance_acc = (float(wrench[at]), float(wrench[at + 1]))
+        else:  # a kernel fused in (fuse_tick): its data first; it may set the wrench
+            status, phi_c, exitflag, iterations, tau_r, tau_l, acc_s, acc_phi = (
+                self._tick_solve(fused, _NO_STATE if state is None else state, q, dq,
+                                 yaw_value, use_yaw, x_ref, *middle, snapshot, *last))
+            self._disturbance_acc = (acc_s, acc_phi)
         solved = _clock()
         if status != 0:  # the template's rules for a tick without a plan
             return super().step(q, dq, x_ref, yaw)
@@ -607,33 +611,53 @@ class DMDMPC(MPCTemplate):
             fix_condensed_load_split(qp.lower, qp.upper, qp.free_count, qp.steps,
                                      self._load_split)
 
+    def compiled_control(self, observation: Observation, reference: ReferenceGenerator
+                         ) -> FloatArray | None:
+        """`control`'s compiled tick on a plant's own observation; None for anything else.
+
+        A plant's own observation: its state a C-contiguous float64 (9,) array, its time
+        a finite float; with a reference that has a ``body_reference`` method and this
+        controller's compiled tick in place, the checks of the template's ``control`` and
+        ``step`` hold by these types (``q`` and ``dq`` are views of the state). The body
+        reference is ``body_reference(times, state)`` at the horizon's times; one of
+        another layout than the C-contiguous (N, 8) float64 array gets the template's
+        full checks. A fused kernel (`fuse_tick`) is handed the state as the tick's
+        measured full state. Returns the torques (with the friction feedforward), or
+        None (nothing done) where the observation or reference is not of that kind.
+        """
+        if type(observation) is not Observation:
+            return None
+        state, time = observation.state, observation.time
+        if not (type(state) is np.ndarray and type(time) is float and time - time == 0.0
+                and state.dtype is _FLOAT64 and state.shape == _STATE_SHAPE
+                and state.strides == _VECTOR_STRIDES and self._compiled_control
+                and self.solver is self._compiled_solver
+                and callable(body_reference := getattr(reference, "body_reference", None))):
+            return None
+        start = _clock()
+        x_ref = body_reference(self._elapsed + time, state)
+        q, dq = state[Q_SLICE], state[DQ_SLICE]
+        yaw: float | None = float(state[State.PSI])
+        if not (type(x_ref) is np.ndarray and x_ref.dtype is _FLOAT64
+                and x_ref.shape == self._reference_shape and x_ref.strides == _REFERENCE_STRIDES):
+            q, dq, x_ref, yaw = self.check_compiled_inputs(q, dq, x_ref, yaw)
+        torque = self._compiled_step(q, dq, x_ref, yaw, start, state)
+        if self.config.friction_feedforward:
+            torque = self._feedforward.apply(torque, state[DQ_SLICE])
+        return torque
+
     def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
         """Controller protocol: `MPCTemplate.control`, then the friction feedforward.
 
         With ``config.friction_feedforward`` the torques gain the feedforward that cancels
         the known motor friction and rolling resistance (beyond the paper;
         [`twip.friction_compensation`][twip.friction_compensation]), clipped to ±τ_max again.
+        A plant's own observation runs the compiled tick directly (`compiled_control`).
         """
-        state, time = ((observation.state, observation.time) if type(observation) is Observation
-                       else (None, None))
-        if (type(state) is np.ndarray and type(time) is float and time - time == 0.0
-                and state.dtype is _FLOAT64 and state.shape == _STATE_SHAPE
-                and state.strides == _VECTOR_STRIDES and self._compiled_control
-                and self.solver is self._compiled_solver
-                and callable(body_reference := getattr(reference, "body_reference", None))):
-            # a plant's own observation, the compiled tick: the checks of the template's
-            # `control` and `step` hold by the types above (q, dq are views of the state)
-            start = _clock()
-            x_ref = body_reference(self._elapsed + time, state)
-            q, dq = state[Q_SLICE], state[DQ_SLICE]
-            if (type(x_ref) is np.ndarray and x_ref.dtype is _FLOAT64
-                    and x_ref.shape == self._reference_shape
-                    and x_ref.strides == _REFERENCE_STRIDES):
-                torque = self._compiled_step(q, dq, x_ref, float(state[State.PSI]), start)
-            else:  # the reference's own layout: the full checks
-                torque = self.step(q, dq, x_ref, yaw=float(state[State.PSI]))
-        else:
-            torque = super().control(observation, reference)
+        torque = self.compiled_control(observation, reference)
+        if torque is not None:
+            return torque
+        torque = super().control(observation, reference)
         if self.config.friction_feedforward:
             torque = self._feedforward.apply(torque, observation.dq)
         return torque
