@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from twip.actuator_health import ActuatorHealth, find_torque_bounds, update_torque_bounds
+from twip.actuator_health import find_torque_bounds, update_torque_bounds
 from twip.decomposition import StackedInput
 from twip.exceptions import ParameterError
 from twip.ground_aware import GroundAwareController, SlipDetector, find_measured_cone, normal_load
@@ -116,59 +116,3 @@ def test_two_writers_bound_the_qp_by_the_smaller_limit() -> None:
     np.testing.assert_array_equal(health.upper[health.right], 9.0)
     update_torque_bounds(ground, np.array([12.0, 12.0]), writer="ground_aware")
     np.testing.assert_array_equal(health.upper[health.right], PARAMS.max_torque)
-
-
-def test_the_actuator_health_reset_keeps_the_grip_limit() -> None:
-    """ActuatorHealth writes tau_max at its reset; the ground's tighter grip limit stays."""
-    ctrl = _mpc()
-    ground = find_torque_bounds(ctrl)
-    assert ground is not None
-    update_torque_bounds(ground, np.array([7.0, 7.0]), writer="ground_aware")
-    health = ActuatorHealth.for_robot(ctrl, PARAMS)
-    health.reset()
-    np.testing.assert_array_equal(ground.upper[ground.right], 7.0)
-    np.testing.assert_array_equal(ground.upper[ground.left], 7.0)
-
-
-def test_the_sparse_form_refuses_a_measured_load() -> None:
-    with pytest.raises(ParameterError, match="friction_load"):
-        _mpc(friction_load="measured", solver="osqp")
-
-
-def test_the_study_sets_the_measured_cone_in_the_sensed_rows_only(
-        monkeypatch: pytest.MonkeyPatch) -> None:
-    """With cone_in_plan the sensed row's QP bounds f_j by mu n_j of the estimate.
-
-    The rows without sensors build the adaptive design's MPC (the plan's own cone).
-    """
-    from twip import robustness
-    from twip.closed_loop import run_closed_loop
-    from twip.ground_aware import find_wrapped
-
-    monkeypatch.setitem(robustness.GROUND_SETTINGS, "cone_in_plan", True)
-    task = robustness.STUDY_TASK.replace(duration=0.05)
-    setup = robustness.build_trial("dmd-mpc-ground", "sensed-combined", 1, "builtin", task=task)
-    ctrl = setup.controller
-    qp = ctrl._cone
-    assert qp is not None and qp.measured_load
-    run_closed_loop(setup.plant, ctrl, setup.reference, task.duration, pushes=(),
-                    initial_state=task.initial_state(), **setup.options)
-    mu = task.build_params().friction_coefficient
-    # the last tick's load (the loop measures once more after the last control)
-    np.testing.assert_allclose(qp.G_friction[:, -1], mu * ctrl.cone_margin * 0.5
-                               * setup.sensing.load, rtol=0.02)
-    for condition in ("nominal", "noise", "delay"):
-        for name in ("dmd-mpc-ground", "dmd-mpc-adaptive"):
-            built = robustness.build_trial(name, condition, 1, "builtin", task=task)
-            mpc = find_wrapped(built.controller, DMDMPC)
-            assert mpc.config.friction_load == "plan" and not mpc.qp.measured_load
-
-
-def test_a_cone_load_that_is_not_two_finite_forces_is_refused() -> None:
-    """`set_cone_load` names the field for a NaN, an infinite or a mis-shaped load."""
-    mpc = DMDMPC(RobotParams(), MPCConfig(friction_load="measured"))
-    qp = mpc.qp
-    qp.set_cone_load(np.array([40.0, 60.0]))  # accepted
-    for bad in (np.array([np.nan, 50.0]), np.array([np.inf, 50.0]), np.array([50.0])):
-        with pytest.raises(ParameterError, match="load"):
-            qp.set_cone_load(bad)

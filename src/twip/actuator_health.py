@@ -56,7 +56,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from twip.compensation import DisturbanceObserver, LatencyCompensator, predict_state
+from twip.compensation import (
+    DisturbanceObserver,
+    LatencyCompensator,
+    WheelRadiusCorrection,
+    predict_state,
+)
 from twip.control import Controller, ControllerWrapper
 from twip.exceptions import ParameterError
 from twip.model import DQ_SLICE, State, TWIPModel
@@ -174,7 +179,13 @@ class ActuatorHealth(ControllerWrapper):
         return cls(controller, params, **settings)
 
     def reset(self) -> None:
-        """Reset the wrapped controller and the estimate (both wheels healthy)."""
+        """Reset the wrapped controller and the estimate (both wheels healthy).
+
+        Every writer's torque limits on the MPC's QP are released first (the chain's
+        writers write their own again), so no old limit is inherited.
+        """
+        if self._bounds is not None:
+            release_torque_bounds(self._bounds)
         super().reset()
         self._difference = 0.0  # d = e_r − e_l
         self._variance = self.prior_sigma**2
@@ -277,8 +288,13 @@ class ActuatorHealth(ControllerWrapper):
 
     # --- the compensation -------------------------------------------------------------
     def _write_limits(self) -> None:
+        """Tell the MPC e_j τ_max (healthy: no limit of this writer, the QP's own bounds)."""
         e = self.applied_effectiveness
-        if self._bounds is not None:
+        if self._bounds is None:
+            return
+        if e[0] == 1.0 and e[1] == 1.0:
+            release_torque_bounds(self._bounds, "actuator_health")
+        else:
             update_torque_bounds(self._bounds, e * self.params.max_torque)
 
     def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
@@ -289,6 +305,8 @@ class ActuatorHealth(ControllerWrapper):
             if not np.array_equal(e, self.applied_effectiveness):
                 self.applied_effectiveness = e
                 self._write_limits()
+            elif self._bounds is not None and self._bounds.scale is not None:
+                self._write_limits()  # ρ moves each tick: the limit in the QP's units too
         tau = np.asarray(self.controller.control(observation, reference), dtype=np.float64)
         e = self.applied_effectiveness
         if e[0] != 1.0 or e[1] != 1.0:
@@ -317,20 +335,38 @@ class TorqueBounds:
     Several writers (this module's wrapper, [`twip.ground_aware`][twip.ground_aware]'s)
     may bound the same QP: each writes its own limits under its own name, and the
     bounds are the smallest of them, wheel by wheel
-    ([`update_torque_bounds`][twip.actuator_health.update_torque_bounds]).
+    ([`update_torque_bounds`][twip.actuator_health.update_torque_bounds]). A writer
+    gives its limits in the units of the torques it sees (the plant's, when a
+    [`WheelRadiusCorrection`][twip.compensation.WheelRadiusCorrection] lies between it
+    and the MPC): they are kept in the QP's own units, divided by that correction's
+    ratio ρ, so that the smallest compares like with like.
 
     Args:
         lower: The QP's lower-bound array (written in place).
         upper: The QP's upper-bound array.
         right: Indices of the right wheel's torque in every step; left: the left's.
-        limits: The writers' limits ``[right, left]`` in [N·m] by writer, shared by every
-            `TorqueBounds` of the same QP (None: a new, empty one).
+        limits: The writers' limits ``[right, left]`` in [N·m] of the QP's units by
+            writer, shared by every `TorqueBounds` of the same QP (None: a new, empty one).
+        base: The QP's own bounds ``(lower, upper)`` at the torque entries ``right`` then
+            ``left``, before any writer (None: the arrays' values now).
+        scale: The radius correction between the writer and the QP, or None.
     """
 
     def __init__(self, lower: FloatArray, upper: FloatArray, right: NDArray[np.intp],
-                 left: NDArray[np.intp], limits: dict[str, FloatArray] | None = None) -> None:
+                 left: NDArray[np.intp], limits: dict[str, FloatArray] | None = None,
+                 base: tuple[FloatArray, FloatArray] | None = None,
+                 scale: WheelRadiusCorrection | None = None) -> None:
         self.lower, self.upper, self.right, self.left = lower, upper, right, left
         self.limits: dict[str, FloatArray] = {} if limits is None else limits
+        index = np.concatenate([right, left])
+        self.base = base if base is not None else (lower[index].copy(), upper[index].copy())
+        self.scale = scale
+
+    @property
+    def ratio(self) -> float:
+        """ρ of the correction between the writer and the QP (1 without one)."""
+        rho = float(self.scale.ratio) if self.scale is not None else 1.0
+        return rho if math.isfinite(rho) and rho > 0.0 else 1.0
 
 
 def find_torque_bounds(controller: Controller) -> TorqueBounds | None:
@@ -339,39 +375,74 @@ def find_torque_bounds(controller: Controller) -> TorqueBounds | None:
     The condensed DMD-MPC ([`twip.mpc.condensed.CondensedQP`][twip.mpc.condensed.CondensedQP]:
     simple bounds first, τ_r, τ_l the first two of each step's free inputs) and the
     whole-body MPC (simple bounds on [τ_r, τ_l] per step) read their bound arrays at
-    every solve; other controllers (the LQR, the sparse form) have none here.
+    every solve; other controllers (the LQR, the sparse form) have none here. The first
+    [`WheelRadiusCorrection`][twip.compensation.WheelRadiusCorrection] on the way in is
+    the bounds' ``scale``.
     """
     from twip.controllers.wholebody_mpc import WholeBodyMPC
     from twip.mpc.condensed import CondensedQP
 
     inner: Any = controller
+    scale: WheelRadiusCorrection | None = None
     while inner is not None:
+        if scale is None and isinstance(inner, WheelRadiusCorrection):
+            scale = inner
         qp = getattr(inner, "__dict__", {}).get("qp")
         if isinstance(qp, CondensedQP):
             steps = np.arange(qp.steps) * qp.free_count
-            return TorqueBounds(qp.lower, qp.upper, steps, steps + 1, _writers(qp))
+            return _bounds_of(qp, qp.lower, qp.upper, steps, steps + 1, scale)
         if isinstance(inner, WholeBodyMPC):
             n = len(inner.g)
-            return TorqueBounds(inner.lower, inner.upper, np.arange(0, n, 2),
-                                np.arange(1, n, 2), _writers(inner))
+            return _bounds_of(inner, inner.lower, inner.upper, np.arange(0, n, 2),
+                              np.arange(1, n, 2), scale)
         inner = getattr(inner, "__dict__", {}).get("controller")
     return None
 
 
-def _writers(owner: Any) -> dict[str, FloatArray]:
-    """The limits by writer of the QP ``owner`` holds (kept on it: one for every finder)."""
+def _bounds_of(owner: Any, lower: FloatArray, upper: FloatArray, right: NDArray[np.intp],
+               left: NDArray[np.intp], scale: WheelRadiusCorrection | None) -> TorqueBounds:
+    """The bounds of the QP ``owner`` holds; the writers and its own bounds kept on it."""
     limits: dict[str, FloatArray] = owner.__dict__.setdefault("_torque_limits", {})
-    return limits
+    index = np.concatenate([right, left])
+    base = owner.__dict__.setdefault("_torque_base", (lower[index].copy(),
+                                                      upper[index].copy()))
+    return TorqueBounds(lower, upper, right, left, limits, base, scale)
 
 
 def update_torque_bounds(bounds: TorqueBounds, limits: FloatArray,
                          writer: str = "actuator_health") -> None:
     """Set ``writer``'s torque limits ``[right, left]`` in [N·m]; write the QP's bounds.
 
-    The bounds written are the smallest limits of all writers of the QP, wheel by wheel
-    (each writer's last ones): a writer does not undo a tighter limit of another.
+    The limits are in the writer's units (the plant's, outside a radius correction) and
+    kept in the QP's, divided by the bounds' `ratio` ρ. The bounds written are the
+    smallest limits of all writers of the QP, wheel by wheel (each writer's last ones):
+    a writer does not undo a tighter limit of another.
     """
-    bounds.limits[writer] = np.array((float(limits[0]), float(limits[1])))
+    rho = bounds.ratio
+    bounds.limits[writer] = np.array((float(limits[0]) / rho, float(limits[1]) / rho))
+    _write(bounds)
+
+
+def release_torque_bounds(bounds: TorqueBounds, writer: str | None = None) -> None:
+    """Drop ``writer``'s limits (None: every writer's); write the QP's bounds again.
+
+    With no writer left the QP's own bounds are back. A wrapper's ``reset`` releases
+    them all before its chain resets (each writer of the chain then writes its own
+    again), so a new chain over a reused controller does not inherit an old limit.
+    """
+    if writer is None:
+        bounds.limits.clear()
+    else:
+        bounds.limits.pop(writer, None)
+    _write(bounds)
+
+
+def _write(bounds: TorqueBounds) -> None:
+    """Write the smallest writer's limits, wheel by wheel, or the QP's own bounds."""
+    if not bounds.limits:
+        index = np.concatenate([bounds.right, bounds.left])
+        bounds.lower[index], bounds.upper[index] = bounds.base
+        return
     least = np.min(np.array(list(bounds.limits.values())), axis=0)
     for index, limit in ((bounds.right, float(least[0])), (bounds.left, float(least[1]))):
         bounds.lower[index] = -limit
@@ -379,4 +450,4 @@ def update_torque_bounds(bounds: TorqueBounds, limits: FloatArray,
 
 
 __all__ = ["ActuatorHealth", "TorqueBounds", "compensated_delay", "find_torque_bounds",
-           "update_torque_bounds"]
+           "release_torque_bounds", "update_torque_bounds"]

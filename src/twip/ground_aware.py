@@ -54,10 +54,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from twip.actuator_health import TorqueBounds, find_torque_bounds, update_torque_bounds
+from twip.actuator_health import (
+    TorqueBounds,
+    find_torque_bounds,
+    release_torque_bounds,
+    update_torque_bounds,
+)
 from twip.compensation import DisturbanceObserver
 from twip.control import Controller, ControllerWrapper
-from twip.estimation import SensorEstimator
+from twip.estimation import SensorEstimator, WheelRadiusEstimator
 from twip.exceptions import ParameterError
 from twip.model import State
 from twip.params import RobotParams
@@ -234,6 +239,11 @@ class GroundAwareEstimator(SensorEstimator):
             the encoders'.
         radius_hold: Time in [s] after a slide during which the wheel-radius estimate
             still holds (its band-pass still carries the slide's transient).
+        radius_rollback: On a slide's first flagged tick the wheel-radius estimate (its
+            ratio, band-pass and sums) is put back to what it was this many ticks
+            before (0: held as it is): the detector flags a tick or more late, and a
+            push that lifts or spins the wheels has moved the estimate in those ticks
+            already (on MuJoCo by up to 30 % in 0.1 s).
         **options: Further [`SensorEstimator`][twip.estimation.SensorEstimator] options.
 
     Attributes:
@@ -245,18 +255,25 @@ class GroundAwareEstimator(SensorEstimator):
                  plant_params: RobotParams | None = None,
                  model_params: RobotParams | None = None, *, method: str = "complementary",
                  detector: SlipDetector | None = None, hold_speed: bool = False,
-                 radius_hold: float = 1.0, **options: Any) -> None:
+                 radius_hold: float = 1.0, radius_rollback: int = 0,
+                 **options: Any) -> None:
         super().__init__(settings, plant_params, model_params, method=method, **options)
         self.ground = detector if detector is not None else SlipDetector(self.params)
         self.hold_speed = bool(hold_speed)
         if not (math.isfinite(radius_hold) and radius_hold >= 0.0):
             raise ParameterError("ground.radius_hold", radius_hold, "a time >= 0 s")
         self.radius_hold = float(radius_hold)
+        if not (isinstance(radius_rollback, int) and radius_rollback >= 0):
+            raise ParameterError("ground.radius_rollback", radius_rollback,
+                                 "a number of ticks >= 0")
+        self.radius_rollback = radius_rollback
+        self._radius_back = RadiusRollback(radius_rollback)
         self.load = normal_load(self.params, 0.0, 0.0, 0.0)
 
     def reset(self, observation: Observation) -> None:
         """Start over (the estimator's reset), all wheels gripping."""
         super().reset(observation)
+        self._radius_back.clear()
         self.ground.reset(self.wheel_radius * self.estimate[_RATES])
         self.load = normal_load(self.params, self.phi, self.dphi, 0.0)
 
@@ -267,9 +284,12 @@ class GroundAwareEstimator(SensorEstimator):
         acceleration = axle_acceleration(r.accel, self.settings.imu_height, phi, dphi,
                                          self._ddphi, self._dpsi, self._ddpsi)
         rates = np.asarray(r.encoder_rate, dtype=np.float64) + dphi
+        was_sliding = self.ground.any_sliding
         sliding = self.ground.update(acceleration, dpsi_gyro, self.wheel_radius * rates, dt)
-        if self.radius_estimator is not None:
-            self.radius_estimator.frozen = self.ground.since_slide < self.radius_hold
+        radius = self.radius_estimator
+        if radius is not None:
+            self._radius_back.step(radius, was_sliding, self.ground.any_sliding)
+            radius.frozen = self.ground.since_slide < self.radius_hold
         super()._update(r, dt)
         self.load = normal_load(self.params, self.phi, self.dphi, self._ddphi)
         if self.hold_speed and np.any(sliding):
@@ -284,6 +304,47 @@ class GroundAwareEstimator(SensorEstimator):
         """Return the slip counts (for ``summary.json``)."""
         return {"slip_events": int(self.ground.events),
                 "sliding_ticks": int(self.ground.sliding_ticks)}
+
+
+class RadiusRollback:
+    """Put a wheel-radius estimate back to its value a few ticks before a slide was flagged.
+
+    Args:
+        ticks: How many ticks back (0: never).
+    """
+
+    #: The [`WheelRadiusEstimator`][twip.estimation.WheelRadiusEstimator]'s attributes
+    #: that make up its estimate (not its last speed and acceleration, which the next
+    #: update differences).
+    STATE: tuple[str, ...] = ("ratio", "_imu_fast", "_imu_slow", "_enc_fast", "_enc_slow",
+                              "_sxx", "_sxy")
+
+    def __init__(self, ticks: int) -> None:
+        self.ticks = int(ticks)
+        self._history: deque[dict[str, float]] = deque(maxlen=max(self.ticks, 1))
+        #: Times the estimate was put back.
+        self.rollbacks = 0
+
+    def clear(self) -> None:
+        """Forget the history."""
+        self._history.clear()
+
+    def step(self, estimator: WheelRadiusEstimator, was_sliding: bool, sliding: bool) -> None:
+        """Before this tick's update: on a slide's first tick put back, else record.
+
+        Args:
+            estimator: The radius estimator (updated after this call, on this tick).
+            was_sliding: Whether a wheel slid on the tick before.
+            sliding: Whether a wheel slides now.
+        """
+        if self.ticks <= 0:
+            return
+        if sliding and not was_sliding and self._history:
+            for name, value in self._history[0].items():
+                setattr(estimator, name, value)
+            self.rollbacks += 1
+        elif not sliding:
+            self._history.append({name: getattr(estimator, name) for name in self.STATE})
 
 
 def find_wrapped(controller: Any, kind: type) -> Any:
@@ -342,6 +403,11 @@ class GroundAwareController(ControllerWrapper):
             built with ``friction_load="measured"``; set each tick), so that the plan's
             torque may carry the wheel's own inertia on top.
         cone_margin: Factor on the cone's load n̂_j (1: the load itself).
+        grip_on_slide: Whether the grip limit (``grip_limit``, ``grip_in_plan``) holds
+            only while a wheel slides and ``grip_hold`` after (the cone in the plan, if
+            any, bounds the gripping ticks); False: on every tick.
+        grip_hold: Time in [s] after a slide during which ``grip_on_slide``'s limit
+            still holds.
 
     Raises:
         ParameterError: If ``sensing`` has no ``ground`` detector.
@@ -352,7 +418,8 @@ class GroundAwareController(ControllerWrapper):
                  hold_yaw: bool = True, grip_limit: bool = False,
                  grip_in_plan: bool = False, rollback: int = 0,
                  grip_margin: float = 1.0, cone_in_plan: bool = False,
-                 cone_margin: float = 1.0) -> None:
+                 cone_margin: float = 1.0, grip_on_slide: bool = False,
+                 grip_hold: float = 0.0) -> None:
         if not isinstance(getattr(sensing, "ground", None), SlipDetector):
             raise ParameterError("sensing", type(sensing).__name__,
                                  "a sensing with a SlipDetector as its ground attribute")
@@ -374,6 +441,11 @@ class GroundAwareController(ControllerWrapper):
         if not (math.isfinite(cone_margin) and cone_margin > 0.0):
             raise ParameterError("cone_margin", cone_margin, "a factor > 0")
         self.cone_margin = float(cone_margin)
+        if not (math.isfinite(grip_hold) and grip_hold >= 0.0):
+            raise ParameterError("grip_hold", grip_hold, "a time >= 0 s")
+        self.grip_on_slide = bool(grip_on_slide)
+        self.grip_hold = float(grip_hold)
+        self._all_bounds = find_torque_bounds(controller)
         self._cone = find_measured_cone(controller) if cone_in_plan else None
         if cone_in_plan and self._cone is None:
             raise ParameterError("cone_in_plan", True, "a DMD-MPC whose condensed QP has "
@@ -388,7 +460,13 @@ class GroundAwareController(ControllerWrapper):
         self.held_ticks = self.yaw_held_ticks = self.traction_ticks = self.grip_ticks = 0
 
     def reset(self) -> None:
-        """Reset the chain and the counts."""
+        """Reset the chain and the counts.
+
+        Every writer's torque limits on the MPC's QP are released first (the chain's
+        writers write their own again), so no old limit is inherited.
+        """
+        if self._all_bounds is not None:
+            release_torque_bounds(self._all_bounds)
         super().reset()
         self.held_ticks = self.yaw_held_ticks = self.traction_ticks = self.grip_ticks = 0
         self._history.clear()
@@ -404,13 +482,17 @@ class GroundAwareController(ControllerWrapper):
             self._hold(sliding)
         load = self._load()
         grip = self._grip(load)  # the sensing's estimate is this tick's throughout
+        gripping = self.grip_on_slide and not (sliding or ground.since_slide < self.grip_hold)
         if self._plan is not None:
-            self._plan.set(min(grip, self.params.max_torque))
+            if gripping:
+                self._plan.release()
+            else:
+                self._plan.set(min(grip, self.params.max_torque))
         if self._cone is not None:
             share = self.cone_margin * 0.5 * load
             self._cone.set_cone_load(np.array((share, share)))
         tau = np.asarray(self.controller.control(observation, reference), dtype=np.float64)
-        if self.grip_limit and tau.shape == (2,):
+        if self.grip_limit and not gripping and tau.shape == (2,):
             if np.any(np.abs(tau) > grip):
                 self.grip_ticks += 1
                 tau = np.clip(tau, -grip, grip)
@@ -477,12 +559,14 @@ class _TorqueBounds:
 
     Found and written by the same helpers the actuator-health wrapper uses
     ([`find_torque_bounds`][twip.actuator_health.find_torque_bounds],
-    [`update_torque_bounds`][twip.actuator_health.update_torque_bounds]).
+    [`update_torque_bounds`][twip.actuator_health.update_torque_bounds]: a limit in the
+    plant's units, divided by the radius correction's ρ in the chain).
     """
 
-    def __init__(self, qp: Any, bounds: TorqueBounds, scale: Any) -> None:
-        self.qp, self.scale = qp, scale
+    def __init__(self, qp: Any, bounds: TorqueBounds) -> None:
+        self.qp = qp
         self._bounds = bounds
+        self.scale = bounds.scale
         # the last limit set in the plant's units, in the MPC's, and the ratio between
         self.limit = self.bound = math.inf
         self.ratio = 1.0
@@ -490,7 +574,6 @@ class _TorqueBounds:
     @classmethod
     def find(cls, controller: Any) -> _TorqueBounds | None:
         """Return the bounds of the first controller in the chain with a condensed QP."""
-        from twip.compensation import WheelRadiusCorrection
         from twip.mpc.condensed import CondensedQP
         from twip.mpc.controller import DMDMPC
 
@@ -498,16 +581,20 @@ class _TorqueBounds:
         qp = getattr(find_wrapped(controller, DMDMPC), "qp", None)
         if bounds is None or not isinstance(qp, CondensedQP):
             return None
-        return cls(qp, bounds, find_wrapped(controller, WheelRadiusCorrection))
+        return cls(qp, bounds)
 
     def set(self, limit: float) -> None:
         """Bound both torques of every step by ±``limit`` in [N·m] (the plant's units)."""
         # the radius ratio the correction applied on the last tick (it is read again,
         # from the estimate of this tick, after this bound is set: one tick of lag)
-        rho = float(getattr(self.scale, "ratio", 1.0)) if self.scale is not None else 1.0
-        bound = limit / rho if rho > 0.0 else limit
-        self.limit, self.bound, self.ratio = float(limit), float(bound), rho
-        update_torque_bounds(self._bounds, np.array((bound, bound)), writer="ground_aware")
+        rho = self._bounds.ratio
+        update_torque_bounds(self._bounds, np.array((limit, limit)), writer="ground_aware")
+        self.limit, self.bound, self.ratio = float(limit), float(limit / rho), rho
+
+    def release(self) -> None:
+        """Drop this writer's limit (the QP's own bounds or another writer's hold)."""
+        release_torque_bounds(self._bounds, "ground_aware")
+        self.limit = self.bound = math.inf
 
 
 def find_measured_cone(controller: Any) -> Any:
@@ -535,5 +622,5 @@ def build_ground_sensing(settings: SensorSettings, plant_params: RobotParams,
                                 estimate_wheel_radius=settings.estimate_wheel_radius, **options)
 
 
-__all__ = ["GroundAwareController", "GroundAwareEstimator", "SlipDetector", "axle_acceleration",
-           "build_ground_sensing", "find_wrapped", "normal_load"]
+__all__ = ["GroundAwareController", "GroundAwareEstimator", "RadiusRollback", "SlipDetector",
+           "axle_acceleration", "build_ground_sensing", "find_wrapped", "normal_load"]

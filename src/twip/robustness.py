@@ -207,7 +207,8 @@ GROUND_SETTINGS: dict[str, Any] = {
     "slip_speed": 0.25, "time_constant": 0.3, "hold": 0.1, "max_slide": 0.4,
     "hold_speed": False, "radius_hold": 1.0, "traction": False, "hold_observer": True,
     "hold_yaw": True, "grip_limit": True, "grip_in_plan": True, "rollback": 3,
-    "grip_margin": 1.0, "cone_in_plan": False, "cone_margin": 1.0,
+    "grip_margin": 1.0, "cone_in_plan": False, "cone_margin": 1.0, "grip_on_slide": False,
+    "grip_hold": 0.0, "radius_rollback": 0,
 }
 
 #: Controllers of the study (today's settings), then the variants.
@@ -499,11 +500,13 @@ def build_trial(controller: str, condition: str | Condition, trial: int,
         if controller in GROUND_VARIANTS:
             ground = dict(GROUND_SETTINGS)
             held = {"hold_speed": bool(ground.pop("hold_speed")),
-                    "radius_hold": float(ground.pop("radius_hold"))}
-            for name in ("traction", "hold_observer", "hold_yaw", "grip_limit", "grip_in_plan"):
+                    "radius_hold": float(ground.pop("radius_hold")),
+                    "radius_rollback": int(ground.pop("radius_rollback"))}
+            for name in ("traction", "hold_observer", "hold_yaw", "grip_limit", "grip_in_plan",
+                         "grip_on_slide"):
                 ground_control[name] = bool(ground.pop(name))
             ground_control["rollback"] = int(ground.pop("rollback"))
-            for name in ("grip_margin", "cone_margin"):
+            for name in ("grip_margin", "cone_margin", "grip_hold"):
                 ground_control[name] = float(ground.pop(name))
             ground_control["cone_in_plan"] = bool(ground.pop("cone_in_plan"))
             sensing = build_ground_sensing(sensor_settings, plant_params, nominal,
