@@ -198,17 +198,18 @@ INERTIA_VARIANTS: frozenset[str] = frozenset({"dmd-mpc-adaptive", "dmd-mpc-groun
 #: ([`twip.ground_aware`][twip.ground_aware]).
 GROUND_VARIANTS: frozenset[str] = frozenset({"dmd-mpc-ground"})
 #: The ground-aware variants' settings, the same on every engine: the
-#: [`SlipDetector`][twip.ground_aware.SlipDetector]'s, the estimator's ``hold_speed`` and
-#: ``radius_hold``, the rest [`GroundAwareController`][twip.ground_aware.GroundAwareController]'s
-#: (the torque bound μ_s n̂/2 R in the plan and on the command; the friction cone on the
-#: measured load, ``cone_in_plan``, is measured in docs/robustness.md and not adopted: it
-#: lost trials on MuJoCo and PyBullet).
+#: [`SlipDetector`][twip.ground_aware.SlipDetector]'s, the estimator's ``hold_speed``,
+#: ``radius_hold`` and ``radius_rollback``, the rest
+#: [`GroundAwareController`][twip.ground_aware.GroundAwareController]'s: the friction cone
+#: on the measured load in the plan (``cone_in_plan``; the torque bound μ_s n̂/2 R in the
+#: plan and on the command off), the wheel-radius estimate put back 15 ticks on a slide's
+#: first flagged tick (chosen on trials 0–99, docs/robustness.md).
 GROUND_SETTINGS: dict[str, Any] = {
     "slip_speed": 0.25, "time_constant": 0.3, "hold": 0.1, "max_slide": 0.4,
     "hold_speed": False, "radius_hold": 1.0, "traction": False, "hold_observer": True,
-    "hold_yaw": True, "grip_limit": True, "grip_in_plan": True, "rollback": 3,
-    "grip_margin": 1.0, "cone_in_plan": False, "cone_margin": 1.0, "grip_on_slide": False,
-    "grip_hold": 0.0, "radius_rollback": 0,
+    "hold_yaw": True, "grip_limit": False, "grip_in_plan": False, "rollback": 3,
+    "grip_margin": 1.0, "cone_in_plan": True, "cone_margin": 1.0, "grip_on_slide": False,
+    "grip_hold": 0.0, "radius_rollback": 15,
 }
 
 #: Controllers of the study (today's settings), then the variants.
