@@ -30,7 +30,10 @@ what matters here.
 
 [`GroundAwareEstimator`][twip.ground_aware.GroundAwareEstimator] is the sensors-plus-
 estimator of [`twip.estimation`][twip.estimation] with the detector inside: while a wheel
-slides, and ``radius_hold`` after, the wheel-radius estimate holds (``frozen``); it
+slides, and ``radius_hold`` after, the wheel-radius estimate holds (``frozen``), put back
+on the slide's first flagged tick to its value ``radius_rollback`` ticks before
+([`RadiusRollback`][twip.ground_aware.RadiusRollback]: a push that lifts the wheels moves
+it before the detector flags); it
 estimates the normal load on both wheels from the IMU each tick
 ([`normal_load`][twip.ground_aware.normal_load]).
 
