@@ -165,11 +165,11 @@ _OBSERVER_BLOCKS = OBSERVER_BLOCKS
 _T0, _T1, _PENDING, _FROZEN, _HAS_LAST, _ESTIMATE = (
     OBSERVER_OFFSETS[name] for name in ("t0", "t1", "pending", "frozen", "has_last", "estimate"))
 #: First step in [s] of the default observer's prediction over a tick (adaptive
-#: Dormand–Prince, rtol 1e-6, atol 1e-8; min(this, the tick)): inf, the tick itself,
-#: whose one step (7 evaluations) the error estimate accepts where 1e-3 s took two (13);
-#: the predicted state is within 2.5e-8 of a 1e-12 reference either way
-#: (docs/performance.md).
-PREDICTION_FIRST_STEP: float = math.inf
+#: Dormand–Prince, rtol 1e-6, atol 1e-8; min(this, the tick)). The tick itself (inf)
+#: would save one step (7 evaluations of 13) and about 1 µs of a 35 µs tick, but moves
+#: the recorded offset-free torques by up to 3.5e-6 N·m: a speed change may not move
+#: them (docs/performance.md, "The prediction's first step").
+PREDICTION_FIRST_STEP: float = 1e-3
 
 
 class DisturbanceObserver(ControllerWrapper):
