@@ -17,6 +17,8 @@ from twip.tuning import FEEDBACK_LEAN_LIMIT, default_tuning, read_tuning_overrid
 
 PARAMS = RobotParams()
 L = PARAMS.axle_to_com
+#: The former rule: the one-sided bound around φ_d, no duration split.
+ONE_SIDED = {"feedback_lean_time_constant": None}
 
 
 def reference_of(pitch: np.ndarray, s_b: float, ds_b: float,
@@ -40,7 +42,7 @@ def printed_19(pitch: np.ndarray, s_b: float, ds_b: float, speed: float = 0.4) -
 @pytest.mark.parametrize("ds_b", [-3.0, -0.2, 0.0, 0.7, 4.0])
 def test_an_infinite_bound_gives_19_as_before_bit_for_bit(ds_b) -> None:
     """B = inf: the same sum in the same order, so the same floats, with a lean offset too."""
-    pitch = pitch_settings(MPCConfig(), PARAMS)
+    pitch = pitch_settings(MPCConfig(**ONE_SIDED), PARAMS)
     assert pitch[6] == math.inf
     pitch[5] = 0.2345678  # a lean offset: (a + b) + c and a + (b + c) would round apart
     np.testing.assert_array_equal(reference_of(pitch, 0.03, ds_b), printed_19(pitch, 0.03, ds_b))
@@ -54,7 +56,7 @@ def test_the_bound_clips_only_the_feedback_that_adds_to_the_offset(offset) -> No
     while the feedback that brakes against a stale offset (the push has ended) is (19)'s
     own; small feedback is untouched.
     """
-    pitch = pitch_settings(MPCConfig(), PARAMS)
+    pitch = pitch_settings(MPCConfig(**ONE_SIDED), PARAMS)
     pitch[5], pitch[6] = offset, 0.1
     for ds_b in (-5.0, 5.0):
         column = reference_of(pitch, 0.0, ds_b)
@@ -72,7 +74,7 @@ def test_the_bound_clips_only_the_feedback_that_adds_to_the_offset(offset) -> No
 
 def test_the_lean_limit_still_clips_the_total() -> None:
     """pitch_reference_limit clips φ_d + the bounded feedback, as it clipped (19) before."""
-    pitch = pitch_settings(MPCConfig(pitch_reference_limit=0.25), PARAMS)
+    pitch = pitch_settings(MPCConfig(pitch_reference_limit=0.25, **ONE_SIDED), PARAMS)
     pitch[5], pitch[6] = 0.2, 0.1
     column = reference_of(pitch, 0.0, -5.0)  # feedback +: 0.2 + 0.1 beyond 0.25
     np.testing.assert_allclose(column, 0.25, rtol=0, atol=0)
@@ -91,7 +93,7 @@ def test_a_wrench_bounds_the_feedback_around_its_lean() -> None:
     """After set_disturbance the lean is φ_d ± B: the steady lean from φ_d, the rest bounded."""
     far = command_reference_horizon(0.0, 0.0, 6, 0.1, position=2.0, com_height=L)
     for limit in (0.05, 0.1, 0.3):
-        ctrl = DMDMPC(PARAMS, MPCConfig(feedback_lean_limit=limit))
+        ctrl = DMDMPC(PARAMS, MPCConfig(feedback_lean_limit=limit, **ONE_SIDED))
         ctrl.set_disturbance(-30.0, 2.0)
         lean = equilibrium_lean(PARAMS, -30.0, 2.0)
         assert lean > 0.05  # a push backward: the robot leans forward against it

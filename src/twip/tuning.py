@@ -32,14 +32,20 @@ times that are the paper's. The rule, value by value (subscript p: the paper's r
 - ``pitch_gain_p`` k_p of (19) (0.3 rad/m): × ℓ_p/ℓ;
 - ``pitch_gain_d`` k_d of (19) (0.3 rad·s/m): × v_p/v;
 - ``feedback_lean_limit`` B (0.1 rad, beyond the paper): an angle, × 1, the same on
-  every robot: the bound on (19)'s feedback part k_p e + k_d e_v where it leans the
-  way of the disturbance lean φ_d of the offset-free design (``feedback_lean_limit`` of
+  every robot: the bound on the fast part of (19)'s feedback k_p e + k_d e_v once the
+  offset-free design takes a disturbance lean φ_d (``feedback_lean_limit`` of
   [`MPCConfig`][twip.mpc.MPCConfig]; the plain design, which has no φ_d, keeps (19)
-  unbounded). The steady push's lean comes from φ_d; the feedback may add at most B to
-  it, so a pushed robot's speed cannot drive (19) into the lean-back that unloads its
-  wheels (docs/robots.md, "Why upkie's balancer wins"). 0.1 rad was chosen on upkie,
-  cookie, the paper's robot and the even-numbered tall zoo robots; it costs the
-  steady push's hold under model error (docs/robots.md gives the figures);
+  unbounded), so a pushed robot's speed cannot drive (19) into the lean-back that
+  unloads its wheels (docs/robots.md, "Why upkie's balancer wins");
+- ``feedback_lean_time_constant`` τ_f (1.0 s, beyond the paper): × T/T_p, the time
+  constant of the feedback's slow part, which passes the bound: what lasts longer than
+  a push and its recovery (the braking a steady force needs under model error) is not
+  cut; 0 switches the split off (the former one-sided bound around φ_d);
+- ``lean_handoff_time_constant`` τ_h (0.5 s, beyond the paper): × T/T_p, the time
+  constant with which φ_d is handed to (19) once it has persisted (given back ten
+  times faster); a push's estimate, gone within τ_h, barely leans
+  the robot; 0: φ_d at once. B, τ_f and τ_h were chosen on upkie, cookie, the paper's
+  robot and the even-numbered zoo robots (docs/robots.md gives the figures);
 - ``observer_time_constant`` τ_d (0.5 s): × T/T_p;
 - ``observer_max_force`` (60 N): × F/F_p; ``observer_max_torque`` (20 N·m): × τ_b/τ_b,p;
 - ``push_force_scale`` (1): F/F_p, a push's force in units of the weight is the paper's;
@@ -91,6 +97,14 @@ PAPER_RECOVERY_HOLD: float = 0.5
 #: Bound in [rad] on the feedback part of (19) around the disturbance lean (an angle:
 #: the same on every robot; see ``feedback_lean_limit`` of [`MPCConfig`][twip.mpc.MPCConfig]).
 FEEDBACK_LEAN_LIMIT: float = 0.1
+#: Time constant in [s] on the paper's robot of the slow part of (19)'s feedback, which
+#: passes the bound (a time: × T/T_p; see ``feedback_lean_time_constant`` of
+#: [`MPCConfig`][twip.mpc.MPCConfig]).
+FEEDBACK_LEAN_TIME_CONSTANT: float = 1.0
+#: Time constant in [s] on the paper's robot with which the disturbance lean φ_d is
+#: handed to (19) once it persists (a time: × T/T_p; see ``lean_handoff_time_constant``
+#: of [`MPCConfig`][twip.mpc.MPCConfig]).
+LEAN_HANDOFF_TIME_CONSTANT: float = 0.5
 
 #: Pushes of the scenarios this long or shorter, in [s], are impulsive: their
 #: duration scales with the robot's time scale (``push_duration_scale``).
@@ -100,7 +114,8 @@ IMPULSIVE_DURATION: float = 0.2
 #: ([`MPCConfig`][twip.mpc.MPCConfig]), under the same names.
 MPC_FIELDS: tuple[str, ...] = ("sampling_period", "horizon", "state_weights", "torque_weight",
                                "load_split_weight", "pitch_gain_p", "pitch_gain_d",
-                               "feedback_lean_limit")
+                               "feedback_lean_limit", "feedback_lean_time_constant",
+                               "lean_handoff_time_constant")
 
 #: Fields of [`Tuning`][twip.tuning.Tuning] that are settings of the whole-body MPC
 #: ([`WholeBodyMPCConfig`][twip.controllers.wholebody_mpc.WholeBodyMPCConfig]).
@@ -155,6 +170,9 @@ class Tuning(ConfigRecord):
         pitch_gain_p: k_p of (19) in [rad/m]. pitch_gain_d: k_d of (19) in [rad·s/m].
         feedback_lean_limit: Bound in [rad] on (19)'s feedback part k_p e + k_d e_v
             around the disturbance lean (> 0; inf: no bound).
+        feedback_lean_time_constant: Time constant τ_f in [s] of the slow part of that
+            feedback, which passes the bound (>= 0; 0: no slow part, the former
+            one-sided bound around φ_d).
         observer_time_constant: τ_d of the disturbance observer's low-pass in [s].
         observer_max_force: Bound on the observer's force estimate in [N].
         observer_max_torque: Bound on its pitch-torque estimate in [N·m].
@@ -174,6 +192,8 @@ class Tuning(ConfigRecord):
     pitch_gain_p: float = PAPER_PITCH_GAIN_P
     pitch_gain_d: float = PAPER_PITCH_GAIN_D
     feedback_lean_limit: float = FEEDBACK_LEAN_LIMIT
+    feedback_lean_time_constant: float = FEEDBACK_LEAN_TIME_CONSTANT
+    lean_handoff_time_constant: float = LEAN_HANDOFF_TIME_CONSTANT
     observer_time_constant: float = PAPER_OBSERVER_TIME_CONSTANT
     observer_max_force: float = PAPER_OBSERVER_MAX_FORCE
     observer_max_torque: float = PAPER_OBSERVER_MAX_TORQUE
@@ -203,7 +223,9 @@ class Tuning(ConfigRecord):
             if f.name in ("horizon", "state_weights"):
                 continue
             value = getattr(self, f.name)
-            positive = f.name not in ("pitch_gain_p", "pitch_gain_d")
+            positive = f.name not in ("pitch_gain_p", "pitch_gain_d",
+                                      "feedback_lean_time_constant",
+                                      "lean_handoff_time_constant")
             unbounded = f.name == "feedback_lean_limit"  # inf: no bound
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
                     (math.isfinite(value) or (unbounded and value == math.inf))
@@ -215,7 +237,11 @@ class Tuning(ConfigRecord):
 
     def mpc_settings(self) -> dict[str, Any]:
         """Return the DMD-MPC's settings ([`MPCConfig`][twip.mpc.MPCConfig] keys)."""
-        return {name: getattr(self, name) for name in MPC_FIELDS}
+        settings = {name: getattr(self, name) for name in MPC_FIELDS}
+        for name in ("feedback_lean_time_constant", "lean_handoff_time_constant"):
+            if not settings[name] > 0.0:  # 0: none
+                settings[name] = None
+        return settings
 
     def observer_settings(self) -> dict[str, Any]:
         """Return the keyword arguments of the disturbance observer.
@@ -266,6 +292,8 @@ def default_tuning(params: RobotParams,
         pitch_gain_p=PAPER_PITCH_GAIN_P * (paper.length / robot.length),
         pitch_gain_d=PAPER_PITCH_GAIN_D * (paper.speed / robot.speed),
         feedback_lean_limit=FEEDBACK_LEAN_LIMIT,
+        feedback_lean_time_constant=FEEDBACK_LEAN_TIME_CONSTANT * time,
+        lean_handoff_time_constant=LEAN_HANDOFF_TIME_CONSTANT * time,
         observer_time_constant=PAPER_OBSERVER_TIME_CONSTANT * time,
         observer_max_force=PAPER_OBSERVER_MAX_FORCE * (robot.force / paper.force),
         observer_max_torque=PAPER_OBSERVER_MAX_TORQUE * (robot.body_torque / paper.body_torque),
@@ -337,7 +365,9 @@ def wholebody_defaults(params: RobotParams, overrides: Mapping[str, Any] | None 
 
 __all__ = [
     "FEEDBACK_LEAN_LIMIT",
+    "FEEDBACK_LEAN_TIME_CONSTANT",
     "IMPULSIVE_DURATION",
+    "LEAN_HANDOFF_TIME_CONSTANT",
     "MPC_FIELDS",
     "TUNING_TABLE",
     "WHOLEBODY_FIELDS",

@@ -10,7 +10,11 @@ from typing import Any
 
 from twip.config_io import ConfigRecord
 from twip.exceptions import ConfigError, ParameterError, TwipWarning
-from twip.tuning import FEEDBACK_LEAN_LIMIT
+from twip.tuning import (
+    FEEDBACK_LEAN_LIMIT,
+    FEEDBACK_LEAN_TIME_CONSTANT,
+    LEAN_HANDOFF_TIME_CONSTANT,
+)
 
 #: TOML table that holds the controller settings in a configuration file.
 CONTROLLER_TABLE: str = "controller"
@@ -52,14 +56,31 @@ class MPCConfig(ConfigRecord):
             lean that a far station asks for after a push (k_p × limit), and with it the
             speed of the way back (about k_p/k_d × limit); not in the paper.
         feedback_lean_limit: Bound B in [rad] on the feedback part of the pitch reference
-            (19), f = k_p e + k_d (ṡ_ref − ṡ_b), around the lean offset φ_d (the
-            disturbance lean, see ``disturbance_lean``): φ_ref = φ_d + clip(f, ±B)
+            (19), f = k_p e + k_d (ṡ_ref − ṡ_b), once a wrench is assumed
+            (`set_disturbance`, which gives the lean offset φ_d, see
+            ``disturbance_lean``). With ``feedback_lean_time_constant`` (the default)
+            it bounds only the feedback's fast part, φ_ref = φ̄_d + s + clip(f − s, ±B)
+            (below); without it, the former one-sided rule: φ_ref = φ_d + clip(f, ±B)
             where f leans φ_d's way (f φ_d ≥ 0), φ_d + f where it leans against it.
-            ``None`` (or inf) for no bound, (19) as printed. It bounds the lean a
-            push's speed asks for, not the lean that holds a steady force (that comes
-            from φ_d), and only once a wrench is assumed (`set_disturbance`); not in
-            the paper ([`twip.tuning`][twip.tuning] derives it, the same angle on
-            every robot).
+            ``None`` (or inf) for no bound, (19) as printed. Not in the paper
+            ([`twip.tuning`][twip.tuning] derives it, the same angle on every robot).
+        feedback_lean_time_constant: Time constant τ_f in [s] that tells a push from a
+            steady force by its duration: the feedback's slow part s, f at k = 1
+            low-passed with τ_f once a control tick (each step taken toward f at most
+            B away, so s moves at most about B per τ_f), passes unbounded, and only the
+            fast rest f − s is bounded by ±B, whatever φ_d's sign (continuous in every
+            input; [`fill_body_reference`][twip.mpc.horizon.fill_body_reference]).
+            ``None`` or 0: no split, the one-sided rule. Not in the paper
+            ([`twip.tuning`][twip.tuning] derives it, a time in units of √(L/g)).
+        lean_handoff_time_constant: Time constant τ_h in [s] with which the lean offset
+            φ_d is handed to (19) once it has persisted (with the split only): φ̄_d is
+            φ_d low-passed, with τ_h where it leans further from upright and ten times
+            faster where it comes back, so it builds up while a force lasts and is
+            given back soon after the estimate shrinks or turns; a push's estimate,
+            gone before τ_h, barely leans the robot. The QP still
+            takes the whole wrench at once. ``None`` or 0: φ_d taken as it is. Not in
+            the paper ([`twip.tuning`][twip.tuning] derives it, a time in units of
+            √(L/g)).
         disturbance_lean: With an assumed disturbance
             ([`DMDMPC.set_disturbance`][twip.mpc.controller.DMDMPC.set_disturbance]),
             add to (19) the lean that balances it at rest, so that the robot holds a
@@ -119,6 +140,8 @@ class MPCConfig(ConfigRecord):
     pitch_reference_limit: float | str | None = None
     position_error_limit: float | None = None
     feedback_lean_limit: float | None = FEEDBACK_LEAN_LIMIT
+    feedback_lean_time_constant: float | None = FEEDBACK_LEAN_TIME_CONSTANT
+    lean_handoff_time_constant: float | None = LEAN_HANDOFF_TIME_CONSTANT
     disturbance_lean: bool = True
     linearization: str = "olqp"
     linearization_radius: float = 0.2
@@ -298,6 +321,14 @@ def check_horizon_settings(record: Any) -> None:
             raise ParameterError("feedback_lean_limit", feedback_limit,
                                  "a lean > 0 in rad (inf for no bound), or unset")
         object.__setattr__(record, "feedback_lean_limit", float(feedback_limit))
+    for name in ("feedback_lean_time_constant", "lean_handoff_time_constant"):
+        value = getattr(record, name, None)
+        if value is None:
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or (
+                not (math.isfinite(value) and value >= 0)):
+            raise ParameterError(name, value, "a time > 0 in s, or 0 or unset for none")
+        object.__setattr__(record, name, float(value) if value > 0 else None)
     try:
         weights = tuple(float(w) for w in record.state_weights)
     except (TypeError, ValueError):

@@ -39,7 +39,14 @@ from twip.mpc.fused import (
     tick_solve_condensed,
 )
 from twip.mpc.fused_observer import WRENCH_OFFSETS, balancing_lean, build_wrench
-from twip.mpc.horizon import TickData, feedback_lean_bound, fill_tick, pitch_settings
+from twip.mpc.horizon import (
+    FEEDBACK_SLOW,
+    LEAN_HANDED,
+    TickData,
+    feedback_lean_bound,
+    fill_tick,
+    pitch_settings,
+)
 from twip.mpc.load_split import compute_load_split, fix_condensed_load_split
 from twip.mpc.reduced import ReducedQP
 from twip.mpc.sparse import SparseQP
@@ -478,6 +485,11 @@ class DMDMPC(MPCTemplate):
         self._disturbance_acc = (acc_s, acc_phi)
 
     # --- bookkeeping ----------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the previous plan, the counters and the slow part of (19)'s feedback."""
+        super().reset()
+        self._pitch_settings[FEEDBACK_SLOW] = self._pitch_settings[LEAN_HANDED] = 0.0
+
     def empty_record(self) -> MPCStep:
         """The record before the first tick."""
         return MPCStep()

@@ -53,17 +53,48 @@ def mismatch_schedule(form: str, steps: int) -> FloatArray:
     return np.asarray(2.0 * (-1.0) ** np.arange(steps), dtype=np.float64)
 
 
+#: Index of the lean offset φ_d [rad] in the pitch settings
+#: ([`pitch_settings`][twip.mpc.horizon.pitch_settings]).
+LEAN_OFFSET: int = 5
+#: Index of the bound B [rad] on (19)'s feedback (inf: none).
+FEEDBACK_LIMIT: int = 6
+#: Index of the feedback's low-pass coefficient α = 1 − exp(−h/τ_f) per tick (0: the
+#: one-sided bound around φ_d, the former rule).
+FEEDBACK_FILTER: int = 7
+#: Index of the feedback's slow part s [rad], the low-passed feedback (state).
+FEEDBACK_SLOW: int = 8
+#: Index of the lean handoff's low-pass coefficient β = 1 − exp(−h/τ_h) per tick (0: the
+#: lean offset φ_d taken as it is).
+LEAN_FILTER: int = 9
+#: Index of the handed-over lean φ̄_d [rad], φ_d low-passed (state).
+LEAN_HANDED: int = 10
+#: Index of the handoff's coefficient where φ̄_d moves back toward upright, with
+#: τ_h × [`LEAN_RELEASE_RATIO`][twip.mpc.horizon.LEAN_RELEASE_RATIO].
+LEAN_RELEASE: int = 11
+#: How much faster the handed-over lean is given back than taken (a ratio of time
+#: constants): a force that ends, or an estimate that turns, lets go of (19) within
+#: a tenth of τ_h.
+LEAN_RELEASE_RATIO: float = 0.1
+
+
 def pitch_settings(config: Any, params: RobotParams) -> FloatArray:
     """Return the settings array of `fill_body_reference` for an MPC config.
 
     ``[use (19) (0/1), k_p, k_d, lean limit, position-error limit, lean offset,
-    feedback-lean limit]``; the lean limit is inf when unset and atan(μ_s) for
-    ``"friction"``, the position-error limit inf when unset, the feedback-lean limit
-    inf until a lean offset is taken
+    feedback-lean limit, feedback filter α, feedback slow part s, handoff filter β,
+    handed-over lean φ̄_d, handoff release filter]`` (the indices are
+    [`LEAN_OFFSET`][twip.mpc.horizon.LEAN_OFFSET] ...
+    [`LEAN_RELEASE`][twip.mpc.horizon.LEAN_RELEASE]); the lean limit is inf when unset
+    and atan(μ_s) for ``"friction"``, the position-error limit inf when unset, the
+    feedback-lean limit inf until a lean offset is taken
     ([`feedback_lean_bound`][twip.mpc.horizon.feedback_lean_bound]), and the lean offset
     (the equilibrium lean against an assumed disturbance,
     [`twip.mpc.DMDMPC.set_disturbance`][twip.mpc.controller.DMDMPC.set_disturbance])
-    starts at 0. (Whether positions
+    starts at 0. The filters are 1 − exp(−h/τ) for the control period h and
+    ``config.feedback_lean_time_constant`` τ_f (α), ``config.lean_handoff_time_constant``
+    τ_h (β) and τ_h × [`LEAN_RELEASE_RATIO`][twip.mpc.horizon.LEAN_RELEASE_RATIO]; each
+    is 0 when its time constant is unset (or the config has no such field: α = 0 is the
+    one-sided bound); the two states start at 0. (Whether positions
     are relative is the reference generator's business:
     [`twip.references.CommandReference.position_reference`][twip.references.CommandReference].)
     """
@@ -73,9 +104,33 @@ def pitch_settings(config: Any, params: RobotParams) -> FloatArray:
     elif limit == "friction":
         limit = math.atan(params.friction_coefficient)
     position_limit = config.position_error_limit
+    handoff_time = getattr(config, "lean_handoff_time_constant", None)
+    handoff = (filter_coefficient(config.control_period, handoff_time),
+               filter_coefficient(config.control_period, None if handoff_time is None
+                                  else handoff_time * LEAN_RELEASE_RATIO))
     return np.array([float(config.pitch_reference), config.pitch_gain_p, config.pitch_gain_d,
                      float(limit), math.inf if position_limit is None else float(position_limit),
-                     0.0, math.inf])
+                     0.0, math.inf, feedback_filter_coefficient(config), 0.0,
+                     handoff[0], 0.0, handoff[1]])
+
+
+def feedback_filter_coefficient(config: Any) -> float:
+    """Return α = 1 − exp(−h/τ_f), the per-tick low-pass of (19)'s feedback (0: none).
+
+    h is ``config.control_period`` in [s] and τ_f ``config.feedback_lean_time_constant``
+    in [s]; 0 when τ_f is unset (or the config has no such field): then the bound is the
+    one-sided one around φ_d
+    ([`fill_body_reference`][twip.mpc.horizon.fill_body_reference]).
+    """
+    return filter_coefficient(config.control_period,
+                              getattr(config, "feedback_lean_time_constant", None))
+
+
+def filter_coefficient(period: float, time_constant: float | None) -> float:
+    """Return 1 − exp(−h/τ), a first-order low-pass's step for period h and τ in [s] (0: none)."""
+    if time_constant is None:
+        return 0.0
+    return -math.expm1(-float(period) / float(time_constant))
 
 
 def feedback_lean_bound(config: Any) -> float:
@@ -94,17 +149,59 @@ def feedback_lean_bound(config: Any) -> float:
 
 
 @jit
-def fill_body_reference(reference, x_ref, s_b, ds_b, elapsed, pitch):
-    """Write the tick's body reference into ``reference`` (N, 8).
+def update_slow_parts(pitch, feedback):
+    """One tick of the duration split; return (s [rad], the lean offset (19) takes [rad]).
 
-    The position column is used as given; with (19) on, the pitch column becomes
-    φ_d + f[k], clipped at the lean limit, with the feedback
-    f[k] = k_p e[k] + k_d (ṡ_ref[k] − ṡ_b) clipped at ±B where it leans the offset's way
-    (f φ_d ≥ 0) and left as it is where it leans against it (it brakes against an offset
-    that outlived its push); e[k] = s_ref[k] − s_b − ṡ_b (k − 1)Δt is clipped at the
+    The feedback's slow part s steps toward ``feedback`` (f[1] in [rad]) by the low-pass
+    α. With the lean handoff β > 0 the offset (19) takes, φ̄_d, steps toward φ_d: by β
+    (τ_h) where that leans it further from upright, so that it builds up while φ_d
+    persists, and by the release coefficient (τ_h ×
+    [`LEAN_RELEASE_RATIO`][twip.mpc.horizon.LEAN_RELEASE_RATIO]) where it brings it back
+    toward upright, so that it lets go soon after the estimate does (continuous in φ_d:
+    both steps vanish at φ̄_d = φ_d). Both are updated in ``pitch``.
+    """
+    slow = pitch[FEEDBACK_SLOW]
+    slow = slow + pitch[FEEDBACK_FILTER] * (feedback - slow)
+    pitch[FEEDBACK_SLOW] = slow
+    offset = pitch[LEAN_OFFSET]
+    if pitch[LEAN_FILTER] > 0.0:  # the lean handed over once it has persisted
+        handed = pitch[LEAN_HANDED]
+        gap = offset - handed
+        # away from upright: with τ_h; back toward it: with τ_h × LEAN_RELEASE_RATIO
+        step = pitch[LEAN_FILTER] if gap * handed >= 0.0 else pitch[LEAN_RELEASE]
+        handed = handed + step * gap
+        pitch[LEAN_HANDED] = handed
+        offset = handed
+    return slow, offset
+
+
+@jit
+def fill_body_reference(reference, x_ref, s_b, ds_b, elapsed, pitch):
+    r"""Write the tick's body reference into ``reference`` (N, 8).
+
+    The position column is used as given; with (19) on, the pitch column becomes the
+    lean offset plus the feedback f[k] = k_p e[k] + k_d (ṡ_ref[k] − ṡ_b), bounded, and
+    clipped at the lean limit; e[k] = s_ref[k] − s_b − ṡ_b (k − 1)Δt is clipped at the
     position-error limit, φ_d is the lean offset and B the feedback-lean limit (all
     beyond the paper; inf, 0 and inf give (19) as printed, and B = inf the sum
-    unclipped, operation for operation).
+    unclipped, operation for operation). With a finite B (once a lean offset is taken)
+    the feedback is bounded in one of two ways:
+
+    - filter coefficient α = 0 (the former rule): f[k] clipped at ±B where it leans the
+      offset's way (f φ_d ≥ 0), left as it is where it leans against it;
+    - α > 0, a push told from a steady force by its duration: once a call (a tick)
+      [`update_slow_parts`][twip.mpc.horizon.update_slow_parts] steps the feedback's
+      slow part s (f[1] low-passed with τ_f) and the handed-over lean φ̄_d (φ_d
+      low-passed, with τ_h away from upright and ten times faster back toward it; φ_d
+      itself without a handoff), and
+
+    $$
+    \phi_{ref}[k] = \bar\phi_d + s + \mathrm{clip}(f[k] - s, \pm B),
+    $$
+
+    continuous in every input and the same whatever φ_d's sign: what lasts (a steady
+    force's lean, the braking it needs under model error) passes, and a push's
+    fast feedback adds at most B to it.
 
     Args:
         reference: Output (N, 8).
@@ -112,20 +209,31 @@ def fill_body_reference(reference, x_ref, s_b, ds_b, elapsed, pitch):
         s_b: Measured body position (4c) in [m].
         ds_b: Its rate in [m/s].
         elapsed: (N,) times (k − 1)Δt in [s].
-        pitch: Settings from [`pitch_settings`][twip.mpc.horizon.pitch_settings].
+        pitch: Settings from [`pitch_settings`][twip.mpc.horizon.pitch_settings] (its
+            slow parts updated in place).
     """
     reference[:, :] = x_ref
     if pitch[0] > 0.5:  # eq. (19)
-        limit, position_limit, offset = pitch[3], pitch[4], pitch[5]
-        feedback_limit = pitch[6]
+        limit, position_limit, offset = pitch[3], pitch[4], pitch[LEAN_OFFSET]
+        feedback_limit, split = pitch[FEEDBACK_LIMIT], pitch[FEEDBACK_FILTER] > 0.0
+        slow = 0.0
+        if feedback_limit < np.inf and split:  # the slow parts, once a tick
+            error = reference[0, 0] - s_b - ds_b * elapsed[0]
+            error = min(max(error, -position_limit), position_limit)
+            slow, offset = update_slow_parts(
+                pitch, pitch[1] * error + pitch[2] * (reference[0, 4] - ds_b))
         for k in range(reference.shape[0]):
             error = reference[k, 0] - s_b - ds_b * elapsed[k]
             error = min(max(error, -position_limit), position_limit)
             if feedback_limit < np.inf:  # bound the feedback part around the offset
                 feedback = pitch[1] * error + pitch[2] * (reference[k, 4] - ds_b)
-                if feedback * offset >= 0.0:  # adding to the offset's lean: bounded
-                    feedback = min(max(feedback, -feedback_limit), feedback_limit)
-                value = offset + feedback
+                if split:  # the slow part free, the fast rest bounded
+                    fast = min(max(feedback - slow, -feedback_limit), feedback_limit)
+                    value = offset + (slow + fast)
+                else:
+                    if feedback * offset >= 0.0:  # adding to the offset's lean: bounded
+                        feedback = min(max(feedback, -feedback_limit), feedback_limit)
+                    value = offset + feedback
             else:  # (19) as before, summed in the same order
                 value = offset + pitch[1] * error + pitch[2] * (reference[k, 4] - ds_b)
             reference[k, 3] = min(max(value, -limit), limit)
