@@ -33,6 +33,8 @@ PARAMS = RobotParams()
 L = PARAMS.axle_to_com
 X_REF = command_reference_horizon(0.0, 0.0, 6, 0.1, com_height=L)
 ELAPSED = 0.1 * np.arange(6)
+#: The split on, with the time constant measured in docs/robots.md (off by default).
+SPLIT = {"feedback_lean_time_constant": 1.0}
 
 
 def column(pitch: np.ndarray, s_b: float, ds_b: float) -> np.ndarray:
@@ -42,7 +44,7 @@ def column(pitch: np.ndarray, s_b: float, ds_b: float) -> np.ndarray:
 
 def split_settings(offset: float, limit: float = 0.1, **config: object) -> np.ndarray:
     """The default design's settings after a lean offset is taken (``set_disturbance``)."""
-    pitch = pitch_settings(MPCConfig(**config), PARAMS)  # type: ignore[arg-type]
+    pitch = pitch_settings(MPCConfig(**{**SPLIT, **config}), PARAMS)  # type: ignore[arg-type]
     pitch[LEAN_OFFSET], pitch[FEEDBACK_LIMIT] = offset, limit
     return pitch
 
@@ -52,10 +54,12 @@ def feedback_of(s_b: float, ds_b: float) -> np.ndarray:
     return 0.3 * (X_REF[:, 0] - s_b - ds_b * ELAPSED) + 0.3 * (X_REF[:, 4] - ds_b)
 
 
-def test_the_default_splits_the_feedback_and_hands_the_lean_over() -> None:
-    """MPCConfig() has both low-passes on: α = 1 − exp(−h/τ_f), β = 1 − exp(−h/τ_h)."""
-    pitch = pitch_settings(MPCConfig(), PARAMS)
-    assert pitch[FEEDBACK_FILTER] == pytest.approx(-math.expm1(-0.01 / FEEDBACK_LEAN_TIME_CONSTANT))
+def test_the_split_has_both_low_passes() -> None:
+    """With τ_f set: α = 1 − exp(−h/τ_f), β = 1 − exp(−h/τ_h); the default keeps α = 0."""
+    assert pitch_settings(MPCConfig(), PARAMS)[FEEDBACK_FILTER] == 0.0  # off by default
+    assert FEEDBACK_LEAN_TIME_CONSTANT == 0.0
+    pitch = pitch_settings(MPCConfig(**SPLIT), PARAMS)
+    assert pitch[FEEDBACK_FILTER] == pytest.approx(-math.expm1(-0.01 / 1.0))
     assert pitch[LEAN_FILTER] == pytest.approx(-math.expm1(-0.01 / LEAN_HANDOFF_TIME_CONSTANT))
     assert pitch[FEEDBACK_SLOW] == pitch[LEAN_HANDED] == 0.0
     assert pitch[FEEDBACK_LIMIT] == math.inf  # until a lean offset is taken
@@ -80,7 +84,7 @@ def test_a_push_fast_feedback_adds_at_most_B_to_the_slow_parts() -> None:
 def test_a_lasting_feedback_and_a_lasting_lean_pass_in_full() -> None:
     """Held for many τ, the steady force's lean and the braking it needs are not bounded."""
     pitch = split_settings(-0.3)
-    ticks = int(30 * FEEDBACK_LEAN_TIME_CONSTANT / 0.01)
+    ticks = int(30 * 1.0 / 0.01)
     for _ in range(ticks):
         out = column(pitch, 0.0, 1.5)  # a robot driven at 1.5 m/s: f = −0.45 rad, > B
     f = feedback_of(0.0, 1.5)
@@ -107,7 +111,7 @@ def test_the_split_is_continuous_where_the_offset_changes_sign() -> None:
     The one-sided rule jumps by |f| − B there.
     """
     offsets = np.linspace(-1e-3, 1e-3, 201)
-    for config, continuous in (({}, True), ({"feedback_lean_time_constant": None}, False)):
+    for config, continuous in ((SPLIT, True), ({"feedback_lean_time_constant": None}, False)):
         first = np.array([column(split_settings(float(o), **config), 0.0, 3.0)[0]
                           for o in offsets])
         jumps = np.abs(np.diff(first))
@@ -161,7 +165,7 @@ def test_the_plain_design_is_untouched() -> None:
 def test_reset_forgets_the_slow_parts() -> None:
     """After some ticks with a wrench the slow parts are set; reset puts them back to 0."""
     far = command_reference_horizon(0.0, 0.0, 6, 0.1, position=2.0, com_height=L)
-    ctrl = DMDMPC(PARAMS)
+    ctrl = DMDMPC(PARAMS, MPCConfig(**SPLIT))
     ctrl.set_disturbance(-30.0, 2.0)
     for _ in range(5):
         ctrl.step([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], far)
@@ -169,7 +173,7 @@ def test_reset_forgets_the_slow_parts() -> None:
     first = ctrl.last.pitch_reference.copy()
     ctrl.reset()
     assert ctrl._pitch_settings[FEEDBACK_SLOW] == ctrl._pitch_settings[LEAN_HANDED] == 0.0
-    fresh = DMDMPC(PARAMS)
+    fresh = DMDMPC(PARAMS, MPCConfig(**SPLIT))
     fresh.set_disturbance(-30.0, 2.0)
     ctrl.step([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], far)
     fresh.step([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], far)
@@ -181,11 +185,12 @@ def test_the_time_constants_follow_the_robots_time_scale() -> None:
     """τ_f and τ_h are times: the paper's values × T/T_p; 0 in [tuning] switches one off."""
     small = RobotParams(body_mass=1.0, axle_to_com=0.08, wheel_radius=0.03, max_torque=0.3)
     paper = default_tuning(PARAMS)
-    assert paper.feedback_lean_time_constant == FEEDBACK_LEAN_TIME_CONSTANT
+    assert paper.feedback_lean_time_constant == FEEDBACK_LEAN_TIME_CONSTANT == 0.0  # off
+    assert paper.mpc_settings()["feedback_lean_time_constant"] is None
     assert paper.lean_handoff_time_constant == LEAN_HANDOFF_TIME_CONSTANT
     ratio = math.sqrt(small.axle_to_com / L)
     tuned = default_tuning(small)
-    assert tuned.feedback_lean_time_constant == pytest.approx(FEEDBACK_LEAN_TIME_CONSTANT * ratio)
+    assert tuned.feedback_lean_time_constant == 0.0
     assert tuned.lean_handoff_time_constant == pytest.approx(LEAN_HANDOFF_TIME_CONSTANT * ratio)
     off = default_tuning(small, {"feedback_lean_time_constant": 0.0,
                                  "lean_handoff_time_constant": 0}).mpc_settings()

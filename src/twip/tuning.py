@@ -37,15 +37,17 @@ times that are the paper's. The rule, value by value (subscript p: the paper's r
   [`MPCConfig`][twip.mpc.MPCConfig]; the plain design, which has no φ_d, keeps (19)
   unbounded), so a pushed robot's speed cannot drive (19) into the lean-back that
   unloads its wheels (docs/robots.md, "Why upkie's balancer wins");
-- ``feedback_lean_time_constant`` τ_f (1.0 s, beyond the paper): × T/T_p, the time
-  constant of the feedback's slow part, which passes the bound: what lasts longer than
-  a push and its recovery (the braking a steady force needs under model error) is not
-  cut; 0 switches the split off (the former one-sided bound around φ_d);
+- ``feedback_lean_time_constant`` τ_f (0: off by default, beyond the paper): × T/T_p,
+  the time constant of the feedback's slow part, which passes the bound: what lasts
+  longer than a push and its recovery (the braking a steady force needs under model
+  error) is not cut; 0 keeps the one-sided bound around φ_d (docs/robots.md, "(19)
+  split by duration", measures 1.0 s × T/T_p, which does not yet serve every robot);
 - ``lean_handoff_time_constant`` τ_h (0.5 s, beyond the paper): × T/T_p, the time
   constant with which φ_d is handed to (19) once it has persisted (given back ten
   times faster); a push's estimate, gone within τ_h, barely leans
-  the robot; 0: φ_d at once. B, τ_f and τ_h were chosen on upkie, cookie, the paper's
-  robot and the even-numbered zoo robots (docs/robots.md gives the figures);
+  the robot; 0: φ_d at once; it acts only with the split (τ_f > 0). B was chosen on
+  upkie, cookie, the paper's robot and the even-numbered zoo robots (docs/robots.md
+  gives the figures);
 - ``observer_time_constant`` τ_d (0.5 s): × T/T_p;
 - ``observer_max_force`` (60 N): × F/F_p; ``observer_max_torque`` (20 N·m): × τ_b/τ_b,p;
 - ``push_force_scale`` (1): F/F_p, a push's force in units of the weight is the paper's;
@@ -99,8 +101,10 @@ PAPER_RECOVERY_HOLD: float = 0.5
 FEEDBACK_LEAN_LIMIT: float = 0.1
 #: Time constant in [s] on the paper's robot of the slow part of (19)'s feedback, which
 #: passes the bound (a time: × T/T_p; see ``feedback_lean_time_constant`` of
-#: [`MPCConfig`][twip.mpc.MPCConfig]).
-FEEDBACK_LEAN_TIME_CONSTANT: float = 1.0
+#: [`MPCConfig`][twip.mpc.MPCConfig]). 0: the split is off by default (the one-sided
+#: bound); 1.0 s is the value measured in docs/robots.md ("(19) split by duration"),
+#: which does not yet serve every robot.
+FEEDBACK_LEAN_TIME_CONSTANT: float = 0.0
 #: Time constant in [s] on the paper's robot with which the disturbance lean φ_d is
 #: handed to (19) once it persists (a time: × T/T_p; see ``lean_handoff_time_constant``
 #: of [`MPCConfig`][twip.mpc.MPCConfig]).

@@ -58,10 +58,10 @@ class MPCConfig(ConfigRecord):
         feedback_lean_limit: Bound B in [rad] on the feedback part of the pitch reference
             (19), f = k_p e + k_d (ṡ_ref − ṡ_b), once a wrench is assumed
             (`set_disturbance`, which gives the lean offset φ_d, see
-            ``disturbance_lean``). With ``feedback_lean_time_constant`` (the default)
-            it bounds only the feedback's fast part, φ_ref = φ̄_d + s + clip(f − s, ±B)
-            (below); without it, the former one-sided rule: φ_ref = φ_d + clip(f, ±B)
-            where f leans φ_d's way (f φ_d ≥ 0), φ_d + f where it leans against it.
+            ``disturbance_lean``). Without ``feedback_lean_time_constant`` (the
+            default) the bound is one-sided: φ_ref = φ_d + clip(f, ±B) where f leans
+            φ_d's way (f φ_d ≥ 0), φ_d + f where it leans against it; with it, only the
+            feedback's fast part is bounded, φ_ref = φ̄_d + s + clip(f − s, ±B) (below).
             ``None`` (or inf) for no bound, (19) as printed. Not in the paper
             ([`twip.tuning`][twip.tuning] derives it, the same angle on every robot).
         feedback_lean_time_constant: Time constant τ_f in [s] that tells a push from a
@@ -70,7 +70,7 @@ class MPCConfig(ConfigRecord):
             B away, so s moves at most about B per τ_f), passes unbounded, and only the
             fast rest f − s is bounded by ±B, whatever φ_d's sign (continuous in every
             input; [`fill_body_reference`][twip.mpc.horizon.fill_body_reference]).
-            ``None`` or 0: no split, the one-sided rule. Not in the paper
+            ``None`` or 0 (the default): no split, the one-sided rule. Not in the paper
             ([`twip.tuning`][twip.tuning] derives it, a time in units of √(L/g)).
         lean_handoff_time_constant: Time constant τ_h in [s] with which the lean offset
             φ_d is handed to (19) once it has persisted (with the split only): φ̄_d is
@@ -140,7 +140,7 @@ class MPCConfig(ConfigRecord):
     pitch_reference_limit: float | str | None = None
     position_error_limit: float | None = None
     feedback_lean_limit: float | None = FEEDBACK_LEAN_LIMIT
-    feedback_lean_time_constant: float | None = FEEDBACK_LEAN_TIME_CONSTANT
+    feedback_lean_time_constant: float | None = FEEDBACK_LEAN_TIME_CONSTANT or None
     lean_handoff_time_constant: float | None = LEAN_HANDOFF_TIME_CONSTANT
     disturbance_lean: bool = True
     linearization: str = "olqp"
