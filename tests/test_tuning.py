@@ -40,9 +40,10 @@ def test_the_papers_robot_gets_todays_values_bit_for_bit():
     """default_tuning(RobotParams()) is MPCConfig's, the observer's and metrics' defaults."""
     tuning = default_tuning(RobotParams())
     config = MPCConfig()
+    settings = tuning.mpc_settings()  # the MPC's settings (a time constant 0 there: unset)
     for name in MPC_FIELDS:
-        assert getattr(tuning, name) == getattr(config, name), name
-        assert type(getattr(tuning, name)) is type(getattr(config, name)), name
+        assert settings[name] == getattr(config, name), name
+        assert type(settings[name]) is type(getattr(config, name)), name
     assert tuning.observer_settings() == _observer_defaults()
     assert tuning.recovery_thresholds() == {"pitch": RECOVERY_PITCH, "speed": RECOVERY_SPEED,
                                             "hold": RECOVERY_HOLD}
@@ -119,12 +120,12 @@ def test_a_robot_toml_tuning_table_is_read_and_checked(tmp_path):
 def test_the_mpc_takes_the_robots_tuning_unless_a_setting_is_given():
     """build_controller('dmd-mpc', robot) uses its tuning; explicit settings win."""
     controller = build_controller("dmd-mpc", SMALL)
-    expected = default_tuning(SMALL)
+    expected = default_tuning(SMALL).mpc_settings()
     for name in MPC_FIELDS:
-        assert getattr(controller.config, name) == getattr(expected, name), name
+        assert getattr(controller.config, name) == expected[name], name
     controller = build_controller("dmd-mpc", SMALL, {"torque_weight": 0.1})
     assert controller.config.torque_weight == 0.1
-    assert controller.config.pitch_gain_p == expected.pitch_gain_p
+    assert controller.config.pitch_gain_p == expected["pitch_gain_p"]
 
 
 def test_a_scenarios_tuning_reaches_the_controller_and_survives_its_file(tmp_path):
