@@ -3,6 +3,7 @@
 Usage::
 
     python benchmarks/zoo_spread.py OUT.jsonl [--trials 100] [--robots paper,zoo-05,...]
+                                    [--settings '{"feedback_lean_time_constant": 0.5}']
 
 The robustness study's task and its ``params`` condition (``twip.robustness``: the
 plant's body mass, inertias, CoM height, wheel radius, wheel mass and motor friction
@@ -11,9 +12,11 @@ factors and pushes for both designs: paired), on the built-in plant, for the pla
 DMD-MPC (``dmd-mpc``) and the default station-keeping design (``dmd-mpc-offset-free``:
 the disturbance observer and the lean of (19)), each robot with its derived tuning and
 its pushes scaled as every scenario's (force by the weight, impulsive duration by
-T/T_p, offsets by the track). Appends one JSON line per trial to OUT.jsonl (a rerun
-skips what it holds) and prints success rates with Wilson 95 % intervals and the
-paired wins and losses.
+T/T_p, offsets by the track). ``--settings`` gives the default design DMD-MPC settings
+(a JSON table, e.g. the duration split of (19), ``feedback_lean_time_constant`` in s on
+the paper's robot; written into each of its records: use one OUT file per setting).
+Appends one JSON line per trial to OUT.jsonl (a rerun skips what it holds) and prints
+success rates with Wilson 95 % intervals and the paired wins and losses.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from pathlib import Path
 
 from twip.params import RobotParams
 from twip.robustness import STUDY_TASK, run_trial, wilson_interval
+from twip.scenarios import Scenario
 from twip.tuning import IMPULSIVE_DURATION, default_tuning
 from twip.zoo import generate_family
 
@@ -44,7 +48,7 @@ def robot_params(name: str) -> RobotParams:
     return RobotParams.from_dict(read_toml(EXAMPLES / f"{name}.toml")["robot"])
 
 
-def robot_task(params: RobotParams) -> object:
+def robot_task(params: RobotParams) -> Scenario:
     """Return the study's task on ``params``, its pushes scaled to the robot."""
     tuning = default_tuning(params)
     pushes = tuple(dataclasses.replace(
@@ -62,16 +66,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--trials", type=int, default=100)
     parser.add_argument("--robots", default="paper,zoo-18,zoo-05")
     parser.add_argument("--summary", action="store_true", help="only summarize OUT.jsonl")
+    parser.add_argument("--settings", type=json.loads, default={},
+                        help="DMD-MPC settings of the default design (a JSON table)")
     args = parser.parse_args(argv)
     robots = args.robots.split(",")
     if not args.summary:
-        run_trials(args.out, robots, args.trials)
+        run_trials(args.out, robots, args.trials, args.settings)
     summarize(args.out, robots)
     return 0
 
 
-def run_trials(out: Path, robots: list[str], trials: int) -> None:
-    """Append the missing trials of ``robots`` to ``out``, trial index outermost."""
+def run_trials(out: Path, robots: list[str], trials: int,
+               settings: dict | None = None) -> None:
+    """Append the missing trials of ``robots`` to ``out``, trial index outermost.
+
+    ``settings`` are the default design's DMD-MPC settings (the plain design's stay its own).
+    """
+    design = {CONTROLLERS[1]: dict(settings or {})}
     done = set()
     if out.exists():
         for line in out.read_text().splitlines():
@@ -84,8 +95,11 @@ def run_trials(out: Path, robots: list[str], trials: int) -> None:
                 for controller in CONTROLLERS:
                     if (robot, controller, trial) in done:
                         continue
-                    result = run_trial(controller, "params", trial, task=task)
+                    result = run_trial(controller, "params", trial, task=task,
+                                       settings=design)
                     record = {"robot": robot, **dataclasses.asdict(result)}
+                    if controller == CONTROLLERS[1] and settings:
+                        record["settings"] = dict(settings)
                     sink.write(json.dumps(record) + "\n")
                     sink.flush()
 
