@@ -39,12 +39,34 @@ U(0.3, 0.7) of its height and the width between the wheels, centred on the CoM (
 inertia is the box's, about the CoM-line frame), and collides with the floor like the
 tyres; wheel–floor friction μ ~ U(0.7, 1); MuJoCo's default contact.
 
+**Only robots able to do the task.** A robot holds the station-keeping scenario's
+constant push (25 N at the top of the body on the paper's robot, scaled by the weight:
+[`STEADY_PUSH_FORCE`][twip.zoo.STEADY_PUSH_FORCE]) at rest by leaning into it; the
+moments about the wheels' contact line balance when
+
+$$
+F\,(R + 2L\cos\phi) = m_b\, g\, L \sin\phi
+$$
+
+([`holding_lean`][twip.zoo.holding_lean]). A robot is drawn into the family only if that
+lean is at most [`HOLDING_LEAN_FRACTION`][twip.zoo.HOLDING_LEAN_FRACTION] = 3/4 of the
+fall limit ([`FALL_PITCH`][twip.closed_loop.FALL_PITCH], 1.2 rad: 0.9 rad), leaving
+0.3 rad for the recoveries of the impulsive pushes and the feedback of (19) above the
+held lean ([`can_hold_the_steady_push`][twip.zoo.can_hold_the_steady_push]). A tiny body
+on big wheels cannot: the push's moment grows with R and the gravity couple with L only.
+An infeasible draw is replaced by a draw from a generator of its own, seeded by
+(seed, index, attempt), so the family's shared stream of draws, and with it every other
+robot, stays exactly as it was ([`ZooRobot.redraws`][twip.zoo.ZooRobot] counts the
+refused draws). In the family of seed 0 this redraws zoo-16 alone (L 6.5 cm on 29 cm
+wheels: 1.115 rad; the others need 0.30–0.77 rad).
+
 Public models ([`PUBLIC_MODELS`][twip.zoo.PUBLIC_MODELS]) are loaded at run time from their packages
 on the package index (the ``zoo`` extra); none is copied into twip.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import math
 from collections.abc import Sequence
@@ -54,8 +76,10 @@ from typing import Any
 
 import numpy as np
 
+from twip.closed_loop import FALL_PITCH
 from twip.exceptions import ParameterError
 from twip.params import RobotParams
+from twip.tuning import default_tuning
 
 #: Ranges of the generated family: (low, high) of m_b [kg], L [m], R [m] (log-uniform).
 BODY_MASS_RANGE: tuple[float, float] = (0.5, 60.0)
@@ -65,6 +89,16 @@ WHEEL_RADIUS_RANGE: tuple[float, float] = (0.03, 0.3)
 WHEEL_FORCE_RANGE: tuple[float, float] = (0.75, 2.6)
 #: Number of robots in the generated family of ``twip bench zoo``.
 FAMILY_SIZE: int = 24
+#: The station-keeping scenario's constant push on the paper's robot in [N], at the top
+#: of the body (2L); a robot's is this × its ``push_force_scale`` (its weight over the
+#: paper robot's).
+STEADY_PUSH_FORCE: float = 25.0
+#: Largest lean holding the constant push that a generated robot may need, as a fraction
+#: of the fall limit [`FALL_PITCH`][twip.closed_loop.FALL_PITCH].
+HOLDING_LEAN_FRACTION: float = 0.75
+#: Draws of one robot of the family before [`generate_family`][twip.zoo.generate_family]
+#: gives up (each feasible with a probability of about 0.95).
+MAX_DRAWS: int = 100
 
 
 @dataclass(frozen=True)
@@ -78,12 +112,16 @@ class ZooRobot:
         body_size: The body box's (depth, width, height) in [m].
         max_motor_speed: ω_max in [rad/s] (MJCF holds no speed limit: give it to the
             import, as ``--max-motor-speed``).
+        redraws: How many draws of this robot were refused as unable to hold the
+            constant push ([`can_hold_the_steady_push`][twip.zoo.can_hold_the_steady_push]);
+            0 for the family's own draw.
     """
 
     name: str
     params: RobotParams
     wheel_width: float
     body_size: tuple[float, float, float]
+    redraws: int = 0
 
     @property
     def max_motor_speed(self) -> float:
@@ -183,18 +221,86 @@ def generate_robot(rng: np.random.Generator, name: str, gravity: float = 9.81) -
     return ZooRobot(name, params, width, (depth, body_width, height))
 
 
-def generate_family(count: int = FAMILY_SIZE, seed: int = 0) -> list[ZooRobot]:
+def holding_lean(params: RobotParams, force: float) -> float:
+    r"""Return the lean in [rad] that holds a force at the top of the body at rest.
+
+    A horizontal force F at the top of the body (2L along it from the axle, at height
+    R + 2L cos φ) is held when its moment about the wheels' contact line equals the
+    body's gravity couple: $F (R + 2L\cos\phi) = m_b g L \sin\phi$, solved as
+    $r \sin(\phi - \alpha) = F R$ with $r = L\sqrt{(m_b g)^2 + (2F)^2}$ and
+    $\alpha = \operatorname{atan2}(2F, m_b g)$. The lean is into the force (its sign
+    is not returned: the magnitude for |F|). The CoM pitch offset is left out.
+
+    Args:
+        params: The robot (m_b in [kg], L and R in [m], g in [m/s²]).
+        force: The force's magnitude F in [N].
+
+    Returns:
+        The lean φ in [0, π/2) in [rad], or inf if no lean below π/2 holds it
+        (F R >= m_b g L).
+    """
+    p = params
+    force = abs(float(force))
+    weight = p.body_mass * p.gravity
+    if force * p.wheel_radius >= weight * p.axle_to_com:  # not even lying flat
+        return math.inf
+    radius = p.axle_to_com * math.hypot(weight, 2.0 * force)
+    return math.atan2(2.0 * force, weight) + math.asin(force * p.wheel_radius / radius)
+
+
+def steady_push_lean(params: RobotParams) -> float:
+    """Return the lean in [rad] that holds the robot's scaled constant push.
+
+    By [`holding_lean`][twip.zoo.holding_lean]; the push is
+    [`STEADY_PUSH_FORCE`][twip.zoo.STEADY_PUSH_FORCE] × the robot's ``push_force_scale``
+    ([`default_tuning`][twip.tuning.default_tuning]).
+    """
+    return holding_lean(params, STEADY_PUSH_FORCE * default_tuning(params).push_force_scale)
+
+
+def can_hold_the_steady_push(params: RobotParams) -> bool:
+    """Return whether the robot holds its scaled constant push within the family's lean.
+
+    True when [`steady_push_lean`][twip.zoo.steady_push_lean] is at most
+    [`HOLDING_LEAN_FRACTION`][twip.zoo.HOLDING_LEAN_FRACTION] × the fall limit.
+    """
+    return steady_push_lean(params) <= HOLDING_LEAN_FRACTION * FALL_PITCH
+
+
+def generate_family(count: int = FAMILY_SIZE, seed: int = 0, *,
+                    feasible_only: bool = True) -> list[ZooRobot]:
     """Return ``count`` robots drawn from ``seed`` (the same robots for the same seed).
 
+    Robot i is the i-th draw of one generator seeded by ``seed``; with
+    ``feasible_only`` (the family of the zoo) a draw that cannot hold the constant push
+    ([`can_hold_the_steady_push`][twip.zoo.can_hold_the_steady_push]) is replaced by a
+    draw from a generator of its own, seeded by ``(seed, i, attempt)``, so that every
+    other robot is the same as without the condition.
+
     Raises:
-        ParameterError: If ``count`` is not an integer >= 1 or ``seed`` not >= 0.
+        ParameterError: If ``count`` is not an integer >= 1 or ``seed`` not >= 0, or
+            (with ``feasible_only``) a robot of ``seed`` is not feasible within
+            [`MAX_DRAWS`][twip.zoo.MAX_DRAWS] draws.
     """
     if isinstance(count, bool) or not isinstance(count, int) or count < 1:
         raise ParameterError("count", count, "an integer >= 1")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ParameterError("seed", seed, "an integer >= 0")
     rng = np.random.default_rng(seed)
-    return [generate_robot(rng, f"zoo-{i:02d}") for i in range(count)]
+    family = []
+    for index in range(count):
+        name = f"zoo-{index:02d}"
+        robot = generate_robot(rng, name)  # always drawn: the shared stream advances
+        attempt = 0
+        while feasible_only and not can_hold_the_steady_push(robot.params):
+            attempt += 1
+            if attempt >= MAX_DRAWS:
+                raise ParameterError("seed", seed, f"a seed whose {name} holds the constant "
+                                     f"push within {MAX_DRAWS} draws")
+            own = np.random.default_rng([seed, index, attempt])
+            robot = dataclasses.replace(generate_robot(own, name), redraws=attempt)
+        family.append(robot)
+    return family
 
 
 @dataclass(frozen=True)

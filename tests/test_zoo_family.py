@@ -1,0 +1,93 @@
+"""Tests of the generated family's feasibility rule (twip.zoo): only robots able to hold the push."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from twip.closed_loop import FALL_PITCH
+from twip.params import RobotParams
+from twip.scenarios import get_scenario
+from twip.tuning import default_tuning
+from twip.zoo import (
+    FAMILY_SIZE,
+    HOLDING_LEAN_FRACTION,
+    STEADY_PUSH_FORCE,
+    can_hold_the_steady_push,
+    generate_family,
+    holding_lean,
+    steady_push_lean,
+)
+
+
+def test_the_steady_push_is_the_station_keeping_scenarios() -> None:
+    """The rule's push is the scenario's constant push (the one longer than 0.2 s)."""
+    steady = [p for p in get_scenario("station-keeping").pushes if p.duration > 0.2]
+    assert len(steady) == 1 and steady[0].force == STEADY_PUSH_FORCE
+    assert steady[0].height is None  # at the top of the body, 2L, as the rule assumes
+
+
+def test_the_holding_lean_balances_the_moments_about_the_contact_line() -> None:
+    """F (R + 2L cos φ) = m_b g L sin φ at the returned lean; inf where none holds it."""
+    rng = np.random.default_rng(7)
+    for robot in generate_family(12, seed=5, feasible_only=False):
+        p = robot.params
+        for force in rng.uniform(0.0, 0.9, 4) * p.body_mass * p.gravity:
+            lean = holding_lean(p, force)
+            if not math.isfinite(lean):
+                assert force * p.wheel_radius >= p.body_mass * p.gravity * p.axle_to_com
+                continue
+            assert 0.0 <= lean < 0.5 * math.pi
+            push = force * (p.wheel_radius + 2.0 * p.axle_to_com * math.cos(lean))
+            gravity = p.body_mass * p.gravity * p.axle_to_com * math.sin(lean)
+            assert push == pytest.approx(gravity, rel=1e-12, abs=1e-12)
+            assert holding_lean(p, -force) == lean  # the magnitude, either direction
+    p = RobotParams()
+    assert holding_lean(p, 0.0) == 0.0
+    flat = p.body_mass * p.gravity * p.axle_to_com / p.wheel_radius
+    assert holding_lean(p, flat) == math.inf and holding_lean(p, 0.99 * flat) < 0.5 * math.pi
+
+
+def test_the_steady_push_lean_uses_the_scaled_push() -> None:
+    """The lean is the one holding 25 N × push_force_scale (the weight ratio)."""
+    paper = RobotParams()
+    assert default_tuning(paper).push_force_scale == 1.0
+    assert steady_push_lean(paper) == holding_lean(paper, STEADY_PUSH_FORCE)
+    assert can_hold_the_steady_push(paper)
+    for robot in generate_family(6, feasible_only=False):
+        p = robot.params
+        scale = p.total_mass * p.gravity / (paper.total_mass * paper.gravity)
+        assert steady_push_lean(p) == pytest.approx(holding_lean(p, STEADY_PUSH_FORCE * scale))
+
+
+def test_every_robot_of_the_family_can_hold_the_steady_push() -> None:
+    """Within 3/4 of the fall limit, for the zoo's seed and others."""
+    assert HOLDING_LEAN_FRACTION * FALL_PITCH == pytest.approx(0.9)
+    for seed in (0, 1, 2, 3):
+        for robot in generate_family(FAMILY_SIZE, seed):
+            assert can_hold_the_steady_push(robot.params), (seed, robot.name)
+            assert steady_push_lean(robot.params) <= 0.9
+
+
+def test_the_redraw_leaves_every_other_robot_as_it_was() -> None:
+    """Only the infeasible draws change (zoo-16 in the zoo's family); the rest bit for bit."""
+    redrawn = []
+    for seed in (0, 1, 2, 3):
+        family = generate_family(FAMILY_SIZE, seed)
+        raw = generate_family(FAMILY_SIZE, seed, feasible_only=False)
+        for robot, drawn in zip(family, raw, strict=True):
+            assert robot.name == drawn.name
+            if can_hold_the_steady_push(drawn.params):
+                assert robot == drawn and robot.redraws == 0
+            else:
+                assert robot != drawn and robot.redraws >= 1
+                redrawn.append((seed, robot.name))
+        # a shorter family is the longer one's beginning (the draws are in order)
+        assert generate_family(10, seed) == family[:10]
+    assert (0, "zoo-16") in redrawn
+    assert [name for seed, name in redrawn if seed == 0] == ["zoo-16"]
+    zoo16 = generate_family(FAMILY_SIZE, 0, feasible_only=False)[16]
+    assert steady_push_lean(zoo16.params) == pytest.approx(1.115, abs=5e-4)
+    assert generate_family(FAMILY_SIZE, 0)[16] == generate_family(FAMILY_SIZE, 0)[16]
