@@ -3,12 +3,14 @@
 Usage::
 
     python benchmarks/zoo.py [--count 24] [--seed 0] [--duration S] [--out DIR]
-                             [--workers N] [--no-envelope] [--only NAME ...] [MODEL ...]
+                             [--workers N] [--no-envelope] [--no-paper] [--only NAME ...]
+                             [MODEL ...]
 
 Each robot is imported with every default and runs the ``station-keeping`` scenario on
-the MuJoCo plant of its own model file (see ``twip.zoo_bench``); the table says which
-stand, and each robot's push envelope (plain and default design, and the robot's own
-balancer where there is one: ``twip.zoo_envelope``). Public models come from installed
+the MuJoCo plant of its own model file (see ``twip.zoo_bench``; the paper's robot,
+``paper``, on twip's own MuJoCo model of it); the table says which stand, and each
+robot's push envelope (plain and default design, and the robot's own balancer where
+there is one: ``twip.zoo_envelope``). Public models come from installed
 packages (``pip install "twip-mpc[zoo]"``); further URDF/MJCF files can be named on the
 command line. Prints the table and writes
 ``zoo.json`` and ``zoo.md`` to ``--out`` (default ``runs/bench/zoo``).
@@ -42,6 +44,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=1, help="processes (robots in parallel)")
     parser.add_argument("--no-envelope", dest="envelope", action="store_false",
                         help="skip the push envelopes (station keeping only)")
+    parser.add_argument("--no-paper", dest="paper", action="store_false",
+                        help="leave out the paper's robot (on twip's own MuJoCo model)")
     args = parser.parse_args(argv)
     given = []
     for model in args.models:  # FILE or FILE:option=value,... (numbers)

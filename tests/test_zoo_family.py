@@ -1,4 +1,4 @@
-"""Tests of the generated family's feasibility rule (twip.zoo): only robots able to hold the push."""
+"""Tests of the generated family's feasibility rule (twip.zoo) and the table's split counts."""
 
 from __future__ import annotations
 
@@ -91,3 +91,21 @@ def test_the_redraw_leaves_every_other_robot_as_it_was() -> None:
     zoo16 = generate_family(FAMILY_SIZE, 0, feasible_only=False)[16]
     assert steady_push_lean(zoo16.params) == pytest.approx(1.115, abs=5e-4)
     assert generate_family(FAMILY_SIZE, 0)[16] == generate_family(FAMILY_SIZE, 0)[16]
+
+
+def test_the_table_counts_the_tuning_set_and_the_held_out_robots_apart() -> None:
+    """Odd-numbered generated robots are held out; even, named and the paper's tune."""
+    from twip.zoo_bench import PAPER_ROBOT, ZooResult, format_zoo_table, held_out
+
+    assert [held_out(n) for n in ("zoo-01", "zoo-16", "zoo-23", "zoo-00")] == [
+        True, False, True, False]
+    assert not any(held_out(n) for n in (PAPER_ROBOT, "upkie", "cookie", "balance-bot",
+                                         "zoo", "zoo-x1"))
+    results = [ZooResult("zoo-00", stands=True, envelope_ratio=1.0),
+               ZooResult("zoo-01", stands=True, envelope_ratio=0.5),
+               ZooResult("zoo-03", stands=False, envelope_ratio=0.95),
+               ZooResult(PAPER_ROBOT, stands=False)]
+    table = format_zoo_table(results)
+    assert "tuning set (even-numbered, named, paper): 1 of 2 stand, envelope rule 1 of 1" \
+        in table
+    assert "held out (odd-numbered): 1 of 2 stand, envelope rule 1 of 2" in table

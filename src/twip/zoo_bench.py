@@ -90,11 +90,35 @@ ENVELOPE_RULE: float = 0.9
 BALANCE_DURATION: float = 5.0
 
 
-def _scenario(model: Path, options: Mapping[str, Any], result: ZooResult) -> Any:
-    """Import ``model`` and return its station-keeping scenario on its own MuJoCo plant."""
+#: The zoo's name for the paper's robot, which has no model file: it runs on twip's own
+#: MuJoCo model of it (``twip run station-keeping --plant mujoco``).
+PAPER_ROBOT: str = "paper"
+
+
+def held_out(name: str) -> bool:
+    """Return whether the robot ``name`` is in the held-out set: the odd-numbered ``zoo-NN``.
+
+    The tuning set, on which rule choices are made, is the rest: the even-numbered
+    generated robots, the named ones and the paper's robot.
+    """
+    prefix, _, number = name.partition("-")
+    return prefix == "zoo" and number.isdigit() and int(number) % 2 == 1
+
+
+def _scenario(model: Path | None, options: Mapping[str, Any], result: ZooResult) -> Any:
+    """Import ``model`` and return its station-keeping scenario on its own MuJoCo plant.
+
+    ``model`` None is the paper's robot on twip's own MuJoCo model.
+    """
+    from twip.params import RobotParams
     from twip.robot_import import import_robot
     from twip.scenarios import get_scenario
 
+    if model is None:
+        p = RobotParams()
+        result.total_mass, result.axle_to_com = p.total_mass, p.axle_to_com
+        result.wheel_radius = p.wheel_radius
+        return get_scenario("station-keeping").replace(plant="mujoco")
     imported = import_robot(model, **options)
     c, p = imported.conventions, imported.params
     result.total_mass, result.axle_to_com = p.total_mass, p.axle_to_com
@@ -145,14 +169,15 @@ def judge_station_keeping(run: Any, result: ZooResult) -> None:
                      and (result.hold_speed is None or result.hold_speed < HOLD_SPEED))
 
 
-def run_zoo_robot(name: str, model: Path, options: Mapping[str, Any],
+def run_zoo_robot(name: str, model: Path | None, options: Mapping[str, Any],
                   duration: float | None = None, *, push_envelope: bool = False,
                   balancer: ControllerFactory | None = None) -> ZooResult:
     """Import ``model``, run it without pushes, then station keeping; return the verdict.
 
     Args:
         name: The robot's name.
-        model: Its URDF or MJCF file.
+        model: Its URDF or MJCF file; None for the paper's robot on twip's own MuJoCo
+            model of it.
         options: Keyword arguments of the import (``max_motor_speed``, ...).
         duration: Simulated time of the station keeping in [s]; the scenario's 20 s if
             None.
@@ -252,10 +277,18 @@ def format_zoo_table(results: Sequence[ZooResult]) -> str:
         lines.append(f"envelope rule (default >= {ENVELOPE_RULE:g} x plain, both "
                      f"directions): {sum(rule)} of {len(rule)}; pushes in paper-equivalent "
                      "newtons (120 N is the scenario's)")
+    for label, members in (("tuning set (even-numbered, named, paper)",
+                            [r for r in results if not held_out(r.name)]),
+                           ("held out (odd-numbered)", [r for r in results if held_out(r.name)])):
+        if members:
+            ruled = [bool(envelope_rule(r)) for r in members if envelope_rule(r) is not None]
+            lines.append(f"{label}: {sum(r.stands for r in members)} of {len(members)} stand"
+                         + (f", envelope rule {sum(ruled)} of {len(ruled)}" if ruled else ""))
     return "\n".join(lines)
 
 
-def _run_entry(job: tuple[str, Path, dict[str, Any], float | None, bool, str]) -> ZooResult:
+def _run_entry(job: tuple[str, Path | None, dict[str, Any], float | None, bool, str]
+               ) -> ZooResult:
     name, path, options, duration, push_envelope, balancer = job
     return run_zoo_robot(name, path, options, duration, push_envelope=push_envelope,
                          balancer=load_balancer(balancer) if balancer else None)
@@ -268,7 +301,8 @@ def command_bench_zoo(args: argparse.Namespace) -> int:
     ``runs/bench/zoo``), ``count`` (generated robots, default
     [`FAMILY_SIZE`][twip.zoo.FAMILY_SIZE]), ``seed`` (0), ``duration`` (s, the
     scenario's if None), ``models`` (further URDF/MJCF files), ``only`` (robot names),
-    ``envelope`` (measure the push envelopes, default True) and ``workers`` (processes,
+    ``envelope`` (measure the push envelopes, default True), ``paper`` (also the paper's
+    robot on twip's own MuJoCo model, default True) and ``workers`` (processes,
     default 1).
     """
     out = Path(getattr(args, "out", None) or Path("runs") / "bench" / "zoo")
@@ -280,8 +314,11 @@ def command_bench_zoo(args: argparse.Namespace) -> int:
     only = set(getattr(args, "only", None) or ())
     balancers = {m.name: m.balancer for m in PUBLIC_MODELS}
     push_envelope = bool(getattr(args, "envelope", True))
+    listed: list[tuple[str, Path | None, dict[str, Any]]] = [*entries]
+    if getattr(args, "paper", True):
+        listed.append((PAPER_ROBOT, None, {}))
     jobs = [(name, path, options, getattr(args, "duration", None), push_envelope,
-             balancers.get(name, "")) for name, path, options in entries
+             balancers.get(name, "")) for name, path, options in listed
             if not only or name in only]
     workers = max(1, int(getattr(args, "workers", None) or 1))
     results = []
