@@ -4,7 +4,11 @@ Each robot of [`twip.zoo`][twip.zoo] goes the way a user's robot goes, with ever
 default: [`import_robot`][twip.robot_import.import_robot] on its model file, then the
 ``station-keeping`` scenario on the imported MuJoCo plant of that very file (its own
 collision geometry, MuJoCo's default contact), pushes scaled to the robot's weight,
-the import's suggested sampling period. A robot **stands** when it does not fall,
+the import's suggested sampling period; the paper's robot
+([`PAPER_ROBOT`][twip.zoo_bench.PAPER_ROBOT]) runs on twip's own MuJoCo model of it. The
+table counts the tuning set (the even-numbered generated robots, the named ones and the
+paper's) and the held-out odd-numbered robots apart
+([`held_out`][twip.zoo_bench.held_out]). A robot **stands** when it does not fall,
 recovers from every impulsive push within
 [`RECOVERY_LIMIT`][twip.zoo_envelope.RECOVERY_LIMIT] of its end (|φ| < 0.05 rad,
 |v| < 0.15 m/s) and moves slower than [`HOLD_SPEED`][twip.zoo_bench.HOLD_SPEED] over
