@@ -74,7 +74,7 @@ def test_every_robot_of_the_family_can_hold_the_steady_push() -> None:
 def test_the_redraw_leaves_every_other_robot_as_it_was() -> None:
     """Only the infeasible draws change (zoo-16 in the zoo's family); the rest bit for bit."""
     redrawn = []
-    for seed in (0, 1, 2, 3):
+    for seed in (0, 1, 7, 28):  # seeds 7 and 28 redraw two and three robots
         family = generate_family(FAMILY_SIZE, seed)
         raw = generate_family(FAMILY_SIZE, seed, feasible_only=False)
         for robot, drawn in zip(family, raw, strict=True):
@@ -86,8 +86,8 @@ def test_the_redraw_leaves_every_other_robot_as_it_was() -> None:
                 redrawn.append((seed, robot.name))
         # a shorter family is the longer one's beginning (the draws are in order)
         assert generate_family(10, seed) == family[:10]
-    assert (0, "zoo-16") in redrawn
     assert [name for seed, name in redrawn if seed == 0] == ["zoo-16"]
+    assert len([name for seed, name in redrawn if seed == 28]) == 3
     zoo16 = generate_family(FAMILY_SIZE, 0, feasible_only=False)[16]
     assert steady_push_lean(zoo16.params) == pytest.approx(1.115, abs=5e-4)
     assert generate_family(FAMILY_SIZE, 0)[16] == generate_family(FAMILY_SIZE, 0)[16]
