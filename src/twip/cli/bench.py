@@ -39,8 +39,9 @@ BENCH_HELP: dict[str, str] = {
                   "runs/bench/robustness/robustness.jsonl. About 12 min for 20 trials of "
                   "every row of one controller (2 workers on 2 cores, 10-15 trials per "
                   "minute): 200 trials x 8 rows x 3 controllers take hours.",
-    "zoo": "every zoo robot (24 generated two-wheeled robots, the example robots, and the "
-           "public upkie and cookie models with the extra zoo) imported and run through "
+    "zoo": "every zoo robot (24 generated two-wheeled robots, the example robots, the "
+           "public upkie and cookie models with the extra zoo, and the paper's robot on "
+           "twip's own MuJoCo model) imported and run through "
            "station keeping on its own MuJoCo model with defaults, then its push "
            "envelope (plain and default design; upkie's own balancer on upkie and "
            "cookie); a row each: fall time, worst recovery, hold speed, stands, "
