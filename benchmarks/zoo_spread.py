@@ -13,8 +13,9 @@ DMD-MPC (``dmd-mpc``) and the default station-keeping design (``dmd-mpc-offset-f
 the disturbance observer and the lean of (19)), each robot with its derived tuning and
 its pushes scaled as every scenario's (force by the weight, impulsive duration by
 T/T_p, offsets by the track). ``--settings`` gives the default design DMD-MPC settings
-(a JSON table, e.g. the duration split of (19), ``feedback_lean_time_constant`` in s on
-the paper's robot; written into each of its records: use one OUT file per setting).
+(a JSON table, e.g. the duration split of (19), ``feedback_lean_time_constant`` in s,
+applied as given to every robot, not scaled by its time scale: use it with ``--robots
+paper`` or scale it yourself; written into each of its records: one OUT file per setting).
 Appends one JSON line per trial to OUT.jsonl (a rerun skips what it holds) and prints
 success rates with Wilson 95 % intervals and the paired wins and losses.
 """

@@ -81,6 +81,32 @@ def test_the_fused_tick_leaves_a_controller_ticking_alone_plain(recording):
     assert controller.disturbance == (0.0, 0.0)
 
 
+@compiled
+def test_an_observer_another_took_the_controller_from_still_estimates(recording):
+    """A second observer fused into the same DMD-MPC: the first takes the separate path."""
+    p = RobotParams()
+    first = DisturbanceObserver(DMDMPC(p), p)
+    DisturbanceObserver(first.controller, p)
+    alone = DisturbanceObserver(Passthrough(DMDMPC(p)), p)
+    ticks = min(len(recording), 300)
+    torques, estimates = _replay(first, recording, ticks)
+    expected_torques, expected_estimates = _replay(alone, recording, ticks)
+    assert np.abs(expected_estimates).max() > 1.0
+    np.testing.assert_array_equal(estimates, expected_estimates)
+    np.testing.assert_array_equal(torques, expected_torques)
+
+
+@compiled
+def test_a_controller_whose_control_is_overridden_is_not_fused():
+    class Shifted(DMDMPC):
+        def control(self, observation, reference):
+            return super().control(observation, reference) + 0.5
+
+    p = RobotParams()
+    assert not DisturbanceObserver(Shifted(p), p)._fused
+    assert DisturbanceObserver(DMDMPC(p), p)._fused
+
+
 @pytest.mark.parametrize("wrap", [False, True], ids=["fused", "separate"])
 def test_a_frozen_observer_holds_and_then_spans_one_tick(recording, wrap):
     """While frozen the estimate holds; the update after it starts from the last frozen tick."""

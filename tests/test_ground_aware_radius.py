@@ -48,6 +48,26 @@ def test_the_estimate_goes_back_to_before_the_late_flagged_slide() -> None:
     assert back.rollbacks == 1
 
 
+def test_a_slide_flagged_again_soon_puts_back_the_same_estimate() -> None:
+    est = WheelRadiusEstimator(0.1)
+    back = RadiusRollback(3)
+    _learn(est, back, 300, 1.25)
+    learnt = est.ratio
+    speed = 0.0
+    for _ in range(3):  # the push moves the estimate for 3 ticks before the first flag
+        back.step(est, False, False)
+        speed += 3.0 * 20.0 * DT
+        est.update(20.0, speed, DT)
+    assert abs(est.ratio - learnt) > 0.05
+    back.step(est, False, True)  # flagged: put back
+    assert est.ratio == pytest.approx(learnt)
+    for _ in range(2):  # a bounce: one clean tick, then flagged again, twice
+        back.step(est, True, False)
+        back.step(est, False, True)
+        assert est.ratio == pytest.approx(learnt)
+    assert back.rollbacks == 3
+
+
 def test_no_rollback_leaves_the_estimate_as_it_is() -> None:
     est = WheelRadiusEstimator(0.1)
     back = RadiusRollback(0)

@@ -210,3 +210,18 @@ def test_the_time_constants_are_validated(name) -> None:
     assert getattr(MPCConfig(**{name: 1}), name) == 1.0
     assert getattr(MPCConfig(**{name: None}), name) is None
     assert getattr(MPCConfig(**{name: 0}), name) is None
+
+
+def test_a_failed_tick_advances_the_slow_parts_once() -> None:
+    """A tick without a plan (the template's re-run) steps the slow parts as a solved one."""
+    far = command_reference_horizon(0.0, 0.0, 6, 0.1, position=2.0, com_height=L)
+    solved, failed = DMDMPC(PARAMS, MPCConfig(**SPLIT)), DMDMPC(PARAMS, MPCConfig(**SPLIT))
+    for ctrl in (solved, failed):
+        ctrl.set_disturbance(-30.0, 2.0)
+    failed.qp.lower[0], failed.qp.upper[0] = 1.0, -1.0  # an infeasible bound: no plan
+    for ctrl in (solved, failed):
+        ctrl.step([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], far)
+    assert solved.last.success and not failed.last.success
+    for entry in (FEEDBACK_SLOW, LEAN_HANDED):
+        assert solved._pitch_settings[entry] != 0.0
+        assert failed._pitch_settings[entry] == solved._pitch_settings[entry]

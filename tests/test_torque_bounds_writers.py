@@ -139,3 +139,14 @@ def test_grip_on_slide_bounds_only_while_a_wheel_slides() -> None:
     np.testing.assert_array_equal(_upper(ctrl), own)
     with pytest.raises(Exception, match="grip_hold"):
         GroundAwareController(ctrl, sensing, PARAMS, grip_hold=-1.0)
+
+
+def test_a_writer_never_loosens_the_qps_own_bound() -> None:
+    ctrl = DMDMPC(PARAMS, MPCConfig())
+    own = _upper(ctrl).copy()
+    bounds = find_torque_bounds(ctrl)
+    assert bounds is not None
+    update_torque_bounds(bounds, np.array([2.0 * PARAMS.max_torque, 5.0]), writer="a")
+    np.testing.assert_array_equal(_upper(ctrl)[0], own[0])
+    np.testing.assert_array_equal(_upper(ctrl)[1], 5.0)
+    np.testing.assert_array_equal(-bounds.lower[bounds.right], own[0])

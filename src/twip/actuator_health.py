@@ -438,15 +438,23 @@ def release_torque_bounds(bounds: TorqueBounds, writer: str | None = None) -> No
 
 
 def _write(bounds: TorqueBounds) -> None:
-    """Write the smallest writer's limits, wheel by wheel, or the QP's own bounds."""
+    """Write the smallest writer's limits, wheel by wheel, or the QP's own bounds.
+
+    A writer only tightens: its limit is never written beyond the QP's own bound (a limit
+    divided by a radius ratio ρ < 1 can exceed ±τ_max).
+    """
     if not bounds.limits:
         index = np.concatenate([bounds.right, bounds.left])
         bounds.lower[index], bounds.upper[index] = bounds.base
         return
     least = np.min(np.array(list(bounds.limits.values())), axis=0)
-    for index, limit in ((bounds.right, float(least[0])), (bounds.left, float(least[1]))):
-        bounds.lower[index] = -limit
-        bounds.upper[index] = limit
+    base_lower, base_upper = bounds.base
+    right = slice(0, len(bounds.right))
+    left = slice(len(bounds.right), None)
+    for index, limit, own in ((bounds.right, float(least[0]), right),
+                              (bounds.left, float(least[1]), left)):
+        bounds.lower[index] = np.maximum(-limit, base_lower[own])
+        bounds.upper[index] = np.minimum(limit, base_upper[own])
 
 
 __all__ = ["ActuatorHealth", "TorqueBounds", "compensated_delay", "find_torque_bounds",

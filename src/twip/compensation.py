@@ -208,7 +208,8 @@ class DisturbanceObserver(ControllerWrapper):
             (as [`LatencyCompensator`][twip.compensation.LatencyCompensator] does).
 
     Attributes:
-        frozen: While True the estimate holds (`frozen`).
+        frozen: While True the estimate holds: no update, but each tick's state and
+            time are still kept (set by a slip or lift-off detector).
         force: The estimated force F in [N] (forward +, at the body's CoM).
         torque: The estimated pitch torque M in [N·m] (+ leans forward).
 
@@ -273,7 +274,13 @@ class DisturbanceObserver(ControllerWrapper):
         self._default = not (self.delay > 0.0 or self.inertia_correction)
         # the update inside the controller's compiled tick (twip.mpc.DMDMPC.fuse_tick), when
         # it is the controller itself (a wrapper in between would forward the call)
-        self._fused = bool(self._default and callable(getattr(type(controller), "fuse_tick", None))
+        # fused only where the compiled path is the controller's own `control` (a
+        # subclass that overrides `control` would be bypassed by it)
+        kind = type(controller)
+        owner = next((c for c in kind.__mro__ if "fuse_tick" in c.__dict__), None)
+        own_control = owner is not None and getattr(kind, "control", None) is owner.__dict__.get(
+            "control")
+        self._fused = bool(self._default and own_control
                            and controller.fuse_tick(  # type: ignore[attr-defined]
                                tick_solve_offset_free, data))
         # with the friction feedforward the torques returned are not the compiled tick's
@@ -443,7 +450,9 @@ class DisturbanceObserver(ControllerWrapper):
         the ones the next update assumes acted over the tick.
         """
         data, state, time = self._data, observation.state, observation.time
-        if self._fused and type(time) is float:
+        if (self._fused and type(time) is float
+                and self.controller._fused_tick is data):  # type: ignore[attr-defined]
+            # (a second observer fused into the same controller since takes the slow path)
             # the update (on the measured state the controller hands its kernel), the
             # wrench and the tick in the controller's one compiled call, which also keeps
             # the tick's torques when it gives them (TAU_WRITTEN); None: not a plant's

@@ -51,6 +51,7 @@ robot) the yaw loop holds: both wheels get the mean of the two torques.
 from __future__ import annotations
 
 import math
+import operator
 from collections import deque
 from typing import Any
 
@@ -266,11 +267,15 @@ class GroundAwareEstimator(SensorEstimator):
         if not (math.isfinite(radius_hold) and radius_hold >= 0.0):
             raise ParameterError("ground.radius_hold", radius_hold, "a time >= 0 s")
         self.radius_hold = float(radius_hold)
-        if not (isinstance(radius_rollback, int) and radius_rollback >= 0):
+        try:  # an integer of any kind (numpy's too), not a bool
+            ticks = -1 if isinstance(radius_rollback, bool) else operator.index(radius_rollback)
+        except TypeError:
+            ticks = -1
+        if ticks < 0:
             raise ParameterError("ground.radius_rollback", radius_rollback,
                                  "a number of ticks >= 0")
-        self.radius_rollback = radius_rollback
-        self._radius_back = RadiusRollback(radius_rollback)
+        self.radius_rollback = ticks
+        self._radius_back = RadiusRollback(self.radius_rollback)
         self.load = normal_load(self.params, 0.0, 0.0, 0.0)
 
     def reset(self, observation: Observation) -> None:
@@ -343,8 +348,13 @@ class RadiusRollback:
         if self.ticks <= 0:
             return
         if sliding and not was_sliding and self._history:
-            for name, value in self._history[0].items():
+            restored = self._history[0]
+            for name, value in restored.items():
                 setattr(estimator, name, value)
+            # the other snapshots were taken while the push moved the estimate: a slide
+            # flagged again within ``ticks`` must put back this one, not them
+            self._history.clear()
+            self._history.append(dict(restored))
             self.rollbacks += 1
         elif not sliding:
             self._history.append({name: getattr(estimator, name) for name in self.STATE})

@@ -177,6 +177,8 @@ class Tuning(ConfigRecord):
         feedback_lean_time_constant: Time constant τ_f in [s] of the slow part of that
             feedback, which passes the bound (>= 0; 0: no slow part, the former
             one-sided bound around φ_d).
+        lean_handoff_time_constant: Time constant τ_h in [s] with which the disturbance
+            lean is handed to (19) once it persists (>= 0; acts only with the split).
         observer_time_constant: τ_d of the disturbance observer's low-pass in [s].
         observer_max_force: Bound on the observer's force estimate in [N].
         observer_max_torque: Bound on its pitch-torque estimate in [N·m].

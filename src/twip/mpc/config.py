@@ -66,8 +66,8 @@ class MPCConfig(ConfigRecord):
             ([`twip.tuning`][twip.tuning] derives it, the same angle on every robot).
         feedback_lean_time_constant: Time constant τ_f in [s] that tells a push from a
             steady force by its duration: the feedback's slow part s, f at k = 1
-            low-passed with τ_f once a control tick (each step taken toward f at most
-            B away, so s moves at most about B per τ_f), passes unbounded, and only the
+            low-passed with τ_f once a control tick (s += α (f − s), α = 1 − e^(−h/τ_f),
+            h the control period; no rate limit), passes unbounded, and only the
             fast rest f − s is bounded by ±B, whatever φ_d's sign (continuous in every
             input; [`fill_body_reference`][twip.mpc.horizon.fill_body_reference]).
             ``None`` or 0 (the default): no split, the one-sided rule. Not in the paper

@@ -415,6 +415,8 @@ class DMDMPC(MPCTemplate):
         middle, last = self._tick_arguments
         yaw_value, use_yaw = (0.0, False) if yaw is None else (yaw, True)
         fused = self._fused_tick
+        pitch = self._pitch_settings  # (19)'s slow parts advance once a tick (a re-run below
+        slow = (pitch[FEEDBACK_SLOW], pitch[LEAN_HANDED])  # must start from these)
         built = _clock()
         if fused is None:
             status, phi_c, exitflag, iterations, tau_r, tau_l = self._tick_solve(
@@ -426,6 +428,7 @@ class DMDMPC(MPCTemplate):
             self._disturbance_acc = (acc_s, acc_phi)
         solved = _clock()
         if status != 0:  # the template's rules for a tick without a plan
+            pitch[FEEDBACK_SLOW], pitch[LEAN_HANDED] = slow
             return super().step(q, dq, x_ref, yaw)
         torque = np.array((tau_r, tau_l))
         record = MPCStep.compiled(exitflag, iterations, (
