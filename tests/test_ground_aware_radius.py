@@ -25,6 +25,18 @@ def _learn(est: WheelRadiusEstimator, back: RadiusRollback, ticks: int, gain: fl
     return before
 
 
+def _spin(est: WheelRadiusEstimator, back: RadiusRollback, ticks: int) -> list[float]:
+    """A push spinning the wheels, not yet flagged; the ratios before each tick."""
+    before = []
+    speed = 0.0
+    for _ in range(ticks):
+        before.append(est.ratio)
+        back.step(est, False, False)
+        speed += 3.0 * 20.0 * DT  # the IMU reads 20 m/s², the spinning wheels 3 x that
+        est.update(20.0, speed, DT)
+    return before
+
+
 def test_the_estimate_goes_back_to_before_the_late_flagged_slide() -> None:
     est = WheelRadiusEstimator(0.1)
     back = RadiusRollback(5)
@@ -32,13 +44,7 @@ def test_the_estimate_goes_back_to_before_the_late_flagged_slide() -> None:
     learnt = est.ratio
     assert learnt < 0.9
     # a push spins the wheels for 5 ticks before the detector flags: the estimate runs off
-    ratios = []
-    speed = 0.0
-    for _ in range(5):
-        ratios.append(est.ratio)
-        back.step(est, False, False)
-        speed += 3.0 * 20.0 * DT  # the IMU reads 20 m/s², the spinning wheels 3 x that
-        est.update(20.0, speed, DT)
+    ratios = _spin(est, back, 5)
     assert abs(est.ratio - learnt) > 0.05
     back.step(est, False, True)  # the slide's first flagged tick
     assert est.ratio == ratios[0] == pytest.approx(learnt)
@@ -53,11 +59,7 @@ def test_a_slide_flagged_again_soon_puts_back_the_same_estimate() -> None:
     back = RadiusRollback(3)
     _learn(est, back, 300, 1.25)
     learnt = est.ratio
-    speed = 0.0
-    for _ in range(3):  # the push moves the estimate for 3 ticks before the first flag
-        back.step(est, False, False)
-        speed += 3.0 * 20.0 * DT
-        est.update(20.0, speed, DT)
+    _spin(est, back, 3)  # the push moves the estimate for 3 ticks before the first flag
     assert abs(est.ratio - learnt) > 0.05
     back.step(est, False, True)  # flagged: put back
     assert est.ratio == pytest.approx(learnt)
