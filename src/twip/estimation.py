@@ -164,6 +164,20 @@ class WheelRadiusEstimator:
         self._acceleration: float | None = None
         self._sxx = self._sxy = 0.0
 
+    def snapshot(self) -> tuple[float, ...]:
+        """The estimate as it stands: ρ̂, its band-pass's low-passes and its sums.
+
+        Not the last speed and acceleration, which the next update differences; for
+        [`restore`][twip.estimation.WheelRadiusEstimator.restore].
+        """
+        return (self.ratio, self._imu_fast, self._imu_slow, self._enc_fast, self._enc_slow,
+                self._sxx, self._sxy)
+
+    def restore(self, snapshot: tuple[float, ...]) -> None:
+        """Put the estimate back to a `snapshot` of it."""
+        (self.ratio, self._imu_fast, self._imu_slow, self._enc_fast, self._enc_slow,
+         self._sxx, self._sxy) = snapshot
+
     @property
     def radius(self) -> float:
         """The estimated wheel radius ρ̂ R_0 in [m]."""

@@ -321,15 +321,10 @@ class RadiusRollback:
         ticks: How many ticks back (0: never).
     """
 
-    #: The [`WheelRadiusEstimator`][twip.estimation.WheelRadiusEstimator]'s attributes
-    #: that make up its estimate (not its last speed and acceleration, which the next
-    #: update differences).
-    STATE: tuple[str, ...] = ("ratio", "_imu_fast", "_imu_slow", "_enc_fast", "_enc_slow",
-                              "_sxx", "_sxy")
-
     def __init__(self, ticks: int) -> None:
         self.ticks = int(ticks)
-        self._history: deque[dict[str, float]] = deque(maxlen=max(self.ticks, 1))
+        #: The estimator's snapshots (`WheelRadiusEstimator.snapshot`), oldest first.
+        self._history: deque[tuple[float, ...]] = deque(maxlen=max(self.ticks, 1))
         #: Times the estimate was put back.
         self.rollbacks = 0
 
@@ -349,15 +344,14 @@ class RadiusRollback:
             return
         if sliding and not was_sliding and self._history:
             restored = self._history[0]
-            for name, value in restored.items():
-                setattr(estimator, name, value)
+            estimator.restore(restored)
             # the other snapshots were taken while the push moved the estimate: a slide
             # flagged again within ``ticks`` must put back this one, not them
             self._history.clear()
-            self._history.append(dict(restored))
+            self._history.append(restored)
             self.rollbacks += 1
         elif not sliding:
-            self._history.append({name: getattr(estimator, name) for name in self.STATE})
+            self._history.append(estimator.snapshot())
 
 
 def find_wrapped(controller: Any, kind: type) -> Any:
