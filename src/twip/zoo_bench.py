@@ -285,7 +285,7 @@ def format_zoo_table(results: Sequence[ZooResult]) -> str:
                             [r for r in results if not held_out(r.name)]),
                            ("held out (odd-numbered)", [r for r in results if held_out(r.name)])):
         if members:
-            ruled = [bool(envelope_rule(r)) for r in members if envelope_rule(r) is not None]
+            ruled = [bool(rule) for rule in map(envelope_rule, members) if rule is not None]
             lines.append(f"{label}: {sum(r.stands for r in members)} of {len(members)} stand"
                          + (f", envelope rule {sum(ruled)} of {len(ruled)}" if ruled else ""))
     return "\n".join(lines)
