@@ -687,3 +687,43 @@ def test_steady_push_rows_are_the_rows_at_every_time_of_the_step() -> None:
                 np.testing.assert_array_equal(rows, push_rows(pushes, t))
     assert found > 200
     assert plant._steady_rows(list(pushes), 0.2, 0.21) is None  # a list may change
+
+
+def test_plants_in_threads_probe_once_and_step_as_alone(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Plants built and stepped in four threads at once: one probe, each run as alone.
+
+    The layout probe writes sentinel values into a plant's own model and data and caches
+    what it finds per process; with the cache emptied, four threads that reach it at once
+    must leave one entry, and every plant steps exactly as a plant alone does.
+    """
+    import threading
+
+    from twip.plants.mujoco import tick
+
+    alone = _recorded_loop(MujocoPlant(), _recorded_pushes(), 20)
+    monkeypatch.setattr(tick, "_OFFSETS", [])
+    start, inside, runs = threading.Barrier(4), threading.Barrier(4), [None] * 4
+    probe = tick._probe_data
+
+    def probe_together(data):  # holds a probing thread until all four are in (unguarded)
+        try:
+            inside.wait(timeout=2.0)
+        except threading.BrokenBarrierError:  # guarded: the others wait outside
+            pass
+        return probe(data)
+
+    monkeypatch.setattr(tick, "_probe_data", probe_together)
+
+    def run(k: int) -> None:
+        plant = MujocoPlant()
+        start.wait()
+        runs[k] = _recorded_loop(plant, _recorded_pushes(), 20)
+
+    threads = [threading.Thread(target=run, args=(k,)) for k in range(4)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert len(tick._OFFSETS) == 1
+    for k in range(4):
+        np.testing.assert_array_equal(runs[k], alone)

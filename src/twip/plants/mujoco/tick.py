@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import threading
 from typing import Any
 
 import mujoco
@@ -333,6 +334,12 @@ def _probe_data(data: mujoco.MjData) -> tuple[int, int, int] | None:
 #: size, pos, frame, geom) in bytes, or None where they could not be checked.
 _OFFSETS: list[tuple[int, ...] | None] = []
 
+#: Guards the probe and the process caches (`_OFFSETS`, `_FUNCTIONS`): plants built in
+#: several threads at once probe one at a time, and every one of them reads the first
+#: result. The probe writes its sentinels only into the calling plant's own model and
+#: data (and puts the values back), which no other plant shares.
+_PROBE_LOCK = threading.Lock()
+
 
 def _offsets(data: mujoco.MjData) -> tuple[int, ...] | None:
     """Return the probed offsets (see `_OFFSETS`), probing on ``data`` the first time.
@@ -340,6 +347,14 @@ def _offsets(data: mujoco.MjData) -> tuple[int, ...] | None:
     The probe needs two contacts or more to check the contact struct's layout; until a
     data has them, nothing is cached and None is returned.
     """
+    if _OFFSETS:
+        return _OFFSETS[0]
+    with _PROBE_LOCK:
+        return _offsets_locked(data)
+
+
+def _offsets_locked(data: mujoco.MjData) -> tuple[int, ...] | None:
+    """`_offsets` under `_PROBE_LOCK`."""
     if _OFFSETS:
         return _OFFSETS[0]
     if data.ncon < 2:
@@ -378,7 +393,11 @@ def function_addresses() -> NDArray[np.int64]:
     plant passes them on each call and never keeps them (a copy may live in another
     process). Only where all three are found (the plant's compiled loop).
     """
-    if not _FUNCTIONS:
+    if _FUNCTIONS:  # every tick after the first: no lock
+        return _FUNCTIONS[0]
+    with _PROBE_LOCK:
+        if _FUNCTIONS:
+            return _FUNCTIONS[0]
         addresses = [c_address(name) for name in ("mj_step", "mj_forward", "mj_contactForce")]
         _FUNCTIONS.append(np.array([a or 0 for a in addresses], dtype=np.int64))
     return _FUNCTIONS[0]
