@@ -264,6 +264,49 @@ class Tuning(ConfigRecord):
                 "hold": self.recovery_hold}
 
 
+def lean_per_deceleration(params: RobotParams) -> float:
+    r"""Return κ, the lean per deceleration of the robot: tan φ = κ a/g, dimensionless.
+
+    A robot that accelerates at a steady a (its body at a constant lean φ) needs, by the
+    moments about the axle on the body (gravity against the body's inertial force and
+    the motors' reaction, which drive the wheels and through them the whole robot),
+
+    $$
+    m_b g L \sin\phi = a \left(m_b L \cos\phi + m R + \frac{2 I_w}{R}\right),
+    \qquad \kappa = 1 + \frac{m R + 2 I_w/R}{m_b L},
+    $$
+
+    for small leans: so a lean φ brakes or drives the robot at a = g tan φ / κ. A slim
+    pendulum (R ≪ L) has κ ≈ 1; a short body on big wheels must lean κ times as far
+    for the same acceleration in g (zoo-13: κ = 5.0; the paper's robot 1.30).
+
+    Args:
+        params: The robot (m_b, m in [kg], L, R in [m], I_w in [kg·m²]).
+    """
+    p = params
+    wheels = p.total_mass * p.wheel_radius + 2.0 * p.wheel_inertia / p.wheel_radius
+    return 1.0 + wheels / (p.body_mass * p.axle_to_com)
+
+
+def feedback_lean_limit(params: RobotParams) -> float:
+    r"""Return the bound B in [rad] on (19)'s feedback around the disturbance lean.
+
+    B is a deceleration: the paper robot's B_p = 0.1 rad
+    ([`FEEDBACK_LEAN_LIMIT`][twip.tuning.FEEDBACK_LEAN_LIMIT]) lets (19)'s feedback ask
+    for a braking of g tan B_p / κ_p (0.077 g), and every robot gets the lean that asks
+    for the same: tan B = (κ/κ_p) tan B_p, with κ of
+    [`lean_per_deceleration`][twip.tuning.lean_per_deceleration]. Exactly B_p on the
+    paper's robot.
+
+    Args:
+        params: The robot (SI units).
+    """
+    ratio = lean_per_deceleration(params) / lean_per_deceleration(RobotParams())
+    if ratio <= 1.0:
+        return FEEDBACK_LEAN_LIMIT
+    return math.atan(ratio * math.tan(FEEDBACK_LEAN_LIMIT))
+
+
 def default_tuning(params: RobotParams,
                    overrides: Mapping[str, Any] | None = None) -> Tuning:
     """Return the tuning of the robot ``params``: the paper's, in the robot's scales.
@@ -297,10 +340,10 @@ def default_tuning(params: RobotParams,
         load_split_weight=PAPER_LOAD_SPLIT_WEIGHT * (paper.force / robot.force) ** 2,
         pitch_gain_p=PAPER_PITCH_GAIN_P * (paper.length / robot.length),
         pitch_gain_d=PAPER_PITCH_GAIN_D * (paper.speed / robot.speed),
-        feedback_lean_limit=FEEDBACK_LEAN_LIMIT,
+        feedback_lean_limit=feedback_lean_limit(params),
         feedback_lean_time_constant=FEEDBACK_LEAN_TIME_CONSTANT * time,
         lean_handoff_time_constant=LEAN_HANDOFF_TIME_CONSTANT * time,
-        observer_time_constant=PAPER_OBSERVER_TIME_CONSTANT * time,
+        observer_time_constant=PAPER_OBSERVER_TIME_CONSTANT * min(time, 1.0),
         observer_max_force=PAPER_OBSERVER_MAX_FORCE * (robot.force / paper.force),
         observer_max_torque=PAPER_OBSERVER_MAX_TORQUE * (robot.body_torque / paper.body_torque),
         push_force_scale=robot.force / paper.force,
@@ -382,6 +425,8 @@ __all__ = [
     "check_tuning_keys",
     "config_tuning",
     "default_tuning",
+    "feedback_lean_limit",
+    "lean_per_deceleration",
     "mpc_defaults",
     "read_tuning_overrides",
     "wholebody_defaults",

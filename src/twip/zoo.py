@@ -112,9 +112,8 @@ class ZooRobot:
         body_size: The body box's (depth, width, height) in [m].
         max_motor_speed: ω_max in [rad/s] (MJCF holds no speed limit: give it to the
             import, as ``--max-motor-speed``).
-        redraws: How many draws of this robot were refused as unable to hold the
-            constant push ([`can_hold_the_steady_push`][twip.zoo.can_hold_the_steady_push]);
-            0 for the family's own draw.
+        redraws: How many draws of this robot were refused as unable to do the task
+            ([`is_feasible`][twip.zoo.is_feasible]); 0 for the family's own draw.
     """
 
     name: str
@@ -267,13 +266,57 @@ def can_hold_the_steady_push(params: RobotParams) -> bool:
     return steady_push_lean(params) <= HOLDING_LEAN_FRACTION * FALL_PITCH
 
 
+def body_floor_lean(robot: ZooRobot) -> float:
+    r"""Return the smallest lean in [rad], either way, at which the body box meets the floor.
+
+    The box (``robot.body_size``, centred on the CoM at L from the axle along the CoM
+    line, pitched by the CoM offset δ) pitches with the body about the axle, at height R.
+    A bottom corner at $(x, z)$ in the body frame (x forward, z along the upright body,
+    from the axle) is at height $R + z\cos\phi - x\sin\phi$ at the lean φ: it meets
+    the floor at $\phi = \arccos(-R/r) - \operatorname{atan2}(x, z)$ with
+    $r = \sqrt{x^2 + z^2}$ (never if $r \le R$), for the front corner leaning forward and
+    the rear one (x mirrored) leaning back. A lean past it lifts the wheels off the floor.
+
+    Args:
+        robot: The generated robot (its box and its R, L, δ in [m] and [rad]).
+
+    Returns:
+        The lean in [rad], or inf if no bottom corner meets the floor before π/2.
+    """
+    p = robot.params
+    depth, _, height = robot.body_size
+    x_com = p.axle_to_com * math.sin(p.com_pitch_offset)
+    z = p.axle_to_com * math.cos(p.com_pitch_offset) - 0.5 * height
+    leans = []
+    for x in (x_com + 0.5 * depth, -(x_com - 0.5 * depth)):  # front forward, rear back
+        r = math.hypot(x, z)
+        lean = math.acos(-p.wheel_radius / r) - math.atan2(x, z) if r > p.wheel_radius else math.inf
+        leans.append(lean if 0.0 < lean < 0.5 * math.pi else math.inf)
+    return min(leans)
+
+
+def is_feasible(robot: ZooRobot) -> bool:
+    """Return whether a generated robot can do the station-keeping task at all.
+
+    It must hold its scaled constant push within the family's lean
+    ([`can_hold_the_steady_push`][twip.zoo.can_hold_the_steady_push]), and that lean
+    must be at most [`HOLDING_LEAN_FRACTION`][twip.zoo.HOLDING_LEAN_FRACTION] of the
+    lean at which its body meets the floor ([`body_floor_lean`][twip.zoo.body_floor_lean]):
+    the same margin as against the fall limit, for the recoveries above the held lean.
+    """
+    hold = steady_push_lean(robot.params)
+    return (hold <= HOLDING_LEAN_FRACTION * FALL_PITCH
+            and hold <= HOLDING_LEAN_FRACTION * body_floor_lean(robot))
+
+
 def generate_family(count: int = FAMILY_SIZE, seed: int = 0, *,
                     feasible_only: bool = True) -> list[ZooRobot]:
     """Return ``count`` robots drawn from ``seed`` (the same robots for the same seed).
 
     Robot i is the i-th draw of one generator seeded by ``seed``; with
-    ``feasible_only`` (the family of the zoo) a draw that cannot hold the constant push
-    ([`can_hold_the_steady_push`][twip.zoo.can_hold_the_steady_push]) is replaced by a
+    ``feasible_only`` (the family of the zoo) a draw that cannot do the task
+    ([`is_feasible`][twip.zoo.is_feasible]: hold the constant push, its body clear of the
+    floor at that lean) is replaced by a
     draw from a generator of its own, seeded by ``(seed, i, attempt)``, so that every
     other robot is the same as without the condition.
 
@@ -292,11 +335,11 @@ def generate_family(count: int = FAMILY_SIZE, seed: int = 0, *,
         name = f"zoo-{index:02d}"
         robot = generate_robot(rng, name)  # always drawn: the shared stream advances
         attempt = 0
-        while feasible_only and not can_hold_the_steady_push(robot.params):
+        while feasible_only and not is_feasible(robot):
             attempt += 1
             if attempt >= MAX_DRAWS:
-                raise ParameterError("seed", seed, f"a seed whose {name} holds the constant "
-                                     f"push within {MAX_DRAWS} draws")
+                raise ParameterError("seed", seed, f"a seed whose {name} is feasible (is_feasible) "
+                                     f"within {MAX_DRAWS} draws")
             own = np.random.default_rng([seed, index, attempt])
             robot = dataclasses.replace(generate_robot(own, name), redraws=attempt)
         family.append(robot)
