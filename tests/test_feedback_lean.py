@@ -125,12 +125,18 @@ def test_the_bound_is_validated() -> None:
     assert feedback_lean_bound(object()) == math.inf  # a config without the field
 
 
-def test_the_tuning_gives_every_robot_the_same_angle(tmp_path) -> None:
-    """An angle maps with ratio 1: the paper's robot and a small one get the same bound."""
+def test_the_tuning_gives_the_bound_by_the_robots_lean_per_deceleration(tmp_path) -> None:
+    """The paper's robot and a slimmer one get 0.1 rad; a robot on heavy wheels more.
+
+    (The rule itself is tested in tests/test_deceleration_lean.py.)
+    """
     small = RobotParams(body_mass=1.0, axle_to_com=0.08, wheel_radius=0.03, max_torque=0.3)
+    slim = RobotParams(axle_to_com=0.8)  # κ below the paper's
     assert default_tuning(PARAMS).feedback_lean_limit == FEEDBACK_LEAN_LIMIT
-    assert default_tuning(small).feedback_lean_limit == FEEDBACK_LEAN_LIMIT
-    assert default_tuning(small).mpc_settings()["feedback_lean_limit"] == FEEDBACK_LEAN_LIMIT
+    assert default_tuning(slim).feedback_lean_limit == FEEDBACK_LEAN_LIMIT
+    assert default_tuning(small).feedback_lean_limit > 2.0 * FEEDBACK_LEAN_LIMIT
+    assert default_tuning(small).mpc_settings()["feedback_lean_limit"] == (
+        default_tuning(small).feedback_lean_limit)
     assert default_tuning(small, {"feedback_lean_limit": 0.2}).feedback_lean_limit == 0.2
     assert default_tuning(small, {"feedback_lean_limit": math.inf}).feedback_lean_limit == (
         math.inf)

@@ -15,9 +15,11 @@ from twip.zoo import (
     FAMILY_SIZE,
     HOLDING_LEAN_FRACTION,
     STEADY_PUSH_FORCE,
+    body_floor_lean,
     can_hold_the_steady_push,
     generate_family,
     holding_lean,
+    is_feasible,
     steady_push_lean,
 )
 
@@ -72,22 +74,23 @@ def test_every_robot_of_the_family_can_hold_the_steady_push() -> None:
 
 
 def test_the_redraw_leaves_every_other_robot_as_it_was() -> None:
-    """Only the infeasible draws change (zoo-16 in the zoo's family); the rest bit for bit."""
+    """Only the infeasible draws change (zoo-06, zoo-16 of seed 0); the rest bit for bit."""
     redrawn = []
-    for seed in (0, 1, 7, 28):  # seeds 7 and 28 redraw two and three robots
+    for seed in (0, 1, 7, 28):  # seed 28 redraws three robots or more
         family = generate_family(FAMILY_SIZE, seed)
         raw = generate_family(FAMILY_SIZE, seed, feasible_only=False)
         for robot, drawn in zip(family, raw, strict=True):
             assert robot.name == drawn.name
-            if can_hold_the_steady_push(drawn.params):
+            if is_feasible(drawn):
                 assert robot == drawn and robot.redraws == 0
             else:
                 assert robot != drawn and robot.redraws >= 1
                 redrawn.append((seed, robot.name))
         # a shorter family is the longer one's beginning (the draws are in order)
         assert generate_family(10, seed) == family[:10]
-    assert [name for seed, name in redrawn if seed == 0] == ["zoo-16"]
-    assert len([name for seed, name in redrawn if seed == 28]) == 3
+    # zoo-06: its body meets the floor (0.26 rad) before its holding lean (0.36 rad)
+    assert [name for seed, name in redrawn if seed == 0] == ["zoo-06", "zoo-16"]
+    assert len([name for seed, name in redrawn if seed == 28]) >= 3
     zoo16 = generate_family(FAMILY_SIZE, 0, feasible_only=False)[16]
     assert steady_push_lean(zoo16.params) == pytest.approx(1.115, abs=5e-4)
     assert generate_family(FAMILY_SIZE, 0)[16] == generate_family(FAMILY_SIZE, 0)[16]
@@ -109,3 +112,42 @@ def test_the_table_counts_the_tuning_set_and_the_held_out_robots_apart() -> None
     assert "tuning set (even-numbered, named, paper): 1 of 2 stand, envelope rule 1 of 1" \
         in table
     assert "held out (odd-numbered): 1 of 2 stand, envelope rule 1 of 2" in table
+
+
+def _floor_lean_by_search(robot, sign: float) -> float:
+    """The first lean (step 1e-4 rad) at which a bottom corner of the box is below the floor."""
+    p = robot.params
+    depth, _, height = robot.body_size
+    cx = p.axle_to_com * math.sin(p.com_pitch_offset)
+    cz = p.axle_to_com * math.cos(p.com_pitch_offset) - 0.5 * height
+    for step in range(1, 15708):
+        phi = sign * step * 1e-4
+        for x in (cx - 0.5 * depth, cx + 0.5 * depth):
+            # the body frame pitched by phi about the axle (at height R): + leans forward
+            if p.wheel_radius + cz * math.cos(phi) - x * math.sin(phi) <= 0.0:
+                return abs(phi)
+    return math.inf
+
+
+def test_the_body_floor_lean_is_where_a_corner_of_the_box_meets_the_floor() -> None:
+    """The closed form against a search over the pitched box's corners, both ways."""
+    for robot in generate_family(FAMILY_SIZE, 0, feasible_only=False):
+        search = min(_floor_lean_by_search(robot, 1.0), _floor_lean_by_search(robot, -1.0))
+        found = body_floor_lean(robot)
+        if math.isinf(search):
+            assert math.isinf(found), robot.name
+        else:
+            assert found == pytest.approx(search, abs=2e-4), robot.name
+
+
+def test_a_body_that_meets_the_floor_before_its_holding_lean_is_redrawn() -> None:
+    """The family's first zoo-06 (a 1.7 m box on 9.5 cm wheels) could not hold its push."""
+    raw = generate_family(FAMILY_SIZE, 0, feasible_only=False)[6]
+    assert body_floor_lean(raw) == pytest.approx(0.258, abs=2e-3)
+    assert steady_push_lean(raw.params) == pytest.approx(0.361, abs=2e-3)
+    assert can_hold_the_steady_push(raw.params) and not is_feasible(raw)
+    for seed in (0, 1, 2, 3):
+        for robot in generate_family(FAMILY_SIZE, seed):
+            assert is_feasible(robot), (seed, robot.name)
+            assert steady_push_lean(robot.params) <= (
+                HOLDING_LEAN_FRACTION * body_floor_lean(robot))

@@ -31,12 +31,19 @@ times that are the paper's. The rule, value by value (subscript p: the paper's r
 - ``load_split_weight`` (10⁻⁴ N⁻²): × (F_p/F)²;
 - ``pitch_gain_p`` k_p of (19) (0.3 rad/m): × ℓ_p/ℓ;
 - ``pitch_gain_d`` k_d of (19) (0.3 rad·s/m): × v_p/v;
-- ``feedback_lean_limit`` B (0.1 rad, beyond the paper): an angle, × 1, the same on
-  every robot: the bound on the fast part of (19)'s feedback k_p e + k_d e_v once the
-  offset-free design takes a disturbance lean φ_d (``feedback_lean_limit`` of
-  [`MPCConfig`][twip.mpc.MPCConfig]; the plain design, which has no φ_d, keeps (19)
-  unbounded), so a pushed robot's speed cannot drive (19) into the lean-back that
-  unloads its wheels (docs/robots.md, "Why upkie's balancer wins");
+- ``feedback_lean_limit`` B (0.1 rad, beyond the paper): a deceleration, the braking
+  g tan B / κ that (19)'s feedback may ask for
+  ([`feedback_lean_limit`][twip.tuning.feedback_lean_limit]): tan B = (κ/κ_p) tan B_p
+  where the robot's lean per deceleration κ
+  ([`lean_per_deceleration`][twip.tuning.lean_per_deceleration]; the paper's 1.30)
+  exceeds the paper's, B_p = 0.1 rad elsewhere. It bounds (19)'s feedback
+  k_p e + k_d e_v around the disturbance lean φ_d once the offset-free design takes one
+  (``feedback_lean_limit`` of [`MPCConfig`][twip.mpc.MPCConfig]; the plain design,
+  which has no φ_d, keeps (19) unbounded), so a pushed robot's speed cannot drive (19)
+  into the lean-back that unloads its wheels (docs/robots.md, "Why upkie's balancer
+  wins"), while a short robot on big wheels, which must lean κ/κ_p times as far for
+  the same braking, keeps its recovery lean (docs/robots.md, "(19) bounded as a
+  deceleration");
 - ``feedback_lean_time_constant`` τ_f (0: off by default, beyond the paper): × T/T_p,
   the time constant of the feedback's slow part, which passes the bound: what lasts
   longer than a push and its recovery (the braking a steady force needs under model
@@ -48,7 +55,10 @@ times that are the paper's. The rule, value by value (subscript p: the paper's r
   the robot; 0: φ_d at once; it acts only with the split (τ_f > 0). B was chosen on
   upkie, cookie, the paper's robot and the even-numbered zoo robots (docs/robots.md
   gives the figures);
-- ``observer_time_constant`` τ_d (0.5 s): × T/T_p;
+- ``observer_time_constant`` τ_d (0.5 s): × min(T/T_p, 1), never longer than the
+  paper's: after a push the estimate's tail φ_d(t) holds the robot at a drift of about
+  φ_d/k_d, the same in units of √(gL) on every robot but larger in m/s on a taller one,
+  which must still come below the same absolute recovery speed within the same 2 s;
 - ``observer_max_force`` (60 N): × F/F_p; ``observer_max_torque`` (20 N·m): × τ_b/τ_b,p;
 - ``push_force_scale`` (1): F/F_p, a push's force in units of the weight is the paper's;
 - ``push_duration_scale`` (1): T/T_p, an impulsive push's (one of at most
@@ -96,8 +106,10 @@ PAPER_OBSERVER_MAX_TORQUE: float = 20.0
 PAPER_RECOVERY_PITCH: float = 0.05
 PAPER_RECOVERY_SPEED: float = 0.15
 PAPER_RECOVERY_HOLD: float = 0.5
-#: Bound in [rad] on the feedback part of (19) around the disturbance lean (an angle:
-#: the same on every robot; see ``feedback_lean_limit`` of [`MPCConfig`][twip.mpc.MPCConfig]).
+#: Bound B_p in [rad] on the feedback part of (19) around the disturbance lean on the
+#: paper's robot, and on every robot that leans no more per deceleration than it (see
+#: [`feedback_lean_limit`][twip.tuning.feedback_lean_limit] and ``feedback_lean_limit``
+#: of [`MPCConfig`][twip.mpc.MPCConfig]).
 FEEDBACK_LEAN_LIMIT: float = 0.1
 #: Time constant in [s] on the paper's robot of the slow part of (19)'s feedback, which
 #: passes the bound (a time: × T/T_p; see ``feedback_lean_time_constant`` of
@@ -276,7 +288,8 @@ def lean_per_deceleration(params: RobotParams) -> float:
     \qquad \kappa = 1 + \frac{m R + 2 I_w/R}{m_b L},
     $$
 
-    for small leans: so a lean φ brakes or drives the robot at a = g tan φ / κ. A slim
+    for small leans (exactly, tan φ = (a/g)(1 + (κ − 1)/cos φ)): so a lean φ brakes or
+    drives the robot at about a = g tan φ / κ. A slim
     pendulum (R ≪ L) has κ ≈ 1; a short body on big wheels must lean κ times as far
     for the same acceleration in g (zoo-13: κ = 5.0; the paper's robot 1.30).
 
@@ -295,8 +308,11 @@ def feedback_lean_limit(params: RobotParams) -> float:
     ([`FEEDBACK_LEAN_LIMIT`][twip.tuning.FEEDBACK_LEAN_LIMIT]) lets (19)'s feedback ask
     for a braking of g tan B_p / κ_p (0.077 g), and every robot gets the lean that asks
     for the same: tan B = (κ/κ_p) tan B_p, with κ of
-    [`lean_per_deceleration`][twip.tuning.lean_per_deceleration]. Exactly B_p on the
-    paper's robot.
+    [`lean_per_deceleration`][twip.tuning.lean_per_deceleration], where κ > κ_p (a
+    short body on big or heavy wheels: zoo-02 0.28 rad, zoo-13 0.37 rad). A robot with
+    κ ≤ κ_p (a slimmer pendulum) keeps B_p: a smaller bound cost zoo-12 (κ = 1.07) its
+    hold of the steady push (0.35 m/s at 0.082 rad) and was not adopted; the rule is
+    continuous at κ = κ_p. Exactly B_p on the paper's robot.
 
     Args:
         params: The robot (SI units).
