@@ -54,11 +54,18 @@ fall limit ([`FALL_PITCH`][twip.closed_loop.FALL_PITCH], 1.2 rad: 0.9 rad), leav
 0.3 rad for the recoveries of the impulsive pushes and the feedback of (19) above the
 held lean ([`can_hold_the_steady_push`][twip.zoo.can_hold_the_steady_push]). A tiny body
 on big wheels cannot: the push's moment grows with R and the gravity couple with L only.
+Nor may the body meet the floor before that: the lean is also at most 3/4 of the lean at
+which a bottom corner of the body box touches the floor
+([`body_floor_lean`][twip.zoo.body_floor_lean]; both rules: [`is_feasible`][twip.zoo.is_feasible]).
+A deep box low over small wheels would otherwise lift them off the floor while it holds
+the push (the family's first zoo-06: a 1.7 m box on 9.5 cm wheels meets the floor at
+0.26 rad and needs 0.36 rad).
 An infeasible draw is replaced by a draw from a generator of its own, seeded by
 (seed, index, attempt), so the family's shared stream of draws, and with it every other
 robot, stays exactly as it was ([`ZooRobot.redraws`][twip.zoo.ZooRobot] counts the
-refused draws). In the family of seed 0 this redraws zoo-16 alone (L 6.5 cm on 29 cm
-wheels: 1.115 rad; the others need 0.30–0.77 rad).
+refused draws). In the family of seed 0 this redraws zoo-16 (L 6.5 cm on 29 cm
+wheels: 1.115 rad; the others need 0.30–0.77 rad) and zoo-06 (its body on the floor);
+every other robot meets the floor at 0.46 rad or more, or never.
 
 Public models ([`PUBLIC_MODELS`][twip.zoo.PUBLIC_MODELS]) are loaded at run time from their packages
 on the package index (the ``zoo`` extra); none is copied into twip.
