@@ -9,8 +9,10 @@ only below the paper's 0.5 s.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -18,6 +20,7 @@ import pytest
 from twip.model import TWIPModel
 from twip.params import RobotParams
 from twip.tuning import (
+    FEEDBACK_LEAN_CEILING,
     FEEDBACK_LEAN_LIMIT,
     PAPER_OBSERVER_TIME_CONSTANT,
     default_tuning,
@@ -115,7 +118,7 @@ def test_the_zoo_robots_get_their_bound_from_their_wheels() -> None:
     bounds = {r.name: feedback_lean_limit(r.params) for r in generate_family()}
     assert bounds["zoo-13"] == pytest.approx(0.37, abs=0.01)
     assert bounds["zoo-02"] == pytest.approx(0.28, abs=0.01)
-    assert bounds["zoo-20"] == FEEDBACK_LEAN_LIMIT
+    assert bounds["zoo-20"] == pytest.approx(FEEDBACK_LEAN_LIMIT, abs=1e-3)  # κ ≈ κ_p
     assert all(FEEDBACK_LEAN_LIMIT <= b < 0.4 for b in bounds.values())
 
 
@@ -133,12 +136,32 @@ def test_the_observer_time_constant_is_never_longer_than_the_papers() -> None:
 
 
 def test_the_former_rule_is_two_overrides_away() -> None:
-    """[tuning] feedback_lean_limit = 0.1 and τ_d = 0.5 s · T/T_p give the previous tuning."""
+    """[tuning] feedback_lean_limit = 0.1 and τ_d = 0.5 s · T/T_p give the previous tuning.
+
+    Everything else of the tuning is the derived one's, and the two values reach the
+    settings the controller and the observer are built from.
+    """
     for params in (BIG_WHEELS, SLIM, SMALL):
         time = math.sqrt(params.axle_to_com / PAPER.axle_to_com)
         former = default_tuning(params, {"feedback_lean_limit": FEEDBACK_LEAN_LIMIT,
                                          "observer_time_constant": 0.5 * time})
-        now = default_tuning(params)
-        assert former.feedback_lean_limit == FEEDBACK_LEAN_LIMIT
-        assert former.observer_time_constant == pytest.approx(0.5 * time)
-        assert former.mpc_settings().keys() == now.mpc_settings().keys()
+        now = dataclasses.asdict(default_tuning(params))
+        differ = {k for k, v in dataclasses.asdict(former).items() if v != now[k]}
+        assert differ <= {"feedback_lean_limit", "observer_time_constant"}
+        assert former.mpc_settings()["feedback_lean_limit"] == FEEDBACK_LEAN_LIMIT
+        assert former.observer_settings()["time_constant"] == pytest.approx(0.5 * time)
+
+
+def test_the_bound_stops_at_its_ceiling_with_a_warning() -> None:
+    """A tiny body on heavy wheels (κ ≈ 180 κ_p) gets 0.9 rad and a warning, not 1.5 rad.
+
+    An override of the bound is taken as it is, with no warning.
+    """
+    extreme = RobotParams(body_mass=0.2, axle_to_com=0.02, wheel_radius=0.15)
+    assert lean_per_deceleration(extreme) > 100 * lean_per_deceleration(PAPER)
+    with pytest.warns(UserWarning, match="feedback lean bound"):
+        assert feedback_lean_limit(extreme) == FEEDBACK_LEAN_CEILING
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert default_tuning(extreme, {"feedback_lean_limit": 0.3}).feedback_lean_limit == 0.3
+    assert all(feedback_lean_limit(r.params) < FEEDBACK_LEAN_CEILING for r in generate_family())

@@ -16,6 +16,7 @@ from twip.zoo import (
     HOLDING_LEAN_FRACTION,
     STEADY_PUSH_FORCE,
     body_floor_lean,
+    body_floor_leans,
     can_hold_the_steady_push,
     generate_family,
     holding_lean,
@@ -114,30 +115,60 @@ def test_the_table_counts_the_tuning_set_and_the_held_out_robots_apart() -> None
     assert "held out (odd-numbered): 1 of 2 stand, envelope rule 1 of 2" in table
 
 
-def _floor_lean_by_search(robot, sign: float) -> float:
-    """The first lean (step 1e-4 rad) at which a bottom corner of the box is below the floor."""
-    p = robot.params
-    depth, _, height = robot.body_size
-    cx = p.axle_to_com * math.sin(p.com_pitch_offset)
-    cz = p.axle_to_com * math.cos(p.com_pitch_offset) - 0.5 * height
-    for step in range(1, 15708):
-        phi = sign * step * 1e-4
-        for x in (cx - 0.5 * depth, cx + 0.5 * depth):
-            # the body frame pitched by phi about the axle (at height R): + leans forward
-            if p.wheel_radius + cz * math.cos(phi) - x * math.sin(phi) <= 0.0:
-                return abs(phi)
+def _lowest_corner(model, data, pitch: float) -> float:
+    """Height in [m] of the written box's lowest corner with the body pitched by ``pitch``."""
+    import itertools
+
+    import mujoco
+
+    body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "body")
+    model.body_quat[body] = [math.cos(0.5 * pitch), 0.0, math.sin(0.5 * pitch), 0.0]
+    mujoco.mj_kinematics(model, data)
+    geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "chassis")
+    centre, frame = data.geom_xpos[geom], data.geom_xmat[geom].reshape(3, 3)
+    half = model.geom_size[geom]
+    return min(float((centre + frame @ (np.array(c) * half))[2])
+               for c in itertools.product((-1.0, 1.0), repeat=3))
+
+
+def _floor_pitch_in_mujoco(robot, sign: float) -> float:
+    """The body pitch (either sign) at which the written MJCF's box first meets the floor.
+
+    Independent of the closed form: MuJoCo's kinematics of the robot's own MJCF, the body
+    pitched about the axle (+y: + leans forward), a scan at 0.01 rad and a bisection.
+    """
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_string(robot.to_mjcf())
+    data = mujoco.MjData(model)
+    below = 0.0
+    for step in range(1, 158):
+        pitch = min(step * 0.01, 0.5 * math.pi - 1e-9)
+        if _lowest_corner(model, data, sign * pitch) <= 0.0:
+            above = pitch
+            for _ in range(40):
+                middle = 0.5 * (below + above)
+                if _lowest_corner(model, data, sign * middle) <= 0.0:
+                    above = middle
+                else:
+                    below = middle
+            return above
+        below = pitch
     return math.inf
 
 
-def test_the_body_floor_lean_is_where_a_corner_of_the_box_meets_the_floor() -> None:
-    """The closed form against a search over the pitched box's corners, both ways."""
+def test_the_body_floor_leans_are_where_mujoco_puts_a_corner_of_the_box_on_the_floor() -> None:
+    """The closed form against MuJoCo's kinematics of each written MJCF, both ways."""
+    pytest.importorskip("mujoco")
     for robot in generate_family(FAMILY_SIZE, 0, feasible_only=False):
-        search = min(_floor_lean_by_search(robot, 1.0), _floor_lean_by_search(robot, -1.0))
-        found = body_floor_lean(robot)
-        if math.isinf(search):
-            assert math.isinf(found), robot.name
-        else:
-            assert found == pytest.approx(search, abs=2e-4), robot.name
+        forward, back = body_floor_leans(robot)
+        for sign, found in ((1.0, forward), (-1.0, back)):
+            search = _floor_pitch_in_mujoco(robot, sign)
+            if math.isinf(search):
+                assert math.isinf(found), (robot.name, sign)
+            else:
+                assert found == pytest.approx(search, abs=1e-6), (robot.name, sign)
+        assert body_floor_lean(robot) == min(forward, back)
 
 
 def test_a_body_that_meets_the_floor_before_its_holding_lean_is_redrawn() -> None:
@@ -149,5 +180,20 @@ def test_a_body_that_meets_the_floor_before_its_holding_lean_is_redrawn() -> Non
     for seed in (0, 1, 2, 3):
         for robot in generate_family(FAMILY_SIZE, seed):
             assert is_feasible(robot), (seed, robot.name)
-            assert steady_push_lean(robot.params) <= (
-                HOLDING_LEAN_FRACTION * body_floor_lean(robot))
+            body_pitch = steady_push_lean(robot.params) + robot.params.com_pitch_offset
+            assert abs(body_pitch) <= HOLDING_LEAN_FRACTION * body_floor_leans(robot)[1]
+
+
+def test_the_floor_margin_takes_the_body_pitch_not_the_com_line() -> None:
+    """The push is held leaning back: the body frame at −(hold + δ), against the rear corner.
+
+    Seed 4's first zoo-21 (δ = −0.012 rad) holds its push with the CoM line at 0.328 rad,
+    its body at 0.316 rad, within 3/4 of its rear corner's 0.423 rad: feasible (the CoM
+    line's lean against the box's pitch would have refused it).
+    """
+    raw = generate_family(FAMILY_SIZE, 4, feasible_only=False)[21]
+    hold, delta = steady_push_lean(raw.params), raw.params.com_pitch_offset
+    back = body_floor_leans(raw)[1]
+    assert delta < 0.0
+    assert abs(hold + delta) <= HOLDING_LEAN_FRACTION * back < hold
+    assert is_feasible(raw)

@@ -58,7 +58,12 @@ times that are the paper's. The rule, value by value (subscript p: the paper's r
 - ``observer_time_constant`` τ_d (0.5 s): × min(T/T_p, 1), never longer than the
   paper's: after a push the estimate's tail φ_d(t) holds the robot at a drift of about
   φ_d/k_d, the same in units of √(gL) on every robot but larger in m/s on a taller one,
-  which must still come below the same absolute recovery speed within the same 2 s;
+  which must still come below the same absolute recovery speed within the same 2 s
+  (the zoo's verdict, |v| < 0.15 m/s on every robot; this tuning's own
+  ``recovery_speed`` scales with √(gL) instead). The actuator-health estimate's time
+  constant, 4 τ_d ([`ActuatorHealth.for_robot`][twip.actuator_health.ActuatorHealth.for_robot]),
+  follows it: shorter than before on a robot taller than the paper's (zoo-20: 2.0 s,
+  2.68 s before);
 - ``observer_max_force`` (60 N): × F/F_p; ``observer_max_torque`` (20 N·m): × τ_b/τ_b,p;
 - ``push_force_scale`` (1): F/F_p, a push's force in units of the weight is the paper's;
 - ``push_duration_scale`` (1): T/T_p, an impulsive push's (one of at most
@@ -81,6 +86,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -111,6 +117,13 @@ PAPER_RECOVERY_HOLD: float = 0.5
 #: [`feedback_lean_limit`][twip.tuning.feedback_lean_limit] and ``feedback_lean_limit``
 #: of [`MPCConfig`][twip.mpc.MPCConfig]).
 FEEDBACK_LEAN_LIMIT: float = 0.1
+#: The largest bound in [rad] that [`feedback_lean_limit`][twip.tuning.feedback_lean_limit]
+#: derives (a guard, not a tuned value): 3/4 of the closed loop's 1.2 rad fall limit
+#: ([`FALL_PITCH`][twip.closed_loop.FALL_PITCH]), the zoo's margin for a held lean. The
+#: rule gives 0.10–0.37 rad on the zoo; a bound near the fall limit would mean nothing.
+#: A robot whose κ/κ_p would give more (a body very short against heavy wheels) gets
+#: this and a warning.
+FEEDBACK_LEAN_CEILING: float = 0.9
 #: Time constant in [s] on the paper's robot of the slow part of (19)'s feedback, which
 #: passes the bound (a time: × T/T_p; see ``feedback_lean_time_constant`` of
 #: [`MPCConfig`][twip.mpc.MPCConfig]). 0: the split is off by default (the one-sided
@@ -312,7 +325,9 @@ def feedback_lean_limit(params: RobotParams) -> float:
     short body on big or heavy wheels: zoo-02 0.28 rad, zoo-13 0.37 rad). A robot with
     κ ≤ κ_p (a slimmer pendulum) keeps B_p: a smaller bound cost zoo-12 (κ = 1.07) its
     hold of the steady push (0.35 m/s at 0.082 rad) and was not adopted; the rule is
-    continuous at κ = κ_p. Exactly B_p on the paper's robot.
+    continuous at κ = κ_p. Exactly B_p on the paper's robot. At most
+    [`FEEDBACK_LEAN_CEILING`][twip.tuning.FEEDBACK_LEAN_CEILING] (0.9 rad), with a
+    warning.
 
     Args:
         params: The robot (SI units).
@@ -320,7 +335,15 @@ def feedback_lean_limit(params: RobotParams) -> float:
     ratio = lean_per_deceleration(params) / lean_per_deceleration(RobotParams())
     if ratio <= 1.0:
         return FEEDBACK_LEAN_LIMIT
-    return math.atan(ratio * math.tan(FEEDBACK_LEAN_LIMIT))
+    bound = math.atan(ratio * math.tan(FEEDBACK_LEAN_LIMIT))
+    if bound > FEEDBACK_LEAN_CEILING:
+        warnings.warn(f"the derived feedback lean bound {bound:.3g} rad (lean per deceleration "
+                      f"{ratio:.3g} x the paper robot's) is past {FEEDBACK_LEAN_CEILING:.3g} rad, "
+                      f"outside the robots the rule was measured on (0.10-0.37 rad): "
+                      f"{FEEDBACK_LEAN_CEILING:.3g} rad is used; set [tuning] "
+                      f"feedback_lean_limit to choose it", UserWarning, stacklevel=2)
+        return FEEDBACK_LEAN_CEILING
+    return bound
 
 
 def default_tuning(params: RobotParams,
@@ -356,7 +379,8 @@ def default_tuning(params: RobotParams,
         load_split_weight=PAPER_LOAD_SPLIT_WEIGHT * (paper.force / robot.force) ** 2,
         pitch_gain_p=PAPER_PITCH_GAIN_P * (paper.length / robot.length),
         pitch_gain_d=PAPER_PITCH_GAIN_D * (paper.speed / robot.speed),
-        feedback_lean_limit=feedback_lean_limit(params),
+        feedback_lean_limit=(FEEDBACK_LEAN_LIMIT if overrides and "feedback_lean_limit"
+                             in overrides else feedback_lean_limit(params)),  # else replaced
         feedback_lean_time_constant=FEEDBACK_LEAN_TIME_CONSTANT * time,
         lean_handoff_time_constant=LEAN_HANDOFF_TIME_CONSTANT * time,
         observer_time_constant=PAPER_OBSERVER_TIME_CONSTANT * min(time, 1.0),

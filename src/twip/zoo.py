@@ -273,22 +273,24 @@ def can_hold_the_steady_push(params: RobotParams) -> bool:
     return steady_push_lean(params) <= HOLDING_LEAN_FRACTION * FALL_PITCH
 
 
-def body_floor_lean(robot: ZooRobot) -> float:
-    r"""Return the smallest lean in [rad], either way, at which the body box meets the floor.
+def body_floor_leans(robot: ZooRobot) -> tuple[float, float]:
+    r"""Return the body's pitch in [rad] at which its box meets the floor: (forward, back).
 
-    The box (``robot.body_size``, centred on the CoM at L from the axle along the CoM
-    line, pitched by the CoM offset δ) pitches with the body about the axle, at height R.
-    A bottom corner at $(x, z)$ in the body frame (x forward, z along the upright body,
-    from the axle) is at height $R + z\cos\phi - x\sin\phi$ at the lean φ: it meets
-    the floor at $\phi = \arccos(-R/r) - \operatorname{atan2}(x, z)$ with
-    $r = \sqrt{x^2 + z^2}$ (never if $r \le R$), for the front corner leaning forward and
-    the rear one (x mirrored) leaning back. A lean past it lifts the wheels off the floor.
+    The box (``robot.body_size``) is axis-aligned with the body frame and centred on the
+    CoM, at L from the axle along the CoM line (at the CoM pitch offset δ from the body's
+    z axis); it pitches with the body about the axle, at height R. A bottom corner at
+    $(x, z)$ in the body frame (x forward, z along the upright body, from the axle) is
+    at height $R + z\cos\phi - x\sin\phi$ at the body pitch φ: it meets the floor at
+    $\phi = \arccos(-R/r) - \operatorname{atan2}(x, z)$ with $r = \sqrt{x^2 + z^2}$
+    (never if $r \le R$), for the front corner leaning forward and the rear one (x
+    mirrored) leaning back. A lean past it lifts the wheels off the floor.
 
     Args:
         robot: The generated robot (its box and its R, L, δ in [m] and [rad]).
 
     Returns:
-        The lean in [rad], or inf if no bottom corner meets the floor before π/2.
+        The magnitudes of the forward and the backward body pitch in [rad], each inf if
+        no bottom corner meets the floor that way before π/2.
     """
     p = robot.params
     depth, _, height = robot.body_size
@@ -299,21 +301,34 @@ def body_floor_lean(robot: ZooRobot) -> float:
         r = math.hypot(x, z)
         lean = math.acos(-p.wheel_radius / r) - math.atan2(x, z) if r > p.wheel_radius else math.inf
         leans.append(lean if 0.0 < lean < 0.5 * math.pi else math.inf)
-    return min(leans)
+    return leans[0], leans[1]
+
+
+def body_floor_lean(robot: ZooRobot) -> float:
+    """Return the smallest body pitch in [rad], either way, at which the box meets the floor.
+
+    The smaller of [`body_floor_leans`][twip.zoo.body_floor_leans]; inf if neither.
+    """
+    return min(body_floor_leans(robot))
 
 
 def is_feasible(robot: ZooRobot) -> bool:
     """Return whether a generated robot can do the station-keeping task at all.
 
     It must hold its scaled constant push within the family's lean
-    ([`can_hold_the_steady_push`][twip.zoo.can_hold_the_steady_push]), and that lean
-    must be at most [`HOLDING_LEAN_FRACTION`][twip.zoo.HOLDING_LEAN_FRACTION] of the
-    lean at which its body meets the floor ([`body_floor_lean`][twip.zoo.body_floor_lean]):
+    ([`can_hold_the_steady_push`][twip.zoo.can_hold_the_steady_push]), and the body
+    pitch that holds it must be at most
+    [`HOLDING_LEAN_FRACTION`][twip.zoo.HOLDING_LEAN_FRACTION] of the pitch at which its
+    box meets the floor leaning that way ([`body_floor_leans`][twip.zoo.body_floor_leans]):
     the same margin as against the fall limit, for the recoveries above the held lean.
+    The scenario's constant push is forward, so the robot holds it leaning back: its CoM
+    line at −hold ([`steady_push_lean`][twip.zoo.steady_push_lean]), its body frame at
+    −(hold + δ) (δ the CoM pitch offset), against the rear corner.
     """
     hold = steady_push_lean(robot.params)
+    body_pitch = abs(hold + robot.params.com_pitch_offset)
     return (hold <= HOLDING_LEAN_FRACTION * FALL_PITCH
-            and hold <= HOLDING_LEAN_FRACTION * body_floor_lean(robot))
+            and body_pitch <= HOLDING_LEAN_FRACTION * body_floor_leans(robot)[1])
 
 
 def generate_family(count: int = FAMILY_SIZE, seed: int = 0, *,
