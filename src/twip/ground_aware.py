@@ -68,6 +68,7 @@ from twip.compensation import DisturbanceObserver
 from twip.control import Controller, ControllerWrapper
 from twip.estimation import SensorEstimator, WheelRadiusEstimator
 from twip.exceptions import ParameterError
+from twip.grip_estimate import GripEstimate
 from twip.model import State
 from twip.params import RobotParams
 from twip.references import ReferenceGenerator
@@ -415,6 +416,21 @@ class GroundAwareController(ControllerWrapper):
             any, bounds the gripping ticks); False: on every tick.
         grip_hold: Time in [s] after a slide during which ``grip_on_slide``'s limit
             still holds.
+        grip_estimate: A [`GripEstimate`][twip.grip_estimate.GripEstimate] whose factor
+            multiplies the cone's load (``cone_in_plan``), lowered by the slides the
+            torque drove; None: the cone's load as measured.
+        speed_in_plan: Whether the plan's motor-speed limit (23d) is the motor's own,
+            ω_max, in the plant's wheel rates: the radius correction's ρ̂ = R̂/R₀ scales
+            the rates the plan sees, so its limit on ρ̂θ̇ is set to ρ̂ ω_max each tick
+            (False: ω_max on ρ̂θ̇, the motor's limit divided by ρ̂).
+        speed_factor: Factor on the plan's motor-speed limit (1: the limit itself; < 1
+            keeps the plan below the motor's limit).
+        single_support: With ``hold_yaw``, the torques while one wheel alone grips:
+            ``"mean"`` (both wheels the mean of the two), ``"grip"`` (both the
+            gripping wheel's own torque) or ``"transfer"`` (the
+            gripping wheel the sum of the two, up to ±τ_max, the free wheel what is
+            left: the ground force the plan asked of both wheels, and the same torque
+            on the body).
 
     Raises:
         ParameterError: If ``sensing`` has no ``ground`` detector.
@@ -426,7 +442,9 @@ class GroundAwareController(ControllerWrapper):
                  grip_in_plan: bool = False, rollback: int = 0,
                  grip_margin: float = 1.0, cone_in_plan: bool = False,
                  cone_margin: float = 1.0, grip_on_slide: bool = False,
-                 grip_hold: float = 0.0) -> None:
+                 grip_hold: float = 0.0, grip_estimate: GripEstimate | None = None,
+                 speed_in_plan: bool = False, speed_factor: float = 1.0,
+                 single_support: str = "mean") -> None:
         if not isinstance(getattr(sensing, "ground", None), SlipDetector):
             raise ParameterError("sensing", type(sensing).__name__,
                                  "a sensing with a SlipDetector as its ground attribute")
@@ -457,11 +475,26 @@ class GroundAwareController(ControllerWrapper):
         if cone_in_plan and self._cone is None:
             raise ParameterError("cone_in_plan", True, "a DMD-MPC whose condensed QP has "
                                  "friction_load='measured' in the chain")
+        self.grip_estimate = grip_estimate
+        if single_support not in ("mean", "grip", "transfer"):
+            raise ParameterError("single_support", single_support,
+                                 "'mean', 'grip' or 'transfer'")
+        self.single_support = single_support
+        if not (math.isfinite(speed_factor) and speed_factor > 0.0):
+            raise ParameterError("speed_factor", speed_factor, "a factor > 0")
+        self.speed_in_plan = bool(speed_in_plan)
+        self.speed_factor = float(speed_factor)
+        wants_speed = self.speed_in_plan or self.speed_factor != 1.0
+        self._speed = _MotorSpeedLimit.find(controller) if wants_speed else None
+        if wants_speed and self._speed is None:
+            raise ParameterError("speed_in_plan", True, "a DMD-MPC with a condensed QP and "
+                                 "the motor-speed limit in the chain")
         self.rollback = int(rollback)
         if self.rollback < 0:
             raise ParameterError("rollback", rollback, "a number of ticks >= 0")
         self._history: deque[dict[str, Any]] = deque(maxlen=max(self.rollback, 1))
         self._was_sliding = False
+        self._last_time: float | None = None
         #: Ticks with the observer held, with the yaw loop held, with a sliding wheel's
         #: torque limited (traction), with a command over the grip limit.
         self.held_ticks = self.yaw_held_ticks = self.traction_ticks = self.grip_ticks = 0
@@ -478,8 +511,13 @@ class GroundAwareController(ControllerWrapper):
         self.held_ticks = self.yaw_held_ticks = self.traction_ticks = self.grip_ticks = 0
         self._history.clear()
         self._was_sliding = False
+        self._last_time = None
         if self.observer is not None:
             self.observer.frozen = False
+        if self.grip_estimate is not None:
+            self.grip_estimate.reset()
+        if self._speed is not None:
+            self._speed.set(1.0)
 
     def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
         """Hold what slip corrupts, control, then limit the torques of sliding wheels."""
@@ -497,8 +535,15 @@ class GroundAwareController(ControllerWrapper):
                 self._plan.set(min(grip, self.params.max_torque))
         if self._cone is not None:
             share = self.cone_margin * 0.5 * load
+            if self.grip_estimate is not None:
+                share *= self._estimate_grip(ground, share, observation.time)
             self._cone.set_cone_load(np.array((share, share)))
+        if self._speed is not None:
+            rho = self._radius() / self.params.wheel_radius if self.speed_in_plan else 1.0
+            self._speed.set(self.speed_factor * rho)
         tau = np.asarray(self.controller.control(observation, reference), dtype=np.float64)
+        if self.grip_estimate is not None:
+            self.grip_estimate.command(tau)
         if self.grip_limit and not gripping and tau.shape == (2,):
             if np.any(np.abs(tau) > grip):
                 self.grip_ticks += 1
@@ -507,13 +552,30 @@ class GroundAwareController(ControllerWrapper):
             return tau
         if self.hold_yaw and ground.single_support:
             self.yaw_held_ticks += 1
-            tau = np.full(2, 0.5 * float(tau[0] + tau[1]))
+            tau = self._single_support(tau, ground.sliding)
         if self.traction:
             feeds = ground.sliding & (tau * ground.slip < 0.0) & (np.abs(tau) > grip)
             if np.any(feeds):
                 self.traction_ticks += 1
                 tau = np.where(feeds, np.sign(tau) * grip, tau)
         return tau
+
+    def _single_support(self, tau: FloatArray, sliding: FloatArray) -> FloatArray:
+        """The torques while one wheel alone grips (``single_support`` decides how)."""
+        total = float(tau[0] + tau[1])
+        if self.single_support == "mean":
+            return np.full(2, 0.5 * total)
+        if self.single_support == "grip":  # the gripping wheel's own torque, on both
+            return np.full(2, float(tau[0] if not sliding[0] else tau[1]))
+        # "transfer": the gripping wheel takes the plan's whole torque (the ground force
+        # the plan asked of both, and the same reaction on the body), up to the motor's
+        # limit; the free wheel the rest
+        grip = 0 if not sliding[0] else 1
+        limit = self.params.max_torque
+        out = np.empty(2)
+        out[grip] = min(max(total, -limit), limit)
+        out[1 - grip] = total - out[grip]
+        return out
 
     def _hold(self, sliding: bool) -> None:
         """Hold the observer while sliding; on the slide's first tick, roll it back."""
@@ -531,11 +593,24 @@ class GroundAwareController(ControllerWrapper):
         """The normal load n̂ in [N] on both wheels: the sensing's estimate, else at rest."""
         return float(getattr(self.sensing, "load", self._static_load))
 
+    def _radius(self) -> float:
+        """The wheel radius R̂ in [m] the sensing estimates (the nominal one without)."""
+        return float(getattr(self.sensing, "wheel_radius", self.params.wheel_radius))
+
     def _grip(self, load: float) -> float:
         """The torque in [N·m] a wheel's ground force carries: μ_s n̂/2 R."""
-        radius = float(getattr(self.sensing, "wheel_radius", self.params.wheel_radius))
         return (self.grip_margin * self.params.friction_coefficient * max(0.5 * load, 0.0)
-                * radius)
+                * self._radius())
+
+    def _estimate_grip(self, ground: SlipDetector, share: float, time: float) -> float:
+        """Update the grip estimate on this tick's slide flags; return its factor."""
+        estimate = self.grip_estimate
+        assert estimate is not None
+        last = self._last_time
+        dt = time - last if last is not None and time > last else 0.0
+        self._last_time = time
+        return estimate.update(ground.sliding, ground.slip,
+                               self.params.friction_coefficient * share, self._radius(), dt)
 
 
 #: The observer's attributes that make up its estimate (for the roll-back).
@@ -602,6 +677,46 @@ class _TorqueBounds:
         """Drop this writer's limit (the QP's own bounds or another writer's hold)."""
         release_torque_bounds(self._bounds, "ground_aware")
         self.limit = self.bound = math.inf
+
+
+class _MotorSpeedLimit:
+    """The motor-speed limit (23d) of a chain's DMD-MPC, set per tick in the plan's units.
+
+    The condensed QP reads ω_max from its own attribute (the plain-numpy tick) and from
+    the compiled tick's workspace scalars; both are written.
+    """
+
+    #: Index of ω_max in the compiled tick's scalars (`twip.mpc.fused.build_workspace`).
+    SCALAR = 2
+
+    def __init__(self, mpc: Any) -> None:
+        self.mpc = mpc
+        self.qp = mpc.qp
+        self.nominal = float(mpc.params.max_motor_speed)
+        workspace = getattr(mpc, "_workspace", None)
+        self._scalars = None if workspace is None else workspace.views["scalars"]
+        #: The last limit set in [rad/s] (the plan's units).
+        self.limit = self.nominal
+
+    @classmethod
+    def find(cls, controller: Any) -> _MotorSpeedLimit | None:
+        """Return the limit of the chain's DMD-MPC with a condensed QP, or None."""
+        from twip.mpc.condensed import CondensedQP
+        from twip.mpc.controller import DMDMPC
+
+        mpc = find_wrapped(controller, DMDMPC)
+        qp = getattr(mpc, "qp", None)
+        if not isinstance(qp, CondensedQP) or not mpc.config.motor_speed_limit:
+            return None
+        return cls(mpc)
+
+    def set(self, ratio: float) -> None:
+        """Set the plan's limit to ``ratio`` × ω_max (ratio: ρ̂ = R̂/R₀; 1 the nominal)."""
+        ratio = ratio if math.isfinite(ratio) and ratio > 0.0 else 1.0
+        self.limit = ratio * self.nominal
+        self.qp.max_motor_speed = self.limit
+        if self._scalars is not None:
+            self._scalars[self.SCALAR] = self.limit
 
 
 def find_measured_cone(controller: Any) -> Any:

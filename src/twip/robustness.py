@@ -48,6 +48,7 @@ from twip.controllers import build_controller
 from twip.disturbances import Push
 from twip.estimation import build_sensing
 from twip.exceptions import ConfigError, ParameterError, TwipError
+from twip.grip_estimate import GripEstimate
 from twip.ground_aware import (
     GroundAwareController,
     GroundAwareEstimator,
@@ -203,13 +204,20 @@ GROUND_VARIANTS: frozenset[str] = frozenset({"dmd-mpc-ground"})
 #: [`GroundAwareController`][twip.ground_aware.GroundAwareController]'s: the friction cone
 #: on the measured load in the plan (``cone_in_plan``; the torque bound μ_s n̂/2 R in the
 #: plan and on the command off), the wheel-radius estimate put back 15 ticks on a slide's
-#: first flagged tick (chosen on trials 0–99, docs/robustness.md).
+#: first flagged tick, and (19)'s lean clipped to atan(μ_s), the steepest braking lean the
+#: friction holds (``lean_limit``, the MPC's ``pitch_reference_limit`` in the rows with
+#: sensors) (chosen on trials 0–99, docs/robustness.md). Opt-in and measured, not adopted:
+#: the grip estimate (``grip_estimate``: `twip.grip_estimate`), the plan's motor-speed
+#: limit in the plant's units or scaled (``speed_in_plan``, ``speed_factor``), the
+#: gripping wheel's share in single support (``single_support``).
 GROUND_SETTINGS: dict[str, Any] = {
     "slip_speed": 0.25, "time_constant": 0.3, "hold": 0.1, "max_slide": 0.4,
     "hold_speed": False, "radius_hold": 1.0, "traction": False, "hold_observer": True,
     "hold_yaw": True, "grip_limit": False, "grip_in_plan": False, "rollback": 3,
     "grip_margin": 1.0, "cone_in_plan": True, "cone_margin": 1.0, "grip_on_slide": False,
-    "grip_hold": 0.0, "radius_rollback": 15,
+    "grip_hold": 0.0, "radius_rollback": 15, "speed_in_plan": False, "speed_factor": 1.0,
+    "grip_estimate": False, "grip_floor": 0.6, "grip_estimate_margin": 1.0,
+    "grip_restore": 5.0, "grip_window": 4, "single_support": "mean", "lean_limit": "friction",
 }
 
 #: Controllers of the study (today's settings), then the variants.
@@ -233,6 +241,23 @@ def _reference_fields() -> set[str]:
     import dataclasses
 
     return {f.name for f in dataclasses.fields(CommandReference)}
+
+
+def _ground_mpc_settings(controller: str, settings: Mapping[str, Mapping[str, Any]] | None
+                         ) -> dict[str, Mapping[str, Any]]:
+    """The MPC settings of a ground-aware variant in a row with sensors (`GROUND_SETTINGS`).
+
+    The cone on the measured load (``cone_in_plan``: set each tick by
+    [`GroundAwareController`][twip.ground_aware.GroundAwareController]) and (19)'s lean
+    clipped to what the friction holds (``lean_limit``); without sensors the variant's
+    MPC is as its `VARIANTS` entry.
+    """
+    own = dict((settings or {}).get(controller, {}))
+    if GROUND_SETTINGS["cone_in_plan"]:
+        own["friction_load"] = "measured"
+    if GROUND_SETTINGS["lean_limit"] is not None:
+        own["pitch_reference_limit"] = GROUND_SETTINGS["lean_limit"]
+    return {**dict(settings or {}), controller: own}
 
 
 def build_study_reference(name: str, params: RobotParams) -> CommandReference:
@@ -486,11 +511,8 @@ def build_trial(controller: str, condition: str | Condition, trial: int,
     scenario = task.replace(seed=int(seeds[1].generate_state(1)[0]))
     pushes = tuple(p for p in scenario.build_pushes(nominal) if p.start < task.duration)
     noise_seed = int(seeds[2].generate_state(1)[0])
-    if (cond.sensing is not None and controller in GROUND_VARIANTS
-            and GROUND_SETTINGS["cone_in_plan"]):
-        # the cone on the measured load (set each tick by GroundAwareController)
-        own = {**dict((settings or {}).get(controller, {})), "friction_load": "measured"}
-        settings = {**dict(settings or {}), controller: own}
+    if cond.sensing is not None and controller in GROUND_VARIANTS:
+        settings = _ground_mpc_settings(controller, settings)
     ctrl = build_study_controller(controller, nominal, settings)
     sensing: Any = None
     latency = 0.0
@@ -510,6 +532,16 @@ def build_trial(controller: str, condition: str | Condition, trial: int,
             for name in ("grip_margin", "cone_margin", "grip_hold"):
                 ground_control[name] = float(ground.pop(name))
             ground_control["cone_in_plan"] = bool(ground.pop("cone_in_plan"))
+            ground_control["speed_in_plan"] = bool(ground.pop("speed_in_plan"))
+            ground_control["single_support"] = str(ground.pop("single_support"))
+            ground_control["speed_factor"] = float(ground.pop("speed_factor"))
+            ground.pop("lean_limit")  # the MPC's (_ground_mpc_settings)
+            grip = GripEstimate(floor=float(ground.pop("grip_floor")),
+                                margin=float(ground.pop("grip_estimate_margin")),
+                                restore=float(ground.pop("grip_restore")),
+                                window=int(ground.pop("grip_window")))
+            if bool(ground.pop("grip_estimate")):
+                ground_control["grip_estimate"] = grip
             sensing = build_ground_sensing(sensor_settings, plant_params, nominal,
                                            detector=SlipDetector(nominal, **ground), **held)
         else:

@@ -1,0 +1,44 @@
+"""The ground-aware variant's MPC differs from the adaptive one only in the rows with sensors."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from twip import robustness
+from twip.ground_aware import GroundAwareController, find_wrapped
+from twip.mpc.controller import DMDMPC
+
+TASK = robustness.STUDY_TASK.replace(duration=0.05)
+
+
+def _mpc(controller: str, condition: str) -> DMDMPC:
+    setup = robustness.build_trial(controller, condition, 3, "builtin", task=TASK)
+    mpc = find_wrapped(setup.controller, DMDMPC)
+    assert mpc is not None
+    return mpc
+
+
+@pytest.mark.parametrize("condition", ["nominal", "noise", "delay"])
+def test_without_sensors_the_ground_variant_is_the_adaptive_one(condition: str) -> None:
+    ground, adaptive = _mpc("dmd-mpc-ground", condition), _mpc("dmd-mpc-adaptive", condition)
+    assert dataclasses.asdict(ground.config) == dataclasses.asdict(adaptive.config)
+    assert ground.config.pitch_reference_limit is None
+    assert ground.config.friction_load == "plan"
+
+
+def test_with_sensors_the_plan_knows_the_ground(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(robustness.GROUND_SETTINGS, "lean_limit", "friction")
+    monkeypatch.setitem(robustness.GROUND_SETTINGS, "cone_in_plan", True)
+    setup = robustness.build_trial("dmd-mpc-ground", "sensed-combined", 3, "builtin", task=TASK)
+    assert isinstance(setup.controller, GroundAwareController)
+    mpc = find_wrapped(setup.controller, DMDMPC)
+    assert mpc.config.pitch_reference_limit == "friction"
+    assert mpc.config.friction_load == "measured"
+    monkeypatch.setitem(robustness.GROUND_SETTINGS, "lean_limit", None)
+    assert _mpc("dmd-mpc-ground", "sensed-combined").config.pitch_reference_limit is None
+    # the adaptive variant with the same sensors keeps the paper's cone and (19) unclipped
+    adaptive = _mpc("dmd-mpc-adaptive", "sensed-combined")
+    assert adaptive.config.pitch_reference_limit is None
+    assert adaptive.config.friction_load == "plan"
