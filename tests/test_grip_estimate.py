@@ -142,3 +142,59 @@ class _Fixed:
 
     def control(self, observation: Observation, reference: object) -> np.ndarray:
         return self.tau.copy()
+
+
+class _Asks(_Fixed):
+    """Fixed torques, over a DMD-MPC in the chain (so that the cone can be found)."""
+
+    def __init__(self, tau: list[float], controller: DMDMPC) -> None:
+        super().__init__(tau)
+        self.controller = controller
+
+
+def test_the_grip_estimate_records_the_torque_sent_not_the_plans() -> None:
+    """A single-support tick sends the mean of the asked torques: the estimate keeps that."""
+    mpc = DMDMPC(PARAMS, MPCConfig(friction_load="measured"))
+    sensing = _Sensing(PARAMS.wheel_radius)
+    estimate = GripEstimate(floor=0.1, restore=math.inf)
+    ctrl = GroundAwareController(_Asks([10.0, -2.0], mpc), sensing, PARAMS, traction=False,
+                                 cone_in_plan=True, grip_estimate=estimate)
+    sensing.ground.update(0.0, 0.0, np.array([0.0, 1.0]), DT)  # the left spins: off
+    sent = ctrl.control(Observation(time=0.0, state=np.zeros(STATE_SIZE)), None)
+    np.testing.assert_allclose(sent, [4.0, 4.0])
+    np.testing.assert_allclose(estimate._torques[-1], sent)
+
+
+@pytest.mark.parametrize(("options", "field"), [
+    ({"grip_estimate": True}, "grip_estimate"),
+    ({"grip_estimate": GripEstimate(), "cone_in_plan": False}, "grip_estimate"),
+    ({"speed_factor": "0.9"}, "speed_factor"),
+    ({"speed_factor": math.nan}, "speed_factor"),
+    ({"speed_in_plan": "no"}, "speed_in_plan"),
+])
+def test_bad_ground_options_are_refused_by_name(options: dict, field: str) -> None:
+    mpc = DMDMPC(PARAMS, MPCConfig(friction_load="measured"))
+    settings = {"cone_in_plan": True, **options}
+    with pytest.raises(ParameterError, match=field):
+        GroundAwareController(mpc, _Sensing(PARAMS.wheel_radius), PARAMS, **settings)
+
+
+def test_a_speed_factor_without_a_speed_limit_names_the_factor() -> None:
+    with pytest.raises(ParameterError, match="speed_factor"):
+        GroundAwareController(DMDMPC(PARAMS, MPCConfig(motor_speed_limit=False)),
+                              _Sensing(PARAMS.wheel_radius), PARAMS, speed_factor=0.9)
+
+
+@pytest.mark.parametrize("option", ["floor", "margin", "restore"])
+def test_a_setting_that_is_not_a_number_is_refused(option: str) -> None:
+    with pytest.raises(ParameterError, match="a number"):
+        GripEstimate(**{option: "1"})
+
+
+def test_a_slide_at_the_floor_already_is_not_counted() -> None:
+    estimate = GripEstimate(floor=0.6, restore=math.inf)
+    _slide(estimate, [[1.0, 0.0]], [-1.0, 0.0])  # a small force: down to the floor
+    assert estimate.factor == 0.6 and estimate.slides == 1
+    estimate.update(np.zeros(2, bool), np.zeros(2), CONE, PARAMS.wheel_radius, DT)
+    _slide(estimate, [[1.0, 0.0]], [-1.0, 0.0])
+    assert estimate.factor == 0.6 and estimate.slides == 1

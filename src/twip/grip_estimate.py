@@ -14,9 +14,10 @@ $$ r_j = \frac{|\tau_j| / \hat R}{\mu_s \hat n_j} , $$
 the largest $|\tau_j|$ of the last few commands (the detector flags a tick or two
 late, and the command acts one delay later). [`GripEstimate`][twip.grip_estimate.GripEstimate]
 keeps a factor $c \in [c_\text{min}, 1]$ on the cone's load: on such a slide onset
-$c \leftarrow \min(c, m\,r_j)$ ($m$ the ``margin``), and between slides $c$ returns
-towards 1 with time constant ``restore`` (the ground may grip better elsewhere; a slide
-caused by a hop or a landing, where the load itself is off, is forgotten).
+$c \leftarrow \max(c_\text{min}, \min(c, m\,r_j))$ ($m$ the ``margin``), and on every
+tick (sliding or not) $c$ returns towards 1 with time constant ``restore`` (the ground
+may grip better elsewhere; a slide caused by a hop or a landing, where the load itself
+is off, is forgotten).
 """
 
 from __future__ import annotations
@@ -38,16 +39,21 @@ class GripEstimate:
     Args:
         floor: Smallest factor c_min (> 0, ≤ 1).
         margin: Factor m on a slide's share r_j (≤ 1 stays below the slide's force).
-        restore: Time constant in [s] of the factor's return to 1 between slides.
+        restore: Time constant in [s] of the factor's return to 1 (on every tick).
         window: Commands (ticks) whose largest torque a slide onset is read against.
 
     Attributes:
         factor: The factor c on the cone's load now.
-        slides: Slide onsets that lowered the factor.
+        slides: Slide onsets that lowered the factor (not those that found it at the
+            floor already).
     """
 
     def __init__(self, *, floor: float = 0.6, margin: float = 1.0, restore: float = 5.0,
                  window: int = 4) -> None:
+        for name, value in (("grip_floor", floor), ("grip_estimate_margin", margin),
+                            ("grip_restore", restore)):
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
+                raise ParameterError(name, value, "a number")
         if not (math.isfinite(floor) and 0.0 < floor <= 1.0):
             raise ParameterError("grip_floor", floor, "a factor in (0, 1]")
         if not (math.isfinite(margin) and margin > 0.0):
@@ -94,8 +100,9 @@ class GripEstimate:
                 if driving.size == 0:
                     continue
                 share = float(driving.max()) / radius / cone_force
-                if self.margin * share < self.factor:
-                    self.factor = max(self.floor, self.margin * share)
+                lowered = max(self.floor, self.margin * share)
+                if lowered < self.factor:
+                    self.factor = lowered
                     self.slides += 1
         return self.factor
 

@@ -422,7 +422,9 @@ class GroundAwareController(ControllerWrapper):
         speed_in_plan: Whether the plan's motor-speed limit (23d) is the motor's own,
             ω_max, in the plant's wheel rates: the radius correction's ρ̂ = R̂/R₀ scales
             the rates the plan sees, so its limit on ρ̂θ̇ is set to ρ̂ ω_max each tick
-            (False: ω_max on ρ̂θ̇, the motor's limit divided by ρ̂).
+            (False: ω_max on ρ̂θ̇, the motor's limit divided by ρ̂). Exact at φ̇ = 0:
+            (23d) bounds the motor's rate θ̇ − φ̇, which the plan sees as ρ̂θ̇ − φ̇, off
+            by (ρ̂ − 1) φ̇ (about 1 % of ω_max at ρ̂ = 1.2 and φ̇ = 2 rad/s).
         speed_factor: Factor on the plan's motor-speed limit (1: the limit itself; < 1
             keeps the plan below the motor's limit).
         single_support: With ``hold_yaw``, the torques while one wheel alone grips:
@@ -475,20 +477,31 @@ class GroundAwareController(ControllerWrapper):
         if cone_in_plan and self._cone is None:
             raise ParameterError("cone_in_plan", True, "a DMD-MPC whose condensed QP has "
                                  "friction_load='measured' in the chain")
+        if grip_estimate is not None and not isinstance(grip_estimate, GripEstimate):
+            raise ParameterError("grip_estimate", type(grip_estimate).__name__,
+                                 "a GripEstimate or None")
+        if grip_estimate is not None and self._cone is None:
+            raise ParameterError("grip_estimate", type(grip_estimate).__name__,
+                                 "None without cone_in_plan (its factor scales the cone's load)")
         self.grip_estimate = grip_estimate
         if single_support not in ("mean", "grip", "transfer"):
             raise ParameterError("single_support", single_support,
                                  "'mean', 'grip' or 'transfer'")
         self.single_support = single_support
-        if not (math.isfinite(speed_factor) and speed_factor > 0.0):
+        if (isinstance(speed_factor, bool) or not isinstance(speed_factor, (int, float, np.number))
+                or not (math.isfinite(speed_factor) and speed_factor > 0.0)):
             raise ParameterError("speed_factor", speed_factor, "a factor > 0")
+        if not isinstance(speed_in_plan, (bool, np.bool_)):
+            raise ParameterError("speed_in_plan", speed_in_plan, "True or False")
         self.speed_in_plan = bool(speed_in_plan)
         self.speed_factor = float(speed_factor)
         wants_speed = self.speed_in_plan or self.speed_factor != 1.0
         self._speed = _MotorSpeedLimit.find(controller) if wants_speed else None
         if wants_speed and self._speed is None:
-            raise ParameterError("speed_in_plan", True, "a DMD-MPC with a condensed QP and "
-                                 "the motor-speed limit in the chain")
+            name, value = (("speed_in_plan", True) if self.speed_in_plan
+                           else ("speed_factor", self.speed_factor))
+            raise ParameterError(name, value, "a DMD-MPC with a condensed QP and the "
+                                 "motor-speed limit in the chain")
         self.rollback = int(rollback)
         if self.rollback < 0:
             raise ParameterError("rollback", rollback, "a number of ticks >= 0")
@@ -541,9 +554,26 @@ class GroundAwareController(ControllerWrapper):
         if self._speed is not None:
             rho = self._radius() / self.params.wheel_radius if self.speed_in_plan else 1.0
             self._speed.set(self.speed_factor * rho)
-        tau = np.asarray(self.controller.control(observation, reference), dtype=np.float64)
+        tau = self._limit(np.asarray(self.controller.control(observation, reference),
+                                     dtype=np.float64), ground, sliding, grip, gripping)
         if self.grip_estimate is not None:
-            self.grip_estimate.command(tau)
+            self.grip_estimate.command(tau)  # the torque sent, after `_limit`
+        return tau
+
+    def _limit(self, tau: FloatArray, ground: SlipDetector, sliding: bool, grip: float,
+               gripping: bool) -> FloatArray:
+        """The grip limit, the single-support rule and traction on the MPC's torques.
+
+        Args:
+            tau: The MPC's torques ``[τ_r, τ_l]`` in [N·m].
+            ground: The sensing's slip detector (this tick's flags).
+            sliding: Whether any wheel slides.
+            grip: The torque in [N·m] a wheel's ground force carries (`_grip`).
+            gripping: Whether ``grip_on_slide`` lets the grip limit off this tick.
+
+        Returns:
+            The torques to send in [N·m].
+        """
         if self.grip_limit and not gripping and tau.shape == (2,):
             if np.any(np.abs(tau) > grip):
                 self.grip_ticks += 1
@@ -561,7 +591,12 @@ class GroundAwareController(ControllerWrapper):
         return tau
 
     def _single_support(self, tau: FloatArray, sliding: FloatArray) -> FloatArray:
-        """The torques while one wheel alone grips (``single_support`` decides how)."""
+        """The torques in [N·m] while one wheel alone grips (``single_support`` decides how).
+
+        Args:
+            tau: The torques ``[τ_r, τ_l]`` in [N·m].
+            sliding: The detector's flags ``[right, left]`` (one True).
+        """
         total = float(tau[0] + tau[1])
         if self.single_support == "mean":
             return np.full(2, 0.5 * total)

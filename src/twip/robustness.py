@@ -539,7 +539,7 @@ def build_trial(controller: str, condition: str | Condition, trial: int,
             grip = GripEstimate(floor=float(ground.pop("grip_floor")),
                                 margin=float(ground.pop("grip_estimate_margin")),
                                 restore=float(ground.pop("grip_restore")),
-                                window=int(ground.pop("grip_window")))
+                                window=ground.pop("grip_window"))
             if bool(ground.pop("grip_estimate")):
                 ground_control["grip_estimate"] = grip
             sensing = build_ground_sensing(sensor_settings, plant_params, nominal,
