@@ -94,6 +94,31 @@ ENVELOPE_RULE: float = 0.9
 BALANCE_DURATION: float = 5.0
 
 
+#: Simulated time in [s] the zoo's station keeping runs past the end of its last push's
+#: recovery window (the last push's end + [`RECOVERY_LIMIT`][twip.zoo_envelope.RECOVERY_LIMIT]),
+#: so that a fall after the steady push's release shows in the verdict
+#: ([`station_keeping_duration`][twip.zoo_bench.station_keeping_duration]).
+LATE_FALL_MARGIN: float = 2.0
+
+
+def station_keeping_duration(scenario: Any) -> float:
+    """Return the zoo's station-keeping run time in [s] for ``scenario``.
+
+    The scenario's own duration, or longer: its last push's end, plus the recovery
+    window [`RECOVERY_LIMIT`][twip.zoo_envelope.RECOVERY_LIMIT] in which that push is
+    judged, plus [`LATE_FALL_MARGIN`][twip.zoo_bench.LATE_FALL_MARGIN]. The
+    ``station-keeping`` scenario releases its constant push at 18 s and ends at 20 s,
+    the end of the release's recovery window: a robot that falls just after it (zoo-01
+    fell at 20.02 s with the former tuning) stood in a 20 s run. The zoo runs it 22 s.
+    The push ends are the scenario's own; only the impulsive pushes' durations scale
+    with the robot ([`push_duration_scale`][twip.tuning.Tuning]), and the constant push
+    is the last.
+    """
+    ends = [start + spec.duration for spec in scenario.pushes for start in spec.times]
+    last = max(ends, default=0.0)
+    return max(float(scenario.duration), last + RECOVERY_LIMIT + LATE_FALL_MARGIN)
+
+
 #: The zoo's name for the paper's robot, which has no model file: it runs on twip's own
 #: MuJoCo model of it (``twip run station-keeping --plant mujoco``).
 PAPER_ROBOT: str = "paper"
@@ -183,8 +208,9 @@ def run_zoo_robot(name: str, model: Path | None, options: Mapping[str, Any],
         model: Its URDF or MJCF file; None for the paper's robot on twip's own MuJoCo
             model of it.
         options: Keyword arguments of the import (``max_motor_speed``, ...).
-        duration: Simulated time of the station keeping in [s]; the scenario's 20 s if
-            None.
+        duration: Simulated time of the station keeping in [s]; None for
+            [`station_keeping_duration`][twip.zoo_bench.station_keeping_duration] (22 s:
+            2 s past the steady push's recovery window).
         push_envelope: Also measure the push envelope of the plain and default designs
             (and of ``balancer``).
         balancer: The robot's own balancer, a factory of a controller from the robot's
@@ -202,8 +228,9 @@ def run_zoo_robot(name: str, model: Path | None, options: Mapping[str, Any],
                                                  duration=min(BALANCE_DURATION,
                                                               duration or BALANCE_DURATION)))
             result.balances = not calm.log.fell
-            run = run_scenario(scenario if duration is None
-                               else scenario.replace(duration=duration))
+            run = run_scenario(scenario.replace(
+                duration=station_keeping_duration(scenario) if duration is None
+                else duration))
         judge_station_keeping(run, result)
         if push_envelope:
             result.envelope = envelope(scenario)
@@ -303,11 +330,11 @@ def command_bench_zoo(args: argparse.Namespace) -> int:
 
     Reads from ``args`` (all optional): ``out`` (directory, default
     ``runs/bench/zoo``), ``count`` (generated robots, default
-    [`FAMILY_SIZE`][twip.zoo.FAMILY_SIZE]), ``seed`` (0), ``duration`` (s, the
-    scenario's if None), ``models`` (further URDF/MJCF files), ``only`` (robot names),
-    ``envelope`` (measure the push envelopes, default True), ``paper`` (also the paper's
-    robot on twip's own MuJoCo model, default True) and ``workers`` (processes,
-    default 1).
+    [`FAMILY_SIZE`][twip.zoo.FAMILY_SIZE]), ``seed`` (0), ``duration`` (s;
+    [`station_keeping_duration`][twip.zoo_bench.station_keeping_duration] if None),
+    ``models`` (further URDF/MJCF files), ``only`` (robot names), ``envelope``
+    (measure the push envelopes, default True), ``paper`` (also the paper's robot on
+    twip's own MuJoCo model, default True) and ``workers`` (processes, default 1).
     """
     out = Path(getattr(args, "out", None) or Path("runs") / "bench" / "zoo")
     models_dir = out / "models"
