@@ -461,8 +461,8 @@ def add_peers_arguments(parser: argparse.ArgumentParser) -> None:
                        help="timed replays of the recorded states (default 3)")
     group.add_argument("--duration", metavar="SECONDS", type=float, default=None,
                        help="peers: length of the recorded closed loop in [s] (default 10); "
-                            "zoo: the simulated time of each robot's run (default the "
-                            "scenario's)")
+                            "zoo: the simulated time of each robot's run (default 2 s past "
+                            "the last push's recovery window: 22 s)")
     group.add_argument("--no-plots", action="store_true", help="write no PNG")
 
 
