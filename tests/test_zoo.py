@@ -33,10 +33,13 @@ from twip.contact_sensing import ContactAwareSensing  # noqa: E402
 from twip.robot_import import import_robot  # noqa: E402
 from twip.scenarios import run_scenario  # noqa: E402
 from twip.zoo_bench import (  # noqa: E402
+    BALANCE_DURATION,
+    LATE_FALL_MARGIN,
     ZooResult,
     format_zoo_table,
     judge_station_keeping,
     run_zoo_robot,
+    station_keeping_duration,
 )
 from twip.zoo_bench import _scenario as zoo_scenario  # noqa: E402
 
@@ -118,6 +121,52 @@ def test_a_zoo_robot_runs_station_keeping(tmp_path: Path) -> None:
     assert "does not exist" in missing.error and not missing.stands
     table = format_zoo_table([result, missing, ZooResult("empty")])
     assert f"| {robot.name} |" in table and "1 of 3 stand" in table
+
+
+def test_the_zoo_runs_station_keeping_past_the_release_window() -> None:
+    """The run lasts past the last push's end + its recovery window, by LATE_FALL_MARGIN.
+
+    The scenario's constant push ends at 18 s and its 20 s run ends with the release's
+    2 s recovery window, so a fall just after it went unseen; the zoo runs 22 s. A
+    scenario without pushes, or one already longer, keeps its duration.
+    """
+    from twip.scenarios import get_scenario
+    from twip.zoo_envelope import RECOVERY_LIMIT
+
+    scenario = get_scenario("station-keeping")
+    last_end = max(t + spec.duration for spec in scenario.pushes for t in spec.times)
+    assert last_end == pytest.approx(18.0) and scenario.duration == pytest.approx(20.0)
+    assert station_keeping_duration(scenario) == pytest.approx(
+        last_end + RECOVERY_LIMIT + LATE_FALL_MARGIN)
+    assert station_keeping_duration(scenario) > scenario.duration
+    assert station_keeping_duration(scenario.replace(pushes=())) == scenario.duration
+    assert station_keeping_duration(scenario.replace(duration=30.0)) == pytest.approx(30.0)
+
+
+def test_run_zoo_robot_uses_the_longer_run_unless_told(tmp_path: Path,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without a duration the station keeping asks for station_keeping_duration; a given one wins.
+
+    The runs are recorded and cut to 0.5 s (the verdict is not what is tested here).
+    """
+    asked: list[float] = []
+    real = scenarios.run_scenario
+
+    def recording(scenario, *args, **kwargs):  # type: ignore[no-untyped-def]
+        asked.append(float(scenario.duration))
+        return real(scenario.replace(duration=0.5), *args, **kwargs)
+
+    monkeypatch.setattr(scenarios, "run_scenario", recording)
+    robot = generate_family(1)[0]
+    options = {"max_motor_speed": robot.max_motor_speed}
+    path = robot.write(tmp_path)
+    assert run_zoo_robot(robot.name, path, options).error == ""
+    want = station_keeping_duration(zoo_scenario(path, options, ZooResult(robot.name)))
+    assert asked == [pytest.approx(BALANCE_DURATION), pytest.approx(want)]
+    assert want > 20.0
+    asked.clear()
+    assert run_zoo_robot(robot.name, path, options, duration=1.5).error == ""
+    assert asked == [pytest.approx(1.5), pytest.approx(1.5)]
 
 
 def test_the_bisection_finds_the_threshold(monkeypatch: pytest.MonkeyPatch) -> None:
