@@ -249,6 +249,15 @@ class GroundAwareEstimator(SensorEstimator):
             before (0: held as it is): the detector flags a tick or more late, and a
             push that lifts or spins the wheels has moved the estimate in those ticks
             already (on MuJoCo by up to 30 % in 0.1 s).
+        gyro_heading: While a wheel slides, the heading comes from the gyroscope alone:
+            the yaw angle's pull towards the wheel odometry (τ_ψ of the estimator) is
+            re-based on the estimate on every sliding tick, so that a spinning wheel's
+            encoder, which reads a turn the body does not make, does not drag the
+            heading after the slide (the yaw loop would then steer the robot, at speed,
+            towards a heading it never left).
+        gyro_yaw: While a wheel slides, the wheel rates handed on keep the encoders' mean
+            (the speed) but their difference is the gyroscope's yaw rate,
+            θ̇_r − θ̇_l = W ψ̇_gyro / R̂ (measured, not adopted: docs/robustness.md).
         **options: Further [`SensorEstimator`][twip.estimation.SensorEstimator] options.
 
     Attributes:
@@ -261,10 +270,18 @@ class GroundAwareEstimator(SensorEstimator):
                  model_params: RobotParams | None = None, *, method: str = "complementary",
                  detector: SlipDetector | None = None, hold_speed: bool = False,
                  radius_hold: float = 1.0, radius_rollback: int = 0,
+                 gyro_heading: bool = False, gyro_yaw: bool = False,
                  **options: Any) -> None:
         super().__init__(settings, plant_params, model_params, method=method, **options)
         self.ground = detector if detector is not None else SlipDetector(self.params)
         self.hold_speed = bool(hold_speed)
+        for name, value in (("gyro_heading", gyro_heading), ("gyro_yaw", gyro_yaw)):
+            if not isinstance(value, (bool, np.bool_)):
+                raise ParameterError(f"ground.{name}", value, "True or False")
+        self.gyro_heading = bool(gyro_heading)
+        self.gyro_yaw = bool(gyro_yaw)
+        #: The gyroscope's yaw rate in [rad/s] (+ counter-clockwise seen from above), last tick.
+        self.gyro_yaw_rate = 0.0
         if not (math.isfinite(radius_hold) and radius_hold >= 0.0):
             raise ParameterError("ground.radius_hold", radius_hold, "a time >= 0 s")
         self.radius_hold = float(radius_hold)
@@ -300,6 +317,11 @@ class GroundAwareEstimator(SensorEstimator):
             self._radius_back.step(radius, was_sliding, self.ground.any_sliding)
             radius.frozen = self.ground.since_slide < self.radius_hold
         super()._update(r, dt)
+        self.gyro_yaw_rate = dpsi_gyro
+        if self.gyro_heading and self.ground.any_sliding:
+            # the odometry's yaw re-based on the estimate: the pull ignores the slide's turn
+            self._psi0 = self.psi
+            self._turn0 = float(r.encoder_angle[0] - r.encoder_angle[1])
         self.load = normal_load(self.params, self.phi, self.dphi, self._ddphi)
         if self.hold_speed and np.any(sliding):
             # the body's speed from the IMU; the yaw rate from the gyroscope
@@ -308,6 +330,15 @@ class GroundAwareEstimator(SensorEstimator):
             half = 0.5 * W * dpsi_gyro
             self.dalpha = np.array([(v + half) / R, (v - half) / R]) - self.dphi
             self._v, self._dpsi = v, dpsi_gyro
+
+    def _state(self) -> FloatArray:
+        """The estimate; with ``gyro_yaw`` while sliding, the yaw rate from the gyroscope."""
+        state = super()._state()
+        if self.gyro_yaw and self.ground.any_sliding:
+            mean = 0.5 * float(state[State.DTHETA_R] + state[State.DTHETA_L])
+            half = 0.5 * self.params.wheel_distance / self.wheel_radius * self.gyro_yaw_rate
+            state[State.DTHETA_R], state[State.DTHETA_L] = mean + half, mean - half
+        return state
 
     def summary(self) -> dict[str, float | int]:
         """Return the slip counts (for ``summary.json``)."""

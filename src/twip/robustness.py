@@ -206,8 +206,11 @@ GROUND_VARIANTS: frozenset[str] = frozenset({"dmd-mpc-ground"})
 #: plan and on the command off), the wheel-radius estimate put back 15 ticks on a slide's
 #: first flagged tick, and (19)'s lean clipped to atan(μ_s), the steepest braking lean the
 #: friction holds (``lean_limit``, the MPC's ``pitch_reference_limit`` in the rows with
-#: sensors) (chosen on trials 0–99, docs/robustness.md). Opt-in and measured, not adopted:
-#: the grip estimate (``grip_estimate``: `twip.grip_estimate`), the plan's motor-speed
+#: sensors) (chosen on trials 0–99, docs/robustness.md), and the heading from the
+#: gyroscope alone while a wheel slides (``gyro_heading``: the yaw estimate's odometry pull
+#: re-based; chosen on the failing trials of 0–399 and trials 0–99). Opt-in and measured,
+#: not adopted: the yaw rate from the gyroscope while sliding (``gyro_yaw``), the grip
+#: estimate (``grip_estimate``: `twip.grip_estimate`), the plan's motor-speed
 #: limit in the plant's units or scaled (``speed_in_plan``, ``speed_factor``), the
 #: gripping wheel's share in single support (``single_support``).
 GROUND_SETTINGS: dict[str, Any] = {
@@ -218,6 +221,7 @@ GROUND_SETTINGS: dict[str, Any] = {
     "grip_hold": 0.0, "radius_rollback": 15, "speed_in_plan": False, "speed_factor": 1.0,
     "grip_estimate": False, "grip_floor": 0.6, "grip_estimate_margin": 1.0,
     "grip_restore": 5.0, "grip_window": 4, "single_support": "mean", "lean_limit": "friction",
+    "gyro_heading": True, "gyro_yaw": False,
 }
 
 #: Controllers of the study (today's settings), then the variants.
@@ -524,7 +528,9 @@ def build_trial(controller: str, condition: str | Condition, trial: int,
             ground = dict(GROUND_SETTINGS)
             held = {"hold_speed": bool(ground.pop("hold_speed")),
                     "radius_hold": float(ground.pop("radius_hold")),
-                    "radius_rollback": int(ground.pop("radius_rollback"))}
+                    "radius_rollback": int(ground.pop("radius_rollback")),
+                    "gyro_heading": bool(ground.pop("gyro_heading")),
+                    "gyro_yaw": bool(ground.pop("gyro_yaw"))}
             for name in ("traction", "hold_observer", "hold_yaw", "grip_limit", "grip_in_plan",
                          "grip_on_slide"):
                 ground_control[name] = bool(ground.pop(name))
