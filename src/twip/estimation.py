@@ -338,7 +338,7 @@ class SensorEstimator:
         self.encoder_fault = np.zeros(2, dtype=bool)
         self.encoder_fault_ticks = np.zeros(2, dtype=np.int64)
         self.psi = float(pose[State.PSI])
-        self._psi0, self._turn0 = self.psi, float(angle[0] - angle[1])
+        self.rebase_yaw_odometry(angle)
         self.xy = np.array([pose[State.X], pose[State.Y]], dtype=np.float64)
         self._sample_time = readings.sample_time
         self._v = 0.0
@@ -536,6 +536,21 @@ class SensorEstimator:
         dpsi_gyro = -float(r.gyro[0]) * math.sin(self.phi) + float(r.gyro[2]) * math.cos(self.phi)
         self.psi += dpsi_gyro * dt + dt / self.yaw_time_constant * (psi_odometry - self.psi)
         self.xy = self.xy + v * dt * np.array([math.cos(self.psi), math.sin(self.psi)])
+
+    def rebase_yaw_odometry(self, encoder_angle: FloatArray) -> None:
+        """Take the yaw estimate as the odometry's reference from here on.
+
+        The yaw estimate is pulled (time constant ``yaw_time_constant``) towards
+        ψ₀ + R/W ((α_r − α_l) − turn₀), the wheel odometry's heading since its reference.
+        This sets ψ₀ to the estimate now and turn₀ to the encoders' difference now, so a
+        turn the encoders read before (a spinning wheel's, say) no longer pulls it.
+
+        Args:
+            encoder_angle: The encoders' angles ``[α_r, α_l]`` in [rad] (relative to the
+                body), finite.
+        """
+        self._psi0 = self.psi
+        self._turn0 = float(encoder_angle[0] - encoder_angle[1])
 
     def _update_radius(self, r: SensorReadings, dt: float) -> None:
         """Feed the wheel-radius estimate: the IMU's and the encoders' axle acceleration."""

@@ -320,8 +320,7 @@ class GroundAwareEstimator(SensorEstimator):
         self.gyro_yaw_rate = dpsi_gyro
         if self.gyro_heading and self.ground.any_sliding:
             # the odometry's yaw re-based on the estimate: the pull ignores the slide's turn
-            self._psi0 = self.psi
-            self._turn0 = float(r.encoder_angle[0] - r.encoder_angle[1])
+            self.rebase_yaw_odometry(r.encoder_angle)
         self.load = normal_load(self.params, self.phi, self.dphi, self._ddphi)
         if self.hold_speed and np.any(sliding):
             # the body's speed from the IMU; the yaw rate from the gyroscope
