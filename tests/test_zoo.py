@@ -13,7 +13,7 @@ from twip.closed_loop import COLUMN, LOG_COLUMNS, RunLog
 from twip.disturbances import Push
 from twip.exceptions import ParameterError
 from twip.params import RobotParams
-from twip.tuning import default_tuning
+from twip.tuning import default_tuning, sampling_period
 from twip.zoo import (
     BODY_MASS_RANGE,
     COM_HEIGHT_RANGE,
@@ -31,7 +31,7 @@ mujoco = pytest.importorskip("mujoco", reason="needs MuJoCo: pip install 'twip-m
 import twip.scenarios as scenarios  # noqa: E402
 from twip.contact_sensing import ContactAwareSensing  # noqa: E402
 from twip.robot_import import import_robot  # noqa: E402
-from twip.scenarios import run_scenario  # noqa: E402
+from twip.scenarios import PushSpec, run_scenario  # noqa: E402
 from twip.zoo_bench import (  # noqa: E402
     BALANCE_DURATION,
     LATE_FALL_MARGIN,
@@ -285,3 +285,39 @@ def test_the_last_impulsive_push_is_judged_up_to_the_constant_push() -> None:
     assert result.recoveries == pytest.approx([1.6] * 6, abs=0.011)
     assert result.worst_recovery == pytest.approx(1.6, abs=0.011)
     assert result.hold_speed == 0.0 and result.stands
+
+
+def test_a_far_lean_let_go_near_the_motors_speed_limit_is_caught_on_the_finer_step(
+        tmp_path: Path) -> None:
+    """zoo-02 (tuning set) slowed to 0.80 √(gR) lets go of a 0.77 rad steady-push lean.
+
+    The push is built up in two halves (from 1 s and 3 s) and released at 5 s, as the
+    held-out zoo-01's station keeping does at 18 s. On the pendulum's step (0.06 s, N = 6)
+    the plan's motor-speed rows bind on a pitch rate the frozen-pitch model over-predicts,
+    the catch is held back and the robot falls; on the step the rule gives its slow motors
+    (ω_max T = 0.58: 0.02 s, the same 0.28 s look-ahead) it is caught.
+    """
+    robot = generate_family(3)[2]
+    base = zoo_scenario(robot.write(tmp_path), {"max_motor_speed": robot.max_motor_speed},
+                        ZooResult(robot.name))
+    slowed = {**base.robot, "max_motor_speed": 4.59}
+    params = RobotParams(**slowed)
+    assert params.max_motor_speed * params.wheel_radius < 0.81 * math.sqrt(
+        params.gravity * params.wheel_radius)
+    pushes = (PushSpec(times=(1.0,), force=15.85, duration=4.0, direction="forward"),
+              PushSpec(times=(3.0,), force=15.85, duration=2.0, direction="forward"))
+
+    def run(step: float, horizon: int) -> RunLog:
+        scenario = base.replace(robot=slowed, pushes=pushes, duration=7.5, controller_settings={
+            "dmd-mpc": {"sampling_period": step, "horizon": horizon}})
+        return run_scenario(scenario).log
+
+    tuning = default_tuning(params)
+    assert tuning.sampling_period == sampling_period(params) == 0.02
+    caught = run(tuning.sampling_period, tuning.horizon)
+    assert not caught.fell
+    phi = np.asarray(caught["phi"])
+    assert phi[np.asarray(caught["t"]) < 5.0].min() < -0.7  # it did hold the far lean
+    held_back = run(0.06, 6)
+    assert held_back.fell and held_back.fall_time is not None
+    assert 5.0 < held_back.fall_time < 7.5

@@ -20,8 +20,9 @@ exactly (every ratio is 1.0) and any other robot gets a dimensionless cost, gain
 times that are the paper's. The rule, value by value (subscript p: the paper's robot;
 ``/`` between scales: their ratio):
 
-- ``sampling_period`` Δt (paper 0.1 s): 0.1 s × T/T_p, rounded to 0.01 s, within
-  [0.01, 0.1] s (the import's
+- ``sampling_period`` Δt (paper 0.1 s): 0.1 s × T/T_p, and 0.1 s × T/T_p ×
+  ω_max T / 1.5 on a robot whose motors' top speed ω_max is under 1.5/T, rounded to 0.01 s,
+  within [0.01, 0.1] s ([`sampling_period`][twip.tuning.sampling_period], the import's
   [`suggested_sampling_period`][twip.robot_import.suggested_sampling_period]);
 - ``horizon`` N (6): 1 + round(0.5 s × (T/T_p) / Δt), a look-ahead of 0.5 s × T/T_p;
 - ``state_weights`` Q ((10, 0, 100, 10⁴, 10, 0, 10, 3)): the positions s_b, z_b
@@ -134,6 +135,13 @@ FEEDBACK_LEAN_TIME_CONSTANT: float = 0.0
 #: handed to (19) once it persists (a time: × T/T_p; see ``lean_handoff_time_constant``
 #: of [`MPCConfig`][twip.mpc.MPCConfig]).
 LEAN_HANDOFF_TIME_CONSTANT: float = 0.5
+
+#: The motors' top speed ω_max in units of the robot's rate 1/T = √(g/L) below which
+#: the plan's step is shortened in proportion
+#: ([`sampling_period`][twip.tuning.sampling_period]): ω_max T = 1.5 (the paper's
+#: robot has 7.9; the zoo's generated robots 0.47–47), chosen on the tuning set
+#: (docs/robots.md, "The plan's step and the motors' speed").
+STEP_MOTOR_SPEED: float = 1.5
 
 #: Pushes of the scenarios this long or shorter, in [s], are impulsive: their
 #: duration scales with the robot's time scale (``push_duration_scale``).
@@ -289,6 +297,42 @@ class Tuning(ConfigRecord):
                 "hold": self.recovery_hold}
 
 
+def sampling_period(params: RobotParams) -> float:
+    r"""Return the MPC's step Δt in [s]: the paper's 0.1 s in units of T, finer on slow motors.
+
+    $$
+    \Delta t = 0.1\ \mathrm{s}\cdot\frac{T}{T_p}\cdot
+    \min\!\left(1, \frac{\omega_{max} T}{1.5}\right),
+    \qquad T = \sqrt{L/g},
+    $$
+
+    rounded to 0.01 s and kept within [0.01, 0.1] s. The first factor keeps the step a
+    fixed fraction of the pendulum's time (0.44 T). The second is the motors' speed
+    ([`STEP_MOTOR_SPEED`][twip.tuning.STEP_MOTOR_SPEED]): the plan's motor-speed rows
+    (23d) bound |θ̇ − φ̇| one step ahead, as the frozen-pitch model predicts it, and in
+    a catch near that limit (a robot let go from a far lean) the model's one-step pitch
+    rate runs ahead of the robot's by a share that grows with the step (zoo-10 slowed
+    to ω_max T = 0.65, at 0.7 rad of lean: +1.86 rad/s predicted 0.44 T ahead against
+    +1.41 rad/s for the full model under the same torque; +2.04 against +1.83 rad/s at
+    0.15 T): the rows then bind on speeds the motors do not reach and the plan holds
+    back its torque. So the pitch rate gravity adds over one step, Δt · g/L per rad of
+    lean, is kept at most 0.3 ω_max (Δt ≤ 0.3 ω_max T² = 0.3 ω_max L/g): a slow motor
+    gets a step in proportion to its speed. The paper's robot (ω_max T = 7.9: 0.056
+    ω_max) keeps 0.1 s, as does every robot whose motors turn faster than 1.5/T
+    (docs/robots.md, "The plan's step and the motors' speed").
+
+    Args:
+        params: The robot (L in [m], g in [m/s²], ω_max in [rad/s]).
+    """
+    paper = RobotParams()
+    time = math.sqrt(params.axle_to_com / params.gravity)
+    ratio = time / math.sqrt(paper.axle_to_com / paper.gravity)
+    speed = params.max_motor_speed * time / STEP_MOTOR_SPEED
+    if speed < 1.0:
+        ratio *= speed
+    return min(0.1, max(0.01, round(0.1 * ratio, 2)))
+
+
 def lean_per_deceleration(params: RobotParams) -> float:
     r"""Return κ, the lean per deceleration of the robot: tan φ = κ a/g, dimensionless.
 
@@ -363,13 +407,11 @@ def default_tuning(params: RobotParams,
         ConfigError: On an unknown key of ``overrides`` (the message lists the valid ones).
         ParameterError: On an invalid value.
     """
-    from twip.robot_import.conventions import suggested_sampling_period
-
     robot, paper = Scales.of(params), Scales.of(RobotParams())
     ratio = {"length": robot.length / paper.length, "speed": robot.speed / paper.speed,
              "rate": paper.time / robot.time, "angle": 1.0}
     time = robot.time / paper.time
-    dt = suggested_sampling_period(params)
+    dt = sampling_period(params)
     derived = Tuning(
         sampling_period=dt,
         horizon=1 + round(PAPER_LOOK_AHEAD * time / dt),
@@ -458,6 +500,7 @@ __all__ = [
     "IMPULSIVE_DURATION",
     "LEAN_HANDOFF_TIME_CONSTANT",
     "MPC_FIELDS",
+    "STEP_MOTOR_SPEED",
     "TUNING_TABLE",
     "WHOLEBODY_FIELDS",
     "Scales",
@@ -469,5 +512,6 @@ __all__ = [
     "lean_per_deceleration",
     "mpc_defaults",
     "read_tuning_overrides",
+    "sampling_period",
     "wholebody_defaults",
 ]

@@ -17,6 +17,7 @@ from typing import Any
 
 from twip.exceptions import ConfigError
 from twip.params import ROBOT_TABLE, RobotParams
+from twip.tuning import sampling_period
 
 #: TOML table of an imported robot file that holds the conventions (beside ``[robot]``).
 CONVENTIONS_TABLE: str = "robot_model"
@@ -110,12 +111,11 @@ class RobotConventions:
 
 
 def suggested_sampling_period(params: RobotParams) -> float:
-    """Return the MPC step Δt in [s]: the paper's 0.1 s scaled by √(L/g), at most 0.1 s."""
-    paper = RobotParams()
-    ratio = math.sqrt(params.axle_to_com / params.gravity) / math.sqrt(
-        paper.axle_to_com / paper.gravity
-    )
-    return min(0.1, max(0.01, round(0.1 * ratio, 2)))
+    """Return the MPC step Δt in [s]: the paper's 0.1 s scaled by √(L/g), finer on slow motors.
+
+    The tuning's rule, [`twip.tuning.sampling_period`][twip.tuning.sampling_period].
+    """
+    return sampling_period(params)
 
 
 @dataclass(frozen=True)
