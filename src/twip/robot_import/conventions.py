@@ -47,7 +47,9 @@ class RobotConventions:
             columns of a (3, 3) rotation, in body-frame coordinates.
         suggested_sampling_period: Prediction step Δt in [s] for the MPC, scaled from the
             paper's 0.1 s by the pendulum time constant √(L/g) (0.1 s at most, in steps
-            of 0.01 s): a small robot falls faster than a 0.1 s model step resolves.
+            of 0.01 s): a small robot falls faster than a 0.1 s model step resolves;
+            finer on motors slower than 1.5/√(L/g)
+            ([`twip.tuning.sampling_period`][twip.tuning.sampling_period]).
         contact: How the imported MuJoCo plant touches the floor, one of
             [`CONTACT_MODES`][twip.robot_import.CONTACT_MODES]: ``"model"`` (the file's own
             collision geometry) or ``"spheres"`` (a sphere of radius R per wheel).
