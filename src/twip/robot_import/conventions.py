@@ -17,6 +17,7 @@ from typing import Any
 
 from twip.exceptions import ConfigError
 from twip.params import ROBOT_TABLE, RobotParams
+from twip.tuning import sampling_period
 
 #: TOML table of an imported robot file that holds the conventions (beside ``[robot]``).
 CONVENTIONS_TABLE: str = "robot_model"
@@ -46,7 +47,9 @@ class RobotConventions:
             columns of a (3, 3) rotation, in body-frame coordinates.
         suggested_sampling_period: Prediction step Δt in [s] for the MPC, scaled from the
             paper's 0.1 s by the pendulum time constant √(L/g) (0.1 s at most, in steps
-            of 0.01 s): a small robot falls faster than a 0.1 s model step resolves.
+            of 0.01 s): a small robot falls faster than a 0.1 s model step resolves;
+            finer on motors slower than 1.5/√(L/g)
+            ([`twip.tuning.sampling_period`][twip.tuning.sampling_period]).
         contact: How the imported MuJoCo plant touches the floor, one of
             [`CONTACT_MODES`][twip.robot_import.CONTACT_MODES]: ``"model"`` (the file's own
             collision geometry) or ``"spheres"`` (a sphere of radius R per wheel).
@@ -110,12 +113,11 @@ class RobotConventions:
 
 
 def suggested_sampling_period(params: RobotParams) -> float:
-    """Return the MPC step Δt in [s]: the paper's 0.1 s scaled by √(L/g), at most 0.1 s."""
-    paper = RobotParams()
-    ratio = math.sqrt(params.axle_to_com / params.gravity) / math.sqrt(
-        paper.axle_to_com / paper.gravity
-    )
-    return min(0.1, max(0.01, round(0.1 * ratio, 2)))
+    """Return the MPC step Δt in [s]: the paper's 0.1 s scaled by √(L/g), finer on slow motors.
+
+    The tuning's rule, [`twip.tuning.sampling_period`][twip.tuning.sampling_period].
+    """
+    return sampling_period(params)
 
 
 @dataclass(frozen=True)
