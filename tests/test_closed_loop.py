@@ -372,3 +372,33 @@ def test_reference_columns_on_the_python_path_are_the_reference_at_each_tick(spo
         assert log["v_ref"][k] == expected[4]
         assert log["dpsi_ref"][k] == expected[6]
         assert log["psi_ref"][k] == expected[2]
+
+
+def test_sensing_chain_applies_its_stages_in_order_and_resets_each() -> None:
+    """Each stage sees the view of the one before; every stage is reset with the plant's."""
+    from twip.closed_loop import SensingChain
+    from twip.exceptions import ConfigError
+    from twip.simulation import Observation
+
+    class Shift:
+        def __init__(self, by: float, scale: float) -> None:
+            self.by, self.scale, self.reset_with = by, scale, None
+
+        def reset(self, observation: Observation) -> None:
+            self.reset_with = observation
+
+        def measure(self, observation: Observation) -> Observation:
+            return Observation(time=observation.time,
+                               state=(observation.state + self.by) * self.scale)
+
+    first, second = Shift(1.0, 2.0), Shift(0.0, 10.0)
+    chain = SensingChain(first, second)
+    true = Observation(time=0.5, state=np.zeros(9))
+    chain.reset(true)
+    assert first.reset_with is true and second.reset_with is true
+    seen = chain.measure(true)
+    assert np.allclose(seen.state, 20.0)  # (0 + 1) * 2, then * 10; the other order gives 2
+    with pytest.raises(ConfigError, match="one sensing or more"):
+        SensingChain()
+    with pytest.raises(ConfigError, match="a Sensing"):
+        SensingChain(first, object())  # type: ignore[arg-type]

@@ -161,12 +161,47 @@ def test_slipping_wheels_give_the_gyroscopes_yaw_rate_and_their_own_speed() -> N
     assert off.measure(observation) is observation
 
 
-def test_in_the_air_the_speed_is_held_and_the_yaw_rate_is_the_gyroscopes() -> None:
-    """Airborne: the last grounded speed, the gyro's live yaw rate (not a held one)."""
+def test_in_the_air_the_speed_is_the_bodys_and_the_odometry_integrates_it() -> None:
+    """Airborne on a plant that reports the body's motion: its speed, not the held one.
+
+    A contact that opens and closes within a tick leaves the floor braking the robot;
+    the held speed (3 rad/s of wheel rate) would go stale while the body slows down.
+    """
+    R = PARAMS.wheel_radius
     sensing = ContactAwareSensing(PARAMS)
     sensing.reset(_observation(0.0, (3.0, 3.0), (0.0, 0.0), (1.0, 1.0)))
+    sensing.measure(_moving(0.01, (3.0, 3.0), (1.0, 1.0), (3.0 * R, 0.0)))
+    seen = sensing.measure(_moving(0.02, (40.0, 20.0), (0.0, 1.0), (2.0 * R, 0.5)))
+    speed, yaw_rate = _seen_speed_and_yaw_rate(seen)
+    assert speed == pytest.approx(2.0 * R) and yaw_rate == pytest.approx(0.5)
+    seen = sensing.measure(_moving(0.03, (45.0, 15.0), (0.0, 1.0), (-1.0 * R, 0.0)))
+    assert _seen_speed_and_yaw_rate(seen)[0] == pytest.approx(-1.0 * R)
+    # the wheel angles integrate the rates behind the view: 0.01 s of 2 and of -1 rad/s
+    assert np.allclose(seen.state[[State.THETA_R, State.THETA_L]], 0.01 * (2.0 - 1.0))
+    # a plant whose body speed is unknown (NaN) gets the held speed
+    seen = sensing.measure(_moving(0.04, (45.0, 15.0), (0.0, 1.0), (np.nan, 0.0)))
+    assert _seen_speed_and_yaw_rate(seen)[0] == pytest.approx(-1.0 * R)
+    held = ContactAwareSensing(PARAMS, airborne_speed="held")
+    held.reset(_observation(0.0, (3.0, 3.0), (0.0, 0.0), (1.0, 1.0)))
+    held.measure(_moving(0.01, (3.0, 3.0), (1.0, 1.0), (3.0 * R, 0.0)))
+    seen = held.measure(_moving(0.02, (40.0, 20.0), (0.0, 1.0), (2.0 * R, 0.5)))
+    assert _seen_speed_and_yaw_rate(seen)[0] == pytest.approx(3.0 * R)
+
+
+def test_an_unknown_airborne_speed_is_refused() -> None:
+    """``airborne_speed`` is one of its named choices, and the error names them."""
+    from twip.exceptions import ConfigError
+
+    with pytest.raises(ConfigError, match=r"body, held.*'imu'"):
+        ContactAwareSensing(PARAMS, airborne_speed="imu")
+
+
+def test_in_the_air_the_speed_is_held_and_the_yaw_rate_is_the_gyroscopes() -> None:
+    """Airborne, ``airborne_speed="held"``: the last grounded speed, the gyro's live yaw rate."""
+    sensing = ContactAwareSensing(PARAMS, airborne_speed="held")
+    sensing.reset(_observation(0.0, (3.0, 3.0), (0.0, 0.0), (1.0, 1.0)))
     sensing.measure(_moving(0.01, (3.0, 3.0), (1.0, 1.0), (0.3, 0.0)))
-    seen = sensing.measure(_moving(0.02, (40.0, 20.0), (0.0, 1.0), (0.3, 0.5)))
+    seen = sensing.measure(_moving(0.02, (40.0, 20.0), (0.0, 1.0), (0.1, 0.5)))
     speed, yaw_rate = _seen_speed_and_yaw_rate(seen)
     assert speed == pytest.approx(3.0 * PARAMS.wheel_radius)
     assert yaw_rate == pytest.approx(0.5)

@@ -137,3 +137,29 @@ def test_table_never_rounds_a_failure_away():
                        "trial": i, "success": True, "fell": False, "wall_time": 1.0}
                       for i in range(200)])
     assert "| 100 % [98, 100] n=200, 0 fell |" in format_table(rows)
+
+
+@pytest.mark.parametrize("plant", ["mujoco", "pybullet"])
+def test_true_state_rows_on_the_engines_see_it_as_twip_run_does(plant):
+    """Rows without sensors: contact-aware sensing on MuJoCo and PyBullet, before the noise.
+
+    The built-in plant (whose wheels never leave the ground) and the sensed rows (their
+    own estimator) get none.
+    """
+    pytest.importorskip(plant)
+    from twip.closed_loop import SensingChain
+    from twip.contact_sensing import ContactAwareSensing
+    from twip.ground_aware import GroundAwareEstimator
+    from twip.robustness import GaussianNoise, build_trial
+
+    nominal = build_trial("dmd-mpc-ground", "nominal", 0, plant)
+    assert isinstance(nominal.sensing, ContactAwareSensing)
+    assert nominal.sensing.airborne_speed == "body"
+    assert nominal.sensing.params == nominal.plant_params
+    noisy = build_trial("dmd-mpc-ground", "noise", 0, plant)
+    assert isinstance(noisy.sensing, SensingChain)
+    assert [type(stage) for stage in noisy.sensing.stages] == [ContactAwareSensing,
+                                                               GaussianNoise]
+    sensed = build_trial("dmd-mpc-ground", "sensed-combined", 0, plant)
+    assert isinstance(sensed.sensing, GroundAwareEstimator)
+    assert build_trial("dmd-mpc-ground", "nominal", 0, "builtin").sensing is None

@@ -385,6 +385,41 @@ class PerfectSensing:
         return observation
 
 
+class SensingChain:
+    """Sensings in a row: each sees the view of the one before it, the first the plant's.
+
+    The controller sees the last one's view. For example contact-aware sensing and then sensor noise
+    (``SensingChain(ContactAwareSensing(params), noise)``). Every stage is reset with the
+    plant's observation.
+
+    Args:
+        *stages: The sensings, in the order they act (one or more).
+
+    Raises:
+        ConfigError: If no stage is given, or a stage lacks ``reset`` or ``measure``.
+    """
+
+    def __init__(self, *stages: Sensing) -> None:
+        if not stages:
+            raise ConfigError("SensingChain needs one sensing or more, got none")
+        for stage in stages:
+            if not isinstance(stage, Sensing):
+                raise ConfigError(f"a SensingChain stage must have reset(observation) and "
+                                  f"measure(observation) (a Sensing), got {stage!r}")
+        self.stages = tuple(stages)
+
+    def reset(self, observation: Observation) -> None:
+        """Reset every stage with the plant's ``observation``."""
+        for stage in self.stages:
+            stage.reset(observation)
+
+    def measure(self, observation: Observation) -> Observation:
+        """Return the last stage's view of the plant's ``observation``."""
+        for stage in self.stages:
+            observation = stage.measure(observation)
+        return observation
+
+
 @runtime_checkable
 class Clock(Protocol):
     """When the loop's ticks happen: simulated time only, or against a wall clock."""

@@ -9,11 +9,23 @@ with more torque: the robot hops back and forth.
 [`twip.closed_loop.Sensing`][twip.closed_loop.Sensing]) passes the observation through while both
 wheels
 touch the ground, and while a wheel is airborne it replaces the (absolute) wheel rates
-by those of the last grounded estimate of the body's speed and yaw rate (in the air no floor
-force acts on the robot, so its horizontal momentum, and with it that estimate, is
-what the robot keeps), and the wheel angles by their integral, so that the
+by those of the body's speed, and the wheel angles by their integral, so that the
 odometry continues smoothly on touch-down. Pitch and pitch rate (the IMU's) are
 always passed through.
+
+The speed in the air is the plant's own reading of the axle midpoint's speed where it
+reports one ([`Observation.body_velocity`][twip.simulation.Observation]`[0]`: MuJoCo,
+PyBullet; ``airborne_speed="body"``, the default), else the last grounded one
+(``airborne_speed="held"``: in the air no floor force acts on the robot, so its
+horizontal momentum is what it keeps). The held speed is right for a real flight and
+wrong for a wheel whose contact opens and closes within a tick: a contact flag read at
+the end of the tick says "airborne" on ticks whose substeps mostly carried the load, the
+floor keeps braking the robot, and the held speed goes stale. On MuJoCo's nominal
+study trials 400 and 401 (the paper's robot, true state) the flags chatter through the
+first push's catch; the held speed stayed at −0.12 m/s while the robot ran at −2.4 m/s,
+then jumped, and (19) asked for a 1.06 rad lean: both fell. With the body's speed they
+stand, and PyBullet's delay-row trial 400 (which falls without contact-aware sensing)
+stands too (docs/robustness.md).
 
 The yaw rate is the gyroscope's where the plant reports the body's motion
 ([`Observation.body_velocity`][twip.simulation.Observation]: MuJoCo, PyBullet), the same
@@ -44,10 +56,13 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from twip.exceptions import ConfigError
 from twip.model import State
 from twip.params import RobotParams
 from twip.simulation import Observation
 
+#: The choices of ``ContactAwareSensing(airborne_speed=)``.
+AIRBORNE_SPEEDS: tuple[str, ...] = ("body", "held")
 _WHEELS = slice(State.THETA_R, State.THETA_L + 1)  # [θ_r, θ_l], adjacent in the state
 _RATES = slice(State.DTHETA_R, State.DTHETA_L + 1)  # [θ̇_r, θ̇_l]
 FloatArray = NDArray[np.float64]
@@ -77,6 +92,9 @@ class ContactAwareSensing:
             airborne when the observation does not say (its contact is NaN).
         gyro_yaw_rate: Give the controller the gyroscope's yaw rate (the plant's
             ``body_velocity[1]``, where it reports one) in the wheel rates' difference.
+        airborne_speed: The speed behind the wheel rates while a wheel is airborne:
+            ``"body"`` (the plant's ``body_velocity[0]`` in [m/s] where it reports a
+            finite one, else the held speed) or ``"held"`` (the last grounded speed).
 
     Attributes:
         events: Number of lift-offs (ticks at which a wheel left the ground).
@@ -85,10 +103,14 @@ class ContactAwareSensing:
     """
 
     def __init__(self, params: RobotParams, min_normal_force: float = 0.0,
-                 gyro_yaw_rate: bool = True) -> None:
+                 gyro_yaw_rate: bool = True, airborne_speed: str = "body") -> None:
+        if airborne_speed not in AIRBORNE_SPEEDS:
+            raise ConfigError(f"airborne_speed must be one of {', '.join(AIRBORNE_SPEEDS)}, "
+                              f"got {airborne_speed!r}")
         self.params = params
         self.min_normal_force = float(min_normal_force)
         self.gyro_yaw_rate = bool(gyro_yaw_rate)
+        self.airborne_speed = airborne_speed
         #: W / (2R): half the wheel rates' difference per yaw rate in [rad/s per rad/s].
         self._half_rate_per_yaw_rate = 0.5 * params.wheel_distance / params.wheel_radius
         self.reset(None)
@@ -140,8 +162,22 @@ class ContactAwareSensing:
         state[State.DTHETA_R], state[State.DTHETA_L] = mean + half, mean - half
         return state
 
+    def _airborne_rates(self, observation: Observation) -> FloatArray:
+        """The wheel rates [θ̇_r, θ̇_l] in [rad/s] behind the controller's view in the air.
+
+        Their difference is the held one (the gyroscope's yaw rate replaces it where the
+        plant reports one); their mean is the plant's body speed over R where
+        ``airborne_speed`` is ``"body"`` and the plant reports a finite one, else held.
+        """
+        body = observation.body_velocity
+        held = self._held_rates
+        if self.airborne_speed != "body" or body is None or not math.isfinite(float(body[0])):
+            return held
+        mean = float(body[0]) / self.params.wheel_radius
+        return held - 0.5 * (float(held[0]) + float(held[1])) + mean
+
     def measure(self, observation: Observation) -> Observation:
-        """Return the observation, with held wheel rates while a wheel is airborne.
+        """Return the observation, with the body's wheel rates while a wheel is airborne.
 
         The yaw rate in the wheel rates is the gyroscope's where the plant reports it
         (see the module).
@@ -169,8 +205,9 @@ class ContactAwareSensing:
             self._airborne_since = t
         self.airborne_ticks += 1
         self.longest_airborne = max(self.longest_airborne, t - self._airborne_since)
+        self._held_rates = self._airborne_rates(observation)
         self._angles = self._angles + dt * self._held_rates
-        # in the air the gyroscope still measures the body's yaw; the speed is held
+        # in the air the gyroscope still measures the body's yaw; the speed is the body's
         airborne = self._gyro_state(observation, self._held_rates)
         if airborne is None:
             airborne = state.copy()
@@ -192,4 +229,4 @@ def default_sensing(plant_name: str, params: RobotParams) -> ContactAwareSensing
     return ContactAwareSensing(params) if plant_name in ("mujoco", "pybullet") else None
 
 
-__all__ = ["ContactAwareSensing", "default_sensing"]
+__all__ = ["AIRBORNE_SPEEDS", "ContactAwareSensing", "default_sensing"]

@@ -16,7 +16,10 @@ parameters), the sensors of [`twip.sensors`][twip.sensors] with an estimator of
 [`twip.estimation`][twip.estimation], latency compensation and the disturbance observer of
 [`twip.compensation`][twip.compensation]. Trial ``i`` draws its pushes, its parameters and its noise
 from
-seed ``i`` in every row and for every controller (paired).
+seed ``i`` in every row and for every controller (paired). On MuJoCo and PyBullet the rows
+on the true state (no sensors) see it as ``twip run`` does there, through
+[`ContactAwareSensing`][twip.contact_sensing.ContactAwareSensing] (the wheels' rates not
+trusted while a wheel is off the ground), before any noise.
 
 [`run_study`][twip.robustness.run_study] runs the trials on Dask distributed (a ``LocalCluster`` on
 127.0.0.1 by
@@ -41,8 +44,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from twip.closed_loop import run_closed_loop
+from twip.closed_loop import SensingChain, run_closed_loop
 from twip.compensation import LatencyCompensator, wrap_model_error
+from twip.contact_sensing import default_sensing
 from twip.control import Controller, ControllerWrapper
 from twip.controllers import build_controller
 from twip.disturbances import Push
@@ -565,6 +569,10 @@ def build_trial(controller: str, condition: str | Condition, trial: int,
                             sensing=sensing)
     if isinstance(sensing, GroundAwareEstimator):
         ctrl = GroundAwareController(ctrl, sensing, nominal, **ground_control)
+    # the rows on the true state see it as `twip run` does: wheels in the air not trusted
+    contact = default_sensing(plant, plant_params) if cond.sensing is None else None
+    if contact is not None:
+        sensing = contact if sensing is None else SensingChain(contact, sensing)
     the_plant: Plant = build_plant(plant, plant_params, dict(PLANT_SETTINGS.get(plant, {})))
     options: dict[str, Any] = {}
     loop_plant: Plant = the_plant
