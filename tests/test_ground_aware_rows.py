@@ -42,3 +42,19 @@ def test_with_sensors_the_plan_knows_the_ground(monkeypatch: pytest.MonkeyPatch)
     adaptive = _mpc("dmd-mpc-adaptive", "sensed-combined")
     assert adaptive.config.pitch_reference_limit is None
     assert adaptive.config.friction_load == "plan"
+
+
+def test_the_ground_horizon_reaches_only_the_rows_with_sensors(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """``GROUND_SETTINGS["horizon"]`` sets the sensed row's plan, and only that row's."""
+    monkeypatch.setitem(robustness.GROUND_SETTINGS, "horizon", None)
+    adaptive_horizon = _mpc("dmd-mpc-adaptive", "sensed-combined").config.horizon
+    assert _mpc("dmd-mpc-ground", "sensed-combined").config.horizon == adaptive_horizon
+    longer = adaptive_horizon + 5
+    monkeypatch.setitem(robustness.GROUND_SETTINGS, "horizon", longer)
+    assert _mpc("dmd-mpc-ground", "sensed-combined").config.horizon == longer
+    assert _mpc("dmd-mpc-adaptive", "sensed-combined").config.horizon == adaptive_horizon
+    for condition in ("nominal", "noise", "delay"):
+        ground, adaptive = _mpc("dmd-mpc-ground", condition), _mpc("dmd-mpc-adaptive", condition)
+        assert dataclasses.asdict(ground.config) == dataclasses.asdict(adaptive.config)
+        assert ground.config.horizon == adaptive_horizon

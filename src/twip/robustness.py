@@ -208,7 +208,9 @@ GROUND_VARIANTS: frozenset[str] = frozenset({"dmd-mpc-ground"})
 #: friction holds (``lean_limit``, the MPC's ``pitch_reference_limit`` in the rows with
 #: sensors) (chosen on trials 0–99, docs/robustness.md), and the heading from the
 #: gyroscope alone while a wheel slides (``gyro_heading``: the yaw estimate's odometry pull
-#: re-based; chosen on the failing trials of 0–399 and trials 0–99). Opt-in and measured,
+#: re-based; chosen on the failing trials of 0–399 and trials 0–99). ``horizon``: the
+#: plan's horizon N in the rows with sensors (the MPC's ``horizon``; ``None`` keeps the
+#: variant's, the paper's N = 6). Opt-in and measured,
 #: not adopted: the yaw rate from the gyroscope while sliding (``gyro_yaw``), the grip
 #: estimate (``grip_estimate``: `twip.grip_estimate`), the plan's motor-speed
 #: limit in the plant's units or scaled (``speed_in_plan``, ``speed_factor``), the
@@ -221,7 +223,7 @@ GROUND_SETTINGS: dict[str, Any] = {
     "grip_hold": 0.0, "radius_rollback": 15, "speed_in_plan": False, "speed_factor": 1.0,
     "grip_estimate": False, "grip_floor": 0.6, "grip_estimate_margin": 1.0,
     "grip_restore": 5.0, "grip_window": 4, "single_support": "mean", "lean_limit": "friction",
-    "gyro_heading": True, "gyro_yaw": False,
+    "gyro_heading": True, "gyro_yaw": False, "horizon": None,
 }
 
 #: Controllers of the study (today's settings), then the variants.
@@ -253,14 +255,16 @@ def _ground_mpc_settings(controller: str, settings: Mapping[str, Mapping[str, An
 
     The cone on the measured load (``cone_in_plan``: set each tick by
     [`GroundAwareController`][twip.ground_aware.GroundAwareController]) and (19)'s lean
-    clipped to what the friction holds (``lean_limit``); without sensors the variant's
-    MPC is as its `VARIANTS` entry.
+    clipped to what the friction holds (``lean_limit``), and the plan's horizon
+    (``horizon``, when set); without sensors the variant's MPC is as its `VARIANTS` entry.
     """
     own = dict((settings or {}).get(controller, {}))
     if GROUND_SETTINGS["cone_in_plan"]:
         own["friction_load"] = "measured"
     if GROUND_SETTINGS["lean_limit"] is not None:
         own["pitch_reference_limit"] = GROUND_SETTINGS["lean_limit"]
+    if GROUND_SETTINGS["horizon"] is not None:
+        own["horizon"] = GROUND_SETTINGS["horizon"]
     return {**dict(settings or {}), controller: own}
 
 
@@ -542,6 +546,7 @@ def build_trial(controller: str, condition: str | Condition, trial: int,
             ground_control["single_support"] = str(ground.pop("single_support"))
             ground_control["speed_factor"] = float(ground.pop("speed_factor"))
             ground.pop("lean_limit")  # the MPC's (_ground_mpc_settings)
+            ground.pop("horizon")
             grip = GripEstimate(floor=float(ground.pop("grip_floor")),
                                 margin=float(ground.pop("grip_estimate_margin")),
                                 restore=float(ground.pop("grip_restore")),
