@@ -3,9 +3,8 @@
 A push that lifts the robot (an upward and forward force at the CoM height, larger than
 the robot's weight, for a few tenths of a second) makes the wheels leave the floor. With
 perfect sensing the controller reads the body's speed from wheels spinning in the air;
-with `twip.contact_sensing.ContactAwareSensing` it gives the body's own speed (the
-plant's reading of the axle's speed; ``airborne_speed="held"`` holds the last grounded
-estimate instead). The script prints, for each, whether the robot fell, the lift-offs, the ticks
+with :class:`twip.contact_sensing.ContactAwareSensing` it holds the last grounded
+estimate. The script prints, for each, whether the robot fell, the lift-offs, the ticks
 airborne after the first landing and the time the robot settled.
 
 Usage (from the repository root; takes about a minute per robot on a shared machine)::

@@ -168,7 +168,7 @@ def test_in_the_air_the_speed_is_the_bodys_and_the_odometry_integrates_it() -> N
     the held speed (3 rad/s of wheel rate) would go stale while the body slows down.
     """
     R = PARAMS.wheel_radius
-    sensing = ContactAwareSensing(PARAMS)
+    sensing = ContactAwareSensing(PARAMS, airborne_speed="body")
     sensing.reset(_observation(0.0, (3.0, 3.0), (0.0, 0.0), (1.0, 1.0)))
     sensing.measure(_moving(0.01, (3.0, 3.0), (1.0, 1.0), (3.0 * R, 0.0)))
     seen = sensing.measure(_moving(0.02, (40.0, 20.0), (0.0, 1.0), (2.0 * R, 0.5)))
@@ -181,7 +181,7 @@ def test_in_the_air_the_speed_is_the_bodys_and_the_odometry_integrates_it() -> N
     # a plant whose body speed is unknown (NaN) gets the held speed
     seen = sensing.measure(_moving(0.04, (45.0, 15.0), (0.0, 1.0), (np.nan, 0.0)))
     assert _seen_speed_and_yaw_rate(seen)[0] == pytest.approx(-1.0 * R)
-    held = ContactAwareSensing(PARAMS, airborne_speed="held")
+    held = ContactAwareSensing(PARAMS)  # the default holds it
     held.reset(_observation(0.0, (3.0, 3.0), (0.0, 0.0), (1.0, 1.0)))
     held.measure(_moving(0.01, (3.0, 3.0), (1.0, 1.0), (3.0 * R, 0.0)))
     seen = held.measure(_moving(0.02, (40.0, 20.0), (0.0, 1.0), (2.0 * R, 0.5)))
@@ -192,13 +192,13 @@ def test_an_unknown_airborne_speed_is_refused() -> None:
     """``airborne_speed`` is one of its named choices, and the error names them."""
     from twip.exceptions import ConfigError
 
-    with pytest.raises(ConfigError, match=r"body, held.*'imu'"):
+    with pytest.raises(ConfigError, match=r"held, body.*'imu'"):
         ContactAwareSensing(PARAMS, airborne_speed="imu")
 
 
 def test_in_the_air_the_speed_is_held_and_the_yaw_rate_is_the_gyroscopes() -> None:
-    """Airborne, ``airborne_speed="held"``: the last grounded speed, the gyro's live yaw rate."""
-    sensing = ContactAwareSensing(PARAMS, airborne_speed="held")
+    """Airborne, held (the default): the last grounded speed, the gyro's live yaw rate."""
+    sensing = ContactAwareSensing(PARAMS)
     sensing.reset(_observation(0.0, (3.0, 3.0), (0.0, 0.0), (1.0, 1.0)))
     sensing.measure(_moving(0.01, (3.0, 3.0), (1.0, 1.0), (0.3, 0.0)))
     seen = sensing.measure(_moving(0.02, (40.0, 20.0), (0.0, 1.0), (0.1, 0.5)))

@@ -245,8 +245,6 @@ def test_zoo14_holds_its_first_push_with_the_gyroscopes_yaw_rate(
     gyroscope's yaw rate (the default sensing) it recovers. (19) is left unbounded
     (``feedback_lean_limit = inf``), as when this was measured: the bound of (19)'s
     feedback also keeps it up after the wheel lifts, and would hide the sensing's part.
-    The counterfactual holds the grounded speed in the air (``airborne_speed="held"``), as
-    the sensing did when this was measured.
     """
     robot = generate_family(15)[14]
     scenario = zoo_scenario(robot.write(tmp_path), {"max_motor_speed": robot.max_motor_speed},
@@ -255,7 +253,7 @@ def test_zoo14_holds_its_first_push_with_the_gyroscopes_yaw_rate(
     held = run_scenario(scenario)
     assert not held.log.fell
     monkeypatch.setattr(scenarios, "default_sensing", lambda plant, params: (
-        ContactAwareSensing(params, gyro_yaw_rate=False, airborne_speed="held")))
+        ContactAwareSensing(params, gyro_yaw_rate=False)))
     wheels = run_scenario(scenario)
     assert wheels.log.fell and wheels.log.fall_time is not None
     assert 2.0 < wheels.log.fall_time < 3.6

@@ -13,19 +13,23 @@ by those of the body's speed, and the wheel angles by their integral, so that th
 odometry continues smoothly on touch-down. Pitch and pitch rate (the IMU's) are
 always passed through.
 
-The speed in the air is the plant's own reading of the axle midpoint's speed where it
-reports one ([`Observation.body_velocity`][twip.simulation.Observation]`[0]`: MuJoCo,
-PyBullet; ``airborne_speed="body"``, the default), else the last grounded one
-(``airborne_speed="held"``: in the air no floor force acts on the robot, so its
-horizontal momentum is what it keeps). The held speed is right for a real flight and
-wrong for a wheel whose contact opens and closes within a tick: a contact flag read at
-the end of the tick says "airborne" on ticks whose substeps mostly carried the load, the
-floor keeps braking the robot, and the held speed goes stale. On MuJoCo's nominal
-study trials 400 and 401 (the paper's robot, true state) the flags chatter through the
-first push's catch; the held speed stayed at −0.12 m/s while the robot ran at −2.4 m/s,
-then jumped, and (19) asked for a 1.06 rad lean: both fell. With the body's speed they
-stand, and PyBullet's delay-row trial 400 (which falls without contact-aware sensing)
-stands too (docs/robustness.md).
+The speed in the air is either the last grounded one (``airborne_speed="held"``, the
+default, and ``twip run``'s: in the air no floor force acts on the robot, so its
+horizontal momentum is what it keeps) or the plant's own reading of the axle midpoint's
+speed, where it reports one ([`Observation.body_velocity`][twip.simulation.Observation]
+``[0]``: MuJoCo, PyBullet; ``airborne_speed="body"``, the robustness study's true-state
+rows). The held speed is right for a real flight and wrong for a wheel whose contact
+opens and closes within a tick: a contact flag read at the end of the tick says
+"airborne" on ticks whose substeps mostly carried the load, the floor keeps braking the
+robot, and the held speed goes stale. On MuJoCo's nominal study trials 400 and 401 (the
+paper's robot, true state) the flags chatter through the first push's catch; the held
+speed stayed at −0.12 m/s while the robot ran at −2.4 m/s, then jumped, and (19) asked
+for a 1.06 rad lean: both fell. With the body's speed they stand, and so does PyBullet's
+delay-row trial 400 (which falls without contact-aware sensing). ``twip run`` keeps the
+held speed: on the zoo of [`twip.zoo`][twip.zoo] the body's speed raises the plain
+design's push envelopes more than the default design's, and lowers the latter's on the
+paper's robot (172 → 158 N) and zoo-08 (188 → 172 N), below 0.9 of the plain one's
+(docs/robustness.md, "Contact-aware sensing in the true-state rows").
 
 The yaw rate is the gyroscope's where the plant reports the body's motion
 ([`Observation.body_velocity`][twip.simulation.Observation]: MuJoCo, PyBullet), the same
@@ -62,7 +66,7 @@ from twip.params import RobotParams
 from twip.simulation import Observation
 
 #: The choices of ``ContactAwareSensing(airborne_speed=)``.
-AIRBORNE_SPEEDS: tuple[str, ...] = ("body", "held")
+AIRBORNE_SPEEDS: tuple[str, ...] = ("held", "body")
 _WHEELS = slice(State.THETA_R, State.THETA_L + 1)  # [θ_r, θ_l], adjacent in the state
 _RATES = slice(State.DTHETA_R, State.DTHETA_L + 1)  # [θ̇_r, θ̇_l]
 FloatArray = NDArray[np.float64]
@@ -93,8 +97,9 @@ class ContactAwareSensing:
         gyro_yaw_rate: Give the controller the gyroscope's yaw rate (the plant's
             ``body_velocity[1]``, where it reports one) in the wheel rates' difference.
         airborne_speed: The speed behind the wheel rates while a wheel is airborne:
-            ``"body"`` (the plant's ``body_velocity[0]`` in [m/s] where it reports a
-            finite one, else the held speed) or ``"held"`` (the last grounded speed).
+            ``"held"`` (the last grounded speed) or ``"body"`` (the plant's
+            ``body_velocity[0]`` in [m/s] where it reports a finite one, else the held
+            speed).
 
     Attributes:
         events: Number of lift-offs (ticks at which a wheel left the ground).
@@ -103,7 +108,7 @@ class ContactAwareSensing:
     """
 
     def __init__(self, params: RobotParams, min_normal_force: float = 0.0,
-                 gyro_yaw_rate: bool = True, airborne_speed: str = "body") -> None:
+                 gyro_yaw_rate: bool = True, airborne_speed: str = "held") -> None:
         if airborne_speed not in AIRBORNE_SPEEDS:
             raise ConfigError(f"airborne_speed must be one of {', '.join(AIRBORNE_SPEEDS)}, "
                               f"got {airborne_speed!r}")
@@ -224,9 +229,15 @@ class ContactAwareSensing:
         }
 
 
-def default_sensing(plant_name: str, params: RobotParams) -> ContactAwareSensing | None:
-    """Return the default sensing of a plant: contact-aware on MuJoCo and PyBullet, else None."""
-    return ContactAwareSensing(params) if plant_name in ("mujoco", "pybullet") else None
+def default_sensing(plant_name: str, params: RobotParams,
+                    airborne_speed: str = "held") -> ContactAwareSensing | None:
+    """Return the default sensing of a plant: contact-aware on MuJoCo and PyBullet, else None.
+
+    ``airborne_speed`` as [`ContactAwareSensing`][twip.contact_sensing.ContactAwareSensing]'s.
+    """
+    if plant_name not in ("mujoco", "pybullet"):
+        return None
+    return ContactAwareSensing(params, airborne_speed=airborne_speed)
 
 
 __all__ = ["AIRBORNE_SPEEDS", "ContactAwareSensing", "default_sensing"]

@@ -19,7 +19,8 @@ from
 seed ``i`` in every row and for every controller (paired). On MuJoCo and PyBullet the rows
 on the true state (no sensors) see it as ``twip run`` does there, through
 [`ContactAwareSensing`][twip.contact_sensing.ContactAwareSensing] (the wheels' rates not
-trusted while a wheel is off the ground), before any noise.
+trusted while a wheel is off the ground; in the air, the body's own speed), before any
+noise.
 
 [`run_study`][twip.robustness.run_study] runs the trials on Dask distributed (a ``LocalCluster`` on
 127.0.0.1 by
@@ -575,7 +576,8 @@ def build_trial(controller: str, condition: str | Condition, trial: int,
     if isinstance(sensing, GroundAwareEstimator):
         ctrl = GroundAwareController(ctrl, sensing, nominal, **ground_control)
     # the rows on the true state see it as `twip run` does: wheels in the air not trusted
-    contact = default_sensing(plant, plant_params) if cond.sensing is None else None
+    contact = (default_sensing(plant, plant_params, airborne_speed="body")
+               if cond.sensing is None else None)
     if contact is not None:
         sensing = contact if sensing is None else SensingChain(contact, sensing)
     the_plant: Plant = build_plant(plant, plant_params, dict(PLANT_SETTINGS.get(plant, {})))
