@@ -4,6 +4,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from twip.exceptions import ParameterError
 from twip.model import State
@@ -12,8 +14,11 @@ from twip.sensors import (
     SensorSettings,
     SensorSuite,
     body_rates,
+    forward_specific_force,
     point_acceleration,
     specific_force,
+    wheel_rates,
+    yaw_rate_from_gyro,
 )
 from twip.simulation import Observation, make_state
 
@@ -124,3 +129,27 @@ def test_invalid_settings_raise(field, value):
     """Out-of-range or non-numeric settings raise ParameterError naming the field."""
     with pytest.raises(ParameterError, match=f"sensing.{field}"):
         SensorSettings(**{field: value})
+
+
+@given(phi=st.floats(-1.4, 1.4), dphi=st.floats(-5.0, 5.0), dpsi=st.floats(-5.0, 5.0))
+def test_the_yaw_rate_from_the_gyro_inverts_the_body_rates(phi: float, dphi: float,
+                                                           dpsi: float) -> None:
+    """ψ̇ read back from ω_b = body_rates(φ, φ̇, ψ̇) is ψ̇, whatever the pitch rate."""
+    assert yaw_rate_from_gyro(body_rates(phi, dphi, dpsi), phi) == pytest.approx(dpsi, abs=1e-12)
+
+
+@given(phi=st.floats(-1.4, 1.4), forward=st.floats(-30.0, 30.0), up=st.floats(-30.0, 30.0))
+def test_the_forward_specific_force_inverts_the_accelerometers_rotation(
+        phi: float, forward: float, up: float) -> None:
+    """The heading frame's forward specific force, read back from the body-frame reading."""
+    reading = specific_force(np.array([forward, 0.3, up]), phi, 9.81)
+    assert forward_specific_force(reading, phi) == pytest.approx(forward, abs=1e-9)
+
+
+def test_wheel_rates_have_the_mean_and_the_yaw_rate_asked_for() -> None:
+    """Mean ± W ψ̇ / (2R): their mean is the mean, R (θ̇_r − θ̇_l) / W the yaw rate."""
+    R, W = 0.08, 0.42
+    right, left = wheel_rates(12.5, -0.7, R, W)
+    assert 0.5 * (right + left) == pytest.approx(12.5)
+    assert R * (right - left) / W == pytest.approx(-0.7)
+    assert right < left  # turning right (ψ̇ < 0): the left wheel runs faster

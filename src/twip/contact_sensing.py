@@ -63,6 +63,7 @@ from numpy.typing import NDArray
 from twip.exceptions import ConfigError
 from twip.model import State
 from twip.params import RobotParams
+from twip.sensors import wheel_rates
 from twip.simulation import Observation
 
 #: The choices of ``ContactAwareSensing(airborne_speed=)``.
@@ -116,8 +117,6 @@ class ContactAwareSensing:
         self.min_normal_force = float(min_normal_force)
         self.gyro_yaw_rate = bool(gyro_yaw_rate)
         self.airborne_speed = airborne_speed
-        #: W / (2R): half the wheel rates' difference per yaw rate in [rad/s per rad/s].
-        self._half_rate_per_yaw_rate = 0.5 * params.wheel_distance / params.wheel_radius
         self.reset(None)
 
     def reset(self, observation: Observation | None) -> None:
@@ -163,8 +162,8 @@ class ContactAwareSensing:
         state = observation.state.copy()
         pair = state[_RATES] if rates is None else rates  # [θ̇_r, θ̇_l] in [rad/s]
         mean = 0.5 * (float(pair[0]) + float(pair[1]))
-        half = self._half_rate_per_yaw_rate * float(body[1])
-        state[State.DTHETA_R], state[State.DTHETA_L] = mean + half, mean - half
+        state[State.DTHETA_R], state[State.DTHETA_L] = wheel_rates(
+            mean, float(body[1]), self.params.wheel_radius, self.params.wheel_distance)
         return state
 
     def _airborne_rates(self, observation: Observation) -> FloatArray:

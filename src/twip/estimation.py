@@ -58,7 +58,14 @@ from scipy.linalg import solve_discrete_are
 from twip.exceptions import ParameterError
 from twip.model import STATE_SIZE, State
 from twip.params import RobotParams
-from twip.sensors import SensorReadings, SensorSettings, SensorSuite, point_acceleration
+from twip.sensors import (
+    SensorReadings,
+    SensorSettings,
+    SensorSuite,
+    forward_specific_force,
+    point_acceleration,
+    yaw_rate_from_gyro,
+)
 from twip.simulation import Observation
 
 FloatArray = NDArray[np.float64]
@@ -413,7 +420,7 @@ class SensorEstimator:
         # per wheel in Python floats (the same operations as numpy's on the (2,) arrays,
         # a fraction of their cost)
         W, R = self.params.wheel_distance, self.wheel_radius
-        dpsi = -gyro[0] * math.sin(self.phi) + gyro[2] * math.cos(self.phi)
+        dpsi = yaw_rate_from_gyro(gyro, self.phi)
         turn = W / R * dpsi * dt  # alpha_r - alpha_l gained over the tick
         angle = _floats(r.encoder_angle)
         reading, unseen = _floats(self._encoder_reading), _floats(self._unseen_motion)
@@ -533,7 +540,7 @@ class SensorEstimator:
         # yaw: gyro at high, odometry at low frequency
         psi_odometry = self._psi0 + R / W * (float(r.encoder_angle[0] - r.encoder_angle[1])
                                              - self._turn0)
-        dpsi_gyro = -float(r.gyro[0]) * math.sin(self.phi) + float(r.gyro[2]) * math.cos(self.phi)
+        dpsi_gyro = yaw_rate_from_gyro(r.gyro, self.phi)
         self.psi += dpsi_gyro * dt + dt / self.yaw_time_constant * (psi_odometry - self.psi)
         self.xy = self.xy + v * dt * np.array([math.cos(self.psi), math.sin(self.psi)])
 
@@ -557,7 +564,7 @@ class SensorEstimator:
         assert self.radius_estimator is not None
         phi = self.phi
         # the specific force in the heading frame, forward (inverse of specific_force)
-        forward = math.cos(phi) * float(r.accel[0]) + math.sin(phi) * float(r.accel[2])
+        forward = forward_specific_force(r.accel, phi)
         # minus the IMU point's acceleration about the axle (v = 0, dv = 0 leave only it)
         about_axle = point_acceleration(self.settings.imu_height, phi, self.dphi, self._ddphi,
                                         0.0, 0.0, self._dpsi, self._ddpsi)[0]

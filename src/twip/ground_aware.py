@@ -72,7 +72,14 @@ from twip.grip_estimate import GripEstimate
 from twip.model import State
 from twip.params import RobotParams
 from twip.references import ReferenceGenerator
-from twip.sensors import SensorReadings, SensorSettings, point_acceleration
+from twip.sensors import (
+    SensorReadings,
+    SensorSettings,
+    forward_specific_force,
+    point_acceleration,
+    wheel_rates,
+    yaw_rate_from_gyro,
+)
 from twip.simulation import Observation
 
 FloatArray = NDArray[np.float64]
@@ -93,7 +100,7 @@ def axle_acceleration(accel: FloatArray, imu_height: float, phi: float, dphi: fl
         dpsi: Yaw rate in [rad/s].
         ddpsi: Yaw acceleration in [rad/s²].
     """
-    forward = math.cos(phi) * float(accel[0]) + math.sin(phi) * float(accel[2])
+    forward = forward_specific_force(accel, phi)
     about_axle = point_acceleration(imu_height, phi, dphi, ddphi, 0.0, 0.0, dpsi, ddpsi)[0]
     return forward - float(about_axle)
 
@@ -306,7 +313,7 @@ class GroundAwareEstimator(SensorEstimator):
     def _update(self, r: SensorReadings, dt: float) -> None:
         """Detect slip on this tick's readings, hold the radius estimate, then update."""
         phi, dphi = self.phi, self.dphi
-        dpsi_gyro = -float(r.gyro[0]) * math.sin(phi) + float(r.gyro[2]) * math.cos(phi)
+        dpsi_gyro = yaw_rate_from_gyro(r.gyro, phi)
         acceleration = axle_acceleration(r.accel, self.settings.imu_height, phi, dphi,
                                          self._ddphi, self._dpsi, self._ddpsi)
         rates = np.asarray(r.encoder_rate, dtype=np.float64) + dphi
@@ -325,9 +332,9 @@ class GroundAwareEstimator(SensorEstimator):
         if self.hold_speed and np.any(sliding):
             # the body's speed from the IMU; the yaw rate from the gyroscope
             v = self.ground.axle_speed
-            R, W = self.wheel_radius, self.params.wheel_distance
-            half = 0.5 * W * dpsi_gyro
-            self.dalpha = np.array([(v + half) / R, (v - half) / R]) - self.dphi
+            held = wheel_rates(v / self.wheel_radius, dpsi_gyro, self.wheel_radius,
+                               self.params.wheel_distance)
+            self.dalpha = np.array(held) - self.dphi
             self._v, self._dpsi = v, dpsi_gyro
 
     def _state(self) -> FloatArray:
@@ -335,8 +342,8 @@ class GroundAwareEstimator(SensorEstimator):
         state = super()._state()
         if self.gyro_yaw and self.ground.any_sliding:
             mean = 0.5 * float(state[State.DTHETA_R] + state[State.DTHETA_L])
-            half = 0.5 * self.params.wheel_distance / self.wheel_radius * self.gyro_yaw_rate
-            state[State.DTHETA_R], state[State.DTHETA_L] = mean + half, mean - half
+            state[State.DTHETA_R], state[State.DTHETA_L] = wheel_rates(
+                mean, self.gyro_yaw_rate, self.wheel_radius, self.params.wheel_distance)
         return state
 
     def summary(self) -> dict[str, float | int]:

@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -243,6 +244,49 @@ def body_rates(phi: float, dphi: float, dpsi: float) -> FloatArray:
         dpsi: Yaw rate in [rad/s].
     """
     return np.array([-dpsi * math.sin(phi), dphi, dpsi * math.cos(phi)])
+
+
+def yaw_rate_from_gyro(gyro: Sequence[float] | FloatArray, phi: float) -> float:
+    """Return the yaw rate in [rad/s] that a gyroscope reading implies at pitch ``phi``.
+
+    The inverse of [`body_rates`][twip.sensors.body_rates]' yaw part:
+    ψ̇ = −ω_x sin φ + ω_z cos φ.
+
+    Args:
+        gyro: The body-frame angular velocity ``[ω_x, ω_y, ω_z]`` in [rad/s].
+        phi: Pitch in [rad].
+    """
+    return -float(gyro[0]) * math.sin(phi) + float(gyro[2]) * math.cos(phi)
+
+
+def forward_specific_force(accel: Sequence[float] | FloatArray, phi: float) -> float:
+    """Return an accelerometer's specific force along the heading's forward axis in [m/s²].
+
+    The first row of the inverse of [`specific_force`][twip.sensors.specific_force]'s
+    rotation: f_forward = a_x cos φ + a_z sin φ.
+
+    Args:
+        accel: The body-frame reading ``[a_x, a_y, a_z]`` in [m/s²].
+        phi: Pitch in [rad].
+    """
+    return math.cos(phi) * float(accel[0]) + math.sin(phi) * float(accel[2])
+
+
+def wheel_rates(mean_rate: float, yaw_rate: float, wheel_radius: float,
+                wheel_distance: float) -> tuple[float, float]:
+    """Return the absolute wheel rates ``(θ̇_r, θ̇_l)`` in [rad/s] of a rolling motion.
+
+    mean ± (W / 2R) ψ̇: the rates whose mean is ``mean_rate`` and whose difference
+    R (θ̇_r − θ̇_l) / W is ``yaw_rate``.
+
+    Args:
+        mean_rate: The wheels' mean rate in [rad/s] (the axle's speed over R).
+        yaw_rate: The yaw rate ψ̇ in [rad/s] (positive turning left).
+        wheel_radius: R in [m].
+        wheel_distance: The track W in [m].
+    """
+    half = 0.5 * wheel_distance / wheel_radius * yaw_rate
+    return mean_rate + half, mean_rate - half
 
 
 def point_acceleration(height: float, phi: float, dphi: float, ddphi: float, v: float,
