@@ -194,6 +194,9 @@ def test_an_unknown_airborne_speed_is_refused() -> None:
 
     with pytest.raises(ConfigError, match=r"held, body.*'imu'"):
         ContactAwareSensing(PARAMS, airborne_speed="imu")
+    for plant in ("builtin", "mujoco"):  # refused on every plant, used or not
+        with pytest.raises(ConfigError, match=r"held, body.*'imu'"):
+            default_sensing(plant, PARAMS, airborne_speed="imu")
 
 
 def test_in_the_air_the_speed_is_held_and_the_yaw_rate_is_the_gyroscopes() -> None:

@@ -155,7 +155,9 @@ def test_true_state_rows_on_the_engines_see_it_as_twip_run_does(plant):
     nominal = build_trial("dmd-mpc-ground", "nominal", 0, plant)
     assert isinstance(nominal.sensing, ContactAwareSensing)
     assert nominal.sensing.airborne_speed == "body"
-    assert nominal.sensing.params == nominal.plant_params
+    spread = build_trial("dmd-mpc-ground", "params", 3, plant)  # the spread robot's own
+    assert isinstance(spread.sensing, ContactAwareSensing)
+    assert spread.sensing.params == spread.plant_params != RobotParams()
     noisy = build_trial("dmd-mpc-ground", "noise", 0, plant)
     assert isinstance(noisy.sensing, SensingChain)
     assert [type(stage) for stage in noisy.sensing.stages] == [ContactAwareSensing,

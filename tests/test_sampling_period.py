@@ -7,6 +7,7 @@ import math
 
 import pytest
 
+from twip.exceptions import ParameterError
 from twip.params import RobotParams
 from twip.robot_import import suggested_sampling_period
 from twip.tuning import STEP_MOTOR_SPEED, default_tuning, sampling_period
@@ -74,5 +75,5 @@ def test_the_import_suggests_the_tunings_step_and_the_horizon_keeps_its_look_ahe
 @pytest.mark.parametrize("speed", [-1.0, 0.0])
 def test_a_robot_without_motor_speed_is_refused_before_the_rule(speed: float) -> None:
     """RobotParams refuses a motor speed limit <= 0, so the rule never sees one."""
-    with pytest.raises(Exception, match="max_motor_speed"):
+    with pytest.raises(ParameterError, match="max_motor_speed"):
         dataclasses.replace(SHORT, max_motor_speed=speed)

@@ -88,7 +88,7 @@ def _with_state(observation: Observation, state: np.ndarray) -> Observation:
 
 
 class ContactAwareSensing:
-    """Hold the last grounded body speed while a wheel is off the ground.
+    """Do not trust the wheel rates while a wheel is off the ground: hold or take the body's speed.
 
     Args:
         params: Robot parameters (wheel radius R and track W convert speed and yaw rate
@@ -127,7 +127,9 @@ class ContactAwareSensing:
         self._airborne_since: float | None = None
         self._last_time: float | None = None
         self._offset = np.zeros(2)  # added to the measured wheel angles after touch-downs
-        self._held_rates = np.zeros(2)  # absolute wheel rates of the last grounded tick
+        # absolute wheel rates of the last grounded tick ("held"), or of the last airborne
+        # tick's body speed ("body")
+        self._held_rates = np.zeros(2)
         self._angles = np.zeros(2)  # the wheel angles the controller saw last
         if observation is not None:
             self._held_rates = observation.state[_RATES].copy()
@@ -181,7 +183,7 @@ class ContactAwareSensing:
         return held - 0.5 * (float(held[0]) + float(held[1])) + mean
 
     def measure(self, observation: Observation) -> Observation:
-        """Return the observation, with the body's wheel rates while a wheel is airborne.
+        """Return the observation; while a wheel is airborne, rates of the held or body speed.
 
         The yaw rate in the wheel rates is the gyroscope's where the plant reports it
         (see the module).
@@ -211,7 +213,8 @@ class ContactAwareSensing:
         self.longest_airborne = max(self.longest_airborne, t - self._airborne_since)
         self._held_rates = self._airborne_rates(observation)
         self._angles = self._angles + dt * self._held_rates
-        # in the air the gyroscope still measures the body's yaw; the speed is the body's
+        # in the air the gyroscope still measures the body's yaw; the speed is held or the
+        # body's (airborne_speed)
         airborne = self._gyro_state(observation, self._held_rates)
         if airborne is None:
             airborne = state.copy()
@@ -233,7 +236,13 @@ def default_sensing(plant_name: str, params: RobotParams,
     """Return the default sensing of a plant: contact-aware on MuJoCo and PyBullet, else None.
 
     ``airborne_speed`` as [`ContactAwareSensing`][twip.contact_sensing.ContactAwareSensing]'s.
+
+    Raises:
+        ConfigError: If ``airborne_speed`` is not one of `AIRBORNE_SPEEDS` (on every plant).
     """
+    if airborne_speed not in AIRBORNE_SPEEDS:
+        raise ConfigError(f"airborne_speed must be one of {', '.join(AIRBORNE_SPEEDS)}, "
+                          f"got {airborne_speed!r}")
     if plant_name not in ("mujoco", "pybullet"):
         return None
     return ContactAwareSensing(params, airborne_speed=airborne_speed)

@@ -17,10 +17,10 @@ parameters), the sensors of [`twip.sensors`][twip.sensors] with an estimator of
 [`twip.compensation`][twip.compensation]. Trial ``i`` draws its pushes, its parameters and its noise
 from
 seed ``i`` in every row and for every controller (paired). On MuJoCo and PyBullet the rows
-on the true state (no sensors) see it as ``twip run`` does there, through
-[`ContactAwareSensing`][twip.contact_sensing.ContactAwareSensing] (the wheels' rates not
-trusted while a wheel is off the ground; in the air, the body's own speed), before any
-noise.
+on the true state (no sensors) see it through
+[`ContactAwareSensing`][twip.contact_sensing.ContactAwareSensing], as ``twip run`` does
+there, but with the body's own speed in the air (``airborne_speed="body"``; ``twip run``
+holds the last grounded speed), before any noise.
 
 [`run_study`][twip.robustness.run_study] runs the trials on Dask distributed (a ``LocalCluster`` on
 127.0.0.1 by
@@ -575,7 +575,8 @@ def build_trial(controller: str, condition: str | Condition, trial: int,
                             sensing=sensing)
     if isinstance(sensing, GroundAwareEstimator):
         ctrl = GroundAwareController(ctrl, sensing, nominal, **ground_control)
-    # the rows on the true state see it as `twip run` does: wheels in the air not trusted
+    # the rows on the true state: wheels in the air not trusted (as `twip run`), the
+    # body's speed there (`twip run` holds the grounded one)
     contact = (default_sensing(plant, plant_params, airborne_speed="body")
                if cond.sensing is None else None)
     if contact is not None:
