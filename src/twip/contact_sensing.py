@@ -73,6 +73,13 @@ _RATES = slice(State.DTHETA_R, State.DTHETA_L + 1)  # [θ̇_r, θ̇_l]
 FloatArray = NDArray[np.float64]
 
 
+def _check_airborne_speed(airborne_speed: object) -> None:
+    """Refuse an ``airborne_speed`` that is not one of `AIRBORNE_SPEEDS` (`ConfigError`)."""
+    if airborne_speed not in AIRBORNE_SPEEDS:
+        raise ConfigError(f"airborne_speed must be one of {', '.join(AIRBORNE_SPEEDS)}, "
+                          f"got {airborne_speed!r}")
+
+
 def _with_state(observation: Observation, state: np.ndarray) -> Observation:
     """Return ``observation`` with ``state`` (9,) in place of its state.
 
@@ -110,9 +117,7 @@ class ContactAwareSensing:
 
     def __init__(self, params: RobotParams, min_normal_force: float = 0.0,
                  gyro_yaw_rate: bool = True, airborne_speed: str = "held") -> None:
-        if airborne_speed not in AIRBORNE_SPEEDS:
-            raise ConfigError(f"airborne_speed must be one of {', '.join(AIRBORNE_SPEEDS)}, "
-                              f"got {airborne_speed!r}")
+        _check_airborne_speed(airborne_speed)
         self.params = params
         self.min_normal_force = float(min_normal_force)
         self.gyro_yaw_rate = bool(gyro_yaw_rate)
@@ -240,9 +245,7 @@ def default_sensing(plant_name: str, params: RobotParams,
     Raises:
         ConfigError: If ``airborne_speed`` is not one of `AIRBORNE_SPEEDS` (on every plant).
     """
-    if airborne_speed not in AIRBORNE_SPEEDS:
-        raise ConfigError(f"airborne_speed must be one of {', '.join(AIRBORNE_SPEEDS)}, "
-                          f"got {airborne_speed!r}")
+    _check_airborne_speed(airborne_speed)
     if plant_name not in ("mujoco", "pybullet"):
         return None
     return ContactAwareSensing(params, airborne_speed=airborne_speed)

@@ -324,9 +324,8 @@ def sampling_period(params: RobotParams) -> float:
     Args:
         params: The robot (L in [m], g in [m/s²], ω_max in [rad/s]).
     """
-    paper = RobotParams()
-    time = math.sqrt(params.axle_to_com / params.gravity)
-    ratio = time / math.sqrt(paper.axle_to_com / paper.gravity)
+    time = Scales.of(params).time
+    ratio = time / Scales.of(RobotParams()).time
     speed = params.max_motor_speed * time / STEP_MOTOR_SPEED
     if speed < 1.0:
         ratio *= speed
