@@ -8,6 +8,7 @@ import pytest
 
 from twip import robustness
 from twip.ground_aware import GroundAwareController, find_wrapped
+from twip.load_estimate import LoadEstimate
 from twip.mpc.controller import DMDMPC
 
 TASK = robustness.STUDY_TASK.replace(duration=0.05)
@@ -58,3 +59,25 @@ def test_the_ground_horizon_reaches_only_the_rows_with_sensors(
         ground, adaptive = _mpc("dmd-mpc-ground", condition), _mpc("dmd-mpc-adaptive", condition)
         assert dataclasses.asdict(ground.config) == dataclasses.asdict(adaptive.config)
         assert ground.config.horizon == adaptive_horizon
+
+
+def test_the_sensed_row_learns_the_load_from_the_robots_motion(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """``GROUND_SETTINGS["load_estimate"]``: a LoadEstimate on the nominal robot in the chain."""
+    monkeypatch.setitem(robustness.GROUND_SETTINGS, "load_estimate", True)
+    setup = robustness.build_trial("dmd-mpc-ground", "sensed-combined", 3, "builtin", task=TASK)
+    ground = setup.controller
+    assert isinstance(ground, GroundAwareController)
+    estimate = ground.load_estimate
+    assert isinstance(estimate, LoadEstimate)
+    nominal = TASK.build_params()
+    assert estimate.mass == pytest.approx(nominal.body_mass + 2.0 * nominal.wheel_mass)
+    assert estimate.mass != pytest.approx(setup.plant_params.body_mass
+                                          + 2.0 * setup.plant_params.wheel_mass)
+    # the sensed row's compensator knows its latency and delay: the torque's lag
+    condition = robustness.CONDITIONS["sensed-combined"]
+    assert ground.command_lag == pytest.approx(condition.sensing.latency
+                                               + condition.actuation_delay)
+    monkeypatch.setitem(robustness.GROUND_SETTINGS, "load_estimate", False)
+    setup = robustness.build_trial("dmd-mpc-ground", "sensed-combined", 3, "builtin", task=TASK)
+    assert setup.controller.load_estimate is None

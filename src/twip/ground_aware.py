@@ -64,11 +64,12 @@ from twip.actuator_health import (
     release_torque_bounds,
     update_torque_bounds,
 )
-from twip.compensation import DisturbanceObserver
+from twip.compensation import DisturbanceObserver, LatencyCompensator
 from twip.control import Controller, ControllerWrapper
 from twip.estimation import SensorEstimator, WheelRadiusEstimator
 from twip.exceptions import ParameterError
 from twip.grip_estimate import GripEstimate
+from twip.load_estimate import LoadEstimate
 from twip.model import State
 from twip.params import RobotParams
 from twip.references import ReferenceGenerator
@@ -302,6 +303,8 @@ class GroundAwareEstimator(SensorEstimator):
         self.radius_rollback = ticks
         self._radius_back = RadiusRollback(self.radius_rollback)
         self.load = normal_load(self.params, 0.0, 0.0, 0.0)
+        #: The encoders' absolute wheel rates ``[θ̇_r, θ̇_l]`` in [rad/s], last tick.
+        self.encoder_wheel_rates = np.zeros(2)
 
     def reset(self, observation: Observation) -> None:
         """Start over (the estimator's reset), all wheels gripping."""
@@ -317,6 +320,7 @@ class GroundAwareEstimator(SensorEstimator):
         acceleration = axle_acceleration(r.accel, self.settings.imu_height, phi, dphi,
                                          self._ddphi, self._dpsi, self._ddpsi)
         rates = np.asarray(r.encoder_rate, dtype=np.float64) + dphi
+        self.encoder_wheel_rates = rates
         was_sliding = self.ground.any_sliding
         sliding = self.ground.update(acceleration, dpsi_gyro, self.wheel_radius * rates, dt)
         radius = self.radius_estimator
@@ -483,7 +487,8 @@ class GroundAwareController(ControllerWrapper):
                  cone_margin: float = 1.0, grip_on_slide: bool = False,
                  grip_hold: float = 0.0, grip_estimate: GripEstimate | None = None,
                  speed_in_plan: bool = False, speed_factor: float = 1.0,
-                 single_support: str = "mean") -> None:
+                 single_support: str = "mean", load_estimate: LoadEstimate | None = None
+                 ) -> None:
         if not isinstance(getattr(sensing, "ground", None), SlipDetector):
             raise ParameterError("sensing", type(sensing).__name__,
                                  "a sensing with a SlipDetector as its ground attribute")
@@ -539,6 +544,15 @@ class GroundAwareController(ControllerWrapper):
                            else ("speed_factor", self.speed_factor))
             raise ParameterError(name, value, "a DMD-MPC with a condensed QP and the "
                                  "motor-speed limit in the chain")
+        if load_estimate is not None and not isinstance(load_estimate, LoadEstimate):
+            raise ParameterError("load_estimate", type(load_estimate).__name__,
+                                 "a LoadEstimate or None")
+        self.load_estimate = load_estimate
+        compensator = find_wrapped(controller, LatencyCompensator)
+        #: Time in [s] from a command to the state the sensing describes (the load
+        #: estimate's lag): the compensator's latency plus its actuation delay, else 0.
+        self.command_lag = (0.0 if compensator is None else
+                            compensator.measurement_latency + compensator.actuation_delay)
         self.rollback = int(rollback)
         if self.rollback < 0:
             raise ParameterError("rollback", rollback, "a number of ticks >= 0")
@@ -568,6 +582,8 @@ class GroundAwareController(ControllerWrapper):
             self.grip_estimate.reset()
         if self._speed is not None:
             self._speed.set(1.0)
+        if self.load_estimate is not None:
+            self.load_estimate.reset()
 
     def control(self, observation: Observation, reference: ReferenceGenerator) -> FloatArray:
         """Hold what slip corrupts, control, then limit the torques of sliding wheels."""
@@ -575,6 +591,11 @@ class GroundAwareController(ControllerWrapper):
         sliding = ground.any_sliding
         if self.observer is not None and self.hold_observer:
             self._hold(sliding)
+        estimate = self.load_estimate
+        if estimate is not None:
+            s = self.sensing
+            estimate.update(observation.time, self.command_lag, ground.axle_speed, s.phi,
+                            s.dphi, s.encoder_wheel_rates, self._radius())
         load = self._load()
         grip = self._grip(load)  # the sensing's estimate is this tick's throughout
         gripping = self.grip_on_slide and not (sliding or ground.since_slide < self.grip_hold)
@@ -595,6 +616,8 @@ class GroundAwareController(ControllerWrapper):
                                      dtype=np.float64), ground, sliding, grip, gripping)
         if self.grip_estimate is not None:
             self.grip_estimate.command(tau)  # the torque sent, after `_limit`
+        if estimate is not None:
+            estimate.command(observation.time, tau)
         return tau
 
     def _limit(self, tau: FloatArray, ground: SlipDetector, sliding: bool, grip: float,
@@ -662,7 +685,13 @@ class GroundAwareController(ControllerWrapper):
         self._was_sliding = sliding
 
     def _load(self) -> float:
-        """The normal load n̂ in [N] on both wheels: the sensing's estimate, else at rest."""
+        """The normal load n̂ in [N] on both wheels.
+
+        The load estimate's, where there is one; else the sensing's estimate; else at rest.
+        """
+        if self.load_estimate is not None:
+            s = self.sensing
+            return self.load_estimate.load(s.phi, s.dphi, s._ddphi)
         return float(getattr(self.sensing, "load", self._static_load))
 
     def _radius(self) -> float:

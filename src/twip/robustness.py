@@ -60,6 +60,7 @@ from twip.ground_aware import (
     SlipDetector,
     build_ground_sensing,
 )
+from twip.load_estimate import LoadEstimate
 from twip.model import State
 from twip.params import RobotParams
 from twip.plants import build_plant
@@ -213,7 +214,11 @@ GROUND_VARIANTS: frozenset[str] = frozenset({"dmd-mpc-ground"})
 #: friction holds (``lean_limit``, the MPC's ``pitch_reference_limit`` in the rows with
 #: sensors) (chosen on trials 0–99, docs/robustness.md), and the heading from the
 #: gyroscope alone while a wheel slides (``gyro_heading``: the yaw estimate's odometry pull
-#: re-based; chosen on the failing trials of 0–399 and trials 0–99). ``horizon``: the
+#: re-based; chosen on the failing trials of 0–399 and trials 0–99), the cone's load
+#: from the robot's own motion (``load_estimate``: a
+#: [`LoadEstimate`][twip.load_estimate.LoadEstimate] of the mass from the momentum
+#: balance, on the nominal robot) with ``cone_margin`` 1.05 (chosen on trials 600–799).
+#: ``horizon``: the
 #: plan's horizon N in the rows with sensors (the MPC's ``horizon``; ``None`` keeps the
 #: variant's, the paper's N = 6). Opt-in and measured,
 #: not adopted: the yaw rate from the gyroscope while sliding (``gyro_yaw``), the grip
@@ -224,11 +229,11 @@ GROUND_SETTINGS: dict[str, Any] = {
     "slip_speed": 0.25, "time_constant": 0.3, "hold": 0.1, "max_slide": 0.4,
     "hold_speed": False, "radius_hold": 1.0, "traction": False, "hold_observer": True,
     "hold_yaw": True, "grip_limit": False, "grip_in_plan": False, "rollback": 3,
-    "grip_margin": 1.0, "cone_in_plan": True, "cone_margin": 1.0, "grip_on_slide": False,
+    "grip_margin": 1.0, "cone_in_plan": True, "cone_margin": 1.05, "grip_on_slide": False,
     "grip_hold": 0.0, "radius_rollback": 15, "speed_in_plan": False, "speed_factor": 1.0,
     "grip_estimate": False, "grip_floor": 0.6, "grip_estimate_margin": 1.0,
     "grip_restore": 5.0, "grip_window": 4, "single_support": "mean", "lean_limit": "friction",
-    "gyro_heading": True, "gyro_yaw": False, "horizon": None,
+    "gyro_heading": True, "gyro_yaw": False, "horizon": None, "load_estimate": True,
 }
 
 #: Controllers of the study (today's settings), then the variants.
@@ -558,6 +563,8 @@ def build_trial(controller: str, condition: str | Condition, trial: int,
                                 window=ground.pop("grip_window"))
             if bool(ground.pop("grip_estimate")):
                 ground_control["grip_estimate"] = grip
+            if bool(ground.pop("load_estimate")):
+                ground_control["load_estimate"] = LoadEstimate(nominal)
             sensing = build_ground_sensing(sensor_settings, plant_params, nominal,
                                            detector=SlipDetector(nominal, **ground), **held)
         else:
