@@ -448,7 +448,9 @@ def analyse_trial(trial: int, record: dict[str, Any] | None, args: argparse.Name
                                     guess=None if args.from_rest else row["guess"])
         entry = {k: v for k, v in row.items() if k != "guess"}
         entry["index"] = index
+        entry["profile"] = profile(row["guess"][0], row["guess"][2])
         entry["best"] = dict(best.__dict__)
+        entry["best"]["profile"] = profile(best.states[0], best.states[2])
         if best.ratio is not None:
             entry["best"]["replay_ratio"], entry["best"]["replay_end"] = replay(
                 params, push, state, best.torques)
@@ -478,12 +480,12 @@ def profile(phi: Sequence[float], v: Sequence[float], step: float = STEP
 
     Returns:
         (largest |φ| in `RATIO_WINDOW` [rad], largest |φ| [rad], its time [s], largest |v|
-        [m/s], the distance from the push's start to the end [m]).
+        [m/s], the largest distance from where the push began [m], trapezoidal in v).
     """
     phi_a, v_a = np.abs(np.asarray(phi, dtype=float)), np.asarray(v, dtype=float)
     early = phi_a[:round(RATIO_WINDOW / step) + 1]
     at = int(np.argmax(phi_a))
-    travel = abs(float(np.sum(0.5 * (v_a[1:] + v_a[:-1])) * step))
+    travel = float(np.max(np.abs(np.cumsum(0.5 * (v_a[1:] + v_a[:-1])) * step)))
     return float(early.max()), float(phi_a[at]), at * step, float(np.abs(v_a).max()), travel
 
 
@@ -499,8 +501,8 @@ def table(lines: Sequence[dict[str, Any]], records: dict[int, dict[str, Any]],
     """
     nominal = RobotParams()
     head = ("| trial | body × | R ω_max [m/s] | PyBullet | push | least ratio (push / max) "
-            "| executed ratio (push / max) | least: lean ≤ 0.6 s, peak lean at [s], |v|, travel "
-            "| executed: the same |\n|---|---:|---:|---|---:|---:|---:|---|---|\n")
+            "| executed ratio (push / max) | least: lean ≤ 0.6 s, peak lean at [s], peak speed, "
+            "farthest | executed: the same |\n|---|---:|---:|---|---:|---:|---:|---|---|\n")
     rows = []
     for line in sorted(lines, key=lambda d: (bool(d["pybullet_success"]), d["trial"])):
         pushes = line["pushes"]
@@ -513,11 +515,14 @@ def table(lines: Sequence[dict[str, Any]], records: dict[int, dict[str, Any]],
         p, b = pushes[at], pushes[at]["best"]
         factor = records.get(line["trial"], {}).get("factors", {}).get("wheel_radius", math.nan)
         bound = factor * nominal.wheel_radius * nominal.max_motor_speed
-        ours = profile(b["states"][0], b["states"][2])
-        guess = executed[line["trial"]]["pushes"][p.get("index", at)]["guess"]
-        theirs = profile(guess[0], guess[2])
+        ours, theirs = b.get("profile"), p.get("profile")
+        if ours is None:
+            ours = profile(b["states"][0], b["states"][2])
+        if theirs is None:
+            guess = executed[line["trial"]]["pushes"][p.get("index", at)]["guess"]
+            theirs = profile(guess[0], guess[2])
 
-        def text(q: tuple[float, float, float, float, float]) -> str:
+        def text(q: Sequence[float]) -> str:
             return f"{q[0]:.2f}, {q[1]:.2f} at {q[2]:.2f}, {q[3]:.2f}, {q[4]:.2f}"
 
         verdict = "pass" if line["pybullet_success"] else "**fail**"
@@ -527,6 +532,25 @@ def table(lines: Sequence[dict[str, Any]], records: dict[int, dict[str, Any]],
             f"| {p['ratio']:.2f} / {max(q['ratio'] for q in pushes):.2f} "
             f"| {text(ours)} | {text(theirs)} |")
     return head + "\n".join(rows) + "\n"
+
+
+def strip(line: dict[str, Any], executed: dict[int, dict[str, Any]]) -> dict[str, Any]:
+    """Return a JSON line without the best catch's trajectory, its `profile`s kept.
+
+    ``executed`` is stage 1's lines by trial (the executed catch's profile, where the
+    line lacks it).
+    """
+    pushes = []
+    for i, p in enumerate(line["pushes"]):
+        best = {k: v for k, v in p["best"].items() if k not in ("states", "torques")}
+        if "profile" not in best:
+            best["profile"] = profile(p["best"]["states"][0], p["best"]["states"][2])
+        entry = {**p, "best": best}
+        if "profile" not in entry:
+            guess = executed[line["trial"]]["pushes"][p.get("index", i)]["guess"]
+            entry["profile"] = profile(guess[0], guess[2])
+        pushes.append(entry)
+    return {**line, "pushes": pushes}
 
 
 def _settings(line: dict[str, Any] | argparse.Namespace) -> tuple[Any, ...]:
@@ -560,15 +584,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True, help="JSON lines, appended")
     parser.add_argument("--table", action="store_true",
                         help="print the Markdown table of --out's lines and stop")
+    parser.add_argument("--strip", type=Path, default=None,
+                        help="write --out's lines here without the trajectories and stop")
     parser.add_argument("--cache", type=Path, default=None,
                         help="JSON lines of stage 1 (the executed catches), reused and appended")
     args = parser.parse_args(argv)
     first, last = (int(v) for v in args.range.split("-"))
     failing, control, records = study_trials(args.results, first, last, args.control)
-    if args.table:
+    if args.table or args.strip is not None:
         lines = [json.loads(text) for text in args.out.read_text().splitlines() if text.strip()]
         cached = ({} if args.cache is None else
                   {d["trial"]: d for d in map(json.loads, args.cache.read_text().splitlines())})
+        if args.strip is not None:
+            args.strip.write_text("".join(json.dumps(strip(d, cached)) + "\n" for d in lines))
+            return 0
         print(table([d for d in lines if _settings(d) == _settings(args)], records, cached),
               end="")
         return 0

@@ -40,6 +40,7 @@ SPREAD = RobotParams().replace(body_mass=12.3, body_inertia_yy=1.3, axle_to_com=
 
 @pytest.mark.parametrize("seed", range(5))
 def test_planar_dynamics_are_the_models(seed: int) -> None:
+    """At random states and pushes the planar terms are TWIPModel's and the cone's load."""
     rng = np.random.default_rng(seed)
     model = TWIPModel(SPREAD)
     R = SPREAD.wheel_radius
@@ -63,12 +64,14 @@ def test_planar_dynamics_are_the_models(seed: int) -> None:
 
 
 def test_failing_push_is_the_first_unrecovered() -> None:
+    """A failing trial's push is its first unrecovered one; a passing trial has none."""
     assert cf.failing_push({"success": True, "recovered": [True] * 4}) is None
     assert cf.failing_push({"success": False, "recovered": [True, True, False, False]}) == 2
     assert cf.failing_push(None) is None
 
 
 def test_best_catch_replays_on_the_full_model() -> None:
+    """The optimum keeps its bounds, replays on the full model, and a longer catch needs less."""
     pytest.importorskip("casadi")
     params = RobotParams()
     push = cf.PlanarPush(forward=60.0, up=-20.0, point_forward=0.0,
