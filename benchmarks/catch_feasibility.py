@@ -37,12 +37,20 @@ Stages (one process, nothing in parallel):
 2. ``optimal``: the optimal control problem above for each push, from the executed state
    before the push (or from rest upright with ``--from-rest``).
 
-Run (CasADi with IPOPT: ``pip install 'twip-mpc[catch]'``)::
+Run (CasADi with IPOPT: `pip install 'twip-mpc[catch]'`):
 
-    nice -n 5 python benchmarks/catch_feasibility.py --trials 629,632 --out /tmp/catch.jsonl
+```bash
+nice -n 5 python benchmarks/catch_feasibility.py --failures --control 30 \
+    --out catch.jsonl --cache executed.jsonl
+python benchmarks/catch_feasibility.py --out catch.jsonl --cache executed.jsonl --table
+```
 
-``--failures`` takes PyBullet's failing trials of a study's JSON lines, ``--control N`` as
-many passing ones (half with body × ≤ 0.93, half above, in trial order).
+`--trials 629,632` names trials; `--failures` takes PyBullet's failing trials of the
+study's JSON lines (`--results`, `--range`), `--control N` as many passing ones (half with
+body × ≤ 0.93, half above, in trial order). `--horizon`, `--max-travel`, `--from-rest`
+and `--no-speed-limit` change the problem; `--failing-push-only` solves only the push a
+failing trial did not recover; `--cache` keeps stage 1 for the next run; `--table` prints
+the per-trial Markdown table and `--strip` writes the lines without the trajectories.
 """
 
 from __future__ import annotations
