@@ -75,11 +75,11 @@ class LoadEstimate:
     Args:
         params: The controller's (nominal) robot parameters: the prior, R, I_w, b, the
             rolling resistance, g, the torque limit.
-        quiet_rate: A window starts and ends where the pitch rate is below this, in
-            [rad/s] (or changes sign): so that c, which moves with M during a catch, is
-            weighed by little.
-        min_window: Shortest window in [s].
-        max_window: Longest window in [s]; a longer one is dropped.
+        window: Length in [s] of a fit window (windows do not overlap).
+        probe: Length in [s] of the push test's probes inside a window.
+        push_share: Share of the momentum's change (or of the ground's impulse, the
+            larger) that a probe may leave unexplained before its window counts as pushed.
+        push_floor: The probe's allowance in [N·s] on top of that share (noise).
         min_speed_change: Least |Δv| in [m/s] over a window for it to enter the fit.
         gate: A window whose residual exceeds ``gate`` standard deviations of its
             prediction (the estimate's and the impulse's) is a push (or a fault) and
