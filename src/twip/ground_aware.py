@@ -69,7 +69,7 @@ from twip.control import Controller, ControllerWrapper
 from twip.estimation import SensorEstimator, WheelRadiusEstimator
 from twip.exceptions import ParameterError
 from twip.grip_estimate import GripEstimate
-from twip.load_estimate import LoadEstimate
+from twip.load_estimate import LoadEstimate, vertical_load
 from twip.model import State
 from twip.params import RobotParams
 from twip.references import ReferenceGenerator
@@ -127,8 +127,8 @@ def normal_load(params: RobotParams, phi: float, dphi: float, ddphi: float,
         vertical_force: F_z in [N].
     """
     p = params
-    lift = p.body_mass * p.axle_to_com * (ddphi * math.sin(phi) + dphi * dphi * math.cos(phi))
-    return (p.body_mass + 2.0 * p.wheel_mass) * p.gravity - lift - vertical_force
+    return vertical_load(p.body_mass + 2.0 * p.wheel_mass, p.body_mass * p.axle_to_com,
+                         p.gravity, phi, dphi, ddphi, vertical_force)
 
 
 class SlipDetector:

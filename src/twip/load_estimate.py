@@ -69,6 +69,27 @@ from twip.params import RobotParams
 FloatArray = NDArray[np.float64]
 
 
+def vertical_load(mass: float, moment: float, gravity: float, phi: float, dphi: float,
+                  ddphi: float, vertical_force: float = 0.0) -> float:
+    r"""Return the normal load on both wheels in [N] (+ pushes up).
+
+    $n = M g - c\,(\ddot\phi\sin\phi + \dot\phi^2\cos\phi) - F_z$: the vertical
+    momentum balance with the axle at the wheels' height
+    ([`normal_load`][twip.ground_aware.normal_load] on a robot's parameters).
+
+    Args:
+        mass: M = m_b + 2 m_w in [kg].
+        moment: c = m_b L in [kg·m].
+        gravity: g in [m/s²].
+        phi: Pitch in [rad].
+        dphi: Pitch rate in [rad/s].
+        ddphi: Pitch acceleration in [rad/s²].
+        vertical_force: The vertical part F_z of a push in [N] (up positive).
+    """
+    lift = moment * (ddphi * math.sin(phi) + dphi * dphi * math.cos(phi))
+    return mass * gravity - lift - vertical_force
+
+
 class LoadEstimate:
     """The mass M = m_b + 2 m_w and the moment c = m_b L from the momentum balance.
 
@@ -156,8 +177,7 @@ class LoadEstimate:
             dphi: Pitch rate in [rad/s].
             ddphi: Pitch acceleration in [rad/s²].
         """
-        lift = ddphi * math.sin(phi) + dphi * dphi * math.cos(phi)
-        return self.mass * self.params.gravity - self.moment * lift
+        return vertical_load(self.mass, self.moment, self.params.gravity, phi, dphi, ddphi)
 
     def command(self, time: float, tau: FloatArray) -> None:
         """Record the torques ``[τ_r, τ_l]`` in [N·m] sent at ``time`` in [s]."""
@@ -255,4 +275,4 @@ class LoadEstimate:
         return np.zeros(2)
 
 
-__all__ = ["LoadEstimate"]
+__all__ = ["LoadEstimate", "vertical_load"]
