@@ -13,12 +13,18 @@ from twip.closed_loop import run_closed_loop
 from twip.compensation import LatencyCompensator
 from twip.controllers import LQRController
 from twip.exceptions import ParameterError
-from twip.ground_aware import GroundAwareController, SlipDetector, normal_load
+from twip.ground_aware import (
+    GroundAwareController,
+    SlipDetector,
+    build_ground_sensing,
+    normal_load,
+)
 from twip.load_estimate import LoadEstimate
 from twip.model import STATE_SIZE
 from twip.mpc.config import MPCConfig
 from twip.mpc.controller import DMDMPC
 from twip.references import CommandReference
+from twip.sensors import SensorSettings
 from twip.simulation import Observation
 
 NOMINAL = RobotParams()
@@ -131,7 +137,7 @@ class _Sensing:
         self.ground = SlipDetector(params)
         self.load = 0.5 * normal_load(params, 0.0, 0.0, 0.0)
         self.wheel_radius = params.wheel_radius
-        self.phi = self.dphi = self._ddphi = 0.0
+        self.phi = self.dphi = self.ddphi = 0.0
         self.encoder_wheel_rates = np.zeros(2)
 
 
@@ -155,3 +161,24 @@ def test_the_ground_wrapper_hands_the_estimated_load_to_the_cone() -> None:
     assert estimate.mass == pytest.approx(NOMINAL.body_mass + 2.0 * NOMINAL.wheel_mass)
     with pytest.raises(ParameterError, match="load_estimate"):
         GroundAwareController(ctrl, _Sensing(NOMINAL), NOMINAL, load_estimate=object())
+
+
+@pytest.mark.parametrize("missing", ["phi", "dphi", "ddphi", "encoder_wheel_rates"])
+def test_a_sensing_without_what_the_estimate_reads_is_refused_at_construction(missing) -> None:
+    ctrl = DMDMPC(NOMINAL, MPCConfig(friction_load="measured"))
+    sensing = _Sensing(NOMINAL)
+    delattr(sensing, missing)
+    with pytest.raises(ParameterError, match=missing):
+        GroundAwareController(ctrl, sensing, NOMINAL, cone_in_plan=True,
+                              load_estimate=LoadEstimate(NOMINAL))
+    # without a load estimate the wrapper reads none of them
+    GroundAwareController(ctrl, sensing, NOMINAL, cone_in_plan=True)
+
+
+def test_the_study_sensing_is_accepted_before_its_first_reset() -> None:
+    # its pitch is a property of the estimate, which exists only after the reset: the
+    # check must not evaluate it
+    sensing = build_ground_sensing(SensorSettings(estimator="complementary"), NOMINAL, NOMINAL)
+    ctrl = DMDMPC(NOMINAL, MPCConfig(friction_load="measured"))
+    GroundAwareController(ctrl, sensing, NOMINAL, cone_in_plan=True,
+                          load_estimate=LoadEstimate(NOMINAL))

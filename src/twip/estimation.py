@@ -317,6 +317,10 @@ class SensorEstimator:
         self.rejected = 0
         self.last_rejected = False
         self.estimate = np.zeros(STATE_SIZE)
+        #: The pitch estimate φ in [rad] (+ forward) and its rate φ̇ in [rad/s]; 0 until
+        #: the first reset, which sets them from the accelerometer.
+        self.phi = self.dphi = 0.0
+        self._ddphi = 0.0
 
     # --- Sensing protocol ----------------------------------------------------------------
     def reset(self, observation: Observation) -> None:
@@ -372,6 +376,15 @@ class SensorEstimator:
         self.estimate = self._state()
         return Observation(time=observation.time, state=self.estimate.copy(),
                            applied_torque=readings.applied_torque)
+
+    @property
+    def ddphi(self) -> float:
+        """The pitch acceleration φ̈ in [rad/s²] (+ pitching forward).
+
+        The estimated pitch rate's change over the last tick divided by its length (0
+        before the second tick).
+        """
+        return self._ddphi
 
     @property
     def wheel_radius(self) -> float:

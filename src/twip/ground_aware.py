@@ -476,7 +476,9 @@ class GroundAwareController(ControllerWrapper):
             on the body).
 
     Raises:
-        ParameterError: If ``sensing`` has no ``ground`` detector.
+        ParameterError: If ``sensing`` has no ``ground`` detector, or, with a
+            ``load_estimate``, lacks the pitch, its rate and acceleration
+            (``phi``, ``dphi``, ``ddphi``) or ``encoder_wheel_rates``.
     """
 
     def __init__(self, controller: Controller, sensing: Any, params: RobotParams, *,
@@ -547,6 +549,13 @@ class GroundAwareController(ControllerWrapper):
         if load_estimate is not None and not isinstance(load_estimate, LoadEstimate):
             raise ParameterError("load_estimate", type(load_estimate).__name__,
                                  "a LoadEstimate or None")
+        if load_estimate is not None:
+            missing = [name for name in _LOAD_ESTIMATE_READS if not _provides(sensing, name)]
+            if missing:
+                raise ParameterError("sensing", type(sensing).__name__,
+                                     "a sensing that provides " + ", ".join(_LOAD_ESTIMATE_READS)
+                                     + " for the load estimate (a GroundAwareEstimator); "
+                                     "missing: " + ", ".join(missing))
         self.load_estimate = load_estimate
         compensator = find_wrapped(controller, LatencyCompensator)
         #: Time in [s] from a command to the state the sensing describes (the load
@@ -691,7 +700,7 @@ class GroundAwareController(ControllerWrapper):
         """
         if self.load_estimate is not None:
             s = self.sensing
-            return self.load_estimate.load(s.phi, s.dphi, s._ddphi)
+            return self.load_estimate.load(s.phi, s.dphi, s.ddphi)
         return float(getattr(self.sensing, "load", self._static_load))
 
     def _radius(self) -> float:
@@ -712,6 +721,20 @@ class GroundAwareController(ControllerWrapper):
         self._last_time = time
         return estimate.update(ground.sliding, ground.slip,
                                self.params.friction_coefficient * share, self._radius(), dt)
+
+
+#: What [`GroundAwareController`][twip.ground_aware.GroundAwareController] reads of its
+#: sensing each tick when it has a load estimate: the pitch in [rad], its rate in [rad/s]
+#: and acceleration in [rad/s²], the encoders' absolute wheel rates in [rad/s].
+_LOAD_ESTIMATE_READS: tuple[str, ...] = ("phi", "dphi", "ddphi", "encoder_wheel_rates")
+
+
+def _provides(sensing: Any, name: str) -> bool:
+    """Whether ``sensing`` has ``name``: an attribute of its own or of its class.
+
+    Not ``hasattr``, which would evaluate a property before the sensing's first reset.
+    """
+    return name in getattr(sensing, "__dict__", {}) or hasattr(type(sensing), name)
 
 
 #: The observer's attributes that make up its estimate (for the roll-back).
