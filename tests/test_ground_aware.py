@@ -242,7 +242,8 @@ def test_the_plan_knows_the_grip_limit(monkeypatch: pytest.MonkeyPatch) -> None:
     from twip import robustness
     from twip.closed_loop import run_closed_loop
 
-    for name, value in (("grip_in_plan", True), ("grip_limit", True), ("cone_in_plan", False)):
+    for name, value in (("grip_in_plan", True), ("grip_limit", True), ("cone_in_plan", False),
+                        ("cone_split", "equal")):
         monkeypatch.setitem(robustness.GROUND_SETTINGS, name, value)
 
     task = robustness.STUDY_TASK.replace(duration=0.05)

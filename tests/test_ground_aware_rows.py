@@ -81,3 +81,13 @@ def test_the_sensed_row_learns_the_load_from_the_robots_motion(
     monkeypatch.setitem(robustness.GROUND_SETTINGS, "load_estimate", False)
     setup = robustness.build_trial("dmd-mpc-ground", "sensed-combined", 3, "builtin", task=TASK)
     assert setup.controller.load_estimate is None
+
+
+@pytest.mark.parametrize("split", ["equal", "lesser"])
+def test_the_sensed_row_splits_the_cone_as_its_settings_say(
+        monkeypatch: pytest.MonkeyPatch, split: str) -> None:
+    """``GROUND_SETTINGS["cone_split"]`` reaches the sensed row's ground wrapper."""
+    monkeypatch.setitem(robustness.GROUND_SETTINGS, "cone_split", split)
+    setup = robustness.build_trial("dmd-mpc-ground", "sensed-combined", 3, "builtin", task=TASK)
+    assert isinstance(setup.controller, GroundAwareController)
+    assert setup.controller.cone_split == split

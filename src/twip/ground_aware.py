@@ -58,20 +58,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from twip.actuator_health import (
-    TorqueBounds,
-    find_torque_bounds,
-    release_torque_bounds,
-    update_torque_bounds,
-)
+from twip.actuator_health import find_torque_bounds, release_torque_bounds
 from twip.compensation import DisturbanceObserver, LatencyCompensator
 from twip.control import Controller, ControllerWrapper
 from twip.estimation import SensorEstimator, WheelRadiusEstimator
 from twip.exceptions import ParameterError
 from twip.grip_estimate import GripEstimate
-from twip.load_estimate import LoadEstimate, vertical_load
+from twip.load_estimate import LoadEstimate, WheelLoadSplit, vertical_load
 from twip.model import State
 from twip.params import RobotParams
+from twip.plan_limits import PlanSpeedLimit, PlanTorqueBounds, find_measured_cone, find_wrapped
 from twip.references import ReferenceGenerator
 from twip.sensors import (
     SensorReadings,
@@ -396,18 +392,6 @@ class RadiusRollback:
             self._history.append(estimator.snapshot())
 
 
-def find_wrapped(controller: Any, kind: type) -> Any:
-    """Return the first controller of type ``kind`` in a chain of wrappers, or None."""
-    seen = 0
-    while controller is not None and seen < 64:
-        if isinstance(controller, kind):
-            return controller
-        controller = controller.__dict__.get("controller") if hasattr(controller,
-                                                                      "__dict__") else None
-        seen += 1
-    return None
-
-
 class GroundAwareController(ControllerWrapper):
     r"""Traction control, and hold what a slide corrupts.
 
@@ -474,6 +458,14 @@ class GroundAwareController(ControllerWrapper):
             gripping wheel the sum of the two, up to ±τ_max, the free wheel what is
             left: the ground force the plan asked of both wheels, and the same torque
             on the body).
+        load_estimate: A [`LoadEstimate`][twip.load_estimate.LoadEstimate] whose load
+            (the robot's mass learnt from its motion) the cone takes; None: the sensing's.
+        cone_split: How the cone's load divides between the wheels: ``"equal"`` (half
+            each) or ``"lesser"`` (both wheels the lesser wheel's share,
+            $(\hat n - |n_r - n_l|)/2$, the difference from the rigid model's roll balance
+            at the sensed state, [`WheelLoadSplit`][twip.load_estimate.WheelLoadSplit]:
+            equal ground forces add no yaw moment, so a turn that loads one wheel cannot
+            feed itself).
 
     Raises:
         ParameterError: If ``sensing`` has no ``ground`` detector, or, with a
@@ -489,8 +481,8 @@ class GroundAwareController(ControllerWrapper):
                  cone_margin: float = 1.0, grip_on_slide: bool = False,
                  grip_hold: float = 0.0, grip_estimate: GripEstimate | None = None,
                  speed_in_plan: bool = False, speed_factor: float = 1.0,
-                 single_support: str = "mean", load_estimate: LoadEstimate | None = None
-                 ) -> None:
+                 single_support: str = "mean", load_estimate: LoadEstimate | None = None,
+                 cone_split: str = "equal") -> None:
         if not isinstance(getattr(sensing, "ground", None), SlipDetector):
             raise ParameterError("sensing", type(sensing).__name__,
                                  "a sensing with a SlipDetector as its ground attribute")
@@ -505,7 +497,7 @@ class GroundAwareController(ControllerWrapper):
         self.grip_limit = bool(grip_limit)
         self.observer = find_wrapped(controller, DisturbanceObserver)
         self.grip_in_plan = bool(grip_in_plan)
-        self._plan = _TorqueBounds.find(controller) if grip_in_plan else None
+        self._plan = PlanTorqueBounds.find(controller) if grip_in_plan else None
         if not (math.isfinite(grip_margin) and grip_margin > 0.0):
             raise ParameterError("grip_margin", grip_margin, "a factor > 0")
         self.grip_margin = float(grip_margin)
@@ -540,7 +532,7 @@ class GroundAwareController(ControllerWrapper):
         self.speed_in_plan = bool(speed_in_plan)
         self.speed_factor = float(speed_factor)
         wants_speed = self.speed_in_plan or self.speed_factor != 1.0
-        self._speed = _MotorSpeedLimit.find(controller) if wants_speed else None
+        self._speed = PlanSpeedLimit.find(controller) if wants_speed else None
         if wants_speed and self._speed is None:
             name, value = (("speed_in_plan", True) if self.speed_in_plan
                            else ("speed_factor", self.speed_factor))
@@ -557,6 +549,16 @@ class GroundAwareController(ControllerWrapper):
                                      + " for the load estimate (a GroundAwareEstimator); "
                                      "missing: " + ", ".join(missing))
         self.load_estimate = load_estimate
+        if cone_split not in ("equal", "lesser"):
+            raise ParameterError("cone_split", cone_split, "'equal' or 'lesser'")
+        if cone_split == "lesser":
+            missing = [name for name in _SPLIT_READS if not _provides(sensing, name)]
+            if self._cone is None or missing:
+                raise ParameterError("cone_split", cone_split, "'equal', or cone_in_plan with "
+                                     "a sensing that provides " + ", ".join(_SPLIT_READS))
+        self.cone_split = cone_split
+        self._split = WheelLoadSplit(params) if cone_split == "lesser" else None
+        self._sent = np.zeros(2)
         compensator = find_wrapped(controller, LatencyCompensator)
         #: Time in [s] from a command to the state the sensing describes (the load
         #: estimate's lag): the compensator's latency plus its actuation delay, else 0.
@@ -584,6 +586,7 @@ class GroundAwareController(ControllerWrapper):
         self.held_ticks = self.yaw_held_ticks = self.traction_ticks = self.grip_ticks = 0
         self._history.clear()
         self._was_sliding = False
+        self._sent = np.zeros(2)
         self._last_time = None
         if self.observer is not None:
             self.observer.frozen = False
@@ -614,7 +617,7 @@ class GroundAwareController(ControllerWrapper):
             else:
                 self._plan.set(min(grip, self.params.max_torque))
         if self._cone is not None:
-            share = self.cone_margin * 0.5 * load
+            share = self.cone_margin * 0.5 * max(load - self._load_difference(), 0.0)
             if self.grip_estimate is not None:
                 share *= self._estimate_grip(ground, share, observation.time)
             self._cone.set_cone_load(np.array((share, share)))
@@ -623,6 +626,7 @@ class GroundAwareController(ControllerWrapper):
             self._speed.set(self.speed_factor * rho)
         tau = self._limit(np.asarray(self.controller.control(observation, reference),
                                      dtype=np.float64), ground, sliding, grip, gripping)
+        self._sent = tau
         if self.grip_estimate is not None:
             self.grip_estimate.command(tau)  # the torque sent, after `_limit`
         if estimate is not None:
@@ -703,6 +707,14 @@ class GroundAwareController(ControllerWrapper):
             return self.load_estimate.load(s.phi, s.dphi, s.ddphi)
         return float(getattr(self.sensing, "load", self._static_load))
 
+    def _load_difference(self) -> float:
+        """|n_r − n_l| in [N] from the rigid model at the sensed state (0 with ``"equal"``)."""
+        if self._split is None:
+            return 0.0
+        s = self.sensing
+        return abs(self._split.difference(s.phi, s.dphi, s.ground.axle_speed,
+                                          s.gyro_yaw_rate, self._sent))
+
     def _radius(self) -> float:
         """The wheel radius R̂ in [m] the sensing estimates (the nominal one without)."""
         return float(getattr(self.sensing, "wheel_radius", self.params.wheel_radius))
@@ -727,6 +739,9 @@ class GroundAwareController(ControllerWrapper):
 #: sensing each tick when it has a load estimate: the pitch in [rad], its rate in [rad/s]
 #: and acceleration in [rad/s²], the encoders' absolute wheel rates in [rad/s].
 _LOAD_ESTIMATE_READS: tuple[str, ...] = ("phi", "dphi", "ddphi", "encoder_wheel_rates")
+#: What it reads with ``cone_split="lesser"``: the pitch and its rate, the gyroscope's
+#: yaw rate in [rad/s] (the detector's axle speed is checked with the detector).
+_SPLIT_READS: tuple[str, ...] = ("phi", "dphi", "gyro_yaw_rate")
 
 
 def _provides(sensing: Any, name: str) -> bool:
@@ -760,100 +775,6 @@ def _restore(observer: Any, snapshot: dict[str, Any]) -> None:
             setattr(observer, name, np.copy(value) if isinstance(value, np.ndarray) else value)
 
 
-class _TorqueBounds:
-    """The torque bounds of a DMD-MPC's condensed QP in a chain, in the MPC's own units.
-
-    Found and written by the same helpers the actuator-health wrapper uses
-    ([`find_torque_bounds`][twip.actuator_health.find_torque_bounds],
-    [`update_torque_bounds`][twip.actuator_health.update_torque_bounds]: a limit in the
-    plant's units, divided by the radius correction's ρ in the chain).
-    """
-
-    def __init__(self, qp: Any, bounds: TorqueBounds) -> None:
-        self.qp = qp
-        self._bounds = bounds
-        self.scale = bounds.scale
-        # the last limit set in the plant's units, in the MPC's, and the ratio between
-        self.limit = self.bound = math.inf
-        self.ratio = 1.0
-
-    @classmethod
-    def find(cls, controller: Any) -> _TorqueBounds | None:
-        """Return the bounds of the first controller in the chain with a condensed QP."""
-        from twip.mpc.condensed import CondensedQP
-        from twip.mpc.controller import DMDMPC
-
-        bounds = find_torque_bounds(controller)
-        qp = getattr(find_wrapped(controller, DMDMPC), "qp", None)
-        if bounds is None or not isinstance(qp, CondensedQP):
-            return None
-        return cls(qp, bounds)
-
-    def set(self, limit: float) -> None:
-        """Bound both torques of every step by ±``limit`` in [N·m] (the plant's units)."""
-        # the radius ratio the correction applied on the last tick (it is read again,
-        # from the estimate of this tick, after this bound is set: one tick of lag)
-        rho = self._bounds.ratio
-        update_torque_bounds(self._bounds, np.array((limit, limit)), writer="ground_aware")
-        self.limit, self.bound, self.ratio = float(limit), float(limit / rho), rho
-
-    def release(self) -> None:
-        """Drop this writer's limit (the QP's own bounds or another writer's hold)."""
-        release_torque_bounds(self._bounds, "ground_aware")
-        self.limit = self.bound = math.inf
-
-
-class _MotorSpeedLimit:
-    """The motor-speed limit (23d) of a chain's DMD-MPC, set per tick in the plan's units.
-
-    The condensed QP reads ω_max from its own attribute (the plain-numpy tick) and from
-    the compiled tick's workspace scalars; both are written.
-    """
-
-    #: Index of ω_max in the compiled tick's scalars (`twip.mpc.fused.build_workspace`).
-    SCALAR = 2
-
-    def __init__(self, mpc: Any) -> None:
-        self.mpc = mpc
-        self.qp = mpc.qp
-        self.nominal = float(mpc.params.max_motor_speed)
-        workspace = getattr(mpc, "_workspace", None)
-        self._scalars = None if workspace is None else workspace.views["scalars"]
-        #: The last limit set in [rad/s] (the plan's units).
-        self.limit = self.nominal
-
-    @classmethod
-    def find(cls, controller: Any) -> _MotorSpeedLimit | None:
-        """Return the limit of the chain's DMD-MPC with a condensed QP, or None."""
-        from twip.mpc.condensed import CondensedQP
-        from twip.mpc.controller import DMDMPC
-
-        mpc = find_wrapped(controller, DMDMPC)
-        qp = getattr(mpc, "qp", None)
-        if not isinstance(qp, CondensedQP) or not mpc.config.motor_speed_limit:
-            return None
-        return cls(mpc)
-
-    def set(self, ratio: float) -> None:
-        """Set the plan's limit to ``ratio`` × ω_max (ratio: ρ̂ = R̂/R₀; 1 the nominal)."""
-        ratio = ratio if math.isfinite(ratio) and ratio > 0.0 else 1.0
-        self.limit = ratio * self.nominal
-        self.qp.max_motor_speed = self.limit
-        if self._scalars is not None:
-            self._scalars[self.SCALAR] = self.limit
-
-
-def find_measured_cone(controller: Any) -> Any:
-    """Return the condensed QP with a measured-load cone of the chain's DMD-MPC, or None."""
-    from twip.mpc.condensed import CondensedQP
-    from twip.mpc.controller import DMDMPC
-
-    qp = getattr(find_wrapped(controller, DMDMPC), "qp", None)
-    if isinstance(qp, CondensedQP) and qp.measured_load and qp.config.friction_cone:
-        return qp
-    return None
-
-
 def build_ground_sensing(settings: SensorSettings, plant_params: RobotParams,
                          model_params: RobotParams, **options: Any) -> GroundAwareEstimator:
     """Return the slip-aware estimator of ``settings`` (``settings.estimator`` its method).
@@ -869,4 +790,5 @@ def build_ground_sensing(settings: SensorSettings, plant_params: RobotParams,
 
 
 __all__ = ["GroundAwareController", "GroundAwareEstimator", "RadiusRollback", "SlipDetector",
-           "axle_acceleration", "build_ground_sensing", "find_wrapped", "normal_load"]
+           "axle_acceleration", "build_ground_sensing", "find_measured_cone", "find_wrapped",
+           "normal_load"]

@@ -90,6 +90,56 @@ def vertical_load(mass: float, moment: float, gravity: float, phi: float, dphi: 
     return mass * gravity - lift - vertical_force
 
 
+class WheelLoadSplit:
+    r"""How the normal load divides between the wheels: the rigid model's roll balance.
+
+    A robot that turns while it pitches loads one wheel more than the other: the body's
+    CoM accelerates sideways ($a_y = L\sin\phi\,\ddot\psi + 2L\cos\phi\,\dot\phi\dot\psi
+    + v\dot\psi$), its angular momentum turns with the yaw, and the wheels' spin is
+    gyroscopic; the moments about the forward axis through the axle midpoint give the
+    difference $n_r - n_l$ ([`TWIPModel.ground_forces`][twip.model.TWIPModel.ground_forces]).
+    In a push's catch the pitch rate is large, so a push off the body's centre line (a
+    yaw rate of a few tenths of a rad/s) moves tens of newtons to one wheel; that wheel
+    can push harder, and if the plan lets it, its extra force turns the robot further,
+    which moves more load: the unloaded wheel slides and the robot yaws away on the
+    other.
+
+    The split is evaluated at the sensed state, the wheel rates built from the IMU's axle
+    speed $v$ and the gyroscope's yaw rate $\dot\psi$ (which a sliding wheel does not
+    corrupt, unlike the encoders): $\dot\theta_{r,l} = (v \pm \tfrac{W}{2}\dot\psi)/R$,
+    with the torque last sent; a push is unknown to it, so the push's own moment is left
+    out.
+
+    Args:
+        params: The controller's (nominal) robot parameters.
+    """
+
+    def __init__(self, params: RobotParams) -> None:
+        self.params = params
+        self._model = TWIPModel(params)
+        self._no_push = np.zeros((0, 6))
+
+    def difference(self, phi: float, dphi: float, speed: float, yaw_rate: float,
+                   tau: FloatArray) -> float:
+        """Return $n_r - n_l$ in [N] (+ the right wheel carries more).
+
+        Args:
+            phi: Pitch in [rad] (+ forward).
+            dphi: Pitch rate in [rad/s].
+            speed: The axle midpoint's forward speed v in [m/s].
+            yaw_rate: The yaw rate ψ̇ in [rad/s] (+ counter-clockwise seen from above).
+            tau: The torques ``[τ_r, τ_l]`` on the body in [N·m] last sent.
+        """
+        p = self.params
+        half_turn = 0.5 * p.wheel_distance * yaw_rate
+        dq = np.array((dphi, (speed + half_turn) / p.wheel_radius,
+                       (speed - half_turn) / p.wheel_radius))
+        normal = self._model.ground_forces_of_rows(np.array((phi, 0.0, 0.0)), dq,
+                                                   np.asarray(tau, dtype=np.float64),
+                                                   self._no_push).normal
+        return float(normal[0] - normal[1])
+
+
 class LoadEstimate:
     """The mass M = m_b + 2 m_w and the moment c = m_b L from the momentum balance.
 
@@ -275,4 +325,4 @@ class LoadEstimate:
         return np.zeros(2)
 
 
-__all__ = ["LoadEstimate", "vertical_load"]
+__all__ = ["LoadEstimate", "WheelLoadSplit", "vertical_load"]

@@ -217,7 +217,10 @@ GROUND_VARIANTS: frozenset[str] = frozenset({"dmd-mpc-ground"})
 #: re-based; chosen on the failing trials of 0–399 and trials 0–99), the cone's load
 #: from the robot's own motion (``load_estimate``: a
 #: [`LoadEstimate`][twip.load_estimate.LoadEstimate] of the mass from the momentum
-#: balance, on the nominal robot) with ``cone_margin`` 1.05 (chosen on trials 600–799).
+#: balance, on the nominal robot) with ``cone_margin`` 1.05 (chosen on trials 600–799),
+#: and both wheels' cones at the lesser wheel's share of it (``cone_split="lesser"``: the
+#: load a turn shifts between the wheels, from the rigid model's roll balance; chosen on
+#: trials 1000–1199).
 #: ``horizon``: the
 #: plan's horizon N in the rows with sensors (the MPC's ``horizon``; ``None`` keeps the
 #: variant's, the paper's N = 6). Opt-in and measured,
@@ -234,6 +237,7 @@ GROUND_SETTINGS: dict[str, Any] = {
     "grip_estimate": False, "grip_floor": 0.6, "grip_estimate_margin": 1.0,
     "grip_restore": 5.0, "grip_window": 4, "single_support": "mean", "lean_limit": "friction",
     "gyro_heading": True, "gyro_yaw": False, "horizon": None, "load_estimate": True,
+    "cone_split": "lesser",
 }
 
 #: Controllers of the study (today's settings), then the variants.
@@ -554,6 +558,7 @@ def build_trial(controller: str, condition: str | Condition, trial: int,
             ground_control["cone_in_plan"] = bool(ground.pop("cone_in_plan"))
             ground_control["speed_in_plan"] = bool(ground.pop("speed_in_plan"))
             ground_control["single_support"] = str(ground.pop("single_support"))
+            ground_control["cone_split"] = str(ground.pop("cone_split"))
             ground_control["speed_factor"] = float(ground.pop("speed_factor"))
             ground.pop("lean_limit")  # the MPC's (_ground_mpc_settings)
             ground.pop("horizon")
