@@ -63,7 +63,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from twip.exceptions import ParameterError
-from twip.model import TWIPModel
+from twip.model import STATE_SIZE, State, TWIPModel, ground_reaction, rolling_forces
 from twip.params import RobotParams
 
 FloatArray = NDArray[np.float64]
@@ -116,8 +116,10 @@ class WheelLoadSplit:
 
     def __init__(self, params: RobotParams) -> None:
         self.params = params
-        self._model = TWIPModel(params)
+        self._constants = TWIPModel(params).constants
         self._no_push = np.zeros((0, 6))
+        # the full state the compiled roll balance reads, refilled each call (ψ, θ stay 0)
+        self._state = np.zeros(STATE_SIZE)
 
     def difference(self, phi: float, dphi: float, speed: float, yaw_rate: float,
                    tau: FloatArray) -> float:
@@ -132,12 +134,14 @@ class WheelLoadSplit:
         """
         p = self.params
         half_turn = 0.5 * p.wheel_distance * yaw_rate
-        dq = np.array((dphi, (speed + half_turn) / p.wheel_radius,
-                       (speed - half_turn) / p.wheel_radius))
-        normal = self._model.ground_forces_of_rows(np.array((phi, 0.0, 0.0)), dq,
-                                                   np.asarray(tau, dtype=np.float64),
-                                                   self._no_push).normal
-        return float(normal[0] - normal[1])
+        state = self._state
+        state[State.PHI] = phi
+        state[State.DPHI] = dphi
+        state[State.DTHETA_R] = (speed + half_turn) / p.wheel_radius
+        state[State.DTHETA_L] = (speed - half_turn) / p.wheel_radius
+        forces = ground_reaction(self._constants, state, np.asarray(tau, dtype=np.float64),
+                                 self._no_push)
+        return float(forces[2] - forces[3])  # [f_r, f_l, n_r, n_l, lateral]
 
 
 class LoadEstimate:
@@ -261,7 +265,7 @@ class LoadEstimate:
             # last - lag (zero-order hold; lag' the sensors' latency)
             tau = self._acting(last - lag)
             friction = p.motor_viscous_friction * (rates - dphi)
-            rolling = self._model.rolling_resistance((dphi, rates[0], rates[1]))
+            rolling = rolling_forces(self._model.constants, float(rates[0]), float(rates[1]))
             self._impulse -= (float(np.sum(tau + friction)) / R
                               + float(np.sum(rolling))) * (time - last)
         spin = float(rates[0] + rates[1])
