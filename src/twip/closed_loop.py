@@ -421,6 +421,19 @@ class SensingChain:
 
 
 @runtime_checkable
+class Actuation(Protocol):
+    """A stage between the controller and the plant (e.g. a motor driver's rule)."""
+
+    def reset(self, observation: Observation) -> None:
+        """Start a run at the plant's first ``observation``."""
+        ...
+
+    def command(self, tau: FloatArray, observation: Observation) -> FloatArray:
+        """Return the torques [N·m] to apply for ``tau``, from the plant's own ``observation``."""
+        ...
+
+
+@runtime_checkable
 class Clock(Protocol):
     """When the loop's ticks happen: simulated time only, or against a wall clock."""
 
@@ -460,6 +473,9 @@ class ClosedLoop:
         control_period: Tick period T in [s]; the controller's ``control_period`` if None.
         sensing: Between the plant and the controller
             ([`PerfectSensing`][twip.closed_loop.PerfectSensing] if None).
+        actuation: Between the controller and the plant (None: the torques pass), e.g.
+            [`AirborneWheelDrive`][twip.airborne_drive.AirborneWheelDrive]; the log's
+            ``tau_*`` are the controller's torques, ``applied_tau_*`` the plant's.
         actuation_delay: Time from a torque command to its effect on the plant, in [s].
         clock: When ticks happen ([`SimulatedClock`][twip.closed_loop.SimulatedClock] if None).
         observers: Callbacks run after each tick's log row is written.
@@ -482,6 +498,7 @@ class ClosedLoop:
         pushes: Sequence[Push] = (),
         control_period: float | None = None,
         sensing: Sensing | None = None,
+        actuation: Actuation | None = None,
         actuation_delay: float = 0.0,
         clock: Clock | None = None,
         observers: Sequence[TickObserver] = (),
@@ -501,6 +518,7 @@ class ClosedLoop:
         self.pushes = PushSchedule(pushes)
         self.control_period = period
         self.sensing: Sensing = sensing if sensing is not None else PerfectSensing()
+        self.actuation = actuation
         self.actuation_delay = delay
         self.clock: Clock = clock if clock is not None else SimulatedClock()
         self.observers = tuple(observers)
@@ -539,6 +557,8 @@ class ClosedLoop:
             reset_reference()
         observation = self.plant.reset(initial_state, 0.0)
         self.sensing.reset(observation)
+        if self.actuation is not None:
+            self.actuation.reset(observation)
         self._observation = observation
         self._measured = None
         self._commands = [(-math.inf, np.zeros(2))]
@@ -558,7 +578,7 @@ class ClosedLoop:
                           and plant_type.observe is TWIPPlant.observe
                           and type(self.sensing) is PerfectSensing
                           and type(self.clock) is SimulatedClock and not self.observers
-                          and self.actuation_delay == 0.0)
+                          and self.actuation is None and self.actuation_delay == 0.0)
         self._flags = None
         self._pending = np.full(len(LOG_COLUMNS), np.nan)
         self._pending[_LATENESS] = 0.0  # a simulated clock: never waits, never late
@@ -707,6 +727,8 @@ class ClosedLoop:
                 tau, self.control_period, self.pushes, _LOGGED_LAYOUT, row, self._pending,
                 FALL_PITCH)
             return True
+        if self.actuation is not None and self._observation is not None:
+            tau = np.asarray(self.actuation.command(tau, self._observation), dtype=np.float64)
         self._observation = self._actuate(tau, t)
         row[_APPLIED : _APPLIED + 2] = self._observation.applied_torque
         return True
@@ -846,6 +868,7 @@ def run_closed_loop(
     progress: Callable[[float, float], None] | None = None,
     path: ArcPath | None = None,
     sensing: Sensing | None = None,
+    actuation: Actuation | None = None,
     actuation_delay: float = 0.0,
     clock: Clock | None = None,
     observers: Sequence[TickObserver] = (),
@@ -867,7 +890,7 @@ def run_closed_loop(
         ParameterError: If ``duration`` or ``control_period`` is not positive.
     """
     loop = ClosedLoop(plant, controller, reference, pushes=pushes,
-                      control_period=control_period, sensing=sensing,
+                      control_period=control_period, sensing=sensing, actuation=actuation,
                       actuation_delay=actuation_delay, clock=clock, observers=observers,
                       path=path, log_file=log_file)
     if not (math.isfinite(duration) and duration > 0.0):

@@ -210,7 +210,7 @@ def loop_summary_rows(m: dict[str, Any]) -> list[tuple[str, str]]:
 
 
 def robot_summary(run: ScenarioRun) -> dict[str, Any]:
-    """Return the summary.json entries of the robot: push scale, contact losses."""
+    """Return the summary.json entries of the robot: push scale, contact losses, airborne drive."""
     entry: dict[str, Any] = {
         "push_scale": run.push_scale,
         "push_scaling": bool(run.scenario.scale_pushes),
@@ -222,6 +222,9 @@ def robot_summary(run: ScenarioRun) -> dict[str, Any]:
     sensing = getattr(run, "sensing", None)
     if sensing is not None and hasattr(sensing, "summary"):
         entry["contact"] = sensing.summary()
+    actuation = getattr(run, "actuation", None)
+    if actuation is not None and hasattr(actuation, "summary"):
+        entry["airborne_drive"] = actuation.summary()
     return entry
 
 
@@ -234,3 +237,7 @@ def write_robot_lines(run: ScenarioRun, summary: dict[str, Any], out: TextIO) ->
     if contact:
         out.write(f"wheel contact lost: {contact['events']} time(s), {contact['airborne_ticks']} "
                   "tick(s) with a wheel off the ground\n")
+    drive = summary.get("airborne_drive")
+    if drive and drive["replaced"]:
+        out.write(f"airborne wheel driven to its rolling rate on {drive['replaced']} "
+                  "wheel-tick(s)\n")

@@ -1,0 +1,163 @@
+"""Tests of the airborne-wheel drive (twip.airborne_drive) and the loop's actuation stage."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from twip import ParameterError, RobotParams
+from twip.airborne_drive import AirborneWheelDrive, default_actuation
+from twip.closed_loop import COLUMN, run_closed_loop
+from twip.controllers import build_controller
+from twip.model import State
+from twip.references import CommandReference
+from twip.simulation import Observation, TWIPPlant, make_state
+
+#: The paper's robot with motor friction and no rolling resistance (the drive's test leaves it out).
+PARAMS = dataclasses.replace(RobotParams(), motor_viscous_friction=0.05,
+                             rolling_resistance_coefficient=0.0, rolling_resistance_viscous=0.0)
+H = 0.01
+
+
+def _observation(time: float, rates: tuple[float, float], torque: tuple[float, float],
+                 contact: tuple[float, float], body: tuple[float, float] | None = (0.0, 0.0),
+                 dphi: float = 0.0) -> Observation:
+    state = np.zeros(9)
+    state[State.DTHETA_R], state[State.DTHETA_L] = rates
+    state[State.DPHI] = dphi
+    return Observation(time, state, applied_torque=np.array(torque), contact=np.array(contact),
+                       body_velocity=None if body is None else np.array(body))
+
+
+def _free_wheel_rate(rate: float, torque: float, dphi: float = 0.0) -> float:
+    """The rate after H of a wheel with no ground force (the model's wheel equation, f = 0)."""
+    p = PARAMS
+    return rate - H * (torque + p.motor_viscous_friction * (rate - dphi)) / p.wheel_inertia
+
+
+def test_a_free_wheel_with_its_flag_off_is_airborne_and_a_rolling_one_is_not() -> None:
+    """Airborne needs both: the flag off at the tick's end and the rate of a free wheel."""
+    drive = AirborneWheelDrive(PARAMS)
+    torque = (1.5, -2.0)
+    before = _observation(0.0, (3.0, 3.0), (0.0, 0.0), (1.0, 1.0))
+    free = (_free_wheel_rate(3.0, 1.5), _free_wheel_rate(3.0, -2.0))
+    after = _observation(H, free, torque, (0.0, 0.0))
+    assert drive.airborne(before, after).tolist() == [True, True]
+    # the same rates with the flags on: the plant says the wheels touch
+    assert drive.airborne(before, _observation(H, free, torque, (1.0, 1.0))).tolist() == [
+        False, False]
+    # flags off, but the rates barely moved: the torque went to the ground (a chattering flag)
+    rolling = _observation(H, (3.0, 3.01), torque, (0.0, 0.0))
+    assert drive.airborne(before, rolling).tolist() == [False, False]
+    # one wheel each way
+    mixed = _observation(H, (free[0], 3.0), torque, (0.0, 0.0))
+    assert drive.airborne(before, mixed).tolist() == [True, False]
+
+
+def test_the_implied_ground_force_is_the_built_in_plants() -> None:
+    """R f = -(I_w θ̈ + τ + b(θ̇ - φ̇)) from two observations is the plant's ground force.
+
+    On the built-in plant (rigid ground: the wheels never lift), over a short tick under a
+    torque that leaves most of it to the ground, the force the drive's test implies
+    equals the mean of the plant's tangential ground forces at the tick's two ends (both
+    under that torque: the tick after the torque changed); so no
+    wheel there is ever airborne, whatever its flag.
+    """
+    plant = TWIPPlant(PARAMS)
+    previous = plant.reset(make_state(phi=0.05, dphi=0.3), 0.0)
+    h = 0.001
+    drive = AirborneWheelDrive(PARAMS)
+    for tau in ([1.0, 0.6], [-2.0, 0.4], [3.0, 3.0]):
+        previous = plant.step(np.array(tau), h)  # its ground force now under this torque
+        observation = plant.step(np.array(tau), h)
+        rates = observation.state[[State.DTHETA_R, State.DTHETA_L]]
+        ddth = (rates - previous.state[[State.DTHETA_R, State.DTHETA_L]]) / h
+        relative = rates - observation.state[State.DPHI]
+        implied = -(PARAMS.wheel_inertia * ddth + np.asarray(tau)
+                    + PARAMS.motor_viscous_friction * relative)
+        mean = 0.5 * (previous.ground.tangential + observation.ground.tangential)
+        np.testing.assert_allclose(implied, PARAMS.wheel_radius * mean, rtol=2e-3, atol=2e-3)
+        off = dataclasses.replace(observation, contact=np.zeros(2))
+        assert not drive.airborne(previous, off).any()
+
+
+def test_an_airborne_wheel_is_driven_to_its_rolling_rate_in_one_tick() -> None:
+    """Deadbeat: the torque, applied to the free wheel for a tick, lands it on its rolling rate."""
+    drive = AirborneWheelDrive(dataclasses.replace(PARAMS, motor_viscous_friction=0.0))
+    speed, yaw_rate = 0.4, 0.6
+    rolling = ((speed + 0.5 * PARAMS.wheel_distance * yaw_rate) / PARAMS.wheel_radius,
+               (speed - 0.5 * PARAMS.wheel_distance * yaw_rate) / PARAMS.wheel_radius)
+    torque = (1.0, 1.0)
+    p = drive.params
+    start = (rolling[0] + 0.3, rolling[1])
+    drive.reset(_observation(0.0, start, (0.0, 0.0), (1.0, 1.0)))
+    spun = (start[0] - H * torque[0] / p.wheel_inertia, rolling[1] + 0.01)  # right free
+    now = _observation(H, spun, torque, (0.0, 1.0), body=(speed, yaw_rate))
+    out = drive.command(np.array([5.0, -5.0]), now)
+    assert out[1] == -5.0  # the grounded wheel keeps the controller's torque
+    assert abs(out[0]) < p.max_torque
+    assert spun[0] - H * out[0] / p.wheel_inertia == pytest.approx(rolling[0], rel=1e-12)
+    assert out[0] < 0.0  # this wheel lags its rolling rate: a torque < 0 on the body speeds it
+    assert drive.replaced == 1 and drive.ticks == 1
+
+
+def test_a_far_spinning_wheel_gets_the_torque_limit_and_nothing_without_the_body_motion() -> None:
+    """Clipped to ±τ_max; both wheels up, or no reading of the body's motion: the torque passes."""
+    p = PARAMS
+    drive = AirborneWheelDrive(p)
+    before = _observation(0.0, (50.0, 0.0), (0.0, 0.0), (1.0, 1.0))
+    spun = _observation(H, (_free_wheel_rate(50.0, -4.0), _free_wheel_rate(0.0, -4.0)),
+                        (-4.0, -4.0), (0.0, 1.0))  # the right wheel up, the left down
+    drive.reset(before)
+    out = drive.command(np.array([-4.0, -4.0]), spun)
+    assert out[0] == p.max_torque  # spinning far forward of rest: the full braking torque
+    assert out[1] == -4.0
+    drive.reset(before)
+    both = dataclasses.replace(spun, contact=np.zeros(2))  # the whole robot in the air
+    assert drive.airborne(before, both).all()
+    assert drive.command(np.array([-4.0, -4.0]), both).tolist() == [-4.0, -4.0]
+    drive.reset(before)
+    blind = dataclasses.replace(spun, body_velocity=None)
+    assert drive.command(np.array([-4.0, -4.0]), blind).tolist() == [-4.0, -4.0]
+    drive.reset(None)
+    assert drive.command(np.array([1.0, 2.0]), spun).tolist() == [1.0, 2.0]  # first tick
+
+
+def test_bad_settings_are_refused_and_the_default_is_per_plant() -> None:
+    for bad in (0.0, 1.0, -0.2, float("nan")):
+        with pytest.raises(ParameterError, match="free_wheel_fraction"):
+            AirborneWheelDrive(PARAMS, free_wheel_fraction=bad)
+    assert isinstance(default_actuation("mujoco", PARAMS), AirborneWheelDrive)
+    assert isinstance(default_actuation("pybullet", PARAMS), AirborneWheelDrive)
+    assert default_actuation("builtin", PARAMS) is None
+
+
+class _Halve:
+    """An actuation stage that halves the torque and records what it saw."""
+
+    def __init__(self) -> None:
+        self.seen: list[float] = []
+
+    def reset(self, observation: Observation) -> None:
+        self.seen = [observation.time]
+
+    def command(self, tau: np.ndarray, observation: Observation) -> np.ndarray:
+        self.seen.append(observation.time)
+        return 0.5 * np.asarray(tau)
+
+
+def test_the_loop_applies_the_actuation_stage_and_logs_both_torques() -> None:
+    """``tau_*`` columns: the controller's; ``applied_tau_*``: what the stage gave the plant."""
+    controller = build_controller("lqr", PARAMS)
+    stage = _Halve()
+    log = run_closed_loop(TWIPPlant(PARAMS), controller, CommandReference.for_robot(PARAMS), 0.2,
+                          initial_state=make_state(phi=0.05), actuation=stage)
+    tau = np.column_stack([log["tau_r"], log["tau_l"]])
+    applied = np.column_stack([log["applied_tau_r"], log["applied_tau_l"]])
+    assert np.abs(tau).max() > 0.1
+    np.testing.assert_allclose(applied, 0.5 * tau, rtol=1e-12, atol=1e-15)
+    assert len(stage.seen) == len(log) + 1  # reset, then once a tick
+    assert stage.seen[1:] == pytest.approx(list(log["t"]))
+    assert "applied_tau_r" in COLUMN
