@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from twip import ParameterError, RobotParams
-from twip.airborne_drive import AirborneWheelDrive, default_actuation
+from twip.airborne_drive import LANDING_SLIP, AirborneWheelDrive, default_actuation
 from twip.closed_loop import COLUMN, run_closed_loop
 from twip.controllers import build_controller
 from twip.model import State
@@ -83,30 +83,85 @@ def test_the_implied_ground_force_is_the_built_in_plants() -> None:
         assert not drive.airborne(previous, off).any()
 
 
-def test_an_airborne_wheel_is_driven_to_its_rolling_rate_in_one_tick() -> None:
-    """Deadbeat: the torque, applied to the free wheel for a tick, lands it on its rolling rate."""
-    drive = AirborneWheelDrive(dataclasses.replace(PARAMS, motor_viscous_friction=0.0))
-    speed, yaw_rate = 0.4, 0.6
-    rolling = ((speed + 0.5 * PARAMS.wheel_distance * yaw_rate) / PARAMS.wheel_radius,
-               (speed - 0.5 * PARAMS.wheel_distance * yaw_rate) / PARAMS.wheel_radius)
-    torque = (1.0, 1.0)
+def _spun_right_wheel(drive: AirborneWheelDrive, speed: float, yaw_rate: float
+                      ) -> tuple[Observation, tuple[float, float]]:
+    """Reset ``drive``; return the next observation (the right wheel up), the rolling rates."""
     p = drive.params
+    rolling = ((speed + 0.5 * p.wheel_distance * yaw_rate) / p.wheel_radius,
+               (speed - 0.5 * p.wheel_distance * yaw_rate) / p.wheel_radius)
     start = (rolling[0] + 0.3, rolling[1])
     drive.reset(_observation(0.0, start, (0.0, 0.0), (1.0, 1.0)))
-    spun = (start[0] - H * torque[0] / p.wheel_inertia, rolling[1] + 0.01)  # right free
-    now = _observation(H, spun, torque, (0.0, 1.0), body=(speed, yaw_rate))
-    out = drive.command(np.array([5.0, -5.0]), now)
+    torque = 1.0
+    b = p.motor_viscous_friction
+    spun = (start[0] - H * (torque + b * start[0]) / p.wheel_inertia, rolling[1] + 0.01)
+    return _observation(H, spun, (torque, 1.0), (0.0, 1.0), body=(speed, yaw_rate)), rolling
+
+
+def _after_a_tick(drive: AirborneWheelDrive, rate: float, torque: float) -> float:
+    """The free wheel's rate a tick after ``torque`` (the model's equation, f = 0, φ̇ = 0)."""
+    p = drive.params
+    return rate - H * (torque + p.motor_viscous_friction * rate) / p.wheel_inertia
+
+
+def test_an_airborne_wheel_lands_on_its_rolling_rate_within_the_slip_band() -> None:
+    """δ = 0: deadbeat, motor friction included; δ > 0: the controller's torque clipped to the band.
+
+    The torque, applied to the free wheel for a tick (its equation with the motor's
+    viscous friction b > 0), lands it on its rolling rate, or within δ/R of it; a torque
+    inside the band passes unchanged.
+    """
+    speed, yaw_rate = 0.4, 0.6
+    held = AirborneWheelDrive(PARAMS, landing_slip=0.0)
+    assert PARAMS.motor_viscous_friction > 0.0
+    now, rolling = _spun_right_wheel(held, speed, yaw_rate)
+    out = held.command(np.array([5.0, -5.0]), now)
     assert out[1] == -5.0  # the grounded wheel keeps the controller's torque
-    assert abs(out[0]) < p.max_torque
-    assert spun[0] - H * out[0] / p.wheel_inertia == pytest.approx(rolling[0], rel=1e-12)
+    assert abs(out[0]) < PARAMS.max_torque
+    assert _after_a_tick(held, now.state[State.DTHETA_R], out[0]) == pytest.approx(
+        rolling[0], rel=1e-12)
     assert out[0] < 0.0  # this wheel lags its rolling rate: a torque < 0 on the body speeds it
-    assert drive.replaced == 1 and drive.ticks == 1
+    assert held.replaced == 1 and held.ticks == 1
+    slip = 0.05
+    banded = AirborneWheelDrive(PARAMS, landing_slip=slip)
+    now, rolling = _spun_right_wheel(banded, speed, yaw_rate)
+    far = banded.command(np.array([5.0, -5.0]), now)  # far outside: the band's edge
+    landed = _after_a_tick(banded, now.state[State.DTHETA_R], far[0])
+    assert PARAMS.wheel_radius * (landed - rolling[0]) == pytest.approx(-slip, rel=1e-9)
+    inside = out[0] + 0.5 * PARAMS.wheel_inertia / H * slip / PARAMS.wheel_radius
+    now, rolling = _spun_right_wheel(banded, speed, yaw_rate)
+    assert banded.command(np.array([inside, -5.0]), now)[0] == inside
+    assert AirborneWheelDrive(PARAMS).landing_slip == pytest.approx(
+        LANDING_SLIP * np.sqrt(PARAMS.gravity * PARAMS.axle_to_com))
+
+
+def test_a_wheel_stays_airborne_while_its_flag_stays_off() -> None:
+    """Held at its rolling rate a wheel's torque is 0: the latch, not the test, keeps it held."""
+    frictionless = dataclasses.replace(PARAMS, motor_viscous_friction=0.0)
+    drive = AirborneWheelDrive(frictionless, landing_slip=0.0)
+    now, rolling = _spun_right_wheel(drive, 0.4, 0.0)
+    ticks = [now]
+    out = drive.command(np.array([2.0, 2.0]), now)  # lands it on its rolling rate
+    for k in (2, 3):
+        state = ticks[-1].state.copy()
+        state[State.DTHETA_R] = _after_a_tick(drive, state[State.DTHETA_R], out[0])
+        ticks.append(Observation(k * H, state, applied_torque=np.array([out[0], 2.0]),
+                                 contact=np.array([0.0, 1.0]),
+                                 body_velocity=np.array([0.4, 0.0])))
+        out = drive.command(np.array([2.0, 2.0]), ticks[-1])
+        assert out[0] == pytest.approx(0.0, abs=1e-9)  # at its rolling rate: no torque
+    assert ticks[-1].state[State.DTHETA_R] == pytest.approx(rolling[0], rel=1e-12)
+    assert not drive.airborne(ticks[-2], ticks[-1])[0]  # the test alone: undecided (τ = 0)
+    assert drive.replaced == 3  # still held on both later ticks
+    landed = dataclasses.replace(ticks[-1], time=4 * H, contact=np.ones(2))
+    assert drive.command(np.array([2.0, 2.0]), landed).tolist() == [2.0, 2.0]
+    up = dataclasses.replace(ticks[-1], time=5 * H)  # the flag off again, but it rolls
+    assert drive.command(np.array([2.0, 2.0]), up).tolist() == [2.0, 2.0]
 
 
 def test_a_far_spinning_wheel_gets_the_torque_limit_and_nothing_without_the_body_motion() -> None:
     """Clipped to ±τ_max; both wheels up, or no reading of the body's motion: the torque passes."""
     p = PARAMS
-    drive = AirborneWheelDrive(p)
+    drive = AirborneWheelDrive(p, landing_slip=0.0)
     before = _observation(0.0, (50.0, 0.0), (0.0, 0.0), (1.0, 1.0))
     spun = _observation(H, (_free_wheel_rate(50.0, -4.0), _free_wheel_rate(0.0, -4.0)),
                         (-4.0, -4.0), (0.0, 1.0))  # the right wheel up, the left down
@@ -132,6 +187,9 @@ def test_bad_settings_are_refused_and_the_default_is_per_plant() -> None:
     assert isinstance(default_actuation("mujoco", PARAMS), AirborneWheelDrive)
     assert isinstance(default_actuation("pybullet", PARAMS), AirborneWheelDrive)
     assert default_actuation("builtin", PARAMS) is None
+    assert default_actuation("mujoco", PARAMS, actuation_delay=0.01) is None  # a late torque
+    with pytest.raises(ParameterError, match="landing_slip"):
+        AirborneWheelDrive(PARAMS, landing_slip=-0.1)
 
 
 class _Halve:

@@ -1,4 +1,4 @@
-r"""A wheel off the ground is driven to its rolling rate, not with the plan's torque.
+r"""A wheel off the ground is kept near its rolling rate, not spun up by the plan's torque.
 
 The actuation stage between the controller and the plant
 ([`ClosedLoop`][twip.closed_loop.ClosedLoop]'s ``actuation``), the counterpart of
@@ -7,47 +7,56 @@ in the air transmits no ground force: the motor's torque only spins it (on cooki
 [`twip.zoo`][twip.zoo], 1.7 N·m on a 4.4·10⁻⁴ kg·m² wheel is 38 rad/s per 10 ms tick),
 and the spin it stores kicks the robot when the wheel lands (267 N of ground force on
 cookie's right wheel at 2.51 s of its station keeping, then the other wheel lifted, and
-it fell). [`AirborneWheelDrive`][twip.airborne_drive.AirborneWheelDrive] replaces the
-torque of a wheel it judges airborne by the torque that brings the wheel to the rate at
-which it would roll under the body's motion, in one tick:
+it fell). [`AirborneWheelDrive`][twip.airborne_drive.AirborneWheelDrive] bounds the
+torque of a wheel it judges airborne to those that leave the wheel, one tick later,
+within a rim speed δ of the rate at which it would roll under the body's motion:
 
 $$
-\tau_j = \frac{I_w}{h}\,\bigl(\dot\theta_j - \dot\theta_j^*\bigr), \qquad
-\dot\theta^*_{r,l} = \frac{v \pm W\dot\psi/2}{R},
+\tau_j^* = \frac{I_w}{h}\,\bigl(\dot\theta_j - \dot\theta_j^*\bigr)
+          - b\,(\dot\theta_j - \dot\phi), \qquad
+\dot\theta^*_{r,l} = \frac{v \pm W\dot\psi/2}{R}, \qquad
+\tau_j \in \Bigl[\tau_j^* - \frac{I_w \delta}{h R},\; \tau_j^* + \frac{I_w \delta}{h R}\Bigr],
 $$
 
-clipped to ±τ_max, with I_w a wheel's spin inertia, h the time since the last
-observation, v and ψ̇ the plant's reading of the axle midpoint's forward speed and yaw
-rate ([`Observation.body_velocity`][twip.simulation.Observation]: the IMU's), θ̇_j the
-wheel's absolute rate. Its sign: the torque on the body, the wheel gets −τ_j, so a wheel
-spinning forward of its rolling rate gets a τ_j > 0 that slows it.
-
-**Only one wheel at a time.** With both wheels off the ground (a push that lifts the
-whole robot: zoo-19 at 300 paper-equivalent newtons) the controller's torques pass: in
-the air their reaction on the body is its only pitch control, and the robot lands on
-both wheels at once. Driving them to their rolling rates there left zoo-19's body
-unchecked; it fell 0.14 s into the push, which it survives with the torques passed.
+the controller's torque clipped to that band and to ±τ_max. τ*_j is the torque that
+lands the free wheel (the wheel's equation of [`twip.model`][twip.model] with no ground
+force: I_w Δθ̇ = −(τ + b(θ̇ − φ̇)) h) on its rolling rate; I_w is a wheel's spin inertia,
+b the motor's viscous friction, h the time since the last observation, v and ψ̇ the
+plant's reading of the axle midpoint's forward speed and yaw rate
+([`Observation.body_velocity`][twip.simulation.Observation]: the plant's truth, as its
+contact flag is; a robot would use its estimator's), θ̇_j the wheel's absolute rate.
+Its sign: the torque on the body, the wheel gets −τ_j, so a wheel spinning forward of
+its rolling rate gets τ_j > 0, which slows it. δ =
+[`LANDING_SLIP`][twip.airborne_drive.LANDING_SLIP] · √(gL) (``landing_slip``): within it
+the controller's torque passes and its reaction still acts on the body; δ = 0 holds the
+wheel at its rolling rate.
 
 **When a wheel is airborne.** A contact flag read at the end of a tick is not enough:
 MuJoCo's contact opens and closes within a tick while the wheel still carries the load
 on average (docs/robots.md, "cookie's hop measured"); the paper's robot on MuJoCo falls
-if every such tick's torque is replaced. So a wheel counts as airborne when its flag
-([`Observation.contact`][twip.simulation.Observation]) says so at the tick's end **and**
-over the last tick its rate changed as a free wheel's would: the ground force the wheel's
-own dynamics imply, $R f_j = -(I_w \ddot\theta_j + \tau_j + b(\dot\theta_j -
-\dot\phi))$ (the wheel's equation of [`twip.model`][twip.model], rolling resistance
-aside, b the motor's viscous friction), carried less than
+if every such tick's torque is replaced. So a wheel becomes airborne when its flag
+([`Observation.contact`][twip.simulation.Observation]) is off at the tick's end **and**
+over the last tick its rate changed as a free wheel's would: the ground force the
+wheel's own equation implies, $R f_j = -(I_w \ddot\theta_j + \tau_j + b(\dot\theta_j -
+\dot\phi))$ (rolling resistance aside), carried less than
 [`FREE_WHEEL_FRACTION`][twip.airborne_drive.FREE_WHEEL_FRACTION] of the torque applied
-to it: $|R f_j| < 0.2\,|\tau_j|$ (a rolling wheel under a steady torque passes
-nearly all of it to the ground). The test uses what a real robot has: the encoders, the
-torque it applied and the IMU; the contact flag is the plant's, as
-[`ContactAwareSensing`][twip.contact_sensing.ContactAwareSensing]'s.
+to it, $|R f_j| < 0.2\,|\tau_j|$ (a rolling wheel under a steady torque passes nearly
+all of it to the ground). It stays airborne while its flag stays off: held near its
+rolling rate its torque is small, and the test can no longer tell it from a rolling one.
+
+**Only one wheel at a time.** With both flags off (a push that lifts the whole robot:
+zoo-19 at 300 paper-equivalent newtons) the controller's torques pass: in the air their
+reaction on the body is its only pitch control, and the robot lands on both wheels at
+once. Holding them at their rolling rates there left zoo-19's body unchecked; it fell
+0.14 s into the push, which it survives with the torques passed. With an actuation delay
+there is no default drive ([`default_actuation`][twip.airborne_drive.default_actuation]).
 
 On the zoo's tuning robots this saves cookie's station keeping with the observer's
-time constant of [`default_tuning`][twip.tuning.default_tuning] (docs/robots.md, "A wheel
-in the air driven to its rolling rate"); every other tuning robot still stands.
+time constant of [`default_tuning`][twip.tuning.default_tuning], narrowly (docs/robots.md,
+"A wheel in the air driven to its rolling rate"); every other tuning robot still stands.
 [`default_actuation`][twip.airborne_drive.default_actuation] gives it on MuJoCo and
-PyBullet ([`run_scenario`][twip.scenarios.run_scenario]: ``twip run`` and the zoo).
+PyBullet ([`run_scenario`][twip.scenarios.run_scenario]: ``twip run``, the zoo and its
+push envelopes).
 """
 
 from __future__ import annotations
@@ -71,17 +80,25 @@ FloatArray = NDArray[np.float64]
 #: docs/robots.md).
 FREE_WHEEL_FRACTION: float = 0.2
 
+#: The rim speed, in units of the robot's √(gL), by which an airborne wheel may leave its
+#: rolling rate under the controller's torque (``landing_slip`` of
+#: [`AirborneWheelDrive`][twip.airborne_drive.AirborneWheelDrive]; cookie of the zoo: 0.037 m/s).
+#: Chosen on the tuning set, where the verdicts are not monotone in it (docs/robots.md).
+LANDING_SLIP: float = 0.02
+
 _RATES = [State.DTHETA_R, State.DTHETA_L]
 
 
 class AirborneWheelDrive:
-    """Drive a wheel that is off the ground to its rolling rate (module docstring).
+    """Keep a wheel that is off the ground near its rolling rate (module docstring).
 
     Args:
         params: The robot (wheel radius R, track W, wheel inertia I_w, motor friction b,
-            torque limit τ_max).
+            torque limit τ_max, axle-to-CoM L).
         free_wheel_fraction: ``|R f| / |τ|`` below which a wheel with its contact flag
-            off is airborne, in (0, 1).
+            off becomes airborne, in (0, 1).
+        landing_slip: δ, the rim speed in [m/s] by which an airborne wheel may leave its
+            rolling rate (None: [`LANDING_SLIP`][twip.airborne_drive.LANDING_SLIP] · √(gL)).
 
     Attributes:
         replaced: Ticks x wheels whose torque was replaced.
@@ -89,18 +106,26 @@ class AirborneWheelDrive:
     """
 
     def __init__(self, params: RobotParams,
-                 free_wheel_fraction: float = FREE_WHEEL_FRACTION) -> None:
+                 free_wheel_fraction: float = FREE_WHEEL_FRACTION,
+                 landing_slip: float | None = None) -> None:
         fraction = float(free_wheel_fraction)
         if not (math.isfinite(fraction) and 0.0 < fraction < 1.0):
             raise ParameterError("free_wheel_fraction", free_wheel_fraction,
                                  "a fraction of the wheel's torque in (0, 1), e.g. 0.2")
+        slip = (LANDING_SLIP * math.sqrt(params.gravity * params.axle_to_com)
+                if landing_slip is None else float(landing_slip))
+        if not (math.isfinite(slip) and slip >= 0.0):
+            raise ParameterError("landing_slip", landing_slip,
+                                 "a rim speed in m/s >= 0 (0: the wheel held at its rolling rate)")
         self.params = params
         self.free_wheel_fraction = fraction
+        self.landing_slip = slip
         self.reset(None)
 
     def reset(self, observation: Observation | None) -> None:
         """Forget the last observation and the counts; start from ``observation``."""
         self._last = observation
+        self._held = np.zeros(2, dtype=bool)  # judged airborne, its flag still off
         self.replaced = 0
         self.ticks = 0
 
@@ -130,44 +155,60 @@ class AirborneWheelDrive:
     def command(self, tau: FloatArray, observation: Observation) -> FloatArray:
         """Return the torques ``[τ_r, τ_l]`` in [N·m] on the body to apply from ``observation``.
 
-        ``tau`` (the controller's) passes through unless exactly one wheel was airborne over
-        the last tick and the plant reports the body's motion; that wheel's torque is then
-        the one that brings it to its rolling rate (module docstring).
+        ``tau`` (the controller's) passes through unless one wheel is airborne while the
+        other's flag is on and the plant reports the body's motion; that wheel's torque is
+        then clipped to the band around the one that lands it on its rolling rate
+        (module docstring).
         """
         previous, self._last = self._last, observation
         self.ticks += 1
         contact = observation.contact
         if previous is None or contact is None or (contact[0] >= 0.5 and contact[1] >= 0.5):
+            self._held[:] = False
             return tau  # most ticks: both wheels down
-        off = self.airborne(previous, observation)
+        down = np.asarray(contact, dtype=float) >= 0.5
+        # once judged airborne a wheel stays so while its flag is off: driven to its rolling
+        # rate its torque is near 0, and the free-wheel test cannot tell it from a rolling one
+        off = (self.airborne(previous, observation) | self._held) & ~down
+        self._held = off
         body = observation.body_velocity
-        if not off.any() or off.all() or body is None or not np.all(np.isfinite(body)):
+        if not down.any() or not off.any() or body is None or not np.all(np.isfinite(body)):
             return tau  # both wheels up: the torques' reaction is the body's only control
         p = self.params
         speed, yaw_rate = float(body[0]), float(body[1])
         half = 0.5 * p.wheel_distance * yaw_rate
         rolling = np.array([(speed + half) / p.wheel_radius, (speed - half) / p.wheel_radius])
         h = observation.time - previous.time
-        drive = p.wheel_inertia / h * (observation.state[_RATES] - rolling)
+        rates = observation.state[_RATES]
+        # the free wheel's equation over h: I_w Δθ̇ = -(τ + b(θ̇ - φ̇)) h, Δθ̇ = θ̇* - θ̇
+        drive = (p.wheel_inertia / h * (rates - rolling)
+                 - p.motor_viscous_friction * (rates - observation.state[State.DPHI]))
         out = np.array(tau, dtype=float)
-        out[off] = np.clip(drive[off], -p.max_torque, p.max_torque)
+        band = p.wheel_inertia / h * self.landing_slip / p.wheel_radius  # torque per δ
+        out[off] = np.clip(np.clip(out[off], drive[off] - band, drive[off] + band),
+                           -p.max_torque, p.max_torque)
         self.replaced += int(off.sum())
         return out
 
     def summary(self) -> dict[str, Any]:
-        """Return the counts for a run's ``summary.json``."""
+        """Return the counts for a run's ``summary.json`` (``replaced``: wheel-ticks held)."""
         return {"ticks": self.ticks, "replaced": self.replaced,
-                "free_wheel_fraction": self.free_wheel_fraction}
+                "free_wheel_fraction": self.free_wheel_fraction,
+                "landing_slip": self.landing_slip}
 
 
-def default_actuation(plant_name: str, params: RobotParams) -> AirborneWheelDrive | None:
+def default_actuation(plant_name: str, params: RobotParams,
+                      actuation_delay: float = 0.0) -> AirborneWheelDrive | None:
     """Return the default actuation stage of a plant: the airborne drive on MuJoCo and PyBullet.
 
-    None elsewhere (the built-in plant's wheels do not leave the ground; the torque passes).
+    None elsewhere (the built-in plant's wheels do not leave the ground; the torque passes),
+    and None with an actuation delay in [s] > 0: the drive's one-tick law assumes its
+    torque acts over the tick it was computed for; a torque that arrives a tick late
+    makes it oscillate (delay h) or diverge (2h).
     """
-    if plant_name not in ("mujoco", "pybullet"):
+    if plant_name not in ("mujoco", "pybullet") or actuation_delay > 0.0:
         return None
     return AirborneWheelDrive(params)
 
 
-__all__ = ["FREE_WHEEL_FRACTION", "AirborneWheelDrive", "default_actuation"]
+__all__ = ["FREE_WHEEL_FRACTION", "LANDING_SLIP", "AirborneWheelDrive", "default_actuation"]

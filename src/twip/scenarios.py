@@ -857,7 +857,8 @@ def run_scenario(
     if loop_options.get("sensing") is None:  # MuJoCo runs: do not trust wheels in the air
         loop_options["sensing"] = default_sensing(scenario.plant, robot)
     if "actuation" not in loop_options:  # nor spin them up there
-        loop_options["actuation"] = default_actuation(scenario.plant, robot)
+        loop_options["actuation"] = default_actuation(
+            scenario.plant, robot, float(loop_options.get("actuation_delay", 0.0)))
     path = scenario.build_path()
     log = run_closed_loop(
         plant,

@@ -67,8 +67,8 @@ times that are the paper's. The rule, value by value (subscript p: the paper's r
   (the zoo's verdict, |v| < 0.15 m/s on every robot; this tuning's own
   ``recovery_speed`` scales with √(gL) instead). The actuator-health estimate's time
   constant, 4 τ_d ([`ActuatorHealth.for_robot`][twip.actuator_health.ActuatorHealth.for_robot]),
-  follows it: shorter than before on a robot taller than the paper's (zoo-20: 2.0 s,
-  2.68 s before);
+  follows it (shorter on a robot taller than the paper's, zoo-20: 2.0 s, 2.68 s before
+  the cap; longer on weak motors, cookie: 2.0 s, 1.67 s before the c_F factor);
 - ``observer_max_force`` (60 N): × F/F_p; ``observer_max_torque`` (20 N·m): × τ_b/τ_b,p;
 - ``push_force_scale`` (1): F/F_p, a push's force in units of the weight is the paper's;
 - ``push_duration_scale`` (1): T/T_p, an impulsive push's (one of at most
