@@ -239,5 +239,5 @@ def write_robot_lines(run: ScenarioRun, summary: dict[str, Any], out: TextIO) ->
                   "tick(s) with a wheel off the ground\n")
     drive = summary.get("airborne_drive")
     if drive and drive["replaced"]:
-        out.write(f"airborne wheel driven to its rolling rate on {drive['replaced']} "
+        out.write(f"airborne wheel kept near its rolling rate on {drive['replaced']} "
                   "wheel-tick(s)\n")
