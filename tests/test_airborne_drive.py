@@ -219,3 +219,53 @@ def test_the_loop_applies_the_actuation_stage_and_logs_both_torques() -> None:
     assert len(stage.seen) == len(log) + 1  # reset, then once a tick
     assert stage.seen[1:] == pytest.approx(list(log["t"]))
     assert "applied_tau_r" in COLUMN
+
+
+def test_on_mujoco_a_lifted_wheel_stays_within_its_landing_slip() -> None:
+    """The paper's robot on MuJoCo, rolled so that its left wheel is 10 mm up, both driven.
+
+    Without the drive the lifted wheel spins away from its rolling rate by 0.2 m/s of rim
+    speed per 10 ms tick under 3 N·m; with it, from the first tick it is judged airborne,
+    it stays within the landing slip δ (the motor friction and the body's motion over the
+    tick aside), while the wheel on the floor keeps the controller's torque.
+    """
+    mujoco = pytest.importorskip("mujoco", reason="needs MuJoCo: pip install 'twip-mpc[mujoco]'")
+    from twip.plants.mujoco.plant import MujocoPlant
+
+    p = RobotParams()
+    roll = 0.02
+
+    def run(drive: AirborneWheelDrive | None) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        plant = MujocoPlant(p)
+        plant.reset(make_state(), 0.0)
+        quaternion = np.zeros(4)
+        mujoco.mju_axisAngle2Quat(quaternion, np.array([1.0, 0.0, 0.0]), roll)
+        plant.data.qpos[3:7] = quaternion
+        plant.data.qpos[2] += 0.5 * p.wheel_distance * np.sin(roll) + 2e-4  # right wheel down
+        mujoco.mj_forward(plant.model, plant.data)
+        observation = plant.observe()
+        if drive is not None:
+            drive.reset(observation)
+        rows = []
+        for _ in range(5):
+            command = np.array([3.0, 3.0])
+            if drive is not None:
+                command = drive.command(command, observation)
+            observation = plant.step(command, H)
+            v, w = observation.body_velocity
+            rolling = (np.array([v + 0.5 * p.wheel_distance * w, v - 0.5 * p.wheel_distance * w])
+                       / p.wheel_radius)
+            slip = p.wheel_radius * (observation.state[[State.DTHETA_R, State.DTHETA_L]] - rolling)
+            rows.append((observation.contact.copy(), command, slip))
+        return rows
+
+    bare = run(None)
+    assert all(contact.tolist() == [1.0, 0.0] for contact, _, _ in bare)  # the left wheel up
+    assert bare[-1][2][1] < -0.8  # spun 0.2 m/s a tick
+    drive = AirborneWheelDrive(p)
+    held = run(drive)
+    assert drive.replaced == 4  # every tick after the first, whose change it judges
+    assert all(command[0] == 3.0 for _, command, _ in held)
+    for _, _, slip in held[1:]:
+        assert abs(slip[1]) <= 1.05 * drive.landing_slip
+    assert abs(held[-1][2][1]) < 0.05 * abs(bare[-1][2][1])
