@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from twip import ParameterError, RobotParams
-from twip.airborne_drive import LANDING_SLIP, AirborneWheelDrive, default_actuation
+from twip.airborne_drive import LANDING_SLIP, AirborneWheelDrive
 from twip.closed_loop import COLUMN, run_closed_loop
 from twip.controllers import build_controller
 from twip.model import State
@@ -180,14 +180,10 @@ def test_a_far_spinning_wheel_gets_the_torque_limit_and_nothing_without_the_body
     assert drive.command(np.array([1.0, 2.0]), spun).tolist() == [1.0, 2.0]  # first tick
 
 
-def test_bad_settings_are_refused_and_the_default_is_per_plant() -> None:
+def test_bad_settings_are_refused() -> None:
     for bad in (0.0, 1.0, -0.2, float("nan")):
         with pytest.raises(ParameterError, match="free_wheel_fraction"):
             AirborneWheelDrive(PARAMS, free_wheel_fraction=bad)
-    assert isinstance(default_actuation("mujoco", PARAMS), AirborneWheelDrive)
-    assert isinstance(default_actuation("pybullet", PARAMS), AirborneWheelDrive)
-    assert default_actuation("builtin", PARAMS) is None
-    assert default_actuation("mujoco", PARAMS, actuation_delay=0.01) is None  # a late torque
     with pytest.raises(ParameterError, match="landing_slip"):
         AirborneWheelDrive(PARAMS, landing_slip=-0.1)
 

@@ -91,7 +91,6 @@ def test_run_own_model_records_scale_and_contact_and_repeats(capsys, tmp_path):
     summary = json.loads((first / "summary.json").read_text())
     assert summary["push_scale"] == pytest.approx(1.0 / 20.0)
     assert summary["contact"]["events"] >= 0 and summary["robot_model"] == str(BOT)
-    assert summary["airborne_drive"]["ticks"] > 0  # the default actuation on MuJoCo
     log = RunLog.read_csv(first / "log.csv")
     assert np.all(log["contact_r"][: len(log) - 1] == 1.0)
     second = tmp_path / "second"

@@ -123,19 +123,12 @@ def test_the_zoo_robots_get_their_bound_from_their_wheels() -> None:
 
 
 def test_the_observer_time_constant_is_never_longer_than_the_papers() -> None:
-    """τ_d = 0.5 s × min((T/T_p) · max(1, c_F,p/c_F), 1): never longer than the paper's.
-
-    Shorter on a smaller robot with motors as strong as the paper's (per weight), 0.5 s
-    on a taller one, and on a small one whose weak motors lengthen it past the cap.
-    """
+    """τ_d = 0.5 s × min(T/T_p, 1): shorter on a smaller robot, 0.5 s on a taller one."""
     assert default_tuning(PAPER).observer_time_constant == PAPER_OBSERVER_TIME_CONSTANT
-    strong = dataclasses.replace(SMALL, max_torque=2.0)  # c_F 2.3 against the paper's 1.22
-    small = default_tuning(strong)
+    small = default_tuning(SMALL)
     time = math.sqrt(SMALL.axle_to_com / PAPER.axle_to_com)
     assert small.observer_time_constant == pytest.approx(PAPER_OBSERVER_TIME_CONSTANT * time)
     assert small.lean_handoff_time_constant == pytest.approx(small.observer_time_constant)
-    weak = default_tuning(SMALL)  # c_F 0.34: 0.4 × 3.6 > 1
-    assert weak.observer_time_constant == PAPER_OBSERVER_TIME_CONSTANT
     tall = default_tuning(SLIM)
     assert tall.observer_time_constant == PAPER_OBSERVER_TIME_CONSTANT
     assert tall.lean_handoff_time_constant > PAPER_OBSERVER_TIME_CONSTANT  # a time, × T/T_p

@@ -22,8 +22,6 @@ from twip.tuning import (
     Tuning,
     config_tuning,
     default_tuning,
-    motor_force_ratio,
-    observer_time_constant,
     read_tuning_overrides,
 )
 
@@ -199,28 +197,3 @@ def test_every_controller_built_directly_takes_the_robots_tuning():
     assert cvx.state_weights == small.state_weights and cvx.horizon == small.horizon
     assert build_controller("dmd-mpc-cvxpy", SMALL).config.torque_weight == small.torque_weight
     assert CvxpyDMDMPC().config.state_weights == MPCConfig().state_weights
-
-
-def test_a_robot_with_weaker_motors_trusts_a_short_pushs_estimate_less() -> None:
-    """τ_d = 0.5 s × min((T/T_p) · max(1, c_F,p/c_F), 1), c_F = 2 τ_max / (R m g).
-
-    Stronger motors than the paper's (per weight) leave the T/T_p rule; weaker ones
-    lengthen τ_d by c_F,p/c_F (τ_d · c_F / T is then the paper's), never past 0.5 s.
-    """
-    paper = RobotParams()
-    sp = Scales.of(paper)
-    assert motor_force_ratio(paper) == pytest.approx(
-        2 * paper.max_torque / (paper.wheel_radius * paper.total_mass * paper.gravity))
-    assert observer_time_constant(paper) == 0.5
-    ss = Scales.of(SMALL)
-    assert motor_force_ratio(SMALL) > motor_force_ratio(paper)  # the T/T_p rule alone
-    assert observer_time_constant(SMALL) == pytest.approx(0.5 * ss.time / sp.time, rel=1e-12)
-    weak = dataclasses.replace(SMALL, max_torque=1.0)
-    assert motor_force_ratio(weak) < motor_force_ratio(paper)
-    tau = observer_time_constant(weak)
-    assert tau * motor_force_ratio(weak) / ss.time == pytest.approx(
-        0.5 * motor_force_ratio(paper) / sp.time, rel=1e-12)
-    assert tau > observer_time_constant(SMALL)
-    assert default_tuning(weak).observer_time_constant == tau
-    weaker = dataclasses.replace(SMALL, max_torque=0.2)
-    assert observer_time_constant(weaker) == 0.5  # capped at the paper's

@@ -244,18 +244,17 @@ def test_zoo14_holds_its_first_push_with_the_gyroscopes_yaw_rate(
     the body does not have, the yaw loop lifts a wheel and the robot falls. With the
     gyroscope's yaw rate (the default sensing) it recovers. (19) is left unbounded
     (``feedback_lean_limit = inf``), as when this was measured: the bound of (19)'s
-    feedback also keeps it up after the wheel lifts, and would hide the sensing's part; so
-    does the airborne drive (the lifted wheel is not spun up), left out here too.
+    feedback also keeps it up after the wheel lifts, and would hide the sensing's part.
     """
     robot = generate_family(15)[14]
     scenario = zoo_scenario(robot.write(tmp_path), {"max_motor_speed": robot.max_motor_speed},
                          ZooResult(robot.name)).replace(
         duration=3.6, tuning={"feedback_lean_limit": math.inf})
-    held = run_scenario(scenario, actuation=None)
+    held = run_scenario(scenario)
     assert not held.log.fell
     monkeypatch.setattr(scenarios, "default_sensing", lambda plant, params: (
         ContactAwareSensing(params, gyro_yaw_rate=False)))
-    wheels = run_scenario(scenario, actuation=None)
+    wheels = run_scenario(scenario)
     assert wheels.log.fell and wheels.log.fall_time is not None
     assert 2.0 < wheels.log.fall_time < 3.6
 
@@ -324,25 +323,27 @@ def test_a_far_lean_let_go_near_the_motors_speed_limit_is_caught_on_the_finer_st
     assert 5.0 < held_back.fall_time < 7.5
 
 
-def test_cookie_stands_when_its_wheels_in_the_air_are_driven_to_their_rolling_rate() -> None:
-    """Cookie's first push hops its wheels; a free wheel under the plan's torque spins up.
+def test_cookie_stands_with_the_airborne_drive_opted_in() -> None:
+    """The zoo's cookie: its first push hops a wheel, which the plan's torque spins up.
 
-    Landing at 9-13 m/s of rim speed, it kicked the robot over (it fell at 2.91 s). With
-    the default actuation on MuJoCo ([`AirborneWheelDrive`][twip.airborne_drive.AirborneWheelDrive])
-    and the observer's time constant for its weak motors
-    ([`observer_time_constant`][twip.tuning.observer_time_constant]: 0.5 s, the T/T_p rule's
-    0.417 s × c_F,p/c_F, capped), it stands; without the drive it falls in a push.
+    Landing at 20 m/s of rim speed, it kicked the robot over (it falls at 2.91 s with the
+    defaults). With [`AirborneWheelDrive`][twip.airborne_drive.AirborneWheelDrive] given to
+    the run and the observer's τ_d at 0.5 s it stands, narrowly (docs/robots.md); with the
+    same τ_d and no drive it falls. The drive is not the default: it fells three robots of
+    a fresh generated family that stand without it.
     """
+    from twip.airborne_drive import AirborneWheelDrive
+
     model = next(m for m in PUBLIC_MODELS if m.name == "cookie")
     if model.path() is None:
         pytest.skip("needs cookie_description: pip install 'twip-mpc[zoo]'")
     scenario = zoo_scenario(model.path(), dict(model.options), ZooResult("cookie"))
-    scenario = scenario.replace(duration=station_keeping_duration(scenario))
-    assert scenario.build_tuning().observer_time_constant == 0.5
-    run = run_scenario(scenario)
+    scenario = scenario.replace(duration=station_keeping_duration(scenario),
+                                tuning={"observer_time_constant": 0.5})
+    drive = AirborneWheelDrive(scenario.build_params())
+    run = run_scenario(scenario, actuation=drive)
     result = ZooResult("cookie")
     judge_station_keeping(run, result)
     assert result.stands, result
-    assert run.actuation is not None and run.actuation.replaced > 0
-    bare = run_scenario(scenario, actuation=None)
-    assert bare.log.fell
+    assert run.actuation is drive and drive.replaced > 0
+    assert run_scenario(scenario).log.fell

@@ -48,15 +48,25 @@ rolling rate its torque is small, and the test can no longer tell it from a roll
 zoo-19 at 300 paper-equivalent newtons) the controller's torques pass: in the air their
 reaction on the body is its only pitch control, and the robot lands on both wheels at
 once. Holding them at their rolling rates there left zoo-19's body unchecked; it fell
-0.14 s into the push, which it survives with the torques passed. With an actuation delay
-there is no default drive ([`default_actuation`][twip.airborne_drive.default_actuation]).
+0.14 s into the push, which it survives with the torques passed.
 
-On the zoo's tuning robots this saves cookie's station keeping with the observer's
-time constant of [`default_tuning`][twip.tuning.default_tuning], narrowly (docs/robots.md,
-"A wheel in the air driven to its rolling rate"); every other tuning robot still stands.
-[`default_actuation`][twip.airborne_drive.default_actuation] gives it on MuJoCo and
-PyBullet ([`run_scenario`][twip.scenarios.run_scenario]: ``twip run``, the zoo and its
-push envelopes).
+**Opt-in, not a default.** Give it to a run: ``run_scenario(scenario,
+actuation=AirborneWheelDrive(params))`` or ``ClosedLoop(..., actuation=...)``. On the zoo
+of [`twip.zoo`][twip.zoo] (docs/robots.md, "A wheel in the air kept near its rolling
+rate"):
+
+- it saves cookie's station keeping, with the observer's τ_d at 0.5 s (a ``[tuning]``
+  override; the derived 0.417 s falls), narrowly: a push 5 % lighter or a τ_d 5 %
+  shorter fells it again;
+- as a default it kept every robot of the issue's zoo standing (29 of 29), but on a fresh
+  family (seed 1, 24 robots nobody had run) it fell three that stand without it (20 of
+  24 against 23 of 24). On them one wheel stays up for 0.3–0.4 s while the body pitches:
+  the wheel's torque is then the body's pitch control, and holding the wheel near its
+  rolling rate takes it away. A wider band (δ = 1.0 √(gL)) keeps those three up but no
+  longer saves cookie.
+
+With an actuation delay the one-tick law oscillates (a delay of one tick) or diverges
+(two): use it only where the torque acts over the tick it was computed for.
 """
 
 from __future__ import annotations
@@ -197,18 +207,4 @@ class AirborneWheelDrive:
                 "landing_slip": self.landing_slip}
 
 
-def default_actuation(plant_name: str, params: RobotParams,
-                      actuation_delay: float = 0.0) -> AirborneWheelDrive | None:
-    """Return the default actuation stage of a plant: the airborne drive on MuJoCo and PyBullet.
-
-    None elsewhere (the built-in plant's wheels do not leave the ground; the torque passes),
-    and None with an actuation delay in [s] > 0: the drive's one-tick law assumes its
-    torque acts over the tick it was computed for; a torque that arrives a tick late
-    makes it oscillate (delay h) or diverge (2h).
-    """
-    if plant_name not in ("mujoco", "pybullet") or actuation_delay > 0.0:
-        return None
-    return AirborneWheelDrive(params)
-
-
-__all__ = ["FREE_WHEEL_FRACTION", "LANDING_SLIP", "AirborneWheelDrive", "default_actuation"]
+__all__ = ["FREE_WHEEL_FRACTION", "LANDING_SLIP", "AirborneWheelDrive"]

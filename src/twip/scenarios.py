@@ -30,7 +30,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from twip.adapter import warn_if_default_controller
-from twip.airborne_drive import default_actuation
 from twip.closed_loop import RunLog, run_closed_loop
 from twip.config_io import (
     check_tables,
@@ -765,9 +764,9 @@ class ScenarioRun:
         sensing: The sensing between plant and controller (None: perfect); on MuJoCo
             a [`twip.contact_sensing.ContactAwareSensing`][twip.contact_sensing.ContactAwareSensing]
             by default.
-        actuation: The stage between controller and plant (None: the torques pass); on
-            MuJoCo and PyBullet an
-            [`AirborneWheelDrive`][twip.airborne_drive.AirborneWheelDrive] by default.
+        actuation: The stage between controller and plant (None, the default: the
+            torques pass; e.g. an
+            [`AirborneWheelDrive`][twip.airborne_drive.AirborneWheelDrive], opt-in).
     """
 
     scenario: Scenario
@@ -823,8 +822,8 @@ def run_scenario(
         progress: Called after every tick with ``(time, duration)`` in [s].
         **loop_options: Further keyword arguments of
             [`run_closed_loop`][twip.closed_loop.run_closed_loop] (``sensing``, ``actuation``
-            (None: none; default on MuJoCo and PyBullet:
-            [`default_actuation`][twip.airborne_drive.default_actuation]), ``actuation_delay``,
+            (none by default, e.g. an
+            [`AirborneWheelDrive`][twip.airborne_drive.AirborneWheelDrive]), ``actuation_delay``,
             ``clock``, ``observers``).
 
     Raises:
@@ -856,9 +855,7 @@ def run_scenario(
         tuning=scenario.build_tuning(getattr(controller, "params", params)))
     if loop_options.get("sensing") is None:  # MuJoCo runs: do not trust wheels in the air
         loop_options["sensing"] = default_sensing(scenario.plant, robot)
-    if "actuation" not in loop_options:  # nor spin them up there
-        loop_options["actuation"] = default_actuation(
-            scenario.plant, robot, float(loop_options.get("actuation_delay", 0.0)))
+
     path = scenario.build_path()
     log = run_closed_loop(
         plant,
@@ -872,7 +869,7 @@ def run_scenario(
         **loop_options,
     )
     return ScenarioRun(scenario, params, pushes, path, controller, log, plant, push_scale=scale,
-                       sensing=loop_options["sensing"], actuation=loop_options["actuation"])
+                       sensing=loop_options["sensing"], actuation=loop_options.get("actuation"))
 
 
 def resolved_settings(controller: Controller, fallback: Mapping[str, Any]) -> dict[str, Any]:

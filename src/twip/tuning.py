@@ -56,19 +56,15 @@ times that are the paper's. The rule, value by value (subscript p: the paper's r
   the robot; 0: φ_d at once; it acts only with the split (τ_f > 0). B was chosen on
   upkie, cookie, the paper's robot and the even-numbered zoo robots (docs/robots.md
   gives the figures);
-- ``observer_time_constant`` τ_d (0.5 s): × min((T/T_p) · max(1, c_F,p/c_F), 1)
-  ([`observer_time_constant`][twip.tuning.observer_time_constant]; c_F = 2τ_max/(R m g),
-  the motors' ground force at stall in weights, the paper's 1.22): a robot whose motors
-  push the ground with less than the paper's trusts a short push's estimate less, so
-  that (19) leans it no further on one, in units of what it can catch; never longer than
-  the paper's: after a push the estimate's tail φ_d(t) holds the robot at a drift of about
+- ``observer_time_constant`` τ_d (0.5 s): × min(T/T_p, 1), never longer than the
+  paper's: after a push the estimate's tail φ_d(t) holds the robot at a drift of about
   φ_d/k_d, the same in units of √(gL) on every robot but larger in m/s on a taller one,
   which must still come below the same absolute recovery speed within the same 2 s
   (the zoo's verdict, |v| < 0.15 m/s on every robot; this tuning's own
   ``recovery_speed`` scales with √(gL) instead). The actuator-health estimate's time
   constant, 4 τ_d ([`ActuatorHealth.for_robot`][twip.actuator_health.ActuatorHealth.for_robot]),
-  follows it (shorter on a robot taller than the paper's, zoo-20: 2.0 s, 2.68 s before
-  the cap; longer on weak motors, cookie: 2.0 s, 1.67 s before the c_F factor);
+  follows it: shorter than before on a robot taller than the paper's (zoo-20: 2.0 s,
+  2.68 s before);
 - ``observer_max_force`` (60 N): × F/F_p; ``observer_max_torque`` (20 N·m): × τ_b/τ_b,p;
 - ``push_force_scale`` (1): F/F_p, a push's force in units of the weight is the paper's;
 - ``push_duration_scale`` (1): T/T_p, an impulsive push's (one of at most
@@ -393,34 +389,6 @@ def feedback_lean_limit(params: RobotParams) -> float:
     return bound
 
 
-def motor_force_ratio(params: RobotParams) -> float:
-    """Return c_F = 2 τ_max / (R m g): the ground force of both motors at stall, in weights.
-
-    The paper's robot has 1.22, cookie of [`twip.zoo`][twip.zoo] 0.75 (the zoo's
-    generated family: 0.75–2.6).
-    """
-    return 2.0 * params.max_torque / (params.wheel_radius * params.total_mass * params.gravity)
-
-
-def observer_time_constant(params: RobotParams) -> float:
-    """Return the disturbance observer's τ_d in [s]: 0.5 s × min((T/T_p) · max(1, c_F,p/c_F), 1).
-
-    T/T_p keeps the estimate's rise over an impulsive push (whose duration scales with T)
-    the paper's; c_F ([`motor_force_ratio`][twip.tuning.motor_force_ratio]) is what the
-    robot's motors can push the ground with, in its weights. (19) leans the robot on the
-    push's own estimate, and a robot whose motors give less ground force per weight than
-    the paper's catches that lean with less: on it the estimate rises more slowly, by
-    c_F,p/c_F, so that a short push leans it no further, in units of what it can catch,
-    than it leans the paper's robot. Never longer than the paper's 0.5 s: after a push the
-    estimate's tail holds a robot at a drift of about φ_d/k_d (the module docstring).
-    The paper's robot (c_F = c_F,p, T = T_p) gets 0.5 s exactly.
-    """
-    paper = RobotParams()
-    time = Scales.of(params).time / Scales.of(paper).time
-    weaker = max(1.0, motor_force_ratio(paper) / motor_force_ratio(params))
-    return PAPER_OBSERVER_TIME_CONSTANT * min(time * weaker, 1.0)
-
-
 def default_tuning(params: RobotParams,
                    overrides: Mapping[str, Any] | None = None) -> Tuning:
     """Return the tuning of the robot ``params``: the paper's, in the robot's scales.
@@ -456,7 +424,7 @@ def default_tuning(params: RobotParams,
                              in overrides else feedback_lean_limit(params)),  # else replaced
         feedback_lean_time_constant=FEEDBACK_LEAN_TIME_CONSTANT * time,
         lean_handoff_time_constant=LEAN_HANDOFF_TIME_CONSTANT * time,
-        observer_time_constant=observer_time_constant(params),
+        observer_time_constant=PAPER_OBSERVER_TIME_CONSTANT * min(time, 1.0),
         observer_max_force=PAPER_OBSERVER_MAX_FORCE * (robot.force / paper.force),
         observer_max_torque=PAPER_OBSERVER_MAX_TORQUE * (robot.body_torque / paper.body_torque),
         push_force_scale=robot.force / paper.force,
@@ -541,9 +509,7 @@ __all__ = [
     "default_tuning",
     "feedback_lean_limit",
     "lean_per_deceleration",
-    "motor_force_ratio",
     "mpc_defaults",
-    "observer_time_constant",
     "read_tuning_overrides",
     "sampling_period",
     "wholebody_defaults",
