@@ -26,6 +26,7 @@ from twip.tuning import (
     default_tuning,
     feedback_lean_limit,
     lean_per_deceleration,
+    motor_force_ratio,
 )
 from twip.zoo import generate_family
 
@@ -77,12 +78,36 @@ def test_the_lean_per_deceleration_is_the_models(params: RobotParams) -> None:
 
 
 def test_the_paper_robot_and_slimmer_ones_keep_the_papers_bound_exactly() -> None:
-    """κ ≤ κ_p: B is 0.1 rad bit for bit; the paper's robot's κ is 1.30."""
+    """κ ≤ κ_p and motors no stronger: B is 0.1 rad bit for bit; the paper's κ is 1.30."""
     assert lean_per_deceleration(PAPER) == pytest.approx(1.3013, abs=1e-4)
     assert feedback_lean_limit(PAPER) == FEEDBACK_LEAN_LIMIT
-    assert lean_per_deceleration(SLIM) < lean_per_deceleration(PAPER)
-    assert feedback_lean_limit(SLIM) == FEEDBACK_LEAN_LIMIT
+    slim = dataclasses.replace(SLIM, max_torque=5.0)  # c_F 1.02 against the paper's 1.22
+    assert lean_per_deceleration(slim) < lean_per_deceleration(PAPER)
+    assert motor_force_ratio(slim) < motor_force_ratio(PAPER)
+    assert feedback_lean_limit(slim) == FEEDBACK_LEAN_LIMIT
     assert default_tuning(PAPER).feedback_lean_limit == FEEDBACK_LEAN_LIMIT
+
+
+def test_stronger_motors_may_brake_harder_in_proportion() -> None:
+    """The braking per motor force is the paper's: tan B = max(κ/κ_p, 1) max(c_F/c_F,p, 1) tan B_p.
+
+    c_F = 2τ_max/(R m g), the motors' ground force at stall in weights. SLIM (κ < κ_p,
+    c_F 2.45) may ask for twice the paper's braking; doubling a robot's motors doubles
+    tan B; weaker motors never lower it.
+    """
+    assert motor_force_ratio(PAPER) == pytest.approx(
+        2 * PAPER.max_torque / (PAPER.wheel_radius * PAPER.total_mass * PAPER.gravity))
+    strength = motor_force_ratio(SLIM) / motor_force_ratio(PAPER)
+    assert strength == pytest.approx(2.0)
+    assert math.tan(feedback_lean_limit(SLIM)) == pytest.approx(
+        strength * math.tan(FEEDBACK_LEAN_LIMIT), rel=1e-12)
+    stronger = dataclasses.replace(BIG_WHEELS, max_torque=BIG_WHEELS.max_torque * 8.0)
+    assert motor_force_ratio(stronger) > motor_force_ratio(PAPER) > motor_force_ratio(BIG_WHEELS)
+    kappa = lean_per_deceleration(BIG_WHEELS) / lean_per_deceleration(PAPER)
+    assert math.tan(feedback_lean_limit(stronger)) == pytest.approx(
+        kappa * motor_force_ratio(stronger) / motor_force_ratio(PAPER)
+        * math.tan(FEEDBACK_LEAN_LIMIT), rel=1e-12)
+    assert feedback_lean_limit(stronger) > feedback_lean_limit(BIG_WHEELS)
 
 
 def test_a_robot_that_leans_more_per_deceleration_gets_the_papers_braking() -> None:
@@ -100,8 +125,8 @@ def test_a_robot_that_leans_more_per_deceleration_gets_the_papers_braking() -> N
 def test_the_bound_is_continuous_and_grows_with_the_wheels() -> None:
     """Heavier wheels (larger R, m_w, I_w) give a larger κ and never a smaller bound."""
     limits = []
-    for radius in np.linspace(0.05, 0.3, 26):
-        params = RobotParams(wheel_radius=float(radius))
+    for radius in np.linspace(0.05, 0.3, 26):  # motors just under the paper's c_F
+        params = RobotParams(wheel_radius=float(radius), max_torque=119.9 * float(radius))
         limits.append(feedback_lean_limit(params))
     assert all(b2 >= b1 for b1, b2 in itertools.pairwise(limits))
     assert min(limits) == FEEDBACK_LEAN_LIMIT < max(limits)
@@ -114,12 +139,12 @@ def test_the_bound_is_continuous_and_grows_with_the_wheels() -> None:
 
 
 def test_the_zoo_robots_get_their_bound_from_their_wheels() -> None:
-    """The family's short robots on big wheels get 0.18-0.37 rad, the rest about 0.1."""
+    """The family's short robots on big wheels or strong motors get up to 0.61 rad, the rest 0.1."""
     bounds = {r.name: feedback_lean_limit(r.params) for r in generate_family()}
-    assert bounds["zoo-13"] == pytest.approx(0.37, abs=0.01)
-    assert bounds["zoo-02"] == pytest.approx(0.28, abs=0.01)
-    assert bounds["zoo-20"] == pytest.approx(FEEDBACK_LEAN_LIMIT, abs=1e-3)  # κ ≈ κ_p
-    assert all(FEEDBACK_LEAN_LIMIT <= b < 0.4 for b in bounds.values())
+    assert bounds["zoo-13"] == pytest.approx(0.61, abs=0.01)  # κ 5.0, c_F 2.2
+    assert bounds["zoo-02"] == pytest.approx(0.28, abs=0.01)  # κ 3.7, c_F 1.0
+    assert bounds["zoo-20"] == pytest.approx(FEEDBACK_LEAN_LIMIT, abs=1e-3)  # κ ≈ κ_p, weak
+    assert all(FEEDBACK_LEAN_LIMIT <= b < FEEDBACK_LEAN_CEILING for b in bounds.values())
 
 
 def test_the_observer_time_constant_is_never_longer_than_the_papers() -> None:

@@ -34,10 +34,13 @@ times that are the paper's. The rule, value by value (subscript p: the paper's r
 - ``pitch_gain_d`` k_d of (19) (0.3 rad·s/m): × v_p/v;
 - ``feedback_lean_limit`` B (0.1 rad, beyond the paper): a deceleration, the braking
   g tan B / κ that (19)'s feedback may ask for
-  ([`feedback_lean_limit`][twip.tuning.feedback_lean_limit]): tan B = (κ/κ_p) tan B_p
-  where the robot's lean per deceleration κ
-  ([`lean_per_deceleration`][twip.tuning.lean_per_deceleration]; the paper's 1.30)
-  exceeds the paper's, B_p = 0.1 rad elsewhere. It bounds (19)'s feedback
+  ([`feedback_lean_limit`][twip.tuning.feedback_lean_limit]):
+  tan B = max(κ/κ_p, 1) · max(c_F/c_F,p, 1) · tan B_p, with the robot's lean per
+  deceleration κ ([`lean_per_deceleration`][twip.tuning.lean_per_deceleration]; the
+  paper's 1.30) and its motors' ground force at stall in weights
+  c_F = 2τ_max/(R m g) ([`motor_force_ratio`][twip.tuning.motor_force_ratio]; the
+  paper's 1.22): the paper's braking, and more in proportion to stronger motors;
+  B_p = 0.1 rad on the paper's robot. It bounds (19)'s feedback
   k_p e + k_d e_v around the disturbance lean φ_d once the offset-free design takes one
   (``feedback_lean_limit`` of [`MPCConfig`][twip.mpc.MPCConfig]; the plain design,
   which has no φ_d, keeps (19) unbounded), so a pushed robot's speed cannot drive (19)
@@ -357,13 +360,28 @@ def lean_per_deceleration(params: RobotParams) -> float:
     return 1.0 + wheels / (p.body_mass * p.axle_to_com)
 
 
+def motor_force_ratio(params: RobotParams) -> float:
+    """Return c_F = 2 τ_max / (R m g): the ground force of both motors at stall, in weights.
+
+    The paper's robot has 1.22, cookie of [`twip.zoo`][twip.zoo] 0.75 (the zoo's
+    generated family: 0.75–2.6).
+    """
+    return 2.0 * params.max_torque / (params.wheel_radius * params.total_mass * params.gravity)
+
+
 def feedback_lean_limit(params: RobotParams) -> float:
     r"""Return the bound B in [rad] on (19)'s feedback around the disturbance lean.
 
     B is a deceleration: the paper robot's B_p = 0.1 rad
     ([`FEEDBACK_LEAN_LIMIT`][twip.tuning.FEEDBACK_LEAN_LIMIT]) lets (19)'s feedback ask
     for a braking of g tan B_p / κ_p (0.077 g), and every robot gets the lean that asks
-    for the same: tan B = (κ/κ_p) tan B_p, with κ of
+    for the same, in proportion to its motors where they are stronger than the paper's:
+    tan B = max(κ/κ_p, 1) · max(c_F/c_F,p, 1) · tan B_p, with c_F of
+    [`motor_force_ratio`][twip.tuning.motor_force_ratio] (a robot whose motors can push
+    the ground twice as hard may brake twice as hard: on a fresh family, seed 1 of
+    [`twip.zoo.generate_family`][twip.zoo.generate_family], the paper's braking left
+    three robots with the strongest motors below 0.9 of the plain design's push envelope,
+    docs/robots.md), with κ of
     [`lean_per_deceleration`][twip.tuning.lean_per_deceleration], where κ > κ_p (a
     short body on big or heavy wheels: zoo-02 0.28 rad, zoo-13 0.37 rad). A robot with
     κ ≤ κ_p (a slimmer pendulum) keeps B_p: a smaller bound cost zoo-12 (κ = 1.07) its
@@ -375,7 +393,9 @@ def feedback_lean_limit(params: RobotParams) -> float:
     Args:
         params: The robot (SI units).
     """
-    ratio = lean_per_deceleration(params) / lean_per_deceleration(RobotParams())
+    paper = RobotParams()
+    ratio = (max(lean_per_deceleration(params) / lean_per_deceleration(paper), 1.0)
+             * max(motor_force_ratio(params) / motor_force_ratio(paper), 1.0))
     if ratio <= 1.0:
         return FEEDBACK_LEAN_LIMIT
     bound = math.atan(ratio * math.tan(FEEDBACK_LEAN_LIMIT))
@@ -509,6 +529,7 @@ __all__ = [
     "default_tuning",
     "feedback_lean_limit",
     "lean_per_deceleration",
+    "motor_force_ratio",
     "mpc_defaults",
     "read_tuning_overrides",
     "sampling_period",
