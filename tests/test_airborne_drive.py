@@ -31,10 +31,9 @@ def _observation(time: float, rates: tuple[float, float], torque: tuple[float, f
                        body_velocity=None if body is None else np.array(body))
 
 
-def _free_wheel_rate(rate: float, torque: float, dphi: float = 0.0) -> float:
-    """The rate after H of a wheel with no ground force (the model's wheel equation, f = 0)."""
-    p = PARAMS
-    return rate - H * (torque + p.motor_viscous_friction * (rate - dphi)) / p.wheel_inertia
+def _free_wheel_rate(rate: float, torque: float, params: RobotParams = PARAMS) -> float:
+    """The rate after H of a free wheel (the model's wheel equation with f = 0 and φ̇ = 0)."""
+    return rate - H * (torque + params.motor_viscous_friction * rate) / params.wheel_inertia
 
 
 def test_a_free_wheel_with_its_flag_off_is_airborne_and_a_rolling_one_is_not() -> None:
@@ -92,15 +91,8 @@ def _spun_right_wheel(drive: AirborneWheelDrive, speed: float, yaw_rate: float
     start = (rolling[0] + 0.3, rolling[1])
     drive.reset(_observation(0.0, start, (0.0, 0.0), (1.0, 1.0)))
     torque = 1.0
-    b = p.motor_viscous_friction
-    spun = (start[0] - H * (torque + b * start[0]) / p.wheel_inertia, rolling[1] + 0.01)
+    spun = (_free_wheel_rate(start[0], torque, p), rolling[1] + 0.01)
     return _observation(H, spun, (torque, 1.0), (0.0, 1.0), body=(speed, yaw_rate)), rolling
-
-
-def _after_a_tick(drive: AirborneWheelDrive, rate: float, torque: float) -> float:
-    """The free wheel's rate a tick after ``torque`` (the model's equation, f = 0, φ̇ = 0)."""
-    p = drive.params
-    return rate - H * (torque + p.motor_viscous_friction * rate) / p.wheel_inertia
 
 
 def test_an_airborne_wheel_lands_on_its_rolling_rate_within_the_slip_band() -> None:
@@ -117,7 +109,7 @@ def test_an_airborne_wheel_lands_on_its_rolling_rate_within_the_slip_band() -> N
     out = held.command(np.array([5.0, -5.0]), now)
     assert out[1] == -5.0  # the grounded wheel keeps the controller's torque
     assert abs(out[0]) < PARAMS.max_torque
-    assert _after_a_tick(held, now.state[State.DTHETA_R], out[0]) == pytest.approx(
+    assert _free_wheel_rate(now.state[State.DTHETA_R], out[0], held.params) == pytest.approx(
         rolling[0], rel=1e-12)
     assert out[0] < 0.0  # this wheel lags its rolling rate: a torque < 0 on the body speeds it
     assert held.replaced == 1 and held.ticks == 1
@@ -125,7 +117,7 @@ def test_an_airborne_wheel_lands_on_its_rolling_rate_within_the_slip_band() -> N
     banded = AirborneWheelDrive(PARAMS, landing_slip=slip)
     now, rolling = _spun_right_wheel(banded, speed, yaw_rate)
     far = banded.command(np.array([5.0, -5.0]), now)  # far outside: the band's edge
-    landed = _after_a_tick(banded, now.state[State.DTHETA_R], far[0])
+    landed = _free_wheel_rate(now.state[State.DTHETA_R], far[0], banded.params)
     assert PARAMS.wheel_radius * (landed - rolling[0]) == pytest.approx(-slip, rel=1e-9)
     inside = out[0] + 0.5 * PARAMS.wheel_inertia / H * slip / PARAMS.wheel_radius
     now, rolling = _spun_right_wheel(banded, speed, yaw_rate)
@@ -143,7 +135,7 @@ def test_a_wheel_stays_airborne_while_its_flag_stays_off() -> None:
     out = drive.command(np.array([2.0, 2.0]), now)  # lands it on its rolling rate
     for k in (2, 3):
         state = ticks[-1].state.copy()
-        state[State.DTHETA_R] = _after_a_tick(drive, state[State.DTHETA_R], out[0])
+        state[State.DTHETA_R] = _free_wheel_rate(state[State.DTHETA_R], out[0], drive.params)
         ticks.append(Observation(k * H, state, applied_torque=np.array([out[0], 2.0]),
                                  contact=np.array([0.0, 1.0]),
                                  body_velocity=np.array([0.4, 0.0])))

@@ -80,6 +80,7 @@ from numpy.typing import NDArray
 from twip.exceptions import ParameterError
 from twip.model import State
 from twip.params import RobotParams
+from twip.sensors import wheel_rates
 from twip.simulation import Observation
 
 FloatArray = NDArray[np.float64]
@@ -111,7 +112,7 @@ class AirborneWheelDrive:
             rolling rate (None: [`LANDING_SLIP`][twip.airborne_drive.LANDING_SLIP] · √(gL)).
 
     Attributes:
-        replaced: Ticks x wheels whose torque was replaced.
+        replaced: Wheel-ticks held (a wheel judged airborne, its torque bounded).
         ticks: Ticks commanded.
     """
 
@@ -185,9 +186,8 @@ class AirborneWheelDrive:
         if not down.any() or not off.any() or body is None or not np.all(np.isfinite(body)):
             return tau  # both wheels up: the torques' reaction is the body's only control
         p = self.params
-        speed, yaw_rate = float(body[0]), float(body[1])
-        half = 0.5 * p.wheel_distance * yaw_rate
-        rolling = np.array([(speed + half) / p.wheel_radius, (speed - half) / p.wheel_radius])
+        rolling = np.array(wheel_rates(float(body[0]) / p.wheel_radius, float(body[1]),
+                                       p.wheel_radius, p.wheel_distance))
         h = observation.time - previous.time
         rates = observation.state[_RATES]
         # the free wheel's equation over h: I_w Δθ̇ = -(τ + b(θ̇ - φ̇)) h, Δθ̇ = θ̇* - θ̇

@@ -855,7 +855,6 @@ def run_scenario(
         tuning=scenario.build_tuning(getattr(controller, "params", params)))
     if loop_options.get("sensing") is None:  # MuJoCo runs: do not trust wheels in the air
         loop_options["sensing"] = default_sensing(scenario.plant, robot)
-
     path = scenario.build_path()
     log = run_closed_loop(
         plant,
