@@ -26,7 +26,7 @@ def reference_of(pitch: np.ndarray, s_b: float, ds_b: float,
     """The pitch column (19) writes for a moving reference at ``speed`` [m/s]."""
     x_ref = command_reference_horizon(speed, 0.0, 6, 0.1, com_height=L)
     elapsed = 0.1 * np.arange(6)
-    return fill_body_reference(np.empty_like(x_ref), x_ref, s_b, ds_b, elapsed, pitch)[:, 3]
+    return fill_body_reference(np.empty_like(x_ref), x_ref, s_b, ds_b, elapsed, pitch, 0.0)[:, 3]
 
 
 def printed_19(pitch: np.ndarray, s_b: float, ds_b: float, speed: float = 0.4) -> np.ndarray:

@@ -39,7 +39,7 @@ SPLIT = {"feedback_lean_time_constant": 1.0}
 
 def column(pitch: np.ndarray, s_b: float, ds_b: float) -> np.ndarray:
     """One tick's pitch column (the slow parts of ``pitch`` stepped in place)."""
-    return fill_body_reference(np.empty_like(X_REF), X_REF, s_b, ds_b, ELAPSED, pitch)[:, 3]
+    return fill_body_reference(np.empty_like(X_REF), X_REF, s_b, ds_b, ELAPSED, pitch, 0.0)[:, 3]
 
 
 def split_settings(offset: float, limit: float = 0.1, **config: object) -> np.ndarray:

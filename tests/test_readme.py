@@ -66,7 +66,8 @@ def test_fifteen_lines_print_what_the_readme_says():
 def test_station_keeping_headline_figures():
     """Recovery after each push, the lean, speed and drift under the 25 N push (README)."""
     text = README.read_text(encoding="utf-8")
-    (recovery,) = stated(text, rf"recovered \([^)]*\) {NUMBER} s after it ends", "README.md")
+    low, high = stated(text, rf"recovered \([^)]*\) {NUMBER}–{NUMBER} s after it ends",
+                       "README.md")
     lean, speed, moved = stated(
         text, rf"leans {NUMBER} rad into it and stops \(largest speed over its last second "
         rf"{NUMBER} m/s, {NUMBER} m from where the push found it\)", "README.md")
@@ -76,7 +77,8 @@ def test_station_keeping_headline_figures():
     short = [p for p in result.pushes if p.duration <= 1.0]
     (long,) = [p for p in result.pushes if p.duration > 1.0]
     recoveries = compute_metrics(log, result.pushes)["recovery_times"][: len(short)]
-    assert len(short) == 6 and [as_stated(r, recovery) for r in recoveries] == [recovery] * 6
+    assert len(short) == 6 and all(r is not None for r in recoveries)
+    assert [as_stated(min(recoveries), low), as_stated(max(recoveries), high)] == [low, high]
     t, end = log["t"], long.start + long.duration
     last = (t >= end - 1.0) & (t <= end)
     assert as_stated(float(np.mean(log["phi"][last])), lean) == lean

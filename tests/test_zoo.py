@@ -328,9 +328,11 @@ def test_cookie_stands_with_the_airborne_drive_opted_in() -> None:
 
     Landing at 20 m/s of rim speed, it kicked the robot over (it falls at 2.91 s with the
     defaults). With [`AirborneWheelDrive`][twip.airborne_drive.AirborneWheelDrive] given to
-    the run and the observer's τ_d at 0.5 s it stands, narrowly (docs/robots.md); with the
-    same τ_d and no drive it falls. The drive is not the default: it fells three robots of
-    a fresh generated family that stand without it.
+    the run, the observer's τ_d at 0.5 s and the bound of (19) that does not follow the
+    body (``feedback_lean_reach = 0``, the rule the drive was measured with) it stands,
+    narrowly (docs/robots.md); with the same settings and no drive it falls. (With the
+    default reach it falls in its fourth push, at 8.83 s.) The drive is not the default:
+    it fells three robots of a fresh generated family that stand without it.
     """
     from twip.airborne_drive import AirborneWheelDrive
 
@@ -339,7 +341,8 @@ def test_cookie_stands_with_the_airborne_drive_opted_in() -> None:
         pytest.skip("needs cookie_description: pip install 'twip-mpc[zoo]'")
     scenario = zoo_scenario(model.path(), dict(model.options), ZooResult("cookie"))
     scenario = scenario.replace(duration=station_keeping_duration(scenario),
-                                tuning={"observer_time_constant": 0.5})
+                                tuning={"observer_time_constant": 0.5,
+                                        "feedback_lean_reach": 0.0})
     drive = AirborneWheelDrive(scenario.build_params())
     run = run_scenario(scenario, actuation=drive)
     result = ZooResult("cookie")

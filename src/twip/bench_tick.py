@@ -1,7 +1,8 @@
 """The compiled tick: each controller's step beside the compiled floor, and its torques.
 
 `replay_controllers` replays a recorded closed loop through the default DMD-MPC,
-the offset-free design (`twip.compensation.DisturbanceObserver` around it), the
+the offset-free design (`twip.compensation.DisturbanceObserver` around it; also with
+the bound of (19) that does not follow the body, ``feedback_lean_reach`` unset), the
 LQR and the whole-body MPC and returns their torques; ``benchmarks/record_torques.py``
 saves them, and the tests compare today's code with a recording made before the
 compiled tick (to 1e-9 N·m).
@@ -38,6 +39,10 @@ FloatArray = NDArray[np.float64]
 REPLAYED: dict[str, Any] = {
     "dmd_mpc": DMDMPC,
     "offset_free": lambda p: DisturbanceObserver(DMDMPC(p), p),
+    # the one-sided bound that does not follow the body (feedback_lean_reach unset):
+    # the offset-free torques before the reach, kept to show that rule is unchanged
+    "offset_free_fixed_bound": lambda p: DisturbanceObserver(
+        DMDMPC(p, MPCConfig(feedback_lean_reach=None)), p),
     "lqr": LQRController,
     "wholebody_mpc": WholeBodyMPC,
 }

@@ -48,6 +48,16 @@ times that are the paper's. The rule, value by value (subscript p: the paper's r
   wins"), while a short robot on big wheels, which must lean κ/κ_p times as far for
   the same braking, keeps its recovery lean (docs/robots.md, "(19) bounded as a
   deceleration");
+- ``feedback_lean_reach`` C (0.446 rad on the paper's robot, beyond the paper): how far
+  that bound follows the body, a braking lean: tan C = σ κ c_F, σ = 0.3 of the motors'
+  ground force at stall ([`feedback_lean_reach`][twip.tuning.feedback_lean_reach]).
+  The feedback may lean B past the body's own lean from φ_d, in its own direction, up
+  to C: a target far ahead of the body (the loop B stops) stays bounded at B, while a
+  body already leaning into its braking is let brake harder as (19) asks (docs/robots.md,
+  "The bound follows the body");
+- ``body_lean_time_constant`` τ_φ (T/2, beyond the paper): the body's lean that bound
+  follows is the pitch low-passed over half the robot's time T, so that the swing of a
+  catch through the bound is not followed and a lean the body holds is;
 - ``feedback_lean_time_constant`` τ_f (0: off by default, beyond the paper): × T/T_p,
   the time constant of the feedback's slow part, which passes the bound: what lasts
   longer than a push and its recovery (the braking a steady force needs under model
@@ -128,6 +138,17 @@ FEEDBACK_LEAN_LIMIT: float = 0.1
 #: A robot whose κ/κ_p would give more (a body very short against heavy wheels) gets
 #: this and a warning.
 FEEDBACK_LEAN_CEILING: float = 0.9
+#: Share of the motors' ground force at stall whose braking lean caps how far the bound
+#: of (19)'s feedback may follow the body
+#: ([`feedback_lean_reach`][twip.tuning.feedback_lean_reach]): 0.3, a dimensionless
+#: share, the same on every robot (chosen on zoo-12 of the tuning set, docs/robots.md,
+#: "The bound follows the body").
+FEEDBACK_REACH_MOTOR_SHARE: float = 0.3
+#: Time constant of the body lean that bound follows, in units of the robot's time
+#: T = √(L/g) (``body_lean_time_constant`` of [`MPCConfig`][twip.mpc.MPCConfig]):
+#: half of it, so that the swing of a catch through the bound (shorter) is not
+#: followed (docs/robots.md, "The bound follows the body").
+BODY_LEAN_TIME: float = 0.5
 #: Time constant in [s] on the paper's robot of the slow part of (19)'s feedback, which
 #: passes the bound (a time: × T/T_p; see ``feedback_lean_time_constant`` of
 #: [`MPCConfig`][twip.mpc.MPCConfig]). 0: the split is off by default (the one-sided
@@ -154,7 +175,8 @@ IMPULSIVE_DURATION: float = 0.2
 #: ([`MPCConfig`][twip.mpc.MPCConfig]), under the same names.
 MPC_FIELDS: tuple[str, ...] = ("sampling_period", "horizon", "state_weights", "torque_weight",
                                "load_split_weight", "pitch_gain_p", "pitch_gain_d",
-                               "feedback_lean_limit", "feedback_lean_time_constant",
+                               "feedback_lean_limit", "feedback_lean_reach",
+                               "body_lean_time_constant", "feedback_lean_time_constant",
                                "lean_handoff_time_constant")
 
 #: Fields of [`Tuning`][twip.tuning.Tuning] that are settings of the whole-body MPC
@@ -165,6 +187,80 @@ WHOLEBODY_FIELDS: tuple[str, ...] = ("sampling_period", "horizon", "state_weight
 #: Which scale each state weight's entry is in, for [s_b, z_b, ψ, φ, ṡ_b, ż_b, ψ̇, φ̇].
 _STATE_UNITS: tuple[str, ...] = ("length", "length", "angle", "angle",
                                  "speed", "speed", "rate", "rate")
+
+
+def lean_per_deceleration(params: RobotParams) -> float:
+    r"""Return κ, the lean per deceleration of the robot: tan φ = κ a/g, dimensionless.
+
+    A robot that accelerates at a steady a (its body at a constant lean φ) needs, by the
+    moments about the axle on the body (gravity against the body's inertial force and
+    the motors' reaction, which drive the wheels and through them the whole robot),
+
+    $$
+    m_b g L \sin\phi = a \left(m_b L \cos\phi + m R + \frac{2 I_w}{R}\right),
+    \qquad \kappa = 1 + \frac{m R + 2 I_w/R}{m_b L},
+    $$
+
+    for small leans (exactly, tan φ = (a/g)(1 + (κ − 1)/cos φ)): so a lean φ brakes or
+    drives the robot at about a = g tan φ / κ. A slim
+    pendulum (R ≪ L) has κ ≈ 1; a short body on big wheels must lean κ times as far
+    for the same acceleration in g (zoo-13: κ = 5.0; the paper's robot 1.30).
+
+    Args:
+        params: The robot (m_b, m in [kg], L, R in [m], I_w in [kg·m²]).
+    """
+    p = params
+    wheels = p.total_mass * p.wheel_radius + 2.0 * p.wheel_inertia / p.wheel_radius
+    return 1.0 + wheels / (p.body_mass * p.axle_to_com)
+
+
+def motor_force_ratio(params: RobotParams) -> float:
+    """Return c_F = 2 τ_max / (R m g): the ground force of both motors at stall, in weights.
+
+    The paper's robot has 1.22, cookie of [`twip.zoo`][twip.zoo] 0.75 (the zoo's
+    generated family: 0.75–2.6).
+    """
+    return 2.0 * params.max_torque / (params.wheel_radius * params.total_mass * params.gravity)
+
+
+def feedback_lean_reach(params: RobotParams) -> float:
+    r"""Return C in [rad], how far the bound of (19)'s feedback may follow the body's lean.
+
+    The bound B ([`feedback_lean_limit`][twip.tuning.feedback_lean_limit]) is there to
+    stop the loop of "Why upkie's balancer wins" (docs/robots.md): a lean target far
+    ahead of the body asks the wheels to run forward under it first, which raises the
+    speed that deepens the target. Once the body has come to lean where the target
+    asks, it brakes, and a fixed B then caps that braking at g tan B/κ whatever the
+    robot's speed: a pushed robot whose disturbance estimate happens to be small after
+    the catch creeps back over more than 2 s (zoo-19, zoo-22, the plain design brakes as
+    (19) asks). So the bound follows the body: the feedback may lean B past the body's
+    own lean (from φ_d, in the feedback's direction), up to C. C is the lean that brakes
+    with a share σ of the motors' ground force at stall,
+
+    $$
+    \tan C = \sigma\,\kappa\,c_F,\qquad c_F = \frac{2\tau_{max}}{R\,m\,g},
+    $$
+
+    σ = [`FEEDBACK_REACH_MOTOR_SHARE`][twip.tuning.FEEDBACK_REACH_MOTOR_SHARE] (0.3),
+    κ of [`lean_per_deceleration`][twip.tuning.lean_per_deceleration] (a lean φ brakes at
+    g tan φ/κ), c_F of [`motor_force_ratio`][twip.tuning.motor_force_ratio]: without the
+    cap a robot whose motors saturate in the braking (zoo-12: c_F 0.90) lets its body
+    fall into a lean deeper than it can bring back, and overshoots. The paper's robot
+    gets 0.446 rad (B 0.1 rad). Below B the bound does not follow (the former rule).
+
+    Args:
+        params: The robot (SI units).
+    """
+    return math.atan(FEEDBACK_REACH_MOTOR_SHARE * lean_per_deceleration(params)
+                     * motor_force_ratio(params))
+
+
+#: C on the paper's robot in [rad] (0.446), the default ``feedback_lean_reach`` of
+#: [`Tuning`][twip.tuning.Tuning] and [`MPCConfig`][twip.mpc.MPCConfig].
+FEEDBACK_LEAN_REACH: float = feedback_lean_reach(RobotParams())
+#: τ_φ on the paper's robot in [s]: T_p/2 = 0.113 s, the default ``body_lean_time_constant``.
+BODY_LEAN_TIME_CONSTANT: float = BODY_LEAN_TIME * math.sqrt(
+    RobotParams().axle_to_com / RobotParams().gravity)
 
 
 @dataclass(frozen=True)
@@ -210,6 +306,11 @@ class Tuning(ConfigRecord):
         pitch_gain_p: k_p of (19) in [rad/m]. pitch_gain_d: k_d of (19) in [rad·s/m].
         feedback_lean_limit: Bound in [rad] on (19)'s feedback part k_p e + k_d e_v
             around the disturbance lean (> 0; inf: no bound).
+        feedback_lean_reach: How far in [rad] that bound may follow the body's own
+            lean past the disturbance lean (>= 0; at most ``feedback_lean_limit``, or
+            0: the bound does not follow, the former rule; inf: no cap).
+        body_lean_time_constant: Time constant τ_φ in [s] of the low-passed pitch
+            whose lean the bound follows (>= 0; 0: the measured pitch itself).
         feedback_lean_time_constant: Time constant τ_f in [s] of the slow part of that
             feedback, which passes the bound (>= 0; 0: no slow part, the former
             one-sided bound around φ_d).
@@ -234,6 +335,8 @@ class Tuning(ConfigRecord):
     pitch_gain_p: float = PAPER_PITCH_GAIN_P
     pitch_gain_d: float = PAPER_PITCH_GAIN_D
     feedback_lean_limit: float = FEEDBACK_LEAN_LIMIT
+    feedback_lean_reach: float = FEEDBACK_LEAN_REACH
+    body_lean_time_constant: float = BODY_LEAN_TIME_CONSTANT
     feedback_lean_time_constant: float = FEEDBACK_LEAN_TIME_CONSTANT
     lean_handoff_time_constant: float = LEAN_HANDOFF_TIME_CONSTANT
     observer_time_constant: float = PAPER_OBSERVER_TIME_CONSTANT
@@ -265,22 +368,24 @@ class Tuning(ConfigRecord):
             if f.name in ("horizon", "state_weights"):
                 continue
             value = getattr(self, f.name)
-            positive = f.name not in ("pitch_gain_p", "pitch_gain_d",
-                                      "feedback_lean_time_constant",
+            positive = f.name not in ("pitch_gain_p", "pitch_gain_d", "feedback_lean_reach",
+                                      "body_lean_time_constant", "feedback_lean_time_constant",
                                       "lean_handoff_time_constant")
-            unbounded = f.name == "feedback_lean_limit"  # inf: no bound
+            unbounded = f.name in ("feedback_lean_limit", "feedback_lean_reach")  # inf: none
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
                     (math.isfinite(value) or (unbounded and value == math.inf))
                     and (value > 0 if positive else value >= 0)):
-                expected = "a lean > 0 in rad, or inf" if unbounded else (
-                    f"a finite number {'> 0' if positive else '>= 0'}")
+                expected = (f"a lean {'> 0' if positive else '>= 0'} in rad, or inf"
+                            if unbounded else
+                            f"a finite number {'> 0' if positive else '>= 0'}")
                 raise ParameterError(f"tuning.{f.name}", value, expected)
             object.__setattr__(self, f.name, float(value))
 
     def mpc_settings(self) -> dict[str, Any]:
         """Return the DMD-MPC's settings ([`MPCConfig`][twip.mpc.MPCConfig] keys)."""
         settings = {name: getattr(self, name) for name in MPC_FIELDS}
-        for name in ("feedback_lean_time_constant", "lean_handoff_time_constant"):
+        for name in ("feedback_lean_reach", "body_lean_time_constant",
+                     "feedback_lean_time_constant", "lean_handoff_time_constant"):
             if not settings[name] > 0.0:  # 0: none
                 settings[name] = None
         return settings
@@ -333,40 +438,6 @@ def sampling_period(params: RobotParams) -> float:
     if speed < 1.0:
         ratio *= speed
     return min(0.1, max(0.01, round(0.1 * ratio, 2)))
-
-
-def lean_per_deceleration(params: RobotParams) -> float:
-    r"""Return κ, the lean per deceleration of the robot: tan φ = κ a/g, dimensionless.
-
-    A robot that accelerates at a steady a (its body at a constant lean φ) needs, by the
-    moments about the axle on the body (gravity against the body's inertial force and
-    the motors' reaction, which drive the wheels and through them the whole robot),
-
-    $$
-    m_b g L \sin\phi = a \left(m_b L \cos\phi + m R + \frac{2 I_w}{R}\right),
-    \qquad \kappa = 1 + \frac{m R + 2 I_w/R}{m_b L},
-    $$
-
-    for small leans (exactly, tan φ = (a/g)(1 + (κ − 1)/cos φ)): so a lean φ brakes or
-    drives the robot at about a = g tan φ / κ. A slim
-    pendulum (R ≪ L) has κ ≈ 1; a short body on big wheels must lean κ times as far
-    for the same acceleration in g (zoo-13: κ = 5.0; the paper's robot 1.30).
-
-    Args:
-        params: The robot (m_b, m in [kg], L, R in [m], I_w in [kg·m²]).
-    """
-    p = params
-    wheels = p.total_mass * p.wheel_radius + 2.0 * p.wheel_inertia / p.wheel_radius
-    return 1.0 + wheels / (p.body_mass * p.axle_to_com)
-
-
-def motor_force_ratio(params: RobotParams) -> float:
-    """Return c_F = 2 τ_max / (R m g): the ground force of both motors at stall, in weights.
-
-    The paper's robot has 1.22, cookie of [`twip.zoo`][twip.zoo] 0.75 (the zoo's
-    generated family: 0.75–2.6).
-    """
-    return 2.0 * params.max_torque / (params.wheel_radius * params.total_mass * params.gravity)
 
 
 def feedback_lean_limit(params: RobotParams) -> float:
@@ -442,6 +513,8 @@ def default_tuning(params: RobotParams,
         pitch_gain_d=PAPER_PITCH_GAIN_D * (paper.speed / robot.speed),
         feedback_lean_limit=(FEEDBACK_LEAN_LIMIT if overrides and "feedback_lean_limit"
                              in overrides else feedback_lean_limit(params)),  # else replaced
+        feedback_lean_reach=feedback_lean_reach(params),
+        body_lean_time_constant=BODY_LEAN_TIME * robot.time,
         feedback_lean_time_constant=FEEDBACK_LEAN_TIME_CONSTANT * time,
         lean_handoff_time_constant=LEAN_HANDOFF_TIME_CONSTANT * time,
         observer_time_constant=PAPER_OBSERVER_TIME_CONSTANT * min(time, 1.0),
@@ -514,8 +587,12 @@ def wholebody_defaults(params: RobotParams, overrides: Mapping[str, Any] | None 
 
 
 __all__ = [
+    "BODY_LEAN_TIME",
+    "BODY_LEAN_TIME_CONSTANT",
     "FEEDBACK_LEAN_LIMIT",
+    "FEEDBACK_LEAN_REACH",
     "FEEDBACK_LEAN_TIME_CONSTANT",
+    "FEEDBACK_REACH_MOTOR_SHARE",
     "IMPULSIVE_DURATION",
     "LEAN_HANDOFF_TIME_CONSTANT",
     "MPC_FIELDS",
@@ -528,6 +605,7 @@ __all__ = [
     "config_tuning",
     "default_tuning",
     "feedback_lean_limit",
+    "feedback_lean_reach",
     "lean_per_deceleration",
     "motor_force_ratio",
     "mpc_defaults",

@@ -545,7 +545,7 @@ def tick_solve_wholebody(q, dq, x_ref, yaw, use_yaw, u0, geometry, elapsed, pitc
     half, L = geometry[0], geometry[1]
     s_b = half * (q[1] + q[2]) + L * np.sin(q[0])  # (4c)
     ds_b = half * (dq[1] + dq[2]) + L * np.cos(q[0]) * dq[0]
-    fill_body_reference(reference, x_ref, s_b, ds_b, elapsed, pitch)  # (19)
+    fill_body_reference(reference, x_ref, s_b, ds_b, elapsed, pitch, q[0])  # (19)
     condense_compiled(x0, u0, reference, yaw, use_yaw, constants, L, dt, weights, H_input,
                       M_motor, motor_speed_limit, max_motor_speed, A, B, f, block, E, Cy, dy,
                       powers, Gamma, X_free, H, g, C, lower, upper)
@@ -745,7 +745,7 @@ class WholeBodyMPC(MPCTemplate):
         s_b = half * float(q[1] + q[2]) + L * math.sin(phi)  # (4c)
         ds_b = half * float(dq[1] + dq[2]) + L * math.cos(phi) * dphi
         return fill_body_reference(np.empty_like(x_ref), x_ref, s_b, ds_b, self._elapsed,
-                                   self._pitch_settings)  # (19), shared with the DMD-MPC
+                                   self._pitch_settings, phi)  # (19), shared with the DMD-MPC
 
     def update_qp(self, x0: FloatArray, reference: FloatArray, yaw: float | None) -> None:
         """Linearize at ``x0`` and the previous torques, discretize and condense in place.

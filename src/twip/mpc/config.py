@@ -11,7 +11,9 @@ from typing import Any
 from twip.config_io import ConfigRecord
 from twip.exceptions import ConfigError, ParameterError, TwipWarning
 from twip.tuning import (
+    BODY_LEAN_TIME_CONSTANT,
     FEEDBACK_LEAN_LIMIT,
+    FEEDBACK_LEAN_REACH,
     FEEDBACK_LEAN_TIME_CONSTANT,
     LEAN_HANDOFF_TIME_CONSTANT,
 )
@@ -64,6 +66,24 @@ class MPCConfig(ConfigRecord):
             feedback's fast part is bounded, φ_ref = φ̄_d + s + clip(f − s, ±B) (below).
             ``None`` (or inf) for no bound, (19) as printed. Not in the paper
             ([`twip.tuning`][twip.tuning] derives it, the same angle on every robot).
+        feedback_lean_reach: How far C in [rad] the one-sided bound follows the
+            body (without ``feedback_lean_time_constant``): where f leans φ_d's way it
+            is bounded by min(max(B, B + d), C), d the body's own lean past φ_d in
+            f's direction, (φ − φ_d) sign f, φ the measured pitch; so a target far ahead
+            of the body is bounded at B, and one the body already leans into may go B
+            further, up to C
+            ([`fill_body_reference`][twip.mpc.horizon.fill_body_reference]). ``None``,
+            0 or any C ≤ B: the bound does not follow (the former rule, bit for bit);
+            inf: no cap. Not in the paper (the default is the paper robot's 0.446 rad;
+            [`twip.tuning.feedback_lean_reach`][twip.tuning.feedback_lean_reach]
+            derives it from the motors).
+        body_lean_time_constant: Time constant τ_φ in [s] of the low-pass of the
+            measured pitch whose lean past φ_d the reach follows (stepped once a control
+            tick, γ = 1 − e^(−h/τ_φ)): the swing of a catch through the bound, shorter
+            than τ_φ, does not take the bound with it, a lean the body holds does.
+            ``None``: the measured pitch itself. Not in the paper (the default is
+            half the paper robot's T = √(L/g), 0.113 s; [`twip.tuning`][twip.tuning]
+            gives T/2 on every robot).
         feedback_lean_time_constant: Time constant τ_f in [s] that tells a push from a
             steady force by its duration: the feedback's slow part s, f at k = 1
             low-passed with τ_f once a control tick (s += α (f − s), α = 1 − e^(−h/τ_f),
@@ -140,6 +160,8 @@ class MPCConfig(ConfigRecord):
     pitch_reference_limit: float | str | None = None
     position_error_limit: float | None = None
     feedback_lean_limit: float | None = FEEDBACK_LEAN_LIMIT
+    feedback_lean_reach: float | None = FEEDBACK_LEAN_REACH
+    body_lean_time_constant: float | None = BODY_LEAN_TIME_CONSTANT
     feedback_lean_time_constant: float | None = FEEDBACK_LEAN_TIME_CONSTANT or None
     lean_handoff_time_constant: float | None = LEAN_HANDOFF_TIME_CONSTANT
     disturbance_lean: bool = True
@@ -321,6 +343,22 @@ def check_horizon_settings(record: Any) -> None:
             raise ParameterError("feedback_lean_limit", feedback_limit,
                                  "a lean > 0 in rad (inf for no bound), or unset")
         object.__setattr__(record, "feedback_lean_limit", float(feedback_limit))
+    reach = getattr(record, "feedback_lean_reach", None)
+    if reach is not None:
+        if isinstance(reach, bool) or not isinstance(reach, (int, float)) or (
+                math.isnan(reach) or reach < 0):
+            raise ParameterError("feedback_lean_reach", reach,
+                                 "a lean >= 0 in rad (0 or unset: the bound does not follow "
+                                 "the body; inf: no cap)")
+        object.__setattr__(record, "feedback_lean_reach", float(reach) if reach > 0 else None)
+    body_time = getattr(record, "body_lean_time_constant", None)
+    if body_time is not None:
+        if isinstance(body_time, bool) or not isinstance(body_time, (int, float)) or not (
+                math.isfinite(body_time) and body_time >= 0):
+            raise ParameterError("body_lean_time_constant", body_time,
+                                 "a time >= 0 in s (0 or unset: the measured pitch itself)")
+        object.__setattr__(record, "body_lean_time_constant",
+                           float(body_time) if body_time > 0 else None)
     for name in ("feedback_lean_time_constant", "lean_handoff_time_constant"):
         value = getattr(record, name, None)
         if value is None:

@@ -40,6 +40,7 @@ from twip.mpc.fused import (
 )
 from twip.mpc.fused_observer import WRENCH_OFFSETS, balancing_lean, build_wrench
 from twip.mpc.horizon import (
+    BODY_LEAN,
     FEEDBACK_SLOW,
     LEAN_HANDED,
     TickData,
@@ -416,7 +417,7 @@ class DMDMPC(MPCTemplate):
         yaw_value, use_yaw = (0.0, False) if yaw is None else (yaw, True)
         fused = self._fused_tick
         pitch = self._pitch_settings  # (19)'s slow parts advance once a tick (a re-run below
-        slow = (pitch[FEEDBACK_SLOW], pitch[LEAN_HANDED])  # must start from these)
+        slow = (pitch[FEEDBACK_SLOW], pitch[LEAN_HANDED], pitch[BODY_LEAN])  # from these)
         built = _clock()
         if fused is None:
             status, phi_c, exitflag, iterations, tau_r, tau_l = self._tick_solve(
@@ -428,7 +429,7 @@ class DMDMPC(MPCTemplate):
             self._disturbance_acc = (acc_s, acc_phi)
         solved = _clock()
         if status != 0:  # the template's rules for a tick without a plan
-            pitch[FEEDBACK_SLOW], pitch[LEAN_HANDED] = slow
+            pitch[FEEDBACK_SLOW], pitch[LEAN_HANDED], pitch[BODY_LEAN] = slow
             return super().step(q, dq, x_ref, yaw)
         torque = np.array((tau_r, tau_l))
         record = MPCStep.compiled(exitflag, iterations, (
@@ -495,7 +496,8 @@ class DMDMPC(MPCTemplate):
     def reset(self) -> None:
         """Forget the previous plan, the counters and the slow part of (19)'s feedback."""
         super().reset()
-        self._pitch_settings[FEEDBACK_SLOW] = self._pitch_settings[LEAN_HANDED] = 0.0
+        pitch = self._pitch_settings
+        pitch[FEEDBACK_SLOW] = pitch[LEAN_HANDED] = pitch[BODY_LEAN] = 0.0
 
     def empty_record(self) -> MPCStep:
         """The record before the first tick."""

@@ -126,7 +126,7 @@ def tick_condensed(q, dq, yaw, use_yaw, x_ref, W, layout, velocity_index, sense)
     # the tick preparation, as fill_tick
     fill_measured_state(state, q, dq, yaw, use_yaw, R, Wd, L)
     fill_body_reference(reference, x_ref, state[0], state[4], _vector(W, layout, ELAPSED),
-                        _vector(W, layout, PITCH))
+                        _vector(W, layout, PITCH), q[0])
     phi_c = q[0]
     gain_z = -L * np.sin(phi_c) * geometry[6]  # OLQP gains of (22g), (22i)
     gain_s = L * np.cos(phi_c) * geometry[6]

@@ -75,6 +75,13 @@ LEAN_RELEASE: int = 11
 #: constants): a force that ends, or an estimate that turns, lets go of (19) within
 #: a tenth of τ_h.
 LEAN_RELEASE_RATIO: float = 0.1
+#: Index of the reach C in [rad] of the one-sided bound (0: it does not follow the body).
+FEEDBACK_REACH: int = 12
+#: Index of the body's lean φ̄ the bound follows: the measured pitch low-passed with
+#: ``body_lean_time_constant`` (a state, advanced once a tick while the reach is on).
+BODY_LEAN: int = 13
+#: Index of that low-pass's coefficient γ = 1 − exp(−h/T) per tick.
+BODY_LEAN_FILTER: int = 14
 
 
 def pitch_settings(config: Any, params: RobotParams) -> FloatArray:
@@ -82,9 +89,13 @@ def pitch_settings(config: Any, params: RobotParams) -> FloatArray:
 
     ``[use (19) (0/1), k_p, k_d, lean limit, position-error limit, lean offset,
     feedback-lean limit, feedback filter α, feedback slow part s, handoff filter β,
-    handed-over lean φ̄_d, handoff release filter]`` (the indices are
+    handed-over lean φ̄_d, handoff release filter, feedback-lean reach, body lean φ̄,
+    body-lean filter γ]`` (the indices are
     [`LEAN_OFFSET`][twip.mpc.horizon.LEAN_OFFSET] ...
-    [`LEAN_RELEASE`][twip.mpc.horizon.LEAN_RELEASE]); the lean limit is inf when unset
+    [`BODY_LEAN_FILTER`][twip.mpc.horizon.BODY_LEAN_FILTER]; the reach is 0 when unset or
+    the config has no such field, γ of
+    [`body_lean_coefficient`][twip.mpc.horizon.body_lean_coefficient], φ̄ starts at 0);
+    the lean limit is inf when unset
     and atan(μ_s) for ``"friction"``, the position-error limit inf when unset, the
     feedback-lean limit inf until a lean offset is taken
     ([`feedback_lean_bound`][twip.mpc.horizon.feedback_lean_bound]), and the lean offset
@@ -108,10 +119,23 @@ def pitch_settings(config: Any, params: RobotParams) -> FloatArray:
     handoff = (filter_coefficient(config.control_period, handoff_time),
                filter_coefficient(config.control_period, None if handoff_time is None
                                   else handoff_time * LEAN_RELEASE_RATIO))
+    reach = getattr(config, "feedback_lean_reach", None)
     return np.array([float(config.pitch_reference), config.pitch_gain_p, config.pitch_gain_d,
                      float(limit), math.inf if position_limit is None else float(position_limit),
                      0.0, math.inf, feedback_filter_coefficient(config), 0.0,
-                     handoff[0], 0.0, handoff[1]])
+                     handoff[0], 0.0, handoff[1], 0.0 if reach is None else float(reach),
+                     0.0, body_lean_coefficient(config)])
+
+
+def body_lean_coefficient(config: Any) -> float:
+    """Return γ = 1 − exp(−h/τ_φ), the per-tick low-pass of the body lean the reach follows.
+
+    h is ``config.control_period`` in [s] and τ_φ ``config.body_lean_time_constant`` in
+    [s]; 1 (the measured pitch itself) when τ_φ is unset or the config has no such field.
+    """
+    time_constant = getattr(config, "body_lean_time_constant", None)
+    return 1.0 if time_constant is None else filter_coefficient(config.control_period,
+                                                                time_constant)
 
 
 def feedback_filter_coefficient(config: Any) -> float:
@@ -176,7 +200,7 @@ def update_slow_parts(pitch, feedback):
 
 
 @jit
-def fill_body_reference(reference, x_ref, s_b, ds_b, elapsed, pitch):
+def fill_body_reference(reference, x_ref, s_b, ds_b, elapsed, pitch, phi):
     r"""Write the tick's body reference into ``reference`` (N, 8).
 
     The position column is used as given; with (19) on, the pitch column becomes the
@@ -187,8 +211,13 @@ def fill_body_reference(reference, x_ref, s_b, ds_b, elapsed, pitch):
     unclipped, operation for operation). With a finite B (once a lean offset is taken)
     the feedback is bounded in one of two ways:
 
-    - filter coefficient α = 0 (the former rule): f[k] clipped at ±B where it leans the
-      offset's way (f φ_d ≥ 0), left as it is where it leans against it;
+    - filter coefficient α = 0 (the one-sided rule): f[k] clipped at ±b where it leans
+      the offset's way (f φ_d ≥ 0), left as it is where it leans against it; b = B, or,
+      with a reach C > B, b = min(max(B, B + d), C), d = (φ̄ − φ_d) sign f[k] the body's
+      own lean past the offset in the feedback's direction, φ̄ the measured pitch φ
+      low-passed with τ_φ (``body_lean_time_constant``, a step γ once a call): the
+      bound follows a body that has come to lean into the feedback, B ahead of it, and
+      not the swing of a catch through it;
     - α > 0, a push told from a steady force by its duration: once a call (a tick)
       [`update_slow_parts`][twip.mpc.horizon.update_slow_parts] steps the feedback's
       slow part s (f[1] low-passed with τ_f) and the handed-over lean φ̄_d (φ_d
@@ -211,8 +240,11 @@ def fill_body_reference(reference, x_ref, s_b, ds_b, elapsed, pitch):
         elapsed: (N,) times (k − 1)Δt in [s].
         pitch: Settings from [`pitch_settings`][twip.mpc.horizon.pitch_settings] (its
             slow parts updated in place).
+        phi: The measured pitch φ in [rad] (the reach's body lean).
     """
     reference[:, :] = x_ref
+    if pitch[FEEDBACK_REACH] > 0.0:  # the body's lean the bound follows, once a tick
+        pitch[BODY_LEAN] += pitch[BODY_LEAN_FILTER] * (phi - pitch[BODY_LEAN])
     if pitch[0] > 0.5:  # eq. (19)
         limit, position_limit, offset = pitch[3], pitch[4], pitch[LEAN_OFFSET]
         feedback_limit, split = pitch[FEEDBACK_LIMIT], pitch[FEEDBACK_FILTER] > 0.0
@@ -232,7 +264,12 @@ def fill_body_reference(reference, x_ref, s_b, ds_b, elapsed, pitch):
                     value = offset + (slow + fast)
                 else:
                     if feedback * offset >= 0.0:  # adding to the offset's lean: bounded
-                        feedback = min(max(feedback, -feedback_limit), feedback_limit)
+                        bound = feedback_limit
+                        if pitch[FEEDBACK_REACH] > bound:  # B ahead of the body, up to C
+                            lean = pitch[BODY_LEAN]
+                            past = lean - offset if feedback >= 0.0 else offset - lean
+                            bound = min(max(bound, bound + past), pitch[FEEDBACK_REACH])
+                        feedback = min(max(feedback, -bound), bound)
                     value = offset + feedback
             else:  # (19) as before, summed in the same order
                 value = offset + pitch[1] * error + pitch[2] * (reference[k, 4] - ds_b)
@@ -281,7 +318,7 @@ def fill_tick(q, dq, yaw, use_yaw, x_ref, geometry, pitch, elapsed, acc_template
     if not inputs_finite(q, dq, yaw, x_ref):
         return np.nan, np.nan, np.nan
     fill_measured_state(state, q, dq, yaw, use_yaw, R, W, L)
-    fill_body_reference(reference, x_ref, state[0], state[4], elapsed, pitch)
+    fill_body_reference(reference, x_ref, state[0], state[4], elapsed, pitch, q[0])
     phi_c = q[0]
     gain_z = -L * np.sin(phi_c) * geometry[6]  # OLQP gains of (22g), (22i)
     gain_s = L * np.cos(phi_c) * geometry[6]
