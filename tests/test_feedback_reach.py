@@ -134,6 +134,32 @@ def test_a_swing_through_the_bound_is_not_followed_a_held_lean_is() -> None:
     assert ctrl._pitch_settings[BODY_LEAN] == 0.0
 
 
+@pytest.mark.parametrize("fused", [False, True])
+def test_a_failed_tick_steps_the_body_lean_once(fused) -> None:
+    """A compiled tick that fails is re-run by the template path: φ̄ still steps once."""
+    import warnings
+
+    from twip.compensation import DisturbanceObserver
+
+    ref = command_reference_horizon(0.0, 0.0, 6, 0.1, com_height=L)
+    ctrl = DMDMPC(PARAMS, MPCConfig(**ONE_SIDED))
+    if fused:
+        DisturbanceObserver(ctrl, PARAMS)  # fuses its update into the controller's tick
+    ctrl.set_disturbance(-30.0, 0.0)
+    solve = ctrl._tick_solve
+
+    def failing(*arguments):  # the compiled call's result with a failed status
+        return (3, *solve(*arguments)[1:])
+
+    ctrl._tick_solve = failing
+    pitch = ctrl._pitch_settings
+    gamma, before = pitch[BODY_LEAN_FILTER], pitch[BODY_LEAN]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        ctrl.step(np.array([0.2, 0.0, 0.0]), np.zeros(3), ref)
+    assert pitch[BODY_LEAN] == pytest.approx(before + gamma * (0.2 - before), rel=1e-15)
+
+
 def test_the_reach_is_validated() -> None:
     for bad in (-0.1, math.nan, True, "0.3"):
         with pytest.raises(ParameterError, match="feedback_lean_reach"):

@@ -234,8 +234,9 @@ def feedback_lean_reach(params: RobotParams) -> float:
     robot's speed: a pushed robot whose disturbance estimate happens to be small after
     the catch creeps back over more than 2 s (zoo-19, zoo-22, the plain design brakes as
     (19) asks). So the bound follows the body: the feedback may lean B past the body's
-    own lean (from φ_d, in the feedback's direction), up to C. C is the lean that brakes
-    with a share σ of the motors' ground force at stall,
+    own lean (from φ_d, in the feedback's direction), up to C. C is the lean that brakes,
+    to first order in the lean (tan φ ≈ κ a/g), with a share σ of the motors' ground
+    force at stall,
 
     $$
     \tan C = \sigma\,\kappa\,c_F,\qquad c_F = \frac{2\tau_{max}}{R\,m\,g},
@@ -246,7 +247,13 @@ def feedback_lean_reach(params: RobotParams) -> float:
     g tan φ/κ), c_F of [`motor_force_ratio`][twip.tuning.motor_force_ratio]: without the
     cap a robot whose motors saturate in the braking (zoo-12: c_F 0.90) lets its body
     fall into a lean deeper than it can bring back, and overshoots. The paper's robot
-    gets 0.446 rad (B 0.1 rad). Below B the bound does not follow (the former rule).
+    gets 0.446 rad (B 0.1 rad); the exact steady braking at C,
+    a/g = tan C / (1 + (κ − 1)/cos C), is 0.98 of σ c_F there, and less on a short
+    robot on heavy wheels, whose C is large (zoo-13 of the zoo: κ 5.0, C 1.28 rad, past
+    the 1.2 rad fall limit, so that its bound follows the body uncapped in effect; 0.34
+    of σ c_F). Below B the bound does not follow (the former rule). Not capped at
+    [`FEEDBACK_LEAN_CEILING`][twip.tuning.FEEDBACK_LEAN_CEILING]: the zoo was measured
+    without a cap.
 
     Args:
         params: The robot (SI units).
@@ -306,9 +313,10 @@ class Tuning(ConfigRecord):
         pitch_gain_p: k_p of (19) in [rad/m]. pitch_gain_d: k_d of (19) in [rad·s/m].
         feedback_lean_limit: Bound in [rad] on (19)'s feedback part k_p e + k_d e_v
             around the disturbance lean (> 0; inf: no bound).
-        feedback_lean_reach: How far in [rad] that bound may follow the body's own
-            lean past the disturbance lean (>= 0; at most ``feedback_lean_limit``, or
-            0: the bound does not follow, the former rule; inf: no cap).
+        feedback_lean_reach: The largest bound C in [rad] that bound may grow to as it
+            follows the body's own lean past the disturbance lean (>= 0; a C at or
+            below ``feedback_lean_limit``, or 0: the bound does not follow, the former
+            rule; inf: no cap).
         body_lean_time_constant: Time constant τ_φ in [s] of the low-passed pitch
             whose lean the bound follows (>= 0; 0: the measured pitch itself).
         feedback_lean_time_constant: Time constant τ_f in [s] of the slow part of that

@@ -69,9 +69,9 @@ class MPCConfig(ConfigRecord):
         feedback_lean_reach: How far C in [rad] the one-sided bound follows the
             body (without ``feedback_lean_time_constant``): where f leans φ_d's way it
             is bounded by min(max(B, B + d), C), d the body's own lean past φ_d in
-            f's direction, (φ − φ_d) sign f, φ the measured pitch; so a target far ahead
-            of the body is bounded at B, and one the body already leans into may go B
-            further, up to C
+            f's direction, (φ̄ − φ_d) sign f, φ̄ the measured pitch low-passed with
+            ``body_lean_time_constant``; so a target far ahead of the body is bounded
+            at B, and one the body already leans into may go B further, up to C
             ([`fill_body_reference`][twip.mpc.horizon.fill_body_reference]). ``None``,
             0 or any C ≤ B: the bound does not follow (the former rule, bit for bit);
             inf: no cap. Not in the paper (the default is the paper robot's 0.446 rad;

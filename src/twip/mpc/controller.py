@@ -494,7 +494,7 @@ class DMDMPC(MPCTemplate):
 
     # --- bookkeeping ----------------------------------------------------------------
     def reset(self) -> None:
-        """Forget the previous plan, the counters and the slow part of (19)'s feedback."""
+        """Forget the previous plan, the counters, (19)'s slow parts and the body lean φ̄."""
         super().reset()
         pitch = self._pitch_settings
         pitch[FEEDBACK_SLOW] = pitch[LEAN_HANDED] = pitch[BODY_LEAN] = 0.0
