@@ -52,7 +52,11 @@ def test_differences_need_the_same_period():
 @pytest.fixture(scope="module")
 def comparison():
     pytest.importorskip("twip.plants.mujoco", reason="needs MuJoCo: pip install 'twip-mpc[mujoco]'")
-    scenario = get_scenario("station-keeping").with_overrides(duration=2.3)
+    # the plants under one controller: without the observer's lift-off rule, which answers
+    # the hop that only MuJoCo's contact makes in the first push (with it the pitch
+    # differs by 0.107 rad at 2.29 s, the controller's answer to that hop; without, 0.046)
+    scenario = get_scenario("station-keeping").with_overrides(
+        duration=2.3).replace(tuning={"observer_lift_off_ticks": 0})
     return compare_plants(scenario)
 
 

@@ -33,7 +33,7 @@ SMALL = RobotParams(body_mass=4.0, wheel_mass=0.8, axle_to_com=0.12, wheel_radiu
 def _observer_defaults() -> dict:
     signature = inspect.signature(DisturbanceObserver.__init__)
     return {name: signature.parameters[name].default
-            for name in ("time_constant", "max_force", "max_torque")}
+            for name in ("time_constant", "max_force", "max_torque", "lift_off_ticks")}
 
 
 def test_the_papers_robot_gets_todays_values_bit_for_bit():

@@ -68,7 +68,7 @@ from twip.mpc.fused_observer import (
 from twip.params import RobotParams
 from twip.references import ReferenceGenerator
 from twip.simulation import Observation
-from twip.tuning import Tuning, default_tuning
+from twip.tuning import OBSERVER_LIFT_OFF_TICKS, Tuning, default_tuning
 
 FloatArray = NDArray[np.float64]
 
@@ -172,6 +172,12 @@ _T0, _T1, _PENDING, _FROZEN, _HAS_LAST, _ESTIMATE = (
 PREDICTION_FIRST_STEP: float = 1e-3
 
 
+#: The default ``lift_off_ticks`` of
+#: [`DisturbanceObserver`][twip.compensation.DisturbanceObserver] (2: see
+#: [`OBSERVER_LIFT_OFF_TICKS`][twip.tuning.OBSERVER_LIFT_OFF_TICKS]).
+LIFT_OFF_TICKS: int = OBSERVER_LIFT_OFF_TICKS
+
+
 class DisturbanceObserver(ControllerWrapper):
     r"""Offset-free wrapper: estimate a constant force and pitch torque, tell the controller.
 
@@ -202,6 +208,14 @@ class DisturbanceObserver(ControllerWrapper):
             the two wheel rows in [N·m] (inertia_correction only).
         correction_sigma: Prior standard deviation of each Δ in [kg·m²].
         correction_time_constant: Time constant of the Δ random walk in [s].
+        lift_off_ticks: While a wheel's contact flag is off (the observation's
+            ``contact``, 0 airborne, from the plant or the sensing) the estimate is held,
+            and once the flag has been off at this many consecutive control ticks it is
+            set to zero: the residual of a model whose wheels roll is no disturbance in
+            the air, and what a hop has put into the estimate leans the robot the wrong
+            way when it lands. One flagged tick alone (a contact that chatters while it
+            carries the load) only holds it. 0: no lift-off rule (the estimate updates
+            through a hop, as before). Observations without finite flags: no effect.
         delay: Known delay in [s] between a command and its effect on the measured
             state, the actuation delay plus the measurement latency: the prediction then
             integrates with the torques that acted over the tick, not the last one sent
@@ -212,6 +226,8 @@ class DisturbanceObserver(ControllerWrapper):
             time are still kept (set by a slip or lift-off detector).
         force: The estimated force F in [N] (forward +, at the body's CoM).
         torque: The estimated pitch torque M in [N·m] (+ leans forward).
+        lifted_ticks: Consecutive control ticks so far with a wheel's flag off.
+        lift_off_resets: How often the lift-off rule has set the estimate to zero.
 
     The default observer (no ``delay``, no ``inertia_correction``) around a condensed
     [`DMDMPC`][twip.mpc.DMDMPC] with a compiled tick runs its update inside that tick's
@@ -224,7 +240,8 @@ class DisturbanceObserver(ControllerWrapper):
                  max_torque: float = 20.0, inertia_correction: bool = False,
                  residual_sigma: tuple[float, float, float] = (15.0, 3.0, 3.0),
                  correction_sigma: float = 0.1,
-                 correction_time_constant: float = 1000.0, delay: float = 0.0) -> None:
+                 correction_time_constant: float = 1000.0,
+                 lift_off_ticks: int = LIFT_OFF_TICKS, delay: float = 0.0) -> None:
         if not (math.isfinite(delay) and delay >= 0.0):
             raise ParameterError("delay", delay, "a delay >= 0 s")
         for name, value in (("time_constant", time_constant),
@@ -233,11 +250,16 @@ class DisturbanceObserver(ControllerWrapper):
                             *((f"residual_sigma[{i}]", v) for i, v in enumerate(residual_sigma))):
             if not (math.isfinite(value) and value > 0.0):
                 raise ParameterError(name, value, "a number > 0")
+        if isinstance(lift_off_ticks, bool) or not isinstance(lift_off_ticks, int) or (
+                lift_off_ticks < 0):
+            raise ParameterError("lift_off_ticks", lift_off_ticks,
+                                 "a whole number of control ticks >= 0 (0: no lift-off rule)")
         if len(residual_sigma) != 3:
             raise ParameterError("residual_sigma", residual_sigma,
                                  "three standard deviations (pitch, right, left rows) in N·m")
         super().__init__(controller)
         self.delay = float(delay)
+        self.lift_off_ticks = int(lift_off_ticks)
         self.inertia_correction = bool(inertia_correction)
         self.residual_sigma = tuple(float(v) for v in residual_sigma)
         self.correction_sigma = float(correction_sigma)
@@ -331,6 +353,11 @@ class DisturbanceObserver(ControllerWrapper):
         self._covariance = np.diag([1e2, 1e2, *[self.correction_sigma**2] * 3])
         self._data[_HAS_LAST] = self._data[_PENDING] = 0.0  # no tick recorded yet
         self._commands: deque[tuple[float, FloatArray]] = deque()
+        if getattr(self, "_held_in_air", False):
+            self.frozen = False
+        self._held_in_air = False  # whether the lift-off rule holds the estimate
+        self.lifted_ticks = 0
+        self.lift_off_resets = 0
         self._apply()
 
     def _rows(self, phi: float) -> FloatArray:
@@ -356,6 +383,24 @@ class DisturbanceObserver(ControllerWrapper):
         top, axle = self._unit_couple
         torque = T @ (model._push_u(phi, top) - model._push_u(phi, axle))
         return np.column_stack([force, torque])
+
+    def _lift_off(self, observation: Observation) -> None:
+        """Hold the estimate while a wheel's flag is off; zero it after ``lift_off_ticks``."""
+        contact = getattr(observation, "contact", None)
+        if not (isinstance(contact, np.ndarray) and contact.shape == (2,)):
+            return
+        right, left = float(contact[0]), float(contact[1])
+        if not (math.isfinite(right) and math.isfinite(left)):
+            return
+        lifted = right < 0.5 or left < 0.5
+        self.lifted_ticks = self.lifted_ticks + 1 if lifted else 0
+        if self.lifted_ticks == self.lift_off_ticks:
+            self.force = self.torque = 0.0
+            self.lift_off_resets += 1
+        if lifted:
+            self.frozen = self._held_in_air = True
+        elif self._held_in_air:
+            self.frozen = self._held_in_air = False
 
     def _update(self, observation: Observation) -> None:
         """Update the estimate from the last tick (not the fused path's; nor while frozen)."""
@@ -450,6 +495,8 @@ class DisturbanceObserver(ControllerWrapper):
         the ones the next update assumes acted over the tick.
         """
         data, state, time = self._data, observation.state, observation.time
+        if self.lift_off_ticks:
+            self._lift_off(observation)
         if (self._fused and type(time) is float
                 and self.controller._fused_tick is data):  # type: ignore[attr-defined]
             # (a second observer fused into the same controller since takes the slow path)

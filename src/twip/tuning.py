@@ -79,6 +79,11 @@ times that are the paper's. The rule, value by value (subscript p: the paper's r
   follows it: shorter than before on a robot taller than the paper's (zoo-20: 2.0 s,
   2.68 s before);
 - ``observer_max_force`` (60 N): × F/F_p; ``observer_max_torque`` (20 N·m): × τ_b/τ_b,p;
+- ``observer_lift_off_ticks`` (2, beyond the paper, a count: the same on every robot):
+  the observer's estimate is held while a wheel's contact flag is off and set to zero
+  once it has been off at two consecutive control ticks
+  ([`DisturbanceObserver`][twip.compensation.DisturbanceObserver]'s ``lift_off_ticks``;
+  docs/robots.md, "The estimate after a hop");
 - ``push_force_scale`` (1): F/F_p, a push's force in units of the weight is the paper's;
 - ``push_duration_scale`` (1): T/T_p, an impulsive push's (one of at most
   [`IMPULSIVE_DURATION`][twip.tuning.IMPULSIVE_DURATION]) duration in units of T, so
@@ -144,6 +149,12 @@ FEEDBACK_LEAN_CEILING: float = 0.9
 #: share, the same on every robot (chosen on zoo-12 of the tuning set, docs/robots.md,
 #: "The bound follows the body").
 FEEDBACK_REACH_MOTOR_SHARE: float = 0.3
+#: Consecutive control ticks with a wheel's contact flag off after which the disturbance
+#: observer's estimate is set to zero (``observer_lift_off_ticks``; ``lift_off_ticks`` of
+#: [`DisturbanceObserver`][twip.compensation.DisturbanceObserver]): 2, so that a flag
+#: that chatters for one tick while the wheel carries the load only holds it
+#: (docs/robots.md, "The estimate after a hop").
+OBSERVER_LIFT_OFF_TICKS: int = 2
 #: Time constant of the body lean that bound follows, in units of the robot's time
 #: T = √(L/g) (``body_lean_time_constant`` of [`MPCConfig`][twip.mpc.MPCConfig]):
 #: half of it, so that the swing of a catch through the bound (shorter) is not
@@ -327,6 +338,9 @@ class Tuning(ConfigRecord):
         observer_time_constant: τ_d of the disturbance observer's low-pass in [s].
         observer_max_force: Bound on the observer's force estimate in [N].
         observer_max_torque: Bound on its pitch-torque estimate in [N·m].
+        observer_lift_off_ticks: Consecutive control ticks with a wheel's contact flag
+            off after which the observer's estimate is set to zero (an integer >= 0;
+            0: no lift-off rule).
         push_force_scale: Factor of the scenarios' push forces (sized for the paper's
             robot). push_duration_scale: Factor of their durations.
             push_lateral_scale: Factor of their points' sideways offsets.
@@ -350,6 +364,7 @@ class Tuning(ConfigRecord):
     observer_time_constant: float = PAPER_OBSERVER_TIME_CONSTANT
     observer_max_force: float = PAPER_OBSERVER_MAX_FORCE
     observer_max_torque: float = PAPER_OBSERVER_MAX_TORQUE
+    observer_lift_off_ticks: int = OBSERVER_LIFT_OFF_TICKS
     push_force_scale: float = 1.0
     push_duration_scale: float = 1.0
     push_lateral_scale: float = 1.0
@@ -372,8 +387,15 @@ class Tuning(ConfigRecord):
                                  "8 finite numbers >= 0 for [s_b, z_b, psi, phi, ds_b, dz_b, "
                                  "dpsi, dphi]")
         object.__setattr__(self, "state_weights", weights)
+        ticks: object = self.observer_lift_off_ticks
+        if isinstance(ticks, float) and ticks.is_integer():  # TOML or JSON may give 2.0
+            ticks = int(ticks)
+        if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < 0:
+            raise ParameterError("tuning.observer_lift_off_ticks", self.observer_lift_off_ticks,
+                                 "a whole number of control ticks >= 0 (0: no lift-off rule)")
+        object.__setattr__(self, "observer_lift_off_ticks", ticks)
         for f in dataclasses.fields(self):
-            if f.name in ("horizon", "state_weights"):
+            if f.name in ("horizon", "state_weights", "observer_lift_off_ticks"):
                 continue
             value = getattr(self, f.name)
             positive = f.name not in ("pitch_gain_p", "pitch_gain_d", "feedback_lean_reach",
@@ -405,7 +427,8 @@ class Tuning(ConfigRecord):
         """
         return {"time_constant": self.observer_time_constant,
                 "max_force": self.observer_max_force,
-                "max_torque": self.observer_max_torque}
+                "max_torque": self.observer_max_torque,
+                "lift_off_ticks": self.observer_lift_off_ticks}
 
     def recovery_thresholds(self) -> dict[str, float]:
         """Return the keyword arguments of [`recovery_times`][twip.metrics.recovery_times]."""
@@ -604,6 +627,7 @@ __all__ = [
     "IMPULSIVE_DURATION",
     "LEAN_HANDOFF_TIME_CONSTANT",
     "MPC_FIELDS",
+    "OBSERVER_LIFT_OFF_TICKS",
     "STEP_MOTOR_SPEED",
     "TUNING_TABLE",
     "WHOLEBODY_FIELDS",
