@@ -85,6 +85,30 @@ def test_a_freeze_set_by_someone_else_is_left_alone() -> None:
     assert not watched.frozen
 
 
+def test_a_freeze_set_in_the_air_survives_the_landing() -> None:
+    """A slip detector's hold set while a wheel is up is still there when it lands."""
+    watched = observer()
+    tick(watched, 0, UP)
+    watched.frozen = True  # e.g. the ground-aware controller's slide, set before control
+    tick(watched, 1, DOWN)
+    assert watched.frozen
+    watched.frozen = False
+    assert not watched.frozen
+
+
+def test_the_kalman_estimate_is_zeroed_too() -> None:
+    """With inertia_correction the filter's own estimate is reset, so landing starts at 0."""
+    watched = observer(inertia_correction=True)
+    watched._estimate[:2] = (7.0, -1.5)  # the filter's unclipped state behind force, torque
+    tick(watched, 0, UP)
+    tick(watched, 1, UP)
+    assert (watched.force, watched.torque) == (0.0, 0.0)
+    assert np.all(watched._estimate[:2] == 0.0)
+    tick(watched, 2, DOWN)
+    tick(watched, 3, DOWN)  # updates from zero, at rest: stays small
+    assert abs(watched.force) < 1.0
+
+
 def test_reset_forgets_the_lift_off() -> None:
     watched = observer()
     tick(watched, 0, UP)

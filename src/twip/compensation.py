@@ -209,7 +209,10 @@ class DisturbanceObserver(ControllerWrapper):
         correction_sigma: Prior standard deviation of each Δ in [kg·m²].
         correction_time_constant: Time constant of the Δ random walk in [s].
         lift_off_ticks: While a wheel's contact flag is off (the observation's
-            ``contact``, 0 airborne, from the plant or the sensing) the estimate is held,
+            ``contact``, 0 airborne: the plant's, which `ContactAwareSensing` passes on;
+            the noise stage `twip.robustness.GaussianNoise` and the estimators of
+            `twip.estimation` report none, so with them the rule does nothing) the
+            estimate is held,
             and once the flag has been off at this many consecutive control ticks it is
             set to zero: the residual of a model whose wheels roll is no disturbance in
             the air, and what a hop has put into the estimate leans the robot the wrong
@@ -316,13 +319,17 @@ class DisturbanceObserver(ControllerWrapper):
 
         No update, but each tick's state and time are still kept, so that the first
         update after it spans one tick only (set by a slip or lift-off detector: the
-        model's prediction does not hold then). Kept in the compiled update's data.
+        model's prediction does not hold then). Kept in the compiled update's data. The
+        lift-off rule's hold (``lift_off_ticks``) is kept apart: the estimate holds while
+        either is set, and setting this property does not undo the rule's hold (nor the
+        rule's release this one).
         """
         return bool(self._data[_FROZEN] > 0.5)
 
     @frozen.setter
     def frozen(self, value: bool) -> None:
-        self._data[_FROZEN] = 1.0 if value else 0.0
+        self._frozen_by_caller = bool(value)
+        self._data[_FROZEN] = 1.0 if (value or getattr(self, "_held_in_air", False)) else 0.0
 
     @property
     def force(self) -> float:
@@ -353,9 +360,8 @@ class DisturbanceObserver(ControllerWrapper):
         self._covariance = np.diag([1e2, 1e2, *[self.correction_sigma**2] * 3])
         self._data[_HAS_LAST] = self._data[_PENDING] = 0.0  # no tick recorded yet
         self._commands: deque[tuple[float, FloatArray]] = deque()
-        if getattr(self, "_held_in_air", False):
-            self.frozen = False
         self._held_in_air = False  # whether the lift-off rule holds the estimate
+        self.frozen = getattr(self, "_frozen_by_caller", False)
         self.lifted_ticks = 0
         self.lift_off_resets = 0
         self._apply()
@@ -396,11 +402,10 @@ class DisturbanceObserver(ControllerWrapper):
         self.lifted_ticks = self.lifted_ticks + 1 if lifted else 0
         if self.lifted_ticks == self.lift_off_ticks:
             self.force = self.torque = 0.0
+            self._estimate[:2] = 0.0  # the Kalman filter's (inertia_correction) too
             self.lift_off_resets += 1
-        if lifted:
-            self.frozen = self._held_in_air = True
-        elif self._held_in_air:
-            self.frozen = self._held_in_air = False
+        self._held_in_air = lifted
+        self._data[_FROZEN] = 1.0 if (lifted or self._frozen_by_caller) else 0.0
 
     def _update(self, observation: Observation) -> None:
         """Update the estimate from the last tick (not the fused path's; nor while frozen)."""
