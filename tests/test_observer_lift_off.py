@@ -120,3 +120,14 @@ def test_reset_forgets_the_lift_off() -> None:
 def test_the_ticks_are_validated(bad) -> None:
     with pytest.raises(ParameterError, match="lift_off_ticks"):
         DisturbanceObserver(DMDMPC(PARAMS), PARAMS, lift_off_ticks=bad)
+
+
+def test_wheel_contact_reads_the_flags_or_says_unknown() -> None:
+    from twip.simulation import wheel_contact
+
+    assert wheel_contact(Observation(time=0.0, state=make_state(0.0), contact=UP)) == (True, False)
+    assert wheel_contact(Observation(time=0.0, state=make_state(0.0), contact=DOWN)) == (True, True)
+    assert wheel_contact(Observation(time=0.0, state=make_state(0.0), contact=UNKNOWN)) is None
+    assert wheel_contact(Observation(time=0.0, state=make_state(0.0),
+                                     contact=np.array([np.nan, 1.0]))) is None
+    assert wheel_contact(object()) is None

@@ -67,7 +67,7 @@ from twip.mpc.fused_observer import (
 )
 from twip.params import RobotParams
 from twip.references import ReferenceGenerator
-from twip.simulation import Observation
+from twip.simulation import Observation, wheel_contact
 from twip.tuning import OBSERVER_LIFT_OFF_TICKS, Tuning, default_tuning
 
 FloatArray = NDArray[np.float64]
@@ -281,6 +281,7 @@ class DisturbanceObserver(ControllerWrapper):
                              push_array([1.0 / L, 0.0, 0.0], [0.0, 0.0, L], L))
         # the compiled update's numbers, in one array (twip.mpc.fused_observer.OBSERVER_BLOCKS)
         self._data = data = np.zeros(OBSERVER_SIZE)
+        self._held_in_air = False  # whether the lift-off rule holds the estimate
         self.frozen = False
         views = {name: data[at : at + size] for (name, size), at in
                  zip(_OBSERVER_BLOCKS, OBSERVER_OFFSETS.values(), strict=True)}
@@ -329,7 +330,7 @@ class DisturbanceObserver(ControllerWrapper):
     @frozen.setter
     def frozen(self, value: bool) -> None:
         self._frozen_by_caller = bool(value)
-        self._data[_FROZEN] = 1.0 if (value or getattr(self, "_held_in_air", False)) else 0.0
+        self._data[_FROZEN] = 1.0 if (value or self._held_in_air) else 0.0
 
     @property
     def force(self) -> float:
@@ -360,8 +361,8 @@ class DisturbanceObserver(ControllerWrapper):
         self._covariance = np.diag([1e2, 1e2, *[self.correction_sigma**2] * 3])
         self._data[_HAS_LAST] = self._data[_PENDING] = 0.0  # no tick recorded yet
         self._commands: deque[tuple[float, FloatArray]] = deque()
-        self._held_in_air = False  # whether the lift-off rule holds the estimate
-        self.frozen = getattr(self, "_frozen_by_caller", False)
+        self._held_in_air = False
+        self.frozen = self._frozen_by_caller
         self.lifted_ticks = 0
         self.lift_off_resets = 0
         self._apply()
@@ -392,13 +393,10 @@ class DisturbanceObserver(ControllerWrapper):
 
     def _lift_off(self, observation: Observation) -> None:
         """Hold the estimate while a wheel's flag is off; zero it after ``lift_off_ticks``."""
-        contact = getattr(observation, "contact", None)
-        if not (isinstance(contact, np.ndarray) and contact.shape == (2,)):
+        touching = wheel_contact(observation)
+        if touching is None:
             return
-        right, left = float(contact[0]), float(contact[1])
-        if not (math.isfinite(right) and math.isfinite(left)):
-            return
-        lifted = right < 0.5 or left < 0.5
+        lifted = not (touching[0] and touching[1])
         self.lifted_ticks = self.lifted_ticks + 1 if lifted else 0
         if self.lifted_ticks == self.lift_off_ticks:
             self.force = self.torque = 0.0

@@ -64,7 +64,7 @@ from twip.exceptions import ConfigError
 from twip.model import State
 from twip.params import RobotParams
 from twip.sensors import wheel_rates
-from twip.simulation import Observation
+from twip.simulation import Observation, wheel_contact
 
 #: The choices of ``ContactAwareSensing(airborne_speed=)``.
 AIRBORNE_SPEEDS: tuple[str, ...] = ("held", "body")
@@ -143,11 +143,10 @@ class ContactAwareSensing:
 
     def grounded(self, observation: Observation) -> bool:
         """Return whether both wheels touch the ground in ``observation``."""
+        touching = wheel_contact(observation)  # the plants' (2,) flags
+        if touching is not None:
+            return touching[0] and touching[1]
         contact = getattr(observation, "contact", None)
-        if isinstance(contact, np.ndarray) and contact.shape == (2,):  # the plants' (2,) flags
-            right, left = float(contact[0]), float(contact[1])
-            if math.isfinite(right) and math.isfinite(left):
-                return right > 0.5 and left > 0.5
         contact = np.asarray(np.full(2, np.nan) if contact is None else contact, float)
         if np.all(np.isfinite(contact)):
             return bool(np.all(contact > 0.5))

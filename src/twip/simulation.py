@@ -60,6 +60,23 @@ _UNKNOWN_PAIR: FloatArray = np.full(2, np.nan)
 _STATE, _GROUND, _APPLIED = OBSERVED_STATE, OBSERVED_GROUND, OBSERVED_APPLIED
 
 
+def wheel_contact(observation: object) -> tuple[bool, bool] | None:
+    """Return whether each wheel ``(right, left)`` touches the ground, or None if unknown.
+
+    From the observation's ``contact`` flags ([`Observation`][twip.simulation.Observation]:
+    1.0 touching, 0.0 in the air): a wheel touches while its flag is above 0.5. None when
+    the observation has no (2,) flags or one of them is not finite (a plant, or a sensing
+    stage, that cannot tell).
+    """
+    contact = getattr(observation, "contact", None)
+    if not (isinstance(contact, np.ndarray) and contact.shape == (2,)):
+        return None
+    right, left = float(contact[0]), float(contact[1])
+    if not (math.isfinite(right) and math.isfinite(left)):
+        return None
+    return right > 0.5, left > 0.5
+
+
 @dataclass(frozen=True)
 class Observation:
     """What a plant reports after a step, in the paper's conventions.
