@@ -80,7 +80,7 @@ FEEDBACK_REACH: int = 12
 #: Index of the body's lean φ̄ the bound follows: the measured pitch low-passed with
 #: ``body_lean_time_constant`` (a state, advanced once a tick while the reach is on).
 BODY_LEAN: int = 13
-#: Index of that low-pass's coefficient γ = 1 − exp(−h/T) per tick.
+#: Index of that low-pass's coefficient γ = 1 − exp(−h/τ_φ) per tick.
 BODY_LEAN_FILTER: int = 14
 
 
@@ -240,7 +240,7 @@ def fill_body_reference(reference, x_ref, s_b, ds_b, elapsed, pitch, phi):
         elapsed: (N,) times (k − 1)Δt in [s].
         pitch: Settings from [`pitch_settings`][twip.mpc.horizon.pitch_settings] (its
             slow parts updated in place).
-        phi: The measured pitch φ in [rad] (the reach's body lean).
+        phi: The measured pitch φ in [rad] (low-passed into the body lean φ̄).
     """
     reference[:, :] = x_ref
     if pitch[FEEDBACK_REACH] > 0.0:  # the body's lean the bound follows, once a tick
